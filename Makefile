@@ -1,0 +1,44 @@
+# nnftsmc_ros: `make demo` runs the main job, `make test` runs the tests.
+# Both set up a Python 3.11 virtual environment with pinned dependencies and build the
+# package with colcon first; `make setup` alone does that (a second call does almost nothing).
+
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+SOURCES := $(shell find nnftsmc_ros config checkpoints -type f \( -name '*.py' -o -name '*.yaml' -o -name '*.npz' -o -name '*.pt' \) 2>/dev/null) setup.py setup.cfg package.xml
+BUILT := install/nnftsmc_ros/share/nnftsmc_ros/package.xml
+# Each run of the tests or the demo talks only to itself (see ../shared/notes/ros_on_pypi.md).
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 100 )))
+export PYTHONUNBUFFERED := 1
+
+.PHONY: setup build test demo benchmark clean
+
+setup: $(BUILT)
+
+$(STAMP): requirements.txt requirements-test.txt
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --disable-pip-version-check -q -r requirements.txt -r requirements-test.txt
+	touch $(STAMP)
+
+$(BUILT): $(STAMP) $(SOURCES)
+	$(BIN)/colcon build --base-paths . --event-handlers console_cohesion- summary-
+	touch $(BUILT)
+
+build: $(BUILT)
+
+test: $(BUILT)
+	rm -rf build/nnftsmc_ros/pytest_cache log/latest_test
+	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
+	    --pytest-args -p no:cacheprovider
+	$(BIN)/colcon test-result --verbose
+
+demo: $(BUILT)
+	$(BIN)/python -m nnftsmc_ros.tools.demo
+
+benchmark: $(BUILT)
+	$(BIN)/python -m nnftsmc_ros.tools.benchmark --output runs/benchmark
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,1 @@
+"""Core of nnftsmc_ros: dynamics, references, control laws, learning, metrics, bags (no rclpy)."""

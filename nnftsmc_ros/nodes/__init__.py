@@ -1,0 +1,1 @@
+"""ROS 2 nodes of nnftsmc_ros: thin layers over the core."""
