@@ -34,7 +34,7 @@ import yaml
 __all__ = [
     'BagError', 'SchemaError', 'BagWriter', 'BagReader', 'BagMessage', 'TopicInfo',
     'ReadReport', 'resolve_schema', 'type_hash', 'find_interface_file', 'default_qos',
-    'qos_to_yaml', 'reindex', 'write_metadata', 'normalize_type_name',
+    'qos_to_yaml', 'reindex', 'repair', 'write_metadata', 'normalize_type_name',
 ]
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -1053,4 +1053,48 @@ def reindex(path: str) -> Dict:
         information['custom_data'] = dict(information.get('custom_data') or {})
         information['custom_data']['nnftsmc_ros.reindex'] = reader.report.summary()
     write_metadata(reader.path, information)
+    return information
+
+
+def repair(source: str, output: str, compression: str = 'zstd') -> Dict:
+    """
+    Copy every readable message of a damaged bag into a new, complete bag.
+
+    ``source``: bag directory or .mcap (e.g. left by a SIGKILL: no footer, no
+    metadata.yaml); ``output``: the new bag directory (must not exist). Readers that need a
+    finished MCAP (rosbags, the mcap indexed reader) then open it. Schemas, QoS and type
+    hashes are kept; log and publish times are kept. Returns the new bag information, with
+    what could not be read in ``custom_data['nnftsmc_ros.repair']`` when anything was lost.
+    """
+    reader = BagReader(source)
+    report = ReadReport()
+    writer = BagWriter(output, compression=compression)
+    try:
+        for path in reader.files:
+            report.files.append(path)
+            scanner = _FileScanner(path, report)
+            for record in scanner.records():
+                if not isinstance(record, Message):
+                    continue
+                channel = scanner.channels.get(record.channel_id)
+                if channel is None:
+                    report.skipped_messages += 1
+                    continue
+                if channel.topic not in writer._topics:
+                    schema = scanner.schemas.get(channel.schema_id)
+                    if schema is None:
+                        report.skipped_messages += 1
+                        continue
+                    writer.add_topic(
+                        channel.topic, schema.name,
+                        _parse_qos(channel.metadata.get('offered_qos_profiles', '')),
+                        channel.metadata.get('topic_type_hash', ''),
+                        schema=schema.data.decode('utf-8', errors='replace'))
+                writer.write(channel.topic, record.data, record.log_time, record.publish_time,
+                             record.sequence)
+                report.messages += 1
+        if report.errors:
+            writer._custom['nnftsmc_ros.repair'] = report.summary()
+    finally:
+        information = writer.close()
     return information
