@@ -1,0 +1,269 @@
+"""
+DDPG agents of the compensator (paper section 3.2, eq. 23-27), in PyTorch.
+
+One lightweight agent per joint, as the paper sets it up: an actor mu(Gamma | theta_mu) with two
+hidden layers of 32 and 64 units and a bounded output, and a critic Q(Gamma, a | theta_Q) with two
+hidden layers of 32 and 32 units, each with a target copy updated softly (eq. 26).
+
+Actions here are normalised: the actor outputs tanh(.) in [-1, 1] and the compensator scales it
+by the joint's bound a_max (N m), so a = a_max tanh(.) is the torque that enters the law. The
+exploration noise of eq. 27 is added to the normalised action during training only.
+
+The core imports no rclpy; the numpy copy used on the control tick is in
+:mod:`nnftsmc_ros.core.compensator`.
+"""
+
+import copy
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+ACTOR_HIDDEN = (32, 64)
+"""Hidden layer sizes of the actor (section 3.2)."""
+CRITIC_HIDDEN = (32, 32)
+"""Hidden layer sizes of the critic (section 3.2)."""
+
+
+class Actor(nn.Module):
+    """Deterministic policy mu(Gamma | theta_mu): Gamma -> a in [-1, 1]^act_dim (eq. 25, 27)."""
+
+    def __init__(self, obs_dim, act_dim=1, hidden=ACTOR_HIDDEN):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(obs_dim, hidden[0]), nn.ReLU(),
+            nn.Linear(hidden[0], hidden[1]), nn.ReLU(),
+            nn.Linear(hidden[1], act_dim), nn.Tanh())
+
+    def forward(self, obs):
+        """Return the normalised action tanh(W3 relu(W2 relu(W1 Gamma + b1) + b2) + b3)."""
+        return self.net(obs)
+
+
+class Critic(nn.Module):
+    """Action-value Q(Gamma, a | theta_Q) of eq. 23-25 (two hidden layers, 32 and 32)."""
+
+    def __init__(self, obs_dim, act_dim=1, hidden=CRITIC_HIDDEN):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(obs_dim + act_dim, hidden[0]), nn.ReLU(),
+            nn.Linear(hidden[0], hidden[1]), nn.ReLU(),
+            nn.Linear(hidden[1], 1))
+
+    def forward(self, obs, action):
+        """Return Q(Gamma, a), shape (n, 1)."""
+        return self.net(torch.cat([obs, action], dim=-1))
+
+
+def soft_update(target, source, tau):
+    """
+    Soft (Polyak) target update of eq. 26: theta' <- tau theta + (1 - tau) theta'.
+
+    Parameters and buffers of ``target`` are updated in place from ``source``.
+    """
+    with torch.no_grad():
+        for tp, sp in zip(target.parameters(), source.parameters()):
+            tp.mul_(1.0 - tau).add_(sp, alpha=tau)
+        for tb, sb in zip(target.buffers(), source.buffers()):
+            tb.copy_(sb)
+
+
+class GaussianNoise:
+    """Exploration noise N_t of eq. 27: independent Gaussian, std ``sigma`` (normalised units)."""
+
+    def __init__(self, shape, sigma, seed=None):
+        self.shape = tuple(np.atleast_1d(shape))
+        self.sigma = float(sigma)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self):
+        """Start a new episode (memoryless noise: nothing to reset)."""
+
+    def __call__(self):
+        """Return one noise sample of the configured shape."""
+        return self.sigma * self.rng.standard_normal(self.shape)
+
+
+class OUNoise:
+    """
+    Ornstein-Uhlenbeck exploration noise N_t of eq. 27 (temporally correlated).
+
+    dx = theta (0 - x) dt + sigma sqrt(dt) dW, sampled at the control period ``dt`` (s), so
+    ``sigma / sqrt(2 theta)`` is the stationary std (normalised action units).
+    """
+
+    def __init__(self, shape, sigma, theta=50.0, dt=1e-3, seed=None):
+        self.shape = tuple(np.atleast_1d(shape))
+        self.sigma = float(sigma)
+        self.theta = float(theta)
+        self.dt = float(dt)
+        self.rng = np.random.default_rng(seed)
+        self.x = np.zeros(self.shape)
+
+    def reset(self):
+        """Set the noise state back to zero."""
+        self.x = np.zeros(self.shape)
+
+    def __call__(self):
+        """Advance one step and return the noise state."""
+        self.x = (self.x - self.theta * self.x * self.dt
+                  + self.sigma * np.sqrt(self.dt) * self.rng.standard_normal(self.shape))
+        return self.x.copy()
+
+
+class DDPGConfig(NamedTuple):
+    """Hyper-parameters of one joint's agent (documented in ``doc/ddpg.md``)."""
+
+    gamma: float = 0.9
+    """Discount factor of the Bellman target (eq. 23)."""
+    tau: float = 0.005
+    """Soft update rate of eq. 26."""
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor (eq. 25)."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic (eq. 24)."""
+    bc_lr: float = 3e-3
+    """Adam learning rate of the supervised warm start (documented deviation)."""
+    bc_weight: float = 0.0
+    """Weight of an optional behaviour-cloning term added to the actor loss (0: pure DDPG)."""
+
+
+class UpdateInfo(NamedTuple):
+    """Diagnostics of one gradient update."""
+
+    critic_loss: float
+    """Critic MSE of eq. 24."""
+    actor_loss: float
+    """-mean Q(Gamma, mu(Gamma)) (the ascent direction of eq. 25), nan if the actor was frozen."""
+
+
+class DDPGAgent:
+    """One joint's DDPG agent: actor, critic, their targets and optimisers (eq. 23-27)."""
+
+    def __init__(self, obs_dim, act_dim=1, config=DDPGConfig(), seed=None):
+        if seed is not None:
+            torch.manual_seed(seed)
+        self.obs_dim = int(obs_dim)
+        self.act_dim = int(act_dim)
+        self.config = config
+        self.actor = Actor(self.obs_dim, self.act_dim)
+        self.critic = Critic(self.obs_dim, self.act_dim)
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic_target = copy.deepcopy(self.critic)
+        for p in list(self.actor_target.parameters()) + list(self.critic_target.parameters()):
+            p.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        self.bc_opt = torch.optim.Adam(self.actor.parameters(), lr=config.bc_lr)
+        self.updates = 0
+
+    def act(self, obs, noise=None):
+        """
+        Return a_t = mu(Gamma_t) + N_t (eq. 27), clipped to [-1, 1]; numpy in and out.
+
+        ``noise`` is an array (or None at deployment, which removes N_t).
+        """
+        with torch.no_grad():
+            a = self.actor(torch.as_tensor(np.asarray(obs, dtype=np.float32))).numpy()
+        if noise is not None:
+            a = np.clip(a + noise, -1.0, 1.0)
+        return a
+
+    def bellman_target(self, rewards, next_obs, dones):
+        """Return y_i = r_i + gamma (1 - done_i) Q'(Gamma_i+1, mu'(Gamma_i+1)) (eq. 23)."""
+        with torch.no_grad():
+            next_actions = self.actor_target(next_obs)
+            next_q = self.critic_target(next_obs, next_actions)
+            return rewards + (1.0 - dones) * self.config.gamma * next_q
+
+    def critic_loss(self, obs, actions, rewards, next_obs, dones):
+        """Return L = (1/N) sum_i (y_i - Q(Gamma_i, a_i))^2 (eq. 24) as a tensor."""
+        y = self.bellman_target(rewards, next_obs, dones)
+        return torch.mean((y - self.critic(obs, actions)) ** 2)
+
+    def update(self, batch, update_actor=True):
+        """
+        Run one DDPG step on a :class:`~nnftsmc_ros.core.replay.Batch`.
+
+        The critic descends the MSE of eq. 24; the actor ascends Q(Gamma, mu(Gamma)), whose
+        gradient is the deterministic policy gradient of eq. 25 (plus ``bc_weight`` times the
+        squared distance to the batch's aux targets, when set); then both targets move by
+        eq. 26. ``update_actor=False`` trains the critic only (critic warm-up).
+        """
+        obs, actions, rewards, next_obs, dones = (
+            torch.as_tensor(x) for x in (batch.obs, batch.actions, batch.rewards,
+                                         batch.next_obs, batch.dones))
+        loss_q = self.critic_loss(obs, actions, rewards, next_obs, dones)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss_q.backward()
+        self.critic_opt.step()
+        loss_pi = float('nan')
+        if update_actor:
+            for p in self.critic.parameters():
+                p.requires_grad_(False)
+            pi = self.actor(obs)
+            loss = -self.critic(obs, pi).mean()
+            if self.config.bc_weight > 0.0 and batch.aux is not None:
+                aux = torch.as_tensor(batch.aux[:, :self.act_dim])
+                loss = loss + self.config.bc_weight * torch.mean((pi - aux) ** 2)
+            self.actor_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.actor_opt.step()
+            for p in self.critic.parameters():
+                p.requires_grad_(True)
+            loss_pi = float(loss.detach())
+            soft_update(self.actor_target, self.actor, self.config.tau)
+        soft_update(self.critic_target, self.critic, self.config.tau)
+        self.updates += 1
+        return UpdateInfo(float(loss_q.detach()), loss_pi)
+
+    def bc_update(self, obs, target_actions):
+        """
+        Fit the actor to target actions by MSE (the supervised warm start, a deviation).
+
+        Returns the loss; the actor target is copied from the actor afterwards by
+        :meth:`sync_targets`.
+        """
+        obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        target = torch.as_tensor(np.asarray(target_actions, dtype=np.float32))
+        loss = torch.mean((self.actor(obs) - target) ** 2)
+        self.bc_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.bc_opt.step()
+        return float(loss.detach())
+
+    def sync_targets(self):
+        """Copy the current networks into the target networks (eq. 26 with tau = 1)."""
+        soft_update(self.actor_target, self.actor, 1.0)
+        soft_update(self.critic_target, self.critic, 1.0)
+
+    def state_dict(self):
+        """Return everything needed to resume training (networks, targets, optimisers)."""
+        return {
+            'obs_dim': self.obs_dim, 'act_dim': self.act_dim,
+            'config': self.config._asdict(), 'updates': self.updates,
+            'actor': self.actor.state_dict(), 'critic': self.critic.state_dict(),
+            'actor_target': self.actor_target.state_dict(),
+            'critic_target': self.critic_target.state_dict(),
+            'actor_opt': self.actor_opt.state_dict(), 'critic_opt': self.critic_opt.state_dict(),
+        }
+
+    @classmethod
+    def from_state_dict(cls, state):
+        """Rebuild an agent saved by :meth:`state_dict`."""
+        agent = cls(state['obs_dim'], state['act_dim'], DDPGConfig(**state['config']))
+        agent.actor.load_state_dict(state['actor'])
+        agent.critic.load_state_dict(state['critic'])
+        agent.actor_target.load_state_dict(state['actor_target'])
+        agent.critic_target.load_state_dict(state['critic_target'])
+        agent.actor_opt.load_state_dict(state['actor_opt'])
+        agent.critic_opt.load_state_dict(state['critic_opt'])
+        agent.updates = int(state['updates'])
+        return agent
+
+    def actor_arrays(self):
+        """Return the actor's layers as (weight (out, in), bias (out,)) float64 arrays."""
+        layers = [m for m in self.actor.net if isinstance(m, nn.Linear)]
+        return [(m.weight.detach().double().numpy().copy(),
+                 m.bias.detach().double().numpy().copy()) for m in layers]
