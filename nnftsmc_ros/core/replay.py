@@ -110,7 +110,7 @@ class ReplayBuffer:
         self.pos = (self.pos + n) % self.capacity
 
     def sample(self, batch_size):
-        """Return a :class:`Batch` of ``batch_size`` transitions drawn uniformly, with replacement."""
+        """Return a :class:`Batch` of ``batch_size`` transitions drawn uniformly (replacement)."""
         size = len(self)
         if size == 0:
             raise ValueError('cannot sample from an empty replay buffer')
