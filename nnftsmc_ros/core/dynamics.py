@@ -24,7 +24,7 @@ import numpy as np
 
 def _sgn_scalar(x):
     """Return sgn(x) for a float, with sgn(0) = 0."""
-    return (x > 0.0) - (x < 0.0)
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 #: Elementary functions for Python floats.

@@ -51,14 +51,14 @@ def control_energy(tau, dt):
 
 
 def summarize(q, dq, tau, qd, dqd, s, dt):
-    """Return the benchmark's metric dict (lists per joint) for one run."""
+    """Return the benchmark's metric dict (lists per joint; None where undefined)."""
     e1 = np.asarray(q) - np.asarray(qd)
     e2 = np.asarray(dq) - np.asarray(dqd)
     return {
         'rms_position': rms(e1).tolist(),
         'rms_velocity': rms(e2).tolist(),
         'torque_tv_per_s': torque_tv_per_s(tau, dt).tolist(),
-        'reaching_time': reaching_time(s, dt).tolist(),
+        'reaching_time': [None if np.isnan(v) else float(v) for v in reaching_time(s, dt)],
         'max_abs_error_last_20pct': max_abs_error_last(e1).tolist(),
         'control_energy': control_energy(tau, dt).tolist(),
     }

@@ -1,0 +1,121 @@
+"""
+Benchmark: every control law on a scenario, headless (in-process) or over ROS.
+
+    benchmark --scenario FILE --controllers tsmc,ntsmc,rbf_smc,nnftsmc,ddpg_nnftsmc \
+              --output DIR [--ros] [--checkpoint PATH] [--no-figures]
+
+Prints the paper's Tables 4-5 with our numbers beside theirs, and writes DIR/results.json,
+DIR/<controller>.csv (t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG.
+"""
+
+import argparse
+import os
+import sys
+
+from ..core.controllers import LAW_NAMES
+from ..core.report import results_table, write_figures, write_results
+from ..core.scenario import default_scenario_path, load_scenario, ScenarioError
+from ..core.simulate import build_law, run_episode
+
+
+def default_checkpoint():
+    """Return the shipped compensator checkpoint path, or None if there is none."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    candidates = [os.path.join(here, '..', '..', 'checkpoints'),
+                  os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros',
+                               'checkpoints')]
+    for folder in candidates:
+        path = os.path.join(folder, 'ddpg_compensator.npz')
+        if os.path.isfile(path):
+            return os.path.abspath(path)
+    return None
+
+
+def load_compensator(path):
+    """Return the DDPG compensator stored at ``path`` (None: no compensator, a = 0)."""
+    if not path:
+        return None
+    from ..core.compensator import load_compensator as load
+    return load(path)
+
+
+def _progress(name):
+    def report(k, n):
+        if k % 2000 == 0:
+            sys.stderr.write(f'\r  {name:>13s} {100.0 * k / n:5.1f}%')
+            sys.stderr.flush()
+    return report
+
+
+def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None,
+                  figures=True, quiet=False):
+    """Run the benchmark; return (results dict, episodes dict)."""
+    scenario = load_scenario(scenario_path)
+    os.makedirs(output, exist_ok=True)
+    results, episodes = {}, {}
+    for name in controllers:
+        if ros:
+            from .ros_runner import run_ros_episode
+            params = {'checkpoint': checkpoint or ''} if name == 'ddpg_nnftsmc' else None
+            episode = run_ros_episode(scenario_path, name, extra_controller_params=params)
+        else:
+            comp = load_compensator(checkpoint) if name == 'ddpg_nnftsmc' else None
+            law = build_law(scenario, name, compensator=comp)
+            episode = run_episode(scenario, law, progress=None if quiet else _progress(name))
+        if not quiet:
+            sys.stderr.write(f'\r  {name:>13s} done in {episode.wall_s:.2f} s\n')
+        episode.write_csv(os.path.join(output, f'{name}.csv'))
+        results[name] = episode.metrics()
+        episodes[name] = episode
+    write_results(os.path.join(output, 'results.json'), scenario.name, results,
+                  {'mode': 'ros' if ros else 'headless', 'checkpoint': checkpoint})
+    if figures:
+        write_figures(output, episodes)
+    return results, episodes
+
+
+def main(args=None):
+    """Parse the command line and run the benchmark."""
+    parser = argparse.ArgumentParser(prog='benchmark', description=__doc__.split('\n')[1])
+    parser.add_argument('--scenario', default=None,
+                        help='scenario YAML (default: config/scenarios/paper_default.yaml)')
+    parser.add_argument('--controllers', default=','.join(LAW_NAMES),
+                        help='comma-separated laws (default: all five)')
+    parser.add_argument('--output', default='runs/benchmark', help='output directory')
+    parser.add_argument('--ros', action='store_true',
+                        help='run arm_sim and controller as processes over DDS (lockstep)')
+    parser.add_argument('--checkpoint', default='default',
+                        help="compensator checkpoint for ddpg_nnftsmc ('default': the shipped "
+                             "one; 'none': no compensator)")
+    parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    ns = parser.parse_args(args)
+    controllers = [c.strip() for c in ns.controllers.split(',') if c.strip()]
+    unknown = [c for c in controllers if c not in LAW_NAMES]
+    if unknown or not controllers:
+        parser.error(f'unknown controllers {unknown}; choose from {",".join(LAW_NAMES)}')
+    checkpoint = ns.checkpoint
+    if checkpoint == 'default':
+        checkpoint = default_checkpoint()
+    elif checkpoint == 'none':
+        checkpoint = None
+    elif not os.path.isfile(checkpoint):
+        parser.error(f'checkpoint {checkpoint} does not exist')
+    scenario_path = ns.scenario or default_scenario_path()
+    try:
+        results, _ = run_benchmark(scenario_path, controllers, ns.output, ns.ros, checkpoint,
+                                   not ns.no_figures)
+    except ScenarioError as exc:
+        parser.exit(2, f'benchmark: {exc}\n')
+    print(f'scenario: {scenario_path}')
+    if 'ddpg_nnftsmc' in controllers:
+        print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
+    print(results_table(results))
+    diverged = [n for n, m in results.items() if m.get('diverged_at') is not None]
+    if diverged:
+        print(f'diverged: {", ".join(diverged)}')
+    print(f'wrote {ns.output}/results.json, <controller>.csv and figures')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
