@@ -1,0 +1,576 @@
+"""
+The learned compensator on the control tick: state Gamma, numpy actors, weight messages.
+
+DDPG-NNFTSMC (section 3.2) adds a learned torque a (N m) to the NNFTSMC law (eq. 12)::
+
+    tau = tau_NNFTSMC + a,   a_j = a_max_j tanh(mu_j(Gamma_j)),   j = 1, 2
+
+with one actor mu_j per joint (trained by :mod:`.agent`).  This module holds everything the tick
+needs, with numpy only (no torch, no rclpy):
+
+- the time-delay estimate of the lumped uncertainty D of eq. 2-3 from measured signals,
+  :func:`tde_estimate`;
+- the per-joint state Gamma_j (:data:`FEATURE_NAMES`), :func:`features`;
+- the needed compensation a* that the reward and the warm start compare the action with,
+  :func:`needed_compensation` (uncertainty cancellation plus reaching effort);
+- :class:`ActorWeights`: both actors with their input scales and bounds, (de)serialised to a
+  flat float64 vector with a self-describing layout (std_msgs/Float64MultiArray), validated;
+- :class:`Compensator`: the callable the law queries every tick (p99 well under 30 us);
+- checkpoints (.npz) and an inference benchmark.
+
+Flat weight layout (format 1), ``data`` is float64 and ``dims`` lists one block per entry as
+(label, size, stride) where ``stride`` is the block's start offset in ``data``::
+
+    header           8   [magic 4685, format 1, weights version, n_joints 2, obs_dim,
+                          hidden1, hidden2, act_dim]
+    j{j}/feature_scale  obs_dim     Gamma_j = raw features / feature_scale
+    j{j}/a_max          1           bound of a_j, N m
+    j{j}/l1/weight      hidden1 x obs_dim (row-major, torch's (out, in))
+    j{j}/l1/bias        hidden1
+    j{j}/l2/weight      hidden2 x hidden1
+    j{j}/l2/bias        hidden2
+    j{j}/l3/weight      act_dim x hidden2
+    j{j}/l3/bias        act_dim
+
+for j = 0, 1 in that order.  Labels are ``name:shape`` (e.g. ``j0/l1/weight:32x5``).  The
+actor is relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, then tanh, times a_max.
+"""
+
+from dataclasses import dataclass
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from .dynamics import SCALAR_OPS
+
+#: Names of the per-joint state Gamma_j, in order (each divided by its feature scale).
+FEATURE_NAMES = ('e1', 'e2', 's', 'd_hat', 'a_prev')
+#: Raw units of the features: rad, rad/s, (s of eq. 11), N m, normalised action.
+FEATURE_UNITS = ('rad', 'rad/s', 'rad', 'N m', '1')
+OBS_DIM = len(FEATURE_NAMES)
+#: First header entry of a weight vector (the paper's article number).
+FORMAT_MAGIC = 4685.0
+#: Version of the flat layout documented in the module docstring.
+FORMAT_VERSION = 1
+HEADER_LABELS = ('magic', 'format_version', 'weights_version', 'n_joints', 'obs_dim',
+                 'hidden1', 'hidden2', 'act_dim')
+N_JOINTS = 2
+
+
+class WeightError(ValueError):
+    """A weight vector or checkpoint that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class CompensatorDesign:
+    """
+    Feature scales, action bounds and the needed compensation (see ``doc/ddpg.md``).
+
+    Attributes
+    ----------
+    feature_scale : tuple
+        Divisors of the raw features (:data:`FEATURE_NAMES`): rad, rad/s, rad, N m, 1.
+    a_max : tuple
+        Bound of the compensation torque per joint, N m (a = a_max tanh(.)).
+    kv : tuple
+        Velocity-error gain of the needed compensation per joint, N m s/rad.
+    lambda_small, lambda_large : float
+        Slopes of the reaching velocity reference near zero error and far from it, 1/s.
+    e_corner : float
+        Position error where the reference slope turns from ``lambda_small`` to
+        ``lambda_large``, rad.
+
+    """
+
+    feature_scale: tuple = (0.01, 0.5, 0.01, 50.0, 1.0)
+    a_max: tuple = (400.0, 200.0)
+    kv: tuple = (400.0, 200.0)
+    lambda_small: float = 25.0
+    lambda_large: float = 1.5
+    e_corner: float = 0.01
+
+    def to_dict(self):
+        """Return the design as a JSON-friendly dict."""
+        return {'feature_scale': list(self.feature_scale), 'a_max': list(self.a_max),
+                'kv': list(self.kv), 'lambda_small': self.lambda_small,
+                'lambda_large': self.lambda_large, 'e_corner': self.e_corner}
+
+    @classmethod
+    def from_dict(cls, data):
+        """Rebuild a design from :meth:`to_dict` output."""
+        return cls(tuple(data['feature_scale']), tuple(data['a_max']), tuple(data['kv']),
+                   float(data['lambda_small']), float(data['lambda_large']),
+                   float(data['e_corner']))
+
+
+def tde_estimate(nominal, q2p, dq1p, dq2p, dq1, dq2, tau1p, tau2p, dt, ops=SCALAR_OPS):
+    """
+    Return the time-delay estimate (d1, d2) of the lumped uncertainty D over the last tick, N m.
+
+    From eq. 2, D = tau - M~(q) ddq - C~(q, dq) dq.  Over the last tick [t-1, t] the torque
+    tau_prev was held, and ddq is estimated by (dq_t - dq_t-1) / dt, so::
+
+        D_t-1 = tau_prev - M~(q_t-1) (dq_t - dq_t-1) / dt - C~(q_t-1, dq_t-1) dq_t-1
+
+    ``q2p, dq1p, dq2p`` are q2 (rad) and dq (rad/s) of the previous tick, ``dq1, dq2`` of this
+    tick.  Works on floats (``SCALAR_OPS``) and on arrays (``ARRAY_OPS``, many arms).
+    """
+    m11, m12, m22, cd1, cd2 = nominal.terms(q2p, dq1p, dq2p, ops)
+    a1 = (dq1 - dq1p) / dt
+    a2 = (dq2 - dq2p) / dt
+    return tau1p - m11 * a1 - m12 * a2 - cd1, tau2p - m12 * a1 - m22 * a2 - cd2
+
+
+def reaching_velocity(e1, design, ops=SCALAR_OPS):
+    """
+    Return the velocity-error reference e2_ref(e1) of the reaching effort, rad/s.
+
+    e2_ref = -(lambda_large e1 + (lambda_small - lambda_large) e_c tanh(e1 / e_c)): slope
+    lambda_small near e1 = 0 (stiff tracking), lambda_large for |e1| >> e_c (a large initial
+    error decays gently instead of in a velocity burst).
+    """
+    ec = design.e_corner
+    return -(design.lambda_large * e1
+             + (design.lambda_small - design.lambda_large) * ec * ops.tanh(e1 / ec))
+
+
+def needed_compensation(d, e1, e2, kv, design, ops=SCALAR_OPS):
+    """
+    Return the needed compensation a* = D - kv (e2 - e2_ref(e1)) of one joint, N m.
+
+    ``d`` is the lumped uncertainty D of eq. 2-3 (N m), ``e1``, ``e2`` the joint's errors
+    (eq. 4-5), ``kv`` its gain (N m s/rad).  The first part cancels D (what the paper's DDPG
+    learns); the second supplies the reaching effort that the corrected eq. 12 lacks when
+    sig(e2)^(2-eta) brakes e2 to ~0 off the surface (see ``doc/ddpg.md``).
+    """
+    return d - kv * (e2 - reaching_velocity(e1, design, ops))
+
+
+def features(e1, e2, s, d_hat, a_prev, scale):
+    """
+    Return Gamma_j, the normalised per-joint state, stacked on a new last axis.
+
+    Inputs are floats or arrays of one shape: position error e1 (rad), velocity error e2
+    (rad/s), sliding variable s (eq. 11), estimated uncertainty d_hat (N m, eq. 2-3), previous
+    normalised action a_prev; ``scale`` has one divisor per feature (:data:`FEATURE_NAMES`).
+    """
+    return np.stack([np.asarray(e1) / scale[0], np.asarray(e2) / scale[1],
+                     np.asarray(s) / scale[2], np.asarray(d_hat) / scale[3],
+                     np.asarray(a_prev) / scale[4]], axis=-1)
+
+
+def _label(name, shape):
+    return name + ':' + 'x'.join(str(int(n)) for n in shape)
+
+
+class ActorWeights:
+    """
+    Both joints' actors as float64 arrays, with their input scales, bounds and version.
+
+    Parameters
+    ----------
+    layers : list
+        Per joint, a list of three (weight (out, in), bias (out,)) pairs.
+    feature_scale : array_like
+        Shape (2, obs_dim): Gamma_j = raw features / feature_scale[j].
+    a_max : array_like
+        Shape (2,): bound of each joint's compensation torque, N m.
+    version : int
+        Monotone counter of the weights (0 for a fresh actor).
+
+    """
+
+    def __init__(self, layers, feature_scale, a_max, version=0):
+        self.layers = [[(np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64))
+                        for w, b in joint] for joint in layers]
+        self.feature_scale = np.asarray(feature_scale, dtype=np.float64).reshape(N_JOINTS, -1)
+        self.a_max = np.asarray(a_max, dtype=np.float64).reshape(N_JOINTS)
+        self.version = int(version)
+        self.validate()
+
+    @property
+    def obs_dim(self):
+        """Size of Gamma_j."""
+        return self.layers[0][0][0].shape[1]
+
+    @property
+    def hidden(self):
+        """Hidden layer sizes (hidden1, hidden2)."""
+        return self.layers[0][0][0].shape[0], self.layers[0][1][0].shape[0]
+
+    @property
+    def act_dim(self):
+        """Size of each joint's action (1)."""
+        return self.layers[0][2][0].shape[0]
+
+    def validate(self, obs_dim=None):
+        """Raise :class:`WeightError` unless shapes chain, values are finite and bounds > 0."""
+        if len(self.layers) != N_JOINTS:
+            raise WeightError(f'expected {N_JOINTS} actors, got {len(self.layers)}')
+        if obs_dim is not None and self.obs_dim != obs_dim:
+            raise WeightError(f'actor input size {self.obs_dim} != expected {obs_dim} '
+                              f'({", ".join(FEATURE_NAMES)})')
+        ref = [(w.shape, b.shape) for w, b in self.layers[0]]
+        for j, joint in enumerate(self.layers):
+            if len(joint) != 3:
+                raise WeightError(f'actor j{j}: expected 3 layers, got {len(joint)}')
+            n_in = self.obs_dim
+            for k, (w, b) in enumerate(joint):
+                where = f'actor j{j} layer {k + 1}'
+                if w.ndim != 2 or b.ndim != 1:
+                    raise WeightError(f'{where}: weight must be 2-D and bias 1-D')
+                if w.shape[1] != n_in or b.shape[0] != w.shape[0]:
+                    raise WeightError(f'{where}: shapes {w.shape}, {b.shape} do not chain '
+                                      f'from input size {n_in}')
+                if (w.shape, b.shape) != ref[k]:
+                    raise WeightError(f'{where}: shape differs from joint 0')
+                if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+                    raise WeightError(f'{where}: non-finite values')
+                n_in = w.shape[0]
+        if self.feature_scale.shape != (N_JOINTS, self.obs_dim):
+            raise WeightError(f'feature_scale shape {self.feature_scale.shape} != '
+                              f'{(N_JOINTS, self.obs_dim)}')
+        if not (np.all(np.isfinite(self.feature_scale)) and np.all(self.feature_scale > 0)):
+            raise WeightError('feature_scale must be finite and > 0')
+        if not (np.all(np.isfinite(self.a_max)) and np.all(self.a_max > 0)):
+            raise WeightError('a_max must be finite and > 0')
+        if self.version < 0:
+            raise WeightError(f'version must be >= 0, got {self.version}')
+
+    @classmethod
+    def from_agents(cls, agents, feature_scale, a_max, version=0):
+        """Copy the actors of two :class:`~nnftsmc_ros.core.agent.DDPGAgent` objects."""
+        return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version)
+
+    @classmethod
+    def random(cls, design=CompensatorDesign(), hidden=(32, 64), seed=0, version=0):
+        """Return untrained actors with torch's default init ranges (U(+-1/sqrt(fan_in)))."""
+        rng = np.random.default_rng(seed)
+        layers = []
+        for _ in range(N_JOINTS):
+            joint, n_in = [], OBS_DIM
+            for n_out in (hidden[0], hidden[1], 1):
+                bound = 1.0 / math.sqrt(n_in)
+                joint.append((rng.uniform(-bound, bound, (n_out, n_in)),
+                              rng.uniform(-bound, bound, n_out)))
+                n_in = n_out
+            layers.append(joint)
+        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version)
+
+    def to_flat(self):
+        """
+        Return (data, dims): the flat float64 vector and its layout (module docstring).
+
+        ``dims`` is a list of (label, size, stride) triples, one per block, ready for
+        std_msgs/MultiArrayDimension; ``stride`` is the block's offset in ``data``.
+        """
+        h1, h2 = self.hidden
+        blocks = [('header', np.array([FORMAT_MAGIC, FORMAT_VERSION, self.version, N_JOINTS,
+                                       self.obs_dim, h1, h2, self.act_dim], dtype=np.float64))]
+        for j, joint in enumerate(self.layers):
+            blocks.append((f'j{j}/feature_scale', self.feature_scale[j]))
+            blocks.append((f'j{j}/a_max', self.a_max[j:j + 1]))
+            for k, (w, b) in enumerate(joint):
+                blocks.append((f'j{j}/l{k + 1}/weight', w))
+                blocks.append((f'j{j}/l{k + 1}/bias', b))
+        data, dims, offset = [], [], 0
+        for name, arr in blocks:
+            dims.append((_label(name, arr.shape), int(arr.size), offset))
+            data.append(arr.ravel())
+            offset += arr.size
+        return np.concatenate(data), dims
+
+    @staticmethod
+    def expected_layout(obs_dim, h1, h2, act_dim):
+        """Return the (label, size, stride) list of a vector with these sizes."""
+        shapes = [('header', (len(HEADER_LABELS),))]
+        for j in range(N_JOINTS):
+            shapes += [(f'j{j}/feature_scale', (obs_dim,)), (f'j{j}/a_max', (1,)),
+                       (f'j{j}/l1/weight', (h1, obs_dim)), (f'j{j}/l1/bias', (h1,)),
+                       (f'j{j}/l2/weight', (h2, h1)), (f'j{j}/l2/bias', (h2,)),
+                       (f'j{j}/l3/weight', (act_dim, h2)), (f'j{j}/l3/bias', (act_dim,))]
+        dims, offset = [], 0
+        for name, shape in shapes:
+            size = int(np.prod(shape))
+            dims.append((_label(name, shape), size, offset))
+            offset += size
+        return dims
+
+    @classmethod
+    def from_flat(cls, data, dims=None, obs_dim=OBS_DIM, min_version=None):
+        """
+        Rebuild and validate weights from (data, dims) made by :meth:`to_flat`.
+
+        Raises :class:`WeightError` with the reason for: wrong type or size, a bad magic or
+        format, a header that does not match ``obs_dim`` (default :data:`OBS_DIM`), labels,
+        sizes or offsets that differ from the layout, non-finite values, a version below
+        ``min_version`` or not a non-negative integer.  ``dims=None`` skips the label check.
+        """
+        try:
+            data = np.asarray(data, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise WeightError(f'weights are not a float vector: {exc}') from exc
+        if data.ndim != 1:
+            raise WeightError(f'weights must be a 1-D vector, got shape {data.shape}')
+        n_head = len(HEADER_LABELS)
+        if data.size < n_head:
+            raise WeightError(f'weights vector too short for its header ({data.size} < '
+                              f'{n_head})')
+        head = data[:n_head]
+        if not np.all(np.isfinite(head)):
+            raise WeightError('non-finite header')
+        if head[0] != FORMAT_MAGIC:
+            raise WeightError(f'bad magic {head[0]!r} (expected {FORMAT_MAGIC})')
+        if head[1] != FORMAT_VERSION:
+            raise WeightError(f'unsupported format version {head[1]!r} (this reader: '
+                              f'{FORMAT_VERSION})')
+        version = head[2]
+        if version < 0 or version != math.floor(version) or version > 2.0 ** 53:
+            raise WeightError(f'weights version must be a non-negative integer, got {version!r}')
+        if min_version is not None and version < min_version:
+            raise WeightError(f'weights version {int(version)} is older than {int(min_version)}')
+        sizes = head[3:]
+        if np.any(sizes != np.floor(sizes)) or np.any(sizes < 1) or np.any(sizes > 4096):
+            raise WeightError(f'bad sizes in header: {sizes.tolist()}')
+        n_joints, n_obs, h1, h2, n_act = (int(v) for v in sizes)
+        if n_joints != N_JOINTS:
+            raise WeightError(f'expected {N_JOINTS} joints, header says {n_joints}')
+        if obs_dim is not None and n_obs != obs_dim:
+            raise WeightError(f'actor input size {n_obs} != expected {obs_dim} '
+                              f'({", ".join(FEATURE_NAMES)})')
+        if n_act != 1:
+            raise WeightError(f'expected 1 action per joint, header says {n_act}')
+        layout = cls.expected_layout(n_obs, h1, h2, n_act)
+        total = layout[-1][1] + layout[-1][2]
+        if data.size != total:
+            raise WeightError(f'weights vector has {data.size} values, its header implies '
+                              f'{total}')
+        if dims is not None:
+            dims = [(str(lbl), int(size), int(stride)) for lbl, size, stride in dims]
+            if len(dims) != len(layout):
+                raise WeightError(f'layout has {len(dims)} dims, expected {len(layout)}')
+            for got, want in zip(dims, layout):
+                if got != want:
+                    raise WeightError(f'layout dim {got} != expected {want}')
+        if not np.all(np.isfinite(data)):
+            bad = int(np.flatnonzero(~np.isfinite(data))[0])
+            name = [lbl for lbl, size, off in layout if off <= bad < off + size][0]
+            raise WeightError(f'non-finite value at index {bad} ({name})')
+        blocks = {}
+        for lbl, size, off in layout:
+            name, shape = lbl.split(':')
+            blocks[name] = data[off:off + size].reshape(tuple(int(n) for n in shape.split('x')))
+        layers = [[(blocks[f'j{j}/l{k}/weight'], blocks[f'j{j}/l{k}/bias']) for k in (1, 2, 3)]
+                  for j in range(N_JOINTS)]
+        scale = [blocks[f'j{j}/feature_scale'] for j in range(N_JOINTS)]
+        a_max = [blocks[f'j{j}/a_max'][0] for j in range(N_JOINTS)]
+        weights = cls(layers, scale, a_max, int(version))
+        weights.validate(obs_dim)
+        return weights
+
+
+class NumpyActors:
+    """
+    Both actors evaluated at once with block-diagonal matrices (three mat-vec products).
+
+    ``forward(x)`` takes the raw features of both joints concatenated, shape (2 obs_dim,) or
+    (n, 2 obs_dim), divides by the feature scales and returns tanh outputs in [-1, 1], shape
+    (2,) or (n, 2).  Multiply by ``a_max`` for N m.
+    """
+
+    def __init__(self, weights):
+        self.weights = weights
+        self.inv_scale = (1.0 / weights.feature_scale).ravel()
+        self.a_max = weights.a_max.copy()
+        self.W, self.b = [], []
+        for k in range(3):
+            ws = [joint[k][0] for joint in weights.layers]
+            bs = [joint[k][1] for joint in weights.layers]
+            rows, cols = sum(w.shape[0] for w in ws), sum(w.shape[1] for w in ws)
+            big = np.zeros((rows, cols))
+            r = c = 0
+            for w in ws:
+                big[r:r + w.shape[0], c:c + w.shape[1]] = w
+                r, c = r + w.shape[0], c + w.shape[1]
+            self.W.append(big)
+            self.b.append(np.concatenate(bs))
+        # Fold the feature scales into the first layer: W1 (x / scale) = (W1 / scale) x.
+        self.W[0] = self.W[0] * self.inv_scale
+        self.WT = [w.T.copy() for w in self.W]
+        self._h = [np.empty(w.shape[0]) for w in self.W]
+
+    def forward(self, raw):
+        """Return tanh(mu(Gamma)) of both joints (normalised action) from raw features."""
+        x = np.asarray(raw, dtype=np.float64)
+        W, b = self.W, self.b
+        if x.ndim == 1:
+            h1, h2, out = self._h
+            np.dot(W[0], x, out=h1)
+            h1 += b[0]
+            np.maximum(h1, 0.0, out=h1)
+            np.dot(W[1], h1, out=h2)
+            h2 += b[1]
+            np.maximum(h2, 0.0, out=h2)
+            np.dot(W[2], h2, out=out)
+            out += b[2]
+            return np.tanh(out)
+        h = np.maximum(x @ self.WT[0] + b[0], 0.0)
+        h = np.maximum(h @ self.WT[1] + b[1], 0.0)
+        return np.tanh(h @ self.WT[2] + b[2])
+
+
+class Compensator:
+    """
+    The DDPG-NNFTSMC compensator: signals in, compensation torque a (N m, shape (2,)) out.
+
+    Each tick it estimates D over the last tick (:func:`tde_estimate`, from the previous and
+    current velocities and the torque applied last tick), builds Gamma_j = (e1, e2, s, d_hat,
+    a_prev) for both joints and evaluates both actors (no exploration noise: eq. 27 with N_t
+    removed).  The signals follow ``controllers.SIGNAL_NAMES``.  ``set_weights`` swaps the
+    actors atomically between two ticks (one reference assignment); the state survives it.
+
+    Parameters
+    ----------
+    weights : ActorWeights
+        The actors (validated).
+    nominal : NominalModel
+        The law's nominal model M~, C~ (eq. 2), used by the time-delay estimate.
+    dt : float
+        Control period, s.
+
+    """
+
+    def __init__(self, weights, nominal, dt):
+        self.nominal = nominal
+        self.dt = float(dt)
+        self._actors = NumpyActors(weights)
+        self.reset()
+
+    def reset(self):
+        """Forget the previous tick (the first tick after a reset uses d_hat = 0)."""
+        self._prev = None
+        self._a_prev = (0.0, 0.0)
+        self.d_hat = (0.0, 0.0)
+
+    @property
+    def weights(self):
+        """Return the :class:`ActorWeights` in use."""
+        return self._actors.weights
+
+    @property
+    def version(self):
+        """Return the version of the weights in use."""
+        return self._actors.weights.version
+
+    def set_weights(self, weights):
+        """Swap in validated :class:`ActorWeights` (takes effect on the next tick)."""
+        weights.validate(OBS_DIM)
+        self._actors = NumpyActors(weights)
+
+    def try_set_flat(self, data, dims=None, min_version=None):
+        """
+        Validate a flat weight vector and swap it in; return (ok, reason).
+
+        On any problem the current actors stay and ``reason`` says why.
+        """
+        try:
+            weights = ActorWeights.from_flat(data, dims, OBS_DIM, min_version)
+        except WeightError as exc:
+            return False, str(exc)
+        self._actors = NumpyActors(weights)
+        return True, 'accepted version %d' % weights.version
+
+    def __call__(self, signals):
+        """Return the compensation torque (a1, a2), N m, as a numpy array of shape (2,)."""
+        (q1, q2, dq1, dq2, _, _, _, _, _, _, e11, e12, e21, e22, s1, s2, tp1, tp2,
+         _, _) = signals.tolist()
+        prev = self._prev
+        if prev is None:
+            d1 = d2 = 0.0
+        else:
+            d1, d2 = tde_estimate(self.nominal, prev[0], prev[1], prev[2], dq1, dq2, tp1, tp2,
+                                  self.dt)
+        self._prev = (q2, dq1, dq2)
+        self.d_hat = (d1, d2)
+        actors = self._actors
+        u = actors.forward(np.array((e11, e21, s1, d1, self._a_prev[0],
+                                     e12, e22, s2, d2, self._a_prev[1])))
+        self._a_prev = (u[0], u[1])
+        return u * actors.a_max
+
+
+def benchmark_inference(compensator, n=20000, seed=0):
+    """
+    Time ``compensator(signals)`` over n calls on random signals; return p50, p99 in us.
+
+    The signals are fresh random vectors of the :data:`controllers.SIGNAL_NAMES` layout
+    (errors of realistic size), prepared before timing.
+    """
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, 0.05, (n, 20))
+    x[:, 16:] *= 1000.0
+    compensator.reset()
+    clock = time.perf_counter_ns
+    out = np.empty(n)
+    for k in range(n):
+        sig = x[k]
+        c0 = clock()
+        compensator(sig)
+        out[k] = clock() - c0
+    us = out / 1000.0
+    return {'p50_us': float(np.percentile(us, 50)), 'p99_us': float(np.percentile(us, 99)),
+            'max_us': float(us.max()), 'calls': int(n)}
+
+
+def save_checkpoint(path, weights, metadata=None):
+    """
+    Write the actors (flat vector + layout) and JSON metadata to an .npz file.
+
+    Keys: ``data`` (float64), ``labels`` (str), ``sizes``, ``strides`` (int64) and
+    ``metadata`` (a JSON string: design, training command, seed, results).
+    """
+    data, dims = weights.to_flat()
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    np.savez(path, data=data, labels=np.array([d[0] for d in dims]),
+             sizes=np.array([d[1] for d in dims], dtype=np.int64),
+             strides=np.array([d[2] for d in dims], dtype=np.int64),
+             metadata=np.array(json.dumps(metadata or {}, sort_keys=True)))
+
+
+def load_checkpoint(path):
+    """
+    Read an .npz checkpoint written by :func:`save_checkpoint`; return (weights, metadata).
+
+    Raises :class:`WeightError` if the file cannot be read or its weights are invalid.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = f['data']
+            dims = list(zip(f['labels'].tolist(), f['sizes'].tolist(), f['strides'].tolist()))
+            metadata = json.loads(str(f['metadata'])) if 'metadata' in f.files else {}
+    except (OSError, KeyError, ValueError) as exc:
+        raise WeightError(f'cannot read checkpoint {path}: {exc}') from exc
+    return ActorWeights.from_flat(data, dims), metadata
+
+
+def default_checkpoint_path():
+    """Return the shipped checkpoint's path (source tree or installed share/), or None."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    name = 'ddpg_nnftsmc.npz'
+    candidates = [os.path.join(here, '..', '..', 'checkpoints', name),
+                  os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros',
+                               'checkpoints', name)]
+    for path in candidates:
+        if os.path.isfile(path):
+            return os.path.abspath(path)
+    return None
+
+
+def load_compensator(path, nominal, dt):
+    """Return a :class:`Compensator` with the actors of checkpoint ``path``."""
+    weights, _ = load_checkpoint(path)
+    return Compensator(weights, nominal, dt)
