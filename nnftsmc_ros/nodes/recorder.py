@@ -1,0 +1,321 @@
+"""
+The ``recorder`` node: record topics of any type into a rosbag2 (MCAP) bag.
+
+Parameters (all optional):
+
+- ``topics`` (string[], default []): topics to record; empty = every topic discovered,
+  also those that appear later (the graph is polled every ``discovery_period`` s).
+- ``output`` (string, default ``rosbag2_<YYYY_MM_DD-HH_MM_SS>``): the bag directory; it must
+  not exist (or be empty).
+- ``compression`` (string, default ``zstd``): chunk compression, ``zstd``, ``lz4`` or ``none``.
+- ``max_bag_size`` (int, bytes, default 0 = off), ``max_bag_duration`` (float, s, 0 = off):
+  split into ``<output>_<i>.mcap`` files.
+- ``exclude`` (string[], default []): topics never recorded (with ``topics`` empty).
+- ``include_hidden`` (bool, default false): with ``topics`` empty, also record hidden topics.
+- ``qos_depth`` (int, messages, default 1000): subscription queue depth (KEEP_LAST).
+- ``discovery_period`` (float, s, default 0.5), ``report_period`` (float, s, default 0 = only
+  at the end): graph polling and counter logging periods.
+
+Messages are taken serialized (``raw=True``) and written as received: log time = the node
+clock at reception (ns), publish time = the publisher's source timestamp (ns). The bag is
+finalised on SIGINT, SIGTERM and node shutdown; a SIGKILL leaves an .mcap whose chunks up to
+the last flush (at most 0.5 s old) are readable (see ``nnftsmc_ros.core.bag.reindex``).
+"""
+
+import importlib
+import sys
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..core.bag import BagError, BagWriter, normalize_type_name, resolve_schema, SchemaError
+from ..core.bag import type_hash as bag_type_hash
+
+FLUSH_TIMER_PERIOD = 0.1  # s; the writer flushes at most every 0.5 s when data is pending
+
+
+def import_message_class(type_name: str):
+    """
+    Return the Python message class of ``pkg/msg/Type`` (or ``pkg/Type``).
+
+    Raises ImportError with a clear message when the package or the type is missing.
+    """
+    try:
+        full = normalize_type_name(type_name)
+    except SchemaError as err:
+        raise ImportError(str(err)) from None
+    package, namespace, name = full.split('/')
+    try:
+        module = importlib.import_module(f'{package}.{namespace}')
+    except ImportError as err:
+        raise ImportError(f'message package {package!r} of {full} is not importable: '
+                          f'{err}') from None
+    try:
+        cls = getattr(module, name)
+    except AttributeError:
+        raise ImportError(f'{package}.{namespace} has no message type {name!r}') from None
+    if not hasattr(cls, 'get_fields_and_field_types'):
+        raise ImportError(f'{full} is not a ROS message class')
+    return cls
+
+
+def _duration_dict(duration) -> dict:
+    ns = int(getattr(duration, 'nanoseconds', 0))
+    if ns < 0:
+        ns = 0
+    return {'sec': ns // 10**9, 'nsec': ns % 10**9}
+
+
+def qos_profile_dict(profile) -> dict:
+    """Return an rclpy QoSProfile as a rosbag2 v9 offered-QoS dict (names in lower case)."""
+    return {
+        'history': profile.history.name.lower(),
+        'depth': int(profile.depth),
+        'reliability': profile.reliability.name.lower(),
+        'durability': profile.durability.name.lower(),
+        'deadline': _duration_dict(profile.deadline),
+        'lifespan': _duration_dict(profile.lifespan),
+        'liveliness': profile.liveliness.name.lower(),
+        'liveliness_lease_duration': _duration_dict(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
+    }
+
+
+def subscription_qos(offered, depth: int) -> QoSProfile:
+    """
+    Return a subscription QoS that matches every offered publisher QoS.
+
+    Reliable only if all publishers are reliable, transient local only if all are
+    (rosbag2's adaptation); KEEP_LAST with ``depth`` messages.
+    """
+    reliable = bool(offered) and all(
+        p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    transient = bool(offered) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=max(1, int(depth)),
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                    else DurabilityPolicy.VOLATILE))
+
+
+def string_list(value) -> list:
+    """Return a string-array parameter value as a list of non-empty strings."""
+    if value is None:
+        return []
+    if isinstance(value, str):
+        value = [value]
+    return [str(v) for v in value if str(v).strip()]
+
+
+def _is_hidden(name: str) -> bool:
+    return any(part.startswith('_') for part in name.split('/') if part)
+
+
+class Recorder(Node):
+    """Record topics into a rosbag2 MCAP bag; see the module docstring for parameters."""
+
+    def __init__(self, **kwargs):
+        """Create the node and the bag (raises BagError for a bad output)."""
+        super().__init__('recorder', **kwargs)
+        # dynamic typing: an empty list default would otherwise fix the type to BYTE_ARRAY
+        string_array = ParameterDescriptor(dynamic_typing=True)
+        self.declare_parameter('topics', [], string_array)
+        self.declare_parameter('output', '')
+        self.declare_parameter('compression', 'zstd')
+        self.declare_parameter('max_bag_size', 0)
+        self.declare_parameter('max_bag_duration', 0.0)
+        self.declare_parameter('exclude', [], string_array)
+        self.declare_parameter('include_hidden', False)
+        self.declare_parameter('qos_depth', 1000)
+        self.declare_parameter('discovery_period', 0.5)
+        self.declare_parameter('report_period', 0.0)
+        param = self.get_parameter
+        self._wanted = [self._absolute(t) for t in string_list(param('topics').value)]
+        self._exclude = {self._absolute(t) for t in string_list(param('exclude').value)}
+        self._include_hidden = bool(param('include_hidden').value)
+        self._depth = int(param('qos_depth').value)
+        output = param('output').value or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+        self._writer = BagWriter(
+            output, compression=param('compression').value, flush_period=0.5,
+            max_file_size=int(param('max_bag_size').value),
+            max_file_duration=float(param('max_bag_duration').value))
+        self.output = self._writer.path
+        self._topic_subs = {}
+        self._failed = {}
+        self._received = {}
+        self._write_errors = 0
+        self._closed = False
+        self._write = self._writer.write
+        self._now = self.get_clock().now
+        self.get_logger().info(
+            f'recording {", ".join(self._wanted) if self._wanted else "all topics"} '
+            f'into {self.output}')
+        self.create_timer(max(0.05, float(param('discovery_period').value)), self.discover)
+        self.create_timer(FLUSH_TIMER_PERIOD, self._flush)
+        report = float(param('report_period').value)
+        if report > 0:
+            self.create_timer(report, self.report)
+        self.discover()
+
+    @staticmethod
+    def _absolute(name: str) -> str:
+        name = str(name).strip()
+        return name if name.startswith('/') else '/' + name
+
+    # -- discovery -------------------------------------------------------------------------
+
+    def _selected(self, name: str) -> bool:
+        if self._wanted:
+            return name in self._wanted
+        if name in self._exclude:
+            return False
+        return self._include_hidden or not _is_hidden(name)
+
+    def discover(self) -> None:
+        """Poll the graph and subscribe to every selected topic not yet recorded."""
+        if self._closed:
+            return
+        for name, types in self.get_topic_names_and_types():
+            if name in self._topic_subs or not self._selected(name):
+                continue
+            if name in self._failed and self._failed[name][0] == tuple(types):
+                continue
+            self.add_topic(name, types)
+
+    def add_topic(self, name: str, types) -> bool:
+        """
+        Start recording ``name`` (of the first of ``types``); return True on success.
+
+        A type that cannot be resolved (no Python class, no .msg) is warned about once and
+        skipped; everything else keeps recording.
+        """
+        types = list(types)
+        if not types:
+            return False
+        type_name = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(
+                f'topic {name} has several types {types}; recording only {type_name}')
+        try:
+            cls = import_message_class(type_name)
+            schema = resolve_schema(type_name)
+        except (ImportError, SchemaError) as err:
+            self._failed[name] = (tuple(types), str(err))
+            self.get_logger().warning(
+                f'cannot record topic {name}: type {type_name} cannot be resolved ({err}); '
+                'the other topics keep recording')
+            return False
+        publishers = self.get_publishers_info_by_topic(name)
+        if not publishers:
+            return False  # no offer yet: subscribe once a publisher (and its QoS) is known
+        offered = [p.qos_profile for p in publishers]
+        hashes = [str(p.topic_type_hash) for p in publishers
+                  if str(p.topic_type_hash).startswith('RIHS01_')]
+        hash_string = hashes[0] if hashes else bag_type_hash(type_name)
+        try:
+            self._writer.add_topic(name, type_name, [qos_profile_dict(q) for q in offered],
+                                   hash_string, schema)
+        except BagError as err:
+            self._failed[name] = (tuple(types), str(err))
+            self.get_logger().warning(f'cannot record topic {name}: {err}')
+            return False
+        self._received[name] = 0
+        self._topic_subs[name] = self.create_subscription(
+            cls, name, self._callback(name), subscription_qos(offered, self._depth), raw=True)
+        self._failed.pop(name, None)
+        self.get_logger().info(f'recording {name} ({type_name})')
+        return True
+
+    # -- recording -------------------------------------------------------------------------
+
+    def _callback(self, topic: str):
+        write = self._write
+        received = self._received
+        now = self._now
+
+        def on_message(data, info):
+            log_time = now().nanoseconds
+            publish_time = info.get('source_timestamp') or log_time
+            try:
+                write(topic, data, log_time, publish_time)
+            except BagError as err:
+                self._write_errors += 1
+                self.get_logger().warning(f'message on {topic} not written: {err}',
+                                          throttle_duration_sec=5.0)
+                return
+            received[topic] += 1
+
+        return on_message
+
+    def _flush(self):
+        if not self._closed:
+            self._writer.maybe_flush()
+
+    def stats(self) -> dict:
+        """Return counters: messages written per topic, write errors, topics not recorded."""
+        return {'written': dict(self._received), 'total': sum(self._received.values()),
+                'write_errors': self._write_errors,
+                'failed_topics': {k: v[1] for k, v in self._failed.items()},
+                'output': self.output}
+
+    def report(self) -> None:
+        """Log the counters."""
+        stats = self.stats()
+        per_topic = ', '.join(f'{k}: {v}' for k, v in sorted(stats['written'].items()))
+        self.get_logger().info(
+            f'{stats["total"]} messages recorded ({per_topic or "none"}); '
+            f'{stats["write_errors"]} write errors; '
+            f'not recorded: {sorted(stats["failed_topics"]) or "none"}')
+
+    def close(self) -> dict:
+        """Stop recording and finalise the bag (summary, metadata.yaml); idempotent."""
+        if self._closed:
+            return self._writer.information()
+        self._closed = True
+        for sub in list(self._topic_subs.values()):
+            try:
+                self.destroy_subscription(sub)
+            except Exception:  # noqa: B902 - best effort while shutting down
+                pass
+        information = self._writer.close()
+        try:
+            self.report()
+            self.get_logger().info(f'bag finalised: {self.output}')
+        except Exception:  # noqa: B902 - logging may be gone after shutdown
+            pass
+        return information
+
+    def destroy_node(self):
+        """Finalise the bag, then destroy the node."""
+        self.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the recorder until SIGINT, SIGTERM or shutdown; return the exit code."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as err:
+        rclpy.logging.get_logger('recorder').error(str(err))
+        code = 1
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Helpers shared by the recorder and player tests (DDS isolation, processes, publishing)."""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+# Keep every DDS participant of this test run to itself (see ../shared/notes/ros_on_pypi.md).
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+
+import rclpy  # noqa: E402 - after the environment above
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def child_env():
+    """Return the environment for a child ROS process: same domain, package importable."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = str(REPO) + (os.pathsep + env['PYTHONPATH']
+                                     if env.get('PYTHONPATH') else '')
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    return env
+
+
+class RosHarness:
+    """A private rclpy Context with an executor spinning in a background thread."""
+
+    def __init__(self):
+        """Init the context and start spinning."""
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: B902 - the context was shut down under the executor
+            pass
+
+    def add(self, node):
+        """Spin ``node`` too and return it."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def close(self):
+        """Stop spinning, destroy the nodes (in reverse order) and shut the context down."""
+        self.executor.shutdown(timeout_sec=2.0)
+        for node in reversed(self.nodes):
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: B902 - already destroyed
+                pass
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+
+
+def wait_for(predicate, timeout, period=0.02):
+    """Poll ``predicate`` until true or ``timeout`` s; return its last value."""
+    deadline = time.monotonic() + timeout
+    value = predicate()
+    while not value and time.monotonic() < deadline:
+        time.sleep(period)
+        value = predicate()
+    return value
+
+
+def start_node_process(module, params, log_path):
+    """Start ``python -m module --ros-args -p k:=v ...`` with stdout/stderr into log_path."""
+    args = [sys.executable, '-m', module, '--ros-args']
+    for key, value in params.items():
+        args += ['-p', f'{key}:={value}']
+    log = open(log_path, 'wb')
+    return subprocess.Popen(args, env=child_env(), stdout=log, stderr=subprocess.STDOUT,
+                            cwd=str(REPO)), log
+
+
+def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
+    """Send ``sig`` and wait; SIGKILL if it does not end in ``timeout`` s; return the code."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5.0)
+    return proc.returncode
+
+
+def publish_at_rate(publisher, payloads, rate_hz):
+    """
+    Publish every element of ``payloads`` at ``rate_hz`` (absolute schedule).
+
+    Returns (published count, achieved rate in Hz).
+    """
+    period = 1.0 / rate_hz
+    start = time.perf_counter()
+    count = 0
+    for k, payload in enumerate(payloads):
+        target = start + k * period
+        while True:
+            remaining = target - time.perf_counter()
+            if remaining <= 0:
+                break
+            if remaining > 0.0015:
+                time.sleep(remaining - 0.001)
+        publisher.publish(payload)
+        count += 1
+    elapsed = time.perf_counter() - start
+    return count, (count - 1) / elapsed if elapsed > 0 else float('inf')
