@@ -12,6 +12,8 @@ import argparse
 import os
 import sys
 
+import numpy as np
+
 from ..core.controllers import LAW_NAMES
 from ..core.report import results_table, write_figures, write_results
 from ..core.scenario import default_scenario_path, load_scenario, ScenarioError
@@ -47,25 +49,42 @@ def _progress(name):
     return report
 
 
+def run_one(scenario, scenario_path, name, ros=False, checkpoint=None, progress=None):
+    """Run one controller on the scenario, headless or over ROS; return the Episode."""
+    if ros:
+        from .ros_runner import run_ros_episode
+        params = {'checkpoint': checkpoint or ''} if name == 'ddpg_nnftsmc' else None
+        return run_ros_episode(scenario_path, name, extra_controller_params=params)
+    comp = load_compensator(checkpoint) if name == 'ddpg_nnftsmc' else None
+    law = build_law(scenario, name, compensator=comp)
+    return run_episode(scenario, law, progress=progress)
+
+
 def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None,
-                  figures=True, quiet=False):
-    """Run the benchmark; return (results dict, episodes dict)."""
+                  figures=True, quiet=False, repeat=1):
+    """Run the benchmark; return (results dict, episodes dict).
+
+    With ``repeat`` > 1 each controller runs that many times; the time series are identical
+    (deterministic), and the timing figures reported are the medians over the repeats.
+    """
     scenario = load_scenario(scenario_path)
     os.makedirs(output, exist_ok=True)
     results, episodes = {}, {}
     for name in controllers:
-        if ros:
-            from .ros_runner import run_ros_episode
-            params = {'checkpoint': checkpoint or ''} if name == 'ddpg_nnftsmc' else None
-            episode = run_ros_episode(scenario_path, name, extra_controller_params=params)
-        else:
-            comp = load_compensator(checkpoint) if name == 'ddpg_nnftsmc' else None
-            law = build_law(scenario, name, compensator=comp)
-            episode = run_episode(scenario, law, progress=None if quiet else _progress(name))
+        timings = []
+        for _ in range(max(1, int(repeat))):
+            episode = run_one(scenario, scenario_path, name, ros, checkpoint,
+                              None if quiet else _progress(name))
+            m = episode.metrics()
+            timings.append((m['ticks_per_second'] or 0.0, m['compute_us_p50'],
+                            m['compute_us_p99']))
         if not quiet:
             sys.stderr.write(f'\r  {name:>13s} done in {episode.wall_s:.2f} s\n')
         episode.write_csv(os.path.join(output, f'{name}.csv'))
-        results[name] = episode.metrics()
+        m['ticks_per_second'], m['compute_us_p50'], m['compute_us_p99'] = (
+            float(v) for v in np.median(np.array(timings), axis=0))
+        m['repeats'] = len(timings)
+        results[name] = m
         episodes[name] = episode
     write_results(os.path.join(output, 'results.json'), scenario.name, results,
                   {'mode': 'ros' if ros else 'headless', 'checkpoint': checkpoint})
@@ -88,6 +107,8 @@ def main(args=None):
                         help="compensator checkpoint for ddpg_nnftsmc ('default': the shipped "
                              "one; 'none': no compensator)")
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='runs per controller; timing figures are medians (default 1)')
     ns = parser.parse_args(args)
     controllers = [c.strip() for c in ns.controllers.split(',') if c.strip()]
     unknown = [c for c in controllers if c not in LAW_NAMES]
@@ -103,7 +124,7 @@ def main(args=None):
     scenario_path = ns.scenario or default_scenario_path()
     try:
         results, _ = run_benchmark(scenario_path, controllers, ns.output, ns.ros, checkpoint,
-                                   not ns.no_figures)
+                                   not ns.no_figures, repeat=ns.repeat)
     except ScenarioError as exc:
         parser.exit(2, f'benchmark: {exc}\n')
     print(f'scenario: {scenario_path}')
