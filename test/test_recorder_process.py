@@ -1,0 +1,130 @@
+"""The recorder as its own process: SIGINT, SIGTERM and SIGKILL, zero loss at 1 kHz."""
+
+import signal
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from nnftsmc_ros.core import bag
+import pytest
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rosbag_test_utils import (publish_at_rate, RosHarness, start_node_process, stop_process,
+                               wait_for)
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
+
+TOPIC = '/rec_proc/joint_states'
+RATE_HZ = 1000.0
+
+
+@pytest.fixture
+def ros():
+    """Yield a private rclpy context with a spinning executor; always shut it down."""
+    harness = RosHarness()
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+def payloads(n):
+    """Return n serialized JointStates, position[0] = index."""
+    out = []
+    for i in range(n):
+        msg = JointState(name=['joint1', 'joint2'], position=[float(i), 0.0],
+                         velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        msg.header.stamp.sec = i // 1000
+        msg.header.stamp.nanosec = (i % 1000) * 1000000
+        out.append(serialize_message(msg))
+    return out
+
+
+def live_count(path):
+    """Count the messages readable now from a bag being written (0 if none yet)."""
+    try:
+        return sum(1 for m in bag.BagReader(path).messages() if m.topic == TOPIC)
+    except bag.BagError:
+        return 0
+
+
+def record_run(ros, tmp_path, name, seconds, stop_signal, extra=None):
+    """Record TOPIC at 1 kHz for ``seconds`` with a recorder process; stop it with a signal."""
+    out = tmp_path / name
+    params = {'output': str(out), 'topics': f'[{TOPIC}]', 'discovery_period': 0.1}
+    params.update(extra or {})
+    proc, log = start_node_process('nnftsmc_ros.nodes.recorder', params, tmp_path / 'rec.log')
+    try:
+        node = ros.add(Node(f'pub_{name}', context=ros.context))
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(JointState, TOPIC, qos)
+        assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None,
+                        20.0)
+        assert proc.poll() is None, (tmp_path / 'rec.log').read_text()
+        n = int(seconds * RATE_HZ)
+        sent, rate = publish_at_rate(pub, payloads(n), RATE_HZ)
+        assert sent == n and rate > 0.9 * RATE_HZ, rate
+        # Everything reaches the file within a flush period (<= 0.5 s) while still running.
+        assert wait_for(lambda: live_count(out) == n, 10.0, period=0.1), live_count(out)
+        code = stop_process(proc, stop_signal)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    return out, n, code, (tmp_path / 'rec.log').read_text()
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_signal_finalises_bag_zero_loss_at_1khz(ros, tmp_path, stop_signal):
+    """2 s at 1 kHz: every message is in the bag; SIGINT/SIGTERM end with a complete bag."""
+    out, n, code, log = record_run(ros, tmp_path, 'sig', 2.0, stop_signal)
+    assert code == 0, log
+    assert 'bag finalised' in log
+    meta = bag.BagReader(out).metadata
+    assert meta is not None and meta['message_count'] == n
+    with AnyReader([out]) as reader:
+        positions = [reader.deserialize(raw, c.msgtype).position[0]
+                     for c, _, raw in reader.messages()]
+    assert positions == [float(i) for i in range(n)]
+    with open(out / 'sig_0.mcap', 'rb') as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        assert reader.get_summary().statistics.message_count == n
+        first = next(reader.iter_decoded_messages())
+        assert first[0].name == 'sensor_msgs/msg/JointState'
+        assert first[1].metadata['topic_type_hash'] == bag.type_hash(
+            'sensor_msgs/msg/JointState')
+
+
+def test_sigkill_leaves_readable_chunks(ros, tmp_path):
+    """SIGKILL: no footer, no metadata.yaml, yet every message flushed before it is readable."""
+    out, n, code, log = record_run(ros, tmp_path, 'killed', 1.5, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    assert not (out / 'metadata.yaml').exists()
+    reader = bag.BagReader(out)
+    got = [m for m in reader.messages() if m.topic == TOPIC]
+    assert len(got) == n
+    assert reader.report.truncated_files, reader.report.summary()
+    info = bag.reindex(out)
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    assert counts[TOPIC] == n
+    bag.repair(out, tmp_path / 'repaired')
+    with AnyReader([tmp_path / 'repaired']) as any_reader:
+        assert sum(1 for c, _, _ in any_reader.messages() if c.topic == TOPIC) == n
+
+
+def test_existing_output_exits_with_clear_error(tmp_path):
+    """An existing bag: the recorder process exits 1 and says why."""
+    out = tmp_path / 'exists'
+    out.mkdir()
+    (out / 'metadata.yaml').write_text('x')
+    proc, log = start_node_process('nnftsmc_ros.nodes.recorder', {'output': str(out)},
+                                   tmp_path / 'rec.log')
+    try:
+        proc.wait(timeout=20)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    assert proc.returncode == 1
+    assert 'already exists' in (tmp_path / 'rec.log').read_text()
+    assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml']
