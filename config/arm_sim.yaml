@@ -1,0 +1,18 @@
+# Parameters of the arm_sim node (ros2 run nnftsmc_ros arm_sim --ros-args
+# --params-file config/arm_sim.yaml).  Physical parameters, dt, duration, initial state and
+# torque limit come from the scenario file.
+arm_sim:
+  ros__parameters:
+    scenario_file: ''          # empty: the packaged config/scenarios/paper_default.yaml
+    mode: lockstep             # lockstep | realtime
+    torque_limit: 0.0          # N m per joint; 0: the scenario's plant.torque_limit (none if unset)
+    command_timeout: 1.0       # s; lockstep: publish the unanswered state again after this
+    watchdog_timeout: 0.05     # s; realtime: no valid command for this long -> safe torque
+    watchdog_torque: [0.0, 0.0]  # N m; the safe torque (torque off)
+    wait_for_controller: true  # start once a controller is connected
+    qos_depth: 1
+    record_file: ''            # npz of the run, written at the end of the run
+    exit_on_done: false
+    warn_period: 1.0           # s between two warnings of a kind
+    executor: events           # events | single
+    use_sim_time: false

@@ -1,0 +1,56 @@
+# Parameters of the controller node (ros2 run nnftsmc_ros controller --ros-args
+# --params-file config/controller.yaml).  The gains mirror
+# nnftsmc_ros.core.controllers.DEFAULT_GAINS (test/test_ros_config.py checks it).
+controller:
+  ros__parameters:
+    scenario_file: ''          # empty: the packaged config/scenarios/paper_default.yaml
+    control_law: nnftsmc       # tsmc | ntsmc | rbf_smc | nnftsmc | ddpg_nnftsmc
+    max_state_age: 0.0         # s; reject older states by the node clock (0: off)
+    publish_reference: true
+    publish_state: true        # ~/state diagnostics
+    qos_depth: 1
+    done_topic: /arm_sim/done
+    record_file: ''            # npz of the episode, written at the end of the run
+    exit_on_done: false
+    warn_period: 1.0           # s between two warnings of a kind
+    executor: events           # events | single
+    use_sim_time: false
+    tsmc:
+      beta: 0.9
+      q_over_p: 0.75
+      switching_gain: 1.2
+      kd: 160.0
+      e1_floor: 0.001
+    ntsmc:
+      beta: 0.9
+      p_over_q: 1.1
+      switching_gain: 2.0
+      kd: 160.0
+    rbf_smc:
+      lambda: 5.0
+      adaptation_gain: 10.0
+      robust_gain: 0.1
+      kv: 50.0
+      nodes: 7
+      center_range: 1.5
+      width: 10.0
+    nnftsmc:
+      alpha: 10.0
+      beta: 10.0
+      gamma: 2.272727272727273
+      eta: 1.9090909090909092
+      kd: 160.0
+      Lambda: 2.0
+      epsilon: 0.1
+      switching_boundary: 0.0
+      e2_boundary: 0.0
+    ddpg_nnftsmc:
+      alpha: 10.0
+      beta: 10.0
+      gamma: 2.272727272727273
+      eta: 1.9090909090909092
+      kd: 160.0
+      Lambda: 0.0
+      epsilon: 0.0
+      switching_boundary: 0.0
+      e2_boundary: 0.0

@@ -1,0 +1,356 @@
+"""
+The arm_sim node: the core two-link plant behind ROS topics, lockstep or real time.
+
+Topics (see doc/ros_graph.md):
+
+- publishes ``/joint_states`` (sensor_msgs/JointState): position, velocity of sample k and,
+  as effort, the torque applied over the step that ended at it; stamp = sim time k dt.
+- publishes ``/clock`` (rosgraph_msgs/Clock): sim time, just before each state.
+- subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray [tau1, tau2], N m).
+- publishes ``~/done`` (std_msgs/Bool, latched): True once sim time reaches the duration,
+  False at start and after ``~/reset``.
+- publishes ``~/watchdog`` (std_msgs/Bool, latched): True while the real-time watchdog holds
+  the safe torque.
+- service ``~/reset`` (std_srvs/Trigger): back to the scenario's initial state, tick 0.
+
+``mode: lockstep`` publishes state k, waits for the command answering it, integrates one dt
+and publishes state k + 1 from inside the command callback.  ``mode: realtime`` integrates
+every dt of wall time (steady clock) with the latest valid command held (ZOH).
+"""
+
+import json
+import math
+import os
+import time
+
+from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.core.simulate import build_plant
+from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
+                                      stream_qos, tick_to_stamp)
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import Trigger
+
+MODES = ('lockstep', 'realtime')
+
+
+def _descriptor(text, read_only=True):
+    return ParameterDescriptor(description=text, read_only=read_only)
+
+
+class ArmSim(Node):
+    """Simulate the arm of a scenario and exchange states and commands over ROS topics."""
+
+    def __init__(self, **kwargs):
+        """Declare the parameters, load the scenario and wire the topics."""
+        super().__init__('arm_sim', **kwargs)
+        p = self.declare_parameter
+        p('scenario_file', '', _descriptor('scenario YAML; empty: the packaged paper_default'))
+        p('mode', 'lockstep', _descriptor('lockstep | realtime'))
+        p('torque_limit', 0.0, _descriptor(
+            "clamp |tau| per joint, N m; 0: the scenario's plant.torque_limit (none if unset)"))
+        p('command_timeout', 1.0, _descriptor(
+            'lockstep: republish the state when no command came for this long, s'))
+        p('watchdog_timeout', 0.05, _descriptor(
+            'realtime: apply watchdog_torque when no valid command came for this long, s'))
+        p('watchdog_torque', [0.0, 0.0], _descriptor('realtime: the safe torque, N m'))
+        p('wait_for_controller', True, _descriptor(
+            'start only once /joint_states has a subscriber and the commands a publisher'))
+        p('qos_depth', 1, _descriptor('history depth of /joint_states and the commands'))
+        p('record_file', '', _descriptor(
+            'write the run (npz) here when it ends; empty: do not record'))
+        p('exit_on_done', False, _descriptor('stop the node once the run has ended'))
+        p('warn_period', 1.0, _descriptor('minimum time between two warnings of a kind, s'))
+        p('executor', 'events', _descriptor('events | single'))
+        gp = self.get_parameter
+        self.mode = gp('mode').value
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
+        if gp('executor').value not in EXECUTORS:
+            raise ValueError(f'executor must be one of {EXECUTORS}, got {gp("executor").value!r}')
+        path = gp('scenario_file').value or default_scenario_path()
+        self.scenario = load_scenario(path)
+        self.plant = build_plant(self.scenario)
+        limit = float(gp('torque_limit').value)
+        if not math.isfinite(limit) or limit < 0.0:
+            raise ValueError(f'torque_limit must be finite and >= 0, got {limit!r}')
+        if limit > 0.0:
+            self.plant.torque_limit = limit
+        self.dt = self.scenario.dt
+        self.dt_ns = dt_to_ns(self.dt)
+        self.steps = self.scenario.steps
+        self.command_timeout = float(gp('command_timeout').value)
+        self.watchdog_timeout = float(gp('watchdog_timeout').value)
+        safe = [float(v) for v in gp('watchdog_torque').value]
+        if len(safe) != 2 or not all(math.isfinite(v) for v in safe):
+            raise ValueError(f'watchdog_torque must be 2 finite numbers, got {safe!r}')
+        self.watchdog_torque = self.plant.clamp(*safe)
+        self.record_file = gp('record_file').value
+        self.exit_on_done = bool(gp('exit_on_done').value)
+        self.warn_period = float(gp('warn_period').value)
+        self.stop_requested = False
+
+        depth = int(gp('qos_depth').value)
+        self.state_pub = self.create_publisher(JointState, '/joint_states', stream_qos(depth))
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', stream_qos(1))
+        self.done_pub = self.create_publisher(Bool, '~/done', latched_qos())
+        self.watchdog_pub = self.create_publisher(Bool, '~/watchdog', latched_qos())
+        self.command_sub = self.create_subscription(
+            Float64MultiArray, '/effort_controller/commands', self._on_command,
+            stream_qos(depth))
+        self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
+
+        # Messages reused every tick (no per-tick message allocation).
+        self._state_msg = JointState()
+        self._state_msg.name = list(JOINT_NAMES)
+        self._state_msg.position = [0.0, 0.0]
+        self._state_msg.velocity = [0.0, 0.0]
+        self._state_msg.effort = [0.0, 0.0]
+        self._clock_msg = ClockMsg()
+        self._bool_msg = Bool()
+
+        self.counters = {'states': 0, 'commands': 0, 'rejected_length': 0,
+                         'rejected_nonfinite': 0, 'clamped': 0, 'ignored_not_running': 0,
+                         'republished': 0, 'watchdog_trips': 0, 'watchdog_ticks': 0,
+                         'late_ticks': 0}
+        self._last_warn = {}
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._started = False
+        self._begin_episode()
+        # Housekeeping at 20 Hz of steady time: start when connected, lockstep timeout.
+        self._house_timer = self.create_timer(0.05, self._housekeeping, clock=self._steady)
+        self._rt_timer = None
+        self.get_logger().info(
+            f'arm_sim: scenario {self.scenario.name!r} ({path}), mode {self.mode}, '
+            f'dt {self.dt} s, {self.steps} steps, torque limit {self.plant.torque_limit}')
+
+    # ------------------------------------------------------------------ episode bookkeeping
+    def _begin_episode(self):
+        """Reset the plant, the tick counter and the record for a new episode."""
+        self.plant.reset(self.scenario.position, self.scenario.velocity)
+        self.k = 0
+        self.done = False
+        self.applied = (0.0, 0.0)
+        self._awaiting = False
+        self._last_publish = None
+        n = self.steps + 1
+        self._rec = np.full((n, 7), np.nan)  # t, q1, q2, dq1, dq2, tau1, tau2 (row k)
+        self._rt_rec = np.full((n, 3), np.nan)  # on_time, latency_s, watchdog
+        self._wall_start = None
+        self._wall_s = 0.0
+        # Real time: the latest valid command and when it came (steady s).
+        self._command = None
+        self._command_time = None
+        self._fresh = False
+        self._first_command_latency = None
+        self._watchdog_active = False
+        self._publish_bool(self.done_pub, False)
+        self._publish_bool(self.watchdog_pub, False)
+
+    def _publish_bool(self, pub, value):
+        self._bool_msg.data = bool(value)
+        pub.publish(self._bool_msg)
+
+    def _warn(self, kind, text):
+        """Log a warning at most once per ``warn_period`` per kind."""
+        now = time.monotonic()
+        if now - self._last_warn.get(kind, -math.inf) >= self.warn_period:
+            self._last_warn[kind] = now
+            self.get_logger().warning(f'{text} (counters: {self.counters})')
+
+    def _connected(self):
+        return (self.state_pub.get_subscription_count() > 0
+                and self.command_sub.get_publisher_count() > 0)
+
+    def _housekeeping(self):
+        """Start the run once connected; in lockstep, republish a state left unanswered."""
+        if not self._started:
+            if self.get_parameter('wait_for_controller').value and not self._connected():
+                return
+            self._started = True
+            self._wall_start = time.perf_counter()
+            if self.mode == 'lockstep':
+                self._publish_state()
+            else:
+                self._publish_state()
+                self._rt_timer = self.create_timer(self.dt, self._realtime_tick,
+                                                   clock=self._steady)
+            return
+        if (self.mode == 'lockstep' and self._awaiting and not self.done
+                and time.monotonic() - self._last_publish > self.command_timeout):
+            self.counters['republished'] += 1
+            self._warn('timeout', f'no command for state {self.k} within '
+                       f'{self.command_timeout} s: publishing it again')
+            self._publish_state()
+
+    # ------------------------------------------------------------------ state out
+    def _publish_state(self):
+        """Publish /clock and /joint_states for the current tick k."""
+        x = self.plant.x
+        msg = self._state_msg
+        tick_to_stamp(self.k, self.dt_ns, msg.header.stamp)
+        self._clock_msg.clock.sec = msg.header.stamp.sec
+        self._clock_msg.clock.nanosec = msg.header.stamp.nanosec
+        self.clock_pub.publish(self._clock_msg)
+        pos, vel, eff = msg.position, msg.velocity, msg.effort
+        pos[0], pos[1] = x[0], x[1]
+        vel[0], vel[1] = x[2], x[3]
+        eff[0], eff[1] = self.applied
+        self.state_pub.publish(msg)
+        self.counters['states'] += 1
+        self._last_publish = time.monotonic()
+        self._awaiting = True
+        self._fresh = False
+
+    # ------------------------------------------------------------------ command in
+    def _validate(self, data):
+        """Return (tau1, tau2) from a command's data, or None (rejected, counted, warned)."""
+        if len(data) != 2:
+            self.counters['rejected_length'] += 1
+            self._warn('length', f'rejected a command of length {len(data)} (expected 2)')
+            return None
+        tau1, tau2 = data[0], data[1]
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            self.counters['rejected_nonfinite'] += 1
+            self._warn('nonfinite', f'rejected a non-finite command ({tau1}, {tau2})')
+            return None
+        limit = self.plant.torque_limit
+        if limit is not None and (abs(tau1) > limit or abs(tau2) > limit):
+            self.counters['clamped'] += 1
+            self._warn('clamp', f'command ({tau1}, {tau2}) clamped to +/-{limit} N m')
+        return tau1, tau2
+
+    def _on_command(self, msg):
+        if self.done or not self._started:
+            self.counters['ignored_not_running'] += 1
+            return
+        tau = self._validate(msg.data)
+        if tau is None:
+            return
+        self.counters['commands'] += 1
+        if self.mode == 'realtime':
+            self._command = tau
+            self._command_time = time.monotonic()
+            if not self._fresh:
+                self._fresh = True
+                self._first_command_latency = self._command_time - self._last_publish
+            return
+        if not self._awaiting:
+            return  # a second answer to a state already integrated
+        self._awaiting = False
+        self._advance(tau)
+        if not self.done:
+            self._publish_state()
+
+    # ------------------------------------------------------------------ integration
+    def _advance(self, tau):
+        """Hold tau over [t_k, t_k+1), integrate, record row k; end the run at the duration."""
+        k = self.k
+        x = self.plant.x
+        try:
+            applied = self.plant.step(tau[0], tau[1])
+        except ValueError as exc:  # cannot happen after _validate; never integrate NaN
+            self._warn('step', f'step refused: {exc}')
+            return False
+        self.applied = applied
+        if k < len(self._rec):
+            self._rec[k] = (k * self.dt, x[0], x[1], x[2], x[3], applied[0], applied[1])
+        self.k = k + 1
+        if self.k >= self.steps:
+            self._finish()
+        return True
+
+    def _realtime_tick(self):
+        """Real time: one step of dt with the latest command (or the watchdog torque)."""
+        if self.done:
+            return
+        now = time.monotonic()
+        k = self.k
+        if self._command_time is None or now - self._command_time > self.watchdog_timeout:
+            tau = self.watchdog_torque
+            if not self._watchdog_active:
+                self._watchdog_active = True
+                self.counters['watchdog_trips'] += 1
+                self._publish_bool(self.watchdog_pub, True)
+                self.get_logger().warning(
+                    f'watchdog: no valid command for {self.watchdog_timeout} s, applying the '
+                    f'safe torque {self.watchdog_torque} N m')
+            self.counters['watchdog_ticks'] += 1
+        else:
+            tau = self._command
+            if self._watchdog_active:
+                self._watchdog_active = False
+                self._publish_bool(self.watchdog_pub, False)
+                self.get_logger().info('watchdog: commands are back')
+        on_time = self._fresh
+        if not on_time:
+            self.counters['late_ticks'] += 1
+        if k < len(self._rt_rec):
+            latency = self._first_command_latency if on_time else math.nan
+            self._rt_rec[k] = (1.0 if on_time else 0.0, latency,
+                               1.0 if self._watchdog_active else 0.0)
+        if self._advance(tau) and not self.done:
+            self._publish_state()
+
+    def _finish(self):
+        """End the run: publish the final state, latch ~/done, write the record."""
+        self._wall_s = time.perf_counter() - self._wall_start if self._wall_start else 0.0
+        self._publish_state()
+        self._awaiting = False
+        self.done = True
+        if self._rt_timer is not None:
+            self._rt_timer.cancel()
+        self._publish_bool(self.done_pub, True)
+        rate = self.k / self._wall_s if self._wall_s > 0 else float('nan')
+        self.get_logger().info(
+            f'run done: {self.k} ticks in {self._wall_s:.3f} s wall ({rate:.0f} ticks/s), '
+            f'counters {self.counters}')
+        if self.record_file:
+            self.write_record(self.record_file)
+        if self.exit_on_done:
+            # Linger 0.3 s so that the latched ~/done reaches the subscribers.
+            self._exit_timer = self.create_timer(0.3, self._request_stop, clock=self._steady)
+
+    def _request_stop(self):
+        self.stop_requested = True
+
+    def write_record(self, path):
+        """Write rows 0..k-1 of the run to ``path`` (npz, written atomically)."""
+        n = min(self.k, len(self._rec))
+        tmp = path + '.tmp.npz'
+        np.savez(tmp, rows=self._rec[:n], realtime=self._rt_rec[:n], dt=self.dt,
+                 wall_s=self._wall_s, mode=self.mode, counters=json.dumps(self.counters))
+        os.replace(tmp, path)
+
+    # ------------------------------------------------------------------ services
+    def _on_reset(self, request, response):
+        if self._rt_timer is not None:
+            self._rt_timer.cancel()
+            self.destroy_timer(self._rt_timer)
+            self._rt_timer = None
+        self._begin_episode()
+        self._started = False  # the housekeeping timer starts the new episode
+        response.success = True
+        response.message = (f'reset to position {self.scenario.position} rad, velocity '
+                            f'{self.scenario.velocity} rad/s, tick 0')
+        self.get_logger().info(response.message)
+        return response
+
+    def on_exit(self):
+        """Log the counters when the node stops (while the context is still up)."""
+        if self.context.ok():
+            self.get_logger().info(f'arm_sim stopping at tick {self.k}, counters {self.counters}')
+
+
+def main(args=None):
+    """Run the arm_sim node (``ros2 run nnftsmc_ros arm_sim``)."""
+    run_main(ArmSim, args)
+
+
+if __name__ == '__main__':
+    main()
