@@ -1,0 +1,257 @@
+"""
+The ``player`` node: replay a rosbag2 MCAP bag on its original topics, types and timing.
+
+The node takes these ROS parameters.
+
+- ``bag`` (string, required): bag directory or a single .mcap (written by the recorder, by
+  ``ros2 bag record -s mcap`` or by rosbags); metadata.yaml is optional.
+- ``rate`` (float, default 1.0): playback speed factor (2.0 = twice as fast).
+- ``start_offset`` (float, s, default 0.0): skip the first seconds of the bag.
+- ``loop`` (bool, default false): start again at the end.
+- ``topics`` (string[], default [] = all): play only these bag topics.
+- ``remap`` (string[], default []): ``'/from:=/to'`` entries renaming bag topics
+  (``--ros-args -r`` remapping also applies).
+- ``clock`` (bool, default false): publish ``/clock`` (rosgraph_msgs/Clock) with the bag
+  time, at ``clock_frequency`` (float, Hz, default 40.0).
+- ``delay`` (float, s, default 0.0): wait after creating the publishers (discovery) before
+  playing.
+- ``qos_depth`` (int, messages, default 100): publisher history depth.
+
+Messages are published serialized, as recorded; the log (receive) times set the timing.
+A truncated or corrupt bag plays what can be read; what could not is logged at the end.
+"""
+
+import sys
+import threading
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from ..core.bag import BagError, BagReader
+from .recorder import import_message_class, string_list
+
+
+def parse_remaps(entries):
+    """
+    Return ({from: to}, [bad entries]) for ``'/from:=/to'`` strings.
+
+    Names without a leading slash are made absolute.
+    """
+    remaps = {}
+    bad = []
+    for entry in string_list(entries):
+        source, sep, target = entry.partition(':=')
+        source, target = source.strip(), target.strip()
+        if not sep or not source or not target:
+            bad.append(entry)
+            continue
+        remaps['/' + source.lstrip('/')] = '/' + target.lstrip('/')
+    return remaps, bad
+
+
+def publisher_qos(offered, depth: int) -> QoSProfile:
+    """Return a publisher QoS reproducing the recorded offers (reliability, durability)."""
+    reliable = True
+    transient = False
+    if offered:
+        reliable = all(p.get('reliability') != 'best_effort' for p in offered)
+        transient = all(p.get('durability') == 'transient_local' for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=max(1, int(depth)),
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                    else DurabilityPolicy.VOLATILE))
+
+
+class Player(Node):
+    """Replay a bag; see the module docstring for the parameters."""
+
+    def __init__(self, **kwargs):
+        """Open the bag and create one publisher per played topic (raises BagError)."""
+        super().__init__('player', **kwargs)
+        dynamic = ParameterDescriptor(dynamic_typing=True)
+        self.declare_parameter('bag', '')
+        self.declare_parameter('rate', 1.0)
+        self.declare_parameter('start_offset', 0.0)
+        self.declare_parameter('loop', False)
+        self.declare_parameter('topics', [], dynamic)
+        self.declare_parameter('remap', [], dynamic)
+        self.declare_parameter('clock', False)
+        self.declare_parameter('clock_frequency', 40.0)
+        self.declare_parameter('delay', 0.0)
+        self.declare_parameter('qos_depth', 100)
+        param = self.get_parameter
+        path = param('bag').value
+        if not path:
+            raise BagError('parameter "bag" (bag directory or .mcap file) is required')
+        self.rate = float(param('rate').value)
+        if not self.rate > 0:
+            raise BagError(f'rate {self.rate} must be > 0')
+        self.start_offset = max(0.0, float(param('start_offset').value))
+        self.loop = bool(param('loop').value)
+        self.clock_enabled = bool(param('clock').value)
+        self.clock_period = 1.0 / max(1e-3, float(param('clock_frequency').value))
+        self.delay = max(0.0, float(param('delay').value))
+        depth = int(param('qos_depth').value)
+        wanted = set(string_list(param('topics').value))
+        self.remaps, bad = parse_remaps(param('remap').value)
+        for entry in bad:
+            self.get_logger().warning(f'ignoring remap {entry!r}: expected "/from:=/to"')
+        self.reader = BagReader(path)
+        self.publishers_by_topic = {}
+        self.counts = {}
+        self.skipped_topics = {}
+        for info in self.reader.topics():
+            if wanted and info.name not in wanted:
+                continue
+            target = self.remaps.get(info.name, info.name)
+            if self.clock_enabled and target == '/clock':
+                self.get_logger().warning(
+                    'the bag has /clock and clock:=true: playing the player\'s clock only')
+                continue
+            try:
+                cls = import_message_class(info.msgtype)
+            except ImportError as err:
+                self.skipped_topics[info.name] = str(err)
+                self.get_logger().warning(f'cannot play {info.name}: {err}')
+                continue
+            self.publishers_by_topic[info.name] = self.create_publisher(
+                cls, target, publisher_qos(info.offered_qos_profiles, depth))
+            self.counts[info.name] = 0
+        for name in sorted(wanted - set(self.counts) - set(self.skipped_topics)):
+            self.get_logger().warning(f'topic {name} is not in the bag')
+        self.clock_publisher = (self.create_publisher(Clock, '/clock', 10)
+                                if self.clock_enabled else None)
+        self.done = threading.Event()
+        self._stop = threading.Event()
+        self._thread = None
+        self.loops = 0
+        self.get_logger().info(
+            f'playing {self.reader.path}: {len(self.publishers_by_topic)} topic(s), '
+            f'rate {self.rate}, start offset {self.start_offset} s'
+            + (', looping' if self.loop else '') + (', publishing /clock' if self.clock_enabled
+                                                     else ''))
+
+    # -- playback --------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start playing in a background thread (call once)."""
+        self._thread = threading.Thread(target=self._run, name='player', daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop playing and wait for the playback thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def _publish_clock(self, bag_time_ns: int):
+        msg = Clock()
+        msg.clock.sec = bag_time_ns // 10**9
+        msg.clock.nanosec = bag_time_ns % 10**9
+        self.clock_publisher.publish(msg)
+
+    def _wait_until(self, target: float, bag_time_at):
+        """Sleep until monotonic ``target`` s, publishing /clock on the way; False if stopped."""
+        while True:
+            now = time.monotonic()
+            if self._stop.is_set():
+                return False
+            if self.clock_publisher is not None and now >= self._next_clock:
+                self._publish_clock(bag_time_at(now))
+                self._next_clock += self.clock_period
+                if self._next_clock < now:
+                    self._next_clock = now + self.clock_period
+            if now >= target:
+                return True
+            wake = target
+            if self.clock_publisher is not None:
+                wake = min(wake, self._next_clock)
+            time.sleep(min(max(0.0, wake - now), 0.05))
+
+    def _run(self):
+        try:
+            if self.delay and self._stop.wait(self.delay):
+                return
+            start = self.reader.start_time()
+            offset_ns = int(self.start_offset * 1e9)
+            while not self._stop.is_set():
+                self._play_once(start, offset_ns)
+                self.loops += 1
+                if not self.loop or sum(self.counts.values()) == 0:
+                    break
+            self._final_report()
+        except Exception as err:  # noqa: B902 - report any failure, never hang the node
+            self.get_logger().error(f'playback failed: {err!r}')
+        finally:
+            self.done.set()
+
+    def _play_once(self, start, offset_ns):
+        base = None if start is None else start + offset_ns
+        wall0 = time.monotonic()
+        self._next_clock = wall0
+        rate = self.rate
+        publishers = self.publishers_by_topic
+
+        def bag_time_at(now):
+            if base is None:
+                return 0
+            return int(base + (now - wall0) * rate * 1e9)
+
+        topics = list(publishers)
+        if not topics:
+            return
+        for message in self.reader.messages(topics=topics):
+            if base is None:
+                base = message.log_time + offset_ns
+            relative = message.log_time - base
+            if relative < 0:
+                continue
+            if not self._wait_until(wall0 + relative / (rate * 1e9), bag_time_at):
+                return
+            publishers[message.topic].publish(message.data)
+            self.counts[message.topic] += 1
+
+    def _final_report(self):
+        report = self.reader.report
+        total = sum(self.counts.values())
+        per_topic = ', '.join(f'{self.remaps.get(k, k)}: {v}'
+                              for k, v in sorted(self.counts.items()))
+        self.get_logger().info(f'played {total} messages ({per_topic or "none"})'
+                               + (f' in {self.loops} loops' if self.loops > 1 else ''))
+        if not report.ok:
+            self.get_logger().warning(f'the bag is damaged: {report.summary()}')
+        for name, reason in self.skipped_topics.items():
+            self.get_logger().warning(f'not played: {name} ({reason})')
+
+
+def main(args=None):
+    """Play the bag once (or until interrupted when looping); return the exit code."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = Player()
+        node.start()
+        while rclpy.ok() and not node.done.is_set():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as err:
+        rclpy.logging.get_logger('player').error(str(err))
+        code = 1
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
