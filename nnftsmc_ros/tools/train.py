@@ -1,0 +1,105 @@
+"""
+``train``: headless, vectorised training of the DDPG compensator; writes a checkpoint.
+
+Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``)::
+
+    train --seed 0 --output checkpoints/ddpg_nnftsmc.npz
+
+The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.core.compensator`
+plus JSON metadata (command, configuration, training log, wall time, updates per second and
+the default-scenario metrics); ``--torch-output`` also saves the full agents (actors, critics,
+targets, optimisers) for resuming.
+"""
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+
+from nnftsmc_ros.core.compensator import save_checkpoint
+
+
+def config_to_dict(config):
+    """Return a JSON-friendly dict of a :class:`TrainConfig`."""
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            value = dataclasses.asdict(value)
+        elif hasattr(value, '_asdict'):
+            value = value._asdict()
+        out[f.name] = value
+    return out
+
+
+def build_parser():
+    """Return the argument parser."""
+    from nnftsmc_ros.core.training import TrainConfig
+    d = TrainConfig()
+    p = argparse.ArgumentParser(prog='train', description=__doc__.split('\n\n')[0].strip())
+    p.add_argument('--seed', type=int, default=d.seed)
+    p.add_argument('--n-envs', type=int, default=d.n_envs, help='simulated arms in parallel')
+    p.add_argument('--warm-steps', type=int, default=d.warm_steps,
+                   help='env ticks of the supervised warm start')
+    p.add_argument('--ddpg-steps', type=int, default=d.ddpg_steps,
+                   help='env ticks of DDPG training')
+    p.add_argument('--threads', type=int, default=d.threads, help='torch threads')
+    p.add_argument('--noise', type=float, default=d.noise_sigma,
+                   help='exploration noise std (normalised action, eq. 27)')
+    p.add_argument('--output', default=os.path.join('checkpoints', 'ddpg_nnftsmc.npz'))
+    p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
+    p.add_argument('--no-eval', action='store_true',
+                   help='skip the default-scenario evaluation at the end')
+    p.add_argument('--quiet', action='store_true')
+    return p
+
+
+def main(argv=None):
+    """Train, evaluate on the default scenario, write the checkpoint; return 0 on success."""
+    args = build_parser().parse_args(argv)
+    import torch
+
+    from nnftsmc_ros.core.training import evaluate, LAW_GAINS, TrainConfig, train
+    config = dataclasses.replace(
+        TrainConfig(), seed=args.seed, n_envs=args.n_envs, warm_steps=args.warm_steps,
+        ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise)
+
+    def progress(entry):
+        if not args.quiet:
+            print(json.dumps(entry), flush=True)
+
+    result = train(config, progress=progress)
+    meta = {
+        'command': 'train ' + ' '.join(sys.argv[1:] if argv is None else argv),
+        'config': config_to_dict(config),
+        'law': 'ddpg_nnftsmc', 'law_gains': dict(LAW_GAINS),
+        'wall_s': result.wall_s, 'env_ticks': result.env_ticks,
+        'transitions': result.transitions, 'updates': result.updates,
+        'updates_per_s': result.updates / result.wall_s,
+        'agent_updates_per_s': 2 * result.updates / result.wall_s,
+        'timings': result.timings, 'log': result.log,
+        'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+        'torch': torch.__version__,
+    }
+    if not args.no_eval:
+        m = evaluate(result.weights)
+        keys = ('rms_position', 'rms_velocity', 'torque_tv_per_s')
+        meta['default_scenario'] = {k: m[k] for k in keys}
+    save_checkpoint(args.output, result.weights, meta)
+    if args.torch_output:
+        torch.save({'agents': [a.state_dict() for a in result.agents],
+                    'config': config_to_dict(config)}, args.torch_output)
+    summary = {'output': args.output, 'wall_s': round(result.wall_s, 2),
+               'updates': result.updates,
+               'updates_per_s': round(result.updates / result.wall_s, 1),
+               'weights_version': result.weights.version}
+    if 'default_scenario' in meta:
+        summary['default_scenario'] = meta['default_scenario']
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
