@@ -16,8 +16,9 @@ Parameters (all optional):
 - ``discovery_period`` (float, s, default 0.5), ``report_period`` (float, s, default 0 = only
   at the end): graph polling and counter logging periods.
 
-Messages are taken serialized (``raw=True``) and written as received: log time = the node
-clock at reception (ns), publish time = the publisher's source timestamp (ns). The bag is
+Messages are taken serialized (``raw=True``) and written as received: log time = reception
+time (ns; the middleware's reception stamp, or the node's ROS clock with ``use_sim_time``),
+publish time = the publisher's source timestamp (ns). The bag is
 finalised on SIGINT, SIGTERM and node shutdown; a SIGKILL leaves an .mcap whose chunks up to
 the last flush (at most 0.5 s old) are readable (see ``nnftsmc_ros.core.bag.reindex``).
 """
@@ -36,6 +37,7 @@ from ..core.bag import BagError, BagWriter, normalize_type_name, resolve_schema,
 from ..core.bag import type_hash as bag_type_hash
 
 FLUSH_TIMER_PERIOD = 0.1  # s; the writer flushes at most every 0.5 s when data is pending
+DRAIN_BATCH = 256  # messages taken per callback from an already filled queue
 
 
 def import_message_class(type_name: str):
@@ -225,21 +227,36 @@ class Recorder(Node):
             self.get_logger().warning(f'cannot record topic {name}: {err}')
             return False
         self._received[name] = 0
-        self._topic_subs[name] = self.create_subscription(
-            cls, name, self._callback(name), subscription_qos(offered, self._depth), raw=True)
+        holder = []
+        sub = self.create_subscription(
+            cls, name, self._callback(name, holder), subscription_qos(offered, self._depth),
+            raw=True)
+        holder.append(sub)
+        self._topic_subs[name] = sub
         self._failed.pop(name, None)
         self.get_logger().info(f'recording {name} ({type_name})')
         return True
 
     # -- recording -------------------------------------------------------------------------
 
-    def _callback(self, topic: str):
+    def _callback(self, topic: str, holder: list):
+        """
+        Return the raw-subscription callback of ``topic``.
+
+        After the message the executor hands over, the callback also takes the messages
+        already queued on the same subscription (up to DRAIN_BATCH), so a backlog costs one
+        executor wake-up instead of one per message. ``holder[0]`` is the subscription.
+        """
         write = self._write
         received = self._received
         now = self._now
+        sim_time = bool(self.get_parameter('use_sim_time').value)
 
-        def on_message(data, info):
-            log_time = now().nanoseconds
+        def store(data, info):
+            # ROS time when simulated, else the rmw's reception stamp (system time, ns,
+            # taken when the sample arrived rather than when the executor got to it).
+            log_time = (now().nanoseconds if sim_time
+                        else info.get('received_timestamp') or now().nanoseconds)
             publish_time = info.get('source_timestamp') or log_time
             try:
                 write(topic, data, log_time, publish_time)
@@ -249,6 +266,21 @@ class Recorder(Node):
                                           throttle_duration_sec=5.0)
                 return
             received[topic] += 1
+
+        def on_message(data, info):
+            store(data, info)
+            sub = holder[0] if holder else None
+            if sub is None or self._closed:
+                return
+            try:
+                with sub.handle:
+                    for _ in range(DRAIN_BATCH):
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                        if taken is None:
+                            break
+                        store(taken[0], taken[1])
+            except Exception:  # noqa: B902 - no draining (destroyed, other rclpy): fine
+                holder.clear()
 
         return on_message
 
