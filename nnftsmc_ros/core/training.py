@@ -364,6 +364,6 @@ def train(config=TrainConfig(), progress=None):
 
 def quick_config(**changes):
     """Return a small, fast configuration (tests, smoke runs) with ``changes`` applied."""
-    base = TrainConfig(n_envs=16, warm_steps=600, ddpg_steps=200, critic_warmup=50,
+    base = TrainConfig(n_envs=16, warm_steps=1500, ddpg_steps=200, critic_warmup=50,
                        buffer_size=20000, batch_size=128)
     return replace(base, **changes)
