@@ -11,14 +11,14 @@ What the echo and plot tools share: message classes, a private ROS session, grap
 """
 
 import contextlib
-import importlib
 import signal
 import sys
 import threading
 import time
 from typing import Dict, Iterable, Iterator, List, Optional, Tuple
 
-from nnftsmc_ros.core.bag import BagError, BagReader, normalize_type_name
+from nnftsmc_ros.core.bag import BagError, BagReader
+from nnftsmc_ros.nodes.recorder import import_message_class
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -42,20 +42,9 @@ def message_class(type_name: str):
     Raises ToolError saying which package or type could not be imported.
     """
     try:
-        full = normalize_type_name(type_name)
-    except BagError as err:
-        raise ToolError(str(err)) from None
-    package, namespace, name = full.split('/')
-    try:
-        module = importlib.import_module(f'{package}.{namespace}')
+        return import_message_class(type_name)
     except ImportError as err:
-        raise ToolError(f'cannot load message type {full!r}: package {package!r} is not '
-                        f'importable ({err})') from None
-    klass = getattr(module, name, None)
-    if klass is None or not hasattr(klass, 'get_fields_and_field_types'):
-        raise ToolError(f'cannot load message type {full!r}: {package}.{namespace} has no '
-                        f'message {name!r}')
-    return klass
+        raise ToolError(f'cannot load message type {type_name!r}: {err}') from None
 
 
 def split_ros_args(args: Optional[List[str]]) -> Tuple[List[str], List[str]]:
