@@ -5,6 +5,7 @@ controller:
   ros__parameters:
     scenario_file: ''          # empty: the packaged config/scenarios/paper_default.yaml
     control_law: nnftsmc       # tsmc | ntsmc | rbf_smc | nnftsmc | ddpg_nnftsmc
+    checkpoint: ''             # ddpg_nnftsmc compensator (npz); empty: none, a = 0
     max_state_age: 0.0         # s; reject older states by the node clock (0: off)
     publish_reference: true
     publish_state: true        # ~/state diagnostics

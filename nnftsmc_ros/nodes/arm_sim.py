@@ -305,13 +305,13 @@ class ArmSim(Node):
         self.done = True
         if self._rt_timer is not None:
             self._rt_timer.cancel()
+        if self.record_file:  # before ~/done: the record exists once the end is announced
+            self.write_record(self.record_file)
         self._publish_bool(self.done_pub, True)
         rate = self.k / self._wall_s if self._wall_s > 0 else float('nan')
         self.get_logger().info(
             f'run done: {self.k} ticks in {self._wall_s:.3f} s wall ({rate:.0f} ticks/s), '
             f'counters {self.counters}')
-        if self.record_file:
-            self.write_record(self.record_file)
         if self.exit_on_done:
             # Linger 0.3 s so that the latched ~/done reaches the subscribers.
             self._exit_timer = self.create_timer(0.3, self._request_stop, clock=self._steady)

@@ -62,6 +62,8 @@ class Controller(Node):
         for law, gains in DEFAULT_GAINS.items():
             for key, value in gains.items():
                 p(f'{law}.{key}', value, _descriptor(f'{law} gain {key}'))
+        p('checkpoint', '', _descriptor(
+            'ddpg_nnftsmc compensator checkpoint (npz); empty: no compensator, a = 0'))
         p('max_state_age', 0.0, _descriptor(
             'reject states older than this by the node clock, s; 0: no age check'))
         p('publish_reference', True, _descriptor('publish /reference'))
@@ -88,6 +90,9 @@ class Controller(Node):
         self.compensator = None
         self.compensator_version = -1
         self._pending_compensator = None
+        if gp('checkpoint').value:
+            self.compensator = self._load_checkpoint(gp('checkpoint').value)
+            self.compensator_version = float(getattr(self.compensator, 'version', -1))
         self.law = self._build(self.law_name, self.gains[self.law_name])
         self.max_state_age = float(gp('max_state_age').value)
         self.publish_reference = bool(gp('publish_reference').value)
@@ -137,6 +142,13 @@ class Controller(Node):
         comp = self.compensator if name == 'ddpg_nnftsmc' else None
         return build_law(self.scenario, name, gains, comp)
 
+    def _load_checkpoint(self, path):
+        """Return the compensator stored in checkpoint ``path`` (raises ValueError, OSError)."""
+        from nnftsmc_ros.core.compensator import load_compensator
+        from nnftsmc_ros.core.dynamics import NominalModel
+        nominal = NominalModel.from_params(self.scenario.params, self.scenario.model_error)
+        return load_compensator(path, nominal, self.dt)
+
     def set_compensator(self, compensator, version=None):
         """
         Swap the DDPG-NNFTSMC compensator between two ticks.
@@ -159,9 +171,16 @@ class Controller(Node):
         law_name = self.law_name
         touched = {}
         runtime = {}
+        compensator = None
         for param in params:
             name, value = param.name, param.value
-            if name == 'control_law':
+            if name == 'checkpoint':
+                try:
+                    compensator = (self._load_checkpoint(value) if value else False)
+                except (OSError, ValueError) as exc:
+                    return SetParametersResult(
+                        successful=False, reason=f'checkpoint {value!r} refused: {exc}')
+            elif name == 'control_law':
                 if value not in LAW_NAMES:
                     return SetParametersResult(
                         successful=False,
@@ -207,6 +226,9 @@ class Controller(Node):
             self.get_logger().info(f'{law_name} gains now {gains[law_name]}')
         for name, value in runtime.items():
             setattr(self, name, value)
+        if compensator is not None:
+            comp = compensator or None
+            self.set_compensator(comp, getattr(comp, 'version', None))
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ helpers

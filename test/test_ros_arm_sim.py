@@ -1,0 +1,151 @@
+"""In-process tests of the arm_sim node (private rclpy Context, no other process)."""
+
+import math
+
+from nnftsmc_ros.core.scenario import load_scenario
+from nnftsmc_ros.core.simulate import build_plant
+from nnftsmc_ros.nodes.arm_sim import ArmSim
+from nnftsmc_ros.nodes.common import stamp_to_tick
+import pytest
+from rclpy.parameter import Parameter
+from ros_graph_test_utils import Probe, Ros, write_scenario
+from std_srvs.srv import Trigger
+
+
+@pytest.fixture
+def ros():
+    """Yield a private context; always shut it down."""
+    harness = Ros()
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+def make_sim(ros, **params):
+    """Create an arm_sim with parameter overrides."""
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(ArmSim(context=ros.context, parameter_overrides=overrides))
+
+
+def test_parameters_from_overrides(ros, tmp_path):
+    """Overrides reach the node; the scenario sets dt, steps and the initial state."""
+    path = write_scenario(tmp_path / 's.yaml', 0.25,
+                          initial_state={'position': [0.1, -0.2], 'velocity': [0.0, 0.3]})
+    sim = make_sim(ros, scenario_file=path, mode='realtime', torque_limit=40.0,
+                   watchdog_torque=[1.0, -2.0], watchdog_timeout=0.2)
+    assert sim.mode == 'realtime'
+    assert sim.steps == 250 and sim.dt == 0.001
+    assert sim.plant.x == (0.1, -0.2, 0.0, 0.3)
+    assert sim.plant.torque_limit == 40.0
+    assert sim.watchdog_torque == (1.0, -2.0)
+    assert sim.watchdog_timeout == 0.2
+
+
+def test_bad_parameters_refused(ros):
+    """An unknown mode or a non-finite safe torque stops the node at construction."""
+    with pytest.raises(ValueError, match='mode'):
+        ArmSim(context=ros.context, parameter_overrides=[Parameter('mode', value='fast')])
+    with pytest.raises(ValueError, match='watchdog_torque'):
+        ArmSim(context=ros.context,
+               parameter_overrides=[Parameter('watchdog_torque', value=[0.0, math.nan])])
+
+
+def test_lockstep_bad_commands(ros, tmp_path):
+    """Reject NaN / Inf / wrong length (state kept); clamp beyond the limit."""
+    path = write_scenario(tmp_path / 's.yaml', 0.5)
+    sim = make_sim(ros, scenario_file=path, torque_limit=50.0, command_timeout=0.2,
+                   warn_period=10.0)
+    probe = ros.add(Probe(ros.context))
+    assert ros.spin_until(lambda: len(probe.states) == 1)
+    x0 = sim.plant.x
+    for bad, counter in (([math.nan, 0.0], 'rejected_nonfinite'),
+                         ([0.0, math.inf], 'rejected_nonfinite'),
+                         ([1.0, 2.0, 3.0], 'rejected_length'), ([], 'rejected_length')):
+        before = sim.counters[counter]
+        probe.command(bad)
+        assert ros.spin_until(lambda: sim.counters[counter] == before + 1)
+        assert sim.k == 0 and sim.plant.x == x0
+    assert sim.counters['commands'] == 0
+    # The unanswered state is published again after command_timeout: the sim keeps talking.
+    assert ros.spin_until(lambda: sim.counters['republished'] >= 1, 2.0)
+    assert all(stamp_to_tick(m.header.stamp, sim.dt_ns) == 0 for m in probe.states)
+    probe.command([100.0, -75.0])
+
+    def tick1():
+        return [m for m in probe.states if stamp_to_tick(m.header.stamp, sim.dt_ns) == 1]
+    assert ros.spin_until(tick1)
+    assert sim.k == 1 and sim.counters['clamped'] == 1
+    msg = tick1()[0]
+    assert list(msg.effort) == [50.0, -50.0]
+    # The same step done by the core plant, torque clamped.
+    plant = build_plant(load_scenario(path))
+    plant.torque_limit = 50.0
+    plant.step(100.0, -75.0)
+    assert (msg.position[0], msg.position[1], msg.velocity[0], msg.velocity[1]) == plant.x
+    assert list(msg.name) == ['joint1', 'joint2']
+
+
+def test_lockstep_end_of_run_and_reset(ros, tmp_path):
+    """The run ends at the duration (latched done); ~/reset starts over from tick 0."""
+    path = write_scenario(tmp_path / 's.yaml', 0.05,
+                          initial_state={'position': [0.3, 0.0], 'velocity': [0.0, 0.0]})
+    sim = make_sim(ros, scenario_file=path, record_file=str(tmp_path / 'rec.npz'))
+    probe = ros.add(Probe(ros.context, answer=lambda m: [1.0, 2.0]))
+    assert ros.spin_until(lambda: sim.done, 5.0)
+    assert sim.k == 50
+    ros.spin_for(0.1)
+    assert probe.done[-1] is True
+    assert (tmp_path / 'rec.npz').exists()
+    # A late subscriber still learns that the run is over (transient local).
+    late = ros.add(Probe(ros.context))
+    assert ros.spin_until(lambda: late.done == [True])
+    # Commands after the end are ignored; the state stays where it ended.
+    x_end = sim.plant.x
+    probe.answer = None
+    probe.command([5.0, 5.0])
+    ros.spin_for(0.1)
+    assert sim.plant.x == x_end and sim.k == 50
+
+    client = probe.create_client(Trigger, '/arm_sim/reset')
+    assert client.wait_for_service(timeout_sec=2.0)
+    n = len(probe.states)
+    future = client.call_async(Trigger.Request())
+    assert ros.spin_until(future.done)
+    assert future.result().success
+    assert sim.k == 0 and not sim.done and sim.plant.x == (0.3, 0.0, 0.0, 0.0)
+    assert ros.spin_until(lambda: len(probe.states) > n and probe.done[-1] is False)
+    first = probe.states[n]
+    assert stamp_to_tick(first.header.stamp, sim.dt_ns) == 0
+    assert list(first.position) == [0.3, 0.0] and list(first.effort) == [0.0, 0.0]
+    probe.answer = lambda m: [1.0, 2.0]
+    probe.command([1.0, 2.0])
+    assert ros.spin_until(lambda: sim.done, 5.0)
+
+
+def test_realtime_watchdog(ros, tmp_path):
+    """Real time: no command -> safe torque, said on ~/watchdog; commands -> back to them."""
+    path = write_scenario(tmp_path / 's.yaml', 2.0)
+    sim = make_sim(ros, scenario_file=path, mode='realtime', wait_for_controller=False,
+                   watchdog_timeout=0.02, watchdog_torque=[1.5, -1.5])
+    probe = ros.add(Probe(ros.context))
+    assert ros.spin_until(lambda: len(probe.states) > 20)
+    assert ros.spin_until(lambda: True in probe.watchdog)
+    assert sim.counters['watchdog_trips'] == 1
+    assert list(probe.states[-1].effort) == [1.5, -1.5]
+    # The clock goes on while the watchdog holds the arm.
+    ticks = [stamp_to_tick(m.header.stamp, sim.dt_ns) for m in probe.states]
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+    probe.answer = lambda m: [3.0, 4.0]
+    probe.command([3.0, 4.0])
+    assert ros.spin_until(lambda: probe.watchdog[-1] is False
+                          and list(probe.states[-1].effort) == [3.0, 4.0])
+    assert sim.counters['commands'] > 0
+    # A NaN command in real time is rejected; the last valid one stays applied.
+    probe.answer = lambda m: [math.nan, 0.0]
+    assert ros.spin_until(lambda: sim.counters['rejected_nonfinite'] > 3)
+    assert all(math.isfinite(v) for v in sim.plant.x)
+    # ... until the watchdog sees no valid command for watchdog_timeout.
+    assert ros.spin_until(lambda: probe.watchdog[-1] is True)
+    assert sim.counters['watchdog_trips'] == 2
+    assert list(probe.states[-1].effort) == [1.5, -1.5]

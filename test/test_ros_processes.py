@@ -1,0 +1,100 @@
+"""
+Multi-process tests: arm_sim and controller as the installed executables, over DDS.
+
+Each test stops every process it started, also when it fails.
+"""
+
+import os
+import signal
+import subprocess
+import time
+
+from nnftsmc_ros.core.scenario import load_scenario
+from nnftsmc_ros.core.simulate import build_law, run_episode
+from nnftsmc_ros.tools.ros_runner import node_command, ros_environment, run_ros_episode
+from nnftsmc_ros.tools.ros_runner import stop_processes
+import numpy as np
+import pytest
+from ros_graph_test_utils import Probe, Ros, write_scenario
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
+
+
+def _config(name):
+    installed = os.path.join(ROOT, 'install', 'nnftsmc_ros', 'share', 'nnftsmc_ros', 'config',
+                             name)
+    return installed if os.path.isfile(installed) else os.path.join(ROOT, 'config', name)
+
+
+@pytest.mark.parametrize('law', ['nnftsmc', 'rbf_smc', 'tsmc', 'ntsmc', 'ddpg_nnftsmc'])
+def test_lockstep_equals_headless(tmp_path, law):
+    """Lockstep over DDS reproduces the headless time series (max abs difference <= 1e-9)."""
+    path = write_scenario(tmp_path / 'short.yaml', 0.5,
+                          initial_state={'position': [0.2, -0.1], 'velocity': [0.0, 0.1]})
+    ros_ep = run_ros_episode(path, law, timeout=60.0, workdir=str(tmp_path / 'run'))
+    scenario = load_scenario(path)
+    ref = run_episode(scenario, build_law(scenario, law))
+    assert len(ros_ep.t) == len(ref.t) == 500
+    for name in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
+        diff = np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name)))
+        assert diff <= 1e-9, (name, diff)
+    assert np.array_equal(ros_ep.extra['controller_tau'], ref.tau)  # no torque limit
+    assert ros_ep.extra['sim_counters']['commands'] == 500
+    assert ros_ep.extra['ticks_per_second'] > 0.0
+
+
+def test_runner_gains_reach_the_controller(tmp_path):
+    """Gains given to the runner are the controller's: the series equals that headless run."""
+    path = write_scenario(tmp_path / 'short.yaml', 0.2)
+    gains = {'kd': 90, 'Lambda': 1.0}
+    ros_ep = run_ros_episode(path, 'nnftsmc', gains=gains, timeout=60.0)
+    scenario = load_scenario(path)
+    ref = run_episode(scenario, build_law(scenario, 'nnftsmc', gains))
+    default = run_episode(scenario, build_law(scenario, 'nnftsmc'))
+    assert np.max(np.abs(ros_ep.tau - ref.tau)) <= 1e-9
+    assert np.max(np.abs(ros_ep.tau - default.tau)) > 1e-3
+    with pytest.raises(ValueError, match='eta'):
+        run_ros_episode(path, 'nnftsmc', gains={'eta': 5.0})
+
+
+def _start(node, args, log):
+    argv, env = node_command(node)
+    return subprocess.Popen(argv + ['--ros-args'] + args, env=ros_environment(env),
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def test_installed_executables_close_the_loop(tmp_path):
+    """The shipped params files, two processes: states are answered, the run ends, Ctrl-C."""
+    path = write_scenario(tmp_path / 'short.yaml', 0.3)
+    procs = []
+    harness = Ros()
+    log = open(tmp_path / 'nodes.log', 'wb')
+    try:
+        probe = harness.add(Probe(harness.context))
+        sim_rec, ctl_rec = str(tmp_path / 'sim.npz'), str(tmp_path / 'ctl.npz')
+        procs.append(_start('controller', ['--params-file', _config('controller.yaml'),
+                                           '-p', f'scenario_file:={path}',
+                                           '-p', f'record_file:={ctl_rec}'], log))
+        procs.append(_start('arm_sim', ['--params-file', _config('arm_sim.yaml'),
+                                        '-p', f'scenario_file:={path}',
+                                        '-p', f'record_file:={sim_rec}'], log))
+        assert harness.spin_until(lambda: True in probe.done and os.path.exists(ctl_rec),
+                                  30.0), (tmp_path / 'nodes.log').read_text()
+        with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
+            rows, crow = sim['rows'], ctl['rows']
+        assert rows.shape == (300, 7) and np.isfinite(rows).all()
+        assert np.array_equal(rows[:, 5:7], crow[:300, 6:8])  # the controller's torque applied
+        assert np.abs(rows[:, 5:7]).max() > 1.0
+        assert all(p.poll() is None for p in procs)  # exit_on_done is false in the files
+        # Ctrl-C to the controller, SIGTERM to arm_sim: both stop cleanly and soon.
+        start = time.monotonic()
+        procs[0].send_signal(signal.SIGINT)
+        procs[1].send_signal(signal.SIGTERM)
+        codes = [p.wait(timeout=10.0) for p in procs]
+        assert time.monotonic() - start < 5.0
+        assert codes[0] == 0, (tmp_path / 'nodes.log').read_text()
+        assert codes[1] in (0, -signal.SIGTERM), (tmp_path / 'nodes.log').read_text()
+    finally:
+        stop_processes(procs)
+        log.close()
+        harness.close()
