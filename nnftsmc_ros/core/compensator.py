@@ -436,18 +436,27 @@ class Compensator:
     ----------
     weights : ActorWeights
         The actors (validated).
-    nominal : NominalModel
-        The law's nominal model M~, C~ (eq. 2), used by the time-delay estimate.
+    nominal : NominalModel or None
+        The law's nominal model M~, C~ (eq. 2), used by the time-delay estimate.  None: the
+        law binds its own with :meth:`bind` (DDPG-NNFTSMC does); until then the paper's
+        nominal model rho^ = rho (Table 2) is used.
     dt : float
         Control period, s.
 
     """
 
-    def __init__(self, weights, nominal, dt):
+    def __init__(self, weights, nominal=None, dt=0.001):
+        self._actors = NumpyActors(weights)
+        self.bind(nominal, dt)
+        self.reset()
+
+    def bind(self, nominal, dt):
+        """Use the law's nominal model (rho^) and control period dt (s) from the next tick."""
+        if nominal is None:
+            from .dynamics import ArmParameters, NominalModel
+            nominal = NominalModel.from_params(ArmParameters())
         self.nominal = nominal
         self.dt = float(dt)
-        self._actors = NumpyActors(weights)
-        self.reset()
 
     def reset(self):
         """Forget the previous tick (the first tick after a reset uses d_hat = 0)."""
@@ -560,7 +569,7 @@ def load_checkpoint(path):
 def default_checkpoint_path():
     """Return the shipped checkpoint's path (source tree or installed share/), or None."""
     here = os.path.dirname(os.path.abspath(__file__))
-    name = 'ddpg_nnftsmc.npz'
+    name = 'ddpg_compensator.npz'
     candidates = [os.path.join(here, '..', '..', 'checkpoints', name),
                   os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros',
                                'checkpoints', name)]
@@ -570,7 +579,7 @@ def default_checkpoint_path():
     return None
 
 
-def load_compensator(path, nominal, dt):
-    """Return a :class:`Compensator` with the actors of checkpoint ``path``."""
+def load_compensator(path, nominal=None, dt=0.001):
+    """Return a :class:`Compensator` with the actors of checkpoint ``path`` (see ``bind``)."""
     weights, _ = load_checkpoint(path)
     return Compensator(weights, nominal, dt)

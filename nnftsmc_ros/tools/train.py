@@ -3,7 +3,7 @@
 
 Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``)::
 
-    train --seed 0 --output checkpoints/ddpg_nnftsmc.npz
+    train --seed 0 --output checkpoints/ddpg_compensator.npz
 
 The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.core.compensator`
 plus JSON metadata (command, configuration, training log, wall time, updates per second and
@@ -48,7 +48,7 @@ def build_parser():
     p.add_argument('--threads', type=int, default=d.threads, help='torch threads')
     p.add_argument('--noise', type=float, default=d.noise_sigma,
                    help='exploration noise std (normalised action, eq. 27)')
-    p.add_argument('--output', default=os.path.join('checkpoints', 'ddpg_nnftsmc.npz'))
+    p.add_argument('--output', default=os.path.join('checkpoints', 'ddpg_compensator.npz'))
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
