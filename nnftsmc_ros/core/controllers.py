@@ -331,6 +331,7 @@ class DDPGNNFTSMC(NNFTSMC):
         self.compensator = compensator
         self._signals = np.zeros(len(SIGNAL_NAMES))
         super().__init__(nominal, dt, gains)
+        self.set_compensator(compensator)
 
     def reset(self):
         """Reset the previous torque and the compensator's state."""
@@ -342,7 +343,13 @@ class DDPGNNFTSMC(NNFTSMC):
             self.compensator.reset()
 
     def set_compensator(self, compensator):
-        """Swap in a new compensator (None to disable) for the next tick."""
+        """
+        Swap in a new compensator (None to disable) for the next tick.
+
+        A compensator with a ``bind(nominal, dt)`` method is given the law's nominal model.
+        """
+        if compensator is not None and hasattr(compensator, 'bind'):
+            compensator.bind(self.nominal, self.dt)
         self.compensator = compensator
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
