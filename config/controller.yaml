@@ -54,4 +54,4 @@ controller:
       Lambda: 0.0
       epsilon: 0.0
       switching_boundary: 0.0
-      e2_boundary: 0.0
+      e2_boundary: 0.05

@@ -57,7 +57,9 @@ DEFAULT_GAINS = {
                 'e2_boundary': 0.0},
     'ddpg_nnftsmc': {'alpha': 10.0, 'beta': 10.0, 'gamma': 25.0 / 11.0, 'eta': 21.0 / 11.0,
                      'kd': 160.0, 'Lambda': 0.0, 'epsilon': 0.0, 'switching_boundary': 0.0,
-                     'e2_boundary': 0.0},
+                     # Boundary layer on sig(e2)^(2-eta) (rad/s), a documented deviation: the
+                     # learned compensator is trained with it (doc/ddpg.md).
+                     'e2_boundary': 0.05},
 }
 
 # Constraints per gain: (lower bound, lower bound inclusive?, upper bound exclusive or None).
