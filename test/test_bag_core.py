@@ -436,3 +436,25 @@ def test_reads_bag_written_by_rosbags(tmp_path):
     bare = bag.BagReader(mcaps[0])
     assert len(list(bare.messages())) == 100
     shutil.rmtree(path)
+
+
+def test_command_line(tmp_path, capsys):
+    """``python -m nnftsmc_ros.core.bag`` info / reindex / repair, with exit codes."""
+    path = tmp_path / 'b'
+    write_sample(path, n=100, chunk_size=3000)
+    assert bag.main(['info', str(path)]) == 0
+    out = capsys.readouterr().out
+    assert 'messages: 300' in out and '/joint_states  sensor_msgs/msg/JointState  100' in out
+    cut = tmp_path / 'cut'
+    cut.mkdir()
+    chunks = _chunk_offsets(path / 'b_0.mcap')
+    data = (path / 'b_0.mcap').read_bytes()
+    (cut / 'cut_0.mcap').write_bytes(data[:chunks[2][0] + 10])
+    assert bag.main(['info', str(cut)]) == 2
+    assert 'truncated' in capsys.readouterr().out
+    assert bag.main(['reindex', str(cut)]) == 2
+    assert (cut / 'metadata.yaml').exists()
+    assert bag.main(['repair', str(cut), str(tmp_path / 'fixed')]) == 2
+    with AnyReader([tmp_path / 'fixed']) as reader:
+        assert 0 < sum(1 for _ in reader.messages()) < 300
+    assert bag.main(['info', str(tmp_path / 'nothing')]) == 1
