@@ -124,3 +124,23 @@ def test_bad_output_is_refused(ros, tmp_path):
     with pytest.raises(BagError, match='cannot create'):
         Recorder(context=ros.context,
                  parameter_overrides=[Parameter('output', value=str(tmp_path / 'file' / 'b'))])
+
+
+def test_split_by_duration(ros, tmp_path):
+    """max_bag_duration splits the recording into several files read back as one bag."""
+    pub_node = ros.add(Node('test_pub3', context=ros.context))
+    pub = pub_node.create_publisher(String, '/rec_inproc/split', 100)
+    out = tmp_path / 'split'
+    rec = make_recorder(ros, out, topics=['/rec_inproc/split'], discovery_period=0.1,
+                        max_bag_duration=0.15)
+    assert wait_for(lambda: pub.get_subscription_count() >= 1, 10.0)
+    for k in range(60):
+        pub.publish(String(data=str(k)))
+        time.sleep(0.01)
+    assert wait_for(lambda: rec.stats()['written'].get('/rec_inproc/split') == 60, 5.0)
+    info = rec.close()
+    assert len(info['relative_file_paths']) >= 3
+    assert sum(f['message_count'] for f in info['files']) == 60
+    with AnyReader([out]) as reader:
+        data = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()]
+    assert data == [str(k) for k in range(60)]
