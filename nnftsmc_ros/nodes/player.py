@@ -32,8 +32,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from ..core.bag import BagError, BagReader
 from .recorder import import_message_class, string_list
+from ..core.bag import BagError, BagReader
 
 
 def parse_remaps(entries):
@@ -112,7 +112,7 @@ class Player(Node):
             target = self.remaps.get(info.name, info.name)
             if self.clock_enabled and target == '/clock':
                 self.get_logger().warning(
-                    'the bag has /clock and clock:=true: playing the player\'s clock only')
+                    'the bag has /clock and clock:=true: playing only the clock of the player')
                 continue
             try:
                 cls = import_message_class(info.msgtype)
@@ -131,11 +131,11 @@ class Player(Node):
         self._stop = threading.Event()
         self._thread = None
         self.loops = 0
+        extras = (', looping' if self.loop else '') + (
+            ', publishing /clock' if self.clock_enabled else '')
         self.get_logger().info(
             f'playing {self.reader.path}: {len(self.publishers_by_topic)} topic(s), '
-            f'rate {self.rate}, start offset {self.start_offset} s'
-            + (', looping' if self.loop else '') + (', publishing /clock' if self.clock_enabled
-                                                     else ''))
+            f'rate {self.rate}, start offset {self.start_offset} s{extras}')
 
     # -- playback --------------------------------------------------------------------------
 
