@@ -47,13 +47,15 @@ def _percentile(values, q):
 
 
 def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
-        output: str = '', keep: bool = False, depth: int = 1000) -> dict:
+        output: str = '', keep: bool = False, depth: int = 1000,
+        publisher_depth: int = 1000) -> dict:
     """
     Run one benchmark and return its numbers as a dict.
 
     ``seconds``: publishing time (s); ``rate``: Hz per topic; ``streams``: 1 or 3 topics;
     ``output``: bag directory (default: a temporary one, removed unless ``keep``);
-    ``depth``: the recorder's subscription queue depth (messages).
+    ``depth``: the recorder's subscription queue depth (messages);
+    ``publisher_depth``: the publishers' history depth (messages, RELIABLE, KEEP_LAST).
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
@@ -88,7 +90,7 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
     node = rclpy.create_node('bag_benchmark_publisher', context=context)
     result = {}
     try:
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(1, publisher_depth),
                          reliability=ReliabilityPolicy.RELIABLE)
         publishers = [node.create_publisher(cls, name, qos) for name, cls in topics]
         deadline = time.monotonic() + 30.0
@@ -142,6 +144,7 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
         size = sum(os.path.getsize(f) for f in reader.files)
         result = {
             'seconds': seconds, 'rate_hz_per_topic': rate, 'topics': len(topics),
+            'recorder_depth': depth, 'publisher_depth': publisher_depth,
             'published': published, 'recorded': recorded,
             'lost': {k: published[k] - recorded[k] for k in published},
             'publish_rate_hz': round((n - 1) / elapsed, 1) if elapsed > 0 else None,
@@ -176,10 +179,13 @@ def main(argv=None):
                         help='1: /joint_states only; 3: the three loop topics')
     parser.add_argument('--depth', type=int, default=1000,
                         help='recorder subscription depth (messages)')
+    parser.add_argument('--publisher-depth', type=int, default=1000,
+                        help='publisher history depth (messages)')
     parser.add_argument('--output', default='', help='bag directory (default: temporary)')
     parser.add_argument('--keep', action='store_true', help='keep the temporary bag')
     args = parser.parse_args(argv)
-    result = run(args.seconds, args.rate, args.streams, args.output, args.keep, args.depth)
+    result = run(args.seconds, args.rate, args.streams, args.output, args.keep, args.depth,
+                 args.publisher_depth)
     print(json.dumps(result, indent=2))
     total_pub = sum(result['published'].values())
     total_rec = sum(result['recorded'].values())
