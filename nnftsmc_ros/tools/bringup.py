@@ -38,6 +38,8 @@ NODE_MODULES = {
 }
 LAWS = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc')
 MODES = ('lockstep', 'realtime')
+#: With --record, the controller starts once the recorder subscribes to these.
+RECORD_FIRST = ['/joint_states', '/clock']
 
 
 class BringupError(Exception):
@@ -153,6 +155,28 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     return result
 
 
+def wait_for_subscribers(topics: List[str], timeout: float, stop: threading.Event,
+                         group: ProcessGroup) -> bool:
+    """
+    Wait until every topic has a subscriber (the recorder), at most ``timeout`` s.
+
+    Returns False (after saying so) on timeout; returns early when ``stop`` is set or a
+    child exited.  Uses a private rclpy context, shut down before returning.
+    """
+    from nnftsmc_ros.tools.topics import RosSession
+    end = time.monotonic() + timeout
+    with RosSession('bringup') as session:
+        while time.monotonic() < end:
+            if stop.is_set() or group.exited():
+                return False
+            if all(session.node.count_subscribers(t) > 0 for t in topics):
+                return True
+            session.spin_once(0.1)
+    _say(f'warning: no subscriber on {", ".join(topics)} after {timeout:g} s; starting the '
+         'controller anyway (the bag may miss the start of the run)')
+    return False
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``bringup``."""
     parser = argparse.ArgumentParser(
@@ -166,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--output', default=None, metavar='DIR',
                         help='with --record: the bag directory (default: the recorder default, '
                         'rosbag2_<date>-<time> in the working directory)')
+    parser.add_argument('--record-wait', type=float, default=15.0, metavar='S',
+                        help='with --record: wait up to S s for the recorder to subscribe to '
+                        '/joint_states and /clock before starting the controller')
     parser.add_argument('--no-trainer', action='store_true', help="don't start the trainer")
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='scenario file for arm_sim, controller and trainer')
@@ -200,6 +227,10 @@ def run(args) -> int:
         for node, command in commands:
             sys.stdout.write(f'{node}: {" ".join(_quote(c) for c in command)}\n')
         return 0
+    # Children started with this Python must import this same nnftsmc_ros package.
+    path = os.environ.get('PYTHONPATH', '')
+    child_env = {'PYTHONPATH': package_root() + (os.pathsep + path if path else ''),
+                 'PYTHONUNBUFFERED': '1'}
     stop = threading.Event()
     received = []
 
@@ -215,7 +246,11 @@ def run(args) -> int:
         for node, command in commands:
             if stop.is_set():
                 break
-            child = group.start(node, command)
+            if node == 'controller' and args.record:
+                # In lockstep the run starts as soon as the controller connects: let the
+                # recorder subscribe to the simulator's topics first.
+                wait_for_subscribers(RECORD_FIRST, args.record_wait, stop, group)
+            child = group.start(node, command, env=child_env)
             _say(f'started {node} (pid {child.pid})')
         first = None
         while not stop.is_set():

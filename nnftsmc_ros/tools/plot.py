@@ -189,8 +189,11 @@ def collect_bag(args) -> Series:
     topics = bag_topics(args.bag)
     series = Series(resolve_specs(args.specs, list(topics)), args.time)
     wanted = sorted({s.topic for s in series.specs})
+    origin = None
     for topic, msg, log_time in read_bag(args.bag, wanted):
-        series.add(topic, msg, log_time * 1e-9)
+        # Log times are ~1.7e18 ns: subtract in integers, a float keeps only ~0.2 us there.
+        origin = log_time if origin is None else origin
+        series.add(topic, msg, (log_time - origin) * 1e-9)
     if not series.count:
         raise ToolError(f'bag {args.bag!r} has no messages on {", ".join(wanted)}')
     return series

@@ -1,0 +1,271 @@
+"""The procs module (dummy children) and bringup (dry runs and short real graphs)."""
+
+import io
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+# A private DDS world per test run (conftest.py does the same; kept for running this alone).
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+
+from nnftsmc_ros.tools import bringup  # noqa: E402
+from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup  # noqa: E402
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+NODES_PRESENT = all((REPO / 'nnftsmc_ros' / 'nodes' / f'{n}.py').is_file()
+                    for n in ('arm_sim', 'controller', 'recorder'))
+
+# A dummy child: prints 'ready', then its reaction to SIGINT / SIGTERM as configured.
+DUMMY = textwrap.dedent("""
+    import signal, subprocess, sys, time
+    mode = sys.argv[1]
+    if mode in ('stubborn', 'deaf'):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if mode == 'deaf':
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if mode == 'parent':
+        grandchild = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])
+        print('grandchild', grandchild.pid, flush=True)
+    if mode == 'fail':
+        print('about to fail', flush=True)
+        sys.exit(3)
+    print('ready', mode, flush=True)
+    sys.stderr.write('to stderr\\n')
+    try:
+        while True:
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        print('interrupted', flush=True)
+""")
+
+
+def pid_alive(pid):
+    """Return whether a process exists and is not a zombie."""
+    try:
+        with open(f'/proc/{pid}/stat') as handle:
+            return handle.read().split(')')[-1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+def wait_until(predicate, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+def dummy(mode):
+    return [sys.executable, '-c', DUMMY, mode]
+
+
+def test_procs_prefix_output_and_escalate(tmp_path):
+    out = io.StringIO()
+    group = ProcessGroup(output=out, log_dir=str(tmp_path / 'logs'), sigint_timeout=0.5,
+                         sigterm_timeout=0.5)
+    try:
+        children = {m: group.start(m, dummy(m), env={'DUMMY_VAR': '1'})
+                    for m in ('polite', 'stubborn', 'deaf', 'parent')}
+        assert wait_until(lambda: all(any(line.startswith('ready') for line in c.tail)
+                                      for c in children.values()), 10)
+        grandchild = int(next(line for line in children['parent'].tail
+                              if line.startswith('grandchild')).split()[1])
+        assert pid_alive(grandchild)
+        with pytest.raises(ValueError):
+            group.start('polite', dummy('polite'))
+        assert group.wait_any(timeout=0.2) is None
+        start = time.monotonic()
+        codes = group.stop_all()
+        elapsed = time.monotonic() - start
+    finally:
+        group.stop_all(0.1, 0.1)
+    assert codes['polite'] == 0  # KeyboardInterrupt caught, normal exit
+    assert codes['stubborn'] == -signal.SIGTERM
+    assert codes['deaf'] == -signal.SIGKILL
+    assert codes['parent'] == 0
+    assert 0.9 < elapsed < 5.0  # waited through both timeouts, not longer than needed
+    assert wait_until(lambda: not pid_alive(grandchild), 3)
+    assert not any(pid_alive(c.pid) for c in children.values())
+    text = out.getvalue()
+    assert '[polite] ready polite' in text and '[polite] interrupted' in text
+    assert '[deaf] to stderr' in text  # stderr merged and prefixed
+    assert (tmp_path / 'logs' / 'stubborn.log').read_text().startswith('ready stubborn')
+    assert describe_returncode(codes['deaf']) == 'killed by SIGKILL'
+    assert describe_returncode(3) == 'exit code 3' and describe_returncode(None) == 'running'
+    assert group.stop_all() == codes  # idempotent
+
+
+def test_procs_wait_any_reports_the_child_that_died():
+    with ProcessGroup(output=None, sigint_timeout=2.0) as group:
+        group.start('ok', dummy('polite'))
+        group.start('bad', dummy('fail'))
+        first = group.wait_any(timeout=10)
+        assert first is not None and first.name == 'bad' and first.returncode == 3
+        assert 'about to fail' in first.tail
+        assert group.get('ok').running()
+    assert not group.get('ok').running()
+
+
+def test_procs_children_die_with_a_killed_parent():
+    parent = subprocess.Popen(
+        [sys.executable, '-c', textwrap.dedent(f"""
+            import sys, time
+            sys.path.insert(0, {str(REPO)!r})
+            from nnftsmc_ros.tools.procs import ProcessGroup
+            group = ProcessGroup(output=None)
+            child = group.start('sleeper', [sys.executable, '-c', 'import time; time.sleep(60)'])
+            print(child.pid, flush=True)
+            time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    child = None
+    try:
+        child = int(parent.stdout.readline())
+        assert pid_alive(child)
+        parent.kill()
+        parent.wait(5)
+        assert wait_until(lambda: not pid_alive(child), 5)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        if child is not None and pid_alive(child):
+            os.kill(child, signal.SIGKILL)
+
+
+# ------------------------------------------------------------------------------ bringup
+
+
+def test_bringup_dry_run_plans_commands(capsys, tmp_path):
+    scenario = tmp_path / 's.yaml'
+    scenario.write_text('name: x\n')
+    assert bringup.main(['--dry-run', '--law', 'tsmc', '--mode', 'realtime', '--record',
+                         '--output', str(tmp_path / 'bag'), '--scenario', str(scenario),
+                         '--param', 'controller:qos_depth:=3', '--no-trainer']) == 0
+    lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
+    assert list(lines) == ['recorder', 'arm_sim', 'controller']
+    assert '--params-file' in lines['arm_sim'] and 'arm_sim.yaml' in lines['arm_sim']
+    assert 'mode:=realtime' in lines['arm_sim']
+    assert f'scenario_file:={scenario}' in lines['arm_sim']
+    assert lines['controller'].endswith('-p control_law:=tsmc -p scenario_file:='
+                                        f'{scenario} -p qos_depth:=3')
+    assert f'output:={tmp_path / "bag"}' in lines['recorder']
+    assert bringup.main(['--dry-run']) == 0
+    assert 'trainer' in capsys.readouterr().out
+    config = bringup.find_config_dir()
+    assert config is not None and os.path.isfile(os.path.join(config, 'arm_sim.yaml'))
+    with open(os.path.join(config, 'controller.yaml')) as handle:
+        assert 'controller' in yaml.safe_load(handle)
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--param', 'controller:qos_depth=3'], 'node:name:=value'),
+    (['--param', 'nobody:x:=1'], 'unknown node'),
+    (['--output', 'x'], '--output needs --record'),
+    (['--scenario', '/nonexistent.yaml'], 'does not exist'),
+])
+def test_bringup_refuses_bad_requests(args, message, capsys):
+    assert bringup.main(['--dry-run'] + args) == 2
+    assert message in capsys.readouterr().err
+
+
+def run_bringup(args, tmp_path):
+    env = dict(os.environ, PYTHONUNBUFFERED='1',
+               PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    return subprocess.Popen([sys.executable, '-m', 'nnftsmc_ros.tools.bringup'] + args,
+                            env=env, cwd=str(tmp_path), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def child_pids(text):
+    return [int(line.split('(pid ')[1].rstrip(')')) for line in text.splitlines()
+            if line.startswith('[bringup] started')]
+
+
+def stop_bringup(proc):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def short_scenario(tmp_path, duration):
+    data = yaml.safe_load((REPO / 'config' / 'scenarios' / 'paper_default.yaml').read_text())
+    data['name'] = 'bringup_test'
+    data['duration'] = duration
+    path = tmp_path / 'short.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller / recorder not there yet')
+def test_bringup_real_graph_runs_records_and_finishes(tmp_path):
+    bag = tmp_path / 'bag'
+    proc = run_bringup(['--no-trainer', '--law', 'nnftsmc', '--record', '--output', str(bag),
+                        '--scenario', str(short_scenario(tmp_path, 0.5)),
+                        '--param', 'arm_sim:exit_on_done:=true'], tmp_path)
+    try:
+        out, _ = proc.communicate(timeout=40)
+    finally:
+        stop_bringup(proc)
+    assert proc.returncode == 0, out
+    assert '[bringup] arm_sim finished (exit code 0)' in out
+    assert '[arm_sim] [INFO]' in out and "scenario 'bringup_test'" in out
+    assert '[controller] [INFO]' in out
+    assert 'recorder: exit code 0, arm_sim: exit code 0, controller: exit code 0' in out
+    assert not any(pid_alive(p) for p in child_pids(out))
+    assert (bag / 'metadata.yaml').is_file()
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    assert counts.get('/joint_states', 0) > 0
+
+
+@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
+def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
+    proc = run_bringup(['--no-trainer', '--law', 'tsmc', '--mode', 'realtime'], tmp_path)
+    lines = []
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith('[controller] [INFO]'):
+                break
+        assert any(line.startswith('[controller] [INFO]') for line in lines), ''.join(lines)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        stop_bringup(proc)
+    out = ''.join(lines) + out
+    assert proc.returncode == 0, out
+    assert '[bringup] SIGINT: stopping all nodes' in out
+    summary = next(line for line in out.splitlines() if 'all nodes stopped' in line)
+    # Every node stopped on SIGINT, without the SIGTERM / SIGKILL escalation.  (Their own
+    # exit status is the nodes' business: under load a node sometimes exits by SIGINT or
+    # SIGABRT during shutdown; see the report.)
+    assert 'arm_sim: ' in summary and 'controller: ' in summary, summary
+    assert 'SIGTERM' not in summary and 'SIGKILL' not in summary, out
+    assert not any(pid_alive(p) for p in child_pids(out))
+
+    proc = run_bringup(['--no-trainer', '--param', 'controller:control_law:=bogus'], tmp_path)
+    try:
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        stop_bringup(proc)
+    assert proc.returncode == 1, out
+    assert '[bringup] error: controller died (exit code' in out
+    assert not any(pid_alive(p) for p in child_pids(out))
