@@ -458,3 +458,18 @@ def test_command_line(tmp_path, capsys):
     with AnyReader([tmp_path / 'fixed']) as reader:
         assert 0 < sum(1 for _ in reader.messages()) < 300
     assert bag.main(['info', str(tmp_path / 'nothing')]) == 1
+
+
+def test_qos_of_older_bags_is_normalised():
+    """QoS stored as rmw integers (metadata < 9, e.g. Humble) reads as the v9 names."""
+    old_style = ('- history: 1\n  depth: 10\n  reliability: 2\n  durability: 1\n'
+                 '  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n'
+                 '  liveliness: 1\n  liveliness_lease_duration: {sec: 0, nsec: 0}\n'
+                 '  avoid_ros_namespace_conventions: false\n')
+    parsed = bag._parse_qos(old_style)
+    assert parsed[0]['history'] == 'keep_last' and parsed[0]['reliability'] == 'best_effort'
+    assert parsed[0]['durability'] == 'transient_local' and parsed[0]['depth'] == 10
+    assert parsed[0]['liveliness'] == 'automatic'
+    assert bag._parse_qos('not: [valid') == [] and bag._parse_qos('') == []
+    v9 = bag._parse_qos(bag.qos_to_yaml([bag.default_qos(reliability='best_effort')]))
+    assert v9 == [bag.default_qos(reliability='best_effort')]

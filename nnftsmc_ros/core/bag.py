@@ -229,8 +229,24 @@ def qos_to_yaml(profiles: Optional[List[Dict]]) -> str:
     return yaml.safe_dump(list(profiles), default_flow_style=False, sort_keys=False)
 
 
+# rmw enum values, as bags before metadata version 9 (Humble, Iron) store the policies.
+_POLICY_NAMES = {
+    'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                    4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                   4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
+                   5: 'best_available'},
+}
+
+
 def _parse_qos(value) -> List[Dict]:
-    """Return a list of QoS dicts from channel metadata or metadata.yaml (str or list)."""
+    """
+    Return a list of QoS dicts from channel metadata or metadata.yaml (str or list).
+
+    Policies stored as rmw enum integers (metadata version < 9) become the v9 names.
+    """
     if not value:
         return []
     if isinstance(value, str):
@@ -238,7 +254,18 @@ def _parse_qos(value) -> List[Dict]:
             value = yaml.safe_load(value)
         except yaml.YAMLError:
             return []
-    return [dict(v) for v in value if isinstance(v, dict)] if isinstance(value, list) else []
+    if not isinstance(value, list):
+        return []
+    result = []
+    for item in value:
+        if not isinstance(item, dict):
+            continue
+        item = dict(item)
+        for key, names in _POLICY_NAMES.items():
+            if isinstance(item.get(key), int) and not isinstance(item.get(key), bool):
+                item[key] = names.get(item[key], 'unknown')
+        result.append(item)
+    return result
 
 
 # --------------------------------------------------------------------------------------------

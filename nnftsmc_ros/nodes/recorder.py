@@ -260,7 +260,7 @@ class Recorder(Node):
             publish_time = info.get('source_timestamp') or log_time
             try:
                 write(topic, data, log_time, publish_time)
-            except BagError as err:
+            except (BagError, OSError) as err:  # bad input, or the disk (full, gone)
                 self._write_errors += 1
                 self.get_logger().warning(f'message on {topic} not written: {err}',
                                           throttle_duration_sec=5.0)
