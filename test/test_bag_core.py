@@ -461,7 +461,7 @@ def test_command_line(tmp_path, capsys):
 
 
 def test_qos_of_older_bags_is_normalised():
-    """QoS stored as rmw integers (metadata < 9, e.g. Humble) reads as the v9 names."""
+    """Policies stored as rmw integers (metadata < 9, e.g. Humble) read as the v9 names."""
     old_style = ('- history: 1\n  depth: 10\n  reliability: 2\n  durability: 1\n'
                  '  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n'
                  '  liveliness: 1\n  liveliness_lease_duration: {sec: 0, nsec: 0}\n'
