@@ -36,6 +36,8 @@ from nnftsmc_ros.tools.topics import (
 
 #: Stamps (s) below this are taken as sim time and not shifted to start at zero.
 SIM_TIME_LIMIT = 1e8
+#: matplotlib backends that cannot open a window.
+NON_INTERACTIVE = ('agg', 'pdf', 'svg', 'ps', 'cairo', 'pgf', 'template')
 #: Most samples kept per line in a live plot.
 MAX_POINTS = 200000
 
@@ -127,11 +129,22 @@ class Series:
 
 
 def has_display() -> bool:
-    """Return whether an interactive plot window can be opened."""
+    """
+    Return whether an interactive plot window can be opened.
+
+    Needs ``DISPLAY`` or ``WAYLAND_DISPLAY`` and an interactive matplotlib backend (an X
+    display that cannot be reached makes matplotlib fall back to Agg: no window then).
+    """
     if not (os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')):
         return False
-    backend = os.environ.get('MPLBACKEND', '').lower()
-    return backend not in ('agg', 'pdf', 'svg', 'ps', 'cairo', 'template')
+    if os.environ.get('MPLBACKEND', '').lower() in NON_INTERACTIVE:
+        return False
+    try:
+        import matplotlib.pyplot as plt
+        backend = plt.get_backend().lower()
+    except Exception:  # noqa: B902 - any backend failure means: no window
+        return False
+    return backend not in NON_INTERACTIVE and 'inline' not in backend
 
 
 def draw(axes, series: Series, title: str):
