@@ -161,6 +161,55 @@ def test_plot_live_writes_png(publisher, tmp_path, capsys):
     assert 'out of range' in capsys.readouterr().err
 
 
+def test_plot_process_writes_what_it_has_on_sigint(publisher, tmp_path):
+    env = dict(os.environ, PYTHONUNBUFFERED='1', MPLBACKEND='Agg',
+               PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    env.pop('DISPLAY', None)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'nnftsmc_ros.tools.plot', f'{publisher.js_topic}/position[0]',
+         '--duration', '60', '--timeout', '15'], cwd=str(tmp_path), env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert 'collecting for 60 s' in proc.stderr.readline()
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err
+        assert 'interrupted; writing what was collected' in err
+        assert (tmp_path / 'plot.png').read_bytes()[:4] == b'\x89PNG'  # the default name
+        assert int(out.split('(')[1].split()[0]) > 10
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_plot_live_view_draws_the_last_window():
+    import matplotlib
+    matplotlib.use('Agg', force=True)
+    import matplotlib.pyplot as plt
+    series = plot.Series([plot.Spec('/js/position', '/js', 'position')])
+    for k in range(300):  # 3 s of sim-time stamps
+        msg = JointState(position=[float(k), 2.0 * k])
+        msg.header.stamp.sec = (k * 10) // 1000
+        msg.header.stamp.nanosec = ((k * 10) % 1000) * 1_000_000
+        series.add('/js', msg, 0.0)
+    figure, axes = plt.subplots()
+    try:
+        plot.draw(axes, series, 'title', window=1.0)
+        lines = {line.get_label(): line for line in axes.get_lines()}
+        assert sorted(lines) == ['/js/position[0]', '/js/position[1]']
+        xs = lines['/js/position[0]'].get_xdata()
+        assert min(xs) >= 1.99 - 1e-9 and max(xs) == pytest.approx(2.99)
+        assert axes.get_xlim() == pytest.approx((1.99, 2.99))
+        assert list(lines['/js/position[1]'].get_ydata()) == [2.0 * k for k in range(199, 300)]
+        plot.draw(axes, series, '', window=10.0)  # not yet 10 s of data: axis 0..10
+        assert axes.get_xlim() == pytest.approx((0.0, 10.0))
+        assert len(axes.get_lines()[0].get_xdata()) == 300
+    finally:
+        plt.close(figure)
+
+
 # -------------------------------------------------------------------------------- bags
 
 def rosbags_bag(path):

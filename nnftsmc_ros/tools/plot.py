@@ -147,17 +147,30 @@ def has_display() -> bool:
     return backend not in NON_INTERACTIVE and 'inline' not in backend
 
 
-def draw(axes, series: Series, title: str):
-    """Draw the current samples of ``series`` on ``axes`` (cleared first)."""
+def draw(axes, series: Series, title: str, window: float = 0.0):
+    """
+    Draw the current samples of ``series`` on ``axes`` (cleared first).
+
+    ``window`` > 0: only the last ``window`` seconds (the live view), x axis at least that
+    wide.
+    """
+    data = series.snapshot()
+    right = max((t[-1] for t, _v in data.values() if t), default=0.0)
+    left = right - window if window > 0 else None
     axes.clear()
-    for label, (times, values) in sorted(series.snapshot().items()):
+    for label, (times, values) in sorted(data.items()):
+        if left is not None:
+            first = next((i for i, t in enumerate(times) if t >= left), len(times))
+            times, values = times[first:], values[first:]
         axes.plot(times, values, label=label, linewidth=1.0)
     axes.set_xlabel(series.xlabel())
     axes.grid(True, alpha=0.3)
-    if series.lines:
+    if data:
         axes.legend(loc='best', fontsize='small')
     if title:
         axes.set_title(title)
+    if left is not None:
+        axes.set_xlim(max(0.0, left), max(right, window))
 
 
 def write_png(series: Series, output: str, title: str) -> str:
@@ -281,11 +294,7 @@ def live_window(collector: LiveCollector, args):
 
     def update(_frame):
         collector.check()
-        draw(axes, collector.series, title)
-        if args.window > 0:
-            right = max((t[-1] for t, _v in collector.series.snapshot().values() if t),
-                        default=0.0)
-            axes.set_xlim(max(0.0, right - args.window), max(right, args.window))
+        draw(axes, collector.series, title, args.window)
         return []
 
     animation = FuncAnimation(figure, update, interval=200, cache_frame_data=False)
@@ -295,8 +304,6 @@ def live_window(collector: LiveCollector, args):
         stop.set()
         thread.join(timeout=2.0)
         del animation
-        if args.output:
-            write_png(collector.series, args.output, title)
 
 
 def build_parser() -> argparse.ArgumentParser:
