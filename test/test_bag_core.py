@@ -473,3 +473,22 @@ def test_qos_of_older_bags_is_normalised():
     assert bag._parse_qos('not: [valid') == [] and bag._parse_qos('') == []
     v9 = bag._parse_qos(bag.qos_to_yaml([bag.default_qos(reliability='best_effort')]))
     assert v9 == [bag.default_qos(reliability='best_effort')]
+
+
+def test_summary_keeps_channels_when_first_chunk_is_damaged(tmp_path):
+    """In a finished file the summary still names the channels of a damaged first chunk."""
+    path = tmp_path / 'b'
+    write_sample(path, n=300, chunk_size=3000)
+    full = list(bag.BagReader(path).messages())
+    mcap_path = path / 'b_0.mcap'
+    start, length = _chunk_offsets(mcap_path)[0]
+    data = bytearray(mcap_path.read_bytes())
+    for k in range(start + length // 2, start + length // 2 + 16):
+        data[k] ^= 0xFF
+    bad = tmp_path / 'bad_first.mcap'
+    bad.write_bytes(bytes(data))
+    reader = bag.BagReader(bad)
+    got = list(reader.messages())
+    assert reader.report.bad_chunks == 1 and reader.report.skipped_messages == 0
+    assert got == full[len(full) - len(got):] and 0 < len(got) < len(full)
+    assert {m.msgtype for m in got} == {JS, FMA, CLOCK}

@@ -26,6 +26,7 @@ from typing import Dict, Iterable, Iterator, List, NamedTuple, Optional
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
@@ -741,9 +742,25 @@ class _FileScanner:
                 if data[:8] != MCAP_MAGIC:
                     self._error('not an MCAP file (bad magic)')
                     return
+                self._read_summary(handle)
                 yield from self._walk(data, size, decode_chunks)
             finally:
                 del data
+
+    def _read_summary(self, handle):
+        """
+        Take schemas and channels from the summary of a finished file, if it has one.
+
+        So messages stay decodable when the chunk that first held their channel is damaged.
+        """
+        try:
+            summary = make_reader(handle).get_summary()
+        except Exception:  # noqa: B902 - no footer or damaged summary: the walk will tell
+            return
+        if summary is None:
+            return
+        self.schemas.update(summary.schemas)
+        self.channels.update(summary.channels)
 
     def _walk(self, data, size: int, decode_chunks: bool) -> Iterator:
         pos = 8
