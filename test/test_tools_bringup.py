@@ -158,8 +158,12 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     assert lines['controller'].endswith('-p control_law:=tsmc -p scenario_file:='
                                         f'{scenario} -p qos_depth:=3')
     assert f'output:={tmp_path / "bag"}' in lines['recorder']
-    assert bringup.main(['--dry-run']) == 0
-    assert 'trainer' in capsys.readouterr().out
+    if (REPO / 'nnftsmc_ros' / 'nodes' / 'trainer.py').is_file():
+        assert bringup.main(['--dry-run']) == 0
+        assert 'trainer: ' in capsys.readouterr().out
+    else:  # a clear refusal, not a graph that dies at once
+        assert bringup.main(['--dry-run']) == 2
+        assert 'use --no-trainer' in capsys.readouterr().err
     config = bringup.find_config_dir()
     assert config is not None and os.path.isfile(os.path.join(config, 'arm_sim.yaml'))
     with open(os.path.join(config, 'controller.yaml')) as handle:

@@ -19,6 +19,7 @@ If a node exits by itself, the others are stopped: exit code 0 if it exited with
 """
 
 import argparse
+import importlib.util
 import os
 import signal
 import sys
@@ -94,6 +95,7 @@ def node_command(name: str, python: Optional[str] = None) -> List[str]:
 
     The installed executable ``lib/nnftsmc_ros/<name>`` next to the running bringup when
     there is one, else ``python -c 'from <module> import main; ...'`` with this Python.
+    Raises BringupError when neither exists.
     """
     here = os.path.dirname(os.path.abspath(sys.argv[0] or ''))
     if os.path.basename(here) == PACKAGE:
@@ -101,6 +103,14 @@ def node_command(name: str, python: Optional[str] = None) -> List[str]:
         if os.path.isfile(candidate) and os.access(candidate, os.X_OK):
             return [candidate]
     module = NODE_MODULES[name]
+    try:
+        found = importlib.util.find_spec(module) is not None
+    except ImportError:
+        found = False
+    if not found:
+        hint = '; use --no-trainer' if name == 'trainer' else ''
+        raise BringupError(f'node {name!r} is not available: no executable next to bringup '
+                           f'and no module {module}{hint}')
     code = f'import sys; from {module} import main; sys.exit(main())'
     return [python or sys.executable, '-c', code]
 
