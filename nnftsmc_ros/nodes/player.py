@@ -192,15 +192,13 @@ class Player(Node):
             self.done.set()
 
     def _play_once(self, start, offset_ns):
+        """Play the bag once; the wall clock starts at the first message read."""
         base = None if start is None else start + offset_ns
-        wall0 = time.monotonic()
-        self._next_clock = wall0
+        wall0 = None
         rate = self.rate
         publishers = self.publishers_by_topic
 
         def bag_time_at(now):
-            if base is None:
-                return 0
             return int(base + (now - wall0) * rate * 1e9)
 
         topics = list(publishers)
@@ -212,6 +210,10 @@ class Player(Node):
             relative = message.log_time - base
             if relative < 0:
                 continue
+            if wall0 is None:
+                # Opening the file and decoding the first chunk is done: start the clock now.
+                wall0 = time.monotonic()
+                self._next_clock = wall0
             if not self._wait_until(wall0 + relative / (rate * 1e9), bag_time_at):
                 return
             publishers[message.topic].publish(message.data)
