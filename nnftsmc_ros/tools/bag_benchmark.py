@@ -2,8 +2,9 @@
 Benchmark the recorder: publish at 1 kHz for N s, record in a separate process, compare.
 
 Run ``python -m nnftsmc_ros.tools.bag_benchmark [--seconds 60] [--rate 1000]
-[--streams 3]``. The publisher runs in this process; the recorder is started as its own
-process (``python -m nnftsmc_ros.nodes.recorder``), as ``ros2 run`` would. Reported:
+[--streams 3]`` (``--player``: benchmark the player instead). The publisher runs in this
+process; the recorder is started as its own process (``python -m
+nnftsmc_ros.nodes.recorder``), as ``ros2 run`` would. Reported:
 messages published and found in the bag per topic, the achieved publish rate (Hz), the
 recorder's CPU time (s, user + system, from /proc while recording and from the rusage of
 the whole process) and its CPU share of one core, and the bag size (bytes).
@@ -169,6 +170,83 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
     return result
 
 
+def run_player(seconds: float = 10.0, rate: float = 1000.0, streams: int = 3) -> dict:
+    """
+    Write a bag of ``seconds`` at ``rate`` Hz per topic, play it with a player process.
+
+    Returns the messages in the bag and received, the span (s) between the first and the
+    last reception against the bag's span, and the spacing of receptions on one topic.
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from ..core.bag import BagWriter
+
+    workdir = tempfile.mkdtemp(prefix='bag_benchmark_play_')
+    path = os.path.join(workdir, 'play')
+    names = ['/joint_states', '/reference', '/extra'][:max(1, min(3, streams))]
+    n = int(seconds * rate)
+    step = int(round(1e9 / rate))
+    t0 = 1_700_000_000 * 10**9
+    with BagWriter(path) as writer:
+        for name in names:
+            writer.add_topic(name, 'sensor_msgs/msg/JointState')
+        for k in range(n):
+            data = serialize_message(JointState(position=[float(k)]))
+            for name in names:
+                writer.write(name, data, t0 + k * step)
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('bag_benchmark_sink', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    arrivals = {name: [] for name in names}
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    for name in names:
+        node.create_subscription(JointState, name,
+                                 lambda data, name=name: arrivals[name].append(
+                                     time.monotonic()), qos, raw=True)
+    env = dict(os.environ)
+    package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env['PYTHONPATH'] = package_root + (os.pathsep + env['PYTHONPATH']
+                                        if env.get('PYTHONPATH') else '')
+    proc = subprocess.Popen([sys.executable, '-m', 'nnftsmc_ros.nodes.player', '--ros-args',
+                             '-p', f'bag:={path}', '-p', 'delay:=2.0'], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + seconds + 60
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        shutil.rmtree(workdir, ignore_errors=True)
+    everything = sorted(t for times in arrivals.values() for t in times)
+    first = arrivals[names[0]]
+    gaps = [1e3 * (b - a) for a, b in zip(first, first[1:])]
+    return {
+        'seconds': seconds, 'rate_hz_per_topic': rate, 'topics': len(names),
+        'in_bag': n * len(names), 'received': len(everything),
+        'span_s': round(everything[-1] - everything[0], 4) if everything else None,
+        'bag_span_s': (n - 1) * step / 1e9,
+        'spacing_ms_p1_p50_p99': [round(_percentile(gaps, q), 3) for q in (1, 50, 99)],
+        'player_exit_code': proc.returncode,
+    }
+
+
 def main(argv=None):
     """Parse the arguments, run the benchmark, print the numbers; exit 1 if any was lost."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[1],
@@ -183,7 +261,15 @@ def main(argv=None):
                         help='publisher history depth (messages)')
     parser.add_argument('--output', default='', help='bag directory (default: temporary)')
     parser.add_argument('--keep', action='store_true', help='keep the temporary bag')
+    parser.add_argument('--player', action='store_true',
+                        help='benchmark the player instead: play a bag of that length')
     args = parser.parse_args(argv)
+    if args.player:
+        result = run_player(args.seconds, args.rate, args.streams)
+        print(json.dumps(result, indent=2))
+        print(f'played {result["in_bag"]} messages, received {result["received"]}, '
+              f'span {result["span_s"]} s for a bag span of {result["bag_span_s"]} s')
+        return 0 if result['in_bag'] == result['received'] else 1
     result = run(args.seconds, args.rate, args.streams, args.output, args.keep, args.depth,
                  args.publisher_depth)
     print(json.dumps(result, indent=2))
