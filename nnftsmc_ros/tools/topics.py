@@ -50,7 +50,12 @@ def message_class(type_name: str):
 def split_ros_args(args: Optional[List[str]]) -> Tuple[List[str], List[str]]:
     """Return (tool arguments without ``--ros-args ...``, all arguments for rclpy.init)."""
     full = list(sys.argv[1:] if args is None else args)
-    return remove_ros_args(['tool'] + full)[1:], full
+    try:
+        return remove_ros_args(['tool'] + full)[1:], full
+    except Exception as err:  # noqa: B902 - rclpy's UnknownROSArgsError and others
+        sys.stderr.write(f'error: bad --ros-args section ({err}); put the tool\'s own options '
+                         'before --ros-args, or end the ROS arguments with --\n')
+        raise SystemExit(2) from None
 
 
 class RosSession:
