@@ -53,7 +53,7 @@ def split_ros_args(args: Optional[List[str]]) -> Tuple[List[str], List[str]]:
     try:
         return remove_ros_args(['tool'] + full)[1:], full
     except Exception as err:  # noqa: B902 - rclpy's UnknownROSArgsError and others
-        sys.stderr.write(f'error: bad --ros-args section ({err}); put the tool\'s own options '
+        sys.stderr.write(f'error: bad --ros-args section ({err}); put the options of the tool '
                          'before --ros-args, or end the ROS arguments with --\n')
         raise SystemExit(2) from None
 
