@@ -48,6 +48,17 @@ def build_parser():
     p.add_argument('--threads', type=int, default=d.threads, help='torch threads')
     p.add_argument('--noise', type=float, default=d.noise_sigma,
                    help='exploration noise std (normalised action, eq. 27)')
+    p.add_argument('--bc-weight', type=float, default=d.ddpg.bc_weight,
+                   help='weight of the behaviour-cloning term in the DDPG actor loss (0: pure)')
+    p.add_argument('--actor-lr', type=float, default=d.ddpg.actor_lr)
+    p.add_argument('--critic-lr', type=float, default=d.ddpg.critic_lr)
+    p.add_argument('--gamma', type=float, default=d.ddpg.gamma, help='discount (eq. 23)')
+    p.add_argument('--critic-warmup', type=int, default=d.critic_warmup,
+                   help='DDPG updates with the actor frozen')
+    p.add_argument('--reward-tracking', type=float, default=d.reward.e1,
+                   help='weight of the (e1/0.1)^2 and (e2/1)^2 reward terms')
+    p.add_argument('--reward-du', type=float, default=d.reward.du,
+                   help='weight of the action-rate reward term')
     p.add_argument('--output', default=os.path.join('checkpoints', 'ddpg_compensator.npz'))
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
@@ -64,7 +75,12 @@ def main(argv=None):
     from nnftsmc_ros.core.training import evaluate, LAW_GAINS, TrainConfig, train
     config = dataclasses.replace(
         TrainConfig(), seed=args.seed, n_envs=args.n_envs, warm_steps=args.warm_steps,
-        ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise)
+        ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
+        critic_warmup=args.critic_warmup,
+        reward=dataclasses.replace(TrainConfig().reward, e1=args.reward_tracking,
+                                   e2=args.reward_tracking, du=args.reward_du),
+        ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
+                                         critic_lr=args.critic_lr, gamma=args.gamma))
 
     def progress(entry):
         if not args.quiet:
