@@ -62,7 +62,8 @@ def run_one(scenario, scenario_path, name, ros=False, checkpoint=None, progress=
 
 def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None,
                   figures=True, quiet=False, repeat=1):
-    """Run the benchmark; return (results dict, episodes dict).
+    """
+    Run the benchmark; return (results dict, episodes dict).
 
     With ``repeat`` > 1 each controller runs that many times; the time series are identical
     (deterministic), and the timing figures reported are the medians over the repeats.
