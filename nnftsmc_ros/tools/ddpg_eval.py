@@ -1,0 +1,70 @@
+"""
+What learning adds: the DDPG compensator against its untrained self and against NNFTSMC.
+
+Runs headless (the same loop as ``benchmark``) on the default scenario and on any scenario
+files given, for: ``nnftsmc`` (as printed), ``ddpg_nnftsmc`` with no compensator (a = 0), with
+an untrained actor (random init, seed 0) and with the checkpoint; prints RMS position and
+velocity errors and torque total variation per joint, and the compensator's own inference time
+(p50 / p99 over 20000 calls, both joints)::
+
+    python -m nnftsmc_ros.tools.ddpg_eval [--checkpoint PATH] [SCENARIO.yaml ...]
+"""
+
+import argparse
+import json
+import sys
+
+from nnftsmc_ros.core.compensator import (ActorWeights, benchmark_inference, Compensator,
+                                          CompensatorDesign, default_checkpoint_path,
+                                          load_checkpoint)
+from nnftsmc_ros.core.scenario import load_scenario
+from nnftsmc_ros.core.simulate import build_law, run_episode
+
+
+def run_case(scenario, law_name, weights=None):
+    """Return the metrics of one law (with optional actor weights) on a scenario."""
+    law = build_law(scenario, law_name)
+    if weights is not None:
+        law.set_compensator(Compensator(weights, law.nominal, scenario.dt))
+    return run_episode(scenario, law).metrics()
+
+
+def main(argv=None):
+    """Print the comparison table (and JSON with --json); return 0."""
+    p = argparse.ArgumentParser(prog='ddpg_eval', description=__doc__.split('\n\n')[0].strip())
+    p.add_argument('scenarios', nargs='*', help='scenario YAML files (default scenario first)')
+    p.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
+    p.add_argument('--json', default=None, help='also write the numbers to this file')
+    args = p.parse_args(argv)
+    path = args.checkpoint or default_checkpoint_path()
+    trained, meta = load_checkpoint(path)
+    untrained = ActorWeights.random(CompensatorDesign(), seed=0)
+    timing = benchmark_inference(Compensator(trained))
+    print(f'checkpoint {path} (weights version {trained.version}); compensator inference '
+          f'p50 {timing["p50_us"]:.1f} us, p99 {timing["p99_us"]:.1f} us (both joints)')
+    out = {'checkpoint': path, 'inference': timing, 'scenarios': {}}
+    cases = [('nnftsmc', 'nnftsmc', None), ('ddpg a=0', 'ddpg_nnftsmc', None),
+             ('ddpg untrained', 'ddpg_nnftsmc', untrained),
+             ('ddpg trained', 'ddpg_nnftsmc', trained)]
+    for sc_path in [None] + list(args.scenarios):
+        scenario = load_scenario(sc_path)
+        print(f'\n{scenario.name}')
+        print(f'  {"case":<15} {"E_s1":>8} {"E_s2":>8} {"E_v1":>8} {"E_v2":>8} '
+              f'{"TV1":>9} {"TV2":>9}')
+        rows = {}
+        for label, law, weights in cases:
+            m = run_case(scenario, law, weights)
+            keys = ('rms_position', 'rms_velocity', 'torque_tv_per_s')
+            rows[label] = {k: m[k] for k in keys}
+            e, v, tv = m['rms_position'], m['rms_velocity'], m['torque_tv_per_s']
+            print(f'  {label:<15} {e[0]:8.4f} {e[1]:8.4f} {v[0]:8.4f} {v[1]:8.4f} '
+                  f'{tv[0]:9.0f} {tv[1]:9.0f}')
+        out['scenarios'][scenario.name] = rows
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as f:
+            json.dump(out, f, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
