@@ -267,3 +267,18 @@ class DDPGAgent:
         layers = [m for m in self.actor.net if isinstance(m, nn.Linear)]
         return [(m.weight.detach().double().numpy().copy(),
                  m.bias.detach().double().numpy().copy()) for m in layers]
+
+    def load_actor_arrays(self, layers):
+        """Set the actor (and its target) from (weight (out, in), bias (out,)) arrays."""
+        linear = [m for m in self.actor.net if isinstance(m, nn.Linear)]
+        if len(linear) != len(layers):
+            raise ValueError(f'expected {len(linear)} layers, got {len(layers)}')
+        with torch.no_grad():
+            for m, (w, b) in zip(linear, layers):
+                if (tuple(w.shape) != tuple(m.weight.shape)
+                        or tuple(b.shape) != tuple(m.bias.shape)):
+                    raise ValueError(f'layer shape {w.shape}, {b.shape} != '
+                                     f'{tuple(m.weight.shape)}, {tuple(m.bias.shape)}')
+                m.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
+                m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+        soft_update(self.actor_target, self.actor, 1.0)

@@ -447,6 +447,8 @@ class Compensator:
 
     def __init__(self, weights, nominal=None, dt=0.001):
         self._actors = NumpyActors(weights)
+        self.exploration_sigma = 0.0
+        self._rng = None
         self.bind(nominal, dt)
         self.reset()
 
@@ -463,6 +465,8 @@ class Compensator:
         self._prev = None
         self._a_prev = (0.0, 0.0)
         self.d_hat = (0.0, 0.0)
+        self.last_raw = None
+        self.last_u = None
 
     @property
     def weights(self):
@@ -505,10 +509,20 @@ class Compensator:
         self._prev = (q2, dq1, dq2)
         self.d_hat = (d1, d2)
         actors = self._actors
-        u = actors.forward(np.array((e11, e21, s1, d1, self._a_prev[0],
-                                     e12, e22, s2, d2, self._a_prev[1])))
+        raw = np.array((e11, e21, s1, d1, self._a_prev[0], e12, e22, s2, d2, self._a_prev[1]))
+        u = actors.forward(raw)
+        if self.exploration_sigma > 0.0:
+            # Eq. 27 while learning online: a_t = mu(Gamma_t) + N_t (normalised), clipped.
+            u = np.clip(u + self.exploration_sigma * self._rng.standard_normal(2), -1.0, 1.0)
+        self.last_raw = raw
+        self.last_u = u
         self._a_prev = (u[0], u[1])
         return u * actors.a_max
+
+    def set_exploration(self, sigma, seed=None):
+        """Add Gaussian noise of std ``sigma`` to the normalised action (eq. 27); 0: none."""
+        self.exploration_sigma = float(sigma)
+        self._rng = np.random.default_rng(seed)
 
 
 def benchmark_inference(compensator, n=20000, seed=0):

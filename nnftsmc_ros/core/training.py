@@ -35,6 +35,7 @@ from .compensator import (ActorWeights, Compensator, CompensatorDesign, features
                           needed_compensation, OBS_DIM, tde_estimate)
 from .controllers import nnftsmc_batch, validate_gains
 from .dynamics import ArmParameters, ARRAY_OPS, BatchPlant, NominalModel
+from .live import reward as transition_reward, RewardWeights
 from .replay import ReplayBuffer
 from .scenario import load_scenario
 from .simulate import build_law, run_episode
@@ -65,16 +66,6 @@ class Randomisation:
     """Half-width of the uniform initial position error, rad (applied to half the arms)."""
     p_default: float = 0.25
     """Share of arms whose reference is q_d = sin t on both joints, from rest at q = 0."""
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the reward terms (module docstring)."""
-
-    residual: float = 1.0
-    e1: float = 0.1
-    e2: float = 0.1
-    du: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -213,9 +204,7 @@ class VecArms:
         # Hindsight: d_hat now measures D over the tick just applied.
         a_star = needed_compensation(self.d_hat, e1, e2, self.kv, self.design, ARRAY_OPS)
         u_star = np.tanh(a_star / self.a_max)
-        w = self.reward
-        reward = -(w.residual * (u - u_star) ** 2 + w.e1 * (self.e1 / 0.1) ** 2
-                   + w.e2 * (self.e2 / 1.0) ** 2 + w.du * (u - u_prev) ** 2)
+        reward = transition_reward(u, u_star, self.e1, self.e2, u_prev, self.reward)
         return obs, reward, u_star
 
 

@@ -1,0 +1,171 @@
+"""
+The live learning loop's data: transitions recorded on the tick, their message, the reward.
+
+The controller records one transition per tick with :class:`TransitionRecorder` (a drop-in
+compensator for the DDPG-NNFTSMC law that wraps :class:`.compensator.Compensator`) and sends
+them in batches to the trainer as a std_msgs/Float64MultiArray (:func:`pack_transitions`); the
+trainer checks them (:func:`unpack_transitions`), computes the reward (:func:`reward`) and
+stores them.  numpy only (no torch, no rclpy).
+
+Transition row (:data:`TRANSITION_FIELDS`, 24 values), for the tick t -> t+1::
+
+    Gamma_t (joint 1: 5 raw features, joint 2: 5)   u_t (2, normalised action applied)
+    Gamma_t+1 (joint 1: 5, joint 2: 5)              u*_t (2, normalised needed compensation)
+
+Raw features are :data:`.compensator.FEATURE_NAMES` in their units (rad, rad/s, rad, N m, 1);
+the trainer divides by the feature scales.  u*_t is known one tick late: it uses the
+time-delay estimate of D over the tick t -> t+1 (hindsight).
+
+Message layout: ``layout.dim[0]`` = ('transition', n, 24 n), ``layout.dim[1]`` =
+(:data:`TRANSITION_LABEL`, 24, 24), row-major, ``data_offset`` = 0.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .compensator import CompensatorDesign, FEATURE_NAMES, needed_compensation
+
+_F = len(FEATURE_NAMES)
+TRANSITION_FIELDS = tuple(
+    [f'g{j}_{n}' for j in (1, 2) for n in FEATURE_NAMES] + ['u1', 'u2']
+    + [f'next_g{j}_{n}' for j in (1, 2) for n in FEATURE_NAMES] + ['u_star1', 'u_star2'])
+ROW = len(TRANSITION_FIELDS)
+#: Label of ``layout.dim[1]`` naming the row format (and its version).
+TRANSITION_LABEL = 'ddpg_transition_v1'
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (see :func:`reward`)."""
+
+    residual: float = 1.0
+    e1: float = 0.1
+    e2: float = 0.1
+    du: float = 10.0
+
+
+def reward(u, u_star, e1_next, e2_next, u_prev, weights=RewardWeights()):
+    """
+    Return the reward of the transition t -> t+1 per joint (dimensionless, <= 0).
+
+    r = -( w_res (u - u*)^2 + w_e1 (e1'/0.1 rad)^2 + w_e2 (e2'/1 rad/s)^2 + w_du (u - u_prev)^2 )
+
+    u, u*, u_prev normalised actions; e1', e2' the errors after the tick (rad, rad/s).  The
+    paper's reward: measured signals multiplied by coefficients and superimposed.
+    """
+    w = weights
+    return -(w.residual * (u - u_star) ** 2 + w.e1 * (e1_next / 0.1) ** 2
+             + w.e2 * (e2_next / 1.0) ** 2 + w.du * (u - u_prev) ** 2)
+
+
+def split_rows(rows):
+    """Return (obs (n, 2, 5), u (n, 2), next_obs (n, 2, 5), u_star (n, 2)) of raw rows."""
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
+    n = rows.shape[0]
+    obs = rows[:, :2 * _F].reshape(n, 2, _F)
+    u = rows[:, 2 * _F:2 * _F + 2]
+    nxt = rows[:, 2 * _F + 2:4 * _F + 2].reshape(n, 2, _F)
+    u_star = rows[:, 4 * _F + 2:]
+    return obs, u, nxt, u_star
+
+
+def rows_reward(rows, weights=RewardWeights()):
+    """Return the reward (n, 2) of raw transition rows (e1, e2, u_prev read from Gamma)."""
+    obs, u, nxt, u_star = split_rows(rows)
+    return reward(u, u_star, nxt[:, :, 0], nxt[:, :, 1], obs[:, :, 4], weights)
+
+
+class TransitionRecorder:
+    """
+    A compensator that also records transitions: use it in place of the compensator.
+
+    Each call runs the wrapped :class:`~.compensator.Compensator` (with its exploration noise,
+    if set) and, from the second tick on, appends the row of the previous tick (its u* uses
+    this tick's time-delay estimate).  ``drain()`` returns and clears the rows.
+
+    Parameters
+    ----------
+    compensator : Compensator
+        The tick-side compensator (weights may be swapped in it while recording).
+    design : CompensatorDesign
+        Gains of the needed compensation a* (must match the trainer's).
+    capacity : int
+        Rows kept at most between two drains (the oldest are dropped beyond).
+
+    """
+
+    def __init__(self, compensator, design=CompensatorDesign(), capacity=100000):
+        self.compensator = compensator
+        self.design = design
+        self.kv = np.asarray(design.kv, dtype=np.float64)
+        self.a_max = np.asarray(design.a_max, dtype=np.float64)
+        self.capacity = int(capacity)
+        self._rows = []
+        self.dropped = 0
+        self._last = None
+
+    def bind(self, nominal, dt):
+        """Pass the law's nominal model on to the compensator."""
+        self.compensator.bind(nominal, dt)
+
+    def reset(self):
+        """Start a new episode: no transition spans two episodes."""
+        self.compensator.reset()
+        self._last = None
+
+    @property
+    def version(self):
+        """Return the version of the weights in use."""
+        return self.compensator.version
+
+    def __call__(self, signals):
+        """Return the compensator's torque (N m) and record the previous transition."""
+        a = self.compensator(signals)
+        comp = self.compensator
+        raw = comp.last_raw
+        if self._last is not None:
+            raw_prev, u_prev = self._last
+            e1 = np.array((raw_prev[0], raw_prev[5]))
+            e2 = np.array((raw_prev[1], raw_prev[6]))
+            a_star = needed_compensation(np.asarray(comp.d_hat), e1, e2, self.kv, self.design,
+                                         np)
+            u_star = np.tanh(a_star / self.a_max)
+            self._rows.append(np.concatenate((raw_prev, u_prev, raw, u_star)))
+            if len(self._rows) > self.capacity:
+                del self._rows[0]
+                self.dropped += 1
+        self._last = (raw.copy(), comp.last_u.copy())
+        return a
+
+    def drain(self):
+        """Return the recorded rows (n, 24) and clear them."""
+        rows = np.array(self._rows).reshape(-1, ROW)
+        self._rows = []
+        return rows
+
+
+def pack_transitions(rows):
+    """Return (data, dims) of a transition batch for std_msgs/Float64MultiArray."""
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
+    n = rows.shape[0]
+    return rows.ravel(), [('transition', n, n * ROW), (TRANSITION_LABEL, ROW, ROW)]
+
+
+def unpack_transitions(data, dims):
+    """
+    Return the rows (n, 24) of a transition message; raise ValueError with the reason.
+
+    The layout must be exactly that of :func:`pack_transitions`; rows with a non-finite value
+    are dropped (the caller can count them: ``n_declared - len(rows)``).
+    """
+    dims = [(str(a), int(b), int(c)) for a, b, c in dims]
+    if len(dims) != 2 or dims[0][0] != 'transition' or dims[1] != (TRANSITION_LABEL, ROW, ROW):
+        raise ValueError(f'unexpected transition layout {dims}; expected '
+                         f"[('transition', n, 24 n), ('{TRANSITION_LABEL}', {ROW}, {ROW})]")
+    n = dims[0][1]
+    data = np.asarray(data, dtype=np.float64)
+    if dims[0][2] != n * ROW or data.size != n * ROW:
+        raise ValueError(f'transition message has {data.size} values for {n} rows of {ROW}')
+    rows = data.reshape(n, ROW)
+    return rows[np.all(np.isfinite(rows), axis=1)]
