@@ -9,10 +9,13 @@ arm_sim:
     command_timeout: 1.0       # s; lockstep: publish the unanswered state again after this
     watchdog_timeout: 0.05     # s; realtime: no valid command for this long -> safe torque
     watchdog_torque: [0.0, 0.0]  # N m; the safe torque (torque off)
+    realtime_loop: thread      # realtime: thread (sleeps to each period) | timer (rclpy timer)
+    max_catch_up: 10           # realtime: most missed periods stepped at once after a late wake-up
     wait_for_controller: true  # start once a controller is connected
     qos_depth: 1
     record_file: ''            # npz of the run, written at the end of the run
     exit_on_done: false
     warn_period: 1.0           # s between two warnings of a kind
     executor: events           # events | single
+    reuse_messages: true       # one preallocated message per topic
     use_sim_time: false

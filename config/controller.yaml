@@ -15,6 +15,7 @@ controller:
     exit_on_done: false
     warn_period: 1.0           # s between two warnings of a kind
     executor: events           # events | single
+    reuse_messages: true       # one preallocated message per topic
     use_sim_time: false
     tsmc:
       beta: 0.9

@@ -123,19 +123,22 @@ def test_lockstep_end_of_run_and_reset(ros, tmp_path):
     assert ros.spin_until(lambda: sim.done, 5.0)
 
 
-def test_realtime_watchdog(ros, tmp_path):
+@pytest.mark.parametrize('loop', ['thread', 'timer'])
+def test_realtime_watchdog(ros, tmp_path, loop):
     """Real time: no command -> safe torque, said on ~/watchdog; commands -> back to them."""
     path = write_scenario(tmp_path / 's.yaml', 2.0)
     sim = make_sim(ros, scenario_file=path, mode='realtime', wait_for_controller=False,
+                   realtime_loop=loop,
                    watchdog_timeout=0.02, watchdog_torque=[1.5, -1.5])
     probe = ros.add(Probe(ros.context))
     assert ros.spin_until(lambda: len(probe.states) > 20)
     assert ros.spin_until(lambda: True in probe.watchdog)
     assert sim.counters['watchdog_trips'] == 1
     assert list(probe.states[-1].effort) == [1.5, -1.5]
-    # The clock goes on while the watchdog holds the arm.
+    # The clock goes on while the watchdog holds the arm (late wake-ups step the missed
+    # periods at once and publish the last state only).
     ticks = [stamp_to_tick(m.header.stamp, sim.dt_ns) for m in probe.states]
-    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+    assert all(b > a for a, b in zip(ticks, ticks[1:]))
     probe.answer = lambda m: [3.0, 4.0]
     probe.command([3.0, 4.0])
     assert ros.spin_until(lambda: probe.watchdog[-1] is False
@@ -146,6 +149,28 @@ def test_realtime_watchdog(ros, tmp_path):
     assert ros.spin_until(lambda: sim.counters['rejected_nonfinite'] > 3)
     assert all(math.isfinite(v) for v in sim.plant.x)
     # ... until the watchdog sees no valid command for watchdog_timeout.
-    assert ros.spin_until(lambda: probe.watchdog[-1] is True)
+    assert ros.spin_until(lambda: probe.watchdog[-1] is True
+                          and list(probe.states[-1].effort) == [1.5, -1.5])
     assert sim.counters['watchdog_trips'] == 2
-    assert list(probe.states[-1].effort) == [1.5, -1.5]
+
+
+def test_lockstep_republish_and_duplicate_answer(ros, tmp_path):
+    """A state published again may get two answers: the second one is not taken for the next."""
+    path = write_scenario(tmp_path / 's.yaml', 0.5)
+    sim = make_sim(ros, scenario_file=path, command_timeout=0.3)
+    probe = ros.add(Probe(ros.context))
+    # No answer yet: state 0 goes out again every 0.1 s (start-up retry).
+    assert ros.spin_until(lambda: sim.counters['republished'] >= 2, 2.0)
+    probe.command([1.0, 2.0])
+    assert ros.spin_until(lambda: sim.k == 1)
+    probe.command([1.0, 2.0])  # the controller's answer to the republished state 0
+    assert ros.spin_until(lambda: sim.counters['duplicates_dropped'] == 1)
+    assert sim.k == 1
+    probe.command([3.0, 4.0])
+    assert ros.spin_until(lambda: sim.k == 2)
+    assert sim.applied == (3.0, 4.0)
+    # After the first command, the republish waits command_timeout.
+    n = sim.counters['republished']
+    ros.spin_for(0.2)
+    assert sim.counters['republished'] == n
+    assert ros.spin_until(lambda: sim.counters['republished'] == n + 1, 1.0)

@@ -21,6 +21,7 @@ every dt of wall time (steady clock) with the latest valid command held (ZOH).
 import json
 import math
 import os
+import threading
 import time
 
 from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
@@ -59,6 +60,10 @@ class ArmSim(Node):
         p('watchdog_timeout', 0.05, _descriptor(
             'realtime: apply watchdog_torque when no valid command came for this long, s'))
         p('watchdog_torque', [0.0, 0.0], _descriptor('realtime: the safe torque, N m'))
+        p('realtime_loop', 'thread', _descriptor(
+            'realtime: thread (a loop sleeping to each period) | timer (an rclpy timer)'))
+        p('max_catch_up', 10, _descriptor(
+            'realtime: most missed periods stepped at once after a late wake-up'))
         p('wait_for_controller', True, _descriptor(
             'start only once /joint_states has a subscriber and the commands a publisher'))
         p('qos_depth', 1, _descriptor('history depth of /joint_states and the commands'))
@@ -67,7 +72,10 @@ class ArmSim(Node):
         p('exit_on_done', False, _descriptor('stop the node once the run has ended'))
         p('warn_period', 1.0, _descriptor('minimum time between two warnings of a kind, s'))
         p('executor', 'events', _descriptor('events | single'))
+        p('reuse_messages', True, _descriptor(
+            'fill one preallocated message per topic (false: a new message per tick)'))
         gp = self.get_parameter
+        self.reuse_messages = bool(gp('reuse_messages').value)
         self.mode = gp('mode').value
         if self.mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
@@ -93,6 +101,16 @@ class ArmSim(Node):
         self.record_file = gp('record_file').value
         self.exit_on_done = bool(gp('exit_on_done').value)
         self.warn_period = float(gp('warn_period').value)
+        self.max_catch_up = max(1, int(gp('max_catch_up').value))
+        self.realtime_loop = gp('realtime_loop').value
+        if self.realtime_loop not in ('thread', 'timer'):
+            raise ValueError(f'realtime_loop must be thread or timer, got {self.realtime_loop!r}')
+        # Real time with the thread loop: the loop thread steps and publishes, the executor
+        # thread takes commands and services; this lock keeps them apart.
+        self._lock = threading.RLock()
+        self._rt_thread = None
+        self._rt_running = False
+        self._stop_at = None
         self.stop_requested = False
 
         depth = int(gp('qos_depth').value)
@@ -106,18 +124,14 @@ class ArmSim(Node):
         self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
 
         # Messages reused every tick (no per-tick message allocation).
-        self._state_msg = JointState()
-        self._state_msg.name = list(JOINT_NAMES)
-        self._state_msg.position = [0.0, 0.0]
-        self._state_msg.velocity = [0.0, 0.0]
-        self._state_msg.effort = [0.0, 0.0]
+        self._state_msg = self._new_state_msg()
         self._clock_msg = ClockMsg()
         self._bool_msg = Bool()
 
         self.counters = {'states': 0, 'commands': 0, 'rejected_length': 0,
                          'rejected_nonfinite': 0, 'clamped': 0, 'ignored_not_running': 0,
-                         'republished': 0, 'watchdog_trips': 0, 'watchdog_ticks': 0,
-                         'late_ticks': 0}
+                         'republished': 0, 'duplicates_dropped': 0, 'watchdog_trips': 0,
+                         'watchdog_ticks': 0, 'late_ticks': 0, 'dropped_periods': 0}
         self._last_warn = {}
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._started = False
@@ -138,6 +152,10 @@ class ArmSim(Node):
         self.applied = (0.0, 0.0)
         self._awaiting = False
         self._last_publish = None
+        # Lockstep republish bookkeeping: the last command taken and the duplicates of it
+        # that may still come (one per republish of tick _dup_tick).
+        self._last_tau = None
+        self._dup_tick, self._dup_budget = -1, 0
         n = self.steps + 1
         self._rec = np.full((n, 7), np.nan)  # t, q1, q2, dq1, dq2, tau1, tau2 (row k)
         self._rt_rec = np.full((n, 3), np.nan)  # on_time, latency_s, watchdog
@@ -151,6 +169,15 @@ class ArmSim(Node):
         self._watchdog_active = False
         self._publish_bool(self.done_pub, False)
         self._publish_bool(self.watchdog_pub, False)
+
+    @staticmethod
+    def _new_state_msg():
+        msg = JointState()
+        msg.name = list(JOINT_NAMES)
+        msg.position = [0.0, 0.0]
+        msg.velocity = [0.0, 0.0]
+        msg.effort = [0.0, 0.0]
+        return msg
 
     def _publish_bool(self, pub, value):
         self._bool_msg.data = bool(value)
@@ -169,6 +196,8 @@ class ArmSim(Node):
 
     def _housekeeping(self):
         """Start the run once connected; in lockstep, republish a state left unanswered."""
+        if self._stop_at is not None and time.monotonic() >= self._stop_at:
+            self.stop_requested = True
         if not self._started:
             if self.get_parameter('wait_for_controller').value and not self._connected():
                 return
@@ -177,22 +206,70 @@ class ArmSim(Node):
             if self.mode == 'lockstep':
                 self._publish_state()
             else:
-                self._publish_state()
-                self._rt_timer = self.create_timer(self.dt, self._realtime_tick,
-                                                   clock=self._steady)
+                self._start_realtime()
             return
-        if (self.mode == 'lockstep' and self._awaiting and not self.done
-                and time.monotonic() - self._last_publish > self.command_timeout):
+        if self.mode != 'lockstep' or not self._awaiting or self.done:
+            return
+        # Until the first command, retry every 0.1 s (discovery may still be going on).
+        timeout = self.command_timeout if self._last_tau is not None else min(
+            0.1, self.command_timeout)
+        if time.monotonic() - self._last_publish > timeout:
             self.counters['republished'] += 1
-            self._warn('timeout', f'no command for state {self.k} within '
-                       f'{self.command_timeout} s: publishing it again')
+            if self._last_tau is not None:
+                self._warn('timeout', f'no command for state {self.k} within '
+                           f'{self.command_timeout} s: publishing it again')
+            if self._dup_tick != self.k:
+                self._dup_tick, self._dup_budget = self.k, 0
+            self._dup_budget += 1
             self._publish_state()
+
+    def _start_realtime(self):
+        with self._lock:
+            self._publish_state()
+            self._rt_start = time.monotonic()
+        if self.realtime_loop == 'timer':
+            self._rt_timer = self.create_timer(self.dt, self._realtime_tick, clock=self._steady)
+            return
+        self._rt_running = True
+        self._rt_thread = threading.Thread(target=self._realtime_loop, name='arm_sim_realtime',
+                                           daemon=True)
+        self._rt_thread.start()
+
+    def _realtime_loop(self):
+        """Sleep to the end of each period (steady clock), then step."""
+        while self._rt_running and self.context.ok():
+            with self._lock:
+                if self.done:
+                    break
+                target = self._rt_start + (self.k + 1) * self.dt
+            delay = target - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            with self._lock:
+                if not self._rt_running:
+                    break
+                try:
+                    self._realtime_tick()
+                except Exception:  # noqa: B902 - publishing into a context shut down under us
+                    if self.context.ok():
+                        raise
+                    break
+
+    def _stop_realtime(self):
+        if self._rt_timer is not None:
+            self._rt_timer.cancel()
+            self.destroy_timer(self._rt_timer)
+            self._rt_timer = None
+        self._rt_running = False
+        if self._rt_thread is not None and self._rt_thread is not threading.current_thread():
+            self._rt_thread.join(timeout=1.0)
+        self._rt_thread = None
 
     # ------------------------------------------------------------------ state out
     def _publish_state(self):
         """Publish /clock and /joint_states for the current tick k."""
         x = self.plant.x
-        msg = self._state_msg
+        msg = self._state_msg if self.reuse_messages else self._new_state_msg()
         tick_to_stamp(self.k, self.dt_ns, msg.header.stamp)
         self._clock_msg.clock.sec = msg.header.stamp.sec
         self._clock_msg.clock.nanosec = msg.header.stamp.nanosec
@@ -226,6 +303,10 @@ class ArmSim(Node):
         return tau1, tau2
 
     def _on_command(self, msg):
+        with self._lock:
+            self._take_command(msg)
+
+    def _take_command(self, msg):
         if self.done or not self._started:
             self.counters['ignored_not_running'] += 1
             return
@@ -242,7 +323,14 @@ class ArmSim(Node):
             return
         if not self._awaiting:
             return  # a second answer to a state already integrated
+        if (self._dup_budget > 0 and self._dup_tick == self.k - 1 and tau == self._last_tau):
+            # The controller's second answer to a state published twice, not an answer to
+            # this one: drop it (at most once per republish).
+            self._dup_budget -= 1
+            self.counters['duplicates_dropped'] += 1
+            return
         self._awaiting = False
+        self._last_tau = tau
         self._advance(tau)
         if not self.done:
             self._publish_state()
@@ -266,10 +354,31 @@ class ArmSim(Node):
         return True
 
     def _realtime_tick(self):
-        """Real time: one step of dt with the latest command (or the watchdog torque)."""
+        """
+        Real time: step dt with the latest valid command (or the watchdog torque), ZOH.
+
+        Sim time follows the steady clock: if this callback comes late by whole periods, the
+        missed steps are taken now (same command, counted as late) before the state goes
+        out, so sim time never falls behind wall time by more than ``max_catch_up`` steps.
+        """
         if self.done:
             return
         now = time.monotonic()
+        behind = int((now - self._rt_start) / self.dt) - self.k
+        n = max(1, min(behind, self.max_catch_up))
+        if behind > self.max_catch_up:
+            self.counters['dropped_periods'] += behind - self.max_catch_up
+            self._rt_start += (behind - self.max_catch_up) * self.dt  # give up those
+        for i in range(n):
+            if self.done:
+                break
+            on_time = self._fresh and i == 0
+            self._fresh = False
+            self._realtime_step(now, on_time)
+        if not self.done:
+            self._publish_state()
+
+    def _realtime_step(self, now, on_time):
         k = self.k
         if self._command_time is None or now - self._command_time > self.watchdog_timeout:
             tau = self.watchdog_torque
@@ -287,15 +396,13 @@ class ArmSim(Node):
                 self._watchdog_active = False
                 self._publish_bool(self.watchdog_pub, False)
                 self.get_logger().info('watchdog: commands are back')
-        on_time = self._fresh
         if not on_time:
             self.counters['late_ticks'] += 1
         if k < len(self._rt_rec):
             latency = self._first_command_latency if on_time else math.nan
             self._rt_rec[k] = (1.0 if on_time else 0.0, latency,
                                1.0 if self._watchdog_active else 0.0)
-        if self._advance(tau) and not self.done:
-            self._publish_state()
+        self._advance(tau)
 
     def _finish(self):
         """End the run: publish the final state, latch ~/done, write the record."""
@@ -303,6 +410,7 @@ class ArmSim(Node):
         self._publish_state()
         self._awaiting = False
         self.done = True
+        self._rt_running = False
         if self._rt_timer is not None:
             self._rt_timer.cancel()
         if self.record_file:  # before ~/done: the record exists once the end is announced
@@ -314,10 +422,7 @@ class ArmSim(Node):
             f'counters {self.counters}')
         if self.exit_on_done:
             # Linger 0.3 s so that the latched ~/done reaches the subscribers.
-            self._exit_timer = self.create_timer(0.3, self._request_stop, clock=self._steady)
-
-    def _request_stop(self):
-        self.stop_requested = True
+            self._stop_at = time.monotonic() + 0.3
 
     def write_record(self, path):
         """Write rows 0..k-1 of the run to ``path`` (npz, written atomically)."""
@@ -329,20 +434,25 @@ class ArmSim(Node):
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):
-        if self._rt_timer is not None:
-            self._rt_timer.cancel()
-            self.destroy_timer(self._rt_timer)
-            self._rt_timer = None
-        self._begin_episode()
-        self._started = False  # the housekeeping timer starts the new episode
+        self._stop_realtime()
+        with self._lock:
+            self._begin_episode()
+            self._started = False  # the housekeeping timer starts the new episode
+            self._stop_at = None
         response.success = True
         response.message = (f'reset to position {self.scenario.position} rad, velocity '
                             f'{self.scenario.velocity} rad/s, tick 0')
         self.get_logger().info(response.message)
         return response
 
+    def destroy_node(self):
+        """Stop the real-time loop thread before the publishers go away."""
+        self._stop_realtime()
+        return super().destroy_node()
+
     def on_exit(self):
-        """Log the counters when the node stops (while the context is still up)."""
+        """Stop the real-time loop; log the counters (while the context is still up)."""
+        self._stop_realtime()
         if self.context.ok():
             self.get_logger().info(f'arm_sim stopping at tick {self.k}, counters {self.counters}')
 

@@ -7,6 +7,8 @@ rounding ``stamp_ns / dt_ns``.  Both nodes then compute t_k = k * dt from the sa
 as the headless loop does, so lockstep over DDS reproduces it bit for bit.
 """
 
+import gc
+
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -84,6 +86,10 @@ def run_main(node_class, args=None):
     try:
         node = node_class()
         executor = make_executor(node.get_parameter('executor').value)
+        # Everything allocated so far (modules, the node) is long-lived: keep it out of the
+        # collector's full passes, which otherwise pause the loop for milliseconds.
+        gc.collect()
+        gc.freeze()
         spin_node(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -74,7 +74,10 @@ class Controller(Node):
         p('exit_on_done', False, _descriptor('stop the node once the run has ended', True))
         p('warn_period', 1.0, _descriptor('minimum time between two warnings of a kind, s'))
         p('executor', 'events', _descriptor('events | single', True))
+        p('reuse_messages', True, _descriptor(
+            'fill one preallocated message per topic (false: new messages per tick)', True))
         gp = self.get_parameter
+        self.reuse_messages = bool(gp('reuse_messages').value)
         if gp('executor').value not in EXECUTORS:
             raise ValueError(f'executor must be one of {EXECUTORS}, got {gp("executor").value!r}')
         path = gp('scenario_file').value or default_scenario_path()
@@ -114,16 +117,7 @@ class Controller(Node):
                                                  latched_qos())
         self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
 
-        self._command_msg = Float64MultiArray()
-        self._command_msg.data = [0.0, 0.0]
-        self._reference_msg = JointState()
-        self._reference_msg.name = list(JOINT_NAMES)
-        self._reference_msg.position = [0.0, 0.0]
-        self._reference_msg.velocity = [0.0, 0.0]
-        self._diag_msg = Float64MultiArray()
-        self._diag_msg.layout.dim = [MultiArrayDimension(
-            label=','.join(STATE_LAYOUT), size=len(STATE_LAYOUT), stride=len(STATE_LAYOUT))]
-        self._diag_msg.data = [0.0] * len(STATE_LAYOUT)
+        self._make_messages()
         self.counters = {'states': 0, 'commands': 0, 'rejected_size': 0, 'rejected_names': 0,
                          'rejected_nonfinite': 0, 'rejected_stale': 0, 'repeated': 0,
                          'nonfinite_torque': 0, 'episodes': 0}
@@ -232,6 +226,19 @@ class Controller(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ helpers
+    def _make_messages(self):
+        """Allocate the outgoing messages (once, or per tick without reuse_messages)."""
+        self._command_msg = Float64MultiArray()
+        self._command_msg.data = [0.0, 0.0]
+        self._reference_msg = JointState()
+        self._reference_msg.name = list(JOINT_NAMES)
+        self._reference_msg.position = [0.0, 0.0]
+        self._reference_msg.velocity = [0.0, 0.0]
+        self._diag_msg = Float64MultiArray()
+        self._diag_msg.layout.dim = [MultiArrayDimension(
+            label=','.join(STATE_LAYOUT), size=len(STATE_LAYOUT), stride=len(STATE_LAYOUT))]
+        self._diag_msg.data = [0.0] * len(STATE_LAYOUT)
+
     def _warn(self, kind, text):
         now = time.monotonic()
         if now - self._last_warn.get(kind, -math.inf) >= self.warn_period:
@@ -297,6 +304,8 @@ class Controller(Node):
                                     f'(max_state_age {self.max_state_age} s)')
         if self._pending_compensator is not None:
             self._apply_pending_compensator()
+        if not self.reuse_messages:
+            self._make_messages()
         t = k * self.dt
         qd, dqd, ddqd = self._sample(t)
         law = self.law

@@ -111,13 +111,15 @@ def merge_records(sim, ctl, dt):
         raise RuntimeError(f'the controller recorded {len(crow)} ticks, arm_sim {n}')
     crow = crow[:n]
     wall = float(sim['wall_s'])
+    compute_ns = np.nan_to_num(crow[:, 8], nan=-1).astype(np.int64)  # -1: tick not answered
     return Episode(dt, rows[:, 0].copy(), rows[:, 1:3].copy(), rows[:, 3:5].copy(),
                    rows[:, 5:7].copy(), crow[:, 0:2].copy(), crow[:, 2:4].copy(),
-                   crow[:, 4:6].copy(), crow[:, 8].astype(np.int64), wall, None,
+                   crow[:, 4:6].copy(), compute_ns, wall, None,
                    {'ticks_per_second': n / wall if wall > 0 else None,
                     'sim_counters': json.loads(str(sim['counters'])),
                     'controller_counters': json.loads(str(ctl['counters'])),
-                    'controller_tau': crow[:, 6:8].copy()})
+                    'controller_tau': crow[:, 6:8].copy(), 'mode': str(sim['mode']),
+                    'realtime': sim['realtime'].copy()})
 
 
 def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params=None,
