@@ -123,3 +123,44 @@ def test_online_learning_through_the_trainer_beats_untrained(ros):
     print('online learning, 2 s of the default scenario: untrained', before['rms_position'],
           '-> trained', after['rms_position'], 'version', peer.weights[-1].version)
     assert max(after['rms_position']) < 0.5 * max(before['rms_position'])
+
+
+def test_live_loop_swaps_weights_and_survives_the_trainer(ros):
+    """A controller-side LiveLink takes new actors mid-run and outlives the trainer."""
+    from nnftsmc_ros.core.compensator import CompensatorDesign
+    from nnftsmc_ros.core.simulate import build_plant
+    from nnftsmc_ros.nodes.live_link import LiveLink
+    sc = load_scenario()
+    comp = Compensator(ActorWeights.random(CompensatorDesign(), seed=0))
+    host = ros.add(Node('controller_host', context=ros.context))
+    link = LiveLink(host, comp, send_every=250, exploration_sigma=0.05, seed=0)
+    trainer = make_trainer(ros, min_buffer=500, warm_updates=2000, updates_per_timer=25,
+                           timer_period=0.01, publish_every=100)
+    law = build_law(sc, 'ddpg_nnftsmc', compensator=link.law_compensator)
+    plant = build_plant(sc)
+    law.reset()
+    versions, errors, kill_at = [], [], 5000
+    for k in range(8000):
+        t = k * sc.dt
+        qd, dqd, ddqd = sc.reference.sample(t)
+        x = plant.x
+        tau = law.compute(t, (x[0], x[1]), (x[2], x[3]), qd, dqd, ddqd)
+        plant.step(*tau)
+        link.after_tick()
+        errors.append((x[0] - qd[0], x[1] - qd[1]))
+        versions.append(link.version)
+        if k % 50 == 0:
+            ros.spin_for(0.01)
+        if k == kill_at:
+            ros.executor.remove_node(trainer)
+            ros.nodes.remove(trainer)
+            trainer.destroy_node()
+    errors = np.abs(np.array(errors))
+    print('live loop: accepted', link.accepted, 'sent', link.sent, 'version at kill',
+          versions[kill_at], 'max |e1| first 1 s', errors[:1000].max(axis=0),
+          'last 1 s', errors[-1000:].max(axis=0))
+    assert link.accepted > 1 and link.sent > 10
+    assert versions[kill_at] > versions[0]
+    assert len(set(versions[kill_at + 200:])) == 1  # nothing arrives after the trainer died
+    assert np.all(np.isfinite(errors))
+    assert errors[-1000:].max() < 0.05  # still controlling, with the last good actor
