@@ -1,0 +1,104 @@
+"""The trainer as its own process: latched weights reach a controller; killing it is harmless."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from nnftsmc_ros.core.compensator import (ActorWeights, Compensator, CompensatorDesign,
+                                          default_checkpoint_path, load_checkpoint)
+from nnftsmc_ros.core.scenario import load_scenario
+from nnftsmc_ros.core.simulate import build_law, build_plant
+from nnftsmc_ros.nodes.live_link import LiveLink
+from nnftsmc_ros.tools.ros_runner import ros_environment
+import numpy as np
+import pytest
+from rclpy.node import Node
+from ros_graph_test_utils import Ros
+import yaml
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
+
+
+@pytest.fixture
+def ros():
+    """Yield a private context; always shut it down."""
+    harness = Ros()
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+def start_trainer(tmp_path, **params):
+    """Start ``python -m nnftsmc_ros.nodes.trainer`` with a params file; return the Popen."""
+    path = tmp_path / 'trainer.yaml'
+    path.write_text(yaml.safe_dump({'trainer': {'ros__parameters': params}}))
+    log = open(tmp_path / 'trainer.log', 'wb')
+    try:
+        return subprocess.Popen(
+            [sys.executable, '-m', 'nnftsmc_ros.nodes.trainer', '--ros-args', '--params-file',
+             str(path)], stdout=log, stderr=subprocess.STDOUT,
+            env=ros_environment({'PYTHONPATH': ROOT}), start_new_session=True)
+    finally:
+        log.close()
+
+
+def test_trainer_process_weights_then_sigkill(ros, tmp_path):
+    """Weights from the trainer process reach the controller; SIGKILL leaves it controlling."""
+    shipped, _ = load_checkpoint(default_checkpoint_path())
+    out = tmp_path / 'out.npz'
+    proc = start_trainer(tmp_path, checkpoint_in=default_checkpoint_path(),
+                         checkpoint_out=str(out), min_buffer=500, publish_every=50)
+    try:
+        sc = load_scenario()
+        comp = Compensator(ActorWeights.random(CompensatorDesign(), seed=0))
+        host = ros.add(Node('controller_host', context=ros.context))
+        link = LiveLink(host, comp, send_every=200)
+        assert ros.spin_until(lambda: link.version >= shipped.version, timeout=30.0), (
+            (tmp_path / 'trainer.log').read_text())
+        law = build_law(sc, 'ddpg_nnftsmc', compensator=link.law_compensator)
+        plant = build_plant(sc)
+        law.reset()
+        errors = []
+        for k in range(3000):
+            t = k * sc.dt
+            qd, dqd, ddqd = sc.reference.sample(t)
+            x = plant.x
+            plant.step(*law.compute(t, (x[0], x[1]), (x[2], x[3]), qd, dqd, ddqd))
+            link.after_tick()
+            errors.append((x[0] - qd[0], x[1] - qd[1]))
+            if k % 100 == 0:
+                ros.spin_for(0.01)
+            if k == 1500:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        errors = np.abs(np.array(errors))
+        assert proc.returncode == -signal.SIGKILL
+        assert link.sent >= 10 and link.rejected == 0
+        assert np.all(np.isfinite(errors)) and errors[-1000:].max() < 0.01
+        assert load_checkpoint(str(out))[0].version >= shipped.version
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_trainer_process_sigint_saves_and_exits(tmp_path):
+    """SIGINT ends the trainer cleanly (exit code 0) after saving its checkpoint."""
+    out = tmp_path / 'final.npz'
+    proc = start_trainer(tmp_path, checkpoint_out=str(out))
+    try:
+        deadline = time.monotonic() + 30.0
+        while not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert out.exists(), (tmp_path / 'trainer.log').read_text()
+        out.unlink()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == 0
+        assert load_checkpoint(str(out))[0].version == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
