@@ -174,3 +174,12 @@ def test_lockstep_republish_and_duplicate_answer(ros, tmp_path):
     ros.spin_for(0.2)
     assert sim.counters['republished'] == n
     assert ros.spin_until(lambda: sim.counters['republished'] == n + 1, 1.0)
+
+
+def test_use_sim_time_follows_its_own_clock(ros, tmp_path):
+    """With use_sim_time, arm_sim's node clock is its /clock; the loop runs on steady time."""
+    path = write_scenario(tmp_path / 's.yaml', 0.05)
+    sim = make_sim(ros, scenario_file=path, use_sim_time=True)
+    ros.add(Probe(ros.context, answer=lambda m: [0.0, 0.0]))
+    assert ros.spin_until(lambda: sim.done, 5.0)
+    assert ros.spin_until(lambda: sim.get_clock().now().nanoseconds == 50 * sim.dt_ns)

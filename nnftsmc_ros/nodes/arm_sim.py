@@ -159,6 +159,11 @@ class ArmSim(Node):
         n = self.steps + 1
         self._rec = np.full((n, 7), np.nan)  # t, q1, q2, dq1, dq2, tau1, tau2 (row k)
         self._rt_rec = np.full((n, 3), np.nan)  # on_time, latency_s, watchdog
+        # Steady-clock times (time.monotonic, s): state k published, step k begun; and the
+        # arrival of every valid command (for the benchmark's latency pairing).
+        self._times = np.full((n + 1, 2), np.nan)
+        self._arrivals = np.full(2 * n + 16, np.nan)
+        self._n_arrivals = 0
         self._wall_start = None
         self._wall_s = 0.0
         # Real time: the latest valid command and when it came (steady s).
@@ -281,6 +286,8 @@ class ArmSim(Node):
         self.state_pub.publish(msg)
         self.counters['states'] += 1
         self._last_publish = time.monotonic()
+        if self.k < len(self._times) and self._times[self.k, 0] != self._times[self.k, 0]:
+            self._times[self.k, 0] = self._last_publish  # first publication of tick k
         self._awaiting = True
         self._fresh = False
 
@@ -314,6 +321,9 @@ class ArmSim(Node):
         if tau is None:
             return
         self.counters['commands'] += 1
+        if self._n_arrivals < len(self._arrivals):
+            self._arrivals[self._n_arrivals] = time.monotonic()
+            self._n_arrivals += 1
         if self.mode == 'realtime':
             self._command = tau
             self._command_time = time.monotonic()
@@ -340,6 +350,8 @@ class ArmSim(Node):
         """Hold tau over [t_k, t_k+1), integrate, record row k; end the run at the duration."""
         k = self.k
         x = self.plant.x
+        if k < len(self._times):
+            self._times[k, 1] = time.monotonic()
         try:
             applied = self.plant.step(tau[0], tau[1])
         except ValueError as exc:  # cannot happen after _validate; never integrate NaN
@@ -428,7 +440,8 @@ class ArmSim(Node):
         """Write rows 0..k-1 of the run to ``path`` (npz, written atomically)."""
         n = min(self.k, len(self._rec))
         tmp = path + '.tmp.npz'
-        np.savez(tmp, rows=self._rec[:n], realtime=self._rt_rec[:n], dt=self.dt,
+        np.savez(tmp, rows=self._rec[:n], realtime=self._rt_rec[:n], times=self._times[:n + 1],
+                 arrivals=self._arrivals[:self._n_arrivals], dt=self.dt,
                  wall_s=self._wall_s, mode=self.mode, counters=json.dumps(self.counters))
         os.replace(tmp, path)
 

@@ -246,13 +246,14 @@ class Controller(Node):
             self.get_logger().warning(f'{text} (counters: {self.counters})')
 
     def _new_record(self, n):
-        # qd1, qd2, dqd1, dqd2, s1, s2, tau1, tau2, compute_ns per tick k.
-        self._rec = np.full((n, 9), np.nan)
+        # qd1, qd2, dqd1, dqd2, s1, s2, tau1, tau2, compute_ns, sent (time.monotonic after
+        # publishing the command, s) per tick k.
+        self._rec = np.full((n, 10), np.nan)
         self._rec_n = 0
 
     def _record(self, k, row):
         if k >= len(self._rec):
-            grown = np.full((max(2 * len(self._rec), k + 1), 9), np.nan)
+            grown = np.full((max(2 * len(self._rec), k + 1), 10), np.nan)
             grown[:len(self._rec)] = self._rec
             self._rec = grown
         self._rec[k] = row
@@ -318,6 +319,7 @@ class Controller(Node):
             return self._reject('nonfinite_torque', f'{self.law_name} gave a non-finite '
                                 f'torque ({tau1}, {tau2}) at t = {t}: not sent')
         self._publish_command(tau1, tau2)
+        sent = time.monotonic()
         self._last_k = k
         self._last_command = (tau1, tau2)
         s = law.s
@@ -337,7 +339,8 @@ class Controller(Node):
             d[10] = self.compensator_version if self.law_name == 'ddpg_nnftsmc' else -1.0
             d[11] = compute_ns * 1e-3
             self.state_pub.publish(self._diag_msg)
-        self._record(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns))
+        self._record(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
+                         sent))
         return None
 
     def _publish_command(self, tau1, tau2):

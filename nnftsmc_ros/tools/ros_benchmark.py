@@ -37,9 +37,12 @@ LOCKSTEP_VARIANTS = {
 
 #: Real-time variants.
 REALTIME_VARIANTS = {
-    'events executor': ({'mode': 'realtime'}, {}),
-    'single-threaded executor': ({'mode': 'realtime', 'executor': 'single'},
-                                 {'executor': 'single'}),
+    'loop thread, events executor': ({'mode': 'realtime'}, {}),
+    'rclpy timer, events executor': ({'mode': 'realtime', 'realtime_loop': 'timer'}, {}),
+    'loop thread, single-threaded': ({'mode': 'realtime', 'executor': 'single'},
+                                     {'executor': 'single'}),
+    'loop thread, no /reference, no ~/state': (
+        {'mode': 'realtime'}, {'publish_reference': False, 'publish_state': False}),
 }
 
 
@@ -54,53 +57,93 @@ def scenario_with_duration(duration, folder):
     return path
 
 
+def paired_latency(ep):
+    """
+    Return per tick k: (state-to-command latency s, command on time) from the two records.
+
+    arm_sim stamps (steady clock) the publication of state k, the start of step k and the
+    arrival of every command; the controller stamps the sending of the command answering
+    state k.  Command k's arrival is the first arrival at or after that send time; it is on
+    time when it came before step k began.  A state never answered (dropped, or skipped by
+    a catch-up) counts as late with no latency.
+    """
+    n = len(ep.t)
+    times = ep.extra['sim_times']
+    published, stepped = times[:n, 0], times[:n, 1]
+    sent = ep.extra['controller_sent'][:n]
+    arrivals = ep.extra['arrivals']
+    idx = np.searchsorted(arrivals, np.nan_to_num(sent, nan=np.inf))
+    ok = np.isfinite(sent) & (idx < len(arrivals))
+    arrived = np.full(n, np.nan)
+    arrived[ok] = arrivals[idx[ok]]
+    latency = arrived - published
+    on_time = np.isfinite(latency) & (arrived <= stepped)
+    return latency, on_time
+
+
+def _percentiles(latency_s):
+    ms = latency_s[np.isfinite(latency_s)] * 1e3
+    if not len(ms):
+        return {}
+    return {'latency_ms_p50': float(np.percentile(ms, 50)),
+            'latency_ms_p99': float(np.percentile(ms, 99)), 'latency_ms_max': float(ms.max())}
+
+
 def bench_lockstep(path, law, repeat, variants=None, log=print):
-    """Return {variant: {'ticks_per_second': median, 'runs': [...]}}."""
-    out = {}
-    for name, (sim, ctl) in (variants or LOCKSTEP_VARIANTS).items():
-        runs = []
-        for _ in range(repeat):
+    """Return {variant: {'ticks_per_second': median, 'runs': [...]}}; runs interleaved."""
+    variants = variants or LOCKSTEP_VARIANTS
+    runs = {name: [] for name in variants}
+    latency = {name: [] for name in variants}
+    for _ in range(repeat):  # round robin, so that a change of machine load hits all alike
+        for name, (sim, ctl) in variants.items():
             ep = run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
                                  timeout=600.0)
-            runs.append(ep.extra['ticks_per_second'])
-        out[name] = {'ticks_per_second': float(np.median(runs)), 'runs': runs}
-        log(f'  lockstep {name:45s} {out[name]["ticks_per_second"]:8.0f} ticks/s  '
-            f'(runs: {", ".join(f"{r:.0f}" for r in runs)})')
+            runs[name].append(ep.extra['ticks_per_second'])
+            latency[name].append(_percentiles(paired_latency(ep)[0]))
+    out = {}
+    for name in variants:
+        med = {k: float(np.median([r[k] for r in latency[name]]))
+               for k in ('latency_ms_p50', 'latency_ms_p99', 'latency_ms_max')}
+        out[name] = dict(med, ticks_per_second=float(np.median(runs[name])), runs=runs[name])
+        log(f'  lockstep {name:45s} {out[name]["ticks_per_second"]:6.0f} ticks/s  (runs: '
+            f'{", ".join(f"{r:.0f}" for r in runs[name])}); round trip p50 '
+            f'{med["latency_ms_p50"]:.3f} ms, p99 {med["latency_ms_p99"]:.3f} ms')
     return out
 
 
-def realtime_stats(rt):
-    """Return on-time share and latency percentiles (ms) from arm_sim's realtime rows."""
-    on_time = rt[:, 0]
-    latency = rt[:, 1][np.isfinite(rt[:, 1])] * 1e3
-    stats = {'periods': int(len(rt)), 'on_time_share': float(np.mean(on_time == 1.0)),
-             'watchdog_periods': int(np.sum(rt[:, 2] == 1.0))}
-    if len(latency):
-        stats.update(latency_ms_p50=float(np.percentile(latency, 50)),
-                     latency_ms_p99=float(np.percentile(latency, 99)),
-                     latency_ms_max=float(np.max(latency)))
+def realtime_stats(ep):
+    """Return on-time share and latency percentiles (ms) of a real-time episode."""
+    latency, on_time = paired_latency(ep)
+    rt = ep.extra['realtime']
+    stats = {'periods': int(len(on_time)), 'on_time_share': float(np.mean(on_time)),
+             'on_time_share_sim_view': float(np.mean(rt[:, 0] == 1.0)),
+             'watchdog_periods': int(np.sum(rt[:, 2] == 1.0)),
+             'steps_per_second': ep.extra['ticks_per_second']}
+    stats.update(_percentiles(latency))
     return stats
 
 
 def bench_realtime(path, law, repeat, variants=None, log=print):
-    """Return {variant: median stats over the runs, plus the runs}."""
-    out = {}
-    for name, (sim, ctl) in (variants or REALTIME_VARIANTS).items():
-        runs = []
-        for _ in range(repeat):
+    """Return {variant: median stats over the runs, plus the runs}; runs interleaved."""
+    variants = variants or REALTIME_VARIANTS
+    runs = {name: [] for name in variants}
+    for _ in range(repeat):
+        for name, (sim, ctl) in variants.items():
             ep = run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
                                  timeout=600.0)
-            stats = realtime_stats(ep.extra['realtime'])
+            stats = realtime_stats(ep)
             stats['sim_counters'] = ep.extra['sim_counters']
-            stats['steps_per_second'] = ep.extra['ticks_per_second']
-            runs.append(stats)
-        keys = ('on_time_share', 'latency_ms_p50', 'latency_ms_p99', 'latency_ms_max',
-                'steps_per_second')
-        med = {k: float(np.median([r[k] for r in runs if k in r])) for k in keys}
-        out[name] = dict(med, runs=runs)
-        log(f'  realtime {name:26s} on time {100 * med["on_time_share"]:6.2f}%  latency p50 '
+            runs[name].append(stats)
+    out = {}
+    keys = ('on_time_share', 'on_time_share_sim_view', 'latency_ms_p50', 'latency_ms_p99',
+            'latency_ms_max', 'steps_per_second')
+    for name in variants:
+        med = {k: float(np.median([r[k] for r in runs[name] if k in r])) for k in keys}
+        out[name] = dict(med, runs=runs[name])
+        log(f'  realtime {name:40s} on time {100 * med["on_time_share"]:6.2f}%  latency p50 '
             f'{med["latency_ms_p50"]:.3f} ms  p99 {med["latency_ms_p99"]:.3f} ms  max '
-            f'{med["latency_ms_max"]:.3f} ms  ({med["steps_per_second"]:.0f} steps/s)')
+            f'{med["latency_ms_max"]:.3f} ms  ({med["steps_per_second"]:.0f} steps/s; runs '
+            + ', '.join(f'{100 * r["on_time_share"]:.2f}%' for r in runs[name]) + ')')
     return out
 
 

@@ -119,7 +119,8 @@ def merge_records(sim, ctl, dt):
                     'sim_counters': json.loads(str(sim['counters'])),
                     'controller_counters': json.loads(str(ctl['counters'])),
                     'controller_tau': crow[:, 6:8].copy(), 'mode': str(sim['mode']),
-                    'realtime': sim['realtime'].copy()})
+                    'realtime': sim['realtime'].copy(), 'sim_times': sim['times'].copy(),
+                    'arrivals': sim['arrivals'].copy(), 'controller_sent': crow[:, 9].copy()})
 
 
 def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params=None,
