@@ -98,3 +98,31 @@ def test_installed_executables_close_the_loop(tmp_path):
         stop_processes(procs)
         log.close()
         harness.close()
+
+
+def _processes_mentioning(text):
+    """Return the pids whose command line mentions ``text`` (read from /proc)."""
+    pids = []
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                    if text.encode() in f.read():
+                        pids.append(int(entry))
+            except OSError:
+                pass
+    return pids
+
+
+def test_runner_stops_everything_on_timeout_and_error(tmp_path):
+    """A timeout or a node that fails to start raises; no started process is left."""
+    path = write_scenario(tmp_path / 'long.yaml', 30.0)
+    work = str(tmp_path / 'timeout_run')
+    with pytest.raises(TimeoutError):
+        run_ros_episode(path, 'nnftsmc', timeout=3.0, workdir=work)
+    assert _processes_mentioning(work) == []
+    work = str(tmp_path / 'error_run')
+    with pytest.raises(RuntimeError, match='controller exited'):
+        run_ros_episode(path, 'nnftsmc', extra_controller_params={'nnftsmc': {'eta': 5.0}},
+                        timeout=30.0, workdir=work)
+    assert _processes_mentioning(work) == []

@@ -5,7 +5,7 @@ Topics (see doc/ros_graph.md):
 
 - publishes ``/joint_states`` (sensor_msgs/JointState): position, velocity of sample k and,
   as effort, the torque applied over the step that ended at it; stamp = sim time k dt.
-- publishes ``/clock`` (rosgraph_msgs/Clock): sim time, just before each state.
+- publishes ``/clock`` (rosgraph_msgs/Clock): sim time, just after each state.
 - subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray [tau1, tau2], N m).
 - publishes ``~/done`` (std_msgs/Bool, latched): True once sim time reaches the duration,
   False at start and after ``~/reset``.
@@ -272,20 +272,21 @@ class ArmSim(Node):
 
     # ------------------------------------------------------------------ state out
     def _publish_state(self):
-        """Publish /clock and /joint_states for the current tick k."""
+        """Publish /joint_states and /clock for the current tick k."""
         x = self.plant.x
         msg = self._state_msg if self.reuse_messages else self._new_state_msg()
         tick_to_stamp(self.k, self.dt_ns, msg.header.stamp)
-        self._clock_msg.clock.sec = msg.header.stamp.sec
-        self._clock_msg.clock.nanosec = msg.header.stamp.nanosec
-        self.clock_pub.publish(self._clock_msg)
         pos, vel, eff = msg.position, msg.velocity, msg.effort
         pos[0], pos[1] = x[0], x[1]
         vel[0], vel[1] = x[2], x[3]
         eff[0], eff[1] = self.applied
-        self.state_pub.publish(msg)
+        published = time.monotonic()
+        self.state_pub.publish(msg)  # first: the controller's deadline runs from here
+        self._clock_msg.clock.sec = msg.header.stamp.sec
+        self._clock_msg.clock.nanosec = msg.header.stamp.nanosec
+        self.clock_pub.publish(self._clock_msg)
         self.counters['states'] += 1
-        self._last_publish = time.monotonic()
+        self._last_publish = published
         if self.k < len(self._times) and self._times[self.k, 0] != self._times[self.k, 0]:
             self._times[self.k, 0] = self._last_publish  # first publication of tick k
         self._awaiting = True
