@@ -6,6 +6,9 @@ controller:
     scenario_file: ''          # empty: the packaged config/scenarios/paper_default.yaml
     control_law: nnftsmc       # tsmc | ntsmc | rbf_smc | nnftsmc | ddpg_nnftsmc
     checkpoint: ''             # ddpg_nnftsmc compensator (npz); empty: none, a = 0
+    learn_online: false        # ddpg_nnftsmc: live learning with the trainer (needs checkpoint)
+    transitions_every: 100     # learn_online: ticks per transition batch
+    exploration_sigma: 0.05    # learn_online: exploration noise std (normalised action)
     max_state_age: 0.0         # s; reject older states by the node clock (0: off)
     publish_reference: true
     publish_state: true        # ~/state diagnostics

@@ -260,3 +260,26 @@ def test_params_file(tmp_path):
         assert ctl.gains == DEFAULT_GAINS
     finally:
         harness.close()
+
+
+def test_learn_online_sends_transitions(ros):
+    """learn_online wires nodes/live_link.py: transitions go out; it needs a checkpoint."""
+    import os
+    from std_msgs.msg import Float64MultiArray
+    with pytest.raises(ValueError, match='checkpoint'):
+        Controller(context=ros.context,
+                   parameter_overrides=[Parameter('learn_online', value=True)])
+    ckpt = os.path.join(os.path.dirname(__file__), '..', 'checkpoints', 'ddpg_compensator.npz')
+    if not os.path.isfile(ckpt):
+        pytest.skip('no shipped checkpoint')
+    ctl = make_controller(ros, control_law='ddpg_nnftsmc', checkpoint=os.path.abspath(ckpt),
+                          learn_online=True, transitions_every=3, exploration_sigma=0.0)
+    probe = connect(ros, ctl)
+    batches = []
+    probe.create_subscription(Float64MultiArray, '/ddpg/transitions', batches.append, 10)
+    for k in range(6):
+        probe.state(k, Q, DQ)
+        assert ros.spin_until(lambda: len(probe.commands) == k + 1)
+    assert ros.spin_until(lambda: len(batches) >= 1)
+    d = dict(zip(STATE_LAYOUT, probe.diag[-1].data))
+    assert d['compensator_version'] == ctl.link.version >= 0

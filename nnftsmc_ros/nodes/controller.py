@@ -64,6 +64,13 @@ class Controller(Node):
                 p(f'{law}.{key}', value, _descriptor(f'{law} gain {key}'))
         p('checkpoint', '', _descriptor(
             'ddpg_nnftsmc compensator checkpoint (npz); empty: no compensator, a = 0'))
+        p('learn_online', False, _descriptor(
+            'ddpg_nnftsmc: send transitions to the trainer and take its weights '
+            '(nodes/live_link.py); needs a checkpoint', True))
+        p('transitions_every', 100, _descriptor('learn_online: ticks per transition batch',
+                                                True))
+        p('exploration_sigma', 0.05, _descriptor(
+            'learn_online: exploration noise std (normalised action, eq. 27)', True))
         p('max_state_age', 0.0, _descriptor(
             'reject states older than this by the node clock, s; 0: no age check'))
         p('publish_reference', True, _descriptor('publish /reference'))
@@ -91,11 +98,18 @@ class Controller(Node):
             self.gains[law] = validate_gains(law, given)
         self.law_name = gp('control_law').value
         self.compensator = None
-        self.compensator_version = -1
+        self.compensator_version = None  # None: ask the compensator (its ``version``)
         self._pending_compensator = None
+        self.link = None
         if gp('checkpoint').value:
             self.compensator = self._load_checkpoint(gp('checkpoint').value)
-            self.compensator_version = float(getattr(self.compensator, 'version', -1))
+        if gp('learn_online').value:
+            if self.compensator is None:
+                raise ValueError('learn_online needs a checkpoint (the actor to start from)')
+            from nnftsmc_ros.nodes.live_link import LiveLink
+            self.link = LiveLink(self, self.compensator, gp('transitions_every').value,
+                                 gp('exploration_sigma').value)
+            self.compensator = self.link.law_compensator  # records a transition per tick
         self.law = self._build(self.law_name, self.gains[self.law_name])
         self.max_state_age = float(gp('max_state_age').value)
         self.publish_reference = bool(gp('publish_reference').value)
@@ -152,7 +166,15 @@ class Controller(Node):
         ``version`` (a number, e.g. the trainer's update count) is reported on ``~/state``.
         Safe to call from another thread: the swap happens at the start of the next tick.
         """
-        self._pending_compensator = (compensator, -1 if version is None else float(version))
+        self._pending_compensator = (compensator, None if version is None else float(version))
+
+    def _version(self):
+        """Return the version of the compensator in use (-1 without one)."""
+        if self.link is not None:
+            return float(self.link.version)
+        if self.compensator_version is not None:
+            return self.compensator_version
+        return float(getattr(self.compensator, 'version', -1))
 
     def _apply_pending_compensator(self):
         pending, self._pending_compensator = self._pending_compensator, None
@@ -313,6 +335,8 @@ class Controller(Node):
         c0 = time.perf_counter_ns()
         tau1, tau2 = law.compute(t, q, dq, qd, dqd, ddqd)
         compute_ns = time.perf_counter_ns() - c0
+        if self.link is not None:
+            self.link.after_tick()
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self._last_k = k
             self._last_command = None
@@ -336,7 +360,7 @@ class Controller(Node):
             d[4], d[5] = q[0] - qd[0], q[1] - qd[1]
             d[6], d[7] = dq[0] - dqd[0], dq[1] - dqd[1]
             d[8], d[9] = a
-            d[10] = self.compensator_version if self.law_name == 'ddpg_nnftsmc' else -1.0
+            d[10] = self._version() if self.law_name == 'ddpg_nnftsmc' else -1.0
             d[11] = compute_ns * 1e-3
             self.state_pub.publish(self._diag_msg)
         self._record(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
