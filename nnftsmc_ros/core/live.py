@@ -76,6 +76,36 @@ def rows_reward(rows, weights=RewardWeights()):
     return reward(u, u_star, nxt[:, :, 0], nxt[:, :, 1], obs[:, :, 4], weights)
 
 
+def hindsight_u_star(d_next, e1, e2, design=CompensatorDesign(), kv=None, a_max=None):
+    """
+    Return u*_t = tanh(a*_t / a_max), the normalised needed compensation of the tick t -> t+1.
+
+    ``d_next`` is the time-delay estimate of D over that tick (known at t+1), ``e1``, ``e2``
+    the errors at t; arrays of shape (..., 2).  ``kv``, ``a_max`` default to the design's
+    (pass them precomputed on the tick).  The live recorder and the bag rebuild share it.
+    """
+    kv = np.asarray(design.kv, dtype=np.float64) if kv is None else kv
+    a_max = np.asarray(design.a_max, dtype=np.float64) if a_max is None else a_max
+    a_star = needed_compensation(np.asarray(d_next), e1, e2, kv, design, np)
+    return np.tanh(a_star / a_max)
+
+
+def add_rows_to_buffers(buffers, rows, scale, weights=RewardWeights()):
+    """
+    Store raw transition rows (n, 24) in both joints' replay buffers, with their reward.
+
+    ``buffers`` are two :class:`.replay.ReplayBuffer` (obs_dim 5, act_dim 1, aux_dim 1),
+    ``scale`` the feature scales (Gamma = raw / scale); the reward is :func:`rows_reward`
+    and the aux column u*.  Used by the trainer node and by training from bags.
+    """
+    obs, u, nxt, u_star = split_rows(rows)
+    r = rows_reward(rows, weights)
+    scale = np.asarray(scale, dtype=np.float64)
+    for j in range(2):
+        buffers[j].add(obs[:, j] / scale, u[:, j:j + 1], r[:, j], nxt[:, j] / scale,
+                       aux=u_star[:, j:j + 1])
+
+
 class TransitionRecorder:
     """
     A compensator that also records transitions: use it in place of the compensator.
@@ -128,9 +158,7 @@ class TransitionRecorder:
             raw_prev, u_prev = self._last
             e1 = np.array((raw_prev[0], raw_prev[5]))
             e2 = np.array((raw_prev[1], raw_prev[6]))
-            a_star = needed_compensation(np.asarray(comp.d_hat), e1, e2, self.kv, self.design,
-                                         np)
-            u_star = np.tanh(a_star / self.a_max)
+            u_star = hindsight_u_star(comp.d_hat, e1, e2, self.design, self.kv, self.a_max)
             self._rows.append(np.concatenate((raw_prev, u_prev, raw, u_star)))
             if len(self._rows) > self.capacity:
                 del self._rows[0]

@@ -29,7 +29,7 @@ import time
 from nnftsmc_ros.core.agent import DDPGAgent, DDPGConfig
 from nnftsmc_ros.core.compensator import (ActorWeights, CompensatorDesign, load_checkpoint,
                                           OBS_DIM, save_checkpoint, WeightError)
-from nnftsmc_ros.core.live import rows_reward, split_rows, unpack_transitions
+from nnftsmc_ros.core.live import add_rows_to_buffers, unpack_transitions
 from nnftsmc_ros.core.replay import ReplayBuffer
 from nnftsmc_ros.nodes.common import EXECUTORS, latched_qos, run_main
 import numpy as np
@@ -174,11 +174,7 @@ class Trainer(Node):
 
     def add_rows(self, rows):
         """Store raw transition rows (n, 24) with their reward (:func:`live.reward`)."""
-        obs, u, nxt, u_star = split_rows(rows)
-        r = rows_reward(rows)
-        for j in range(2):
-            self.buffers[j].add(obs[:, j] / self.scale, u[:, j:j + 1], r[:, j],
-                                nxt[:, j] / self.scale, aux=u_star[:, j:j + 1])
+        add_rows_to_buffers(self.buffers, rows, self.scale)
 
     def train_steps(self, n):
         """Run up to n gradient steps on both agents; return how many ran."""
