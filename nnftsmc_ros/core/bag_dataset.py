@@ -119,6 +119,9 @@ class BagReport:
                 'saturated_actions', 'ddqd_source', 'dropped_rows')
         parts = [f'{k}={getattr(self, k)}' for k in keys if getattr(self, k) not in ('', 0)]
         text = f'{self.path}: ' + ', '.join(parts)
+        if self.ddqd_source in ('diff', 'mixed'):
+            text += ('; note: the /reference in the bag differs from the scenario, so ddq_d '
+                     'is differenced and the scenario (nominal model) may not be the run one')
         if not self.read_ok:
             text += f'; bag damaged: {self.read}'
         return text

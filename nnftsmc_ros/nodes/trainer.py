@@ -21,6 +21,10 @@ published every ``publish_every`` updates with version = initial version + updat
 to ``checkpoint_out`` (if set) then and on shutdown.  A malformed transition message is
 rejected (counted, warned, throttled); the node carries on.  If the trainer dies, the
 controller keeps its current actor.
+
+Parameter ``bags`` (string array) preloads the replay with the transitions of bags of recorded
+runs (:mod:`nnftsmc_ros.core.bag_dataset`; ``bags_scenario`` is the runs' scenario), so the
+trainer can learn from bags alone, or from bags plus live transitions.
 """
 
 import json
@@ -90,6 +94,11 @@ class Trainer(Node):
         }
         for name, (default, text) in params.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=text))
+        self.declare_parameter('bags', [], ParameterDescriptor(
+            description='bags of recorded runs preloading the replay (core/bag_dataset)',
+            dynamic_typing=True))
+        self.declare_parameter('bags_scenario', '', ParameterDescriptor(
+            description='scenario YAML of the bagged runs (empty: paper_default)'))
         gp = lambda name: self.get_parameter(name).value  # noqa: E731
         import torch
         torch.set_num_threads(int(gp('threads')))
@@ -128,8 +137,25 @@ class Trainer(Node):
                          reliability=ReliabilityPolicy.RELIABLE)
         self.transitions_sub = self.create_subscription(
             Float64MultiArray, gp('transitions_topic'), self._on_transitions, qos)
+        self.bag_reports = []
+        bags = gp('bags')
+        bags = [bags] if isinstance(bags, str) else [str(b) for b in (bags or []) if str(b)]
+        if bags:
+            self.load_bags(bags, gp('bags_scenario') or None)
         self.timer = self.create_timer(float(gp('timer_period')), self._on_timer)
         self.publish_weights()
+
+    def load_bags(self, paths, scenario_path=None):
+        """Preload the replay with the transitions of bags (raises BagError on a bad bag)."""
+        from nnftsmc_ros.core.bag_dataset import load_bags
+        from nnftsmc_ros.core.scenario import load_scenario
+        rows, reports = load_bags(paths, load_scenario(scenario_path), self.design)
+        for report in reports:
+            self.get_logger().info(f'bag: {report.summary()}')
+        self.bag_reports.extend(reports)
+        if rows.shape[0]:
+            self.add_rows(rows)
+        return rows.shape[0]
 
     @property
     def version(self):

@@ -1,0 +1,128 @@
+"""
+Offline training of the DDPG compensator from a fixed set of transitions (e.g. from bags).
+
+The rows (layout of :mod:`.live`, rebuilt by :mod:`.bag_dataset` or recorded live) fill both
+joints' replay buffers once (:func:`.live.add_rows_to_buffers`: reward of
+:func:`.live.rows_reward`, u* as the aux column); then, with no environment:
+
+1. warm start: ``warm_updates`` supervised steps regressing the actor on u*
+   (:meth:`.agent.DDPGAgent.bc_update`), as the vectorised training and the trainer node do;
+2. DDPG: targets synced, ``ddpg_updates`` steps of eq. 23-26 from the fixed replay, the first
+   ``critic_warmup`` with the actor frozen, the actor loss with the behaviour-cloning term
+   (``bc_weight``) that keeps it near u* where the data do not cover the action space.
+
+A random ``holdout`` share of the rows is kept out of the buffers; the actor's MSE to u* on it
+is logged after each phase.  The final actor is returned (no simulator is used for selection:
+the compensator is trained from the bags only).
+"""
+
+from dataclasses import dataclass, field
+import time
+
+import numpy as np
+import torch
+
+from .agent import DDPGAgent, DDPGConfig
+from .compensator import ActorWeights, CompensatorDesign, OBS_DIM
+from .live import add_rows_to_buffers, RewardWeights, ROW, split_rows
+from .replay import ReplayBuffer
+
+
+@dataclass(frozen=True)
+class OfflineConfig:
+    """Everything that defines an offline run (the CLI exposes the main fields)."""
+
+    seed: int = 0
+    warm_updates: int = 3000
+    ddpg_updates: int = 2000
+    critic_warmup: int = 500
+    batch_size: int = 256
+    holdout: float = 0.1
+    threads: int = 1
+    log_every: int = 500
+    ddpg: DDPGConfig = DDPGConfig(actor_lr=3e-5, bc_weight=5.0)
+    design: CompensatorDesign = CompensatorDesign()
+    reward: RewardWeights = RewardWeights()
+
+
+@dataclass
+class OfflineResult:
+    """Output of :func:`train_offline`."""
+
+    agents: list
+    weights: ActorWeights
+    log: list
+    wall_s: float
+    updates: int
+    train_rows: int
+    holdout_rows: int
+    config: OfflineConfig = None
+    extra: dict = field(default_factory=dict)
+
+
+def holdout_mse(agents, rows, scale):
+    """Return the mean over joints of the actor's MSE to u* on raw rows (nan if none)."""
+    if rows.shape[0] == 0:
+        return float('nan')
+    obs, _, _, u_star = split_rows(rows)
+    out = []
+    with torch.no_grad():
+        for j, agent in enumerate(agents):
+            x = torch.as_tensor((obs[:, j] / scale).astype(np.float32))
+            out.append(float(np.mean((agent.actor(x).numpy()[:, 0] - u_star[:, j]) ** 2)))
+    return float(np.mean(out))
+
+
+def train_offline(rows, config=OfflineConfig(), progress=None):
+    """
+    Train both joints' agents on fixed transition rows (n, 24); return an OfflineResult.
+
+    Seeded (single-threaded torch): the same rows and config give the same weights.
+    ``progress(dict)`` is called every ``log_every`` updates and at the phase ends.
+    """
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
+    if rows.shape[0] < 2:
+        raise ValueError(f'need transitions to train on, got {rows.shape[0]}')
+    torch.set_num_threads(int(config.threads))
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed + 1)
+    order = rng.permutation(rows.shape[0])
+    n_hold = int(round(config.holdout * rows.shape[0]))
+    hold, train_rows = rows[order[:n_hold]], rows[order[n_hold:]]
+    design = config.design
+    scale = np.asarray(design.feature_scale, dtype=np.float64)
+    agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
+    buffers = [ReplayBuffer(train_rows.shape[0], OBS_DIM, 1, aux_dim=1,
+                            seed=config.seed + 20 + j) for j in range(2)]
+    add_rows_to_buffers(buffers, train_rows, scale, config.reward)
+    log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale)}]
+    start = time.perf_counter()
+    total = config.warm_updates + config.ddpg_updates
+    losses = []
+    for k in range(total):
+        warm = k < config.warm_updates
+        if k == config.warm_updates:
+            for agent in agents:
+                agent.sync_targets()
+        for agent, buf in zip(agents, buffers):
+            batch = buf.sample(config.batch_size)
+            if warm:
+                losses.append(agent.bc_update(batch.obs, batch.aux))
+            else:
+                actor = k - config.warm_updates >= config.critic_warmup
+                losses.append(agent.update(batch, update_actor=actor).critic_loss)
+        end_of_phase = k + 1 == config.warm_updates or k + 1 == total
+        if (k + 1) % config.log_every == 0 or end_of_phase:
+            entry = {'update': k + 1, 'phase': 'warm' if warm else 'ddpg',
+                     'loss': float(np.mean(losses)), 'wall_s': time.perf_counter() - start}
+            if end_of_phase:
+                entry['holdout_mse'] = holdout_mse(agents, hold, scale)
+            losses = []
+            log.append(entry)
+            if progress is not None:
+                progress(entry)
+    wall = time.perf_counter() - start
+    weights = ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max,
+                                       total)
+    return OfflineResult(agents, weights, log, wall, total, train_rows.shape[0], n_hold,
+                         config)

@@ -1,0 +1,137 @@
+"""
+``train_from_bags``: train the DDPG compensator offline from bags of recorded runs.
+
+Example (see ``doc/train_from_bags.md``)::
+
+    python -m nnftsmc_ros.tools.train_from_bags runs/bags/* --output ckpt.npz
+
+Each bag gives transitions: its /ddpg/transitions rows if it has them, else rows rebuilt from
+/joint_states, /reference and /effort_controller/commands (:mod:`nnftsmc_ros.core.bag_dataset`;
+any law's run).  ``--scenario`` is the scenario the runs used (nominal model, dt, reference
+acceleration): once for all bags or once per bag, in order.  Training is the warm start on u*
+then DDPG from the fixed replay (:mod:`nnftsmc_ros.core.bag_training`).  The checkpoint's
+JSON metadata holds the command, the bags with their reports and the training log.
+``--eval-scenario`` (repeatable) prints the trained and the untrained compensator's metrics.
+"""
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+
+
+def build_parser():
+    """Return the argument parser."""
+    from nnftsmc_ros.core.bag_training import OfflineConfig
+    d = OfflineConfig()
+    p = argparse.ArgumentParser(prog='train_from_bags',
+                                description=__doc__.split('\n\n')[0].strip(' `\n'))
+    p.add_argument('bags', nargs='+', help='bag directories or .mcap files')
+    p.add_argument('--output', required=True, help='checkpoint to write (.npz)')
+    p.add_argument('--scenario', action='append', default=None,
+                   help='scenario YAML of the runs: once for all bags or once per bag '
+                   '(default: paper_default)')
+    p.add_argument('--ddqd', choices=('auto', 'scenario', 'diff'), default='auto',
+                   help='reference acceleration: from the scenario, by differencing '
+                   '/reference velocity, or auto (scenario if its reference matches the bag)')
+    p.add_argument('--seed', type=int, default=d.seed)
+    p.add_argument('--warm-updates', type=int, default=d.warm_updates,
+                   help='supervised warm-start steps (regress the actor on u*)')
+    p.add_argument('--ddpg-updates', type=int, default=d.ddpg_updates,
+                   help='DDPG steps from the fixed replay')
+    p.add_argument('--critic-warmup', type=int, default=d.critic_warmup)
+    p.add_argument('--batch-size', type=int, default=d.batch_size)
+    p.add_argument('--bc-weight', type=float, default=d.ddpg.bc_weight)
+    p.add_argument('--actor-lr', type=float, default=d.ddpg.actor_lr)
+    p.add_argument('--holdout', type=float, default=d.holdout,
+                   help='share of the rows kept out for the logged u* MSE')
+    p.add_argument('--threads', type=int, default=d.threads, help='torch threads')
+    p.add_argument('--eval-scenario', action='append', default=[],
+                   help='after training, run trained and untrained on this scenario')
+    p.add_argument('--eval-steps', type=int, default=None, help='ticks of each evaluation')
+    p.add_argument('--quiet', action='store_true')
+    return p
+
+
+def _scenarios(args):
+    from nnftsmc_ros.core.scenario import load_scenario
+    paths = args.scenario or [None]
+    if len(paths) not in (1, len(args.bags)):
+        raise SystemExit(f'train_from_bags: give --scenario once or once per bag '
+                         f'({len(args.bags)}), not {len(paths)} times')
+    scenarios = [load_scenario(p) for p in paths]
+    return scenarios * len(args.bags) if len(scenarios) == 1 else scenarios
+
+
+def _metrics(weights, scenario, steps):
+    from nnftsmc_ros.core.training import evaluate
+    m = evaluate(weights, scenario, steps=steps)
+    return {k: m[k] for k in ('rms_position', 'rms_velocity', 'torque_tv_per_s')}
+
+
+def main(argv=None):
+    """Read the bags, train, write the checkpoint; return 0 (1 on a bag error)."""
+    args = build_parser().parse_args(argv)
+    from nnftsmc_ros.core.bag import BagError
+    from nnftsmc_ros.core.bag_dataset import load_bags
+    from nnftsmc_ros.core.bag_training import OfflineConfig, train_offline
+    from nnftsmc_ros.core.compensator import ActorWeights, save_checkpoint
+    from nnftsmc_ros.core.scenario import load_scenario, ScenarioError
+    try:
+        scenarios = _scenarios(args)
+        t0 = time.perf_counter()
+        rows, reports = load_bags(args.bags, scenarios, ddqd=args.ddqd)
+        read_s = time.perf_counter() - t0
+    except (BagError, ScenarioError, OSError) as exc:
+        print(f'train_from_bags: {exc}', file=sys.stderr)
+        return 1
+    for rep in reports:
+        if not args.quiet:
+            print(rep.summary(), flush=True)
+    if rows.shape[0] < 2 * args.batch_size:
+        print(f'train_from_bags: only {rows.shape[0]} transitions in the bags; need at least '
+              f'{2 * args.batch_size}', file=sys.stderr)
+        return 1
+    base = OfflineConfig()
+    config = dataclasses.replace(
+        base, seed=args.seed, warm_updates=args.warm_updates, ddpg_updates=args.ddpg_updates,
+        critic_warmup=args.critic_warmup, batch_size=args.batch_size, holdout=args.holdout,
+        threads=args.threads,
+        ddpg=base.ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr))
+
+    def progress(entry):
+        if not args.quiet:
+            print(json.dumps(entry), flush=True)
+
+    result = train_offline(rows, config, progress)
+    meta = {
+        'command': 'train_from_bags ' + ' '.join(sys.argv[1:] if argv is None else argv),
+        'source': 'bags', 'bags': [r.to_dict() for r in reports],
+        'config': {k: (v._asdict() if hasattr(v, '_asdict') else
+                       dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v)
+                   for k, v in dataclasses.asdict(config).items()},
+        'transitions': int(rows.shape[0]), 'read_s': read_s, 'wall_s': result.wall_s,
+        'updates': result.updates, 'log': result.log,
+        'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+    }
+    evals = {}
+    for path in args.eval_scenario:
+        scenario = load_scenario(path)
+        evals[scenario.name] = {
+            'trained': _metrics(result.weights, scenario, args.eval_steps),
+            'untrained': _metrics(ActorWeights.random(seed=args.seed), scenario,
+                                  args.eval_steps)}
+    if evals:
+        meta['evaluation'] = evals
+    save_checkpoint(args.output, result.weights, meta)
+    summary = {'output': args.output, 'bags': len(reports), 'transitions': int(rows.shape[0]),
+               'read_s': round(read_s, 2), 'train_s': round(result.wall_s, 2),
+               'updates': result.updates, 'holdout_mse': result.log[-1].get('holdout_mse'),
+               'evaluation': evals}
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
