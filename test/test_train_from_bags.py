@@ -2,7 +2,6 @@
 
 import os
 
-import numpy as np
 from nnftsmc_ros.core import bag_dataset
 from nnftsmc_ros.core.bag import BagReader, BagWriter, default_qos
 from nnftsmc_ros.core.bag_training import OfflineConfig, train_offline
@@ -12,6 +11,7 @@ from nnftsmc_ros.core.scenario import load_scenario, scenario_from_dict
 from nnftsmc_ros.core.simulate import build_law, run_episode
 from nnftsmc_ros.core.training import evaluate
 from nnftsmc_ros.tools import train_from_bags
+import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
