@@ -126,3 +126,21 @@ def test_runner_stops_everything_on_timeout_and_error(tmp_path):
         run_ros_episode(path, 'nnftsmc', extra_controller_params={'nnftsmc': {'eta': 5.0}},
                         timeout=30.0, workdir=work)
     assert _processes_mentioning(work) == []
+
+
+def test_lockstep_equals_headless_with_compensator(tmp_path):
+    """ddpg_nnftsmc with the shipped checkpoint: the node's compensator = the headless one."""
+    from nnftsmc_ros.tools.benchmark import default_checkpoint, load_compensator
+    ckpt = default_checkpoint()
+    if ckpt is None:
+        pytest.skip('no shipped checkpoint')
+    path = write_scenario(tmp_path / 'short.yaml', 0.5)
+    ros_ep = run_ros_episode(path, 'ddpg_nnftsmc', extra_controller_params={'checkpoint': ckpt},
+                             timeout=60.0)
+    scenario = load_scenario(path)
+    ref = run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc',
+                                          compensator=load_compensator(ckpt)))
+    none = run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc'))
+    for name in ('q', 'dq', 'tau', 's'):
+        assert np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name))) <= 1e-9, name
+    assert np.max(np.abs(ros_ep.tau - none.tau)) > 1e-3  # the compensator did act
