@@ -372,7 +372,8 @@ class ArmSim(Node):
 
         Sim time follows the steady clock: if this callback comes late by whole periods, the
         missed steps are taken now (same command, counted as late) before the state goes
-        out, so sim time never falls behind wall time by more than ``max_catch_up`` steps.
+        out.  More than ``max_catch_up`` missed periods are given up (``dropped_periods``):
+        sim time then lags wall time by those.
         """
         if self.done:
             return
