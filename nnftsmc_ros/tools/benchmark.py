@@ -14,23 +14,11 @@ import sys
 
 import numpy as np
 
+from ..core.compensator import default_checkpoint_path
 from ..core.controllers import LAW_NAMES
 from ..core.report import results_table, write_figures, write_results
 from ..core.scenario import default_scenario_path, load_scenario, ScenarioError
 from ..core.simulate import build_law, run_episode
-
-
-def default_checkpoint():
-    """Return the shipped compensator checkpoint path, or None if there is none."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join(here, '..', '..', 'checkpoints'),
-                  os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros',
-                               'checkpoints')]
-    for folder in candidates:
-        path = os.path.join(folder, 'ddpg_compensator.npz')
-        if os.path.isfile(path):
-            return os.path.abspath(path)
-    return None
 
 
 def load_compensator(path):
@@ -117,7 +105,7 @@ def main(args=None):
         parser.error(f'unknown controllers {unknown}; choose from {",".join(LAW_NAMES)}')
     checkpoint = ns.checkpoint
     if checkpoint == 'default':
-        checkpoint = default_checkpoint()
+        checkpoint = default_checkpoint_path()
     elif checkpoint == 'none':
         checkpoint = None
     elif not os.path.isfile(checkpoint):
