@@ -141,3 +141,49 @@ def write_curve(path, x, ys, xlabel, ylabel, title):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _md_table(head, rows):
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    return '\n'.join(lines + ['| ' + ' | '.join(r) + ' |' for r in rows])
+
+
+def paper_tables_md(results):
+    """Return the paper's Tables 4 (position) and 5 (velocity) with ours beside, markdown."""
+    out = []
+    for key, title, unit in (('rms_position', 'Table 4: RMS position error (eq. 34)', 'rad'),
+                             ('rms_velocity', 'Table 5: RMS velocity error (eq. 34)', 'rad/s')):
+        rows = []
+        for name, m in results.items():
+            paper = PAPER_RESULTS.get(name, {}).get(key, [None, None])
+            rows.append([LABELS.get(name, name), _fmt(m[key][0]), _fmt(paper[0]),
+                         _fmt(m[key][1]), _fmt(paper[1])])
+        out.append(f'**{title}, {unit}**\n\n' + _md_table(
+            ['controller', 'joint 1 ours', 'joint 1 paper', 'joint 2 ours', 'joint 2 paper'],
+            rows))
+    return '\n\n'.join(out)
+
+
+def effort_table_md(results):
+    """Return chattering (torque TV/s), reaching time, last-20% error, energy, markdown."""
+    rows = []
+    for name, m in results.items():
+        rows.append([LABELS.get(name, name)]
+                    + [_fmt(v, 1) for v in m['torque_tv_per_s']]
+                    + [_fmt(v, 3) for v in m['reaching_time']]
+                    + [_fmt(v) for v in m['max_abs_error_last_20pct']]
+                    + [_fmt(v, 0) for v in m['control_energy']])
+    return _md_table(['controller', 'TV1 N m/s', 'TV2 N m/s', 't_reach1 s', 't_reach2 s',
+                      'max abs e1 last 20% rad', 'max abs e2 last 20% rad',
+                      'energy1 N^2 m^2 s', 'energy2 N^2 m^2 s'], rows)
+
+
+def learning_table_md(cases):
+    """Return the 'what learning adds' table; ``cases`` maps a label to a metric dict."""
+    rows = []
+    for label, m in cases.items():
+        rows.append([label] + [_fmt(v) for v in m['rms_position']]
+                    + [_fmt(v) for v in m['rms_velocity']]
+                    + [_fmt(v, 1) for v in m['torque_tv_per_s']])
+    return _md_table(['case', 'E_s1 rad', 'E_s2 rad', 'E_v1 rad/s', 'E_v2 rad/s',
+                      'TV1 N m/s', 'TV2 N m/s'], rows)
