@@ -210,3 +210,25 @@ def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
         ros.close()
     untrained = evaluate(ActorWeights.random(seed=0), scenario, steps=2000)['rms_position']
     assert max(trained) < 0.02 and max(trained) < 0.05 * max(untrained), (trained, untrained)
+
+
+def test_episodes_restart_at_tick_zero_and_republished_states_are_duplicates(tmp_path):
+    scenario = load_scenario()
+    episode = run(scenario, 'nnftsmc', 0.2)
+    streams = bag_dataset.Streams()
+    clock = 0
+    for run_index in range(2):
+        for k in [0, 0] + list(range(1, 200)):  # state 0 republished once, as arm_sim does
+            clock += 10
+            stamp = k * 1_000_000
+            streams.states.append((clock, stamp, episode.q[k], episode.dq[k], None))
+            streams.references.append((clock + 1, clock + 1, stamp, episode.qd[k],
+                                       episode.dqd[k]))
+            streams.commands.append((clock, clock, episode.tau[k]))
+    report = bag_dataset.BagReport('mem')
+    episodes = bag_dataset.episodes_from_streams(streams, scenario.dt, report)
+    assert report.episodes == 2 and report.duplicate_states == 2
+    assert report.duplicate_references == 2 and report.unpaired_states == 0
+    rows = [bag_dataset.episode_rows(ep, scenario, report=report) for ep in episodes]
+    assert [r.shape[0] for r in rows] == [199, 199]
+    np.testing.assert_array_equal(rows[0], rows[1])

@@ -19,8 +19,8 @@ the DDPG-NNFTSMC compensator would have seen, then the transition rows of :mod:`
 
 Pairing and reconstruction (see ``doc/train_from_bags.md``):
 
-- tick k = round(stamp / dt); an episode starts at every state with k = 0 (the controller
-  resets its law there), or at the first state of the bag;
+- tick k = round(stamp / dt); an episode starts at every state with k = 0 that follows a
+  later tick (the controller resets its law there), or at the first state of the bag;
 - a reference is paired with the state of the same stamp (same episode);
 - a command answers the first /reference the controller published after it (by publish
   time, the controller's own clock; it publishes the command, then the reference); of the
@@ -282,7 +282,9 @@ def episodes_from_streams(streams, dt, report):
     states = sorted(streams.states, key=lambda m: m[0])
     ks = np.array([(m[1] + dt_ns // 2) // dt_ns for m in states], dtype=np.int64)
     logs = np.array([m[0] for m in states], dtype=np.int64)
-    start_idx = [0] + [i for i in range(1, len(states)) if ks[i] == 0]
+    # A state at tick 0 after a later tick starts an episode; repeated tick-0 states (arm_sim
+    # republishing state 0 until the controller answers) are duplicates of one start.
+    start_idx = [0] + [i for i in range(1, len(states)) if ks[i] == 0 and ks[i - 1] != 0]
     starts = logs[start_idx]
     ep_of_state = np.searchsorted(np.array(start_idx), np.arange(len(states)), side='right') - 1
     episodes = []
