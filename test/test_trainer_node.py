@@ -89,7 +89,8 @@ def test_bad_transition_messages_are_rejected(ros):
     rows[1, 5] = np.nan
     peer.send(rows)
     assert ros.spin_until(lambda: trainer.rejected == 1 and trainer.accepted == 1)
-    assert trainer.dropped_rows == 1 and len(trainer.buffers[0]) == 2
+    assert trainer.dropped_rows == 1
+    assert len(trainer.buffers[0]) + len(trainer.holdout[0]) == 2  # 1 in 10 held out
     assert ros.spin_until(lambda: peer.status and peer.status[-1]['rejected'] == 1)
 
 

@@ -127,6 +127,14 @@ class DDPGConfig(NamedTuple):
     """Adam learning rate of the supervised warm start (documented deviation)."""
     bc_weight: float = 0.0
     """Weight of an optional behaviour-cloning term added to the actor loss (0: pure DDPG)."""
+    grad_clip: float = 0.0
+    """Max global gradient norm of the actor and critic steps (0: no clipping)."""
+    policy_delay: int = 1
+    """Actor (and target) update every this many critic updates (TD3-style; 1: DDPG)."""
+    target_noise: float = 0.0
+    """Std of the clipped noise on mu'(Gamma') in the Bellman target (TD3-style; 0: DDPG)."""
+    target_noise_clip: float = 0.5
+    """Bound of that noise (normalised action units)."""
 
 
 class UpdateInfo(NamedTuple):
@@ -174,6 +182,11 @@ class DDPGAgent:
         """Return y_i = r_i + gamma (1 - done_i) Q'(Gamma_i+1, mu'(Gamma_i+1)) (eq. 23)."""
         with torch.no_grad():
             next_actions = self.actor_target(next_obs)
+            c = self.config
+            if c.target_noise > 0.0:
+                noise = torch.clamp(c.target_noise * torch.randn_like(next_actions),
+                                    -c.target_noise_clip, c.target_noise_clip)
+                next_actions = torch.clamp(next_actions + noise, -1.0, 1.0)
             next_q = self.critic_target(next_obs, next_actions)
             return rewards + (1.0 - dones) * self.config.gamma * next_q
 
@@ -189,7 +202,9 @@ class DDPGAgent:
         The critic descends the MSE of eq. 24; the actor ascends Q(Gamma, mu(Gamma)), whose
         gradient is the deterministic policy gradient of eq. 25 (plus ``bc_weight`` times the
         squared distance to the batch's aux targets, when set); then both targets move by
-        eq. 26. ``update_actor=False`` trains the critic only (critic warm-up).
+        eq. 26. ``update_actor=False`` trains the critic only (critic warm-up).  Optional,
+        off by default: gradient-norm clipping (``grad_clip``), delayed actor and target updates
+        (``policy_delay``) and target policy smoothing (``target_noise``), as in TD3.
         """
         obs, actions, rewards, next_obs, dones = (
             torch.as_tensor(x) for x in (batch.obs, batch.actions, batch.rewards,
@@ -197,9 +212,14 @@ class DDPGAgent:
         loss_q = self.critic_loss(obs, actions, rewards, next_obs, dones)
         self.critic_opt.zero_grad(set_to_none=True)
         loss_q.backward()
+        clip = self.config.grad_clip
+        if clip > 0.0:
+            nn.utils.clip_grad_norm_(self.critic.parameters(), clip)
         self.critic_opt.step()
         loss_pi = float('nan')
-        if update_actor:
+        delay = max(1, int(self.config.policy_delay))
+        actor_step = update_actor and self.updates % delay == 0
+        if actor_step:
             for p in self.critic.parameters():
                 p.requires_grad_(False)
             pi = self.actor(obs)
@@ -209,12 +229,15 @@ class DDPGAgent:
                 loss = loss + self.config.bc_weight * torch.mean((pi - aux) ** 2)
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward()
+            if clip > 0.0:
+                nn.utils.clip_grad_norm_(self.actor.parameters(), clip)
             self.actor_opt.step()
             for p in self.critic.parameters():
                 p.requires_grad_(True)
             loss_pi = float(loss.detach())
             soft_update(self.actor_target, self.actor, self.config.tau)
-        soft_update(self.critic_target, self.critic, self.config.tau)
+        if actor_step or delay == 1 or not update_actor:
+            soft_update(self.critic_target, self.critic, self.config.tau)
         self.updates += 1
         return UpdateInfo(float(loss_q.detach()), loss_pi)
 
@@ -232,6 +255,21 @@ class DDPGAgent:
         loss.backward()
         self.bc_opt.step()
         return float(loss.detach())
+
+    def actor_mse(self, obs, target_actions, actor=None):
+        """Return mean (mu(Gamma) - target)^2 of ``actor`` (default: this agent's), no gradient."""
+        actor = self.actor if actor is None else actor
+        with torch.no_grad():
+            obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+            target = torch.as_tensor(np.asarray(target_actions, dtype=np.float32))
+            return float(torch.mean((actor(obs) - target) ** 2))
+
+    def critic_value(self, obs, actor=None):
+        """Return the critic's mean Q(Gamma, mu(Gamma)) for ``actor`` (default: own), no gradient."""
+        actor = self.actor if actor is None else actor
+        with torch.no_grad():
+            obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+            return float(self.critic(obs, actor(obs)).mean())
 
     def sync_targets(self):
         """Copy the current networks into the target networks (eq. 26 with tau = 1)."""
@@ -264,7 +302,12 @@ class DDPGAgent:
 
     def actor_arrays(self):
         """Return the actor's layers as (weight (out, in), bias (out,)) float64 arrays."""
-        layers = [m for m in self.actor.net if isinstance(m, nn.Linear)]
+        return self.module_arrays(self.actor)
+
+    @staticmethod
+    def module_arrays(actor):
+        """Return an :class:`Actor`'s layers as (weight, bias) float64 arrays."""
+        layers = [m for m in actor.net if isinstance(m, nn.Linear)]
         return [(m.weight.detach().double().numpy().copy(),
                  m.bias.detach().double().numpy().copy()) for m in layers]
 

@@ -27,6 +27,7 @@ runs (:mod:`nnftsmc_ros.core.bag_dataset`; ``bags_scenario`` is the runs' scenar
 trainer can learn from bags alone, or from bags plus live transitions.
 """
 
+import copy
 import json
 import time
 
@@ -44,6 +45,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 WEIGHTS_TOPIC = '/ddpg/actor_weights'
 TRANSITIONS_TOPIC = '/ddpg/transitions'
+GUARDS = ('off', 'bc', 'q', 'both')
 
 
 def weights_to_msg(weights, msg=None):
@@ -82,13 +84,24 @@ class Trainer(Node):
             'timer_period': (0.05, 's between two training bursts'),
             'updates_per_timer': (10, 'gradient steps (both agents) per burst'),
             'publish_every': (200, 'publish (and save) the weights every this many steps'),
-            'warm_updates': (1000, 'supervised warm-start steps before DDPG (0: pure DDPG)'),
-            'critic_warmup': (500, 'DDPG steps with the actor frozen'),
+            'warm_updates': (3000, 'supervised warm-start steps before DDPG (0: pure DDPG)'),
+            'critic_warmup': (1000, 'DDPG steps with the actor frozen'),
             'gamma': (d.gamma, 'discount of eq. 23'),
             'tau': (d.tau, 'soft update rate of eq. 26'),
-            'actor_lr': (3e-5, 'actor learning rate (eq. 25)'),
+            'actor_lr': (1e-5, 'actor learning rate (eq. 25)'),
             'critic_lr': (d.critic_lr, 'critic learning rate (eq. 24)'),
-            'bc_weight': (5.0, 'behaviour-cloning weight in the DDPG actor loss'),
+            'bc_weight': (20.0, 'behaviour-cloning weight in the DDPG actor loss'),
+            'grad_clip': (1.0, 'max gradient norm of the actor and critic steps (0: off)'),
+            'policy_delay': (2, 'actor and target update every this many critic steps (TD3)'),
+            'target_noise': (0.02, 'clipped noise std on the target action (TD3; 0: off)'),
+            'holdout_every': (10, 'every n-th transition goes to the held-out set, not the '
+                              'replay (0: no held-out set, no guard)'),
+            'holdout_size': (5000, 'most recent held-out transitions kept per joint'),
+            'guard': ('bc', 'publish a new actor only if it is not worse on the held-out '
+                      'set: bc (MSE to u*), q (critic value), both, off'),
+            'guard_tolerance': (0.0, 'relative slack of the guard (0: must not get worse)'),
+            'guard_rollback': (True, 'a DDPG actor the guard rejects restarts from the '
+                               'published one'),
             'threads': (1, 'torch threads'),
             'executor': ('single', f'executor: one of {EXECUTORS}'),
         }
@@ -104,7 +117,9 @@ class Trainer(Node):
         torch.set_num_threads(int(gp('threads')))
         self.design = CompensatorDesign()
         config = DDPGConfig(gamma=gp('gamma'), tau=gp('tau'), actor_lr=gp('actor_lr'),
-                            critic_lr=gp('critic_lr'), bc_weight=gp('bc_weight'))
+                            critic_lr=gp('critic_lr'), bc_weight=gp('bc_weight'),
+                            grad_clip=gp('grad_clip'), policy_delay=int(gp('policy_delay')),
+                            target_noise=gp('target_noise'))
         seed = int(gp('seed'))
         self.agents = [DDPGAgent(OBS_DIM, 1, config, seed=seed + j) for j in range(2)]
         self.base_version = 0
@@ -126,6 +141,21 @@ class Trainer(Node):
         self.warm_updates = int(gp('warm_updates'))
         self.critic_warmup = int(gp('critic_warmup'))
         self.checkpoint_out = gp('checkpoint_out')
+        self.holdout_every = max(0, int(gp('holdout_every')))
+        self.holdout = [ReplayBuffer(max(1, int(gp('holdout_size'))), OBS_DIM, 1, aux_dim=1,
+                                     seed=seed + 40 + j) for j in range(2)]
+        self._rows_seen = 0
+        self.guard = str(gp('guard'))
+        if self.guard not in GUARDS:
+            raise ValueError(f'guard must be one of {GUARDS}, not {self.guard!r}')
+        self.guard_tolerance = float(gp('guard_tolerance'))
+        self.guard_rollback = bool(gp('guard_rollback'))
+        self.published = [copy.deepcopy(agent.actor) for agent in self.agents]
+        self.warm_actors = None
+        self.published_version = self.base_version
+        self.guard_accepted = [0, 0]
+        self.guard_rejected = [0, 0]
+        self.guard_log = []
         self.updates = 0
         self.accepted = self.rejected = self.dropped_rows = 0
         self.last_loss = float('nan')
@@ -159,22 +189,100 @@ class Trainer(Node):
 
     @property
     def version(self):
-        """Return the version of the weights the trainer would publish now."""
+        """Return the version of the published (accepted) weights."""
+        return self.published_version
+
+    @property
+    def train_version(self):
+        """Return the version the actors being trained would have (initial + updates)."""
         return self.base_version + self.updates
 
+    @property
+    def phase(self):
+        """Return 'warm' (supervised warm start) or 'ddpg'."""
+        return 'warm' if self.updates < self.warm_updates else 'ddpg'
+
     def weights(self):
-        """Return the current actors as :class:`ActorWeights`."""
+        """Return the published (accepted) actors as :class:`ActorWeights`."""
+        layers = [DDPGAgent.module_arrays(actor) for actor in self.published]
+        return ActorWeights(layers, [self.design.feature_scale] * 2, self.design.a_max,
+                            self.published_version)
+
+    def training_weights(self):
+        """Return the actors being trained (not necessarily accepted) as ActorWeights."""
         return ActorWeights.from_agents(self.agents, [self.design.feature_scale] * 2,
-                                        self.design.a_max, self.version)
+                                        self.design.a_max, self.train_version)
+
+    def _meta(self):
+        return {'source': 'trainer node', 'updates': self.updates,
+                'transitions': len(self.buffers[0]), 'guard': self.guard,
+                'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
+                'guard_log': self.guard_log[-50:]}
 
     def publish_weights(self):
-        """Publish the current actors (latched) and save them if ``checkpoint_out`` is set."""
+        """Publish the published actors (latched) and save them if ``checkpoint_out`` is set."""
         weights = self.weights()
         self.weights_pub.publish(weights_to_msg(weights))
         if self.checkpoint_out:
-            save_checkpoint(self.checkpoint_out, weights,
-                            {'source': 'trainer node', 'updates': self.updates,
-                             'transitions': len(self.buffers[0])})
+            save_checkpoint(self.checkpoint_out, weights, self._meta())
+
+    def holdout_scores(self, j, actor=None):
+        """
+        Return (MSE to u*, critic value) of an actor of joint j on the held-out transitions.
+
+        ``actor`` defaults to the one being trained; (nan, nan) without held-out transitions.
+        """
+        buf = self.holdout[j]
+        if len(buf) == 0:
+            return float('nan'), float('nan')
+        batch = buf.batch_at(np.arange(len(buf)))
+        agent = self.agents[j]
+        return (agent.actor_mse(batch.obs, batch.aux, actor),
+                agent.critic_value(batch.obs, actor))
+
+    def guard_check(self):
+        """
+        Offer the actors being trained for publication; return True if one was accepted.
+
+        Per joint, the candidate replaces the published actor if the guard accepts it on the
+        held-out transitions (both actors scored on the same, most recent ones): ``bc`` its
+        MSE to the hindsight u* is not above the published actor's times (1 + tolerance);
+        ``q`` (DDPG phase after the critic warm-up only; in the warm start it falls back to
+        ``bc``) the critic's Q(Gamma, mu(Gamma)) is not below the published actor's minus
+        tolerance |Q|; ``both`` both; ``off`` always.  With ``guard_rollback`` a rejected DDPG
+        actor is reset to the published one (its optimiser state is kept).
+        """
+        ddpg = self.phase == 'ddpg'
+        critic_ready = ddpg and self.updates - self.warm_updates >= self.critic_warmup
+        tol = self.guard_tolerance
+        any_accepted = False
+        entry = {'updates': self.updates, 'phase': self.phase}
+        for j, agent in enumerate(self.agents):
+            mse_c, q_c = self.holdout_scores(j)
+            mse_p, q_p = self.holdout_scores(j, self.published[j])
+            bc_ok = not mse_c > mse_p * (1.0 + tol)  # nan (no held-out set): accept
+            q_ok = not q_c < q_p - tol * abs(q_p)
+            ok = {'off': True, 'bc': bc_ok,
+                  'q': q_ok if critic_ready else bc_ok,
+                  'both': bc_ok and (q_ok or not critic_ready)}[self.guard]
+            entry[f'j{j + 1}'] = {'mse': mse_c, 'mse_published': mse_p, 'q': q_c,
+                                  'q_published': q_p, 'accepted': bool(ok)}
+            if self.warm_actors is not None:
+                entry[f'j{j + 1}']['mse_warm_start'] = self.holdout_scores(
+                    j, self.warm_actors[j])[0]
+            if ok:
+                self.published[j].load_state_dict(agent.actor.state_dict())
+                self.guard_accepted[j] += 1
+                any_accepted = True
+            else:
+                self.guard_rejected[j] += 1
+                if ddpg and self.guard_rollback:
+                    agent.actor.load_state_dict(self.published[j].state_dict())
+                    agent.actor_target.load_state_dict(self.published[j].state_dict())
+        self.guard_log.append(entry)
+        if any_accepted:
+            self.published_version = self.train_version
+        return any_accepted
 
     def _warn(self, text):
         now = time.monotonic()
@@ -199,8 +307,21 @@ class Trainer(Node):
         self.add_rows(rows)
 
     def add_rows(self, rows):
-        """Store raw transition rows (n, 24) with their reward (:func:`live.reward`)."""
-        add_rows_to_buffers(self.buffers, rows, self.scale)
+        """
+        Store raw transition rows (n, 24) with their reward (:func:`live.reward`).
+
+        Every ``holdout_every``-th row (counted over all rows received) goes to the held-out
+        set of the guard instead of the replay.
+        """
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, rows.shape[-1])
+        if self.holdout_every > 0:
+            held = (self._rows_seen + np.arange(rows.shape[0])) % self.holdout_every == 0
+            self._rows_seen += rows.shape[0]
+            if held.any():
+                add_rows_to_buffers(self.holdout, rows[held], self.scale)
+            rows = rows[~held]
+        if rows.shape[0]:
+            add_rows_to_buffers(self.buffers, rows, self.scale)
 
     def train_steps(self, n):
         """Run up to n gradient steps on both agents; return how many ran."""
@@ -209,8 +330,7 @@ class Trainer(Node):
         for _ in range(n):
             warm = self.updates < self.warm_updates
             if self.updates == self.warm_updates:
-                for agent in self.agents:
-                    agent.sync_targets()
+                self._start_ddpg()
             losses = []
             for agent, buf in zip(self.agents, self.buffers):
                 batch = buf.sample(self.batch_size)
@@ -221,26 +341,39 @@ class Trainer(Node):
                     losses.append(agent.update(batch, update_actor=actor).critic_loss)
             self.last_loss = float(np.mean(losses))
             self.updates += 1
-            if self.updates % self.publish_every == 0:
-                self.publish_weights()
+            if self.updates % self.publish_every == 0 or self.updates == self.warm_updates:
+                if self.guard_check():
+                    self.publish_weights()
         return n
+
+    def _start_ddpg(self):
+        """Sync the targets and keep the warm-start actors (the reference of the log)."""
+        for agent in self.agents:
+            agent.sync_targets()
+        self.warm_actors = [copy.deepcopy(agent.actor) for agent in self.agents]
 
     def _on_timer(self):
         self.train_steps(self.updates_per_timer)
         msg = String()
-        msg.data = json.dumps({'transitions': len(self.buffers[0]), 'updates': self.updates,
-                               'version': self.version, 'loss': self.last_loss,
-                               'phase': 'warm' if self.updates < self.warm_updates else 'ddpg',
-                               'accepted': self.accepted, 'rejected': self.rejected,
-                               'dropped_rows': self.dropped_rows})
+        msg.data = json.dumps(self.status_dict())
         self.status_pub.publish(msg)
+
+    def status_dict(self):
+        """Return the content of ``~/status``."""
+        last = self.guard_log[-1] if self.guard_log else {}
+        return {'transitions': len(self.buffers[0]), 'held_out': len(self.holdout[0]),
+                'updates': self.updates, 'version': self.version,
+                'train_version': self.train_version, 'loss': self.last_loss,
+                'phase': self.phase, 'accepted': self.accepted, 'rejected': self.rejected,
+                'dropped_rows': self.dropped_rows, 'guard': self.guard,
+                'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
+                'guard_last': last}
 
     def on_exit(self):
         """Save the last actors on shutdown (if ``checkpoint_out`` is set)."""
         if self.checkpoint_out:
             try:
-                save_checkpoint(self.checkpoint_out, self.weights(),
-                                {'source': 'trainer node', 'updates': self.updates})
+                save_checkpoint(self.checkpoint_out, self.weights(), self._meta())
             except (OSError, WeightError) as exc:
                 self.get_logger().error(f'could not save {self.checkpoint_out}: {exc}')
 
