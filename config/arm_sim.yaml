@@ -12,6 +12,12 @@ arm_sim:
     realtime_loop: thread      # realtime: thread (sleeps to each period) | timer (rclpy timer)
     max_catch_up: 10           # realtime: most missed periods stepped at once after a late wake-up
     wait_for_controller: true  # start once a controller is connected
+    # Start gate (default: none): also wait for these subscriptions before tick 0, entries
+    # TOPIC:N (>= N subscriptions) or TOPIC@NODE (a subscription of node NODE); bringup
+    # --record and run_ros_episode(bag_output=...) set it so the bag starts at tick 0.
+    # start_requires_subscribers: ['/joint_states@recorder', '/reference@recorder']
+    start_gate_settle: 0.25    # s; once the gate is met, wait this long more (DDS matching)
+    start_gate_timeout: 0.0    # s; start anyway after this long (warning); 0: wait forever
     qos_depth: 1
     record_file: ''            # npz of the run, written at the end of the run
     exit_on_done: false

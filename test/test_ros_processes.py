@@ -130,8 +130,9 @@ def test_runner_stops_everything_on_timeout_and_error(tmp_path):
 
 def test_lockstep_equals_headless_with_compensator(tmp_path):
     """ddpg_nnftsmc with the shipped checkpoint: the node's compensator = the headless one."""
-    from nnftsmc_ros.tools.benchmark import default_checkpoint, load_compensator
-    ckpt = default_checkpoint()
+    from nnftsmc_ros.core.compensator import default_checkpoint_path
+    from nnftsmc_ros.tools.benchmark import load_compensator
+    ckpt = default_checkpoint_path()
     if ckpt is None:
         pytest.skip('no shipped checkpoint')
     path = write_scenario(tmp_path / 'short.yaml', 0.5)

@@ -156,7 +156,12 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     assert 'mode:=realtime' in lines['arm_sim']
     assert f'scenario_file:={scenario}' in lines['arm_sim']
     assert lines['controller'].endswith('-p control_law:=tsmc -p scenario_file:='
-                                        f'{scenario} -p qos_depth:=3')
+                                        f'{scenario} -p publisher_depth:=1000 -p qos_depth:=3')
+    # --record: arm_sim's start gate waits for the recorder (the bag starts at tick 0).
+    assert ('start_requires_subscribers:=[/joint_states@recorder, /clock@recorder, '
+            '/effort_controller/commands@recorder, /reference@recorder, '
+            '/controller/state@recorder]') in lines['arm_sim']
+    assert 'start_gate_timeout:=15.0' in lines['arm_sim']
     assert f'output:={tmp_path / "bag"}' in lines['recorder']
     if (REPO / 'nnftsmc_ros' / 'nodes' / 'trainer.py').is_file():
         assert bringup.main(['--dry-run']) == 0
@@ -233,7 +238,11 @@ def test_bringup_real_graph_runs_records_and_finishes(tmp_path):
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in info['topics_with_message_count']}
-    assert counts.get('/joint_states', 0) > 0
+    # arm_sim's start gate waited for the recorder: complete from tick 0 (0.5 s: 501 ticks).
+    for topic in ('/joint_states', '/clock', '/effort_controller/commands', '/reference',
+                  '/controller/state'):
+        assert counts.get(topic) == 501, (topic, counts)
+    assert 'start gate met' in out
 
 
 @pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')

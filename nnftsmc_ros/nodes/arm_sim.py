@@ -27,7 +27,7 @@ import time
 from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.core.simulate import build_plant
 from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
-                                      stream_qos, tick_to_stamp)
+                                      stream_qos, tick_to_stamp, wait_for_acks)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -42,6 +42,40 @@ MODES = ('lockstep', 'realtime')
 
 def _descriptor(text, read_only=True):
     return ParameterDescriptor(description=text, read_only=read_only)
+
+
+def parse_start_gate(entries):
+    """
+    Return the start gate ``[(text, topic, count, node)]`` of ``start_requires_subscribers``.
+
+    An entry is ``TOPIC:N`` (at least N subscriptions on TOPIC), ``TOPIC@NODE`` (a
+    subscription of the node named NODE) or ``TOPIC`` (at least one subscription).
+    Raises ValueError for a malformed entry.
+    """
+    gate = []
+    for text in entries or []:
+        text = str(text).strip()
+        if not text:
+            continue
+        topic, node, count = text, None, 1
+        if '@' in text:
+            topic, node = (part.strip() for part in text.split('@', 1))
+            if not node:
+                raise ValueError(f'start_requires_subscribers: {text!r} names no node')
+        elif ':' in text:
+            topic, number = (part.strip() for part in text.rsplit(':', 1))
+            try:
+                count = int(number)
+            except ValueError:
+                raise ValueError(f'start_requires_subscribers: {text!r} is not TOPIC:N with '
+                                 'N an integer') from None
+            if count < 1:
+                raise ValueError(f'start_requires_subscribers: {text!r}: N must be >= 1')
+        if not topic.startswith('/') or len(topic) < 2:
+            raise ValueError(f'start_requires_subscribers: {text!r}: the topic must be an '
+                             'absolute name (/name)')
+        gate.append((text, topic, count, node))
+    return gate
 
 
 class ArmSim(Node):
@@ -66,7 +100,21 @@ class ArmSim(Node):
             'realtime: most missed periods stepped at once after a late wake-up'))
         p('wait_for_controller', True, _descriptor(
             'start only once /joint_states has a subscriber and the commands a publisher'))
+        gate = _descriptor(
+            'start gate: also wait for these subscriptions, entries TOPIC:N (at least N '
+            'subscriptions, e.g. /joint_states:2) or TOPIC@NODE (a subscription of node NODE, '
+            'e.g. /reference@recorder); empty: no gate')
+        gate.dynamic_typing = True  # an empty list default would fix the type to BYTE_ARRAY
+        p('start_requires_subscribers', [], gate)
+        p('start_gate_settle', 0.25, _descriptor(
+            'start gate: once met, wait this long more (s) so that the publishers of the other '
+            'nodes match the new subscriptions too'))
+        p('start_gate_timeout', 0.0, _descriptor(
+            'start gate: start anyway (with a warning) after this long, s; 0: wait forever'))
         p('qos_depth', 1, _descriptor('history depth of /joint_states and the commands'))
+        p('publisher_depth', 0, _descriptor(
+            'history depth of the publishers of /joint_states and /clock (a slow reader such '
+            'as a recorder loses what falls out of it); 0: qos_depth'))
         p('record_file', '', _descriptor(
             'write the run (npz) here when it ends; empty: do not record'))
         p('exit_on_done', False, _descriptor('stop the node once the run has ended'))
@@ -103,6 +151,12 @@ class ArmSim(Node):
         self.warn_period = float(gp('warn_period').value)
         self.max_catch_up = max(1, int(gp('max_catch_up').value))
         self.realtime_loop = gp('realtime_loop').value
+        self.start_gate = parse_start_gate(gp('start_requires_subscribers').value)
+        self.start_gate_settle = max(0.0, float(gp('start_gate_settle').value))
+        self.start_gate_timeout = max(0.0, float(gp('start_gate_timeout').value))
+        self._gate_since = None  # steady s when the gate was first met
+        self._gate_wait_start = None
+        self._gate_logged = -math.inf
         if self.realtime_loop not in ('thread', 'timer'):
             raise ValueError(f'realtime_loop must be thread or timer, got {self.realtime_loop!r}')
         # Real time with the thread loop: the loop thread steps and publishes, the executor
@@ -114,8 +168,11 @@ class ArmSim(Node):
         self.stop_requested = False
 
         depth = int(gp('qos_depth').value)
-        self.state_pub = self.create_publisher(JointState, '/joint_states', stream_qos(depth))
-        self.clock_pub = self.create_publisher(ClockMsg, '/clock', stream_qos(1))
+        pub_depth = int(gp('publisher_depth').value) or depth
+        self.state_pub = self.create_publisher(JointState, '/joint_states',
+                                               stream_qos(pub_depth))
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock',
+                                               stream_qos(int(gp('publisher_depth').value) or 1))
         self.done_pub = self.create_publisher(Bool, '~/done', latched_qos())
         self.watchdog_pub = self.create_publisher(Bool, '~/watchdog', latched_qos())
         self.command_sub = self.create_subscription(
@@ -206,6 +263,8 @@ class ArmSim(Node):
         if not self._started:
             if self.get_parameter('wait_for_controller').value and not self._connected():
                 return
+            if not self._gate_open():
+                return
             self._started = True
             self._wall_start = time.perf_counter()
             if self.mode == 'lockstep':
@@ -227,6 +286,46 @@ class ArmSim(Node):
                 self._dup_tick, self._dup_budget = self.k, 0
             self._dup_budget += 1
             self._publish_state()
+
+    def gate_missing(self):
+        """Return the entries of the start gate not met yet (as written)."""
+        missing = []
+        for text, topic, count, node in self.start_gate:
+            if node is None:
+                if self.count_subscribers(topic) < count:
+                    missing.append(text)
+            elif not any(info.node_name == node
+                         for info in self.get_subscriptions_info_by_topic(topic)):
+                missing.append(text)
+        return missing
+
+    def _gate_open(self):
+        """Return whether the start gate is met (and settled), or timed out."""
+        if not self.start_gate:
+            return True
+        now = time.monotonic()
+        if self._gate_wait_start is None:
+            self._gate_wait_start = now
+        missing = self.gate_missing()
+        if not missing:
+            if self._gate_since is None:
+                self._gate_since = now
+                self.get_logger().info(
+                    f'start gate met ({", ".join(e[0] for e in self.start_gate)}); starting in '
+                    f'{self.start_gate_settle:g} s')
+            return now - self._gate_since >= self.start_gate_settle
+        self._gate_since = None
+        waited = now - self._gate_wait_start
+        if self.start_gate_timeout > 0.0 and waited >= self.start_gate_timeout:
+            self.get_logger().warning(
+                f'start gate: still missing {", ".join(missing)} after '
+                f'{self.start_gate_timeout:g} s; starting anyway')
+            self.start_gate = []
+            return True
+        if now - self._gate_logged >= 5.0:
+            self._gate_logged = now
+            self.get_logger().info(f'start gate: waiting for {", ".join(missing)}')
+        return False
 
     def _start_realtime(self):
         with self._lock:
@@ -469,6 +568,7 @@ class ArmSim(Node):
         """Stop the real-time loop; log the counters (while the context is still up)."""
         self._stop_realtime()
         if self.context.ok():
+            wait_for_acks((self.state_pub, self.clock_pub, self.done_pub))
             self.get_logger().info(f'arm_sim stopping at tick {self.k}, counters {self.counters}')
 
 

@@ -8,6 +8,7 @@ as the headless loop does, so lockstep over DDS reproduces it bit for bit.
 """
 
 import gc
+import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -49,6 +50,25 @@ def latched_qos():
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def wait_for_acks(publishers, timeout=2.0):
+    """
+    Wait (at most ``timeout`` s in all) until every reliable publisher's data is acknowledged.
+
+    Called before a node leaves on its own (``exit_on_done``): a slow reader, such as a
+    recorder, then still gets the last messages.  Returns whether all were acknowledged.
+    """
+    from rclpy.duration import Duration
+    end = time.monotonic() + timeout
+    ok = True
+    for pub in publishers:
+        left = max(0.0, end - time.monotonic())
+        try:
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        except Exception:  # noqa: B902 - a publisher or context already gone
+            ok = False
+    return ok
 
 
 def make_executor(kind, context=None):

@@ -26,7 +26,7 @@ from nnftsmc_ros.core.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gain
 from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.core.simulate import build_law
 from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
-                                      stamp_to_tick, stream_qos)
+                                      stamp_to_tick, stream_qos, wait_for_acks)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -76,6 +76,9 @@ class Controller(Node):
         p('publish_reference', True, _descriptor('publish /reference'))
         p('publish_state', True, _descriptor('publish ~/state diagnostics'))
         p('qos_depth', 1, _descriptor('history depth of the loop topics', True))
+        p('publisher_depth', 0, _descriptor(
+            'history depth of the publishers (commands, /reference, ~/state; a slow reader such '
+            'as a recorder loses what falls out of it); 0: qos_depth', True))
         p('done_topic', '/arm_sim/done', _descriptor('latched end-of-run flag to follow', True))
         p('record_file', '', _descriptor('write the episode (npz) here when the run ends', True))
         p('exit_on_done', False, _descriptor('stop the node once the run has ended', True))
@@ -121,10 +124,13 @@ class Controller(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         depth = gp('qos_depth').value
+        pub_depth = gp('publisher_depth').value or depth
         self.command_pub = self.create_publisher(
-            Float64MultiArray, '/effort_controller/commands', stream_qos(depth))
-        self.reference_pub = self.create_publisher(JointState, '/reference', stream_qos(depth))
-        self.state_pub = self.create_publisher(Float64MultiArray, '~/state', stream_qos(depth))
+            Float64MultiArray, '/effort_controller/commands', stream_qos(pub_depth))
+        self.reference_pub = self.create_publisher(JointState, '/reference',
+                                                   stream_qos(pub_depth))
+        self.state_pub = self.create_publisher(Float64MultiArray, '~/state',
+                                               stream_qos(pub_depth))
         self.state_sub = self.create_subscription(JointState, '/joint_states', self._on_state,
                                                   stream_qos(depth))
         self.done_sub = self.create_subscription(Bool, gp('done_topic').value, self._on_done,
@@ -413,6 +419,7 @@ class Controller(Node):
         if self.record_file and not self._record_written and self._rec_n:
             self.write_record(self.record_file)
         if self.context.ok():
+            wait_for_acks((self.command_pub, self.reference_pub, self.state_pub))
             self.get_logger().info(f'controller stopping, counters {self.counters}')
 
 

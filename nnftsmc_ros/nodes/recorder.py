@@ -308,6 +308,15 @@ class Recorder(Node):
         """Stop recording and finalise the bag (summary, metadata.yaml); idempotent."""
         if self._closed:
             return self._writer.information()
+        # Messages already delivered but not yet handed to a callback (a SIGINT right after
+        # the publishers stopped) are written before the subscriptions go.
+        drained = {name: self._drain(name, sub) for name, sub in self._topic_subs.items()}
+        drained = {name: n for name, n in drained.items() if n}
+        if drained:
+            try:
+                self.get_logger().info(f'written at close (still queued): {drained}')
+            except Exception:  # noqa: B902 - logging may be gone after shutdown
+                pass
         self._closed = True
         for sub in list(self._topic_subs.values()):
             try:
@@ -321,6 +330,24 @@ class Recorder(Node):
         except Exception:  # noqa: B902 - logging may be gone after shutdown
             pass
         return information
+
+    def _drain(self, topic: str, sub) -> int:
+        """Write every message still queued on ``sub``; return how many."""
+        count = 0
+        try:
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    log_time = info.get('received_timestamp') or self._now().nanoseconds
+                    self._write(topic, data, log_time, info.get('source_timestamp') or log_time)
+                    self._received[topic] += 1
+                    count += 1
+        except Exception as err:  # noqa: B902 - best effort at close (context gone, other rclpy)
+            sys.stderr.write(f'recorder: could not take the rest of {topic} at close: {err!r}\n')
+        return count
 
     def destroy_node(self):
         """Finalise the bag, then destroy the node."""

@@ -39,8 +39,12 @@ NODE_MODULES = {
 }
 LAWS = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc')
 MODES = ('lockstep', 'realtime')
-#: With --record, the controller starts once the recorder subscribes to these.
-RECORD_FIRST = ['/joint_states', '/clock']
+#: With --record, arm_sim's start gate waits for the recorder's subscriptions to these
+#: (those the graph publishes), so that the bag holds every message from tick 0.
+RECORD_GATE = ['/joint_states', '/clock', '/effort_controller/commands', '/reference',
+               '/controller/state']
+#: With --record, the loop topics' publisher history depth (``publisher_depth``).
+RECORD_PUBLISHER_DEPTH = 1000
 
 
 class BringupError(Exception):
@@ -142,8 +146,16 @@ def plan(args) -> List[Tuple[str, List[str]]]:
             overrides[node].append(('scenario_file', scenario))
     if args.record and args.output:
         overrides['recorder'].append(('output', os.path.abspath(args.output)))
-    for text in args.param or []:
-        node, name, value = parse_param(text)
+    user = [parse_param(text) for text in args.param or []]
+    if args.record:
+        gate = record_gate(user)
+        overrides['arm_sim'].append(
+            ('start_requires_subscribers', '[' + ', '.join(gate) + ']'))
+        overrides['arm_sim'].append(('start_gate_timeout', repr(float(args.record_wait))))
+        # Deep publisher histories: a recorder that falls behind for a moment loses nothing.
+        for node in ('arm_sim', 'controller'):
+            overrides[node].append(('publisher_depth', str(RECORD_PUBLISHER_DEPTH)))
+    for node, name, value in user:
         overrides[node].append((name, value))
     # The recorder first, so that it is subscribed as early as possible.
     nodes = ['recorder'] if args.record else []
@@ -165,26 +177,23 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     return result
 
 
-def wait_for_subscribers(topics: List[str], timeout: float, stop: threading.Event,
-                         group: ProcessGroup) -> bool:
+def record_gate(user_params: List[Tuple[str, str, str]],
+                recorder: str = 'recorder') -> List[str]:
     """
-    Wait until every topic has a subscriber (the recorder), at most ``timeout`` s.
+    Return arm_sim's ``start_requires_subscribers`` for --record: ``TOPIC@recorder`` entries.
 
-    Returns False (after saying so) on timeout; returns early when ``stop`` is set or a
-    child exited.  Uses a private rclpy context, shut down before returning.
+    The topics of :data:`RECORD_GATE` the controller publishes (``/reference`` and
+    ``~/state`` unless turned off by ``--param``), and ``/ddpg/transitions`` with
+    ``learn_online``.
     """
-    from nnftsmc_ros.tools.topics import RosSession
-    end = time.monotonic() + timeout
-    with RosSession('bringup') as session:
-        while time.monotonic() < end:
-            if stop.is_set() or group.exited():
-                return False
-            if all(session.node.count_subscribers(t) > 0 for t in topics):
-                return True
-            session.spin_once(0.1)
-    _say(f'warning: no subscriber on {", ".join(topics)} after {timeout:g} s; starting the '
-         'controller anyway (the bag may miss the start of the run)')
-    return False
+    ctl = {name: value.strip().lower() for node, name, value in user_params
+           if node == 'controller'}
+    topics = [t for t in RECORD_GATE
+              if not (t == '/reference' and ctl.get('publish_reference') == 'false')
+              and not (t == '/controller/state' and ctl.get('publish_state') == 'false')]
+    if ctl.get('learn_online') == 'true':
+        topics.append('/ddpg/transitions')
+    return [f'{t}@{recorder}' for t in topics]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -201,8 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='with --record: the bag directory (default: the recorder default, '
                         'rosbag2_<date>-<time> in the working directory)')
     parser.add_argument('--record-wait', type=float, default=15.0, metavar='S',
-                        help='with --record: wait up to S s for the recorder to subscribe to '
-                        '/joint_states and /clock before starting the controller')
+                        help='with --record: arm_sim waits up to S s for the recorder to '
+                        'subscribe to the loop topics before tick 0 (start_gate_timeout)')
     parser.add_argument('--no-trainer', action='store_true', help="don't start the trainer")
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='scenario file for arm_sim, controller and trainer')
@@ -256,10 +265,6 @@ def run(args) -> int:
         for node, command in commands:
             if stop.is_set():
                 break
-            if node == 'controller' and args.record:
-                # In lockstep the run starts as soon as the controller connects: let the
-                # recorder subscribe to the simulator's topics first.
-                wait_for_subscribers(RECORD_FIRST, args.record_wait, stop, group)
             child = group.start(node, command, env=child_env)
             _say(f'started {node} (pid {child.pid})')
         first = None

@@ -11,6 +11,7 @@ controller the reference, s and the compute times, row k = tick k.  Every starte
 is stopped on return, on error and on timeout.
 """
 
+import itertools
 import json
 import os
 import signal
@@ -22,9 +23,16 @@ import time
 from nnftsmc_ros.core.controllers import DEFAULT_GAINS, validate_gains
 from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.core.simulate import Episode
+from nnftsmc_ros.tools.procs import ProcessGroup
 import numpy as np
 import yaml
 
+#: Topics of the graph a bag of a run holds (those that exist in the run).
+GRAPH_TOPICS = ('/joint_states', '/effort_controller/commands', '/reference', '/clock',
+                '/controller/state', '/arm_sim/done', '/ddpg/transitions', '/ddpg/actor_weights')
+#: With a bag, the loop topics' publisher history depth (arm_sim and controller).
+RECORD_PUBLISHER_DEPTH = 1000
+_RECORDER_IDS = itertools.count()
 _ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..'))
 _INSTALL = os.path.join(_ROOT, 'install', 'nnftsmc_ros')
 
@@ -64,7 +72,12 @@ def typed_gains(law, gains):
 
 
 def start_node(node, params_file, log_path, env_extra=None, ros_args=()):
-    """Start ``node`` with ``--ros-args --params-file params_file``; return the Popen."""
+    """
+    Start ``node`` with ``--ros-args --params-file params_file``; return the Popen.
+
+    A bare Popen for callers that manage it themselves; ``run_ros_episode`` uses
+    :class:`nnftsmc_ros.tools.procs.ProcessGroup` instead.
+    """
     argv, env = node_command(node)
     env.update(env_extra or {})
     log = open(log_path, 'wb')
@@ -77,7 +90,11 @@ def start_node(node, params_file, log_path, env_extra=None, ros_args=()):
 
 
 def stop_processes(procs, grace=5.0):
-    """Stop every process: SIGINT, then SIGTERM and SIGKILL if it does not exit in time."""
+    """
+    Stop every Popen: SIGINT, then SIGTERM and SIGKILL if it does not exit in time.
+
+    For bare Popens (``start_node``); a ProcessGroup stops its own children.
+    """
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         alive = [p for p in procs if p.poll() is None]
         if not alive:
@@ -92,14 +109,6 @@ def stop_processes(procs, grace=5.0):
             time.sleep(0.02)
     for p in procs:
         p.wait()
-
-
-def _tail(path, n=2000):
-    try:
-        with open(path, 'rb') as f:
-            return f.read()[-n:].decode(errors='replace')
-    except OSError:
-        return ''
 
 
 def merge_records(sim, ctl, dt):
@@ -123,8 +132,68 @@ def merge_records(sim, ctl, dt):
                     'arrivals': sim['arrivals'].copy(), 'controller_sent': crow[:, 9].copy()})
 
 
+def _tail_lines(child, n=40):
+    return '\n'.join(list(child.tail)[-n:])
+
+
+def bag_plan(ctl_params, bag_topics=None):
+    """
+    Return (topics to record, topics the start gate waits for) for a run's bag.
+
+    Recorded: ``bag_topics``, or every topic of :data:`GRAPH_TOPICS`; the recorder takes the
+    ones that appear (``/ddpg/actor_weights`` only when a trainer publishes it).  The gate
+    holds the loop topics that this run's nodes will publish (the controller's
+    ``/reference`` and ``~/state`` unless turned off, ``/ddpg/transitions`` with
+    ``learn_online``); the latched ``/arm_sim/done`` needs no gate.
+    """
+    published = ['/joint_states', '/clock', '/effort_controller/commands']
+    if ctl_params.get('publish_reference', True):
+        published.append('/reference')
+    if ctl_params.get('publish_state', True):
+        published.append('/controller/state')
+    if ctl_params.get('learn_online', False):
+        published.append('/ddpg/transitions')
+    topics = list(bag_topics) if bag_topics else list(GRAPH_TOPICS)
+    topics = ['/' + t.lstrip('/') for t in topics]
+    return topics, [t for t in published if t in topics]
+
+
+def _check_bag_output(bag_output):
+    if os.path.isdir(bag_output) and os.listdir(bag_output):
+        raise FileExistsError(f'bag_output {bag_output!r} exists and is not empty')
+    if os.path.exists(bag_output) and not os.path.isdir(bag_output):
+        raise FileExistsError(f'bag_output {bag_output!r} exists and is not a directory')
+    parent = os.path.dirname(bag_output)
+    if parent:
+        os.makedirs(parent, exist_ok=True)
+
+
+def finish_recorder(group, child, bag_output, timeout=20.0):
+    """
+    SIGINT the recorder ``child`` and wait for it to finalise the bag.
+
+    Raises RuntimeError when it does not exit with 0 within ``timeout`` s or leaves no
+    ``metadata.yaml`` in ``bag_output``.
+    """
+    child.signal(signal.SIGINT)
+    end = time.monotonic() + timeout
+    while child.running() and time.monotonic() < end:
+        time.sleep(0.02)
+    if child.running():
+        group.stop_all(sigint_timeout=0.0, sigterm_timeout=3.0)
+        raise RuntimeError(f'the recorder did not finalise {bag_output} within {timeout:g} s '
+                           f'after SIGINT ({child.describe()}):\n' + _tail_lines(child))
+    if child.returncode != 0:
+        raise RuntimeError(f'the recorder failed ({child.describe()}), bag {bag_output}:\n'
+                           + _tail_lines(child))
+    if not os.path.isfile(os.path.join(bag_output, 'metadata.yaml')):
+        raise RuntimeError(f'the recorder exited without writing {bag_output}/metadata.yaml:\n'
+                           + _tail_lines(child))
+
+
 def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params=None,
-                    timeout=120.0, extra_sim_params=None, workdir=None):
+                    timeout=120.0, extra_sim_params=None, workdir=None, bag_output=None,
+                    bag_topics=None):
     """
     Run ``law_name`` on the scenario through arm_sim + controller in lockstep over DDS.
 
@@ -143,17 +212,28 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         TimeoutError raised.
     workdir : str or None
         Where params files, logs and records go (default: a temporary directory, removed).
+    bag_output : str or None
+        Also record the run into this rosbag2 MCAP bag directory (must not exist, or be
+        empty): a ``recorder`` process starts first, arm_sim's start gate waits for its
+        subscriptions, so the bag holds every message from tick 0; at the end the recorder
+        gets SIGINT and the bag is finalised (RuntimeError if it is not).
+    bag_topics : list of str or None
+        Topics to record (default :data:`GRAPH_TOPICS`, those that exist).
 
     Returns
     -------
     Episode
         The time series; ``wall_s`` is arm_sim's time from state 0 to the end of the run,
-        ``extra['ticks_per_second']`` the lockstep rate.
+        ``extra['ticks_per_second']`` the lockstep rate; with a bag, ``extra['bag']`` its
+        directory.
 
     """
     scenario_path = os.path.abspath(scenario_path or default_scenario_path())
     scenario = load_scenario(scenario_path)
     gains = typed_gains(law_name, gains)
+    if bag_output is not None:
+        bag_output = os.path.abspath(bag_output)
+        _check_bag_output(bag_output)
     own_dir = workdir is None
     tmp = tempfile.TemporaryDirectory(prefix='nnftsmc_ros_run_') if own_dir else None
     work = tmp.name if own_dir else workdir
@@ -165,42 +245,65 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
             os.remove(path)
     sim_params = {'scenario_file': scenario_path, 'mode': 'lockstep', 'record_file': sim_rec,
                   'exit_on_done': True}
-    sim_params.update(extra_sim_params or {})
     ctl_params = {'scenario_file': scenario_path, 'control_law': law_name,
                   'record_file': ctl_rec, 'exit_on_done': True}
     if gains:
         ctl_params[law_name] = gains
     ctl_params.update(extra_controller_params or {})
+    params = {}
+    recorder_name = None
+    if bag_output is not None:
+        recorder_name = f'run_recorder_{os.getpid()}_{next(_RECORDER_IDS)}'
+        topics, gated = bag_plan(ctl_params, bag_topics)
+        params[recorder_name] = {'ros__parameters': {'output': bag_output, 'topics': topics}}
+        sim_params['start_requires_subscribers'] = [f'{t}@{recorder_name}' for t in gated]
+        # Deep publisher histories: a recorder that falls behind for a moment loses nothing.
+        sim_params['publisher_depth'] = RECORD_PUBLISHER_DEPTH
+        ctl_params.setdefault('publisher_depth', RECORD_PUBLISHER_DEPTH)
+    sim_params.update(extra_sim_params or {})
+    params['arm_sim'] = {'ros__parameters': sim_params}
+    params['controller'] = {'ros__parameters': ctl_params}
     params_file = os.path.join(work, 'params.yaml')
     with open(params_file, 'w', encoding='utf-8') as f:
-        yaml.safe_dump({'arm_sim': {'ros__parameters': sim_params},
-                        'controller': {'ros__parameters': ctl_params}}, f)
-    procs = []
-    logs = {'controller': os.path.join(work, 'controller.log'),
-            'arm_sim': os.path.join(work, 'arm_sim.log')}
+        yaml.safe_dump(params, f)
+    group = ProcessGroup(output=None, log_dir=work, sigint_timeout=5.0, sigterm_timeout=5.0,
+                         tail_lines=200)
+    order = (['recorder'] if recorder_name else []) + ['controller', 'arm_sim']
     try:
-        for node in ('controller', 'arm_sim'):
-            procs.append(start_node(node, params_file, logs[node]))
+        for node in order:
+            argv, env = node_command(node)
+            ros_args = ['--ros-args', '--params-file', params_file]
+            if node == 'recorder':
+                ros_args += ['-r', f'__node:={recorder_name}']
+            group.start(node, argv + ros_args, env=ros_environment(env), inherit_env=False)
+        loop = [group.get('controller'), group.get('arm_sim')]
         deadline = time.monotonic() + timeout
-        while any(p.poll() is None for p in procs):
-            for node, p in zip(('controller', 'arm_sim'), procs):
-                if p.poll() not in (None, 0):
-                    raise RuntimeError(f'{node} exited with {p.returncode}:\n'
-                                       + _tail(logs[node]))
+        while any(c.running() for c in loop):
+            for child in group.children:
+                if child.returncode not in (None, 0):
+                    raise RuntimeError(f'{child.name} exited with {child.returncode}:\n'
+                                       + _tail_lines(child))
             if time.monotonic() > deadline:
                 raise TimeoutError(f'{law_name} on {scenario.name} over ROS did not finish in '
-                                   f'{timeout} s; arm_sim log:\n' + _tail(logs['arm_sim']))
+                                   f'{timeout} s; arm_sim log:\n'
+                                   + _tail_lines(group.get('arm_sim')))
             time.sleep(0.02)
-        for node, p in zip(('controller', 'arm_sim'), procs):
-            if p.returncode != 0:
-                raise RuntimeError(f'{node} exited with {p.returncode}:\n' + _tail(logs[node]))
+        for child in loop:
+            if child.returncode != 0:
+                raise RuntimeError(f'{child.name} exited with {child.returncode}:\n'
+                                   + _tail_lines(child))
         for path in (sim_rec, ctl_rec):
             if not os.path.exists(path):
-                raise RuntimeError(f'{path} was not written; logs:\n' + _tail(logs['arm_sim'])
-                                   + _tail(logs['controller']))
+                raise RuntimeError(f'{path} was not written; logs:\n'
+                                   + _tail_lines(loop[1]) + _tail_lines(loop[0]))
+        if recorder_name:
+            finish_recorder(group, group.get('recorder'), bag_output)
         with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
-            return merge_records(sim, ctl, scenario.dt)
+            episode = merge_records(sim, ctl, scenario.dt)
+        if bag_output is not None:
+            episode.extra['bag'] = bag_output
+        return episode
     finally:
-        stop_processes(procs)
+        group.stop_all()
         if tmp is not None:
             tmp.cleanup()
