@@ -135,6 +135,8 @@ class DDPGConfig(NamedTuple):
     """Std of the clipped noise on mu'(Gamma') in the Bellman target (TD3-style; 0: DDPG)."""
     target_noise_clip: float = 0.5
     """Bound of that noise (normalised action units)."""
+    q_normalise: bool = False
+    """Divide the actor's Q term by the batch's mean |Q| (TD3+BC scaling; False: eq. 25)."""
 
 
 class UpdateInfo(NamedTuple):
@@ -223,7 +225,10 @@ class DDPGAgent:
             for p in self.critic.parameters():
                 p.requires_grad_(False)
             pi = self.actor(obs)
-            loss = -self.critic(obs, pi).mean()
+            q = self.critic(obs, pi)
+            loss = -q.mean()
+            if self.config.q_normalise:
+                loss = loss / q.abs().mean().detach().clamp_min(1e-6)
             if self.config.bc_weight > 0.0 and batch.aux is not None:
                 aux = torch.as_tensor(batch.aux[:, :self.act_dim])
                 loss = loss + self.config.bc_weight * torch.mean((pi - aux) ** 2)

@@ -94,6 +94,7 @@ class Trainer(Node):
             'grad_clip': (1.0, 'max gradient norm of the actor and critic steps (0: off)'),
             'policy_delay': (2, 'actor and target update every this many critic steps (TD3)'),
             'target_noise': (0.02, 'clipped noise std on the target action (TD3; 0: off)'),
+            'q_normalise': (True, 'divide the actor Q term by mean |Q| (TD3+BC scaling)'),
             'holdout_every': (10, 'every n-th transition goes to the held-out set, not the '
                               'replay (0: no held-out set, no guard)'),
             'holdout_size': (5000, 'most recent held-out transitions kept per joint'),
@@ -119,7 +120,8 @@ class Trainer(Node):
         config = DDPGConfig(gamma=gp('gamma'), tau=gp('tau'), actor_lr=gp('actor_lr'),
                             critic_lr=gp('critic_lr'), bc_weight=gp('bc_weight'),
                             grad_clip=gp('grad_clip'), policy_delay=int(gp('policy_delay')),
-                            target_noise=gp('target_noise'))
+                            target_noise=gp('target_noise'),
+                            q_normalise=bool(gp('q_normalise')))
         seed = int(gp('seed'))
         self.agents = [DDPGAgent(OBS_DIM, 1, config, seed=seed + j) for j in range(2)]
         self.base_version = 0
@@ -252,11 +254,13 @@ class Trainer(Node):
         tolerance |Q|; ``both`` both; ``off`` always.  With ``guard_rollback`` a rejected DDPG
         actor is reset to the published one (its optimiser state is kept).
         """
-        ddpg = self.phase == 'ddpg'
-        critic_ready = ddpg and self.updates - self.warm_updates >= self.critic_warmup
+        ddpg = self.updates > self.warm_updates  # the steps since the last check were DDPG
+        critic_ready = ddpg and self.updates - self.warm_updates > self.critic_warmup
+        if ddpg and not critic_ready:
+            return False  # critic warm-up: the actors did not change
         tol = self.guard_tolerance
         any_accepted = False
-        entry = {'updates': self.updates, 'phase': self.phase}
+        entry = {'updates': self.updates, 'phase': 'ddpg' if ddpg else 'warm'}
         for j, agent in enumerate(self.agents):
             mse_c, q_c = self.holdout_scores(j)
             mse_p, q_p = self.holdout_scores(j, self.published[j])
