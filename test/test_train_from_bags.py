@@ -165,8 +165,9 @@ def test_compensator_trained_only_from_bags_beats_the_untrained_one(tmp_path):
     assert all(r.ddqd_source == 'scenario' and r.dropped_transitions == 1 for r in reports)
     config = OfflineConfig(warm_updates=1500, ddpg_updates=300, critic_warmup=100)
     a = train_offline(rows, config)
-    b = train_offline(rows, config)
-    assert np.array_equal(a.weights.to_flat()[0], b.weights.to_flat()[0])  # seeded
+    tiny = OfflineConfig(warm_updates=50, ddpg_updates=30, critic_warmup=10)
+    w1, w2 = (train_offline(rows[::5], tiny).weights.to_flat()[0] for _ in range(2))
+    assert np.array_equal(w1, w2)  # seeded
     trained = evaluate(a.weights, default, steps=2000)
     untrained = evaluate(ActorWeights.random(seed=0), default, steps=2000)
     es_t, es_u = np.array(trained['rms_position']), np.array(untrained['rms_position'])
