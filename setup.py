@@ -22,6 +22,9 @@ EXECUTABLES = {
     'bag': 'nnftsmc_ros.core.bag:main',
     'bag_benchmark': 'nnftsmc_ros.tools.bag_benchmark:main',
     'ros_benchmark': 'nnftsmc_ros.tools.ros_benchmark:main',
+    'train_from_bags': 'nnftsmc_ros.tools.train_from_bags:main',
+    'headless_bag': 'nnftsmc_ros.tools.headless_bag:main',
+    'ddpg_eval': 'nnftsmc_ros.tools.ddpg_eval:main',
 }
 
 setup(

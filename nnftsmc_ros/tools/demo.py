@@ -145,7 +145,8 @@ def bag_summary(run_dir):
     return rows
 
 
-def write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv):
+def write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv,
+                 exploration=0.0):
     """Write ``report.md`` from the numbers of this run."""
     scenario = load_scenario(scenario_path)
     lines = [
@@ -171,7 +172,10 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
         lines += ['## Online learning over ROS', '',
                   'Episodes of the scenario with `ddpg_nnftsmc`, `learn_online: true`: the '
                   'controller sends transitions to the trainer, the trainer sends versioned '
-                  'weights back live (transient local), starting from untrained actors.', '',
+                  'weights back live (transient local), starting from untrained actors. The '
+                  'episodes run with the exploration noise of eq. 27 on the action (std '
+                  f'{exploration:g} of a_max), which is most of their torque variation; the '
+                  'comparison above runs the learned actors without it.', '',
                   learning_table_md({f'episode {k + 1} (weights v{m["weights_version"]})': m
                                      for k, m in enumerate(curve)}), '',
                   '![training curve](training_curve.png)', '']
@@ -256,7 +260,8 @@ def main(argv=None):
     with open(os.path.join(run_dir, 'learning.json'), 'w', encoding='utf-8') as f:
         json.dump(cases, f, indent=2)
     bags = [] if ns.no_bags else bag_summary(run_dir)
-    report = write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv)
+    report = write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv,
+                          ns.exploration)
     _say(f'[demo] done in {time.monotonic() - t0:.0f} s; report: {report}')
     return 0
 
