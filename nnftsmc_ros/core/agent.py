@@ -40,6 +40,16 @@ class Actor(nn.Module):
         """Return the normalised action tanh(W3 relu(W2 relu(W1 Gamma + b1) + b2) + b3)."""
         return self.net(obs)
 
+    def logits(self, obs):
+        """Return the pre-activation z of the output, mu = tanh(z)."""
+        return self.net[:-1](obs)
+
+
+def _logit_penalty(actor, obs, bound):
+    """Return mean(relu(|z| - bound)^2) of the actor's pre-activations (0 if bound <= 0)."""
+    z = actor.logits(obs)
+    return torch.mean(torch.relu(z.abs() - bound) ** 2)
+
 
 class Critic(nn.Module):
     """Action-value Q(Gamma, a | theta_Q) of eq. 23-25 (two hidden layers, 32 and 32)."""
@@ -137,6 +147,8 @@ class DDPGConfig(NamedTuple):
     """Bound of that noise (normalised action units)."""
     q_normalise: bool = False
     """Divide the actor's Q term by the batch's mean |Q| (TD3+BC scaling; False: eq. 25)."""
+    logit_bound: float = 0.0
+    """Penalise actor pre-activations beyond +-this in the BC losses (0: off), see bc_update."""
 
 
 class UpdateInfo(NamedTuple):
@@ -232,6 +244,9 @@ class DDPGAgent:
             if self.config.bc_weight > 0.0 and batch.aux is not None:
                 aux = torch.as_tensor(batch.aux[:, :self.act_dim])
                 loss = loss + self.config.bc_weight * torch.mean((pi - aux) ** 2)
+                if self.config.logit_bound > 0.0:
+                    loss = loss + self.config.bc_weight * _logit_penalty(
+                        self.actor, obs, self.config.logit_bound)
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward()
             if clip > 0.0:
@@ -251,11 +266,16 @@ class DDPGAgent:
         Fit the actor to target actions by MSE (the supervised warm start, a deviation).
 
         Returns the loss; the actor target is copied from the actor afterwards by
-        :meth:`sync_targets`.
+        :meth:`sync_targets`.  With ``logit_bound`` > 0 the loss also has
+        mean(relu(|z| - logit_bound)^2) of the pre-activations z: a tanh saturated on the wrong
+        side (z of tens, e.g. an untrained actor seeing errors of 2 rad / 0.01 rad scale) has
+        no MSE gradient left, this term brings it back where it has one.
         """
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         target = torch.as_tensor(np.asarray(target_actions, dtype=np.float32))
         loss = torch.mean((self.actor(obs) - target) ** 2)
+        if self.config.logit_bound > 0.0:
+            loss = loss + _logit_penalty(self.actor, obs, self.config.logit_bound)
         self.bc_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.bc_opt.step()

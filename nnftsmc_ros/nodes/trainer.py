@@ -94,6 +94,8 @@ class Trainer(Node):
             'grad_clip': (1.0, 'max gradient norm of the actor and critic steps (0: off)'),
             'policy_delay': (2, 'actor and target update every this many critic steps (TD3)'),
             'target_noise': (0.02, 'clipped noise std on the target action (TD3; 0: off)'),
+            'logit_bound': (3.0, 'penalise actor pre-activations beyond +-this in the BC '
+                            'losses, so a saturated tanh keeps a gradient (0: off)'),
             'q_normalise': (True, 'divide the actor Q term by mean |Q| (TD3+BC scaling)'),
             'holdout_every': (10, 'every n-th transition goes to the held-out set, not the '
                               'replay (0: no held-out set, no guard)'),
@@ -121,7 +123,8 @@ class Trainer(Node):
                             critic_lr=gp('critic_lr'), bc_weight=gp('bc_weight'),
                             grad_clip=gp('grad_clip'), policy_delay=int(gp('policy_delay')),
                             target_noise=gp('target_noise'),
-                            q_normalise=bool(gp('q_normalise')))
+                            q_normalise=bool(gp('q_normalise')),
+                            logit_bound=gp('logit_bound'))
         seed = int(gp('seed'))
         self.agents = [DDPGAgent(OBS_DIM, 1, config, seed=seed + j) for j in range(2)]
         self.base_version = 0
@@ -186,7 +189,7 @@ class Trainer(Node):
             self.get_logger().info(f'bag: {report.summary()}')
         self.bag_reports.extend(reports)
         if rows.shape[0]:
-            self.add_rows(rows)
+            self.add_rows(rows, holdout=False)
         return rows.shape[0]
 
     @property
@@ -310,15 +313,16 @@ class Trainer(Node):
             return
         self.add_rows(rows)
 
-    def add_rows(self, rows):
+    def add_rows(self, rows, holdout=True):
         """
         Store raw transition rows (n, 24) with their reward (:func:`live.reward`).
 
-        Every ``holdout_every``-th row (counted over all rows received) goes to the held-out
-        set of the guard instead of the replay.
+        Every ``holdout_every``-th row (counted over the rows received live) goes to the
+        held-out set of the guard instead of the replay; ``holdout=False`` (rows preloaded
+        from bags) stores them all in the replay.
         """
         rows = np.asarray(rows, dtype=np.float64).reshape(-1, rows.shape[-1])
-        if self.holdout_every > 0:
+        if holdout and self.holdout_every > 0:
             held = (self._rows_seen + np.arange(rows.shape[0])) % self.holdout_every == 0
             self._rows_seen += rows.shape[0]
             if held.any():
