@@ -140,3 +140,47 @@ def test_update_moves_targets_by_tau(tau):
     for p_t, p_s, p_b in zip(agent.critic_target.parameters(), agent.critic.parameters(),
                              before):
         assert torch.allclose(p_t, tau * p_s.detach() + (1 - tau) * p_b, atol=1e-6)
+
+
+def test_td3_options_delay_clip_smooth_and_normalise():
+    """Delayed actor steps, clipped gradients, target smoothing and Q scaling (all optional)."""
+    config = DDPGConfig(gamma=0.5, actor_lr=3e-3, grad_clip=0.5, policy_delay=2,
+                        target_noise=0.1, q_normalise=True, bc_weight=1.0)
+    agent = DDPGAgent(5, config=config, seed=0)
+    batch = _batch(512)
+    obs = torch.as_tensor(batch.obs)
+    moved = []
+    for _ in range(6):
+        before = [p.detach().clone() for p in agent.actor.parameters()]
+        info = agent.update(batch)
+        moved.append(any(not torch.equal(a, p) for a, p in zip(before, agent.actor.parameters())))
+        assert np.isfinite(info.critic_loss)
+    assert moved == [True, False] * 3  # the actor steps every second update only
+    err0 = agent.actor_mse(batch.obs, batch.aux)
+    for _ in range(300):
+        agent.update(batch)
+    assert agent.actor_mse(batch.obs, batch.aux) < err0
+    other = copy.deepcopy(agent.actor)
+    assert agent.actor_mse(batch.obs, batch.aux, other) == agent.actor_mse(batch.obs, batch.aux)
+    assert np.isfinite(agent.critic_value(batch.obs))
+    with torch.no_grad():
+        assert agent.critic_value(batch.obs) == pytest.approx(
+            float(agent.critic(obs, agent.actor(obs)).mean()), rel=1e-6)
+
+
+def test_logit_bound_revives_a_saturated_actor():
+    """A tanh saturated on the wrong side has no BC gradient; the logit bound gives one."""
+    rng = np.random.default_rng(0)
+    obs = (rng.normal(size=(512, 5)) * 50.0).astype(np.float32)
+    target = np.full((512, 1), 0.9, np.float32)
+    errors = {}
+    for bound in (0.0, 3.0):
+        agent = DDPGAgent(5, config=DDPGConfig(logit_bound=bound), seed=0)
+        with torch.no_grad():
+            agent.actor.net[4].bias.fill_(-100.0)  # mu = -1 exactly in float32
+        first = agent.actor_mse(obs, target)
+        for _ in range(300):
+            agent.bc_update(obs, target)
+        errors[bound] = (first, agent.actor_mse(obs, target))
+    assert errors[0.0][1] == errors[0.0][0]  # stuck: zero gradient
+    assert errors[3.0][1] < 0.7 * errors[3.0][0]

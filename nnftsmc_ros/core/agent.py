@@ -290,7 +290,7 @@ class DDPGAgent:
             return float(torch.mean((actor(obs) - target) ** 2))
 
     def critic_value(self, obs, actor=None):
-        """Return the critic's mean Q(Gamma, mu(Gamma)) for ``actor`` (default: own), no gradient."""
+        """Return the critic's mean Q(Gamma, mu(Gamma)) of ``actor`` (default: own), no grad."""
         actor = self.actor if actor is None else actor
         with torch.no_grad():
             obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))

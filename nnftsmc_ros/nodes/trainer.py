@@ -16,9 +16,15 @@ Topics (standard types only):
 Training runs in a timer (``updates_per_timer`` gradient steps every ``timer_period`` s), never
 in the controller's tick.  The first ``warm_updates`` steps are the supervised warm start (the
 actor regressed on the needed compensation u* carried by each transition, see doc/ddpg.md),
-then DDPG (eq. 23-26) with the reward of :func:`nnftsmc_ros.core.live.reward`.  Weights are
-published every ``publish_every`` updates with version = initial version + updates, and saved
-to ``checkpoint_out`` (if set) then and on shutdown.  A malformed transition message is
+then DDPG (eq. 23-26) with the reward of :func:`nnftsmc_ros.core.live.reward` (with a BC term,
+TD3+BC Q scaling, clipped gradients, delayed actor updates and target smoothing, all
+parameters).  Every ``publish_every`` updates the actors being trained are offered to the
+guard (:meth:`Trainer.guard_check`): per joint, a candidate replaces the published actor only
+if its MSE to the hindsight u* on held-out recent transitions (every ``holdout_every``-th row,
+never replayed) is not worse than the published actor's; a rejected DDPG actor is reset to the
+published one.  Only accepted actors are published (version = initial version + updates at
+acceptance) and saved to ``checkpoint_out`` (if set), then and on shutdown; see doc/ddpg.md
+for why (the unprotected DDPG phase degraded the actor online).  A malformed transition message is
 rejected (counted, warned, throttled); the node carries on.  If the trainer dies, the
 controller keeps its current actor.
 
@@ -361,10 +367,14 @@ class Trainer(Node):
         self.warm_actors = [copy.deepcopy(agent.actor) for agent in self.agents]
 
     def _on_timer(self):
-        self.train_steps(self.updates_per_timer)
-        msg = String()
-        msg.data = json.dumps(self.status_dict())
-        self.status_pub.publish(msg)
+        try:
+            self.train_steps(self.updates_per_timer)
+            msg = String()
+            msg.data = json.dumps(self.status_dict())
+            self.status_pub.publish(msg)
+        except Exception:  # noqa: B902 - rclpy's RCLError once the context is shut down
+            if self.context.ok():
+                raise
 
     def status_dict(self):
         """Return the content of ``~/status``."""

@@ -1,0 +1,120 @@
+"""
+The trainer's publication guard: held-out transitions, accepted versions only (in process).
+
+Seeded, no DDS traffic needed: transitions are handed to the node's methods directly.
+"""
+
+import copy
+
+from nnftsmc_ros.core.compensator import (ActorWeights, Compensator, CompensatorDesign,
+                                          load_checkpoint)
+from nnftsmc_ros.core.live import TransitionRecorder
+from nnftsmc_ros.core.scenario import load_scenario
+from nnftsmc_ros.core.simulate import build_law, run_episode
+from nnftsmc_ros.nodes.trainer import Trainer
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from ros_graph_test_utils import Ros
+
+
+@pytest.fixture
+def ros():
+    """Yield a private context; always shut it down."""
+    harness = Ros()
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+def make_trainer(ros, **params):
+    """Create a trainer with parameter overrides."""
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(Trainer(context=ros.context, parameter_overrides=overrides))
+
+
+def episode(weights, steps, sigma=0.0, seed=0):
+    """Run the default scenario with ``weights``; return (transition rows, metrics)."""
+    sc = load_scenario()
+    comp = Compensator(weights)
+    comp.set_exploration(sigma, seed)
+    rec = TransitionRecorder(comp)
+    ep = run_episode(sc, build_law(sc, 'ddpg_nnftsmc', compensator=rec), steps=steps)
+    return rec.drain(), ep.metrics()
+
+
+def test_holdout_split_and_status(ros):
+    """Every tenth row goes to the held-out set, never to the replay."""
+    trainer = make_trainer(ros, min_buffer=10000)
+    rows = np.zeros((95, 24))
+    rows[:, 0] = np.arange(95)
+    trainer.add_rows(rows[:40])
+    trainer.add_rows(rows[40:])
+    assert len(trainer.holdout[0]) == 10 and len(trainer.buffers[0]) == 85
+    held = trainer.holdout[0].obs[:10, 0] * trainer.scale[0]
+    assert np.allclose(held, np.arange(0, 95, 10))
+    status = trainer.status_dict()
+    assert status['held_out'] == 10 and status['guard'] == 'bc'
+
+
+def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_path):
+    """
+    An aggressive DDPG phase (no BC term, high actor lr) cannot make the published actor worse.
+
+    The trained actor drifts away from u*; the guard publishes only actors whose held-out MSE
+    to u* is not above the published one's, so the published (and saved) actor stays at
+    least as good as the warm start, on the held-out set and in closed loop.
+    """
+    out = tmp_path / 'online.npz'
+    trainer = make_trainer(ros, seed=0, min_buffer=500, warm_updates=600, critic_warmup=100,
+                           publish_every=100, actor_lr=1e-3, bc_weight=0.0, q_normalise=False,
+                           checkpoint_out=str(out))
+    untrained = ActorWeights.random(CompensatorDesign(), seed=0)
+    rows, _ = episode(untrained, 2000, sigma=0.05, seed=0)
+    trainer.add_rows(rows)
+    trainer.train_steps(300)
+    rows, _ = episode(trainer.weights(), 2000, sigma=0.05, seed=1)
+    trainer.add_rows(rows)
+    trainer.train_steps(300)
+    assert trainer.phase == 'ddpg'
+    warm = trainer.weights()
+    warm_actors = [copy.deepcopy(a) for a in trainer.published]
+    rows, _ = episode(warm, 2000, sigma=0.05, seed=2)
+    trainer.add_rows(rows)
+    trainer.train_steps(800)
+    final = trainer.weights()
+    trained = trainer.training_weights()
+    _, m_warm = episode(warm, 2000)
+    _, m_final = episode(final, 2000)
+    _, m_trained = episode(trained, 2000)
+    for j in range(2):
+        mse_final = trainer.holdout_scores(j, trainer.published[j])[0]
+        mse_warm = trainer.holdout_scores(j, warm_actors[j])[0]
+        assert mse_final <= mse_warm
+    print('guard: warm-start v', warm.version, m_warm['rms_position'], '-> published v',
+          final.version, m_final['rms_position'], '; last trained actor (not published)',
+          m_trained['rms_position'], 'accepted', trainer.guard_accepted, 'rejected',
+          trainer.guard_rejected)
+    assert final.version >= warm.version
+    assert sum(trainer.guard_rejected) > 0
+    assert max(m_final['rms_position']) <= max(m_warm['rms_position']) * 1.05 + 1e-4
+    assert max(m_final['rms_position']) < 0.05
+    trainer.on_exit()
+    saved, meta = load_checkpoint(str(out))
+    assert saved.version == final.version
+    assert np.array_equal(saved.to_flat()[0], final.to_flat()[0])
+    assert meta['guard'] == 'bc' and meta['guard_rejected'] == trainer.guard_rejected
+
+
+def test_guard_off_publishes_every_actor(ros):
+    """guard: off publishes what is trained (the behaviour before the guard)."""
+    trainer = make_trainer(ros, seed=0, min_buffer=500, warm_updates=100, critic_warmup=50,
+                           publish_every=50, guard='off')
+    rows, _ = episode(ActorWeights.random(CompensatorDesign(), seed=0), 1500, sigma=0.05)
+    trainer.add_rows(rows)
+    trainer.train_steps(300)
+    assert trainer.version == trainer.train_version == 300
+    assert np.array_equal(trainer.weights().to_flat()[0],
+                          trainer.training_weights().to_flat()[0])
+    assert sum(trainer.guard_rejected) == 0
