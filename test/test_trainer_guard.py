@@ -58,18 +58,11 @@ def test_holdout_split_and_status(ros):
     assert status['held_out'] == 10 and status['guard'] == 'bc'
 
 
-def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_path):
-    """
-    An aggressive DDPG phase (no BC term, high actor lr) cannot make the published actor worse.
-
-    The trained actor drifts away from u*; the guard publishes only actors whose held-out MSE
-    to u* is not above the published one's, so the published (and saved) actor stays at
-    least as good as the warm start, on the held-out set and in closed loop.
-    """
-    out = tmp_path / 'online.npz'
+def _aggressive_run(ros, guard, checkpoint_out=''):
+    """Warm start 600 updates on two 2 s episodes, then 800 aggressive DDPG updates."""
     trainer = make_trainer(ros, seed=0, min_buffer=500, warm_updates=600, critic_warmup=100,
                            publish_every=100, actor_lr=1e-3, bc_weight=0.0, q_normalise=False,
-                           checkpoint_out=str(out))
+                           guard=guard, checkpoint_out=checkpoint_out)
     untrained = ActorWeights.random(CompensatorDesign(), seed=0)
     rows, _ = episode(untrained, 2000, sigma=0.05, seed=0)
     trainer.add_rows(rows)
@@ -83,19 +76,37 @@ def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_pa
     rows, _ = episode(warm, 2000, sigma=0.05, seed=2)
     trainer.add_rows(rows)
     trainer.train_steps(800)
+    return trainer, warm, warm_actors
+
+
+def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_path):
+    """
+    An aggressive DDPG phase (no BC term, high actor lr) cannot make the published actor worse.
+
+    Unguarded, the same run drifts away from u* on the held-out set; with the guard only
+    actors whose held-out MSE to u* is not above the published one's are published, so the
+    published (and saved) actor stays at least as good as the warm start, on the held-out set
+    and in closed loop.
+    """
+    off, warm_off, warm_actors_off = _aggressive_run(ros, 'off')
+    drift = [off.holdout_scores(j, off.published[j])[0]
+             / off.holdout_scores(j, warm_actors_off[j])[0] for j in range(2)]
+    _, m_off = episode(off.weights(), 2000)
+    out = tmp_path / 'online.npz'
+    trainer, warm, warm_actors = _aggressive_run(ros, 'bc', str(out))
+    assert np.array_equal(warm.to_flat()[0], warm_off.to_flat()[0])  # seeded: same warm start
     final = trainer.weights()
-    trained = trainer.training_weights()
     _, m_warm = episode(warm, 2000)
     _, m_final = episode(final, 2000)
-    _, m_trained = episode(trained, 2000)
     for j in range(2):
         mse_final = trainer.holdout_scores(j, trainer.published[j])[0]
         mse_warm = trainer.holdout_scores(j, warm_actors[j])[0]
         assert mse_final <= mse_warm
     print('guard: warm-start v', warm.version, m_warm['rms_position'], '-> published v',
-          final.version, m_final['rms_position'], '; last trained actor (not published)',
-          m_trained['rms_position'], 'accepted', trainer.guard_accepted, 'rejected',
-          trainer.guard_rejected)
+          final.version, m_final['rms_position'], 'accepted', trainer.guard_accepted,
+          'rejected', trainer.guard_rejected, '; unguarded: held-out MSE x', drift,
+          'E_s', m_off['rms_position'])
+    assert max(drift) > 1.5  # there was something to protect against
     assert final.version >= warm.version
     assert sum(trainer.guard_rejected) > 0
     assert max(m_final['rms_position']) <= max(m_warm['rms_position']) * 1.05 + 1e-4
