@@ -204,7 +204,7 @@ def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
         trainer = ros.add(Trainer(context=ros.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()]))
         # All rows in the replay (a held-out share, if the trainer keeps one, aside).
-        assert 0.8 * 2 * 1999 <= len(trainer.buffers[0]) <= 2 * 1999
+        assert len(trainer.buffers[0]) == 2 * 1999  # bag rows all go to the replay
         assert [r.transitions for r in trainer.bag_reports] == [1999, 1999]
         assert trainer.train_steps(1500) == 1500
         trained = evaluate(trainer.weights(), scenario, steps=2000)['rms_position']
