@@ -13,19 +13,7 @@ from nnftsmc_ros.core.scenario import load_scenario
 from nnftsmc_ros.core.simulate import build_law, run_episode
 from nnftsmc_ros.nodes.trainer import Trainer
 import numpy as np
-import pytest
 from rclpy.parameter import Parameter
-from ros_graph_test_utils import Ros
-
-
-@pytest.fixture
-def ros():
-    """Yield a private context; always shut it down."""
-    harness = Ros()
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 def make_trainer(ros, **params):

@@ -10,22 +10,10 @@ from nnftsmc_ros.core.simulate import build_law, run_episode
 from nnftsmc_ros.nodes.common import latched_qos
 from nnftsmc_ros.nodes.trainer import msg_to_flat, Trainer, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 import numpy as np
-import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_graph_test_utils import Ros
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
-
-
-@pytest.fixture
-def ros():
-    """Yield a private context; always shut it down."""
-    harness = Ros()
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 class Peer(Node):

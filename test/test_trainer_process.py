@@ -13,22 +13,10 @@ from nnftsmc_ros.core.simulate import build_law, build_plant
 from nnftsmc_ros.nodes.live_link import LiveLink
 from nnftsmc_ros.tools.ros_runner import ros_environment
 import numpy as np
-import pytest
 from rclpy.node import Node
-from ros_graph_test_utils import Ros
 import yaml
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
-
-
-@pytest.fixture
-def ros():
-    """Yield a private context; always shut it down."""
-    harness = Ros()
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 def start_trainer(tmp_path, **params):
