@@ -24,10 +24,11 @@ import os
 import threading
 import time
 
-from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.core.simulate import build_plant
+# First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
 from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
                                       stream_qos, tick_to_stamp, wait_for_acks)
+from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario  # noqa: I100
+from nnftsmc_ros.core.simulate import build_plant
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -81,9 +82,11 @@ def parse_start_gate(entries):
 class ArmSim(Node):
     """Simulate the arm of a scenario and exchange states and commands over ROS topics."""
 
+    NODE_NAME = 'arm_sim'
+
     def __init__(self, **kwargs):
         """Declare the parameters, load the scenario and wire the topics."""
-        super().__init__('arm_sim', **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         p = self.declare_parameter
         p('scenario_file', '', _descriptor('scenario YAML; empty: the packaged paper_default'))
         p('mode', 'lockstep', _descriptor('lockstep | realtime'))
@@ -155,6 +158,7 @@ class ArmSim(Node):
         self.start_gate_settle = max(0.0, float(gp('start_gate_settle').value))
         self.start_gate_timeout = max(0.0, float(gp('start_gate_timeout').value))
         self._gate_since = None  # steady s when the gate was first met
+        self._gated = False  # this run started through the gate
         self._gate_wait_start = None
         self._gate_logged = -math.inf
         if self.realtime_loop not in ('thread', 'timer'):
@@ -265,6 +269,7 @@ class ArmSim(Node):
                 return
             if not self._gate_open():
                 return
+            self._gated = bool(self.start_gate)
             self._started = True
             self._wall_start = time.perf_counter()
             if self.mode == 'lockstep':
@@ -275,7 +280,9 @@ class ArmSim(Node):
         if self.mode != 'lockstep' or not self._awaiting or self.done:
             return
         # Until the first command, retry every 0.1 s (discovery may still be going on).
-        timeout = self.command_timeout if self._last_tau is not None else min(
+        # (With a start gate the controller is known to be there: no early retries, which
+        # would put a second state 0 into the bag.)
+        timeout = self.command_timeout if (self._last_tau is not None or self._gated) else min(
             0.1, self.command_timeout)
         if time.monotonic() - self._last_publish > timeout:
             self.counters['republished'] += 1
@@ -574,7 +581,7 @@ class ArmSim(Node):
 
 def main(args=None):
     """Run the arm_sim node (``ros2 run nnftsmc_ros arm_sim``)."""
-    run_main(ArmSim, args)
+    return run_main(ArmSim, args)
 
 
 if __name__ == '__main__':

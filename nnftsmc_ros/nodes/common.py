@@ -8,11 +8,52 @@ as the headless loop does, so lockstep over DDS reproduces it bit for bit.
 """
 
 import gc
+import os
+import signal
+import sys
+import threading
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+#: Signals (SIGINT, SIGTERM) that asked this node process to stop; see :func:`run_main`.
+STOP_SIGNALS = []
+_STOP = threading.Event()
+
+
+def _on_stop_signal(signum, _frame):
+    STOP_SIGNALS.append(signum)
+    _STOP.set()
+
+
+def defer_stop_signals():
+    """
+    Turn SIGINT / SIGTERM into a stop request instead of KeyboardInterrupt / death.
+
+    Installed as soon as this module is imported by a node program (before rclpy and numpy
+    load, which takes seconds under load), so a Ctrl-C that comes while the node is still
+    starting makes it exit 0 once :func:`run_main` runs, not die by SIGINT halfway through
+    an import.  Only in the main thread of a node program (an executable of this package,
+    ``python -m nnftsmc_ros.nodes.<node>`` or bringup's ``python -c``), never inside a test
+    process that imports the module.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ''
+    is_node = (program in ('arm_sim', 'controller', 'trainer', '-c')
+               or (program.endswith('.py') and os.sep + 'nodes' + os.sep in sys.argv[0]))
+    if not is_node:
+        return False
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _on_stop_signal)
+    return True
+
+
+defer_stop_signals()
+
+import rclpy  # noqa: E402 - after the signal handlers above: rclpy takes a while to import
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 #: Names of the arm's joints, in the order of every array on the topics.
 JOINT_NAMES = ('joint1', 'joint2')
@@ -52,14 +93,26 @@ def latched_qos():
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def wait_for_acks(publishers, timeout=2.0):
-    """
-    Wait (at most ``timeout`` s in all) until every reliable publisher's data is acknowledged.
+#: s; how long a node leaving on its own waits for its messages to be acknowledged.  A
+#: sample lost under CPU load (a full shared-memory port) is only repaired after the
+#: writer's next periodic heartbeat (Fast DDS: every 3 s), and a reliable reader holds back
+#: everything after the gap until then: this covers one heartbeat period and the repair.
+ACK_TIMEOUT = 5.0
+#: s; the same after SIGINT / SIGTERM (a supervisor escalates after its own timeout).
+ACK_TIMEOUT_SIGNALLED = 0.2
 
-    Called before a node leaves on its own (``exit_on_done``): a slow reader, such as a
-    recorder, then still gets the last messages.  Returns whether all were acknowledged.
+
+def wait_for_acks(publishers, timeout=None):
+    """
+    Wait until every reliable publisher's data is acknowledged; return whether it was.
+
+    Called before a node leaves (``on_exit``), so that a slow reader such as a recorder
+    still gets the last messages.  ``timeout`` (s, for all publishers together) defaults to
+    :data:`ACK_TIMEOUT`, or :data:`ACK_TIMEOUT_SIGNALLED` once a stop signal came.
     """
     from rclpy.duration import Duration
+    if timeout is None:
+        timeout = ACK_TIMEOUT_SIGNALLED if STOP_SIGNALS else ACK_TIMEOUT
     end = time.monotonic() + timeout
     ok = True
     for pub in publishers:
@@ -81,40 +134,95 @@ def make_executor(kind, context=None):
     raise ValueError(f'executor must be one of {EXECUTORS}, got {kind!r}')
 
 
-def spin_node(node, executor):
+def spin_node(node, executor, stop=None):
     """
-    Spin ``node`` until shutdown.
+    Spin ``node`` until shutdown, a stop signal or ``node.stop_requested``.
 
     The EventsExecutor's ``spin()`` blocks inside C++ and never lets Python run the SIGINT /
-    SIGTERM handlers, so the loop below calls ``spin_once`` with a timeout: a signal or
-    ``rclpy.shutdown`` then ends the loop within 0.1 s.  The loop also stops when the node
-    asks for it (``node.stop_requested``, e.g. ``exit_on_done``).
+    SIGTERM handlers, so the loop below calls ``spin_once`` with a timeout: a signal (which
+    sets ``stop``), ``rclpy.shutdown`` or the node asking for it (``node.stop_requested``,
+    e.g. ``exit_on_done``) ends the loop within 0.1 s.  An exception out of ``spin_once``
+    once the stop has begun (the EventsExecutor raises e.g. ``RuntimeError: Unable to
+    convert call argument`` when the context goes away under it) ends the loop quietly;
+    before that it propagates.
     """
+    stop = stop if stop is not None else _STOP
     executor.add_node(node)
     context = node.context
     try:
-        while context.ok() and not getattr(node, 'stop_requested', False):
-            executor.spin_once(timeout_sec=0.1)
+        while (context.ok() and not stop.is_set()
+               and not getattr(node, 'stop_requested', False)):
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: B902 - see the docstring
+                if context.ok() and not stop.is_set():
+                    raise
+                break
     finally:
-        executor.remove_node(node)
+        try:
+            executor.remove_node(node)
+        except Exception:  # noqa: B902 - the context is already gone
+            pass
 
 
 def run_main(node_class, args=None):
-    """Run a node the Jazzy way: init, spin, catch Ctrl-C / shutdown, destroy, shut down."""
-    rclpy.init(args=args)
+    """
+    Run a node program: init, spin, stop on SIGINT / SIGTERM / ``stop_requested``, clean up.
+
+    rclpy's own signal handlers are off: SIGINT and SIGTERM only set a flag (installed by
+    :func:`defer_stop_signals`, also while the modules were still importing), the spin loop
+    sees it within 0.1 s, and the node is then stopped from the main thread in order
+    (``on_exit``, ``destroy_node``, executor shutdown, ``rclpy.shutdown``), so nothing is
+    torn down while the executor runs.  A signal that came before the node existed ends the
+    program with 0 before it starts.  A node that cannot start (a bad parameter: ValueError,
+    KeyError, OSError from its constructor) logs the reason and the program exits 1 without a
+    traceback.  Returns 0; exits with the non-zero code otherwise (``SystemExit``).
+    """
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _on_stop_signal)
+    code = 0
+    name = getattr(node_class, 'NODE_NAME', node_class.__name__.lower())
+    if _STOP.is_set():
+        sys.stderr.write(f'{name}: stopped by {_signal_names()} before it started\n')
+        return 0
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    executor = None
     try:
-        node = node_class()
+        try:
+            node = node_class()
+        except (ValueError, KeyError, OSError) as exc:
+            reason = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            rclpy.logging.get_logger(name).error(
+                f'cannot start: {type(exc).__name__}: {reason}')
+            code = 1
+            return code
         executor = make_executor(node.get_parameter('executor').value)
         # Everything allocated so far (modules, the node) is long-lived: keep it out of the
         # collector's full passes, which otherwise pause the loop for milliseconds.
         gc.collect()
         gc.freeze()
-        spin_node(node, executor)
+        if not _STOP.is_set():
+            spin_node(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
-            node.on_exit()
-            node.destroy_node()
+            try:
+                node.on_exit()
+            finally:
+                node.destroy_node()
+        if executor is not None:
+            try:
+                executor.shutdown(timeout_sec=1.0)
+            except Exception:  # noqa: B902 - best effort while shutting down
+                pass
         rclpy.try_shutdown()
+        if code:
+            sys.exit(code)
+    return 0
+
+
+def _signal_names():
+    return ', '.join(signal.Signals(s).name for s in STOP_SIGNALS) or 'a signal'

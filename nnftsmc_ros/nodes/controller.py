@@ -22,11 +22,12 @@ import math
 import os
 import time
 
-from nnftsmc_ros.core.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
-from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.core.simulate import build_law
+# First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
 from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
                                       stamp_to_tick, stream_qos, wait_for_acks)
+from nnftsmc_ros.core.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains  # noqa: I100
+from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.core.simulate import build_law
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -52,9 +53,11 @@ def _descriptor(text, read_only=False):
 class Controller(Node):
     """Answer each /joint_states with one torque command computed by a core control law."""
 
+    NODE_NAME = 'controller'
+
     def __init__(self, **kwargs):
         """Declare the parameters, build the law and wire the topics."""
-        super().__init__('controller', **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         p = self.declare_parameter
         p('scenario_file', '', _descriptor(
             'scenario YAML (reference, dt, nominal model); empty: paper_default', True))
@@ -100,6 +103,9 @@ class Controller(Node):
             given = {key: gp(f'{law}.{key}').value for key in DEFAULT_GAINS[law]}
             self.gains[law] = validate_gains(law, given)
         self.law_name = gp('control_law').value
+        if self.law_name not in LAW_NAMES:  # at start: refuse to run (at run time: refused)
+            raise ValueError(f'control_law {self.law_name!r} is not one of '
+                             f'{", ".join(LAW_NAMES)}')
         self.compensator = None
         self.compensator_version = None  # None: ask the compensator (its ``version``)
         self._pending_compensator = None
@@ -425,7 +431,7 @@ class Controller(Node):
 
 def main(args=None):
     """Run the controller node (``ros2 run nnftsmc_ros controller``)."""
-    run_main(Controller, args)
+    return run_main(Controller, args)
 
 
 if __name__ == '__main__':

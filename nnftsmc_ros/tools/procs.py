@@ -32,6 +32,8 @@ from typing import Dict, List, Mapping, Optional, Sequence
 __all__ = ['Child', 'ProcessGroup', 'describe_returncode']
 
 _PR_SET_PDEATHSIG = 1
+#: s; stop_all sends SIGINT only to children at least this old (see stop_all).
+MIN_AGE_FOR_SIGINT = 0.5
 
 
 def _die_with_parent():
@@ -231,10 +233,21 @@ class ProcessGroup:
 
         SIGINT to every child's process group at once (reverse start order), SIGTERM to
         those still running after ``sigint_timeout`` s, SIGKILL after ``sigterm_timeout``
-        s more; waits for the SIGKILLed ones too.  Safe to call again.
+        s more; waits for the SIGKILLed ones too.  Safe to call again.  A child started
+        less than :data:`MIN_AGE_FOR_SIGINT` s ago is given that long first (a Python
+        program killed by SIGINT during its interpreter start-up dies of it).
         """
         sigint_timeout = self.sigint_timeout if sigint_timeout is None else sigint_timeout
         sigterm_timeout = self.sigterm_timeout if sigterm_timeout is None else sigterm_timeout
+        # A child only just started is still in the interpreter's start-up, before any of
+        # its own code could take SIGINT as a stop request (it would die of
+        # KeyboardInterrupt): let it get that far first.
+        running = [c for c in self.children if c.running()]
+        if running and sigint_timeout > 0:
+            youngest = max(c.started for c in running)
+            delay = min(MIN_AGE_FOR_SIGINT, youngest + MIN_AGE_FOR_SIGINT - time.monotonic())
+            if delay > 0:
+                time.sleep(delay)
         for sig, wait in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, sigterm_timeout),
                           (signal.SIGKILL, 5.0)):
             alive = [c for c in reversed(self.children) if c.running()]
