@@ -87,3 +87,28 @@ def test_run_ros_episode_refuses_an_existing_bag(tmp_path):
     with pytest.raises(FileExistsError, match='not empty'):
         run_ros_episode(write_scenario(tmp_path / 's.yaml', 0.1), 'tsmc', bag_output=str(bag))
     assert Path(bag / 'x').read_text() == 'x'
+
+
+def test_start_gate_holds_tick_0_until_met(tmp_path):
+    """With /joint_states:2 the sim waits for a second subscription; then starts at tick 0."""
+    from nnftsmc_ros.nodes.arm_sim import ArmSim
+    from rclpy.parameter import Parameter
+    from ros_graph_test_utils import Probe, Ros
+    ros = Ros()
+    try:
+        params = [Parameter('scenario_file', value=write_scenario(tmp_path / 's.yaml', 0.1)),
+                  Parameter('start_requires_subscribers', value=['/joint_states:2']),
+                  Parameter('start_gate_settle', value=0.1)]
+        sim = ros.add(ArmSim(context=ros.context, parameter_overrides=params))
+        probe = ros.add(Probe(ros.context, answer=lambda msg: [0.0, 0.0]))
+        ros.spin_for(1.0)
+        assert not sim._started and probe.states == []
+        assert sim.gate_missing() == ['/joint_states:2']
+        extra = ros.add(Probe(ros.context))  # a second /joint_states subscription
+        assert ros.spin_until(lambda: sim.done, timeout=10.0)
+        assert ros.spin_until(lambda: len(probe.states) == len(extra.states) == 101, 5.0)
+        k0 = probe.states[0].header.stamp
+        assert (k0.sec, k0.nanosec) == (0, 0) and len(probe.states) == 101
+        assert len(extra.states) == 101 and sim.counters['republished'] == 0
+    finally:
+        ros.close()

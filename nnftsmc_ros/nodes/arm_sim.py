@@ -25,8 +25,9 @@ import threading
 import time
 
 # First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
-from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
-                                      stream_qos, tick_to_stamp, wait_for_acks)
+from nnftsmc_ros.nodes.common import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
+                                      latched_qos, run_main, set_realtime_priority, stream_qos,
+                                      tick_to_stamp, wait_for_acks)
 from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario  # noqa: I100
 from nnftsmc_ros.core.simulate import build_plant
 import numpy as np
@@ -99,6 +100,19 @@ class ArmSim(Node):
         p('watchdog_torque', [0.0, 0.0], _descriptor('realtime: the safe torque, N m'))
         p('realtime_loop', 'thread', _descriptor(
             'realtime: thread (a loop sleeping to each period) | timer (an rclpy timer)'))
+        p('realtime_spin', 0.0, _descriptor(
+            'realtime thread: busy-wait the last this many s before each period instead of '
+            'sleeping (the sleep wakes up late by 50-100 us or more); 0: sleep only'))
+        p('realtime_priority', 0, _descriptor(
+            'SCHED_FIFO priority 1-99 of all threads (needs CAP_SYS_NICE / root; falls back '
+            'to nice -10, then nothing, with a warning); 0: normal scheduling'))
+        affinity = _descriptor('CPUs this process may run on (os.sched_setaffinity), e.g. [0]; '
+                               'empty: all')
+        affinity.dynamic_typing = True
+        p('cpu_affinity', [], affinity)
+        p('gc_disable', False, _descriptor(
+            'turn the garbage collector off while running (a young-generation collection '
+            'every second from the housekeeping timer instead)'))
         p('max_catch_up', 10, _descriptor(
             'realtime: most missed periods stepped at once after a late wake-up'))
         p('wait_for_controller', True, _descriptor(
@@ -154,6 +168,11 @@ class ArmSim(Node):
         self.warn_period = float(gp('warn_period').value)
         self.max_catch_up = max(1, int(gp('max_catch_up').value))
         self.realtime_loop = gp('realtime_loop').value
+        self.realtime_spin = max(0.0, float(gp('realtime_spin').value))
+        self.realtime_priority = int(gp('realtime_priority').value)
+        apply_cpu_affinity(self, gp('cpu_affinity').value)
+        if self.realtime_priority > 0:
+            set_realtime_priority(self, self.realtime_priority)
         self.start_gate = parse_start_gate(gp('start_requires_subscribers').value)
         self.start_gate_settle = max(0.0, float(gp('start_gate_settle').value))
         self.start_gate_timeout = max(0.0, float(gp('start_gate_timeout').value))
@@ -348,14 +367,19 @@ class ArmSim(Node):
 
     def _realtime_loop(self):
         """Sleep to the end of each period (steady clock), then step."""
+        spin = self.realtime_spin
+        monotonic = time.monotonic
         while self._rt_running and self.context.ok():
             with self._lock:
                 if self.done:
                     break
                 target = self._rt_start + (self.k + 1) * self.dt
-            delay = target - time.monotonic()
+            delay = target - monotonic() - spin
             if delay > 0.0:
                 time.sleep(delay)
+            if spin > 0.0:
+                while monotonic() < target:  # busy-wait the rest: no late wake-up
+                    pass
             with self._lock:
                 if not self._rt_running:
                     break

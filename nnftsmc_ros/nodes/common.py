@@ -7,6 +7,7 @@ rounding ``stamp_ns / dt_ns``.  Both nodes then compute t_k = k * dt from the sa
 as the headless loop does, so lockstep over DDS reproduces it bit for bit.
 """
 
+import faulthandler
 import gc
 import os
 import signal
@@ -14,6 +15,8 @@ import sys
 import threading
 import time
 
+#: s; a node still stopping after this long dumps every thread's stack to stderr.
+STOP_DUMP_AFTER = 4.0
 #: Signals (SIGINT, SIGTERM) that asked this node process to stop; see :func:`run_main`.
 STOP_SIGNALS = []
 _STOP = threading.Event()
@@ -203,11 +206,17 @@ def run_main(node_class, args=None):
         # collector's full passes, which otherwise pause the loop for milliseconds.
         gc.collect()
         gc.freeze()
+        if _bool_parameter(node, 'gc_disable'):
+            gc.disable()  # young collections from a 1 s timer instead (off the hot path)
+            node.create_timer(1.0, lambda: gc.collect(0))
         if not _STOP.is_set():
             spin_node(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # A stop that hangs (it should take well under a second) shows where: every
+        # thread's stack goes to stderr after STOP_DUMP_AFTER s.
+        faulthandler.dump_traceback_later(STOP_DUMP_AFTER, exit=False)
         if node is not None:
             try:
                 node.on_exit()
@@ -219,9 +228,59 @@ def run_main(node_class, args=None):
             except Exception:  # noqa: B902 - best effort while shutting down
                 pass
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
         if code:
             sys.exit(code)
     return 0
+
+
+def _bool_parameter(node, name):
+    return node.has_parameter(name) and bool(node.get_parameter(name).value)
+
+
+def apply_cpu_affinity(node, cpus):
+    """Pin this process to ``cpus`` (a list of CPU numbers; empty: leave it); log the result."""
+    cpus = [int(c) for c in (cpus or []) if str(c).strip() != '']
+    if not cpus:
+        return False
+    try:
+        os.sched_setaffinity(0, cpus)
+    except (OSError, ValueError, AttributeError) as exc:
+        node.get_logger().warning(f'cpu_affinity {cpus} not applied: {exc}')
+        return False
+    node.get_logger().info(f'running on CPUs {sorted(os.sched_getaffinity(0))}')
+    return True
+
+
+def set_realtime_priority(node, priority):
+    """
+    Give every thread of this process SCHED_FIFO ``priority``; else nice -10; else nothing.
+
+    All threads, the middleware's receive threads included (they are on the path of every
+    message); threads started later inherit it.  Returns 'fifo', 'nice' or None (warned).
+    """
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    try:
+        for tid in tids:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+            except ProcessLookupError:
+                pass  # a thread that just ended
+        node.get_logger().info(f'SCHED_FIFO priority {int(priority)} ({len(tids)} threads)')
+        return 'fifo'
+    except (OSError, AttributeError, ValueError) as exc:
+        reason = exc
+    try:
+        os.nice(-10)
+        node.get_logger().warning(f'SCHED_FIFO refused ({reason}); running at nice -10')
+        return 'nice'
+    except OSError as exc:
+        node.get_logger().warning(f'SCHED_FIFO refused ({reason}), nice -10 too ({exc}): '
+                                  'normal scheduling')
+        return None
 
 
 def _signal_names():

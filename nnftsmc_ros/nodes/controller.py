@@ -23,7 +23,8 @@ import os
 import time
 
 # First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
-from nnftsmc_ros.nodes.common import (dt_to_ns, EXECUTORS, JOINT_NAMES, latched_qos, run_main,
+from nnftsmc_ros.nodes.common import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
+                                      latched_qos, run_main, set_realtime_priority,
                                       stamp_to_tick, stream_qos, wait_for_acks)
 from nnftsmc_ros.core.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains  # noqa: I100
 from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
@@ -89,8 +90,21 @@ class Controller(Node):
         p('executor', 'events', _descriptor('events | single', True))
         p('reuse_messages', True, _descriptor(
             'fill one preallocated message per topic (false: new messages per tick)', True))
+        p('realtime_priority', 0, _descriptor(
+            'SCHED_FIFO priority 1-99 of all threads (needs CAP_SYS_NICE / root; falls back '
+            'to nice -10, then nothing, with a warning); 0: normal scheduling', True))
+        affinity = _descriptor('CPUs this process may run on (os.sched_setaffinity), e.g. [1]; '
+                               'empty: all', True)
+        affinity.dynamic_typing = True
+        p('cpu_affinity', [], affinity)
+        p('gc_disable', False, _descriptor(
+            'turn the garbage collector off while running (a young-generation collection '
+            'every second instead)', True))
         gp = self.get_parameter
         self.reuse_messages = bool(gp('reuse_messages').value)
+        apply_cpu_affinity(self, gp('cpu_affinity').value)
+        if int(gp('realtime_priority').value) > 0:
+            set_realtime_priority(self, int(gp('realtime_priority').value))
         if gp('executor').value not in EXECUTORS:
             raise ValueError(f'executor must be one of {EXECUTORS}, got {gp("executor").value!r}')
         path = gp('scenario_file').value or default_scenario_path()

@@ -43,6 +43,21 @@ REALTIME_VARIANTS = {
                                      {'executor': 'single'}),
     'loop thread, no /reference, no ~/state': (
         {'mode': 'realtime'}, {'publish_reference': False, 'publish_state': False}),
+    'busy-wait last 0.2 ms': ({'mode': 'realtime', 'realtime_spin': 0.0002}, {}),
+    'SCHED_FIFO 50 (both nodes)': ({'mode': 'realtime', 'realtime_priority': 50},
+                                   {'realtime_priority': 50}),
+    'CPU affinity sim 0 / controller 1': ({'mode': 'realtime', 'cpu_affinity': [0]},
+                                          {'cpu_affinity': [1]}),
+    'gc disabled (both nodes)': ({'mode': 'realtime', 'gc_disable': True},
+                                 {'gc_disable': True}),
+    'FIFO 50 + affinity sim 0 / controller 1': (
+        {'mode': 'realtime', 'realtime_priority': 50, 'cpu_affinity': [0]},
+        {'realtime_priority': 50, 'cpu_affinity': [1]}),
+    'all: busy-wait, FIFO, gc off, no extra topics': (
+        {'mode': 'realtime', 'realtime_spin': 0.0002, 'realtime_priority': 50,
+         'gc_disable': True},
+        {'realtime_priority': 50, 'gc_disable': True, 'publish_reference': False,
+         'publish_state': False}),
 }
 
 
@@ -147,6 +162,13 @@ def bench_realtime(path, law, repeat, variants=None, log=print):
     return out
 
 
+def _select(variants, spec):
+    if not spec:
+        return variants
+    keys = [k.strip() for k in spec.split(',') if k.strip()]
+    return {name: v for name, v in variants.items() if any(k in name for k in keys)} or None
+
+
 def main(args=None):
     """Run the ROS benchmarks and print (and optionally write) the numbers."""
     parser = argparse.ArgumentParser(prog='ros_benchmark', description=__doc__.split('\n')[1])
@@ -157,18 +179,27 @@ def main(args=None):
                         help='real-time run, s')
     parser.add_argument('--only', choices=('lockstep', 'realtime'), default=None)
     parser.add_argument('--json', default=None, help='also write the results here')
+    parser.add_argument('--variants', default=None,
+                        help='comma-separated substrings: only the variants whose name '
+                        'contains one of them')
     ns = parser.parse_args(args)
-    results = {'law': ns.law, 'repeat': ns.repeat, 'cpus': os.cpu_count()}
+    results = {'law': ns.law, 'repeat': ns.repeat, 'cpus': os.cpu_count(),
+               'load_average_before': os.getloadavg()}
     with tempfile.TemporaryDirectory(prefix='nnftsmc_ros_bench_') as folder:
         if ns.only in (None, 'lockstep'):
             path = scenario_with_duration(ns.duration, folder)
             print(f'lockstep, {ns.law}, {ns.duration:g} s at dt 1 ms, median of {ns.repeat}:')
-            results['lockstep'] = bench_lockstep(path, ns.law, ns.repeat)
+            results['lockstep'] = bench_lockstep(path, ns.law, ns.repeat,
+                                                 _select(LOCKSTEP_VARIANTS, ns.variants))
         if ns.only in (None, 'realtime'):
             path = scenario_with_duration(ns.realtime_duration, folder)
             print(f'realtime 1 kHz, {ns.law}, {ns.realtime_duration:g} s, median of '
                   f'{ns.repeat}:')
-            results['realtime'] = bench_realtime(path, ns.law, ns.repeat)
+            results['realtime'] = bench_realtime(path, ns.law, ns.repeat,
+                                                 _select(REALTIME_VARIANTS, ns.variants))
+    results['load_average_after'] = os.getloadavg()
+    print(f'load average before {results["load_average_before"][0]:.2f}, after '
+          f'{results["load_average_after"][0]:.2f}')
     if ns.json:
         with open(ns.json, 'w', encoding='utf-8') as f:
             json.dump(results, f, indent=2)
