@@ -19,6 +19,11 @@ arm_sim:
     start_gate_settle: 0.25    # s; once the gate is met, wait this long more (DDS matching)
     start_gate_timeout: 0.0    # s; start anyway after this long (warning); 0: wait forever
     qos_depth: 1
+    publisher_depth: 0         # history depth of /joint_states, /clock publishers; 0: qos_depth
+    realtime_spin: 0.0         # s; realtime: busy-wait the last this much of each period
+    realtime_priority: 0       # SCHED_FIFO priority of all threads (root); 0: off
+    gc_disable: false          # gc off while running, a young collection every 1 s
+    # cpu_affinity: [0]        # CPUs of this process (default: all)
     record_file: ''            # npz of the run, written at the end of the run
     exit_on_done: false
     warn_period: 1.0           # s between two warnings of a kind

@@ -19,6 +19,10 @@ controller:
     warn_period: 1.0           # s between two warnings of a kind
     executor: events           # events | single
     reuse_messages: true       # one preallocated message per topic
+    publisher_depth: 0         # history depth of the publishers; 0: qos_depth (bags: 1000)
+    realtime_priority: 0       # SCHED_FIFO priority of all threads (root); 0: off
+    gc_disable: false          # gc off while running, a young collection every 1 s
+    # cpu_affinity: [1]        # CPUs of this process (default: all)
     use_sim_time: false
     tsmc:
       beta: 0.9
