@@ -3,6 +3,7 @@ Benchmark the ROS graph: lockstep ticks/s through DDS and real-time 1 kHz timeli
 
     python -m nnftsmc_ros.tools.ros_benchmark [--repeat 3] [--law nnftsmc]
         [--duration 10] [--realtime-duration 10] [--only lockstep|realtime] [--json FILE]
+        [--variants 'FIFO,affinity']   # only the variants whose name contains one of these
 
 Lockstep: arm_sim and controller as two processes (``ros_runner``), the scenario run to
 its end; ticks/s = ticks / arm_sim's wall time from state 0 to the end, for several
