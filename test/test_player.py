@@ -59,14 +59,7 @@ def rosbags_bag(tmp_path_factory):
     return path
 
 
-@pytest.fixture
-def ros():
-    """Yield a private rclpy context with a spinning executor; always shut it down."""
-    harness = RosHarness()
-    try:
-        yield harness
-    finally:
-        harness.close()
+ROS_HARNESS = RosHarness  # the conftest fixture ``ros`` spins in a thread
 
 
 class Sink:

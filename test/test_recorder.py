@@ -16,14 +16,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 
-@pytest.fixture
-def ros():
-    """Yield a private rclpy context with a spinning executor; always shut it down."""
-    harness = RosHarness()
-    try:
-        yield harness
-    finally:
-        harness.close()
+ROS_HARNESS = RosHarness  # the conftest fixture ``ros`` spins in a thread
 
 
 def make_recorder(ros, output, **params):

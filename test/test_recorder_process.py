@@ -18,14 +18,7 @@ TOPIC = '/rec_proc/joint_states'
 RATE_HZ = 1000.0
 
 
-@pytest.fixture
-def ros():
-    """Yield a private rclpy context with a spinning executor; always shut it down."""
-    harness = RosHarness()
-    try:
-        yield harness
-    finally:
-        harness.close()
+ROS_HARNESS = RosHarness  # the conftest fixture ``ros`` spins in a thread
 
 
 def payloads(n):

@@ -8,18 +8,8 @@ from nnftsmc_ros.nodes.arm_sim import ArmSim
 from nnftsmc_ros.nodes.common import stamp_to_tick
 import pytest
 from rclpy.parameter import Parameter
-from ros_graph_test_utils import Probe, Ros, write_scenario
+from ros_graph_test_utils import Probe, write_scenario
 from std_srvs.srv import Trigger
-
-
-@pytest.fixture
-def ros():
-    """Yield a private context; always shut it down."""
-    harness = Ros()
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 def make_sim(ros, **params):

@@ -16,16 +16,6 @@ from std_srvs.srv import Trigger
 Q, DQ = (0.1, -0.05), (0.2, 0.4)
 
 
-@pytest.fixture
-def ros():
-    """Yield a private context; always shut it down."""
-    harness = Ros()
-    try:
-        yield harness
-    finally:
-        harness.close()
-
-
 def make_controller(ros, **params):
     """Create a controller with parameter overrides (``a__b`` stands for ``a.b``)."""
     overrides = [Parameter(k.replace('__', '.'), value=v) for k, v in params.items()]
