@@ -5,9 +5,10 @@ Per joint: q_d(t) = offset + sum_k A_k sin(w_k t + phi_k), in rad, with w_k in r
 """
 
 from dataclasses import dataclass
-import math
 
 import numpy as np
+
+from .dynamics import ARRAY_OPS, SCALAR_OPS
 
 
 @dataclass(frozen=True)
@@ -26,30 +27,22 @@ class JointReference:
     offset: float
     sines: tuple
 
-    def sample(self, t):
+    def sample(self, t, ops=SCALAR_OPS):
         """Return (q_d, dq_d, ddq_d) at time t (s): rad, rad/s, rad/s^2."""
         q, dq, ddq = self.offset, 0.0, 0.0
         for s in self.sines:
             arg = s.frequency * t + s.phase
-            sn, cs = math.sin(arg), math.cos(arg)
-            q += s.amplitude * sn
-            dq += s.amplitude * s.frequency * cs
-            ddq -= s.amplitude * s.frequency * s.frequency * sn
+            sn, cs = ops.sin(arg), ops.cos(arg)
+            q = q + s.amplitude * sn
+            dq = dq + s.amplitude * s.frequency * cs
+            ddq = ddq - s.amplitude * s.frequency * s.frequency * sn
         return q, dq, ddq
 
     def sample_array(self, t):
         """Vectorised :meth:`sample` over an array of times t (s)."""
         t = np.asarray(t, dtype=float)
-        q = np.full_like(t, self.offset)
-        dq = np.zeros_like(t)
-        ddq = np.zeros_like(t)
-        for s in self.sines:
-            arg = s.frequency * t + s.phase
-            sn, cs = np.sin(arg), np.cos(arg)
-            q += s.amplitude * sn
-            dq += s.amplitude * s.frequency * cs
-            ddq -= s.amplitude * s.frequency * s.frequency * sn
-        return q, dq, ddq
+        return tuple(np.broadcast_to(np.asarray(x, dtype=float), t.shape).copy()
+                     for x in self.sample(t, ARRAY_OPS))
 
 
 class MultiSineReference:
