@@ -12,6 +12,7 @@ import time
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
+from nnftsmc_ros.tools.bag_benchmark import sleep_until  # noqa: E402 - after the environment
 import rclpy  # noqa: E402 - after the environment above
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -107,13 +108,7 @@ def publish_at_rate(publisher, payloads, rate_hz):
     start = time.perf_counter()
     count = 0
     for k, payload in enumerate(payloads):
-        target = start + k * period
-        while True:
-            remaining = target - time.perf_counter()
-            if remaining <= 0:
-                break
-            if remaining > 0.0015:
-                time.sleep(remaining - 0.001)
+        sleep_until(start + k * period)
         publisher.publish(payload)
         count += 1
     elapsed = time.perf_counter() - start

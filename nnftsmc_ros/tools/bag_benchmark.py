@@ -27,6 +27,20 @@ import tempfile
 import time
 
 
+def sleep_until(target):
+    """
+    Wait until ``time.perf_counter()`` reaches ``target`` (s): sleep, then spin the last ms.
+
+    The publishers of the benchmark and of the tests keep an absolute 1 kHz schedule with it.
+    """
+    while True:
+        remaining = target - time.perf_counter()
+        if remaining <= 0:
+            return
+        if remaining > 0.0015:
+            time.sleep(remaining - 0.001)
+
+
 def _proc_cpu_seconds(pid: int) -> float:
     """Return user + system CPU seconds of a live process from /proc/<pid>/stat."""
     with open(f'/proc/{pid}/stat', encoding='ascii') as handle:
@@ -111,12 +125,7 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
         start = time.perf_counter()
         for k in range(n):
             target = start + k * period
-            while True:
-                remaining = target - time.perf_counter()
-                if remaining <= 0:
-                    break
-                if remaining > 0.0015:
-                    time.sleep(remaining - 0.001)
+            sleep_until(target)
             lateness.append(time.perf_counter() - target)
             t = k * period
             state.header.stamp.sec = int(t)
