@@ -13,9 +13,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
 from nnftsmc_ros.tools.bag_benchmark import sleep_until  # noqa: E402 - after the environment
-import rclpy  # noqa: E402 - after the environment above
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ros_graph_test_utils import Ros  # noqa: E402 - after the environment above
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -30,15 +28,12 @@ def child_env():
     return env
 
 
-class RosHarness:
+class RosHarness(Ros):
     """A private rclpy Context with an executor spinning in a background thread."""
 
     def __init__(self):
         """Init the context and start spinning."""
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.nodes = []
+        super().__init__()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -48,21 +43,9 @@ class RosHarness:
         except Exception:  # noqa: B902 - the context was shut down under the executor
             pass
 
-    def add(self, node):
-        """Spin ``node`` too and return it."""
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
     def close(self):
         """Stop spinning, destroy the nodes (in reverse order) and shut the context down."""
-        self.executor.shutdown(timeout_sec=2.0)
-        for node in reversed(self.nodes):
-            try:
-                node.destroy_node()
-            except Exception:  # noqa: B902 - already destroyed
-                pass
-        rclpy.try_shutdown(context=self.context)
+        super().close()
         self._thread.join(timeout=2.0)
 
 
