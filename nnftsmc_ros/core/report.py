@@ -40,7 +40,7 @@ def _fmt(value, digits=4):
     return f'{value:.{digits}f}'
 
 
-def results_table(results, markdown=False):
+def results_table(results):
     """
     Return Tables 4 and 5 with ours beside the paper's, plus chattering and timing.
 
@@ -63,10 +63,6 @@ def results_table(results, markdown=False):
                      _fmt(m['reaching_time'][0], 3), _fmt(m['reaching_time'][1], 3),
                      _fmt(m.get('compute_us_p99'), 1),
                      _fmt(m.get('ticks_per_second'), 0)])
-    if markdown:
-        lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
-        lines += ['| ' + ' | '.join(r) + ' |' for r in rows]
-        return '\n'.join(lines)
     widths = [max(len(head[i]), *(len(r[i]) for r in rows)) for i in range(len(head))]
     fmt = '  '.join('{:>%d}' % w for w in widths)
     return '\n'.join([fmt.format(*head)] + [fmt.format(*r) for r in rows])
