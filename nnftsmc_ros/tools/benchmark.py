@@ -123,7 +123,8 @@ def main(args=None):
     diverged = [n for n, m in results.items() if m.get('diverged_at') is not None]
     if diverged:
         print(f'diverged: {", ".join(diverged)}')
-    print(f'wrote {ns.output}/results.json, <controller>.csv and figures')
+    print(f'wrote {ns.output}/results.json, <controller>.csv'
+          + ('' if ns.no_figures else ' and Figures 4-8 (PNG)'))
     return 0
 
 
