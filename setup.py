@@ -19,7 +19,7 @@ EXECUTABLES = {
     'echo': 'nnftsmc_ros.tools.echo:main',
     'plot': 'nnftsmc_ros.tools.plot:main',
     'demo': 'nnftsmc_ros.tools.demo:main',
-    'bag': 'nnftsmc_ros.core.bag:main',
+    'bag': 'nnftsmc_ros.tools.bag:main',
     'bag_benchmark': 'nnftsmc_ros.tools.bag_benchmark:main',
     'ros_benchmark': 'nnftsmc_ros.tools.ros_benchmark:main',
     'train_from_bags': 'nnftsmc_ros.tools.train_from_bags:main',

@@ -1,10 +1,10 @@
-"""Unit tests of the DDPG agent (nnftsmc_ros.core.agent): eq. 23-27."""
+"""Unit tests of the DDPG agent (nnftsmc_ros.learning.agent): eq. 23-27."""
 
 import copy
 
-from nnftsmc_ros.core.agent import (Actor, Critic, DDPGAgent, DDPGConfig, GaussianNoise,
-                                    OUNoise, soft_update)
-from nnftsmc_ros.core.replay import Batch
+from nnftsmc_ros.learning.agent import (Actor, Critic, DDPGAgent, DDPGConfig, GaussianNoise,
+                                        OUNoise, soft_update)
+from nnftsmc_ros.learning.replay import Batch
 import numpy as np
 import pytest
 import torch

@@ -1,12 +1,12 @@
 """A short seeded training run: the trained compensator beats the untrained one."""
 
-from nnftsmc_ros.core.compensator import (ActorWeights, Compensator, CompensatorDesign,
-                                          load_checkpoint)
-from nnftsmc_ros.core.controllers import nnftsmc_batch
-from nnftsmc_ros.core.dynamics import ArmParameters, NominalModel
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, run_episode
-from nnftsmc_ros.core.training import (evaluate, LAW_GAINS, quick_config, train, VecArms)
+from nnftsmc_ros.arm.dynamics import ArmParameters, NominalModel
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.controllers import nnftsmc_batch
+from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
+                                              load_checkpoint)
+from nnftsmc_ros.learning.training import (evaluate, LAW_GAINS, quick_config, train, VecArms)
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Tests of nnftsmc_ros.core.bag against independent readers (rosbags, mcap-ros2-support)."""
+"""Tests of nnftsmc_ros.bags against independent readers (rosbags, mcap-ros2-support)."""
 
 import os
 from pathlib import Path
@@ -9,7 +9,9 @@ import textwrap
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from nnftsmc_ros.core import bag
+from nnftsmc_ros import bags as bag
+from nnftsmc_ros.bags.schema import parse_qos
+from nnftsmc_ros.tools import bag as bag_tool
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
@@ -299,7 +301,7 @@ def test_killed_writer_leaves_flushed_chunks(tmp_path):
     script = textwrap.dedent(f"""
         import os, signal, sys, time
         sys.path.insert(0, {str(REPO)!r})
-        from nnftsmc_ros.core.bag import BagWriter
+        from nnftsmc_ros.bags import BagWriter
         w = BagWriter({str(path)!r}, flush_period=0.2)
         w.add_topic('/x', 'std_msgs/msg/Float64MultiArray')
         payload = bytes.fromhex({command(3).hex()!r})
@@ -439,10 +441,10 @@ def test_reads_bag_written_by_rosbags(tmp_path):
 
 
 def test_command_line(tmp_path, capsys):
-    """``python -m nnftsmc_ros.core.bag`` info / reindex / repair, with exit codes."""
+    """``python -m nnftsmc_ros.bags`` info / reindex / repair, with exit codes."""
     path = tmp_path / 'b'
     write_sample(path, n=100, chunk_size=3000)
-    assert bag.main(['info', str(path)]) == 0
+    assert bag_tool.main(['info', str(path)]) == 0
     out = capsys.readouterr().out
     assert 'messages: 300' in out and '/joint_states  sensor_msgs/msg/JointState  100' in out
     cut = tmp_path / 'cut'
@@ -450,14 +452,14 @@ def test_command_line(tmp_path, capsys):
     chunks = _chunk_offsets(path / 'b_0.mcap')
     data = (path / 'b_0.mcap').read_bytes()
     (cut / 'cut_0.mcap').write_bytes(data[:chunks[2][0] + 10])
-    assert bag.main(['info', str(cut)]) == 2
+    assert bag_tool.main(['info', str(cut)]) == 2
     assert 'truncated' in capsys.readouterr().out
-    assert bag.main(['reindex', str(cut)]) == 2
+    assert bag_tool.main(['reindex', str(cut)]) == 2
     assert (cut / 'metadata.yaml').exists()
-    assert bag.main(['repair', str(cut), str(tmp_path / 'fixed')]) == 2
+    assert bag_tool.main(['repair', str(cut), str(tmp_path / 'fixed')]) == 2
     with AnyReader([tmp_path / 'fixed']) as reader:
         assert 0 < sum(1 for _ in reader.messages()) < 300
-    assert bag.main(['info', str(tmp_path / 'nothing')]) == 1
+    assert bag_tool.main(['info', str(tmp_path / 'nothing')]) == 1
 
 
 def test_qos_of_older_bags_is_normalised():
@@ -466,12 +468,12 @@ def test_qos_of_older_bags_is_normalised():
                  '  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n'
                  '  liveliness: 1\n  liveliness_lease_duration: {sec: 0, nsec: 0}\n'
                  '  avoid_ros_namespace_conventions: false\n')
-    parsed = bag._parse_qos(old_style)
+    parsed = parse_qos(old_style)
     assert parsed[0]['history'] == 'keep_last' and parsed[0]['reliability'] == 'best_effort'
     assert parsed[0]['durability'] == 'transient_local' and parsed[0]['depth'] == 10
     assert parsed[0]['liveliness'] == 'automatic'
-    assert bag._parse_qos('not: [valid') == [] and bag._parse_qos('') == []
-    v9 = bag._parse_qos(bag.qos_to_yaml([bag.default_qos(reliability='best_effort')]))
+    assert parse_qos('not: [valid') == [] and parse_qos('') == []
+    v9 = parse_qos(bag.qos_to_yaml([bag.default_qos(reliability='best_effort')]))
     assert v9 == [bag.default_qos(reliability='best_effort')]
 
 

@@ -1,14 +1,14 @@
-"""Tests of the tick-side compensator (nnftsmc_ros.core.compensator)."""
+"""Tests of the tick-side compensator (nnftsmc_ros.learning.compensator)."""
 
 import math
 
-from nnftsmc_ros.core.agent import DDPGAgent
-from nnftsmc_ros.core.compensator import (ActorWeights, benchmark_inference, Compensator,
-                                          CompensatorDesign, FEATURE_NAMES, load_checkpoint,
-                                          NumpyActors, OBS_DIM, save_checkpoint,
-                                          tde_estimate, WeightError)
-from nnftsmc_ros.core.controllers import SIGNAL_NAMES
-from nnftsmc_ros.core.dynamics import (ArmParameters, gravity, NominalModel, Plant)
+from nnftsmc_ros.arm.dynamics import (ArmParameters, gravity, NominalModel, Plant)
+from nnftsmc_ros.control.controllers import SIGNAL_NAMES
+from nnftsmc_ros.learning.agent import DDPGAgent
+from nnftsmc_ros.learning.compensator import (ActorWeights, benchmark_inference, Compensator,
+                                              CompensatorDesign, FEATURE_NAMES, load_checkpoint,
+                                              NumpyActors, OBS_DIM, save_checkpoint,
+                                              tde_estimate, WeightError)
 import numpy as np
 import pytest
 import torch

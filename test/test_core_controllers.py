@@ -3,12 +3,12 @@
 from dataclasses import replace
 import math
 
-from nnftsmc_ros.core.controllers import (
+from nnftsmc_ros.arm.dynamics import NominalModel
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.controllers import (
     DEFAULT_GAINS, LAW_NAMES, make_law, nnftsmc_batch, nnftsmc_kernel, sig, sig_bl,
     SIGNAL_NAMES, validate_gains)
-from nnftsmc_ros.core.dynamics import NominalModel
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, run_episode
+from nnftsmc_ros.control.simulate import build_law, run_episode
 import numpy as np
 import pytest
 

@@ -2,7 +2,7 @@
 
 import math
 
-from nnftsmc_ros.core.dynamics import (
+from nnftsmc_ros.arm.dynamics import (
     ArmParameters, ARRAY_OPS, BatchPlant, coriolis_dq, gravity, mass_matrix, NominalModel,
     Plant, PlantModel, rk4_step)
 import numpy as np

@@ -1,7 +1,7 @@
 """
 A separate implementation of the paper's plant reproduces the benchmark's CSV step by step.
 
-The reference implementation here is written independently of nnftsmc_ros.core.dynamics:
+The reference implementation here is written independently of nnftsmc_ros.arm.dynamics:
 the matrix forms of eq. 28-32 (C as the matrix of eq. 29, not the product), numpy's solver
 and a textbook RK4 over the state vector.
 """
@@ -9,7 +9,7 @@ and a textbook RK4 over the state vector.
 import json
 import os
 
-from nnftsmc_ros.core.simulate import read_csv
+from nnftsmc_ros.control.simulate import read_csv
 from nnftsmc_ros.tools.benchmark import main as benchmark_main
 import numpy as np
 import pytest

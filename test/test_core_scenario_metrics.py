@@ -2,10 +2,10 @@
 
 import math
 
-from nnftsmc_ros.core import metrics
-from nnftsmc_ros.core.scenario import (
+from nnftsmc_ros.arm.scenario import (
     default_scenario_path, load_scenario, scenario_from_dict, ScenarioError)
-from nnftsmc_ros.core.trajectory import JointReference, Sine
+from nnftsmc_ros.arm.trajectory import JointReference, Sine
+from nnftsmc_ros.control import metrics
 import numpy as np
 import pytest
 import yaml

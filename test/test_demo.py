@@ -3,7 +3,7 @@
 import json
 import os
 
-from nnftsmc_ros.core.bag import BagReader
+from nnftsmc_ros.bags import BagReader
 from nnftsmc_ros.tools.demo import main as demo_main
 
 

@@ -5,7 +5,7 @@ import threading
 import time
 
 from mcap.reader import make_reader
-from nnftsmc_ros.core import bag
+from nnftsmc_ros import bags as bag
 from nnftsmc_ros.nodes.player import parse_remaps, Player
 import numpy as np
 import pytest

@@ -4,7 +4,7 @@ import time
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from nnftsmc_ros.core.bag import BagError, BagReader
+from nnftsmc_ros.bags import BagError, BagReader
 from nnftsmc_ros.nodes.recorder import import_message_class, Recorder
 import pytest
 from rclpy.node import Node

@@ -4,7 +4,7 @@ import signal
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from nnftsmc_ros.core import bag
+from nnftsmc_ros import bags as bag
 import pytest
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -1,6 +1,6 @@
-"""Unit tests of the preallocated ring replay buffer (nnftsmc_ros.core.replay)."""
+"""Unit tests of the preallocated ring replay buffer (nnftsmc_ros.learning.replay)."""
 
-from nnftsmc_ros.core.replay import Batch, ReplayBuffer
+from nnftsmc_ros.learning.replay import Batch, ReplayBuffer
 import numpy as np
 import pytest
 

@@ -7,7 +7,7 @@ Each test stops every process it started, also when it fails (``run_ros_episode`
 import collections
 from pathlib import Path
 
-from nnftsmc_ros.core.bag import BagReader
+from nnftsmc_ros.bags import BagReader
 from nnftsmc_ros.nodes.arm_sim import parse_start_gate
 from nnftsmc_ros.tools.ros_runner import bag_plan, run_ros_episode
 import pytest

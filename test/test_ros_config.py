@@ -2,7 +2,7 @@
 
 import os
 
-from nnftsmc_ros.core.controllers import DEFAULT_GAINS, validate_gains
+from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
 import yaml
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')

@@ -2,9 +2,9 @@
 
 import math
 
-from nnftsmc_ros.core.controllers import DEFAULT_GAINS
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.controllers import DEFAULT_GAINS
+from nnftsmc_ros.control.simulate import build_law
 from nnftsmc_ros.nodes.controller import Controller, STATE_LAYOUT
 import numpy as np
 import pytest

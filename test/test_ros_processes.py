@@ -9,8 +9,8 @@ import signal
 import subprocess
 import time
 
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, run_episode
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.tools.ros_runner import node_command, ros_environment, run_ros_episode
 from nnftsmc_ros.tools.ros_runner import stop_processes
 import numpy as np
@@ -130,7 +130,7 @@ def test_runner_stops_everything_on_timeout_and_error(tmp_path):
 
 def test_lockstep_equals_headless_with_compensator(tmp_path):
     """ddpg_nnftsmc with the shipped checkpoint: the node's compensator = the headless one."""
-    from nnftsmc_ros.core.compensator import default_checkpoint_path
+    from nnftsmc_ros.learning.compensator import default_checkpoint_path
     from nnftsmc_ros.tools.benchmark import load_compensator
     ckpt = default_checkpoint_path()
     if ckpt is None:

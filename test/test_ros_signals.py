@@ -66,7 +66,7 @@ def test_sigint_at_any_moment_exits_0(mode):
 def test_realtime_helpers_fall_back_cleanly():
     """cpu_affinity and SCHED_FIFO (in a child: it changes the scheduling of all threads)."""
     code = ('import os\n'
-            'from nnftsmc_ros.nodes.common import apply_cpu_affinity, set_realtime_priority\n'
+            'from nnftsmc_ros.ros.runtime import apply_cpu_affinity, set_realtime_priority\n'
             'class N:\n'
             '    def get_logger(self):\n'
             '        class L:\n'

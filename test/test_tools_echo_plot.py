@@ -13,7 +13,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
-from nnftsmc_ros.core.bag import BagWriter  # noqa: E402
+from nnftsmc_ros.bags import BagWriter  # noqa: E402
 from nnftsmc_ros.tools import echo, plot  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -1,8 +1,8 @@
-"""Unit tests of nnftsmc_ros.core.fields: path parsing, extraction, YAML, topic splitting."""
+"""Unit tests of nnftsmc_ros.tools.fields: path parsing, extraction, YAML, topic splitting."""
 
 import array
 
-from nnftsmc_ros.core.fields import (
+from nnftsmc_ros.tools.fields import (
     extract, field_names, FieldError, format_path, numeric_values, parse_path,
     split_topic_field, stamp_seconds, to_plain, to_yaml)
 import numpy as np

@@ -2,14 +2,14 @@
 
 import os
 
-from nnftsmc_ros.core import bag_dataset
-from nnftsmc_ros.core.bag import BagReader, BagWriter, default_qos
-from nnftsmc_ros.core.bag_training import OfflineConfig, train_offline
-from nnftsmc_ros.core.compensator import ActorWeights, Compensator, load_checkpoint
-from nnftsmc_ros.core.live import pack_transitions, TransitionRecorder
-from nnftsmc_ros.core.scenario import load_scenario, scenario_from_dict
-from nnftsmc_ros.core.simulate import build_law, run_episode
-from nnftsmc_ros.core.training import evaluate
+from nnftsmc_ros.arm.scenario import load_scenario, scenario_from_dict
+from nnftsmc_ros.bags import BagReader, BagWriter, default_qos
+from nnftsmc_ros.bags import dataset as bag_dataset
+from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.learning.bag_training import OfflineConfig, train_offline
+from nnftsmc_ros.learning.compensator import ActorWeights, Compensator, load_checkpoint
+from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
+from nnftsmc_ros.learning.training import evaluate
 from nnftsmc_ros.tools import train_from_bags
 import numpy as np
 import pytest

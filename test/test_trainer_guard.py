@@ -6,11 +6,11 @@ Seeded, no DDS traffic needed: transitions are handed to the node's methods dire
 
 import copy
 
-from nnftsmc_ros.core.compensator import (ActorWeights, Compensator, CompensatorDesign,
-                                          load_checkpoint)
-from nnftsmc_ros.core.live import TransitionRecorder
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, run_episode
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
+                                              load_checkpoint)
+from nnftsmc_ros.learning.live import TransitionRecorder
 from nnftsmc_ros.nodes.trainer import Trainer
 import numpy as np
 from rclpy.parameter import Parameter

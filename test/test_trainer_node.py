@@ -2,13 +2,13 @@
 
 import json
 
-from nnftsmc_ros.core.compensator import (ActorWeights, Compensator, default_checkpoint_path,
-                                          load_checkpoint)
-from nnftsmc_ros.core.live import pack_transitions, TransitionRecorder
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, run_episode
-from nnftsmc_ros.nodes.common import latched_qos
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, default_checkpoint_path,
+                                              load_checkpoint)
+from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
 from nnftsmc_ros.nodes.trainer import msg_to_flat, Trainer, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.ros.runtime import latched_qos
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -116,9 +116,9 @@ def test_online_learning_through_the_trainer_beats_untrained(ros):
 
 def test_live_loop_swaps_weights_and_survives_the_trainer(ros):
     """A controller-side LiveLink takes new actors mid-run and outlives the trainer."""
-    from nnftsmc_ros.core.compensator import CompensatorDesign
-    from nnftsmc_ros.core.simulate import build_plant
-    from nnftsmc_ros.nodes.live_link import LiveLink
+    from nnftsmc_ros.learning.compensator import CompensatorDesign
+    from nnftsmc_ros.control.simulate import build_plant
+    from nnftsmc_ros.ros.live_link import LiveLink
     sc = load_scenario()
     comp = Compensator(ActorWeights.random(CompensatorDesign(), seed=0))
     host = ros.add(Node('controller_host', context=ros.context))

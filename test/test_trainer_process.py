@@ -6,11 +6,11 @@ import subprocess
 import sys
 import time
 
-from nnftsmc_ros.core.compensator import (ActorWeights, Compensator, CompensatorDesign,
-                                          default_checkpoint_path, load_checkpoint)
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, build_plant
-from nnftsmc_ros.nodes.live_link import LiveLink
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.simulate import build_law, build_plant
+from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
+                                              default_checkpoint_path, load_checkpoint)
+from nnftsmc_ros.ros.live_link import LiveLink
 from nnftsmc_ros.tools.ros_runner import ros_environment
 import numpy as np
 from rclpy.node import Node

@@ -25,11 +25,11 @@ import threading
 import time
 
 # First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
-from nnftsmc_ros.nodes.common import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
-                                      latched_qos, run_main, set_realtime_priority, stream_qos,
-                                      tick_to_stamp, wait_for_acks)
-from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario  # noqa: I100
-from nnftsmc_ros.core.simulate import build_plant
+from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.control.simulate import build_plant
+from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
+                                     latched_qos, run_main, set_realtime_priority, stream_qos,
+                                     tick_to_stamp, wait_for_acks)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType

@@ -23,12 +23,12 @@ import os
 import time
 
 # First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
-from nnftsmc_ros.nodes.common import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
-                                      latched_qos, run_main, set_realtime_priority,
-                                      stamp_to_tick, stream_qos, wait_for_acks)
-from nnftsmc_ros.core.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains  # noqa: I100
-from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.core.simulate import build_law
+from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.control.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
+from nnftsmc_ros.control.simulate import build_law
+from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
+                                     latched_qos, run_main, set_realtime_priority,
+                                     stamp_to_tick, stream_qos, wait_for_acks)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -129,7 +129,7 @@ class Controller(Node):
         if gp('learn_online').value:
             if self.compensator is None:
                 raise ValueError('learn_online needs a checkpoint (the actor to start from)')
-            from nnftsmc_ros.nodes.live_link import LiveLink
+            from nnftsmc_ros.ros.live_link import LiveLink
             self.link = LiveLink(self, self.compensator, gp('transitions_every').value,
                                  gp('exploration_sigma').value)
             self.compensator = self.link.law_compensator  # records a transition per tick
@@ -178,8 +178,8 @@ class Controller(Node):
 
     def _load_checkpoint(self, path):
         """Return the compensator stored in checkpoint ``path`` (raises ValueError, OSError)."""
-        from nnftsmc_ros.core.compensator import load_compensator
-        from nnftsmc_ros.core.dynamics import NominalModel
+        from nnftsmc_ros.learning.compensator import load_compensator
+        from nnftsmc_ros.arm.dynamics import NominalModel
         nominal = NominalModel.from_params(self.scenario.params, self.scenario.model_error)
         return load_compensator(path, nominal, self.dt)
 
@@ -188,7 +188,7 @@ class Controller(Node):
         Swap the DDPG-NNFTSMC compensator between two ticks.
 
         ``compensator`` is any object with ``reset()`` and ``__call__(signals) -> (2,)``
-        (see :class:`nnftsmc_ros.core.controllers.DDPGNNFTSMC`), or None for a = 0.
+        (see :class:`nnftsmc_ros.control.controllers.DDPGNNFTSMC`), or None for a = 0.
         ``version`` (a number, e.g. the trainer's update count) is reported on ``~/state``.
         Safe to call from another thread: the swap happens at the start of the next tick.
         """

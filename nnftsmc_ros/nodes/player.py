@@ -33,7 +33,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from .recorder import import_message_class, string_list
-from ..core.bag import BagError, BagReader
+from ..bags import BagError, BagReader
 
 
 def parse_remaps(entries):

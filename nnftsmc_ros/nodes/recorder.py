@@ -20,7 +20,7 @@ Messages are taken serialized (``raw=True``) and written as received: log time =
 time (ns; the middleware's reception stamp, or the node's ROS clock with ``use_sim_time``),
 publish time = the publisher's source timestamp (ns). The bag is
 finalised on SIGINT, SIGTERM and node shutdown; a SIGKILL leaves an .mcap whose chunks up to
-the last flush (at most 0.5 s old) are readable (see ``nnftsmc_ros.core.bag.reindex``).
+the last flush (at most 0.5 s old) are readable (see ``nnftsmc_ros.bags.reindex``).
 """
 
 import importlib
@@ -33,8 +33,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.bag import BagError, BagWriter, normalize_type_name, resolve_schema, SchemaError
-from ..core.bag import type_hash as bag_type_hash
+from ..bags import BagError, BagWriter, normalize_type_name, resolve_schema, SchemaError
+from ..bags import type_hash as bag_type_hash
 
 FLUSH_TIMER_PERIOD = 0.1  # s; the writer flushes at most every 0.5 s when data is pending
 DRAIN_BATCH = 256  # messages taken per callback from an already filled queue

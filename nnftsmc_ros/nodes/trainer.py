@@ -4,11 +4,11 @@ The trainer node: replay buffer and DDPG updates off the control loop; publishes
 Topics (standard types only):
 
 - subscribes ``~/transitions`` (default ``/ddpg/transitions``, std_msgs/Float64MultiArray):
-  batches of transition rows from the controller, layout of :mod:`nnftsmc_ros.core.live`
+  batches of transition rows from the controller, layout of :mod:`nnftsmc_ros.learning.live`
   (``dim[0]`` = ('transition', n, 24 n), ``dim[1]`` = ('ddpg_transition_v1', 24, 24));
 - publishes ``/ddpg/actor_weights`` (std_msgs/Float64MultiArray, reliable, transient local,
   depth 1, so a controller started later gets the latest): the flat weight vector of
-  :meth:`nnftsmc_ros.core.compensator.ActorWeights.to_flat`, one ``MultiArrayDimension`` per
+  :meth:`nnftsmc_ros.learning.compensator.ActorWeights.to_flat`, one ``MultiArrayDimension`` per
   block (label ``name:shape``, size, stride = offset); the version is ``data[2]``;
 - publishes ``~/status`` (std_msgs/String, JSON): buffer size, updates, version, losses,
   counts of accepted and rejected messages.
@@ -16,7 +16,7 @@ Topics (standard types only):
 Training runs in a timer (``updates_per_timer`` gradient steps every ``timer_period`` s), never
 in the controller's tick.  The first ``warm_updates`` steps are the supervised warm start (the
 actor regressed on the needed compensation u* carried by each transition, see doc/ddpg.md),
-then DDPG (eq. 23-26) with the reward of :func:`nnftsmc_ros.core.live.reward` (with a BC term,
+then DDPG (eq. 23-26) with the reward of :func:`nnftsmc_ros.learning.live.reward` (with a BC term,
 TD3+BC Q scaling, clipped gradients, delayed actor updates and target smoothing, all
 parameters).  Every ``publish_every`` updates the actors being trained are offered to the
 guard (:meth:`Trainer.guard_check`): per joint, a candidate replaces the published actor only
@@ -29,7 +29,7 @@ rejected (counted, warned, throttled); the node carries on.  If the trainer dies
 controller keeps its current actor.
 
 Parameter ``bags`` (string array) preloads the replay with the transitions of bags of recorded
-runs (:mod:`nnftsmc_ros.core.bag_dataset`; ``bags_scenario`` is the runs' scenario), so the
+runs (:mod:`nnftsmc_ros.bags.dataset`; ``bags_scenario`` is the runs' scenario), so the
 trainer can learn from bags alone, or from bags plus live transitions.
 """
 
@@ -37,12 +37,12 @@ import copy
 import json
 import time
 
-from nnftsmc_ros.core.agent import DDPGAgent, DDPGConfig
-from nnftsmc_ros.core.compensator import (ActorWeights, CompensatorDesign, load_checkpoint,
-                                          OBS_DIM, save_checkpoint, WeightError)
-from nnftsmc_ros.core.live import add_rows_to_buffers, unpack_transitions
-from nnftsmc_ros.core.replay import ReplayBuffer
-from nnftsmc_ros.nodes.common import EXECUTORS, latched_qos, run_main
+from nnftsmc_ros.learning.agent import DDPGAgent, DDPGConfig
+from nnftsmc_ros.learning.compensator import (ActorWeights, CompensatorDesign, load_checkpoint,
+                                              OBS_DIM, save_checkpoint, WeightError)
+from nnftsmc_ros.learning.live import add_rows_to_buffers, unpack_transitions
+from nnftsmc_ros.learning.replay import ReplayBuffer
+from nnftsmc_ros.ros.runtime import EXECUTORS, latched_qos, run_main
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -117,7 +117,7 @@ class Trainer(Node):
         for name, (default, text) in params.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=text))
         self.declare_parameter('bags', [], ParameterDescriptor(
-            description='bags of recorded runs preloading the replay (core/bag_dataset)',
+            description='bags of recorded runs preloading the replay (bags/dataset)',
             dynamic_typing=True))
         self.declare_parameter('bags_scenario', '', ParameterDescriptor(
             description='scenario YAML of the bagged runs (empty: paper_default)'))
@@ -188,8 +188,8 @@ class Trainer(Node):
 
     def load_bags(self, paths, scenario_path=None):
         """Preload the replay with the transitions of bags (raises BagError on a bad bag)."""
-        from nnftsmc_ros.core.bag_dataset import load_bags
-        from nnftsmc_ros.core.scenario import load_scenario
+        from nnftsmc_ros.bags.dataset import load_bags
+        from nnftsmc_ros.arm.scenario import load_scenario
         rows, reports = load_bags(paths, load_scenario(scenario_path), self.design)
         for report in reports:
             self.get_logger().info(f'bag: {report.summary()}')

@@ -81,7 +81,7 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from ..core.bag import BagReader
+    from ..bags import BagReader
 
     workdir = None
     if not output:
@@ -195,7 +195,7 @@ def run_player(seconds: float = 10.0, rate: float = 1000.0, streams: int = 3) ->
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
-    from ..core.bag import BagWriter
+    from ..bags import BagWriter
 
     workdir = tempfile.mkdtemp(prefix='bag_benchmark_play_')
     path = os.path.join(workdir, 'play')

@@ -14,18 +14,18 @@ import sys
 
 import numpy as np
 
-from ..core.compensator import default_checkpoint_path
-from ..core.controllers import LAW_NAMES
-from ..core.report import results_table, write_figures, write_results
-from ..core.scenario import default_scenario_path, load_scenario, ScenarioError
-from ..core.simulate import build_law, run_episode
+from ..arm.scenario import default_scenario_path, load_scenario, ScenarioError
+from ..control.controllers import LAW_NAMES
+from ..control.simulate import build_law, run_episode
+from ..learning.compensator import default_checkpoint_path
+from ..reporting.report import results_table, write_figures, write_results
 
 
 def load_compensator(path):
     """Return the DDPG compensator stored at ``path`` (None: no compensator, a = 0)."""
     if not path:
         return None
-    from ..core.compensator import load_compensator as load
+    from ..learning.compensator import load_compensator as load
     return load(path)
 
 

@@ -14,11 +14,11 @@ import argparse
 import json
 import sys
 
-from nnftsmc_ros.core.compensator import (ActorWeights, benchmark_inference, Compensator,
-                                          CompensatorDesign, default_checkpoint_path,
-                                          load_checkpoint)
-from nnftsmc_ros.core.scenario import load_scenario
-from nnftsmc_ros.core.simulate import build_law, run_episode
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.learning.compensator import (ActorWeights, benchmark_inference, Compensator,
+                                              CompensatorDesign, default_checkpoint_path,
+                                              load_checkpoint)
 
 
 def run_case(scenario, law_name, weights=None):

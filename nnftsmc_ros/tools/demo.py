@@ -27,13 +27,13 @@ import time
 from .bringup import node_command
 from .procs import ProcessGroup
 from .ros_runner import ros_environment, run_ros_episode
-from ..core.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
-                                load_checkpoint, load_compensator, save_checkpoint)
-from ..core.controllers import LAW_NAMES
-from ..core.report import (effort_table_md, LABELS, learning_table_md, paper_tables_md,
-                           write_curve, write_figures, write_results)
-from ..core.scenario import default_scenario_path, load_scenario, scenario_from_dict
-from ..core.simulate import build_law, run_episode
+from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
+from ..control.controllers import LAW_NAMES
+from ..control.simulate import build_law, run_episode
+from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
+                                    load_checkpoint, load_compensator, save_checkpoint)
+from ..reporting.report import (effort_table_md, LABELS, learning_table_md, paper_tables_md,
+                                write_curve, write_figures, write_results)
 
 
 def prepare_scenario(path, duration, out_dir):
@@ -134,7 +134,7 @@ def learning_cases(scenario_path, untrained, learned):
 
 def bag_summary(run_dir):
     """Return (bag name, message count, topics) for every bag of the run."""
-    from ..core.bag import BagReader
+    from ..bags import BagReader
     rows = []
     root = os.path.join(run_dir, 'bags')
     for name in sorted(os.listdir(root)) if os.path.isdir(root) else []:

@@ -20,7 +20,7 @@ import os
 import sys
 from typing import List, Optional
 
-from nnftsmc_ros.core.fields import extract, FieldError, parse_path, to_yaml
+from nnftsmc_ros.tools.fields import extract, FieldError, parse_path, to_yaml
 from nnftsmc_ros.tools.topics import (
     message_class, read_bag, RosSession, signals_raise, split_ros_args, subscriber_qos,
     ToolError, wait_for_types)

@@ -7,7 +7,7 @@ Example::
 
 The bag holds what the ROS graph would have recorded in lockstep: /joint_states (effort =
 torque of the previous step), /effort_controller/commands and /reference, per tick
-(:func:`nnftsmc_ros.core.bag_dataset.write_episode_bag`; no rclpy, no DDS).
+(:func:`nnftsmc_ros.bags.dataset.write_episode_bag`; no rclpy, no DDS).
 ``ddpg_nnftsmc`` runs with ``--checkpoint`` or, by default, untrained actors (seed 0).
 """
 
@@ -18,7 +18,7 @@ import sys
 
 def main(argv=None):
     """Run, write the bag, print a JSON line; return 0."""
-    from nnftsmc_ros.core.controllers import LAW_NAMES
+    from nnftsmc_ros.control.controllers import LAW_NAMES
     p = argparse.ArgumentParser(prog='headless_bag', description=__doc__.split('\n\n')[0])
     p.add_argument('--law', choices=LAW_NAMES, required=True)
     p.add_argument('--scenario', default=None, help='scenario YAML (default paper_default)')
@@ -27,10 +27,10 @@ def main(argv=None):
     p.add_argument('--seed', type=int, default=0, help='seed of untrained actors')
     p.add_argument('--output', required=True, help='bag directory to create')
     args = p.parse_args(argv)
-    from nnftsmc_ros.core.bag_dataset import LAW_GAINS, write_episode_bag
-    from nnftsmc_ros.core.compensator import ActorWeights, Compensator, load_checkpoint
-    from nnftsmc_ros.core.scenario import load_scenario
-    from nnftsmc_ros.core.simulate import build_law, run_episode
+    from nnftsmc_ros.bags.dataset import LAW_GAINS, write_episode_bag
+    from nnftsmc_ros.learning.compensator import ActorWeights, Compensator, load_checkpoint
+    from nnftsmc_ros.arm.scenario import load_scenario
+    from nnftsmc_ros.control.simulate import build_law, run_episode
     scenario = load_scenario(args.scenario)
     gains = dict(LAW_GAINS) if args.law == 'ddpg_nnftsmc' else None
     law = build_law(scenario, args.law, gains)

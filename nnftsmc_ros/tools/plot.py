@@ -28,7 +28,7 @@ import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
-from nnftsmc_ros.core.fields import (
+from nnftsmc_ros.tools.fields import (
     extract, FieldError, numeric_values, parse_path, split_topic_field, stamp_seconds)
 from nnftsmc_ros.tools.topics import (
     bag_topics, message_class, read_bag, RosSession, signals_raise, split_ros_args,

@@ -19,7 +19,7 @@ import os
 import sys
 import tempfile
 
-from nnftsmc_ros.core.scenario import default_scenario_path
+from nnftsmc_ros.arm.scenario import default_scenario_path
 from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import yaml

@@ -4,7 +4,7 @@ Run one scenario through the ROS graph: arm_sim and controller as two processes,
 ``run_ros_episode`` starts the two nodes the way ``ros2 run`` would (the installed
 executables ``install/nnftsmc_ros/lib/nnftsmc_ros/{arm_sim,controller}`` if present, else
 ``python -m nnftsmc_ros.nodes.<node>``) with a generated params file, lets them close the
-loop over DDS in lockstep, and returns the same :class:`~nnftsmc_ros.core.simulate.Episode`
+loop over DDS in lockstep, and returns the same :class:`~nnftsmc_ros.control.simulate.Episode`
 as the headless loop.  Each node writes its side of the run to an npz file when the run
 ends (``record_file``, ``exit_on_done``): arm_sim the state and the applied torque,
 controller the reference, s and the compute times, row k = tick k.  Every started process
@@ -20,9 +20,9 @@ import sys
 import tempfile
 import time
 
-from nnftsmc_ros.core.controllers import DEFAULT_GAINS, validate_gains
-from nnftsmc_ros.core.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.core.simulate import Episode
+from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
+from nnftsmc_ros.control.simulate import Episode
 from nnftsmc_ros.tools.procs import ProcessGroup
 import numpy as np
 import yaml

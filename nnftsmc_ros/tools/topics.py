@@ -17,7 +17,7 @@ import threading
 import time
 from typing import Dict, Iterable, Iterator, List, Optional, Tuple
 
-from nnftsmc_ros.core.bag import BagError, BagReader
+from nnftsmc_ros.bags import BagError, BagReader
 from nnftsmc_ros.nodes.recorder import import_message_class
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -180,7 +180,7 @@ def read_bag(path: str, topics: Iterable[str],
     """
     Yield ``(topic, message, log_time_ns)`` for the messages of ``topics`` in a bag.
 
-    The bag is a rosbag2 MCAP directory or a bare .mcap file (see nnftsmc_ros.core.bag);
+    The bag is a rosbag2 MCAP directory or a bare .mcap file (see nnftsmc_ros.bags);
     ``types`` overrides the recorded type of a topic.  Raises ToolError when a topic is not
     in the bag (listing those that are) or a type cannot be loaded.
     """

@@ -5,7 +5,7 @@ Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``):
 
     train --seed 0 --output checkpoints/ddpg_compensator.npz
 
-The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.core.compensator`
+The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.learning.compensator`
 plus JSON metadata (command, configuration, training log, wall time, updates per second and
 the default-scenario metrics); ``--torch-output`` also saves the full agents (actors, critics,
 targets, optimisers) for resuming.
@@ -18,7 +18,7 @@ import os
 import sys
 import time
 
-from nnftsmc_ros.core.compensator import save_checkpoint
+from nnftsmc_ros.learning.compensator import save_checkpoint
 
 
 def config_to_dict(config):
@@ -36,7 +36,7 @@ def config_to_dict(config):
 
 def build_parser():
     """Return the argument parser."""
-    from nnftsmc_ros.core.training import TrainConfig
+    from nnftsmc_ros.learning.training import TrainConfig
     d = TrainConfig()
     p = argparse.ArgumentParser(prog='train', description=__doc__.split('\n\n')[0].strip())
     p.add_argument('--seed', type=int, default=d.seed)
@@ -72,7 +72,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     import torch
 
-    from nnftsmc_ros.core.training import evaluate, LAW_GAINS, TrainConfig, train
+    from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
     config = dataclasses.replace(
         TrainConfig(), seed=args.seed, n_envs=args.n_envs, warm_steps=args.warm_steps,
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,

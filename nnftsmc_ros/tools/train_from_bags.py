@@ -6,10 +6,10 @@ Example (see ``doc/train_from_bags.md``)::
     python -m nnftsmc_ros.tools.train_from_bags runs/bags/* --output ckpt.npz
 
 Each bag gives transitions: its /ddpg/transitions rows if it has them, else rows rebuilt from
-/joint_states, /reference and /effort_controller/commands (:mod:`nnftsmc_ros.core.bag_dataset`;
+/joint_states, /reference and /effort_controller/commands (:mod:`nnftsmc_ros.bags.dataset`;
 any law's run).  ``--scenario`` is the scenario the runs used (nominal model, dt, reference
 acceleration): once for all bags or once per bag, in order.  Training is the warm start on u*
-then DDPG from the fixed replay (:mod:`nnftsmc_ros.core.bag_training`).  The checkpoint's
+then DDPG from the fixed replay (:mod:`nnftsmc_ros.learning.bag_training`).  The checkpoint's
 JSON metadata holds the command, the bags with their reports and the training log.
 ``--eval-scenario`` (repeatable) prints the trained and the untrained compensator's metrics.
 """
@@ -23,7 +23,7 @@ import time
 
 def build_parser():
     """Return the argument parser."""
-    from nnftsmc_ros.core.bag_training import OfflineConfig
+    from nnftsmc_ros.learning.bag_training import OfflineConfig
     d = OfflineConfig()
     p = argparse.ArgumentParser(prog='train_from_bags',
                                 description=__doc__.split('\n\n')[0].strip(' `\n'))
@@ -55,7 +55,7 @@ def build_parser():
 
 
 def _scenarios(args):
-    from nnftsmc_ros.core.scenario import load_scenario
+    from nnftsmc_ros.arm.scenario import load_scenario
     paths = args.scenario or [None]
     if len(paths) not in (1, len(args.bags)):
         raise SystemExit(f'train_from_bags: give --scenario once or once per bag '
@@ -65,7 +65,7 @@ def _scenarios(args):
 
 
 def _metrics(weights, scenario, steps):
-    from nnftsmc_ros.core.training import evaluate
+    from nnftsmc_ros.learning.training import evaluate
     m = evaluate(weights, scenario, steps=steps)
     return {k: m[k] for k in ('rms_position', 'rms_velocity', 'torque_tv_per_s')}
 
@@ -73,11 +73,11 @@ def _metrics(weights, scenario, steps):
 def main(argv=None):
     """Read the bags, train, write the checkpoint; return 0 (1 on a bag error)."""
     args = build_parser().parse_args(argv)
-    from nnftsmc_ros.core.bag import BagError
-    from nnftsmc_ros.core.bag_dataset import load_bags
-    from nnftsmc_ros.core.bag_training import OfflineConfig, train_offline
-    from nnftsmc_ros.core.compensator import ActorWeights, save_checkpoint
-    from nnftsmc_ros.core.scenario import load_scenario, ScenarioError
+    from nnftsmc_ros.bags import BagError
+    from nnftsmc_ros.bags.dataset import load_bags
+    from nnftsmc_ros.learning.bag_training import OfflineConfig, train_offline
+    from nnftsmc_ros.learning.compensator import ActorWeights, save_checkpoint
+    from nnftsmc_ros.arm.scenario import load_scenario, ScenarioError
     try:
         scenarios = _scenarios(args)
         t0 = time.perf_counter()

@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from .controllers import make_law
-from .dynamics import NominalModel, Plant
 from .metrics import summarize
+from ..arm.dynamics import NominalModel, Plant
 
 CSV_HEADER = ('t', 'q1', 'q2', 'dq1', 'dq2', 'tau1', 'tau2', 'qd1', 'qd2', 'dqd1', 'dqd2')
 

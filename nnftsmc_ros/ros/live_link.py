@@ -9,7 +9,7 @@ The controller's half of the live learning loop, as a helper any node can own.
     link.after_tick()                             # sends a batch every send_every ticks
 
 - publishes ``/ddpg/transitions`` (std_msgs/Float64MultiArray, layout of
-  :mod:`nnftsmc_ros.core.live`), reliable, depth 100;
+  :mod:`nnftsmc_ros.learning.live`), reliable, depth 100;
 - subscribes ``/ddpg/actor_weights`` (transient local) and swaps validated weights into the
   compensator in the subscription callback, i.e. between two ticks of a single-threaded
   executor, with one reference assignment; a rejected message (reason in ``last_reason``,
@@ -19,9 +19,9 @@ The controller's half of the live learning loop, as a helper any node can own.
 If the trainer dies nothing happens here: no weights arrive, the actor in use stays.
 """
 
-from nnftsmc_ros.core.live import pack_transitions, TransitionRecorder
-from nnftsmc_ros.nodes.common import latched_qos
+from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
 from nnftsmc_ros.nodes.trainer import msg_to_flat, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.ros.runtime import latched_qos
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -34,7 +34,7 @@ class LiveLink:
     ----------
     node : rclpy.node.Node
         The node that owns the publisher and the subscription.
-    compensator : nnftsmc_ros.core.compensator.Compensator
+    compensator : nnftsmc_ros.learning.compensator.Compensator
         The tick-side compensator whose weights are replaced.
     send_every : int
         Transitions per message (0: do not record or send, only receive weights).

@@ -33,12 +33,12 @@ import torch
 from .agent import DDPGAgent, DDPGConfig
 from .compensator import (ActorWeights, Compensator, CompensatorDesign, features,
                           needed_compensation, OBS_DIM, tde_estimate)
-from .controllers import nnftsmc_batch, validate_gains
-from .dynamics import ArmParameters, ARRAY_OPS, BatchPlant, NominalModel
 from .live import reward as transition_reward, RewardWeights
 from .replay import ReplayBuffer
-from .scenario import load_scenario
-from .simulate import build_law, run_episode
+from ..arm.dynamics import ArmParameters, ARRAY_OPS, BatchPlant, NominalModel
+from ..arm.scenario import load_scenario
+from ..control.controllers import nnftsmc_batch, validate_gains
+from ..control.simulate import build_law, run_episode
 
 #: Law gains the compensator is trained and deployed with (the rest: DEFAULT_GAINS).
 LAW_GAINS = {'e2_boundary': 0.05}

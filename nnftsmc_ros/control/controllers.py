@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from .dynamics import ARRAY_OPS, SCALAR_OPS
+from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
 
 LAW_NAMES = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc')
 

@@ -10,7 +10,7 @@ by the joint's bound a_max (N m), so a = a_max tanh(.) is the torque that enters
 exploration noise of eq. 27 is added to the normalised action during training only.
 
 The core imports no rclpy; the numpy copy used on the control tick is in
-:mod:`nnftsmc_ros.core.compensator`.
+:mod:`nnftsmc_ros.learning.compensator`.
 """
 
 import copy
@@ -211,7 +211,7 @@ class DDPGAgent:
 
     def update(self, batch, update_actor=True):
         """
-        Run one DDPG step on a :class:`~nnftsmc_ros.core.replay.Batch`.
+        Run one DDPG step on a :class:`~nnftsmc_ros.learning.replay.Batch`.
 
         The critic descends the MSE of eq. 24; the actor ascends Q(Gamma, mu(Gamma)), whose
         gradient is the deterministic policy gradient of eq. 25 (plus ``bc_weight`` times the

@@ -55,7 +55,7 @@ def default_scenario_path():
     """Return the path of ``paper_default.yaml`` (source tree or installed share/)."""
     here = os.path.dirname(os.path.abspath(__file__))
     candidates = [os.path.join(here, '..', '..', 'config', 'scenarios', 'paper_default.yaml')]
-    # Installed layout: <prefix>/lib/python3.X/site-packages/nnftsmc_ros/core -> <prefix>/share
+    # Installed layout: <prefix>/lib/python3.X/site-packages/nnftsmc_ros/arm -> <prefix>/share
     prefix = os.path.abspath(os.path.join(here, '..', '..', '..', '..', '..'))
     candidates.append(os.path.join(prefix, 'share', 'nnftsmc_ros', 'config', 'scenarios',
                                    'paper_default.yaml'))

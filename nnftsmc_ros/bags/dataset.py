@@ -45,11 +45,11 @@ import os
 
 import numpy as np
 
-from .bag import BagError, BagReader, BagWriter, default_qos, resolve_schema
-from .compensator import CompensatorDesign, features, tde_estimate
-from .controllers import nnftsmc_batch
-from .dynamics import ARRAY_OPS, NominalModel
-from .live import hindsight_u_star, ROW, unpack_transitions
+from . import BagError, BagReader, BagWriter, default_qos, resolve_schema
+from ..arm.dynamics import ARRAY_OPS, NominalModel
+from ..control.controllers import nnftsmc_batch
+from ..learning.compensator import CompensatorDesign, features, tde_estimate
+from ..learning.live import hindsight_u_star, ROW, unpack_transitions
 
 STATE_TOPIC = '/joint_states'
 COMMAND_TOPIC = '/effort_controller/commands'
@@ -462,7 +462,7 @@ def bag_rows(path, scenario=None, design=CompensatorDesign(), gains=None, ddqd='
     ``scenario``: the :class:`.scenario.Scenario` the run used (default paper_default).
     """
     if scenario is None:
-        from .scenario import load_scenario
+        from ..arm.scenario import load_scenario
         scenario = load_scenario()
     streams, report = read_streams(path)
     if report.source == 'transitions':

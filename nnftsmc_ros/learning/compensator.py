@@ -44,7 +44,7 @@ import time
 
 import numpy as np
 
-from .dynamics import SCALAR_OPS
+from ..arm.dynamics import SCALAR_OPS
 
 #: Names of the per-joint state Gamma_j, in order (each divided by its feature scale).
 FEATURE_NAMES = ('e1', 'e2', 's', 'd_hat', 'a_prev')
@@ -242,7 +242,7 @@ class ActorWeights:
 
     @classmethod
     def from_agents(cls, agents, feature_scale, a_max, version=0):
-        """Copy the actors of two :class:`~nnftsmc_ros.core.agent.DDPGAgent` objects."""
+        """Copy the actors of two :class:`~nnftsmc_ros.learning.agent.DDPGAgent` objects."""
         return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version)
 
     @classmethod
@@ -455,7 +455,7 @@ class Compensator:
     def bind(self, nominal, dt):
         """Use the law's nominal model (rho^) and control period dt (s) from the next tick."""
         if nominal is None:
-            from .dynamics import ArmParameters, NominalModel
+            from ..arm.dynamics import ArmParameters, NominalModel
             nominal = NominalModel.from_params(ArmParameters())
         self.nominal = nominal
         self.dt = float(dt)

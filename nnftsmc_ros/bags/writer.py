@@ -1,0 +1,344 @@
+"""The rosbag2 MCAP bag writer (no rclpy)."""
+
+import os
+import time
+from typing import Dict, List, Optional
+
+from mcap.writer import CompressionType, IndexType, Writer as McapWriter
+import yaml
+
+from .errors import BagError
+from .metadata import bag_information, TopicInfo, write_metadata
+from .schema import normalize_type_name, qos_to_yaml, resolve_schema, type_hash
+
+_COMPRESSIONS = {
+    'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE,
+    '': CompressionType.NONE}
+
+
+class _Topic:
+    """Writer-side state of one topic."""
+
+    __slots__ = ('name', 'type', 'schema', 'hash', 'qos', 'count', 'file_count',
+                 'channel_id')
+
+    def __init__(self, name, type_name, schema, hash_string, qos):
+        self.name = name
+        self.type = type_name
+        self.schema = schema
+        self.hash = hash_string
+        self.qos = qos
+        self.count = 0
+        self.file_count = 0
+        self.channel_id = None
+
+
+class BagWriter:
+    """
+    Write a rosbag2 (Jazzy, MCAP storage) bag directory.
+
+    ``path``: the bag directory to create (must not exist, or be an empty directory).
+    ``compression``: chunk compression 'zstd' (default), 'lz4' or 'none'.
+    ``chunk_size``: uncompressed chunk size in bytes before a chunk is closed.
+    ``flush_period``: seconds; finished data is flushed (and fsync'ed when ``fsync``) at
+    least this often while messages arrive, and by :meth:`maybe_flush`; a SIGKILL loses at
+    most the messages of the last period.
+    ``max_file_size``: bytes, ``max_file_duration``: seconds (log time); when positive, a new
+    ``<dir>_<i>.mcap`` is started once the current file reaches it (0 = no split).
+
+    Writing a message never invalidates what was accepted before: bad input raises BagError
+    before anything is written.
+    """
+
+    def __init__(self, path: str, compression: str = 'zstd', chunk_size: int = 1 << 20,
+                 flush_period: float = 0.5, max_file_size: int = 0,
+                 max_file_duration: float = 0.0, fsync: bool = True,
+                 ros_distro: Optional[str] = None,
+                 custom_data: Optional[Dict[str, str]] = None):
+        """Create the bag directory and open its first file (raises BagError)."""
+        if compression not in _COMPRESSIONS:
+            raise BagError(f'compression {compression!r} is not one of zstd, lz4, none')
+        if flush_period <= 0 or flush_period > 1.0:
+            raise BagError(f'flush_period {flush_period!r} s must be in (0, 1]')
+        if max_file_size < 0 or max_file_duration < 0:
+            raise BagError('max_file_size and max_file_duration must be >= 0')
+        self.path = os.path.abspath(os.path.expanduser(str(path)))
+        self._compression_name = 'none' if compression in ('', 'none') else compression
+        self._compression = _COMPRESSIONS[compression]
+        self._chunk_size = int(chunk_size)
+        self._flush_period = float(flush_period)
+        self._max_size = int(max_file_size)
+        self._max_duration_ns = int(max_file_duration * 1e9)
+        self._fsync = fsync
+        self._ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
+        self._custom = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self._topics: Dict[str, _Topic] = {}
+        self._files: List[Dict] = []
+        self._writer = None
+        self._stream = None
+        self._closed = False
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        self._file_start = None
+        self._file_end = 0
+        self._file_count = 0
+        self._schema_ids: Dict[str, int] = {}
+        self._check_and_create_dir()
+        self._open_file()
+
+    # -- setup --------------------------------------------------------------------------
+
+    def _check_and_create_dir(self):
+        path = self.path
+        if os.path.exists(path):
+            if not os.path.isdir(path):
+                raise BagError(f'output {path!r} exists and is not a directory; not overwriting')
+            if os.listdir(path):
+                raise BagError(
+                    f'output bag {path!r} already exists and is not empty; not overwriting '
+                    '(choose another output or remove it)')
+        else:
+            try:
+                os.makedirs(path)
+            except OSError as err:
+                raise BagError(f'cannot create output bag directory {path!r}: '
+                               f'{err.strerror or err}') from None
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise BagError(f'output bag directory {path!r} is not writable')
+
+    def _file_name(self, index: int) -> str:
+        return f'{os.path.basename(self.path.rstrip(os.sep))}_{index}.mcap'
+
+    def _open_file(self):
+        name = self._file_name(len(self._files))
+        try:
+            self._stream = open(os.path.join(self.path, name), 'xb')
+        except OSError as err:
+            raise BagError(f'cannot create {os.path.join(self.path, name)!r}: '
+                           f'{err.strerror or err}') from None
+        self._writer = McapWriter(
+            self._stream, chunk_size=self._chunk_size, compression=self._compression,
+            index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+            use_chunking=True, use_statistics=True, use_summary_offsets=True)
+        self._writer.start(profile='ros2', library='nnftsmc_ros/bag (mcap-python)')
+        self._files.append({
+            'path': name, 'starting_time': {'nanoseconds_since_epoch': 0},
+            'duration': {'nanoseconds': 0}, 'message_count': 0})
+        self._schema_ids = {}
+        self._file_start = None
+        self._file_end = 0
+        self._file_count = 0
+        self._pending = 0
+        for topic in self._topics.values():
+            topic.channel_id = None
+            topic.file_count = 0
+        # Header written: make it visible at once.
+        self._stream.flush()
+
+    def _register(self, topic: _Topic):
+        schema_id = self._schema_ids.get(topic.type)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                name=topic.type, encoding='ros2msg', data=topic.schema.encode('utf-8'))
+            self._schema_ids[topic.type] = schema_id
+        topic.channel_id = self._writer.register_channel(
+            topic=topic.name, message_encoding='cdr', schema_id=schema_id,
+            metadata={'offered_qos_profiles': qos_to_yaml(topic.qos),
+                      'topic_type_hash': topic.hash})
+
+    def add_topic(self, name: str, type_name: str, offered_qos_profiles=None,
+                  type_description_hash: Optional[str] = None,
+                  schema: Optional[str] = None) -> None:
+        """
+        Declare a topic (idempotent for the same type).
+
+        ``type_name``: 'pkg/msg/Type'; its schema comes from :func:`resolve_schema` unless
+        ``schema`` (ros2msg text) is given, its hash from :func:`type_hash` unless given.
+        ``offered_qos_profiles``: list of QoS dicts (see :func:`default_qos`).
+        Raises SchemaError for an unknown type, BagError for a topic already declared with
+        another type or a closed bag; the bag is unchanged then.
+        """
+        self._check_open()
+        if not isinstance(name, str) or not name.startswith('/') or len(name) < 2:
+            raise BagError(f'topic name {name!r} must be an absolute ROS name')
+        full = normalize_type_name(type_name)
+        existing = self._topics.get(name)
+        if existing is not None:
+            if existing.type != full:
+                raise BagError(f'topic {name!r} already recorded with type {existing.type}, '
+                               f'not {full}')
+            return
+        text = schema if schema is not None else resolve_schema(full)
+        hash_string = (type_description_hash if type_description_hash is not None
+                       else type_hash(full))
+        qos = [dict(q) for q in (offered_qos_profiles or [])]
+        topic = _Topic(name, full, text, hash_string, qos)
+        self._register(topic)
+        self._topics[name] = topic
+
+    # -- writing ------------------------------------------------------------------------
+
+    def _check_open(self):
+        if self._closed:
+            raise BagError(f'bag {self.path!r} is closed')
+
+    def write(self, topic: str, data, log_time: int, publish_time: Optional[int] = None,
+              sequence: int = 0) -> None:
+        """
+        Append one serialized (CDR) message.
+
+        ``log_time`` (receive) and ``publish_time`` (send, default = log time) are integer
+        nanoseconds since the epoch of the clock used. Raises BagError on an undeclared
+        topic, non-bytes data or a time outside [0, 2**64); nothing is written then.
+        """
+        self._check_open()
+        entry = self._topics.get(topic)
+        if entry is None:
+            raise BagError(f'topic {topic!r} was not declared with add_topic()')
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise BagError(f'message data for {topic!r} must be bytes, not '
+                           f'{type(data).__name__}')
+        if publish_time is None:
+            publish_time = log_time
+        for value, what in ((log_time, 'log_time'), (publish_time, 'publish_time')):
+            if isinstance(value, bool) or not isinstance(value, int) or not (
+                    0 <= value < (1 << 64)):
+                raise BagError(f'{what} {value!r} must be an integer ns in [0, 2**64)')
+        if not isinstance(sequence, int) or not 0 <= sequence < (1 << 32):
+            sequence = 0
+        data = bytes(data)
+        if self._should_split(len(data), log_time):
+            self._roll_over()
+        if entry.channel_id is None:
+            self._register(entry)
+        self._writer.add_message(channel_id=entry.channel_id, log_time=log_time, data=data,
+                                 publish_time=publish_time, sequence=sequence)
+        entry.count += 1
+        entry.file_count += 1
+        self._file_count += 1
+        self._pending += len(data) + 31
+        if self._file_start is None or log_time < self._file_start:
+            self._file_start = log_time
+        if log_time > self._file_end:
+            self._file_end = log_time
+        self.maybe_flush()
+
+    def _should_split(self, size: int, log_time: int) -> bool:
+        if self._file_count == 0:
+            return False
+        if self._max_size > 0 and self._stream.tell() + self._pending + size > self._max_size:
+            return True
+        if self._max_duration_ns > 0 and self._file_start is not None and (
+                log_time - self._file_start >= self._max_duration_ns):
+            return True
+        return False
+
+    def maybe_flush(self, now: Optional[float] = None) -> bool:
+        """Flush if ``flush_period`` seconds (monotonic) passed since the last flush."""
+        if self._closed:
+            return False
+        now = time.monotonic() if now is None else now
+        if now - self._last_flush >= self._flush_period:
+            self.flush()
+            return True
+        return False
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push it to disk (fsync when enabled)."""
+        self._check_open()
+        self._last_flush = time.monotonic()
+        if self._pending:
+            self._writer.flush()
+            self._pending = 0
+            if self._fsync:
+                try:
+                    os.fsync(self._stream.fileno())
+                except OSError:
+                    pass
+
+    def _update_file_entry(self):
+        entry = self._files[-1]
+        start = self._file_start or 0
+        entry['starting_time']['nanoseconds_since_epoch'] = start
+        entry['duration']['nanoseconds'] = max(0, self._file_end - start) if (
+            self._file_count) else 0
+        entry['message_count'] = self._file_count
+
+    def _finish_file(self):
+        self._update_file_entry()
+        self._writer.flush()
+        information = self.information()
+        self._writer.add_metadata(
+            'rosbag2', {'serialized_metadata': yaml.safe_dump(
+                information, default_flow_style=False, sort_keys=False)})
+        self._writer.finish()
+        self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+        self._stream.close()
+        self._writer = None
+        self._stream = None
+
+    def _roll_over(self):
+        self._finish_file()
+        self._open_file()
+        for topic in self._topics.values():
+            self._register(topic)
+
+    # -- state --------------------------------------------------------------------------
+
+    @property
+    def message_count(self) -> int:
+        """Messages accepted so far, all topics."""
+        return sum(t.count for t in self._topics.values())
+
+    @property
+    def closed(self) -> bool:
+        """Tell whether :meth:`close` ran."""
+        return self._closed
+
+    def counts(self) -> Dict[str, int]:
+        """Return messages accepted per topic."""
+        return {name: t.count for name, t in self._topics.items()}
+
+    def has_topic(self, name: str) -> bool:
+        """Tell whether ``name`` was added with :meth:`add_topic`."""
+        return name in self._topics
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Set one ``custom_data`` entry of the bag information (written at close)."""
+        self._custom[str(key)] = str(value)
+
+    def topics(self) -> List[TopicInfo]:
+        """Return the declared topics with their message counts."""
+        return [TopicInfo(t.name, t.type, 'cdr', t.qos, t.hash, t.count)
+                for t in self._topics.values()]
+
+    def information(self) -> Dict:
+        """Return the current ``rosbag2_bagfile_information`` mapping (version 9)."""
+        if self._writer is not None:
+            self._update_file_entry()
+        return bag_information(self.topics(), [dict(f) for f in self._files],
+                               self._compression_name, self._ros_distro, self._custom)
+
+    def close(self) -> Dict:
+        """Finish the MCAP file(s), write metadata.yaml; return the metadata (idempotent)."""
+        if self._closed:
+            return self.information()
+        try:
+            if self._writer is not None:
+                self._finish_file()
+        finally:
+            self._closed = True
+        information = self.information()
+        write_metadata(self.path, information)
+        return information
+
+    def __enter__(self):
+        """Return self for ``with BagWriter(...) as bag:``."""
+        return self
+
+    def __exit__(self, *exc):
+        """Close the bag (also after an exception: keeps everything accepted)."""
+        self.close()
+        return False

@@ -1,0 +1,1 @@
+"""Control: the five sliding mode laws, metrics and the headless closed loop (no rclpy)."""

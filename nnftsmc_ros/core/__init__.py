@@ -1,1 +1,0 @@
-"""Core of nnftsmc_ros: dynamics, references, control laws, learning, metrics, bags (no rclpy)."""

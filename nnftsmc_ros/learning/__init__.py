@@ -1,0 +1,1 @@
+"""Learning: DDPG agent, replay, compensator; headless, bag and online training (no rclpy)."""

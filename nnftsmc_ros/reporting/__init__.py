@@ -1,0 +1,1 @@
+"""Reporting: result tables and figures beside the paper's (no rclpy)."""
