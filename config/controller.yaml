@@ -1,6 +1,6 @@
 # Parameters of the controller node (ros2 run nnftsmc_ros controller --ros-args
 # --params-file config/controller.yaml).  The gains mirror
-# nnftsmc_ros.core.controllers.DEFAULT_GAINS (test/test_ros_config.py checks it).
+# nnftsmc_ros.control.controllers.DEFAULT_GAINS (test/test_ros_config.py checks it).
 controller:
   ros__parameters:
     scenario_file: ''          # empty: the packaged config/scenarios/paper_default.yaml
