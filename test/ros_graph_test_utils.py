@@ -8,7 +8,8 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
 from nnftsmc_ros.arm.scenario import default_scenario_path  # noqa: E402
-from nnftsmc_ros.ros.runtime import stream_qos, tick_to_stamp  # noqa: E402
+from nnftsmc_ros.ros.messages import tick_to_stamp  # noqa: E402
+from nnftsmc_ros.ros.qos import stream_qos  # noqa: E402
 import rclpy  # noqa: E402 - after the environment above
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -5,7 +5,8 @@ import time
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from nnftsmc_ros.bags import BagError, BagReader
-from nnftsmc_ros.nodes.recorder import import_message_class, Recorder
+from nnftsmc_ros.nodes.recorder import Recorder
+from nnftsmc_ros.ros.messages import import_message_class
 import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter

@@ -5,7 +5,7 @@ import math
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_plant
 from nnftsmc_ros.nodes.arm_sim import ArmSim
-from nnftsmc_ros.ros.runtime import stamp_to_tick
+from nnftsmc_ros.ros.messages import stamp_to_tick
 import pytest
 from rclpy.parameter import Parameter
 from ros_graph_test_utils import Probe, write_scenario

@@ -7,8 +7,10 @@ from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, default_checkpoint_path,
                                               load_checkpoint)
 from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
-from nnftsmc_ros.nodes.trainer import msg_to_flat, Trainer, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
-from nnftsmc_ros.ros.runtime import latched_qos
+from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.nodes.trainer import Trainer
+from nnftsmc_ros.ros.messages import msg_to_flat
+from nnftsmc_ros.ros.qos import latched_qos
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter

@@ -50,16 +50,15 @@ from ..arm.dynamics import ARRAY_OPS, NominalModel
 from ..control.controllers import nnftsmc_batch
 from ..learning.compensator import CompensatorDesign, features, tde_estimate
 from ..learning.live import hindsight_u_star, ROW, unpack_transitions
+from ..names import (COMMANDS_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, REFERENCE_TOPIC,
+                     TRANSITIONS_TOPIC)
 
-STATE_TOPIC = '/joint_states'
-COMMAND_TOPIC = '/effort_controller/commands'
-REFERENCE_TOPIC = '/reference'
-TRANSITIONS_TOPIC = '/ddpg/transitions'
+STATE_TOPIC = JOINT_STATES_TOPIC
+COMMAND_TOPIC = COMMANDS_TOPIC
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 FLOAT_ARRAY = 'std_msgs/msg/Float64MultiArray'
 TOPIC_TYPES = {STATE_TOPIC: JOINT_STATE, COMMAND_TOPIC: FLOAT_ARRAY,
                REFERENCE_TOPIC: JOINT_STATE, TRANSITIONS_TOPIC: FLOAT_ARRAY}
-JOINT_NAMES = ('joint1', 'joint2')
 #: Law gains the compensator is deployed with (same as :data:`.training.LAW_GAINS`).
 LAW_GAINS = {'e2_boundary': 0.05}
 #: Tolerance of the scenario-reference check, rad and rad/s.

@@ -27,9 +27,12 @@ import time
 # First: nodes/common.py defers SIGINT / SIGTERM while the rest imports (slow).
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.simulate import build_plant
-from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
-                                     latched_qos, run_main, set_realtime_priority, stream_qos,
-                                     tick_to_stamp, wait_for_acks)
+from nnftsmc_ros.names import (CLOCK_TOPIC, COMMANDS_TOPIC, EXECUTORS, JOINT_NAMES,
+                               JOINT_STATES_TOPIC, MODES)
+from nnftsmc_ros.ros.messages import dt_to_ns, tick_to_stamp
+from nnftsmc_ros.ros.qos import latched_qos, stream_qos
+from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
+                                     wait_for_acks)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -38,8 +41,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
-
-MODES = ('lockstep', 'realtime')
 
 
 def _descriptor(text, read_only=True):
@@ -192,14 +193,14 @@ class ArmSim(Node):
 
         depth = int(gp('qos_depth').value)
         pub_depth = int(gp('publisher_depth').value) or depth
-        self.state_pub = self.create_publisher(JointState, '/joint_states',
+        self.state_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC,
                                                stream_qos(pub_depth))
-        self.clock_pub = self.create_publisher(ClockMsg, '/clock',
+        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC,
                                                stream_qos(int(gp('publisher_depth').value) or 1))
         self.done_pub = self.create_publisher(Bool, '~/done', latched_qos())
         self.watchdog_pub = self.create_publisher(Bool, '~/watchdog', latched_qos())
         self.command_sub = self.create_subscription(
-            Float64MultiArray, '/effort_controller/commands', self._on_command,
+            Float64MultiArray, COMMANDS_TOPIC, self._on_command,
             stream_qos(depth))
         self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
 

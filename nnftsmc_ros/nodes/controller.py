@@ -26,9 +26,12 @@ import time
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
 from nnftsmc_ros.control.simulate import build_law
-from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, dt_to_ns, EXECUTORS, JOINT_NAMES,
-                                     latched_qos, run_main, set_realtime_priority,
-                                     stamp_to_tick, stream_qos, wait_for_acks)
+from nnftsmc_ros.names import (COMMANDS_TOPIC, DONE_TOPIC, EXECUTORS, JOINT_NAMES,
+                               JOINT_STATES_TOPIC, REFERENCE_TOPIC)
+from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
+from nnftsmc_ros.ros.qos import latched_qos, stream_qos
+from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
+                                     wait_for_acks)
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -83,7 +86,7 @@ class Controller(Node):
         p('publisher_depth', 0, _descriptor(
             'history depth of the publishers (commands, /reference, ~/state; a slow reader such '
             'as a recorder loses what falls out of it); 0: qos_depth', True))
-        p('done_topic', '/arm_sim/done', _descriptor('latched end-of-run flag to follow', True))
+        p('done_topic', DONE_TOPIC, _descriptor('latched end-of-run flag to follow', True))
         p('record_file', '', _descriptor('write the episode (npz) here when the run ends', True))
         p('exit_on_done', False, _descriptor('stop the node once the run has ended', True))
         p('warn_period', 1.0, _descriptor('minimum time between two warnings of a kind, s'))
@@ -146,12 +149,12 @@ class Controller(Node):
         depth = gp('qos_depth').value
         pub_depth = gp('publisher_depth').value or depth
         self.command_pub = self.create_publisher(
-            Float64MultiArray, '/effort_controller/commands', stream_qos(pub_depth))
-        self.reference_pub = self.create_publisher(JointState, '/reference',
+            Float64MultiArray, COMMANDS_TOPIC, stream_qos(pub_depth))
+        self.reference_pub = self.create_publisher(JointState, REFERENCE_TOPIC,
                                                    stream_qos(pub_depth))
         self.state_pub = self.create_publisher(Float64MultiArray, '~/state',
                                                stream_qos(pub_depth))
-        self.state_sub = self.create_subscription(JointState, '/joint_states', self._on_state,
+        self.state_sub = self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state,
                                                   stream_qos(depth))
         self.done_sub = self.create_subscription(Bool, gp('done_topic').value, self._on_done,
                                                  latched_qos())

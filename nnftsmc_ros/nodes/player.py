@@ -32,8 +32,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from .recorder import import_message_class, string_list
 from ..bags import BagError, BagReader
+from ..names import CLOCK_TOPIC
+from ..ros.messages import import_message_class, string_list
 
 
 def parse_remaps(entries):
@@ -110,7 +111,7 @@ class Player(Node):
             if wanted and info.name not in wanted:
                 continue
             target = self.remaps.get(info.name, info.name)
-            if self.clock_enabled and target == '/clock':
+            if self.clock_enabled and target == CLOCK_TOPIC:
                 self.get_logger().warning(
                     'the bag has /clock and clock:=true: playing only the clock of the player')
                 continue
@@ -125,7 +126,7 @@ class Player(Node):
             self.counts[info.name] = 0
         for name in sorted(wanted - set(self.counts) - set(self.skipped_topics)):
             self.get_logger().warning(f'topic {name} is not in the bag')
-        self.clock_publisher = (self.create_publisher(Clock, '/clock', 10)
+        self.clock_publisher = (self.create_publisher(Clock, CLOCK_TOPIC, 10)
                                 if self.clock_enabled else None)
         self.done = threading.Event()
         self._stop = threading.Event()

@@ -23,7 +23,6 @@ finalised on SIGINT, SIGTERM and node shutdown; a SIGKILL leaves an .mcap whose 
 the last flush (at most 0.5 s old) are readable (see ``nnftsmc_ros.bags.reindex``).
 """
 
-import importlib
 import sys
 import time
 
@@ -31,87 +30,14 @@ from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..bags import BagError, BagWriter, normalize_type_name, resolve_schema, SchemaError
+from ..bags import BagError, BagWriter, resolve_schema, SchemaError
 from ..bags import type_hash as bag_type_hash
+from ..ros.messages import import_message_class, string_list
+from ..ros.qos import qos_profile_dict, subscription_qos
 
 FLUSH_TIMER_PERIOD = 0.1  # s; the writer flushes at most every 0.5 s when data is pending
 DRAIN_BATCH = 256  # messages taken per callback from an already filled queue
-
-
-def import_message_class(type_name: str):
-    """
-    Return the Python message class of ``pkg/msg/Type`` (or ``pkg/Type``).
-
-    Raises ImportError with a clear message when the package or the type is missing.
-    """
-    try:
-        full = normalize_type_name(type_name)
-    except SchemaError as err:
-        raise ImportError(str(err)) from None
-    package, namespace, name = full.split('/')
-    try:
-        module = importlib.import_module(f'{package}.{namespace}')
-    except ImportError as err:
-        raise ImportError(f'message package {package!r} of {full} is not importable: '
-                          f'{err}') from None
-    try:
-        cls = getattr(module, name)
-    except AttributeError:
-        raise ImportError(f'{package}.{namespace} has no message type {name!r}') from None
-    if not hasattr(cls, 'get_fields_and_field_types'):
-        raise ImportError(f'{full} is not a ROS message class')
-    return cls
-
-
-def _duration_dict(duration) -> dict:
-    ns = int(getattr(duration, 'nanoseconds', 0))
-    if ns < 0:
-        ns = 0
-    return {'sec': ns // 10**9, 'nsec': ns % 10**9}
-
-
-def qos_profile_dict(profile) -> dict:
-    """Return an rclpy QoSProfile as a rosbag2 v9 offered-QoS dict (names in lower case)."""
-    return {
-        'history': profile.history.name.lower(),
-        'depth': int(profile.depth),
-        'reliability': profile.reliability.name.lower(),
-        'durability': profile.durability.name.lower(),
-        'deadline': _duration_dict(profile.deadline),
-        'lifespan': _duration_dict(profile.lifespan),
-        'liveliness': profile.liveliness.name.lower(),
-        'liveliness_lease_duration': _duration_dict(profile.liveliness_lease_duration),
-        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
-    }
-
-
-def subscription_qos(offered, depth: int) -> QoSProfile:
-    """
-    Return a subscription QoS that matches every offered publisher QoS.
-
-    Reliable only if all publishers are reliable, transient local only if all are
-    (rosbag2's adaptation); KEEP_LAST with ``depth`` messages.
-    """
-    reliable = bool(offered) and all(
-        p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
-    transient = bool(offered) and all(
-        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=max(1, int(depth)),
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
-                    else DurabilityPolicy.VOLATILE))
-
-
-def string_list(value) -> list:
-    """Return a string-array parameter value as a list of non-empty strings."""
-    if value is None:
-        return []
-    if isinstance(value, str):
-        value = [value]
-    return [str(v) for v in value if str(v).strip()]
 
 
 def _is_hidden(name: str) -> bool:

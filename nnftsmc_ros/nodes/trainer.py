@@ -42,33 +42,15 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, CompensatorDesign, l
                                               OBS_DIM, save_checkpoint, WeightError)
 from nnftsmc_ros.learning.live import add_rows_to_buffers, unpack_transitions
 from nnftsmc_ros.learning.replay import ReplayBuffer
-from nnftsmc_ros.ros.runtime import EXECUTORS, latched_qos, run_main
+from nnftsmc_ros.names import EXECUTORS, GUARDS, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.ros.messages import msg_to_flat, weights_to_msg
+from nnftsmc_ros.ros.qos import latched_qos
+from nnftsmc_ros.ros.runtime import run_main
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
-
-WEIGHTS_TOPIC = '/ddpg/actor_weights'
-TRANSITIONS_TOPIC = '/ddpg/transitions'
-GUARDS = ('off', 'bc', 'q', 'both')
-
-
-def weights_to_msg(weights, msg=None):
-    """Return (or fill) a Float64MultiArray carrying :class:`ActorWeights`."""
-    msg = msg or Float64MultiArray()
-    data, dims = weights.to_flat()
-    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
-                      for label, size, stride in dims]
-    msg.layout.data_offset = 0
-    msg.data = data.tolist()
-    return msg
-
-
-def msg_to_flat(msg):
-    """Return (data, dims) of a Float64MultiArray for the core's validators."""
-    dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
-    return np.asarray(msg.data, dtype=np.float64), dims
+from std_msgs.msg import Float64MultiArray, String
 
 
 class Trainer(Node):

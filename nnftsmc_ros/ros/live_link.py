@@ -20,8 +20,9 @@ If the trainer dies nothing happens here: no weights arrive, the actor in use st
 """
 
 from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
-from nnftsmc_ros.nodes.trainer import msg_to_flat, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
-from nnftsmc_ros.ros.runtime import latched_qos
+from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.ros.messages import msg_to_flat
+from nnftsmc_ros.ros.qos import latched_qos
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 

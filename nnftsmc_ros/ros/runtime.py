@@ -1,10 +1,8 @@
 """
-Plumbing shared by the arm_sim and controller nodes: time stamps, QoS, the spin loop.
+Process runtime shared by the nodes: stop signals, executors, the spin loop, real-time levers.
 
-Sim time is kept as an integer tick index k; the stamp of sample k is exactly
-``k * dt_ns`` nanoseconds with ``dt_ns = round(dt * 1e9)``, and a receiver recovers k by
-rounding ``stamp_ns / dt_ns``.  Both nodes then compute t_k = k * dt from the same float dt,
-as the headless loop does, so lockstep over DDS reproduces it bit for bit.
+Time stamps and message conversions are in :mod:`nnftsmc_ros.ros.messages`, QoS in
+:mod:`nnftsmc_ros.ros.qos`, names in :mod:`nnftsmc_ros.names`.
 """
 
 import faulthandler
@@ -15,86 +13,15 @@ import sys
 import threading
 import time
 
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from .stop import _on_stop_signal, _STOP, defer_stop_signals, STOP_SIGNALS  # noqa: F401
+from ..names import EXECUTORS
+
 #: s; a node still stopping after this long dumps every thread's stack to stderr.
 STOP_DUMP_AFTER = 4.0
-#: Signals (SIGINT, SIGTERM) that asked this node process to stop; see :func:`run_main`.
-STOP_SIGNALS = []
-_STOP = threading.Event()
-
-
-def _on_stop_signal(signum, _frame):
-    STOP_SIGNALS.append(signum)
-    _STOP.set()
-
-
-def defer_stop_signals():
-    """
-    Turn SIGINT / SIGTERM into a stop request instead of KeyboardInterrupt / death.
-
-    Installed as soon as this module is imported by a node program (before rclpy and numpy
-    load, which takes seconds under load), so a Ctrl-C that comes while the node is still
-    starting makes it exit 0 once :func:`run_main` runs, not die by SIGINT halfway through
-    an import.  Only in the main thread of a node program (an executable of this package,
-    ``python -m nnftsmc_ros.nodes.<node>`` or bringup's ``python -c``), never inside a test
-    process that imports the module.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return False
-    program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ''
-    is_node = (program in ('arm_sim', 'controller', 'trainer', '-c')
-               or (program.endswith('.py') and os.sep + 'nodes' + os.sep in sys.argv[0]))
-    if not is_node:
-        return False
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _on_stop_signal)
-    return True
-
-
-defer_stop_signals()
-
-import rclpy  # noqa: E402 - after the signal handlers above: rclpy takes a while to import
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
-                       ReliabilityPolicy)
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-
-#: Names of the arm's joints, in the order of every array on the topics.
-JOINT_NAMES = ('joint1', 'joint2')
-#: Executors a node's ``executor`` parameter may name.
-EXECUTORS = ('events', 'single')
-
-
-def dt_to_ns(dt):
-    """Return the tick period dt (s) as whole nanoseconds (at least 1)."""
-    return max(1, int(round(dt * 1e9)))
-
-
-def tick_to_stamp(k, dt_ns, stamp):
-    """Write the stamp of tick k (``k * dt_ns`` ns) into a builtin_interfaces/Time in place."""
-    t_ns = k * dt_ns
-    stamp.sec = t_ns // 1_000_000_000
-    stamp.nanosec = t_ns % 1_000_000_000
-
-
-def stamp_to_tick(stamp, dt_ns):
-    """Return the tick index k nearest to a builtin_interfaces/Time."""
-    t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-    return (t_ns + dt_ns // 2) // dt_ns
-
-
-def stream_qos(depth=1):
-    """Return the QoS of the loop topics: reliable, volatile, keep last ``depth``."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(1, int(depth)),
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-def latched_qos():
-    """Return the QoS of a latched topic: reliable, transient local, keep last 1."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 #: s; how long a node leaving on its own waits for its messages to be acknowledged.  A
 #: sample lost under CPU load (a full shared-memory port) is only repaired after the

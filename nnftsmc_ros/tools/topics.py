@@ -18,7 +18,7 @@ import time
 from typing import Dict, Iterable, Iterator, List, Optional, Tuple
 
 from nnftsmc_ros.bags import BagError, BagReader
-from nnftsmc_ros.nodes.recorder import import_message_class
+from nnftsmc_ros.ros.messages import import_message_class
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

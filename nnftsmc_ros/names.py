@@ -1,0 +1,61 @@
+"""
+The names of the ROS graph, defined once: topics, services, joints, modes, laws (no rclpy).
+
+Every node, tool and test takes its names from here.  Topic names are the ones a node in the
+root namespace uses; the arm graph's topics (joint states, commands, reference, clock, the
+nodes' own) follow ROS naming, so a node started with ``--ros-args -r __ns:=/arm0`` would
+resolve relative names inside its namespace.
+"""
+
+from .control.controllers import LAW_NAMES
+
+#: Names of the arm's joints, in the order of every array on the topics.
+JOINT_NAMES = ('joint1', 'joint2')
+
+#: arm_sim -> controller: sensor_msgs/JointState, position rad, velocity rad/s, effort N m.
+JOINT_STATES_TOPIC = '/joint_states'
+#: controller -> arm_sim: std_msgs/Float64MultiArray [tau1, tau2] N m (ros2_control's
+#: forward-command convention).
+COMMANDS_TOPIC = '/effort_controller/commands'
+#: controller: sensor_msgs/JointState of the reference q_d, dq_d.
+REFERENCE_TOPIC = '/reference'
+#: arm_sim: rosgraph_msgs/Clock, sim time.
+CLOCK_TOPIC = '/clock'
+#: controller: std_msgs/Float64MultiArray diagnostics of every tick (layout in the README).
+CONTROLLER_STATE_TOPIC = '/controller/state'
+#: arm_sim: std_msgs/Bool (latched), end of the run.
+DONE_TOPIC = '/arm_sim/done'
+#: arm_sim: std_msgs/Bool (latched), real time: the safe torque is applied.
+WATCHDOG_TOPIC = '/arm_sim/watchdog'
+#: controller (learn_online) -> trainer: batches of transition rows.
+TRANSITIONS_TOPIC = '/ddpg/transitions'
+#: trainer -> controllers: versioned flat actor weights (latched).
+WEIGHTS_TOPIC = '/ddpg/actor_weights'
+#: trainer: std_msgs/String JSON status.
+TRAINER_STATUS_TOPIC = '/trainer/status'
+
+#: The topics of one controlled arm, as the runners record them.
+GRAPH_TOPICS = (JOINT_STATES_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC, CLOCK_TOPIC,
+                CONTROLLER_STATE_TOPIC, DONE_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC)
+
+#: Private (``~/``) names: the nodes' state topic and reset services.
+STATE_TOPIC_PRIVATE = '~/state'
+RESET_SERVICE_PRIVATE = '~/reset'
+
+#: The node names as they run.
+ARM_SIM_NODE = 'arm_sim'
+CONTROLLER_NODE = 'controller'
+TRAINER_NODE = 'trainer'
+RECORDER_NODE = 'recorder'
+PLAYER_NODE = 'player'
+
+#: arm_sim's ``mode`` parameter: publish-wait-integrate, or a 1/dt wall-clock loop.
+MODES = ('lockstep', 'realtime')
+#: Executors a node's ``executor`` parameter may name.
+EXECUTORS = ('events', 'single')
+#: The controller's laws (``control_law``), from :mod:`nnftsmc_ros.control.controllers`.
+LAWS = LAW_NAMES
+#: The trainer's guard variants.
+GUARDS = ('off', 'bc', 'q', 'both')
+
+__all__ = [name for name in dir() if name.isupper()]
