@@ -16,7 +16,7 @@ Modules: ``schema`` (type names, ros2msg texts, type hashes, QoS), ``metadata``
 ``dataset`` (bags as learning data).
 """
 
-from .errors import BagError, SchemaError
+from .errors import BagError, BagWriteError, SchemaError
 from .metadata import METADATA_FILE, TopicInfo, write_metadata
 from .reader import BagMessage, BagReader, ReadReport
 from .repair import reindex, repair
@@ -25,7 +25,8 @@ from .schema import (default_qos, find_interface_file, normalize_type_name, qos_
 from .writer import BagWriter
 
 __all__ = [
-    'BagError', 'SchemaError', 'BagWriter', 'BagReader', 'BagMessage', 'TopicInfo',
+    'BagError', 'BagWriteError', 'SchemaError', 'BagWriter', 'BagReader', 'BagMessage',
+    'TopicInfo',
     'ReadReport', 'resolve_schema', 'type_hash', 'find_interface_file', 'default_qos',
     'qos_to_yaml', 'reindex', 'repair', 'write_metadata', 'normalize_type_name',
     'METADATA_FILE',

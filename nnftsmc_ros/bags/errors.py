@@ -12,3 +12,7 @@ class SchemaError(BagError):
 # --------------------------------------------------------------------------------------------
 # Schemas and type hashes
 # --------------------------------------------------------------------------------------------
+
+
+class BagWriteError(BagError):
+    """A message was not written because the disk failed (counted by the writer)."""

@@ -21,11 +21,16 @@ from mcap.stream_reader import breakup_chunk
 import yaml
 
 from .errors import BagError
-from .metadata import bag_information, METADATA_FILE, TopicInfo
+from .metadata import (bag_file_paths, bag_information, check_information, METADATA_FILE,
+                       MetadataError, TopicInfo)
 from .schema import parse_qos
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 _MAX_RECORD = 1 << 32  # 4 GiB, the mcap library's default record size limit
+
+
+def _count(value) -> int:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else 0
 
 
 class BagMessage(NamedTuple):
@@ -269,6 +274,14 @@ class BagReader:
             raise BagError(f'bag {self.path!r} does not exist')
         if not self.files:
             raise BagError(f'bag directory {self.path!r} holds no .mcap file')
+        #: What opening the bag found wrong (metadata.yaml); kept in every later report.
+        self.open_errors = list(self.report.errors)
+
+    def _new_report(self) -> ReadReport:
+        """Return a fresh report that keeps what opening the bag found (metadata.yaml)."""
+        report = ReadReport()
+        report.errors.extend(self.open_errors)
+        return report
 
     def _dir_files(self) -> List[str]:
         meta_path = os.path.join(self.path, METADATA_FILE)
@@ -276,12 +289,15 @@ class BagReader:
         if os.path.isfile(meta_path):
             try:
                 with open(meta_path, encoding='utf-8') as handle:
-                    self.metadata = yaml.safe_load(handle)['rosbag2_bagfile_information']
-                listed = [os.path.join(self.path, p)
-                          for p in self.metadata.get('relative_file_paths', [])]
-            except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-                self.report.errors.append(f'{METADATA_FILE} unreadable ({err!r}); scanning')
+                    raw = yaml.safe_load(handle)
+                self.metadata, problems = check_information(raw)
+                listed, outside = bag_file_paths(self.path, self.metadata)
+                problems += [f'relative_file_paths entry {p!r} leaves the bag directory; '
+                             'ignored' for p in outside]
+            except (OSError, UnicodeError, yaml.YAMLError, MetadataError) as err:
+                problems = [f'{METADATA_FILE} unreadable ({err}); scanning the .mcap files']
                 self.metadata = None
+            self.report.errors.extend(problems)
         found = glob.glob(os.path.join(self.path, '*.mcap'))
 
         def order(path):
@@ -302,7 +318,7 @@ class BagReader:
     def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[BagMessage]:
         """Yield the messages, optionally only those of some topics; fills the report."""
         wanted = set(topics) if topics else None
-        self.report = ReadReport()
+        self.report = self._new_report()
         report = self.report
         for path in self.files:
             report.files.append(path)
@@ -342,7 +358,7 @@ class BagReader:
         """
         topics: Dict[str, Dict] = {}
         files = []
-        self.report = ReadReport()
+        self.report = self._new_report()
         report = self.report
         for path in self.files:
             report.files.append(path)
@@ -360,7 +376,8 @@ class BagReader:
                     if channel is None:
                         report.skipped_messages += 1
                         continue
-                    entry = topics[channel.topic]
+                    entry = topics.setdefault(channel.topic, {
+                        'channel': channel, 'count': 0, 'schema': None})
                     entry['count'] += 1
                     schema = scanner.schemas.get(channel.schema_id)
                     if schema is not None:
@@ -371,7 +388,7 @@ class BagReader:
                     end = max(end, record.log_time)
             for channel in scanner.channels.values():
                 schema = scanner.schemas.get(channel.schema_id)
-                if schema is not None:
+                if schema is not None and channel.topic in topics:
                     topics[channel.topic]['schema'] = schema.name
             if scanner.complete:
                 report.complete_files.append(path)
@@ -403,7 +420,8 @@ class BagReader:
                     meta.get('name', ''), meta.get('type', ''),
                     meta.get('serialization_format', 'cdr'),
                     parse_qos(meta.get('offered_qos_profiles')),
-                    meta.get('type_description_hash', ''), int(item.get('message_count', 0))))
+                    str(meta.get('type_description_hash', '')),
+                    _count(item.get('message_count'))))
             return result
         return self._topics_from_records()
 

@@ -7,7 +7,7 @@ from typing import Dict, List, Optional
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 import yaml
 
-from .errors import BagError
+from .errors import BagError, BagWriteError
 from .metadata import bag_information, TopicInfo, write_metadata
 from .schema import normalize_type_name, qos_to_yaml, resolve_schema, type_hash
 
@@ -19,7 +19,7 @@ _COMPRESSIONS = {
 class _Topic:
     """Writer-side state of one topic."""
 
-    __slots__ = ('name', 'type', 'schema', 'hash', 'qos', 'count', 'file_count',
+    __slots__ = ('name', 'type', 'schema', 'hash', 'qos', 'count', 'pending', 'file_count',
                  'channel_id')
 
     def __init__(self, name, type_name, schema, hash_string, qos):
@@ -28,7 +28,8 @@ class _Topic:
         self.schema = schema
         self.hash = hash_string
         self.qos = qos
-        self.count = 0
+        self.count = 0  # messages in chunks handed to the operating system
+        self.pending = 0  # messages in the chunk in progress
         self.file_count = 0
         self.channel_id = None
 
@@ -48,13 +49,23 @@ class BagWriter:
 
     Writing a message never invalidates what was accepted before: bad input raises BagError
     before anything is written.
+
+    Disk errors (a full disk, a device gone) never raise out of :meth:`write`, :meth:`flush`
+    or :meth:`close` as OSError: the file in progress is abandoned (it stays readable up to
+    its last complete chunk), the messages of the chunk that did not reach the disk are
+    counted as lost, messages offered while the disk fails are refused with
+    :class:`BagWriteError` and counted as dropped, and every ``retry_period`` s a new split
+    file is tried, so recording resumes when space is freed.  :meth:`counts` then says what
+    the files hold, exactly: a message counts once it is in a chunk handed to the operating
+    system.
     """
 
     def __init__(self, path: str, compression: str = 'zstd', chunk_size: int = 1 << 20,
                  flush_period: float = 0.5, max_file_size: int = 0,
                  max_file_duration: float = 0.0, fsync: bool = True,
                  ros_distro: Optional[str] = None,
-                 custom_data: Optional[Dict[str, str]] = None):
+                 custom_data: Optional[Dict[str, str]] = None,
+                 retry_period: float = 1.0):
         """Create the bag directory and open its first file (raises BagError)."""
         if compression not in _COMPRESSIONS:
             raise BagError(f'compression {compression!r} is not one of zstd, lz4, none')
@@ -82,7 +93,15 @@ class BagWriter:
         self._file_start = None
         self._file_end = 0
         self._file_count = 0
+        self._file_committed = 0
         self._schema_ids: Dict[str, int] = {}
+        self._retry_period = float(retry_period)
+        self._disk_error = None  # str: the file in progress failed; None: writing
+        self._last_retry = 0.0
+        self._lost = 0  # accepted messages whose chunk never reached the disk
+        self._dropped = 0  # messages refused while the disk failed
+        self._disk_errors = 0
+        self._metadata_error = None  # str: metadata.yaml could not be written at close
         self._check_and_create_dir()
         self._open_file()
 
@@ -128,6 +147,7 @@ class BagWriter:
         self._file_start = None
         self._file_end = 0
         self._file_count = 0
+        self._file_committed = 0
         self._pending = 0
         for topic in self._topics.values():
             topic.channel_id = None
@@ -173,7 +193,8 @@ class BagWriter:
                        else type_hash(full))
         qos = [dict(q) for q in (offered_qos_profiles or [])]
         topic = _Topic(name, full, text, hash_string, qos)
-        self._register(topic)
+        if self._writer is not None:  # else registered in the next file (disk error)
+            self._register(topic)
         self._topics[name] = topic
 
     # -- writing ------------------------------------------------------------------------
@@ -207,13 +228,27 @@ class BagWriter:
         if not isinstance(sequence, int) or not 0 <= sequence < (1 << 32):
             sequence = 0
         data = bytes(data)
-        if self._should_split(len(data), log_time):
-            self._roll_over()
-        if entry.channel_id is None:
-            self._register(entry)
-        self._writer.add_message(channel_id=entry.channel_id, log_time=log_time, data=data,
-                                 publish_time=publish_time, sequence=sequence)
-        entry.count += 1
+        if self._disk_error is not None and not self._retry():
+            self._dropped += 1
+            raise BagWriteError(f'message on {topic} dropped: the disk failed '
+                                f'({self._disk_error})')
+        try:
+            if self._should_split(len(data), log_time):
+                self._roll_over()
+            if entry.channel_id is None:
+                self._register(entry)
+            before = self._stream.tell()
+            self._writer.add_message(channel_id=entry.channel_id, log_time=log_time,
+                                     data=data, publish_time=publish_time, sequence=sequence)
+            entry.pending += 1
+            if self._stream.tell() != before:
+                # The mcap writer closed a chunk (chunk_size reached): push it to the disk
+                # now, so that what counts as written is what the file holds.
+                self._stream.flush()
+                self._commit_pending()
+        except OSError as err:
+            self._fail(err)
+            raise BagWriteError(f'message on {topic} not written: {err}') from None
         entry.file_count += 1
         self._file_count += 1
         self._pending += len(data) + 31
@@ -247,14 +282,84 @@ class BagWriter:
         """Close the chunk in progress and push it to disk (fsync when enabled)."""
         self._check_open()
         self._last_flush = time.monotonic()
+        if self._disk_error is not None:
+            self._retry()
+            return
         if self._pending:
-            self._writer.flush()
+            try:
+                self._writer.flush()
+            except OSError as err:
+                self._fail(err)
+                return
             self._pending = 0
+            self._commit_pending()
             if self._fsync:
                 try:
                     os.fsync(self._stream.fileno())
                 except OSError:
                     pass
+
+    # -- disk errors --------------------------------------------------------------------
+
+    def _commit_pending(self):
+        for topic in self._topics.values():
+            topic.count += topic.pending
+            self._file_committed += topic.pending
+            topic.pending = 0
+
+    def _fail(self, err: OSError):
+        """Abandon the file in progress after a disk error; count its unwritten messages."""
+        self._disk_errors += 1
+        self._disk_error = err.strerror or str(err)
+        for topic in self._topics.values():
+            self._lost += topic.pending
+            topic.pending = 0
+        self._update_file_entry()
+        self._files[-1]['message_count'] = self._file_committed
+        try:
+            self._stream.close()
+        except OSError:
+            pass
+        self._writer = None
+        self._stream = None
+        self._pending = 0
+        self._last_retry = time.monotonic()
+
+    def _retry(self) -> bool:
+        """Try a new split file after a disk error (every ``retry_period`` s); True: resumed."""
+        now = time.monotonic()
+        if now - self._last_retry < self._retry_period:
+            return False
+        self._last_retry = now
+        files = len(self._files)
+        try:
+            self._open_file()
+            for topic in self._topics.values():
+                self._register(topic)
+            self._stream.flush()
+        except (OSError, BagError) as err:
+            if self._stream is not None:
+                try:
+                    self._stream.close()
+                except OSError:
+                    pass
+            if len(self._files) > files:  # the new file never got its header: remove it
+                try:
+                    os.remove(os.path.join(self.path, self._files.pop()['path']))
+                except OSError:
+                    pass
+            self._stream = None
+            self._writer = None
+            self._disk_error = getattr(err, 'strerror', None) or str(err)
+            return False
+        self._disk_error = None
+        return True
+
+    @property
+    def disk_status(self) -> Dict:
+        """Return the disk-error counters: errors, lost and dropped messages, last error."""
+        return {'disk_errors': self._disk_errors, 'lost': self._lost, 'dropped': self._dropped,
+                'failing': self._disk_error, 'metadata_error': self._metadata_error}
 
     def _update_file_entry(self):
         entry = self._files[-1]
@@ -267,6 +372,7 @@ class BagWriter:
     def _finish_file(self):
         self._update_file_entry()
         self._writer.flush()
+        self._commit_pending()
         information = self.information()
         self._writer.add_metadata(
             'rosbag2', {'serialized_metadata': yaml.safe_dump(
@@ -289,8 +395,8 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
-        """Messages accepted so far, all topics."""
-        return sum(t.count for t in self._topics.values())
+        """Messages accepted and not lost so far, all topics (see :meth:`counts`)."""
+        return sum(self.counts().values())
 
     @property
     def closed(self) -> bool:
@@ -298,8 +404,13 @@ class BagWriter:
         return self._closed
 
     def counts(self) -> Dict[str, int]:
-        """Return messages accepted per topic."""
-        return {name: t.count for name, t in self._topics.items()}
+        """
+        Return messages accepted and not lost, per topic.
+
+        Those in chunks handed to the operating system plus those in the chunk in progress;
+        after :meth:`close`, exactly what the files hold.
+        """
+        return {name: t.count + t.pending for name, t in self._topics.items()}
 
     def has_topic(self, name: str) -> bool:
         """Tell whether ``name`` was added with :meth:`add_topic`."""
@@ -328,10 +439,20 @@ class BagWriter:
         try:
             if self._writer is not None:
                 self._finish_file()
+        except OSError as err:
+            self._fail(err)
         finally:
             self._closed = True
+        if self._disk_errors:
+            self._custom['nnftsmc_ros.disk_errors'] = (
+                f'{self._disk_errors} disk error(s) ({self._disk_error or "recovered"}): '
+                f'{self._lost} message(s) lost, {self._dropped} dropped')
         information = self.information()
-        write_metadata(self.path, information)
+        try:
+            write_metadata(self.path, information)
+        except OSError as err:
+            self._disk_errors += 1
+            self._metadata_error = err.strerror or str(err)
         return information
 
     def __enter__(self):

@@ -26,8 +26,6 @@ import threading
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -35,6 +33,7 @@ from rosgraph_msgs.msg import Clock
 from ..bags import BagError, BagReader
 from ..names import CLOCK_TOPIC
 from ..ros.messages import import_message_class, string_list
+from ..ros.runtime import run_main
 
 
 def parse_remaps(entries):
@@ -71,6 +70,9 @@ def publisher_qos(offered, depth: int) -> QoSProfile:
 
 class Player(Node):
     """Replay a bag; see the module docstring for the parameters."""
+
+    NODE_NAME = 'player'
+    START_ERRORS = (BagError,)
 
     def __init__(self, **kwargs):
         """Open the bag and create one publisher per played topic (raises BagError)."""
@@ -129,6 +131,8 @@ class Player(Node):
         self.clock_publisher = (self.create_publisher(Clock, CLOCK_TOPIC, 10)
                                 if self.clock_enabled else None)
         self.done = threading.Event()
+        self.failure = None
+        self.interrupted = False
         self._stop = threading.Event()
         self._thread = None
         self.loops = 0
@@ -147,6 +151,8 @@ class Player(Node):
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop playing and wait for the playback thread."""
+        if not self.done.is_set():
+            self.interrupted = True
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
@@ -188,9 +194,26 @@ class Player(Node):
                     break
             self._final_report()
         except Exception as err:  # noqa: B902 - report any failure, never hang the node
-            self.get_logger().error(f'playback failed: {err!r}')
+            self.failure = f'{type(err).__name__}: {err}'
+            self.get_logger().error(f'playback failed: {self.failure}')
         finally:
             self.done.set()
+
+    @property
+    def stop_requested(self) -> bool:
+        """Tell the spin loop that the playback ended."""
+        return self.done.is_set()
+
+    def on_exit(self) -> None:
+        """Stop the playback thread when the program stops."""
+        self.stop()
+
+    @property
+    def exit_code(self) -> int:
+        """Return 1 when the playback failed or nothing could be played, else 0."""
+        if self.failure or (not self.interrupted and not sum(self.counts.values())):
+            return 1
+        return 0
 
     def _play_once(self, start, offset_ns):
         """Play the bag once; the wall clock starts at the first message read."""
@@ -234,26 +257,13 @@ class Player(Node):
 
 
 def main(args=None):
-    """Play the bag once (or until interrupted when looping); return the exit code."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = Player()
-        node.start()
-        while rclpy.ok() and not node.done.is_set():
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except BagError as err:
-        rclpy.logging.get_logger('player').error(str(err))
-        code = 1
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """
+    Play the bag once (or until interrupted when looping); return the exit code.
+
+    0: played (a damaged bag as far as it could be read, with a warning); 1: the bag could
+    not be opened, the playback failed, or nothing could be played.
+    """
+    return run_main(Player, args, on_start=Player.start)
 
 
 if __name__ == '__main__':

@@ -27,14 +27,13 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from ..bags import BagError, BagWriter, resolve_schema, SchemaError
 from ..bags import type_hash as bag_type_hash
 from ..ros.messages import import_message_class, string_list
 from ..ros.qos import qos_profile_dict, subscription_qos
+from ..ros.runtime import run_main
 
 FLUSH_TIMER_PERIOD = 0.1  # s; the writer flushes at most every 0.5 s when data is pending
 DRAIN_BATCH = 256  # messages taken per callback from an already filled queue
@@ -46,6 +45,9 @@ def _is_hidden(name: str) -> bool:
 
 class Recorder(Node):
     """Record topics into a rosbag2 MCAP bag; see the module docstring for parameters."""
+
+    NODE_NAME = 'recorder'
+    START_ERRORS = (BagError,)
 
     def __init__(self, **kwargs):
         """Create the node and the bag (raises BagError for a bad output)."""
@@ -215,20 +217,48 @@ class Recorder(Node):
             self._writer.maybe_flush()
 
     def stats(self) -> dict:
-        """Return counters: messages written per topic, write errors, topics not recorded."""
-        return {'written': dict(self._received), 'total': sum(self._received.values()),
-                'write_errors': self._write_errors,
+        """
+        Return the counters.
+
+        ``written`` / ``total``: messages in the bag per topic (the writer's count: after a
+        disk error it excludes what never reached the disk); ``received``: messages taken
+        from the middleware; ``write_errors``: messages refused (bad data, the disk);
+        ``disk``: the writer's disk-error counters (errors, lost, dropped, failing);
+        ``failed_topics``: topics not recorded and why.
+        """
+        written = {name: self._writer.counts().get(name, 0) for name in self._received}
+        return {'written': written, 'total': sum(written.values()),
+                'received': sum(self._received.values()) + self._write_errors,
+                'write_errors': self._write_errors, 'disk': self._writer.disk_status,
                 'failed_topics': {k: v[1] for k, v in self._failed.items()},
                 'output': self.output}
 
     def report(self) -> None:
-        """Log the counters."""
+        """Log the counters (a warning when the disk failed)."""
         stats = self.stats()
         per_topic = ', '.join(f'{k}: {v}' for k, v in sorted(stats['written'].items()))
-        self.get_logger().info(
-            f'{stats["total"]} messages recorded ({per_topic or "none"}); '
-            f'{stats["write_errors"]} write errors; '
-            f'not recorded: {sorted(stats["failed_topics"]) or "none"}')
+        text = (f'{stats["total"]} messages recorded ({per_topic or "none"}); '
+                f'{stats["write_errors"]} write errors; '
+                f'not recorded: {sorted(stats["failed_topics"]) or "none"}')
+        disk = stats['disk']
+        if disk['disk_errors']:
+            self.get_logger().warning(
+                f'{text}; disk errors: {disk["disk_errors"]}, {disk["lost"]} messages lost, '
+                f'{disk["dropped"]} dropped'
+                + (f', still failing: {disk["failing"]}' if disk['failing'] else '')
+                + (f'; metadata.yaml not written ({disk["metadata_error"]}): '
+                   f'`bag reindex {self.output}` rebuilds it' if disk['metadata_error'] else ''))
+        else:
+            self.get_logger().info(text)
+
+    def on_exit(self) -> None:
+        """Finalise the bag when the program stops."""
+        self.close()
+
+    @property
+    def exit_code(self) -> int:
+        """Return 1 when the disk failed (the counters say what the bag holds), else 0."""
+        return 1 if self._writer.disk_status['disk_errors'] else 0
 
     def close(self) -> dict:
         """Stop recording and finalise the bag (summary, metadata.yaml); idempotent."""
@@ -268,7 +298,12 @@ class Recorder(Node):
                         break
                     data, info = taken
                     log_time = info.get('received_timestamp') or self._now().nanoseconds
-                    self._write(topic, data, log_time, info.get('source_timestamp') or log_time)
+                    try:
+                        self._write(topic, data, log_time,
+                                    info.get('source_timestamp') or log_time)
+                    except (BagError, OSError):
+                        self._write_errors += 1
+                        continue
                     self._received[topic] += 1
                     count += 1
         except Exception as err:  # noqa: B902 - best effort at close (context gone, other rclpy)
@@ -282,24 +317,14 @@ class Recorder(Node):
 
 
 def main(args=None):
-    """Run the recorder until SIGINT, SIGTERM or shutdown; return the exit code."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except BagError as err:
-        rclpy.logging.get_logger('recorder').error(str(err))
-        code = 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """
+    Run the recorder until SIGINT, SIGTERM or shutdown; return the exit code.
+
+    Signals only set a stop flag (:mod:`nnftsmc_ros.ros.stop`), so a second SIGINT while the
+    bag is being finalised cannot interrupt ``close()``: the footer, the summary and
+    metadata.yaml are always written (as far as the disk allows).
+    """
+    return run_main(Recorder, args)
 
 
 if __name__ == '__main__':

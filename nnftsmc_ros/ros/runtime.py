@@ -95,7 +95,7 @@ def spin_node(node, executor, stop=None):
             pass
 
 
-def run_main(node_class, args=None):
+def run_main(node_class, args=None, on_start=None):
     """
     Run a node program: init, spin, stop on SIGINT / SIGTERM / ``stop_requested``, clean up.
 
@@ -106,7 +106,10 @@ def run_main(node_class, args=None):
     torn down while the executor runs.  A signal that came before the node existed ends the
     program with 0 before it starts.  A node that cannot start (a bad parameter: ValueError,
     KeyError, OSError from its constructor) logs the reason and the program exits 1 without a
-    traceback.  Returns 0; exits with the non-zero code otherwise (``SystemExit``).
+    traceback (``node_class.START_ERRORS`` names more exception types meaning the same).
+    ``on_start(node)`` runs once the node exists, before spinning.  The exit code is the
+    node's ``exit_code`` attribute after the spin (0 if it has none).  Returns 0; exits with
+    the non-zero code otherwise (``SystemExit``).
     """
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -122,13 +125,15 @@ def run_main(node_class, args=None):
     try:
         try:
             node = node_class()
-        except (ValueError, KeyError, OSError) as exc:
+        except (ValueError, KeyError, OSError) + tuple(
+                getattr(node_class, 'START_ERRORS', ())) as exc:
             reason = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
             rclpy.logging.get_logger(name).error(
                 f'cannot start: {type(exc).__name__}: {reason}')
             code = 1
             return code
-        executor = make_executor(node.get_parameter('executor').value)
+        executor = make_executor(node.get_parameter('executor').value
+                                 if node.has_parameter('executor') else 'single')
         # Everything allocated so far (modules, the node) is long-lived: keep it out of the
         # collector's full passes, which otherwise pause the loop for milliseconds.
         gc.collect()
@@ -136,6 +141,8 @@ def run_main(node_class, args=None):
         if _bool_parameter(node, 'gc_disable'):
             gc.disable()  # young collections from a 1 s timer instead (off the hot path)
             node.create_timer(1.0, lambda: gc.collect(0))
+        if on_start is not None and not _STOP.is_set():
+            on_start(node)
         if not _STOP.is_set():
             spin_node(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -149,6 +156,7 @@ def run_main(node_class, args=None):
                 node.on_exit()
             finally:
                 node.destroy_node()
+            code = code or int(getattr(node, 'exit_code', 0) or 0)
         if executor is not None:
             try:
                 executor.shutdown(timeout_sec=1.0)

@@ -35,7 +35,7 @@ def defer_stop_signals():
     if threading.current_thread() is not threading.main_thread():
         return False
     program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ''
-    is_node = (program in ('arm_sim', 'controller', 'trainer', '-c')
+    is_node = (program in ('arm_sim', 'controller', 'trainer', 'recorder', 'player', '-c')
                or (program.endswith('.py') and os.sep + 'nodes' + os.sep in sys.argv[0]))
     if not is_node:
         return False
