@@ -121,3 +121,123 @@ def test_existing_output_exits_with_clear_error(tmp_path):
     assert proc.returncode == 1
     assert 'already exists' in (tmp_path / 'rec.log').read_text()
     assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml']
+
+
+def test_double_sigint_still_finalises(ros, tmp_path):
+    """Two SIGINTs in a row (an impatient Ctrl-C): exit 0, footer and metadata.yaml written."""
+    out = tmp_path / 'twice'
+    params = {'output': str(out), 'topics': f'[{TOPIC}]', 'discovery_period': 0.1}
+    proc, log = start_node_process('nnftsmc_ros.nodes.recorder', params, tmp_path / 'rec.log')
+    try:
+        node = ros.add(Node('pub_twice', context=ros.context))
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(JointState, TOPIC, qos)
+        assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None,
+                        20.0)
+        n = 500
+        sent, _ = publish_at_rate(pub, payloads(n), RATE_HZ)
+        assert wait_for(lambda: live_count(out) == n, 10.0, period=0.1)
+        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT)
+        code = stop_process(proc, signal.SIGINT, timeout=15.0)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    text = (tmp_path / 'rec.log').read_text()
+    assert code == 0, text
+    assert 'Traceback' not in text
+    reader = bag.BagReader(out)
+    assert reader.metadata is not None and reader.metadata['message_count'] == n
+    assert sum(1 for _ in reader.messages()) == n and reader.report.ok
+    with AnyReader([out]) as any_reader:  # a finished MCAP (footer) with metadata.yaml
+        assert sum(1 for _ in any_reader.messages()) == n
+
+
+def test_early_sigint_exits_0_without_traceback(tmp_path):
+    """SIGINT while the recorder is still importing: exit 0, no traceback, no bag."""
+    import time
+    out = tmp_path / 'early'
+    proc, log = start_node_process('nnftsmc_ros.nodes.recorder', {'output': str(out)},
+                                   tmp_path / 'rec.log')
+    try:
+        time.sleep(0.3)
+        code = stop_process(proc, signal.SIGINT, timeout=20.0)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    text = (tmp_path / 'rec.log').read_text()
+    assert code == 0, text
+    assert 'Traceback' not in text
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """Mount a 400 KiB tmpfs (root only: skipped with the reason elsewhere); unmount after."""
+    import os
+    import subprocess
+    mount = tmp_path / 'disk'
+    mount.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip('mounting a tmpfs needs root')
+    made = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=400k', 'tmpfs', str(mount)],
+                          capture_output=True, text=True)
+    if made.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {made.stderr.strip()}')
+    try:
+        yield mount
+    finally:
+        subprocess.run(['umount', '-l', str(mount)], capture_output=True)
+
+
+def test_disk_full_reports_true_counts(ros, tmp_path, tiny_disk):
+    """A full disk at 1 kHz: the recorder keeps running, says what the bag holds, exits 1."""
+    import re
+    out = tiny_disk / 'bag'
+    params = {'output': str(out), 'topics': f'[{TOPIC}]', 'discovery_period': 0.1,
+              'compression': 'none'}
+    proc, log = start_node_process('nnftsmc_ros.nodes.recorder', params, tmp_path / 'rec.log')
+    try:
+        node = ros.add(Node('pub_full', context=ros.context))
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(JointState, TOPIC, qos)
+        assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None,
+                        20.0)
+        n = 5000  # about 900 KB of messages for a 400 KiB disk
+        publish_at_rate(pub, payloads(n), RATE_HZ)
+        assert proc.poll() is None  # still running on a full disk
+        code = stop_process(proc, signal.SIGINT, timeout=15.0)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    text = (tmp_path / 'rec.log').read_text()
+    assert code == 1, text
+    assert 'Traceback' not in text
+    held = sum(1 for m in bag.BagReader(out).messages() if m.topic == TOPIC)
+    assert 0 < held < n
+    recorded = int(re.search(r'(\d+) messages recorded', text).group(1))
+    assert recorded == held, text[-1500:]
+    lost = re.search(r'(\d+) messages lost, (\d+) dropped', text)
+    assert lost and held + int(lost.group(1)) + int(lost.group(2)) <= n
+
+
+@pytest.mark.parametrize('damage', ['missing', 'garbage'])
+def test_player_exits_1_when_nothing_can_be_played(tmp_path, damage):
+    """A bag that does not exist or holds only garbage: the player exits 1, one clear line."""
+    path = tmp_path / 'broken'
+    if damage == 'garbage':
+        path.mkdir()
+        (path / 'broken_0.mcap').write_bytes(b'\x89MCAP0\r\n' + bytes(range(256)) * 4)
+        (path / 'metadata.yaml').write_text('rosbag2_bagfile_information: 5')
+    proc, log = start_node_process('nnftsmc_ros.nodes.player', {'bag': str(path)},
+                                   tmp_path / 'play.log')
+    try:
+        proc.wait(timeout=30)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    text = (tmp_path / 'play.log').read_text()
+    assert proc.returncode == 1, text
+    assert 'Traceback' not in text
+    assert ('does not exist' in text) if damage == 'missing' else ('played 0 messages' in text)

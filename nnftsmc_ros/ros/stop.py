@@ -21,6 +21,32 @@ def _on_stop_signal(signum, _frame):
     _STOP.set()
 
 
+#: The node programs (console scripts) of the package.
+NODE_PROGRAMS = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'composed',
+                 'foxglove_bridge')
+
+
+def is_node_program() -> bool:
+    """
+    Tell whether this process is a node program of the package.
+
+    An installed executable (``lib/nnftsmc_ros/<node>``), ``python -m nnftsmc_ros.nodes.<node>``
+    (while the package imports, ``sys.argv[0]`` is still ``-m``: ``sys.orig_argv`` says which
+    module runs), a node file run as a script, or bringup's ``python -c``.
+    """
+    argv0 = sys.argv[0] if sys.argv and sys.argv[0] else ''
+    program = os.path.basename(argv0)
+    if program in NODE_PROGRAMS + ('-c',):
+        return True
+    if program.endswith('.py') and os.sep + 'nodes' + os.sep in argv0:
+        return True
+    orig = list(getattr(sys, 'orig_argv', []))
+    if '-m' in orig:
+        index = orig.index('-m')
+        return index + 1 < len(orig) and orig[index + 1].startswith('nnftsmc_ros.nodes.')
+    return False
+
+
 def defer_stop_signals():
     """
     Turn SIGINT / SIGTERM into a stop request instead of KeyboardInterrupt / death.
@@ -34,10 +60,7 @@ def defer_stop_signals():
     """
     if threading.current_thread() is not threading.main_thread():
         return False
-    program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ''
-    is_node = (program in ('arm_sim', 'controller', 'trainer', 'recorder', 'player', '-c')
-               or (program.endswith('.py') and os.sep + 'nodes' + os.sep in sys.argv[0]))
-    if not is_node:
+    if not is_node_program():
         return False
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_stop_signal)
