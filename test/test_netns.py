@@ -12,7 +12,7 @@ pytestmark = pytest.mark.network
 
 REASON = netns.available()
 
-PUBLISHER = '''
+PUBLISHER = """
 import sys, time, rclpy
 from std_msgs.msg import Int64
 rclpy.init(); node = rclpy.create_node('lan_pub')
@@ -21,9 +21,9 @@ i, end = 0, time.time() + float(sys.argv[1])
 while time.time() < end:
     pub.publish(Int64(data=i)); i += 1
     rclpy.spin_once(node, timeout_sec=0.02)
-'''
+"""
 
-SUBSCRIBER = '''
+SUBSCRIBER = """
 import sys, time, rclpy
 from std_msgs.msg import Int64
 rclpy.init(); node = rclpy.create_node('lan_sub')
@@ -33,7 +33,7 @@ node.create_subscription(Int64, '/lan_probe',
 end = time.time() + float(sys.argv[1])
 while time.time() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
-'''
+"""
 
 
 def received(path):
