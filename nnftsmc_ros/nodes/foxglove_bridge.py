@@ -1,0 +1,212 @@
+"""
+The ``foxglove_bridge`` node: serve the live ROS topics to Foxglove over its WebSocket protocol.
+
+Built on the official Foxglove SDK (``foxglove-sdk``).  Each selected topic of the graph is
+advertised as one Foxglove channel with its ros2msg schema (the .msg text and its
+dependencies, as a rosbag2 MCAP schema holds it) and ``cdr`` message encoding.  The bridge
+subscribes to a ROS topic (raw: the CDR bytes as received) only while at least one Foxglove
+client is subscribed to its channel, and logs each message it takes to the channel with its
+reception time (ns) as the timestamp.  See ``doc/foxglove.md``.
+
+Parameters (all optional):
+
+- ``topics`` (string[], default []): topics to serve; empty = every visible topic, also those
+  that appear later (the graph is polled every ``discovery_period`` s).
+- ``host`` (string, default ``127.0.0.1``), ``port`` (int, default 8765; 0: any free port):
+  where the WebSocket server listens.  A port in use ends the node with one error line, exit 1.
+- ``include_hidden`` (bool, default false): with ``topics`` empty, also hidden topics.
+- ``qos_depth`` (int, messages, default 10): depth of the ROS subscriptions (KEEP_LAST;
+  reliability and durability adapt to the publishers, as rosbag2 does).
+- ``discovery_period`` (float, s, default 0.5), ``report_period`` (float, s, default 0 = only
+  at the end): graph polling and counter logging periods.
+
+A topic whose type cannot be resolved (no .msg definition, no Python class) is skipped with
+one warning and counted; a client that disconnects only ends its subscriptions.
+"""
+
+import queue
+import time
+
+import foxglove
+from foxglove.websocket import ServerListener
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from ..ros.foxglove_channels import (ChannelBook, MESSAGE_ENCODING, PARAMETERS, parse_settings,
+                                     SCHEMA_ENCODING)
+from ..ros.messages import import_message_class
+from ..ros.qos import subscription_qos
+from ..ros.runtime import run_main
+
+
+class _Listener(ServerListener):
+    """Queue the clients' (un)subscriptions (SDK thread) for the executor thread."""
+
+    def __init__(self, events, wake):
+        self.events = events
+        self.wake = wake
+
+    def _put(self, client, channel, delta):
+        self.events.put((int(channel.id), int(client.id), delta))
+        try:
+            self.wake()
+        except Exception:  # noqa: B902 - the node is already gone: nothing to wake
+            pass
+
+    def on_subscribe(self, client, channel):
+        self._put(client, channel, 1)
+
+    def on_unsubscribe(self, client, channel):
+        self._put(client, channel, -1)
+
+
+class FoxgloveBridge(Node):
+    """Serve graph topics as Foxglove channels; see the module docstring for parameters."""
+
+    NODE_NAME = 'foxglove_bridge'
+
+    def __init__(self, **kwargs):
+        """Declare the parameters and start the WebSocket server (OSError if it cannot)."""
+        super().__init__(self.NODE_NAME, **kwargs)
+        for name, (default, text) in PARAMETERS.items():
+            # dynamic typing: a bad value gets parse_settings' one-line error, not rclpy's
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=text, dynamic_typing=True))
+        settings = parse_settings({name: self.get_parameter(name).value
+                                   for name in PARAMETERS})
+        host, port = settings.host, settings.port
+        self.book = ChannelBook(settings.topics, settings.include_hidden)
+        self._depth = settings.qos_depth
+        self._channels = {}   # topic -> foxglove.Channel
+        self._classes = {}    # topic -> message class
+        self._ros_subs = {}   # topic -> raw subscription (while watched)
+        self._events = queue.SimpleQueue()
+        self._closed = False
+        self._wake = self.create_guard_condition(self._apply_client_events)
+        self._fox = foxglove.Context()
+        try:
+            self.server = foxglove.start_server(
+                name=self.get_fully_qualified_name(), host=host, port=port, context=self._fox,
+                server_listener=_Listener(self._events, self._wake.trigger))
+        except (RuntimeError, OverflowError, ValueError) as err:
+            self.destroy_guard_condition(self._wake)
+            raise OSError(f'cannot serve the Foxglove WebSocket on {host}:{port}: {err}') \
+                from None
+        self.url = f'ws://{host}:{self.server.port}'
+        wanted = ', '.join(self.book.wanted) or 'all topics'
+        self.get_logger().info(f'serving {wanted} on {self.url} (Foxglove: Open connection > '
+                               'Foxglove WebSocket)')
+        self.create_timer(max(0.05, settings.discovery_period), self.discover)
+        if settings.report_period > 0:
+            self.create_timer(settings.report_period, self.report)
+        self.discover()
+
+    # -- channels --------------------------------------------------------------------------
+
+    def discover(self):
+        """Advertise a channel for every selected topic of the graph not yet served."""
+        if self._closed:
+            return
+        for name, types in self.get_topic_names_and_types():
+            skipped = self.book.skipped
+            plan = self.book.plan(name, types)
+            if plan is None:
+                self._warn_skipped(name, skipped)
+                continue
+            try:
+                cls = import_message_class(plan.type_name)
+                schema = foxglove.Schema(name=plan.type_name, encoding=SCHEMA_ENCODING,
+                                         data=plan.schema.encode('utf-8'))
+                channel = foxglove.Channel(name, schema=schema, context=self._fox,
+                                           message_encoding=MESSAGE_ENCODING)
+            except (ImportError, RuntimeError, ValueError, TypeError) as err:
+                self.book.fail(name, tuple(types), str(err))
+                self._warn_skipped(name, skipped)
+                continue
+            self._channels[name], self._classes[name] = channel, cls
+            self.book.add(plan, channel.id())
+            self.get_logger().info(f'advertising {name} ({plan.type_name})')
+
+    def _warn_skipped(self, topic, skipped_before):
+        if self.book.skipped != skipped_before:
+            self.get_logger().warning(f'not serving {topic} (skipped, the other topics are '
+                                      f'served): {self.book.failed[topic][1]}')
+
+    def _apply_client_events(self):
+        """Start / stop ROS subscriptions as the first client comes / the last one leaves."""
+        while not self._closed:
+            try:
+                channel_id, client_id, delta = self._events.get_nowait()
+            except queue.Empty:
+                return
+            if delta > 0:
+                topic = self.book.client_subscribed(channel_id)
+                if topic is not None:
+                    self._subscribe(topic)
+            else:
+                topic = self.book.client_unsubscribed(channel_id)
+                if topic is not None and topic in self._ros_subs:
+                    self.destroy_subscription(self._ros_subs.pop(topic))
+            if topic is not None:
+                what = 'watching' if delta > 0 else 'no client left on'
+                self.get_logger().info(f'client {client_id}: {what} {topic}')
+
+    def _subscribe(self, topic):
+        offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
+        self._ros_subs[topic] = self.create_subscription(
+            self._classes[topic], topic, self._forwarder(topic),
+            subscription_qos(offered, self._depth), raw=True)
+
+    def _forwarder(self, topic):
+        channel = self._channels[topic]
+        book = self.book
+
+        def forward(data, info):
+            stamp = info.get('received_timestamp') or time.time_ns()
+            try:
+                channel.log(data, log_time=int(stamp))
+            except Exception:  # noqa: B902 - the SDK's errors: count, keep serving
+                book.log_errors += 1
+                return
+            book.count(topic)
+
+        return forward
+
+    # -- reporting and shutdown ------------------------------------------------------------
+
+    def stats(self):
+        """Return the bridge's counters (see :meth:`ChannelBook.stats`) and its URL."""
+        return dict(self.book.stats(), url=self.url)
+
+    def report(self):
+        """Log the counters."""
+        self.get_logger().info(self.book.summary())
+
+    def close(self):
+        """Stop the server and close the channels; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.server.stop()
+        for channel in self._channels.values():
+            channel.close()
+
+    def on_exit(self):
+        """Log the counters, then stop serving."""
+        if not self._closed and self.context.ok():
+            self.report()
+        self.close()
+
+    def destroy_node(self):
+        """Stop serving, then destroy the node."""
+        self.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the bridge (``ros2 run nnftsmc_ros foxglove_bridge``) until SIGINT / SIGTERM."""
+    return run_main(FoxgloveBridge, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,324 @@
+"""
+What the Foxglove bridge keeps track of, without rclpy or the Foxglove SDK.
+
+- :func:`parse_settings` validates the bridge's parameters (:data:`PARAMETERS`) into
+  :class:`Settings`; :func:`check_endpoint` the ``host`` / ``port`` pair.
+- :class:`ChannelBook` decides which graph topics become Foxglove channels (all visible
+  topics by default, or the ``topics`` parameter), looks up their ros2msg schema (the text a
+  rosbag2 MCAP schema holds, :func:`nnftsmc_ros.bags.schema.resolve_schema`), keeps the topic
+  <-> channel id map, counts the Foxglove clients subscribed to each channel (the bridge
+  subscribes to a ROS topic only while someone watches it) and the messages forwarded, and
+  records each topic that cannot be bridged (skipped once, with the reason, and counted).
+- :func:`build_layout` returns the shipped Foxglove layout
+  (``config/foxglove/nnftsmc_layout.json``): plots of q vs q_d per joint, the tracking errors
+  e1 = q - q_d, the torques tau, the DDPG compensation a and the compensator version, all on
+  one time base (receive time).
+"""
+
+import ipaddress
+from typing import Callable, Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
+
+from ..bags.errors import SchemaError
+from ..bags.schema import normalize_type_name, resolve_schema
+from ..names import (COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC, EXECUTORS, JOINT_NAMES,
+                     JOINT_STATES_TOPIC, REFERENCE_TOPIC)
+
+#: Defaults of the bridge's ``host`` and ``port`` parameters (loopback: nothing leaves the
+#: machine unless asked).
+DEFAULT_HOST = '127.0.0.1'
+DEFAULT_PORT = 8765
+#: How the channels are advertised: ROS 2 .msg schemas, CDR-serialized messages.
+SCHEMA_ENCODING = 'ros2msg'
+MESSAGE_ENCODING = 'cdr'
+
+#: Entries of ``/controller/state`` the layout plots (the controller's ``STATE_LAYOUT``).
+STATE_E1 = (4, 5)          # e1 = q - q_d per joint, rad
+STATE_COMPENSATION = (8, 9)  # a, DDPG compensation per joint, N m
+STATE_VERSION = 10         # compensator version (-1: none)
+
+
+#: The bridge's parameters: name -> (default, description).
+PARAMETERS = {
+    'topics': ([], 'topics to serve; empty: every visible topic, also later ones'),
+    'host': (DEFAULT_HOST, 'address the WebSocket server listens on (127.0.0.1: this '
+             'machine only)'),
+    'port': (DEFAULT_PORT, 'TCP port of the WebSocket server; 0: any free port'),
+    'include_hidden': (False, 'with topics empty, also serve hidden topics'),
+    'qos_depth': (10, 'depth of the ROS subscriptions, messages (KEEP_LAST)'),
+    'discovery_period': (0.5, 'graph polling period, s'),
+    'report_period': (0.0, 'counter logging period, s; 0: only at the end'),
+    'executor': ('single', f'executor: one of {EXECUTORS}'),
+}
+
+
+class Settings(NamedTuple):
+    """The bridge's validated parameters (see :data:`PARAMETERS`)."""
+
+    topics: Tuple[str, ...]
+    host: str
+    port: int
+    include_hidden: bool
+    qos_depth: int
+    discovery_period: float
+    report_period: float
+
+
+def _number(name, value, kind, minimum, exclusive=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'parameter {name} must be a number, got {value!r}')
+    if kind is int and value != int(value):
+        raise ValueError(f'parameter {name} must be a whole number, got {value!r}')
+    value = kind(value)
+    if not (value > minimum if exclusive else value >= minimum) or value != value \
+            or value in (float('inf'), float('-inf')):
+        raise ValueError(f'parameter {name} must be {">" if exclusive else ">="} {minimum} '
+                         f'and finite, got {value!r}')
+    return value
+
+
+def parse_settings(values: dict) -> Settings:
+    """Return the :class:`Settings` of parameter values; raise ValueError naming a bad one."""
+    topics = values.get('topics') or []
+    if isinstance(topics, str):
+        topics = [topics]
+    if not all(isinstance(t, str) for t in topics):
+        raise ValueError(f'parameter topics must be a list of topic names, got {topics!r}')
+    include_hidden = values.get('include_hidden', False)
+    if not isinstance(include_hidden, bool):
+        raise ValueError(f'parameter include_hidden must be true or false, got '
+                         f'{include_hidden!r}')
+    host, port = check_endpoint(values.get('host', DEFAULT_HOST),
+                                values.get('port', DEFAULT_PORT))
+    if values.get('executor', 'single') not in EXECUTORS:
+        raise ValueError(f'parameter executor must be one of {EXECUTORS}, got '
+                         f'{values.get("executor")!r}')
+    return Settings(
+        topics=tuple(absolute_topic(t) for t in topics if t.strip()), host=host, port=port,
+        include_hidden=include_hidden,
+        qos_depth=_number('qos_depth', values.get('qos_depth', 10), int, 1),
+        discovery_period=_number('discovery_period', values.get('discovery_period', 0.5),
+                                 float, 0.0, exclusive=True),
+        report_period=_number('report_period', values.get('report_period', 0.0), float, 0.0))
+
+
+def absolute_topic(name: str) -> str:
+    """Return ``name`` with a leading slash (topic names from parameters)."""
+    name = str(name).strip()
+    return name if name.startswith('/') else '/' + name
+
+
+def is_hidden(name: str) -> bool:
+    """Return True for a hidden topic (a name part starting with an underscore)."""
+    return any(part.startswith('_') for part in name.split('/') if part)
+
+
+def check_endpoint(host, port) -> Tuple[str, int]:
+    """
+    Return (host, port) of the WebSocket server, or raise ValueError with the reason.
+
+    ``port`` is 0 (any free port) to 65535; ``host`` is an IP address or a host name.
+    """
+    if isinstance(port, bool) or not isinstance(port, int):
+        raise ValueError(f'port must be an integer, got {port!r}')
+    if not 0 <= port <= 65535:
+        raise ValueError(f'port must be 0 (any free port) to 65535, got {port}')
+    host = str(host).strip()
+    if not host:
+        raise ValueError('host must not be empty (127.0.0.1 serves this machine only)')
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if not all(part and len(part) < 64 and part.replace('-', '').isalnum()
+                   for part in host.split('.')):
+            raise ValueError(f'host {host!r} is neither an IP address nor a host name') from None
+    return host, port
+
+
+class TopicPlan(NamedTuple):
+    """A topic to advertise: its name, its type ``pkg/msg/Type`` and its ros2msg schema."""
+
+    topic: str
+    type_name: str
+    schema: str
+
+
+class ChannelBook:
+    """
+    Topic selection, schemas, channel ids, subscriber counts and counters of the bridge.
+
+    Single-threaded: the node calls it from its executor only.  ``resolve`` (default
+    :func:`resolve_schema`) maps a type name to its ros2msg text or raises SchemaError.
+    """
+
+    def __init__(self, topics: Iterable[str] = (), include_hidden: bool = False,
+                 resolve: Callable[[str], str] = resolve_schema):
+        """Bridge ``topics`` (empty: every visible topic); see the class docstring."""
+        self.wanted = [absolute_topic(t) for t in topics]
+        self.include_hidden = bool(include_hidden)
+        self.resolve = resolve
+        self.types: Dict[str, str] = {}          # topic -> type of its channel
+        self.channel_of: Dict[str, int] = {}     # topic -> channel id
+        self.topic_of: Dict[int, str] = {}       # channel id -> topic
+        self.watchers: Dict[int, int] = {}       # channel id -> subscribed clients
+        self.forwarded: Dict[str, int] = {}      # topic -> messages logged to the channel
+        self.failed: Dict[str, Tuple[Tuple[str, ...], str]] = {}  # topic -> (types, reason)
+        self.skipped = 0                          # topics refused (each distinct refusal)
+        self.log_errors = 0                       # messages that could not be logged
+
+    # -- discovery -------------------------------------------------------------------------
+
+    def selected(self, topic: str) -> bool:
+        """Return whether ``topic`` is to be bridged."""
+        if self.wanted:
+            return topic in self.wanted
+        return self.include_hidden or not is_hidden(topic)
+
+    def plan(self, topic: str, types: Sequence[str]) -> Optional[TopicPlan]:
+        """
+        Return the plan of a newly seen topic, or None (not selected, known, or refused).
+
+        A topic whose type has no schema is recorded in :attr:`failed` and counted once
+        (again only if its types change).  A topic of several types takes the first.
+        """
+        types = tuple(str(t) for t in types)
+        if topic in self.channel_of or not types or not self.selected(topic):
+            return None
+        if topic in self.failed and self.failed[topic][0] == types:
+            return None
+        try:
+            type_name = normalize_type_name(types[0])
+            schema = self.resolve(type_name)
+        except SchemaError as err:
+            self.fail(topic, types, str(err))
+            return None
+        return TopicPlan(topic, type_name, schema)
+
+    def fail(self, topic: str, types: Sequence[str], reason: str) -> None:
+        """Record that ``topic`` (of ``types``) cannot be bridged, and count it."""
+        self.failed[topic] = (tuple(types), reason)
+        self.skipped += 1
+
+    def add(self, plan: TopicPlan, channel_id: int) -> None:
+        """Record the channel advertised for ``plan``."""
+        self.types[plan.topic] = plan.type_name
+        self.channel_of[plan.topic] = int(channel_id)
+        self.topic_of[int(channel_id)] = plan.topic
+        self.watchers[int(channel_id)] = 0
+        self.forwarded[plan.topic] = 0
+        self.failed.pop(plan.topic, None)
+
+    def missing(self) -> List[str]:
+        """Return the requested topics that have no channel yet."""
+        return [t for t in self.wanted if t not in self.channel_of]
+
+    # -- Foxglove clients ------------------------------------------------------------------
+
+    def client_subscribed(self, channel_id: int) -> Optional[str]:
+        """Count a client subscription; return the topic if it is the channel's first."""
+        channel_id = int(channel_id)
+        if channel_id not in self.topic_of:
+            return None
+        self.watchers[channel_id] += 1
+        return self.topic_of[channel_id] if self.watchers[channel_id] == 1 else None
+
+    def client_unsubscribed(self, channel_id: int) -> Optional[str]:
+        """Count a client leaving a channel; return the topic if nobody watches it now."""
+        channel_id = int(channel_id)
+        if not self.watchers.get(channel_id):
+            return None
+        self.watchers[channel_id] -= 1
+        return self.topic_of[channel_id] if self.watchers[channel_id] == 0 else None
+
+    # -- messages --------------------------------------------------------------------------
+
+    def count(self, topic: str) -> None:
+        """Count one message forwarded on ``topic``."""
+        self.forwarded[topic] = self.forwarded.get(topic, 0) + 1
+
+    def stats(self) -> dict:
+        """Return the counters: channels, forwarded messages, refused topics, log errors."""
+        return {'channels': dict(self.types), 'forwarded': dict(self.forwarded),
+                'total': sum(self.forwarded.values()), 'skipped': self.skipped,
+                'failed_topics': {k: v[1] for k, v in self.failed.items()},
+                'watched': sorted(self.topic_of[c] for c, n in self.watchers.items() if n),
+                'log_errors': self.log_errors}
+
+    def summary(self) -> str:
+        """Return the counters as one log line."""
+        s = self.stats()
+        per_topic = ', '.join(f'{k}: {v}' for k, v in sorted(s['forwarded'].items()) if v)
+        return (f'{s["total"]} messages forwarded ({per_topic or "none"}); '
+                f'{len(s["channels"])} channels; {s["skipped"]} topics skipped '
+                f'({", ".join(sorted(s["failed_topics"])) or "none"}); '
+                f'{s["log_errors"]} log errors')
+
+
+# --------------------------------------------------------------------------------------------
+# The shipped layout (the Foxglove app's "Import from file..." format)
+# --------------------------------------------------------------------------------------------
+
+#: Keys of every Plot panel config of the layout (the app's PlotConfig).
+_PLOT_DEFAULTS = {
+    'showXAxisLabels': True, 'showYAxisLabels': True, 'showLegend': True,
+    'legendDisplay': 'top', 'showPlotValuesInLegend': True, 'isSynced': True,
+    'xAxisVal': 'timestamp', 'sidebarDimension': 240,
+}
+
+
+def _series(path: str, label: str, color: str) -> dict:
+    return {'value': path, 'enabled': True, 'timestampMethod': 'receiveTime',
+            'label': label, 'color': color}
+
+
+def _plot(title: str, y_label: str, series: List[dict]) -> dict:
+    return {'title': title, 'paths': series, 'yAxisLabel': y_label, **_PLOT_DEFAULTS}
+
+
+def layout_panels() -> Dict[str, dict]:
+    """Return the Plot panels of the layout by panel id (``Plot!<name>``)."""
+    colors = ('#1f77b4', '#d62728')  # measured / reference, joint 1 / joint 2
+    panels = {}
+    for j, joint in enumerate(JOINT_NAMES):
+        panels[f'Plot!q_{joint}'] = _plot(
+            f'{joint}: q vs q_d (rad)', 'rad',
+            [_series(f'{JOINT_STATES_TOPIC}.position[{j}]', f'q{j + 1}', colors[0]),
+             _series(f'{REFERENCE_TOPIC}.position[{j}]', f'q_d{j + 1}', colors[1])])
+    panels['Plot!errors'] = _plot(
+        'tracking errors e1 = q - q_d (rad)', 'rad',
+        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{i}]', f'e1_{j + 1}', colors[j])
+         for j, i in enumerate(STATE_E1)])
+    panels['Plot!torques'] = _plot(
+        'torques tau (N m)', 'N m',
+        [_series(f'{COMMANDS_TOPIC}.data[{j}]', f'tau{j + 1}', colors[j])
+         for j in range(len(JOINT_NAMES))])
+    panels['Plot!compensation'] = _plot(
+        'DDPG compensation a (N m)', 'N m',
+        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{i}]', f'a{j + 1}', colors[j])
+         for j, i in enumerate(STATE_COMPENSATION)])
+    panels['Plot!version'] = _plot(
+        'compensator version (-1: none)', 'version',
+        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{STATE_VERSION}]', 'version', colors[0])])
+    return panels
+
+
+def build_layout() -> dict:
+    """
+    Return the Foxglove layout: three rows of two plots.
+
+    Row 1: q vs q_d of joint 1 and joint 2; row 2: errors e1 and torques tau; row 3: the
+    compensation a and the compensator version.  The structure is the app's exported layout
+    (``configById``, a mosaic ``layout`` tree of ``first`` / ``second`` / ``direction`` /
+    ``splitPercentage``, ``globalVariables``, ``userNodes``, ``playbackConfig``).
+    """
+    ids = list(layout_panels())
+
+    def row(a, b):
+        return {'first': a, 'second': b, 'direction': 'row', 'splitPercentage': 50}
+
+    rows = [row(ids[0], ids[1]), row(ids[2], ids[3]), row(ids[4], ids[5])]
+    mosaic = {'first': rows[0],
+              'second': {'first': rows[1], 'second': rows[2], 'direction': 'column',
+                         'splitPercentage': 50},
+              'direction': 'column', 'splitPercentage': 33.3}
+    return {'configById': layout_panels(), 'globalVariables': {}, 'userNodes': {},
+            'playbackConfig': {'speed': 1}, 'layout': mosaic}
