@@ -18,7 +18,7 @@ import struct
 import time
 
 from nnftsmc_ros.bags import SchemaError
-from nnftsmc_ros.names import (COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC, JOINT_NAMES,
+from nnftsmc_ros.names import (COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC, DONE_TOPIC, JOINT_NAMES,
                                JOINT_STATES_TOPIC, REFERENCE_TOPIC)
 from nnftsmc_ros.ros.foxglove_channels import (build_layout, ChannelBook, check_endpoint,
                                                MESSAGE_ENCODING, PARAMETERS, parse_settings,
@@ -251,8 +251,9 @@ def joint_state(k):
 def test_bridge_serves_decodable_joint_states_and_survives_bad_input(ros):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
+    from std_msgs.msg import Bool, String
     from nnftsmc_ros.nodes.foxglove_bridge import FoxgloveBridge
+    from nnftsmc_ros.ros.qos import latched_qos
     from rclpy.parameter import Parameter
 
     bridge = FoxgloveBridge(context=ros.context, parameter_overrides=[
@@ -272,6 +273,7 @@ def test_bridge_serves_decodable_joint_states_and_survives_bad_input(ros):
         ros.add(talker)
         pub = talker.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
         talker.create_publisher(String, '/unresolvable', 10)
+        talker.create_publisher(Bool, DONE_TOPIC, latched_qos()).publish(Bool(data=True))
         published = {}
 
         def publish():
@@ -301,6 +303,9 @@ def test_bridge_serves_decodable_joint_states_and_survives_bad_input(ros):
             time.sleep(0.05)
         assert bridge.stats()['watched'] == []
         assert JOINT_STATES_TOPIC not in bridge._ros_subs
+        # a latched topic published long before the client came still arrives
+        _, _, channel, messages = asyncio.run(watch(url, DONE_TOPIC, count=1))
+        assert decoder_for(channel)(messages[0][2]).data is True
     finally:
         bridge.close()
 
