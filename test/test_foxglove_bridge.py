@@ -93,7 +93,7 @@ def test_parse_settings_defaults_and_bad_values():
     assert one.topics == ('/joint_states',) and one.discovery_period == 1.0
     for bad in ({'qos_depth': 0}, {'qos_depth': 2.5}, {'discovery_period': 0.0},
                 {'report_period': float('nan')}, {'report_period': -1.0},
-                {'include_hidden': 'yes'}, {'topics': [1, 2]}, {'executor': 'fast'},
+                {'include_hidden': 'yes'}, {'topics': [1, 2]}, {'executor': 'events'},
                 {'port': 'abc'}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             parse_settings(bad)

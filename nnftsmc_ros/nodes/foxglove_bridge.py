@@ -38,26 +38,21 @@ from ..ros.messages import import_message_class
 from ..ros.qos import subscription_qos
 from ..ros.runtime import run_main
 
+#: s; how often the clients' (un)subscriptions are applied to the ROS subscriptions.
+CLIENT_EVENT_PERIOD = 0.05
+
 
 class _Listener(ServerListener):
     """Queue the clients' (un)subscriptions (SDK thread) for the executor thread."""
 
-    def __init__(self, events, wake):
+    def __init__(self, events):
         self.events = events
-        self.wake = wake
-
-    def _put(self, client, channel, delta):
-        self.events.put((int(channel.id), int(client.id), delta))
-        try:
-            self.wake()
-        except Exception:  # noqa: B902 - the node is already gone: nothing to wake
-            pass
 
     def on_subscribe(self, client, channel):
-        self._put(client, channel, 1)
+        self.events.put((int(channel.id), int(client.id), 1))
 
     def on_unsubscribe(self, client, channel):
-        self._put(client, channel, -1)
+        self.events.put((int(channel.id), int(client.id), -1))
 
 
 class FoxgloveBridge(Node):
@@ -82,14 +77,12 @@ class FoxgloveBridge(Node):
         self._ros_subs = {}   # topic -> raw subscription (while watched)
         self._events = queue.SimpleQueue()
         self._closed = False
-        self._wake = self.create_guard_condition(self._apply_client_events)
         self._fox = foxglove.Context()
         try:
             self.server = foxglove.start_server(
                 name=self.get_fully_qualified_name(), host=host, port=port, context=self._fox,
-                server_listener=_Listener(self._events, self._wake.trigger))
+                server_listener=_Listener(self._events))
         except (RuntimeError, OverflowError, ValueError) as err:
-            self.destroy_guard_condition(self._wake)
             raise OSError(f'cannot serve the Foxglove WebSocket on {host}:{port}: {err}') \
                 from None
         self.url = f'ws://{host}:{self.server.port}'
@@ -97,6 +90,8 @@ class FoxgloveBridge(Node):
         self.get_logger().info(f'serving {wanted} on {self.url} (Foxglove: Open connection > '
                                'Foxglove WebSocket)')
         self.create_timer(max(0.05, settings.discovery_period), self.discover)
+        # (guard conditions would wake sooner, but the EventsExecutor does not support them)
+        self.create_timer(CLIENT_EVENT_PERIOD, self._apply_client_events)
         if settings.report_period > 0:
             self.create_timer(settings.report_period, self.report)
         self.discover()
@@ -152,10 +147,14 @@ class FoxgloveBridge(Node):
                 self.get_logger().info(f'client {client_id}: {what} {topic}')
 
     def _subscribe(self, topic):
-        offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
-        self._ros_subs[topic] = self.create_subscription(
-            self._classes[topic], topic, self._forwarder(topic),
-            subscription_qos(offered, self._depth), raw=True)
+        try:
+            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
+            self._ros_subs[topic] = self.create_subscription(
+                self._classes[topic], topic, self._forwarder(topic),
+                subscription_qos(offered, self._depth), raw=True)
+        except Exception as err:  # noqa: B902 - rclpy's errors: count, keep serving the rest
+            self.book.log_errors += 1
+            self.get_logger().warning(f'cannot subscribe to {topic}: {err!r}')
 
     def _forwarder(self, topic):
         channel = self._channels[topic]

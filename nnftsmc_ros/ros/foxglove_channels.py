@@ -20,8 +20,8 @@ from typing import Callable, Dict, Iterable, List, NamedTuple, Optional, Sequenc
 
 from ..bags.errors import SchemaError
 from ..bags.schema import normalize_type_name, resolve_schema
-from ..names import (COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC, EXECUTORS, JOINT_NAMES,
-                     JOINT_STATES_TOPIC, REFERENCE_TOPIC)
+from ..names import (COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
+                     REFERENCE_TOPIC)
 
 #: Defaults of the bridge's ``host`` and ``port`` parameters (loopback: nothing leaves the
 #: machine unless asked).
@@ -47,7 +47,7 @@ PARAMETERS = {
     'qos_depth': (10, 'depth of the ROS subscriptions, messages (KEEP_LAST)'),
     'discovery_period': (0.5, 'graph polling period, s'),
     'report_period': (0.0, 'counter logging period, s; 0: only at the end'),
-    'executor': ('single', f'executor: one of {EXECUTORS}'),
+    'executor': ('single', 'executor: single (the EventsExecutor is not supported here)'),
 }
 
 
@@ -89,8 +89,10 @@ def parse_settings(values: dict) -> Settings:
                          f'{include_hidden!r}')
     host, port = check_endpoint(values.get('host', DEFAULT_HOST),
                                 values.get('port', DEFAULT_PORT))
-    if values.get('executor', 'single') not in EXECUTORS:
-        raise ValueError(f'parameter executor must be one of {EXECUTORS}, got '
+    if values.get('executor', 'single') != 'single':
+        # With rclpy's EventsExecutor the bridge stopped serving within seconds in both
+        # tries (connections refused, a subscription without data; cause not found).
+        raise ValueError(f'parameter executor must be single for the bridge, got '
                          f'{values.get("executor")!r}')
     return Settings(
         topics=tuple(absolute_topic(t) for t in topics if t.strip()), host=host, port=port,
