@@ -8,6 +8,9 @@ matplotlib's Agg backend (no display needed).
 import json
 import math
 import os
+import zlib
+
+import numpy as np
 
 
 #: The paper's Tables 4 and 5 (RMS over its unstated scenario): E_s1, E_s2 (rad),
@@ -19,8 +22,18 @@ PAPER_RESULTS = {
     'ddpg_nnftsmc': {'rms_position': [0.0690, 0.0757], 'rms_velocity': [0.5416, 0.4756]},
 }
 
+#: Display names of the laws; :func:`law_label` covers names not listed here.
 LABELS = {'tsmc': 'TSMC', 'ntsmc': 'NTSMC', 'rbf_smc': 'RBF-SMC', 'nnftsmc': 'NNFTSMC',
-          'ddpg_nnftsmc': 'DDPG-NNFTSMC'}
+          'ddpg_nnftsmc': 'DDPG-NNFTSMC', 'tde_nnftsmc': 'TDE-NNFTSMC'}
+
+#: One fixed colour per law (matplotlib's tab10), the same in every figure whatever subset
+#: of laws is plotted.  :func:`law_color` gives names not listed here a colour of their own.
+LAW_COLORS = {'tsmc': '#1f77b4', 'ntsmc': '#ff7f0e', 'rbf_smc': '#2ca02c',
+              'nnftsmc': '#d62728', 'ddpg_nnftsmc': '#9467bd', 'tde_nnftsmc': '#8c564b'}
+#: Colours for law names without an entry in LAW_COLORS (picked by a stable hash).
+EXTRA_COLORS = ('#e377c2', '#17becf', '#bcbd22', '#7f7f7f', '#393b79', '#ad494a')
+#: Colour and style of the reference q_d, dq_d.
+REFERENCE_STYLE = {'color': 'black', 'linestyle': '--', 'linewidth': 1.0}
 
 #: Figure file names (paper's Figures 4-8) and what each plots.
 FIGURES = (
@@ -32,6 +45,44 @@ FIGURES = (
 )
 
 
+def _scenario_key(scenario):
+    return (scenario.duration, scenario.dt, tuple(scenario.position), tuple(scenario.velocity),
+            tuple(scenario.reference.joints), scenario.params, scenario.model_error,
+            scenario.torque_limit)
+
+
+def is_paper_scenario(scenario):
+    """
+    Return whether ``scenario`` is the paper's default one (``paper_default.yaml``).
+
+    Compared by content (duration, dt, initial state, reference, plant, model error, torque
+    limit), not by name or path: only then are the paper's Tables 4-5 a meaningful context.
+    """
+    from ..arm.scenario import load_scenario, ScenarioError
+    try:
+        return _scenario_key(scenario) == _scenario_key(load_scenario(None))
+    except ScenarioError:
+        return False
+
+
+def law_label(name):
+    """Return the display name of a law (``LABELS``, else the name in capitals)."""
+    return LABELS.get(name, name.upper().replace('_', '-'))
+
+
+def law_color(name):
+    """
+    Return the fixed colour of a law, as a matplotlib colour string.
+
+    Depends on the name only: a law keeps its colour in any ``--controllers`` subset and in
+    every figure.  Names not in :data:`LAW_COLORS` get one of :data:`EXTRA_COLORS` chosen by
+    a CRC-32 of the name (stable across runs, unlike ``hash``).
+    """
+    if name in LAW_COLORS:
+        return LAW_COLORS[name]
+    return EXTRA_COLORS[zlib.crc32(name.encode('utf-8')) % len(EXTRA_COLORS)]
+
+
 def _fmt(value, digits=4):
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return 'n/a'
@@ -40,29 +91,40 @@ def _fmt(value, digits=4):
     return f'{value:.{digits}f}'
 
 
-def results_table(results):
-    """
-    Return Tables 4 and 5 with ours beside the paper's, plus chattering and timing.
+def _pair(m, key):
+    """Return the per-joint list ``m[key]``, or (None, None) for a metric the dict lacks."""
+    return m.get(key) or [None, None]
 
-    ``results`` maps controller name to the metric dict of :meth:`Episode.metrics`.
+
+def results_table(results, paper=True):
     """
-    head = ['controller', 'E_s1 ours', 'E_s1 paper', 'E_s2 ours', 'E_s2 paper',
-            'E_v1 ours', 'E_v1 paper', 'E_v2 ours', 'E_v2 paper', 'TV1 N m/s', 'TV2 N m/s',
-            't_reach1 s', 't_reach2 s', 'p99 us', 'ticks/s']
+    Return Tables 4 and 5 (ours, and the paper's beside when ``paper``), effort and timing.
+
+    ``results`` maps controller name to the metric dict of :meth:`Episode.metrics`.  The
+    paper's numbers belong to its own scenario: pass ``paper=False`` for any other scenario
+    (the columns are left out).  t_enter: first entry into |s| < 0.01; t_stay: from when it
+    stays there; peak: max |tau|.
+    """
+    head = ['controller']
+    for key in ('E_s1', 'E_s2', 'E_v1', 'E_v2'):
+        head += [f'{key} ours', f'{key} paper'] if paper else [key]
+    head += ['TV1 N m/s', 'TV2 N m/s', 'peak1 N m', 'peak2 N m', 't_enter1 s', 't_enter2 s',
+             't_stay1 s', 't_stay2 s', 'p99 us', 'ticks/s']
     rows = []
     for name, m in results.items():
-        paper = PAPER_RESULTS.get(name, {})
-        pp = paper.get('rms_position', [None, None])
-        pv = paper.get('rms_velocity', [None, None])
-        rows.append([LABELS.get(name, name),
-                     _fmt(m['rms_position'][0]), _fmt(pp[0]),
-                     _fmt(m['rms_position'][1]), _fmt(pp[1]),
-                     _fmt(m['rms_velocity'][0]), _fmt(pv[0]),
-                     _fmt(m['rms_velocity'][1]), _fmt(pv[1]),
-                     _fmt(m['torque_tv_per_s'][0], 1), _fmt(m['torque_tv_per_s'][1], 1),
-                     _fmt(m['reaching_time'][0], 3), _fmt(m['reaching_time'][1], 3),
-                     _fmt(m.get('compute_us_p99'), 1),
-                     _fmt(m.get('ticks_per_second'), 0)])
+        ref = PAPER_RESULTS.get(name, {})
+        row = [law_label(name)]
+        for key in ('rms_position', 'rms_velocity'):
+            for j in range(2):
+                row.append(_fmt(m[key][j]))
+                if paper:
+                    row.append(_fmt(ref.get(key, [None, None])[j]))
+        row += [_fmt(v, 1) for v in m['torque_tv_per_s']]
+        row += [_fmt(v, 1) for v in _pair(m, 'max_abs_torque')]
+        row += [_fmt(v, 3) for v in m['reaching_time']]
+        row += [_fmt(v, 3) for v in _pair(m, 'reaching_time_stays')]
+        row += [_fmt(m.get('compute_us_p99'), 1), _fmt(m.get('ticks_per_second'), 0)]
+        rows.append(row)
     widths = [max(len(head[i]), *(len(r[i]) for r in rows)) for i in range(len(head))]
     fmt = '  '.join('{:>%d}' % w for w in widths)
     return '\n'.join([fmt.format(*head)] + [fmt.format(*r) for r in rows])
@@ -89,51 +151,317 @@ def _series(episode, key):
     return episode.tau, None
 
 
-def write_figures(outdir, episodes):
-    """Write the Figures 4-8 PNGs (one panel per joint, every controller); return paths."""
+def transient_time(episodes):
+    """
+    Return the length (s) of the start-up transient kept out of the linear y-ranges.
+
+    5 % of the longest run, at least 50 ms: 0.5 s of the 10 s default scenario, where the
+    laws reach their surfaces in 0.3-1.7 s and DDPG-NNFTSMC's 440 N m start-up torque has
+    decayed below 72 N m after 0.1 s.
+    """
+    ends = [float(ep.t[-1]) for ep in episodes.values() if len(ep.t)]
+    return max(0.05, 0.05 * max(ends, default=0.0))
+
+
+def robust_ylim(curves, t_skip, margin=0.08, keep_full=1.5):
+    """
+    Return (low, high, clipped) y-limits of ``curves`` [(t, y), ...] for a linear panel.
+
+    The range of the samples with t >= ``t_skip`` (so the start-up transient does not set
+    the scale), widened by ``margin`` of it; the full range instead when it is at most
+    ``keep_full`` times that one (nothing worth hiding).  ``clipped``: some sample is outside.
+    """
+    late = [y[np.asarray(t) >= t_skip] for t, y in curves]
+    late = np.concatenate([v[np.isfinite(v)] for v in late]) if late else np.empty(0)
+    full = np.concatenate([np.asarray(y)[np.isfinite(y)] for _t, y in curves])
+    if not full.size:
+        return -1.0, 1.0, False
+    f_lo, f_hi = float(full.min()), float(full.max())
+    lo, hi = (float(late.min()), float(late.max())) if late.size else (f_lo, f_hi)
+    if f_hi - f_lo <= keep_full * (hi - lo) or hi <= lo:
+        lo, hi = f_lo, f_hi
+    pad = margin * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.1
+    lo, hi = lo - pad, hi + pad
+    return lo, hi, bool(f_lo < lo or f_hi > hi)
+
+
+def _log_ylim(curves, t_skip, decades=6):
+    """Return y-limits of a log |y| panel: the 1st percentile of the late |y| up to the max."""
+    values = [np.abs(np.asarray(y)[np.asarray(t) >= t_skip]) for t, y in curves]
+    values = np.concatenate(values) if values else np.empty(0)
+    values = values[np.isfinite(values) & (values > 0)]
+    every = np.concatenate([np.abs(np.asarray(y)) for _t, y in curves])
+    every = every[np.isfinite(every) & (every > 0)]
+    if not every.size:
+        return 1e-6, 1.0
+    top = float(every.max()) * 2.0
+    low = float(np.percentile(values, 1)) if values.size else float(every.min())
+    low = max(low / 2.0, top * 10.0 ** -decades)
+    return 10.0 ** math.floor(math.log10(low)), top
+
+
+def _off_scale_note(ax, curves, lo, hi, unit):
+    """Write what lies outside a panel's y-range into its corner (min/max and when)."""
+    notes = []
+    for label, pick, bad in (('min', np.argmin, lambda v: v < lo),
+                             ('max', np.argmax, lambda v: v > hi)):
+        best = None
+        for t, y in curves:
+            if not len(y):
+                continue
+            k = int(pick(y))
+            if bad(y[k]) and (best is None or (y[k] < best[1] if label == 'min'
+                                               else y[k] > best[1])):
+                best = (t[k], y[k])
+        if best is not None:
+            notes.append(f'{label} {best[1]:.3g} {unit} at t = {best[0]:.2f} s')
+    if notes:
+        ax.text(0.995, 0.02, 'off scale: ' + '; '.join(notes), transform=ax.transAxes,
+                ha='right', va='bottom', fontsize=7, color='0.3',
+                bbox={'facecolor': 'white', 'edgecolor': 'none', 'alpha': 0.8, 'pad': 1.0})
+
+
+def _legend_outside(fig, axes_for_handles):
+    """Put one legend for the whole figure below the panels (never over the data)."""
+    handles, labels = [], []
+    for ax in axes_for_handles:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        fig.legend(handles, labels, loc='outside lower center', ncol=min(len(labels), 7),
+                   fontsize=8, frameon=False)
+
+
+def running_max_abs(y, width):
+    """Return max |y| over the centred window of ``width`` samples at every sample."""
+    y = np.abs(np.asarray(y, dtype=float))
+    width = int(width)
+    if width <= 1 or y.size == 0:
+        return y
+    half = width // 2
+    padded = np.pad(y, (half, width - 1 - half), mode='edge')
+    return np.lib.stride_tricks.sliding_window_view(padded, width).max(axis=1)
+
+
+def envelope_window(episodes):
+    """Return the window (s) of the log |e| envelopes: 1 % of the longest run, >= 10 ms."""
+    ends = [float(ep.t[-1]) for ep in episodes.values() if len(ep.t)]
+    return max(0.01, 0.01 * max(ends, default=0.0))
+
+
+def _plot_laws(ax, episodes, key, j, envelope=None, reference=True):
+    """
+    Draw joint ``j`` of every law (fixed colours), the reference once; return the curves.
+
+    ``envelope`` (s): draw max |y| over windows of that length instead of y (log panels:
+    the error's size without the dips of its zero crossings).
+    """
+    curves, reference_of = [], None
+    for name, ep in episodes.items():
+        y, ref = _series(ep, key)
+        values = y[:, j]
+        if envelope is not None:
+            values = running_max_abs(values, round(envelope / ep.dt) if ep.dt else 1)
+        ax.plot(ep.t, values, color=law_color(name), label=law_label(name), linewidth=0.9)
+        curves.append((ep.t, values))
+        if reference_of is None and ref is not None:
+            reference_of = (ep.t, ref[:, j])
+    if reference and envelope is None and reference_of is not None:
+        ax.plot(*reference_of, label='reference', zorder=5, **REFERENCE_STYLE)
+        curves.append(reference_of)
+    return curves
+
+
+def _tracking_figure(plt, episodes, title, key, unit):
+    """Figures 4-5: q (dq) of every law over the reference, one panel per joint."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout='constrained')
+    for j, ax in enumerate(axes):
+        _plot_laws(ax, episodes, key, j)
+        ax.set_ylabel(f'joint {j + 1} [{unit}]')
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel('t [s]')
+    fig.suptitle(title)
+    _legend_outside(fig, axes)
+    return fig
+
+
+def _error_figure(plt, episodes, title, key, unit, t_skip):
+    """
+    Figures 6-7: the error per joint, linear (left) and as log |e| (right).
+
+    Linear panels take their y-range from t >= ``t_skip`` (the start-up transient is marked
+    off scale); the log panels show everything, so errors that differ by decades (DDPG-
+    NNFTSMC against the switching laws) are all readable.  They draw the envelope
+    max |e| over windows of :func:`envelope_window` (0.1 s for 10 s runs).
+    """
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True, layout='constrained')
+    symbol = 'e1 = q - q_d' if key == 'e1' else 'e2 = dq - dq_d'
+    window = envelope_window(episodes)
+    for j in range(2):
+        ax, ax_log = axes[j]
+        curves = _plot_laws(ax, episodes, key, j)
+        lo, hi, clipped = robust_ylim(curves, t_skip)
+        ax.set_ylim(lo, hi)
+        if clipped:
+            _off_scale_note(ax, curves, lo, hi, unit)
+        ax.axhline(0.0, color='0.5', linewidth=0.6)
+        ax.set_ylabel(f'joint {j + 1}: {symbol} [{unit}]')
+        log_curves = _plot_laws(ax_log, episodes, key, j, envelope=window)
+        ax_log.set_yscale('log')
+        ax_log.set_ylim(*_log_ylim(log_curves, t_skip))
+        ax_log.set_ylabel(f'joint {j + 1}: |{symbol.split(" ")[0]}| [{unit}]')
+        for a in (ax, ax_log):
+            a.grid(True, alpha=0.3)
+            a.grid(True, which='minor', axis='y', alpha=0.1)
+    axes[0][0].set_title(f'linear, y-range from t >= {t_skip:.2g} s', fontsize=9)
+    axes[0][1].set_title(f'|error|, log scale, max over {window:.2g} s windows (all of the run)',
+                         fontsize=9)
+    for ax in axes[-1]:
+        ax.set_xlabel('t [s]')
+    fig.suptitle(title)
+    _legend_outside(fig, axes[0])
+    return fig
+
+
+def _torque_figure(plt, episodes, title, unit, t_skip):
+    """
+    Figure 8: one row per law, one column per joint, shared y-range per joint.
+
+    The y-range comes from t >= ``t_skip`` over all laws, so one law's start-up spike does
+    not flatten the others; each panel names its peak |tau| and when it happened.
+    """
+    n = max(1, len(episodes))
+    fig, axes = plt.subplots(n, 2, figsize=(12, 1.25 + 1.45 * n), sharex=True,
+                             sharey='col', layout='constrained', squeeze=False)
+    for j in range(2):
+        curves = [(ep.t, ep.tau[:, j]) for ep in episodes.values()]
+        lo, hi, _clipped = robust_ylim(curves, t_skip, keep_full=1.2) if curves else (-1, 1, 0)
+        for row, (name, ep) in enumerate(episodes.items()):
+            ax = axes[row][j]
+            tau = ep.tau[:, j]
+            ax.plot(ep.t, tau, color=law_color(name), linewidth=0.6, label=law_label(name))
+            ax.set_ylim(lo, hi)
+            ax.axhline(0.0, color='0.5', linewidth=0.6)
+            ax.grid(True, alpha=0.3)
+            ax.set_title(f'{law_label(name)}, joint {j + 1}', loc='left', fontsize=8,
+                         color=law_color(name), fontweight='bold')
+            if len(tau):
+                k = int(np.argmax(np.abs(tau)))
+                peak = f'peak |tau| {abs(tau[k]):.0f} {unit} at t = {ep.t[k]:.2f} s'
+                if tau[k] < lo or tau[k] > hi:
+                    peak += ' (off scale)'
+                ax.set_title(peak, loc='right', fontsize=7, color='0.3')
+            ax.set_ylabel(f'tau{j + 1} [{unit}]', fontsize=8)
+        axes[-1][j].set_xlabel('t [s]')
+    fig.suptitle(f'{title}: one panel per law, shared y-range per joint from '
+                 f't >= {t_skip:.2g} s', fontsize=11)
+    return fig
+
+
+def make_figures(episodes):
+    """
+    Return [(file name, matplotlib Figure)] of Figures 4-8 for ``episodes`` (name -> Episode).
+
+    Every law has its fixed colour (:func:`law_color`); the legend sits below the panels.
+    Figures 4-5: q and dq over the reference per joint.  Figures 6-7: the errors, linear
+    (y-range after the start-up transient, :func:`transient_time`) beside log |e|.
+    Figure 8: the torques, one panel per law and joint.  The caller closes the figures.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    paths = []
+    t_skip = transient_time(episodes)
+    out = []
     for filename, title, key, unit in FIGURES:
-        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        for j, ax in enumerate(axes):
-            ref_drawn = False
-            for name, ep in episodes.items():
-                y, ref = _series(ep, key)
-                ax.plot(ep.t, y[:, j], label=LABELS.get(name, name), linewidth=0.8)
-                if ref is not None and not ref_drawn:
-                    ax.plot(ep.t, ref[:, j], 'k--', label='reference', linewidth=1.0)
-                    ref_drawn = True
-            ax.set_ylabel(f'joint {j + 1} [{unit}]')
-            ax.grid(True, alpha=0.3)
-        axes[0].set_title(title)
-        axes[-1].set_xlabel('t [s]')
-        axes[0].legend(loc='upper right', fontsize=7, ncol=3)
-        fig.tight_layout()
+        if key in ('q', 'dq'):
+            fig = _tracking_figure(plt, episodes, title, key, unit)
+        elif key in ('e1', 'e2'):
+            fig = _error_figure(plt, episodes, title, key, unit, t_skip)
+        else:
+            fig = _torque_figure(plt, episodes, title, unit, t_skip)
+        out.append((filename, fig))
+    return out
+
+
+def write_figures(outdir, episodes):
+    """Write the Figures 4-8 PNGs of :func:`make_figures` into ``outdir``; return the paths."""
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for filename, fig in make_figures(episodes):
         path = os.path.join(outdir, filename)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        try:
+            fig.savefig(path, dpi=110)
+        finally:
+            plt.close(fig)
         paths.append(path)
     return paths
 
 
-def write_curve(path, x, ys, xlabel, ylabel, title):
-    """Write a simple line plot (e.g. a training curve) as PNG; ``ys`` maps label to values."""
+def write_curve(path, x, ys, xlabel, ylabel, title, log=False):
+    """
+    Write a simple line plot as PNG; ``ys`` maps label to values.
+
+    Integer x values get integer ticks; ``log``: logarithmic y-axis.  Legend outside, right.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 4), layout='constrained')
     for label, y in ys.items():
         ax.plot(x, y, marker='o', markersize=3, label=label)
+    if all(float(v).is_integer() for v in x):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    if log:
+        ax.set_yscale('log')
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
+    ax.grid(True, which='minor', axis='y', alpha=0.1)
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_training_curve(path, curve, xlabel='episode',
+                         title='DDPG-NNFTSMC learning curve'):
+    """
+    Write the training curve by episode: E_s (rad) and E_v (rad/s) per joint, log y-axes.
+
+    ``curve`` is the list of per-episode metric dicts (eq. 34's ``rms_position`` and
+    ``rms_velocity``); episode k is plotted at x = k (integer ticks).
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    ks = list(range(1, len(curve) + 1))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout='constrained')
+    for ax, key, name, unit in ((axes[0], 'rms_position', 'E_s', 'rad'),
+                                (axes[1], 'rms_velocity', 'E_v', 'rad/s')):
+        for j, marker in ((0, 'o'), (1, 's')):
+            values = [m[key][j] for m in curve]
+            ax.plot(ks, values, marker=marker, markersize=4, label=f'joint {j + 1}')
+        ax.set_yscale('log')
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        if len(ks) == 1:
+            ax.set_xlim(0.5, 1.5)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(f'{name}, RMS (eq. 34) [{unit}], log')
+        ax.set_title(f'{name}: RMS {"position" if key == "rms_position" else "velocity"} error',
+                     fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.grid(True, which='minor', axis='y', alpha=0.1)
+    fig.suptitle(title)
+    _legend_outside(fig, axes[:1])
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -144,15 +472,21 @@ def _md_table(head, rows):
     return '\n'.join(lines + ['| ' + ' | '.join(r) + ' |' for r in rows])
 
 
-def paper_tables_md(results):
-    """Return the paper's Tables 4 (position) and 5 (velocity) with ours beside, markdown."""
+def paper_tables_md(results, paper=True):
+    """
+    Return the paper's Tables 4 (position) and 5 (velocity) with ours beside, markdown.
+
+    ``paper=False`` (a scenario other than the paper's): our numbers only.
+    """
+    if not paper:
+        return rms_table_md(results)
     out = []
     for key, title, unit in (('rms_position', 'Table 4: RMS position error (eq. 34)', 'rad'),
                              ('rms_velocity', 'Table 5: RMS velocity error (eq. 34)', 'rad/s')):
         rows = []
         for name, m in results.items():
             paper = PAPER_RESULTS.get(name, {}).get(key, [None, None])
-            rows.append([LABELS.get(name, name), _fmt(m[key][0]), _fmt(paper[0]),
+            rows.append([law_label(name), _fmt(m[key][0]), _fmt(paper[0]),
                          _fmt(m[key][1]), _fmt(paper[1])])
         out.append(f'**{title}, {unit}**\n\n' + _md_table(
             ['controller', 'joint 1 ours', 'joint 1 paper', 'joint 2 ours', 'joint 2 paper'],
@@ -160,16 +494,33 @@ def paper_tables_md(results):
     return '\n\n'.join(out)
 
 
+def rms_table_md(results):
+    """Return Tables 4 and 5 with our numbers only (markdown), for other scenarios."""
+    rows = [[law_label(name)] + [_fmt(v) for v in m['rms_position']]
+            + [_fmt(v) for v in m['rms_velocity']] for name, m in results.items()]
+    return ('**RMS position and velocity error (eq. 34); the paper\'s Tables 4-5 are for its '
+            'own scenario and do not apply here**\n\n'
+            + _md_table(['controller', 'E_s1 rad', 'E_s2 rad', 'E_v1 rad/s', 'E_v2 rad/s'],
+                        rows))
+
+
 def effort_table_md(results):
-    """Return chattering (torque TV/s), reaching time, last-20% error, energy, markdown."""
+    """
+    Return chattering (torque TV/s), peak torque, reaching times, last-20% error, energy.
+
+    Markdown.  t_enter: first t with |s| < 0.01; t_stay: the t after which |s| stays below.
+    """
     rows = []
     for name, m in results.items():
-        rows.append([LABELS.get(name, name)]
+        rows.append([law_label(name)]
                     + [_fmt(v, 1) for v in m['torque_tv_per_s']]
+                    + [_fmt(v, 1) for v in _pair(m, 'max_abs_torque')]
                     + [_fmt(v, 3) for v in m['reaching_time']]
+                    + [_fmt(v, 3) for v in _pair(m, 'reaching_time_stays')]
                     + [_fmt(v) for v in m['max_abs_error_last_20pct']]
                     + [_fmt(v, 0) for v in m['control_energy']])
-    return _md_table(['controller', 'TV1 N m/s', 'TV2 N m/s', 't_reach1 s', 't_reach2 s',
+    return _md_table(['controller', 'TV1 N m/s', 'TV2 N m/s', 'peak tau1 N m', 'peak tau2 N m',
+                      't_enter1 s', 't_enter2 s', 't_stay1 s', 't_stay2 s',
                       'max abs e1 last 20% rad', 'max abs e2 last 20% rad',
                       'energy1 N^2 m^2 s', 'energy2 N^2 m^2 s'], rows)
 

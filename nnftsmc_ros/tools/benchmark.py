@@ -4,7 +4,9 @@ Benchmark: every control law on a scenario, headless (in-process) or over ROS.
     benchmark --scenario FILE --controllers tsmc,ntsmc,rbf_smc,nnftsmc,ddpg_nnftsmc \
               --output DIR [--ros] [--checkpoint PATH] [--no-figures]
 
-Prints the paper's Tables 4-5 with our numbers beside theirs, and writes DIR/results.json,
+Prints Tables 4-5 with our numbers (beside the paper's on the paper's default scenario
+only), chattering, peak torque, reaching times (t_enter: first entry into |s| < 0.01, t_stay:
+from when |s| stays below) and timing, and writes DIR/results.json,
 DIR/<controller>.csv (t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG.
 """
 
@@ -18,7 +20,8 @@ from ..arm.scenario import default_scenario_path, load_scenario, ScenarioError
 from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
 from ..learning.compensator import default_checkpoint_path
-from ..reporting.report import results_table, write_figures, write_results
+from ..reporting.report import (is_paper_scenario, results_table, write_figures,
+                                write_results)
 
 
 def load_compensator(path):
@@ -119,7 +122,11 @@ def main(args=None):
     print(f'scenario: {scenario_path}')
     if 'ddpg_nnftsmc' in controllers:
         print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
-    print(results_table(results))
+    paper = is_paper_scenario(load_scenario(scenario_path))
+    if not paper:
+        print("not the paper's default scenario: the paper's Tables 4-5 numbers do not apply "
+              'and are not shown')
+    print(results_table(results, paper=paper))
     diverged = [n for n, m in results.items() if m.get('diverged_at') is not None]
     if diverged:
         print(f'diverged: {", ".join(diverged)}')
