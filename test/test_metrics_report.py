@@ -2,10 +2,9 @@
 
 import math
 
+from nnftsmc_ros.control import metrics
 import numpy as np
 import pytest
-
-from nnftsmc_ros.control import metrics
 
 
 def test_reaching_time_first_entry_and_stays_by_hand():
@@ -44,3 +43,148 @@ def test_max_abs_torque_by_hand():
     s = np.zeros((3, 2))
     out = metrics.summarize(s, s, tau, s, s, s, 0.1)
     assert out['max_abs_torque'] == [440.0, 2.0]
+
+
+def _episode(n=600, dt=0.01, spike=440.0, scale=1.0, seed=0):
+    """Return a synthetic Episode: a sine reference, a small error and a torque spike at 0."""
+    from nnftsmc_ros.control.simulate import Episode
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    qd = np.column_stack([np.sin(t), np.sin(t)])
+    dqd = np.column_stack([np.cos(t), np.cos(t)])
+    err = scale * 0.01 * np.column_stack([np.sin(3 * t), np.cos(3 * t)])
+    tau = 20.0 * np.column_stack([np.sin(t), np.cos(t)]) + rng.normal(0.0, 1.0, (n, 2))
+    tau[0] = spike
+    return Episode(dt, t, qd + err, dqd + err, tau, qd, dqd, err, np.zeros(n, dtype=np.int64))
+
+
+def test_law_colours_are_fixed_per_name_and_cover_unknown_laws():
+    from nnftsmc_ros.control.controllers import LAW_NAMES
+    from nnftsmc_ros.reporting import report
+    colours = [report.law_color(name) for name in LAW_NAMES]
+    assert len(set(colours)) == len(colours)  # every law its own colour
+    assert report.law_color('ddpg_nnftsmc') == report.LAW_COLORS['ddpg_nnftsmc']
+    # an unknown law gets a valid colour of its own, the same on every call, and a label
+    import matplotlib.colors as mcolors
+    other = report.law_color('my_new_law')
+    assert mcolors.is_color_like(other) and other == report.law_color('my_new_law')
+    assert other not in colours
+    assert report.law_label('my_new_law') == 'MY-NEW-LAW'
+    assert report.law_label('rbf_smc') == 'RBF-SMC'
+
+
+@pytest.mark.parametrize('subset', [('tsmc', 'nnftsmc', 'ddpg_nnftsmc'),
+                                    ('ddpg_nnftsmc', 'tsmc'), ('nnftsmc', 'some_future_law')])
+def test_figures_draw_every_law_in_its_fixed_colour_whatever_the_subset(subset):
+    import matplotlib.colors as mcolors
+    import matplotlib.pyplot as plt
+    from nnftsmc_ros.reporting import report
+    episodes = {name: _episode(seed=k) for k, name in enumerate(subset)}
+    figures = report.make_figures(episodes)
+    try:
+        assert [f for f, _ in figures] == [f for f, *_ in report.FIGURES]
+        labels = {report.law_label(n): mcolors.to_hex(report.law_color(n)) for n in subset}
+        for filename, fig in figures:
+            seen = set()
+            for ax in fig.axes:
+                for line in ax.get_lines():
+                    label = line.get_label()
+                    if label in labels:
+                        assert mcolors.to_hex(line.get_color()) == labels[label], filename
+                        seen.add(label)
+            assert seen == set(labels), filename
+            # the legend is the figure's, outside the axes (not drawn by any panel)
+            assert all(ax.get_legend() is None for ax in fig.axes), filename
+        torque = dict(figures)['fig8_torques.png']
+        assert len(torque.axes) == 2 * len(subset)  # one panel per law and joint
+    finally:
+        for _, fig in figures:
+            plt.close(fig)
+
+
+def test_start_up_spike_does_not_set_the_linear_scale_but_log_panels_show_it(tmp_path):
+    import matplotlib.pyplot as plt
+    from nnftsmc_ros.reporting import report
+    episodes = {'nnftsmc': _episode(spike=440.0), 'ddpg_nnftsmc': _episode(scale=1e-3)}
+    assert report.transient_time(episodes) == pytest.approx(0.05 * 5.99)  # 5 % of the run
+    short = {'tsmc': _episode(n=50)}
+    assert report.transient_time(short) == pytest.approx(0.05)  # at least 50 ms
+    figures = dict(report.make_figures(episodes))
+    try:
+        for ax in figures['fig8_torques.png'].axes:
+            low, high = ax.get_ylim()
+            assert high < 60.0 and low > -60.0  # 440 N m at t = 0 is off scale
+            assert 'off scale' in ax.get_title(loc='right')
+        lin, log = figures['fig6_position_errors.png'].axes[:2]
+        assert lin.get_yscale() == 'linear' and log.get_yscale() == 'log'
+        # decades apart: the 1e-5 rad error stays inside the log panel's range
+        assert log.get_ylim()[0] <= 1e-5 < 1e-2 <= log.get_ylim()[1]
+    finally:
+        for fig in figures.values():
+            plt.close(fig)
+    paths = report.write_figures(str(tmp_path), episodes)
+    assert all((tmp_path / p.split('/')[-1]).stat().st_size > 10000 for p in paths)
+
+
+def test_robust_ylim_and_envelope_by_hand():
+    from nnftsmc_ros.reporting import report
+    t = np.arange(100) * 0.01
+    y = np.sin(t)
+    y[0] = -50.0
+    lo, hi, clipped = report.robust_ylim([(t, y)], 0.05, margin=0.0)
+    assert clipped and lo == pytest.approx(np.sin(0.05)) and hi == pytest.approx(np.sin(0.99))
+    # a transient within 1.5x of the late range is kept (nothing worth hiding)
+    y[0] = -0.2
+    lo, hi, clipped = report.robust_ylim([(t, y)], 0.05, margin=0.0)
+    assert not clipped and lo == pytest.approx(-0.2)
+    env = report.running_max_abs(np.array([0.0, -3.0, 1.0, 0.0, 0.0, 2.0]), 3)
+    assert env.tolist() == [3.0, 3.0, 3.0, 1.0, 2.0, 2.0]
+
+
+def test_training_curve_has_integer_episode_ticks_log_axes_and_both_errors(tmp_path):
+    import matplotlib.pyplot as plt
+    from nnftsmc_ros.reporting import report
+    curve = [{'rms_position': [0.19 / 10 ** k, 0.07 / 10 ** k],
+              'rms_velocity': [0.12 / 2 ** k, 0.1 / 2 ** k]} for k in range(5)]
+    made = []
+    real_close = plt.close
+    plt.close = lambda fig=None: made.append(fig)
+    try:
+        path = report.write_training_curve(str(tmp_path / 'curve.png'), curve, 'episode')
+    finally:
+        plt.close = real_close
+    fig = made[0]
+    try:
+        assert (tmp_path / 'curve.png').stat().st_size > 0 and path.endswith('curve.png')
+        es, ev = fig.axes
+        for ax in (es, ev):
+            assert ax.get_yscale() == 'log'
+            assert list(ax.get_xticks()) == [1, 2, 3, 4, 5]
+            assert len(ax.get_lines()) == 2
+        assert 'E_s' in es.get_ylabel() and 'rad]' in es.get_ylabel()
+        assert 'E_v' in ev.get_ylabel() and 'rad/s' in ev.get_ylabel()
+        assert list(es.get_lines()[0].get_ydata()) == [m['rms_position'][0] for m in curve]
+    finally:
+        real_close(fig)
+
+
+def test_results_table_shows_the_paper_only_on_its_scenario():
+    from nnftsmc_ros.arm.scenario import load_scenario
+    from nnftsmc_ros.reporting import report
+    m = {'rms_position': [0.1, 0.2], 'rms_velocity': [0.3, 0.4], 'torque_tv_per_s': [5, 6],
+         'reaching_time': [0.002, None], 'reaching_time_stays': [None, 1.5],
+         'max_abs_torque': [440.0, 231.0], 'max_abs_error_last_20pct': [0.01, 0.02],
+         'control_energy': [7.0, 8.0]}
+    with_paper = report.results_table({'tsmc': m}, paper=True)
+    without = report.results_table({'tsmc': m}, paper=False)
+    assert 'E_s1 paper' in with_paper and '0.6083' in with_paper
+    assert 'paper' not in without and '0.6083' not in without
+    for table in (with_paper, without):
+        assert 'peak1 N m' in table and '440.0' in table and 't_stay2 s' in table
+    assert report.is_paper_scenario(load_scenario(None))
+    import dataclasses
+    other = dataclasses.replace(load_scenario(None), duration=0.5)
+    assert not report.is_paper_scenario(other)
+    md = report.paper_tables_md({'tsmc': m}, paper=False)
+    assert 'Table 4' in md and 'do not apply' in md and '0.6083' not in md
+    assert '440.0' in report.effort_table_md({'tsmc': m})

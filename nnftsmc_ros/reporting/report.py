@@ -430,6 +430,17 @@ def write_curve(path, x, ys, xlabel, ylabel, title, log=False):
     return path
 
 
+def _label_short_log_axis(ax, values):
+    """Label the minor ticks of a log y-axis whose data span less than 1.5 decades."""
+    from matplotlib.ticker import FuncFormatter
+    values = [v for v in values if v is not None and v > 0 and math.isfinite(v)]
+    if values and math.log10(max(values) / min(values)) < 1.5:
+        fmt = FuncFormatter(lambda v, _pos: f'{v:.3g}')
+        ax.yaxis.set_minor_formatter(fmt)
+        ax.yaxis.set_major_formatter(fmt)
+        ax.tick_params(axis='y', which='minor', labelsize=7)
+
+
 def write_training_curve(path, curve, xlabel='episode',
                          title='DDPG-NNFTSMC learning curve'):
     """
@@ -451,9 +462,12 @@ def write_training_curve(path, curve, xlabel='episode',
             values = [m[key][j] for m in curve]
             ax.plot(ks, values, marker=marker, markersize=4, label=f'joint {j + 1}')
         ax.set_yscale('log')
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        if len(ks) == 1:
-            ax.set_xlim(0.5, 1.5)
+        _label_short_log_axis(ax, [m[key][j] for m in curve for j in range(2)])
+        if len(ks) <= 20:
+            ax.set_xticks(ks)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlim(0.5, len(ks) + 0.5)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f'{name}, RMS (eq. 34) [{unit}], log')
         ax.set_title(f'{name}: RMS {"position" if key == "rms_position" else "velocity"} error',
@@ -498,8 +512,8 @@ def rms_table_md(results):
     """Return Tables 4 and 5 with our numbers only (markdown), for other scenarios."""
     rows = [[law_label(name)] + [_fmt(v) for v in m['rms_position']]
             + [_fmt(v) for v in m['rms_velocity']] for name, m in results.items()]
-    return ('**RMS position and velocity error (eq. 34); the paper\'s Tables 4-5 are for its '
-            'own scenario and do not apply here**\n\n'
+    return ('**Table 4 and Table 5, ours only: RMS position and velocity error (eq. 34). '
+            "The paper's numbers are for its own scenario and do not apply here.**\n\n"
             + _md_table(['controller', 'E_s1 rad', 'E_s2 rad', 'E_v1 rad/s', 'E_v2 rad/s'],
                         rows))
 

@@ -32,8 +32,9 @@ from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
-from ..reporting.report import (effort_table_md, LABELS, learning_table_md, paper_tables_md,
-                                write_curve, write_figures, write_results)
+from ..reporting.report import (effort_table_md, is_paper_scenario, law_label,
+                                learning_table_md, paper_tables_md, write_figures,
+                                write_results, write_training_curve)
 
 
 def prepare_scenario(path, duration, out_dir):
@@ -109,7 +110,7 @@ def compare_laws(scenario_path, run_dir, controllers, checkpoint, bags):
         results[name]['ticks_per_second'] = episode.extra.get(
             'ticks_per_second', results[name]['ticks_per_second'])
         episodes[name] = episode
-        _say(f'[demo] {LABELS[name]:>12s} over ROS: {_summary(results[name])} '
+        _say(f'[demo] {law_label(name):>12s} over ROS: {_summary(results[name])} '
              f'({results[name]["ticks_per_second"]:.0f} ticks/s)')
     return results, episodes
 
@@ -163,10 +164,12 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
         'The paper does not state its trajectory or initial state; ours is the default '
         'scenario (q_d = sin t on both joints from rest at 0). Its numbers are context, the '
         'comparison between our rows is the result.', '',
-        paper_tables_md(results), '',
+        paper_tables_md(results, paper=is_paper_scenario(scenario)), '',
         '## Chattering, reaching time, steady error, effort', '',
-        'Chattering is the torque total variation per second, sum |tau_k - tau_k-1| / T. '
-        "Reaching time: first t with |s| < 0.01 in the law's own s.", '',
+        'Chattering is the torque total variation per second, sum |tau_k - tau_k-1| / T; '
+        "peak tau = max |tau_k|. Reaching times, in the law's own s: t_enter = first t with "
+        '|s| < 0.01, t_stay = the t after which |s| stays below 0.01 to the end (n/a: it '
+        'leaves the band again).', '',
         effort_table_md(results), '']
     if curve:
         lines += ['## Online learning over ROS', '',
@@ -250,12 +253,8 @@ def main(argv=None):
                             'online_learning': curve})
     write_figures(run_dir, episodes)
     if curve:
-        ks = list(range(1, len(curve) + 1))
-        write_curve(os.path.join(run_dir, 'training_curve.png'), ks,
-                    {f'E_s joint {j + 1}': [m['rms_position'][j] for m in curve]
-                     for j in range(2)},
-                    'online episode', 'RMS position error [rad]',
-                    'DDPG-NNFTSMC learning online over ROS')
+        write_training_curve(os.path.join(run_dir, 'training_curve.png'), curve,
+                             'online episode', 'DDPG-NNFTSMC learning online over ROS')
     cases = learning_cases(scenario_path, untrained, learned)
     with open(os.path.join(run_dir, 'learning.json'), 'w', encoding='utf-8') as f:
         json.dump(cases, f, indent=2)
