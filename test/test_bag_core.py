@@ -446,7 +446,9 @@ def test_command_line(tmp_path, capsys):
     write_sample(path, n=100, chunk_size=3000)
     assert bag_tool.main(['info', str(path)]) == 0
     out = capsys.readouterr().out
-    assert 'messages: 300' in out and '/joint_states  sensor_msgs/msg/JointState  100' in out
+    assert 'messages: 300' in out
+    assert ['/joint_states', 'sensor_msgs/msg/JointState', '100', '1000.0', 'Hz'] in [
+        line.split() for line in out.splitlines()]
     cut = tmp_path / 'cut'
     cut.mkdir()
     chunks = _chunk_offsets(path / 'b_0.mcap')

@@ -1,21 +1,106 @@
 """Command line of bags: ``bag info|reindex|repair``."""
 
 import argparse
+import datetime
 import os
+import struct
 import sys
 
 from ..bags import BagError, BagReader, reindex, repair
 from ..bags.metadata import METADATA_FILE
+from ..names import CLOCK_TOPIC
+
+
+def iso_time(ns: int) -> str:
+    """Return a time in ns since the epoch as ISO 8601 UTC with nanoseconds, ``...Z``."""
+    seconds, rest = divmod(int(ns), 1_000_000_000)
+    moment = datetime.datetime.fromtimestamp(seconds, tz=datetime.timezone.utc)
+    return f'{moment:%Y-%m-%dT%H:%M:%S}.{rest:09d}Z'
+
+
+def clock_seconds(data: bytes):
+    """Return the sim time (s) of a CDR ``rosgraph_msgs/Clock``, None if it is malformed."""
+    if len(data) < 12:
+        return None
+    order = '<' if data[1] & 1 else '>'
+    sec, nanosec = struct.unpack_from(order + 'iI', data, 4)
+    return sec + nanosec * 1e-9
+
+
+def topic_times(reader: BagReader):
+    """
+    Return {topic: [count, first log ns, last log ns]} and the /clock sim-time span.
+
+    One pass over the readable messages; the span is (first, last) in s or None.
+    """
+    times = {}
+    clock = []
+    for item in reader.messages():
+        entry = times.get(item.topic)
+        if entry is None:
+            times[item.topic] = [1, item.log_time, item.log_time]
+        else:
+            entry[0] += 1
+            entry[1] = min(entry[1], item.log_time)
+            entry[2] = max(entry[2], item.log_time)
+        if item.topic == CLOCK_TOPIC:
+            value = clock_seconds(item.data)
+            if value is not None:
+                clock.append(value)
+    return times, ((min(clock), max(clock)) if clock else None)
+
+
+def rate_text(count: int, first: int, last: int) -> str:
+    """Return a topic's mean rate over its log times, (count - 1) / (last - first), in Hz."""
+    if count < 2 or last <= first:
+        return 'n/a'
+    return f'{(count - 1) / ((last - first) * 1e-9):.1f} Hz'
+
+
+def info_text(reader: BagReader, info) -> str:
+    """
+    Return ``bag info``'s report of a scanned bag.
+
+    Start and end as ISO 8601 UTC date-times (and ns since the epoch), the duration from
+    the messages' log times (recorder clock, first to last message) in seconds, the sim
+    time span of /clock if the bag has it, and per topic: type, message count and the mean
+    rate over its own log times.
+    """
+    start = info['starting_time']['nanoseconds_since_epoch']
+    duration = info['duration']['nanoseconds']
+    times, clock = topic_times(reader)
+    lines = [f'bag:      {reader.path}', f'files:    {len(reader.files)}',
+             f'messages: {info["message_count"]}']
+    if info['message_count']:
+        lines += [f'start:    {iso_time(start)} ({start} ns)',
+                  f'end:      {iso_time(start + duration)} ({start + duration} ns)']
+    lines.append(f'duration: {duration / 1e9:.3f} s (log time, first to last message)')
+    if clock is not None:
+        lines.append(f'sim time: {clock[0]:.3f} .. {clock[1]:.3f} s ({CLOCK_TOPIC}), '
+                     f'{clock[1] - clock[0]:.3f} s')
+    rows = [('topic', 'type', 'messages', 'rate')]
+    for topic in info['topics_with_message_count']:
+        meta = topic['topic_metadata']
+        count, first, last = times.get(meta['name'], [0, 0, 0])
+        rows.append((meta['name'], meta['type'], str(topic['message_count']),
+                     rate_text(count, first, last)))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for row in rows:
+        cells = [row[0].ljust(widths[0]), row[1].ljust(widths[1]), row[2].rjust(widths[2]),
+                 row[3].rjust(widths[3])]
+        lines.append('  ' + '  '.join(cells))
+    return '\n'.join(lines)
 
 
 def main(argv=None) -> int:
     """
     Command line: ``python -m nnftsmc_ros.tools.bag info|reindex|repair ...``.
 
-    ``info <bag>``: topics, types and message counts as read from the files, and what could
-    not be read. ``reindex <bag_dir>``: rebuild metadata.yaml. ``repair <bag> <new_dir>``:
-    copy the readable messages into a new complete bag. Exit code 0 when the bag is
-    undamaged, 2 when something could not be read, 1 on error.
+    ``info <bag>``: start (ISO 8601 UTC and ns), duration (log time, s), /clock sim time,
+    topics with types, message counts and rates as read from the files, and what could not
+    be read (:func:`info_text`). ``reindex <bag_dir>``: rebuild metadata.yaml.
+    ``repair <bag> <new_dir>``: copy the readable messages into a new complete bag.  Exit
+    code 0 when the bag is undamaged, 2 when something could not be read, 1 on error.
     """
     parser = argparse.ArgumentParser(prog='python -m nnftsmc_ros.tools.bag',
                                      description='Inspect, reindex or repair rosbag2 MCAP '
@@ -43,15 +128,10 @@ def main(argv=None) -> int:
         reader = BagReader(args.bag)
         reader.metadata = None
         info = reader.scan()
-        seconds = info['duration']['nanoseconds'] / 1e9
-        print(f'bag: {reader.path}\nfiles: {len(reader.files)}\n'
-              f'messages: {info["message_count"]}\nduration: {seconds:.3f} s\n'
-              f'start: {info["starting_time"]["nanoseconds_since_epoch"]} ns')
-        for topic in info['topics_with_message_count']:
-            meta = topic['topic_metadata']
-            print(f'  {meta["name"]}  {meta["type"]}  {topic["message_count"]}')
-        print(reader.report.summary())
-        return 0 if reader.report.ok else 2
+        report = reader.report
+        print(info_text(reader, info))
+        print(report.summary())
+        return 0 if report.ok else 2
     except BagError as err:
         print(f'error: {err}', file=sys.stderr)
         return 1

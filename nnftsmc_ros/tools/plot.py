@@ -7,12 +7,25 @@ Usage::
     plot /joint_states/position --duration 5 --output q.png      # headless: 5 s, then PNG
     plot --bag runs/x/bag /joint_states/position[0] /reference/position[0] -o q1.png
     plot /controller/state/data[0] /effort_controller/commands/data
+    plot --bag runs/x/bag /joint_states/effort /effort_controller/commands/data --subplots
 
 A spec is ``TOPIC/FIELD[INDEX]``: the longest topic of the graph (or bag) it starts with,
 then a field path (``.`` or ``/`` between names).  A field that is an array of numbers
-plots one line per element.  Time axis: the message's ``header.stamp`` when it has one,
-else the receive time (live) or the log time (bag), in seconds from the first sample
-(stamps below 1e8 s, i.e. sim time, are kept as they are).
+plots one line per element.  The y-axis names the field path and, for the arm's topics, its
+unit (:func:`unit_of`); ``--subplots`` draws one panel per line.
+
+One time base for every line (``--time``):
+
+- ``auto`` (default): ``header.stamp`` when every plotted topic has a header, else the
+  receive time (live) or log time (bag) for every line, so that e.g. ``/joint_states/effort``
+  and ``/effort_controller/commands/data`` share one axis;
+- ``receive``: receive / log time for every line;
+- ``header``: ``header.stamp`` (an error for a topic without one);
+- ``sim``: sim time for every line; a message without a header gets the latest sim time seen
+  before it (``/clock`` or a plotted header), which in lockstep is the tick it answers.
+
+Times are in seconds from the first sample; stamps below 1e8 s (sim time) are kept as they
+are.
 
 Live with a display (``DISPLAY`` / ``WAYLAND_DISPLAY`` set, interactive matplotlib
 backend) and no ``--output``: an animated window with the last ``--window`` seconds.
@@ -28,6 +41,8 @@ import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
+from nnftsmc_ros.names import (
+    CLOCK_TOPIC, COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC)
 from nnftsmc_ros.tools.fields import (
     extract, FieldError, numeric_values, parse_path, split_topic_field, stamp_seconds)
 from nnftsmc_ros.tools.topics import (
@@ -40,6 +55,40 @@ SIM_TIME_LIMIT = 1e8
 NON_INTERACTIVE = ('agg', 'pdf', 'svg', 'ps', 'cairo', 'pgf', 'template')
 #: Most samples kept per line in a live plot.
 MAX_POINTS = 200000
+#: Time bases of ``--time``.
+TIME_BASES = ('auto', 'receive', 'header', 'sim')
+#: Units of the arm's topic fields (topic, field) -> unit; index-wise for /controller/state.
+UNITS = {
+    (JOINT_STATES_TOPIC, 'position'): 'rad', (JOINT_STATES_TOPIC, 'velocity'): 'rad/s',
+    (JOINT_STATES_TOPIC, 'effort'): 'N m', (REFERENCE_TOPIC, 'position'): 'rad',
+    (REFERENCE_TOPIC, 'velocity'): 'rad/s', (COMMANDS_TOPIC, 'data'): 'N m',
+}
+#: /controller/state data[i]: k, t, s1, s2, e1_1, e1_2, e2_1, e2_2, a1, a2, version, compute.
+CONTROLLER_STATE_UNITS = ('', 's', '', '', 'rad', 'rad', 'rad/s', 'rad/s', 'N m', 'N m', '',
+                          'us')
+
+
+def unit_of(topic: str, field: str) -> str:
+    """
+    Return the unit of ``field`` (``position[0]``, ``data/3``...) of ``topic``, '' if unknown.
+
+    Known: the arm's topics (names from :mod:`nnftsmc_ros.names`, also under a namespace)
+    and ``header.stamp.*`` (s).
+    """
+    tokens = [t for t in field.replace('/', '.').replace('[', '.').replace(']', '')
+              .split('.') if t]
+    names = [t for t in tokens if not t.lstrip('-').isdigit()]
+    index = next((int(t) for t in tokens if t.lstrip('-').isdigit()), None)
+    if names[:2] == ['header', 'stamp']:
+        return 's'
+    for (known, name), unit in UNITS.items():
+        if (topic == known or topic.endswith(known)) and names == [name]:
+            return unit
+    state = topic == CONTROLLER_STATE_TOPIC or topic.endswith(CONTROLLER_STATE_TOPIC)
+    if state and names == ['data'] and index is not None and (
+            -len(CONTROLLER_STATE_UNITS) <= index < len(CONTROLLER_STATE_UNITS)):
+        return CONTROLLER_STATE_UNITS[index]
+    return ''
 
 
 class Spec:
@@ -55,29 +104,48 @@ class Spec:
 
 
 class Series:
-    """Samples of the lines of all specs: label -> (times, values), thread-safe appends."""
+    """
+    Samples of the lines of all specs, thread-safe appends.
+
+    Each sample keeps its receive (or log) time and its header stamp (None without a
+    header); :meth:`snapshot` puts every line on the one time base of ``time_source``.
+    """
 
     def __init__(self, specs: List[Spec], time_source: str = 'auto',
                  max_points: Optional[int] = None):
-        """Create empty lines; ``time_source``: auto | header | receive."""
+        """Create empty lines; ``time_source``: one of :data:`TIME_BASES`."""
+        if time_source not in TIME_BASES:
+            raise FieldError(f'time base {time_source!r} is not one of {", ".join(TIME_BASES)}')
         self.specs = specs
         self.time_source = time_source
         self.max_points = max_points
-        self.lines: Dict[str, Tuple[collections.deque, collections.deque]] = {}
-        self.kinds: Dict[str, str] = {}
+        self.lines: Dict[str, Tuple[collections.deque, ...]] = {}
+        self.units: Dict[str, str] = {}
+        self.topic_of: Dict[str, str] = {}
+        self.headerless = set()
         self.lock = threading.Lock()
         self.error: Optional[Exception] = None
         self.count = 0
+        self.sim_time: Optional[float] = None
+        self.base = 'receive' if time_source == 'receive' else 'header'
+
+    def add_clock(self, sim_time: float):
+        """Note the latest sim time (a /clock message) for ``--time sim``."""
+        with self.lock:
+            self.sim_time = sim_time
 
     def add(self, topic: str, msg, receive_time: float):
         """Add the values the specs of ``topic`` select in ``msg`` (raises FieldError)."""
-        stamp = stamp_seconds(msg) if self.time_source != 'receive' else None
+        stamp = stamp_seconds(msg)
         if stamp is None and self.time_source == 'header':
-            raise FieldError(f'{topic!r} has no header.stamp; use --time receive')
-        t = receive_time if stamp is None else stamp
-        kind = 'receive' if stamp is None else 'header'
+            raise FieldError(f'{topic!r} has no header.stamp; use --time receive or --time sim')
         with self.lock:
             self.count += 1
+            if stamp is not None:
+                self.sim_time = stamp
+            sim = stamp if stamp is not None else self.sim_time
+            if stamp is None:
+                self.headerless.add(topic)
             for spec in self.specs:
                 if spec.topic != topic:
                     continue
@@ -88,44 +156,73 @@ class Series:
                 for label, value in values:
                     line = self.lines.get(label)
                     if line is None:
-                        line = (collections.deque(maxlen=self.max_points),
-                                collections.deque(maxlen=self.max_points))
+                        line = tuple(collections.deque(maxlen=self.max_points)
+                                     for _ in range(4))
                         self.lines[label] = line
-                        self.kinds[label] = kind
-                    line[0].append(t)
-                    line[1].append(value)
+                        self.topic_of[label] = topic
+                        self.units[label] = unit_of(topic, label[len(topic) + 1:])
+                    line[0].append(receive_time)
+                    line[1].append(stamp)
+                    line[2].append(sim)
+                    line[3].append(value)
+
+    def _base(self) -> str:
+        if self.time_source != 'auto':
+            return self.time_source
+        return 'receive' if self.headerless else 'header'
 
     def snapshot(self) -> Dict[str, Tuple[List[float], List[float]]]:
         """
-        Return label -> (times s, values), times shifted per time kind.
+        Return label -> (times s, values), every line on the one time base.
 
-        Times of one kind (header stamps, receive times) share one origin: the earliest
-        sample of that kind, except sim-time stamps (< 1e8 s), which are kept.
+        Receive / log times start at the earliest sample of all lines; header stamps and sim
+        times too, except sim-time stamps (< 1e8 s), which are kept.  With ``sim``, samples
+        before the first sim time is known are left out.
         """
         with self.lock:
-            data = {k: (list(t), list(v)) for k, (t, v) in self.lines.items()}
-            kinds = dict(self.kinds)
-        origins = {}
-        for label, (times, _values) in data.items():
-            if times:
-                kind = kinds[label]
-                origins[kind] = min(origins.get(kind, times[0]), min(times))
-        result = {}
-        for label, (times, values) in data.items():
-            origin = origins.get(kinds[label], 0.0)
-            if kinds[label] == 'header' and origin < SIM_TIME_LIMIT:
-                origin = 0.0
-            result[label] = ([x - origin for x in times], values)
-        return result
+            base = self._base()
+            column = {'receive': 0, 'header': 1, 'sim': 2}[base]
+            data = {}
+            for label, line in self.lines.items():
+                pairs = [(t, v) for t, v in zip(line[column], line[3]) if t is not None]
+                data[label] = ([t for t, _ in pairs], [v for _, v in pairs])
+            self.base = base
+        firsts = [times[0] for times, _v in data.values() if times]
+        origin = min(firsts) if firsts else 0.0
+        if base != 'receive' and origin < SIM_TIME_LIMIT:
+            origin = 0.0
+        return {label: ([x - origin for x in times], values)
+                for label, (times, values) in data.items()}
 
     def xlabel(self) -> str:
-        """Return the time axis label naming the time source(s)."""
-        kinds = set(self.kinds.values())
-        if kinds == {'header'}:
+        """Return the time axis label naming the time base."""
+        base = self._base()
+        if base == 'header':
             return 'time [s] (header.stamp)'
-        if kinds == {'receive'}:
-            return 'time [s] (receive / log time)'
-        return 'time [s] (header.stamp where present, else receive / log time)'
+        if base == 'sim':
+            return 'sim time [s] (header.stamp; latest sim time for headerless topics)'
+        with self.lock:
+            ignored = sorted(set(self.topic_of.values()) - self.headerless)
+        if self.time_source == 'auto' and ignored:
+            return ('time [s] (receive / log time for every line: '
+                    f'{", ".join(sorted(self.headerless))} has no header)')
+        return 'time [s] (receive / log time)'
+
+    def ylabel(self, labels: Optional[List[str]] = None) -> str:
+        """Return a y-axis label for ``labels`` (default all): field path(s) and unit."""
+        labels = sorted(self.lines) if labels is None else labels
+        units = sorted({self.units.get(label, '') for label in labels})
+        unit = f' [{units[0]}]' if len(units) == 1 and units[0] else (
+            ' [' + ', '.join(u for u in units if u) + ']' if any(units) else '')
+        fields = []
+        for label in labels:
+            topic = self.topic_of.get(label, '')
+            field = label[len(topic) + 1:] if topic else label
+            field = field.split('[', 1)[0] if len(labels) > 1 else field
+            if field not in fields:
+                fields.append(field)
+        text = ', '.join(fields) if len(fields) <= 3 else 'value'
+        return (text or 'value') + unit
 
 
 def has_display() -> bool:
@@ -147,41 +244,75 @@ def has_display() -> bool:
     return backend not in NON_INTERACTIVE and 'inline' not in backend
 
 
-def draw(axes, series: Series, title: str, window: float = 0.0):
+def draw(axes, series: Series, title: str, window: float = 0.0,
+         labels: Optional[List[str]] = None, data=None):
     """
     Draw the current samples of ``series`` on ``axes`` (cleared first).
 
+    ``labels``: only these lines (default all); ``data``: a snapshot already taken.
     ``window`` > 0: only the last ``window`` seconds (the live view), x axis at least that
-    wide.
+    wide.  The legend goes outside the data, to the right of the axes.
     """
-    data = series.snapshot()
+    data = series.snapshot() if data is None else data
     right = max((t[-1] for t, _v in data.values() if t), default=0.0)
     left = right - window if window > 0 else None
     axes.clear()
-    for label, (times, values) in sorted(data.items()):
+    chosen = sorted(data) if labels is None else labels
+    for label in chosen:
+        times, values = data.get(label, ([], []))
         if left is not None:
             first = next((i for i, t in enumerate(times) if t >= left), len(times))
             times, values = times[first:], values[first:]
         axes.plot(times, values, label=label, linewidth=1.0)
     axes.set_xlabel(series.xlabel())
+    axes.set_ylabel(series.ylabel(chosen))
     axes.grid(True, alpha=0.3)
-    if data:
-        axes.legend(loc='best', fontsize='small')
+    if chosen:
+        axes.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small',
+                    borderaxespad=0.0)
     if title:
         axes.set_title(title)
     if left is not None:
         axes.set_xlim(max(0.0, left), max(right, window))
 
 
-def write_png(series: Series, output: str, title: str) -> str:
+def draw_figure(figure, series: Series, title: str, window: float = 0.0,
+                subplots: bool = False):
+    """
+    Draw ``series`` into ``figure`` (cleared first); return its axes.
+
+    One panel for all lines, or with ``subplots`` one panel per line (shared time axis,
+    each with its own y-label).
+    """
+    data = series.snapshot()
+    labels = sorted(data)
+    figure.clear()
+    if not subplots or len(labels) <= 1:
+        axes = [figure.add_subplot(1, 1, 1)]
+        draw(axes[0], series, title, window, data=data)
+        return axes
+    panels = figure.subplots(len(labels), 1, sharex=True, squeeze=False)[:, 0]
+    for k, (ax, label) in enumerate(zip(panels, labels)):
+        draw(ax, series, title if k == 0 else '', window, labels=[label], data=data)
+        ax.set_ylabel(series.ylabel([label]), fontsize='small')
+        if k < len(labels) - 1:
+            ax.set_xlabel('')
+    return list(panels)
+
+
+def _figure_size(series: Series, subplots: bool):
+    n = len(series.lines) if subplots else 1
+    return (10, 5) if n <= 1 else (10, min(2.0 + 1.6 * n, 40.0))
+
+
+def write_png(series: Series, output: str, title: str, subplots: bool = False) -> str:
     """Write the samples of ``series`` as a PNG; return its path."""
     import matplotlib
     matplotlib.use('Agg', force=True)
     import matplotlib.pyplot as plt
-    figure, axes = plt.subplots(figsize=(10, 5))
+    figure = plt.figure(figsize=_figure_size(series, subplots), layout='constrained')
     try:
-        draw(axes, series, title)
-        figure.tight_layout()
+        draw_figure(figure, series, title, subplots=subplots)
         directory = os.path.dirname(os.path.abspath(output))
         os.makedirs(directory, exist_ok=True)
         figure.savefig(output, dpi=100)
@@ -215,14 +346,31 @@ def collect_bag(args) -> Series:
     topics = bag_topics(args.bag)
     series = Series(resolve_specs(args.specs, list(topics)), args.time)
     wanted = sorted({s.topic for s in series.specs})
+    clock = _clock_topic(series, topics)
     origin = None
-    for topic, msg, log_time in read_bag(args.bag, wanted):
+    for topic, msg, log_time in read_bag(args.bag, sorted(set(wanted) | {clock} - {None})):
+        if topic == clock and topic not in wanted:
+            series.add_clock(_clock_seconds(msg))
+            continue
         # Log times are ~1.7e18 ns: subtract in integers, a float keeps only ~0.2 us there.
         origin = log_time if origin is None else origin
         series.add(topic, msg, (log_time - origin) * 1e-9)
     if not series.count:
         raise ToolError(f'bag {args.bag!r} has no messages on {", ".join(wanted)}')
     return series
+
+
+def _clock_topic(series: Series, topics) -> Optional[str]:
+    """Return the /clock topic to read along for ``--time sim`` (None if not needed)."""
+    if series.time_source != 'sim':
+        return None
+    return next((t for t in sorted(topics) if t == CLOCK_TOPIC or t.endswith(CLOCK_TOPIC)),
+                None)
+
+
+def _clock_seconds(msg) -> float:
+    stamp = msg.clock
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
 
 
 class LiveCollector:
@@ -257,6 +405,12 @@ class LiveCollector:
             klass = message_class(types[topic])
             node.create_subscription(klass, topic, self._callback(topic),
                                      subscriber_qos(session, topic, depth=1000))
+        clock = _clock_topic(self.series, graph)
+        if clock is not None and clock not in topics:
+            from rosgraph_msgs.msg import Clock
+            node.create_subscription(Clock, clock,
+                                     lambda msg: self.series.add_clock(_clock_seconds(msg)),
+                                     subscriber_qos(session, clock, depth=1000))
 
     def _callback(self, topic: str):
         series = self.series
@@ -289,12 +443,12 @@ def live_window(collector: LiveCollector, args):
 
     thread = threading.Thread(target=spin, name='plot-spin', daemon=True)
     thread.start()
-    figure, axes = plt.subplots(figsize=(10, 5))
+    figure = plt.figure(figsize=(10, 5 if not args.subplots else 8), layout='constrained')
     title = args.title or ' '.join(args.specs)
 
     def update(_frame):
         collector.check()
-        draw(axes, collector.series, title, args.window)
+        draw_figure(figure, collector.series, title, args.window, args.subplots)
         return []
 
     animation = FuncAnimation(figure, update, interval=200, cache_frame_data=False)
@@ -322,9 +476,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help='live window: seconds shown (0: all; default 10)')
     parser.add_argument('--timeout', type=float, default=10.0, metavar='S',
                         help='seconds to wait for the topics to appear (default 10)')
-    parser.add_argument('--time', choices=('auto', 'header', 'receive'), default='auto',
-                        help='time axis: header.stamp when present (auto), always '
-                        'header.stamp, or receive / log time')
+    parser.add_argument('--time', choices=TIME_BASES, default='auto',
+                        help='one time base for every line: header.stamp if every topic has '
+                        'one, else receive / log time (auto); receive / log time; '
+                        'header.stamp; sim time (headerless messages: the latest sim time '
+                        'seen)')
+    parser.add_argument('--subplots', action='store_true', help='one panel per line')
     parser.add_argument('--title', default='', help='plot title')
     return parser
 
@@ -337,12 +494,12 @@ def run(args, ros_args: List[str]) -> int:
     if args.bag:
         series = collect_bag(args)
         if headless:
-            print(f'plot: wrote {write_png(series, output, title)} '
+            print(f'plot: wrote {write_png(series, output, title, args.subplots)} '
                   f'({series.count} messages)')
             return 0
         import matplotlib.pyplot as plt
-        figure, axes = plt.subplots(figsize=(10, 5))
-        draw(axes, series, title)
+        figure = plt.figure(figsize=_figure_size(series, args.subplots), layout='constrained')
+        draw_figure(figure, series, title, subplots=args.subplots)
         plt.show()
         return 0
     with RosSession('plot', ros_args) as session:
@@ -362,7 +519,8 @@ def run(args, ros_args: List[str]) -> int:
         if not series.count:
             topics = ', '.join(sorted({s.topic for s in series.specs}))
             raise ToolError(f'no message received on {topics} in {args.duration:g} s')
-        print(f'plot: wrote {write_png(series, output, title)} ({series.count} messages)')
+        print(f'plot: wrote {write_png(series, output, title, args.subplots)} '
+              f'({series.count} messages)')
     return 0
 
 
