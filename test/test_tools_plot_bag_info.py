@@ -1,0 +1,153 @@
+"""``plot``'s time base, y-labels and subplots, and ``bag info``'s output, on a lockstep bag."""
+
+import os
+
+os.environ.setdefault('MPLBACKEND', 'Agg')
+
+from nnftsmc_ros.bags import BagWriter  # noqa: E402
+from nnftsmc_ros.tools import bag as bag_tool, plot  # noqa: E402
+import pytest  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+T0 = 1_700_000_000_123_456_789  # 2023-11-14T22:13:20.123456789Z
+N = 50
+WALL = 5_000_000  # ns of log time per tick: the lockstep graph runs at 1/5 of real time
+SIM = 1_000_000  # ns of sim time per tick (dt = 1 ms)
+
+
+def lockstep_bag(path):
+    """
+    Write a lockstep bag of N ticks; return its path.
+
+    Tick k at log time T0 + 5k ms: /clock = k ms, /joint_states (stamp k ms, effort = the
+    torque of tick k - 1), then 1 ms later the command tau_k = 10 + k (no header).
+    """
+    with BagWriter(str(path)) as writer:
+        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        writer.add_topic('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray')
+        for k in range(N):
+            log = T0 + k * WALL
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = divmod(k * SIM, 1_000_000_000)
+            writer.write('/clock', serialize_message(clock), log)
+            state = JointState(name=['joint1', 'joint2'], position=[0.1 * k, 0.0],
+                               velocity=[1.0, 0.0], effort=[10.0 + k - 1, 0.0])
+            state.header.stamp = clock.clock
+            writer.write('/joint_states', serialize_message(state), log + 1000)
+            command = Float64MultiArray(data=[10.0 + k, 0.0])
+            writer.write('/effort_controller/commands', serialize_message(command),
+                         log + 1_000_000)
+    return str(path)
+
+
+def _series(path, specs, *options):
+    return plot.collect_bag(plot.build_parser().parse_args(['--bag', path, *specs, *options]))
+
+
+TORQUES = ['/joint_states/effort[0]', '/effort_controller/commands/data[0]']
+
+
+def test_default_puts_every_line_on_one_time_base(tmp_path):
+    path = lockstep_bag(tmp_path / 'b')
+    # one topic without a header: every line on log time (not stamps for some, log for others)
+    for options in ((), ('--time', 'receive')):
+        series = _series(path, TORQUES, *options)
+        data = series.snapshot()
+        effort_t, effort = data['/joint_states/effort[0]']
+        command_t, command = data['/effort_controller/commands/data[0]']
+        assert effort_t == pytest.approx([k * 0.005 for k in range(N)], abs=1e-5)
+        assert command_t == pytest.approx([k * 0.005 + 0.001 for k in range(N)], abs=1e-5)
+        # the same torque: applied over tick k (effort of k + 1) and commanded at tick k
+        assert effort[1:] == command[:-1]
+        assert 'receive / log time' in series.xlabel()
+    assert '/effort_controller/commands has no header' in _series(path, TORQUES).xlabel()
+    # every topic with a header: header stamps (sim time, kept from 0)
+    series = _series(path, ['/joint_states/position[0]'])
+    assert series.snapshot()['/joint_states/position[0]'][0] == pytest.approx(
+        [k * 0.001 for k in range(N)])
+    assert series.xlabel() == 'time [s] (header.stamp)'
+
+
+def test_sim_time_base_stamps_headerless_messages_with_the_latest_sim_time(tmp_path):
+    path = lockstep_bag(tmp_path / 'b')
+    data = _series(path, TORQUES, '--time', 'sim').snapshot()
+    effort_t, effort = data['/joint_states/effort[0]']
+    command_t, command = data['/effort_controller/commands/data[0]']
+    assert effort_t == pytest.approx([k * 0.001 for k in range(N)])
+    assert command_t == pytest.approx(effort_t)  # each command answers the state of its tick
+    # from /clock when no plotted topic has a header
+    only = _series(path, ['/effort_controller/commands/data[0]'], '--time', 'sim')
+    times, values = only.snapshot()['/effort_controller/commands/data[0]']
+    assert times == pytest.approx([k * 0.001 for k in range(N)])
+    assert values == [10.0 + k for k in range(N)]
+    assert only.xlabel().startswith('sim time [s]')
+
+
+def test_header_time_base_refuses_a_topic_without_header(tmp_path, capsys):
+    path = lockstep_bag(tmp_path / 'b')
+    out = tmp_path / 'x.png'
+    assert plot.main(['--bag', path, *TORQUES, '--time', 'header', '-o', str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'has no header.stamp' in err
+    assert not out.exists()
+
+
+def test_y_labels_name_field_and_unit_and_subplots_give_one_panel_per_line(tmp_path, capsys):
+    import matplotlib.pyplot as plt
+    path = lockstep_bag(tmp_path / 'b')
+    series = _series(path, TORQUES)
+    assert series.ylabel() == 'data, effort [N m]'
+    assert series.ylabel(['/joint_states/effort[0]']) == 'effort[0] [N m]'
+    figure = plt.figure()
+    try:
+        axes = plot.draw_figure(figure, series, 'torques', subplots=True)
+        assert len(axes) == 2
+        assert [ax.get_ylabel() for ax in axes] == ['data[0] [N m]', 'effort[0] [N m]']
+        assert [[line.get_label() for line in ax.get_lines()] for ax in axes] == [
+            [TORQUES[1]], [TORQUES[0]]]
+        assert axes[-1].get_xlabel().startswith('time [s]') and axes[0].get_xlabel() == ''
+        single = plot.draw_figure(figure, series, 'torques')
+        assert len(single) == 1 and len(single[0].get_lines()) == 2
+        assert single[0].get_ylabel() == 'data, effort [N m]'
+    finally:
+        plt.close(figure)
+    out = tmp_path / 'sub.png'
+    assert plot.main(['--bag', path, *TORQUES, '--subplots', '-o', str(out)]) == 0
+    assert out.read_bytes()[:4] == b'\x89PNG'
+    assert f'({2 * N} messages)' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('topic, field, unit', [
+    ('/joint_states', 'position[0]', 'rad'), ('/arm0/joint_states', 'velocity/1', 'rad/s'),
+    ('/joint_states', 'effort', 'N m'), ('/reference', 'velocity[0]', 'rad/s'),
+    ('/effort_controller/commands', 'data[1]', 'N m'), ('/controller/state', 'data[8]', 'N m'),
+    ('/controller/state', 'data[4]', 'rad'), ('/controller/state', 'data[11]', 'us'),
+    ('/controller/state', 'data[2]', ''), ('/controller/state', 'data[40]', ''),
+    ('/joint_states', 'header.stamp.sec', 's'), ('/other', 'data[0]', '')])
+def test_units_of_the_arm_topics(topic, field, unit):
+    assert plot.unit_of(topic, field) == unit
+
+
+def test_bag_info_iso_start_log_time_duration_counts_and_rates(tmp_path, capsys):
+    path = lockstep_bag(tmp_path / 'b')
+    assert bag_tool.main(['info', path]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert 'messages: 150' in lines
+    assert f'start:    2023-11-14T22:13:20.123456789Z ({T0} ns)' in lines
+    end = T0 + (N - 1) * WALL + 1_000_000
+    assert f'end:      {bag_tool.iso_time(end)} ({end} ns)' in lines
+    assert bag_tool.iso_time(end) == '2023-11-14T22:13:20.369456789Z'
+    assert 'duration: 0.246 s (log time, first to last message)' in lines
+    assert 'sim time: 0.000 .. 0.049 s (/clock), 0.049 s' in lines
+    rows = {line.split()[0]: line.split()[1:] for line in lines if line.startswith('  /')}
+    # 50 messages, 49 intervals of 5 ms each: 200 Hz of log time
+    for topic, kind in (('/clock', 'rosgraph_msgs/msg/Clock'),
+                        ('/joint_states', 'sensor_msgs/msg/JointState'),
+                        ('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray')):
+        assert rows[topic] == [kind, '50', '200.0', 'Hz']
+    assert bag_tool.rate_text(1, 5, 5) == 'n/a'
+    assert bag_tool.clock_seconds(b'\x00\x01') is None
