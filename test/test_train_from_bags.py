@@ -184,9 +184,38 @@ def test_cli_writes_a_checkpoint_and_refuses_a_bad_bag(tmp_path, capsys):
                                  '--critic-warmup', '10', '--quiet']) == 0
     weights, meta = load_checkpoint(out)
     assert meta['source'] == 'bags' and meta['transitions'] == 999
-    assert meta['bags'][0]['transitions'] == 999 and weights.version == 220
+    assert meta['bags'][0]['transitions'] == 999 and meta['updates'] == 220
+    # the better actor on the held-out rows is saved: after DDPG (220) or the warm start (200)
+    final_mse = meta['log'][-1]['holdout_mse']
+    if final_mse > meta['warm_holdout_mse']:
+        assert meta['kept'] == 'warm_start' and weights.version == 200
+        assert 'keeping the warm-started actor' in capsys.readouterr().err
+    else:
+        assert meta['kept'] == 'final' and weights.version == 220
     assert train_from_bags.main([str(tmp_path / 'missing'), '--output', str(out)]) == 1
     assert 'does not exist' in capsys.readouterr().err
+
+
+def test_keep_the_warm_started_actor_when_ddpg_made_the_held_out_error_worse():
+    from nnftsmc_ros.learning.bag_training import OfflineResult
+    warm = ActorWeights.random(seed=1, version=200)
+    final = ActorWeights.random(seed=2, version=220)
+
+    def result(warm_mse, final_mse, updates=220):
+        log = [{'phase': 'start', 'holdout_mse': 1.0},
+               {'update': 200, 'phase': 'warm', 'holdout_mse': warm_mse},
+               {'update': updates, 'phase': 'ddpg', 'holdout_mse': final_mse}]
+        return OfflineResult([], final, log, 0.0, updates, 10, 2, None,
+                             {'warm_weights': warm, 'warm_holdout_mse': warm_mse})
+
+    weights, kept, note = train_from_bags.choose_actor(result(1e-4, 6e-2))
+    assert weights is warm and kept == 'warm_start'
+    assert '600.00x' in note and 'version 200' in note
+    assert train_from_bags.choose_actor(result(1e-4, 5e-5))[:2] == (final, 'final')
+    assert train_from_bags.choose_actor(result(1e-4, 1e-4))[:2] == (final, 'final')  # a tie
+    nan = float('nan')
+    assert train_from_bags.choose_actor(result(nan, nan))[:2] == (final, 'final')  # no holdout
+    assert train_from_bags.choose_actor(result(1e-4, 6e-2, updates=200))[1] == 'final'
 
 
 def test_trainer_node_preloads_its_replay_from_bags(tmp_path):

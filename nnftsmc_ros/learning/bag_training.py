@@ -12,8 +12,10 @@ joints' replay buffers once (:func:`.live.add_rows_to_buffers`: reward of
    (``bc_weight``) that keeps it near u* where the data do not cover the action space.
 
 A random ``holdout`` share of the rows is kept out of the buffers; the actor's MSE to u* on it
-is logged after each phase.  The final actor is returned (no simulator is used for selection:
-the compensator is trained from the bags only).
+is logged after each phase.  The final actor is returned, and the warm-started one too
+(``extra['warm_weights']``, ``extra['warm_holdout_mse']``) so that a caller can keep the
+better of the two on the held-out rows (no simulator is used for selection: the compensator
+is trained from the bags only).
 """
 
 from dataclasses import dataclass, field
@@ -99,6 +101,7 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     start = time.perf_counter()
     total = config.warm_updates + config.ddpg_updates
     losses = []
+    extra = {}
     for k in range(total):
         warm = k < config.warm_updates
         if k == config.warm_updates:
@@ -117,6 +120,10 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
                      'loss': float(np.mean(losses)), 'wall_s': time.perf_counter() - start}
             if end_of_phase:
                 entry['holdout_mse'] = holdout_mse(agents, hold, scale)
+            if k + 1 == config.warm_updates:
+                extra['warm_weights'] = ActorWeights.from_agents(
+                    agents, [design.feature_scale] * 2, design.a_max, k + 1)
+                extra['warm_holdout_mse'] = entry['holdout_mse']
             losses = []
             log.append(entry)
             if progress is not None:
@@ -125,4 +132,4 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     weights = ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max,
                                        total)
     return OfflineResult(agents, weights, log, wall, total, train_rows.shape[0], n_hold,
-                         config)
+                         config, extra)

@@ -12,13 +12,14 @@ velocity errors and torque total variation per joint, and the compensator's own 
 
 import argparse
 import json
+import os
 import sys
 
-from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.arm.scenario import load_scenario, ScenarioError
 from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import (ActorWeights, benchmark_inference, Compensator,
                                               CompensatorDesign, default_checkpoint_path,
-                                              load_checkpoint)
+                                              load_checkpoint, WeightError)
 
 
 def run_case(scenario, law_name, weights=None):
@@ -29,15 +30,45 @@ def run_case(scenario, law_name, weights=None):
     return run_episode(scenario, law).metrics()
 
 
+def load_inputs(checkpoint, scenario_paths, json_path):
+    """
+    Read the checkpoint and every scenario, check the --json target; before any run.
+
+    Return (checkpoint path, (weights, metadata), [scenarios]); raise ValueError with a
+    one-line message naming the bad path (missing, unreadable or malformed).
+    """
+    path = checkpoint or default_checkpoint_path()
+    if not path:
+        raise ValueError('no checkpoint given and the shipped one was not found; '
+                         'pass --checkpoint PATH')
+    if not os.path.isfile(path):
+        raise ValueError(f'checkpoint {path!r} does not exist')
+    try:
+        loaded = load_checkpoint(path)
+        scenarios = [load_scenario(p) for p in [None] + list(scenario_paths)]
+    except (WeightError, ScenarioError) as exc:
+        raise ValueError(str(exc).splitlines()[0]) from None
+    if json_path:
+        directory = os.path.dirname(os.path.abspath(json_path))
+        if not os.path.isdir(directory) or not os.access(directory, os.W_OK):
+            raise ValueError(f'cannot write --json {json_path!r}: {directory} is not a '
+                             'writable directory')
+    return path, loaded, scenarios
+
+
 def main(argv=None):
-    """Print the comparison table (and JSON with --json); return 0."""
+    """Print the comparison table (and JSON with --json); return 0 (1 on a bad input)."""
     p = argparse.ArgumentParser(prog='ddpg_eval', description=__doc__.split('\n\n')[0].strip())
     p.add_argument('scenarios', nargs='*', help='scenario YAML files (default scenario first)')
     p.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
     p.add_argument('--json', default=None, help='also write the numbers to this file')
     args = p.parse_args(argv)
-    path = args.checkpoint or default_checkpoint_path()
-    trained, meta = load_checkpoint(path)
+    try:
+        path, (trained, meta), scenarios = load_inputs(args.checkpoint, args.scenarios,
+                                                       args.json)
+    except ValueError as exc:
+        print(f'ddpg_eval: error: {exc}', file=sys.stderr)
+        return 1
     untrained = ActorWeights.random(CompensatorDesign(), seed=0)
     timing = benchmark_inference(Compensator(trained))
     print(f'checkpoint {path} (weights version {trained.version}); compensator inference '
@@ -46,8 +77,7 @@ def main(argv=None):
     cases = [('nnftsmc', 'nnftsmc', None), ('ddpg a=0', 'ddpg_nnftsmc', None),
              ('ddpg untrained', 'ddpg_nnftsmc', untrained),
              ('ddpg trained', 'ddpg_nnftsmc', trained)]
-    for sc_path in [None] + list(args.scenarios):
-        scenario = load_scenario(sc_path)
+    for scenario in scenarios:
         print(f'\n{scenario.name}')
         print(f'  {"case":<15} {"E_s1":>8} {"E_s2":>8} {"E_v1":>8} {"E_v2":>8} '
               f'{"TV1":>9} {"TV2":>9}')

@@ -12,11 +12,16 @@ acceleration): once for all bags or once per bag, in order.  Training is the war
 then DDPG from the fixed replay (:mod:`nnftsmc_ros.learning.bag_training`).  The checkpoint's
 JSON metadata holds the command, the bags with their reports and the training log.
 ``--eval-scenario`` (repeatable) prints the trained and the untrained compensator's metrics.
+
+The actor saved is the better one on the held-out rows (MSE to u*): the one after the DDPG
+phase, or, if that phase made the held-out error worse, the one after the warm start (said
+on stderr and recorded as ``kept`` in the metadata).
 """
 
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 
@@ -70,6 +75,28 @@ def _metrics(weights, scenario, steps):
     return {k: m[k] for k in ('rms_position', 'rms_velocity', 'torque_tv_per_s')}
 
 
+def choose_actor(result):
+    """
+    Return (weights, kept, note): the better of the warm-started and the final actor.
+
+    ``kept`` is ``'final'`` or ``'warm_start'``; the final actor is kept unless its
+    held-out MSE to u* is worse (higher) than right after the warm start.  Without a warm
+    phase, a DDPG phase or held-out rows (NaN errors) there is nothing to compare: final.
+    """
+    warm = result.extra.get('warm_weights')
+    warm_mse = result.extra.get('warm_holdout_mse')
+    final_mse = result.log[-1].get('holdout_mse') if result.log else None
+    comparable = (warm is not None and result.updates > warm.version and warm_mse is not None
+                  and final_mse is not None and math.isfinite(warm_mse)
+                  and math.isfinite(final_mse))
+    if comparable and final_mse > warm_mse:
+        return warm, 'warm_start', (
+            f'the DDPG phase made the held-out error worse ({final_mse:.3g} vs {warm_mse:.3g} '
+            f'after the warm start, {final_mse / warm_mse:.2f}x): keeping the warm-started '
+            f'actor (version {warm.version})')
+    return result.weights, 'final', None
+
+
 def main(argv=None):
     """Read the bags, train, write the checkpoint; return 0 (1 on a bag error)."""
     args = build_parser().parse_args(argv)
@@ -105,6 +132,9 @@ def main(argv=None):
             print(json.dumps(entry), flush=True)
 
     result = train_offline(rows, config, progress)
+    weights, kept, note = choose_actor(result)
+    if note:
+        print(f'train_from_bags: {note}', file=sys.stderr, flush=True)
     meta = {
         'command': 'train_from_bags ' + ' '.join(sys.argv[1:] if argv is None else argv),
         'source': 'bags', 'bags': [r.to_dict() for r in reports],
@@ -112,22 +142,24 @@ def main(argv=None):
                        dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v)
                    for k, v in dataclasses.asdict(config).items()},
         'transitions': int(rows.shape[0]), 'read_s': read_s, 'wall_s': result.wall_s,
-        'updates': result.updates, 'log': result.log,
+        'updates': result.updates, 'log': result.log, 'kept': kept,
+        'warm_holdout_mse': result.extra.get('warm_holdout_mse'),
         'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
     }
     evals = {}
     for path in args.eval_scenario:
         scenario = load_scenario(path)
         evals[scenario.name] = {
-            'trained': _metrics(result.weights, scenario, args.eval_steps),
+            'trained': _metrics(weights, scenario, args.eval_steps),
             'untrained': _metrics(ActorWeights.random(seed=args.seed), scenario,
                                   args.eval_steps)}
     if evals:
         meta['evaluation'] = evals
-    save_checkpoint(args.output, result.weights, meta)
+    save_checkpoint(args.output, weights, meta)
     summary = {'output': args.output, 'bags': len(reports), 'transitions': int(rows.shape[0]),
                'read_s': round(read_s, 2), 'train_s': round(result.wall_s, 2),
                'updates': result.updates, 'holdout_mse': result.log[-1].get('holdout_mse'),
+               'warm_holdout_mse': result.extra.get('warm_holdout_mse'), 'kept': kept,
                'evaluation': evals}
     print(json.dumps(summary), flush=True)
     return 0
