@@ -75,7 +75,7 @@ def test_law_colours_are_fixed_per_name_and_cover_unknown_laws():
 
 @pytest.mark.parametrize('subset', [('tsmc', 'nnftsmc', 'ddpg_nnftsmc'),
                                     ('ddpg_nnftsmc', 'tsmc'), ('nnftsmc', 'some_future_law')])
-def test_figures_draw_every_law_in_its_fixed_colour_whatever_the_subset(subset):
+def test_figures_draw_every_law_in_its_fixed_colour_whatever_the_subset(subset, tmp_path):
     import matplotlib.colors as mcolors
     import matplotlib.pyplot as plt
     from nnftsmc_ros.reporting import report
@@ -100,9 +100,13 @@ def test_figures_draw_every_law_in_its_fixed_colour_whatever_the_subset(subset):
     finally:
         for _, fig in figures:
             plt.close(fig)
+    if 'some_future_law' in subset:  # written once (slow on a loaded machine)
+        paths = report.write_figures(str(tmp_path), episodes)
+        assert [p.split('/')[-1] for p in paths] == [f for f, *_ in report.FIGURES]
+        assert all((tmp_path / f).read_bytes()[:4] == b'\x89PNG' for f, *_ in report.FIGURES)
 
 
-def test_start_up_spike_does_not_set_the_linear_scale_but_log_panels_show_it(tmp_path):
+def test_start_up_spike_does_not_set_the_linear_scale_but_log_panels_show_it():
     import matplotlib.pyplot as plt
     from nnftsmc_ros.reporting import report
     episodes = {'nnftsmc': _episode(spike=440.0), 'ddpg_nnftsmc': _episode(scale=1e-3)}
@@ -122,8 +126,6 @@ def test_start_up_spike_does_not_set_the_linear_scale_but_log_panels_show_it(tmp
     finally:
         for fig in figures.values():
             plt.close(fig)
-    paths = report.write_figures(str(tmp_path), episodes)
-    assert all((tmp_path / p.split('/')[-1]).stat().st_size > 10000 for p in paths)
 
 
 def test_robust_ylim_and_envelope_by_hand():
@@ -188,3 +190,48 @@ def test_results_table_shows_the_paper_only_on_its_scenario():
     md = report.paper_tables_md({'tsmc': m}, paper=False)
     assert 'Table 4' in md and 'do not apply' in md and '0.6083' not in md
     assert '440.0' in report.effort_table_md({'tsmc': m})
+
+
+def test_benchmark_prints_the_paper_columns_only_on_the_paper_scenario(tmp_path, capsys):
+    import json
+
+    from nnftsmc_ros.arm.scenario import default_scenario_path
+    from nnftsmc_ros.tools import benchmark
+    import yaml
+    with open(default_scenario_path(), encoding='utf-8') as f:
+        data = yaml.safe_load(f)
+    short = dict(data, duration=0.2, name='short')
+    path = tmp_path / 'short.yaml'
+    path.write_text(yaml.safe_dump(short))
+    assert benchmark.main(['--scenario', str(path), '--controllers', 'tsmc', '--no-figures',
+                           '--output', str(tmp_path / 'short')]) == 0
+    out = capsys.readouterr().out
+    assert "paper's Tables 4-5 numbers do not apply" in out
+    assert 'E_s1 paper' not in out and '0.6083' not in out and 't_stay1 s' in out
+    results = json.loads((tmp_path / 'short' / 'results.json').read_text())
+    m = results['controllers']['tsmc']
+    assert len(m['max_abs_torque']) == 2 and len(m['reaching_time_stays']) == 2
+    # the same content under another name and path is the paper's scenario
+    same = tmp_path / 'renamed.yaml'
+    same.write_text(yaml.safe_dump(dict(data, name='renamed')))
+    assert benchmark.main(['--scenario', str(same), '--controllers', 'tsmc', '--no-figures',
+                           '--output', str(tmp_path / 'paper')]) == 0
+    out = capsys.readouterr().out
+    assert 'do not apply' not in out and 'E_s1 paper' in out and '0.6083' in out
+
+
+@pytest.mark.parametrize('args, words', [
+    (['test/data/unseen/no_such_scenario.yaml'], 'no_such_scenario.yaml'),
+    (['--checkpoint', 'no_such.npz'], "checkpoint 'no_such.npz' does not exist"),
+    (['--json', '/no/such/dir/out.json'], 'cannot write --json')])
+def test_ddpg_eval_bad_path_is_one_error_line_before_any_run(args, words, capsys, monkeypatch):
+    from nnftsmc_ros.tools import ddpg_eval
+
+    def no_run(*_args, **_kwargs):
+        raise AssertionError('computed before checking its inputs')
+    monkeypatch.setattr(ddpg_eval, 'run_case', no_run)
+    monkeypatch.setattr(ddpg_eval, 'benchmark_inference', no_run)
+    assert ddpg_eval.main(args) == 1
+    out = capsys.readouterr()
+    assert out.out == '' and out.err.count('\n') == 1
+    assert out.err.startswith('ddpg_eval: error: ') and words in out.err
