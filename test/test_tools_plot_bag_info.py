@@ -51,40 +51,52 @@ def _series(path, specs, *options):
 TORQUES = ['/joint_states/effort[0]', '/effort_controller/commands/data[0]']
 
 
-def test_default_puts_every_line_on_one_time_base(tmp_path):
+def test_receive_time_base_puts_every_line_on_log_time(tmp_path):
     path = lockstep_bag(tmp_path / 'b')
-    # one topic without a header: every line on log time (not stamps for some, log for others)
-    for options in ((), ('--time', 'receive')):
-        series = _series(path, TORQUES, *options)
-        data = series.snapshot()
-        effort_t, effort = data['/joint_states/effort[0]']
-        command_t, command = data['/effort_controller/commands/data[0]']
-        assert effort_t == pytest.approx([k * 0.005 for k in range(N)], abs=1e-5)
-        assert command_t == pytest.approx([k * 0.005 + 0.001 for k in range(N)], abs=1e-5)
-        # the same torque: applied over tick k (effort of k + 1) and commanded at tick k
-        assert effort[1:] == command[:-1]
-        assert 'receive / log time' in series.xlabel()
-    assert '/effort_controller/commands has no header' in _series(path, TORQUES).xlabel()
-    # every topic with a header: header stamps (sim time, kept from 0)
-    series = _series(path, ['/joint_states/position[0]'])
-    assert series.snapshot()['/joint_states/position[0]'][0] == pytest.approx(
-        [k * 0.001 for k in range(N)])
-    assert series.xlabel() == 'time [s] (header.stamp)'
+    series = _series(path, TORQUES, '--time', 'receive')
+    data = series.snapshot()
+    effort_t, effort = data['/joint_states/effort[0]']
+    command_t, command = data['/effort_controller/commands/data[0]']
+    assert effort_t == pytest.approx([k * 0.005 for k in range(N)], abs=1e-5)
+    assert command_t == pytest.approx([k * 0.005 + 0.001 for k in range(N)], abs=1e-5)
+    # the same torque: applied over tick k (effort of k + 1) and commanded at tick k
+    assert effort[1:] == command[:-1]
+    assert series.xlabel() == 'time [s] (receive / log time)'
 
 
-def test_sim_time_base_stamps_headerless_messages_with_the_latest_sim_time(tmp_path):
+@pytest.mark.parametrize('options', [(), ('--time', 'sim')])
+def test_default_and_sim_put_every_line_on_sim_time(tmp_path, options):
     path = lockstep_bag(tmp_path / 'b')
-    data = _series(path, TORQUES, '--time', 'sim').snapshot()
+    series = _series(path, TORQUES, *options)
+    data = series.snapshot()
     effort_t, effort = data['/joint_states/effort[0]']
     command_t, command = data['/effort_controller/commands/data[0]']
     assert effort_t == pytest.approx([k * 0.001 for k in range(N)])
     assert command_t == pytest.approx(effort_t)  # each command answers the state of its tick
+    assert effort[1:] == command[:-1]
+    assert series.xlabel().startswith('sim time [s]')
+    assert '/effort_controller/commands: the latest sim time' in series.xlabel()
     # from /clock when no plotted topic has a header
-    only = _series(path, ['/effort_controller/commands/data[0]'], '--time', 'sim')
+    only = _series(path, ['/effort_controller/commands/data[0]'], *options)
     times, values = only.snapshot()['/effort_controller/commands/data[0]']
     assert times == pytest.approx([k * 0.001 for k in range(N)])
     assert values == [10.0 + k for k in range(N)]
-    assert only.xlabel().startswith('sim time [s]')
+    # every topic with a header: header stamps (sim time, kept from 0)
+    series = _series(path, ['/joint_states/position[0]'], *options)
+    assert series.snapshot()['/joint_states/position[0]'][0] == pytest.approx(
+        [k * 0.001 for k in range(N)])
+
+
+def test_default_without_any_sim_time_uses_log_time(tmp_path):
+    with BagWriter(str(tmp_path / 'c')) as writer:
+        writer.add_topic('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray')
+        for k in range(5):
+            writer.write('/effort_controller/commands',
+                         serialize_message(Float64MultiArray(data=[float(k)])), T0 + k * WALL)
+    series = _series(str(tmp_path / 'c'), ['/effort_controller/commands/data[0]'])
+    times, _ = series.snapshot()['/effort_controller/commands/data[0]']
+    assert times == pytest.approx([k * 0.005 for k in range(5)])
+    assert series.xlabel() == 'time [s] (receive / log time)'
 
 
 def test_header_time_base_refuses_a_topic_without_header(tmp_path, capsys):
@@ -100,19 +112,25 @@ def test_y_labels_name_field_and_unit_and_subplots_give_one_panel_per_line(tmp_p
     import matplotlib.pyplot as plt
     path = lockstep_bag(tmp_path / 'b')
     series = _series(path, TORQUES)
-    assert series.ylabel() == 'data, effort [N m]'
+    assert series.labels() == TORQUES  # the order of the specs
+    assert series.ylabel(TORQUES) == 'effort, data [N m]'
     assert series.ylabel(['/joint_states/effort[0]']) == 'effort[0] [N m]'
     figure = plt.figure()
     try:
         axes = plot.draw_figure(figure, series, 'torques', subplots=True)
         assert len(axes) == 2
-        assert [ax.get_ylabel() for ax in axes] == ['data[0] [N m]', 'effort[0] [N m]']
+        assert [ax.get_ylabel() for ax in axes] == ['effort[0] [N m]', 'data[0] [N m]']
         assert [[line.get_label() for line in ax.get_lines()] for ax in axes] == [
-            [TORQUES[1]], [TORQUES[0]]]
-        assert axes[-1].get_xlabel().startswith('time [s]') and axes[0].get_xlabel() == ''
+            [TORQUES[0]], [TORQUES[1]]]
+        assert [ax.get_title(loc='left') for ax in axes] == TORQUES
+        # each line keeps the colour it has in the single panel
+        assert [ax.get_lines()[0].get_color() for ax in axes] == ['C0', 'C1']
+        assert axes[-1].get_xlabel().startswith('sim time [s]') and axes[0].get_xlabel() == ''
         single = plot.draw_figure(figure, series, 'torques')
         assert len(single) == 1 and len(single[0].get_lines()) == 2
-        assert single[0].get_ylabel() == 'data, effort [N m]'
+        assert single[0].get_ylabel() == 'effort, data [N m]'
+        assert [line.get_color() for line in single[0].get_lines()] == ['C0', 'C1']
+        assert single[0].get_legend() is not None
     finally:
         plt.close(figure)
     out = tmp_path / 'sub.png'

@@ -16,13 +16,13 @@ unit (:func:`unit_of`); ``--subplots`` draws one panel per line.
 
 One time base for every line (``--time``):
 
-- ``auto`` (default): ``header.stamp`` when every plotted topic has a header, else the
-  receive time (live) or log time (bag) for every line, so that e.g. ``/joint_states/effort``
-  and ``/effort_controller/commands/data`` share one axis;
-- ``receive``: receive / log time for every line;
-- ``header``: ``header.stamp`` (an error for a topic without one);
 - ``sim``: sim time for every line; a message without a header gets the latest sim time seen
-  before it (``/clock`` or a plotted header), which in lockstep is the tick it answers.
+  before it (``/clock`` or a plotted header), which in lockstep is the tick it answers;
+- ``auto`` (default): ``header.stamp`` when every plotted topic has a header, else ``sim``
+  when a sim time is known (a plotted header or ``/clock``), else receive / log time: so
+  ``/joint_states/effort`` and ``/effort_controller/commands/data`` share one axis;
+- ``receive``: receive (live) or log (bag) time for every line;
+- ``header``: ``header.stamp`` (an error for a topic without one).
 
 Times are in seconds from the first sample; stamps below 1e8 s (sim time) are kept as they
 are.
@@ -37,6 +37,7 @@ import argparse
 import collections
 import os
 import sys
+import textwrap
 import threading
 import time
 from typing import Dict, List, Optional, Tuple
@@ -121,6 +122,7 @@ class Series:
         self.max_points = max_points
         self.lines: Dict[str, Tuple[collections.deque, ...]] = {}
         self.units: Dict[str, str] = {}
+        self.order: Dict[str, Tuple[int, int]] = {}
         self.topic_of: Dict[str, str] = {}
         self.headerless = set()
         self.lock = threading.Lock()
@@ -146,19 +148,20 @@ class Series:
             sim = stamp if stamp is not None else self.sim_time
             if stamp is None:
                 self.headerless.add(topic)
-            for spec in self.specs:
+            for number, spec in enumerate(self.specs):
                 if spec.topic != topic:
                     continue
                 try:
                     values = numeric_values(extract(msg, spec.path), spec.label)
                 except FieldError as err:
                     raise FieldError(f'{spec.text}: {err}') from None
-                for label, value in values:
+                for element, (label, value) in enumerate(values):
                     line = self.lines.get(label)
                     if line is None:
                         line = tuple(collections.deque(maxlen=self.max_points)
                                      for _ in range(4))
                         self.lines[label] = line
+                        self.order[label] = (number, element)
                         self.topic_of[label] = topic
                         self.units[label] = unit_of(topic, label[len(topic) + 1:])
                     line[0].append(receive_time)
@@ -166,10 +169,17 @@ class Series:
                     line[2].append(sim)
                     line[3].append(value)
 
+    def labels(self) -> List[str]:
+        """Return the line labels in the order of the specs (then of the array elements)."""
+        with self.lock:
+            return sorted(self.lines, key=lambda label: (self.order[label], label))
+
     def _base(self) -> str:
         if self.time_source != 'auto':
             return self.time_source
-        return 'receive' if self.headerless else 'header'
+        if not self.headerless:
+            return 'header'
+        return 'receive' if self.sim_time is None else 'sim'
 
     def snapshot(self) -> Dict[str, Tuple[List[float], List[float]]]:
         """
@@ -200,12 +210,10 @@ class Series:
         if base == 'header':
             return 'time [s] (header.stamp)'
         if base == 'sim':
-            return 'sim time [s] (header.stamp; latest sim time for headerless topics)'
-        with self.lock:
-            ignored = sorted(set(self.topic_of.values()) - self.headerless)
-        if self.time_source == 'auto' and ignored:
-            return ('time [s] (receive / log time for every line: '
-                    f'{", ".join(sorted(self.headerless))} has no header)')
+            with self.lock:
+                headerless = ', '.join(sorted(self.headerless))
+            return (f'sim time [s] (header.stamp; {headerless or "headerless topics"}: '
+                    'the latest sim time before each message)')
         return 'time [s] (receive / log time)'
 
     def ylabel(self, labels: Optional[List[str]] = None) -> str:
@@ -257,21 +265,25 @@ def draw(axes, series: Series, title: str, window: float = 0.0,
     right = max((t[-1] for t, _v in data.values() if t), default=0.0)
     left = right - window if window > 0 else None
     axes.clear()
-    chosen = sorted(data) if labels is None else labels
+    every = [label for label in series.labels() if label in data]
+    chosen = every if labels is None else labels
     for label in chosen:
         times, values = data.get(label, ([], []))
         if left is not None:
             first = next((i for i, t in enumerate(times) if t >= left), len(times))
             times, values = times[first:], values[first:]
-        axes.plot(times, values, label=label, linewidth=1.0)
+        colour = f'C{every.index(label) % 10}' if label in every else None
+        axes.plot(times, values, label=label, linewidth=1.0, color=colour)
     axes.set_xlabel(series.xlabel())
     axes.set_ylabel(series.ylabel(chosen))
     axes.grid(True, alpha=0.3)
-    if chosen:
+    if len(chosen) > 1 or (chosen and labels is None):
         axes.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small',
                     borderaxespad=0.0)
+    elif chosen:
+        axes.set_title(chosen[0], loc='left', fontsize='small')
     if title:
-        axes.set_title(title)
+        axes.set_title(textwrap.shorten(title, 110, placeholder=' ...'))
     if left is not None:
         axes.set_xlim(max(0.0, left), max(right, window))
 
@@ -285,7 +297,7 @@ def draw_figure(figure, series: Series, title: str, window: float = 0.0,
     each with its own y-label).
     """
     data = series.snapshot()
-    labels = sorted(data)
+    labels = [label for label in series.labels() if label in data]
     figure.clear()
     if not subplots or len(labels) <= 1:
         axes = [figure.add_subplot(1, 1, 1)]
@@ -293,10 +305,12 @@ def draw_figure(figure, series: Series, title: str, window: float = 0.0,
         return axes
     panels = figure.subplots(len(labels), 1, sharex=True, squeeze=False)[:, 0]
     for k, (ax, label) in enumerate(zip(panels, labels)):
-        draw(ax, series, title if k == 0 else '', window, labels=[label], data=data)
+        draw(ax, series, '', window, labels=[label], data=data)
         ax.set_ylabel(series.ylabel([label]), fontsize='small')
         if k < len(labels) - 1:
             ax.set_xlabel('')
+    if title:
+        figure.suptitle(textwrap.shorten(title, 110, placeholder=' ...'))
     return list(panels)
 
 
@@ -361,8 +375,8 @@ def collect_bag(args) -> Series:
 
 
 def _clock_topic(series: Series, topics) -> Optional[str]:
-    """Return the /clock topic to read along for ``--time sim`` (None if not needed)."""
-    if series.time_source != 'sim':
+    """Return the /clock topic to read along for sim time (None if not needed or absent)."""
+    if series.time_source not in ('sim', 'auto'):
         return None
     return next((t for t in sorted(topics) if t == CLOCK_TOPIC or t.endswith(CLOCK_TOPIC)),
                 None)
@@ -477,10 +491,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--timeout', type=float, default=10.0, metavar='S',
                         help='seconds to wait for the topics to appear (default 10)')
     parser.add_argument('--time', choices=TIME_BASES, default='auto',
-                        help='one time base for every line: header.stamp if every topic has '
-                        'one, else receive / log time (auto); receive / log time; '
-                        'header.stamp; sim time (headerless messages: the latest sim time '
-                        'seen)')
+                        help='one time base for every line: auto (header.stamp if every '
+                        'topic has one, else sim, else receive); receive / log time; '
+                        'header.stamp; sim (headerless messages: the latest sim time seen, '
+                        'from a header or /clock)')
     parser.add_argument('--subplots', action='store_true', help='one panel per line')
     parser.add_argument('--title', default='', help='plot title')
     return parser
