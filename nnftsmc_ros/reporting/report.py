@@ -299,10 +299,12 @@ def _error_figure(plt, episodes, title, key, unit, t_skip):
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True, layout='constrained')
     symbol = 'e1 = q - q_d' if key == 'e1' else 'e2 = dq - dq_d'
     window = envelope_window(episodes)
+    any_clipped = False
     for j in range(2):
         ax, ax_log = axes[j]
         curves = _plot_laws(ax, episodes, key, j)
         lo, hi, clipped = robust_ylim(curves, t_skip)
+        any_clipped = any_clipped or clipped
         ax.set_ylim(lo, hi)
         if clipped:
             _off_scale_note(ax, curves, lo, hi, unit)
@@ -315,7 +317,8 @@ def _error_figure(plt, episodes, title, key, unit, t_skip):
         for a in (ax, ax_log):
             a.grid(True, alpha=0.3)
             a.grid(True, which='minor', axis='y', alpha=0.1)
-    axes[0][0].set_title(f'linear, y-range from t >= {t_skip:.2g} s', fontsize=9)
+    axes[0][0].set_title(f'linear, y-range from t >= {t_skip:.2g} s (start-up transient off '
+                         'scale)' if any_clipped else 'linear', fontsize=9)
     axes[0][1].set_title(f'|error|, log scale, max over {window:.2g} s windows (all of the run)',
                          fontsize=9)
     for ax in axes[-1]:
@@ -335,9 +338,11 @@ def _torque_figure(plt, episodes, title, unit, t_skip):
     n = max(1, len(episodes))
     fig, axes = plt.subplots(n, 2, figsize=(12, 1.25 + 1.45 * n), sharex=True,
                              sharey='col', layout='constrained', squeeze=False)
+    any_clipped = False
     for j in range(2):
         curves = [(ep.t, ep.tau[:, j]) for ep in episodes.values()]
-        lo, hi, _clipped = robust_ylim(curves, t_skip, keep_full=1.2) if curves else (-1, 1, 0)
+        lo, hi, clipped = robust_ylim(curves, t_skip, keep_full=1.2) if curves else (-1, 1, 0)
+        any_clipped = any_clipped or clipped
         for row, (name, ep) in enumerate(episodes.items()):
             ax = axes[row][j]
             tau = ep.tau[:, j]
@@ -355,8 +360,9 @@ def _torque_figure(plt, episodes, title, unit, t_skip):
                 ax.set_title(peak, loc='right', fontsize=7, color='0.3')
             ax.set_ylabel(f'tau{j + 1} [{unit}]', fontsize=8)
         axes[-1][j].set_xlabel('t [s]')
-    fig.suptitle(f'{title}: one panel per law, shared y-range per joint from '
-                 f't >= {t_skip:.2g} s', fontsize=11)
+    scale = (f'shared y-range per joint from t >= {t_skip:.2g} s' if any_clipped
+             else 'shared y-range per joint')
+    fig.suptitle(f'{title}: one panel per law, {scale}', fontsize=11)
     return fig
 
 
@@ -431,14 +437,28 @@ def write_curve(path, x, ys, xlabel, ylabel, title, log=False):
 
 
 def _label_short_log_axis(ax, values):
-    """Label the minor ticks of a log y-axis whose data span less than 1.5 decades."""
+    """
+    Label more ticks of a log y-axis that spans few decades (numbers, not 10^k).
+
+    Under one decade every minor tick, under 2.5 decades the 1, 2 and 5 multiples.
+    """
     from matplotlib.ticker import FuncFormatter
     values = [v for v in values if v is not None and v > 0 and math.isfinite(v)]
-    if values and math.log10(max(values) / min(values)) < 1.5:
-        fmt = FuncFormatter(lambda v, _pos: f'{v:.3g}')
-        ax.yaxis.set_minor_formatter(fmt)
-        ax.yaxis.set_major_formatter(fmt)
-        ax.tick_params(axis='y', which='minor', labelsize=7)
+    if not values:
+        return
+    span = math.log10(max(values) / min(values))
+    if span >= 2.5:
+        return
+
+    def label(v, _pos):
+        if v <= 0:
+            return ''
+        mantissa = round(v / 10.0 ** math.floor(math.log10(v) + 1e-9), 6)
+        return f'{v:.3g}' if span < 1.0 or mantissa in (1.0, 2.0, 5.0) else ''
+    fmt = FuncFormatter(label)
+    ax.yaxis.set_minor_formatter(fmt)
+    ax.yaxis.set_major_formatter(fmt)
+    ax.tick_params(axis='y', which='minor', labelsize=7)
 
 
 def write_training_curve(path, curve, xlabel='episode',

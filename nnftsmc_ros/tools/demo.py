@@ -150,6 +150,7 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
                  exploration=0.0):
     """Write ``report.md`` from the numbers of this run."""
     scenario = load_scenario(scenario_path)
+    paper = is_paper_scenario(scenario)
     lines = [
         '# nnftsmc_ros demo report', '',
         f'Run `{os.path.basename(run_dir)}`, {started:%Y-%m-%d %H:%M:%S} UTC, '
@@ -160,11 +161,12 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
         f' sin(dq) N m, model error {scenario.model_error:+g}.',
         'Every run below went through the ROS graph (arm_sim and controller as separate '
         'processes, lockstep over DDS) unless it says headless.', '',
-        "## The paper's Tables 4 and 5, ours beside theirs", '',
+        "## The paper's Tables 4 and 5, ours beside theirs" if paper else
+        "## Tables 4 and 5 (ours; not the paper's scenario)", '',
         'The paper does not state its trajectory or initial state; ours is the default '
         'scenario (q_d = sin t on both joints from rest at 0). Its numbers are context, the '
         'comparison between our rows is the result.', '',
-        paper_tables_md(results, paper=is_paper_scenario(scenario)), '',
+        paper_tables_md(results, paper=paper), '',
         '## Chattering, reaching time, steady error, effort', '',
         'Chattering is the torque total variation per second, sum |tau_k - tau_k-1| / T; '
         "peak tau = max |tau_k|. Reaching times, in the law's own s: t_enter = first t with "
