@@ -21,6 +21,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .limits import clamp_torque, parse_torque_limit
+
 
 def _sgn_scalar(x):
     """Return sgn(x) for a float, with sgn(0) = 0."""
@@ -222,8 +224,9 @@ class Plant:
         Physical parameters.
     dt : float
         Integration step, s (the paper's sampling time is 1 ms).
-    torque_limit : float or None
-        If set, the applied torque is clamped to [-limit, limit] N m per joint.
+    torque_limit : float, (float, float) or None
+        If set, the applied torque is clamped to [-limit_j, limit_j] N m per joint (one number:
+        the same for both joints); kept as a per-joint tuple.  See :mod:`.limits`.
 
     """
 
@@ -231,12 +234,19 @@ class Plant:
         """Build the plant at rest at q = 0."""
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        if torque_limit is not None and not (torque_limit > 0.0):
-            raise ValueError(f'torque_limit must be > 0 or None, got {torque_limit!r}')
         self.model = PlantModel(params)
         self.dt = float(dt)
         self.torque_limit = torque_limit
         self.x = (0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def torque_limit(self):
+        """Torque limit per joint (N m, a tuple), or None."""
+        return self._torque_limit
+
+    @torque_limit.setter
+    def torque_limit(self, value):
+        self._torque_limit = parse_torque_limit(value)
 
     @property
     def params(self):
@@ -262,10 +272,7 @@ class Plant:
 
     def clamp(self, tau1, tau2):
         """Return the torque actually applied: clamped to the torque limit, if any."""
-        limit = self.torque_limit
-        if limit is None:
-            return float(tau1), float(tau2)
-        return (min(max(float(tau1), -limit), limit), min(max(float(tau2), -limit), limit))
+        return clamp_torque(tau1, tau2, self._torque_limit)[0]
 
     def step(self, tau1, tau2):
         """
@@ -295,7 +302,7 @@ class BatchPlant:
             raise ValueError('BatchPlant needs at least one arm')
         self.n = len(params)
         self.dt = float(dt)
-        self.torque_limit = torque_limit
+        self.torque_limit = parse_torque_limit(torque_limit)
         rho = np.array([p.rho() for p in params]).T
         self.model = PlantModel(params[0])
         self.model.rho = tuple(rho)
@@ -318,7 +325,8 @@ class BatchPlant:
         """Hold tau (N, 2) N m over dt for every arm; return the applied torque (N, 2)."""
         tau = np.asarray(tau, dtype=float)
         if self.torque_limit is not None:
-            tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+            limit = np.asarray(self.torque_limit)
+            tau = np.clip(tau, -limit, limit)
         self.x = rk4_step(self.model, self.x, tau[:, 0], tau[:, 1], self.dt, ARRAY_OPS)
         return tau
 

@@ -1,0 +1,117 @@
+"""
+Limits of the simulated arm: joint torque limits, state bounds and the fault latch (no rclpy).
+
+Like ros2_control's effort limits, every joint has a torque limit; a command beyond it is
+clamped (and counted), never integrated raw.  The default is :data:`DEFAULT_TORQUE_LIMIT` =
+(400, 200) N m, the compensator's design bounds a_max (doc/ddpg.md): the largest torques the
+learned law is designed to add, and far above what any of the five laws needs to track the
+scenarios once past the first milliseconds (their t = 0 spikes are the exception).
+
+A state or a torque beyond the bounds below is physically meaningless for this arm (a 1 m link
+at 1,000 rad/s has a tip speed of 1 km/s): the simulation has diverged.  arm_sim latches a
+fault then (:class:`FaultLatch`) instead of publishing such a state, or NaN.
+"""
+
+import math
+
+#: N m per joint (joint1, joint2): the default torque limit of a scenario's plant.
+DEFAULT_TORQUE_LIMIT = (400.0, 200.0)
+#: N m: the largest torque limit accepted, and a torque beyond it is a fault (no limit set).
+MAX_TORQUE = 1e5
+#: rad: a joint position beyond +/- this is a fault (about 16,000 turns).
+MAX_POSITION = 1e5
+#: rad/s: a joint velocity beyond +/- this is a fault.
+MAX_VELOCITY = 1e3
+
+N_JOINTS = 2
+
+
+def _finite_number(value, field):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{field}: expected a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{field}: must be finite, got {value!r}')
+    return value
+
+
+def parse_torque_limit(value, field='torque_limit'):
+    """
+    Return a torque limit as a per-joint tuple (N m), from a number or a list of 2 numbers.
+
+    Each limit must be finite, > 0 and <= :data:`MAX_TORQUE`.  ``None`` stays None (no limit).
+    Raises ValueError naming ``field`` otherwise.
+    """
+    if value is None:
+        return None
+    if isinstance(value, (list, tuple)):
+        if len(value) != N_JOINTS:
+            raise ValueError(f'{field}: expected a number or a list of {N_JOINTS} numbers, '
+                             f'got {value!r}')
+        limits = tuple(_finite_number(v, f'{field}[{j}]') for j, v in enumerate(value))
+        names = [f'{field}[{j}]' for j in range(N_JOINTS)]
+    else:
+        limits = (_finite_number(value, field),) * N_JOINTS
+        names = [field] * N_JOINTS
+    for name, limit in zip(names, limits):
+        if not 0.0 < limit <= MAX_TORQUE:
+            raise ValueError(f'{name}: must be > 0 and <= {MAX_TORQUE:g} N m, got {limit!r}')
+    return limits
+
+
+def clamp_torque(tau1, tau2, limit):
+    """Return ((tau1, tau2) clamped to +/- limit per joint, whether any was clamped)."""
+    tau1, tau2 = float(tau1), float(tau2)
+    if limit is None:
+        return (tau1, tau2), False
+    l1, l2 = limit
+    out = (min(max(tau1, -l1), l1), min(max(tau2, -l2), l2))
+    return out, out != (tau1, tau2)
+
+
+def state_fault(x):
+    """Return why the state (q1, q2, dq1, dq2) is a fault (non-finite, out of bounds), or None."""
+    if not all(math.isfinite(v) for v in x):
+        return f'non-finite state {tuple(x)}'
+    if abs(x[0]) > MAX_POSITION or abs(x[1]) > MAX_POSITION:
+        return f'|q| beyond {MAX_POSITION:g} rad: q = ({x[0]:.6g}, {x[1]:.6g})'
+    if abs(x[2]) > MAX_VELOCITY or abs(x[3]) > MAX_VELOCITY:
+        return f'|dq| beyond {MAX_VELOCITY:g} rad/s: dq = ({x[2]:.6g}, {x[3]:.6g})'
+    return None
+
+
+def torque_fault(tau):
+    """Return why an applied torque is a fault (non-finite, beyond MAX_TORQUE), or None."""
+    if not all(math.isfinite(v) for v in tau):
+        return f'non-finite torque {tuple(tau)}'
+    if any(abs(v) > MAX_TORQUE for v in tau):
+        return f'|tau| beyond {MAX_TORQUE:g} N m: tau = {tuple(tau)}'
+    return None
+
+
+class FaultLatch:
+    """
+    A latched fault: set by the first fault, kept until :meth:`clear` (arm_sim's ``~/reset``).
+
+    ``active``: latched now; ``reason`` and ``tick``: of the fault that latched; ``count``:
+    faults latched since construction (a fault while latched is not counted again).
+    """
+
+    def __init__(self):
+        """Start cleared."""
+        self.active = False
+        self.reason = None
+        self.tick = None
+        self.count = 0
+
+    def trip(self, reason, tick):
+        """Latch ``reason`` at ``tick``; return True if this latched it (it was clear)."""
+        if self.active:
+            return False
+        self.active, self.reason, self.tick = True, str(reason), int(tick)
+        self.count += 1
+        return True
+
+    def clear(self):
+        """Clear the latch (the count stays)."""
+        self.active, self.reason, self.tick = False, None, None
