@@ -59,3 +59,10 @@ LAWS = LAW_NAMES
 GUARDS = ('off', 'bc', 'q', 'both')
 
 __all__ = [name for name in dir() if name.isupper()]
+
+#: Every node: diagnostic_msgs/DiagnosticArray, one DiagnosticStatus per node (~1 Hz).
+DIAGNOSTICS_TOPIC = '/diagnostics'
+#: arm_sim's DiagnosticStatus name.
+ARM_SIM_DIAGNOSTIC_NAME = 'arm_sim'
+
+__all__ = [name for name in dir() if name.isupper()]

@@ -27,7 +27,7 @@ def test_parameters_from_overrides(ros, tmp_path):
     assert sim.mode == 'realtime'
     assert sim.steps == 250 and sim.dt == 0.001
     assert sim.plant.x == (0.1, -0.2, 0.0, 0.3)
-    assert sim.plant.torque_limit == 40.0
+    assert sim.plant.torque_limit == (40.0, 40.0)
     assert sim.watchdog_torque == (1.0, -2.0)
     assert sim.watchdog_timeout == 0.2
 

@@ -38,7 +38,9 @@ def test_lockstep_equals_headless(tmp_path, law):
     for name in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
         diff = np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name)))
         assert diff <= 1e-9, (name, diff)
-    assert np.array_equal(ros_ep.extra['controller_tau'], ref.tau)  # no torque limit
+    # The controller's torque is what the plant applied, up to the torque limit (per joint).
+    limit = np.asarray(scenario.torque_limit)
+    assert np.array_equal(np.clip(ros_ep.extra['controller_tau'], -limit, limit), ref.tau)
     assert ros_ep.extra['sim_counters']['commands'] == 500
     assert ros_ep.extra['ticks_per_second'] > 0.0
 
