@@ -173,3 +173,105 @@ def test_use_sim_time_follows_its_own_clock(ros, tmp_path):
     ros.add(Probe(ros.context, answer=lambda m: [0.0, 0.0]))
     assert ros.spin_until(lambda: sim.done, 5.0)
     assert ros.spin_until(lambda: sim.get_clock().now().nanoseconds == 50 * sim.dt_ns)
+
+
+def _diagnostics(probe):
+    """Subscribe ``probe`` to /diagnostics; return the list of arm_sim statuses received."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nnftsmc_ros.names import DIAGNOSTICS_TOPIC
+    from nnftsmc_ros.ros.diagnostics import status_dict
+    from nnftsmc_ros.ros.qos import stream_qos
+    got = []
+
+    def on_array(msg):
+        got.extend(status_dict(s) for s in msg.status if s.name == 'arm_sim')
+    probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_array, stream_qos(10))
+    return got
+
+
+def _finite_states(probe):
+    return all(math.isfinite(v) for m in probe.states
+               for v in list(m.position) + list(m.velocity) + list(m.effort))
+
+
+def test_huge_nan_and_wrong_size_commands_fault_and_reset(ros, tmp_path):
+    """1e6 N m is clamped; divergence latches a fault (on /diagnostics), never NaN; reset."""
+    path = write_scenario(tmp_path / 's.yaml', 1.0)
+    sim = make_sim(ros, scenario_file=path, torque_limit=[1e5, 1e5], diagnostics_period=0.05,
+                   watchdog_torque=[0.0, 0.0], warn_period=10.0)
+    probe = ros.add(Probe(ros.context, answer=lambda m: [1e6, -1e6]))
+    diag = _diagnostics(probe)
+    assert ros.spin_until(lambda: sim.core.fault.active, 5.0)
+    assert sim.counters['clamped'] >= 1 and sim.counters['faults'] == 1
+    assert ros.spin_until(lambda: any(d[0] == 'ERROR' and d[2]['fault'] == 'true'
+                                      for d in diag))
+    error = [d for d in diag if d[0] == 'ERROR'][-1]
+    assert error[1].startswith('fault') and int(error[2]['commands clamped']) >= 1
+    for key in ('tick', 'commands received', 'commands rejected', 'watchdog trips', 'mode'):
+        assert key in error[2]
+    # The loop goes on with the arm held: states are finite, the effort is the safe torque.
+    k = sim.k
+    assert ros.spin_until(lambda: sim.k > k + 5)
+    assert list(probe.states[-1].effort) == [0.0, 0.0]
+    probe.answer = None
+    for bad, counter in (([math.nan, 0.0], 'rejected_nonfinite'), ([math.inf, 1.0],
+                         'rejected_nonfinite'), ([1.0], 'rejected_length'),
+                         ([1.0, 2.0, 3.0], 'rejected_length'), ([], 'rejected_length')):
+        before = sim.counters[counter]  # one at a time: the subscription keeps the last one
+        probe.command(bad)
+        assert ros.spin_until(lambda: sim.counters[counter] == before + 1)
+    assert _finite_states(probe)
+    client = probe.create_client(Trigger, '/arm_sim/reset')
+    assert client.wait_for_service(timeout_sec=2.0)
+    future = client.call_async(Trigger.Request())
+    assert ros.spin_until(future.done) and future.result().success
+    assert not sim.core.fault.active and sim.k == 0
+    n = len(diag)
+    assert ros.spin_until(lambda: any(d[2]['fault'] == 'false' for d in diag[n:]))
+    probe.answer = lambda m: [1.0, 2.0]
+    probe.command([1.0, 2.0])
+    assert ros.spin_until(lambda: sim.k > 10 and not sim.core.fault.active)
+    assert _finite_states(probe)
+
+
+def test_default_limit_clamps_1e30(ros, tmp_path):
+    """The scenario's default limit [400, 200] N m clamps 1e30 N m commands: no fault."""
+    path = write_scenario(tmp_path / 's.yaml', 0.05)
+    sim = make_sim(ros, scenario_file=path, warn_period=10.0)
+    assert sim.plant.torque_limit == (400.0, 200.0)
+    probe = ros.add(Probe(ros.context, answer=lambda m: [1e30, -1e30]))
+    assert ros.spin_until(lambda: sim.done, 5.0)
+    assert sim.counters['clamped'] == 50 and not sim.core.fault.active
+    assert list(probe.states[-1].effort) == [400.0, -200.0] and _finite_states(probe)
+
+
+def test_runtime_parameter_changes_checked(ros, tmp_path):
+    """ros2 param set: a bad value is refused with the reason; a good one applies."""
+    path = write_scenario(tmp_path / 's.yaml', 0.05)
+    sim = make_sim(ros, scenario_file=path)
+    for name, value, text in (('watchdog_timeout', math.nan, 'must be finite'),
+                              ('watchdog_timeout', -1.0, 'must be > 0'),
+                              ('command_timeout', -1.0, 'must be > 0'),
+                              ('torque_limit', 'abc', 'expected a number'),
+                              ('watchdog_torque', [0.0, math.inf], 'finite'),
+                              ('mode', 'realtime', 'read-only')):
+        [result] = sim.set_parameters([Parameter(name, value=value)])
+        assert not result.successful and text in result.reason, (name, result.reason)
+    assert sim.watchdog_timeout == 0.05 and sim.core.command_timeout == 1.0
+    [result] = sim.set_parameters([Parameter('watchdog_timeout', value=0.2)])
+    assert result.successful and sim.watchdog_timeout == 0.2
+    [result] = sim.set_parameters([Parameter('torque_limit', value=[50.0, 20.0])])
+    assert result.successful and sim.plant.torque_limit == (50.0, 20.0)
+
+
+@pytest.mark.parametrize('name,value,text', [
+    ('watchdog_timeout', math.nan, 'watchdog_timeout: must be finite'),
+    ('watchdog_timeout', -1.0, 'watchdog_timeout: must be > 0'),
+    ('command_timeout', -1.0, 'command_timeout: must be > 0'),
+    ('torque_limit', 'abc', 'torque_limit: expected a number'),
+    ('qos_depth', 1.5, 'qos_depth: expected an integer'),
+])
+def test_bad_parameters_refused_at_start(ros, name, value, text):
+    """At construction the schema refuses the value with a one-line reason."""
+    with pytest.raises(ValueError, match=text):
+        ArmSim(context=ros.context, parameter_overrides=[Parameter(name, value=value)])

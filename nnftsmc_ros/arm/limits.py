@@ -71,6 +71,9 @@ def clamp_torque(tau1, tau2, limit):
 
 def state_fault(x):
     """Return why the state (q1, q2, dq1, dq2) is a fault (non-finite, out of bounds), or None."""
+    if (abs(x[0]) <= MAX_POSITION and abs(x[1]) <= MAX_POSITION  # NaN fails every comparison
+            and abs(x[2]) <= MAX_VELOCITY and abs(x[3]) <= MAX_VELOCITY):
+        return None
     if not all(math.isfinite(v) for v in x):
         return f'non-finite state {tuple(x)}'
     if abs(x[0]) > MAX_POSITION or abs(x[1]) > MAX_POSITION:
@@ -82,6 +85,8 @@ def state_fault(x):
 
 def torque_fault(tau):
     """Return why an applied torque is a fault (non-finite, beyond MAX_TORQUE), or None."""
+    if abs(tau[0]) <= MAX_TORQUE and abs(tau[1]) <= MAX_TORQUE:
+        return None
     if not all(math.isfinite(v) for v in tau):
         return f'non-finite torque {tuple(tau)}'
     if any(abs(v) > MAX_TORQUE for v in tau):

@@ -102,6 +102,12 @@ def _short(value, limit=80):
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
+def _cut(text, limit):
+    """Return ``text`` on one line, cut to ``limit`` characters."""
+    text = ' '.join(str(text).split())
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
 def _number(value, field, positive=False, minimum=None, bound=None):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(f'{field}: expected a number, got {_short(value)}')
@@ -205,7 +211,7 @@ def scenario_from_dict(data):
         limit = parse_torque_limit(plant.get('torque_limit', DEFAULT_TORQUE_LIMIT),
                                    'plant.torque_limit')
     except ValueError as exc:
-        raise ScenarioError(_short(str(exc), 200)) from None
+        raise ScenarioError(_cut(exc, 200)) from None
     model_error = _number(data.get('model_error', 0.0), 'model_error')
     if model_error <= -1.0:
         raise ScenarioError(f'model_error: must be > -1, got {model_error}')
@@ -232,11 +238,10 @@ def scenario_from_text(text, source='scenario'):
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        reason = ' '.join(str(exc).split())
-        raise ScenarioError(f'{source}: not valid YAML: {_short(reason, 300)}') from None
+        raise ScenarioError(f'{source}: not valid YAML: {_cut(exc, 300)}') from None
     except (ValueError, TypeError, OverflowError, RecursionError, MemoryError) as exc:
         raise ScenarioError(f'{source}: not a usable YAML file: {type(exc).__name__}: '
-                            f'{_short(str(exc), 200)}') from None
+                            f'{_cut(exc, 200)}') from None
     try:
         return scenario_from_dict(data)
     except ScenarioError as exc:

@@ -37,7 +37,7 @@ import os
 
 import numpy as np
 
-from .dynamics import Plant
+from .dynamics import Plant, rk4_step
 from .limits import FaultLatch, state_fault, torque_fault
 
 #: Actions returned to the node.
@@ -441,7 +441,8 @@ class ArmSimCore:
             reason = torque_fault(applied)
             if reason is None:
                 try:
-                    self.plant.step(applied[0], applied[1])
+                    self.plant.x = rk4_step(self.plant.model, x, applied[0], applied[1],
+                                            self.plant.dt)
                     reason = state_fault(self.plant.x)
                 except (ValueError, OverflowError, ZeroDivisionError) as exc:
                     reason = f'integration failed: {exc}'

@@ -127,6 +127,8 @@ class ArmSim(Node):
 
     def _drain(self):
         """Say what the core noted: warnings (rate-limited per kind), watchdog, faults."""
+        if not self.core.events and not self.gate.log:
+            return
         events, self.core.events = self.core.events, []
         log = self.get_logger()
         for event in events:
