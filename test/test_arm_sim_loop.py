@@ -69,7 +69,7 @@ def test_lockstep_handshake_and_duplicates():
     core.published(0.18)
     assert core.poll(0.18 + 0.29) is None and core.poll(0.18 + 0.31) == PUBLISH
     assert core.counters['republished'] == 2
-    assert ('warn', 'timeout') in [e[:2] for e in core.events]
+    assert any(e[0] == 'warning' and 'publishing it again' in e[1] for e in core.events)
     # No state awaited: an extra command is not taken.
     core2 = lockstep_core()
     assert core2.command([0.0, 0.0], 0.01) == PUBLISH
@@ -128,7 +128,7 @@ def test_fault_latched_on_divergence_held_and_cleared():
     assert 'dq' in core.fault.reason or 'non-finite' in core.fault.reason
     held = core.plant.x
     assert held[2:] == (0.0, 0.0) and all(abs(v) <= MAX_VELOCITY for v in held)
-    assert [e for e in core.events if e[0] == 'fault']
+    assert [e for e in core.events if e[0] == 'error' and e[2][0] == 'fault']
     k = core.k
     core.command([1.0, 1.0], now + 1e-3)
     assert core.k == k + 1 and core.plant.x == held and core.applied == (1.0, -1.0)
@@ -179,7 +179,8 @@ def test_realtime_core_watchdog_late_ticks_and_end():
     core.published(0.0)
     assert core.realtime_tick(0.001) == PUBLISH
     assert core.applied == (2.0, -2.0) and core.counters['watchdog_trips'] == 1
-    assert [e[1] for e in core.events if e[0] == 'watchdog'] == [True]
+    assert [e[2] for e in core.take_events() if e[2]] == [('watchdog', True)]
+    assert core.events == []
     core.published(0.001)
     core.command([3.0, 4.0], 0.0015)
     assert core.realtime_tick(0.002) == PUBLISH and core.applied == (3.0, 4.0)
@@ -190,6 +191,19 @@ def test_realtime_core_watchdog_late_ticks_and_end():
     assert core.k == 5 and core.counters['late_ticks'] >= 3
     assert core.realtime_tick(0.05) == FINISHED and core.done and core.k == 10
     assert core.realtime_tick(0.06) is None
+
+
+def test_warnings_rate_limited_per_kind():
+    """One warning of a kind per warn_period; another kind is not held back."""
+    core = lockstep_core(warn_period=1.0)
+    for i in range(5):
+        core.command([math.nan, 0.0], 0.1 + 0.1 * i)
+    core.command([1.0], 0.7)
+    core.command([math.nan, 0.0], 1.2)
+    texts = [e[1] for e in core.take_events()]
+    assert sum('non-finite command' in t for t in texts) == 2
+    assert sum('of length' in t for t in texts) == 1
+    assert core.counters['rejected_nonfinite'] == 6
 
 
 def test_record_written_and_readable(tmp_path):

@@ -34,6 +34,7 @@ headless run bit for bit.
 import json
 import math
 import os
+import time
 
 import numpy as np
 
@@ -174,6 +175,27 @@ class Watchdog:
         return self.command, change
 
 
+def run_periodic(deadline, tick, keep_going, spin=0.0, clock=time.monotonic, sleep=time.sleep):
+    """
+    Run ``tick()`` at each ``deadline()`` (s, ``clock``) while ``keep_going()`` (a loop thread).
+
+    Sleeps to ``spin`` s before the deadline, then busy-waits the rest (a sleep wakes up late
+    by 50-100 us or more).  ``deadline()`` returns None to stop.
+    """
+    while keep_going():
+        target = deadline()
+        if target is None:
+            return
+        delay = target - clock() - spin
+        if delay > 0.0:
+            sleep(delay)
+        while spin > 0.0 and clock() < target:
+            pass
+        if not keep_going():
+            return
+        tick()
+
+
 class SimRecord:
     """
     The npz record of one run: row k = (t_k, q1, q2, dq1, dq2, tau1, tau2) of tick k.
@@ -232,8 +254,9 @@ class ArmSimCore:
     The simulated arm of a scenario, stepped by commands (lockstep) or by time (real time).
 
     Methods return :data:`PUBLISH`, :data:`FINISHED` or None; ``events`` collects what the
-    node must say: ``('warn', kind, text)`` (the node rate-limits per kind), ``('info',
-    text)``, ``('watchdog', engaged, text)``, ``('fault', reason)``.
+    node must say, ``(level, text, flag)``: level 'info', 'warning' or 'error'; flag None,
+    ``('watchdog', engaged)`` (publish it on ``~/watchdog``) or ``('fault', reason)``.
+    Warnings of one kind come at most once per ``warn_period`` s.
 
     Parameters
     ----------
@@ -249,11 +272,14 @@ class ArmSimCore:
         The safe torque, N m (clamped to the limit).
     max_catch_up : int
         Most missed real-time periods stepped at once.
+    warn_period : float
+        s between two warnings of a kind.
 
     """
 
     def __init__(self, scenario, mode='lockstep', torque_limit=None, command_timeout=1.0,
-                 watchdog_timeout=0.05, watchdog_torque=(0.0, 0.0), max_catch_up=10):
+                 watchdog_timeout=0.05, watchdog_torque=(0.0, 0.0), max_catch_up=10,
+                 warn_period=1.0):
         """Build the plant of ``scenario`` and start an episode (not running yet)."""
         self.scenario = scenario
         self.mode = mode
@@ -269,6 +295,8 @@ class ArmSimCore:
         self.fault = FaultLatch()
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.events = []
+        self.warn_period = float(warn_period)
+        self._last_warn = {}
         self.gated = False  # the run started through a start gate: no early republish
         self.begin_episode()
 
@@ -283,6 +311,21 @@ class ArmSimCore:
         """Set the safe torque (N m), clamped to the torque limit."""
         self._safe_request = tuple(float(v) for v in tau)
         self.watchdog.safe_torque = self.plant.clamp(*self._safe_request)
+
+    def apply_parameter(self, name, value):
+        """Apply a validated run-time parameter change (:mod:`.sim_params`); others: ignored."""
+        if name == 'torque_limit':
+            self.set_torque_limit(value)
+        elif name == 'command_timeout':
+            self.command_timeout = value
+        elif name == 'watchdog_timeout':
+            self.watchdog.timeout = value
+        elif name == 'watchdog_torque':
+            self.set_safe_torque(value)
+        elif name == 'max_catch_up':
+            self.schedule.max_catch_up = value
+        elif name == 'warn_period':
+            self.warn_period = value
 
     @property
     def safe_torque(self):
@@ -328,10 +371,17 @@ class ArmSimCore:
         self._fresh = False
 
     # ------------------------------------------------------------------ commands
-    def _warn(self, kind, text):
-        self.events.append(('warn', kind, text))
+    def _warn(self, kind, text, now):
+        if now - self._last_warn.get(kind, -math.inf) >= self.warn_period:
+            self._last_warn[kind] = now
+            self.events.append(('warning', f'{text} (counters: {self.counters})', None))
 
-    def validate(self, data):
+    def take_events(self):
+        """Return the events noted since the last call, and forget them."""
+        events, self.events = self.events, []
+        return events
+
+    def validate(self, data, now=0.0):
         """Return (tau1, tau2) of a command's data, or None (rejected and counted)."""
         try:
             n = len(data)
@@ -339,7 +389,7 @@ class ArmSimCore:
             n = -1
         if n != 2:
             self.counters['rejected_length'] += 1
-            self._warn('length', f'rejected a command of length {n} (expected 2)')
+            self._warn('length', f'rejected a command of length {n} (expected 2)', now)
             return None
         tau1, tau2 = data[0], data[1]
         try:
@@ -348,12 +398,12 @@ class ArmSimCore:
             finite = False
         if not finite:
             self.counters['rejected_nonfinite'] += 1
-            self._warn('nonfinite', f'rejected a non-finite command ({tau1}, {tau2})')
+            self._warn('nonfinite', f'rejected a non-finite command ({tau1}, {tau2})', now)
             return None
         limit = self.plant.torque_limit
         if limit is not None and (abs(tau1) > limit[0] or abs(tau2) > limit[1]):
             self.counters['clamped'] += 1
-            self._warn('clamp', f'command ({tau1}, {tau2}) clamped to +/-{list(limit)} N m')
+            self._warn('clamp', f'command ({tau1}, {tau2}) clamped to +/-{list(limit)} N m', now)
         return float(tau1), float(tau2)
 
     def command(self, data, now):
@@ -361,7 +411,7 @@ class ArmSimCore:
         if self.done or not self.running:
             self.counters['ignored_not_running'] += 1
             return None
-        tau = self.validate(data)
+        tau = self.validate(data, now)
         if tau is None:
             return None
         self.counters['commands'] += 1
@@ -389,7 +439,7 @@ class ArmSimCore:
         self.counters['republished'] += 1
         if self.lockstep.last_tau is not None:
             self._warn('timeout', f'no command for state {self.k} within '
-                       f'{self.command_timeout} s: publishing it again')
+                       f'{self.command_timeout} s: publishing it again', now)
         return PUBLISH
 
     # ------------------------------------------------------------------ real time
@@ -415,11 +465,11 @@ class ArmSimCore:
         tau, change = self.watchdog.torque(now)
         if change is True:
             self.counters['watchdog_trips'] += 1
-            self.events.append(('watchdog', True, f'watchdog: no valid command for '
+            self.events.append(('warning', f'watchdog: no valid command for '
                                 f'{self.watchdog.timeout} s, applying the safe torque '
-                                f'{self.safe_torque} N m'))
+                                f'{self.safe_torque} N m', ('watchdog', True)))
         elif change is False:
-            self.events.append(('watchdog', False, 'watchdog: commands are back'))
+            self.events.append(('info', 'watchdog: commands are back', ('watchdog', False)))
         if self.watchdog.active:
             self.counters['watchdog_ticks'] += 1
         if not on_time:
@@ -461,9 +511,9 @@ class ArmSimCore:
         self.plant.x = (x[0], x[1], 0.0, 0.0)
         if self.fault.trip(reason, self.k):
             self.counters['faults'] += 1
-            self.events.append(('fault', f'fault at tick {self.k}: {reason}; holding the arm '
+            self.events.append(('error', f'fault at tick {self.k}: {reason}; holding the arm '
                                 f'at q = ({x[0]:.6g}, {x[1]:.6g}) rad with the safe torque '
-                                f'{self.safe_torque} N m until ~/reset'))
+                                f'{self.safe_torque} N m until ~/reset', ('fault', reason)))
         return self.safe_torque
 
     # ------------------------------------------------------------------ reporting

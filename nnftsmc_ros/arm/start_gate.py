@@ -61,6 +61,11 @@ class StartGate:
         self._wait_start = None
         self._logged = None
 
+    def take_log(self):
+        """Return the ``(level, text, None)`` lines noted since the last call, and forget them."""
+        lines, self.log = self.log, []
+        return [(level, text, None) for level, text in lines]
+
     def __bool__(self):
         """Return whether there is a gate at all (entries left)."""
         return bool(self.entries)

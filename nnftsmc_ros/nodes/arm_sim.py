@@ -25,7 +25,7 @@ import time
 
 # First: the nodes package defers SIGINT / SIGTERM while the rest imports (slow).
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.arm.sim_loop import ArmSimCore, FINISHED, PUBLISH
+from nnftsmc_ros.arm.sim_loop import ArmSimCore, FINISHED, PUBLISH, run_periodic
 from nnftsmc_ros.arm.sim_params import (ARM_SIM_PARAMETERS, ParameterError, validate_parameters,
                                         validate_runtime_change)
 from nnftsmc_ros.arm.start_gate import StartGate
@@ -63,7 +63,8 @@ class ArmSim(Node):
         path = v['scenario_file'] or default_scenario_path()
         self.scenario = load_scenario(path)
         self.core = ArmSimCore(self.scenario, self.mode, v['torque_limit'], v['command_timeout'],
-                               v['watchdog_timeout'], v['watchdog_torque'], v['max_catch_up'])
+                               v['watchdog_timeout'], v['watchdog_torque'], v['max_catch_up'],
+                               v['warn_period'])
         self.plant, self.dt, self.steps = self.core.plant, self.scenario.dt, self.scenario.steps
         self.dt_ns = dt_to_ns(self.dt)
         self.gate = StartGate(v['start_requires_subscribers'], v['start_gate_settle'],
@@ -76,7 +77,6 @@ class ArmSim(Node):
         self._lock = threading.RLock()
         self._rt_thread, self._rt_running, self._rt_timer = None, False, None
         self._stop_at, self.stop_requested = None, False
-        self._last_warn = {}
 
         depth = v['qos_depth']
         self.state_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC,
@@ -126,32 +126,21 @@ class ArmSim(Node):
         self._publish_bool(self.watchdog_pub, False)
 
     def _drain(self):
-        """Say what the core noted: warnings (rate-limited per kind), watchdog, faults."""
+        """Say what the core and the gate noted; publish ~/watchdog changes."""
         if not self.core.events and not self.gate.log:
             return
-        events, self.core.events = self.core.events, []
         log = self.get_logger()
-        for event in events:
-            if event[0] == 'warn':
-                now = time.monotonic()
-                if now - self._last_warn.get(event[1], -1e18) >= self.params['warn_period']:
-                    self._last_warn[event[1]] = now
-                    log.warning(f'{event[2]} (counters: {self.counters})')
-            elif event[0] == 'watchdog':
-                self._publish_bool(self.watchdog_pub, event[1])
-                if event[1]:  # one call site per severity (rclpy's logger insists)
-                    log.warning(event[2])
-                else:
-                    log.info(event[2])
-            elif event[0] == 'fault':
-                log.error(event[1])
-                self.publish_diagnostics()
-        for level, text in self.gate.log:
-            if level == 'warning':
+        for level, text, flag in self.core.take_events() + self.gate.take_log():
+            if level == 'error':  # one call site per severity (rclpy's logger insists)
+                log.error(text)
+            elif level == 'warning':
                 log.warning(text)
             else:
                 log.info(text)
-        self.gate.log.clear()
+            if flag and flag[0] == 'watchdog':
+                self._publish_bool(self.watchdog_pub, flag[1])
+            elif flag and flag[0] == 'fault':
+                self.publish_diagnostics()
 
     def _act(self, action):
         if action == PUBLISH:
@@ -203,26 +192,17 @@ class ArmSim(Node):
             self._act(self.core.realtime_tick(time.monotonic()))
 
     def _realtime_loop(self):
-        """Sleep to the end of each period (steady clock), then step."""
-        spin, monotonic = self.params['realtime_spin'], time.monotonic
-        while self._rt_running and self.context.ok():
+        """Sleep to the end of each period (steady clock), then step (the loop thread)."""
+        def deadline():
             with self._lock:
-                if self.core.done:
-                    break
-                target = self.core.schedule.deadline(self.core.k)
-            delay = target - monotonic() - spin
-            if delay > 0.0:
-                time.sleep(delay)
-            while spin > 0.0 and monotonic() < target:  # busy-wait the rest: no late wake-up
-                pass
-            if not self._rt_running:
-                break
-            try:
-                self._realtime_tick()
-            except Exception:  # noqa: B902 - publishing into a context shut down under us
-                if self.context.ok():
-                    raise
-                break
+                return None if self.core.done else self.core.schedule.deadline(self.core.k)
+        try:
+            run_periodic(deadline, self._realtime_tick,
+                         lambda: self._rt_running and self.context.ok(),
+                         self.params['realtime_spin'])
+        except Exception:  # noqa: B902 - publishing into a context shut down under us
+            if self.context.ok():
+                raise
 
     def _stop_realtime(self):
         if self._rt_timer is not None:
@@ -291,16 +271,7 @@ class ArmSim(Node):
         with self._lock:
             for name, value in new.items():
                 self.params[name] = value
-                if name == 'torque_limit':
-                    self.core.set_torque_limit(value)
-                elif name == 'command_timeout':
-                    self.core.command_timeout = value
-                elif name == 'watchdog_timeout':
-                    self.core.watchdog.timeout = value
-                elif name == 'watchdog_torque':
-                    self.core.set_safe_torque(value)
-                elif name == 'max_catch_up':
-                    self.core.schedule.max_catch_up = value
+                self.core.apply_parameter(name, value)
         return SetParametersResult(successful=True)
 
     def _on_reset(self, request, response):
