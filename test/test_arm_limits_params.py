@@ -209,3 +209,16 @@ def test_scenario_error_format_kept(tmp_path):
         load_scenario(str(path))
     with pytest.raises(ScenarioError, match='cannot read scenario file'):
         load_scenario(str(tmp_path / 'missing.yaml'))
+
+
+def test_shipped_params_file_follows_the_schema():
+    """config/arm_sim.yaml: every key is a schema parameter (or use_sim_time) and valid."""
+    import os
+    path = os.path.join(os.path.dirname(__file__), '..', 'config', 'arm_sim.yaml')
+    with open(path, encoding='utf-8') as f:
+        values = yaml.safe_load(f)['arm_sim']['ros__parameters']
+    assert set(values) - {'use_sim_time'} <= set(SPECS)
+    validated = validate_parameters(values)
+    for name, value in values.items():
+        if name in SPECS and SPECS[name].kind in ('float', 'int', 'bool', 'str', 'choice'):
+            assert validated[name] == value, name
