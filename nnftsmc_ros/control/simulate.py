@@ -2,7 +2,8 @@
 The headless closed loop: one plant, one control law, one scenario, tick by tick.
 
 Tick k (t_k = k dt): sample the reference at t_k, compute the torque from the state at t_k,
-hold it over [t_k, t_k+1) and integrate (RK4).  The ROS nodes run the same steps in the same
+clamp it to the scenario's per-joint torque limit (``plant.torque_limit``, default [400, 200]
+N m; arm_sim clamps to the same), hold it over [t_k, t_k+1) and integrate (RK4).  The ROS nodes run the same steps in the same
 order (arm_sim: plant; controller: reference and law), so lockstep over DDS reproduces this
 loop exactly.
 """
@@ -72,7 +73,7 @@ def build_law(scenario, name, gains=None, compensator=None):
 
 
 def build_plant(scenario):
-    """Return the scenario's plant, reset to its initial state."""
+    """Return the scenario's plant (its torque limit included), reset to its initial state."""
     plant = Plant(scenario.params, scenario.dt, scenario.torque_limit)
     plant.reset(scenario.position, scenario.velocity)
     return plant
