@@ -418,7 +418,7 @@ class ArmSimCore:
         self.record.arrival(now)
         if self.mode == 'realtime':
             self.watchdog.command_in(tau, now)
-            if not self._fresh:
+            if not self._fresh and self.lockstep.last_publish is not None:
                 self._fresh = True
                 self._first_command_latency = now - self.lockstep.last_publish
             return None

@@ -3,9 +3,9 @@ The headless closed loop: one plant, one control law, one scenario, tick by tick
 
 Tick k (t_k = k dt): sample the reference at t_k, compute the torque from the state at t_k,
 clamp it to the scenario's per-joint torque limit (``plant.torque_limit``, default [400, 200]
-N m; arm_sim clamps to the same), hold it over [t_k, t_k+1) and integrate (RK4).  The ROS nodes run the same steps in the same
-order (arm_sim: plant; controller: reference and law), so lockstep over DDS reproduces this
-loop exactly.
+N m; arm_sim clamps to the same), hold it over [t_k, t_k+1) and integrate (RK4).  The ROS
+nodes run the same steps in the same order (arm_sim: plant; controller: reference and law), so
+lockstep over DDS reproduces this loop exactly.
 """
 
 from dataclasses import dataclass, field
