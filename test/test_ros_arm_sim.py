@@ -275,3 +275,30 @@ def test_bad_parameters_refused_at_start(ros, name, value, text):
     """At construction the schema refuses the value with a one-line reason."""
     with pytest.raises(ValueError, match=text):
         ArmSim(context=ros.context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_fuzz_command_messages_over_dds(ros, tmp_path):
+    """Hypothesis: random command contents over DDS; every published state stays finite."""
+    from hypothesis import given, HealthCheck, settings, strategies as st
+    path = write_scenario(tmp_path / 's.yaml', 10.0)
+    sim = make_sim(ros, scenario_file=path, torque_limit=[1e5, 1e5], warn_period=100.0)
+    probe = ros.add(Probe(ros.context))
+    assert ros.spin_until(lambda: len(probe.states) >= 1)
+
+    def handled():
+        c = sim.counters
+        return c['commands'] + c['rejected_length'] + c['rejected_nonfinite']
+
+    values = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                       st.sampled_from([1e6, -1e30, 1e308, math.nan, math.inf, 0.0]))
+
+    @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(data=st.lists(values, max_size=5))
+    def one_command(data):
+        before = handled()
+        probe.command(data)
+        assert ros.spin_until(lambda: handled() == before + 1, 2.0)
+        assert _finite_states(probe)
+
+    one_command()
+    assert handled() >= 40 and len(probe.states) > 1 and _finite_states(probe)
