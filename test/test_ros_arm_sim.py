@@ -302,3 +302,23 @@ def test_fuzz_command_messages_over_dds(ros, tmp_path):
 
     one_command()
     assert handled() >= 40 and len(probe.states) > 1 and _finite_states(probe)
+
+
+def test_callback_failure_counted_node_goes_on(ros, tmp_path):
+    """An exception inside a callback is caught, counted and reported; the loop goes on."""
+    path = write_scenario(tmp_path / 's.yaml', 0.05)
+    sim = make_sim(ros, scenario_file=path)
+    probe = ros.add(Probe(ros.context))
+    assert ros.spin_until(lambda: len(probe.states) == 1)
+    real = sim.core.command
+
+    def broken(data, now):
+        sim.core.command = real
+        raise RuntimeError('injected')
+    sim.core.command = broken
+    probe.command([1.0, 2.0])
+    assert ros.spin_until(lambda: sim.counters['callback_errors'] == 1)
+    assert sim.core.status()[2]['callback errors'] == 1
+    probe.answer = lambda m: [1.0, 2.0]
+    probe.command([1.0, 2.0])
+    assert ros.spin_until(lambda: sim.done, 5.0)

@@ -47,7 +47,8 @@ FINISHED = 'finished'  # the run reached its duration: publish the final state, 
 
 COUNTERS = ('states', 'commands', 'rejected_length', 'rejected_nonfinite', 'clamped',
             'ignored_not_running', 'republished', 'duplicates_dropped', 'watchdog_trips',
-            'watchdog_ticks', 'late_ticks', 'dropped_periods', 'faults', 'fault_ticks')
+            'watchdog_ticks', 'late_ticks', 'dropped_periods', 'faults', 'fault_ticks',
+            'callback_errors')
 
 
 class Lockstep:
@@ -376,6 +377,11 @@ class ArmSimCore:
             self._last_warn[kind] = now
             self.events.append(('warning', f'{text} (counters: {self.counters})', None))
 
+    def callback_error(self, where, exc, now):
+        """Count an exception that a node callback caught (the node goes on); warn."""
+        self.counters['callback_errors'] += 1
+        self._warn('callback', f'{where} failed: {type(exc).__name__}: {exc}', now)
+
     def take_events(self):
         """Return the events noted since the last call, and forget them."""
         events, self.events = self.events, []
@@ -565,5 +571,6 @@ class ArmSimCore:
             'duplicates dropped': c['duplicates_dropped'],
             'late ticks': c['late_ticks'],
             'dropped periods': c['dropped_periods'],
+            'callback errors': c['callback_errors'],
         }
         return level, message, values

@@ -149,6 +149,16 @@ class ArmSim(Node):
             self._finish()
         self._drain()
 
+    def _guarded(self, where, fn, *args):
+        """Run a callback's body; an exception is counted and warned, the node goes on."""
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: B902 - no input may stop the node
+            if not self.context.ok():
+                raise
+            self.core.callback_error(where, exc, time.monotonic())
+            self._drain()
+
     # ------------------------------------------------------------------ start and timers
     def _connected(self):
         return (self.state_pub.get_subscription_count() > 0
@@ -160,6 +170,9 @@ class ArmSim(Node):
             i.node_name for i in self.get_subscriptions_info_by_topic(topic)])
 
     def _housekeeping(self):
+        self._guarded('housekeeping', self._housekeep)
+
+    def _housekeep(self):
         """Start the run once connected; in lockstep, republish a state left unanswered."""
         now = time.monotonic()
         if self._stop_at is not None and now >= self._stop_at:
@@ -189,7 +202,8 @@ class ArmSim(Node):
 
     def _realtime_tick(self):
         with self._lock:
-            self._act(self.core.realtime_tick(time.monotonic()))
+            self._guarded('real-time tick', lambda: self._act(
+                self.core.realtime_tick(time.monotonic())))
 
     def _realtime_loop(self):
         """Sleep to the end of each period (steady clock), then step (the loop thread)."""
@@ -232,7 +246,8 @@ class ArmSim(Node):
 
     def _on_command(self, msg):
         with self._lock:
-            self._act(self.core.command(msg.data, time.monotonic()))
+            self._guarded('command', lambda: self._act(
+                self.core.command(msg.data, time.monotonic())))
 
     def _finish(self):
         """End the run: publish the final state, latch ~/done, write the record."""
