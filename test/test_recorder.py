@@ -138,3 +138,40 @@ def test_split_by_duration(ros, tmp_path):
     with AnyReader([out]) as reader:
         data = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()]
     assert data == [str(k) for k in range(60)]
+
+
+def test_diagnostics_report_counters_and_disk_errors(ros, tmp_path):
+    """The recorder's /diagnostics: OK with counts, then ERROR with true counts on disk errors."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nnftsmc_ros.names import DIAGNOSTICS_TOPIC
+    from nnftsmc_ros.ros.diagnostics import status_dict
+    seen = []
+    probe = ros.add(Node('diag_probe', context=ros.context))
+    probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                              lambda m: seen.extend(s for s in m.status
+                                                    if s.name == 'recorder'), 10)
+    pub_node = ros.add(Node('diag_pub', context=ros.context))
+    pub = pub_node.create_publisher(String, '/rec_inproc/diag', 10)
+    rec = make_recorder(ros, tmp_path / 'd', topics=['/rec_inproc/diag'], discovery_period=0.1)
+    assert wait_for(lambda: pub.get_subscription_count() >= 1, 10.0)
+    for k in range(3):
+        pub.publish(String(data=f'x{k}'))
+    assert wait_for(lambda: rec.stats()['written'].get('/rec_inproc/diag') == 3, 5.0)
+    assert wait_for(lambda: any(status_dict(s)[2].get('messages recorded') == '3'
+                                for s in seen), 5.0)
+    level, _, values = status_dict(seen[-1])
+    assert level == 'OK' and values['disk errors'] == '0'
+
+    def broken(*_args, **_kwargs):
+        raise OSError(28, 'No space left on device')
+
+    rec._writer._writer.flush = broken  # the next flush fails as on a full disk
+    rec._writer._retry_period = 3600.0
+    pub.publish(String(data='lost'))
+    assert wait_for(lambda: rec.stats()['disk']['disk_errors'] >= 1, 5.0)
+    pub.publish(String(data='dropped'))
+    assert wait_for(lambda: rec.stats()['disk']['dropped'] == 1, 5.0)
+    assert wait_for(lambda: status_dict(seen[-1])[0] == 'ERROR', 5.0)
+    level, message, values = status_dict(seen[-1])
+    assert 'disk failing' in message and values['lost'] == '1' and values['dropped'] == '1'
+    assert values['messages recorded'] == '3'  # the bag holds 3: the truth, not 5

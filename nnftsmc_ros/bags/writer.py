@@ -356,6 +356,11 @@ class BagWriter:
         return True
 
     @property
+    def pending_bytes(self) -> int:
+        """Return the bytes accepted but not yet handed to the operating system (about)."""
+        return self._pending
+
+    @property
     def disk_status(self) -> Dict:
         """Return the disk-error counters: errors, lost and dropped messages, last error."""
         return {'disk_errors': self._disk_errors, 'lost': self._lost, 'dropped': self._dropped,

@@ -31,6 +31,7 @@ from rclpy.node import Node
 
 from ..bags import BagError, BagWriter, resolve_schema, SchemaError
 from ..bags import type_hash as bag_type_hash
+from ..ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from ..ros.messages import import_message_class, string_list
 from ..ros.qos import qos_profile_dict, subscription_qos
 from ..ros.runtime import run_main
@@ -90,6 +91,8 @@ class Recorder(Node):
         report = float(param('report_period').value)
         if report > 0:
             self.create_timer(report, self.report)
+        self.diag_pub = create_diagnostics_publisher(self)
+        self.create_timer(1.0, self.publish_diagnostics)
         self.discover()
 
     @staticmethod
@@ -250,6 +253,38 @@ class Recorder(Node):
                    f'`bag reindex {self.output}` rebuilds it' if disk['metadata_error'] else ''))
         else:
             self.get_logger().info(text)
+
+    def diagnostic_status(self):
+        """
+        Return (level, message, values) of the recorder's /diagnostics status.
+
+        ERROR while the disk fails, WARN after disk or write errors or topics that cannot be
+        recorded, else OK; values: the counters of :meth:`stats` and the chunk backlog.
+        """
+        stats = self.stats()
+        disk = stats['disk']
+        values = {'output': stats['output'], 'topics': len(stats['written']),
+                  'messages recorded': stats['total'], 'messages received': stats['received'],
+                  'write errors': stats['write_errors'], 'disk errors': disk['disk_errors'],
+                  'lost': disk['lost'], 'dropped': disk['dropped'],
+                  'disk failing': disk['failing'] or '',
+                  'backlog bytes': self._writer.pending_bytes,
+                  'topics not recorded': ', '.join(sorted(stats['failed_topics']))}
+        if disk['failing']:
+            return 'ERROR', f'disk failing: {disk["failing"]}', values
+        if disk['disk_errors'] or stats['write_errors'] or stats['failed_topics']:
+            return 'WARN', (f'{disk["lost"] + disk["dropped"]} messages lost to disk errors, '
+                            f'{stats["write_errors"]} write errors, '
+                            f'{len(stats["failed_topics"])} topics not recorded'), values
+        return 'OK', f'recording {stats["total"]} messages', values
+
+    def publish_diagnostics(self) -> None:
+        """Publish the recorder status on /diagnostics."""
+        if self._closed:
+            return
+        level, message, values = self.diagnostic_status()
+        status = make_status('recorder', level, message, values, hardware_id=self.output)
+        self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 
     def on_exit(self) -> None:
         """Finalise the bag when the program stops."""
