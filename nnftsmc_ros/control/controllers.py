@@ -75,13 +75,22 @@ _RULES = {
 }
 
 
-def validate_gains(law, gains=None):
+#: Measured stability bounds per law and gain, {gain: (lowest, highest)} (inclusive; None:
+#: no bound), on top of ``_RULES``: outside them the closed loop diverges on the default
+#: scenario at dt = 1 ms (or, for ``rbf_smc.nodes``, one tick takes too long).
+GAIN_BOUNDS = {}
+
+
+def validate_gains(law, gains=None, bounds=None):
     """
     Return the law's full gain dict with ``gains`` applied, or raise ValueError.
 
     Unknown laws or keys, non-numbers, non-finite values and values outside the law's
-    admissible range (e.g. 1 < eta < 2 for eq. 11) are refused with the reason.
+    admissible range (e.g. 1 < eta < 2 for eq. 11) are refused with the reason.  ``bounds``
+    ({gain: (lowest, highest)}, default ``GAIN_BOUNDS[law]``) are the measured stability
+    limits.
     """
+    upper = GAIN_BOUNDS.get(law, {}) if bounds is None else bounds
     if law not in DEFAULT_GAINS:
         raise ValueError(f'unknown control law {law!r}; expected one of {", ".join(LAW_NAMES)}')
     merged = dict(DEFAULT_GAINS[law])
@@ -98,6 +107,11 @@ def validate_gains(law, gains=None):
                                                                and value >= high):
             bound = f'{"[" if inclusive else "("}{low}, {high if high is not None else "inf"})'
             raise ValueError(f'{law}.{key} = {value} is outside {bound}')
+        lo, hi = upper.get(key, (None, None))
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise ValueError(f'{law}.{key} = {value:g} is outside [{lo if lo is not None else 0:g}'
+                             f', {hi if hi is not None else math.inf:g}], the range measured to '
+                             'keep the loop stable (doc/ros_graph.md, "Gain bounds")')
         merged[key] = value
     if law == 'rbf_smc':
         merged['nodes'] = int(merged['nodes'])
@@ -105,8 +119,17 @@ def validate_gains(law, gains=None):
 
 
 def sig(x, a, ops=SCALAR_OPS):
-    """Return |x|^a sgn(x), the sig function of eq. 9."""
-    return ops.copysign(abs(x) ** a, x)
+    """
+    Return |x|^a sgn(x), the sig function of eq. 9.
+
+    Where |x|^a overflows a float (e.g. |x| = 1e140, a = 25/11) the result is +-inf, not an
+    OverflowError: the torque then comes out non-finite and the caller's check (the
+    controller's fault latch, the headless loop's divergence stop) takes over.
+    """
+    try:
+        return ops.copysign(abs(x) ** a, x)
+    except OverflowError:
+        return ops.copysign(math.inf, x)
 
 
 def sig_bl(x, a, phi, ops=SCALAR_OPS):

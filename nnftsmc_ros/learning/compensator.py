@@ -41,6 +41,8 @@ import json
 import math
 import os
 import time
+import zipfile
+import zlib
 
 import numpy as np
 
@@ -568,16 +570,41 @@ def load_checkpoint(path):
     """
     Read an .npz checkpoint written by :func:`save_checkpoint`; return (weights, metadata).
 
-    Raises :class:`WeightError` if the file cannot be read or its weights are invalid.
+    Raises :class:`WeightError` (and nothing else) for any file that is not a valid
+    checkpoint: missing, unreadable, empty, truncated or corrupt (not a zip archive, bad
+    CRC), an ``.npy`` array or another file renamed ``.npz``, missing keys, pickled objects,
+    bad metadata JSON, or weights that do not validate.
     """
     try:
-        with np.load(path, allow_pickle=False) as f:
+        archive = np.load(path, allow_pickle=False)
+    except _READ_ERRORS as exc:
+        raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise WeightError(f'cannot read checkpoint {path}: not an .npz archive (a single '
+                          f'array of shape {getattr(archive, "shape", "?")}: an .npy file?)')
+    try:
+        with archive as f:
             data = f['data']
             dims = list(zip(f['labels'].tolist(), f['sizes'].tolist(), f['strides'].tolist()))
             metadata = json.loads(str(f['metadata'])) if 'metadata' in f.files else {}
-    except (OSError, KeyError, ValueError) as exc:
-        raise WeightError(f'cannot read checkpoint {path}: {exc}') from exc
-    return ActorWeights.from_flat(data, dims), metadata
+        weights = ActorWeights.from_flat(data, dims)
+    except WeightError as exc:
+        raise WeightError(f'checkpoint {path}: {exc}') from exc
+    except _READ_ERRORS as exc:
+        raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
+    return weights, metadata
+
+
+#: What numpy, zipfile and zlib raise on a bad file (an empty one is an EOFError, a truncated
+#: one a zipfile.BadZipFile, an .npy one opened as an archive a TypeError, ...).
+_READ_ERRORS = (OSError, EOFError, KeyError, IndexError, TypeError, ValueError,
+                zipfile.BadZipFile, zlib.error, UnicodeDecodeError, OverflowError,
+                MemoryError)
+
+
+def _reason(exc):
+    text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+    return f'{type(exc).__name__}: {text}'
 
 
 def default_checkpoint_path():

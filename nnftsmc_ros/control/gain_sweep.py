@@ -1,0 +1,184 @@
+"""
+Measure the stable range of every gain, headless: the numbers behind the gain bounds.
+
+For each law and gain, the other gains at their defaults, :func:`edge` searches (doubling or
+halving, then bisection on a log scale) the nearest value above and below the default for
+which the closed loop of :func:`nnftsmc_ros.control.simulate.run_episode` on the scenario is
+no longer stable.  A run is *stable* when it completes every tick with finite numbers, max
+|q - q_d| < :data:`STABLE_ERROR` and max |tau| < :data:`STABLE_TORQUE` N m (the controller's
+default ``fault_torque``: above it the node latches a fault anyway).  A stable run may still
+track poorly (a small kd gives errors of 2 rad): the bounds are about stability, tracking is
+the benchmark's business.
+
+::
+
+    python -m nnftsmc_ros.control.gain_sweep [--scenario F] [--laws nnftsmc,...] [--json F]
+
+The bounds in :data:`nnftsmc_ros.control.controllers.GAIN_BOUNDS` come from this on the
+default scenario (dt = 1 ms), checked at the bound on the unseen scenarios
+(doc/ros_graph.md, "Gain bounds").
+"""
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+from .controllers import DEFAULT_GAINS, GAIN_BOUNDS, validate_gains
+from .simulate import build_law, run_episode
+from ..arm.scenario import load_scenario
+
+#: N m; a run whose torque exceeds this is not stable (the node's default fault_torque).
+STABLE_TORQUE = 1e4
+#: rad; a run whose tracking error exceeds this (a full turn) is not stable.
+STABLE_ERROR = 2.0 * math.pi
+
+
+def run(scenario, law, gains, compensator=None):
+    """Return (stable, max |e1| rad, max |tau| N m) of one headless run with ``gains``."""
+    try:
+        ep = run_episode(scenario, build_law(scenario, law, gains, compensator))
+    except (ArithmeticError, ValueError):
+        return False, math.inf, math.inf
+    if ep.diverged_at is not None or len(ep.t) < scenario.steps:
+        return False, math.inf, math.inf
+    table = ep.table()
+    if not np.all(np.isfinite(table)):
+        return False, math.inf, math.inf
+    err = float(np.max(np.abs(ep.q - ep.qd)))
+    tau = float(np.max(np.abs(ep.tau)))
+    return err < STABLE_ERROR and tau < STABLE_TORQUE, err, tau
+
+
+def _unbounded(law, key):
+    """Return the gains with the measured upper bound of ``law.key`` lifted (for the sweep)."""
+    return {k: v for k, v in GAIN_BOUNDS.get(law, {}).items() if k != key}
+
+
+def edge(scenario, law, key, compensator=None, start=None, limit=1e9, rel=0.05, factor=2.0):
+    """
+    Return the unstable value of ``law.key`` nearest to ``start`` found, or None.
+
+    Multiplies ``start`` (default: the default gain, or 1e-3 for a default of 0) by
+    ``factor`` (2: upwards, 0.5: downwards) until a run is unstable or ``limit`` is passed
+    (upwards; downwards: the admissible low end or 1e-6), then bisects on a log scale to
+    ``rel``.
+    """
+    default = DEFAULT_GAINS[law][key]
+    good = float(start if start is not None else default)
+    if good <= 0.0:
+        good = 1e-3
+    bad = None
+    value = good
+    while (value <= limit) if factor > 1.0 else (value >= 1e-6):
+        value = value * factor
+        stable = _try(scenario, law, key, value, compensator)
+        if stable is None:  # outside the admissible range: no unstable value inside it
+            return None
+        if not stable:
+            bad = value
+            break
+        good = value
+    if bad is None:
+        return None
+    while max(bad / good, good / bad) > 1.0 + rel:
+        mid = math.sqrt(good * bad)
+        if _try(scenario, law, key, mid, compensator):
+            good = mid
+        else:
+            bad = mid
+    return bad
+
+
+def _try(scenario, law, key, value, compensator):
+    """Return whether the run with ``law.key = value`` is stable (None: not admissible)."""
+    try:
+        gains = validate_gains(law, {key: value}, bounds=_unbounded(law, key))
+    except ValueError:
+        return None
+    return run(scenario, law, gains, compensator)[0]
+
+
+#: Mantissas of the "nice" bound values (1, 1.5, 2, ... 8 times a power of ten).
+NICE = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0)
+#: A bound keeps this margin to the measured edge: at most 0.8 x an upper edge, at least
+#: 1.25 x a lower one.
+MARGIN = 0.8
+
+
+def nice_values(limit, upper):
+    """Yield nice values inside ``limit``: descending below it (upper) or ascending above."""
+    e0 = math.floor(math.log10(limit))
+    values = sorted({round(m * 10.0 ** e, 12) for e in range(e0 - 3, e0 + 2) for m in NICE})
+    if upper:
+        yield from (v for v in reversed(values) if v <= limit)
+    else:
+        yield from (v for v in values if v >= limit)
+
+
+def propose(scenarios, law, key, bad, upper, compensator=None):
+    """
+    Return the bound proposed for the measured edge ``bad`` (upper or lower).
+
+    That is the nice value nearest to MARGIN x ``bad`` (inside it) that is stable on every
+    scenario, or the default if none is.
+    """
+    default = DEFAULT_GAINS[law][key]
+    limit = bad * MARGIN if upper else bad / MARGIN
+    for value in nice_values(limit, upper):
+        if (upper and value < default) or (not upper and value > default):
+            break
+        if all(_try(sc, law, key, value, compensator) for sc in scenarios):
+            return value
+    return default
+
+
+def main(argv=None):
+    """Sweep every gain of the laws asked for; print (and optionally write) the edges."""
+    parser = argparse.ArgumentParser(prog='gain_sweep', description=__doc__.split('\n')[1])
+    parser.add_argument('--scenario', default=None, help='scenario YAML (default: default)')
+    parser.add_argument('--laws', default=','.join(DEFAULT_GAINS), help='comma-separated')
+    parser.add_argument('--gains', default='', help='only these gain names (comma-separated)')
+    parser.add_argument('--checkpoint', default='default',
+                        help="ddpg_nnftsmc compensator ('default': shipped; 'none')")
+    parser.add_argument('--check', nargs='*', default=[],
+                        help='scenario YAMLs the proposed bounds must also be stable on')
+    parser.add_argument('--json', default=None, help='write the results here')
+    ns = parser.parse_args(argv)
+    scenario = load_scenario(ns.scenario) if ns.scenario else load_scenario()
+    checks = [scenario] + [load_scenario(path) for path in ns.check]
+    only = {g for g in ns.gains.split(',') if g}
+    results = {}
+    for law in ns.laws.split(','):
+        comp = None
+        if law == 'ddpg_nnftsmc' and ns.checkpoint != 'none':
+            from ..learning.compensator import default_checkpoint_path, load_compensator
+            path = default_checkpoint_path() if ns.checkpoint == 'default' else ns.checkpoint
+            comp = load_compensator(path) if path else None
+        for key in DEFAULT_GAINS[law]:
+            if only and key not in only:
+                continue
+            if key == 'nodes':
+                continue  # a compute-time bound, not a stability one (doc/ros_graph.md)
+            default = DEFAULT_GAINS[law][key]
+            bad = edge(scenario, law, key, comp)
+            low = edge(scenario, law, key, comp, factor=0.5) if default > 0 else None
+            proposed = (None if low is None else propose(checks, law, key, low, False, comp),
+                        None if bad is None else propose(checks, law, key, bad, True, comp))
+            results[f'{law}.{key}'] = {'default': default, 'first_unstable': bad,
+                                       'unstable_below': low, 'proposed': proposed,
+                                       'bound': GAIN_BOUNDS.get(law, {}).get(key)}
+            print(f'{law}.{key}: default {default:g}, first unstable above '
+                  f'{"none up to 1e9" if bad is None else f"{bad:.4g}"}, below '
+                  f'{"none" if low is None else f"{low:.4g}"}; proposed {proposed}, bound '
+                  f'{GAIN_BOUNDS.get(law, {}).get(key)}', flush=True)
+    if ns.json:
+        with open(ns.json, 'w', encoding='utf-8') as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,330 @@
+"""
+The controller's tick, without ROS: state in, torque, reference and diagnostics out.
+
+:class:`ControllerStep` holds what the controller node holds between two states: the law,
+the compensator (and a swap waiting for the next tick), the tick timeline, the fault latch,
+the counters, the episode record and the last compute times.  Per state
+(:meth:`ControllerStep.step`), in the headless loop's order (``control/simulate.py``):
+
+1. check the state (:func:`.state_check.check_joint_state`) and its tick
+   (:class:`.state_check.Timeline`, ``max_state_age``): a rejected state gets no answer;
+2. a republish of the last answered tick gets the same command again, not a second law step;
+   tick 0 starts a new episode (law, compensator and record reset);
+3. sample the reference at t_k = k dt, ``law.compute`` (eq. 11-12 and the others), check
+   the torque: an exception, a non-finite torque or |tau| > ``fault_torque`` latches a
+   **fault**: from then on every valid state is answered with :data:`SAFE_TORQUE` (zero:
+   torque off, as arm_sim's watchdog does) without running the law, until :meth:`reset`
+   (the node's ``~/reset``).  A new episode does not clear it.
+
+:data:`STATE_LAYOUT` is the 12-value ``/controller/state`` vector (:meth:`fill_state`).
+"""
+
+import math
+import time
+
+import numpy as np
+
+from .parameters import plan_changes
+from .record import EpisodeRecord
+from .simulate import build_law
+from .state_check import (check_age, check_joint_state, EPISODE, MAX_JUMP_S, max_tick,
+                          Rejected, REPEAT, RESYNC, Timeline)
+
+#: Entries of the ``~/state`` diagnostics vector, in order.  e1 = q - q_d (rad),
+#: e2 = dq - dq_d (rad/s), a = DDPG compensation (N m, 0 for the other laws),
+#: compensator_version = -1 without a compensator, compute_us = law.compute time (us).
+STATE_LAYOUT = ('k', 't', 's1', 's2', 'e1_1', 'e1_2', 'e2_1', 'e2_2', 'a1', 'a2',
+                'compensator_version', 'compute_us')
+#: N m; the torque answered while a fault is latched.
+SAFE_TORQUE = (0.0, 0.0)
+#: Kinds of :class:`Answer`.
+COMMAND, REPEATED, SAFE, REJECTED = 'command', 'repeat', 'safe', 'rejected'
+#: Counters, all reported on /diagnostics (``rejected_*``: states that got no answer).
+COUNTERS = ('states', 'commands', 'rejected_size', 'rejected_names', 'rejected_nonfinite',
+            'rejected_out_of_bounds', 'rejected_tick', 'rejected_stale', 'rejected_jump',
+            'resynced', 'repeated', 'nonfinite_torque', 'torque_out_of_bounds', 'law_errors',
+            'faults', 'fault_ticks', 'callback_errors', 'episodes')
+#: Compute times kept for the p50 / p99 on /diagnostics.
+COMPUTE_WINDOW = 1000
+
+
+class Answer:
+    """What to do with one state: ``kind``, tick ``k``, torque ``tau`` (N m), ``reason``."""
+
+    __slots__ = ('kind', 'k', 'tau', 'reason', 'computed')
+
+    def __init__(self, kind, k, tau=None, reason=None, computed=False):
+        """Store the answer (``computed``: the law ran this tick)."""
+        self.kind, self.k, self.tau, self.reason, self.computed = kind, k, tau, reason, computed
+
+
+def load_checkpoint_compensator(scenario, path):
+    """
+    Return the compensator of checkpoint ``path`` bound to the scenario's nominal model.
+
+    Any bad file raises :class:`nnftsmc_ros.learning.compensator.WeightError` (a
+    ValueError) with a one-line reason.
+    """
+    from ..arm.dynamics import NominalModel
+    from ..learning.compensator import load_compensator
+    nominal = NominalModel.from_params(scenario.params, scenario.model_error)
+    return load_compensator(path, nominal, scenario.dt)
+
+
+class ControllerStep:
+    """
+    One controller's tick logic for a scenario (reference, dt, nominal model).
+
+    Parameters
+    ----------
+    scenario : nnftsmc_ros.arm.scenario.Scenario
+    law_name : str
+        One of ``LAW_NAMES``.
+    gains : dict
+        {law: full gain dict} for every law (validated).
+    compensator : object or None
+        The ddpg_nnftsmc compensator (``reset()``, ``__call__(signals)``).
+    version_of : callable or None
+        Returns the compensator version to report (live learning); default: the
+        compensator's ``version`` attribute, -1 without one.
+    fault_torque : float
+        N m; a computed |tau| above it latches a fault.
+    max_state_age : float
+        s; states older than this by the caller's clock are stale (0: no age check).
+
+    """
+
+    def __init__(self, scenario, law_name, gains, compensator=None, version_of=None,
+                 fault_torque=1e4, max_state_age=0.0):
+        """Build the law and the empty record."""
+        self.scenario = scenario
+        self.dt = scenario.dt
+        self._sample = scenario.reference.sample
+        self.gains = gains
+        self.compensator = compensator
+        self.compensator_version = None  # None: ask the compensator (its ``version``)
+        self.version_of = version_of
+        self.fault_torque = float(fault_torque)
+        self.max_state_age = float(max_state_age)
+        self._pending = None
+        last = max_tick(scenario.steps)
+        self.timeline = Timeline(last, max(1, int(round(MAX_JUMP_S / self.dt))))
+        self.record = EpisodeRecord(last + 1)
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.fault = None
+        self.last_command = None
+        self.last_tick = None
+        self._compute = np.zeros(COMPUTE_WINDOW)
+        self._computed = 0
+        self.law_name = law_name
+        self.law = self.build(law_name, gains[law_name])
+
+    # ------------------------------------------------------------------ law and compensator
+    def build(self, name, gains):
+        """Return a fresh law ``name`` with ``gains`` (the compensator for ddpg_nnftsmc)."""
+        comp = self.compensator if name == 'ddpg_nnftsmc' else None
+        return build_law(self.scenario, name, gains, comp)
+
+    def set_compensator(self, compensator, version=None):
+        """
+        Swap the DDPG-NNFTSMC compensator between two ticks (None: a = 0).
+
+        ``version`` (a number) is reported on ``~/state``.  Safe to call from another
+        thread: the swap happens at the start of the next answered tick.
+        """
+        self._pending = (compensator, None if version is None else float(version))
+
+    def version(self):
+        """Return the version of the compensator in use (-1 without one)."""
+        if self.version_of is not None:
+            return float(self.version_of())
+        if self.compensator_version is not None:
+            return self.compensator_version
+        return float(getattr(self.compensator, 'version', -1))
+
+    def _apply_pending(self):
+        pending, self._pending = self._pending, None
+        self.compensator, self.compensator_version = pending
+        if self.law_name == 'ddpg_nnftsmc':
+            self.law.set_compensator(self.compensator)
+
+    def change(self, changes):
+        """
+        Validate and apply run-time parameter changes {name: value}; return (ok, reason, plan).
+
+        On any bad value nothing changes (the running law object, its gains and the
+        compensator stay) and ``reason`` says why.  A checkpoint that does not load is
+        refused the same way.  ``plan.settings`` are the other run-time parameters (valid).
+        """
+        try:
+            plan = plan_changes(self.law_name, self.gains, changes)
+        except ValueError as exc:
+            return False, str(exc), None
+        compensator = None
+        if plan.checkpoint:
+            try:
+                compensator = load_checkpoint_compensator(self.scenario, plan.checkpoint)
+            except (OSError, ValueError) as exc:
+                return False, f'checkpoint {plan.checkpoint!r} refused: {exc}', None
+        new_law = None
+        if plan.rebuild:
+            try:
+                new_law = self.build(plan.law_name, plan.gains[plan.law_name])
+            except ValueError as exc:
+                return False, str(exc), None
+        # Everything is valid: commit (between two ticks: callbacks never overlap).
+        self.gains = plan.gains
+        if new_law is not None:
+            self.law, self.law_name = new_law, plan.law_name
+        elif plan.gains_changed:
+            self.law.gains = plan.gains[plan.law_name]
+        for name in ('max_state_age', 'fault_torque'):
+            if name in plan.settings:
+                setattr(self, name, plan.settings[name])
+        if plan.checkpoint is not None:
+            self.set_compensator(compensator, getattr(compensator, 'version', None))
+        return True, '', plan
+
+    # ------------------------------------------------------------------ the tick
+    def step(self, names, position, velocity, k, stamp_ns=0, now_ns=0):
+        """
+        Answer one joint state (names, positions rad, velocities rad/s) at tick k.
+
+        ``stamp_ns`` and ``now_ns`` (the caller's clock) serve the ``max_state_age`` check.
+        Returns an :class:`Answer`: COMMAND (publish ``tau``, the reference and
+        :meth:`fill_state`), REPEATED (publish ``tau`` again), SAFE (publish ``tau`` =
+        :data:`SAFE_TORQUE` and the reference; a fault is latched) or REJECTED (publish
+        nothing; ``reason`` is the :class:`Rejected`).
+        """
+        counters = self.counters
+        counters['states'] += 1
+        try:
+            q, dq = check_joint_state(names, position, velocity)
+            decision = self.timeline.classify(k, self.last_command is not None)
+            if decision == REPEAT:
+                counters['repeated'] += 1
+                counters['commands'] += 1
+                return Answer(REPEATED, k, self.last_command)
+            if decision == EPISODE:
+                self.start_episode()
+            check_age(stamp_ns, now_ns, self.max_state_age)
+        except Rejected as rejected:
+            counters[rejected.counter] += 1
+            return Answer(REJECTED, k, reason=rejected)
+        if decision == RESYNC:
+            counters['resynced'] += 1
+            self.record.truncate(k)
+        if self._pending is not None:
+            self._apply_pending()
+        t = k * self.dt
+        qd, dqd, ddqd = self._sample(t)
+        self._reference = (qd, dqd)
+        self.timeline.accept(k)
+        counters['commands'] += 1
+        if self.fault is not None:
+            counters['fault_ticks'] += 1
+            return self._safe(k, qd, dqd, 0, False)
+        law = self.law
+        c0 = time.perf_counter_ns()
+        try:
+            tau1, tau2 = law.compute(t, q, dq, qd, dqd, ddqd)
+        except (ArithmeticError, ValueError) as exc:
+            compute_ns = time.perf_counter_ns() - c0
+            self._latch('law_errors', f'{self.law_name} raised {type(exc).__name__}: {exc} '
+                        f'at t = {t} s')
+            return self._safe(k, qd, dqd, compute_ns, True)
+        compute_ns = time.perf_counter_ns() - c0
+        self._compute[self._computed % COMPUTE_WINDOW] = compute_ns
+        self._computed += 1
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            self._latch('nonfinite_torque', f'{self.law_name} gave a non-finite torque '
+                        f'({tau1}, {tau2}) at t = {t} s')
+            return self._safe(k, qd, dqd, compute_ns, True)
+        limit = self.fault_torque
+        if abs(tau1) > limit or abs(tau2) > limit:
+            self._latch('torque_out_of_bounds', f'{self.law_name} gave |tau| > fault_torque '
+                        f'{limit:g} N m ({tau1:.6g}, {tau2:.6g}) at t = {t} s')
+            return self._safe(k, qd, dqd, compute_ns, True)
+        tau = (tau1, tau2)
+        self.last_command = tau
+        s = law.s
+        self._last = (k, t, q, dq, qd, dqd, compute_ns)
+        self.record.put(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
+                            np.nan))
+        return Answer(COMMAND, k, tau, computed=True)
+
+    def _latch(self, counter, text):
+        self.counters[counter] += 1
+        self.counters['faults'] += 1
+        self.fault = f'{counter}: {text}'
+
+    def _safe(self, k, qd, dqd, compute_ns, computed):
+        self.last_command = SAFE_TORQUE
+        self.record.put(k, (qd[0], qd[1], dqd[0], dqd[1], np.nan, np.nan, SAFE_TORQUE[0],
+                            SAFE_TORQUE[1], compute_ns, np.nan))
+        return Answer(SAFE, k, SAFE_TORQUE, self.fault, computed)
+
+    @property
+    def reference(self):
+        """Return (q_d, dq_d) of the last answered tick (rad, rad/s)."""
+        return self._reference
+
+    def fill_state(self, d):
+        """Write the :data:`STATE_LAYOUT` vector of the last COMMAND answer into ``d``."""
+        k, t, q, dq, qd, dqd, compute_ns = self._last
+        s = self.law.s
+        law = self.law
+        a = getattr(law, 'compensation', (0.0, 0.0))
+        d[0], d[1], d[2], d[3] = k, t, s[0], s[1]
+        d[4], d[5] = q[0] - qd[0], q[1] - qd[1]
+        d[6], d[7] = dq[0] - dqd[0], dq[1] - dqd[1]
+        d[8], d[9] = a
+        d[10] = self.version() if self.law_name == 'ddpg_nnftsmc' else -1.0
+        d[11] = compute_ns * 1e-3
+
+    # ------------------------------------------------------------------ episodes, faults
+    def start_episode(self):
+        """Tick 0: reset the law (as the headless loop does), the timeline and the record."""
+        self.law.reset()
+        self.timeline.reset()
+        self.last_command = None
+        self.counters['episodes'] += 1
+        self.record.clear()
+
+    def reset(self):
+        """Clear a latched fault and start a new episode (the node's ``~/reset``)."""
+        self.fault = None
+        self.start_episode()
+
+    def compute_percentiles(self):
+        """Return (p50, p99) of the last COMPUTE_WINDOW law.compute times, us (NaN: none)."""
+        n = min(self._computed, COMPUTE_WINDOW)
+        if n == 0:
+            return math.nan, math.nan
+        p50, p99 = np.percentile(self._compute[:n], (50, 99)) * 1e-3
+        return float(p50), float(p99)
+
+    def status(self, previous=None):
+        """
+        Return (level, message, values) for /diagnostics.
+
+        level 2 (ERROR) while a fault is latched, 1 (WARN) if states were rejected or
+        callbacks failed since the ``previous`` counters (a dict copy), else 0 (OK).
+        ``values`` holds every counter, the fault, the law, the compensator version and the
+        compute time p50 / p99 (us).
+        """
+        c = self.counters
+        rejected = sum(v for key, v in c.items() if key.startswith('rejected_'))
+        before = previous or {}
+        new = rejected - sum(v for key, v in before.items() if key.startswith('rejected_'))
+        errors = c['callback_errors'] - before.get('callback_errors', 0)
+        p50, p99 = self.compute_percentiles()
+        values = dict(c, states_rejected=rejected, fault=self.fault or 'none',
+                      law=self.law_name, compensator_version=self.version(),
+                      compute_us_p50=p50, compute_us_p99=p99)
+        if self.fault is not None:
+            return 2, f'fault latched, answering zero torque until ~/reset: {self.fault}', values
+        if new or errors:
+            return 1, f'{new} states rejected, {errors} callback errors since the last report', \
+                values
+        return 0, f'{self.law_name} running', values
