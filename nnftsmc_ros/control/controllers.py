@@ -75,10 +75,31 @@ _RULES = {
 }
 
 
-#: Measured stability bounds per law and gain, {gain: (lowest, highest)} (inclusive; None:
-#: no bound), on top of ``_RULES``: outside them the closed loop diverges on the default
-#: scenario at dt = 1 ms (or, for ``rbf_smc.nodes``, one tick takes too long).
-GAIN_BOUNDS = {}
+#: Stability bounds per law and gain, {gain: (lowest, highest)} (inclusive; None: no bound),
+#: on top of ``_RULES``.  Measured with ``python -m nnftsmc_ros.control.gain_sweep --check
+#: test/data/unseen/*.yaml`` (headless, dt = 1 ms, one gain varied, the others at their
+#: defaults; doc/ros_graph.md "Gain bounds"): each bound is the "nice" value nearest to 0.8 x
+#: the first unstable value on the default scenario (1.25 x below the default) that is stable
+#: on the default and all six unseen scenarios; stable = every tick finite, |e1| < 2 pi rad,
+#: |tau| < 1e4 N m (the controller's default ``fault_torque``).  Two are not stability edges:
+#: ``rbf_smc.nodes`` <= 200 keeps one tick at p99 ~95 us (7 nodes: 28 us; 1e6 nodes: 78 ms),
+#: and ``gamma`` <= 10 keeps |e1|^gamma (eq. 11) finite for every admissible state
+#: (|e1| <= 1e3 rad: 1e30; the shipped scenarios are stable up to gamma = 1000 only because
+#: their |e1| stays below 1 rad).
+GAIN_BOUNDS = {
+    'tsmc': {'beta': (None, 30.0), 'switching_gain': (None, 250.0), 'kd': (None, 200.0)},
+    'ntsmc': {'beta': (0.8, 300.0), 'switching_gain': (None, 250.0), 'kd': (None, 160.0)},
+    'rbf_smc': {'lambda': (None, 150.0), 'adaptation_gain': (None, 30000.0),
+                'robust_gain': (None, 6000.0), 'kv': (None, 200.0), 'nodes': (None, 200)},
+    'nnftsmc': {'alpha': (0.02, None), 'beta': (1.0, 500.0), 'gamma': (None, 10.0),
+                'kd': (None, 1000.0), 'Lambda': (None, 250.0), 'epsilon': (None, 250.0)},
+    'ddpg_nnftsmc': {'alpha': (0.02, None), 'beta': (3.0, 500.0), 'gamma': (None, 10.0),
+                     'kd': (None, 800.0), 'Lambda': (None, 250.0), 'epsilon': (None, 250.0)},
+}
+#: Bounds on sums of gains that act as one (eq. 12's switching gain Lambda + epsilon): the
+#: largest sums measured stable above (nnftsmc: epsilon = 250 with Lambda = 2).
+GAIN_SUM_BOUNDS = {'nnftsmc': ((('Lambda', 'epsilon'), 252.0),),
+                   'ddpg_nnftsmc': ((('Lambda', 'epsilon'), 250.0),)}
 
 
 def validate_gains(law, gains=None, bounds=None):
@@ -86,9 +107,10 @@ def validate_gains(law, gains=None, bounds=None):
     Return the law's full gain dict with ``gains`` applied, or raise ValueError.
 
     Unknown laws or keys, non-numbers, non-finite values and values outside the law's
-    admissible range (e.g. 1 < eta < 2 for eq. 11) are refused with the reason.  ``bounds``
-    ({gain: (lowest, highest)}, default ``GAIN_BOUNDS[law]``) are the measured stability
-    limits.
+    admissible range (e.g. 1 < eta < 2 for eq. 11) are refused with the reason, and so are
+    values outside the stability bounds ``bounds`` ({gain: (lowest, highest)}, default
+    :data:`GAIN_BOUNDS` ``[law]`` and :data:`GAIN_SUM_BOUNDS`; e.g. ``nnftsmc.kd`` <= 1000,
+    ``rbf_smc.nodes`` <= 200).  ``nodes`` must be a whole number.
     """
     upper = GAIN_BOUNDS.get(law, {}) if bounds is None else bounds
     if law not in DEFAULT_GAINS:
@@ -109,10 +131,18 @@ def validate_gains(law, gains=None, bounds=None):
             raise ValueError(f'{law}.{key} = {value} is outside {bound}')
         lo, hi = upper.get(key, (None, None))
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ValueError(f'{law}.{key} = {value:g} is outside [{lo if lo is not None else 0:g}'
-                             f', {hi if hi is not None else math.inf:g}], the range measured to '
+            raise ValueError(f'{law}.{key} = {value:g} is outside '
+                             f'[{lo if lo is not None else 0:g}, '
+                             f'{hi if hi is not None else math.inf:g}], the range measured to '
                              'keep the loop stable (doc/ros_graph.md, "Gain bounds")')
+        if key == 'nodes' and value != math.floor(value):
+            raise ValueError(f'{law}.{key} must be a whole number, got {value!r}')
         merged[key] = value
+    for keys, most in (GAIN_SUM_BOUNDS.get(law, ()) if bounds is None else ()):
+        total = sum(merged[k] for k in keys)
+        if total > most:
+            raise ValueError(f'{law}: {" + ".join(keys)} = {total:g} is above {most:g}, the '
+                             'range measured to keep the loop stable (doc/ros_graph.md)')
     if law == 'rbf_smc':
         merged['nodes'] = int(merged['nodes'])
     return merged

@@ -37,9 +37,16 @@ STABLE_ERROR = 2.0 * math.pi
 
 
 def run(scenario, law, gains, compensator=None):
-    """Return (stable, max |e1| rad, max |tau| N m) of one headless run with ``gains``."""
+    """
+    Return (stable, max |e1| rad, max |tau| N m) of one headless run with ``gains``.
+
+    ``gains`` (a full dict, validated by the caller, possibly beyond :data:`GAIN_BOUNDS`)
+    are set on the law directly; ``run_episode`` resets the law with them.
+    """
+    ctl = build_law(scenario, law, None, compensator)
+    ctl.gains = dict(gains)
     try:
-        ep = run_episode(scenario, build_law(scenario, law, gains, compensator))
+        ep = run_episode(scenario, ctl)
     except (ArithmeticError, ValueError):
         return False, math.inf, math.inf
     if ep.diverged_at is not None or len(ep.t) < scenario.steps:
@@ -108,14 +115,13 @@ NICE = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0)
 MARGIN = 0.8
 
 
-def nice_values(limit, upper):
-    """Yield nice values inside ``limit``: descending below it (upper) or ascending above."""
-    e0 = math.floor(math.log10(limit))
-    values = sorted({round(m * 10.0 ** e, 12) for e in range(e0 - 3, e0 + 2) for m in NICE})
-    if upper:
-        yield from (v for v in reversed(values) if v <= limit)
-    else:
-        yield from (v for v in values if v >= limit)
+def nice_values(limit, stop):
+    """Yield the nice values from ``limit`` towards ``stop`` (both included if nice)."""
+    low, high = sorted((limit, stop))
+    exponents = range(math.floor(math.log10(low)) - 1, math.floor(math.log10(high)) + 2)
+    values = sorted({float(f'{m * 10.0 ** e:.12g}') for e in exponents for m in NICE})
+    inside = [v for v in values if low <= v <= high]
+    yield from (reversed(inside) if limit > stop else inside)
 
 
 def propose(scenarios, law, key, bad, upper, compensator=None):
@@ -127,9 +133,7 @@ def propose(scenarios, law, key, bad, upper, compensator=None):
     """
     default = DEFAULT_GAINS[law][key]
     limit = bad * MARGIN if upper else bad / MARGIN
-    for value in nice_values(limit, upper):
-        if (upper and value < default) or (not upper and value > default):
-            break
+    for value in nice_values(limit, max(default, 1e-3 * limit)):
         if all(_try(sc, law, key, value, compensator) for sc in scenarios):
             return value
     return default

@@ -82,6 +82,14 @@ def gain_parameters():
             for key, value in gains.items()]
 
 
+def declarations():
+    """Return [(name, default, description, read_only, dynamic_typing)] of every parameter."""
+    return ([(name, spec.default, spec.text, not spec.runtime, spec.dynamic)
+             for name, spec in PARAMETERS.items()]
+            + [(name, value, f'{name.split(".")[0]} gain (control/controllers.py, validated, '
+                'bounded)', False, False) for name, value in gain_parameters()])
+
+
 def _type_name(value):
     return {bool: 'a bool', int: 'an integer', float: 'a float', str: 'a string'}.get(
         type(value), type(value).__name__)
@@ -99,6 +107,9 @@ def check_value(name, value):
     default = spec.default
     if spec.dynamic:
         values = list(value) if isinstance(value, (list, tuple)) else None
+        if values is not None:  # strings of digits too (a params file may quote them)
+            values = [int(v) if isinstance(v, str) and v.strip().isdigit() else v
+                      for v in values]
         if values is None or not all(isinstance(v, int) and not isinstance(v, bool)
                                      and v >= 0 for v in values):
             raise ValueError(f'{name} must be a list of CPU numbers >= 0, got {value!r}')

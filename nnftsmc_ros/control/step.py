@@ -311,7 +311,7 @@ class ControllerStep:
         level 2 (ERROR) while a fault is latched, 1 (WARN) if states were rejected or
         callbacks failed since the ``previous`` counters (a dict copy), else 0 (OK).
         ``values`` holds every counter, the fault, the law, the compensator version and the
-        compute time p50 / p99 (us).
+        compute time p50 / p99 (us; 'none' before the first tick).
         """
         c = self.counters
         rejected = sum(v for key, v in c.items() if key.startswith('rejected_'))
@@ -321,7 +321,8 @@ class ControllerStep:
         p50, p99 = self.compute_percentiles()
         values = dict(c, states_rejected=rejected, fault=self.fault or 'none',
                       law=self.law_name, compensator_version=self.version(),
-                      compute_us_p50=p50, compute_us_p99=p99)
+                      compute_us_p50=p50 if p50 == p50 else 'none',
+                      compute_us_p99=p99 if p99 == p99 else 'none')
         if self.fault is not None:
             return 2, f'fault latched, answering zero torque until ~/reset: {self.fault}', values
         if new or errors:

@@ -21,7 +21,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.control.parameters import check_start, gain_parameters, PARAMETERS
+from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
                                       REJECTED, REPEATED, SAFE, STATE_LAYOUT)
 from nnftsmc_ros.names import (COMMANDS_TOPIC, DIAGNOSTICS_TOPIC, JOINT_NAMES,
@@ -101,10 +101,7 @@ class Controller(Node):
 
     def _declare(self):
         """Declare every parameter; return the checked settings (ValueError: one line)."""
-        params = [(name, spec.default, spec.text, not spec.runtime, spec.dynamic)
-                  for name, spec in PARAMETERS.items()]
-        params += [(name, value, f'{name.split(".")[0]} gain (control/controllers.py)', False,
-                    False) for name, value in gain_parameters()]
+        params = declarations()
         for name, default, text, read_only, dynamic in params:
             descriptor = ParameterDescriptor(description=text, read_only=read_only,
                                              dynamic_typing=dynamic)
@@ -116,26 +113,11 @@ class Controller(Node):
         settings, self._gains = check_start(values)
         return settings
 
-    # ------------------------------------------------------------------ the law, from core
-    @property
-    def law(self):
-        """Return the running control law object."""
-        return self.core.law
-
-    @property
-    def law_name(self):
-        """Return the running law's name."""
-        return self.core.law_name
-
-    @property
-    def gains(self):
-        """Return {law: gains} as configured."""
-        return self.core.gains
-
-    @property
-    def counters(self):
-        """Return the counter dict of the tick logic (names in control/step.py)."""
-        return self.core.counters
+    def __getattr__(self, name):
+        """Read ``law``, ``law_name``, ``gains`` and ``counters`` from the tick logic."""
+        if name in ('law', 'law_name', 'gains', 'counters') and 'core' in self.__dict__:
+            return getattr(self.core, name)
+        raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
 
     def set_compensator(self, compensator, version=None):
         """Swap the ddpg_nnftsmc compensator at the next tick (see ControllerStep)."""
