@@ -136,7 +136,7 @@ def test_step_republish_stale_and_episode(scenario):
     assert np.abs(step.law.W).sum() > 0.0
     assert step.step(NAMES, Q, DQ, 0).kind == COMMAND  # tick 0: new episode, law reset
     assert step.counters['episodes'] == 1 and step.record.n == 1
-    assert step.counters['commands'] == 4
+    assert step.counters['commands'] == 4 and step.counters['ticks'] == 2
 
 
 @pytest.mark.parametrize('law', LAW_NAMES)

@@ -14,6 +14,7 @@ from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.nodes.controller import Controller
 from nnftsmc_ros.tools.ros_runner import node_command, ros_environment
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from ros_graph_test_utils import Probe
@@ -98,10 +99,10 @@ def test_bad_checkpoints_refused_fault_and_reset(ros, tmp_path):
         probe.state(k, Q, DQ)
         answered(ros, probe, len(probe.commands) + 1)
         assert probe.commands[-1] == [0.0, 0.0]
-    assert ros.spin_until(lambda: last_status(probe)[0] == DiagnosticStatus.ERROR)
+    assert ros.spin_until(lambda: last_status(probe)[0] == DiagnosticStatus.ERROR
+                          and last_status(probe)[2]['fault_ticks'] == '2')
     level, message, values = last_status(probe)
     assert 'torque_out_of_bounds' in message and values['faults'] == '1'
-    assert values['fault_ticks'] == '2'
     assert ctl.set_parameters([Parameter('fault_torque', value=1e4)])[0].successful
     client = probe.create_client(Trigger, '/controller/reset')
     assert client.wait_for_service(timeout_sec=2.0)
@@ -113,11 +114,26 @@ def test_bad_checkpoints_refused_fault_and_reset(ros, tmp_path):
     assert ros.spin_until(lambda: last_status(probe)[2]['fault'] == 'none')
 
 
-def run_controller(args, timeout=30.0):
+def run_controllers(arg_lists, timeout=60.0):
+    """Start one controller per argument list at once; return [(exit code, output)]."""
     argv, env = node_command('controller')
-    proc = subprocess.run(argv + ['--ros-args'] + args, env=ros_environment(env),
-                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=timeout)
-    return proc.returncode, proc.stdout.decode(errors='replace')
+    procs = []
+    try:
+        for args in arg_lists:
+            procs.append(subprocess.Popen(argv + ['--ros-args'] + args,
+                                          env=ros_environment(env), stdout=subprocess.PIPE,
+                                          stderr=subprocess.STDOUT))
+        return [_finish(p, timeout) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def _finish(proc, timeout):
+    out = proc.communicate(timeout=timeout)[0].decode(errors='replace')
+    return proc.returncode, out
 
 
 def test_bad_start_is_one_line_and_exit_1(tmp_path):
@@ -127,9 +143,26 @@ def test_bad_start_is_one_line_and_exit_1(tmp_path):
              (['-p', 'max_state_age:=.nan'], 'max_state_age must be finite'),
              (['-p', 'fault_torque:=abc'], 'parameter fault_torque'),
              (['-p', 'nnftsmc.kd:=1000000.0'], 'nnftsmc.kd')]
-    for args, text in cases:
-        code, out = run_controller(args)
+    for (args, text), (code, out) in zip(cases, run_controllers([c[0] for c in cases])):
         lines = [line for line in out.splitlines() if line.strip()]
         assert code == 1, (args, out)
         assert len(lines) == 1 and 'cannot start' in lines[0] and text in lines[0], out
         assert 'Traceback' not in out
+
+
+def test_fault_in_lockstep_completes_the_run(tmp_path):
+    """A fault mid-run (fault_torque 60 N m): zero torque from then on, the run still ends."""
+    from nnftsmc_ros.tools.ros_runner import run_ros_episode
+    from ros_graph_test_utils import write_scenario
+    path = write_scenario(tmp_path / 'short.yaml', 0.3,
+                          initial_state={'position': [0.0, 0.0], 'velocity': [1.0, 1.0]})
+    ep = run_ros_episode(path, 'nnftsmc', extra_controller_params={'fault_torque': 60.0},
+                         timeout=60.0, workdir=str(tmp_path / 'run'))
+    counters = ep.extra['controller_counters']
+    assert len(ep.t) == 300 and counters['faults'] == 1
+    assert counters['torque_out_of_bounds'] == 1 and counters['fault_ticks'] > 0
+    tau = ep.extra['controller_tau']
+    # Headless, |tau| first exceeds 60 N m at tick 35 on this scenario (tau = 0 at tick 0).
+    assert np.all(tau[35:] == 0.0) and np.all(np.abs(tau[:35]) <= 60.0)
+    assert np.all(np.abs(tau[1:35]).max(axis=1) > 0.0)
+    assert np.all(np.isfinite(ep.q)) and np.all(np.isfinite(tau))

@@ -39,8 +39,9 @@ STATE_LAYOUT = ('k', 't', 's1', 's2', 'e1_1', 'e1_2', 'e2_1', 'e2_2', 'a1', 'a2'
 SAFE_TORQUE = (0.0, 0.0)
 #: Kinds of :class:`Answer`.
 COMMAND, REPEATED, SAFE, REJECTED = 'command', 'repeat', 'safe', 'rejected'
-#: Counters, all reported on /diagnostics (``rejected_*``: states that got no answer).
-COUNTERS = ('states', 'commands', 'rejected_size', 'rejected_names', 'rejected_nonfinite',
+#: Counters, all reported on /diagnostics (``ticks``: states answered with a new tick,
+#: ``commands``: commands sent, republishes included; ``rejected_*``: states not answered).
+COUNTERS = ('states', 'ticks', 'commands', 'rejected_size', 'rejected_names', 'rejected_nonfinite',
             'rejected_out_of_bounds', 'rejected_tick', 'rejected_stale', 'rejected_jump',
             'resynced', 'repeated', 'nonfinite_torque', 'torque_out_of_bounds', 'law_errors',
             'faults', 'fault_ticks', 'callback_errors', 'episodes')
@@ -220,6 +221,7 @@ class ControllerStep:
         qd, dqd, ddqd = self._sample(t)
         self._reference = (qd, dqd)
         self.timeline.accept(k)
+        counters['ticks'] += 1
         counters['commands'] += 1
         if self.fault is not None:
             counters['fault_ticks'] += 1

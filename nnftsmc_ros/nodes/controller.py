@@ -1,20 +1,13 @@
 """
-The controller node: one of the core control laws answering every /joint_states.
+The controller node: a core control law answering every /joint_states (thin layer).
 
-The tick logic lives in :class:`nnftsmc_ros.control.step.ControllerStep` (state checks,
-tick timeline, law, fault latch, record); the parameters in
-:mod:`nnftsmc_ros.control.parameters`.  For each answered state (sample k, stamp k dt) the
-node publishes, in this order:
-
-- ``/effort_controller/commands`` (std_msgs/Float64MultiArray [tau1, tau2], N m);
-- ``/reference`` (sensor_msgs/JointState): q_d (rad), dq_d (rad/s), stamp of the state;
-- ``~/state`` (std_msgs/Float64MultiArray, layout in :data:`STATE_LAYOUT`, also written in
-  the message's ``layout.dim[0].label``; not while a fault is latched).
-
-Rejected states get no answer (counted, a throttled warning); a latched fault answers zero
-torque until ``~/reset``.  ``/diagnostics`` carries the counters, the fault, the law, the
-compensator version and the compute times every ``diagnostics_period`` s (steady clock) and
-at once when a fault latches.
+Tick logic (checks, timeline, law, fault latch, record): :mod:`nnftsmc_ros.control.step`;
+parameters: :mod:`nnftsmc_ros.control.parameters`.  Per answered state (stamp k dt) it
+publishes, in order, ``/effort_controller/commands`` ([tau1, tau2] N m), ``/reference`` (q_d
+rad, dq_d rad/s, the state's stamp) and ``~/state`` (:data:`STATE_LAYOUT`; not while a fault
+is latched).  Rejected states get no answer (counted, a throttled warning); a latched fault
+answers zero torque until ``~/reset``.  ``/diagnostics`` every ``diagnostics_period`` s
+(steady clock) and at once when a fault latches.
 """
 
 import time
@@ -39,8 +32,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
-
-__all__ = ['Controller', 'STATE_LAYOUT', 'main']
 
 
 class Controller(Node):
