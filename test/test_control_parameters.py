@@ -48,6 +48,13 @@ def test_every_numeric_parameter_refuses_nan_wrong_types_and_range(name):
         assert check_value(name, 1) == 1.0 and isinstance(check_value(name, 1), float)
 
 
+def test_timer_period_floor():
+    assert check_value('diagnostics_period', 0.0) == 0.0
+    assert check_value('diagnostics_period', 0.01) == 0.01
+    with pytest.raises(ValueError, match='0 or at least 0.01'):
+        check_value('diagnostics_period', 1e-6)
+
+
 def test_strings_bools_lists():
     with pytest.raises(ValueError, match="control_law 'pid' is not one of"):
         check_value('control_law', 'pid')

@@ -140,6 +140,7 @@ def test_bad_start_is_one_line_and_exit_1(tmp_path):
     paths = write_bad_checkpoints(str(tmp_path))
     cases = [(['-p', f'checkpoint:={paths["truncated"]}'], 'BadZipFile'),
              (['-p', f'checkpoint:={paths["npy"]}'], 'not an .npz archive'),
+             (['-p', f'checkpoint:={paths["empty"]}'], 'EOFError'),
              (['-p', 'max_state_age:=.nan'], 'max_state_age must be finite'),
              (['-p', 'fault_torque:=abc'], 'parameter fault_torque'),
              (['-p', 'nnftsmc.kd:=1000000.0'], 'nnftsmc.kd')]

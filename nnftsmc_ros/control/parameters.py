@@ -27,6 +27,8 @@ class Param:
     high: float = None
     choices: tuple = ()
     dynamic: bool = False
+    #: A value other than 0 must be at least this (e.g. a timer period).
+    floor: float = None
 
 
 #: Every parameter of the controller but the gains, in declaration order.
@@ -50,7 +52,7 @@ PARAMETERS = {
     'publish_reference': Param(True, 'publish /reference', True),
     'publish_state': Param(True, 'publish ~/state diagnostics', True),
     'diagnostics_period': Param(1.0, 's between two /diagnostics messages (steady clock); '
-                                '0: none', low=0.0, high=3600.0),
+                                '0: none', low=0.0, high=3600.0, floor=0.01),
     'qos_depth': Param(1, 'history depth of the loop topics', low=1, high=100_000),
     'publisher_depth': Param(0, 'history depth of the publishers (commands, /reference, '
                              '~/state; a slow reader such as a recorder loses what falls '
@@ -128,6 +130,8 @@ def check_value(name, value):
     if ((spec.low is not None and value < spec.low)
             or (spec.high is not None and value > spec.high)):
         raise ValueError(f'{name} must be in [{spec.low:g}, {spec.high:g}], got {value!r}')
+    if spec.floor is not None and 0 < value < spec.floor:
+        raise ValueError(f'{name} must be 0 or at least {spec.floor:g}, got {value!r}')
     return float(value) if isinstance(default, float) else int(value)
 
 
