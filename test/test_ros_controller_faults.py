@@ -114,6 +114,20 @@ def test_bad_checkpoints_refused_fault_and_reset(ros, tmp_path):
     assert ros.spin_until(lambda: last_status(probe)[2]['fault'] == 'none')
 
 
+def test_bad_parameters_at_start_are_one_line(ros):
+    """In-process: what exits 1 with one line at start (run_main logs the ValueError)."""
+    cases = [('max_state_age', math.nan, 'max_state_age must be finite'),
+             ('fault_torque', 'abc', 'parameter fault_torque'),
+             ('qos_depth', 0, 'qos_depth must be in'),
+             ('nnftsmc.kd', 1e6, 'nnftsmc.kd = 1e.06 is outside'),
+             ('rbf_smc.nodes', 10**6, 'rbf_smc.nodes'),
+             ('checkpoint', '/nonexistent.npz', 'cannot read checkpoint')]
+    for name, value, text in cases:
+        with pytest.raises(ValueError, match=text) as info:
+            Controller(context=ros.context, parameter_overrides=[Parameter(name, value=value)])
+        assert '\n' not in str(info.value)
+
+
 def run_controllers(arg_lists, timeout=60.0):
     """Start one controller per argument list at once; return [(exit code, output)]."""
     argv, env = node_command('controller')
@@ -140,10 +154,8 @@ def test_bad_start_is_one_line_and_exit_1(tmp_path):
     paths = write_bad_checkpoints(str(tmp_path))
     cases = [(['-p', f'checkpoint:={paths["truncated"]}'], 'BadZipFile'),
              (['-p', f'checkpoint:={paths["npy"]}'], 'not an .npz archive'),
-             (['-p', f'checkpoint:={paths["empty"]}'], 'EOFError'),
-             (['-p', 'max_state_age:=.nan'], 'max_state_age must be finite'),
-             (['-p', 'fault_torque:=abc'], 'parameter fault_torque'),
-             (['-p', 'nnftsmc.kd:=1000000.0'], 'nnftsmc.kd')]
+             (['-p', f'checkpoint:={paths["empty"]}', '-p', 'max_state_age:=.nan'],
+              'max_state_age must be finite')]
     for (args, text), (code, out) in zip(cases, run_controllers([c[0] for c in cases])):
         lines = [line for line in out.splitlines() if line.strip()]
         assert code == 1, (args, out)
