@@ -33,6 +33,8 @@ TRANSITIONS_TOPIC = '/ddpg/transitions'
 WEIGHTS_TOPIC = '/ddpg/actor_weights'
 #: trainer: std_msgs/String JSON status.
 TRAINER_STATUS_TOPIC = '/trainer/status'
+#: Every node: diagnostic_msgs/DiagnosticArray, one DiagnosticStatus per node (~1 Hz).
+DIAGNOSTICS_TOPIC = '/diagnostics'
 
 #: The topics of one controlled arm, as the runners record them.
 GRAPH_TOPICS = (JOINT_STATES_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC, CLOCK_TOPIC,
@@ -58,10 +60,6 @@ LAWS = LAW_NAMES
 #: The trainer's guard variants.
 GUARDS = ('off', 'bc', 'q', 'both')
 
-__all__ = [name for name in dir() if name.isupper()]
-
-#: Every node: diagnostic_msgs/DiagnosticArray, one DiagnosticStatus per node (~1 Hz).
-DIAGNOSTICS_TOPIC = '/diagnostics'
 #: arm_sim's DiagnosticStatus name.
 ARM_SIM_DIAGNOSTIC_NAME = 'arm_sim'
 

@@ -47,13 +47,17 @@ def key_values(values):
 
 def make_status(name, level, message, values=(), hardware_id=''):
     """
-    Return a DiagnosticStatus: ``level`` 'OK' | 'WARN' | 'ERROR' | 'STALE' (or the byte).
+    Return a DiagnosticStatus: ``level`` 'OK' | 'WARN' | 'ERROR' | 'STALE', 0-3 or the byte.
 
     ``values`` is a dict (or pairs) turned into KeyValue strings by :func:`key_values`.
     """
     status = DiagnosticStatus()
     status.name = str(name)
-    status.level = LEVELS[level] if isinstance(level, str) else bytes(level)
+    if isinstance(level, str):
+        level = LEVELS[level]
+    elif isinstance(level, int):
+        level = bytes([level])  # 0 OK, 1 WARN, 2 ERROR, 3 STALE
+    status.level = bytes(level)
     status.message = str(message)
     status.hardware_id = str(hardware_id)
     status.values = [KeyValue(key=k, value=v) for k, v in key_values(values)]
