@@ -3,7 +3,8 @@ Offline training of the DDPG compensator from a fixed set of transitions (e.g. f
 
 The rows (layout of :mod:`.live`, rebuilt by :mod:`.bag_dataset` or recorded live) fill both
 joints' replay buffers once (:func:`.live.add_rows_to_buffers`: reward of
-:func:`.live.rows_reward`, u* as the aux column); then, with no environment:
+:func:`.live.rows_reward`, u* as the aux column); then, with no environment, the phases of
+:class:`.schedule.PhaseSchedule` (by update count):
 
 1. warm start: ``warm_updates`` supervised steps regressing the actor on u*
    (:meth:`.agent.DDPGAgent.bc_update`), as the vectorised training and the trainer node do;
@@ -26,6 +27,7 @@ from .agent import DDPGAgent, DDPGConfig
 from .compensator import ActorWeights, CompensatorDesign, OBS_DIM
 from .live import add_rows_to_buffers, RewardWeights, ROW, split_rows
 from .replay import ReplayBuffer
+from .schedule import PhaseSchedule
 
 
 @dataclass(frozen=True)
@@ -97,11 +99,12 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     add_rows_to_buffers(buffers, train_rows, scale, config.reward)
     log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale)}]
     start = time.perf_counter()
-    total = config.warm_updates + config.ddpg_updates
+    schedule = PhaseSchedule(config.warm_updates, config.critic_warmup, config.ddpg_updates)
+    total = schedule.total
     losses = []
     for k in range(total):
-        warm = k < config.warm_updates
-        if k == config.warm_updates:
+        warm = schedule.is_warm(k)
+        if schedule.starts_ddpg(k):
             for agent in agents:
                 agent.sync_targets()
         for agent, buf in zip(agents, buffers):
@@ -109,9 +112,9 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
             if warm:
                 losses.append(agent.bc_update(batch.obs, batch.aux))
             else:
-                actor = k - config.warm_updates >= config.critic_warmup
-                losses.append(agent.update(batch, update_actor=actor).critic_loss)
-        end_of_phase = k + 1 == config.warm_updates or k + 1 == total
+                losses.append(agent.update(batch, update_actor=schedule.trains_actor(k))
+                              .critic_loss)
+        end_of_phase = schedule.ends_warm(k) or schedule.is_last(k)
         if (k + 1) % config.log_every == 0 or end_of_phase:
             entry = {'update': k + 1, 'phase': 'warm' if warm else 'ddpg',
                      'loss': float(np.mean(losses)), 'wall_s': time.perf_counter() - start}

@@ -35,6 +35,7 @@ from .compensator import (ActorWeights, Compensator, CompensatorDesign, features
                           needed_compensation, OBS_DIM, tde_estimate)
 from .live import reward as transition_reward, RewardWeights
 from .replay import ReplayBuffer
+from .schedule import PhaseSchedule, updates_in_ticks
 from ..arm.dynamics import ArmParameters, ARRAY_OPS, BatchPlant, NominalModel
 from ..arm.scenario import load_scenario
 from ..control.controllers import nnftsmc_batch, validate_gains
@@ -264,6 +265,20 @@ def _act(agents, obs):
         return np.concatenate([agents[j].actor(t[:, j]).numpy() for j in range(2)], axis=1)
 
 
+def training_schedule(config):
+    """
+    Return the :class:`.schedule.PhaseSchedule` of a headless run, by update count.
+
+    The warm start lasts ``warm_steps`` env ticks and the DDPG phase ``ddpg_steps``; an update
+    runs every ``updates_every`` ticks once the replay holds a batch
+    (:func:`.schedule.updates_in_ticks`).
+    """
+    count = [updates_in_ticks(ticks, config.n_envs, config.batch_size, config.buffer_size,
+                              config.updates_every)
+             for ticks in (config.warm_steps, config.warm_steps + config.ddpg_steps)]
+    return PhaseSchedule(count[0], config.critic_warmup, count[1] - count[0])
+
+
 def train(config=TrainConfig(), progress=None):
     """
     Train the two joints' agents; return a :class:`TrainResult`.
@@ -283,7 +298,8 @@ def train(config=TrainConfig(), progress=None):
     episode_ticks = int(round(config.episode_s / config.dt))
     total = config.warm_steps + config.ddpg_steps
     obs = env.reset()
-    log, updates, ddpg_updates = [], 0, 0
+    schedule = training_schedule(config)
+    log, updates = [], 0
     t_env = t_upd = 0.0
     stats = {'loss': [], 'reward': []}
     best = None
@@ -308,20 +324,18 @@ def train(config=TrainConfig(), progress=None):
         c1 = time.perf_counter()
         t_env += c1 - c0
         if len(buffers[0]) >= config.batch_size and tick % config.updates_every == 0:
-            if not warm and ddpg_updates == 0:
+            if schedule.starts_ddpg(updates):
                 for agent in agents:
                     agent.sync_targets()
             for j in range(2):
                 batch = buffers[j].sample(config.batch_size)
-                if warm:
+                if schedule.is_warm(updates):
                     loss = agents[j].bc_update(batch.obs, batch.aux)
                 else:
-                    info = agents[j].update(batch, update_actor=ddpg_updates
-                                            >= config.critic_warmup)
+                    info = agents[j].update(batch,
+                                            update_actor=schedule.trains_actor(updates))
                     loss = info.critic_loss
                 stats['loss'].append(loss)
-            if not warm:
-                ddpg_updates += 1
             updates += 1
         t_upd += time.perf_counter() - c1
         boundary = tick + 1 == config.warm_steps or tick + 1 == total or (

@@ -42,6 +42,7 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, CompensatorDesign, l
                                               OBS_DIM, save_checkpoint, WeightError)
 from nnftsmc_ros.learning.live import add_rows_to_buffers, unpack_transitions
 from nnftsmc_ros.learning.replay import ReplayBuffer
+from nnftsmc_ros.learning.schedule import DDPG, PhaseSchedule, WARM
 from nnftsmc_ros.names import EXECUTORS, GUARDS, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.messages import msg_to_flat, weights_to_msg
 from nnftsmc_ros.ros.qos import latched_qos
@@ -131,8 +132,7 @@ class Trainer(Node):
         self.min_buffer = max(int(gp('min_buffer')), self.batch_size)
         self.updates_per_timer = int(gp('updates_per_timer'))
         self.publish_every = max(1, int(gp('publish_every')))
-        self.warm_updates = int(gp('warm_updates'))
-        self.critic_warmup = int(gp('critic_warmup'))
+        self.schedule = PhaseSchedule(int(gp('warm_updates')), int(gp('critic_warmup')))
         self.checkpoint_out = gp('checkpoint_out')
         self.holdout_every = max(0, int(gp('holdout_every')))
         self.holdout = [ReplayBuffer(max(1, int(gp('holdout_size'))), OBS_DIM, 1, aux_dim=1,
@@ -193,7 +193,7 @@ class Trainer(Node):
     @property
     def phase(self):
         """Return 'warm' (supervised warm start) or 'ddpg'."""
-        return 'warm' if self.updates < self.warm_updates else 'ddpg'
+        return 'warm' if self.schedule.is_warm(self.updates) else 'ddpg'
 
     def weights(self):
         """Return the published (accepted) actors as :class:`ActorWeights`."""
@@ -245,8 +245,9 @@ class Trainer(Node):
         tolerance |Q|; ``both`` both; ``off`` always.  With ``guard_rollback`` a rejected DDPG
         actor is reset to the published one (its optimiser state is kept).
         """
-        ddpg = self.updates > self.warm_updates  # the steps since the last check were DDPG
-        critic_ready = ddpg and self.updates - self.warm_updates > self.critic_warmup
+        last = self.schedule.phase(self.updates - 1)  # phase of the last update run
+        ddpg = last != WARM  # the steps since the last check were DDPG
+        critic_ready = last == DDPG
         if ddpg and not critic_ready:
             return False  # critic warm-up: the actors did not change
         tol = self.guard_tolerance
@@ -324,8 +325,9 @@ class Trainer(Node):
         if len(self.buffers[0]) < self.min_buffer:
             return 0
         for _ in range(n):
-            warm = self.updates < self.warm_updates
-            if self.updates == self.warm_updates:
+            k = self.updates
+            warm = self.schedule.is_warm(k)
+            if self.schedule.starts_ddpg(k):
                 self._start_ddpg()
             losses = []
             for agent, buf in zip(self.agents, self.buffers):
@@ -333,11 +335,11 @@ class Trainer(Node):
                 if warm:
                     losses.append(agent.bc_update(batch.obs, batch.aux))
                 else:
-                    actor = self.updates - self.warm_updates >= self.critic_warmup
-                    losses.append(agent.update(batch, update_actor=actor).critic_loss)
+                    losses.append(agent.update(batch, update_actor=self.schedule.trains_actor(k))
+                                  .critic_loss)
             self.last_loss = float(np.mean(losses))
             self.updates += 1
-            if self.updates % self.publish_every == 0 or self.updates == self.warm_updates:
+            if self.updates % self.publish_every == 0 or self.schedule.ends_warm(k):
                 if self.guard_check():
                     self.publish_weights()
         return n
