@@ -33,6 +33,8 @@ TRANSITIONS_TOPIC = '/ddpg/transitions'
 WEIGHTS_TOPIC = '/ddpg/actor_weights'
 #: trainer: std_msgs/String JSON status.
 TRAINER_STATUS_TOPIC = '/trainer/status'
+#: every node: diagnostic_msgs/DiagnosticArray (rqt_robot_monitor, Foxglove).
+DIAGNOSTICS_TOPIC = '/diagnostics'
 
 #: The topics of one controlled arm, as the runners record them.
 GRAPH_TOPICS = (JOINT_STATES_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC, CLOCK_TOPIC,

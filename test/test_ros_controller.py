@@ -252,9 +252,18 @@ def test_params_file(tmp_path):
         harness.close()
 
 
-def test_learn_online_sends_transitions(ros):
-    """learn_online wires nodes/live_link.py: transitions go out; it needs a checkpoint."""
+def test_learn_online_sends_transitions(ros, tmp_path):
+    """
+    learn_online wires ros/live_link.py: transitions go out; it needs a checkpoint.
+
+    No state is answered before the authenticated weights of the trainer arrive.
+    """
     import os
+    from nnftsmc_ros.learning.compensator import load_checkpoint
+    from nnftsmc_ros.learning.weights_auth import generate_key, load_key
+    from nnftsmc_ros.names import WEIGHTS_TOPIC
+    from nnftsmc_ros.ros.messages import weights_to_msg
+    from nnftsmc_ros.ros.qos import latched_qos
     from std_msgs.msg import Float64MultiArray
     with pytest.raises(ValueError, match='checkpoint'):
         Controller(context=ros.context,
@@ -262,9 +271,19 @@ def test_learn_online_sends_transitions(ros):
     ckpt = os.path.join(os.path.dirname(__file__), '..', 'checkpoints', 'ddpg_compensator.npz')
     if not os.path.isfile(ckpt):
         pytest.skip('no shipped checkpoint')
+    key_file = generate_key(str(tmp_path / 'weights.key'))
     ctl = make_controller(ros, control_law='ddpg_nnftsmc', checkpoint=os.path.abspath(ckpt),
-                          learn_online=True, transitions_every=3, exploration_sigma=0.0)
+                          learn_online=True, transitions_every=3, exploration_sigma=0.0,
+                          weights_key_file=key_file)
     probe = connect(ros, ctl)
+    probe.state(0, Q, DQ)
+    assert ros.spin_until(lambda: ctl.counters['waiting_weights'] >= 1)
+    ros.spin_for(0.2)
+    assert not probe.commands and not ctl.link.ready()
+    weights_pub = probe.create_publisher(Float64MultiArray, WEIGHTS_TOPIC, latched_qos())
+    weights_pub.publish(weights_to_msg(load_checkpoint(ckpt)[0], key=load_key(key_file),
+                                       epoch=1))
+    assert ros.spin_until(ctl.link.ready)
     batches = []
     probe.create_subscription(Float64MultiArray, '/ddpg/transitions', batches.append, 10)
     for k in range(6):

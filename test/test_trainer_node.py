@@ -7,6 +7,7 @@ from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, default_checkpoint_path,
                                               load_checkpoint)
 from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
+from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
 from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.nodes.trainer import Trainer
 from nnftsmc_ros.ros.messages import msg_to_flat
@@ -21,10 +22,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 class Peer(Node):
     """The controller's side of the live loop: sends transitions, receives weights."""
 
-    def __init__(self, context):
+    def __init__(self, context, key=None):
         """Subscribe to the weights (latched) and the trainer status; publish transitions."""
         super().__init__('peer', context=context)
-        self.weights, self.status = [], []
+        self.key = key
+        self.weights, self.status, self.auth = [], [], []
         self.create_subscription(Float64MultiArray, WEIGHTS_TOPIC, self._on_weights,
                                  latched_qos())
         self.create_subscription(String, '/trainer/status',
@@ -35,6 +37,9 @@ class Peer(Node):
 
     def _on_weights(self, msg):
         data, dims = msg_to_flat(msg)
+        if self.key is not None:
+            dims, trainer, epoch = verify(self.key, data, dims)
+            self.auth.append((trainer, epoch))
         self.weights.append(ActorWeights.from_flat(data, dims))
 
     def send(self, rows):
@@ -47,7 +52,8 @@ class Peer(Node):
 
 
 def make_trainer(ros, **params):
-    """Create a trainer with parameter overrides."""
+    """Create a trainer with parameter overrides (by default an unsigned one)."""
+    params.setdefault('weights_key_file', '')
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(Trainer(context=ros.context, parameter_overrides=overrides))
 
@@ -57,12 +63,15 @@ def test_late_subscriber_gets_latched_versioned_weights(ros, tmp_path):
     path = default_checkpoint_path()
     shipped, _ = load_checkpoint(path)
     out = tmp_path / 'out.npz'
-    make_trainer(ros, checkpoint_in=path, checkpoint_out=str(out))
+    key_file = generate_key(str(tmp_path / 'weights.key'))
+    trainer = make_trainer(ros, checkpoint_in=path, checkpoint_out=str(out),
+                           weights_key_file=key_file, trainer_id='trainer_a')
     ros.spin_for(0.2)
-    peer = ros.add(Peer(ros.context))
+    peer = ros.add(Peer(ros.context, load_key(key_file)))
     assert ros.spin_until(lambda: peer.weights, timeout=5.0)
     got = peer.weights[-1]
     assert got.version == shipped.version
+    assert peer.auth[-1] == ('trainer_a', trainer.core.epoch)  # signed: MAC verified
     assert np.allclose(got.to_flat()[0], shipped.to_flat()[0], atol=1e-6)
     assert load_checkpoint(str(out))[0].version == shipped.version
 
@@ -78,10 +87,16 @@ def test_bad_transition_messages_are_rejected(ros):
     rows = np.zeros((3, 24))
     rows[1, 5] = np.nan
     peer.send(rows)
-    assert ros.spin_until(lambda: trainer.rejected == 1 and trainer.accepted == 1)
-    assert trainer.dropped_rows == 1
-    assert len(trainer.buffers[0]) + len(trainer.holdout[0]) == 2  # 1 in 10 held out
+    huge = np.full((4, 24), 1e300)  # finite, far out of bounds: once a NaN loss, exit 1
+    huge[0] = 0.0
+    peer.send(huge)
+    c = trainer.core.counters
+    assert ros.spin_until(lambda: c['rejected'] == 1 and c['accepted'] == 2)
+    assert c['dropped_rows'] == 4 and c['nonfinite_rows'] == 1 and c['out_of_bounds_rows'] == 3
+    core = trainer.core
+    assert len(core.buffers[0]) + len(core.holdout[0]) == 3  # 1 in 10 held out
     assert ros.spin_until(lambda: peer.status and peer.status[-1]['rejected'] == 1)
+    assert peer.status[-1]['loss'] is None  # no update yet: JSON null, not NaN
 
 
 def _episode(weights, steps, sigma=0.0, seed=0):
@@ -106,9 +121,9 @@ def test_online_learning_through_the_trainer_beats_untrained(ros):
         rows, _ = _episode(peer.weights[-1], 2000, sigma=0.05, seed=round_)
         for k in range(0, len(rows), 500):
             peer.send(rows[k:k + 500])
-        target = trainer.updates + 250
-        assert ros.spin_until(lambda: trainer.updates >= target, timeout=30.0)
-        ros.spin_until(lambda: peer.weights[-1].version >= trainer.version - 100)
+        target = trainer.core.updates + 250
+        assert ros.spin_until(lambda: trainer.core.updates >= target, timeout=30.0)
+        ros.spin_until(lambda: peer.weights[-1].version >= trainer.core.version - 100)
     assert peer.weights[-1].version > untrained.version
     _, after = _episode(peer.weights[-1], 2000)
     print('online learning, 2 s of the default scenario: untrained', before['rms_position'],
@@ -116,17 +131,20 @@ def test_online_learning_through_the_trainer_beats_untrained(ros):
     assert max(after['rms_position']) < 0.5 * max(before['rms_position'])
 
 
-def test_live_loop_swaps_weights_and_survives_the_trainer(ros):
-    """A controller-side LiveLink takes new actors mid-run and outlives the trainer."""
+def test_live_loop_swaps_weights_and_survives_the_trainer(ros, tmp_path):
+    """A controller-side LiveLink takes new signed actors mid-run and outlives the trainer."""
     from nnftsmc_ros.learning.compensator import CompensatorDesign
     from nnftsmc_ros.control.simulate import build_plant
     from nnftsmc_ros.ros.live_link import LiveLink
     sc = load_scenario()
     comp = Compensator(ActorWeights.random(CompensatorDesign(), seed=0))
     host = ros.add(Node('controller_host', context=ros.context))
-    link = LiveLink(host, comp, send_every=250, exploration_sigma=0.05, seed=0)
+    key_file = generate_key(str(tmp_path / 'weights.key'))
+    link = LiveLink(host, comp, send_every=250, exploration_sigma=0.05, seed=0,
+                    key_file=key_file)
     trainer = make_trainer(ros, min_buffer=500, warm_updates=2000, updates_per_timer=25,
-                           timer_period=0.01, publish_every=100)
+                           timer_period=0.01, publish_every=100, weights_key_file=key_file)
+    assert ros.spin_until(link.ready)
     law = build_law(sc, 'ddpg_nnftsmc', compensator=link.law_compensator)
     plant = build_plant(sc)
     law.reset()
@@ -150,7 +168,8 @@ def test_live_loop_swaps_weights_and_survives_the_trainer(ros):
     print('live loop: accepted', link.accepted, 'sent', link.sent, 'version at kill',
           versions[kill_at], 'max |e1| first 1 s', errors[:1000].max(axis=0),
           'last 1 s', errors[-1000:].max(axis=0))
-    assert link.accepted > 1 and link.sent > 10
+    print(link.status())
+    assert link.accepted > 1 and link.sent > 10 and link.rejected == 0, link.status()
     assert versions[kill_at] > versions[0]
     assert len(set(versions[kill_at + 200:])) == 1  # nothing arrives after the trainer died
     assert np.all(np.isfinite(errors))

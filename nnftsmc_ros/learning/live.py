@@ -18,6 +18,13 @@ time-delay estimate of D over the tick t -> t+1 (hindsight).
 
 Message layout: ``layout.dim[0]`` = ('transition', n, 24 n), ``layout.dim[1]`` =
 (:data:`TRANSITION_LABEL`, 24, 24), row-major, ``data_offset`` = 0.
+
+Bounds (:data:`FEATURE_BOUNDS`, :func:`check_rows`): a row enters the replay only if every
+value is finite and |e1| <= 10 rad, |e2| <= 100 rad/s, |s| <= 1e4, |d_hat| <= 1e5 N m and the
+normalised a_prev, u, u* are within [-1, 1].  That is far outside anything the loop produces
+(on the default scenario, untrained actor: |e1| <= 0.07 rad, |e2| <= 3.5 rad/s,
+|d_hat| <= 70 N m) and far inside what makes the losses overflow (one row of 1e300 turned the
+critic loss into NaN).  Rows that fail are dropped and counted, never stored.
 """
 
 from dataclasses import dataclass
@@ -33,6 +40,12 @@ TRANSITION_FIELDS = tuple(
 ROW = len(TRANSITION_FIELDS)
 #: Label of ``layout.dim[1]`` naming the row format (and its version).
 TRANSITION_LABEL = 'ddpg_transition_v1'
+#: Largest |value| of each raw feature a stored row may hold (rad, rad/s, rad, N m, 1).
+FEATURE_BOUNDS = (10.0, 100.0, 1e4, 1e5, 1.0)
+#: Largest |value| per column of a row (features of both joints, u, next features, u*).
+ROW_BOUNDS = np.array(FEATURE_BOUNDS * 2 + (1.0, 1.0) + FEATURE_BOUNDS * 2 + (1.0, 1.0))
+#: Most rows one transition message may carry (the controller sends ~100 per message).
+MAX_ROWS_PER_MESSAGE = 100000
 
 
 @dataclass(frozen=True)
@@ -173,6 +186,22 @@ class TransitionRecorder:
         return rows
 
 
+def check_rows(rows):
+    """
+    Return (good, n_nonfinite, n_out_of_bounds) for raw rows (n, 24).
+
+    ``good`` is the boolean mask of the rows that are finite and within :data:`ROW_BOUNDS`
+    (plus 1e-9 for the normalised columns); the counts are of the rows that fail each test
+    (a non-finite row is not also counted as out of bounds).
+    """
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
+    finite = np.all(np.isfinite(rows), axis=1)
+    with np.errstate(invalid='ignore'):
+        bounded = np.all(np.abs(rows) <= ROW_BOUNDS + 1e-9, axis=1)
+    good = finite & bounded
+    return good, int(np.count_nonzero(~finite)), int(np.count_nonzero(finite & ~bounded))
+
+
 def pack_transitions(rows):
     """Return (data, dims) of a transition batch for std_msgs/Float64MultiArray."""
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
@@ -184,16 +213,29 @@ def unpack_transitions(data, dims):
     """
     Return the rows (n, 24) of a transition message; raise ValueError with the reason.
 
-    The layout must be exactly that of :func:`pack_transitions`; rows with a non-finite value
-    are dropped (the caller can count them: ``n_declared - len(rows)``).
+    The layout must be exactly that of :func:`pack_transitions` (at most
+    :data:`MAX_ROWS_PER_MESSAGE` rows); rows that fail :func:`check_rows` (non-finite or out of
+    bounds) are dropped (the caller can count them: ``n_declared - len(rows)``, or call
+    :func:`check_rows` itself on :func:`unpack_all_transitions`).
     """
-    dims = [(str(a), int(b), int(c)) for a, b, c in dims]
+    rows = unpack_all_transitions(data, dims)
+    return rows[check_rows(rows)[0]]
+
+
+def unpack_all_transitions(data, dims):
+    """Return the rows (n, 24) of a transition message, unchecked; ValueError on its layout."""
+    try:
+        dims = [(str(a), int(b), int(c)) for a, b, c in dims]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'malformed transition layout: {exc}') from None
     if len(dims) != 2 or dims[0][0] != 'transition' or dims[1] != (TRANSITION_LABEL, ROW, ROW):
         raise ValueError(f'unexpected transition layout {dims}; expected '
                          f"[('transition', n, 24 n), ('{TRANSITION_LABEL}', {ROW}, {ROW})]")
     n = dims[0][1]
+    if not 0 <= n <= MAX_ROWS_PER_MESSAGE:
+        raise ValueError(f'transition message declares {n} rows (0 to '
+                         f'{MAX_ROWS_PER_MESSAGE} allowed)')
     data = np.asarray(data, dtype=np.float64)
     if dims[0][2] != n * ROW or data.size != n * ROW:
         raise ValueError(f'transition message has {data.size} values for {n} rows of {ROW}')
-    rows = data.reshape(n, ROW)
-    return rows[np.all(np.isfinite(rows), axis=1)]
+    return data.reshape(n, ROW)

@@ -163,7 +163,7 @@ class Controller(Node):
         self._make_messages()
         self.counters = {'states': 0, 'commands': 0, 'rejected_size': 0, 'rejected_names': 0,
                          'rejected_nonfinite': 0, 'rejected_stale': 0, 'repeated': 0,
-                         'nonfinite_torque': 0, 'episodes': 0}
+                         'nonfinite_torque': 0, 'episodes': 0, 'waiting_weights': 0}
         self._last_warn = {}
         self._last_k = None
         self._last_command = None
@@ -336,6 +336,8 @@ class Controller(Node):
         if not (math.isfinite(q[0]) and math.isfinite(q[1]) and math.isfinite(dq[0])
                 and math.isfinite(dq[1])):
             return self._reject('rejected_nonfinite', f'rejected a non-finite state {q}, {dq}')
+        if self.link is not None and not self.link.ready():  # learn_online: trainer's weights
+            return self._reject('waiting_weights', 'no authenticated weights yet: not answered')
         stamp = msg.header.stamp
         k = stamp_to_tick(stamp, self.dt_ns)
         last = self._last_k

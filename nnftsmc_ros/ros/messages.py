@@ -33,10 +33,19 @@ def stamp_to_tick(stamp, dt_ns):
     return (t_ns + dt_ns // 2) // dt_ns
 
 
-def weights_to_msg(weights, msg=None):
-    """Return (or fill) a Float64MultiArray carrying :class:`ActorWeights`."""
+def weights_to_msg(weights, msg=None, key=None, trainer_id='trainer', epoch=0):
+    """
+    Return (or fill) a Float64MultiArray carrying :class:`ActorWeights`.
+
+    With a ``key`` the layout ends with the auth dim of
+    :func:`nnftsmc_ros.learning.weights_auth.sign_layout` (HMAC-SHA256 over the vector, its
+    layout, ``trainer_id`` and ``epoch``); without one the weights go unsigned.
+    """
     msg = msg or Float64MultiArray()
     data, dims = weights.to_flat()
+    if key is not None:
+        from ..learning.weights_auth import sign_layout
+        dims = sign_layout(key, data, dims, trainer_id, epoch)
     msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
                       for label, size, stride in dims]
     msg.layout.data_offset = 0

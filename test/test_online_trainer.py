@@ -1,7 +1,7 @@
 """
-The trainer's publication guard: held-out transitions, accepted versions only (in process).
+The online trainer (no rclpy): held-out split, publication guard, accepted versions only.
 
-Seeded, no DDS traffic needed: transitions are handed to the node's methods directly.
+Seeded: transitions are handed to :class:`OnlineTrainer` directly.
 """
 
 import copy
@@ -11,15 +11,18 @@ from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
                                               load_checkpoint)
 from nnftsmc_ros.learning.live import TransitionRecorder
-from nnftsmc_ros.nodes.trainer import Trainer
+from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 import numpy as np
-from rclpy.parameter import Parameter
+
+_DDPG_FIELDS = set(ONLINE_DDPG._fields)
 
 
-def make_trainer(ros, **params):
-    """Create a trainer with parameter overrides."""
-    overrides = [Parameter(k, value=v) for k, v in params.items()]
-    return ros.add(Trainer(context=ros.context, parameter_overrides=overrides))
+def make_trainer(checkpoint_out='', **params):
+    """Create an OnlineTrainer with the trainer node's parameter names."""
+    ddpg = ONLINE_DDPG._replace(**{k: v for k, v in params.items() if k in _DDPG_FIELDS})
+    config = OnlineConfig(ddpg=ddpg, **{k: v for k, v in params.items()
+                                        if k not in _DDPG_FIELDS})
+    return OnlineTrainer(config, checkpoint_out=checkpoint_out)
 
 
 def episode(weights, steps, sigma=0.0, seed=0):
@@ -32,23 +35,23 @@ def episode(weights, steps, sigma=0.0, seed=0):
     return rec.drain(), ep.metrics()
 
 
-def test_holdout_split_and_status(ros):
+def test_holdout_split_and_status():
     """Every tenth row goes to the held-out set, never to the replay."""
-    trainer = make_trainer(ros, min_buffer=10000)
+    trainer = make_trainer(min_buffer=10000)
     rows = np.zeros((95, 24))
-    rows[:, 0] = np.arange(95)
+    rows[:, 0] = np.arange(95) * 0.01  # e1, rad (within the row bounds)
     trainer.add_rows(rows[:40])
     trainer.add_rows(rows[40:])
     assert len(trainer.holdout[0]) == 10 and len(trainer.buffers[0]) == 85
     held = trainer.holdout[0].obs[:10, 0] * trainer.scale[0]
-    assert np.allclose(held, np.arange(0, 95, 10))
+    assert np.allclose(held, np.arange(0, 95, 10) * 0.01)
     status = trainer.status_dict()
     assert status['held_out'] == 10 and status['guard'] == 'bc'
 
 
-def _aggressive_run(ros, guard, checkpoint_out=''):
+def _aggressive_run(guard, checkpoint_out=''):
     """Warm start 600 updates on two 2 s episodes, then 800 aggressive DDPG updates."""
-    trainer = make_trainer(ros, seed=0, min_buffer=500, warm_updates=600, critic_warmup=100,
+    trainer = make_trainer(seed=0, min_buffer=500, warm_updates=600, critic_warmup=100,
                            publish_every=100, actor_lr=1e-3, bc_weight=0.0, q_normalise=False,
                            guard=guard, checkpoint_out=checkpoint_out)
     untrained = ActorWeights.random(CompensatorDesign(), seed=0)
@@ -67,7 +70,7 @@ def _aggressive_run(ros, guard, checkpoint_out=''):
     return trainer, warm, warm_actors
 
 
-def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_path):
+def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(tmp_path):
     """
     An aggressive DDPG phase (no BC term, high actor lr) cannot make the published actor worse.
 
@@ -76,12 +79,12 @@ def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_pa
     published (and saved) actor stays at least as good as the warm start, on the held-out set
     and in closed loop.
     """
-    off, warm_off, warm_actors_off = _aggressive_run(ros, 'off')
+    off, warm_off, warm_actors_off = _aggressive_run('off')
     drift = [off.holdout_scores(j, off.published[j])[0]
              / off.holdout_scores(j, warm_actors_off[j])[0] for j in range(2)]
     _, m_off = episode(off.weights(), 2000)
     out = tmp_path / 'online.npz'
-    trainer, warm, warm_actors = _aggressive_run(ros, 'bc', str(out))
+    trainer, warm, warm_actors = _aggressive_run('bc', str(out))
     assert np.array_equal(warm.to_flat()[0], warm_off.to_flat()[0])  # seeded: same warm start
     final = trainer.weights()
     _, m_warm = episode(warm, 2000)
@@ -99,16 +102,16 @@ def test_published_actor_after_ddpg_is_not_worse_than_the_warm_start(ros, tmp_pa
     assert sum(trainer.guard_rejected) > 0
     assert max(m_final['rms_position']) <= max(m_warm['rms_position']) * 1.05 + 1e-4
     assert max(m_final['rms_position']) < 0.05
-    trainer.on_exit()
+    trainer.save()
     saved, meta = load_checkpoint(str(out))
     assert saved.version == final.version
     assert np.array_equal(saved.to_flat()[0], final.to_flat()[0])
     assert meta['guard'] == 'bc' and meta['guard_rejected'] == trainer.guard_rejected
 
 
-def test_guard_off_publishes_every_actor(ros):
+def test_guard_off_publishes_every_actor():
     """guard: off publishes what is trained (the behaviour before the guard)."""
-    trainer = make_trainer(ros, seed=0, min_buffer=500, warm_updates=100, critic_warmup=50,
+    trainer = make_trainer(seed=0, min_buffer=500, warm_updates=100, critic_warmup=50,
                            publish_every=50, guard='off')
     rows, _ = episode(ActorWeights.random(CompensatorDesign(), seed=0), 1500, sigma=0.05)
     trainer.add_rows(rows)

@@ -1,0 +1,519 @@
+"""
+Online training of the DDPG compensator from live transitions, without ROS (no rclpy).
+
+:class:`OnlineTrainer` is everything the trainer node (:mod:`nnftsmc_ros.nodes.trainer`) runs:
+
+- two joints' replay buffers, filled with validated transition rows
+  (:func:`.live.check_rows`: finite and bounded; the rest dropped and counted); every
+  ``holdout_every``-th live row goes to a held-out set instead (never replayed);
+- the phases of :class:`.schedule.PhaseSchedule` (supervised warm start on the hindsight u*,
+  critic warm-up, DDPG of eq. 23-26 with a BC term, TD3+BC Q scaling, clipped gradients,
+  delayed actor updates and target smoothing, all in :class:`.agent.DDPGConfig`);
+- the publication guard (:meth:`OnlineTrainer.guard_check`): per joint, a candidate replaces the
+  published actor only if its parameters and held-out scores are finite and, with ``bc``, its
+  MSE to u* on the held-out transitions is not worse than the published actor's; a rejected
+  DDPG actor is reset to the published one;
+- versions: published version = initial version + updates at acceptance; the initial version
+  is the newest of ``checkpoint_in`` and ``checkpoint_out`` (:func:`starting_point`), so a
+  restarted trainer never writes an older version over ``checkpoint_out``; each run has an
+  ``epoch`` (ns since 1970, above the epoch saved in ``checkpoint_out``) that the weight MAC
+  covers (:mod:`.weights_auth`);
+- failures of a training step (an exception, a non-finite loss or parameter) are caught,
+  counted and reported; the agents restart from the last good snapshot;
+- the status (:meth:`OnlineTrainer.status_dict`, strict JSON: NaN as null) and flat values for
+  ``/diagnostics`` (:meth:`OnlineTrainer.diagnostic_values`).
+"""
+
+import copy
+from dataclasses import dataclass, field
+import math
+import os
+import time
+
+import numpy as np
+
+from .agent import DDPGAgent, DDPGConfig
+from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
+                          save_checkpoint, WeightError)
+from .live import add_rows_to_buffers, check_rows, ROW, unpack_all_transitions
+from .replay import ReplayBuffer
+from .schedule import DDPG, PhaseSchedule, WARM
+from ..names import GUARDS
+
+#: The DDPG hyper-parameters of online training (the trainer node's parameter defaults).
+ONLINE_DDPG = DDPGConfig(actor_lr=1e-5, bc_weight=20.0, grad_clip=1.0, policy_delay=2,
+                         target_noise=0.02, q_normalise=True, logit_bound=3.0)
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    """Everything that defines an online trainer (the node's parameters of the same names)."""
+
+    seed: int = 0
+    buffer_size: int = 200000
+    batch_size: int = 256
+    min_buffer: int = 1000
+    publish_every: int = 200
+    warm_updates: int = 3000
+    critic_warmup: int = 1000
+    holdout_every: int = 10
+    holdout_size: int = 5000
+    guard: str = 'bc'
+    guard_tolerance: float = 0.0
+    guard_rollback: bool = True
+    resume_newest: bool = True
+    ddpg: DDPGConfig = ONLINE_DDPG
+    design: CompensatorDesign = field(default_factory=CompensatorDesign)
+
+    def validate(self):
+        """Raise ValueError with the reason for a value that cannot work."""
+        if self.guard not in GUARDS:
+            raise ValueError(f'guard must be one of {GUARDS}, not {self.guard!r}')
+        for name in ('buffer_size', 'batch_size', 'holdout_size', 'publish_every'):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f'{name} must be >= 1, got {getattr(self, name)!r}')
+        for name in ('min_buffer', 'warm_updates', 'critic_warmup', 'holdout_every'):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
+        if not (math.isfinite(self.guard_tolerance) and self.guard_tolerance >= 0.0):
+            raise ValueError(f'guard_tolerance must be finite and >= 0, got '
+                             f'{self.guard_tolerance!r}')
+
+
+def _checkpoint_epoch(meta):
+    try:
+        return int(meta.get('epoch', 0))
+    except (TypeError, ValueError):
+        return 0
+
+
+def starting_point(checkpoint_in='', checkpoint_out='', resume_newest=True):
+    """
+    Return (weights or None, base version, previous epoch, notes) to start a trainer from.
+
+    ``weights`` are those of ``checkpoint_in`` (None: fresh actors), or those of
+    ``checkpoint_out`` when that file holds a newer version and ``resume_newest`` is set (a
+    restarted trainer continues where it stopped).  The base version is the highest of the
+    two, so versions continue upward; the previous epoch is the one saved in
+    ``checkpoint_out`` (0 if none).  A bad ``checkpoint_in`` raises :class:`WeightError`; an
+    unreadable ``checkpoint_out`` is reported in ``notes`` and will be overwritten.
+    """
+    notes = []
+    weights, base, epoch = None, 0, 0
+    if checkpoint_in:
+        weights, _ = load_checkpoint(checkpoint_in)
+        base = weights.version
+    if checkpoint_out and os.path.exists(checkpoint_out):
+        try:
+            out, meta = load_checkpoint(checkpoint_out)
+        except WeightError as exc:
+            notes.append(f'checkpoint_out {checkpoint_out} is unreadable and will be '
+                         f'overwritten: {exc}')
+        else:
+            epoch = _checkpoint_epoch(meta)
+            if out.version > base:
+                if resume_newest:
+                    notes.append(f'checkpoint_out {checkpoint_out} (version {out.version}) is '
+                                 f'newer than checkpoint_in (version {base}): resuming from it')
+                    weights = out
+                else:
+                    notes.append(f'checkpoint_out {checkpoint_out} holds version '
+                                 f'{out.version}: versions continue above it')
+                base = out.version
+    return weights, base, epoch, notes
+
+
+def _finite_module(module):
+    return all(bool(np.all(np.isfinite(p.detach().numpy()))) for p in module.parameters())
+
+
+def _json_safe(value):
+    """Return ``value`` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return _json_safe(value.item())
+    return value
+
+
+class OnlineTrainer:
+    """
+    Replay buffers, held-out set, phase schedule, guard, versions and checkpoints.
+
+    Parameters
+    ----------
+    config : OnlineConfig
+        The trainer's settings.
+    checkpoint_in, checkpoint_out : str
+        Initial actors (npz; empty: fresh) and where accepted actors are saved (empty: not
+        saved); see :func:`starting_point`.
+    on_publish : callable or None
+        Called with the accepted :class:`ActorWeights` each time actors are published.
+    log : callable or None
+        ``log(level, text)`` for notes ('info', 'warning', 'error').
+    epoch : int or None
+        This run's epoch (default: ns since 1970, above the one in ``checkpoint_out``).
+
+    """
+
+    def __init__(self, config=OnlineConfig(), checkpoint_in='', checkpoint_out='',
+                 on_publish=None, log=None, epoch=None):
+        config.validate()
+        self.config = config
+        self.on_publish = on_publish
+        self._log = log or (lambda level, text: None)
+        self.design = config.design
+        seed = int(config.seed)
+        self.agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=seed + j) for j in range(2)]
+        weights, self.base_version, previous_epoch, notes = starting_point(
+            checkpoint_in, checkpoint_out, config.resume_newest)
+        for text in notes:
+            self._log('warning', text)
+        if weights is not None:
+            for agent, layers in zip(self.agents, weights.layers):
+                agent.load_actor_arrays(layers)
+            d = self.design
+            self.design = CompensatorDesign(tuple(weights.feature_scale[0]),
+                                            tuple(weights.a_max), d.kv, d.lambda_small,
+                                            d.lambda_large, d.e_corner)
+        self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
+                                                              previous_epoch + 1)
+        self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)
+        self.buffers = [ReplayBuffer(int(config.buffer_size), OBS_DIM, 1, aux_dim=1,
+                                     seed=seed + 20 + j) for j in range(2)]
+        self.batch_size = int(config.batch_size)
+        self.min_buffer = max(int(config.min_buffer), self.batch_size)
+        self.publish_every = max(1, int(config.publish_every))
+        self.schedule = PhaseSchedule(int(config.warm_updates), int(config.critic_warmup))
+        self.checkpoint_out = checkpoint_out
+        self.holdout_every = max(0, int(config.holdout_every))
+        self.holdout = [ReplayBuffer(max(1, int(config.holdout_size)), OBS_DIM, 1, aux_dim=1,
+                                     seed=seed + 40 + j) for j in range(2)]
+        self._rows_seen = 0
+        self.guard = str(config.guard)
+        self.guard_tolerance = float(config.guard_tolerance)
+        self.guard_rollback = bool(config.guard_rollback)
+        self.published = [copy.deepcopy(agent.actor) for agent in self.agents]
+        self.warm_actors = None
+        self.published_version = self.base_version
+        self.guard_accepted = [0, 0]
+        self.guard_rejected = [0, 0]
+        self.guard_nonfinite = [0, 0]
+        self.guard_log = []
+        self.updates = 0
+        self.last_loss = float('nan')
+        self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
+                         'out_of_bounds_rows': 0, 'training_errors': 0, 'nonfinite_losses': 0,
+                         'restored': 0, 'save_errors': 0, 'published': 0}
+        self.last_error = ''
+        self.bag_reports = []
+        self._good = None
+        self._snapshot()
+
+    # ------------------------------------------------------------------ versions, weights
+    @property
+    def version(self):
+        """Return the version of the published (accepted) weights."""
+        return self.published_version
+
+    @property
+    def train_version(self):
+        """Return the version the actors being trained would have (initial + updates)."""
+        return self.base_version + self.updates
+
+    @property
+    def phase(self):
+        """Return 'warm' (supervised warm start) or 'ddpg'."""
+        return 'warm' if self.schedule.is_warm(self.updates) else 'ddpg'
+
+    def weights(self):
+        """Return the published (accepted) actors as :class:`ActorWeights`."""
+        layers = [DDPGAgent.module_arrays(actor) for actor in self.published]
+        return ActorWeights(layers, [self.design.feature_scale] * 2, self.design.a_max,
+                            self.published_version)
+
+    def training_weights(self):
+        """Return the actors being trained (not necessarily accepted) as ActorWeights."""
+        return ActorWeights.from_agents(self.agents, [self.design.feature_scale] * 2,
+                                        self.design.a_max, self.train_version)
+
+    def metadata(self):
+        """Return the JSON metadata saved with a checkpoint."""
+        return _json_safe({'source': 'trainer node', 'updates': self.updates,
+                           'transitions': len(self.buffers[0]), 'guard': self.guard,
+                           'guard_accepted': self.guard_accepted,
+                           'guard_rejected': self.guard_rejected,
+                           'guard_log': self.guard_log[-50:], 'epoch': self.epoch,
+                           'schedule': self.schedule.to_dict()})
+
+    def publish(self):
+        """Save the published actors (if ``checkpoint_out``) and hand them to ``on_publish``."""
+        weights = self.weights()
+        self.save()
+        if self.on_publish is not None:
+            self.on_publish(weights)
+        self.counters['published'] += 1
+        return weights
+
+    def save(self):
+        """Write the published actors to ``checkpoint_out`` (atomically); False on failure."""
+        if not self.checkpoint_out:
+            return False
+        tmp = self.checkpoint_out + '.tmp.npz'
+        try:
+            save_checkpoint(tmp, self.weights(), self.metadata())
+            os.replace(tmp, self.checkpoint_out)
+        except (OSError, WeightError) as exc:
+            self.counters['save_errors'] += 1
+            self.last_error = f'could not save {self.checkpoint_out}: {exc}'
+            self._log('error', self.last_error)
+            return False
+        return True
+
+    # ------------------------------------------------------------------ transitions in
+    def add_message(self, data, dims):
+        """
+        Validate one transition message (data, dims) and store its good rows.
+
+        Returns (accepted, reason): a message with a bad layout is rejected as a whole
+        (counted in ``rejected``); rows that are non-finite or out of bounds are dropped and
+        counted, the others stored (:meth:`add_rows`).
+        """
+        try:
+            rows = unpack_all_transitions(data, dims)
+        except (ValueError, TypeError) as exc:
+            self.counters['rejected'] += 1
+            return False, str(exc)
+        self.counters['accepted'] += 1
+        n = self.add_rows(rows)
+        dropped = rows.shape[0] - n
+        return True, f'{n} rows stored, {dropped} dropped' if dropped else f'{n} rows stored'
+
+    def add_rows(self, rows, holdout=True):
+        """
+        Store raw transition rows (n, 24) with their reward (:func:`.live.reward`).
+
+        Rows that fail :func:`.live.check_rows` are dropped and counted.  Every
+        ``holdout_every``-th good row (counted over the rows received live) goes to the
+        held-out set of the guard instead of the replay; ``holdout=False`` (rows preloaded
+        from bags) stores them all in the replay.  Returns the number of rows stored.
+        """
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
+        good, nonfinite, bounds = check_rows(rows)
+        if nonfinite or bounds:
+            self.counters['nonfinite_rows'] += nonfinite
+            self.counters['out_of_bounds_rows'] += bounds
+            self.counters['dropped_rows'] += nonfinite + bounds
+            rows = rows[good]
+        stored = rows.shape[0]
+        if holdout and self.holdout_every > 0:
+            held = (self._rows_seen + np.arange(rows.shape[0])) % self.holdout_every == 0
+            self._rows_seen += rows.shape[0]
+            if held.any():
+                add_rows_to_buffers(self.holdout, rows[held], self.scale)
+            rows = rows[~held]
+        if rows.shape[0]:
+            add_rows_to_buffers(self.buffers, rows, self.scale)
+        return stored
+
+    def load_bags(self, paths, scenario_path=None):
+        """Preload the replay with the transitions of bags (raises BagError on a bad bag)."""
+        from ..arm.scenario import load_scenario
+        from ..bags.dataset import load_bags
+        rows, reports = load_bags(paths, load_scenario(scenario_path), self.design)
+        for report in reports:
+            self._log('info', f'bag: {report.summary()}')
+        self.bag_reports.extend(reports)
+        if rows.shape[0]:
+            self.add_rows(rows, holdout=False)
+        return rows.shape[0]
+
+    # ------------------------------------------------------------------ the guard
+    def holdout_scores(self, j, actor=None):
+        """
+        Return (MSE to u*, critic value) of an actor of joint j on the held-out transitions.
+
+        ``actor`` defaults to the one being trained; (nan, nan) without held-out transitions.
+        """
+        buf = self.holdout[j]
+        if len(buf) == 0:
+            return float('nan'), float('nan')
+        batch = buf.batch_at(np.arange(len(buf)))
+        agent = self.agents[j]
+        return (agent.actor_mse(batch.obs, batch.aux, actor),
+                agent.critic_value(batch.obs, actor))
+
+    def guard_check(self):
+        """
+        Offer the actors being trained for publication; return True if one was accepted.
+
+        Per joint, a candidate with a non-finite parameter or held-out MSE is never accepted
+        (whatever the guard).  Otherwise it replaces the published actor if the guard accepts
+        it on the held-out transitions (both actors scored on the same, most recent ones):
+        ``bc`` its MSE to the hindsight u* is not above the published actor's times
+        (1 + tolerance); ``q`` (DDPG phase after the critic warm-up only; in the warm start
+        it falls back to ``bc``) the critic's Q(Gamma, mu(Gamma)) is not below the published
+        actor's minus tolerance |Q|; ``both`` both; ``off`` always.  With ``guard_rollback``
+        a rejected DDPG actor is reset to the published one (its optimiser state is kept).
+        """
+        last = self.schedule.phase(self.updates - 1)  # phase of the last update run
+        ddpg = last != WARM  # the steps since the last check were DDPG
+        critic_ready = last == DDPG
+        if ddpg and not critic_ready:
+            return False  # critic warm-up: the actors did not change
+        tol = self.guard_tolerance
+        any_accepted = False
+        entry = {'updates': self.updates, 'phase': 'ddpg' if ddpg else 'warm'}
+        for j, agent in enumerate(self.agents):
+            mse_c, q_c = self.holdout_scores(j)
+            mse_p, q_p = self.holdout_scores(j, self.published[j])
+            finite = _finite_module(agent.actor) and not (len(self.holdout[j]) and not (
+                math.isfinite(mse_c) and math.isfinite(q_c)))
+            bc_ok = not mse_c > mse_p * (1.0 + tol)  # nan (no held-out set): accept
+            q_ok = not q_c < q_p - tol * abs(q_p)
+            ok = finite and {'off': True, 'bc': bc_ok,
+                             'q': q_ok if critic_ready else bc_ok,
+                             'both': bc_ok and (q_ok or not critic_ready)}[self.guard]
+            entry[f'j{j + 1}'] = {'mse': mse_c, 'mse_published': mse_p, 'q': q_c,
+                                  'q_published': q_p, 'accepted': bool(ok)}
+            if self.warm_actors is not None:
+                entry[f'j{j + 1}']['mse_warm_start'] = self.holdout_scores(
+                    j, self.warm_actors[j])[0]
+            if ok:
+                self.published[j].load_state_dict(agent.actor.state_dict())
+                self.guard_accepted[j] += 1
+                any_accepted = True
+            else:
+                self.guard_rejected[j] += 1
+                if not finite:
+                    self.guard_nonfinite[j] += 1
+                if (ddpg and self.guard_rollback) or not finite:
+                    agent.actor.load_state_dict(self.published[j].state_dict())
+                    agent.actor_target.load_state_dict(self.published[j].state_dict())
+        self.guard_log.append(entry)
+        if any_accepted:
+            self.published_version = self.train_version
+        return any_accepted
+
+    # ------------------------------------------------------------------ training
+    def _snapshot(self):
+        """Keep the agents' full state (networks, targets, optimisers) as the last good one."""
+        self._good = [copy.deepcopy(agent.state_dict()) for agent in self.agents]
+
+    def _restore(self):
+        """Return the agents to the last good snapshot (after a failed step)."""
+        for agent, state in zip(self.agents, self._good):
+            agent.actor.load_state_dict(state['actor'])
+            agent.critic.load_state_dict(state['critic'])
+            agent.actor_target.load_state_dict(state['actor_target'])
+            agent.critic_target.load_state_dict(state['critic_target'])
+            agent.actor_opt.load_state_dict(state['actor_opt'])
+            agent.critic_opt.load_state_dict(state['critic_opt'])
+        self.counters['restored'] += 1
+
+    def train_steps(self, n):
+        """
+        Run up to n gradient steps on both agents; return how many ran.
+
+        Every ``publish_every`` steps (and at the end of the warm start) the guard is asked
+        and accepted actors are published.  A non-finite loss stops the burst: it is counted,
+        the agents return to the last good snapshot and the step is not counted.
+        """
+        if len(self.buffers[0]) < self.min_buffer:
+            return 0
+        for ran in range(n):
+            k = self.updates
+            warm = self.schedule.is_warm(k)
+            if self.schedule.starts_ddpg(k):
+                self._start_ddpg()
+            losses = []
+            for agent, buf in zip(self.agents, self.buffers):
+                batch = buf.sample(self.batch_size)
+                if warm:
+                    losses.append(agent.bc_update(batch.obs, batch.aux))
+                else:
+                    losses.append(agent.update(batch, update_actor=self.schedule.trains_actor(k))
+                                  .critic_loss)
+            loss = float(np.mean(losses))
+            if not math.isfinite(loss):
+                self.counters['nonfinite_losses'] += 1
+                self.last_error = f'non-finite loss {loss} at update {k}: agents restored'
+                self._log('error', self.last_error)
+                self._restore()
+                return ran
+            self.last_loss = loss
+            self.updates += 1
+            if self.updates % self.publish_every == 0 or self.schedule.ends_warm(k):
+                if self.guard_check():
+                    self.publish()
+                self._snapshot()
+        return n
+
+    def step(self, n):
+        """
+        Run :meth:`train_steps` and catch any failure; return how many steps ran (0 on error).
+
+        An exception is counted (``training_errors``), logged and kept in ``last_error``; the
+        agents return to the last good snapshot, and the next call trains on.
+        """
+        try:
+            return self.train_steps(n)
+        except Exception as exc:  # noqa: B902 - a trainer must outlive any bad step
+            self.counters['training_errors'] += 1
+            self.last_error = f'training step failed: {type(exc).__name__}: {exc}'
+            self._log('error', self.last_error)
+            try:
+                self._restore()
+            except Exception as again:  # noqa: B902
+                self._log('error', f'could not restore the agents: {again}')
+            return 0
+
+    def _start_ddpg(self):
+        """Sync the targets and keep the warm-start actors (the reference of the log)."""
+        for agent in self.agents:
+            agent.sync_targets()
+        self.warm_actors = [copy.deepcopy(agent.actor) for agent in self.agents]
+
+    # ------------------------------------------------------------------ reports
+    def status_dict(self):
+        """Return the content of ``~/status`` (strict JSON: non-finite numbers are None)."""
+        last = self.guard_log[-1] if self.guard_log else {}
+        c = self.counters
+        return _json_safe({
+            'transitions': len(self.buffers[0]), 'held_out': len(self.holdout[0]),
+            'updates': self.updates, 'version': self.version,
+            'train_version': self.train_version, 'epoch': self.epoch, 'loss': self.last_loss,
+            'phase': self.phase, 'accepted': c['accepted'], 'rejected': c['rejected'],
+            'dropped_rows': c['dropped_rows'], 'nonfinite_rows': c['nonfinite_rows'],
+            'out_of_bounds_rows': c['out_of_bounds_rows'],
+            'training_errors': c['training_errors'],
+            'nonfinite_losses': c['nonfinite_losses'], 'save_errors': c['save_errors'],
+            'last_error': self.last_error, 'guard': self.guard,
+            'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
+            'guard_nonfinite': self.guard_nonfinite, 'guard_last': last})
+
+    def health(self):
+        """Return (level, message): 0 OK, 1 WARN (inputs dropped or saves failed), 2 ERROR."""
+        c = self.counters
+        if c['training_errors'] or c['nonfinite_losses']:
+            return 2, self.last_error or 'training steps failed'
+        if c['save_errors']:
+            return 1, self.last_error
+        if c['rejected'] or c['dropped_rows']:
+            return 1, (f"{c['rejected']} transition messages rejected, "
+                       f"{c['dropped_rows']} rows dropped")
+        return 0, f'{self.phase}, version {self.version}'
+
+    def diagnostic_values(self):
+        """Return the flat key/value pairs of the trainer's ``/diagnostics`` status."""
+        values = {'version': self.version, 'train_version': self.train_version,
+                  'epoch': self.epoch, 'updates': self.updates, 'phase': self.phase,
+                  'transitions': len(self.buffers[0]), 'held_out': len(self.holdout[0]),
+                  'loss': self.last_loss, 'guard_accepted': sum(self.guard_accepted),
+                  'guard_rejected': sum(self.guard_rejected)}
+        values.update(self.counters)
+        return values

@@ -1,0 +1,349 @@
+"""
+Authenticated, sane actor weights: key files, the weight MAC and the controller's gate.
+
+No rclpy, no torch.  DDS Security (SROS2) is not available in the Fast DDS wheels this package
+runs on, so a weight message proves its origin with a keyed MAC: HMAC-SHA256 (Python's
+:mod:`hmac`, RFC 2104) with a key file that the trainer and the controllers share.
+
+**The MAC** covers, in this order (:func:`weights_mac`): a domain string, the trainer's id,
+its epoch (a run counter, ns since 1970 at the trainer's start), the weight layout (the
+(label, size, stride) of every block, JSON) and the flat weight vector (float64 little-endian
+bytes; the vector holds the version in ``data[2]``).  It travels in one extra
+``MultiArrayDimension`` after the weight blocks (:func:`sign_layout`)::
+
+    label  = 'auth:hmac-sha256:v1;trainer=<id>;epoch=<epoch>;mac=<64 hex digits>'
+    size   = 0
+    stride = len(data)
+
+**Keys** (:func:`load_key`): a text file holding at least 32 random bytes as hex (64 or more
+hex digits; whitespace ignored), readable by the user only (0600).  ``weights_key --output
+PATH`` (:mod:`nnftsmc_ros.tools.weights_key`) makes one.  The default path is
+:func:`default_key_path` (``$ROS_HOME/nnftsmc_ros/weights.key``, ROS_HOME defaulting to
+``~/.ros``); a trainer creates it if it is missing (:func:`ensure_key`), so that one user's
+processes on one host share a key with no set-up, and a controller waits for it.  Several hosts
+need the same file copied to each.
+
+**The gate** (:class:`WeightGate`), in the controller, takes a candidate only if, cheapest
+checks first: its size fits the controller's own network (:meth:`WeightGate.check`), it
+carries a valid MAC under the controller's key (or, only with ``allow_unsigned`` and no key,
+no MAC at all), its (epoch, version) is newer than the last accepted (a new epoch — a
+restarted trainer — may restart the version count; an old or equal one is refused), it is a
+valid weight vector of the same network shape, its a_max does not exceed the controller's and
+no parameter exceeds :data:`MAX_PARAMETER`, and its actions on the last observed states are
+finite and either within ``max_change`` (RMS per joint, normalised units, default
+:data:`MAX_CHANGE` = 0.5 of the range [-1, 1]) of the running actor's, or — where the
+controller knows the hindsight needed compensation u* of those states (it records
+transitions) — no further from u* than the running actor's plus :data:`U_STAR_SLACK` (RMS).
+So small steps of a trainer pass, and so do large improvements (the first trained actor
+after an untrained one moved the actions by RMS 2.0, the whole range, in 100 warm-start
+updates), while a large change that also tracks u* worse (a diverged actor) is refused; a
+trainer that improves cannot be locked out.
+"""
+
+from dataclasses import dataclass
+import hashlib
+import hmac
+import json
+import os
+import re
+
+import numpy as np
+
+from .compensator import ActorWeights, NumpyActors, OBS_DIM, WeightError
+
+#: Scheme of the auth dim's label (changing the MAC's content changes the version).
+AUTH_SCHEME = 'auth:hmac-sha256:v1'
+#: Domain separation string, first in the MAC's input.
+MAC_DOMAIN = b'nnftsmc_ros actor weights v1\0'
+#: Shortest key, bytes.
+MIN_KEY_BYTES = 32
+#: Largest |parameter| of an actor the controller takes (trained actors hold O(1) values).
+MAX_PARAMETER = 1e4
+#: Default largest RMS difference (per joint, normalised action) between the candidate's and
+#: the running actor's actions on the recent states.
+MAX_CHANGE = 0.5
+#: Largest increase (RMS per joint, normalised action) of the distance to the hindsight u*
+#: that a change beyond ``max_change`` may bring.
+U_STAR_SLACK = 0.05
+_ID = re.compile(r'^[A-Za-z0-9_./-]{1,64}$')
+_LABEL = re.compile(r'^auth:hmac-sha256:v1;trainer=([A-Za-z0-9_./-]{1,64});epoch=(\d{1,20});'
+                    r'mac=([0-9a-f]{64})$')
+
+
+class AuthError(WeightError):
+    """A weight message whose origin cannot be established; the message says why."""
+
+
+def default_key_path():
+    """Return ``$ROS_HOME/nnftsmc_ros/weights.key`` (ROS_HOME defaults to ``~/.ros``)."""
+    home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+    return os.path.join(home, 'nnftsmc_ros', 'weights.key')
+
+
+def generate_key(path, overwrite=False):
+    """
+    Write a new random key (32 bytes, hex) to ``path`` with mode 0600; return the path.
+
+    Created atomically (a temporary file linked into place): a concurrent reader sees no file
+    or the whole key.  Raises FileExistsError if ``path`` exists and not ``overwrite``.
+    """
+    path = os.path.abspath(os.path.expanduser(path))
+    os.makedirs(os.path.dirname(path), mode=0o700, exist_ok=True)
+    tmp = f'{path}.{os.getpid()}.tmp'
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, 'w') as f:
+            f.write(os.urandom(MIN_KEY_BYTES).hex() + '\n')
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            os.link(tmp, path)  # fails if path exists
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def ensure_key(path):
+    """Create the key file ``path`` if it is missing; return True if it was created."""
+    try:
+        generate_key(path)
+    except FileExistsError:
+        return False
+    return True
+
+
+def load_key(path):
+    """
+    Return the key bytes of a key file; raise AuthError with the reason.
+
+    The file holds hex digits (whitespace ignored), at least :data:`MIN_KEY_BYTES` bytes, and
+    must not be readable or writable by group or others.
+    """
+    path = os.path.expanduser(path)
+    try:
+        st = os.stat(path)
+        with open(path, 'r', encoding='ascii') as f:
+            text = ''.join(f.read(4096).split())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AuthError(f'cannot read key file {path}: {exc}') from None
+    if st.st_mode & 0o077:
+        raise AuthError(f'key file {path} is accessible to group or others (mode '
+                        f'{st.st_mode & 0o777:o}); chmod 600 it')
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise AuthError(f'key file {path} does not hold hex digits') from None
+    if len(key) < MIN_KEY_BYTES:
+        raise AuthError(f'key file {path} holds {len(key)} bytes, at least {MIN_KEY_BYTES} '
+                        'needed')
+    return key
+
+
+def _dims_json(dims):
+    return json.dumps([[str(a), int(b), int(c)] for a, b, c in dims], separators=(',', ':'))
+
+
+def weights_mac(key, data, dims, trainer_id, epoch):
+    """Return the HMAC-SHA256 hex digest of a weight vector, its layout, trainer and epoch."""
+    data = np.ascontiguousarray(np.asarray(data, dtype='<f8'))
+    m = hmac.new(key, MAC_DOMAIN, hashlib.sha256)
+    m.update(f'{trainer_id}\0{int(epoch)}\0'.encode())
+    m.update(_dims_json(dims).encode() + b'\0')
+    m.update(data.tobytes())
+    return m.hexdigest()
+
+
+def sign_layout(key, data, dims, trainer_id, epoch):
+    """Return ``dims`` with the auth dim appended (module docstring)."""
+    if not _ID.match(str(trainer_id)):
+        raise ValueError(f'trainer id {trainer_id!r}: 1-64 of A-Z a-z 0-9 _ . / -')
+    if int(epoch) < 0:
+        raise ValueError(f'epoch must be >= 0, got {epoch!r}')
+    digest = weights_mac(key, data, dims, trainer_id, epoch)
+    label = f'{AUTH_SCHEME};trainer={trainer_id};epoch={int(epoch)};mac={digest}'
+    return list(dims) + [(label, 0, int(np.asarray(data).size))]
+
+
+def split_auth(dims):
+    """Return (weight dims, (trainer, epoch, mac) or None) of a received layout."""
+    dims = list(dims)
+    if dims and str(dims[-1][0]).startswith('auth:'):
+        label = str(dims[-1][0])
+        match = _LABEL.match(label)
+        if match is None:
+            raise AuthError(f'malformed auth label {label[:120]!r}')
+        return dims[:-1], (match.group(1), int(match.group(2)), match.group(3))
+    return dims, None
+
+
+def verify(key, data, dims):
+    """
+    Return (weight dims, trainer, epoch) of a signed weight message; AuthError if it is not.
+
+    The MAC is compared in constant time (:func:`hmac.compare_digest`).
+    """
+    weight_dims, auth = split_auth(dims)
+    if auth is None:
+        raise AuthError('unsigned weights (no auth dim)')
+    trainer, epoch, digest = auth
+    if int(dims[-1][2]) != int(np.asarray(data).size):
+        raise AuthError('auth dim does not match the vector size')
+    want = weights_mac(key, data, weight_dims, trainer, epoch)
+    if not hmac.compare_digest(want, digest):
+        raise AuthError(f'bad MAC (wrong key, or weights altered) from trainer {trainer!r}')
+    return weight_dims, trainer, epoch
+
+
+@dataclass
+class Verdict:
+    """Outcome of :meth:`WeightGate.check`: weights (None if refused), reason, counter key."""
+
+    weights: object
+    reason: str
+    kind: str
+
+
+class WeightGate:
+    """
+    The controller's decision on a weight message (see the module docstring).
+
+    Parameters
+    ----------
+    reference : ActorWeights
+        The controller's own configured actors: the network shape candidates must have, and
+        the a_max bound they must not exceed.
+    key : bytes or None
+        The shared key; None: no key configured.
+    allow_unsigned : bool
+        Without a key, take unsigned weights (versions then only increase).  Default False:
+        without a key nothing is taken.
+    trainer_id : str
+        If set, only this trainer's weights are taken.
+    max_change : float
+        Largest RMS difference (per joint, normalised action) of the candidate's actions
+        from the running actor's on the recent states; inf: no check.
+    max_parameter : float
+        Largest |parameter| accepted.
+
+    """
+
+    def __init__(self, reference, key=None, allow_unsigned=False, trainer_id='',
+                 max_change=MAX_CHANGE, max_parameter=MAX_PARAMETER):
+        self.reference = reference
+        self.layout = ActorWeights.expected_layout(reference.obs_dim, *reference.hidden,
+                                                   reference.act_dim)
+        self.size = self.layout[-1][1] + self.layout[-1][2]
+        self.a_max = np.asarray(reference.a_max, dtype=np.float64)
+        self.key = key
+        self.allow_unsigned = bool(allow_unsigned)
+        self.trainer_id = str(trainer_id or '')
+        self.max_change = float(max_change)
+        self.max_parameter = float(max_parameter)
+        self.last = None  # (epoch, version) of the last accepted weights
+        self.trainer = None
+        self.ready = False
+        self.counts = {}
+
+    def _refuse(self, kind, reason):
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        return Verdict(None, reason, kind)
+
+    def check(self, data, dims, recent=None, running=None, u_star=None):
+        """
+        Return a :class:`Verdict` on (data, dims) of a weight message.
+
+        ``recent`` are the raw features (n, 2 obs_dim) of the last states the controller saw,
+        ``running`` the :class:`ActorWeights` in use (the reference of the action check; it
+        applies once ``ready``, i.e. after the first accepted weights), ``u_star`` (n, 2) the
+        hindsight needed compensation of those states (normalised), if known.
+        """
+        try:
+            data = np.asarray(data, dtype=np.float64).ravel()
+            dims = [(str(a), int(b), int(c)) for a, b, c in dims]
+        except (TypeError, ValueError) as exc:
+            return self._refuse('malformed', f'malformed weight message: {exc}')
+        if data.size != self.size:
+            return self._refuse('shape', f'{data.size} values, the network of this controller '
+                                f'{self.reference.obs_dim}-{self.reference.hidden[0]}-'
+                                f'{self.reference.hidden[1]}-{self.reference.act_dim} needs '
+                                f'{self.size}')
+        try:
+            weight_dims, auth = split_auth(dims)
+            if self.key is not None:
+                weight_dims, trainer, epoch = verify(self.key, data, dims)
+            elif not self.allow_unsigned:
+                return self._refuse('no_key', 'no weights key configured and unsigned '
+                                    'weights not allowed')
+            elif auth is not None:
+                return self._refuse('no_key', 'signed weights but no key to check them')
+            else:
+                trainer, epoch = None, None
+        except AuthError as exc:
+            kind = 'unsigned' if 'unsigned' in str(exc) else 'bad_mac'
+            return self._refuse(kind, str(exc))
+        if self.trainer_id and trainer != self.trainer_id:
+            return self._refuse('trainer', f'weights from trainer {trainer!r}, expected '
+                                f'{self.trainer_id!r}')
+        try:
+            weights = ActorWeights.from_flat(data, weight_dims, OBS_DIM)
+        except WeightError as exc:
+            return self._refuse('invalid', str(exc))
+        order = (-1 if epoch is None else epoch, weights.version)
+        if self.last is not None:
+            if order == self.last:
+                return self._refuse('duplicate', f'version {weights.version} already in use')
+            if epoch is None or order[0] == self.last[0]:
+                if weights.version < self.last[1]:
+                    return self._refuse('stale', f'version {weights.version} older than '
+                                        f'{self.last[1]} of the same trainer run')
+            elif order[0] < self.last[0]:
+                return self._refuse('stale', f'epoch {epoch} older than {self.last[0]}')
+        if weights.hidden != self.reference.hidden or weights.obs_dim != self.reference.obs_dim:
+            return self._refuse('shape', f'network {weights.hidden} != {self.reference.hidden}')
+        if np.any(weights.a_max > self.a_max * (1.0 + 1e-12)):
+            return self._refuse('a_max', f'a_max {weights.a_max.tolist()} N m exceeds this '
+                                f'controller limit {self.a_max.tolist()}')
+        biggest = max(float(np.max(np.abs(a))) for joint in weights.layers for wb in joint
+                      for a in wb)
+        if biggest > self.max_parameter:
+            return self._refuse('parameter', f'|parameter| {biggest:.3g} > '
+                                f'{self.max_parameter:g}')
+        verdict = self._action_check(weights, recent, running, u_star)
+        if verdict is not None:
+            return verdict
+        self.last = order
+        self.trainer = trainer
+        self.ready = True
+        return Verdict(weights, f'accepted version {weights.version}'
+                       + ('' if epoch is None else f' (trainer {trainer}, epoch {epoch})'),
+                       'accepted')
+
+    def _action_check(self, weights, recent, running, u_star=None):
+        """Refuse non-finite actions, or actions far from the running actor's and from u*."""
+        if recent is None or len(recent) == 0:
+            return None
+        recent = np.asarray(recent, dtype=np.float64).reshape(-1, 2 * OBS_DIM)
+        with np.errstate(all='ignore'):
+            u = NumpyActors(weights).forward(recent)
+        if not np.all(np.isfinite(u)):
+            return self._refuse('actions', 'non-finite actions on the recent states')
+        if not self.ready or running is None or not np.isfinite(self.max_change):
+            return None
+        with np.errstate(all='ignore'):
+            u_run = NumpyActors(running).forward(recent)
+        rms = np.sqrt(np.mean((u - u_run) ** 2, axis=0))
+        if np.all(rms <= self.max_change):
+            return None
+        text = (f'actions differ from those of the running actor by RMS '
+                f'{np.round(rms, 3).tolist()} > {self.max_change:g} on the last '
+                f'{recent.shape[0]} states')
+        if u_star is not None and len(u_star) == len(recent):
+            u_star = np.asarray(u_star, dtype=np.float64).reshape(-1, 2)
+            err = np.sqrt(np.mean((u - u_star) ** 2, axis=0))
+            err_run = np.sqrt(np.mean((u_run - u_star) ** 2, axis=0))
+            if np.all(err <= err_run + U_STAR_SLACK):
+                return None
+            text += (f', and track u* worse (RMS {np.round(err, 3).tolist()} vs '
+                     f'{np.round(err_run, 3).tolist()})')
+        return self._refuse('actions', text)
