@@ -25,6 +25,7 @@ EXECUTABLES = {
     'train_from_bags': 'nnftsmc_ros.tools.train_from_bags:main',
     'headless_bag': 'nnftsmc_ros.tools.headless_bag:main',
     'ddpg_eval': 'nnftsmc_ros.tools.ddpg_eval:main',
+    'weights_key': 'nnftsmc_ros.tools.weights_key:main',
 }
 
 setup(

@@ -174,3 +174,53 @@ def test_live_loop_swaps_weights_and_survives_the_trainer(ros, tmp_path):
     assert len(set(versions[kill_at + 200:])) == 1  # nothing arrives after the trainer died
     assert np.all(np.isfinite(errors))
     assert errors[-1000:].max() < 0.05  # still controlling, with the last good actor
+
+
+def test_live_link_gate_keeps_recent_transitions_and_refuses_forgeries(ros, tmp_path):
+    """LiveLink: unsigned / wrong-key / insane weights change nothing; u* rows feed the check."""
+    from nnftsmc_ros.learning.compensator import CompensatorDesign
+    from nnftsmc_ros.learning.weights_auth import sign_layout
+    from nnftsmc_ros.ros.live_link import LiveLink
+    from nnftsmc_ros.ros.messages import weights_to_msg
+    key_file = generate_key(str(tmp_path / 'weights.key'))
+    key = load_key(key_file)
+    untrained = ActorWeights.random(CompensatorDesign(), seed=0)
+    comp = Compensator(untrained)
+    host = ros.add(Node('controller_host', context=ros.context))
+    link = LiveLink(host, comp, send_every=50, key_file=key_file, check_states=120)
+    trained, _ = load_checkpoint(default_checkpoint_path())
+    forged = ActorWeights(trained.layers, trained.feature_scale, trained.a_max, 10 ** 9)
+    wrong = generate_key(str(tmp_path / 'other.key'))
+    for msg in (weights_to_msg(forged), weights_to_msg(forged, key=load_key(wrong), epoch=9)):
+        link._on_weights(msg)
+    assert not link.ready() and link.version == 0 and link.rejected == 2
+    link._on_weights(weights_to_msg(untrained, key=key, epoch=3))
+    assert link.ready() and link.accepted == 1
+    sc = load_scenario()
+    law = build_law(sc, 'ddpg_nnftsmc', compensator=link.law_compensator)
+    from nnftsmc_ros.control.simulate import build_plant
+    plant = build_plant(sc)
+    law.reset()
+    for k in range(400):  # tick by tick, as the controller does
+        t = k * sc.dt
+        qd, dqd, ddqd = sc.reference.sample(t)
+        x = plant.x
+        plant.step(*law.compute(t, (x[0], x[1]), (x[2], x[3]), qd, dqd, ddqd))
+        link.after_tick()
+    recent, u_star = link.recent_states()
+    assert recent.shape == (120, 10) and u_star.shape == (120, 2)
+    data, dims = trained.to_flat()
+    loud = data.copy()
+    assert dims[2][0].startswith('j0/a_max')
+    loud[dims[2][2]] = 1e6  # a_max of joint 1, N m
+    link.offer(loud, sign_layout(key, loud, dims, 'trainer', 3))
+    assert link.counts.get('a_max') == 1 and link.version == 0
+    # The trained actor changes the actions a lot but tracks the recorded u* far better.
+    v = link.offer(*_signed(trained, key, epoch=3))
+    assert v.weights is not None and link.version == trained.version, v.reason
+
+
+def _signed(weights, key, epoch):
+    from nnftsmc_ros.learning.weights_auth import sign_layout
+    data, dims = weights.to_flat()
+    return data, sign_layout(key, data, dims, 'trainer', epoch)

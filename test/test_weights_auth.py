@@ -198,3 +198,13 @@ def test_fuzz_one_altered_value(index, value, key):
     same = np.array_equal(changed, data)
     v = gate().check(changed, dims)
     assert (v.weights is not None) == (same and key == KEY)
+
+
+def test_weights_key_tool(tmp_path, capsys):
+    """``weights_key --output`` writes a usable key, refuses to overwrite without --force."""
+    from nnftsmc_ros.tools.weights_key import main
+    path = str(tmp_path / 'run' / 'weights.key')
+    assert main(['--output', path]) == 0 and capsys.readouterr().out.strip() == path
+    key = load_key(path)
+    assert main(['--output', path]) == 1 and 'exists' in capsys.readouterr().err
+    assert main(['--output', path, '--force']) == 0 and load_key(path) != key

@@ -30,7 +30,7 @@ no MAC at all), its (epoch, version) is newer than the last accepted (a new epoc
 restarted trainer — may restart the version count; an old or equal one is refused), it is a
 valid weight vector of the same network shape, its a_max does not exceed the controller's and
 no parameter exceeds :data:`MAX_PARAMETER`, and its actions on the last observed states are
-finite and either within ``max_change`` (RMS per joint, normalised units, default
+finite and, per joint, either within ``max_change`` (RMS, normalised units, default
 :data:`MAX_CHANGE` = 0.5 of the range [-1, 1]) of the running actor's, or — where the
 controller knows the hindsight needed compensation u* of those states (it records
 transitions) — no further from u* than the running actor's plus :data:`U_STAR_SLACK` (RMS).
@@ -333,16 +333,18 @@ class WeightGate:
         with np.errstate(all='ignore'):
             u_run = NumpyActors(running).forward(recent)
         rms = np.sqrt(np.mean((u - u_run) ** 2, axis=0))
-        if np.all(rms <= self.max_change):
+        ok = rms <= self.max_change
+        if np.all(ok):
             return None
         text = (f'actions differ from those of the running actor by RMS '
-                f'{np.round(rms, 3).tolist()} > {self.max_change:g} on the last '
+                f'{np.round(rms, 3).tolist()} (limit {self.max_change:g}) on the last '
                 f'{recent.shape[0]} states')
         if u_star is not None and len(u_star) == len(recent):
             u_star = np.asarray(u_star, dtype=np.float64).reshape(-1, 2)
             err = np.sqrt(np.mean((u - u_star) ** 2, axis=0))
             err_run = np.sqrt(np.mean((u_run - u_star) ** 2, axis=0))
-            if np.all(err <= err_run + U_STAR_SLACK):
+            ok |= err <= err_run + U_STAR_SLACK  # per joint: a large change that improves
+            if np.all(ok):
                 return None
             text += (f', and track u* worse (RMS {np.round(err, 3).tolist()} vs '
                      f'{np.round(err_run, 3).tolist()})')

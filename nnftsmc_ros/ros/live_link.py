@@ -19,9 +19,9 @@ The controller's half of the live learning loop, as a helper any node can own.
   ``weights_allow_unsigned: true``, unsigned ones), a newer (epoch, version) than the last
   accepted, the shape and at most the a_max of the compensator the node was configured with,
   no parameter above 1e4, and, once it runs authenticated weights, actions on the last
-  ``weights_check_states`` observed states that are finite and within ``weights_max_change``
-  (RMS, normalised) of the running actor's, or no further from the hindsight u* of those
-  states than the running actor's (+0.05 RMS).  A refused message (reason in
+  ``weights_check_states`` observed states that are finite and, per joint, within
+  ``weights_max_change`` (RMS, normalised) of the running actor's, or no further from the
+  hindsight u* of those states than the running actor's (+0.05 RMS).  A refused message (reason in
   ``last_reason``, counted in ``rejected`` and per kind in ``counts``) leaves the actor in
   use in place; a re-delivered copy of the weights in use is ignored
   (``counts['duplicate']``).
@@ -174,11 +174,10 @@ class LiveLink:
         The last transitions sent (m <= ``weights_check_states``), which carry the hindsight
         u*; without transitions, the features of the last ticks (no u*).
         """
-        n = self._recent.shape[0]
-        rows = self._recent_rows[-n:] if n else self._recent_rows[:0]
-        if rows.shape[0] >= min(n, self._n_recent) and rows.shape[0]:
+        rows = self._recent_rows
+        if rows.shape[0]:
             return rows[:, :10], rows[:, 22:24]
-        return self._recent[:min(self._n_recent, n)], None
+        return self._recent[:min(self._n_recent, self._recent.shape[0])], None
 
     def flush(self):
         """Publish the transitions recorded since the last message (if any)."""
@@ -188,7 +187,8 @@ class LiveLink:
         rows = self.recorder.drain()
         if rows.shape[0] == 0:
             return
-        self._recent_rows = rows[-self._recent.shape[0]:] if self._recent.shape[0] else rows[:0]
+        n = self._recent.shape[0]
+        self._recent_rows = np.concatenate((self._recent_rows, rows))[-n:] if n else rows[:0]
         data, dims = pack_transitions(rows)
         msg = self._msg
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in dims]
