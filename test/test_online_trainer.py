@@ -13,12 +13,14 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, Compens
 from nnftsmc_ros.learning.live import TransitionRecorder
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 import numpy as np
+import torch
 
 _DDPG_FIELDS = set(ONLINE_DDPG._fields)
 
 
 def make_trainer(checkpoint_out='', **params):
-    """Create an OnlineTrainer with the trainer node's parameter names."""
+    """Create an OnlineTrainer with the trainer node's parameter names (1 torch thread)."""
+    torch.set_num_threads(1)  # as the node does (threads: 1): the numbers of main, bit for bit
     ddpg = ONLINE_DDPG._replace(**{k: v for k, v in params.items() if k in _DDPG_FIELDS})
     config = OnlineConfig(ddpg=ddpg, **{k: v for k, v in params.items()
                                         if k not in _DDPG_FIELDS})

@@ -204,10 +204,10 @@ def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
         trainer = ros.add(Trainer(context=ros.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()]))
         # All rows in the replay (a held-out share, if the trainer keeps one, aside).
-        assert len(trainer.buffers[0]) == 2 * 1999  # bag rows all go to the replay
-        assert [r.transitions for r in trainer.bag_reports] == [1999, 1999]
-        assert trainer.train_steps(1500) == 1500
-        trained = evaluate(trainer.weights(), scenario, steps=2000)['rms_position']
+        assert len(trainer.core.buffers[0]) == 2 * 1999  # bag rows all go to the replay
+        assert [r.transitions for r in trainer.core.bag_reports] == [1999, 1999]
+        assert trainer.core.train_steps(1500) == 1500
+        trained = evaluate(trainer.core.weights(), scenario, steps=2000)['rms_position']
     finally:
         ros.close()
     untrained = evaluate(ActorWeights.random(seed=0), scenario, steps=2000)['rms_position']

@@ -224,3 +224,20 @@ def _signed(weights, key, epoch):
     from nnftsmc_ros.learning.weights_auth import sign_layout
     data, dims = weights.to_flat()
     return data, sign_layout(key, data, dims, 'trainer', epoch)
+
+
+def test_restarted_trainer_with_an_older_checkpoint_in_continues_upward(ros, tmp_path):
+    """checkpoint_in older than checkpoint_out: the restarted node publishes the newest."""
+    from nnftsmc_ros.learning.compensator import CompensatorDesign, save_checkpoint
+    cin, cout = tmp_path / 'in.npz', tmp_path / 'out.npz'
+    save_checkpoint(str(cin), ActorWeights.random(CompensatorDesign(), seed=1, version=10))
+    newest = ActorWeights.random(CompensatorDesign(), seed=2, version=900)
+    save_checkpoint(str(cout), newest, {'epoch': 123})
+    trainer = make_trainer(ros, checkpoint_in=str(cin), checkpoint_out=str(cout))
+    peer = ros.add(Peer(ros.context))
+    assert ros.spin_until(lambda: peer.weights, timeout=5.0)
+    assert peer.weights[-1].version == 900 and trainer.core.epoch > 123
+    assert np.allclose(peer.weights[-1].to_flat()[0], newest.to_flat()[0], atol=1e-6)
+    trainer.on_exit()
+    saved, meta = load_checkpoint(str(cout))
+    assert saved.version == 900 and meta['epoch'] == trainer.core.epoch

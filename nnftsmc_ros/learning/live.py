@@ -214,12 +214,12 @@ def unpack_transitions(data, dims):
     Return the rows (n, 24) of a transition message; raise ValueError with the reason.
 
     The layout must be exactly that of :func:`pack_transitions` (at most
-    :data:`MAX_ROWS_PER_MESSAGE` rows); rows that fail :func:`check_rows` (non-finite or out of
-    bounds) are dropped (the caller can count them: ``n_declared - len(rows)``, or call
-    :func:`check_rows` itself on :func:`unpack_all_transitions`).
+    :data:`MAX_ROWS_PER_MESSAGE` rows); rows with a non-finite value are dropped (the caller
+    can count them: ``n_declared - len(rows)``).  The trainer applies the bounds of
+    :func:`check_rows` too, on :func:`unpack_all_transitions`.
     """
     rows = unpack_all_transitions(data, dims)
-    return rows[check_rows(rows)[0]]
+    return rows[np.all(np.isfinite(rows), axis=1)]
 
 
 def unpack_all_transitions(data, dims):
