@@ -241,3 +241,22 @@ def test_restarted_trainer_with_an_older_checkpoint_in_continues_upward(ros, tmp
     trainer.on_exit()
     saved, meta = load_checkpoint(str(cout))
     assert saved.version == 900 and meta['epoch'] == trainer.core.epoch
+
+
+def test_trainer_diagnostics_report_rejected_inputs(ros):
+    """/diagnostics: the trainer's counters as key/values; WARN once inputs were rejected."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nnftsmc_ros.names import DIAGNOSTICS_TOPIC
+    trainer = make_trainer(ros, min_buffer=10000, diagnostics_period=0.05)
+    peer = ros.add(Peer(ros.context))
+    diags = []
+    peer.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, diags.append, 10)
+    assert ros.spin_until(lambda: diags)
+    status = diags[-1].status[0]
+    assert status.level == b'\x00' and 'trainer' in status.name
+    assert {kv.key for kv in status.values} >= {'version', 'epoch', 'rejected', 'dropped_rows'}
+    peer.send(np.full((5, 24), np.inf))
+    assert ros.spin_until(lambda: trainer.core.counters['dropped_rows'] == 5)
+    assert ros.spin_until(lambda: diags[-1].status[0].level == b'\x01')
+    values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+    assert values['nonfinite_rows'] == '5' and 'dropped' in diags[-1].status[0].message

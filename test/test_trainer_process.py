@@ -90,3 +90,64 @@ def test_trainer_process_sigint_saves_and_exits(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_trainer_process_survives_1e300_transitions_and_trains_on(ros, tmp_path):
+    """One message of finite 1e300 values (once: NaN loss, exit 1): dropped; training goes on."""
+    from nnftsmc_ros.control.simulate import run_episode
+    from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
+    from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
+    from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+    from nnftsmc_ros.ros.messages import msg_to_flat
+    from nnftsmc_ros.ros.qos import latched_qos
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+    import json
+    key_file = generate_key(str(tmp_path / 'weights.key'))
+    key = load_key(key_file)
+    proc = start_trainer(tmp_path, min_buffer=300, batch_size=64, warm_updates=60,
+                         publish_every=20, weights_key_file=key_file, timer_period=0.02)
+    try:
+        host = ros.add(Node('peer', context=ros.context))
+        got, status = [], []
+
+        def on_weights(msg):
+            data, dims = msg_to_flat(msg)
+            dims, _, _ = verify(key, data, dims)
+            got.append(ActorWeights.from_flat(data, dims))
+        host.create_subscription(Float64MultiArray, WEIGHTS_TOPIC, on_weights, latched_qos())
+        host.create_subscription(String, '/trainer/status',
+                                 lambda m: status.append(json.loads(m.data)), 10)
+        pub = host.create_publisher(Float64MultiArray, TRANSITIONS_TOPIC,
+                                    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        assert ros.spin_until(lambda: got and pub.get_subscription_count(), timeout=60.0), (
+            (tmp_path / 'trainer.log').read_text())
+
+        def send(rows):
+            data, dims = pack_transitions(rows)
+            msg = Float64MultiArray()
+            msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c)
+                              for a, b, c in dims]
+            msg.data = data.tolist()
+            pub.publish(msg)
+        send(np.full((100, 24), 1e300))
+        comp = Compensator(ActorWeights.random(CompensatorDesign(), seed=0))
+        comp.set_exploration(0.05, 0)
+        rec = TransitionRecorder(comp)
+        sc = load_scenario()
+        run_episode(sc, build_law(sc, 'ddpg_nnftsmc', compensator=rec), steps=1000)
+        rows = rec.drain()
+        for k in range(0, len(rows), 250):
+            send(rows[k:k + 250])
+        assert ros.spin_until(lambda: status and status[-1]['updates'] >= 100, timeout=60.0), (
+            status[-1:], (tmp_path / 'trainer.log').read_text()[-2000:])
+        assert proc.poll() is None
+        last = status[-1]
+        assert last['out_of_bounds_rows'] == 100 and last['training_errors'] == 0
+        assert last['nonfinite_losses'] == 0 and last['loss'] is not None
+        assert ros.spin_until(lambda: got[-1].version > 0, timeout=30.0)
+        assert all(np.all(np.isfinite(w.to_flat()[0])) for w in got)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
