@@ -260,3 +260,21 @@ def test_trainer_diagnostics_report_rejected_inputs(ros):
     assert ros.spin_until(lambda: diags[-1].status[0].level == b'\x01')
     values = {kv.key: kv.value for kv in diags[-1].status[0].values}
     assert values['nonfinite_rows'] == '5' and 'dropped' in diags[-1].status[0].message
+
+
+def test_live_link_waits_for_a_key_file_created_later(ros, tmp_path):
+    """A controller started before the trainer created the key takes weights once it exists."""
+    from nnftsmc_ros.learning.compensator import CompensatorDesign
+    from nnftsmc_ros.ros.live_link import LiveLink
+    from nnftsmc_ros.ros.messages import weights_to_msg
+    path = str(tmp_path / 'later' / 'weights.key')
+    w = ActorWeights.random(CompensatorDesign(), seed=0)
+    host = ros.add(Node('controller_host', context=ros.context))
+    link = LiveLink(host, Compensator(w), send_every=0, key_file=path)
+    generate_key(str(tmp_path / 'elsewhere.key'))
+    link._on_weights(weights_to_msg(w, key=load_key(str(tmp_path / 'elsewhere.key'))))
+    assert not link.ready() and link.counts == {'no_key': 1} and 'cannot read' in \
+        link.last_reason
+    key = load_key(generate_key(path))
+    link._on_weights(weights_to_msg(w, key=key, epoch=2))
+    assert link.ready() and link.accepted == 1 and link.rejected == 1

@@ -40,7 +40,7 @@ import time
 
 from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
 from nnftsmc_ros.learning.weights_auth import (AuthError, default_key_path, load_key,
-                                               MAX_CHANGE, WeightGate)
+                                               MAX_CHANGE, Verdict, WeightGate)
 from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.messages import msg_to_flat
 from nnftsmc_ros.ros.qos import latched_qos
@@ -125,15 +125,15 @@ class LiveLink:
         self._msg = Float64MultiArray()
 
     def _load_key(self):
-        """Load the key file (if configured and not loaded yet); return whether a key is set."""
+        """Load the key file (if configured and not loaded yet); return the reason if it fails."""
         if self.gate.key is not None or not self.key_file:
-            return self.gate.key is not None
+            return ''
         try:
             self.gate.key = load_key(self.key_file)
         except AuthError as exc:
             self.last_reason = str(exc)
-            return False
-        return True
+            return str(exc)
+        return ''
 
     @property
     def law_compensator(self):
@@ -198,7 +198,12 @@ class LiveLink:
 
     def offer(self, data, dims):
         """Run the gate on (data, dims) and swap accepted weights in; return the Verdict."""
-        self._load_key()
+        problem = self._load_key()
+        if problem:  # configured, but not there (yet) or unusable: nothing can be verified
+            self.gate.counts['no_key'] = self.gate.counts.get('no_key', 0) + 1
+            self.rejected += 1
+            self.last_reason = f'no usable weights key: {problem}'
+            return Verdict(None, self.last_reason, 'no_key')
         recent, u_star = self.recent_states()
         verdict = self.gate.check(data, dims, recent, self.compensator.weights, u_star)
         self.last_reason = verdict.reason
