@@ -271,10 +271,14 @@ def test_live_link_waits_for_a_key_file_created_later(ros, tmp_path):
     w = ActorWeights.random(CompensatorDesign(), seed=0)
     host = ros.add(Node('controller_host', context=ros.context))
     link = LiveLink(host, Compensator(w), send_every=0, key_file=path)
+    called = []
+    link.on_ready(lambda: called.append(link.version))
     generate_key(str(tmp_path / 'elsewhere.key'))
     link._on_weights(weights_to_msg(w, key=load_key(str(tmp_path / 'elsewhere.key'))))
     assert not link.ready() and link.counts == {'no_key': 1} and 'cannot read' in \
         link.last_reason
     key = load_key(generate_key(path))
     link._on_weights(weights_to_msg(w, key=key, epoch=2))
-    assert link.ready() and link.accepted == 1 and link.rejected == 1
+    assert link.ready() and link.accepted == 1 and link.rejected == 1 and called == [0]
+    link.on_ready(lambda: called.append('again'))  # already ready: called at once
+    assert called == [0, 'again']

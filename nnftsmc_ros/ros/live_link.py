@@ -115,6 +115,7 @@ class LiveLink:
         self._recent = np.zeros((n, 10))
         self._n_recent = 0
         self._recent_rows = np.zeros((0, 24))  # last transitions sent (features and u*)
+        self._ready_callbacks = []
         self._load_key()
         self._last_warn = -math.inf
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
@@ -153,6 +154,13 @@ class LiveLink:
     def ready(self):
         """Return whether weights from the trainer passed the gate (control may start)."""
         return self.gate.ready
+
+    def on_ready(self, callback):
+        """Call ``callback()`` once the first weights passed the gate (now, if they did)."""
+        if self.gate.ready:
+            callback()
+        else:
+            self._ready_callbacks.append(callback)
 
     def after_tick(self):
         """Count a tick and keep its features; every ``send_every`` ticks send transitions."""
@@ -210,6 +218,9 @@ class LiveLink:
         if verdict.weights is not None:
             self.compensator.set_weights(verdict.weights)
             self.accepted += 1
+            callbacks, self._ready_callbacks = self._ready_callbacks, []
+            for callback in callbacks:
+                callback()
         elif verdict.kind != 'duplicate':
             self.rejected += 1
         return verdict
