@@ -275,7 +275,9 @@ def test_learn_online_sends_transitions(ros, tmp_path):
     ctl = make_controller(ros, control_law='ddpg_nnftsmc', checkpoint=os.path.abspath(ckpt),
                           learn_online=True, transitions_every=3, exploration_sigma=0.0,
                           weights_key_file=key_file)
-    probe = connect(ros, ctl)
+    assert ctl.command_pub is None  # no command publisher: arm_sim's start gate holds
+    probe = ros.add(Probe(ros.context))
+    assert ros.spin_until(lambda: ctl.state_sub.get_publisher_count() >= 1)
     probe.state(0, Q, DQ)
     assert ros.spin_until(lambda: ctl.counters['waiting_weights'] >= 1)
     ros.spin_for(0.2)
@@ -284,6 +286,7 @@ def test_learn_online_sends_transitions(ros, tmp_path):
     weights_pub.publish(weights_to_msg(load_checkpoint(ckpt)[0], key=load_key(key_file),
                                        epoch=1))
     assert ros.spin_until(ctl.link.ready)
+    connect(ros, ctl)
     batches = []
     probe.create_subscription(Float64MultiArray, '/ddpg/transitions', batches.append, 10)
     for k in range(6):

@@ -148,8 +148,11 @@ class Controller(Node):
 
         depth = gp('qos_depth').value
         pub_depth = gp('publisher_depth').value or depth
-        self.command_pub = self.create_publisher(
-            Float64MultiArray, COMMANDS_TOPIC, stream_qos(pub_depth))
+        self.command_pub = None  # learn_online: only once the trainer's weights passed the
+        if self.link is not None:  # gate, so that arm_sim's start gate holds until then
+            self.link.on_ready(lambda: self._make_command_pub(pub_depth))
+        else:
+            self._make_command_pub(pub_depth)
         self.reference_pub = self.create_publisher(JointState, REFERENCE_TOPIC,
                                                    stream_qos(pub_depth))
         self.state_pub = self.create_publisher(Float64MultiArray, '~/state',
@@ -277,6 +280,10 @@ class Controller(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ helpers
+    def _make_command_pub(self, depth):
+        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS_TOPIC,
+                                                 stream_qos(depth))
+
     def _make_messages(self):
         """Allocate the outgoing messages (once, or per tick without reuse_messages)."""
         self._command_msg = Float64MultiArray()
@@ -444,7 +451,7 @@ class Controller(Node):
         if self.record_file and not self._record_written and self._rec_n:
             self.write_record(self.record_file)
         if self.context.ok():
-            wait_for_acks((self.command_pub, self.reference_pub, self.state_pub))
+            wait_for_acks([p for p in (self.command_pub, self.reference_pub, self.state_pub) if p])
             self.get_logger().info(f'controller stopping, counters {self.counters}')
 
 
