@@ -44,7 +44,7 @@ COMMAND, REPEATED, SAFE, REJECTED = 'command', 'repeat', 'safe', 'rejected'
 COUNTERS = ('states', 'ticks', 'commands', 'rejected_size', 'rejected_names', 'rejected_nonfinite',
             'rejected_out_of_bounds', 'rejected_tick', 'rejected_stale', 'rejected_jump',
             'resynced', 'repeated', 'nonfinite_torque', 'torque_out_of_bounds', 'law_errors',
-            'faults', 'fault_ticks', 'callback_errors', 'episodes')
+            'faults', 'fault_ticks', 'callback_errors', 'episodes', 'waiting_weights')
 #: Compute times kept for the p50 / p99 on /diagnostics.
 COMPUTE_WINDOW = 1000
 

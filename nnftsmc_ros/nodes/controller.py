@@ -69,7 +69,11 @@ class Controller(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = stream_qos(settings['publisher_depth'] or settings['qos_depth'])
-        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS_TOPIC, qos)
+        self.command_pub = None  # learn_online: only once the trainer's weights passed the
+        if self.link is not None:  # gate, so that arm_sim's start gate holds until then
+            self.link.on_ready(lambda: self._make_command_pub(qos))
+        else:
+            self._make_command_pub(qos)
         self.reference_pub = self.create_publisher(JointState, REFERENCE_TOPIC, qos)
         self.state_pub = self.create_publisher(Float64MultiArray, STATE_TOPIC_PRIVATE, qos)
         self.diag_pub = create_diagnostics_publisher(self)
@@ -126,6 +130,9 @@ class Controller(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ the tick
+    def _make_command_pub(self, qos):
+        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS_TOPIC, qos)
+
     def _make_messages(self):
         """Allocate the outgoing messages (once, or per tick without reuse_messages)."""
         self._command_msg = Float64MultiArray()
@@ -154,6 +161,10 @@ class Controller(Node):
             self._warn('callback_errors', f'state callback failed: {type(exc).__name__}: {exc}')
 
     def _answer(self, msg):
+        if self.link is not None and not self.link.ready():  # learn_online: trainer's weights
+            self.counters['waiting_weights'] += 1
+            self._warn('waiting_weights', 'no authenticated weights yet: state not answered')
+            return
         stamp = msg.header.stamp
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         now_ns = self.get_clock().now().nanoseconds if self.core.max_state_age > 0.0 else 0
@@ -221,7 +232,7 @@ class Controller(Node):
                 and self.core.record.n):
             self.write_record(self.record_file)
         if self.context.ok():
-            wait_for_acks((self.command_pub, self.reference_pub, self.state_pub))
+            wait_for_acks([p for p in (self.command_pub, self.reference_pub, self.state_pub) if p])
             self.get_logger().info(f'controller stopping, counters {self.counters}')
 
 
