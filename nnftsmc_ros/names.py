@@ -37,6 +37,12 @@ TRAINER_STATUS_TOPIC = '/trainer/status'
 #: The topics of one controlled arm, as the runners record them.
 GRAPH_TOPICS = (JOINT_STATES_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC, CLOCK_TOPIC,
                 CONTROLLER_STATE_TOPIC, DONE_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC)
+#: The loop topics a recorder must be subscribed to before arm_sim's tick 0 (its start gate,
+#: with ``bringup --record`` and the runners' bags), so that a bag holds every message from
+#: tick 0; the controller's ones only when it publishes them, TRANSITIONS_TOPIC too with
+#: ``learn_online`` (``tools.launch.record_gate``).
+RECORD_GATE = (JOINT_STATES_TOPIC, CLOCK_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC,
+               CONTROLLER_STATE_TOPIC)
 
 #: Private (``~/``) names: the nodes' state topic and reset services.
 STATE_TOPIC_PRIVATE = '~/state'

@@ -13,6 +13,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
 from nnftsmc_ros.tools.bag_benchmark import sleep_until  # noqa: E402 - after the environment
+from nnftsmc_ros.tools.launch import ros_environment  # noqa: E402 - after the environment
 from ros_graph_test_utils import Ros  # noqa: E402 - after the environment above
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,10 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def child_env():
     """Return the environment for a child ROS process: same domain, package importable."""
-    env = dict(os.environ)
-    env['PYTHONPATH'] = str(REPO) + (os.pathsep + env['PYTHONPATH']
-                                     if env.get('PYTHONPATH') else '')
-    env['PYTHONUNBUFFERED'] = '1'
+    env = ros_environment({'PYTHONPATH': str(REPO)})
     env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
     return env
 

@@ -13,6 +13,7 @@ import time
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
+from nnftsmc_ros.learning.compensator import default_checkpoint_path  # noqa: E402
 from nnftsmc_ros.tools import bringup  # noqa: E402
 from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup  # noqa: E402
 import pytest  # noqa: E402
@@ -163,12 +164,24 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
             '/controller/state@recorder]') in lines['arm_sim']
     assert 'start_gate_timeout:=15.0' in lines['arm_sim']
     assert f'output:={tmp_path / "bag"}' in lines['recorder']
-    if (REPO / 'nnftsmc_ros' / 'nodes' / 'trainer.py').is_file():
-        assert bringup.main(['--dry-run']) == 0
-        assert 'trainer: ' in capsys.readouterr().out
-    else:  # a clear refusal, not a graph that dies at once
-        assert bringup.main(['--dry-run']) == 2
-        assert 'use --no-trainer' in capsys.readouterr().err
+    # The defaults: ddpg_nnftsmc with the shipped checkpoint, no trainer (nothing feeds it).
+    assert bringup.main(['--dry-run']) == 0
+    lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
+    assert list(lines) == ['arm_sim', 'controller']
+    shipped = default_checkpoint_path()
+    assert shipped and f'-p control_law:=ddpg_nnftsmc -p checkpoint:={shipped}' \
+        in lines['controller']
+    # learn_online (flag or --param): a trainer, starting from the controller's actors.
+    for extra in (['--learn-online'], ['--param', 'controller:learn_online:=true']):
+        assert bringup.main(['--dry-run'] + extra) == 0
+        lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
+        assert list(lines) == ['arm_sim', 'controller', 'trainer'], extra
+        assert 'learn_online:=true' in lines['controller']
+        assert f'checkpoint_in:={shipped}' in lines['trainer']
+    assert bringup.main(['--dry-run', '--learn-online', '--no-trainer']) == 0
+    assert 'trainer: ' not in capsys.readouterr().out
+    assert bringup.main(['--dry-run', '--checkpoint', 'none']) == 0
+    assert 'checkpoint:=' not in capsys.readouterr().out
     config = bringup.find_config_dir()
     assert config is not None and os.path.isfile(os.path.join(config, 'arm_sim.yaml'))
     with open(os.path.join(config, 'controller.yaml')) as handle:
@@ -180,6 +193,8 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     (['--param', 'nobody:x:=1'], 'unknown node'),
     (['--output', 'x'], '--output needs --record'),
     (['--scenario', '/nonexistent.yaml'], 'does not exist'),
+    (['--checkpoint', '/nonexistent.npz'], 'does not exist'),
+    (['--episodes', '2'], '--episodes needs --loop'),
 ])
 def test_bringup_refuses_bad_requests(args, message, capsys):
     assert bringup.main(['--dry-run'] + args) == 2

@@ -26,6 +26,10 @@ import sys
 import tempfile
 import time
 
+from nnftsmc_ros.names import (COMMANDS_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, PLAYER_NODE,
+                               RECORDER_NODE, REFERENCE_TOPIC)
+from nnftsmc_ros.tools.launch import node_command, ros_args, ros_environment
+
 
 def sleep_until(target):
     """
@@ -87,16 +91,13 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
     if not output:
         workdir = tempfile.mkdtemp(prefix='bag_benchmark_')
         output = os.path.join(workdir, 'bench')
-    topics = [('/joint_states', JointState), ('/effort_controller/commands', Float64MultiArray),
-              ('/reference', JointState)][:max(1, min(3, streams))]
-    env = dict(os.environ)
-    package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env['PYTHONPATH'] = package_root + (os.pathsep + env['PYTHONPATH']
-                                        if env.get('PYTHONPATH') else '')
+    topics = [(JOINT_STATES_TOPIC, JointState), (COMMANDS_TOPIC, Float64MultiArray),
+              (REFERENCE_TOPIC, JointState)][:max(1, min(3, streams))]
+    recorder = node_command(RECORDER_NODE)
+    env = ros_environment(recorder.env)
     log_path = output.rstrip('/') + '.recorder.log'
-    cmd = [sys.executable, '-m', 'nnftsmc_ros.nodes.recorder', '--ros-args',
-           '-p', f'output:={output}', '-p', f'qos_depth:={depth}', '-p',
-           'topics:=[' + ','.join(name for name, _ in topics) + ']']
+    cmd = recorder.argv + ros_args(params=[('output', output), ('qos_depth', depth),
+                                           ('topics', [name for name, _ in topics])])
     cpu_children_before = _children_cpu_seconds()
     log = open(log_path, 'wb')
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -115,7 +116,7 @@ def run(seconds: float = 60.0, rate: float = 1000.0, streams: int = 3,
             time.sleep(0.05)
         time.sleep(0.2)
         n = int(seconds * rate)
-        state = JointState(name=['joint1', 'joint2'], position=[0.0, 0.0],
+        state = JointState(name=list(JOINT_NAMES), position=[0.0, 0.0],
                            velocity=[0.0, 0.0], effort=[0.0, 0.0])
         command = Float64MultiArray(data=[0.0, 0.0])
         period = 1.0 / rate
@@ -199,7 +200,7 @@ def run_player(seconds: float = 10.0, rate: float = 1000.0, streams: int = 3) ->
 
     workdir = tempfile.mkdtemp(prefix='bag_benchmark_play_')
     path = os.path.join(workdir, 'play')
-    names = ['/joint_states', '/reference', '/extra'][:max(1, min(3, streams))]
+    names = [JOINT_STATES_TOPIC, REFERENCE_TOPIC, '/extra'][:max(1, min(3, streams))]
     n = int(seconds * rate)
     step = int(round(1e9 / rate))
     t0 = 1_700_000_000 * 10**9
@@ -221,13 +222,10 @@ def run_player(seconds: float = 10.0, rate: float = 1000.0, streams: int = 3) ->
         node.create_subscription(JointState, name,
                                  lambda data, name=name: arrivals[name].append(
                                      time.monotonic()), qos, raw=True)
-    env = dict(os.environ)
-    package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env['PYTHONPATH'] = package_root + (os.pathsep + env['PYTHONPATH']
-                                        if env.get('PYTHONPATH') else '')
-    proc = subprocess.Popen([sys.executable, '-m', 'nnftsmc_ros.nodes.player', '--ros-args',
-                             '-p', f'bag:={path}', '-p', 'delay:=2.0'], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    player = node_command(PLAYER_NODE)
+    proc = subprocess.Popen(player.argv + ros_args(params=[('bag', path), ('delay', 2.0)]),
+                            env=ros_environment(player.env), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + seconds + 60
         while proc.poll() is None and time.monotonic() < deadline:

@@ -3,23 +3,31 @@ Start the nodes of the graph as separate processes with the package's config fil
 
 What a launch file would do, for a pip-only ROS 2 (no ``ros2 launch``)::
 
-    bringup                                   # arm_sim (lockstep), controller, trainer
-    bringup --law tsmc --mode realtime --no-trainer
-    bringup --record --output runs/my_bag     # + recorder writing a rosbag2 MCAP bag
-    bringup --scenario my.yaml --param controller:max_state_age:=0.1
-    bringup --dry-run                         # print the commands, start nothing
+    nnftsmc bringup                           # arm_sim (lockstep), controller: ddpg_nnftsmc
+                                              # with the shipped checkpoint; errors per episode
+    nnftsmc bringup --loop                    # episode after episode (~/reset), live viewing
+    nnftsmc bringup --learn-online            # + trainer: live learning, weights back live
+    nnftsmc bringup --law tsmc --mode realtime
+    nnftsmc bringup --record --output runs/my_bag   # + recorder writing a rosbag2 MCAP bag
+    nnftsmc bringup --scenario my.yaml --param controller:max_state_age:=0.1
+    nnftsmc bringup --dry-run                 # print the commands, start nothing
 
-Each node is started as ``ros2 run`` would (the installed executable next to this one,
-else this Python with the package's ``main``), with ``--ros-args --params-file
+Each node is started by :mod:`nnftsmc_ros.tools.launch` as ``ros2 run`` would (the installed
+executable, else this Python with the package's module), with ``--ros-args --params-file
 <config>/<node>.yaml`` when that file exists (installed ``share/nnftsmc_ros/config`` or the
-source ``config/``) and ``-p`` overrides.  Output lines are prefixed ``[node]``.
+source ``config/``) and ``-p`` overrides, on the caller's ROS_DOMAIN_ID.  Output lines are
+prefixed ``[node]``.  ``ddpg_nnftsmc`` gets the shipped checkpoint unless ``--checkpoint``
+says otherwise (without one it says loudly that the learned part a = 0).  A trainer starts
+only when something feeds it: ``learn_online`` (``--learn-online`` or ``--param
+controller:learn_online:=true``), or ``--trainer``.  When an episode ends (``/arm_sim/done``)
+bringup prints its errors (E_s, E_v per joint, eq. 34, from ``/controller/state``); with
+``--loop`` it then resets arm_sim and the controller (``~/reset``) for the next one.
 Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM, then SIGKILL after timeouts).
 If a node exits by itself, the others are stopped: exit code 0 if it exited with 0 (e.g.
 ``exit_on_done``), else 1 with a message naming it.
 """
 
 import argparse
-import importlib.util
 import os
 import signal
 import sys
@@ -27,194 +35,139 @@ import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.learning.compensator import default_checkpoint_path
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC, LAWS,
+                               MODES, RECORDER_NODE, TRAINER_NODE)
+from nnftsmc_ros.tools.launch import (find_config_dir, gate_entries, LaunchError,
+                                      node_command, params_file, parse_param, record_gate,
+                                      RECORD_PUBLISHER_DEPTH, ros_args, ros_environment,
+                                      truthy)
 from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup
 
-PACKAGE = 'nnftsmc_ros'
-#: The nodes bringup can start, in start order, and the module holding each ``main``.
-NODE_MODULES = {
-    'arm_sim': 'nnftsmc_ros.nodes.arm_sim',
-    'controller': 'nnftsmc_ros.nodes.controller',
-    'trainer': 'nnftsmc_ros.nodes.trainer',
-    'recorder': 'nnftsmc_ros.nodes.recorder',
-}
-LAWS = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc')
-MODES = ('lockstep', 'realtime')
-#: With --record, arm_sim's start gate waits for the recorder's subscriptions to these
-#: (those the graph publishes), so that the bag holds every message from tick 0.
-RECORD_GATE = ['/joint_states', '/clock', '/effort_controller/commands', '/reference',
-               '/controller/state']
-#: With --record, the loop topics' publisher history depth (``publisher_depth``).
-RECORD_PUBLISHER_DEPTH = 1000
+#: The nodes bringup can start, in start order.
+NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE)
+#: The law bringup runs by default, and the one that takes a checkpoint.
+LEARNED_LAW = 'ddpg_nnftsmc'
+#: The node bringup runs in-process to report each episode (tools.monitor).
+MONITOR_NODE = 'bringup_monitor'
 
 
-class BringupError(Exception):
+class BringupError(LaunchError):
     """A bad bringup request (printed without a traceback, exit code 2)."""
 
 
-def package_root() -> str:
-    """Return the directory that holds the ``nnftsmc_ros`` Python package in use."""
-    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
-def config_dirs() -> List[str]:
+def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[str]:
     """
-    Return the candidate config directories, most specific first.
+    Return the checkpoint the controller gets from bringup, or None (none, or the user's).
 
-    ``share/nnftsmc_ros/config`` of the install prefix of the package in use
-    (``<prefix>/lib/pythonX.Y/site-packages``), the source tree's ``config/`` when running
-    from it, then ``share/nnftsmc_ros/config`` of every AMENT_PREFIX_PATH entry.
+    ``ddpg_nnftsmc`` (or ``--checkpoint PATH``): ``--checkpoint`` (``none``: no compensator),
+    else the shipped one; a ``--param controller:checkpoint:=...`` wins.
     """
-    root = package_root()
-    # <prefix>/lib/python3.X/site-packages -> <prefix>
-    prefix = os.path.dirname(os.path.dirname(os.path.dirname(root)))
-    candidates = [os.path.join(prefix, 'share', PACKAGE, 'config')]
-    if os.path.isfile(os.path.join(root, 'package.xml')):  # running from the source tree
-        candidates.append(os.path.join(root, 'config'))
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            candidates.append(os.path.join(prefix, 'share', PACKAGE, 'config'))
-    result = []
-    for path in candidates:
-        path = os.path.abspath(path)
-        if path not in result:
-            result.append(path)
-    return result
-
-
-def find_config_dir(explicit: Optional[str] = None) -> Optional[str]:
-    """Return the first existing config directory (``explicit`` if given), or None."""
-    if explicit:
-        if not os.path.isdir(explicit):
-            raise BringupError(f'config directory {explicit!r} does not exist')
-        return os.path.abspath(explicit)
-    for path in config_dirs():
-        if os.path.isdir(path):
-            return path
-    return None
-
-
-def node_command(name: str, python: Optional[str] = None) -> List[str]:
-    """
-    Return the command that runs node ``name`` as ``ros2 run nnftsmc_ros <name>`` would.
-
-    The installed executable ``lib/nnftsmc_ros/<name>`` next to the running bringup when
-    there is one, else ``python -c 'from <module> import main; ...'`` with this Python.
-    Raises BringupError when neither exists.
-    """
-    here = os.path.dirname(os.path.abspath(sys.argv[0] or ''))
-    if os.path.basename(here) == PACKAGE:
-        candidate = os.path.join(here, name)
-        if os.path.isfile(candidate) and os.access(candidate, os.X_OK):
-            return [candidate]
-    module = NODE_MODULES[name]
-    try:
-        found = importlib.util.find_spec(module) is not None
-    except ImportError:
-        found = False
-    if not found:
-        hint = '; use --no-trainer' if name == 'trainer' else ''
-        raise BringupError(f'node {name!r} is not available: no executable next to bringup '
-                           f'and no module {module}{hint}')
-    code = f'import sys; from {module} import main; sys.exit(main())'
-    return [python or sys.executable, '-c', code]
-
-
-def parse_param(text: str) -> Tuple[str, str, str]:
-    """Split ``node:name:=value`` into (node, name, value); raise BringupError."""
-    head, sep, value = text.partition(':=')
-    node, colon, name = head.partition(':')
-    if not sep or not colon or not node or not name:
-        raise BringupError(f'--param {text!r} is not of the form node:name:=value')
-    if node not in NODE_MODULES:
-        raise BringupError(f'--param {text!r}: unknown node {node!r} (one of '
-                           f'{", ".join(NODE_MODULES)})')
-    return node, name, value
+    if any(node == CONTROLLER_NODE and name == 'checkpoint' for node, name, _ in user):
+        return None
+    if args.checkpoint is not None:
+        if args.checkpoint.lower() == 'none':
+            return None
+        path = os.path.abspath(args.checkpoint)
+        if not os.path.isfile(path):
+            raise BringupError(f'checkpoint file {args.checkpoint!r} does not exist')
+        return path
+    return default_checkpoint_path() if args.law == LEARNED_LAW else None
 
 
 def plan(args) -> List[Tuple[str, List[str]]]:
     """Return ``[(node, command)]`` for the requested graph, in start order."""
     config = find_config_dir(args.config_dir)
-    overrides: Dict[str, List[Tuple[str, str]]] = {n: [] for n in NODE_MODULES}
-    overrides['arm_sim'].append(('mode', args.mode))
+    overrides: Dict[str, List[Tuple[str, object]]] = {n: [] for n in NODES}
+    overrides[ARM_SIM_NODE].append(('mode', args.mode))
     if args.law:
-        overrides['controller'].append(('control_law', args.law))
+        overrides[CONTROLLER_NODE].append(('control_law', args.law))
+    user = [parse_param(text, NODES) for text in args.param or []]
+    checkpoint = controller_checkpoint(args, user)
+    if checkpoint:
+        overrides[CONTROLLER_NODE].append(('checkpoint', checkpoint))
+    if args.learn_online:
+        overrides[CONTROLLER_NODE].append(('learn_online', True))
     if args.scenario:
         scenario = os.path.abspath(args.scenario)
         if not os.path.isfile(scenario):
             raise BringupError(f'scenario file {args.scenario!r} does not exist')
-        for node in ('arm_sim', 'controller', 'trainer'):
+        for node in (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE):
             overrides[node].append(('scenario_file', scenario))
     if args.record and args.output:
-        overrides['recorder'].append(('output', os.path.abspath(args.output)))
-    user = [parse_param(text) for text in args.param or []]
-    if args.record:
-        gate = record_gate(user)
-        overrides['arm_sim'].append(
-            ('start_requires_subscribers', '[' + ', '.join(gate) + ']'))
-        overrides['arm_sim'].append(('start_gate_timeout', repr(float(args.record_wait))))
+        overrides[RECORDER_NODE].append(('output', os.path.abspath(args.output)))
+    controller = dict(overrides[CONTROLLER_NODE])
+    controller.update({name: value for node, name, value in user if node == CONTROLLER_NODE})
+    learning = truthy(controller.get('learn_online', False))
+    trainer = (learning or args.trainer) and not args.no_trainer
+    if trainer and checkpoint and not any(node == TRAINER_NODE and name == 'checkpoint_in'
+                                          for node, name, _ in user):
+        # The trainer starts from the controller's actors (its versions follow them).
+        overrides[TRAINER_NODE].append(('checkpoint_in', checkpoint))
+    gate = gate_entries(record_gate(controller)) if args.record else []
+    if not args.no_report and truthy(controller.get('publish_state', True)):
+        # The episode report sees every tick: tick 0 waits for the monitor's subscription.
+        gate += gate_entries([CONTROLLER_STATE_TOPIC], MONITOR_NODE)
+    if gate:
+        overrides[ARM_SIM_NODE].append(('start_requires_subscribers', gate))
+        overrides[ARM_SIM_NODE].append(('start_gate_timeout', float(args.record_wait)))
         # Deep publisher histories: a recorder that falls behind for a moment loses nothing.
-        for node in ('arm_sim', 'controller'):
-            overrides[node].append(('publisher_depth', str(RECORD_PUBLISHER_DEPTH)))
+        for node in (ARM_SIM_NODE, CONTROLLER_NODE) if args.record else (CONTROLLER_NODE,):
+            overrides[node].append(('publisher_depth', RECORD_PUBLISHER_DEPTH))
     for node, name, value in user:
         overrides[node].append((name, value))
     # The recorder first, so that it is subscribed as early as possible.
-    nodes = ['recorder'] if args.record else []
-    nodes += ['arm_sim', 'controller']
-    if not args.no_trainer:
-        nodes.append('trainer')
+    nodes = [RECORDER_NODE] if args.record else []
+    nodes += [ARM_SIM_NODE, CONTROLLER_NODE]
+    if trainer:
+        nodes.append(TRAINER_NODE)
     result = []
     for node in nodes:
-        command = node_command(node)
-        ros_args = []
-        params_file = os.path.join(config, f'{node}.yaml') if config else None
-        if params_file and os.path.isfile(params_file):
-            ros_args += ['--params-file', params_file]
-        for name, value in overrides[node]:
-            ros_args += ['-p', f'{name}:={value}']
-        if ros_args:
-            command += ['--ros-args'] + ros_args
-        result.append((node, command))
+        try:
+            argv = node_command(node).argv
+        except LaunchError as err:
+            hint = '; use --no-trainer' if node == TRAINER_NODE else ''
+            raise BringupError(f'{err}{hint}') from None
+        result.append((node, argv + ros_args([params_file(node, config)], overrides[node])))
     return result
-
-
-def record_gate(user_params: List[Tuple[str, str, str]],
-                recorder: str = 'recorder') -> List[str]:
-    """
-    Return arm_sim's ``start_requires_subscribers`` for --record: ``TOPIC@recorder`` entries.
-
-    The topics of :data:`RECORD_GATE` the controller publishes (``/reference`` and
-    ``~/state`` unless turned off by ``--param``), and ``/ddpg/transitions`` with
-    ``learn_online``.
-    """
-    ctl = {name: value.strip().lower() for node, name, value in user_params
-           if node == 'controller'}
-    topics = [t for t in RECORD_GATE
-              if not (t == '/reference' and ctl.get('publish_reference') == 'false')
-              and not (t == '/controller/state' and ctl.get('publish_state') == 'false')]
-    if ctl.get('learn_online') == 'true':
-        topics.append('/ddpg/transitions')
-    return [f'{t}@{recorder}' for t in topics]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``bringup``."""
     parser = argparse.ArgumentParser(
-        prog='bringup', description='Start the nnftsmc_ros graph (arm_sim, controller, '
-        'trainer, optional recorder) with the package config files, as a launch file would.')
-    parser.add_argument('--law', choices=LAWS, default='ddpg_nnftsmc',
-                        help='controller control_law (default ddpg_nnftsmc)')
-    parser.add_argument('--mode', choices=MODES, default='lockstep',
-                        help='arm_sim mode (default lockstep)')
+        prog='bringup', formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description='Start the nnftsmc_ros graph (arm_sim, controller; a trainer when it '
+        'learns online; a recorder with --record) with the package config files, as a '
+        'launch file would. Ctrl-C stops every node.')
+    parser.add_argument('--law', choices=LAWS, default=LEARNED_LAW, help='controller control_law')
+    parser.add_argument('--checkpoint', default=None, metavar='PATH|none',
+                        help='compensator of ddpg_nnftsmc (default: the shipped '
+                        'checkpoints/ddpg_compensator.npz; none: a = 0)')
+    parser.add_argument('--mode', choices=MODES, default='lockstep', help='arm_sim mode')
+    parser.add_argument('--loop', action='store_true',
+                        help='when an episode ends, report it and start the next one '
+                        '(~/reset services), for live viewing')
+    parser.add_argument('--episodes', type=int, default=0, metavar='N',
+                        help='with --loop: stop after N episodes (0: until Ctrl-C)')
+    parser.add_argument('--no-report', action='store_true',
+                        help="don't watch /controller/state for each episode's errors")
+    parser.add_argument('--learn-online', action='store_true',
+                        help='controller learn_online:=true and a trainer (live learning)')
+    parser.add_argument('--trainer', action='store_true',
+                        help='start a trainer even without learn_online (e.g. trainer:bags)')
+    parser.add_argument('--no-trainer', action='store_true',
+                        help="don't start the trainer, even with learn_online")
     parser.add_argument('--record', action='store_true', help='also start the recorder')
     parser.add_argument('--output', default=None, metavar='DIR',
                         help='with --record: the bag directory (default: the recorder default, '
                         'rosbag2_<date>-<time> in the working directory)')
     parser.add_argument('--record-wait', type=float, default=15.0, metavar='S',
-                        help='with --record: arm_sim waits up to S s for the recorder to '
-                        'subscribe to the loop topics before tick 0 (start_gate_timeout)')
-    parser.add_argument('--no-trainer', action='store_true', help="don't start the trainer")
+                        help='arm_sim waits up to S s for the recorder (--record) and the '
+                        "episode report to subscribe before tick 0 (start_gate_timeout)")
     parser.add_argument('--scenario', default=None, metavar='FILE',
-                        help='scenario file for arm_sim, controller and trainer')
+                        help='scenario file for arm_sim, controller and trainer (default: '
+                        'the packaged paper_default)')
     parser.add_argument('--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
                         help='parameter override for one node (repeatable), e.g. '
                         'arm_sim:exit_on_done:=true')
@@ -224,9 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--log-dir', default=None, metavar='DIR',
                         help='also write the output of each node to DIR/<node>.log')
     parser.add_argument('--sigint-timeout', type=float, default=5.0, metavar='S',
-                        help='seconds after SIGINT before SIGTERM (default 5)')
+                        help='seconds after SIGINT before SIGTERM')
     parser.add_argument('--sigterm-timeout', type=float, default=3.0, metavar='S',
-                        help='seconds after SIGTERM before SIGKILL (default 3)')
+                        help='seconds after SIGTERM before SIGKILL')
     parser.add_argument('--dry-run', action='store_true',
                         help='print the commands and exit without starting anything')
     return parser
@@ -237,19 +190,70 @@ def _say(text: str):
     sys.stdout.flush()
 
 
+def _command_value(command: List[str], name: str) -> Optional[str]:
+    """Return the last ``-p name:=value`` of a planned command, or None."""
+    value = None
+    for arg in command:
+        if arg.startswith(name + ':='):
+            value = arg[len(name) + 2:]
+    return value
+
+
+class EpisodeReporter:
+    """Prints each episode's errors; with ``loop``, resets for the next episode."""
+
+    def __init__(self, loop: bool, episodes: int, stop: threading.Event,
+                 steps: Optional[int] = None):
+        """Start the monitor node (rclpy in a context of its own); ``steps`` per episode."""
+        from nnftsmc_ros.tools.monitor import GraphMonitor
+        self.loop, self.episodes, self.stop = loop, episodes, stop
+        self.count = 0
+        self.pending = threading.Event()
+        self.monitor = GraphMonitor(self._on_done, name=MONITOR_NODE, steps=steps)
+
+    def _on_done(self, summary):
+        from nnftsmc_ros.tools.monitor import format_summary
+        self.count += 1
+        _say(f'episode {self.count} done: {format_summary(summary)}')
+        if self.loop and (self.episodes <= 0 or self.count < self.episodes):
+            self.pending.set()  # reset from the main thread, not the spin thread
+        elif self.loop:
+            _say(f'{self.count} episodes done (--episodes): stopping')
+            self.stop.set()
+        else:
+            _say('the graph keeps running (latched topics stay); Ctrl-C to stop, --loop for '
+                 'episode after episode')
+
+    def poll(self):
+        """Reset the graph when an episode ended with --loop (call from the main loop)."""
+        if self.pending.is_set():
+            self.pending.clear()
+            if self.monitor.reset():
+                _say(f'episode {self.count + 1}: reset arm_sim and controller')
+            else:
+                _say('warning: ~/reset did not answer; the next episode may not start')
+
+    def close(self):
+        """Stop the monitor node."""
+        self.monitor.close()
+
+
 def run(args) -> int:
     """Start the planned nodes, wait, stop them all; return the exit code."""
     if args.output and not args.record:
         raise BringupError('--output needs --record')
+    if args.episodes and not args.loop:
+        raise BringupError('--episodes needs --loop')
     commands = plan(args)
     if args.dry_run:
         for node, command in commands:
             sys.stdout.write(f'{node}: {" ".join(_quote(c) for c in command)}\n')
         return 0
-    # Children started with this Python must import this same nnftsmc_ros package.
-    path = os.environ.get('PYTHONPATH', '')
-    child_env = {'PYTHONPATH': package_root() + (os.pathsep + path if path else ''),
-                 'PYTHONUNBUFFERED': '1'}
+    controller = dict(commands)[CONTROLLER_NODE]
+    if _command_value(controller, 'control_law') == LEARNED_LAW \
+            and not _command_value(controller, 'checkpoint'):
+        _say('WARNING: ddpg_nnftsmc runs WITHOUT a compensator checkpoint: the learned '
+             'compensation a = 0 (the weakest law; pass --checkpoint PATH)')
     stop = threading.Event()
     received = []
 
@@ -261,17 +265,27 @@ def run(args) -> int:
     group = ProcessGroup(log_dir=args.log_dir, sigint_timeout=args.sigint_timeout,
                          sigterm_timeout=args.sigterm_timeout)
     code = 0
+    reporter = None
     try:
+        if not args.no_report:
+            # First: tick 0 waits for its subscription (start gate).
+            steps = load_scenario(args.scenario).steps
+            reporter = EpisodeReporter(args.loop, args.episodes, stop, steps)
         for node, command in commands:
             if stop.is_set():
                 break
-            child = group.start(node, command, env=child_env)
+            # The nodes' own PYTHONPATH; the caller's ROS_DOMAIN_ID (bringup is not isolated).
+            env = ros_environment(node_command(node).env, isolate=False)
+            child = group.start(node, command, env=env, inherit_env=False)
             _say(f'started {node} (pid {child.pid})')
+        _say('running; Ctrl-C to stop every node')
         first = None
         while not stop.is_set():
             first = group.wait_any(timeout=0.5, stop_event=stop)
             if first is not None:
                 break
+            if reporter is not None:
+                reporter.poll()
         if first is not None:
             status = first.returncode
             if status == 0:
@@ -283,13 +297,16 @@ def run(args) -> int:
                      'stopping the other nodes')
                 for line in list(first.tail)[-5:]:
                     _say(f'  {first.name}: {line}')
+        elif received:
+            _say(f'{signal.Signals(received[0]).name}: stopping all nodes')
         else:
-            name = signal.Signals(received[0]).name if received else 'stop'
-            _say(f'{name}: stopping all nodes')
+            _say('stopping all nodes')
     finally:
         # A second Ctrl-C while stopping must not abandon the children.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         started = time.monotonic()
+        if reporter is not None:
+            reporter.close()
         codes = group.stop_all()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
@@ -309,7 +326,7 @@ def main(args: Optional[List[str]] = None) -> int:
     parsed = build_parser().parse_args(args)
     try:
         return run(parsed)
-    except BringupError as err:
+    except LaunchError as err:
         sys.stderr.write(f'bringup: error: {err}\n')
         return 2
     except OSError as err:

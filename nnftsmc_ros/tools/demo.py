@@ -24,12 +24,13 @@ import os
 import sys
 import time
 
-from .bringup import node_command
+from .launch import ros_args, start_node
 from .procs import ProcessGroup
-from .ros_runner import ros_environment, run_ros_episode
+from .ros_runner import run_ros_episode
 from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
 from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
+from ..names import TRAINER_NODE
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
 from ..reporting.report import (effort_table_md, LABELS, learning_table_md, paper_tables_md,
@@ -69,10 +70,9 @@ def learn_online(scenario_path, run_dir, episodes, untrained, seed, bags, log,
     learned = os.path.join(run_dir, 'online_compensator.npz')
     curve = []
     with ProcessGroup(output=log, log_dir=os.path.join(run_dir, 'logs')) as group:
-        cmd = node_command('trainer') + [
-            '--ros-args', '-p', f'checkpoint_in:={untrained}', '-p', f'checkpoint_out:={learned}',
-            '-p', f'seed:={seed}', '-p', f'warm_updates:={warm_updates}']
-        trainer = group.start('trainer', cmd, env=ros_environment())
+        trainer = start_node(group, TRAINER_NODE, args=ros_args(params=[
+            ('checkpoint_in', untrained), ('checkpoint_out', learned), ('seed', seed),
+            ('warm_updates', warm_updates)]))
         for k in range(1, episodes + 1):
             if not trainer.running():
                 raise RuntimeError('the trainer died: ' + trainer.describe())

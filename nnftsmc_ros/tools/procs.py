@@ -29,7 +29,7 @@ import threading
 import time
 from typing import Dict, List, Mapping, Optional, Sequence
 
-__all__ = ['Child', 'ProcessGroup', 'describe_returncode']
+__all__ = ['Child', 'ProcessGroup', 'describe_returncode', 'stop_popens']
 
 _PR_SET_PDEATHSIG = 1
 #: s; stop_all sends SIGINT only to children at least this old (see stop_all).
@@ -55,6 +55,29 @@ def describe_returncode(code: Optional[int]) -> str:
         except ValueError:
             return f'killed by signal {-code}'
     return f'exit code {code}'
+
+
+def stop_popens(procs: Sequence[subprocess.Popen], grace: float = 5.0) -> None:
+    """
+    Stop bare Popens (not of a ProcessGroup): SIGINT, then SIGTERM, then SIGKILL.
+
+    Each signal goes to every one still running; the next one after ``grace`` s.  Waits for
+    them all.  For tests that start processes with subprocess themselves.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [p for p in procs if p.poll() is None]
+        if not alive:
+            break
+        for p in alive:
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+            time.sleep(0.02)
+    for p in procs:
+        p.wait()
 
 
 class Child:

@@ -1,9 +1,10 @@
 """
 Run one scenario through the ROS graph: arm_sim and controller as two processes, lockstep.
 
-``run_ros_episode`` starts the two nodes the way ``ros2 run`` would (the installed
-executables ``install/nnftsmc_ros/lib/nnftsmc_ros/{arm_sim,controller}`` if present, else
-``python -m nnftsmc_ros.nodes.<node>``) with a generated params file, lets them close the
+``run_ros_episode`` starts the two nodes with :mod:`nnftsmc_ros.tools.launch` (the way
+``ros2 run`` would: the installed executables ``install/nnftsmc_ros/lib/nnftsmc_ros/
+{arm_sim,controller}`` if present, else ``python -m nnftsmc_ros.nodes.<node>``; a private
+DDS world) with a generated params file, lets them close the
 loop over DDS in lockstep, and returns the same :class:`~nnftsmc_ros.control.simulate.Episode`
 as the headless loop.  Each node writes its side of the run to an npz file when the run
 ends (``record_file``, ``exit_on_done``): arm_sim the state and the applied torque,
@@ -15,100 +16,26 @@ import itertools
 import json
 import os
 import signal
-import subprocess
-import sys
 import tempfile
 import time
 
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
 from nnftsmc_ros.control.simulate import Episode
+from nnftsmc_ros.names import ARM_SIM_NODE, CONTROLLER_NODE, RECORDER_NODE
+from nnftsmc_ros.tools.launch import (gate_entries, record_gate, RECORD_PUBLISHER_DEPTH,
+                                      recorded_topics, ros_args, start_node,
+                                      write_params_file)
 from nnftsmc_ros.tools.procs import ProcessGroup
 import numpy as np
-import yaml
 
-#: Topics of the graph a bag of a run holds (those that exist in the run).
-GRAPH_TOPICS = ('/joint_states', '/effort_controller/commands', '/reference', '/clock',
-                '/controller/state', '/arm_sim/done', '/ddpg/transitions', '/ddpg/actor_weights')
-#: With a bag, the loop topics' publisher history depth (arm_sim and controller).
-RECORD_PUBLISHER_DEPTH = 1000
 _RECORDER_IDS = itertools.count()
-_ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..'))
-_INSTALL = os.path.join(_ROOT, 'install', 'nnftsmc_ros')
-
-
-def node_command(node):
-    """
-    Return (argv, extra environment) that start ``node`` (``arm_sim`` or ``controller``).
-
-    The installed executable needs its site-packages on PYTHONPATH, as ``source
-    install/setup.bash`` would provide; without an install the module runs from the source.
-    """
-    exe = os.path.join(_INSTALL, 'lib', 'nnftsmc_ros', node)
-    if os.access(exe, os.X_OK):
-        site = os.path.join(_INSTALL, 'lib', f'python{sys.version_info[0]}.{sys.version_info[1]}',
-                            'site-packages')
-        return [exe], {'PYTHONPATH': site}
-    return [sys.executable, '-m', f'nnftsmc_ros.nodes.{node}'], {'PYTHONPATH': _ROOT}
-
-
-def ros_environment(extra=None):
-    """Return os.environ with LOCALHOST discovery and a domain id (kept if already set)."""
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
-    env['PYTHONUNBUFFERED'] = '1'
-    for key, value in (extra or {}).items():
-        if key == 'PYTHONPATH' and env.get('PYTHONPATH'):
-            value = value + os.pathsep + env['PYTHONPATH']
-        env[key] = value
-    return env
 
 
 def typed_gains(law, gains):
     """Return ``gains`` validated and cast to the parameter types of DEFAULT_GAINS."""
     validate_gains(law, gains)
     return {key: type(DEFAULT_GAINS[law][key])(value) for key, value in (gains or {}).items()}
-
-
-def start_node(node, params_file, log_path, env_extra=None, ros_args=()):
-    """
-    Start ``node`` with ``--ros-args --params-file params_file``; return the Popen.
-
-    A bare Popen for callers that manage it themselves; ``run_ros_episode`` uses
-    :class:`nnftsmc_ros.tools.procs.ProcessGroup` instead.
-    """
-    argv, env = node_command(node)
-    env.update(env_extra or {})
-    log = open(log_path, 'wb')
-    try:
-        return subprocess.Popen(argv + ['--ros-args', '--params-file', params_file]
-                                + list(ros_args), stdout=log, stderr=subprocess.STDOUT,
-                                env=ros_environment(env), start_new_session=True)
-    finally:
-        log.close()
-
-
-def stop_processes(procs, grace=5.0):
-    """
-    Stop every Popen: SIGINT, then SIGTERM and SIGKILL if it does not exit in time.
-
-    For bare Popens (``start_node``); a ProcessGroup stops its own children.
-    """
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        alive = [p for p in procs if p.poll() is None]
-        if not alive:
-            return
-        for p in alive:
-            try:
-                p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
-            time.sleep(0.02)
-    for p in procs:
-        p.wait()
 
 
 def merge_records(sim, ctl, dt):
@@ -140,22 +67,13 @@ def bag_plan(ctl_params, bag_topics=None):
     """
     Return (topics to record, topics the start gate waits for) for a run's bag.
 
-    Recorded: ``bag_topics``, or every topic of :data:`GRAPH_TOPICS`; the recorder takes the
-    ones that appear (``/ddpg/actor_weights`` only when a trainer publishes it).  The gate
-    holds the loop topics that this run's nodes will publish (the controller's
-    ``/reference`` and ``~/state`` unless turned off, ``/ddpg/transitions`` with
-    ``learn_online``); the latched ``/arm_sim/done`` needs no gate.
+    Recorded: ``bag_topics``, or every topic of :data:`nnftsmc_ros.names.GRAPH_TOPICS`; the
+    recorder takes the ones that appear (``/ddpg/actor_weights`` only when a trainer
+    publishes it).  The gate: :func:`nnftsmc_ros.tools.launch.record_gate` of this run's
+    controller parameters, among the recorded topics.
     """
-    published = ['/joint_states', '/clock', '/effort_controller/commands']
-    if ctl_params.get('publish_reference', True):
-        published.append('/reference')
-    if ctl_params.get('publish_state', True):
-        published.append('/controller/state')
-    if ctl_params.get('learn_online', False):
-        published.append('/ddpg/transitions')
-    topics = list(bag_topics) if bag_topics else list(GRAPH_TOPICS)
-    topics = ['/' + t.lstrip('/') for t in topics]
-    return topics, [t for t in published if t in topics]
+    topics = recorded_topics(bag_topics)
+    return topics, record_gate(ctl_params, topics)
 
 
 def _check_bag_output(bag_output):
@@ -218,7 +136,7 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         subscriptions, so the bag holds every message from tick 0; at the end the recorder
         gets SIGINT and the bag is finalised (RuntimeError if it is not).
     bag_topics : list of str or None
-        Topics to record (default :data:`GRAPH_TOPICS`, those that exist).
+        Topics to record (default :data:`nnftsmc_ros.names.GRAPH_TOPICS`, those that exist).
 
     Returns
     -------
@@ -255,28 +173,23 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
     if bag_output is not None:
         recorder_name = f'run_recorder_{os.getpid()}_{next(_RECORDER_IDS)}'
         topics, gated = bag_plan(ctl_params, bag_topics)
-        params[recorder_name] = {'ros__parameters': {'output': bag_output, 'topics': topics}}
-        sim_params['start_requires_subscribers'] = [f'{t}@{recorder_name}' for t in gated]
+        params[recorder_name] = {'output': bag_output, 'topics': topics}
+        sim_params['start_requires_subscribers'] = gate_entries(gated, recorder_name)
         # Deep publisher histories: a recorder that falls behind for a moment loses nothing.
         sim_params['publisher_depth'] = RECORD_PUBLISHER_DEPTH
         ctl_params.setdefault('publisher_depth', RECORD_PUBLISHER_DEPTH)
     sim_params.update(extra_sim_params or {})
-    params['arm_sim'] = {'ros__parameters': sim_params}
-    params['controller'] = {'ros__parameters': ctl_params}
-    params_file = os.path.join(work, 'params.yaml')
-    with open(params_file, 'w', encoding='utf-8') as f:
-        yaml.safe_dump(params, f)
+    params[ARM_SIM_NODE] = sim_params
+    params[CONTROLLER_NODE] = ctl_params
+    params_file = write_params_file(os.path.join(work, 'params.yaml'), params)
     group = ProcessGroup(output=None, log_dir=work, sigint_timeout=5.0, sigterm_timeout=5.0,
                          tail_lines=200)
-    order = (['recorder'] if recorder_name else []) + ['controller', 'arm_sim']
+    order = ([RECORDER_NODE] if recorder_name else []) + [CONTROLLER_NODE, ARM_SIM_NODE]
     try:
         for node in order:
-            argv, env = node_command(node)
-            ros_args = ['--ros-args', '--params-file', params_file]
-            if node == 'recorder':
-                ros_args += ['-r', f'__node:={recorder_name}']
-            group.start(node, argv + ros_args, env=ros_environment(env), inherit_env=False)
-        loop = [group.get('controller'), group.get('arm_sim')]
+            remaps = [('__node', recorder_name)] if node == RECORDER_NODE else []
+            start_node(group, node, args=ros_args([params_file], remaps=remaps))
+        loop = [group.get(CONTROLLER_NODE), group.get(ARM_SIM_NODE)]
         deadline = time.monotonic() + timeout
         while any(c.running() for c in loop):
             for child in group.children:
@@ -286,7 +199,7 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
             if time.monotonic() > deadline:
                 raise TimeoutError(f'{law_name} on {scenario.name} over ROS did not finish in '
                                    f'{timeout} s; arm_sim log:\n'
-                                   + _tail_lines(group.get('arm_sim')))
+                                   + _tail_lines(group.get(ARM_SIM_NODE)))
             time.sleep(0.02)
         for child in loop:
             if child.returncode != 0:
@@ -297,7 +210,7 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
                 raise RuntimeError(f'{path} was not written; logs:\n'
                                    + _tail_lines(loop[1]) + _tail_lines(loop[0]))
         if recorder_name:
-            finish_recorder(group, group.get('recorder'), bag_output)
+            finish_recorder(group, group.get(RECORDER_NODE), bag_output)
         with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
             episode = merge_records(sim, ctl, scenario.dt)
         if bag_output is not None:

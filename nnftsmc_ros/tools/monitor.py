@@ -1,0 +1,165 @@
+"""
+Watch a running graph from a tool: each episode's errors, and the ``~/reset`` services.
+
+:class:`EpisodeErrors` (no rclpy) collects the controller's ``/controller/state`` rows
+(``k, t, s1, s2, e1_1, e1_2, e2_1, e2_2, a1, a2, version, compute_us``) of one episode and
+returns eq. 34's RMS errors per joint: E_s over e1 = q - q_d (rad), E_v over e2 = dq - dq_d
+(rad/s), and the mean |a| of the learned compensation (N m).  :class:`GraphMonitor` is the
+rclpy side bringup uses: a node in a context of its own (no signal handlers, so the tool keeps
+its own Ctrl-C), spinning in a thread, that calls back when ``/arm_sim/done`` turns true and
+can reset arm_sim and the controller for the next episode.
+"""
+
+import threading
+import time
+from typing import Callable, Dict, Optional
+
+from nnftsmc_ros.control.metrics import rms
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC,
+                               DONE_TOPIC)
+import numpy as np
+
+
+class EpisodeErrors:
+    """The e1, e2 and a of one episode's ticks, by tick k (a repeated k counts once)."""
+
+    def __init__(self, steps: Optional[int] = None):
+        """Start empty; ``steps``: ticks of an episode (later ones, the final state, left out)."""
+        self.steps = steps
+        self.rows: Dict[int, np.ndarray] = {}
+
+    def add(self, data) -> None:
+        """Add one ``/controller/state`` row; a row with k = 0 starts a new episode."""
+        data = np.asarray(data, dtype=float)
+        if data.shape[0] < 10 or not np.isfinite(data[0]):
+            return
+        k = int(data[0])
+        if k == 0:
+            self.rows.clear()
+        if self.steps is not None and k >= self.steps:
+            return
+        self.rows[k] = data[4:10].copy()
+
+    def summary(self) -> Optional[dict]:
+        """Return ``{'ticks', 'steps', 'rms_position', 'rms_velocity', 'mean_abs_a'}`` or None."""
+        if not self.rows:
+            return None
+        table = np.array([self.rows[k] for k in sorted(self.rows)])
+        return {'ticks': int(table.shape[0]), 'steps': self.steps,
+                'rms_position': rms(table[:, 0:2]).tolist(),
+                'rms_velocity': rms(table[:, 2:4]).tolist(),
+                'mean_abs_a': np.mean(np.abs(table[:, 4:6]), axis=0).tolist()}
+
+
+def format_summary(summary: Optional[dict]) -> str:
+    """Return e.g. ``E_s = 0.0044 / 0.0039 rad, E_v = ... rad/s, |a| mean ... N m``."""
+    if summary is None:
+        return 'no /controller/state received (publish_state off?): errors unknown'
+    es, ev, a = summary['rms_position'], summary['rms_velocity'], summary['mean_abs_a']
+    ticks = f'{summary["ticks"]} ticks'
+    if summary.get('steps') and summary['ticks'] < summary['steps']:
+        ticks = f'only {summary["ticks"]} of {summary["steps"]} ticks received'
+    return (f'E_s = {es[0]:.4f} / {es[1]:.4f} rad, E_v = {ev[0]:.4f} / {ev[1]:.4f} rad/s '
+            f'(joint 1 / 2, eq. 34, {ticks}), mean |a| = {a[0]:.2f} / {a[1]:.2f} N m')
+
+
+class GraphMonitor:
+    """
+    An rclpy node in its own context that reports episode ends and resets episodes.
+
+    ``on_done(summary)`` is called from the spin thread when ``/arm_sim/done`` has become
+    true and the episode's rows are in (all ``steps`` of them, or none came for SETTLE s).
+    """
+
+    #: s without a new row after the end of an episode before it is reported as it is.
+    SETTLE = 0.5
+
+    def __init__(self, on_done: Callable[[Optional[dict]], None], name: str = 'bringup_monitor',
+                 steps: Optional[int] = None):
+        """Create the context and node and start spinning (``steps``: see EpisodeErrors)."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import Bool, Float64MultiArray
+        from std_srvs.srv import Trigger
+
+        self._rclpy = rclpy
+        self._on_done = on_done
+        self.errors = EpisodeErrors(steps)
+        self._lock = threading.Lock()
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        loop = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(Float64MultiArray, CONTROLLER_STATE_TOPIC,
+                                      self._on_state, loop)
+        self.node.create_subscription(Bool, DONE_TOPIC, self._on_done_msg, latched)
+        self._clients = [self.node.create_client(Trigger, f'/{node}/reset')
+                         for node in (CONTROLLER_NODE, ARM_SIM_NODE)]
+        self._trigger = Trigger
+        self._was_done = False
+        self._done_at = None
+        self._last_row = 0.0
+        self.node.create_timer(0.05, self._on_timer)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name='bringup-monitor', daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: B902 - the context was shut down under the executor
+            pass
+
+    def _on_state(self, msg):
+        with self._lock:
+            self.errors.add(msg.data)
+            self._last_row = time.monotonic()
+
+    def _on_done_msg(self, msg):
+        done = bool(msg.data)
+        if done and not self._was_done:
+            # The rows still queued on the other topic come first (see _on_timer).
+            self._done_at = time.monotonic()
+        self._was_done = done
+
+    def _on_timer(self):
+        """Report an ended episode once its rows are in (all, or none for SETTLE s)."""
+        if self._done_at is None:
+            return
+        with self._lock:
+            complete = self.errors.steps is not None and len(self.errors.rows) >= \
+                self.errors.steps
+            quiet = time.monotonic() - max(self._done_at, self._last_row) > self.SETTLE
+            if not (complete or quiet):
+                return
+            summary = self.errors.summary()
+            self._done_at = None
+        self._on_done(summary)
+
+    def reset(self, timeout: float = 5.0) -> bool:
+        """Call ``/controller/reset``, then ``/arm_sim/reset``; return whether both answered."""
+        ok = True
+        for client in self._clients:
+            if not client.wait_for_service(timeout_sec=timeout):
+                ok = False
+                continue
+            future = client.call_async(self._trigger.Request())
+            done = threading.Event()
+            future.add_done_callback(lambda _f: done.set())
+            ok = done.wait(timeout) and future.result() is not None \
+                and bool(future.result().success) and ok
+        return ok
+
+    def close(self):
+        """Stop spinning and shut the context down."""
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+        finally:
+            self._rclpy.try_shutdown(context=self.context)
+            self._thread.join(timeout=2.0)
