@@ -3,29 +3,40 @@
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.install_scripts import install_scripts
 
 package_name = 'nnftsmc_ros'
 
-# Every executable, as `ros2 run nnftsmc_ros <name>` would start it.
-EXECUTABLES = {
-    'arm_sim': 'nnftsmc_ros.nodes.arm_sim:main',
-    'controller': 'nnftsmc_ros.nodes.controller:main',
-    'trainer': 'nnftsmc_ros.nodes.trainer:main',
-    'recorder': 'nnftsmc_ros.nodes.recorder:main',
-    'player': 'nnftsmc_ros.nodes.player:main',
-    'benchmark': 'nnftsmc_ros.tools.benchmark:main',
-    'train': 'nnftsmc_ros.tools.train:main',
-    'bringup': 'nnftsmc_ros.tools.bringup:main',
-    'echo': 'nnftsmc_ros.tools.echo:main',
-    'plot': 'nnftsmc_ros.tools.plot:main',
-    'demo': 'nnftsmc_ros.tools.demo:main',
-    'bag': 'nnftsmc_ros.tools.bag:main',
-    'bag_benchmark': 'nnftsmc_ros.tools.bag_benchmark:main',
-    'ros_benchmark': 'nnftsmc_ros.tools.ros_benchmark:main',
-    'train_from_bags': 'nnftsmc_ros.tools.train_from_bags:main',
-    'headless_bag': 'nnftsmc_ros.tools.headless_bag:main',
-    'ddpg_eval': 'nnftsmc_ros.tools.ddpg_eval:main',
-}
+# Every executable, as `ros2 run nnftsmc_ros <name>` would start it: the nodes, the umbrella
+# command `nnftsmc <verb>` and, as its aliases, the per-tool executables.
+NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player')
+TOOLS = ('benchmark', 'train', 'bringup', 'echo', 'plot', 'demo', 'bag', 'bag_benchmark',
+         'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval')
+EXECUTABLES = {name: f'nnftsmc_ros.nodes.{name}:main' for name in NODES}
+EXECUTABLES['nnftsmc'] = 'nnftsmc_ros.tools.cli:main'
+EXECUTABLES.update({name: f'nnftsmc_ros.tools.cli:{name}' for name in TOOLS})
+
+# The installed executables find their own site-packages without `source install/setup.bash`
+# (else they die with importlib.metadata.PackageNotFoundError): appended to sys.path after
+# the shebang, so an explicit PYTHONPATH still wins.
+FIND_SITE = """import os as _os, sys as _sys  # nnftsmc_ros: the package next to this script
+_site = _os.path.normpath(_os.path.join(_os.path.dirname(_os.path.realpath(__file__)), '..',
+                          'python%d.%d' % _sys.version_info[:2], 'site-packages'))
+if _os.path.isdir(_site) and _site not in [_os.path.normpath(p) for p in _sys.path]:
+    _sys.path.append(_site)
+"""
+
+
+class InstallScripts(install_scripts):
+    """Write the console scripts with :data:`FIND_SITE` after their first line."""
+
+    def write_script(self, script_name, contents, mode='t', *ignored):
+        """Insert FIND_SITE into an entry-point script, then write it."""
+        if 'b' not in mode and contents.startswith('#!'):
+            first, _, rest = contents.partition('\n')
+            contents = first + '\n' + FIND_SITE + rest
+        super().write_script(script_name, contents, mode, *ignored)
+
 
 setup(
     name=package_name,
@@ -46,6 +57,7 @@ setup(
     description='DDPG-NNFTSMC learned sliding mode control of a two-link arm on ROS 2.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
+    cmdclass={'install_scripts': InstallScripts},
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
     },

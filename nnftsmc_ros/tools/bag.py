@@ -17,9 +17,11 @@ def main(argv=None) -> int:
     copy the readable messages into a new complete bag. Exit code 0 when the bag is
     undamaged, 2 when something could not be read, 1 on error.
     """
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='python -m nnftsmc_ros.tools.bag',
                                      description='Inspect, reindex or repair rosbag2 MCAP '
                                      'bags (directory or .mcap).')
+    parser.formatter_class = HelpFormatter
     sub = parser.add_subparsers(dest='command', required=True)
     sub.add_parser('info', help='list topics and counts').add_argument('bag')
     sub.add_parser('reindex', help='rebuild metadata.yaml').add_argument('bag')
@@ -58,4 +60,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

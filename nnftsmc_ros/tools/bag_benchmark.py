@@ -256,8 +256,9 @@ def run_player(seconds: float = 10.0, rate: float = 1000.0, streams: int = 3) ->
 
 def main(argv=None):
     """Parse the arguments, run the benchmark, print the numbers; exit 1 if any was lost."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[1],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     formatter_class=HelpFormatter)
     parser.add_argument('--seconds', type=float, default=60.0, help='publishing time (s)')
     parser.add_argument('--rate', type=float, default=1000.0, help='rate per topic (Hz)')
     parser.add_argument('--streams', type=int, default=3, choices=(1, 3),
@@ -289,4 +290,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

@@ -84,7 +84,9 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
 
 def main(args=None):
     """Parse the command line and run the benchmark."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='benchmark', description=__doc__.split('\n')[1])
+    parser.formatter_class = HelpFormatter
     parser.add_argument('--scenario', default=None,
                         help='scenario YAML (default: config/scenarios/paper_default.yaml)')
     parser.add_argument('--controllers', default=','.join(LAW_NAMES),
@@ -129,4 +131,5 @@ def main(args=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

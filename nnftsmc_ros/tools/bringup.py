@@ -135,8 +135,9 @@ def plan(args) -> List[Tuple[str, List[str]]]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``bringup``."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(
-        prog='bringup', formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog='bringup', formatter_class=HelpFormatter,
         description='Start the nnftsmc_ros graph (arm_sim, controller; a trainer when it '
         'learns online; a recorder with --record) with the package config files, as a '
         'launch file would. Ctrl-C stops every node.')
@@ -335,4 +336,5 @@ def main(args: Optional[List[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

@@ -31,12 +31,21 @@ def run_case(scenario, law_name, weights=None):
 
 def main(argv=None):
     """Print the comparison table (and JSON with --json); return 0."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     p = argparse.ArgumentParser(prog='ddpg_eval', description=__doc__.split('\n\n')[0].strip())
+    p.formatter_class = HelpFormatter
     p.add_argument('scenarios', nargs='*', help='scenario YAML files (default scenario first)')
     p.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
+    p.add_argument('--scenario', action='append', default=[], metavar='FILE',
+                   help='one more scenario YAML (repeatable; same as the positional ones)')
     p.add_argument('--json', default=None, help='also write the numbers to this file')
     args = p.parse_args(argv)
     path = args.checkpoint or default_checkpoint_path()
+    if not path:
+        raise FileNotFoundError('no shipped checkpoint found: give --checkpoint PATH')
+    # Every file is read before anything is computed: a mistyped path fails at once.
+    scenarios = [load_scenario(sc_path) for sc_path in
+                 [None] + list(args.scenarios) + list(args.scenario)]
     trained, meta = load_checkpoint(path)
     untrained = ActorWeights.random(CompensatorDesign(), seed=0)
     timing = benchmark_inference(Compensator(trained))
@@ -46,8 +55,7 @@ def main(argv=None):
     cases = [('nnftsmc', 'nnftsmc', None), ('ddpg a=0', 'ddpg_nnftsmc', None),
              ('ddpg untrained', 'ddpg_nnftsmc', untrained),
              ('ddpg trained', 'ddpg_nnftsmc', trained)]
-    for sc_path in [None] + list(args.scenarios):
-        scenario = load_scenario(sc_path)
+    for scenario in scenarios:
         print(f'\n{scenario.name}')
         print(f'  {"case":<15} {"E_s1":>8} {"E_s2":>8} {"E_v1":>8} {"E_v2":>8} '
               f'{"TV1":>9} {"TV2":>9}')
@@ -67,4 +75,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

@@ -30,9 +30,9 @@ from .ros_runner import run_ros_episode
 from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
 from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
-from ..names import TRAINER_NODE
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
+from ..names import TRAINER_NODE
 from ..reporting.report import (effort_table_md, LABELS, learning_table_md, paper_tables_md,
                                 write_curve, write_figures, write_results)
 
@@ -42,6 +42,7 @@ def prepare_scenario(path, duration, out_dir):
     import yaml
     path = path or default_scenario_path()
     if duration is None:
+        load_scenario(path)  # validate before anything starts
         return os.path.abspath(path)
     with open(path, 'r', encoding='utf-8') as f:
         data = yaml.safe_load(f)
@@ -200,7 +201,9 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
 
 def main(argv=None):
     """Run the demo; return 0 on success."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='demo', description=__doc__.split('\n')[1])
+    parser.formatter_class = HelpFormatter
     parser.add_argument('--episodes', type=int, default=4, help='online-learning episodes')
     parser.add_argument('--output', default=None, help='run directory (default runs/<id>)')
     parser.add_argument('--scenario', default=None, help='scenario YAML (default: the paper)')
@@ -267,4 +270,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

@@ -28,9 +28,11 @@ from nnftsmc_ros.tools.topics import (
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``echo``."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(
         prog='echo', description='Print the messages of a topic (live or from a bag), '
         'like ros2 topic echo.')
+    parser.formatter_class = HelpFormatter
     parser.add_argument('topic', help='topic name, e.g. /joint_states')
     parser.add_argument('--type', dest='msg_type', default=None,
                         help='message type pkg/msg/Type (default: from the graph / bag)')
@@ -143,4 +145,5 @@ def main(args: Optional[List[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

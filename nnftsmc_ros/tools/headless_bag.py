@@ -19,7 +19,9 @@ import sys
 def main(argv=None):
     """Run, write the bag, print a JSON line; return 0."""
     from nnftsmc_ros.control.controllers import LAW_NAMES
+    from nnftsmc_ros.tools.cli import HelpFormatter
     p = argparse.ArgumentParser(prog='headless_bag', description=__doc__.split('\n\n')[0])
+    p.formatter_class = HelpFormatter
     p.add_argument('--law', choices=LAW_NAMES, required=True)
     p.add_argument('--scenario', default=None, help='scenario YAML (default paper_default)')
     p.add_argument('--seconds', type=float, default=None, help='default: the scenario')
@@ -49,4 +51,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

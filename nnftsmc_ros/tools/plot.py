@@ -308,8 +308,10 @@ def live_window(collector: LiveCollector, args):
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``plot``."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(
         prog='plot', description='Plot numeric topic fields over time, live or from a bag.')
+    parser.formatter_class = HelpFormatter
     parser.add_argument('specs', nargs='+', metavar='TOPIC/FIELD[INDEX]',
                         help='e.g. /joint_states/position[0] /reference/position[0]')
     parser.add_argument('--bag', default=None, metavar='PATH',
@@ -381,4 +383,5 @@ def main(args: Optional[List[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

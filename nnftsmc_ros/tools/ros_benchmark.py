@@ -172,7 +172,9 @@ def _select(variants, spec):
 
 def main(args=None):
     """Run the ROS benchmarks and print (and optionally write) the numbers."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='ros_benchmark', description=__doc__.split('\n')[1])
+    parser.formatter_class = HelpFormatter
     parser.add_argument('--repeat', type=int, default=3, help='runs per variant (median)')
     parser.add_argument('--law', default='nnftsmc', help='control law (default nnftsmc)')
     parser.add_argument('--duration', type=float, default=10.0, help='lockstep run, sim s')
@@ -208,4 +210,5 @@ def main(args=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

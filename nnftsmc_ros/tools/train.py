@@ -5,6 +5,9 @@ Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``):
 
     train --seed 0 --output checkpoints/ddpg_compensator.npz
 
+Without ``--output`` it writes ``runs/ddpg_compensator.npz``: no run overwrites the shipped
+checkpoint unless asked to.
+
 The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.learning.compensator`
 plus JSON metadata (command, configuration, training log, wall time, updates per second and
 the default-scenario metrics); ``--torch-output`` also saves the full agents (actors, critics,
@@ -38,7 +41,9 @@ def build_parser():
     """Return the argument parser."""
     from nnftsmc_ros.learning.training import TrainConfig
     d = TrainConfig()
+    from nnftsmc_ros.tools.cli import HelpFormatter
     p = argparse.ArgumentParser(prog='train', description=__doc__.split('\n\n')[0].strip())
+    p.formatter_class = HelpFormatter
     p.add_argument('--seed', type=int, default=d.seed)
     p.add_argument('--n-envs', type=int, default=d.n_envs, help='simulated arms in parallel')
     p.add_argument('--warm-steps', type=int, default=d.warm_steps,
@@ -59,7 +64,12 @@ def build_parser():
                    help='weight of the (e1/0.1)^2 and (e2/1)^2 reward terms')
     p.add_argument('--reward-du', type=float, default=d.reward.du,
                    help='weight of the action-rate reward term')
-    p.add_argument('--output', default=os.path.join('checkpoints', 'ddpg_compensator.npz'))
+    p.add_argument('--output', default=os.path.join('runs', 'ddpg_compensator.npz'),
+                   help='checkpoint to write; the shipped checkpoints/ddpg_compensator.npz is '
+                   'overwritten only when named here (default: runs/ddpg_compensator.npz)')
+    p.add_argument('--scenario', default=None, metavar='FILE',
+                   help='scenario of the evaluation at the end (default: paper_default; '
+                   'training runs on its own randomised arms)')
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
@@ -70,6 +80,12 @@ def build_parser():
 def main(argv=None):
     """Train, evaluate on the default scenario, write the checkpoint; return 0 on success."""
     args = build_parser().parse_args(argv)
+    # Bad paths fail now, not after the training.
+    from nnftsmc_ros.arm.scenario import load_scenario
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    for path in (args.output, args.torch_output):
+        if path and os.path.isdir(path):
+            raise ValueError(f'output {path!r} is a directory, not a file')
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
@@ -100,9 +116,13 @@ def main(argv=None):
         'torch': torch.__version__,
     }
     if not args.no_eval:
-        m = evaluate(result.weights)
+        m = evaluate(result.weights, scenario)
         keys = ('rms_position', 'rms_velocity', 'torque_tv_per_s')
-        meta['default_scenario'] = {k: m[k] for k in keys}
+        if scenario is None:
+            meta['default_scenario'] = {k: m[k] for k in keys}
+        else:
+            meta['scenario'] = dict({k: m[k] for k in keys}, name=scenario.name,
+                                    path=os.path.abspath(args.scenario))
     save_checkpoint(args.output, result.weights, meta)
     if args.torch_output:
         torch.save({'agents': [a.state_dict() for a in result.agents],
@@ -111,11 +131,13 @@ def main(argv=None):
                'updates': result.updates,
                'updates_per_s': round(result.updates / result.wall_s, 1),
                'weights_version': result.weights.version}
-    if 'default_scenario' in meta:
-        summary['default_scenario'] = meta['default_scenario']
+    for key in ('default_scenario', 'scenario'):
+        if key in meta:
+            summary[key] = meta[key]
     print(json.dumps(summary), flush=True)
     return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

@@ -25,8 +25,10 @@ def build_parser():
     """Return the argument parser."""
     from nnftsmc_ros.learning.bag_training import OfflineConfig
     d = OfflineConfig()
+    from nnftsmc_ros.tools.cli import HelpFormatter
     p = argparse.ArgumentParser(prog='train_from_bags',
                                 description=__doc__.split('\n\n')[0].strip(' `\n'))
+    p.formatter_class = HelpFormatter
     p.add_argument('bags', nargs='+', help='bag directories or .mcap files')
     p.add_argument('--output', required=True, help='checkpoint to write (.npz)')
     p.add_argument('--scenario', action='append', default=None,
@@ -134,4 +136,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))
