@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 100 )))
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup build test demo benchmark clean
+.PHONY: setup build test test-unit shell demo benchmark clean
 
 setup: $(BUILT)
 
@@ -33,6 +33,21 @@ test: $(BUILT)
 	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
 	    --pytest-args -p no:cacheprovider
 	$(BIN)/colcon test-result --verbose
+
+# The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
+# only the modules marked unit are collected, so no ROS module is even imported.
+UNIT_TESTS = $(shell grep -l '^pytestmark = pytest.mark.unit' test/test_*.py)
+test-unit: $(STAMP)
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m 'unit and not ros and not processes' \
+	    $(UNIT_TESTS)
+
+# An interactive shell with every executable on PATH (nnftsmc, bringup, arm_sim, ...):
+# the venv, install/setup.bash and install/nnftsmc_ros/lib/nnftsmc_ros (setup.sh).  The
+# domain id this Makefile chose for its own runs is dropped: the shell uses yours (or 0).
+shell: $(BUILT)
+	@echo 'nnftsmc_ros shell: `nnftsmc --help`; exit or Ctrl-D to leave'
+	@$(if $(filter environment,$(origin ROS_DOMAIN_ID)),,env -u ROS_DOMAIN_ID) \
+	    NNFTSMC_SHELL=1 bash --rcfile setup.sh -i
 
 demo: $(BUILT)
 	$(BIN)/python -m nnftsmc_ros.tools.demo

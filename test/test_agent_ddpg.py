@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import torch
 
+pytestmark = pytest.mark.unit
+
 
 def test_network_sizes_match_the_paper():
     """Actor 32-64 hidden units with a bounded output; critic 32-32 (section 3.2)."""

@@ -9,6 +9,9 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, Compens
 from nnftsmc_ros.learning.training import (evaluate, LAW_GAINS, quick_config, train, VecArms)
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.unit
 
 
 def test_batch_law_matches_scalar_law():

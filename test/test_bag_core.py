@@ -19,6 +19,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer as RosbagsWriter
 from rosbags.typesys import get_typestore, Stores
 import yaml
 
+pytestmark = pytest.mark.unit
+
 REPO = Path(__file__).resolve().parents[1]
 TS = get_typestore(Stores.ROS2_JAZZY)
 JS = 'sensor_msgs/msg/JointState'
@@ -295,6 +297,7 @@ def test_bad_input_never_loses_accepted_data(tmp_path):
     assert stamps == [T0 + i for i in range(20)]
 
 
+@pytest.mark.processes  # a writer process killed by SIGKILL
 def test_killed_writer_leaves_flushed_chunks(tmp_path):
     """A process SIGKILLed after a flush period leaves every flushed message readable."""
     path = tmp_path / 'killed'

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import torch
 
+pytestmark = pytest.mark.unit
+
 
 def _agents(seed=0):
     return [DDPGAgent(OBS_DIM, seed=seed + j) for j in range(2)]

@@ -12,6 +12,8 @@ from nnftsmc_ros.control.simulate import build_law, run_episode
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.fixture(scope='module')
 def scenario():

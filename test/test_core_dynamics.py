@@ -8,6 +8,8 @@ from nnftsmc_ros.arm.dynamics import (
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 RNG = np.random.default_rng(0)
 
 

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit
+
 
 def reference_plant(scenario):
     p = scenario['plant']

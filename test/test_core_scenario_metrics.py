@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit
+
 
 def test_reference_derivatives_against_finite_differences():
     ref = JointReference(0.3, (Sine(1.0, 1.0, 0.0), Sine(0.4, 2.5, 0.7), Sine(0.1, 7.0, -1.0)))

@@ -5,6 +5,9 @@ import os
 
 from nnftsmc_ros.bags import BagReader
 from nnftsmc_ros.tools.demo import main as demo_main
+import pytest
+
+pytestmark = pytest.mark.processes
 
 
 def test_short_demo_writes_report_results_bags_and_figures(tmp_path):

@@ -5,6 +5,8 @@
 from ament_flake8.main import main_with_errors
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.flake8
 @pytest.mark.linter

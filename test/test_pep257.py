@@ -5,6 +5,8 @@
 from ament_pep257.main import main
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.linter
 @pytest.mark.pep257

@@ -16,6 +16,8 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+pytestmark = pytest.mark.ros
+
 
 ROS_HARNESS = RosHarness  # the conftest fixture ``ros`` spins in a thread
 

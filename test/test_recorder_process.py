@@ -14,6 +14,8 @@ from rosbag_test_utils import (publish_at_rate, RosHarness, start_node_process, 
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
+pytestmark = pytest.mark.processes
+
 TOPIC = '/rec_proc/joint_states'
 RATE_HZ = 1000.0
 

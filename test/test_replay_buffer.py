@@ -4,6 +4,8 @@ from nnftsmc_ros.learning.replay import Batch, ReplayBuffer
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 def _rows(start, n, dim):
     return np.arange(start, start + n, dtype=np.float32)[:, None] * np.ones((1, dim))

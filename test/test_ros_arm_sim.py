@@ -11,6 +11,8 @@ from rclpy.parameter import Parameter
 from ros_graph_test_utils import Probe, write_scenario
 from std_srvs.srv import Trigger
 
+pytestmark = pytest.mark.ros
+
 
 def make_sim(ros, **params):
     """Create an arm_sim with parameter overrides."""

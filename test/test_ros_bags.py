@@ -16,6 +16,8 @@ from ros_graph_test_utils import write_scenario
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
+pytestmark = pytest.mark.processes
+
 LOOP = ('/joint_states', '/effort_controller/commands', '/reference', '/controller/state',
         '/clock')
 

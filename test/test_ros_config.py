@@ -3,7 +3,10 @@
 import os
 
 from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
+import pytest
 import yaml
+
+pytestmark = pytest.mark.unit
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 

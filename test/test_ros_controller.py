@@ -13,6 +13,8 @@ from ros_graph_test_utils import Probe, Ros, write_scenario
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+pytestmark = pytest.mark.ros
+
 Q, DQ = (0.1, -0.05), (0.2, 0.4)
 
 

@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from ros_graph_test_utils import Probe, Ros, write_scenario
 
+pytestmark = pytest.mark.processes
+
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 
 

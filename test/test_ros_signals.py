@@ -13,6 +13,8 @@ from nnftsmc_ros.tools.launch import node_command, ros_environment
 from nnftsmc_ros.tools.procs import stop_popens as stop_processes
 import pytest
 
+pytestmark = pytest.mark.processes
+
 
 def _start(node, args=()):
     argv, env = node_command(node)

@@ -19,6 +19,8 @@ from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup  # noqa: E
 import pytest  # noqa: E402
 import yaml  # noqa: E402
 
+pytestmark = pytest.mark.processes
+
 REPO = Path(__file__).resolve().parents[1]
 NODES_PRESENT = all((REPO / 'nnftsmc_ros' / 'nodes' / f'{n}.py').is_file()
                     for n in ('arm_sim', 'controller', 'recorder'))

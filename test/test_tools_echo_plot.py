@@ -26,6 +26,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 import yaml  # noqa: E402
 
+pytestmark = pytest.mark.processes
+
 REPO = Path(__file__).resolve().parents[1]
 PREFIX = f'/tools_test_{os.getpid()}'
 JS = 'sensor_msgs/msg/JointState'

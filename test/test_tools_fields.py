@@ -11,6 +11,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 import yaml
 
+pytestmark = pytest.mark.unit
+
 
 def joint_state():
     msg = JointState(name=['joint1', 'joint2'], position=[0.5, -1.25], velocity=[1.0, 2.0])

@@ -17,6 +17,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+pytestmark = pytest.mark.ros
+
 VARIED = {
     'name': 'bag_varied', 'duration': 2.0, 'dt': 0.001,
     'initial_state': {'position': [0.2, -0.2], 'velocity': [0.0, 0.0]},

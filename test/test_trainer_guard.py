@@ -13,7 +13,10 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, Compens
 from nnftsmc_ros.learning.live import TransitionRecorder
 from nnftsmc_ros.nodes.trainer import Trainer
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
+
+pytestmark = pytest.mark.ros
 
 
 def make_trainer(ros, **params):

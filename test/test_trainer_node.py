@@ -12,10 +12,13 @@ from nnftsmc_ros.nodes.trainer import Trainer
 from nnftsmc_ros.ros.messages import msg_to_flat
 from nnftsmc_ros.ros.qos import latched_qos
 import numpy as np
+import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+pytestmark = pytest.mark.ros
 
 
 class Peer(Node):

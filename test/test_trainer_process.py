@@ -13,8 +13,11 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, Compens
 from nnftsmc_ros.ros.live_link import LiveLink
 from nnftsmc_ros.tools.launch import ros_environment
 import numpy as np
+import pytest
 from rclpy.node import Node
 import yaml
+
+pytestmark = pytest.mark.processes
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 

@@ -165,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
                         'rosbag2_<date>-<time> in the working directory)')
     parser.add_argument('--record-wait', type=float, default=15.0, metavar='S',
                         help='arm_sim waits up to S s for the recorder (--record) and the '
-                        "episode report to subscribe before tick 0 (start_gate_timeout)")
+                        'episode report to subscribe before tick 0 (start_gate_timeout)')
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='scenario file for arm_sim, controller and trainer (default: '
                         'the packaged paper_default)')
