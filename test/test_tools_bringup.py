@@ -160,12 +160,15 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     assert f'scenario_file:={scenario}' in lines['arm_sim']
     assert lines['controller'].endswith('-p control_law:=tsmc -p scenario_file:='
                                         f'{scenario} -p publisher_depth:=1000 -p qos_depth:=3')
-    # --record: arm_sim's start gate waits for the recorder (the bag starts at tick 0).
+    # --record: arm_sim's start gate waits for the recorder (the bag starts at tick 0), and
+    # for the episode report's subscription to ~/state.
     assert ('start_requires_subscribers:=[/joint_states@recorder, /clock@recorder, '
             '/effort_controller/commands@recorder, /reference@recorder, '
-            '/controller/state@recorder]') in lines['arm_sim']
+            '/controller/state@recorder, /controller/state@bringup_monitor]') in lines['arm_sim']
     assert 'start_gate_timeout:=15.0' in lines['arm_sim']
     assert f'output:={tmp_path / "bag"}' in lines['recorder']
+    assert bringup.main(['--dry-run', '--no-report']) == 0  # no report: no gate
+    assert 'start_requires_subscribers' not in capsys.readouterr().out
     # The defaults: ddpg_nnftsmc with the shipped checkpoint, no trainer (nothing feeds it).
     assert bringup.main(['--dry-run']) == 0
     lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
@@ -298,4 +301,94 @@ def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
         stop_bringup(proc)
     assert proc.returncode == 1, out
     assert '[bringup] error: controller died (exit code' in out
+    assert not any(pid_alive(p) for p in child_pids(out))
+
+
+@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
+def test_bringup_default_loop_reports_each_episode_as_the_benchmark(tmp_path):
+    """Defaults (ddpg_nnftsmc, shipped checkpoint), --loop: each episode's errors = headless."""
+    from nnftsmc_ros.arm.scenario import load_scenario
+    from nnftsmc_ros.control.simulate import build_law, run_episode
+    from nnftsmc_ros.learning.compensator import load_compensator
+    path = short_scenario(tmp_path, 0.5)
+    proc = run_bringup(['--scenario', str(path), '--loop', '--episodes', '2'], tmp_path)
+    try:
+        out, _ = proc.communicate(timeout=90)
+    finally:
+        stop_bringup(proc)
+    assert proc.returncode == 0, out
+    assert 'Ctrl-C to stop' in out and 'trainer' not in out.split('[bringup] running')[0]
+    assert 'WARNING' not in out  # the shipped checkpoint, not a = 0
+    scenario = load_scenario(str(path))
+    law = build_law(scenario, 'ddpg_nnftsmc',
+                    compensator=load_compensator(default_checkpoint_path()))
+    m = run_episode(scenario, law).metrics()
+    expected = (f'E_s = {m["rms_position"][0]:.4f} / {m["rms_position"][1]:.4f} rad, '
+                f'E_v = {m["rms_velocity"][0]:.4f} / {m["rms_velocity"][1]:.4f} rad/s '
+                '(joint 1 / 2, eq. 34, 500 ticks)')
+    for k in (1, 2):
+        line = next(x for x in out.splitlines() if x.startswith(f'[bringup] episode {k} done'))
+        assert expected in line, (line, expected)
+    assert '[bringup] episode 2: reset arm_sim and controller' in out
+    assert '2 episodes done (--episodes): stopping' in out
+    assert not any(pid_alive(p) for p in child_pids(out))
+
+    # --checkpoint none: said loudly, and the errors are those of a = 0.
+    proc = run_bringup(['--scenario', str(path), '--checkpoint', 'none', '--loop',
+                        '--episodes', '1'], tmp_path)
+    try:
+        out, _ = proc.communicate(timeout=90)
+    finally:
+        stop_bringup(proc)
+    assert proc.returncode == 0, out
+    assert 'WARNING: ddpg_nnftsmc runs WITHOUT a compensator checkpoint' in out
+    m = run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc')).metrics()
+    assert f'E_s = {m["rms_position"][0]:.4f} / {m["rms_position"][1]:.4f} rad' in out
+    assert 'mean |a| = 0.00 / 0.00 N m' in out
+
+
+def test_installed_executables_run_without_sourcing(tmp_path):
+    """lib/nnftsmc_ros/<exe> works with no PYTHONPATH (no PackageNotFoundError)."""
+    exe_dir = REPO / 'install' / 'nnftsmc_ros' / 'lib' / 'nnftsmc_ros'
+    if not exe_dir.is_dir():
+        pytest.skip('not built')
+    env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
+    for exe in ('nnftsmc', 'bringup', 'bag'):
+        result = subprocess.run([str(exe_dir / exe), '--help'], env=env, cwd=str(tmp_path),
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, (exe, result.stderr[-2000:])
+        assert 'usage' in result.stdout and 'Traceback' not in result.stderr
+    result = subprocess.run([str(exe_dir / 'bag'), 'info', str(tmp_path / 'missing')], env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1 and 'does not exist' in result.stderr
+    assert result.stderr.count('\n') == 1, result.stderr
+
+
+@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
+def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
+    """--param controller:learn_online:=true: a trainer, episodes, Ctrl-C; no traceback."""
+    path = short_scenario(tmp_path, 0.5)
+    proc = run_bringup(['--scenario', str(path), '--param', 'controller:learn_online:=true',
+                        '--loop'], tmp_path)
+    lines = []
+    try:
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith('[bringup] episode 2 done'):
+                break
+        assert any(x.startswith('[bringup] episode 2 done') for x in lines), ''.join(lines)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        stop_bringup(proc)
+    out = ''.join(lines) + out
+    assert proc.returncode == 0, out
+    assert '[bringup] started trainer' in out
+    assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
+    summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)
+    assert 'trainer: exit code 0' in summary and 'SIGKILL' not in summary, summary
     assert not any(pid_alive(p) for p in child_pids(out))
