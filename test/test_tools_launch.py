@@ -50,8 +50,8 @@ def test_ros_environment_isolates_runs_but_not_bringup(monkeypatch):
 
 def test_ros_args_and_values():
     assert launch.ros_args() == []
-    assert launch.ros_args(['/p.yaml', None], [('a', True), ('b', 2.0), ('c', ['/x', '/y']),
-                                                ('d', 'text')], [('__node', 'n')]) == [
+    params = [('a', True), ('b', 2.0), ('c', ['/x', '/y']), ('d', 'text')]
+    assert launch.ros_args(['/p.yaml', None], params, [('__node', 'n')]) == [
         '--ros-args', '--params-file', '/p.yaml', '-p', 'a:=true', '-p', 'b:=2.0',
         '-p', 'c:=[/x, /y]', '-p', 'd:=text', '-r', '__node:=n']
     assert launch.parse_param('controller:learn_online:=true') == (

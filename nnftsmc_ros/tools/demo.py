@@ -24,7 +24,8 @@ import os
 import sys
 import time
 
-from .launch import ros_args, start_node
+from .launch import isolate_this_process, ros_args, start_node
+from .monitor import wait_for_latched
 from .procs import ProcessGroup
 from .ros_runner import run_ros_episode
 from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
@@ -32,7 +33,7 @@ from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
-from ..names import TRAINER_NODE
+from ..names import TRAINER_NODE, WEIGHTS_TOPIC
 from ..reporting.report import (effort_table_md, LABELS, learning_table_md, paper_tables_md,
                                 write_curve, write_figures, write_results)
 
@@ -74,6 +75,12 @@ def learn_online(scenario_path, run_dir, episodes, untrained, seed, bags, log,
         trainer = start_node(group, TRAINER_NODE, args=ros_args(params=[
             ('checkpoint_in', untrained), ('checkpoint_out', learned), ('seed', seed),
             ('warm_updates', warm_updates)]))
+        # The first episode starts once the trainer is up (its latched weights are out): a
+        # trainer still importing torch when a short run ends would never have learned.
+        from std_msgs.msg import Float64MultiArray
+        if not wait_for_latched(WEIGHTS_TOPIC, Float64MultiArray, 120.0, trainer.running):
+            raise RuntimeError('the trainer did not come up within 120 s: '
+                               + trainer.describe())
         for k in range(1, episodes + 1):
             if not trainer.running():
                 raise RuntimeError('the trainer died: ' + trainer.describe())
@@ -227,6 +234,7 @@ def main(argv=None):
     run_dir = os.path.abspath(ns.output or os.path.join('runs', f'{started:%Y%m%d-%H%M%S}'))
     os.makedirs(os.path.join(run_dir, 'bags'), exist_ok=True)
     t0 = time.monotonic()
+    isolate_this_process()  # its own waits talk to the nodes it starts
     try:
         scenario_path = prepare_scenario(ns.scenario, ns.duration, run_dir)
         _say(f'[demo] writing to {run_dir}')

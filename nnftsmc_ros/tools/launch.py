@@ -32,6 +32,7 @@ from nnftsmc_ros.tools.procs import Child, ProcessGroup
 
 __all__ = ['LaunchError', 'NodeCommand', 'NODE_MODULES', 'RECORD_PUBLISHER_DEPTH',
            'config_dirs', 'find_config_dir', 'format_value', 'gate_entries', 'install_prefix',
+           'isolate_this_process',
            'node_command', 'package_root', 'params_file', 'parse_param', 'record_gate',
            'ros_args', 'ros_environment', 'start_node', 'truthy', 'write_params_file']
 
@@ -138,6 +139,19 @@ def ros_environment(extra: Optional[Mapping[str, str]] = None, isolate: bool = T
             value = os.pathsep.join([value] + [p for p in parts if p != value])
         env[key] = str(value)
     return env
+
+
+def isolate_this_process() -> Dict[str, str]:
+    """
+    Put this process in the private DDS world its isolated children get; return the values.
+
+    ``os.environ`` gets the defaults of :func:`ros_environment` (kept if set), so that an
+    in-process rclpy node of a runner talks to the nodes it started.
+    """
+    env = ros_environment()
+    for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
+        os.environ.setdefault(key, env[key])
+    return {key: os.environ[key] for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')}
 
 
 # -- parameters ------------------------------------------------------------------------------

@@ -163,3 +163,36 @@ class GraphMonitor:
         finally:
             self._rclpy.try_shutdown(context=self.context)
             self._thread.join(timeout=2.0)
+
+
+def wait_for_latched(topic: str, msg_type, timeout: float,
+                     alive: Optional[Callable[[], bool]] = None) -> bool:
+    """
+    Wait up to ``timeout`` s for a latched (transient local) message on ``topic``.
+
+    In an rclpy context of its own (no signal handlers); ``alive()`` false stops the wait
+    (e.g. the publishing process died).  Returns whether a message came.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    got = []
+    try:
+        node = rclpy.create_node('nnftsmc_wait', context=context)
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(msg_type, topic, got.append, qos)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        end = time.monotonic() + timeout
+        while not got and time.monotonic() < end and (alive is None or alive()):
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    return bool(got)

@@ -19,7 +19,8 @@ import os
 import sys
 import tempfile
 
-from nnftsmc_ros.arm.scenario import default_scenario_path
+from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import yaml
@@ -62,9 +63,9 @@ REALTIME_VARIANTS = {
 }
 
 
-def scenario_with_duration(duration, folder):
-    """Write the default scenario with another duration into ``folder``; return its path."""
-    with open(default_scenario_path(), 'r', encoding='utf-8') as f:
+def scenario_with_duration(duration, folder, source=None):
+    """Write ``source`` (default: the default scenario) with another duration; return it."""
+    with open(source or default_scenario_path(), 'r', encoding='utf-8') as f:
         data = yaml.safe_load(f)
     data['duration'] = float(duration)
     path = os.path.join(folder, f'bench_{duration:g}s.yaml')
@@ -176,7 +177,10 @@ def main(args=None):
     parser = argparse.ArgumentParser(prog='ros_benchmark', description=__doc__.split('\n')[1])
     parser.formatter_class = HelpFormatter
     parser.add_argument('--repeat', type=int, default=3, help='runs per variant (median)')
-    parser.add_argument('--law', default='nnftsmc', help='control law (default nnftsmc)')
+    parser.add_argument('--law', default='nnftsmc', choices=LAW_NAMES, help='control law')
+    parser.add_argument('--scenario', default=None, metavar='FILE',
+                        help='scenario YAML, run for --duration / --realtime-duration '
+                        '(default: paper_default)')
     parser.add_argument('--duration', type=float, default=10.0, help='lockstep run, sim s')
     parser.add_argument('--realtime-duration', type=float, default=10.0,
                         help='real-time run, s')
@@ -186,16 +190,18 @@ def main(args=None):
                         help='comma-separated substrings: only the variants whose name '
                         'contains one of them')
     ns = parser.parse_args(args)
+    if ns.scenario:
+        load_scenario(ns.scenario)  # a bad file fails now, not in the first run
     results = {'law': ns.law, 'repeat': ns.repeat, 'cpus': os.cpu_count(),
                'load_average_before': os.getloadavg()}
     with tempfile.TemporaryDirectory(prefix='nnftsmc_ros_bench_') as folder:
         if ns.only in (None, 'lockstep'):
-            path = scenario_with_duration(ns.duration, folder)
+            path = scenario_with_duration(ns.duration, folder, ns.scenario)
             print(f'lockstep, {ns.law}, {ns.duration:g} s at dt 1 ms, median of {ns.repeat}:')
             results['lockstep'] = bench_lockstep(path, ns.law, ns.repeat,
                                                  _select(LOCKSTEP_VARIANTS, ns.variants))
         if ns.only in (None, 'realtime'):
-            path = scenario_with_duration(ns.realtime_duration, folder)
+            path = scenario_with_duration(ns.realtime_duration, folder, ns.scenario)
             print(f'realtime 1 kHz, {ns.law}, {ns.realtime_duration:g} s, median of '
                   f'{ns.repeat}:')
             results['realtime'] = bench_realtime(path, ns.law, ns.repeat,
