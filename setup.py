@@ -16,25 +16,31 @@ EXECUTABLES = {name: f'nnftsmc_ros.nodes.{name}:main' for name in NODES}
 EXECUTABLES['nnftsmc'] = 'nnftsmc_ros.tools.cli:main'
 EXECUTABLES.update({name: f'nnftsmc_ros.tools.cli:{name}' for name in TOOLS})
 
-# The installed executables find their own site-packages without `source install/setup.bash`
-# (else they die with importlib.metadata.PackageNotFoundError): appended to sys.path after
-# the shebang, so an explicit PYTHONPATH still wins.
-FIND_SITE = """import os as _os, sys as _sys  # nnftsmc_ros: the package next to this script
+# The installed executables: a few lines that find the package's site-packages next to the
+# script (no `source install/setup.bash` needed; an explicit PYTHONPATH still wins) and call
+# the entry point, instead of setuptools' template, which looks the entry point up with
+# importlib.metadata (a raw PackageNotFoundError without the sourced PYTHONPATH, and slow
+# imports before a node can defer Ctrl-C).
+SCRIPT = """import os as _os, sys as _sys  # nnftsmc_ros: the package next to this script
 _site = _os.path.normpath(_os.path.join(_os.path.dirname(_os.path.realpath(__file__)), '..',
                           'python%d.%d' % _sys.version_info[:2], 'site-packages'))
 if _os.path.isdir(_site) and _site not in [_os.path.normpath(p) for p in _sys.path]:
     _sys.path.append(_site)
+from {module} import {function}
+_sys.exit({function}())
 """
 
 
 class InstallScripts(install_scripts):
-    """Write the console scripts with :data:`FIND_SITE` after their first line."""
+    """Write each console script of EXECUTABLES as :data:`SCRIPT`, with its shebang."""
 
     def write_script(self, script_name, contents, mode='t', *ignored):
-        """Insert FIND_SITE into an entry-point script, then write it."""
-        if 'b' not in mode and contents.startswith('#!'):
-            first, _, rest = contents.partition('\n')
-            contents = first + '\n' + FIND_SITE + rest
+        """Replace setuptools' entry-point script by SCRIPT, then write it."""
+        target = EXECUTABLES.get(script_name)
+        if target and 'b' not in mode and contents.startswith('#!'):
+            module, function = target.split(':')
+            contents = contents.partition('\n')[0] + '\n' + SCRIPT.format(
+                module=module, function=function)
         super().write_script(script_name, contents, mode, *ignored)
 
 

@@ -164,7 +164,7 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     # for the episode report's subscription to ~/state.
     assert ('start_requires_subscribers:=[/joint_states@recorder, /clock@recorder, '
             '/effort_controller/commands@recorder, /reference@recorder, '
-            '/controller/state@recorder, /controller/state@bringup_monitor]') in lines['arm_sim']
+            '/controller/state@recorder, /arm_sim/done@bringup_monitor]') in lines['arm_sim']
     assert 'start_gate_timeout:=15.0' in lines['arm_sim']
     assert f'output:={tmp_path / "bag"}' in lines['recorder']
     assert bringup.main(['--dry-run', '--no-report']) == 0  # no report: no gate
@@ -368,8 +368,9 @@ def test_installed_executables_run_without_sourcing(tmp_path):
 def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     """--param controller:learn_online:=true: a trainer, episodes, Ctrl-C; no traceback."""
     path = short_scenario(tmp_path, 0.5)
+    # SIGINT timeout 20 s: under a full test run's load the trainer took > 5 s to stop.
     proc = run_bringup(['--scenario', str(path), '--param', 'controller:learn_online:=true',
-                        '--loop'], tmp_path)
+                        '--loop', '--sigint-timeout', '20'], tmp_path)
     lines = []
     try:
         end = time.monotonic() + 90
@@ -390,5 +391,5 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     assert '[bringup] started trainer' in out
     assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
     summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)
-    assert 'trainer: exit code 0' in summary and 'SIGKILL' not in summary, summary
+    assert 'trainer: exit code 0' in summary and 'SIGTERM' not in summary, summary
     assert not any(pid_alive(p) for p in child_pids(out))

@@ -37,8 +37,8 @@ from typing import Dict, List, Optional, Tuple
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
-from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC, LAWS,
-                               MODES, RECORDER_NODE, TRAINER_NODE)
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, LAWS, MODES,
+                               RECORDER_NODE, TRAINER_NODE)
 from nnftsmc_ros.tools.launch import (find_config_dir, gate_entries, LaunchError,
                                       node_command, params_file, parse_param, record_gate,
                                       RECORD_PUBLISHER_DEPTH, ros_args, ros_environment,
@@ -107,8 +107,9 @@ def plan(args) -> List[Tuple[str, List[str]]]:
         overrides[TRAINER_NODE].append(('checkpoint_in', checkpoint))
     gate = gate_entries(record_gate(controller)) if args.record else []
     if not args.no_report and truthy(controller.get('publish_state', True)):
-        # The episode report sees every tick: tick 0 waits for the monitor's subscription.
-        gate += gate_entries([CONTROLLER_STATE_TOPIC], MONITOR_NODE)
+        # The episode report sees every tick: tick 0 waits until the monitor is matched to
+        # the controller's ~/state (it then subscribes to ~/done: tools.monitor).
+        gate += gate_entries([DONE_TOPIC], MONITOR_NODE)
     if gate:
         overrides[ARM_SIM_NODE].append(('start_requires_subscribers', gate))
         overrides[ARM_SIM_NODE].append(('start_gate_timeout', float(args.record_wait)))
@@ -204,13 +205,14 @@ class EpisodeReporter:
     """Prints each episode's errors; with ``loop``, resets for the next episode."""
 
     def __init__(self, loop: bool, episodes: int, stop: threading.Event,
-                 steps: Optional[int] = None):
+                 steps: Optional[int] = None, state: bool = True):
         """Start the monitor node (rclpy in a context of its own); ``steps`` per episode."""
         from nnftsmc_ros.tools.monitor import GraphMonitor
         self.loop, self.episodes, self.stop = loop, episodes, stop
         self.count = 0
         self.pending = threading.Event()
-        self.monitor = GraphMonitor(self._on_done, name=MONITOR_NODE, steps=steps)
+        self.monitor = GraphMonitor(self._on_done, name=MONITOR_NODE, steps=steps,
+                                    wait_for_state=state)
 
     def _on_done(self, summary):
         from nnftsmc_ros.tools.monitor import format_summary
@@ -271,7 +273,8 @@ def run(args) -> int:
         if not args.no_report:
             # First: tick 0 waits for its subscription (start gate).
             steps = load_scenario(args.scenario).steps
-            reporter = EpisodeReporter(args.loop, args.episodes, stop, steps)
+            state = MONITOR_NODE in ' '.join(dict(commands)[ARM_SIM_NODE])  # gated on it
+            reporter = EpisodeReporter(args.loop, args.episodes, stop, steps, state)
         for node, command in commands:
             if stop.is_set():
                 break

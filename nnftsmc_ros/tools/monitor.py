@@ -7,7 +7,10 @@ returns eq. 34's RMS errors per joint: E_s over e1 = q - q_d (rad), E_v over e2 
 (rad/s), and the mean |a| of the learned compensation (N m).  :class:`GraphMonitor` is the
 rclpy side bringup uses: a node in a context of its own (no signal handlers, so the tool keeps
 its own Ctrl-C), spinning in a thread, that calls back when ``/arm_sim/done`` turns true and
-can reset arm_sim and the controller for the next episode.
+can reset arm_sim and the controller for the next episode.  It subscribes to
+``/arm_sim/done`` only once its ``/controller/state`` subscription has matched the
+controller's publisher, so that arm_sim's start gate ``/arm_sim/done@<monitor>`` holds tick 0
+until the monitor can see every row.
 """
 
 import threading
@@ -73,10 +76,18 @@ class GraphMonitor:
 
     #: s without a new row after the end of an episode before it is reported as it is.
     SETTLE = 0.5
+    #: The topic the monitor subscribes to once it is ready (arm_sim's gate: READY_TOPIC@node).
+    READY_TOPIC = DONE_TOPIC
 
     def __init__(self, on_done: Callable[[Optional[dict]], None], name: str = 'bringup_monitor',
-                 steps: Optional[int] = None):
-        """Create the context and node and start spinning (``steps``: see EpisodeErrors)."""
+                 steps: Optional[int] = None, wait_for_state: bool = True):
+        """
+        Create the context and node and start spinning.
+
+        ``steps``: see EpisodeErrors; ``wait_for_state``: subscribe to ``~/done`` only once
+        ``/controller/state`` is matched (False: at once, for a controller that does not
+        publish its state).
+        """
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -94,9 +105,14 @@ class GraphMonitor:
         loop = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(Float64MultiArray, CONTROLLER_STATE_TOPIC,
-                                      self._on_state, loop)
-        self.node.create_subscription(Bool, DONE_TOPIC, self._on_done_msg, latched)
+        self._state_sub = self.node.create_subscription(
+            Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, loop)
+        # Ready (READY_TOPIC@<name> in arm_sim's start gate) only once the controller's
+        # ~/state publisher is matched: the latched ~/done is subscribed to then.
+        self._done_sub = None
+        self._done_args = (Bool, DONE_TOPIC, self._on_done_msg, latched)
+        if not wait_for_state:
+            self._done_sub = self.node.create_subscription(*self._done_args)
         self._clients = [self.node.create_client(Trigger, f'/{node}/reset')
                          for node in (CONTROLLER_NODE, ARM_SIM_NODE)]
         self._trigger = Trigger
@@ -128,7 +144,11 @@ class GraphMonitor:
         self._was_done = done
 
     def _on_timer(self):
-        """Report an ended episode once its rows are in (all, or none for SETTLE s)."""
+        """Get ready; report an ended episode once its rows are in (all, or none for SETTLE s)."""
+        if self._done_sub is None:
+            if self._state_sub.get_publisher_count() >= 1:
+                self._done_sub = self.node.create_subscription(*self._done_args)
+            return
         if self._done_at is None:
             return
         with self._lock:
