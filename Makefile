@@ -35,11 +35,12 @@ test: $(BUILT)
 	$(BIN)/colcon test-result --verbose
 
 # The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
-# only the modules marked unit are collected, so no ROS module is even imported.
+# only the modules marked unit are collected, so no ROS module is even imported.  The
+# linters (make test runs them) are left out: 32 s of CPU for the rest.
 UNIT_TESTS = $(shell grep -l '^pytestmark = pytest.mark.unit' test/test_*.py)
 test-unit: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m 'unit and not ros and not processes' \
-	    $(UNIT_TESTS)
+	$(BIN)/python -m pytest -q -p no:cacheprovider \
+	    -m 'unit and not ros and not processes and not linter' $(UNIT_TESTS)
 
 # An interactive shell with every executable on PATH (nnftsmc, bringup, arm_sim, ...):
 # the venv, install/setup.bash and install/nnftsmc_ros/lib/nnftsmc_ros (setup.sh).  The
