@@ -186,3 +186,16 @@ def test_every_help_shows_the_defaults(verb, capsys, monkeypatch):
             assert 'default' in block.lower(), (verb, block)
             checked += 1
     assert checked >= 1 or verb == 'bag', verb  # bag: subcommands, no options
+
+
+def test_train_never_overwrites_the_shipped_checkpoint_by_default(tmp_path, capsys):
+    """train's --output default is outside checkpoints/; bad paths fail before training."""
+    from nnftsmc_ros.learning.compensator import default_checkpoint_path
+    from nnftsmc_ros.tools import train
+    output = train.build_parser().parse_args([]).output
+    assert os.path.abspath(output) != default_checkpoint_path()
+    assert 'checkpoints' not in output.split(os.sep)
+    assert cli.run_verb('train', ['--scenario', str(tmp_path / 'missing.yaml')]) == 1
+    assert cli.run_verb('train', ['--output', str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert 'missing.yaml' in err and 'is a directory' in err and 'Traceback' not in err
