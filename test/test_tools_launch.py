@@ -189,7 +189,7 @@ def test_every_help_shows_the_defaults(verb, capsys, monkeypatch):
 
 
 def test_train_never_overwrites_the_shipped_checkpoint_by_default(tmp_path, capsys):
-    """train's --output default is outside checkpoints/; bad paths fail before training."""
+    """The --output default of train is outside checkpoints/; bad paths fail at once."""
     from nnftsmc_ros.learning.compensator import default_checkpoint_path
     from nnftsmc_ros.tools import train
     output = train.build_parser().parse_args([]).output
