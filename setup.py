@@ -3,31 +3,47 @@
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.install_scripts import install_scripts
 
 package_name = 'nnftsmc_ros'
 
-# Every executable, as `ros2 run nnftsmc_ros <name>` would start it.
-EXECUTABLES = {
-    'arm_sim': 'nnftsmc_ros.nodes.arm_sim:main',
-    'controller': 'nnftsmc_ros.nodes.controller:main',
-    'trainer': 'nnftsmc_ros.nodes.trainer:main',
-    'recorder': 'nnftsmc_ros.nodes.recorder:main',
-    'player': 'nnftsmc_ros.nodes.player:main',
-    'foxglove_bridge': 'nnftsmc_ros.nodes.foxglove_bridge:main',
-    'benchmark': 'nnftsmc_ros.tools.benchmark:main',
-    'train': 'nnftsmc_ros.tools.train:main',
-    'bringup': 'nnftsmc_ros.tools.bringup:main',
-    'echo': 'nnftsmc_ros.tools.echo:main',
-    'plot': 'nnftsmc_ros.tools.plot:main',
-    'demo': 'nnftsmc_ros.tools.demo:main',
-    'bag': 'nnftsmc_ros.tools.bag:main',
-    'bag_benchmark': 'nnftsmc_ros.tools.bag_benchmark:main',
-    'ros_benchmark': 'nnftsmc_ros.tools.ros_benchmark:main',
-    'train_from_bags': 'nnftsmc_ros.tools.train_from_bags:main',
-    'headless_bag': 'nnftsmc_ros.tools.headless_bag:main',
-    'ddpg_eval': 'nnftsmc_ros.tools.ddpg_eval:main',
-    'weights_key': 'nnftsmc_ros.tools.weights_key:main',
-}
+# Every executable, as `ros2 run nnftsmc_ros <name>` would start it: the nodes, the umbrella
+# command `nnftsmc <verb>` and, as its aliases, the per-tool executables.
+NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'foxglove_bridge')
+TOOLS = ('benchmark', 'train', 'bringup', 'echo', 'plot', 'demo', 'bag', 'bag_benchmark',
+         'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval')
+EXECUTABLES = {name: f'nnftsmc_ros.nodes.{name}:main' for name in NODES}
+EXECUTABLES['nnftsmc'] = 'nnftsmc_ros.tools.cli:main'
+EXECUTABLES.update({name: f'nnftsmc_ros.tools.cli:{name}' for name in TOOLS})
+EXECUTABLES['weights_key'] = 'nnftsmc_ros.tools.weights_key:main'
+
+# The installed executables: a few lines that find the package's site-packages next to the
+# script (no `source install/setup.bash` needed; an explicit PYTHONPATH still wins) and call
+# the entry point, instead of setuptools' template, which looks the entry point up with
+# importlib.metadata (a raw PackageNotFoundError without the sourced PYTHONPATH, and slow
+# imports before a node can defer Ctrl-C).
+SCRIPT = """import os as _os, sys as _sys  # nnftsmc_ros: the package next to this script
+_site = _os.path.normpath(_os.path.join(_os.path.dirname(_os.path.realpath(__file__)), '..',
+                          'python%d.%d' % _sys.version_info[:2], 'site-packages'))
+if _os.path.isdir(_site) and _site not in [_os.path.normpath(p) for p in _sys.path]:
+    _sys.path.append(_site)
+from {module} import {function}
+_sys.exit({function}())
+"""
+
+
+class InstallScripts(install_scripts):
+    """Write each console script of EXECUTABLES as :data:`SCRIPT`, with its shebang."""
+
+    def write_script(self, script_name, contents, mode='t', *ignored):
+        """Replace setuptools' entry-point script by SCRIPT, then write it."""
+        target = EXECUTABLES.get(script_name)
+        if target and 'b' not in mode and contents.startswith('#!'):
+            module, function = target.split(':')
+            contents = contents.partition('\n')[0] + '\n' + SCRIPT.format(
+                module=module, function=function)
+        super().write_script(script_name, contents, mode, *ignored)
+
 
 setup(
     name=package_name,
@@ -49,6 +65,7 @@ setup(
     description='DDPG-NNFTSMC learned sliding mode control of a two-link arm on ROS 2.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
+    cmdclass={'install_scripts': InstallScripts},
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
     },

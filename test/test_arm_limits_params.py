@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit
+
 
 def test_torque_limit_parsing_and_clamp():
     """A number is both joints' limit, a list per joint; bad values are refused by name."""

@@ -11,6 +11,8 @@ from nnftsmc_ros.control.simulate import build_law, build_plant, run_episode
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 def scenario(duration=0.01, **changes):
     """Return paper_default with another duration (s)."""

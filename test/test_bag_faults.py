@@ -14,6 +14,8 @@ from nnftsmc_ros.tools import bag as bag_tool
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit
+
 TOPIC = '/faults/data'
 TYPE = 'std_msgs/msg/String'
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 GOOD = default_checkpoint_path()
-pytestmark = pytest.mark.skipif(GOOD is None, reason='no shipped checkpoint')
+pytestmark = [pytest.mark.unit,
+              pytest.mark.skipif(GOOD is None, reason='no shipped checkpoint')]
 
 
 def _good_bytes():

@@ -7,6 +7,8 @@ from nnftsmc_ros.control.parameters import (check_start, check_value, gain_param
                                             PARAMETERS, plan_changes)
 import pytest
 
+pytestmark = pytest.mark.unit
+
 NUMERIC = [name for name, spec in PARAMETERS.items()
            if isinstance(spec.default, (int, float)) and not isinstance(spec.default, bool)]
 

@@ -16,6 +16,8 @@ from nnftsmc_ros.learning.compensator import default_checkpoint_path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 NAMES = ('joint1', 'joint2')
 Q, DQ = (0.1, -0.05), (0.2, 0.4)
 

@@ -25,6 +25,8 @@ from nnftsmc_ros.ros.foxglove_channels import (build_layout, ChannelBook, check_
                                                SCHEMA_ENCODING)
 import pytest
 
+pytestmark = pytest.mark.processes
+
 REPO = Path(__file__).resolve().parents[1]
 LAYOUT = REPO / 'config' / 'foxglove' / 'nnftsmc_layout.json'
 #: The subprotocols a client offers; the SDK (0.30.3) accepts only the second (see

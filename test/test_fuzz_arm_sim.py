@@ -19,6 +19,8 @@ from nnftsmc_ros.arm.sim_loop import ArmSimCore
 import pytest
 import yaml
 
+pytestmark = pytest.mark.unit
+
 SETTINGS = settings(max_examples=150, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
 BASE = load_scenario()

@@ -18,6 +18,9 @@ from nnftsmc_ros.control.state_check import MAX_POSITION, MAX_VELOCITY
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, REJECTED, REPEATED, SAFE,
                                       SAFE_TORQUE)
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_compensator
+import pytest
+
+pytestmark = pytest.mark.unit
 
 SCENARIO = load_scenario()
 JOINTS = ['joint1', 'joint2']

@@ -10,6 +10,8 @@ from nnftsmc_ros.control.gain_sweep import edge, nice_values, run
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_compensator
 import pytest
 
+pytestmark = pytest.mark.unit
+
 DOC = os.path.join(os.path.dirname(__file__), '..', 'doc', 'ros_graph.md')
 #: Bounds that are not stability edges (compute time; numeric range of |e1|^gamma).
 NOT_STABILITY = {('rbf_smc', 'nodes'), ('nnftsmc', 'gamma'), ('ddpg_nnftsmc', 'gamma')}

@@ -6,6 +6,8 @@ from nnftsmc_ros.control import metrics
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 def test_reaching_time_first_entry_and_stays_by_hand():
     dt = 0.5

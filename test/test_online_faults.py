@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 import torch
 
+pytestmark = pytest.mark.unit
+
 SMALL = OnlineConfig(min_buffer=64, batch_size=32, warm_updates=20, critic_warmup=5,
                      publish_every=10, buffer_size=5000, holdout_size=500)
 

@@ -13,9 +13,12 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, Compens
 from nnftsmc_ros.learning.live import TransitionRecorder
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 import numpy as np
+import pytest
 import torch
 
 _DDPG_FIELDS = set(ONLINE_DDPG._fields)
+
+pytestmark = pytest.mark.unit
 
 
 def make_trainer(checkpoint_out='', **params):

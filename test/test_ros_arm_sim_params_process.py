@@ -3,6 +3,9 @@
 import subprocess
 
 from nnftsmc_ros.tools.ros_runner import node_command, ros_environment, stop_processes
+import pytest
+
+pytestmark = pytest.mark.processes
 
 BAD = [
     ('watchdog_timeout:=.nan', 'watchdog_timeout: must be finite'),

@@ -21,6 +21,8 @@ from ros_graph_test_utils import Probe
 from std_srvs.srv import Trigger
 from test_control_step import write_bad_checkpoints
 
+pytestmark = pytest.mark.processes
+
 Q, DQ = (0.1, -0.05), (0.2, 0.4)
 
 

@@ -9,6 +9,9 @@ from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.arm.sim_loop import ArmSimCore
 from nnftsmc_ros.ros.diagnostics import (format_value, key_values, make_array, make_status,
                                          status_dict)
+import pytest
+
+pytestmark = pytest.mark.unit
 
 
 def test_values_become_key_value_strings():
@@ -49,6 +52,7 @@ def test_arm_sim_status_levels():
         assert key in pairs
 
 
+@pytest.mark.processes
 def test_core_modules_import_no_rclpy():
     """arm_sim's core (and the diagnostics builder) load without rclpy (a fresh interpreter)."""
     import subprocess

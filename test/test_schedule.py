@@ -5,6 +5,8 @@ from nnftsmc_ros.learning.schedule import (CRITIC_WARMUP, DDPG, PhaseSchedule,
 from nnftsmc_ros.learning.training import quick_config, TrainConfig, training_schedule
 import pytest
 
+pytestmark = pytest.mark.unit
+
 
 def test_phases_by_update_count():
     """Warm start, then the critic warm-up with the actor frozen, then full DDPG."""

@@ -12,6 +12,8 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 T0 = 1_700_000_000_123_456_789  # 2023-11-14T22:13:20.123456789Z
 N = 50
 WALL = 5_000_000  # ns of log time per tick: the lockstep graph runs at 1/5 of real time

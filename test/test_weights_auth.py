@@ -10,6 +10,8 @@ from nnftsmc_ros.learning.weights_auth import (AuthError, ensure_key, generate_k
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.unit
+
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
 

@@ -58,13 +58,18 @@ def load_inputs(checkpoint, scenario_paths, json_path):
 
 def main(argv=None):
     """Print the comparison table (and JSON with --json); return 0 (1 on a bad input)."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     p = argparse.ArgumentParser(prog='ddpg_eval', description=__doc__.split('\n\n')[0].strip())
+    p.formatter_class = HelpFormatter
     p.add_argument('scenarios', nargs='*', help='scenario YAML files (default scenario first)')
     p.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
+    p.add_argument('--scenario', action='append', default=[], metavar='FILE',
+                   help='one more scenario YAML (repeatable; same as the positional ones)')
     p.add_argument('--json', default=None, help='also write the numbers to this file')
     args = p.parse_args(argv)
     try:
-        path, (trained, meta), scenarios = load_inputs(args.checkpoint, args.scenarios,
+        path, (trained, meta), scenarios = load_inputs(args.checkpoint,
+                                                       list(args.scenarios) + list(args.scenario),
                                                        args.json)
     except ValueError as exc:
         print(f'ddpg_eval: error: {exc}', file=sys.stderr)
@@ -97,4 +102,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))

@@ -24,14 +24,16 @@ import os
 import sys
 import time
 
-from .bringup import node_command
+from .launch import isolate_this_process, ros_args, start_node
+from .monitor import wait_for_latched
 from .procs import ProcessGroup
-from .ros_runner import ros_environment, run_ros_episode
+from .ros_runner import run_ros_episode
 from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
 from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
+from ..names import TRAINER_NODE, WEIGHTS_TOPIC
 from ..reporting.report import (effort_table_md, is_paper_scenario, law_label,
                                 learning_table_md, paper_tables_md, write_figures,
                                 write_results, write_training_curve)
@@ -42,6 +44,7 @@ def prepare_scenario(path, duration, out_dir):
     import yaml
     path = path or default_scenario_path()
     if duration is None:
+        load_scenario(path)  # validate before anything starts
         return os.path.abspath(path)
     with open(path, 'r', encoding='utf-8') as f:
         data = yaml.safe_load(f)
@@ -70,10 +73,15 @@ def learn_online(scenario_path, run_dir, episodes, untrained, seed, bags, log,
     learned = os.path.join(run_dir, 'online_compensator.npz')
     curve = []
     with ProcessGroup(output=log, log_dir=os.path.join(run_dir, 'logs')) as group:
-        cmd = node_command('trainer') + [
-            '--ros-args', '-p', f'checkpoint_in:={untrained}', '-p', f'checkpoint_out:={learned}',
-            '-p', f'seed:={seed}', '-p', f'warm_updates:={warm_updates}']
-        trainer = group.start('trainer', cmd, env=ros_environment())
+        trainer = start_node(group, TRAINER_NODE, args=ros_args(params=[
+            ('checkpoint_in', untrained), ('checkpoint_out', learned), ('seed', seed),
+            ('warm_updates', warm_updates)]))
+        # The first episode starts once the trainer is up (its latched weights are out): a
+        # trainer still importing torch when a short run ends would never have learned.
+        from std_msgs.msg import Float64MultiArray
+        if not wait_for_latched(WEIGHTS_TOPIC, Float64MultiArray, 120.0, trainer.running):
+            raise RuntimeError('the trainer did not come up within 120 s: '
+                               + trainer.describe())
         for k in range(1, episodes + 1):
             if not trainer.running():
                 raise RuntimeError('the trainer died: ' + trainer.describe())
@@ -205,7 +213,9 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
 
 def main(argv=None):
     """Run the demo; return 0 on success."""
+    from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='demo', description=__doc__.split('\n')[1])
+    parser.formatter_class = HelpFormatter
     parser.add_argument('--episodes', type=int, default=4, help='online-learning episodes')
     parser.add_argument('--output', default=None, help='run directory (default runs/<id>)')
     parser.add_argument('--scenario', default=None, help='scenario YAML (default: the paper)')
@@ -229,6 +239,7 @@ def main(argv=None):
     run_dir = os.path.abspath(ns.output or os.path.join('runs', f'{started:%Y%m%d-%H%M%S}'))
     os.makedirs(os.path.join(run_dir, 'bags'), exist_ok=True)
     t0 = time.monotonic()
+    isolate_this_process()  # its own waits talk to the nodes it starts
     try:
         scenario_path = prepare_scenario(ns.scenario, ns.duration, run_dir)
         _say(f'[demo] writing to {run_dir}')
@@ -268,4 +279,5 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))
