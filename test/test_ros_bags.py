@@ -8,7 +8,7 @@ import collections
 from pathlib import Path
 
 from nnftsmc_ros.bags import BagReader
-from nnftsmc_ros.nodes.arm_sim import parse_start_gate
+from nnftsmc_ros.arm.start_gate import parse_start_gate
 from nnftsmc_ros.tools.ros_runner import bag_plan, run_ros_episode
 import pytest
 from rclpy.serialization import deserialize_message

@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.nodes.controller import Controller
-from nnftsmc_ros.tools.ros_runner import node_command, ros_environment
+from nnftsmc_ros.tools.launch import node_command, ros_environment
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
