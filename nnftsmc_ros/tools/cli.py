@@ -45,6 +45,8 @@ VERBS = {
     'bag-benchmark': ('nnftsmc_ros.tools.bag_benchmark', 'recorder (or player) at 1 kHz: '
                       'loss and CPU'),
     'headless-bag': ('nnftsmc_ros.tools.headless_bag', 'write a bag of a headless run'),
+    'fault-campaign': ('nnftsmc_ros.tools.fault_campaign', 'SIGINT / SIGKILL the nodes at '
+                       'random moments: deaths, non-finite outputs, data lost'),
 }
 #: The installed per-tool executables (setup.py console scripts) and their verbs.
 ALIASES = {verb.replace('-', '_'): verb for verb in VERBS}
