@@ -4,7 +4,7 @@
 controller:
   ros__parameters:
     scenario_file: ''          # empty: the packaged config/scenarios/paper_default.yaml
-    control_law: nnftsmc       # tsmc | ntsmc | rbf_smc | nnftsmc | ddpg_nnftsmc
+    control_law: nnftsmc       # tsmc | ntsmc | rbf_smc | nnftsmc | ddpg_nnftsmc | tde_nnftsmc
     checkpoint: ''             # ddpg_nnftsmc compensator (npz); empty: none, a = 0
     learn_online: false        # ddpg_nnftsmc: live learning with the trainer (needs checkpoint)
     transitions_every: 100     # learn_online: ticks per transition batch
@@ -63,3 +63,20 @@ controller:
       epsilon: 0.0
       switching_boundary: 0.0
       e2_boundary: 0.05
+    tde_nnftsmc:
+      alpha: 10.0
+      beta: 10.0
+      gamma: 2.272727272727273
+      eta: 1.9090909090909092
+      kd: 160.0
+      Lambda: 0.0
+      epsilon: 0.0
+      switching_boundary: 0.0
+      e2_boundary: 0.05
+      kv1: 400.0
+      kv2: 200.0
+      lambda_small: 25.0
+      lambda_large: 1.5
+      e_corner: 0.01
+      a_max1: 400.0
+      a_max2: 200.0

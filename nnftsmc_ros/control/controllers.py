@@ -38,7 +38,7 @@ import numpy as np
 
 from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
 
-LAW_NAMES = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc')
+LAW_NAMES = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc', 'tde_nnftsmc')
 
 #: Layout of the signal vector handed to a DDPG-NNFTSMC compensator each tick.
 SIGNAL_NAMES = ('q1', 'q2', 'dq1', 'dq2', 'qd1', 'qd2', 'dqd1', 'dqd2', 'ddqd1', 'ddqd2',
@@ -383,7 +383,93 @@ class DDPGNNFTSMC(NNFTSMC):
                 'compensator_us': self.compensator_us}
 
 
-LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC)}
+# --- TDE-NNFTSMC: the non-learned expert of the DDPG compensator, as a law of its own. ---
+
+DEFAULT_GAINS['tde_nnftsmc'] = {
+    'alpha': 10.0, 'beta': 10.0, 'gamma': 25.0 / 11.0, 'eta': 21.0 / 11.0, 'kd': 160.0,
+    'Lambda': 0.0, 'epsilon': 0.0, 'switching_boundary': 0.0, 'e2_boundary': 0.05,
+    # Needed compensation a* = D_tde - kv (e2 - e2_ref(e1)) (learning.compensator design).
+    'kv1': 400.0, 'kv2': 200.0, 'lambda_small': 25.0, 'lambda_large': 1.5, 'e_corner': 0.01,
+    'a_max1': 400.0, 'a_max2': 200.0,
+}
+_RULES.update({
+    'kv1': (0.0, True, None), 'kv2': (0.0, True, None), 'lambda_small': (0.0, True, None),
+    'lambda_large': (0.0, True, None), 'e_corner': (0.0, False, None),
+    'a_max1': (0.0, False, None), 'a_max2': (0.0, False, None),
+})
+
+
+class TDENNFTSMC(NNFTSMC):
+    """
+    TDE-NNFTSMC: NNFTSMC with a time-delay estimate of D and a designed reaching term.
+
+    The non-learned expert that the DDPG compensator is warm-started on
+    (``learning.compensator.needed_compensation`` fed with the time-delay feature), as a law:
+    time-delay control with a nonsingular terminal sliding surface, the classical design of
+    Jin, Lee, Chang & Choi, "Practical nonsingular terminal sliding-mode control of robot
+    manipulators for high-accuracy tracking control", IEEE Trans. Ind. Electron. 56(9),
+    3593-3601, 2009.  Per tick::
+
+        tau   = tau_NNFTSMC(Lambda = epsilon = 0, e2_boundary 0.05 rad/s) + a      (eq. 11-12)
+        D_tde = tau_prev - M~(q_prev) (dq - dq_prev)/dt - C~(q_prev, dq_prev) dq_prev  (eq. 2)
+        a*_j  = D_tde,j - kv_j (e2_j - e2_ref(e1_j))                                 N m
+        e2_ref(e1) = -(lambda_l e1 + (lambda_s - lambda_l) e_c tanh(e1 / e_c))        rad/s
+        a_j   = a_max_j tanh(a*_j / a_max_j)                                         N m
+
+    with tau_prev the law's own output of the last tick (N m; the law does not know a plant
+    torque limit), kv = (400, 200) N m s/rad, lambda_s = 25 1/s, lambda_l = 1.5 1/s,
+    e_c = 0.01 rad, a_max = (400, 200) N m.  D_tde = 0 on the first tick after a reset.
+    With the exact nominal model (rho^ = rho) and a D that is constant over the tick,
+    D_tde = D exactly, so the law cancels D (test_tde_nnftsmc_cancels_known_d).
+    """
+
+    name = 'tde_nnftsmc'
+
+    def reset(self):
+        """Forget the previous tick (torque, q2, dq) and the estimate."""
+        super().reset()
+        self._prev = None
+        self.tau_prev = (0.0, 0.0)
+        self.d_hat = (0.0, 0.0)
+        self.compensation = (0.0, 0.0)
+
+    def compute(self, t, q, dq, qd, dqd, ddqd):
+        """Return the TDE-NNFTSMC torque, N m."""
+        g = self.gains
+        e11, e12 = q[0] - qd[0], q[1] - qd[1]
+        e21, e22 = dq[0] - dqd[0], dq[1] - dqd[1]
+        tau1, tau2, s1, s2 = nnftsmc_kernel(g, self.nominal, q[1], dq[0], dq[1],
+                                            e11, e12, e21, e22, ddqd[0], ddqd[1])
+        self.s = (s1, s2)
+        prev = self._prev
+        if prev is None:
+            d1 = d2 = 0.0
+        else:
+            m11, m12, m22, cd1, cd2 = self.nominal.terms(prev[0], prev[1], prev[2])
+            acc1, acc2 = (dq[0] - prev[1]) / self.dt, (dq[1] - prev[2]) / self.dt
+            d1 = self.tau_prev[0] - m11 * acc1 - m12 * acc2 - cd1
+            d2 = self.tau_prev[1] - m12 * acc1 - m22 * acc2 - cd2
+        self._prev = (q[1], dq[0], dq[1])
+        self.d_hat = (d1, d2)
+        ls, ll, ec = g['lambda_small'], g['lambda_large'], g['e_corner']
+        ref1 = -(ll * e11 + (ls - ll) * ec * math.tanh(e11 / ec))
+        ref2 = -(ll * e12 + (ls - ll) * ec * math.tanh(e12 / ec))
+        am1, am2 = g['a_max1'], g['a_max2']
+        a1 = am1 * math.tanh((d1 - g['kv1'] * (e21 - ref1)) / am1)
+        a2 = am2 * math.tanh((d2 - g['kv2'] * (e22 - ref2)) / am2)
+        if not (math.isfinite(a1) and math.isfinite(a2)):
+            a1 = a2 = 0.0  # a non-finite estimate (bad input) never reaches the arm
+        self.compensation = (a1, a2)
+        tau1, tau2 = tau1 + a1, tau2 + a2
+        self.tau_prev = (tau1, tau2)
+        return tau1, tau2
+
+    def diagnostics(self):
+        """Return s, the time-delay estimate D_tde (N m) and the compensation a (N m)."""
+        return {'s': self.s, 'd_hat': self.d_hat, 'compensation': self.compensation}
+
+
+LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC, TDENNFTSMC)}
 
 
 def make_law(name, nominal, dt, gains=None, compensator=None):

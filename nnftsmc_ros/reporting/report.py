@@ -20,7 +20,7 @@ PAPER_RESULTS = {
 }
 
 LABELS = {'tsmc': 'TSMC', 'ntsmc': 'NTSMC', 'rbf_smc': 'RBF-SMC', 'nnftsmc': 'NNFTSMC',
-          'ddpg_nnftsmc': 'DDPG-NNFTSMC'}
+          'ddpg_nnftsmc': 'DDPG-NNFTSMC', 'tde_nnftsmc': 'TDE-NNFTSMC'}
 
 #: Figure file names (paper's Figures 4-8) and what each plots.
 FIGURES = (
