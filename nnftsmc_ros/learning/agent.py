@@ -149,6 +149,12 @@ class DDPGConfig(NamedTuple):
     """Divide the actor's Q term by the batch's mean |Q| (TD3+BC scaling; False: eq. 25)."""
     logit_bound: float = 0.0
     """Penalise actor pre-activations beyond +-this in the BC losses (0: off), see bc_update."""
+    twin_critics: bool = False
+    """TD3's clipped double Q: two critics, the Bellman target takes the smaller (False: one)."""
+    actor_hidden: tuple = ACTOR_HIDDEN
+    """Hidden layer sizes of the actor (the paper's 32, 64 by default)."""
+    critic_hidden: tuple = CRITIC_HIDDEN
+    """Hidden layer sizes of the critic(s) (the paper's 32, 32 by default)."""
 
 
 class UpdateInfo(NamedTuple):
@@ -169,14 +175,23 @@ class DDPGAgent:
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
         self.config = config
-        self.actor = Actor(self.obs_dim, self.act_dim)
-        self.critic = Critic(self.obs_dim, self.act_dim)
+        self.actor = Actor(self.obs_dim, self.act_dim, tuple(config.actor_hidden))
+        self.critic = Critic(self.obs_dim, self.act_dim, tuple(config.critic_hidden))
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_target = copy.deepcopy(self.critic)
         for p in list(self.actor_target.parameters()) + list(self.critic_target.parameters()):
             p.requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        critic_params = list(self.critic.parameters())
+        self.critic2 = self.critic2_target = None
+        if config.twin_critics:
+            # Created after the paper's networks: with the option off, seeded runs are unchanged.
+            self.critic2 = Critic(self.obs_dim, self.act_dim, tuple(config.critic_hidden))
+            self.critic2_target = copy.deepcopy(self.critic2)
+            for p in self.critic2_target.parameters():
+                p.requires_grad_(False)
+            critic_params += list(self.critic2.parameters())
+        self.critic_opt = torch.optim.Adam(critic_params, lr=config.critic_lr)
         self.bc_opt = torch.optim.Adam(self.actor.parameters(), lr=config.bc_lr)
         self.updates = 0
 
@@ -192,8 +207,14 @@ class DDPGAgent:
             a = np.clip(a + noise, -1.0, 1.0)
         return a
 
-    def bellman_target(self, rewards, next_obs, dones):
-        """Return y_i = r_i + gamma (1 - done_i) Q'(Gamma_i+1, mu'(Gamma_i+1)) (eq. 23)."""
+    def bellman_target(self, rewards, next_obs, dones, discount=None):
+        """
+        Return y_i = r_i + gamma (1 - done_i) Q'(Gamma_i+1, mu'(Gamma_i+1)) (eq. 23).
+
+        ``discount`` (tensor (n, 1), optional) replaces gamma per sample, e.g. gamma^n of an
+        n-step return (:mod:`.rl`).  With ``twin_critics`` Q' is the smaller of the two target
+        critics (TD3's clipped double Q).
+        """
         with torch.no_grad():
             next_actions = self.actor_target(next_obs)
             c = self.config
@@ -202,14 +223,20 @@ class DDPGAgent:
                                     -c.target_noise_clip, c.target_noise_clip)
                 next_actions = torch.clamp(next_actions + noise, -1.0, 1.0)
             next_q = self.critic_target(next_obs, next_actions)
-            return rewards + (1.0 - dones) * self.config.gamma * next_q
+            if self.critic2 is not None:
+                next_q = torch.minimum(next_q, self.critic2_target(next_obs, next_actions))
+            g = self.config.gamma if discount is None else discount
+            return rewards + (1.0 - dones) * g * next_q
 
-    def critic_loss(self, obs, actions, rewards, next_obs, dones):
-        """Return L = (1/N) sum_i (y_i - Q(Gamma_i, a_i))^2 (eq. 24) as a tensor."""
-        y = self.bellman_target(rewards, next_obs, dones)
-        return torch.mean((y - self.critic(obs, actions)) ** 2)
+    def critic_loss(self, obs, actions, rewards, next_obs, dones, discount=None):
+        """Return L = (1/N) sum_i (y_i - Q(Gamma_i, a_i))^2 (eq. 24) as a tensor (both critics)."""
+        y = self.bellman_target(rewards, next_obs, dones, discount)
+        loss = torch.mean((y - self.critic(obs, actions)) ** 2)
+        if self.critic2 is not None:
+            loss = loss + torch.mean((y - self.critic2(obs, actions)) ** 2)
+        return loss
 
-    def update(self, batch, update_actor=True):
+    def update(self, batch, update_actor=True, discount=None, bc_target=None):
         """
         Run one DDPG step on a :class:`~nnftsmc_ros.learning.replay.Batch`.
 
@@ -218,31 +245,43 @@ class DDPGAgent:
         squared distance to the batch's aux targets, when set); then both targets move by
         eq. 26. ``update_actor=False`` trains the critic only (critic warm-up).  Optional,
         off by default: gradient-norm clipping (``grad_clip``), delayed actor and target updates
-        (``policy_delay``) and target policy smoothing (``target_noise``), as in TD3.
+        (``policy_delay``) and target policy smoothing (``target_noise``), as in TD3, and twin
+        critics (``twin_critics``).  ``discount`` (array (n,) or (n, 1)) replaces gamma per
+        sample (n-step returns); ``bc_target`` (array (n, act_dim)) replaces ``batch.aux`` as
+        the behaviour-cloning target (e.g. the starting actor's action, :mod:`.rl`).
         """
         obs, actions, rewards, next_obs, dones = (
             torch.as_tensor(x) for x in (batch.obs, batch.actions, batch.rewards,
                                          batch.next_obs, batch.dones))
-        loss_q = self.critic_loss(obs, actions, rewards, next_obs, dones)
+        if discount is not None:
+            discount = torch.as_tensor(np.asarray(discount, dtype=np.float32).reshape(-1, 1))
+        loss_q = self.critic_loss(obs, actions, rewards, next_obs, dones, discount)
         self.critic_opt.zero_grad(set_to_none=True)
         loss_q.backward()
         clip = self.config.grad_clip
         if clip > 0.0:
-            nn.utils.clip_grad_norm_(self.critic.parameters(), clip)
+            params = list(self.critic.parameters())
+            if self.critic2 is not None:
+                params += list(self.critic2.parameters())
+            nn.utils.clip_grad_norm_(params, clip)
         self.critic_opt.step()
         loss_pi = float('nan')
         delay = max(1, int(self.config.policy_delay))
         actor_step = update_actor and self.updates % delay == 0
         if actor_step:
-            for p in self.critic.parameters():
+            frozen = list(self.critic.parameters())
+            if self.critic2 is not None:
+                frozen += list(self.critic2.parameters())
+            for p in frozen:
                 p.requires_grad_(False)
             pi = self.actor(obs)
             q = self.critic(obs, pi)
             loss = -q.mean()
             if self.config.q_normalise:
                 loss = loss / q.abs().mean().detach().clamp_min(1e-6)
-            if self.config.bc_weight > 0.0 and batch.aux is not None:
-                aux = torch.as_tensor(batch.aux[:, :self.act_dim])
+            target = batch.aux if bc_target is None else bc_target
+            if self.config.bc_weight > 0.0 and target is not None:
+                aux = torch.as_tensor(np.asarray(target, dtype=np.float32)[:, :self.act_dim])
                 loss = loss + self.config.bc_weight * torch.mean((pi - aux) ** 2)
                 if self.config.logit_bound > 0.0:
                     loss = loss + self.config.bc_weight * _logit_penalty(
@@ -252,12 +291,14 @@ class DDPGAgent:
             if clip > 0.0:
                 nn.utils.clip_grad_norm_(self.actor.parameters(), clip)
             self.actor_opt.step()
-            for p in self.critic.parameters():
+            for p in frozen:
                 p.requires_grad_(True)
             loss_pi = float(loss.detach())
             soft_update(self.actor_target, self.actor, self.config.tau)
         if actor_step or delay == 1 or not update_actor:
             soft_update(self.critic_target, self.critic, self.config.tau)
+            if self.critic2 is not None:
+                soft_update(self.critic2_target, self.critic2, self.config.tau)
         self.updates += 1
         return UpdateInfo(float(loss_q.detach()), loss_pi)
 
@@ -300,10 +341,16 @@ class DDPGAgent:
         """Copy the current networks into the target networks (eq. 26 with tau = 1)."""
         soft_update(self.actor_target, self.actor, 1.0)
         soft_update(self.critic_target, self.critic, 1.0)
+        if self.critic2 is not None:
+            soft_update(self.critic2_target, self.critic2, 1.0)
 
     def state_dict(self):
         """Return everything needed to resume training (networks, targets, optimisers)."""
-        return {
+        extra = {}
+        if self.critic2 is not None:
+            extra = {'critic2': self.critic2.state_dict(),
+                     'critic2_target': self.critic2_target.state_dict()}
+        return extra | {
             'obs_dim': self.obs_dim, 'act_dim': self.act_dim,
             'config': self.config._asdict(), 'updates': self.updates,
             'actor': self.actor.state_dict(), 'critic': self.critic.state_dict(),
@@ -321,6 +368,9 @@ class DDPGAgent:
         agent.actor_target.load_state_dict(state['actor_target'])
         agent.critic_target.load_state_dict(state['critic_target'])
         agent.actor_opt.load_state_dict(state['actor_opt'])
+        if agent.critic2 is not None:
+            agent.critic2.load_state_dict(state['critic2'])
+            agent.critic2_target.load_state_dict(state['critic2_target'])
         agent.critic_opt.load_state_dict(state['critic_opt'])
         agent.updates = int(state['updates'])
         return agent

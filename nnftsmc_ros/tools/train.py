@@ -34,6 +34,66 @@ def config_to_dict(config):
     return out
 
 
+def _rl_arguments(p):
+    """Add the options of the closed-loop RL stage (:mod:`nnftsmc_ros.learning.rl`)."""
+    from nnftsmc_ros.learning.rl import RLConfig
+    r = RLConfig()
+    g = p.add_argument_group('closed-loop RL stage (learning/rl.py; off with --rl-steps 0)')
+    g.add_argument('--rl-steps', type=int, default=0,
+                   help='env ticks of the RL stage after the warm start / DDPG (0: none)')
+    g.add_argument('--rl-start', default=None,
+                   help='start the RL stage from this checkpoint (skips warm start and DDPG)')
+    g.add_argument('--rl-decision-period', type=int, default=r.decision_period,
+                   help='ticks per decision (action repeat)')
+    g.add_argument('--rl-n-step', type=int, default=r.n_step, help='n-step return (decisions)')
+    g.add_argument('--rl-gamma', type=float, default=r.gamma, help='discount per decision')
+    g.add_argument('--rl-actor-lr', type=float, default=r.agent.actor_lr)
+    g.add_argument('--rl-critic-lr', type=float, default=r.agent.critic_lr)
+    g.add_argument('--rl-noise', type=float, default=r.noise_sigma,
+                   help='exploration noise std (normalised action)')
+    g.add_argument('--rl-critic-warmup', type=int, default=r.critic_warmup)
+    g.add_argument('--rl-bc-start', type=float, default=r.bc_start,
+                   help='weight of (mu - mu_start)^2 at the first actor update')
+    g.add_argument('--rl-bc-end', type=float, default=r.bc_end)
+    g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
+                   help='share of the actor updates over which the BC weight decays')
+    g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
+    g.add_argument('--rl-policy-delay', type=int, default=r.agent.policy_delay)
+    g.add_argument('--rl-target-noise', type=float, default=r.agent.target_noise)
+    g.add_argument('--rl-reward-scale', type=float, default=r.reward.scale)
+    g.add_argument('--rl-reward-e2', type=float, default=r.reward.e2,
+                   help='weight of the velocity-error term')
+    g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
+                   help='weight of the action-rate term')
+    g.add_argument('--rl-initial-error', type=float, nargs=2, default=list(r.initial_error),
+                   metavar=('START', 'END'), help='curriculum of the initial error, rad')
+    g.add_argument('--rl-curriculum', type=float, default=r.curriculum,
+                   help='share of the stage over which the curriculum moves')
+    g.add_argument('--rl-validate-every', type=int, default=r.validate_every)
+    g.add_argument('--rl-validation-arms', type=int, default=r.validation_arms)
+    g.add_argument('--rl-validation-s', type=float, default=r.validation_s)
+
+
+def rl_config_from_args(args, base):
+    """Return the :class:`RLConfig` of the command line (``base``: the TrainConfig)."""
+    from nnftsmc_ros.learning.rl import RLConfig
+    r = RLConfig()
+    return dataclasses.replace(
+        r, steps=args.rl_steps, decision_period=args.rl_decision_period,
+        n_step=args.rl_n_step, gamma=args.rl_gamma, noise_sigma=args.rl_noise,
+        critic_warmup=args.rl_critic_warmup, bc_start=args.rl_bc_start, bc_end=args.rl_bc_end,
+        bc_decay=args.rl_bc_decay, seed=args.seed, threads=args.threads,
+        initial_error=tuple(args.rl_initial_error), curriculum=args.rl_curriculum,
+        validate_every=args.rl_validate_every, validation_arms=args.rl_validation_arms,
+        validation_s=args.rl_validation_s, base=base,
+        agent=r.agent._replace(actor_lr=args.rl_actor_lr, critic_lr=args.rl_critic_lr,
+                               twin_critics=not args.rl_single_critic,
+                               policy_delay=args.rl_policy_delay,
+                               target_noise=args.rl_target_noise),
+        reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
+                                   du=args.rl_reward_du))
+
+
 def build_parser():
     """Return the argument parser."""
     from nnftsmc_ros.learning.training import TrainConfig
@@ -59,12 +119,19 @@ def build_parser():
                    help='weight of the (e1/0.1)^2 and (e2/1)^2 reward terms')
     p.add_argument('--reward-du', type=float, default=d.reward.du,
                    help='weight of the action-rate reward term')
+    _rl_arguments(p)
     p.add_argument('--output', default=os.path.join('checkpoints', 'ddpg_compensator.npz'))
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
     p.add_argument('--quiet', action='store_true')
     return p
+
+
+def _no_first_stage(rl, config):
+    """Return a TrainResult-like record for a run that only has the RL stage."""
+    from nnftsmc_ros.learning.training import TrainResult
+    return TrainResult(rl.agents, rl.weights, [], 0.0, 0, 0, 0, config)
 
 
 def main(argv=None):
@@ -86,31 +153,55 @@ def main(argv=None):
         if not args.quiet:
             print(json.dumps(entry), flush=True)
 
-    result = train(config, progress=progress)
+    if args.rl_start:
+        from nnftsmc_ros.learning.compensator import load_checkpoint
+        start, _ = load_checkpoint(args.rl_start)
+        result = None
+    else:
+        result = train(config, progress=progress)
+        start = result.weights
+    rl = None
+    if args.rl_steps > 0:
+        from nnftsmc_ros.learning.rl import train_rl
+        rl_cfg = rl_config_from_args(args, config)
+        rl = train_rl(rl_cfg, start=start, progress=progress,
+                      wall_offset=result.wall_s if result else 0.0,
+                      tick_offset=result.env_ticks if result else 0)
+    elif result is None:
+        raise SystemExit('train: --rl-start needs --rl-steps > 0')
+    if result is None:
+        result = _no_first_stage(rl, config)
     meta = {
         'command': 'train ' + ' '.join(sys.argv[1:] if argv is None else argv),
         'config': config_to_dict(config),
         'law': 'ddpg_nnftsmc', 'law_gains': dict(LAW_GAINS),
         'wall_s': result.wall_s, 'env_ticks': result.env_ticks,
         'transitions': result.transitions, 'updates': result.updates,
-        'updates_per_s': result.updates / result.wall_s,
-        'agent_updates_per_s': 2 * result.updates / result.wall_s,
+        'updates_per_s': result.updates / max(result.wall_s, 1e-9),
+        'agent_updates_per_s': 2 * result.updates / max(result.wall_s, 1e-9),
         'timings': result.timings, 'log': result.log,
         'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
         'torch': torch.__version__,
     }
+    weights = result.weights
+    if rl is not None:
+        weights = rl.weights
+        meta['rl'] = {'config': config_to_dict(rl.config) | {'base': None},
+                      'start': args.rl_start or 'this run', 'log': rl.log, 'wall_s': rl.wall_s,
+                      'env_ticks': rl.env_ticks, 'updates': rl.updates}
+        meta['wall_s'] = result.wall_s + rl.wall_s
     if not args.no_eval:
-        m = evaluate(result.weights)
+        m = evaluate(weights)
         keys = ('rms_position', 'rms_velocity', 'torque_tv_per_s')
         meta['default_scenario'] = {k: m[k] for k in keys}
-    save_checkpoint(args.output, result.weights, meta)
+    save_checkpoint(args.output, weights, meta)
     if args.torch_output:
         torch.save({'agents': [a.state_dict() for a in result.agents],
                     'config': config_to_dict(config)}, args.torch_output)
-    summary = {'output': args.output, 'wall_s': round(result.wall_s, 2),
-               'updates': result.updates,
-               'updates_per_s': round(result.updates / result.wall_s, 1),
-               'weights_version': result.weights.version}
+    summary = {'output': args.output, 'wall_s': round(meta['wall_s'], 2),
+               'updates': result.updates + (rl.updates if rl else 0),
+               'updates_per_s': round(result.updates / max(result.wall_s, 1e-9), 1),
+               'weights_version': weights.version}
     if 'default_scenario' in meta:
         summary['default_scenario'] = meta['default_scenario']
     print(json.dumps(summary), flush=True)

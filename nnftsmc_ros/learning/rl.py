@@ -1,0 +1,367 @@
+"""
+Closed-loop reinforcement learning stage of the compensator (residual TD3 from a start actor).
+
+The warm start of :mod:`.training` imitates a hand-designed expert (the time-delay estimate
+plus the designed reaching term, the law ``tde_nnftsmc``).  This stage optimises the closed
+loop instead: its reward is measured tracking performance after the tick, with no hindsight
+target term (u - u*)^2.  It starts from a given actor (the warm-start actor: residual RL in the
+sense of Johannink et al., "Residual reinforcement learning for robot control", ICRA 2019, who
+used TD3) and may keep a behaviour-cloning term toward that *starting* actor whose weight
+decays to zero.  The arms are the vectorised, randomised arms of :class:`.training.VecArms`
+(batch RK4 plant, the DDPG-NNFTSMC law, eq. 11-12 plus a = a_max tanh(mu(Gamma))).
+
+Closed-loop reward of joint j per tick (dimensionless, <= 0; :func:`closed_loop_reward`)::
+
+    r = -c ( w_e1 h(e1'/s_e1) + w_e2 h(e2'/s_e2) + w_du ((u - u_prev)/s_du)^2
+             + w_eff relu(|u| - u_bound)^2 )
+
+e1' (rad), e2' (rad/s) the errors after the tick, u the normalised action (a / a_max),
+h(x) = sqrt(1 + x^2) - 1 (pseudo-Huber, quadratic near 0, linear far: large initial errors do
+not swamp the critic) or h(x) = x^2 (``form='square'``), c the reward scale.
+
+Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
+
+- TD3 (Fujimoto et al. 2018): twin critics, delayed actor, target policy smoothing
+  (:class:`.agent.DDPGConfig` fields ``twin_critics``, ``policy_delay``, ``target_noise``);
+- n-step returns: R = sum_{i<n} gamma^i r_i, bootstrapped with gamma^n (:class:`NStep`);
+- action repeat: one decision every ``decision_period`` ticks, the action held in between
+  and the per-tick rewards of a decision summed; gamma is per decision, so the horizon
+  1 / (1 - gamma) decisions spans ``decision_period / (1 - gamma)`` ticks;
+- reward scale c; observation scaling is the design's fixed feature scales (they ship with
+  the weights, so the stage keeps them);
+- a curriculum over initial errors and payloads (:func:`curriculum_ranges`);
+- a behaviour-cloning term toward the starting actor, weight decaying linearly from
+  ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage.
+
+The actor kept is the best of the validations (seeded arms of the final curriculum ranges,
+never the benchmark scenarios) by :func:`validation_metrics`; the log holds the held-out
+RMS position error per validation (learning curves: ``tools/rl_curves.py``).
+"""
+
+import copy
+from dataclasses import dataclass, field, replace
+import time
+
+import numpy as np
+import torch
+
+from .agent import DDPGAgent, DDPGConfig
+from .compensator import OBS_DIM
+from .replay import ReplayBuffer
+from .training import _act, make_weights, TrainConfig, VecArms
+
+
+@dataclass(frozen=True)
+class RLReward:
+    """Weights and scales of the closed-loop reward (:func:`closed_loop_reward`)."""
+
+    e1: float = 1.0
+    e1_scale: float = 0.01
+    """rad."""
+    e2: float = 0.1
+    e2_scale: float = 0.1
+    """rad/s."""
+    du: float = 0.5
+    du_scale: float = 0.01
+    """Normalised action change per tick."""
+    effort: float = 10.0
+    u_bound: float = 0.9
+    """|u| beyond this is penalised (bounded effort, normalised action)."""
+    form: str = 'huber'
+    """'huber' (pseudo-Huber h) or 'square'."""
+    scale: float = 0.1
+    """Reward scale c."""
+
+
+def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
+    """
+    Return the closed-loop reward per joint (module docstring), same shape as ``u``.
+
+    Inputs: errors after the tick e1' (rad), e2' (rad/s), the applied and the previous
+    normalised actions.  No hindsight target enters.
+    """
+    x1 = np.asarray(e1_next) / w.e1_scale
+    x2 = np.asarray(e2_next) / w.e2_scale
+    if w.form == 'square':
+        h1, h2 = x1 ** 2, x2 ** 2
+    elif w.form == 'huber':
+        h1, h2 = np.sqrt(1.0 + x1 ** 2) - 1.0, np.sqrt(1.0 + x2 ** 2) - 1.0
+    else:
+        raise ValueError(f'unknown reward form {w.form!r} (huber, square)')
+    du = (np.asarray(u) - np.asarray(u_prev)) / w.du_scale
+    over = np.maximum(np.abs(u) - w.u_bound, 0.0)
+    return -w.scale * (w.e1 * h1 + w.e2 * h2 + w.du * du ** 2 + w.effort * over ** 2)
+
+
+class NStep:
+    """
+    n-step returns over synchronised arms (all arms decide and reset together).
+
+    ``push(obs, u, r)`` stores one decision (arrays with a leading arm axis) and, once n are
+    stored, returns (obs_0, u_0, R, discount) with R = sum_{i<n} gamma^i r_i and discount =
+    gamma^n (to bootstrap from the observation after the n-th decision); else None.
+    ``clear()`` drops the incomplete tail (at an episode reset: time-limit truncation, the
+    last n - 1 decisions of an episode are not stored).
+    """
+
+    def __init__(self, n, gamma):
+        if int(n) < 1:
+            raise ValueError(f'n-step must be >= 1, got {n}')
+        self.n, self.gamma = int(n), float(gamma)
+        self.weights = self.gamma ** np.arange(self.n)
+        self.items = []
+
+    def clear(self):
+        """Forget the stored decisions."""
+        self.items = []
+
+    def push(self, obs, u, r):
+        """Store a decision; return the oldest one's n-step sample when n are stored."""
+        self.items.append((obs, u, r))
+        if len(self.items) < self.n:
+            return None
+        obs0, u0, _ = self.items[0]
+        ret = sum(wi * item[2] for wi, item in zip(self.weights, self.items))
+        self.items.pop(0)
+        return obs0, u0, ret, self.gamma ** self.n
+
+
+@dataclass(frozen=True)
+class RLConfig:
+    """The RL stage (defaults: the shipped stage, see ``doc/ddpg.md``)."""
+
+    steps: int = 20000
+    """Env ticks of the stage."""
+    decision_period: int = 1
+    """Ticks per decision (action repeat)."""
+    n_step: int = 10
+    """Decisions per n-step return."""
+    gamma: float = 0.995
+    """Discount per decision."""
+    noise_sigma: float = 0.02
+    """Exploration noise std, normalised action (eq. 27)."""
+    updates_every: int = 2
+    """One gradient update per agent every this many decisions."""
+    critic_warmup: int = 2000
+    """Updates with the actor frozen (the critic learns the starting actor's Q first)."""
+    batch_size: int = 256
+    buffer_size: int = 300000
+    bc_start: float = 1.0
+    """Weight of (mu - mu_start)^2 in the actor loss at the first actor update."""
+    bc_end: float = 0.0
+    bc_decay: float = 0.5
+    """Share of the actor updates over which the BC weight decays linearly to bc_end."""
+    agent: DDPGConfig = DDPGConfig(actor_lr=1e-5, critic_lr=1e-3, twin_critics=True,
+                                   policy_delay=2, target_noise=0.02, grad_clip=1.0,
+                                   q_normalise=True)
+    reward: RLReward = RLReward()
+    initial_error: tuple = (0.4, 1.2)
+    """Curriculum: half-width of the initial position error, rad, from the first to the last."""
+    payload: tuple = ((0.8, 1.2), (0.5, 1.5))
+    """Curriculum: payload_scale range at the start and at the end."""
+    curriculum: float = 0.5
+    """Share of the stage over which the curriculum ranges move from start to end."""
+    episode_s: float = 3.0
+    validate_every: int = 5000
+    """Env ticks between validations (0: only at the start and the end)."""
+    validation_arms: int = 32
+    validation_s: float = 2.0
+    select_ev: float = 1.0
+    """Weight of the RMS velocity error in the selection cost (module docstring)."""
+    seed: int = 0
+    threads: int = 1
+    base: TrainConfig = field(default_factory=TrainConfig)
+    """Arms, law gains, design and randomisation (its ranges seed the curriculum)."""
+
+
+def run_decision(env, u, k, reward=RLReward()):
+    """
+    Apply the normalised actions u (N, 2) for k ticks (action repeat); return (obs, r).
+
+    r (N, 2) is the sum of the per-tick closed-loop rewards (:func:`closed_loop_reward`);
+    the action-rate term sees the change only on the first tick of the decision.
+    """
+    r = np.zeros(np.shape(u))
+    u_prev = env.u_prev
+    obs = None
+    for _ in range(int(k)):
+        obs, _, _ = env.step(u)
+        r += closed_loop_reward(env.e1, env.e2, u, u_prev, reward)
+        u_prev = u
+    return obs, r
+
+
+def curriculum_ranges(config, progress):
+    """Return the Randomisation at stage progress in [0, 1] (linear, then held)."""
+    f = min(1.0, max(0.0, progress / config.curriculum)) if config.curriculum > 0 else 1.0
+    (p0, p1), (q0, q1) = config.payload
+    e0, e1 = config.initial_error
+    return replace(config.base.randomisation, initial_error=e0 + f * (e1 - e0),
+                   payload=(p0 + f * (q0 - p0), p1 + f * (q1 - p1)))
+
+
+def validation_metrics(agents, config):
+    """
+    Return held-out metrics of the deterministic actors, acting every tick (as deployed).
+
+    ``validation_arms`` seeded arms of the final curriculum ranges (seed ``seed + 5000``,
+    never the benchmark scenarios) run ``validation_s`` s: mean RMS position error E_s (rad)
+    and velocity error E_v (rad/s) per joint, mean torque total variation per s (N m/s) and
+    the selection cost mean(E_s)/0.01 + select_ev mean(E_v)/0.1.
+    """
+    b = config.base
+    env = VecArms(config.validation_arms, b.dt, b.design, b.law_gains,
+                  curriculum_ranges(config, 1.0), b.reward, seed=config.seed + 5000)
+    obs = env.reset()
+    n = int(round(config.validation_s / b.dt))
+    se1 = np.zeros((env.n, 2))
+    se2 = np.zeros((env.n, 2))
+    tv = np.zeros((env.n, 2))
+    tau_prev = None
+    for _ in range(n):
+        u = _act(agents, obs)
+        tau = env.tau_base + env.a_max * u
+        if tau_prev is not None:
+            tv += np.abs(tau - tau_prev)
+        tau_prev = tau
+        obs, _, _ = env.step(u)
+        se1 += env.e1 ** 2
+        se2 += env.e2 ** 2
+    es = np.nan_to_num(np.sqrt(se1 / n), nan=10.0)
+    ev = np.nan_to_num(np.sqrt(se2 / n), nan=100.0)
+    cost = float(np.mean(es) / 0.01 + config.select_ev * np.mean(ev) / 0.1)
+    return {'E_s': es.mean(axis=0).tolist(), 'E_v': ev.mean(axis=0).tolist(),
+            'tv_per_s': (tv.mean(axis=0) / config.validation_s).tolist(), 'cost': cost}
+
+
+@dataclass
+class RLResult:
+    """Output of :func:`train_rl`."""
+
+    agents: list
+    weights: object
+    log: list
+    wall_s: float
+    env_ticks: int
+    updates: int
+    config: RLConfig = None
+
+
+def _load_start(agents, start):
+    """Set both agents' actors from ActorWeights ``start`` (None: keep the random init)."""
+    if start is None:
+        return
+    for j, agent in enumerate(agents):
+        agent.load_actor_arrays(start.layers[j])
+
+
+def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick_offset=0):
+    """
+    Run the closed-loop RL stage from ``start`` (ActorWeights; None: untrained actors).
+
+    Returns an :class:`RLResult` whose ``weights`` are the best validated actors (the start
+    actor included: the stage never returns something worse on validation than it began
+    with).  ``progress(entry)`` gets each log entry.  ``wall_offset`` and ``tick_offset``
+    shift the logged wall time and env ticks (a stage after a warm start).  Seeded.
+    """
+    torch.set_num_threads(int(config.threads))
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed + 1)
+    b = config.base
+    k = max(1, int(config.decision_period))
+    env = VecArms(b.n_envs, b.dt, b.design, b.law_gains, curriculum_ranges(config, 0.0),
+                  b.reward, seed=config.seed + 2)
+    agents = [DDPGAgent(OBS_DIM, 1, config.agent, seed=config.seed + 10 + j) for j in range(2)]
+    _load_start(agents, start)
+    for agent in agents:
+        agent.sync_targets()
+    start_actors = [copy.deepcopy(agent.actor) for agent in agents]
+    for actor in start_actors:
+        for p in actor.parameters():
+            p.requires_grad_(False)
+    buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
+                            seed=config.seed + 20 + j) for j in range(2)]
+    nsteps = [NStep(config.n_step, config.gamma) for _ in range(2)]
+    episode_ticks = int(round(config.episode_s / b.dt))
+    n_decisions = config.steps // k
+    actor_updates_total = max(1, (n_decisions // max(1, config.updates_every)
+                                  - config.critic_warmup) // max(1, config.agent.policy_delay))
+    log, updates, actor_updates = [], 0, 0
+    start_t = time.perf_counter()
+    stats = {'reward': [], 'loss': []}
+
+    def validate(tick):
+        m = validation_metrics(agents, config)
+        entry = {'tick': tick_offset + tick, 'phase': 'rl', 'updates': updates,
+                 'wall_s': wall_offset + time.perf_counter() - start_t,
+                 'reward': float(np.mean(stats['reward'])) if stats['reward'] else None,
+                 'critic_loss': float(np.mean(stats['loss'])) if stats['loss'] else None,
+                 'bc_weight': bc_weight(), 'validation': m}
+        stats['reward'], stats['loss'] = [], []
+        log.append(entry)
+        if progress is not None:
+            progress(entry)
+        return m['cost']
+
+    def bc_weight():
+        f = min(1.0, actor_updates / max(1.0, config.bc_decay * actor_updates_total))
+        return config.bc_start + f * (config.bc_end - config.bc_start)
+
+    v0 = 0 if start is None else int(start.version)
+    best = (validate(0), 0, make_weights(agents, b.design, version=v0))
+    obs = env.reset()
+    tick = 0
+    next_validation = config.validate_every
+    for d in range(n_decisions):
+        u = _act(agents, obs)
+        u = np.clip(u + config.noise_sigma * rng.standard_normal(u.shape), -1.0, 1.0)
+        obs0 = obs
+        obs, r = run_decision(env, u, k, config.reward)
+        tick += k
+        stats['reward'].append(float(r.mean()))
+        for j in range(2):
+            sample = nsteps[j].push(obs0[:, j], u[:, j:j + 1], r[:, j])
+            if sample is not None:
+                o0, a0, ret, disc = sample
+                buffers[j].add(o0, a0, ret, obs[:, j], aux=np.full((b.n_envs, 1), disc))
+        if env.k >= episode_ticks:
+            env.ranges = curriculum_ranges(config, tick / max(1, config.steps))
+            obs = env.reset()
+            for ns in nsteps:
+                ns.clear()
+        if len(buffers[0]) >= config.batch_size and d % config.updates_every == 0:
+            warm = updates < config.critic_warmup
+            w = bc_weight()
+            for j in range(2):
+                agent = agents[j]
+                batch = buffers[j].sample(config.batch_size)
+                agent.config = agent.config._replace(bc_weight=w)
+                with torch.no_grad():
+                    target = start_actors[j](torch.as_tensor(batch.obs)).numpy()
+                info = agent.update(batch, update_actor=not warm, discount=batch.aux[:, 0],
+                                    bc_target=target)
+                stats['loss'].append(info.critic_loss)
+            if not warm and (updates - config.critic_warmup) % max(
+                    1, config.agent.policy_delay) == 0:
+                actor_updates += 1
+            updates += 1
+        if config.validate_every and tick >= next_validation and d + 1 < n_decisions:
+            next_validation += config.validate_every
+            cost = validate(tick)
+            if cost < best[0]:
+                best = (cost, tick, make_weights(agents, b.design, version=v0 + updates))
+    cost = validate(tick)
+    if cost < best[0]:
+        best = (cost, tick, make_weights(agents, b.design, version=v0 + updates))
+    log.append({'selected_tick': tick_offset + best[1], 'validation_cost': best[0]})
+    return RLResult(agents, best[2], log, time.perf_counter() - start_t, tick, updates,
+                    config)
+
+
+def quick_rl_config(**changes):
+    """Return a tiny RL configuration (tests, smoke runs) with ``changes`` applied."""
+    base = replace(TrainConfig(), n_envs=8)
+    cfg = RLConfig(steps=400, critic_warmup=20, batch_size=64, buffer_size=5000,
+                   validate_every=200, validation_arms=4, validation_s=0.2, base=base,
+                   n_step=3)
+    return replace(cfg, **changes)
