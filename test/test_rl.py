@@ -192,3 +192,17 @@ def test_rl_eval_settling_time_and_goal_checks():
     below = got['E_s below every other law, every scenario and joint']
     assert not below[0] and '1 of 4 lost' in below[1]
     assert got['mean E_v <= 10 % worse than tde_nnftsmc'][0]
+
+
+def test_pure_rl_logit_penalty_revives_a_saturated_actor():
+    """Without a BC term, rl_logit_weight pulls saturated logits back into +-logit_bound."""
+    cfg = DDPGConfig(actor_lr=1e-2, logit_bound=3.0, rl_logit_weight=1.0)
+    agent = DDPGAgent(5, 1, cfg, seed=2)
+    b = _batch(64)
+    obs = torch.as_tensor(b.obs * 200.0)  # huge features saturate the tanh
+    b = b._replace(obs=b.obs * 200.0)
+    before = float(agent.actor.logits(obs).abs().max())
+    for _ in range(100):
+        agent.update(b)
+    after = float(agent.actor.logits(obs).abs().max())
+    assert before > 10.0 and after < 0.5 * before

@@ -155,6 +155,8 @@ class DDPGConfig(NamedTuple):
     """Hidden layer sizes of the actor (the paper's 32, 64 by default)."""
     critic_hidden: tuple = CRITIC_HIDDEN
     """Hidden layer sizes of the critic(s) (the paper's 32, 32 by default)."""
+    rl_logit_weight: float = 0.0
+    """Weight of the logit penalty in the actor loss when there is no BC term (0: none)."""
 
 
 class UpdateInfo(NamedTuple):
@@ -286,6 +288,10 @@ class DDPGAgent:
                 if self.config.logit_bound > 0.0:
                     loss = loss + self.config.bc_weight * _logit_penalty(
                         self.actor, obs, self.config.logit_bound)
+            elif self.config.rl_logit_weight > 0.0 and self.config.logit_bound > 0.0:
+                # Pure RL: keep the tanh out of saturation, where the policy gradient vanishes.
+                loss = loss + self.config.rl_logit_weight * _logit_penalty(
+                    self.actor, obs, self.config.logit_bound)
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward()
             if clip > 0.0:

@@ -58,9 +58,13 @@ def _rl_arguments(p):
     g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
                    help='share of the actor updates over which the BC weight decays')
     g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
+    g.add_argument('--rl-grad-clip', type=float, default=r.agent.grad_clip,
+                   help='max gradient norm of actor and critic steps (0: none)')
     g.add_argument('--rl-policy-delay', type=int, default=r.agent.policy_delay)
     g.add_argument('--rl-target-noise', type=float, default=r.agent.target_noise)
     g.add_argument('--rl-reward-scale', type=float, default=r.reward.scale)
+    g.add_argument('--rl-logit-bound', type=float, default=0.0,
+                   help='pure RL: penalise actor logits beyond +-this (weight 1; 0: off)')
     g.add_argument('--rl-reward-e2', type=float, default=r.reward.e2,
                    help='weight of the velocity-error term')
     g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
@@ -88,8 +92,10 @@ def rl_config_from_args(args, base):
         validation_s=args.rl_validation_s, base=base,
         agent=r.agent._replace(actor_lr=args.rl_actor_lr, critic_lr=args.rl_critic_lr,
                                twin_critics=not args.rl_single_critic,
-                               policy_delay=args.rl_policy_delay,
-                               target_noise=args.rl_target_noise),
+                               policy_delay=args.rl_policy_delay, grad_clip=args.rl_grad_clip,
+                               target_noise=args.rl_target_noise,
+                               logit_bound=args.rl_logit_bound,
+                               rl_logit_weight=1.0 if args.rl_logit_bound > 0 else 0.0),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
                                    du=args.rl_reward_du))
 
