@@ -168,6 +168,8 @@ class RLConfig:
     validation_s: float = 2.0
     select_ev: float = 1.0
     """Weight of the RMS velocity error in the selection cost (module docstring)."""
+    validation_seed: int = None
+    """Seed of the validation arms (None: seed + 5000; fix it to compare seeds' curves)."""
     seed: int = 0
     threads: int = 1
     base: TrainConfig = field(default_factory=TrainConfig)
@@ -204,14 +206,16 @@ def validation_metrics(agents, config):
     """
     Return held-out metrics of the deterministic actors, acting every tick (as deployed).
 
-    ``validation_arms`` seeded arms of the final curriculum ranges (seed ``seed + 5000``,
-    never the benchmark scenarios) run ``validation_s`` s: mean RMS position error E_s (rad)
-    and velocity error E_v (rad/s) per joint, mean torque total variation per s (N m/s) and
-    the selection cost mean(E_s)/0.01 + select_ev mean(E_v)/0.1.
+    ``validation_arms`` seeded arms of the final curriculum ranges (seed ``validation_seed``
+    or ``seed + 5000``, never the benchmark scenarios) run ``validation_s`` s: mean RMS
+    position error E_s (rad) and velocity error E_v (rad/s) per joint, mean torque total
+    variation per s (N m/s) and the selection cost mean(E_s)/0.01 + select_ev mean(E_v)/0.1.
     """
     b = config.base
     env = VecArms(config.validation_arms, b.dt, b.design, b.law_gains,
-                  curriculum_ranges(config, 1.0), b.reward, seed=config.seed + 5000)
+                  curriculum_ranges(config, 1.0), b.reward,
+                  seed=(config.seed + 5000 if config.validation_seed is None
+                        else config.validation_seed))
     obs = env.reset()
     n = int(round(config.validation_s / b.dt))
     se1 = np.zeros((env.n, 2))

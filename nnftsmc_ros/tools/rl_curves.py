@@ -37,14 +37,19 @@ def main(argv=None):
     p.add_argument('checkpoints', nargs='+', help='checkpoints of train --rl-steps (one a seed)')
     p.add_argument('--output', default='rl_curves.png')
     p.add_argument('--title', default='closed-loop RL stage')
+    p.add_argument('--relative', action='store_true',
+                   help='plot E_s / E_s of the starting actor (runs whose validation arms differ)')
     args = p.parse_args(argv)
     runs = []
     for path in args.checkpoints:
         _, meta = load_checkpoint(path)
         steps, wall, es, ev = curve(meta)
         if steps.size:
+            if args.relative:
+                es = es / es[0]
             runs.append((path, steps, wall, es, ev))
-            print(f'{path}: E_s first {es[0]:.4f}, best {es.min():.4f}, last {es[-1]:.4f} rad; '
+            print(f'{path}: E_s first {es[0]:.4f}, best {es.min():.4f}, last {es[-1]:.4f} '
+                  f'{"(relative)" if args.relative else "rad"}; '
                   f'{steps[-1]:.0f} env steps, {wall[-1]:.0f} s')
     if not runs:
         print('rl_curves: no RL log in the checkpoints given', file=sys.stderr)
@@ -59,8 +64,9 @@ def main(argv=None):
     ax.fill_between(grid, ys.min(axis=0), ys.max(axis=0), alpha=0.3, label='min-max')
     ax.plot(grid, ys.mean(axis=0), label=f'mean of {len(runs)} seeds')
     ax.set_xlabel('environment steps (ticks x arms)')
-    ax.set_ylabel('held-out E_s, mean of joints (rad)')
-    ax.set_yscale('log')
+    ax.set_ylabel('held-out E_s / E_s of the start actor' if args.relative
+                  else 'held-out E_s, mean of joints (rad)')
+    ax.set_yscale('linear' if args.relative else 'log')
     ax.legend()
     ax = axes[1]
     wmax = min(r[2][-1] for r in runs)
@@ -71,7 +77,7 @@ def main(argv=None):
     ax.fill_between(wgrid, wy.min(axis=0), wy.max(axis=0), alpha=0.3)
     ax.plot(wgrid, wy.mean(axis=0), label='mean (thin: each seed)')
     ax.set_xlabel('wall time (s, this 2-core machine, shared)')
-    ax.set_yscale('log')
+    ax.set_yscale('linear' if args.relative else 'log')
     ax.legend()
     fig.suptitle(args.title)
     fig.tight_layout()
