@@ -136,7 +136,16 @@ def test_tiny_rl_run_keeps_the_best_validated_actor_and_is_seeded():
     cfg = quick_rl_config(decision_period=2, n_step=3, steps=400)
     result = train_rl(cfg, start=start)
     vals = [e['validation']['cost'] for e in result.log if 'validation' in e]
-    assert len(vals) >= 2 and result.log[-1]['validation_cost'] == pytest.approx(min(vals))
+    last = result.log[-1]
+    assert len(vals) >= 2
+    if last.get('per_joint'):
+        # Each joint's best actor, validated together, beat every single validation.
+        assert last['validation_cost'] < min(vals)
+        assert last['combined_validation']['cost'] == last['validation_cost']
+    else:
+        assert last['validation_cost'] == pytest.approx(min(vals))
+    plain = train_rl(replace(cfg, per_joint_select=False), start=start)
+    assert plain.log[-1]['validation_cost'] == pytest.approx(min(vals))
     assert result.env_ticks == 400 and result.updates > cfg.critic_warmup
     bc = [e['bc_weight'] for e in result.log if 'bc_weight' in e]
     assert bc[0] == cfg.bc_start and bc[-1] < bc[0]

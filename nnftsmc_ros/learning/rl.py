@@ -168,6 +168,8 @@ class RLConfig:
     validation_s: float = 2.0
     select_ev: float = 1.0
     """Weight of the RMS velocity error in the selection cost (module docstring)."""
+    per_joint_select: bool = True
+    """Also try each joint's best validated actor together; keep it if it validates better."""
     validation_seed: int = None
     """Seed of the validation arms (None: seed + 5000; fix it to compare seeds' curves)."""
     seed: int = 0
@@ -305,6 +307,10 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
         log.append(entry)
         if progress is not None:
             progress(entry)
+        for j in range(2):
+            cj = m['E_s'][j] / 0.01 + config.select_ev * m['E_v'][j] / 0.1
+            if best_joint[j] is None or cj < best_joint[j][0]:
+                best_joint[j] = (cj, tick, agents[j].actor_arrays())
         return m['cost']
 
     def bc_weight():
@@ -312,6 +318,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
         return config.bc_start + f * (config.bc_end - config.bc_start)
 
     v0 = 0 if start is None else int(start.version)
+    best_joint = [None, None]
     best = (validate(0), 0, make_weights(agents, b.design, version=v0))
     obs = env.reset()
     tick = 0
@@ -357,7 +364,21 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     cost = validate(tick)
     if cost < best[0]:
         best = (cost, tick, make_weights(agents, b.design, version=v0 + updates))
-    log.append({'selected_tick': tick_offset + best[1], 'validation_cost': best[0]})
+    selected = {'selected_tick': tick_offset + best[1], 'validation_cost': best[0]}
+    if config.per_joint_select and best_joint[0][1] != best_joint[1][1]:
+        # Each joint's best actor, validated together (the joints are coupled); kept if better.
+        final = [agent.actor_arrays() for agent in agents]
+        for j in range(2):
+            agents[j].load_actor_arrays(best_joint[j][2])
+        m = validation_metrics(agents, config)
+        if m['cost'] < best[0]:
+            best = (m['cost'], None, make_weights(agents, b.design, version=v0 + updates))
+            selected = {'selected_tick': [tick_offset + bj[1] for bj in best_joint],
+                        'validation_cost': m['cost'], 'per_joint': True,
+                        'combined_validation': m}
+        for j in range(2):
+            agents[j].load_actor_arrays(final[j])
+    log.append(selected)
     return RLResult(agents, best[2], log, time.perf_counter() - start_t, tick, updates,
                     config)
 

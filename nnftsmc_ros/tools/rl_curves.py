@@ -19,15 +19,20 @@ from nnftsmc_ros.learning.compensator import load_checkpoint
 import numpy as np
 
 
-def curve(metadata):
-    """Return (env_steps, wall_s, E_s mean of joints, E_v mean) arrays of one run's RL log."""
+def curve(metadata, joint=None):
+    """
+    Return (env_steps, wall_s, E_s, E_v) arrays of one run's RL log.
+
+    E_s, E_v of ``joint`` (0 or 1), or the mean of both joints (None).
+    """
     rl = metadata.get('rl') or {}
     n_envs = (metadata.get('config') or {}).get('n_envs', 64)
     rows = [e for e in rl.get('log', []) if 'validation' in e]
     ticks = np.array([e['tick'] for e in rows], dtype=float)
     wall = np.array([e['wall_s'] for e in rows], dtype=float)
-    es = np.array([np.mean(e['validation']['E_s']) for e in rows])
-    ev = np.array([np.mean(e['validation']['E_v']) for e in rows])
+    pick = (np.mean if joint is None else (lambda v: v[joint]))
+    es = np.array([pick(e['validation']['E_s']) for e in rows])
+    ev = np.array([pick(e['validation']['E_v']) for e in rows])
     return ticks * n_envs, wall, es, ev
 
 
@@ -37,13 +42,15 @@ def main(argv=None):
     p.add_argument('checkpoints', nargs='+', help='checkpoints of train --rl-steps (one a seed)')
     p.add_argument('--output', default='rl_curves.png')
     p.add_argument('--title', default='closed-loop RL stage')
+    p.add_argument('--joint', type=int, choices=(1, 2), default=None,
+                   help='plot one joint (default: the mean of both)')
     p.add_argument('--relative', action='store_true',
                    help='plot E_s / E_s of the starting actor (runs whose validation arms differ)')
     args = p.parse_args(argv)
     runs = []
     for path in args.checkpoints:
         _, meta = load_checkpoint(path)
-        steps, wall, es, ev = curve(meta)
+        steps, wall, es, ev = curve(meta, None if args.joint is None else args.joint - 1)
         if steps.size:
             if args.relative:
                 es = es / es[0]
@@ -64,8 +71,9 @@ def main(argv=None):
     ax.fill_between(grid, ys.min(axis=0), ys.max(axis=0), alpha=0.3, label='min-max')
     ax.plot(grid, ys.mean(axis=0), label=f'mean of {len(runs)} seeds')
     ax.set_xlabel('environment steps (ticks x arms)')
-    ax.set_ylabel('held-out E_s / E_s of the start actor' if args.relative
-                  else 'held-out E_s, mean of joints (rad)')
+    which = 'mean of joints' if args.joint is None else f'joint {args.joint}'
+    ax.set_ylabel(f'held-out E_s / start, {which}' if args.relative
+                  else f'held-out E_s, {which} (rad)')
     ax.set_yscale('linear' if args.relative else 'log')
     ax.legend()
     ax = axes[1]

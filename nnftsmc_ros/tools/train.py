@@ -76,6 +76,8 @@ def _rl_arguments(p):
     g.add_argument('--rl-validate-every', type=int, default=r.validate_every)
     g.add_argument('--rl-validation-arms', type=int, default=r.validation_arms)
     g.add_argument('--rl-validation-s', type=float, default=r.validation_s)
+    g.add_argument('--rl-no-joint-select', action='store_true',
+                   help="do not combine each joint's best validated actor")
     g.add_argument('--rl-validation-seed', type=int, default=None,
                    help='seed of the validation arms (default: seed + 5000)')
 
@@ -91,7 +93,8 @@ def rl_config_from_args(args, base):
         bc_decay=args.rl_bc_decay, seed=args.seed, threads=args.threads,
         initial_error=tuple(args.rl_initial_error), curriculum=args.rl_curriculum,
         validate_every=args.rl_validate_every, validation_arms=args.rl_validation_arms,
-        validation_s=args.rl_validation_s, validation_seed=args.rl_validation_seed, base=base,
+        validation_s=args.rl_validation_s, validation_seed=args.rl_validation_seed,
+        per_joint_select=not args.rl_no_joint_select, base=base,
         agent=r.agent._replace(actor_lr=args.rl_actor_lr, critic_lr=args.rl_critic_lr,
                                twin_critics=not args.rl_single_critic,
                                policy_delay=args.rl_policy_delay, grad_clip=args.rl_grad_clip,
