@@ -25,6 +25,8 @@ EXECUTABLES = {
     'train_from_bags': 'nnftsmc_ros.tools.train_from_bags:main',
     'headless_bag': 'nnftsmc_ros.tools.headless_bag:main',
     'ddpg_eval': 'nnftsmc_ros.tools.ddpg_eval:main',
+    'rl_eval': 'nnftsmc_ros.tools.rl_eval:main',
+    'rl_curves': 'nnftsmc_ros.tools.rl_curves:main',
 }
 
 setup(

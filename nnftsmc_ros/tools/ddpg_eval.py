@@ -2,7 +2,8 @@
 What learning adds: the DDPG compensator against its untrained self and against NNFTSMC.
 
 Runs headless (the same loop as ``benchmark``) on the default scenario and on any scenario
-files given, for: ``nnftsmc`` (as printed), ``ddpg_nnftsmc`` with no compensator (a = 0), with
+files given, for: ``nnftsmc`` (as printed), ``tde_nnftsmc`` (the non-learned expert the
+compensator is warm-started on), ``ddpg_nnftsmc`` with no compensator (a = 0), with
 an untrained actor (random init, seed 0) and with the checkpoint; prints RMS position and
 velocity errors and torque total variation per joint, and the compensator's own inference time
 (p50 / p99 over 20000 calls, both joints)::
@@ -43,7 +44,8 @@ def main(argv=None):
     print(f'checkpoint {path} (weights version {trained.version}); compensator inference '
           f'p50 {timing["p50_us"]:.1f} us, p99 {timing["p99_us"]:.1f} us (both joints)')
     out = {'checkpoint': path, 'inference': timing, 'scenarios': {}}
-    cases = [('nnftsmc', 'nnftsmc', None), ('ddpg a=0', 'ddpg_nnftsmc', None),
+    cases = [('nnftsmc', 'nnftsmc', None), ('tde_nnftsmc', 'tde_nnftsmc', None),
+             ('ddpg a=0', 'ddpg_nnftsmc', None),
              ('ddpg untrained', 'ddpg_nnftsmc', untrained),
              ('ddpg trained', 'ddpg_nnftsmc', trained)]
     for sc_path in [None] + list(args.scenarios):
