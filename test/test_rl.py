@@ -210,8 +210,10 @@ def test_pure_rl_logit_penalty_revives_a_saturated_actor():
     b = _batch(64)
     obs = torch.as_tensor(b.obs * 200.0)  # huge features saturate the tanh
     b = b._replace(obs=b.obs * 200.0)
-    before = float(agent.actor.logits(obs).abs().max())
+    with torch.no_grad():
+        before = float(agent.actor.logits(obs).abs().max())
     for _ in range(100):
         agent.update(b)
-    after = float(agent.actor.logits(obs).abs().max())
+    with torch.no_grad():
+        after = float(agent.actor.logits(obs).abs().max())
     assert before > 10.0 and after < 0.5 * before
