@@ -45,6 +45,10 @@ VERBS = {
     'bag-benchmark': ('nnftsmc_ros.tools.bag_benchmark', 'recorder (or player) at 1 kHz: '
                       'loss and CPU'),
     'headless-bag': ('nnftsmc_ros.tools.headless_bag', 'write a bag of a headless run'),
+    'rl-eval': ('nnftsmc_ros.tools.rl_eval', 'every law on the unseen set and the issue-9 '
+                'goal checks'),
+    'rl-curves': ('nnftsmc_ros.tools.rl_curves', 'learning curves (mean and spread over '
+                  'seeds) as PNG'),
     'fault-campaign': ('nnftsmc_ros.tools.fault_campaign', 'SIGINT / SIGKILL the nodes at '
                        'random moments: deaths, non-finite outputs, data lost'),
 }
