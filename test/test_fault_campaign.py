@@ -27,6 +27,10 @@ def test_bag_check_flags_a_bag_that_lost_data(tmp_path):
     with BagWriter(path) as writer:
         writer.add_topic('/x', 'std_msgs/msg/String')
         writer.write('/x', b'\x00\x01\x00\x00\x01\x00\x00\x00\x00', int((time.time() - 5) * 1e9))
-    assert fault_campaign._bag_check(str(path), time.time(), signal.SIGKILL) == 1
-    assert fault_campaign._bag_check(str(path), time.time() - 5, signal.SIGKILL) == 0
-    assert fault_campaign._bag_check(str(tmp_path / 'none'), time.time(), signal.SIGINT) == 1
+    recording = ['[INFO] [recorder]: recording /x (std_msgs/msg/String)']
+    assert fault_campaign._bag_check(str(path), time.time(), signal.SIGKILL, recording) == 1
+    assert fault_campaign._bag_check(str(path), time.time() - 5, signal.SIGKILL, recording) == 0
+    missing = str(tmp_path / 'none')
+    assert fault_campaign._bag_check(missing, time.time(), signal.SIGINT, recording) == 1
+    # stopped before it subscribed to anything: nothing accepted, nothing to lose
+    assert fault_campaign._bag_check(missing, time.time(), signal.SIGINT, ['importing']) == 0

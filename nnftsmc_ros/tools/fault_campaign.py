@@ -102,9 +102,17 @@ def _write_scenario(out_dir, seconds):
     return path
 
 
-def _bag_check(path, killed_at, how):
-    """Return the data lost beyond the last flush in the bag at ``path`` (0 or 1)."""
+def _bag_check(path, killed_at, how, log_lines=()):
+    """
+    Return the data lost beyond the last flush in the bag at ``path`` (0 or 1).
+
+    A recorder stopped before it subscribed to any topic (its log has no ``recording /...``
+    line: still importing, or stopped before it started) accepted nothing, so nothing of it
+    can be lost, bag or no bag.
+    """
     from nnftsmc_ros.bags import BagError, BagReader
+    if not any(' recording /' in line for line in log_lines):
+        return 0
     try:
         reader = BagReader(path)
         last = None
@@ -177,7 +185,7 @@ def run_campaign(out_dir, rounds=6, seed=0, output=None):
                 result['events'].append(f'{child.name} after {key}: {child.returncode}')
             if victim == 'recorder':
                 lost = _bag_check(os.path.join(out_dir, f'bag_{child.name.split("_")[-1]}'),
-                                  killed_at, sig)
+                                  killed_at, sig, list(child.tail))
                 result['data_lost'] += lost
                 if lost:
                     result['events'].append(f'{child.name}: data lost beyond the last flush')
