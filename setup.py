@@ -13,6 +13,7 @@ EXECUTABLES = {
     'trainer': 'nnftsmc_ros.nodes.trainer:main',
     'recorder': 'nnftsmc_ros.nodes.recorder:main',
     'player': 'nnftsmc_ros.nodes.player:main',
+    'composed': 'nnftsmc_ros.nodes.composed:main',
     'benchmark': 'nnftsmc_ros.tools.benchmark:main',
     'train': 'nnftsmc_ros.tools.train:main',
     'bringup': 'nnftsmc_ros.tools.bringup:main',

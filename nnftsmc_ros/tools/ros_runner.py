@@ -193,7 +193,7 @@ def finish_recorder(group, child, bag_output, timeout=20.0):
 
 def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params=None,
                     timeout=120.0, extra_sim_params=None, workdir=None, bag_output=None,
-                    bag_topics=None):
+                    bag_topics=None, composed=False):
     """
     Run ``law_name`` on the scenario through arm_sim + controller in lockstep over DDS.
 
@@ -219,6 +219,11 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         gets SIGINT and the bag is finalised (RuntimeError if it is not).
     bag_topics : list of str or None
         Topics to record (default :data:`GRAPH_TOPICS`, those that exist).
+    composed : bool or list of str
+        Run arm_sim and controller (and the recorder, with a bag) as nodes of one
+        ``composed`` process (:mod:`nnftsmc_ros.nodes.composed`) instead of one process
+        each; same params file, topics, records and bag.  A list: also these options of
+        ``composed`` (e.g. ``['--no-intra-process']``).
 
     Returns
     -------
@@ -269,14 +274,21 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
     group = ProcessGroup(output=None, log_dir=work, sigint_timeout=5.0, sigterm_timeout=5.0,
                          tail_lines=200)
     order = (['recorder'] if recorder_name else []) + ['controller', 'arm_sim']
+    if composed:
+        order = ['composed']
     try:
         for node in order:
             argv, env = node_command(node)
             ros_args = ['--ros-args', '--params-file', params_file]
             if node == 'recorder':
                 ros_args += ['-r', f'__node:={recorder_name}']
+            elif node == 'composed':
+                argv = argv + ([] if composed is True else list(composed))
+                if recorder_name:
+                    argv = argv + ['--record']
+                    ros_args += ['-r', f'recorder:__node:={recorder_name}']
             group.start(node, argv + ros_args, env=ros_environment(env), inherit_env=False)
-        loop = [group.get('controller'), group.get('arm_sim')]
+        loop = [group.get(node) for node in order if node != 'recorder']
         deadline = time.monotonic() + timeout
         while any(c.running() for c in loop):
             for child in group.children:
@@ -286,7 +298,7 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
             if time.monotonic() > deadline:
                 raise TimeoutError(f'{law_name} on {scenario.name} over ROS did not finish in '
                                    f'{timeout} s; arm_sim log:\n'
-                                   + _tail_lines(group.get('arm_sim')))
+                                   + _tail_lines(loop[-1]))
             time.sleep(0.02)
         for child in loop:
             if child.returncode != 0:
@@ -295,9 +307,12 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         for path in (sim_rec, ctl_rec):
             if not os.path.exists(path):
                 raise RuntimeError(f'{path} was not written; logs:\n'
-                                   + _tail_lines(loop[1]) + _tail_lines(loop[0]))
-        if recorder_name:
+                                   + ''.join(_tail_lines(c) for c in reversed(loop)))
+        if recorder_name and not composed:
             finish_recorder(group, group.get('recorder'), bag_output)
+        elif recorder_name and not os.path.isfile(os.path.join(bag_output, 'metadata.yaml')):
+            raise RuntimeError(f'the composed recorder did not finalise {bag_output}:\n'
+                               + _tail_lines(loop[0]))
         with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
             episode = merge_records(sim, ctl, scenario.dt)
         if bag_output is not None:

@@ -1,0 +1,360 @@
+"""
+Intra-process delivery between the nodes of one process (the composed graph).
+
+rclpy has no intra-process communication (rclcpp's ``use_intra_process_comms``): two nodes of
+one process talk through the middleware, and every message costs a serialisation, a
+middleware hand-over, an executor wake-up and a deserialisation into a new Python object
+(measured here: about 55 us per hop of the 1 kHz loop, against ~0.1 us for a Python call).
+This module gives the composed graph what rclcpp's intra-process manager gives a C++
+container:
+
+- The process's DDS participant ignores its own endpoints (the Fast DDS participant property
+  ``fastdds.ignore_local_endpoints``, set by a default XML profile before ``rclpy.init``,
+  :func:`ignore_local_endpoints`): samples go over DDS only to other processes (a recorder,
+  ``echo``, a trainer), never back into this one.  The graph (names, types, endpoint infos,
+  ``count_subscribers``) still shows every local endpoint.
+- :class:`IntraProcess` serialises each message a local node publishes once, publishes those
+  bytes over DDS (``publish_raw``: the same CDR), and queues a copy of the message for every
+  local subscription of the same topic with compatible QoS (deserialised from the same
+  bytes: the subscriber owns its copy, as it would after a DDS take; raw subscriptions such
+  as the recorder's get the bytes).  The queue keeps each subscription's KEEP_LAST depth
+  (older samples are dropped, as in a DDS reader history), transient-local publishers keep
+  their last ``depth`` samples for local subscriptions that come later (latched topics).
+- The container calls :meth:`IntraProcess.drain` from its spin thread after each
+  ``spin_once``: the callbacks run in publish order, one at a time, never inside another
+  callback (a publish from a callback only queues), like callbacks of a single-threaded
+  executor.  A publish from another thread (arm_sim's real-time loop thread) wakes the spin
+  thread (``executor.wake()``: the EventsExecutor has no guard conditions).
+- ``Publisher.get_subscription_count`` and ``Subscription.get_publisher_count`` count the
+  local peers too (DDS alone would see none in this process).
+
+Installed process-wide (the rclpy classes are patched) by the container program only, and
+removed again by :meth:`IntraProcess.uninstall`.
+"""
+
+import collections
+import math
+import os
+import tempfile
+import threading
+import time
+
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, qos_check_compatible, QoSCompatibility
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
+
+#: The environment variable Fast DDS 2.x reads its default XML profiles from.
+PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <participant profile_name="nnftsmc_ros_composed" is_default_profile="true">
+      <rtps>
+        <propertiesPolicy>
+          <properties>
+            <property>
+              <name>fastdds.ignore_local_endpoints</name>
+              <value>true</value>
+            </property>
+          </properties>
+        </propertiesPolicy>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def ignore_local_endpoints():
+    """
+    Make the DDS participant created next (by ``rclpy.init``) ignore its own endpoints.
+
+    Writes a default Fast DDS XML profile with ``fastdds.ignore_local_endpoints`` and points
+    :data:`PROFILES_ENV` at it; returns its path.  Raises RuntimeError when it cannot: another
+    RMW than Fast DDS, or a profiles file of the user's own (it is not merged).
+    """
+    rmw = os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    if rmw not in ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp'):
+        raise RuntimeError(f'intra-process delivery needs Fast DDS, RMW_IMPLEMENTATION is {rmw}')
+    for name in (PROFILES_ENV, 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        if os.environ.get(name):
+            raise RuntimeError(f'intra-process delivery needs its own Fast DDS profile, but '
+                               f'{name}={os.environ[name]} is set')
+    fd, path = tempfile.mkstemp(prefix='nnftsmc_ros_composed_', suffix='.xml')
+    with os.fdopen(fd, 'w', encoding='utf-8') as f:
+        f.write(_PROFILE_XML)
+    os.environ[PROFILES_ENV] = path
+    return path
+
+
+#: s; how long a publisher's count of DDS readers (other processes) is trusted.
+REMOTE_CHECK_PERIOD = 0.05
+
+
+def _keep_last(qos):
+    return int(qos.depth) if qos.history != HistoryPolicy.KEEP_ALL else 0
+
+
+def _latched(qos):
+    return qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+
+
+class _PublisherState:
+    """What the router keeps per publisher."""
+
+    __slots__ = ('latched', 'remote', 'checked', 'sequence')
+
+    def __init__(self, latched):
+        self.latched = latched  # deque of (bytes, source ns) for transient local, else None
+        self.remote, self.checked, self.sequence = False, -math.inf, 0
+
+
+class _Item:
+    """One queued delivery: a subscription, its message (or bytes) and the message info."""
+
+    __slots__ = ('sub', 'data', 'info', 'alive')
+
+    def __init__(self, sub, data, info):
+        self.sub, self.data, self.info, self.alive = sub, data, info, True
+
+
+class IntraProcess:
+    """Deliver the messages of the local nodes to the local subscriptions (module docstring)."""
+
+    def __init__(self):
+        """Make an empty router; :meth:`install` it before the nodes are made."""
+        self.nodes = []
+        self.counters = {'delivered': 0, 'dropped_depth': 0, 'latched_replayed': 0}
+        self._queue = collections.deque()
+        self._pending = {}  # subscription -> deque of its live items (KEEP_LAST depth)
+        self._routes = {}  # publisher -> [subscriptions]
+        self._peers = {}  # subscription -> number of local publishers
+        self._seen_pairs = set()
+        self._pubs = {}  # publisher -> _PublisherState
+        self._version = 0
+        self._built = -1
+        self._spin_thread = threading.get_ident()
+        self._wake = None
+        #: Set by a publish from another thread than the spin thread (which then waits on
+        #: it: ``executor.wake()`` does not end the EventsExecutor's ``spin_once``).
+        self.arrived = threading.Event()
+        self.cross_thread = False
+        self._lock = threading.RLock()  # queue and routes, against a publish from another thread
+        self._originals = None
+
+    # ------------------------------------------------------------------ set-up
+    def install(self):
+        """Patch the rclpy classes (process-wide); the calling thread is the spin thread."""
+        if self._originals is not None:
+            return self
+        self._spin_thread = threading.get_ident()
+        router = self
+        orig = {
+            'publish': Publisher.publish,
+            'get_subscription_count': Publisher.get_subscription_count,
+            'get_publisher_count': Subscription.get_publisher_count,
+            'create_publisher': Node.create_publisher,
+            'create_subscription': Node.create_subscription,
+            'destroy_publisher': Node.destroy_publisher,
+            'destroy_subscription': Node.destroy_subscription,
+        }
+        self._originals = orig
+
+        def publish(pub, msg):
+            router._publish(pub, msg, orig['publish'], orig['get_subscription_count'])
+
+        def get_subscription_count(pub):
+            return orig['get_subscription_count'](pub) + len(router._routes_of(pub))
+
+        def get_publisher_count(sub):
+            router._routes_of(None)
+            return orig['get_publisher_count'](sub) + router._peers.get(sub, 0)
+
+        def changed(name):
+            def wrapper(node, *args, **kwargs):
+                try:
+                    return orig[name](node, *args, **kwargs)
+                finally:
+                    router._version += 1
+            return wrapper
+
+        Publisher.publish = publish
+        Publisher.get_subscription_count = get_subscription_count
+        Subscription.get_publisher_count = get_publisher_count
+        for name in ('create_publisher', 'create_subscription', 'destroy_publisher',
+                     'destroy_subscription'):
+            setattr(Node, name, changed(name))
+        return self
+
+    def uninstall(self):
+        """Restore the rclpy classes."""
+        if self._originals is None:
+            return
+        orig, self._originals = self._originals, None
+        Publisher.publish = orig['publish']
+        Publisher.get_subscription_count = orig['get_subscription_count']
+        Subscription.get_publisher_count = orig['get_publisher_count']
+        for name in ('create_publisher', 'create_subscription', 'destroy_publisher',
+                     'destroy_subscription'):
+            setattr(Node, name, orig[name])
+
+    def add_node(self, node):
+        """Route ``node``'s publishers and subscriptions (call once it is constructed)."""
+        self.nodes.append(node)
+        self._version += 1
+
+    def remove_node(self, node):
+        """Stop routing ``node`` (before it is destroyed)."""
+        if node in self.nodes:
+            self.nodes.remove(node)
+            self._version += 1
+
+    def wake_with(self, executor):
+        """Make a publish from another thread wake ``executor`` (``executor.wake()``)."""
+        self._wake = executor.wake
+
+    # ------------------------------------------------------------------ routing
+    def _routes_of(self, pub):
+        if self._built != self._version:
+            self._rebuild()
+        return self._routes.get(pub, ()) if pub is not None else ()
+
+    def _rebuild(self):
+        with self._lock:
+            self._rebuild_locked()
+
+    def _rebuild_locked(self):
+        version = self._version
+        pubs = [p for n in self.nodes for p in n.publishers]
+        subs = [s for n in self.nodes for s in n.subscriptions]
+        by_topic = collections.defaultdict(list)
+        for sub in subs:
+            by_topic[sub.topic_name].append(sub)
+        routes, peers, replay = {}, collections.Counter(), []
+        for pub in pubs:
+            matched = []
+            for sub in by_topic.get(pub.topic_name, ()):
+                if sub.msg_type is not pub.msg_type:
+                    continue
+                compatible, _reason = qos_check_compatible(pub.qos_profile, sub.qos_profile)
+                if compatible == QoSCompatibility.ERROR:
+                    continue
+                matched.append(sub)
+                peers[sub] += 1
+                pair = (id(pub), id(sub))
+                if pair not in self._seen_pairs:
+                    self._seen_pairs.add(pair)
+                    if _latched(sub.qos_profile) and pub in self._pubs:
+                        replay.append((pub, sub))
+            if matched:
+                routes[pub] = matched
+        live = set(subs)
+        self._routes, self._peers = routes, dict(peers)
+        self._pending = {s: q for s, q in self._pending.items() if s in live}
+        self._built = version
+        for pub, sub in replay:  # latched samples for a subscription that came later
+            state = self._pubs[pub]
+            for data, stamp in state.latched or ():
+                self._enqueue(sub, data, stamp, state.sequence)
+                self.counters['latched_replayed'] += 1
+
+    def _state_of(self, pub):
+        state = self._pubs.get(pub)
+        if state is None:
+            qos = pub.qos_profile
+            depth = max(1, _keep_last(qos) or 1)
+            keep = collections.deque(maxlen=depth) if _latched(qos) else None
+            state = self._pubs[pub] = _PublisherState(keep)
+        return state
+
+    def _publish(self, pub, msg, publish, dds_count):
+        is_bytes = isinstance(msg, bytes)
+        if not is_bytes and not isinstance(msg, pub.msg_type):
+            publish(pub, msg)  # rclpy's TypeError
+            return
+        state = self._state_of(pub)
+        subs = self._routes_of(pub)
+        now = time.monotonic()
+        if now - state.checked > REMOTE_CHECK_PERIOD:
+            state.remote = dds_count(pub) > 0  # DDS matches: other processes only
+            state.checked = now
+        other_thread = threading.get_ident() != self._spin_thread
+        data = msg if is_bytes else None
+        if data is None and (state.latched is not None or state.remote or other_thread
+                             or any(sub.raw for sub in subs)):
+            data = serialize_message(msg)  # once, for DDS and every copy
+        if state.latched is not None or state.remote:
+            publish(pub, data)  # no reader elsewhere: nothing to send (as rclcpp does)
+        state.sequence += 1
+        stamp = time.time_ns()
+        if state.latched is not None:
+            state.latched.append((data, stamp))
+        if not subs:
+            return
+        # Zero copy from the spin thread: the message object itself (see the module
+        # docstring); bytes (a copy) for raw subscriptions, latched topics and other threads.
+        copy = state.latched is not None or other_thread
+        with self._lock:
+            for sub in subs:
+                self._enqueue(sub, data if (copy or sub.raw) else msg, stamp, state.sequence)
+        if other_thread:
+            self.cross_thread = True
+            self.arrived.set()
+            if self._wake is not None:
+                self._wake()
+
+    def _enqueue(self, sub, data, stamp, seq):
+        info = {'source_timestamp': stamp, 'received_timestamp': None,
+                'publication_sequence_number': seq, 'reception_sequence_number': None}
+        item = _Item(sub, data, info)
+        pending = self._pending.get(sub)
+        if pending is None:
+            pending = self._pending[sub] = collections.deque()
+        depth = _keep_last(sub.qos_profile)
+        if depth and len(pending) >= depth:
+            pending.popleft().alive = False  # KEEP_LAST: the oldest sample is replaced
+            self.counters['dropped_depth'] += 1
+        pending.append(item)
+        self._queue.append(item)
+
+    # ------------------------------------------------------------------ delivery
+    @property
+    def pending(self):
+        """Return whether deliveries are queued."""
+        return bool(self._queue)
+
+    def flush(self):
+        """Run the deliveries queued now (not those they queue in turn); return how many."""
+        return self.drain(limit=len(self._queue))
+
+    def drain(self, limit=256):
+        """Run up to ``limit`` queued deliveries (from the spin thread); return how many."""
+        done = 0
+        queue = self._queue
+        while queue and done < limit:
+            with self._lock:
+                item = queue.popleft()
+                if not item.alive:
+                    continue
+                item.alive = False
+                pending = self._pending.get(item.sub)
+                if pending:
+                    pending.popleft()
+            if self._built != self._version:
+                self._rebuild()
+            sub = item.sub
+            if sub not in self._peers:
+                continue  # destroyed meanwhile
+            data = item.data
+            if not sub.raw and isinstance(data, bytes):
+                data = deserialize_message(data, sub.msg_type)
+            done += 1
+            self.counters['delivered'] += 1
+            if sub._callback_type == Subscription.CallbackType.WithMessageInfo:
+                item.info['received_timestamp'] = time.time_ns()
+                sub.callback(data, item.info)
+            else:
+                sub.callback(data)
+        return done
