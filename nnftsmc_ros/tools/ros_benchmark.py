@@ -1,16 +1,20 @@
 """
-Benchmark the ROS graph: lockstep ticks/s through DDS and real-time 1 kHz timeliness.
+Benchmark the ROS graph: lockstep ticks/s and real-time 1 kHz timeliness, per variant.
 
     python -m nnftsmc_ros.tools.ros_benchmark [--repeat 3] [--law nnftsmc]
         [--duration 10] [--realtime-duration 10] [--only lockstep|realtime] [--json FILE]
         [--variants 'FIFO,affinity']   # only the variants whose name contains one of these
+        [--report DIR]                 # latency report: histograms (PNG), latency.md
 
-Lockstep: arm_sim and controller as two processes (``ros_runner``), the scenario run to
-its end; ticks/s = ticks / arm_sim's wall time from state 0 to the end, for several
-variants of the levers (executor, QoS depth, message reuse, extra topics).  Real time: the
-same two processes with ``mode: realtime``; per period, whether a command answering the last
-state arrived before the next step, and the latency from publishing a state to receiving
-the first command after it.  Medians over ``--repeat`` runs are reported.
+Lockstep: arm_sim and controller as two processes (``ros_runner``), or as nodes of one
+``composed`` process (variants named ``composed ...``), the scenario run to its end;
+ticks/s = ticks / arm_sim's wall time from state 0 to the end, for several variants of the
+levers (executor, QoS depth, message reuse, extra topics, intra-process delivery).  Real
+time: the same graphs with ``mode: realtime``; per period, the latency from publishing state
+k to receiving the command computed from it, and whether it came before step k (on time:
+:mod:`nnftsmc_ros.reporting.latency`).  Medians over ``--repeat`` runs are reported, with the
+cyclictest-style numbers (p50 / p99 / p99.9 / max, on-time share, longest run of late
+periods) and, with ``--report``, a log-scale histogram per mode.
 """
 
 import argparse
@@ -20,11 +24,14 @@ import sys
 import tempfile
 
 from nnftsmc_ros.arm.scenario import default_scenario_path
+from nnftsmc_ros.reporting.latency import (format_stats, latency_stats, median_stats,
+                                           plot_histograms)
 from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import yaml
 
-#: Lockstep variants: name -> (arm_sim params, controller params).
+#: Lockstep variants: name -> (arm_sim params, controller params[, composed]); ``composed``:
+#: run_ros_episode's option (True: one process, intra-process delivery; a list: options).
 LOCKSTEP_VARIANTS = {
     'default (events, depth 1, reuse, all topics)': ({}, {}),
     'single-threaded executor': ({'executor': 'single'}, {'executor': 'single'}),
@@ -34,6 +41,8 @@ LOCKSTEP_VARIANTS = {
     'naive (single, depth 10, new messages)': (
         {'executor': 'single', 'qos_depth': 10, 'reuse_messages': False},
         {'executor': 'single', 'qos_depth': 10, 'reuse_messages': False}),
+    'composed (one process, intra-process delivery)': ({}, {}, True),
+    'composed, over DDS (--no-intra-process)': ({}, {}, ['--no-intra-process']),
 }
 
 #: Real-time variants.
@@ -59,6 +68,18 @@ REALTIME_VARIANTS = {
          'gc_disable': True},
         {'realtime_priority': 50, 'gc_disable': True, 'publish_reference': False,
          'publish_state': False}),
+    # One process: the nodes of ``composed``.  The timer loop runs the whole period (step,
+    # state out, law, command in) in the executor thread, read -> update -> write.
+    'composed: timer loop, intra-process': ({'mode': 'realtime', 'realtime_loop': 'timer'},
+                                            {}, True),
+    'composed: timer loop, intra-process, FIFO 50, gc off': (
+        {'mode': 'realtime', 'realtime_loop': 'timer', 'realtime_priority': 50,
+         'gc_disable': True}, {}, True),
+    'composed: loop thread, intra-process, FIFO 50': (
+        {'mode': 'realtime', 'realtime_priority': 50}, {}, True),
+    'composed: timer loop over DDS, FIFO 50, gc off': (
+        {'mode': 'realtime', 'realtime_loop': 'timer', 'realtime_priority': 50,
+         'gc_disable': True}, {}, ['--no-intra-process']),
 }
 
 
@@ -97,70 +118,128 @@ def paired_latency(ep):
     return latency, on_time
 
 
-def _percentiles(latency_s):
-    ms = latency_s[np.isfinite(latency_s)] * 1e3
-    if not len(ms):
-        return {}
-    return {'latency_ms_p50': float(np.percentile(ms, 50)),
-            'latency_ms_p99': float(np.percentile(ms, 99)), 'latency_ms_max': float(ms.max())}
+def _run(path, law, variant):
+    sim, ctl = variant[0], variant[1]
+    composed = variant[2] if len(variant) > 2 else False
+    return run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
+                           timeout=600.0, composed=composed)
 
 
-def bench_lockstep(path, law, repeat, variants=None, log=print):
-    """Return {variant: {'ticks_per_second': median, 'runs': [...]}}; runs interleaved."""
+def _load():
+    try:
+        with open('/proc/loadavg', 'r', encoding='utf-8') as f:
+            return float(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return float('nan')
+
+
+def bench_lockstep(path, law, repeat, variants=None, log=print, latencies=None):
+    """
+    Return {variant: {'ticks_per_second': median, 'runs': [...], latency medians}}.
+
+    Runs interleaved (round robin, so that a change of machine load hits all alike); the
+    load average (1 min) at the start of each run is kept with it.  ``latencies``: a dict
+    that receives {variant: [round-trip latency arrays (s)]} for the report.
+    """
     variants = variants or LOCKSTEP_VARIANTS
     runs = {name: [] for name in variants}
-    latency = {name: [] for name in variants}
-    for _ in range(repeat):  # round robin, so that a change of machine load hits all alike
-        for name, (sim, ctl) in variants.items():
-            ep = run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
-                                 timeout=600.0)
+    stats = {name: [] for name in variants}
+    for _ in range(repeat):
+        for name, variant in variants.items():
+            load = _load()
+            ep = _run(path, law, variant)
+            latency = paired_latency(ep)[0]
             runs[name].append(ep.extra['ticks_per_second'])
-            latency[name].append(_percentiles(paired_latency(ep)[0]))
+            stats[name].append(dict(latency_stats(latency), load_average=load,
+                                    ticks_per_second=ep.extra['ticks_per_second']))
+            if latencies is not None:
+                latencies.setdefault(name, []).append(latency)
     out = {}
     for name in variants:
-        med = {k: float(np.median([r[k] for r in latency[name]]))
-               for k in ('latency_ms_p50', 'latency_ms_p99', 'latency_ms_max')}
-        out[name] = dict(med, ticks_per_second=float(np.median(runs[name])), runs=runs[name])
-        log(f'  lockstep {name:45s} {out[name]["ticks_per_second"]:6.0f} ticks/s  (runs: '
-            f'{", ".join(f"{r:.0f}" for r in runs[name])}); round trip p50 '
-            f'{med["latency_ms_p50"]:.3f} ms, p99 {med["latency_ms_p99"]:.3f} ms')
+        med = median_stats(stats[name])
+        out[name] = dict(med, ticks_per_second=float(np.median(runs[name])), runs=runs[name],
+                         run_stats=stats[name])
+        loads = ', '.join(f'{r["load_average"]:.1f}' for r in stats[name])
+        log(f'  lockstep {name:48s} {out[name]["ticks_per_second"]:6.0f} ticks/s  (runs: '
+            f'{", ".join(f"{r:.0f}" for r in runs[name])}; load {loads}); round trip p50 '
+            f'{med.get("latency_ms_p50", float("nan")):.3f} ms, p99 '
+            f'{med.get("latency_ms_p99", float("nan")):.3f} ms')
     return out
 
 
 def realtime_stats(ep):
-    """Return on-time share and latency percentiles (ms) of a real-time episode."""
+    """Return the cyclictest-style statistics of a real-time episode (reporting/latency)."""
     latency, on_time = paired_latency(ep)
     rt = ep.extra['realtime']
-    stats = {'periods': int(len(on_time)), 'on_time_share': float(np.mean(on_time)),
-             'on_time_share_sim_view': float(np.mean(rt[:, 0] == 1.0)),
-             'watchdog_periods': int(np.sum(rt[:, 2] == 1.0)),
-             'steps_per_second': ep.extra['ticks_per_second']}
-    stats.update(_percentiles(latency))
+    stats = latency_stats(latency, on_time)
+    stats.update({'on_time_share_sim_view': float(np.mean(rt[:, 0] == 1.0)),
+                  'watchdog_periods': int(np.sum(rt[:, 2] == 1.0)),
+                  'steps_per_second': ep.extra['ticks_per_second']})
     return stats
 
 
-def bench_realtime(path, law, repeat, variants=None, log=print):
+def bench_realtime(path, law, repeat, variants=None, log=print, latencies=None):
     """Return {variant: median stats over the runs, plus the runs}; runs interleaved."""
     variants = variants or REALTIME_VARIANTS
     runs = {name: [] for name in variants}
     for _ in range(repeat):
-        for name, (sim, ctl) in variants.items():
-            ep = run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
-                                 timeout=600.0)
+        for name, variant in variants.items():
+            load = _load()
+            ep = _run(path, law, variant)
             stats = realtime_stats(ep)
+            stats['load_average'] = load
             stats['sim_counters'] = ep.extra['sim_counters']
             runs[name].append(stats)
+            if latencies is not None:
+                latencies.setdefault(name, []).append(paired_latency(ep)[0])
     out = {}
-    keys = ('on_time_share', 'on_time_share_sim_view', 'latency_ms_p50', 'latency_ms_p99',
-            'latency_ms_max', 'steps_per_second')
     for name in variants:
-        med = {k: float(np.median([r[k] for r in runs[name] if k in r])) for k in keys}
+        med = median_stats(runs[name])
         out[name] = dict(med, runs=runs[name])
-        log(f'  realtime {name:40s} on time {100 * med["on_time_share"]:6.2f}%  latency p50 '
-            f'{med["latency_ms_p50"]:.3f} ms  p99 {med["latency_ms_p99"]:.3f} ms  max '
-            f'{med["latency_ms_max"]:.3f} ms  ({med["steps_per_second"]:.0f} steps/s; runs '
-            + ', '.join(f'{100 * r["on_time_share"]:.2f}%' for r in runs[name]) + ')')
+        log(f'  realtime {name:52s} on time {100 * med["on_time_share"]:7.3f}%  latency p50 '
+            f'{med["latency_ms_p50"]:.3f} ms  p99 {med["latency_ms_p99"]:.3f} ms  p99.9 '
+            f'{med["latency_ms_p99_9"]:.3f} ms  max {med["latency_ms_max"]:.3f} ms  longest '
+            f'late run {med["longest_late_run"]:g} (worst {med["longest_late_run_worst"]})  '
+            f'({med["steps_per_second"]:.0f} steps/s; runs '
+            + ', '.join(f'{100 * r["on_time_share"]:.2f}% at load {r["load_average"]:.1f}'
+                        for r in runs[name]) + ')')
     return out
+
+
+def write_report(folder, results, latencies, dt=0.001):
+    """
+    Write the latency report into ``folder``; return the paths written.
+
+    ``latency_realtime.png`` and ``latency_lockstep.png``: the per-period latency histograms
+    of every variant run (all runs pooled), log-scale counts, the period marked;
+    ``latency.md``: one cyclictest-style line per variant (medians over the runs).
+    """
+    os.makedirs(folder, exist_ok=True)
+    written = []
+    lines = ['# Per-period latency (medians over the runs)', '']
+    for mode, title in (('realtime', 'Real time 1 kHz'), ('lockstep', 'Lockstep round trip')):
+        if mode not in results:
+            continue
+        lines += [f'## {title}', '']
+        for name, stats in results[mode].items():
+            stats = {k: v for k, v in stats.items() if k not in ('runs', 'run_stats')}
+            line = format_stats(name, stats)
+            if 'ticks_per_second' in stats:
+                line += f'; {stats["ticks_per_second"]:.0f} ticks/s'
+            lines.append(f'- {line}')
+        lines.append('')
+        pooled = {name: np.concatenate(arrays) for name, arrays in latencies.get(mode, {}).items()
+                  if arrays}
+        if pooled:
+            path = os.path.join(folder, f'latency_{mode}.png')
+            plot_histograms(pooled, path, dt=dt if mode == 'realtime' else None,
+                            title=f'{title}: latency state -> command, all runs')
+            written.append(path)
+    path = os.path.join(folder, 'latency.md')
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write('\n'.join(lines))
+    written.append(path)
+    return written
 
 
 def _select(variants, spec):
@@ -183,24 +262,32 @@ def main(args=None):
     parser.add_argument('--variants', default=None,
                         help='comma-separated substrings: only the variants whose name '
                         'contains one of them')
+    parser.add_argument('--report', default=None, metavar='DIR',
+                        help='write the latency report (histograms, latency.md) here')
     ns = parser.parse_args(args)
     results = {'law': ns.law, 'repeat': ns.repeat, 'cpus': os.cpu_count(),
                'load_average_before': os.getloadavg()}
+    latencies = {'lockstep': {}, 'realtime': {}}
     with tempfile.TemporaryDirectory(prefix='nnftsmc_ros_bench_') as folder:
-        if ns.only in (None, 'lockstep'):
+        if ns.only in (None, 'lockstep') and _select(LOCKSTEP_VARIANTS, ns.variants):
             path = scenario_with_duration(ns.duration, folder)
             print(f'lockstep, {ns.law}, {ns.duration:g} s at dt 1 ms, median of {ns.repeat}:')
             results['lockstep'] = bench_lockstep(path, ns.law, ns.repeat,
-                                                 _select(LOCKSTEP_VARIANTS, ns.variants))
-        if ns.only in (None, 'realtime'):
+                                                 _select(LOCKSTEP_VARIANTS, ns.variants),
+                                                 latencies=latencies['lockstep'])
+        if ns.only in (None, 'realtime') and _select(REALTIME_VARIANTS, ns.variants):
             path = scenario_with_duration(ns.realtime_duration, folder)
             print(f'realtime 1 kHz, {ns.law}, {ns.realtime_duration:g} s, median of '
                   f'{ns.repeat}:')
             results['realtime'] = bench_realtime(path, ns.law, ns.repeat,
-                                                 _select(REALTIME_VARIANTS, ns.variants))
+                                                 _select(REALTIME_VARIANTS, ns.variants),
+                                                 latencies=latencies['realtime'])
     results['load_average_after'] = os.getloadavg()
     print(f'load average before {results["load_average_before"][0]:.2f}, after '
           f'{results["load_average_after"][0]:.2f}')
+    if ns.report:
+        for path in write_report(ns.report, results, latencies):
+            print(f'wrote {path}')
     if ns.json:
         with open(ns.json, 'w', encoding='utf-8') as f:
             json.dump(results, f, indent=2)
