@@ -36,7 +36,10 @@ NODE_MODULES = {
     'controller': 'nnftsmc_ros.nodes.controller',
     'trainer': 'nnftsmc_ros.nodes.trainer',
     'recorder': 'nnftsmc_ros.nodes.recorder',
+    'composed': 'nnftsmc_ros.nodes.composed',
 }
+#: With --composed, the nodes that run inside the one ``composed`` process.
+COMPOSED_NODES = ('recorder', 'arm_sim', 'controller')
 LAWS = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc')
 MODES = ('lockstep', 'realtime')
 #: With --record, arm_sim's start gate waits for the recorder's subscriptions to these
@@ -163,6 +166,20 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if not args.no_trainer:
         nodes.append('trainer')
     result = []
+    if getattr(args, 'composed', False):
+        # One process for the loop (and the recorder): each node's params file and
+        # overrides, addressed to it by name (-p node:name:=value).
+        members = [n for n in nodes if n in COMPOSED_NODES]
+        command = node_command('composed') + (['--record'] if 'recorder' in members else [])
+        ros_args = []
+        for node in members:
+            params_file = os.path.join(config, f'{node}.yaml') if config else None
+            if params_file and os.path.isfile(params_file):
+                ros_args += ['--params-file', params_file]
+            for name, value in overrides[node]:
+                ros_args += ['-p', f'{node}:{name}:={value}']
+        result.append(('composed', command + (['--ros-args'] + ros_args if ros_args else [])))
+        nodes = [n for n in nodes if n not in COMPOSED_NODES]
     for node in nodes:
         command = node_command(node)
         ros_args = []
@@ -213,6 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='with --record: arm_sim waits up to S s for the recorder to '
                         'subscribe to the loop topics before tick 0 (start_gate_timeout)')
     parser.add_argument('--no-trainer', action='store_true', help="don't start the trainer")
+    parser.add_argument('--composed', action='store_true',
+                        help='run arm_sim, controller (and the recorder) as nodes of one '
+                        '"composed" process (the trainer stays a process of its own)')
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='scenario file for arm_sim, controller and trainer')
     parser.add_argument('--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
