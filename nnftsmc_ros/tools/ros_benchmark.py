@@ -206,6 +206,53 @@ def bench_realtime(path, law, repeat, variants=None, log=print, latencies=None):
     return out
 
 
+#: The floor: a bare Python loop sleeping to each 1 ms period (cyclictest's measurement, no
+#: ROS), in a process of its own; prints its wake-up latencies (s) as JSON.
+FLOOR_CODE = """
+import json, os, sys, time
+priority, seconds, dt = int(sys.argv[1]), float(sys.argv[2]), 0.001
+if priority > 0:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+start = time.monotonic() + 0.01
+late = []
+for k in range(int(seconds / dt)):
+    target = start + k * dt
+    delay = target - time.monotonic()
+    if delay > 0.0:
+        time.sleep(delay)
+    late.append(time.monotonic() - target)
+print(json.dumps(late))
+"""
+
+
+def bench_floor(seconds, repeat, priorities=(0, 50), log=print, latencies=None):
+    """
+    Return {name: median stats} of the bare sleeping loop (:data:`FLOOR_CODE`) per priority.
+
+    Latency = how late the loop woke up for its period; a period is on time when it woke up
+    less than one period late (else a real-time loop would have had to catch up).  This is
+    what the machine gives any 1 kHz loop here, whatever the ROS code does.
+    """
+    import subprocess
+    out = {}
+    for priority in priorities:
+        name = f'bare sleep loop, {"SCHED_FIFO " + str(priority) if priority else "normal"}'
+        runs = []
+        for _ in range(repeat):
+            load = _load()
+            done = subprocess.run([sys.executable, '-c', FLOOR_CODE, str(priority),
+                                   str(seconds)], capture_output=True, text=True, check=True,
+                                  timeout=seconds + 60.0)
+            late = np.array(json.loads(done.stdout))
+            runs.append(dict(latency_stats(late, dt=0.001), load_average=load))
+            if latencies is not None:
+                latencies.setdefault(name, []).append(late)
+        out[name] = dict(median_stats(runs), runs=runs)
+        log('  floor    ' + format_stats(name, out[name]) + '  (load '
+            + ', '.join(f'{r["load_average"]:.1f}' for r in runs) + ')')
+    return out
+
+
 def write_report(folder, results, latencies, dt=0.001):
     """
     Write the latency report into ``folder``; return the paths written.
@@ -217,7 +264,8 @@ def write_report(folder, results, latencies, dt=0.001):
     os.makedirs(folder, exist_ok=True)
     written = []
     lines = ['# Per-period latency (medians over the runs)', '']
-    for mode, title in (('realtime', 'Real time 1 kHz'), ('lockstep', 'Lockstep round trip')):
+    for mode, title in (('realtime', 'Real time 1 kHz'), ('lockstep', 'Lockstep round trip'),
+                        ('floor', 'Bare 1 kHz sleep loop (wake-up lateness)')):
         if mode not in results:
             continue
         lines += [f'## {title}', '']
@@ -232,7 +280,7 @@ def write_report(folder, results, latencies, dt=0.001):
                   if arrays}
         if pooled:
             path = os.path.join(folder, f'latency_{mode}.png')
-            plot_histograms(pooled, path, dt=dt if mode == 'realtime' else None,
+            plot_histograms(pooled, path, dt=dt if mode != 'lockstep' else None,
                             title=f'{title}: latency state -> command, all runs')
             written.append(path)
     path = os.path.join(folder, 'latency.md')
@@ -262,12 +310,15 @@ def main(args=None):
     parser.add_argument('--variants', default=None,
                         help='comma-separated substrings: only the variants whose name '
                         'contains one of them')
+    parser.add_argument('--floor', action='store_true',
+                        help='also measure the floor: a bare 1 kHz sleep loop (no ROS), '
+                        'normal and SCHED_FIFO 50, for --realtime-duration s')
     parser.add_argument('--report', default=None, metavar='DIR',
                         help='write the latency report (histograms, latency.md) here')
     ns = parser.parse_args(args)
     results = {'law': ns.law, 'repeat': ns.repeat, 'cpus': os.cpu_count(),
                'load_average_before': os.getloadavg()}
-    latencies = {'lockstep': {}, 'realtime': {}}
+    latencies = {'lockstep': {}, 'realtime': {}, 'floor': {}}
     with tempfile.TemporaryDirectory(prefix='nnftsmc_ros_bench_') as folder:
         if ns.only in (None, 'lockstep') and _select(LOCKSTEP_VARIANTS, ns.variants):
             path = scenario_with_duration(ns.duration, folder)
@@ -282,6 +333,11 @@ def main(args=None):
             results['realtime'] = bench_realtime(path, ns.law, ns.repeat,
                                                  _select(REALTIME_VARIANTS, ns.variants),
                                                  latencies=latencies['realtime'])
+    if ns.floor:
+        print(f'floor: bare 1 kHz sleep loop, {ns.realtime_duration:g} s, median of '
+              f'{ns.repeat}:')
+        results['floor'] = bench_floor(ns.realtime_duration, ns.repeat,
+                                       latencies=latencies['floor'])
     results['load_average_after'] = os.getloadavg()
     print(f'load average before {results["load_average_before"][0]:.2f}, after '
           f'{results["load_average_after"][0]:.2f}')
