@@ -19,6 +19,15 @@ levers act on the whole process: ``realtime_priority`` (the highest of the two n
 lists.  The trainer stays a separate process (training must never share the control loop's
 core).
 
+Delivery between the nodes of the process is intra-process by default
+(:mod:`nnftsmc_ros.ros.intra_process`: zero copy, no middleware on the loop's path; other
+processes still get every topic over DDS); ``--no-intra-process`` sends it through DDS as
+between processes.  For real time the single loop is ``-p arm_sim:realtime_loop:=timer``:
+arm_sim's period timer, the controller's law and the command all run in the one executor
+thread, in order (read -> update -> write, as ros2_control's controller_manager does), with
+``-p arm_sim:realtime_priority:=50`` (SCHED_FIFO for the whole process) and
+``-p arm_sim:gc_disable:=true``.
+
 The program stops on SIGINT / SIGTERM, on shutdown, or once every node that has
 ``exit_on_done`` set has asked to stop (arm_sim 0.3 s after the end of the run, the
 controller when it saw ``~/done``); then the nodes are stopped in order (``on_exit``,

@@ -4,27 +4,33 @@ Intra-process delivery between the nodes of one process (the composed graph).
 rclpy has no intra-process communication (rclcpp's ``use_intra_process_comms``): two nodes of
 one process talk through the middleware, and every message costs a serialisation, a
 middleware hand-over, an executor wake-up and a deserialisation into a new Python object
-(measured here: about 55 us per hop of the 1 kHz loop, against ~0.1 us for a Python call).
-This module gives the composed graph what rclcpp's intra-process manager gives a C++
-container:
+(measured here, one process: about 108 us of CPU per lockstep tick over DDS against 37 us with
+this module; deserialising one JointState alone takes 10-35 us).  This module gives the
+composed graph what rclcpp's intra-process manager gives a C++ container:
 
 - The process's DDS participant ignores its own endpoints (the Fast DDS participant property
   ``fastdds.ignore_local_endpoints``, set by a default XML profile before ``rclpy.init``,
   :func:`ignore_local_endpoints`): samples go over DDS only to other processes (a recorder,
   ``echo``, a trainer), never back into this one.  The graph (names, types, endpoint infos,
   ``count_subscribers``) still shows every local endpoint.
-- :class:`IntraProcess` serialises each message a local node publishes once, publishes those
-  bytes over DDS (``publish_raw``: the same CDR), and queues a copy of the message for every
-  local subscription of the same topic with compatible QoS (deserialised from the same
-  bytes: the subscriber owns its copy, as it would after a DDS take; raw subscriptions such
-  as the recorder's get the bytes).  The queue keeps each subscription's KEEP_LAST depth
-  (older samples are dropped, as in a DDS reader history), transient-local publishers keep
-  their last ``depth`` samples for local subscriptions that come later (latched topics).
+- :class:`IntraProcess` queues each message a local node publishes for every local
+  subscription of the same topic and type with compatible QoS.  Over DDS it goes only when
+  a reader in another process is matched (checked every :data:`REMOTE_CHECK_PERIOD` s) or
+  the topic is latched, serialised once (``publish_raw``: the same CDR).  From the spin
+  thread the queued message is the published object itself (zero copy, as rclcpp hands a
+  shared message to its intra-process subscriptions): a local subscriber must not change it
+  or keep it beyond its callback, and a publisher must not change it before the callbacks
+  ran (the nodes here fill one preallocated message per topic once per tick, and the queue
+  is drained before the next tick).  A serialised copy is queued instead for a publish from
+  another thread (arm_sim's real-time loop thread), for latched (transient-local) topics
+  (whose last ``depth`` samples are also kept for local subscriptions that come later) and
+  for raw subscriptions (the recorder's, which get the CDR bytes).  The queue keeps each
+  subscription's KEEP_LAST depth (older samples are dropped, as in a DDS reader history).
 - The container calls :meth:`IntraProcess.drain` from its spin thread after each
   ``spin_once``: the callbacks run in publish order, one at a time, never inside another
   callback (a publish from a callback only queues), like callbacks of a single-threaded
-  executor.  A publish from another thread (arm_sim's real-time loop thread) wakes the spin
-  thread (``executor.wake()``: the EventsExecutor has no guard conditions).
+  executor.  A publish from another thread sets :attr:`IntraProcess.arrived` (the
+  EventsExecutor has no guard conditions, and its ``wake()`` does not end ``spin_once``).
 - ``Publisher.get_subscription_count`` and ``Subscription.get_publisher_count`` count the
   local peers too (DDS alone would see none in this process).
 
