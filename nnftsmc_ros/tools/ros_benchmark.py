@@ -41,7 +41,12 @@ LOCKSTEP_VARIANTS = {
     'naive (single, depth 10, new messages)': (
         {'executor': 'single', 'qos_depth': 10, 'reuse_messages': False},
         {'executor': 'single', 'qos_depth': 10, 'reuse_messages': False}),
+    'FIFO 50 + affinity sim 0 / controller 1': (
+        {'realtime_priority': 50, 'cpu_affinity': [0]},
+        {'realtime_priority': 50, 'cpu_affinity': [1]}),
     'composed (one process, intra-process delivery)': ({}, {}, True),
+    'composed, intra-process, FIFO 50, gc off': (
+        {'realtime_priority': 50, 'gc_disable': True}, {}, True),
     'composed, over DDS (--no-intra-process)': ({}, {}, ['--no-intra-process']),
 }
 
