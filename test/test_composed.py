@@ -108,3 +108,21 @@ def test_composed_parameters_topics_and_sigint(tmp_path, mode):
     assert 'composed: stopped in' in text and 'arm_sim stopping at tick' in text, text
     ticks = [p.header.stamp for p in probe.states]
     assert ticks[-1].sec * 10**9 + ticks[-1].nanosec > 0  # the run went on past tick 0
+
+
+def test_bringup_composed_plan():
+    """bringup --composed: one composed process for the loop nodes, params addressed per node."""
+    from nnftsmc_ros.tools.bringup import build_parser, plan
+    args = build_parser().parse_args(['--composed', '--record', '--mode', 'realtime',
+                                      '--law', 'tsmc', '--param',
+                                      'arm_sim:realtime_loop:=timer'])
+    commands = dict(plan(args))
+    assert list(commands) == ['composed', 'trainer']
+    command = commands['composed']
+    assert '--record' in command
+    ros_args = command[command.index('--ros-args'):]
+    assert ros_args.count('--params-file') >= 2  # arm_sim.yaml, controller.yaml (+ recorder)
+    for text in ('arm_sim:mode:=realtime', 'controller:control_law:=tsmc',
+                 'arm_sim:realtime_loop:=timer', 'arm_sim:publisher_depth:=1000'):
+        assert text in ros_args, (text, ros_args)
+    assert not any(a.startswith(('mode:=', 'control_law:=')) for a in ros_args)
