@@ -66,6 +66,18 @@ def test_composed_bag_holds_every_tick(tmp_path):
     assert done == [False, True], counts  # False at start (latched, replayed), True at the end
 
 
+def test_composed_realtime_loop_thread_is_answered(tmp_path):
+    """arm_sim's loop thread in the composed process: its states reach the controller."""
+    path = write_scenario(tmp_path / 'short.yaml', 0.5)
+    ep = run_ros_episode(path, 'nnftsmc', timeout=60.0, workdir=str(tmp_path / 'run'),
+                         extra_sim_params={'mode': 'realtime'}, composed=True)
+    sim, ctl = ep.extra['sim_counters'], ep.extra['controller_counters']
+    assert len(ep.t) == 500 and np.isfinite(ep.q).all()
+    # Without a wake-up of the spin thread, states would wait for the 20 Hz housekeeping.
+    assert ctl['states'] >= 0.8 * sim['states'], (sim, ctl)
+    assert ctl['rejected_nonfinite'] == 0 and sim['commands'] >= 0.8 * sim['states'], sim
+
+
 def _start_composed(args, log):
     argv, env = node_command('composed')
     return subprocess.Popen(argv + list(args), env=ros_environment(env), stdout=log,
