@@ -3,7 +3,7 @@ Benchmark the ROS graph: lockstep ticks/s and real-time 1 kHz timeliness, per va
 
     python -m nnftsmc_ros.tools.ros_benchmark [--repeat 3] [--law nnftsmc]
         [--duration 10] [--realtime-duration 10] [--only lockstep|realtime] [--json FILE]
-        [--variants 'FIFO,affinity']   # only the variants whose name contains one of these
+        [--variants 'FIFO|composed:']  # only the variants whose name contains one of these
         [--report DIR]                 # latency report: histograms (PNG), latency.md
 
 Lockstep: arm_sim and controller as two processes (``ros_runner``), or as nodes of one
@@ -298,7 +298,8 @@ def write_report(folder, results, latencies, dt=0.001):
 def _select(variants, spec):
     if not spec:
         return variants
-    keys = [k.strip() for k in spec.split(',') if k.strip()]
+    # '|' separates the keys when given (names hold commas), else ','.
+    keys = [k.strip() for k in spec.split('|' if '|' in spec else ',') if k.strip()]
     return {name: v for name, v in variants.items() if any(k in name for k in keys)} or None
 
 
@@ -313,8 +314,8 @@ def main(args=None):
     parser.add_argument('--only', choices=('lockstep', 'realtime'), default=None)
     parser.add_argument('--json', default=None, help='also write the results here')
     parser.add_argument('--variants', default=None,
-                        help='comma-separated substrings: only the variants whose name '
-                        'contains one of them')
+                        help='substrings separated by | (or by commas when there is no |): '
+                        'only the variants whose name contains one of them')
     parser.add_argument('--floor', action='store_true',
                         help='also measure the floor: a bare 1 kHz sleep loop (no ROS), '
                         'normal and SCHED_FIFO 50, for --realtime-duration s')
