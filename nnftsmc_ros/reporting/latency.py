@@ -150,7 +150,7 @@ def format_stats(name, stats):
     def ms(key):
         value = stats.get(key)
         return 'n/a' if value is None or value != value else f'{value:.3f}'
-    text = (f'{name}: {stats.get("periods", 0)} periods; latency ms p50 {ms("latency_ms_p50")}'
+    text = (f'{name}: {stats.get("periods", 0):.0f} periods; latency ms p50 {ms("latency_ms_p50")}'
             f' p99 {ms("latency_ms_p99")} p99.9 {ms("latency_ms_p99_9")} max '
             f'{ms("latency_ms_max")}')
     if 'on_time_share' in stats:
