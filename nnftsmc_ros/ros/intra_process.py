@@ -97,6 +97,8 @@ def ignore_local_endpoints():
 
 #: s; how long a publisher's count of DDS readers (other processes) is trusted.
 REMOTE_CHECK_PERIOD = 0.05
+_monotonic = time.monotonic
+_get_ident = threading.get_ident
 
 
 def _keep_last(qos):
@@ -276,32 +278,40 @@ class IntraProcess:
         return state
 
     def _publish(self, pub, msg, publish, dds_count):
+        state = self._pubs.get(pub) or self._state_of(pub)
+        if self._built != self._version:
+            self._rebuild()
+        subs = self._routes.get(pub, ())
+        now = _monotonic()
+        if now - state.checked > REMOTE_CHECK_PERIOD:
+            state.remote = dds_count(pub) > 0  # DDS matches: other processes only
+            state.checked = now
+        latched = state.latched
+        if not subs and latched is None:  # the common case of a diagnostic topic
+            if state.remote or not isinstance(msg, pub.msg_type):
+                publish(pub, msg)  # to another process (or rclpy's TypeError)
+            state.sequence += 1
+            return
         is_bytes = isinstance(msg, bytes)
         if not is_bytes and not isinstance(msg, pub.msg_type):
             publish(pub, msg)  # rclpy's TypeError
             return
-        state = self._state_of(pub)
-        subs = self._routes_of(pub)
-        now = time.monotonic()
-        if now - state.checked > REMOTE_CHECK_PERIOD:
-            state.remote = dds_count(pub) > 0  # DDS matches: other processes only
-            state.checked = now
-        other_thread = threading.get_ident() != self._spin_thread
+        other_thread = _get_ident() != self._spin_thread
         data = msg if is_bytes else None
-        if data is None and (state.latched is not None or state.remote or other_thread
+        if data is None and (latched is not None or state.remote or other_thread
                              or any(sub.raw for sub in subs)):
             data = serialize_message(msg)  # once, for DDS and every copy
-        if state.latched is not None or state.remote:
+        if latched is not None or state.remote:
             publish(pub, data)  # no reader elsewhere: nothing to send (as rclcpp does)
         state.sequence += 1
         stamp = time.time_ns()
-        if state.latched is not None:
-            state.latched.append((data, stamp))
+        if latched is not None:
+            latched.append((data, stamp))
         if not subs:
             return
         # Zero copy from the spin thread: the message object itself (see the module
         # docstring); bytes (a copy) for raw subscriptions, latched topics and other threads.
-        copy = state.latched is not None or other_thread
+        copy = latched is not None or other_thread
         with self._lock:
             for sub in subs:
                 self._enqueue(sub, data if (copy or sub.raw) else msg, stamp, state.sequence)
