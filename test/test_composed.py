@@ -8,6 +8,7 @@ SIGINT test in its ``finally``).
 import collections
 import signal
 import subprocess
+import sys
 import time
 
 from nnftsmc_ros.arm.scenario import load_scenario
@@ -93,9 +94,15 @@ def test_composed_parameters_topics_and_sigint(tmp_path, mode):
     log_path = tmp_path / 'composed.log'
     log = open(log_path, 'wb')
     try:
-        early = _start_composed(['--ros-args', '-p', f'arm_sim:mode:={mode}'], log)
+        # Still importing (rclpy, numpy, the nodes): a Ctrl-C then ends it with 0 too.  As
+        # ``python -m``: the console script's own wrapper imports importlib.metadata first,
+        # where a SIGINT is a KeyboardInterrupt before any code of the package runs.
+        early = subprocess.Popen(
+            [sys.executable, '-m', 'nnftsmc_ros.nodes.composed', '--ros-args', '-p',
+             f'arm_sim:mode:={mode}'], env=ros_environment(node_command('composed')[1]),
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         procs.append(early)
-        time.sleep(0.3)  # still importing: a Ctrl-C then ends it with 0 too
+        time.sleep(0.5)
         early.send_signal(signal.SIGINT)
         assert early.wait(timeout=30.0) == 0, log_path.read_text()
         probe = harness.add(Probe(harness.context))

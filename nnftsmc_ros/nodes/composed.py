@@ -50,9 +50,9 @@ import time
 from nnftsmc_ros.ros.stop import _on_stop_signal, _STOP, STOP_SIGNALS
 
 # Before the slow imports below: a Ctrl-C while rclpy, numpy and the nodes still load makes
-# the program exit 0 once main() runs (``python -m`` is already covered by nodes/__init__).
+# the program exit 0 once main() runs (the console script, or ``python -m`` of this module).
 if (threading.current_thread() is threading.main_thread() and sys.argv
-        and os.path.basename(sys.argv[0]) == 'composed'):
+        and os.path.basename(sys.argv[0]) in ('composed', 'composed.py')):
     for _sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(_sig, _on_stop_signal)
 
