@@ -130,7 +130,7 @@ def test_composed_parameters_topics_and_sigint(tmp_path, mode):
 
 
 def test_bringup_composed_plan():
-    """bringup --composed: one composed process for the loop nodes, params addressed per node."""
+    """The plan of bringup --composed: one process for the loop nodes, params per node."""
     from nnftsmc_ros.tools.bringup import build_parser, plan
     args = build_parser().parse_args(['--composed', '--record', '--mode', 'realtime',
                                       '--law', 'tsmc', '--param',
