@@ -4,7 +4,7 @@ Intra-process delivery between the nodes of one process (the composed graph).
 rclpy has no intra-process communication (rclcpp's ``use_intra_process_comms``): two nodes of
 one process talk through the middleware, and every message costs a serialisation, a
 middleware hand-over, an executor wake-up and a deserialisation into a new Python object
-(measured here, one process: about 108 us of CPU per lockstep tick over DDS against 37 us with
+(measured here, one process: about 108 us of CPU per lockstep tick over DDS against 33-41 us with
 this module; deserialising one JointState alone takes 10-35 us).  This module gives the
 composed graph what rclcpp's intra-process manager gives a C++ container:
 
