@@ -7,8 +7,9 @@ executables ``install/nnftsmc_ros/lib/nnftsmc_ros/{arm_sim,controller}`` if pres
 loop over DDS in lockstep, and returns the same :class:`~nnftsmc_ros.control.simulate.Episode`
 as the headless loop.  Each node writes its side of the run to an npz file when the run
 ends (``record_file``, ``exit_on_done``): arm_sim the state and the applied torque,
-controller the reference, s and the compute times, row k = tick k.  Every started process
-is stopped on return, on error and on timeout.
+controller the reference, s and the compute times, row k = tick k.  With ``composed`` the two
+nodes (and the recorder) run as one ``composed`` process instead, same params file and
+records.  Every started process is stopped on return, on error and on timeout.
 """
 
 import itertools
