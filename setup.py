@@ -9,7 +9,8 @@ package_name = 'nnftsmc_ros'
 
 # Every executable, as `ros2 run nnftsmc_ros <name>` would start it: the nodes, the umbrella
 # command `nnftsmc <verb>` and, as its aliases, the per-tool executables.
-NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'foxglove_bridge')
+NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'foxglove_bridge',
+         'composed')
 TOOLS = ('benchmark', 'train', 'bringup', 'echo', 'plot', 'demo', 'bag', 'bag_benchmark',
          'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval', 'fault_campaign',
          'rl_eval', 'rl_curves')

@@ -39,10 +39,10 @@ from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, LAWS, MODES,
                                RECORDER_NODE, TRAINER_NODE)
-from nnftsmc_ros.tools.launch import (find_config_dir, gate_entries, LaunchError,
-                                      node_command, params_file, parse_param, record_gate,
-                                      RECORD_PUBLISHER_DEPTH, ros_args, ros_environment,
-                                      truthy)
+from nnftsmc_ros.tools.launch import (find_config_dir, format_value, gate_entries,
+                                      LaunchError, node_command, params_file, parse_param,
+                                      record_gate, RECORD_PUBLISHER_DEPTH, ros_args,
+                                      ros_environment, truthy)
 from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup
 
 #: The nodes bringup can start, in start order.
@@ -51,6 +51,8 @@ NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE)
 LEARNED_LAW = 'ddpg_nnftsmc'
 #: The node bringup runs in-process to report each episode (tools.monitor).
 MONITOR_NODE = 'bringup_monitor'
+#: With --composed, the nodes that run inside the one ``composed`` process.
+COMPOSED_NODES = (RECORDER_NODE, ARM_SIM_NODE, CONTROLLER_NODE)
 
 
 class BringupError(LaunchError):
@@ -124,6 +126,21 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if trainer:
         nodes.append(TRAINER_NODE)
     result = []
+    if getattr(args, 'composed', False):
+        # One process for the loop (and the recorder): each node's params file and
+        # overrides, addressed to it by name (-p node:name:=value).
+        members = [n for n in nodes if n in COMPOSED_NODES]
+        command = node_command('composed').argv + (
+            ['--record'] if RECORDER_NODE in members else [])
+        extra = []
+        for node in members:
+            path = params_file(node, config)
+            if path:
+                extra += ['--params-file', path]
+            for name, value in overrides[node]:
+                extra += ['-p', f'{node}:{name}:={format_value(value)}']
+        result.append(('composed', command + (['--ros-args'] + extra if extra else [])))
+        nodes = [n for n in nodes if n not in COMPOSED_NODES]
     for node in nodes:
         try:
             argv = node_command(node).argv
@@ -167,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--record-wait', type=float, default=15.0, metavar='S',
                         help='arm_sim waits up to S s for the recorder (--record) and the '
                         'episode report to subscribe before tick 0 (start_gate_timeout)')
+    parser.add_argument('--composed', action='store_true',
+                        help='run arm_sim, controller (and the recorder) as nodes of one '
+                        '"composed" process (the trainer stays a process of its own)')
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='scenario file for arm_sim, controller and trainer (default: '
                         'the packaged paper_default)')

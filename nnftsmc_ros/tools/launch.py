@@ -44,6 +44,7 @@ NODE_MODULES = {
     TRAINER_NODE: 'nnftsmc_ros.nodes.trainer',
     RECORDER_NODE: 'nnftsmc_ros.nodes.recorder',
     PLAYER_NODE: 'nnftsmc_ros.nodes.player',
+    'composed': 'nnftsmc_ros.nodes.composed',
 }
 #: With a recorder, the loop topics' publisher history depth (``publisher_depth``), so that
 #: a recorder that falls behind for a moment loses nothing.

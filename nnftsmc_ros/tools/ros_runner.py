@@ -8,8 +8,9 @@ DDS world) with a generated params file, lets them close the
 loop over DDS in lockstep, and returns the same :class:`~nnftsmc_ros.control.simulate.Episode`
 as the headless loop.  Each node writes its side of the run to an npz file when the run
 ends (``record_file``, ``exit_on_done``): arm_sim the state and the applied torque,
-controller the reference, s and the compute times, row k = tick k.  Every started process
-is stopped on return, on error and on timeout.
+controller the reference, s and the compute times, row k = tick k.  With ``composed`` the two
+nodes (and the recorder) run as one ``composed`` process instead, same params file and
+records.  Every started process is stopped on return, on error and on timeout.
 """
 
 import itertools
@@ -111,7 +112,7 @@ def finish_recorder(group, child, bag_output, timeout=20.0):
 
 def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params=None,
                     timeout=120.0, extra_sim_params=None, workdir=None, bag_output=None,
-                    bag_topics=None):
+                    bag_topics=None, composed=False):
     """
     Run ``law_name`` on the scenario through arm_sim + controller in lockstep over DDS.
 
@@ -137,6 +138,11 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         gets SIGINT and the bag is finalised (RuntimeError if it is not).
     bag_topics : list of str or None
         Topics to record (default :data:`nnftsmc_ros.names.GRAPH_TOPICS`, those that exist).
+    composed : bool or list of str
+        Run arm_sim and controller (and the recorder, with a bag) as nodes of one
+        ``composed`` process (:mod:`nnftsmc_ros.nodes.composed`) instead of one process
+        each; same params file, topics, records and bag.  A list: also these options of
+        ``composed`` (e.g. ``['--no-intra-process']``).
 
     Returns
     -------
@@ -185,11 +191,21 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
     group = ProcessGroup(output=None, log_dir=work, sigint_timeout=5.0, sigterm_timeout=5.0,
                          tail_lines=200)
     order = ([RECORDER_NODE] if recorder_name else []) + [CONTROLLER_NODE, ARM_SIM_NODE]
+    if composed:
+        order = ['composed']
     try:
         for node in order:
-            remaps = [('__node', recorder_name)] if node == RECORDER_NODE else []
-            start_node(group, node, args=ros_args([params_file], remaps=remaps))
-        loop = [group.get(CONTROLLER_NODE), group.get(ARM_SIM_NODE)]
+            args = ros_args([params_file])
+            if node == RECORDER_NODE:
+                args = ros_args([params_file], remaps=[('__node', recorder_name)])
+            elif node == 'composed':
+                options = [] if composed is True else list(composed)
+                if recorder_name:
+                    options.append('--record')
+                    args = args + ['-r', f'{RECORDER_NODE}:__node:={recorder_name}']
+                args = options + args
+            start_node(group, node, args=args)
+        loop = [group.get(node) for node in order if node != RECORDER_NODE]
         deadline = time.monotonic() + timeout
         while any(c.running() for c in loop):
             for child in group.children:
@@ -199,7 +215,7 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
             if time.monotonic() > deadline:
                 raise TimeoutError(f'{law_name} on {scenario.name} over ROS did not finish in '
                                    f'{timeout} s; arm_sim log:\n'
-                                   + _tail_lines(group.get(ARM_SIM_NODE)))
+                                   + _tail_lines(loop[-1]))
             time.sleep(0.02)
         for child in loop:
             if child.returncode != 0:
@@ -208,9 +224,12 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         for path in (sim_rec, ctl_rec):
             if not os.path.exists(path):
                 raise RuntimeError(f'{path} was not written; logs:\n'
-                                   + _tail_lines(loop[1]) + _tail_lines(loop[0]))
-        if recorder_name:
+                                   + ''.join(_tail_lines(c) for c in reversed(loop)))
+        if recorder_name and not composed:
             finish_recorder(group, group.get(RECORDER_NODE), bag_output)
+        elif recorder_name and not os.path.isfile(os.path.join(bag_output, 'metadata.yaml')):
+            raise RuntimeError(f'the composed recorder did not finalise {bag_output}:\n'
+                               + _tail_lines(loop[0]))
         with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
             episode = merge_records(sim, ctl, scenario.dt)
         if bag_output is not None:
