@@ -7,8 +7,8 @@ Each test stops every process it started, also when it fails (``run_ros_episode`
 import collections
 from pathlib import Path
 
-from nnftsmc_ros.bags import BagReader
 from nnftsmc_ros.arm.start_gate import parse_start_gate
+from nnftsmc_ros.bags import BagReader
 from nnftsmc_ros.tools.ros_runner import bag_plan, run_ros_episode
 import pytest
 from rclpy.serialization import deserialize_message
@@ -104,7 +104,7 @@ def test_start_gate_holds_tick_0_until_met(tmp_path):
         sim = ros.add(ArmSim(context=ros.context, parameter_overrides=params))
         probe = ros.add(Probe(ros.context, answer=lambda msg: [0.0, 0.0]))
         ros.spin_for(1.0)
-        assert not sim._started and probe.states == []
+        assert not sim.core.running and probe.states == []
         assert sim.gate_missing() == ['/joint_states:2']
         extra = ros.add(Probe(ros.context))  # a second /joint_states subscription
         assert ros.spin_until(lambda: sim.done, timeout=10.0)

@@ -20,6 +20,7 @@ default scenario (dt = 1 ms), checked at the bound on the unseen scenarios
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -43,6 +44,9 @@ def run(scenario, law, gains, compensator=None):
     ``gains`` (a full dict, validated by the caller, possibly beyond :data:`GAIN_BOUNDS`)
     are set on the law directly; ``run_episode`` resets the law with them.
     """
+    # The law's own stability edge: no actuator limit (a limit only slows the divergence
+    # down, and the bounds must hold for arms with any limit).
+    scenario = dataclasses.replace(scenario, torque_limit=None)
     ctl = build_law(scenario, law, None, compensator)
     ctl.gains = dict(gains)
     try:
