@@ -17,7 +17,11 @@ the trainer divides by the feature scales.  u*_t is known one tick late: it uses
 time-delay estimate of D over the tick t -> t+1 (hindsight).
 
 Message layout: ``layout.dim[0]`` = ('transition', n, 24 n), ``layout.dim[1]`` =
-(:data:`TRANSITION_LABEL`, 24, 24), row-major, ``data_offset`` = 0.
+(:data:`TRANSITION_LABEL`, 24, 24), row-major, ``data_offset`` = 0; optionally
+``layout.dim[2]`` = ('actor=<id>;session=<s>;seq=<n>', 0, 0), the source of the batch
+(:func:`source_label`): the actor's id (no ';' or '='), the session (any token without ';',
+e.g. the start time in ns: a restarted actor is a new session) and the batch's sequence
+number in the session (0, 1, 2, ...), from which the trainer counts lost batches.
 
 Bounds (:data:`FEATURE_BOUNDS`, :func:`check_rows`): a row enters the replay only if every
 value is finite and |e1| <= 10 rad, |e2| <= 100 rad/s, |s| <= 1e4, |d_hat| <= 1e5 N m and the
@@ -202,11 +206,58 @@ def check_rows(rows):
     return good, int(np.count_nonzero(~finite)), int(np.count_nonzero(finite & ~bounded))
 
 
-def pack_transitions(rows):
-    """Return (data, dims) of a transition batch for std_msgs/Float64MultiArray."""
+def source_label(actor, seq, session=''):
+    """Return the label of ``layout.dim[2]``: 'actor=<id>;session=<s>;seq=<n>'."""
+    actor, session = str(actor), str(session)
+    if ';' in actor or '=' in actor or ';' in session:
+        raise ValueError(f"actor id {actor!r} and session {session!r} must not contain ';' "
+                         "(nor the id '=')")
+    if int(seq) < 0:
+        raise ValueError(f'sequence number must be >= 0, got {seq!r}')
+    return f'actor={actor};session={session};seq={int(seq)}'
+
+
+def parse_source_label(label):
+    """Return (actor, session, seq) of a :func:`source_label`; ValueError if malformed."""
+    fields = {}
+    for part in str(label).split(';'):
+        key, sep, value = part.partition('=')
+        if not sep or key in fields:
+            raise ValueError(f'malformed transition source {label!r}')
+        fields[key] = value
+    if 'actor' not in fields or 'seq' not in fields or set(fields) - {'actor', 'seq',
+                                                                      'session'}:
+        raise ValueError(f'malformed transition source {label!r}; expected '
+                         "'actor=<id>;session=<s>;seq=<n>'")
+    try:
+        seq = int(fields['seq'])
+    except ValueError:
+        raise ValueError(f'malformed sequence number in {label!r}') from None
+    if seq < 0:
+        raise ValueError(f'negative sequence number in {label!r}')
+    return fields['actor'], fields.get('session', ''), seq
+
+
+def pack_transitions(rows, actor=None, seq=0, session=''):
+    """
+    Return (data, dims) of a transition batch for std_msgs/Float64MultiArray.
+
+    With ``actor`` (an id, not None) the third dim names the source (:func:`source_label`).
+    """
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
     n = rows.shape[0]
-    return rows.ravel(), [('transition', n, n * ROW), (TRANSITION_LABEL, ROW, ROW)]
+    dims = [('transition', n, n * ROW), (TRANSITION_LABEL, ROW, ROW)]
+    if actor is not None:
+        dims.append((source_label(actor, seq, session), 0, 0))
+    return rows.ravel(), dims
+
+
+def transition_source(dims):
+    """Return (actor, session, seq) of a transition layout, or None without a source dim."""
+    dims = list(dims)
+    if len(dims) < 3:
+        return None
+    return parse_source_label(dims[2][0])
 
 
 def unpack_transitions(data, dims):
@@ -228,6 +279,9 @@ def unpack_all_transitions(data, dims):
         dims = [(str(a), int(b), int(c)) for a, b, c in dims]
     except (TypeError, ValueError) as exc:
         raise ValueError(f'malformed transition layout: {exc}') from None
+    if len(dims) == 3:
+        parse_source_label(dims[2][0])  # raises on a malformed source
+        dims = dims[:2]
     if len(dims) != 2 or dims[0][0] != 'transition' or dims[1] != (TRANSITION_LABEL, ROW, ROW):
         raise ValueError(f'unexpected transition layout {dims}; expected '
                          f"[('transition', n, 24 n), ('{TRANSITION_LABEL}', {ROW}, {ROW})]")

@@ -20,6 +20,8 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   covers (:mod:`.weights_auth`);
 - failures of a training step (an exception, a non-finite loss or parameter) are caught,
   counted and reported; the agents restart from the last good snapshot;
+- per actor (the source dim of a batch, :func:`.live.transition_source`): batches and rows
+  received, and batches lost from gaps in the sequence numbers (:class:`ActorCounts`);
 - the status (:meth:`OnlineTrainer.status_dict`, strict JSON: NaN as null) and flat values for
   ``/diagnostics`` (:meth:`OnlineTrainer.diagnostic_values`).
 """
@@ -35,7 +37,8 @@ import numpy as np
 from .agent import DDPGAgent, DDPGConfig
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
-from .live import add_rows_to_buffers, check_rows, ROW, unpack_all_transitions
+from .live import (add_rows_to_buffers, check_rows, ROW, transition_source,
+                   unpack_all_transitions)
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
 from ..names import GUARDS
@@ -121,6 +124,51 @@ def starting_point(checkpoint_in='', checkpoint_out='', resume_newest=True):
                                  f'{out.version}: versions continue above it')
                 base = out.version
     return weights, base, epoch, notes
+
+
+class ActorCounts:
+    """
+    Batches, rows and lost batches of one actor, from the sequence numbers of its batches.
+
+    Sequence numbers count 0, 1, 2, ... per session.  A gap (seq > last + 1) counts
+    seq - last - 1 lost batches; a new session (another session token, or seq back to 0
+    without tokens: a restarted actor) is not a loss, but batches missing before its first
+    one are (its seq); a seq not above the last one of the session is counted
+    ``out_of_order`` (a duplicate or a late batch: its rows are stored, the loss stays).  Batches
+    lost after the last one received cannot be seen.
+    """
+
+    def __init__(self):
+        """Start with nothing received."""
+        self.batches = self.rows = self.lost = self.sessions = self.out_of_order = 0
+        self.session = None
+        self.last_seq = -1
+        self.last_time = None
+
+    def add(self, session, seq, rows, now=None):
+        """Count one batch of ``rows`` rows; return the batches it shows lost."""
+        lost = 0
+        if self.session is None or session != self.session or (not session and seq == 0):
+            self.sessions += 1
+            self.session = session
+            lost = seq
+        elif seq > self.last_seq:
+            lost = seq - self.last_seq - 1
+        else:
+            self.out_of_order += 1
+            seq = self.last_seq
+        self.last_seq = seq
+        self.lost += lost
+        self.batches += 1
+        self.rows += int(rows)
+        self.last_time = time.monotonic() if now is None else now
+        return lost
+
+    def to_dict(self):
+        """Return the counters (JSON)."""
+        return {'batches': self.batches, 'rows': self.rows, 'lost': self.lost,
+                'sessions': self.sessions, 'out_of_order': self.out_of_order,
+                'last_seq': self.last_seq}
 
 
 def _finite_module(module):
@@ -211,6 +259,8 @@ class OnlineTrainer:
                          'restored': 0, 'save_errors': 0, 'published': 0}
         self.last_error = ''
         self.bag_reports = []
+        self.actors = {}  # actor id -> ActorCounts
+        self.unlabelled_batches = 0
         self._good = None
         self._snapshot()
 
@@ -285,10 +335,16 @@ class OnlineTrainer:
         """
         try:
             rows = unpack_all_transitions(data, dims)
+            source = transition_source(dims)
         except (ValueError, TypeError) as exc:
             self.counters['rejected'] += 1
             return False, str(exc)
         self.counters['accepted'] += 1
+        if source is None:
+            self.unlabelled_batches += 1
+        else:
+            actor, session, seq = source
+            self.actors.setdefault(actor, ActorCounts()).add(session, seq, rows.shape[0])
         n = self.add_rows(rows)
         dropped = rows.shape[0] - n
         return True, f'{n} rows stored, {dropped} dropped' if dropped else f'{n} rows stored'
@@ -494,7 +550,17 @@ class OnlineTrainer:
             'nonfinite_losses': c['nonfinite_losses'], 'save_errors': c['save_errors'],
             'last_error': self.last_error, 'guard': self.guard,
             'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
-            'guard_nonfinite': self.guard_nonfinite, 'guard_last': last})
+            'guard_nonfinite': self.guard_nonfinite, 'guard_last': last,
+            'actors': self.actor_counts(), 'lost_batches': self.lost_batches(),
+            'unlabelled_batches': self.unlabelled_batches})
+
+    def actor_counts(self):
+        """Return {actor id: counters of :class:`ActorCounts`}."""
+        return {actor: counts.to_dict() for actor, counts in sorted(self.actors.items())}
+
+    def lost_batches(self):
+        """Return the batches lost over all actors (from sequence gaps)."""
+        return sum(counts.lost for counts in self.actors.values())
 
     def health(self):
         """Return (level, message): 0 OK, 1 WARN (inputs dropped or saves failed), 2 ERROR."""
@@ -503,6 +569,9 @@ class OnlineTrainer:
             return 2, self.last_error or 'training steps failed'
         if c['save_errors']:
             return 1, self.last_error
+        lost = self.lost_batches()
+        if lost:
+            return 1, f'{lost} transition batches lost (sequence gaps)'
         if c['rejected'] or c['dropped_rows']:
             return 1, (f"{c['rejected']} transition messages rejected, "
                        f"{c['dropped_rows']} rows dropped")
@@ -516,4 +585,9 @@ class OnlineTrainer:
                   'loss': self.last_loss, 'guard_accepted': sum(self.guard_accepted),
                   'guard_rejected': sum(self.guard_rejected)}
         values.update(self.counters)
+        values.update({'actors': len(self.actors), 'lost_batches': self.lost_batches(),
+                       'unlabelled_batches': self.unlabelled_batches})
+        for actor, counts in sorted(self.actors.items()):
+            for key in ('batches', 'rows', 'lost', 'sessions'):
+                values[f'actor {actor} {key}'] = getattr(counts, key)
         return values

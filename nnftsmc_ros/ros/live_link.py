@@ -10,7 +10,11 @@ The controller's half of the live learning loop, as a helper any node can own.
     link.ready()                                  # False until the first authenticated weights
 
 - publishes ``/ddpg/transitions`` (std_msgs/Float64MultiArray, layout of
-  :mod:`nnftsmc_ros.learning.live`), reliable, depth 100;
+  :mod:`nnftsmc_ros.learning.live`), reliable, depth 100; every batch names its source
+  (``layout.dim[2]`` = 'actor=<id>;session=<s>;seq=<n>'): the ``actor_id`` parameter (empty:
+  the node's fully qualified name, e.g. ``/arm0/controller``), this link's session (its start
+  time, ns) and the batch's sequence number 0, 1, 2, ... so that the trainer counts lost
+  batches per actor;
 - subscribes ``/ddpg/actor_weights`` (transient local) and swaps weights that pass the
   :class:`nnftsmc_ros.learning.weights_auth.WeightGate` into the compensator in the
   subscription callback, i.e. between two ticks of a single-threaded executor, with one
@@ -28,8 +32,8 @@ The controller's half of the live learning loop, as a helper any node can own.
 - ``ready()`` is False until the first weights pass the gate: a controller must not answer
   states before (it would run the configured checkpoint, not the trainer's actor).
 
-The parameters ``weights_key_file``, ``weights_allow_unsigned``, ``weights_trainer_id``,
-``weights_max_change`` and ``weights_check_states`` are declared on the node (if it has not
+The parameters ``actor_id``, ``weights_key_file``, ``weights_allow_unsigned``,
+``weights_trainer_id``, ``weights_max_change`` and ``weights_check_states`` are declared on the node (if it has not
 declared them).  A key file that does not exist yet (the trainer creates the default one) is
 looked for again on every weight message.  If the trainer dies nothing happens here: no
 weights arrive, the actor in use stays.
@@ -38,7 +42,7 @@ weights arrive, the actor in use stays.
 import math
 import time
 
-from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
+from nnftsmc_ros.learning.live import pack_transitions, source_label, TransitionRecorder
 from nnftsmc_ros.learning.weights_auth import (AuthError, default_key_path, load_key,
                                                MAX_CHANGE, Verdict, WeightGate)
 from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
@@ -51,6 +55,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 #: The link's node parameters: name -> (default, description).
 PARAMETERS = {
+    'actor_id': ('', "learn_online: this actor's id in the transition batches (no ';' or "
+                 "'='); empty: the node's fully qualified name"),
     'weights_key_file': (default_key_path(), 'learn_online: HMAC key file shared with the '
                          'trainer; empty: no key (see weights_allow_unsigned)'),
     'weights_allow_unsigned': (False, 'learn_online: with no key file, take unsigned weights '
@@ -88,15 +94,15 @@ class LiveLink:
         Transitions per message (0: do not record or send, only receive weights).
     exploration_sigma : float
         Std of the exploration noise of eq. 27 (normalised action); 0 at deployment.
-    key_file, allow_unsigned, trainer_id, max_change, check_states
-        Override the node parameters ``weights_*`` (None: use them).
+    key_file, allow_unsigned, trainer_id, max_change, check_states, actor_id
+        Override the node parameters ``weights_*`` and ``actor_id`` (None: use them).
 
     """
 
     def __init__(self, node, compensator, send_every=100, exploration_sigma=0.0, seed=None,
                  transitions_topic=TRANSITIONS_TOPIC, weights_topic=WEIGHTS_TOPIC,
                  key_file=None, allow_unsigned=None, trainer_id=None, max_change=None,
-                 check_states=None):
+                 check_states=None, actor_id=None):
         self.node = node
         self.compensator = compensator
         compensator.set_exploration(exploration_sigma, seed)
@@ -105,6 +111,11 @@ class LiveLink:
         self.accepted = self.rejected = self.sent = self.errors = 0
         self.last_reason = ''
         self._ticks = 0
+        self.actor_id = str(_parameter(node, 'actor_id', actor_id)) or \
+            node.get_fully_qualified_name()
+        self.session = str(time.time_ns())
+        self.seq = 0  # sequence number of the next batch
+        source_label(self.actor_id, 0, self.session)  # ValueError now on a bad id
         self.key_file = str(_parameter(node, 'weights_key_file', key_file))
         self.gate = WeightGate(
             compensator.weights, None, bool(_parameter(node, 'weights_allow_unsigned',
@@ -197,12 +208,13 @@ class LiveLink:
             return
         n = self._recent.shape[0]
         self._recent_rows = np.concatenate((self._recent_rows, rows))[-n:] if n else rows[:0]
-        data, dims = pack_transitions(rows)
+        data, dims = pack_transitions(rows, self.actor_id, self.seq, self.session)
         msg = self._msg
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in dims]
         msg.data = data.tolist()
         self.pub.publish(msg)
         self.sent += 1
+        self.seq += 1
 
     def offer(self, data, dims):
         """Run the gate on (data, dims) and swap accepted weights in; return the Verdict."""
@@ -248,6 +260,7 @@ class LiveLink:
     def status(self):
         """Return the link's counters for diagnostics."""
         return {'ready': self.ready(), 'version': self.version, 'accepted': self.accepted,
+                'actor_id': self.actor_id, 'seq': self.seq,
                 'rejected': self.rejected, 'sent': self.sent, 'errors': self.errors,
                 'trainer': self.gate.trainer or '', 'last_reason': self.last_reason,
                 **{f'refused_{k}': v for k, v in self.gate.counts.items()}}
