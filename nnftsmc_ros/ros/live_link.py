@@ -34,9 +34,9 @@ The controller's half of the live learning loop, as a helper any node can own.
 
 The parameters ``actor_id``, ``weights_key_file``, ``weights_allow_unsigned``,
 ``weights_trainer_id``, ``weights_max_change`` and ``weights_check_states`` are declared on
-the node (if it has not declared them).  A key file that does not exist yet (the trainer creates the default one) is
-looked for again on every weight message.  If the trainer dies nothing happens here: no
-weights arrive, the actor in use stays.
+the node (if it has not declared them).  A key file that does not exist yet (the trainer
+creates the default one) is looked for again on every weight message.  If the trainer dies
+nothing happens here: no weights arrive, the actor in use stays.
 """
 
 import math
