@@ -11,7 +11,7 @@ package_name = 'nnftsmc_ros'
 # command `nnftsmc <verb>` and, as its aliases, the per-tool executables.
 NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'foxglove_bridge')
 TOOLS = ('benchmark', 'train', 'bringup', 'echo', 'plot', 'demo', 'bag', 'bag_benchmark',
-         'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval')
+         'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval', 'fleet')
 EXECUTABLES = {name: f'nnftsmc_ros.nodes.{name}:main' for name in NODES}
 EXECUTABLES['nnftsmc'] = 'nnftsmc_ros.tools.cli:main'
 EXECUTABLES.update({name: f'nnftsmc_ros.tools.cli:{name}' for name in TOOLS})

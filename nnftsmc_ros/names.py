@@ -36,6 +36,24 @@ TRAINER_STATUS_TOPIC = '/trainer/status'
 #: Every node: diagnostic_msgs/DiagnosticArray, one DiagnosticStatus per node (~1 Hz).
 DIAGNOSTICS_TOPIC = '/diagnostics'
 
+#: The arm graph's names relative to the node's namespace, as arm_sim and the controller
+#: create them: in the root namespace they are the absolute ones above; started with
+#: ``--ros-args -r __ns:=/arm0`` they become ``/arm0/joint_states``, ... (a fleet of arms,
+#: ``tools/fleet.py``).  The learning topics stay global (one trainer for every arm).
+JOINT_STATES_NAME = JOINT_STATES_TOPIC.lstrip('/')
+COMMANDS_NAME = COMMANDS_TOPIC.lstrip('/')
+REFERENCE_NAME = REFERENCE_TOPIC.lstrip('/')
+CLOCK_NAME = CLOCK_TOPIC.lstrip('/')
+DONE_NAME = DONE_TOPIC.lstrip('/')
+
+
+def in_namespace(topic, namespace):
+    """Return the absolute name of arm-graph ``topic`` for a node in ``namespace``."""
+    namespace = '/' + str(namespace).strip('/')
+    return (namespace.rstrip('/') + '/' + topic.lstrip('/')) if namespace != '/' else (
+        '/' + topic.lstrip('/'))
+
+
 #: The topics of one controlled arm, as the runners record them.
 GRAPH_TOPICS = (JOINT_STATES_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC, CLOCK_TOPIC,
                 CONTROLLER_STATE_TOPIC, DONE_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC)

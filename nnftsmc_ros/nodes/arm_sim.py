@@ -29,8 +29,8 @@ from nnftsmc_ros.arm.sim_loop import ArmSimCore, FINISHED, PUBLISH, run_periodic
 from nnftsmc_ros.arm.sim_params import (ARM_SIM_PARAMETERS, ParameterError, validate_parameters,
                                         validate_runtime_change)
 from nnftsmc_ros.arm.start_gate import StartGate
-from nnftsmc_ros.names import (ARM_SIM_DIAGNOSTIC_NAME, CLOCK_TOPIC, COMMANDS_TOPIC,
-                               JOINT_NAMES, JOINT_STATES_TOPIC)
+from nnftsmc_ros.names import (ARM_SIM_DIAGNOSTIC_NAME, CLOCK_NAME, COMMANDS_NAME,
+                               JOINT_NAMES, JOINT_STATES_NAME)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.messages import dt_to_ns, tick_to_stamp
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
@@ -79,14 +79,14 @@ class ArmSim(Node):
         self._stop_at, self.stop_requested = None, False
 
         depth = v['qos_depth']
-        self.state_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC,
+        self.state_pub = self.create_publisher(JointState, JOINT_STATES_NAME,
                                                stream_qos(v['publisher_depth'] or depth))
-        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC,
+        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_NAME,
                                                stream_qos(v['publisher_depth'] or 1))
         self.done_pub = self.create_publisher(Bool, '~/done', latched_qos())
         self.watchdog_pub = self.create_publisher(Bool, '~/watchdog', latched_qos())
         self.diag_pub = create_diagnostics_publisher(self)
-        self.command_sub = self.create_subscription(Float64MultiArray, COMMANDS_TOPIC,
+        self.command_sub = self.create_subscription(Float64MultiArray, COMMANDS_NAME,
                                                     self._on_command, stream_qos(depth))
         self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)

@@ -16,8 +16,8 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
                                       REJECTED, REPEATED, SAFE, STATE_LAYOUT)
-from nnftsmc_ros.names import (COMMANDS_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
-                               REFERENCE_TOPIC, RESET_SERVICE_PRIVATE, STATE_TOPIC_PRIVATE)
+from nnftsmc_ros.names import (COMMANDS_NAME, JOINT_NAMES, JOINT_STATES_NAME,
+                               REFERENCE_NAME, RESET_SERVICE_PRIVATE, STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
@@ -74,10 +74,10 @@ class Controller(Node):
             self.link.on_ready(lambda: self._make_command_pub(qos))
         else:
             self._make_command_pub(qos)
-        self.reference_pub = self.create_publisher(JointState, REFERENCE_TOPIC, qos)
+        self.reference_pub = self.create_publisher(JointState, REFERENCE_NAME, qos)
         self.state_pub = self.create_publisher(Float64MultiArray, STATE_TOPIC_PRIVATE, qos)
         self.diag_pub = create_diagnostics_publisher(self)
-        self.state_sub = self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state,
+        self.state_sub = self.create_subscription(JointState, JOINT_STATES_NAME, self._on_state,
                                                   stream_qos(settings['qos_depth']))
         self.done_sub = self.create_subscription(Bool, settings['done_topic'], self._on_done,
                                                  latched_qos())
@@ -131,7 +131,7 @@ class Controller(Node):
 
     # ------------------------------------------------------------------ the tick
     def _make_command_pub(self, qos):
-        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS_TOPIC, qos)
+        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS_NAME, qos)
 
     def _make_messages(self):
         """Allocate the outgoing messages (once, or per tick without reuse_messages)."""

@@ -45,6 +45,8 @@ VERBS = {
     'bag-benchmark': ('nnftsmc_ros.tools.bag_benchmark', 'recorder (or player) at 1 kHz: '
                       'loss and CPU'),
     'headless-bag': ('nnftsmc_ros.tools.headless_bag', 'write a bag of a headless run'),
+    'fleet': ('nnftsmc_ros.tools.fleet', 'N namespaced arms learning into one trainer '
+              '(locally or one netns per host); report'),
 }
 #: The installed per-tool executables (setup.py console scripts) and their verbs.
 ALIASES = {verb.replace('-', '_'): verb for verb in VERBS}

@@ -1,0 +1,390 @@
+"""
+A fleet of arms learning into one trainer: N namespaced actor graphs and one ``trainer``.
+
+::
+
+    nnftsmc fleet --actors 4 --episodes 3 --output /tmp/fleet
+    nnftsmc fleet --actors 2 --hosts --output /tmp/fleet   # one netns per host (root)
+
+Actor k runs ``arm_sim`` + ``controller`` under the ROS namespace ``/armk`` (``--ros-args -r
+__ns:=/armk``: ``/armk/joint_states``, ``/armk/effort_controller/commands``, ...) on its own
+scenario, drawn once per actor from the training distribution
+(:class:`nnftsmc_ros.learning.training.Randomisation`, seeded; written to
+``<output>/scenarios/armk.yaml``), with ``ddpg_nnftsmc`` and ``learn_online``; every actor
+sends its transitions to the global ``/ddpg/transitions`` (batches named
+``actor=armk;session=..;seq=..``) and takes the trainer's signed weights from
+``/ddpg/actor_weights``.  A monitor process (``fleet monitor``, next to the trainer) writes
+the trainer's status and the weight versions each actor runs (``/armk/controller/state``
+data[10]) to ``<output>/monitor.json``.  ``--hosts``: the trainer and the monitor on one
+network namespace, each actor on its own (:class:`nnftsmc_ros.tools.netns.TestLan`, UDP
+only, discovery over the LAN).  Writes ``report.json`` and ``report.md``.  See
+``doc/fleet.md``.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+from nnftsmc_ros.learning.compensator import default_checkpoint_path
+from nnftsmc_ros.learning.training import Randomisation
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_NAME, TRAINER_NODE,
+                               TRAINER_STATUS_TOPIC, WEIGHTS_TOPIC)
+from nnftsmc_ros.tools.launch import (node_command, ros_args, ros_environment,
+                                      write_params_file)
+from nnftsmc_ros.tools.procs import ProcessGroup
+import numpy as np
+
+#: Sim time step of the fleet's scenarios, s (the training distribution's).
+DT = 0.001
+
+
+def namespace(k):
+    """Return the ROS namespace of actor k ('/arm0', ...)."""
+    return f'/arm{int(k)}'
+
+
+def sample_scenario(rng, name, duration, ranges=Randomisation()):
+    """
+    Return a scenario dict drawn from the training distribution (``Randomisation``).
+
+    Payload, friction, disturbance, model error, a multi-sine per joint (1-3 sines, total
+    amplitude, frequencies, offset) and, for half the draws, an initial position error;
+    ``p_default`` of the draws get q_d = sin t from rest on the default plant (as the
+    training arms, :class:`nnftsmc_ros.learning.training.VecArms`).
+    """
+    r = ranges
+    if rng.random() < r.p_default:
+        reference = [{'offset': 0.0, 'sines': [{'amplitude': 1.0, 'frequency': 1.0,
+                                                'phase': 0.0}]} for _ in range(2)]
+        position = [0.0, 0.0]
+    else:
+        reference = []
+        for _ in range(2):
+            n = int(rng.integers(1, 4))
+            share = rng.dirichlet(np.ones(n)) * rng.uniform(*r.amplitude)
+            reference.append({'offset': float(rng.uniform(*r.offset)), 'sines': [
+                {'amplitude': float(a), 'frequency': float(rng.uniform(*r.frequency)),
+                 'phase': float(rng.uniform(0.0, 2 * np.pi))} for a in share]})
+        err = rng.uniform(-r.initial_error, r.initial_error, 2) if rng.random() < 0.5 else (
+            np.zeros(2))
+        position = [float(reference[j]['offset'] + err[j]) for j in range(2)]
+    return {'name': name, 'description': 'fleet actor, drawn from the training distribution',
+            'duration': float(duration), 'dt': DT,
+            'initial_state': {'position': position, 'velocity': [0.0, 0.0]},
+            'reference': reference,
+            'plant': {'payload_scale': float(rng.uniform(*r.payload)),
+                      'friction': float(rng.uniform(*r.friction)),
+                      'disturbance_amplitude': float(rng.uniform(*r.disturbance))},
+            'model_error': float(rng.uniform(*r.model_error))}
+
+
+def write_scenarios(directory, n, seed, duration):
+    """Write actor k's scenario to ``directory/armk.yaml`` for k < n; return the paths."""
+    import yaml
+    from nnftsmc_ros.arm.scenario import scenario_from_dict
+    os.makedirs(directory, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    paths = []
+    for k in range(n):
+        data = sample_scenario(rng, f'fleet_arm{k}', duration)
+        scenario_from_dict(data)  # validate
+        path = os.path.join(directory, f'arm{k}.yaml')
+        with open(path, 'w', encoding='utf-8') as f:
+            yaml.safe_dump(data, f, sort_keys=False)
+        paths.append(path)
+    return paths
+
+
+def start(group, name, node, args=(), prefix=(), env=None):
+    """Start ``node`` as child ``name`` of ``group``, behind ``prefix`` (``ip netns exec``)."""
+    command = node_command(node)
+    extra = dict(command.env)
+    extra.update(env or {})
+    return group.start(name, list(prefix) + command.argv + list(args),
+                       env=ros_environment(extra), inherit_env=False)
+
+
+def actor_params(k, scenario_path, work, law='ddpg_nnftsmc', learn=True, checkpoint='',
+                 exploration=0.02, key_file=''):
+    """Return {node key: params} of actor k's arm_sim and controller (lockstep)."""
+    ns = namespace(k)
+    sim = {'scenario_file': scenario_path, 'mode': 'lockstep', 'exit_on_done': True,
+           'record_file': os.path.join(work, f'arm{k}_arm_sim.npz')}
+    ctl = {'scenario_file': scenario_path, 'control_law': law, 'exit_on_done': True,
+           'done_topic': DONE_NAME, 'record_file': os.path.join(work, f'arm{k}_controller.npz')}
+    if learn:
+        ctl.update({'checkpoint': checkpoint or default_checkpoint_path(),
+                    'learn_online': True, 'exploration_sigma': float(exploration),
+                    'actor_id': f'arm{k}'})
+        if key_file:
+            ctl['weights_key_file'] = key_file
+    elif checkpoint:
+        ctl['checkpoint'] = checkpoint
+    return {f'{ns}/{ARM_SIM_NODE}': sim, f'{ns}/{CONTROLLER_NODE}': ctl}
+
+
+def start_actor(group, k, params, work, prefix=(), env=None):
+    """Start actor k's controller and arm_sim in ``/armk``; return the two children."""
+    path = write_params_file(os.path.join(work, f'arm{k}_params.yaml'), params)
+    remap = [('__ns', namespace(k))]
+    return [start(group, f'arm{k}_{node}', node, ros_args([path], remaps=remap), prefix, env)
+            for node in (CONTROLLER_NODE, ARM_SIM_NODE)]
+
+
+def wait_children(children, timeout, what, keep=()):
+    """Wait until every child exited 0 (``keep``: must not exit); RuntimeError / TimeoutError."""
+    deadline = time.monotonic() + timeout
+    while any(c.running() for c in children):
+        for c in list(children) + list(keep):
+            if c.returncode not in (None, 0):
+                raise RuntimeError(f'{c.name} exited with {c.returncode}: {c.describe()}')
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'{what} did not finish in {timeout} s: '
+                               + ' | '.join(c.describe() for c in children if c.running()))
+        time.sleep(0.05)
+    for c in children:
+        if c.returncode != 0:
+            raise RuntimeError(f'{c.name} exited with {c.returncode}: {c.describe()}')
+
+
+# -- the monitor (a ROS process next to the trainer) -------------------------------------
+
+
+def monitor_main(argv):
+    """Write the trainer's status history and each actor's weight versions to a JSON file."""
+    parser = argparse.ArgumentParser(prog='fleet monitor')
+    parser.add_argument('--actors', type=int, required=True)
+    parser.add_argument('--out', required=True)
+    ns = parser.parse_args(argv)
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray, String
+    rclpy.init()
+    node = rclpy.create_node('fleet_monitor')
+    state = {'weights_seen': False, 'status': None, 'history': [],
+             'versions': {f'arm{k}': [] for k in range(ns.actors)}, 'started': time.time()}
+    t0 = time.monotonic()
+
+    def on_status(msg):
+        try:
+            status = json.loads(msg.data)
+        except ValueError:
+            return
+        state['status'] = status
+        last = status.get('guard_last') or {}
+        state['history'].append({
+            't': round(time.monotonic() - t0, 3), 'transitions': status.get('transitions'),
+            'held_out': status.get('held_out'), 'updates': status.get('updates'),
+            'version': status.get('version'),
+            'mse': [(last.get(f'j{j}') or {}).get('mse_published') for j in (1, 2)]})
+
+    def on_state(k):
+        def callback(msg):
+            if len(msg.data) > 10:
+                versions = state['versions'][f'arm{k}']
+                v = int(msg.data[10])
+                if not versions or versions[-1] != v:
+                    versions.append(v)
+        return callback
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC,
+                             lambda m: state.update(weights_seen=True), latched)
+    node.create_subscription(String, TRAINER_STATUS_TOPIC, on_status, 10)
+    for k in range(ns.actors):
+        node.create_subscription(Float64MultiArray,
+                                 f'{namespace(k)}/{CONTROLLER_NODE}/state', on_state(k), 100)
+    last_write = 0.0
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if time.monotonic() - last_write > 0.5:
+                last_write = time.monotonic()
+                tmp = ns.out + '.tmp'
+                with open(tmp, 'w', encoding='utf-8') as f:
+                    json.dump(state, f)
+                os.replace(tmp, ns.out)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        with open(ns.out + '.tmp', 'w', encoding='utf-8') as f:
+            json.dump(state, f)
+        os.replace(ns.out + '.tmp', ns.out)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def read_monitor(path):
+    """Return the monitor's state (an empty dict while it has written nothing)."""
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
+
+
+def wait_monitor(path, predicate, timeout, alive=lambda: True):
+    """Wait until ``predicate(state)``; return the state (None on timeout / death)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and alive():
+        state = read_monitor(path)
+        if state and predicate(state):
+            return state
+        time.sleep(0.2)
+    return None
+
+
+# -- the run ----------------------------------------------------------------------------
+
+
+def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updates=300,
+              exploration=0.02, timeout=300.0, say=print, lan_id=None):
+    """Run ``episodes`` episodes of ``n`` actors into one trainer; return the report dict."""
+    output = os.path.abspath(output)
+    work = os.path.join(output, 'work')
+    os.makedirs(work, exist_ok=True)
+    scenarios = write_scenarios(os.path.join(output, 'scenarios'), n, seed, duration)
+    key_file = os.path.join(output, 'weights.key')
+    monitor_file = os.path.join(output, 'monitor.json')
+    if os.path.exists(monitor_file):
+        os.remove(monitor_file)
+    lan = None
+    trainer_prefix, actor_prefix = (), {k: () for k in range(n)}
+    env = {}
+    if hosts:
+        from nnftsmc_ros.tools import netns
+        reason = netns.available()
+        if reason:
+            raise RuntimeError(f'--hosts: {reason}')
+        lan = netns.TestLan(['trainer'] + [f'a{k}' for k in range(n)], run_id=lan_id).up()
+        trainer_prefix = lan.prefix('trainer')
+        actor_prefix = {k: lan.prefix(f'a{k}') for k in range(n)}
+        env = {key: lan.env()[key] for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                               'FASTDDS_BUILTIN_TRANSPORTS')}
+    log_dir = os.path.join(output, 'logs')
+    t_start = time.monotonic()
+    episode_walls = []
+    try:
+        with ProcessGroup(output=None, log_dir=log_dir, sigint_timeout=10.0) as group:
+            trainer_out = os.path.join(output, 'trainer.npz')
+            trainer = start(group, TRAINER_NODE, TRAINER_NODE, ros_args(params=[
+                ('checkpoint_in', default_checkpoint_path()), ('checkpoint_out', trainer_out),
+                ('seed', int(seed)), ('warm_updates', int(warm_updates)),
+                ('weights_key_file', key_file)]), trainer_prefix, env)
+            monitor = group.start('monitor', list(trainer_prefix) + [
+                sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors',
+                str(n), '--out', monitor_file], env=ros_environment(env), inherit_env=False)
+            if wait_monitor(monitor_file, lambda s: s.get('weights_seen'), 120.0,
+                            lambda: trainer.running() and monitor.running()) is None:
+                raise RuntimeError('the trainer did not publish weights within 120 s: '
+                                   + trainer.describe() + ' | ' + monitor.describe())
+            say(f'[fleet] trainer up ({time.monotonic() - t_start:.1f} s); {n} actors, '
+                f'{episodes} episodes of {duration:g} s')
+            for e in range(episodes):
+                t0 = time.monotonic()
+                ep_work = os.path.join(work, f'episode{e}')
+                os.makedirs(ep_work, exist_ok=True)
+                with ProcessGroup(output=None, log_dir=os.path.join(log_dir, f'episode{e}'),
+                                  sigint_timeout=5.0) as actors:
+                    children = []
+                    for k in range(n):
+                        params = actor_params(k, scenarios[k], ep_work, key_file=key_file,
+                                              exploration=exploration)
+                        children += start_actor(actors, k, params, ep_work,
+                                                actor_prefix[k], env)
+                    wait_children(children, timeout, f'episode {e}', [trainer])
+                episode_walls.append(time.monotonic() - t0)
+                state = read_monitor(monitor_file)
+                status = state.get('status') or {}
+                say(f'[fleet] episode {e + 1}/{episodes}: {episode_walls[-1]:.1f} s, trainer '
+                    f"{status.get('transitions')} transitions, version {status.get('version')}, "
+                    f"lost {status.get('lost_batches')}")
+            time.sleep(1.5)  # the trainer's last status reaches the monitor
+            state = read_monitor(monitor_file)
+    finally:
+        if lan is not None:
+            lan.down()
+    wall = time.monotonic() - t_start
+    report = make_report(n, episodes, duration, state, episode_walls, wall, hosts, seed)
+    write_report(output, report)
+    return report
+
+
+def make_report(n, episodes, duration, state, episode_walls, wall, hosts, seed):
+    """Return the report dict from the monitor's state and the episode wall times."""
+    status = state.get('status') or {}
+    actors = status.get('actors') or {}
+    rows = sum(a.get('rows', 0) for a in actors.values())
+    learn_wall = sum(episode_walls)
+    return {
+        'actors': n, 'episodes': episodes, 'episode_s': duration, 'hosts': bool(hosts),
+        'seed': seed, 'wall_s': round(wall, 2), 'episode_wall_s': [round(w, 2)
+                                                                   for w in episode_walls],
+        'transitions_received': rows,
+        'transitions_per_s': rows / learn_wall if learn_wall > 0 else None,
+        'per_actor_transitions_per_s': (rows / learn_wall / n) if learn_wall > 0 else None,
+        'sim_realtime_factor': (n * episodes * duration / learn_wall) if learn_wall else None,
+        'lost_batches': status.get('lost_batches'), 'per_actor': actors,
+        'versions_seen': state.get('versions', {}), 'trainer_version': status.get('version'),
+        'trainer_updates': status.get('updates'),
+        'held_out_mse': [[h['t'], h['updates'], h['mse']] for h in state.get('history', [])
+                         if h.get('mse') and h['mse'][0] is not None][::10],
+        'loadavg': open('/proc/loadavg').read().split()[:3]}
+
+
+def write_report(output, report):
+    """Write ``report.json`` and ``report.md``."""
+    with open(os.path.join(output, 'report.json'), 'w', encoding='utf-8') as f:
+        json.dump(report, f, indent=1)
+    lines = [f"# Fleet run: {report['actors']} actors x {report['episodes']} episodes of "
+             f"{report['episode_s']} s ({'hosts' if report['hosts'] else 'local'})", '',
+             f"- wall time {report['wall_s']} s (episodes {report['episode_wall_s']})",
+             f"- transitions into the trainer: {report['transitions_received']} "
+             f"({report['transitions_per_s'] or 0:.0f}/s, "
+             f"{report['per_actor_transitions_per_s'] or 0:.0f}/s per actor)",
+             f"- lost batches: {report['lost_batches']}",
+             f"- trainer version {report['trainer_version']}, updates "
+             f"{report['trainer_updates']}", f"- load average {report['loadavg']}", '',
+             '| actor | batches | rows | lost | sessions | versions run |',
+             '|---|---|---|---|---|---|']
+    for actor, c in sorted(report['per_actor'].items()):
+        lines.append(f"| {actor} | {c['batches']} | {c['rows']} | {c['lost']} | "
+                     f"{c['sessions']} | {report['versions_seen'].get(actor, [])} |")
+    lines += ['', 'Held-out MSE of the published actor to u* (t s, updates, [j1, j2]):', '']
+    lines += [f'- {t} s, {u}: {m}' for t, u, m in report['held_out_mse']]
+    with open(os.path.join(output, 'report.md'), 'w', encoding='utf-8') as f:
+        f.write('\n'.join(lines) + '\n')
+
+
+def main(argv=None):
+    """Parse the arguments and run the fleet (or, ``monitor``, the monitor process)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['monitor']:
+        return monitor_main(argv[1:])
+    parser = argparse.ArgumentParser(prog='fleet', description=__doc__.split('\n\n')[0])
+    parser.add_argument('--actors', type=int, default=2, help='number of actor graphs')
+    parser.add_argument('--episodes', type=int, default=2)
+    parser.add_argument('--duration', type=float, default=2.0, help='episode length, s')
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--warm-updates', type=int, default=300)
+    parser.add_argument('--exploration', type=float, default=0.02)
+    parser.add_argument('--hosts', action='store_true',
+                        help='one network namespace per actor + one for the trainer (root)')
+    parser.add_argument('--timeout', type=float, default=300.0, help='per episode, s')
+    parser.add_argument('--output', required=True, help='run directory')
+    ns = parser.parse_args(argv)
+    if ns.actors < 1 or ns.episodes < 1:
+        parser.error('--actors and --episodes must be >= 1')
+    report = run_fleet(ns.actors, ns.episodes, ns.output, ns.seed, ns.duration, ns.hosts,
+                       ns.warm_updates, ns.exploration, ns.timeout)
+    print(json.dumps({k: report[k] for k in ('transitions_per_s', 'lost_batches',
+                                             'trainer_version', 'wall_s')}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
