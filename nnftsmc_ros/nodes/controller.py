@@ -232,7 +232,9 @@ class Controller(Node):
                 and self.core.record.n):
             self.write_record(self.record_file)
         if self.context.ok():
-            wait_for_acks([p for p in (self.command_pub, self.reference_pub, self.state_pub) if p])
+            link_pub = self.link.pub if self.link is not None else None  # last transitions
+            wait_for_acks([p for p in (self.command_pub, self.reference_pub, self.state_pub,
+                                       link_pub) if p])
             self.get_logger().info(f'controller stopping, counters {self.counters}')
 
 
