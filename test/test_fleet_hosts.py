@@ -69,8 +69,11 @@ def test_actor_host_cut_off_for_5_s_keeps_controlling(tmp_path):
 
             assert wait_monitor(mon, lambda s: rows(s) > 0, 60.0, children[1].running)
             lan.partition('a0')
-            time.sleep(5.0)
+            time.sleep(1.0)
+            at_cut = rows(read_monitor(mon))  # what was in flight has arrived
+            time.sleep(4.0)
             during = rows(read_monitor(mon))
+            assert during == at_cut < 7999, 'transitions crossed a cut link'
             assert any(c.running() for c in children), 'the episode ended before the heal'
             lan.heal('a0')
             wait_children(children, 75.0, 'the cut-off actor', [trainer])
