@@ -91,4 +91,4 @@ def test_actor_host_cut_off_for_5_s_keeps_controlling(tmp_path):
     assert arm0['batches'] + arm0['lost'] == arm0['last_seq'] + 1 == 80
     assert arm0['rows'] + 100 * arm0['lost'] == sent_rows
     assert arm0['sessions'] == 1
-    print(f"cut-off actor: {arm0}, rows received while cut {during}")
+    print(f'cut-off actor: {arm0}, rows received while cut {during}')
