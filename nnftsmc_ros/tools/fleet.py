@@ -238,6 +238,30 @@ def wait_monitor(path, predicate, timeout, alive=lambda: True):
     return None
 
 
+def _rows(state):
+    actors = (state.get('status') or {}).get('actors') or {}
+    return sum(a.get('rows', 0) for a in actors.values())
+
+
+def settle(path, quiet=2.0, timeout=20.0):
+    """Return the monitor's state once the trainer's row counts stopped changing for ``quiet`` s.
+
+    The last batches of an episode may still be queued in a busy trainer when the actors
+    exit; reading the status at once would count them as missing.
+    """
+    end = time.monotonic() + timeout
+    state = read_monitor(path)
+    last, since = _rows(state), time.monotonic()
+    while time.monotonic() < end:
+        time.sleep(0.25)
+        state = read_monitor(path)
+        if _rows(state) != last:
+            last, since = _rows(state), time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            break
+    return state
+
+
 # -- the run ----------------------------------------------------------------------------
 
 
@@ -303,8 +327,7 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                 say(f'[fleet] episode {e + 1}/{episodes}: {episode_walls[-1]:.1f} s, trainer '
                     f"{status.get('transitions')} transitions, version {status.get('version')}, "
                     f"lost {status.get('lost_batches')}")
-            time.sleep(1.5)  # the trainer's last status reaches the monitor
-            state = read_monitor(monitor_file)
+            state = settle(monitor_file)
     finally:
         if lan is not None:
             lan.down()
