@@ -14,10 +14,11 @@ scenario, drawn once per actor from the training distribution
 sends its transitions to the global ``/ddpg/transitions`` (batches named
 ``actor=armk;session=..;seq=..``) and takes the trainer's signed weights from
 ``/ddpg/actor_weights``.  A monitor process (``fleet monitor``, next to the trainer) writes
-the trainer's status and the weight versions each actor runs (``/armk/controller/state``
-data[10]) to ``<output>/monitor.json``.  ``--hosts``: the trainer and the monitor on one
-network namespace, each actor on its own (:class:`nnftsmc_ros.tools.netns.TestLan`, UDP
-only, discovery over the LAN).  Writes ``report.json`` and ``report.md``.  See
+the trainer's status to ``<output>/monitor.json`` (with ``--states`` also the weight versions
+on ``/armk/controller/state`` data[10]: 1 kHz per actor, a measurable CPU cost); the weight
+versions each actor accepted come from its controller's log.  ``--hosts``: the trainer and
+the monitor on one network namespace, each actor on its own
+(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).  Writes ``report.json`` and ``report.md``.  See
 ``doc/fleet.md``.
 """
 
@@ -157,6 +158,9 @@ def monitor_main(argv):
     parser = argparse.ArgumentParser(prog='fleet monitor')
     parser.add_argument('--actors', type=int, required=True)
     parser.add_argument('--out', required=True)
+    parser.add_argument('--states', action='store_true',
+                        help='also follow /armk/controller/state (1 kHz per actor: costs '
+                        'about a quarter of a core for 4 actors)')
     ns = parser.parse_args(argv)
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -194,7 +198,7 @@ def monitor_main(argv):
     node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC,
                              lambda m: state.update(weights_seen=True), latched)
     node.create_subscription(String, TRAINER_STATUS_TOPIC, on_status, 10)
-    for k in range(ns.actors):
+    for k in range(ns.actors if ns.states else 0):
         node.create_subscription(Float64MultiArray,
                                  f'{namespace(k)}/{CONTROLLER_NODE}/state', on_state(k), 100)
     last_write = 0.0
@@ -216,6 +220,22 @@ def monitor_main(argv):
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def versions_from_logs(log_dir, n):
+    """Return {armk: [versions accepted, in order]} from the controllers' logs."""
+    import glob
+    import re
+    pattern = re.compile(r'actor weights: accepted version (\d+)')
+    out = {}
+    for k in range(n):
+        versions = []
+        paths = glob.glob(os.path.join(log_dir, 'episode*', f'arm{k}_controller*.log'))
+        for path in sorted(paths, key=lambda p: int(re.search(r'episode(\d+)', p).group(1))):
+            with open(path, 'r', encoding='utf-8', errors='replace') as f:
+                versions += [int(v) for v in pattern.findall(f.read())]
+        out[f'arm{k}'] = versions
+    return out
 
 
 def read_monitor(path):
@@ -328,6 +348,7 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                     f"{status.get('transitions')} transitions, version {status.get('version')}, "
                     f"lost {status.get('lost_batches')}")
             state = settle(monitor_file)
+            state['versions'] = versions_from_logs(log_dir, n)
     finally:
         if lan is not None:
             lan.down()
