@@ -18,8 +18,8 @@ the trainer's status to ``<output>/monitor.json`` (with ``--states`` also the we
 on ``/armk/controller/state`` data[10]: 1 kHz per actor, a measurable CPU cost); the weight
 versions each actor accepted come from its controller's log.  ``--hosts``: the trainer and
 the monitor on one network namespace, each actor on its own
-(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).  Writes ``report.json`` and ``report.md``.  See
-``doc/fleet.md``.
+(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).  Writes
+``report.json`` and ``report.md``.  See ``doc/fleet.md``.
 """
 
 import argparse
