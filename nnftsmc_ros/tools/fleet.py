@@ -264,7 +264,8 @@ def _rows(state):
 
 
 def settle(path, quiet=2.0, timeout=20.0):
-    """Return the monitor's state once the trainer's row counts stopped changing for ``quiet`` s.
+    """
+    Return the monitor's state once the trainer's row counts stopped changing for ``quiet`` s.
 
     The last batches of an episode may still be queued in a busy trainer when the actors
     exit; reading the status at once would count them as missing.
