@@ -411,6 +411,8 @@ def main(argv=None):
     if argv[:1] == ['monitor']:
         return monitor_main(argv[1:])
     parser = argparse.ArgumentParser(prog='fleet', description=__doc__.split('\n\n')[0])
+    from nnftsmc_ros.tools.cli import HelpFormatter
+    parser.formatter_class = HelpFormatter
     parser.add_argument('--actors', type=int, default=2, help='number of actor graphs')
     parser.add_argument('--episodes', type=int, default=2)
     parser.add_argument('--duration', type=float, default=2.0, help='episode length, s')
