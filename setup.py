@@ -13,7 +13,7 @@ NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'foxglove_bri
          'composed')
 TOOLS = ('benchmark', 'train', 'bringup', 'echo', 'plot', 'demo', 'bag', 'bag_benchmark',
          'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval', 'fault_campaign',
-         'rl_eval', 'rl_curves')
+         'rl_eval', 'rl_curves', 'fleet')
 EXECUTABLES = {name: f'nnftsmc_ros.nodes.{name}:main' for name in NODES}
 EXECUTABLES['nnftsmc'] = 'nnftsmc_ros.tools.cli:main'
 EXECUTABLES.update({name: f'nnftsmc_ros.tools.cli:{name}' for name in TOOLS})

@@ -51,6 +51,8 @@ VERBS = {
                   'seeds) as PNG'),
     'fault-campaign': ('nnftsmc_ros.tools.fault_campaign', 'SIGINT / SIGKILL the nodes at '
                        'random moments: deaths, non-finite outputs, data lost'),
+    'fleet': ('nnftsmc_ros.tools.fleet', 'N namespaced arms learning into one trainer '
+              '(locally or one netns per host); report'),
 }
 #: The installed per-tool executables (setup.py console scripts) and their verbs.
 ALIASES = {verb.replace('-', '_'): verb for verb in VERBS}
