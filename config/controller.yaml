@@ -15,7 +15,7 @@ controller:
     publish_reference: true
     publish_state: true        # ~/state diagnostics
     qos_depth: 1
-    done_topic: /arm_sim/done
+    done_topic: arm_sim/done
     record_file: ''            # npz of the episode, written at the end of the run
     exit_on_done: false
     warn_period: 1.0           # s between two warnings of a kind

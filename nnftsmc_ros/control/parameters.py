@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import math
 
 from .controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
-from ..names import DONE_TOPIC, EXECUTORS
+from ..names import DONE_NAME, EXECUTORS
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,8 @@ PARAMETERS = {
     'publisher_depth': Param(0, 'history depth of the publishers (commands, /reference, '
                              '~/state; a slow reader such as a recorder loses what falls '
                              'out of it); 0: qos_depth', low=0, high=100_000),
-    'done_topic': Param(DONE_TOPIC, 'latched end-of-run flag to follow'),
+    'done_topic': Param(DONE_NAME, 'latched end-of-run flag to follow (relative: inside the '
+                        'node\'s namespace)'),
     'record_file': Param('', 'write the episode (npz) here when the run ends'),
     'exit_on_done': Param(False, 'stop the node once the run has ended'),
     'warn_period': Param(1.0, 'minimum time between two warnings of a kind, s', True,

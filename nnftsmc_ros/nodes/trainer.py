@@ -133,7 +133,10 @@ class Trainer(Node):
                                   on_publish=self._publish, log=self._log)
         self.status_pub = self.create_publisher(String, '~/status', 10)
         self.diag_pub = create_diagnostics_publisher(self)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+        # Deep enough for a fleet: at N = 8 actors on 2 cores a depth of 100 overflowed while
+        # the trainer was starved of CPU (57 batches lost, doc/fleet.md); 1,000 batches of
+        # 100 rows are about 19 MB at most.
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.transitions_sub = self.create_subscription(
             Float64MultiArray, gp('transitions_topic'), self._on_transitions, qos)
