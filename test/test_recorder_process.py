@@ -43,6 +43,16 @@ def live_count(path):
         return 0
 
 
+def connected_publisher(ros, node_name, proc):
+    """Return a reliable TOPIC publisher (depth 1000) once the recorder ``proc`` subscribed."""
+    node = ros.add(Node(node_name, context=ros.context))
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                     reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(JointState, TOPIC, qos)
+    assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None, 20.0)
+    return pub
+
+
 def record_run(ros, tmp_path, name, seconds, stop_signal, extra=None):
     """Record TOPIC at 1 kHz for ``seconds`` with a recorder process; stop it with a signal."""
     out = tmp_path / name
@@ -50,12 +60,7 @@ def record_run(ros, tmp_path, name, seconds, stop_signal, extra=None):
     params.update(extra or {})
     proc, log = start_node_process('nnftsmc_ros.nodes.recorder', params, tmp_path / 'rec.log')
     try:
-        node = ros.add(Node(f'pub_{name}', context=ros.context))
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(JointState, TOPIC, qos)
-        assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None,
-                        20.0)
+        pub = connected_publisher(ros, f'pub_{name}', proc)
         assert proc.poll() is None, (tmp_path / 'rec.log').read_text()
         n = int(seconds * RATE_HZ)
         sent, rate = publish_at_rate(pub, payloads(n), RATE_HZ)
@@ -131,12 +136,7 @@ def test_double_sigint_still_finalises(ros, tmp_path):
     params = {'output': str(out), 'topics': f'[{TOPIC}]', 'discovery_period': 0.1}
     proc, log = start_node_process('nnftsmc_ros.nodes.recorder', params, tmp_path / 'rec.log')
     try:
-        node = ros.add(Node('pub_twice', context=ros.context))
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(JointState, TOPIC, qos)
-        assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None,
-                        20.0)
+        pub = connected_publisher(ros, 'pub_twice', proc)
         n = 500
         sent, _ = publish_at_rate(pub, payloads(n), RATE_HZ)
         assert wait_for(lambda: live_count(out) == n, 10.0, period=0.1)
@@ -200,12 +200,7 @@ def test_disk_full_reports_true_counts(ros, tmp_path, tiny_disk):
               'compression': 'none'}
     proc, log = start_node_process('nnftsmc_ros.nodes.recorder', params, tmp_path / 'rec.log')
     try:
-        node = ros.add(Node('pub_full', context=ros.context))
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(JointState, TOPIC, qos)
-        assert wait_for(lambda: pub.get_subscription_count() >= 1 or proc.poll() is not None,
-                        20.0)
+        pub = connected_publisher(ros, 'pub_full', proc)
         n = 5000  # about 900 KB of messages for a 400 KiB disk
         publish_at_rate(pub, payloads(n), RATE_HZ)
         assert proc.poll() is None  # still running on a full disk
