@@ -83,7 +83,9 @@ def test_actor_host_cut_off_for_5_s_keeps_controlling(tmp_path):
         lan.down()
     with np.load(os.path.join(work, 'arm0_arm_sim.npz')) as sim:
         counters = json.loads(str(sim['counters']))
-    assert counters['commands'] == 8000  # every tick answered: it kept controlling
+    # every tick answered exactly once: it kept controlling (a state republished during a
+    # stall may be answered twice; arm_sim drops that duplicate and counts it)
+    assert counters['commands'] - counters['duplicates_dropped'] == 8000
     arm0 = state['status']['actors']['arm0']
     sent_rows = 7999  # one transition per tick after the first
     # exact accounting: every batch is either received or counted lost (100 rows each,

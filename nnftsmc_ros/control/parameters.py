@@ -58,7 +58,7 @@ PARAMETERS = {
                              '~/state; a slow reader such as a recorder loses what falls '
                              'out of it); 0: qos_depth', low=0, high=100_000),
     'done_topic': Param(DONE_NAME, 'latched end-of-run flag to follow (relative: inside the '
-                        'node\'s namespace)'),
+                        'namespace of the node)'),
     'record_file': Param('', 'write the episode (npz) here when the run ends'),
     'exit_on_done': Param(False, 'stop the node once the run has ended'),
     'warn_period': Param(1.0, 'minimum time between two warnings of a kind, s', True,
