@@ -67,6 +67,17 @@ def start_node_process(module, params, log_path):
                             cwd=str(REPO)), log
 
 
+def run_node_to_exit(module, params, log_path, timeout=30.0):
+    """Run a node process until it exits by itself (SIGKILL after ``timeout`` s); (code, log)."""
+    proc, log = start_node_process(module, params, log_path)
+    try:
+        proc.wait(timeout=timeout)
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
+    return proc.returncode, Path(log_path).read_text()
+
+
 def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
     """Send ``sig`` and wait; SIGKILL if it does not end in ``timeout`` s; return the code."""
     if proc.poll() is None:

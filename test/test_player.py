@@ -1,6 +1,5 @@
 """Tests of the player node on bags written by rosbags (rosbag2 layout) and by our writer."""
 
-import signal
 import threading
 import time
 
@@ -12,7 +11,7 @@ import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosbag_test_utils import RosHarness, start_node_process, stop_process, wait_for
+from rosbag_test_utils import RosHarness, run_node_to_exit, wait_for
 from rosbags.rosbag2 import StoragePlugin, Writer as RosbagsWriter
 from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
@@ -214,27 +213,16 @@ def test_player_process_on_damaged_bag(tmp_path):
             writer.write('/player_proc/js', js_bytes(i), T0 + i * 10**6)
     damaged = tmp_path / 'damaged.mcap'
     damaged.write_bytes(cut_in_third_chunk(path / 'ours_0.mcap'))
-    proc, log = start_node_process('nnftsmc_ros.nodes.player', {'bag': str(damaged)},
-                                   tmp_path / 'player.log')
-    try:
-        proc.wait(timeout=30)
-    finally:
-        stop_process(proc, signal.SIGKILL)
-        log.close()
-    text = (tmp_path / 'player.log').read_text()
-    assert proc.returncode == 0, text
+    code, text = run_node_to_exit('nnftsmc_ros.nodes.player', {'bag': str(damaged)},
+                                  tmp_path / 'player.log')
+    assert code == 0, text
     readable = len(list(bag.BagReader(damaged).messages()))
     assert f'played {readable} messages' in text
     assert 'the bag is damaged' in text and 'truncated' in text
-    proc, log = start_node_process('nnftsmc_ros.nodes.player',
-                                   {'bag': str(tmp_path / 'missing')}, tmp_path / 'p2.log')
-    try:
-        proc.wait(timeout=30)
-    finally:
-        stop_process(proc, signal.SIGKILL)
-        log.close()
-    assert proc.returncode == 1
-    assert 'does not exist' in (tmp_path / 'p2.log').read_text()
+    code, text = run_node_to_exit('nnftsmc_ros.nodes.player',
+                                  {'bag': str(tmp_path / 'missing')}, tmp_path / 'p2.log')
+    assert code == 1
+    assert 'does not exist' in text and 'Traceback' not in text
 
 
 def test_replay_is_recorded_identically(ros, rosbags_bag, tmp_path):

@@ -9,8 +9,8 @@ import pytest
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from rosbag_test_utils import (publish_at_rate, RosHarness, start_node_process, stop_process,
-                               wait_for)
+from rosbag_test_utils import (publish_at_rate, RosHarness, run_node_to_exit,
+                               start_node_process, stop_process, wait_for)
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 
@@ -118,15 +118,10 @@ def test_existing_output_exits_with_clear_error(tmp_path):
     out = tmp_path / 'exists'
     out.mkdir()
     (out / 'metadata.yaml').write_text('x')
-    proc, log = start_node_process('nnftsmc_ros.nodes.recorder', {'output': str(out)},
-                                   tmp_path / 'rec.log')
-    try:
-        proc.wait(timeout=20)
-    finally:
-        stop_process(proc, signal.SIGKILL)
-        log.close()
-    assert proc.returncode == 1
-    assert 'already exists' in (tmp_path / 'rec.log').read_text()
+    code, text = run_node_to_exit('nnftsmc_ros.nodes.recorder', {'output': str(out)},
+                                  tmp_path / 'rec.log', timeout=20.0)
+    assert code == 1
+    assert 'already exists' in text
     assert sorted(p.name for p in out.iterdir()) == ['metadata.yaml']
 
 
@@ -219,22 +214,14 @@ def test_disk_full_reports_true_counts(ros, tmp_path, tiny_disk):
     assert lost and held + int(lost.group(1)) + int(lost.group(2)) <= n
 
 
-@pytest.mark.parametrize('damage', ['missing', 'garbage'])
-def test_player_exits_1_when_nothing_can_be_played(tmp_path, damage):
-    """A bag that does not exist or holds only garbage: the player exits 1, one clear line."""
+def test_player_exits_1_when_nothing_can_be_played(tmp_path):
+    """A bag that holds only garbage: the player exits 1 with a clear line, no traceback."""
     path = tmp_path / 'broken'
-    if damage == 'garbage':
-        path.mkdir()
-        (path / 'broken_0.mcap').write_bytes(b'\x89MCAP0\r\n' + bytes(range(256)) * 4)
-        (path / 'metadata.yaml').write_text('rosbag2_bagfile_information: 5')
-    proc, log = start_node_process('nnftsmc_ros.nodes.player', {'bag': str(path)},
-                                   tmp_path / 'play.log')
-    try:
-        proc.wait(timeout=30)
-    finally:
-        stop_process(proc, signal.SIGKILL)
-        log.close()
-    text = (tmp_path / 'play.log').read_text()
-    assert proc.returncode == 1, text
+    path.mkdir()
+    (path / 'broken_0.mcap').write_bytes(b'\x89MCAP0\r\n' + bytes(range(256)) * 4)
+    (path / 'metadata.yaml').write_text('rosbag2_bagfile_information: 5')
+    code, text = run_node_to_exit('nnftsmc_ros.nodes.player', {'bag': str(path)},
+                                  tmp_path / 'play.log')
+    assert code == 1, text
     assert 'Traceback' not in text
-    assert ('does not exist' in text) if damage == 'missing' else ('played 0 messages' in text)
+    assert 'played 0 messages' in text
