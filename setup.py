@@ -1,6 +1,8 @@
 """Build script of the nnftsmc_ros ament_python package."""
 
+import functools
 from glob import glob
+import subprocess
 
 from setuptools import find_packages, setup
 from setuptools.command.install_scripts import install_scripts
@@ -22,16 +24,63 @@ EXECUTABLES['weights_key'] = 'nnftsmc_ros.tools.weights_key:main'
 # The installed executables: a few lines that find the package's site-packages next to the
 # script (no `source install/setup.bash` needed; an explicit PYTHONPATH still wins) and call
 # the entry point, instead of setuptools' template, which looks the entry point up with
-# importlib.metadata (a raw PackageNotFoundError without the sourced PYTHONPATH, and slow
-# imports before a node can defer Ctrl-C).
-SCRIPT = """import os as _os, sys as _sys  # nnftsmc_ros: the package next to this script
+# importlib.metadata (a raw PackageNotFoundError without the sourced PYTHONPATH, and slow).
+# A Ctrl-C must never end one with a traceback, also while the interpreter starts (its `site`
+# import and the `.pth` files take 10-200 ms, during which a KeyboardInterrupt is a "Fatal
+# Python error" with a traceback): the shebang starts Python through `env --block-signal`, so
+# SIGINT / SIGTERM stay pending until the script's first lines hold them in `_held`;
+# nnftsmc_ros.ros.stop.run_entry_point then hands them to the node or tool (ros/stop.py).
+SCRIPT = """import signal as _signal, sys as _sys  # nnftsmc_ros launcher (setup.py SCRIPT)
+_held = []  # SIGINT / SIGTERM that came before the program took them over
+
+
+def _hold(signum, _frame):
+    _held.append(signum)
+
+
+for _sig in (_signal.SIGINT, _signal.SIGTERM):
+    if _signal.getsignal(_sig) is not _signal.SIG_IGN:
+        _signal.signal(_sig, _hold)
+_signal.pthread_sigmask(_signal.SIG_UNBLOCK, (_signal.SIGINT, _signal.SIGTERM))
+import os as _os  # noqa: E402
 _site = _os.path.normpath(_os.path.join(_os.path.dirname(_os.path.realpath(__file__)), '..',
                           'python%d.%d' % _sys.version_info[:2], 'site-packages'))
 if _os.path.isdir(_site) and _site not in [_os.path.normpath(p) for p in _sys.path]:
     _sys.path.append(_site)
-from {module} import {function}
-_sys.exit({function}())
+from nnftsmc_ros.ros.stop import run_entry_point  # noqa: E402
+_sys.exit(run_entry_point('{module}', '{function}', _held, _hold))
 """
+
+#: The longest shebang line every Linux kernel reads whole (BINPRM_BUF_SIZE before 5.1).
+SHEBANG_MAX = 127
+
+
+def blocking_shebang(shebang, env='/usr/bin/env'):
+    """
+    Return ``shebang`` (``#!python [args]``) started through ``env --block-signal=INT,TERM``.
+
+    Unchanged when that would not work: no GNU env >= 8.31 with ``-S`` and
+    ``--block-signal`` (probed), a quoted interpreter path (spaces), or a line longer
+    than :data:`SHEBANG_MAX`; the script's own handler then covers all but the interpreter's
+    start.
+    """
+    command = shebang[2:].strip()
+    line = f'#!{env} -S --block-signal=INT,TERM {command}'
+    if not shebang.startswith('#!') or '"' in command or "'" in command:
+        return shebang
+    if len(line) > SHEBANG_MAX or not _env_blocks_signals(env):
+        return shebang
+    return line
+
+
+@functools.lru_cache(maxsize=None)
+def _env_blocks_signals(env):
+    try:
+        probe = subprocess.run([env, '-S', '--block-signal=INT,TERM true'],
+                               capture_output=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return probe.returncode == 0
 
 
 class InstallScripts(install_scripts):
@@ -42,7 +91,7 @@ class InstallScripts(install_scripts):
         target = EXECUTABLES.get(script_name)
         if target and 'b' not in mode and contents.startswith('#!'):
             module, function = target.split(':')
-            contents = contents.partition('\n')[0] + '\n' + SCRIPT.format(
+            contents = blocking_shebang(contents.partition('\n')[0]) + '\n' + SCRIPT.format(
                 module=module, function=function)
         super().write_script(script_name, contents, mode, *ignored)
 

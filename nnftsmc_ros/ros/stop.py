@@ -3,9 +3,12 @@ Stop requests of node processes: SIGINT / SIGTERM set a flag instead of raising.
 
 Imported first of all by :mod:`nnftsmc_ros.nodes` (its ``__init__``), so a Ctrl-C that comes
 while a node program is still importing rclpy, numpy or torch (seconds under load) makes it
-exit 0 once :func:`nnftsmc_ros.ros.runtime.run_main` runs, not die by SIGINT halfway.
+exit 0 once :func:`nnftsmc_ros.ros.runtime.run_main` runs, not die by SIGINT halfway.  The
+installed executables (setup.py ``SCRIPT``) hold the signals from the first moment of the
+interpreter on and end in :func:`run_entry_point`.
 """
 
+import importlib
 import os
 import signal
 import sys
@@ -65,3 +68,47 @@ def defer_stop_signals():
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_stop_signal)
     return True
+
+
+def run_entry_point(module, function, held=(), holder=None):
+    """
+    Import and call ``module:function``, an installed executable's entry point; its code.
+
+    The executable (setup.py ``SCRIPT``) starts Python with SIGINT / SIGTERM blocked (``env
+    --block-signal`` in its shebang), installs ``holder``, which appends each signal to
+    ``held``, and unblocks them: a Ctrl-C at any moment of the interpreter's start or of the
+    imports is kept, never raised in the middle of an import.  Once ``module`` is imported,
+    a node program (whose import installed :func:`defer_stop_signals`) gets the held signals
+    as stop requests: :func:`~nnftsmc_ros.ros.runtime.run_main` then says it was stopped
+    before it started and exits 0.  A tool gets SIGINT / SIGTERM back as Python has them
+    (KeyboardInterrupt; termination); a held SIGINT ends it as Ctrl-C ends a tool
+    (``<prog>: interrupted``, exit 130, :func:`nnftsmc_ros.tools.cli.run_tool`), a held
+    SIGTERM by SIGTERM.  A KeyboardInterrupt out of the entry point ends it the same way.
+    Returns the exit code.
+    """
+    prog = os.path.basename(sys.argv[0] if sys.argv and sys.argv[0] else module)
+    try:
+        entry = getattr(importlib.import_module(module), function)
+    except KeyboardInterrupt:  # a holder replaced by a default handler during the import
+        return _interrupted(prog)
+    defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
+    node = signal.getsignal(signal.SIGINT) is _on_stop_signal
+    for sig, default in defaults.items():
+        if holder is not None and signal.getsignal(sig) is holder:
+            signal.signal(sig, default)
+    if held and node:
+        for signum in list(held):
+            _on_stop_signal(signum, None)
+    elif held:
+        if signal.SIGINT not in held:  # SIGTERM: the death it would have been
+            os.kill(os.getpid(), signal.SIGTERM)
+        return _interrupted(prog)
+    try:
+        return entry()
+    except KeyboardInterrupt:
+        return _interrupted(prog)
+
+
+def _interrupted(prog):
+    sys.stderr.write(f'{prog}: interrupted\n')
+    return 130

@@ -146,6 +146,9 @@ def run_verb(verb: str, argv: List[str]) -> int:
         except ImportError as err:
             sys.stderr.write(f'{prog}: error: cannot load {VERBS[verb][0]}: {err}\n')
             return 1
+        except KeyboardInterrupt:  # Ctrl-C while the verb's module (numpy, torch) loads
+            sys.stderr.write(f'{prog}: interrupted\n')
+            return 130
         return run_tool(module.main, argv, prog)
     finally:
         sys.argv[0] = saved
