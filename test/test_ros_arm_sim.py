@@ -115,10 +115,51 @@ def test_lockstep_end_of_run_and_reset(ros, tmp_path):
     assert ros.spin_until(lambda: sim.done, 5.0)
 
 
+def _watchdog_agrees_with_arrivals(sim):
+    """
+    Check every real-time tick so far: watchdog flag == no valid command for the timeout.
+
+    Tick k's watchdog column must be set exactly when the last valid command that arrived
+    before its step (the record's arrival times, same steady clock as the step) is more than
+    ``watchdog_timeout`` s old, or none came yet; the trip counter must equal the number of
+    times the flag went on.  Returns (step times, flags, arrival times) of the ticks.
+    """
+    import numpy as np
+    with sim._lock:
+        k = sim.core.k
+        record = sim.core.record
+        arrivals = np.array(record.arrivals[:record.n_arrivals])
+        flags = np.array(record.realtime[:k, 2]) == 1.0
+        steps = np.array(record.times[:k, 1])
+        trips = sim.counters['watchdog_trips']
+    assert np.all(np.diff(arrivals) >= 0.0) and np.all(np.isfinite(steps))
+    last = np.searchsorted(arrivals, steps, side='right') - 1  # last arrival <= step time
+    age = np.where(last >= 0, steps - arrivals[np.maximum(last, 0)], np.inf)
+    wrong = np.flatnonzero((age > sim.watchdog_timeout) != flags)
+    assert wrong.size == 0, (wrong[:5], age[wrong[:5]], flags[wrong[:5]])
+    assert trips == _went_on(flags), (trips, _went_on(flags))
+    return steps, flags, arrivals
+
+
+def _went_on(flags):
+    """Return how often the watchdog flag went on (off before the first tick)."""
+    return sum(1 for before, now in zip([False] + list(flags), flags) if now and not before)
+
+
 @pytest.mark.parametrize('loop', ['thread', 'timer'])
 def test_realtime_watchdog(ros, tmp_path, loop):
-    """Real time: no command -> safe torque, said on ~/watchdog; commands -> back to them."""
-    path = write_scenario(tmp_path / 's.yaml', 2.0)
+    """
+    Real time: no command -> safe torque, said on ~/watchdog; commands -> back to them.
+
+    Under load the probe's answers (spun by this test thread) can come later than the 20 ms
+    timeout, and the watchdog then rightly trips between them.  So the trips of the
+    commands phase are not taken to be zero; instead every tick is checked against the
+    arrival times of the commands (:func:`_watchdog_agrees_with_arrivals`), and the two
+    phases without a valid command (before the first, after the last) must trip it exactly
+    once each and hold it.  The run is 60 s long so that a slow machine does not reach its
+    end before the last phase (the test ends it long before).
+    """
+    path = write_scenario(tmp_path / 's.yaml', 60.0)
     sim = make_sim(ros, scenario_file=path, mode='realtime', wait_for_controller=False,
                    realtime_loop=loop,
                    watchdog_timeout=0.02, watchdog_torque=[1.5, -1.5])
@@ -134,16 +175,25 @@ def test_realtime_watchdog(ros, tmp_path, loop):
     probe.answer = lambda m: [3.0, 4.0]
     probe.command([3.0, 4.0])
     assert ros.spin_until(lambda: probe.watchdog[-1] is False
-                          and list(probe.states[-1].effort) == [3.0, 4.0])
+                          and list(probe.states[-1].effort) == [3.0, 4.0], 20.0)
     assert sim.counters['commands'] > 0
     # A NaN command in real time is rejected; the last valid one stays applied.
     probe.answer = lambda m: [math.nan, 0.0]
-    assert ros.spin_until(lambda: sim.counters['rejected_nonfinite'] > 3)
+    assert ros.spin_until(lambda: sim.counters['rejected_nonfinite'] > 3, 20.0)
     assert all(math.isfinite(v) for v in sim.plant.x)
     # ... until the watchdog sees no valid command for watchdog_timeout.
     assert ros.spin_until(lambda: probe.watchdog[-1] is True
-                          and list(probe.states[-1].effort) == [1.5, -1.5])
-    assert sim.counters['watchdog_trips'] == 2
+                          and list(probe.states[-1].effort) == [1.5, -1.5], 20.0)
+    ros.spin_for(0.1)
+    assert sim.core.watchdog.active and probe.watchdog[-1] is True
+    steps, flags, arrivals = _watchdog_agrees_with_arrivals(sim)
+    assert len(steps) > 20 and len(arrivals) > 0 and sim.counters['watchdog_trips'] >= 2
+    before_first = steps < arrivals[0]
+    after_last = steps > arrivals[-1]
+    assert before_first.any() and after_last.any()
+    assert _went_on(flags[before_first]) == 1 and flags[before_first][-1]
+    assert _went_on(flags[after_last]) == 1 and flags[after_last][-1]
+    assert not flags.all()  # the commands released it
 
 
 def test_lockstep_republish_and_duplicate_answer(ros, tmp_path):
