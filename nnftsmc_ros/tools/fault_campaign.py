@@ -25,7 +25,6 @@ import os
 import random
 import signal
 import sys
-import threading
 import time
 
 from nnftsmc_ros.arm.scenario import default_scenario_path
@@ -44,32 +43,18 @@ class Monitor:
 
     def __init__(self):
         """Create the node on a private context and spin it in a thread."""
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from nnftsmc_ros.names import COMMANDS_TOPIC, JOINT_STATES_TOPIC
         from nnftsmc_ros.ros.qos import stream_qos
+        from nnftsmc_ros.tools.monitor import NodeThread
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('fault_monitor', context=self.context)
+        self._spinner = NodeThread('fault_monitor')
+        self.context, self.node = self._spinner.context, self._spinner.node
         self.counts = {'states': 0, 'commands': 0, 'nonfinite': 0}
         self.node.create_subscription(JointState, JOINT_STATES_TOPIC, self._state, stream_qos(100))
         self.node.create_subscription(Float64MultiArray, COMMANDS_TOPIC, self._command,
                                       stream_qos(100))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = False
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        while not self._stop and self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: B902 - the context goes away at close
-                break
+        self._spinner.start()
 
     def _check(self, values):
         if not all(math.isfinite(v) for v in values):
@@ -85,10 +70,7 @@ class Monitor:
 
     def close(self):
         """Stop spinning and shut the context down."""
-        self._stop = True
-        self.thread.join(timeout=5.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self._spinner.close(timeout=5.0)
 
 
 def _write_scenario(out_dir, seconds):

@@ -10,7 +10,9 @@ its own Ctrl-C), spinning in a thread, that calls back when ``/arm_sim/done`` tu
 can reset arm_sim and the controller for the next episode.  It subscribes to
 ``/arm_sim/done`` only once its ``/controller/state`` subscription has matched the
 controller's publisher, so that arm_sim's start gate ``/arm_sim/done@<monitor>`` holds tick 0
-until the monitor can see every row.
+until the monitor can see every row.  :class:`NodeThread` is the node, context, executor and
+spin thread alone, for every tool that watches a graph from its own process (GraphMonitor,
+fault_campaign's Monitor, :func:`wait_for_latched`).
 """
 
 import threading
@@ -66,6 +68,60 @@ def format_summary(summary: Optional[dict]) -> str:
             f'(joint 1 / 2, eq. 34, {ticks}), mean |a| = {a[0]:.2f} / {a[1]:.2f} N m')
 
 
+class NodeThread:
+    """
+    An rclpy node in a context of its own, spun by a daemon thread: a tool's eyes on a graph.
+
+    ``node`` is created at once: add subscriptions, timers and clients to it, then
+    :meth:`start`.  No rclpy signal handlers: the tool keeps its own Ctrl-C.  The thread
+    calls ``spin_once`` (0.1 s) until :meth:`close` or the context's shutdown; an exception
+    out of it (the context shut down under the executor) ends it quietly.
+    """
+
+    def __init__(self, name: str, thread_name: Optional[str] = None):
+        """Init the context and create the node ``name`` (not spun yet)."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self._rclpy = rclpy
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            self.node = rclpy.create_node(name, context=self.context)
+        except BaseException:
+            rclpy.try_shutdown(context=self.context)
+            raise
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=thread_name or name,
+                                        daemon=True)
+
+    def start(self) -> 'NodeThread':
+        """Start spinning the node in the thread; return self."""
+        self.executor.add_node(self.node)
+        self._thread.start()
+        return self
+
+    def _spin(self):
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: B902 - the context was shut down under the executor
+                break
+
+    def close(self, timeout: float = 2.0):
+        """Stop spinning, destroy the node and shut the context down."""
+        self._stop.set()
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            if self._thread.is_alive():
+                self._thread.join(timeout=timeout)
+            self.node.destroy_node()
+        finally:
+            self._rclpy.try_shutdown(context=self.context)
+
+
 class GraphMonitor:
     """
     An rclpy node in its own context that reports episode ends and resets episodes.
@@ -88,29 +144,21 @@ class GraphMonitor:
         ``/controller/state`` is matched (False: at once, for a controller that does not
         publish its state).
         """
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from rclpy.signals import SignalHandlerOptions
+        from nnftsmc_ros.ros.qos import latched_qos, stream_qos
         from std_msgs.msg import Bool, Float64MultiArray
         from std_srvs.srv import Trigger
 
-        self._rclpy = rclpy
         self._on_done = on_done
         self.errors = EpisodeErrors(steps)
         self._lock = threading.Lock()
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
-        loop = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._spinner = NodeThread(name, thread_name='bringup-monitor')
+        self.context, self.node = self._spinner.context, self._spinner.node
         self._state_sub = self.node.create_subscription(
-            Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, loop)
+            Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, stream_qos(1000))
         # Ready (READY_TOPIC@<name> in arm_sim's start gate) only once the controller's
         # ~/state publisher is matched: the latched ~/done is subscribed to then.
         self._done_sub = None
-        self._done_args = (Bool, DONE_TOPIC, self._on_done_msg, latched)
+        self._done_args = (Bool, DONE_TOPIC, self._on_done_msg, latched_qos())
         if not wait_for_state:
             self._done_sub = self.node.create_subscription(*self._done_args)
         self._clients = [self.node.create_client(Trigger, f'/{node}/reset')
@@ -120,16 +168,7 @@ class GraphMonitor:
         self._done_at = None
         self._last_row = 0.0
         self.node.create_timer(0.05, self._on_timer)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, name='bringup-monitor', daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: B902 - the context was shut down under the executor
-            pass
+        self.executor = self._spinner.start().executor
 
     def _on_state(self, msg):
         with self._lock:
@@ -177,12 +216,7 @@ class GraphMonitor:
 
     def close(self):
         """Stop spinning and shut the context down."""
-        try:
-            self.executor.shutdown(timeout_sec=1.0)
-            self.node.destroy_node()
-        finally:
-            self._rclpy.try_shutdown(context=self.context)
-            self._thread.join(timeout=2.0)
+        self._spinner.close()
 
 
 def wait_for_latched(topic: str, msg_type, timeout: float,
@@ -193,26 +227,16 @@ def wait_for_latched(topic: str, msg_type, timeout: float,
     In an rclpy context of its own (no signal handlers); ``alive()`` false stops the wait
     (e.g. the publishing process died).  Returns whether a message came.
     """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
+    from nnftsmc_ros.ros.qos import latched_qos
 
-    context = rclpy.context.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    watcher = NodeThread('nnftsmc_wait')  # spun here, in the caller's thread
     got = []
     try:
-        node = rclpy.create_node('nnftsmc_wait', context=context)
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_subscription(msg_type, topic, got.append, qos)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+        watcher.node.create_subscription(msg_type, topic, got.append, latched_qos())
+        watcher.executor.add_node(watcher.node)
         end = time.monotonic() + timeout
         while not got and time.monotonic() < end and (alive is None or alive()):
-            executor.spin_once(timeout_sec=0.1)
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
+            watcher.executor.spin_once(timeout_sec=0.1)
     finally:
-        rclpy.try_shutdown(context=context)
+        watcher.close()
     return bool(got)
