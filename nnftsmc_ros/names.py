@@ -1,13 +1,13 @@
 """
-The names of the ROS graph, defined once: topics, services, joints, modes, laws (no rclpy).
+The names of the ROS graph, defined once: topics, services, joints, modes (no rclpy).
 
 Every node, tool and test takes its names from here.  Topic names are the ones a node in the
 root namespace uses; the arm graph's topics (joint states, commands, reference, clock, the
 nodes' own) follow ROS naming, so a node started with ``--ros-args -r __ns:=/arm0`` would
-resolve relative names inside its namespace.
+resolve relative names inside its namespace.  This module imports nothing of the package:
+the control laws' names (the controller's ``control_law`` values) live with the laws, in
+:data:`nnftsmc_ros.control.controllers.LAW_NAMES`.
 """
-
-from .control.controllers import LAW_NAMES
 
 #: Names of the arm's joints, in the order of every array on the topics.
 JOINT_NAMES = ('joint1', 'joint2')
@@ -79,8 +79,6 @@ PLAYER_NODE = 'player'
 MODES = ('lockstep', 'realtime')
 #: Executors a node's ``executor`` parameter may name.
 EXECUTORS = ('events', 'single')
-#: The controller's laws (``control_law``), from :mod:`nnftsmc_ros.control.controllers`.
-LAWS = LAW_NAMES
 #: The trainer's guard variants.
 GUARDS = ('off', 'bc', 'q', 'both')
 

@@ -36,9 +36,10 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
-from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, LAWS, MODES,
-                               RECORDER_NODE, TRAINER_NODE)
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, MODES, RECORDER_NODE,
+                               TRAINER_NODE)
 from nnftsmc_ros.tools.launch import (find_config_dir, format_value, gate_entries,
                                       LaunchError, node_command, params_file, parse_param,
                                       record_gate, RECORD_PUBLISHER_DEPTH, ros_args,
@@ -159,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Start the nnftsmc_ros graph (arm_sim, controller; a trainer when it '
         'learns online; a recorder with --record) with the package config files, as a '
         'launch file would. Ctrl-C stops every node.')
-    parser.add_argument('--law', choices=LAWS, default=LEARNED_LAW, help='controller control_law')
+    parser.add_argument('--law', choices=LAW_NAMES, default=LEARNED_LAW, help='controller control_law')
     parser.add_argument('--checkpoint', default=None, metavar='PATH|none',
                         help='compensator of ddpg_nnftsmc (default: the shipped '
                         'checkpoints/ddpg_compensator.npz; none: a = 0)')
