@@ -229,6 +229,41 @@ def stop_bringup(proc):
             proc.wait()
 
 
+def bringup_to_end(args, tmp_path, timeout):
+    """Run bringup with ``args`` until it exits (``timeout`` s); return (proc, output)."""
+    proc = run_bringup(args, tmp_path)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        stop_bringup(proc)
+    return proc, out
+
+
+def sigint_bringup_after(proc, prefix, timeout, stop_timeout):
+    """
+    Read ``proc``'s lines until one starts with ``prefix``, then SIGINT it; return its output.
+
+    Fails when no such line came within ``timeout`` s (or the output ended); waits
+    ``stop_timeout`` s for the exit.  Stops ``proc`` also on failure.
+    """
+    lines = []
+    try:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith(prefix):
+                break
+        assert any(line.startswith(prefix) for line in lines), ''.join(lines)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=stop_timeout)
+    finally:
+        stop_bringup(proc)
+    return ''.join(lines) + out
+
+
 def short_scenario(tmp_path, duration):
     data = yaml.safe_load((REPO / 'config' / 'scenarios' / 'paper_default.yaml').read_text())
     data['name'] = 'bringup_test'
@@ -241,13 +276,9 @@ def short_scenario(tmp_path, duration):
 @pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller / recorder not there yet')
 def test_bringup_real_graph_runs_records_and_finishes(tmp_path):
     bag = tmp_path / 'bag'
-    proc = run_bringup(['--no-trainer', '--law', 'nnftsmc', '--record', '--output', str(bag),
-                        '--scenario', str(short_scenario(tmp_path, 0.5)),
-                        '--param', 'arm_sim:exit_on_done:=true'], tmp_path)
-    try:
-        out, _ = proc.communicate(timeout=40)
-    finally:
-        stop_bringup(proc)
+    proc, out = bringup_to_end(['--no-trainer', '--law', 'nnftsmc', '--record', '--output',
+                                str(bag), '--scenario', str(short_scenario(tmp_path, 0.5)),
+                                '--param', 'arm_sim:exit_on_done:=true'], tmp_path, 40)
     assert proc.returncode == 0, out
     assert '[bringup] arm_sim finished (exit code 0)' in out
     assert '[arm_sim] [INFO]' in out and "scenario 'bringup_test'" in out
@@ -268,22 +299,7 @@ def test_bringup_real_graph_runs_records_and_finishes(tmp_path):
 @pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
 def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
     proc = run_bringup(['--no-trainer', '--law', 'tsmc', '--mode', 'realtime'], tmp_path)
-    lines = []
-    try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if line.startswith('[controller] [INFO]'):
-                break
-        assert any(line.startswith('[controller] [INFO]') for line in lines), ''.join(lines)
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
-    finally:
-        stop_bringup(proc)
-    out = ''.join(lines) + out
+    out = sigint_bringup_after(proc, '[controller] [INFO]', 30, 20)
     assert proc.returncode == 0, out
     assert '[bringup] SIGINT: stopping all nodes' in out
     summary = next(line for line in out.splitlines() if 'all nodes stopped' in line)
@@ -294,11 +310,8 @@ def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
     assert 'SIGTERM' not in summary and 'SIGKILL' not in summary, out
     assert not any(pid_alive(p) for p in child_pids(out))
 
-    proc = run_bringup(['--no-trainer', '--param', 'controller:control_law:=bogus'], tmp_path)
-    try:
-        out, _ = proc.communicate(timeout=30)
-    finally:
-        stop_bringup(proc)
+    proc, out = bringup_to_end(['--no-trainer', '--param', 'controller:control_law:=bogus'],
+                               tmp_path, 30)
     assert proc.returncode == 1, out
     assert '[bringup] error: controller died (exit code' in out
     assert not any(pid_alive(p) for p in child_pids(out))
@@ -311,11 +324,8 @@ def test_bringup_default_loop_reports_each_episode_as_the_benchmark(tmp_path):
     from nnftsmc_ros.control.simulate import build_law, run_episode
     from nnftsmc_ros.learning.compensator import load_compensator
     path = short_scenario(tmp_path, 0.5)
-    proc = run_bringup(['--scenario', str(path), '--loop', '--episodes', '2'], tmp_path)
-    try:
-        out, _ = proc.communicate(timeout=90)
-    finally:
-        stop_bringup(proc)
+    proc, out = bringup_to_end(['--scenario', str(path), '--loop', '--episodes', '2'],
+                               tmp_path, 90)
     assert proc.returncode == 0, out
     assert 'Ctrl-C to stop' in out and 'trainer' not in out.split('[bringup] running')[0]
     assert 'WARNING' not in out  # the shipped checkpoint, not a = 0
@@ -334,12 +344,8 @@ def test_bringup_default_loop_reports_each_episode_as_the_benchmark(tmp_path):
     assert not any(pid_alive(p) for p in child_pids(out))
 
     # --checkpoint none: said loudly, and the errors are those of a = 0.
-    proc = run_bringup(['--scenario', str(path), '--checkpoint', 'none', '--loop',
-                        '--episodes', '1'], tmp_path)
-    try:
-        out, _ = proc.communicate(timeout=90)
-    finally:
-        stop_bringup(proc)
+    proc, out = bringup_to_end(['--scenario', str(path), '--checkpoint', 'none', '--loop',
+                                '--episodes', '1'], tmp_path, 90)
     assert proc.returncode == 0, out
     assert 'WARNING: ddpg_nnftsmc runs WITHOUT a compensator checkpoint' in out
     m = run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc')).metrics()
@@ -371,22 +377,7 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     # SIGINT timeout 20 s: under a full test run's load the trainer took > 5 s to stop.
     proc = run_bringup(['--scenario', str(path), '--param', 'controller:learn_online:=true',
                         '--loop', '--sigint-timeout', '20'], tmp_path)
-    lines = []
-    try:
-        end = time.monotonic() + 90
-        while time.monotonic() < end:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if line.startswith('[bringup] episode 2 done'):
-                break
-        assert any(x.startswith('[bringup] episode 2 done') for x in lines), ''.join(lines)
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
-    finally:
-        stop_bringup(proc)
-    out = ''.join(lines) + out
+    out = sigint_bringup_after(proc, '[bringup] episode 2 done', 90, 30)
     assert proc.returncode == 0, out
     assert '[bringup] started trainer' in out
     assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out

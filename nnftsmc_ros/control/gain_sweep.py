@@ -21,7 +21,6 @@ default scenario (dt = 1 ms), checked at the bound on the unseen scenarios
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 
@@ -30,6 +29,7 @@ import numpy as np
 from .controllers import DEFAULT_GAINS, GAIN_BOUNDS, validate_gains
 from .simulate import build_law, run_episode
 from ..arm.scenario import load_scenario
+from ..reporting.report import write_json
 
 #: N m; a run whose torque exceeds this is not stable (the node's default fault_torque).
 STABLE_TORQUE = 1e4
@@ -183,8 +183,7 @@ def main(argv=None):
                   f'{"none" if low is None else f"{low:.4g}"}; proposed {proposed}, bound '
                   f'{GAIN_BOUNDS.get(law, {}).get(key)}', flush=True)
     if ns.json:
-        with open(ns.json, 'w', encoding='utf-8') as f:
-            json.dump(results, f, indent=1)
+        write_json(ns.json, results, indent=1)
     return 0
 
 

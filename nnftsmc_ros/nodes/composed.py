@@ -61,7 +61,8 @@ from nnftsmc_ros.nodes.arm_sim import ArmSim  # noqa: E402
 from nnftsmc_ros.nodes.controller import Controller  # noqa: E402
 from nnftsmc_ros.nodes.recorder import Recorder  # noqa: E402
 from nnftsmc_ros.ros.intra_process import ignore_local_endpoints, IntraProcess  # noqa: E402
-from nnftsmc_ros.ros.runtime import make_executor, STOP_DUMP_AFTER  # noqa: E402
+from nnftsmc_ros.ros.runtime import (make_executor, shutdown_executor,  # noqa: E402
+                                     STOP_DUMP_AFTER)
 import rclpy  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
@@ -260,12 +261,7 @@ def main(args=None):
         faulthandler.dump_traceback_later(STOP_DUMP_AFTER, exit=False)
         started = time.monotonic()
         stop_nodes(nodes)
-        if executor is not None:
-            try:
-                executor.shutdown(timeout_sec=1.0)
-            except Exception:  # noqa: B902 - best effort while shutting down
-                pass
-        rclpy.try_shutdown()
+        shutdown_executor(executor)
         if router is not None:
             router.uninstall()
         if profile is not None:

@@ -130,13 +130,24 @@ def results_table(results, paper=True):
     return '\n'.join([fmt.format(*head)] + [fmt.format(*r) for r in rows])
 
 
+def write_json(path, doc, indent=2, allow_nan=True):
+    """
+    Write ``doc`` to ``path`` as JSON (UTF-8, ``indent``), as every tool writes its results.
+
+    ``allow_nan=False`` refuses NaN / Infinity (ValueError: strict JSON, the benchmark's
+    ``results.json``); by default they are written as ``NaN`` / ``Infinity``, like
+    :func:`json.dump`.
+    """
+    with open(path, 'w', encoding='utf-8') as f:
+        json.dump(doc, f, indent=indent, allow_nan=allow_nan)
+
+
 def write_results(path, scenario_name, results, extra=None):
     """Write ``results.json`` in the benchmark schema."""
     doc = {'scenario': scenario_name, 'controllers': results}
     if extra:
         doc.update(extra)
-    with open(path, 'w', encoding='utf-8') as f:
-        json.dump(doc, f, indent=2, allow_nan=False)
+    write_json(path, doc, indent=2, allow_nan=False)
 
 
 def _series(episode, key):

@@ -157,16 +157,21 @@ def run_main(node_class, args=None, on_start=None):
             finally:
                 node.destroy_node()
             code = code or int(getattr(node, 'exit_code', 0) or 0)
-        if executor is not None:
-            try:
-                executor.shutdown(timeout_sec=1.0)
-            except Exception:  # noqa: B902 - best effort while shutting down
-                pass
-        rclpy.try_shutdown()
+        shutdown_executor(executor)
         faulthandler.cancel_dump_traceback_later()
         if code:
             sys.exit(code)
     return 0
+
+
+def shutdown_executor(executor):
+    """Shut ``executor`` (None: none) down, best effort within 1 s, then rclpy's context."""
+    if executor is not None:
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: B902 - best effort while shutting down
+            pass
+    rclpy.try_shutdown()
 
 
 def _bool_parameter(node, name):

@@ -12,7 +12,6 @@ velocity errors and torque total variation per joint, and the compensator's own 
 """
 
 import argparse
-import json
 import os
 import sys
 
@@ -21,6 +20,7 @@ from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import (ActorWeights, benchmark_inference, Compensator,
                                               CompensatorDesign, default_checkpoint_path,
                                               load_checkpoint, WeightError)
+from nnftsmc_ros.reporting.report import write_json
 
 
 def run_case(scenario, law_name, weights=None):
@@ -98,8 +98,7 @@ def main(argv=None):
                   f'{tv[0]:9.0f} {tv[1]:9.0f}')
         out['scenarios'][scenario.name] = rows
     if args.json:
-        with open(args.json, 'w', encoding='utf-8') as f:
-            json.dump(out, f, indent=1)
+        write_json(args.json, out, indent=1)
     return 0
 
 

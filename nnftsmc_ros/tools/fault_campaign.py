@@ -19,7 +19,6 @@ when any counter is non-zero.
 """
 
 import argparse
-import json
 import math
 import os
 import random
@@ -28,6 +27,7 @@ import sys
 import time
 
 from nnftsmc_ros.arm.scenario import default_scenario_path
+from nnftsmc_ros.reporting.report import write_json
 from nnftsmc_ros.tools.launch import isolate_this_process, ros_args, start_node
 from nnftsmc_ros.tools.procs import ProcessGroup
 import yaml
@@ -181,8 +181,7 @@ def run_campaign(out_dir, rounds=6, seed=0, output=None):
     result['states_seen'] = monitor.counts['states']
     result['commands_seen'] = monitor.counts['commands']
     result['final_exit_codes'] = {k: v for k, v in codes.items() if v not in (0, -9)}
-    with open(os.path.join(out_dir, 'faults.json'), 'w', encoding='utf-8') as handle:
-        json.dump(result, handle, indent=2)
+    write_json(os.path.join(out_dir, 'faults.json'), result, indent=2)
     return result
 
 

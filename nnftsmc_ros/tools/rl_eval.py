@@ -21,7 +21,6 @@ Goals (learned = ddpg_nnftsmc with the checkpoint, expert = tde_nnftsmc):
 
 import argparse
 import glob
-import json
 import os
 import sys
 
@@ -29,6 +28,7 @@ from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import Compensator, default_checkpoint_path, load_checkpoint
+from nnftsmc_ros.reporting.report import write_json
 import numpy as np
 
 LEARNED, EXPERT = 'ddpg_nnftsmc', 'tde_nnftsmc'
@@ -165,8 +165,7 @@ def main(argv=None):
         print(f'  [{"met" if ok else "MISSED"}] {goal}: {detail}')
     out['goals'] = [{'goal': g, 'met': bool(ok), 'detail': d} for g, ok, d in checks]
     if args.json:
-        with open(args.json, 'w', encoding='utf-8') as f:
-            json.dump(out, f, indent=1)
+        write_json(args.json, out, indent=1)
     return 0
 
 

@@ -27,6 +27,7 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.reporting.latency import (format_stats, latency_stats, median_stats,
                                            plot_histograms)
+from nnftsmc_ros.reporting.report import write_json
 from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import yaml
@@ -359,8 +360,7 @@ def main(args=None):
         for path in write_report(ns.report, results, latencies):
             print(f'wrote {path}')
     if ns.json:
-        with open(ns.json, 'w', encoding='utf-8') as f:
-            json.dump(results, f, indent=2)
+        write_json(ns.json, results, indent=2)
     return 0
 
 
