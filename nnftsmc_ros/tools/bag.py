@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     code 0 when the bag is undamaged, 2 when something could not be read, 1 on error.
     """
     from nnftsmc_ros.tools.cli import HelpFormatter
-    parser = argparse.ArgumentParser(prog='python -m nnftsmc_ros.tools.bag',
+    parser = argparse.ArgumentParser(prog='bag',
                                      description='Inspect, reindex or repair rosbag2 MCAP '
                                      'bags (directory or .mcap).')
     parser.formatter_class = HelpFormatter
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
         print(report.summary())
         return 0 if report.ok else 2
     except BagError as err:
-        print(f'error: {err}', file=sys.stderr)
+        print(f'bag: error: {err}', file=sys.stderr)
         return 1
 
 

@@ -11,6 +11,7 @@ What the echo and plot tools share: message classes, a private ROS session, grap
 """
 
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -53,8 +54,9 @@ def split_ros_args(args: Optional[List[str]]) -> Tuple[List[str], List[str]]:
     try:
         return remove_ros_args(['tool'] + full)[1:], full
     except Exception as err:  # noqa: B902 - rclpy's UnknownROSArgsError and others
-        sys.stderr.write(f'error: bad --ros-args section ({err}); put the options of the tool '
-                         'before --ros-args, or end the ROS arguments with --\n')
+        prog = os.path.basename(sys.argv[0] or 'nnftsmc')
+        sys.stderr.write(f'{prog}: error: bad --ros-args section ({err}); put the options of '
+                         'the tool before --ros-args, or end the ROS arguments with --\n')
         raise SystemExit(2) from None
 
 
