@@ -160,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
         description='Start the nnftsmc_ros graph (arm_sim, controller; a trainer when it '
         'learns online; a recorder with --record) with the package config files, as a '
         'launch file would. Ctrl-C stops every node.')
-    parser.add_argument('--law', choices=LAW_NAMES, default=LEARNED_LAW, help='controller control_law')
+    parser.add_argument('--law', choices=LAW_NAMES, default=LEARNED_LAW,
+                        help='controller control_law')
     parser.add_argument('--checkpoint', default=None, metavar='PATH|none',
                         help='compensator of ddpg_nnftsmc (default: the shipped '
                         'checkpoints/ddpg_compensator.npz; none: a = 0)')
