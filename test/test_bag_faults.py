@@ -105,6 +105,71 @@ def test_disk_full_at_close_still_closes(small_disk, tmp_path):
     assert read_indices(out) == []
 
 
+class ShortWriteFile(io.FileIO):
+    """A file on a disk with ``budget['bytes']`` free: writes what fits, then ENOSPC."""
+
+    def __init__(self, path, mode, budget):
+        super().__init__(path, mode)
+        self.budget = budget
+
+    def write(self, data):
+        if self.budget['bytes'] <= 0:
+            raise OSError(errno.ENOSPC, 'No space left on device')
+        data = bytes(data)[:self.budget['bytes']]
+        self.budget['bytes'] -= len(data)
+        return super().write(data)
+
+
+class FreedAtClose(io.BufferedWriter):
+    """A buffered file whose disk gets ``budget['freed']`` bytes back just before close."""
+
+    def __init__(self, raw, budget):
+        super().__init__(raw)
+        self.budget = budget
+
+    def close(self):
+        self.budget['bytes'] += self.budget.pop('freed', 0)
+        super().close()
+
+
+@pytest.mark.parametrize('freed', [0, 8192])
+@pytest.mark.parametrize('free', [9000, 13000, 17500, 21000, 26000])
+def test_disk_full_mid_chunk_counts_the_messages_that_landed(monkeypatch, tmp_path, free,
+                                                             freed):
+    """
+    A disk full mid-chunk: what the writer says it recorded is what the file holds.
+
+    Like a real disk, the last write is cut short, and the buffer a failed flush kept can
+    still land at close when space was freed meanwhile (another file removed, as on the
+    tmpfs of test_recorder_process).  Lost is the rest.
+    """
+    budget = {'bytes': free, 'freed': freed}
+    real_open = builtins.open
+
+    def fake_open(path, mode='r', *args, **kwargs):
+        if str(path).endswith('.mcap') and 'b' in mode and ('x' in mode or 'w' in mode):
+            return FreedAtClose(ShortWriteFile(path, mode.replace('b', ''), budget), budget)
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(writer_module, 'open', fake_open, raising=False)
+    out = tmp_path / 'short'
+    writer = bag.BagWriter(out, compression='none', chunk_size=4096, retry_period=1e9)
+    writer.add_topic(TOPIC, TYPE)
+    attempted = 300
+    for i in range(attempted):
+        try:
+            writer.write(TOPIC, payload(i), 10**9 + i * 10**6)
+        except bag.BagWriteError:
+            pass
+    info = writer.close()
+    status = writer.disk_status
+    held = read_indices(out)
+    assert status['disk_errors'] >= 1 and len(held) > 0
+    assert writer.counts()[TOPIC] == len(held) == info['message_count']
+    assert held == list(range(len(held)))
+    assert status['lost'] + status['dropped'] + len(held) == attempted
+
+
 def make_bag(path, n=300):
     """Write a small complete bag of ``n`` messages; return its directory."""
     with bag.BagWriter(path, chunk_size=2048) as writer:

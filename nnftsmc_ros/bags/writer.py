@@ -4,11 +4,13 @@ import os
 import time
 from typing import Dict, List, Optional
 
+from mcap.records import Message
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 import yaml
 
 from .errors import BagError, BagWriteError
 from .metadata import bag_information, TopicInfo, write_metadata
+from .reader import FileScanner, ReadReport
 from .schema import normalize_type_name, qos_to_yaml, resolve_schema, type_hash
 
 _COMPRESSIONS = {
@@ -238,9 +240,13 @@ class BagWriter:
             if entry.channel_id is None:
                 self._register(entry)
             before = self._stream.tell()
+            # Counted before the call: a disk error inside it (the chunk it closes) may
+            # still leave this message on the disk, which _fail then finds.
+            entry.pending += 1
+            entry.file_count += 1
+            self._file_count += 1
             self._writer.add_message(channel_id=entry.channel_id, log_time=log_time,
                                      data=data, publish_time=publish_time, sequence=sequence)
-            entry.pending += 1
             if self._stream.tell() != before:
                 # The mcap writer closed a chunk (chunk_size reached): push it to the disk
                 # now, so that what counts as written is what the file holds.
@@ -248,9 +254,7 @@ class BagWriter:
                 self._commit_pending()
         except OSError as err:
             self._fail(err)
-            raise BagWriteError(f'message on {topic} not written: {err}') from None
-        entry.file_count += 1
-        self._file_count += 1
+            raise BagWriteError(f'disk error writing a message on {topic}: {err}') from None
         self._pending += len(data) + 31
         if self._file_start is None or log_time < self._file_start:
             self._file_start = log_time
@@ -308,22 +312,46 @@ class BagWriter:
             topic.pending = 0
 
     def _fail(self, err: OSError):
-        """Abandon the file in progress after a disk error; count its unwritten messages."""
+        """
+        Abandon the file in progress after a disk error; count its unwritten messages.
+
+        A failed write can still have put part of the chunk in progress on the disk (a
+        chunk whose message index did not fit, a buffer pushed out by ``close``), so the
+        file is read back once (:class:`FileScanner`, tolerant of the truncated tail) and
+        the pending messages found in it count as written, the others as lost.
+        """
         self._disk_errors += 1
         self._disk_error = err.strerror or str(err)
-        for topic in self._topics.values():
-            self._lost += topic.pending
-            topic.pending = 0
         self._update_file_entry()
-        self._files[-1]['message_count'] = self._file_committed
         try:
             self._stream.close()
         except OSError:
             pass
+        held = self._held_in_file(os.path.join(self.path, self._files[-1]['path']))
+        for topic in self._topics.values():
+            committed = topic.file_count - topic.pending
+            found = min(topic.pending, max(0, held.get(topic.name, 0) - committed))
+            topic.count += found
+            self._file_committed += found
+            self._lost += topic.pending - found
+            topic.pending = 0
+        self._files[-1]['message_count'] = self._file_committed
         self._writer = None
         self._stream = None
         self._pending = 0
         self._last_retry = time.monotonic()
+
+    @staticmethod
+    def _held_in_file(path: str) -> Dict[str, int]:
+        """Return the messages per topic that one (possibly truncated) file holds."""
+        scanner = FileScanner(path, ReadReport())
+        held: Dict[str, int] = {}
+        for record in scanner.records():
+            if isinstance(record, Message):
+                channel = scanner.channels.get(record.channel_id)
+                if channel is not None:
+                    held[channel.topic] = held.get(channel.topic, 0) + 1
+        return held
 
     def _retry(self) -> bool:
         """Try a new split file after a disk error (every ``retry_period`` s); True: resumed."""
