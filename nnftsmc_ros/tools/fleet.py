@@ -18,7 +18,14 @@ the trainer's status to ``<output>/monitor.json`` (with ``--states`` also the we
 on ``/armk/controller/state`` data[10]: 1 kHz per actor, a measurable CPU cost); the weight
 versions each actor accepted come from its controller's log.  ``--hosts``: the trainer and
 the monitor on one network namespace, each actor on its own
-(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).  Writes
+(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).
+``--discovery-server``: discovery through a Fast DDS discovery server in the trainer's
+namespace (:mod:`nnftsmc_ros.tools.discovery_server`) instead of multicast;
+``--block-multicast`` (with ``--hosts``) drops all multicast on every host (nftables), so
+that nothing else could work.  ``--fresh``: the trainer and the actors start from the same
+untrained actors (version 0) instead of the shipped checkpoint, so that the held-out error
+has something to learn; ``--target``: the report gives the wall time from the first
+episode's start until the held-out error (:func:`held_out_error`) first reached it.  Writes
 ``report.json`` and ``report.md``.  See ``doc/fleet.md``.
 """
 
@@ -28,10 +35,12 @@ import os
 import sys
 import time
 
-from nnftsmc_ros.learning.compensator import default_checkpoint_path
+from nnftsmc_ros.learning.compensator import (ActorWeights, default_checkpoint_path,
+                                              load_checkpoint, save_checkpoint)
 from nnftsmc_ros.learning.training import Randomisation
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_NAME, TRAINER_NODE,
                                TRAINER_STATUS_TOPIC, WEIGHTS_TOPIC)
+from nnftsmc_ros.tools import discovery_server as ds
 from nnftsmc_ros.tools.launch import (node_command, ros_args, ros_environment,
                                       write_params_file)
 from nnftsmc_ros.tools.procs import ProcessGroup
@@ -39,6 +48,9 @@ import numpy as np
 
 #: Sim time step of the fleet's scenarios, s (the training distribution's).
 DT = 0.001
+#: The held-out error target of the scaling measurement (``--target``), N^2 m^2: see
+#: doc/fleet.md, *Scaling against a held-out target*.
+DEFAULT_TARGET = 1e-3
 
 
 def namespace(k):
@@ -283,12 +295,87 @@ def settle(path, quiet=2.0, timeout=20.0):
     return state
 
 
+# -- the held-out error against a target -------------------------------------------------
+
+
+def held_out_error(entry):
+    """
+    Return the held-out error of one monitor entry, or None before the first evaluation.
+
+    The larger of the two joints' held-out MSE of the published actor to u* (N^2 m^2: the
+    supervised target of the warm start, ``guard_last`` ``mse_published``): both joints are
+    at or below it.
+    """
+    mse = entry.get('mse') or []
+    if len(mse) != 2 or any(m is None for m in mse):
+        return None
+    return float(max(mse))
+
+
+def held_out_series(history):
+    """Return [(t s, held-out error)] of a monitor history, entries without one left out."""
+    out = []
+    for entry in history or []:
+        err = held_out_error(entry)
+        if err is not None and entry.get('t') is not None:
+            out.append((float(entry['t']), err))
+    return out
+
+
+def crossing_time(series, target):
+    """Return the first t of ``series`` [(t, error)] with error <= ``target``, else None."""
+    target = float(target)
+    for t, err in series:
+        if err <= target:
+            return t
+    return None
+
+
+def time_to_target(state, target, t_zero):
+    """
+    Return the wall time, s, from ``t_zero`` (epoch s) until the held-out error <= ``target``.
+
+    ``state``: the monitor's state (``started``: its epoch time at ``t`` = 0); None if the
+    error never got there.
+    """
+    t = crossing_time(held_out_series(state.get('history')), target)
+    if t is None or state.get('started') is None:
+        return None
+    return float(state['started']) + t - float(t_zero)
+
+
+def write_untrained_checkpoint(path, seed=0):
+    """
+    Write untrained actors (version 0) with the shipped checkpoint's design to ``path``.
+
+    Feature scales and compensation bounds are the shipped ones (so the controllers use the
+    same features); the layers are drawn fresh (:meth:`ActorWeights.random`, ``seed``).
+    """
+    shipped, _ = load_checkpoint(default_checkpoint_path())
+    weights = ActorWeights.random(hidden=shipped.hidden, seed=int(seed), version=0)
+    weights = ActorWeights(weights.layers, shipped.feature_scale, shipped.a_max, version=0)
+    save_checkpoint(path, weights, {'description': 'untrained actors (fleet --fresh)',
+                                    'seed': int(seed)})
+    return path
+
+
 # -- the run ----------------------------------------------------------------------------
 
 
 def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updates=300,
-              exploration=0.02, timeout=300.0, say=print, lan_id=None):
-    """Run ``episodes`` episodes of ``n`` actors into one trainer; return the report dict."""
+              exploration=0.02, timeout=300.0, say=print, lan_id=None, discovery_server=False,
+              discovery_port=ds.DEFAULT_PORT, block_multicast=False, fresh=False,
+              target=None, startup_timeout=120.0):
+    """
+    Run ``episodes`` episodes of ``n`` actors into one trainer; return the report dict.
+
+    ``discovery_server``: a Fast DDS discovery server (``discovery_port``) in the trainer's
+    namespace (or on 127.0.0.1) and every process its client; ``block_multicast`` (hosts
+    only): all multicast dropped on every host; ``fresh``: trainer and actors start from
+    untrained actors; ``target``: held-out error whose crossing time the report gives.
+    """
+    if block_multicast and not hosts:
+        raise ValueError('block_multicast needs hosts (network namespaces)')
     output = os.path.abspath(output)
     work = os.path.join(output, 'work')
     os.makedirs(work, exist_ok=True)
@@ -297,6 +384,11 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
     monitor_file = os.path.join(output, 'monitor.json')
     if os.path.exists(monitor_file):
         os.remove(monitor_file)
+    start_checkpoint = default_checkpoint_path()
+    if fresh:
+        start_checkpoint = write_untrained_checkpoint(os.path.join(output, 'untrained.npz'),
+                                                      seed)
+    server_install = ds.find_server() if discovery_server else None  # error before any start
     lan = None
     trainer_prefix, actor_prefix = (), {k: () for k in range(n)}
     env = {}
@@ -310,27 +402,41 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
         actor_prefix = {k: lan.prefix(f'a{k}') for k in range(n)}
         env = {key: lan.env()[key] for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
                                                'FASTDDS_BUILTIN_TRANSPORTS')}
+        if block_multicast:
+            for host in lan.hosts:
+                lan.block_multicast(host)
+    server_ip = lan.addresses['trainer'] if lan is not None else '127.0.0.1'
+    if discovery_server:
+        env.update(ds.client_env(server_ip, discovery_port))
     log_dir = os.path.join(output, 'logs')
     t_start = time.monotonic()
     episode_walls = []
+    t_zero = None
+    multicast_dropped = None
     try:
         with ProcessGroup(output=None, log_dir=log_dir, sigint_timeout=10.0) as group:
+            if discovery_server:
+                ds.start_server(group, server_ip, discovery_port, trainer_prefix,
+                                install=server_install)
+                say(f'[fleet] discovery server on {server_ip}:{discovery_port}')
             trainer_out = os.path.join(output, 'trainer.npz')
             trainer = start(group, TRAINER_NODE, TRAINER_NODE, ros_args(params=[
-                ('checkpoint_in', default_checkpoint_path()), ('checkpoint_out', trainer_out),
+                ('checkpoint_in', start_checkpoint), ('checkpoint_out', trainer_out),
                 ('seed', int(seed)), ('warm_updates', int(warm_updates)),
                 ('weights_key_file', key_file)]), trainer_prefix, env)
             monitor = group.start('monitor', list(trainer_prefix) + [
                 sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors',
                 str(n), '--out', monitor_file], env=ros_environment(env), inherit_env=False)
-            if wait_monitor(monitor_file, lambda s: s.get('weights_seen'), 120.0,
+            if wait_monitor(monitor_file, lambda s: s.get('weights_seen'), startup_timeout,
                             lambda: trainer.running() and monitor.running()) is None:
-                raise RuntimeError('the trainer did not publish weights within 120 s: '
-                                   + trainer.describe() + ' | ' + monitor.describe())
+                raise RuntimeError(f'the trainer did not publish weights within '
+                                   f'{startup_timeout:g} s: ' + trainer.describe() + ' | '
+                                   + monitor.describe())
             say(f'[fleet] trainer up ({time.monotonic() - t_start:.1f} s); {n} actors, '
                 f'{episodes} episodes of {duration:g} s')
             for e in range(episodes):
                 t0 = time.monotonic()
+                t_zero = time.time() if t_zero is None else t_zero
                 ep_work = os.path.join(work, f'episode{e}')
                 os.makedirs(ep_work, exist_ok=True)
                 with ProcessGroup(output=None, log_dir=os.path.join(log_dir, f'episode{e}'),
@@ -338,7 +444,8 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                     children = []
                     for k in range(n):
                         params = actor_params(k, scenarios[k], ep_work, key_file=key_file,
-                                              exploration=exploration)
+                                              exploration=exploration,
+                                              checkpoint=start_checkpoint)
                         children += start_actor(actors, k, params, ep_work,
                                                 actor_prefix[k], env)
                     wait_children(children, timeout, f'episode {e}', [trainer])
@@ -350,11 +457,23 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                     f"lost {status.get('lost_batches')}")
             state = settle(monitor_file)
             state['versions'] = versions_from_logs(log_dir, n)
+            if block_multicast:
+                multicast_dropped = {h: lan.multicast_dropped(h) for h in lan.hosts}
     finally:
         if lan is not None:
             lan.down()
     wall = time.monotonic() - t_start
     report = make_report(n, episodes, duration, state, episode_walls, wall, hosts, seed)
+    report.update({'discovery_server': (ds.locator(server_ip, discovery_port)
+                                        if discovery_server else None),
+                   'multicast_blocked': bool(block_multicast),
+                   'multicast_dropped': multicast_dropped, 'fresh': bool(fresh)})
+    series = held_out_series(state.get('history'))
+    report['held_out_error_first_last'] = [series[0][1], series[-1][1]] if series else None
+    if target is not None:
+        report['target'] = float(target)
+        report['time_to_target_s'] = (time_to_target(state, target, t_zero)
+                                      if t_zero is not None else None)
     write_report(output, report)
     return report
 
@@ -393,7 +512,12 @@ def write_report(output, report):
              f"{report['per_actor_transitions_per_s'] or 0:.0f}/s per actor)",
              f"- lost batches: {report['lost_batches']}",
              f"- trainer version {report['trainer_version']}, updates "
-             f"{report['trainer_updates']}", f"- load average {report['loadavg']}", '',
+             f"{report['trainer_updates']}", f"- load average {report['loadavg']}",
+             f"- discovery server: {report.get('discovery_server')}, multicast blocked: "
+             f"{report.get('multicast_blocked')} (dropped {report.get('multicast_dropped')})",
+             f"- held-out error first/last: {report.get('held_out_error_first_last')}, "
+             f"target {report.get('target')}: reached after {report.get('time_to_target_s')} "
+             's', '',
              '| actor | batches | rows | lost | sessions | versions run |',
              '|---|---|---|---|---|---|']
     for actor, c in sorted(report['per_actor'].items()):
@@ -421,15 +545,42 @@ def main(argv=None):
     parser.add_argument('--exploration', type=float, default=0.02)
     parser.add_argument('--hosts', action='store_true',
                         help='one network namespace per actor + one for the trainer (root)')
+    parser.add_argument('--discovery-server', action='store_true',
+                        help="discovery through a Fast DDS discovery server in the trainer's "
+                        'namespace (127.0.0.1 without --hosts), no multicast')
+    parser.add_argument('--discovery-port', type=int, default=ds.DEFAULT_PORT,
+                        help='UDP port of the discovery server')
+    parser.add_argument('--block-multicast', action='store_true',
+                        help='with --hosts: drop all multicast on every host (nftables)')
+    parser.add_argument('--fresh', action='store_true',
+                        help='trainer and actors start from untrained actors (version 0), '
+                        'not the shipped checkpoint')
+    parser.add_argument('--target', type=float, default=None,
+                        help="held-out error (max over the joints of the published actor's "
+                        'MSE to u*, N^2 m^2) whose crossing time the report gives; '
+                        f'measured with --fresh: {DEFAULT_TARGET:g}')
     parser.add_argument('--timeout', type=float, default=300.0, help='per episode, s')
     parser.add_argument('--output', required=True, help='run directory')
     ns = parser.parse_args(argv)
     if ns.actors < 1 or ns.episodes < 1:
         parser.error('--actors and --episodes must be >= 1')
-    report = run_fleet(ns.actors, ns.episodes, ns.output, ns.seed, ns.duration, ns.hosts,
-                       ns.warm_updates, ns.exploration, ns.timeout)
-    print(json.dumps({k: report[k] for k in ('transitions_per_s', 'lost_batches',
-                                             'trainer_version', 'wall_s')}))
+    if ns.block_multicast and not ns.hosts:
+        parser.error('--block-multicast needs --hosts')
+    if ns.target is not None and not (ns.target > 0 and np.isfinite(ns.target)):
+        parser.error('--target must be a finite number > 0')
+    try:
+        report = run_fleet(ns.actors, ns.episodes, ns.output, ns.seed, ns.duration, ns.hosts,
+                           ns.warm_updates, ns.exploration, ns.timeout,
+                           discovery_server=ns.discovery_server,
+                           discovery_port=ns.discovery_port,
+                           block_multicast=ns.block_multicast, fresh=ns.fresh,
+                           target=ns.target)
+    except ds.DiscoveryServerError as exc:
+        print(f'fleet: {exc}', file=sys.stderr)
+        return 2
+    keys = ('transitions_per_s', 'lost_batches', 'trainer_version', 'wall_s',
+            'time_to_target_s')
+    print(json.dumps({k: report[k] for k in keys if k in report}))
     return 0
 
 

@@ -17,6 +17,7 @@ crosses the LAN as it would between real hosts.
 """
 
 import os
+import re
 import shutil
 import subprocess
 from typing import Dict, List, Optional
@@ -171,3 +172,27 @@ class TestLan:
               '{ type filter hook input priority 0; }'])
         _run(['ip', 'netns', 'exec', ns, 'nft', 'add', 'rule', 'inet', 'nnloss', 'in',
               'numgen', 'random', 'mod', '100', '<', str(percent), 'drop'])
+
+    def block_multicast(self, host: str) -> None:
+        """
+        Drop every IPv4 multicast packet ``host`` sends or receives (nftables, counted).
+
+        With it, Fast DDS's simple (multicast) discovery cannot work on ``host``; only a
+        discovery server (unicast) can introduce its participants.  See
+        :meth:`multicast_dropped`.
+        """
+        ns = self.namespaces[host]
+        nft = ['ip', 'netns', 'exec', ns, 'nft']
+        _run(nft + ['delete', 'table', 'ip', 'nnmcast'], check=False)
+        _run(nft + ['add', 'table', 'ip', 'nnmcast'])
+        for chain, hook in (('in', 'input'), ('out', 'output')):
+            _run(nft + ['add', 'chain', 'ip', 'nnmcast', chain,
+                        f'{{ type filter hook {hook} priority 0; }}'])
+            _run(nft + ['add', 'rule', 'ip', 'nnmcast', chain, 'ip', 'daddr', '224.0.0.0/4',
+                        'counter', 'drop'])
+
+    def multicast_dropped(self, host: str) -> int:
+        """Return how many multicast packets :meth:`block_multicast` dropped on ``host``."""
+        done = _run(['ip', 'netns', 'exec', self.namespaces[host], 'nft', 'list', 'table',
+                     'ip', 'nnmcast'], check=False)
+        return sum(int(n) for n in re.findall(r'counter packets (\d+)', done.stdout))
