@@ -35,6 +35,7 @@ from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key
 from nnftsmc_ros.names import EXECUTORS, TRAINER_NODE, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
+from nnftsmc_ros.ros.drain import drain
 from nnftsmc_ros.ros.messages import msg_to_flat, weights_to_msg
 from nnftsmc_ros.ros.qos import latched_qos
 from nnftsmc_ros.ros.runtime import run_main
@@ -159,6 +160,13 @@ class Trainer(Node):
                                                 epoch=self.core.epoch))
 
     def _on_transitions(self, msg):
+        """Hand this and every other waiting transition batch to the OnlineTrainer."""
+        self._ingest(msg)
+        # The executor takes one message per cycle and every cycle runs a training burst:
+        # take what else is waiting now (ros/drain.py), or a busy trainer falls behind.
+        drain(self.transitions_sub, self._ingest)
+
+    def _ingest(self, msg):
         """Hand a transition batch to the OnlineTrainer (which validates and counts)."""
         try:
             data, dims = msg_to_flat(msg)

@@ -50,7 +50,7 @@ import numpy as np
 DT = 0.001
 #: The held-out error target of the scaling measurement (``--target``), N^2 m^2: see
 #: doc/fleet.md, *Scaling against a held-out target*.
-DEFAULT_TARGET = 1e-3
+DEFAULT_TARGET = 0.01
 
 
 def namespace(k):
@@ -170,6 +170,8 @@ def monitor_main(argv):
     parser = argparse.ArgumentParser(prog='fleet monitor')
     parser.add_argument('--actors', type=int, required=True)
     parser.add_argument('--out', required=True)
+    parser.add_argument('--weights-out', default='',
+                        help='write every weights message received (t, flat data) to this npz')
     parser.add_argument('--states', action='store_true',
                         help='also follow /armk/controller/state (1 kHz per actor: costs '
                         'about a quarter of a core for 4 actors)')
@@ -207,8 +209,16 @@ def monitor_main(argv):
 
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC,
-                             lambda m: state.update(weights_seen=True), latched)
+    weights_log = []
+
+    def on_weights(msg):
+        state['weights_seen'] = True
+        if ns.weights_out:
+            weights_log.append((round(time.monotonic() - t0, 3),
+                                np.asarray(msg.data, dtype=np.float64),
+                                [(d.label, d.size, d.stride) for d in msg.layout.dim]))
+
+    node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC, on_weights, latched)
     node.create_subscription(String, TRAINER_STATUS_TOPIC, on_status, 10)
     for k in range(ns.actors if ns.states else 0):
         node.create_subscription(Float64MultiArray,
@@ -229,9 +239,18 @@ def monitor_main(argv):
         with open(ns.out + '.tmp', 'w', encoding='utf-8') as f:
             json.dump(state, f)
         os.replace(ns.out + '.tmp', ns.out)
+        if ns.weights_out and weights_log:
+            save_weights_log(ns.weights_out, weights_log)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def save_weights_log(path, log):
+    """Write [(t s, flat data, dims)] of received weights messages to an npz (same layouts)."""
+    log = [entry for entry in log if len(entry[1]) == len(log[0][1])]
+    np.savez(path, t=np.array([e[0] for e in log], dtype=np.float64),
+             data=np.stack([e[1] for e in log]), dims=np.array(json.dumps(log[0][2])))
 
 
 def versions_from_logs(log_dir, n):
@@ -302,9 +321,9 @@ def held_out_error(entry):
     """
     Return the held-out error of one monitor entry, or None before the first evaluation.
 
-    The larger of the two joints' held-out MSE of the published actor to u* (N^2 m^2: the
-    supervised target of the warm start, ``guard_last`` ``mse_published``): both joints are
-    at or below it.
+    The larger of the two joints' held-out MSE of the published actor to u* (normalised
+    actions a / a_max through tanh, dimensionless: the supervised target of the warm start,
+    ``guard_last`` ``mse_published``): both joints are at or below it.
     """
     mse = entry.get('mse') or []
     if len(mse) != 2 or any(m is None for m in mse):
@@ -331,6 +350,15 @@ def crossing_time(series, target):
     return None
 
 
+def crossing_entry(history, target):
+    """Return the first monitor entry whose held-out error is <= ``target``, else None."""
+    for entry in history or []:
+        err = held_out_error(entry)
+        if err is not None and err <= float(target):
+            return entry
+    return None
+
+
 def time_to_target(state, target, t_zero):
     """
     Return the wall time, s, from ``t_zero`` (epoch s) until the held-out error <= ``target``.
@@ -342,6 +370,89 @@ def time_to_target(state, target, t_zero):
     if t is None or state.get('started') is None:
         return None
     return float(state['started']) + t - float(t_zero)
+
+
+#: Seed of the fixed evaluation set (not a seed the fleet's scenarios use by default).
+EVAL_SEED = 20261216
+
+
+def fixed_eval_set(design, arms=16, ticks=2000, every=10, seed=EVAL_SEED):
+    """
+    Return (Gamma (m, 2, obs_dim) scaled, u* (m, 2)): a fixed held-out set of the fleet's task.
+
+    ``arms`` arms drawn from the training distribution (:class:`VecArms`, ``seed``) under the
+    time-delay expert for ``ticks`` ticks of 1 ms, every ``every``-th tick kept: the same
+    rows whatever the number of actors, unlike the trainer's own held-out set (the most
+    recent transitions of whichever actors sent them).
+    """
+    from nnftsmc_ros.learning.live import RewardWeights
+    from nnftsmc_ros.learning.training import LAW_GAINS, VecArms
+    env = VecArms(arms, DT, design, dict(LAW_GAINS), Randomisation(), RewardWeights(),
+                  seed=seed)
+    obs = env.reset()
+    xs, ys = [], []
+    for k in range(int(ticks)):
+        nxt, _, u_star = env.step(env.expert())
+        if k % int(every) == 0:
+            xs.append(obs.astype(np.float64))
+            ys.append(u_star)
+        obs = nxt
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def eval_error(weights, eval_set):
+    """Return the larger over the joints of the actors' MSE to u* on ``eval_set``."""
+    from nnftsmc_ros.learning.compensator import NumpyActors
+    obs, u_star = eval_set
+    raw = (obs * weights.feature_scale[None]).reshape(obs.shape[0], -1)
+    out = NumpyActors(weights).forward(raw)
+    return float(np.max(np.mean((out - u_star) ** 2, axis=0)))
+
+
+def eval_weights_log(path, eval_set):
+    """Return [(t s, version, error on ``eval_set``)] of a saved weights log."""
+    from nnftsmc_ros.learning.weights_auth import split_auth
+    with np.load(path, allow_pickle=False) as f:
+        t, data, dims = f['t'], f['data'], json.loads(str(f['dims']))
+    dims, _ = split_auth([tuple(d) for d in dims])
+    out = []
+    for ti, row in zip(t, data):
+        weights = ActorWeights.from_flat(row, dims)
+        out.append((float(ti), int(weights.version), eval_error(weights, eval_set)))
+    return out
+
+
+def target_report(state, target, t_zero, weights_file, say=print):
+    """
+    Return the report entries of the held-out target (``--target``).
+
+    ``time_to_target_s``: wall time from the first episode's start (``t_zero``, epoch s)
+    until the first published actors whose error on :func:`fixed_eval_set` is <= ``target``
+    (the monitor's receipt time); ``eval_error``: [t s since t_zero, version, error] of
+    every publication; ``trainer_held_out_crossing_s``: the same crossing of the trainer's
+    own held-out error (non-stationary: its set follows the actors' latest transitions).
+    """
+    out = {'target': float(target), 'time_to_target_s': None, 'eval_error': [],
+           'trainer_held_out_crossing_s': None, 'at_target': None}
+    if t_zero is None or state.get('started') is None:
+        return out
+    out['trainer_held_out_crossing_s'] = time_to_target(state, target, t_zero)
+    if not os.path.isfile(weights_file):
+        say('[fleet] no weights history: the target crossing is unknown')
+        return out
+    from nnftsmc_ros.learning.compensator import CompensatorDesign
+    shipped, _ = load_checkpoint(default_checkpoint_path())
+    design = CompensatorDesign(tuple(shipped.feature_scale[0]), tuple(shipped.a_max))
+    offset = float(state['started']) - float(t_zero)
+    log = [(round(t + offset, 3), v, e) for t, v, e in
+           eval_weights_log(weights_file, fixed_eval_set(design))]
+    out['eval_error'] = log
+    t = crossing_time([(t, e) for t, _, e in log], target)
+    out['time_to_target_s'] = t
+    if t is not None:
+        version = next(v for ti, v, _ in log if ti == t)
+        out['at_target'] = {'version': version, 'updates': version - log[0][1]}
+    return out
 
 
 def write_untrained_checkpoint(path, seed=0):
@@ -382,8 +493,10 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
     scenarios = write_scenarios(os.path.join(output, 'scenarios'), n, seed, duration)
     key_file = os.path.join(output, 'weights.key')
     monitor_file = os.path.join(output, 'monitor.json')
-    if os.path.exists(monitor_file):
-        os.remove(monitor_file)
+    weights_file = os.path.join(output, 'weights_history.npz')
+    for path in (monitor_file, weights_file):
+        if os.path.exists(path):
+            os.remove(path)
     start_checkpoint = default_checkpoint_path()
     if fresh:
         start_checkpoint = write_untrained_checkpoint(os.path.join(output, 'untrained.npz'),
@@ -426,7 +539,8 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                 ('weights_key_file', key_file)]), trainer_prefix, env)
             monitor = group.start('monitor', list(trainer_prefix) + [
                 sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors',
-                str(n), '--out', monitor_file], env=ros_environment(env), inherit_env=False)
+                str(n), '--out', monitor_file, '--weights-out', weights_file],
+                env=ros_environment(env), inherit_env=False)
             if wait_monitor(monitor_file, lambda s: s.get('weights_seen'), startup_timeout,
                             lambda: trainer.running() and monitor.running()) is None:
                 raise RuntimeError(f'the trainer did not publish weights within '
@@ -471,9 +585,7 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
     series = held_out_series(state.get('history'))
     report['held_out_error_first_last'] = [series[0][1], series[-1][1]] if series else None
     if target is not None:
-        report['target'] = float(target)
-        report['time_to_target_s'] = (time_to_target(state, target, t_zero)
-                                      if t_zero is not None else None)
+        report.update(target_report(state, target, t_zero, weights_file, say))
     write_report(output, report)
     return report
 
@@ -515,9 +627,12 @@ def write_report(output, report):
              f"{report['trainer_updates']}", f"- load average {report['loadavg']}",
              f"- discovery server: {report.get('discovery_server')}, multicast blocked: "
              f"{report.get('multicast_blocked')} (dropped {report.get('multicast_dropped')})",
-             f"- held-out error first/last: {report.get('held_out_error_first_last')}, "
-             f"target {report.get('target')}: reached after {report.get('time_to_target_s')} "
-             's', '',
+             f"- trainer's held-out error first/last: "
+             f"{report.get('held_out_error_first_last')}",
+             f"- error on the fixed evaluation set: target {report.get('target')} reached "
+             f"{report.get('time_to_target_s')} s after the first episode's start "
+             f"(at {report.get('at_target')}); publications [t s, version, error]: "
+             f"{report.get('eval_error')}", '',
              '| actor | batches | rows | lost | sessions | versions run |',
              '|---|---|---|---|---|---|']
     for actor, c in sorted(report['per_actor'].items()):
@@ -556,9 +671,10 @@ def main(argv=None):
                         help='trainer and actors start from untrained actors (version 0), '
                         'not the shipped checkpoint')
     parser.add_argument('--target', type=float, default=None,
-                        help="held-out error (max over the joints of the published actor's "
-                        'MSE to u*, N^2 m^2) whose crossing time the report gives; '
-                        f'measured with --fresh: {DEFAULT_TARGET:g}')
+                        help="held-out error (max over the joints of the published actors' "
+                        'MSE to u* on a fixed evaluation set, normalised actions) whose '
+                        f'crossing time the report gives; measured with --fresh: '
+                        f'{DEFAULT_TARGET:g}')
     parser.add_argument('--timeout', type=float, default=300.0, help='per episode, s')
     parser.add_argument('--output', required=True, help='run directory')
     ns = parser.parse_args(argv)
