@@ -32,7 +32,7 @@ def _reason():
 REASON = _reason()
 
 #: A publisher or a subscriber of a String topic for a few seconds; prints what it got.
-PUBSUB = r'''
+PUBSUB = r"""
 import sys, time
 import rclpy
 from std_msgs.msg import String
@@ -51,7 +51,7 @@ while time.monotonic() < end:
 print('received', len(got), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
-'''
+"""
 
 
 def _probe(lan, env, seconds=8.0):

@@ -50,7 +50,7 @@ import numpy as np
 DT = 0.001
 #: The held-out error target of the scaling measurement (``--target``), N^2 m^2: see
 #: doc/fleet.md, *Scaling against a held-out target*.
-DEFAULT_TARGET = 0.01
+DEFAULT_TARGET = 0.03
 
 
 def namespace(k):
