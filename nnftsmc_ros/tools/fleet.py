@@ -18,7 +18,14 @@ the trainer's status to ``<output>/monitor.json`` (with ``--states`` also the we
 on ``/armk/controller/state`` data[10]: 1 kHz per actor, a measurable CPU cost); the weight
 versions each actor accepted come from its controller's log.  ``--hosts``: the trainer and
 the monitor on one network namespace, each actor on its own
-(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).  Writes
+(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).
+``--discovery-server``: discovery through a Fast DDS discovery server in the trainer's
+namespace (:mod:`nnftsmc_ros.tools.discovery_server`) instead of multicast;
+``--block-multicast`` (with ``--hosts``) drops all multicast on every host (nftables), so
+that nothing else could work.  ``--fresh``: the trainer and the actors start from the same
+untrained actors (version 0) instead of the shipped checkpoint, so that the held-out error
+has something to learn; ``--target``: the report gives the wall time from the first
+episode's start until the held-out error (:func:`held_out_error`) first reached it.  Writes
 ``report.json`` and ``report.md``.  See ``doc/fleet.md``.
 """
 
@@ -28,10 +35,12 @@ import os
 import sys
 import time
 
-from nnftsmc_ros.learning.compensator import default_checkpoint_path
+from nnftsmc_ros.learning.compensator import (ActorWeights, default_checkpoint_path,
+                                              load_checkpoint, save_checkpoint)
 from nnftsmc_ros.learning.training import Randomisation
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_NAME, TRAINER_NODE,
                                TRAINER_STATUS_TOPIC, WEIGHTS_TOPIC)
+from nnftsmc_ros.tools import discovery_server as ds
 from nnftsmc_ros.tools.launch import (node_command, ros_args, ros_environment,
                                       write_params_file)
 from nnftsmc_ros.tools.procs import ProcessGroup
@@ -39,6 +48,9 @@ import numpy as np
 
 #: Sim time step of the fleet's scenarios, s (the training distribution's).
 DT = 0.001
+#: The held-out error target of the scaling measurement (``--target``), N^2 m^2: see
+#: doc/fleet.md, *Scaling against a held-out target*.
+DEFAULT_TARGET = 0.03
 
 
 def namespace(k):
@@ -158,6 +170,8 @@ def monitor_main(argv):
     parser = argparse.ArgumentParser(prog='fleet monitor')
     parser.add_argument('--actors', type=int, required=True)
     parser.add_argument('--out', required=True)
+    parser.add_argument('--weights-out', default='',
+                        help='write every weights message received (t, flat data) to this npz')
     parser.add_argument('--states', action='store_true',
                         help='also follow /armk/controller/state (1 kHz per actor: costs '
                         'about a quarter of a core for 4 actors)')
@@ -195,8 +209,16 @@ def monitor_main(argv):
 
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC,
-                             lambda m: state.update(weights_seen=True), latched)
+    weights_log = []
+
+    def on_weights(msg):
+        state['weights_seen'] = True
+        if ns.weights_out:
+            weights_log.append((round(time.monotonic() - t0, 3),
+                                np.asarray(msg.data, dtype=np.float64),
+                                [(d.label, d.size, d.stride) for d in msg.layout.dim]))
+
+    node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC, on_weights, latched)
     node.create_subscription(String, TRAINER_STATUS_TOPIC, on_status, 10)
     for k in range(ns.actors if ns.states else 0):
         node.create_subscription(Float64MultiArray,
@@ -217,9 +239,18 @@ def monitor_main(argv):
         with open(ns.out + '.tmp', 'w', encoding='utf-8') as f:
             json.dump(state, f)
         os.replace(ns.out + '.tmp', ns.out)
+        if ns.weights_out and weights_log:
+            save_weights_log(ns.weights_out, weights_log)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def save_weights_log(path, log):
+    """Write [(t s, flat data, dims)] of received weights messages to an npz (same layouts)."""
+    log = [entry for entry in log if len(entry[1]) == len(log[0][1])]
+    np.savez(path, t=np.array([e[0] for e in log], dtype=np.float64),
+             data=np.stack([e[1] for e in log]), dims=np.array(json.dumps(log[0][2])))
 
 
 def versions_from_logs(log_dir, n):
@@ -283,20 +314,194 @@ def settle(path, quiet=2.0, timeout=20.0):
     return state
 
 
+# -- the held-out error against a target -------------------------------------------------
+
+
+def held_out_error(entry):
+    """
+    Return the held-out error of one monitor entry, or None before the first evaluation.
+
+    The larger of the two joints' held-out MSE of the published actor to u* (normalised
+    actions a / a_max through tanh, dimensionless: the supervised target of the warm start,
+    ``guard_last`` ``mse_published``): both joints are at or below it.
+    """
+    mse = entry.get('mse') or []
+    if len(mse) != 2 or any(m is None for m in mse):
+        return None
+    return float(max(mse))
+
+
+def held_out_series(history):
+    """Return [(t s, held-out error)] of a monitor history, entries without one left out."""
+    out = []
+    for entry in history or []:
+        err = held_out_error(entry)
+        if err is not None and entry.get('t') is not None:
+            out.append((float(entry['t']), err))
+    return out
+
+
+def crossing_time(series, target):
+    """Return the first t of ``series`` [(t, error)] with error <= ``target``, else None."""
+    target = float(target)
+    for t, err in series:
+        if err <= target:
+            return t
+    return None
+
+
+def crossing_entry(history, target):
+    """Return the first monitor entry whose held-out error is <= ``target``, else None."""
+    for entry in history or []:
+        err = held_out_error(entry)
+        if err is not None and err <= float(target):
+            return entry
+    return None
+
+
+def time_to_target(state, target, t_zero):
+    """
+    Return the wall time, s, from ``t_zero`` (epoch s) until the held-out error <= ``target``.
+
+    ``state``: the monitor's state (``started``: its epoch time at ``t`` = 0); None if the
+    error never got there.
+    """
+    t = crossing_time(held_out_series(state.get('history')), target)
+    if t is None or state.get('started') is None:
+        return None
+    return float(state['started']) + t - float(t_zero)
+
+
+#: Seed of the fixed evaluation set (not a seed the fleet's scenarios use by default).
+EVAL_SEED = 20261216
+
+
+def fixed_eval_set(design, arms=16, ticks=2000, every=10, seed=EVAL_SEED):
+    """
+    Return (Gamma (m, 2, obs_dim) scaled, u* (m, 2)): a fixed held-out set of the fleet's task.
+
+    ``arms`` arms drawn from the training distribution (:class:`VecArms`, ``seed``) under the
+    time-delay expert for ``ticks`` ticks of 1 ms, every ``every``-th tick kept: the same
+    rows whatever the number of actors, unlike the trainer's own held-out set (the most
+    recent transitions of whichever actors sent them).
+    """
+    from nnftsmc_ros.learning.live import RewardWeights
+    from nnftsmc_ros.learning.training import LAW_GAINS, VecArms
+    env = VecArms(arms, DT, design, dict(LAW_GAINS), Randomisation(), RewardWeights(),
+                  seed=seed)
+    obs = env.reset()
+    xs, ys = [], []
+    for k in range(int(ticks)):
+        nxt, _, u_star = env.step(env.expert())
+        if k % int(every) == 0:
+            xs.append(obs.astype(np.float64))
+            ys.append(u_star)
+        obs = nxt
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def eval_error(weights, eval_set):
+    """Return the larger over the joints of the actors' MSE to u* on ``eval_set``."""
+    from nnftsmc_ros.learning.compensator import NumpyActors
+    obs, u_star = eval_set
+    raw = (obs * weights.feature_scale[None]).reshape(obs.shape[0], -1)
+    out = NumpyActors(weights).forward(raw)
+    return float(np.max(np.mean((out - u_star) ** 2, axis=0)))
+
+
+def eval_weights_log(path, eval_set):
+    """Return [(t s, version, error on ``eval_set``)] of a saved weights log."""
+    from nnftsmc_ros.learning.weights_auth import split_auth
+    with np.load(path, allow_pickle=False) as f:
+        t, data, dims = f['t'], f['data'], json.loads(str(f['dims']))
+    dims, _ = split_auth([tuple(d) for d in dims])
+    out = []
+    for ti, row in zip(t, data):
+        weights = ActorWeights.from_flat(row, dims)
+        out.append((float(ti), int(weights.version), eval_error(weights, eval_set)))
+    return out
+
+
+def target_report(state, target, t_zero, weights_file, say=print):
+    """
+    Return the report entries of the held-out target (``--target``).
+
+    ``time_to_target_s``: wall time from the first episode's start (``t_zero``, epoch s)
+    until the first published actors whose error on :func:`fixed_eval_set` is <= ``target``
+    (the monitor's receipt time); ``eval_error``: [t s since t_zero, version, error] of
+    every publication; ``trainer_held_out_crossing_s``: the same crossing of the trainer's
+    own held-out error (non-stationary: its set follows the actors' latest transitions).
+    """
+    out = {'target': float(target), 'time_to_target_s': None, 'eval_error': [],
+           'trainer_held_out_crossing_s': None, 'at_target': None}
+    if t_zero is None or state.get('started') is None:
+        return out
+    out['trainer_held_out_crossing_s'] = time_to_target(state, target, t_zero)
+    if not os.path.isfile(weights_file):
+        say('[fleet] no weights history: the target crossing is unknown')
+        return out
+    from nnftsmc_ros.learning.compensator import CompensatorDesign
+    shipped, _ = load_checkpoint(default_checkpoint_path())
+    design = CompensatorDesign(tuple(shipped.feature_scale[0]), tuple(shipped.a_max))
+    offset = float(state['started']) - float(t_zero)
+    log = [(round(t + offset, 3), v, e) for t, v, e in
+           eval_weights_log(weights_file, fixed_eval_set(design))]
+    out['eval_error'] = log
+    t = crossing_time([(t, e) for t, _, e in log], target)
+    out['time_to_target_s'] = t
+    if t is not None:
+        version = next(v for ti, v, _ in log if ti == t)
+        out['at_target'] = {'version': version, 'updates': version - log[0][1]}
+    return out
+
+
+def write_untrained_checkpoint(path, seed=0):
+    """
+    Write untrained actors (version 0) with the shipped checkpoint's design to ``path``.
+
+    Feature scales and compensation bounds are the shipped ones (so the controllers use the
+    same features); the layers are drawn fresh (:meth:`ActorWeights.random`, ``seed``).
+    """
+    shipped, _ = load_checkpoint(default_checkpoint_path())
+    weights = ActorWeights.random(hidden=shipped.hidden, seed=int(seed), version=0)
+    weights = ActorWeights(weights.layers, shipped.feature_scale, shipped.a_max, version=0)
+    save_checkpoint(path, weights, {'description': 'untrained actors (fleet --fresh)',
+                                    'seed': int(seed)})
+    return path
+
+
 # -- the run ----------------------------------------------------------------------------
 
 
 def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updates=300,
-              exploration=0.02, timeout=300.0, say=print, lan_id=None):
-    """Run ``episodes`` episodes of ``n`` actors into one trainer; return the report dict."""
+              exploration=0.02, timeout=300.0, say=print, lan_id=None, discovery_server=False,
+              discovery_port=ds.DEFAULT_PORT, block_multicast=False, fresh=False,
+              target=None, startup_timeout=120.0):
+    """
+    Run ``episodes`` episodes of ``n`` actors into one trainer; return the report dict.
+
+    ``discovery_server``: a Fast DDS discovery server (``discovery_port``) in the trainer's
+    namespace (or on 127.0.0.1) and every process its client; ``block_multicast`` (hosts
+    only): all multicast dropped on every host; ``fresh``: trainer and actors start from
+    untrained actors; ``target``: held-out error whose crossing time the report gives.
+    """
+    if block_multicast and not hosts:
+        raise ValueError('block_multicast needs hosts (network namespaces)')
     output = os.path.abspath(output)
     work = os.path.join(output, 'work')
     os.makedirs(work, exist_ok=True)
     scenarios = write_scenarios(os.path.join(output, 'scenarios'), n, seed, duration)
     key_file = os.path.join(output, 'weights.key')
     monitor_file = os.path.join(output, 'monitor.json')
-    if os.path.exists(monitor_file):
-        os.remove(monitor_file)
+    weights_file = os.path.join(output, 'weights_history.npz')
+    for path in (monitor_file, weights_file):
+        if os.path.exists(path):
+            os.remove(path)
+    start_checkpoint = default_checkpoint_path()
+    if fresh:
+        start_checkpoint = write_untrained_checkpoint(os.path.join(output, 'untrained.npz'),
+                                                      seed)
+    server_install = ds.find_server() if discovery_server else None  # error before any start
     lan = None
     trainer_prefix, actor_prefix = (), {k: () for k in range(n)}
     env = {}
@@ -310,27 +515,42 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
         actor_prefix = {k: lan.prefix(f'a{k}') for k in range(n)}
         env = {key: lan.env()[key] for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
                                                'FASTDDS_BUILTIN_TRANSPORTS')}
+        if block_multicast:
+            for host in lan.hosts:
+                lan.block_multicast(host)
+    server_ip = lan.addresses['trainer'] if lan is not None else '127.0.0.1'
+    if discovery_server:
+        env.update(ds.client_env(server_ip, discovery_port))
     log_dir = os.path.join(output, 'logs')
     t_start = time.monotonic()
     episode_walls = []
+    t_zero = None
+    multicast_dropped = None
     try:
         with ProcessGroup(output=None, log_dir=log_dir, sigint_timeout=10.0) as group:
+            if discovery_server:
+                ds.start_server(group, server_ip, discovery_port, trainer_prefix,
+                                install=server_install)
+                say(f'[fleet] discovery server on {server_ip}:{discovery_port}')
             trainer_out = os.path.join(output, 'trainer.npz')
             trainer = start(group, TRAINER_NODE, TRAINER_NODE, ros_args(params=[
-                ('checkpoint_in', default_checkpoint_path()), ('checkpoint_out', trainer_out),
+                ('checkpoint_in', start_checkpoint), ('checkpoint_out', trainer_out),
                 ('seed', int(seed)), ('warm_updates', int(warm_updates)),
                 ('weights_key_file', key_file)]), trainer_prefix, env)
             monitor = group.start('monitor', list(trainer_prefix) + [
                 sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors',
-                str(n), '--out', monitor_file], env=ros_environment(env), inherit_env=False)
-            if wait_monitor(monitor_file, lambda s: s.get('weights_seen'), 120.0,
+                str(n), '--out', monitor_file, '--weights-out', weights_file],
+                env=ros_environment(env), inherit_env=False)
+            if wait_monitor(monitor_file, lambda s: s.get('weights_seen'), startup_timeout,
                             lambda: trainer.running() and monitor.running()) is None:
-                raise RuntimeError('the trainer did not publish weights within 120 s: '
-                                   + trainer.describe() + ' | ' + monitor.describe())
+                raise RuntimeError(f'the trainer did not publish weights within '
+                                   f'{startup_timeout:g} s: ' + trainer.describe() + ' | '
+                                   + monitor.describe())
             say(f'[fleet] trainer up ({time.monotonic() - t_start:.1f} s); {n} actors, '
                 f'{episodes} episodes of {duration:g} s')
             for e in range(episodes):
                 t0 = time.monotonic()
+                t_zero = time.time() if t_zero is None else t_zero
                 ep_work = os.path.join(work, f'episode{e}')
                 os.makedirs(ep_work, exist_ok=True)
                 with ProcessGroup(output=None, log_dir=os.path.join(log_dir, f'episode{e}'),
@@ -338,7 +558,8 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                     children = []
                     for k in range(n):
                         params = actor_params(k, scenarios[k], ep_work, key_file=key_file,
-                                              exploration=exploration)
+                                              exploration=exploration,
+                                              checkpoint=start_checkpoint)
                         children += start_actor(actors, k, params, ep_work,
                                                 actor_prefix[k], env)
                     wait_children(children, timeout, f'episode {e}', [trainer])
@@ -350,11 +571,21 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
                     f"lost {status.get('lost_batches')}")
             state = settle(monitor_file)
             state['versions'] = versions_from_logs(log_dir, n)
+            if block_multicast:
+                multicast_dropped = {h: lan.multicast_dropped(h) for h in lan.hosts}
     finally:
         if lan is not None:
             lan.down()
     wall = time.monotonic() - t_start
     report = make_report(n, episodes, duration, state, episode_walls, wall, hosts, seed)
+    report.update({'discovery_server': (ds.locator(server_ip, discovery_port)
+                                        if discovery_server else None),
+                   'multicast_blocked': bool(block_multicast),
+                   'multicast_dropped': multicast_dropped, 'fresh': bool(fresh)})
+    series = held_out_series(state.get('history'))
+    report['held_out_error_first_last'] = [series[0][1], series[-1][1]] if series else None
+    if target is not None:
+        report.update(target_report(state, target, t_zero, weights_file, say))
     write_report(output, report)
     return report
 
@@ -393,7 +624,15 @@ def write_report(output, report):
              f"{report['per_actor_transitions_per_s'] or 0:.0f}/s per actor)",
              f"- lost batches: {report['lost_batches']}",
              f"- trainer version {report['trainer_version']}, updates "
-             f"{report['trainer_updates']}", f"- load average {report['loadavg']}", '',
+             f"{report['trainer_updates']}", f"- load average {report['loadavg']}",
+             f"- discovery server: {report.get('discovery_server')}, multicast blocked: "
+             f"{report.get('multicast_blocked')} (dropped {report.get('multicast_dropped')})",
+             f"- trainer's held-out error first/last: "
+             f"{report.get('held_out_error_first_last')}",
+             f"- error on the fixed evaluation set: target {report.get('target')} reached "
+             f"{report.get('time_to_target_s')} s after the first episode's start "
+             f"(at {report.get('at_target')}); publications [t s, version, error]: "
+             f"{report.get('eval_error')}", '',
              '| actor | batches | rows | lost | sessions | versions run |',
              '|---|---|---|---|---|---|']
     for actor, c in sorted(report['per_actor'].items()):
@@ -421,15 +660,43 @@ def main(argv=None):
     parser.add_argument('--exploration', type=float, default=0.02)
     parser.add_argument('--hosts', action='store_true',
                         help='one network namespace per actor + one for the trainer (root)')
+    parser.add_argument('--discovery-server', action='store_true',
+                        help="discovery through a Fast DDS discovery server in the trainer's "
+                        'namespace (127.0.0.1 without --hosts), no multicast')
+    parser.add_argument('--discovery-port', type=int, default=ds.DEFAULT_PORT,
+                        help='UDP port of the discovery server')
+    parser.add_argument('--block-multicast', action='store_true',
+                        help='with --hosts: drop all multicast on every host (nftables)')
+    parser.add_argument('--fresh', action='store_true',
+                        help='trainer and actors start from untrained actors (version 0), '
+                        'not the shipped checkpoint')
+    parser.add_argument('--target', type=float, default=None,
+                        help="held-out error (max over the joints of the published actors' "
+                        'MSE to u* on a fixed evaluation set, normalised actions) whose '
+                        f'crossing time the report gives; measured with --fresh: '
+                        f'{DEFAULT_TARGET:g}')
     parser.add_argument('--timeout', type=float, default=300.0, help='per episode, s')
     parser.add_argument('--output', required=True, help='run directory')
     ns = parser.parse_args(argv)
     if ns.actors < 1 or ns.episodes < 1:
         parser.error('--actors and --episodes must be >= 1')
-    report = run_fleet(ns.actors, ns.episodes, ns.output, ns.seed, ns.duration, ns.hosts,
-                       ns.warm_updates, ns.exploration, ns.timeout)
-    print(json.dumps({k: report[k] for k in ('transitions_per_s', 'lost_batches',
-                                             'trainer_version', 'wall_s')}))
+    if ns.block_multicast and not ns.hosts:
+        parser.error('--block-multicast needs --hosts')
+    if ns.target is not None and not (ns.target > 0 and np.isfinite(ns.target)):
+        parser.error('--target must be a finite number > 0')
+    try:
+        report = run_fleet(ns.actors, ns.episodes, ns.output, ns.seed, ns.duration, ns.hosts,
+                           ns.warm_updates, ns.exploration, ns.timeout,
+                           discovery_server=ns.discovery_server,
+                           discovery_port=ns.discovery_port,
+                           block_multicast=ns.block_multicast, fresh=ns.fresh,
+                           target=ns.target)
+    except ds.DiscoveryServerError as exc:
+        print(f'fleet: {exc}', file=sys.stderr)
+        return 2
+    keys = ('transitions_per_s', 'lost_batches', 'trainer_version', 'wall_s',
+            'time_to_target_s')
+    print(json.dumps({k: report[k] for k in keys if k in report}))
     return 0
 
 
