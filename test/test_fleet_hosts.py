@@ -1,6 +1,5 @@
 """Two test hosts (trainer host + one actor host, network namespaces): learning over the LAN."""
 
-import json
 import os
 import time
 
@@ -33,60 +32,28 @@ def test_trainer_host_and_actor_host(tmp_path):
 @pytest.mark.skipif(REASON is not None, reason=f'no network namespaces here: {REASON}')
 def test_actor_host_cut_off_for_5_s_keeps_controlling(tmp_path):
     """The actor keeps its lockstep loop while cut off; the sequence numbers account exactly."""
-    import sys
-
-    from nnftsmc_ros.learning.compensator import default_checkpoint_path
-    from nnftsmc_ros.names import TRAINER_NODE
-    from nnftsmc_ros.tools.fleet import (actor_params, read_monitor, start, start_actor,
-                                         wait_children, wait_monitor, write_scenarios)
-    from nnftsmc_ros.tools.launch import ros_args, ros_environment
-    from nnftsmc_ros.tools.procs import ProcessGroup
-    import numpy as np
+    from fleet_lan_utils import LanFleet
+    from nnftsmc_ros.tools.fleet import wait_children, write_scenarios
 
     scenario = write_scenarios(str(tmp_path / 'scenarios'), 1, seed=2, duration=8.0)[0]
-    key, mon = str(tmp_path / 'weights.key'), str(tmp_path / 'monitor.json')
-    work = str(tmp_path / 'work')
-    os.makedirs(work)
-    lan = netns.TestLan(['trainer', 'a0'], run_id=os.getpid() + 11).up()
-    env = {k: lan.env()[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                     'FASTDDS_BUILTIN_TRANSPORTS')}
-    try:
-        with ProcessGroup(output=None, log_dir=str(tmp_path / 'logs'),
-                          sigint_timeout=5.0) as group:
-            trainer = start(group, TRAINER_NODE, TRAINER_NODE, ros_args(params=[
-                ('checkpoint_in', default_checkpoint_path()), ('weights_key_file', key),
-                ('warm_updates', 300)]), lan.prefix('trainer'), env)
-            group.start('monitor', lan.prefix('trainer') + [
-                sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors', '1',
-                '--out', mon], env=ros_environment(env), inherit_env=False)
-            assert wait_monitor(mon, lambda s: s.get('weights_seen'), 60.0, trainer.running)
-            children = start_actor(group, 0, actor_params(0, scenario, work, key_file=key),
-                                   work, lan.prefix('a0'), env)
-
-            def rows(state):
-                return ((state.get('status') or {}).get('actors') or {}).get(
-                    'arm0', {}).get('rows', 0)
-
-            assert wait_monitor(mon, lambda s: rows(s) > 0, 60.0, children[1].running)
-            lan.partition('a0')
-            time.sleep(1.0)
-            at_cut = rows(read_monitor(mon))  # what was in flight has arrived
-            time.sleep(4.0)
-            during = rows(read_monitor(mon))
-            assert during == at_cut < 7999, 'transitions crossed a cut link'
-            assert any(c.running() for c in children), 'the episode ended before the heal'
-            lan.heal('a0')
-            wait_children(children, 75.0, 'the cut-off actor', [trainer])
-            time.sleep(2.0)
-            state = read_monitor(mon)
-    finally:
-        lan.down()
-    with np.load(os.path.join(work, 'arm0_arm_sim.npz')) as sim:
-        counters = json.loads(str(sim['counters']))
+    with LanFleet(tmp_path, ['a0'], run_id=os.getpid() + 11) as fleet:
+        children = fleet.start_actor(0, scenario)
+        assert fleet.wait(lambda s: fleet.rows(0, s) > 0, 60.0, 0)
+        fleet.lan.partition('a0')
+        time.sleep(1.0)
+        at_cut = fleet.rows(0)  # what was in flight has arrived
+        time.sleep(4.0)
+        during = fleet.rows(0)
+        assert during == at_cut < 7999, 'transitions crossed a cut link'
+        assert any(c.running() for c in children), 'the episode ended before the heal'
+        fleet.lan.heal('a0')
+        wait_children(children, 75.0, 'the cut-off actor', [fleet.trainer])
+        state = fleet.settle({0: (0,)})
+    counters, _ = fleet.sim_record(0)
     # every tick answered exactly once: it kept controlling (a state republished during a
     # stall may be answered twice; arm_sim drops that duplicate and counts it)
     assert counters['commands'] - counters['duplicates_dropped'] == 8000
-    arm0 = state['status']['actors']['arm0']
+    arm0 = fleet.actor_status(0, state)
     sent_rows = 7999  # one transition per tick after the first
     # exact accounting: every batch is either received or counted lost (100 rows each,
     # the last one shorter), nothing else

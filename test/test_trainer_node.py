@@ -14,6 +14,7 @@ from nnftsmc_ros.ros.messages import msg_to_flat
 from nnftsmc_ros.ros.qos import latched_qos
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -285,3 +286,18 @@ def test_live_link_waits_for_a_key_file_created_later(ros, tmp_path):
     assert link.ready() and link.accepted == 1 and link.rejected == 1 and called == [0]
     link.on_ready(lambda: called.append('again'))  # already ready: called at once
     assert called == [0, 'again']
+
+
+def test_timer_takes_every_queued_batch_before_a_burst(ros):
+    """A burst first takes all batches received (not one per executor wait), none dropped."""
+    trainer = Trainer(context=ros.context, parameter_overrides=[
+        Parameter('weights_key_file', value=''), Parameter('min_buffer', value=10000)])
+    ros.nodes.append(trainer)  # never spun: only its timer callback is called, below
+    peer = ros.add(Peer(ros.context))
+    assert ros.spin_until(lambda: peer.pub.get_subscription_count() > 0)
+    for _ in range(30):
+        peer.send(np.zeros((100, 24)))
+    assert peer.pub.wait_for_all_acked(Duration(seconds=5))  # all in the trainer's reader
+    trainer._on_timer()
+    assert trainer.core.counters['accepted'] == 30
+    assert trainer._take_queued_transitions() == 0  # nothing left

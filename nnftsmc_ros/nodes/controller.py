@@ -233,9 +233,13 @@ class Controller(Node):
             self.write_record(self.record_file)
         if self.context.ok():
             link_pub = self.link.pub if self.link is not None else None  # last transitions
-            wait_for_acks([p for p in (self.command_pub, self.reference_pub, self.state_pub,
-                                       link_pub) if p])
-            self.get_logger().info(f'controller stopping, counters {self.counters}')
+            acked = wait_for_acks([p for p in (self.command_pub, self.reference_pub,
+                                               self.state_pub, link_pub) if p])
+            sent = '' if self.link is None else (
+                f', transitions sent: {self.link.sent} batches (seq 0..{self.link.seq - 1}), '
+                f'{self.link.rows_sent} rows, '
+                + ('all acknowledged' if acked else 'NOT all acknowledged in time'))
+            self.get_logger().info(f'controller stopping, counters {self.counters}{sent}')
 
 
 def main(args=None):

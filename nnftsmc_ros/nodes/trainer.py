@@ -173,8 +173,33 @@ class Trainer(Node):
                 self._last_warn = now
                 self.get_logger().warning(f'transition message: {reason}')
 
+    def _take_queued_transitions(self, limit=1000):
+        """
+        Hand every transition batch already received to the core; return how many.
+
+        The executor takes one message per subscription per wait, and an overdue training
+        timer is ready at every wait: while bursts take longer than ``timer_period`` (a
+        starved CPU) the intake would be one batch per burst, below the rate of one
+        real-time actor (10 batches/s), and the queue would grow until KEEP_LAST drops
+        batches.  Taking the queue before each burst keeps the intake at the arrival rate.
+        """
+        sub = self.transitions_sub
+        for n in range(limit):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:  # noqa: B902 - rclpy's errors once the context is shut down
+                if self.context.ok():
+                    raise
+                return n
+            if taken is None:
+                return n
+            self._on_transitions(taken[0])
+        return limit
+
     def _on_timer(self):
-        """Train a burst (failures are caught and counted by the core); publish the status."""
+        """Take the queued transitions, train a burst (failures are counted), publish status."""
+        self._take_queued_transitions()
         self.core.step(self.updates_per_timer)
         msg = String()
         msg.data = json.dumps(self.core.status_dict(), allow_nan=False)

@@ -109,6 +109,7 @@ class LiveLink:
         self.send_every = int(send_every)
         self.recorder = TransitionRecorder(compensator) if self.send_every > 0 else None
         self.accepted = self.rejected = self.sent = self.errors = 0
+        self.rows_sent = 0  # transition rows in the batches sent
         self.last_reason = ''
         self._ticks = 0
         self.actor_id = str(_parameter(node, 'actor_id', actor_id)) or \
@@ -214,6 +215,7 @@ class LiveLink:
         msg.data = data.tolist()
         self.pub.publish(msg)
         self.sent += 1
+        self.rows_sent += rows.shape[0]
         self.seq += 1
 
     def offer(self, data, dims):
@@ -261,6 +263,7 @@ class LiveLink:
         """Return the link's counters for diagnostics."""
         return {'ready': self.ready(), 'version': self.version, 'accepted': self.accepted,
                 'actor_id': self.actor_id, 'seq': self.seq,
-                'rejected': self.rejected, 'sent': self.sent, 'errors': self.errors,
+                'rejected': self.rejected, 'sent': self.sent, 'rows_sent': self.rows_sent,
+                'errors': self.errors,
                 'trainer': self.gate.trainer or '', 'last_reason': self.last_reason,
                 **{f'refused_{k}': v for k, v in self.gate.counts.items()}}

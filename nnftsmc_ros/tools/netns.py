@@ -156,8 +156,13 @@ class TestLan:
         """Put ``host`` back on the LAN."""
         _run(['ip', 'link', 'set', self.outer[host], 'up'])
 
-    def set_loss(self, host: str, percent: int) -> None:
-        """Drop about ``percent`` % of the packets ``host`` receives (0: none); nftables."""
+    def set_loss(self, host: str, percent: int, lan_only: bool = False) -> None:
+        """
+        Drop about ``percent`` % of the packets ``host`` receives (0: none); nftables.
+
+        ``lan_only``: only those that come in over its LAN cable (not over ``lo``, i.e. not
+        the host's own traffic, e.g. between two processes of one actor graph).
+        """
         ns = self.namespaces[host]
         _run(['ip', 'netns', 'exec', ns, 'nft', 'delete', 'table', 'inet', 'nnloss'],
              check=False)
@@ -169,5 +174,6 @@ class TestLan:
         _run(['ip', 'netns', 'exec', ns, 'nft', 'add', 'table', 'inet', 'nnloss'])
         _run(['ip', 'netns', 'exec', ns, 'nft', 'add', 'chain', 'inet', 'nnloss', 'in',
               '{ type filter hook input priority 0; }'])
-        _run(['ip', 'netns', 'exec', ns, 'nft', 'add', 'rule', 'inet', 'nnloss', 'in',
-              'numgen', 'random', 'mod', '100', '<', str(percent), 'drop'])
+        rule = ['iifname', self.inner[host]] if lan_only else []
+        rule += ['numgen', 'random', 'mod', '100', '<', str(percent), 'drop']
+        _run(['ip', 'netns', 'exec', ns, 'nft', 'add', 'rule', 'inet', 'nnloss', 'in'] + rule)
