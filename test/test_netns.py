@@ -100,12 +100,18 @@ def test_lan_is_removed_also_on_failure():
 @pytest.mark.skipif(REASON is not None or netns.loss_available() is not None,
                     reason=f'no loss injection here: {REASON or netns.loss_available()}')
 def test_loss_rule_is_applied_and_removed():
-    """set_loss installs an nftables drop rule in the host and 0 removes it."""
+    """set_loss installs an nftables drop rule in the host (all or LAN only); 0 removes it."""
     with netns.TestLan(['a']) as lan:
         lan.set_loss('a', 10)
         rules = subprocess.run(lan.prefix('a') + ['nft', 'list', 'ruleset'],
                                capture_output=True, text=True).stdout
         assert 'numgen random mod 100 < 10 drop' in rules
+        assert 'iifname' not in rules  # everything the host receives, lo included
+        lan.set_loss('a', 10, lan_only=True)  # replaces the rule: only its LAN cable
+        rules = subprocess.run(lan.prefix('a') + ['nft', 'list', 'ruleset'],
+                               capture_output=True, text=True).stdout
+        assert f'iifname "{lan.inner["a"]}" numgen random mod 100 < 10 drop' in rules
+        assert rules.count('drop') == 1
         lan.set_loss('a', 0)
         rules = subprocess.run(lan.prefix('a') + ['nft', 'list', 'ruleset'],
                                capture_output=True, text=True).stdout
