@@ -72,7 +72,9 @@ def cut_trainer_host(fleet, k, children, seconds=5.0):
     while not fleet.accepted(k, k) and time.monotonic() < end and children[1].running():
         time.sleep(0.2)
     assert fleet.accepted(k, k), f'arm{k} took no weights'
-    time.sleep(2.0)  # it sends transitions (20 batches a second at full speed)
+    # its loop runs (arm_sim starts once it sees the controller): transitions arrive
+    assert fleet.wait(lambda s: fleet.rows(k, s) > 0, 30.0, k), f'arm{k}: no transitions'
+    time.sleep(1.0)
     line = {'before': [v for _, v, _ in fleet.accepted(k, k)]}
     fleet.lan.partition('trainer')
     line.update(cut=time.monotonic(), cut_wall=time.time())
@@ -150,12 +152,17 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
             assert counters['republished'] == 0, counters
         else:
             # a step every dt of wall time with fresh commands: the watchdog (0.05 s) never
-            # engaged while the trainer was away
+            # engaged while the trainer was away (it does at the start, before the first
+            # command, as configured)
             trips, running = watchdog_trips_from_record(record, WATCHDOG_TIMEOUT)
+            commanded = steps_at > np.min(record['arrivals'])
             report[f'arm{k}'].update(
                 watchdog_trips_recomputed=trips, trips_after_first_command=running,
-                watchdog_ticks_in_cut=int(np.nansum(record['realtime'][:steps, 2][in_cut])))
+                watchdog_ticks_in_cut=int(np.nansum(
+                    record['realtime'][:steps, 2][in_cut & commanded])),
+                first_command_before_cut=bool(np.min(record['arrivals']) < cut))
             assert counters['watchdog_trips'] == trips, report
+            assert report[f'arm{k}']['first_command_before_cut'], report
             assert report[f'arm{k}']['watchdog_ticks_in_cut'] == 0, report
             assert float(published.max()) < WATCHDOG_TIMEOUT, report
     print('trainer host cut off:', report)
