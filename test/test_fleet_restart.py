@@ -21,7 +21,8 @@ ACCEPTED = re.compile(r'accepted version (\d+) \(trainer \S+, epoch (\d+)\)')
 
 def test_trainer_sigkill_and_restart_versions_continue_upward(tmp_path):
     """SIGKILL the trainer mid-episode, restart it: the actor only ever takes newer weights."""
-    scenario = write_scenarios(str(tmp_path / 'scenarios'), 1, seed=4, duration=12.0)[0]
+    # the episode must outlast the restart (importing rclpy and torch: 8-10 s under load)
+    scenario = write_scenarios(str(tmp_path / 'scenarios'), 1, seed=4, duration=20.0)[0]
     key, mon = str(tmp_path / 'weights.key'), str(tmp_path / 'monitor.json')
     out = str(tmp_path / 'trainer_out.npz')
     work, logs = str(tmp_path / 'work'), str(tmp_path / 'logs')
