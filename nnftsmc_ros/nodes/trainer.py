@@ -182,7 +182,10 @@ class Trainer(Node):
                 self.get_logger().warning(f'transition message: {reason}')
 
     def _on_timer(self):
-        """Train a burst (failures are caught and counted by the core); publish the status."""
+        """Take the queued transitions, train a burst (failures are counted), publish status."""
+        # An overdue training timer is ready at every executor wait: without this, a starved
+        # trainer would take one batch per burst (ros/drain.py, doc/fleet.md *Faults*).
+        drain(self.transitions_sub, self._ingest)
         self.core.step(self.updates_per_timer)
         msg = String()
         msg.data = json.dumps(self.core.status_dict(), allow_nan=False)
