@@ -82,7 +82,7 @@ EXECUTORS = ('events', 'single')
 #: The controller's laws (``control_law``), from :mod:`nnftsmc_ros.control.controllers`.
 LAWS = LAW_NAMES
 #: The trainer's guard variants.
-GUARDS = ('off', 'bc', 'q', 'both')
+GUARDS = ('off', 'bc', 'q', 'both', 'closed_loop')
 
 #: arm_sim's DiagnosticStatus name.
 ARM_SIM_DIAGNOSTIC_NAME = 'arm_sim'

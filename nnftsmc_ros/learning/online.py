@@ -11,8 +11,11 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   delayed actor updates and target smoothing, all in :class:`.agent.DDPGConfig`);
 - the publication guard (:meth:`OnlineTrainer.guard_check`): per joint, a candidate replaces the
   published actor only if its parameters and held-out scores are finite and, with ``bc``, its
-  MSE to u* on the held-out transitions is not worse than the published actor's; a rejected
-  DDPG actor is reset to the published one;
+  MSE to u* on the held-out transitions is not worse than the published actor's; with
+  ``closed_loop`` (:mod:`.closed_loop_guard`) only if headless closed-loop rollouts on guard
+  scenarios score it not worse than the published pair (optionally in a worker thread, so
+  ingestion never waits for the rollouts); a rejected DDPG actor is reset to the published
+  one;
 - versions: published version = initial version + updates at acceptance; the initial version
   is the newest of ``checkpoint_in`` and ``checkpoint_out`` (:func:`starting_point`), so a
   restarted trainer never writes an older version over ``checkpoint_out``; each run has an
@@ -64,6 +67,12 @@ class OnlineConfig:
     guard: str = 'bc'
     guard_tolerance: float = 0.0
     guard_rollback: bool = True
+    guard_draws: int = 8
+    guard_seed: int = 1000
+    guard_scenarios: tuple = ()
+    guard_window: float = 2.0
+    guard_scenario_tolerance: float = 0.1
+    guard_async: bool = False
     resume_newest: bool = True
     ddpg: DDPGConfig = ONLINE_DDPG
     design: CompensatorDesign = field(default_factory=CompensatorDesign)
@@ -81,6 +90,19 @@ class OnlineConfig:
         if not (math.isfinite(self.guard_tolerance) and self.guard_tolerance >= 0.0):
             raise ValueError(f'guard_tolerance must be finite and >= 0, got '
                              f'{self.guard_tolerance!r}')
+        if self.guard == 'closed_loop':
+            self.closed_loop_config().validate()
+
+    def closed_loop_config(self):
+        """Return the :class:`.closed_loop_guard.ClosedLoopConfig` of the guard_* fields."""
+        from .closed_loop_guard import ClosedLoopConfig
+        scenarios = self.guard_scenarios
+        scenarios = (scenarios,) if isinstance(scenarios, str) else tuple(
+            str(p) for p in scenarios or () if str(p))
+        return ClosedLoopConfig(draws=int(self.guard_draws), seed=int(self.guard_seed),
+                                scenarios=scenarios, window_s=float(self.guard_window),
+                                tolerance=float(self.guard_tolerance),
+                                scenario_tolerance=float(self.guard_scenario_tolerance))
 
 
 def _checkpoint_epoch(meta):
@@ -175,6 +197,11 @@ def _finite_module(module):
     return all(bool(np.all(np.isfinite(p.detach().numpy()))) for p in module.parameters())
 
 
+def _same_module(a, b):
+    return all(bool((p.detach() == r.detach()).all())
+               for p, r in zip(a.parameters(), b.parameters()))
+
+
 def _json_safe(value):
     """Return ``value`` with every non-finite float replaced by None (strict JSON)."""
     if isinstance(value, float):
@@ -252,6 +279,14 @@ class OnlineTrainer:
         self.guard_rejected = [0, 0]
         self.guard_nonfinite = [0, 0]
         self.guard_log = []
+        self.closed_loop = None
+        self._pending = None  # an asynchronous closed-loop check in flight
+        self._pool = None
+        self.guard_times = []  # s per closed-loop check (the last 50)
+        if self.guard == 'closed_loop':
+            from .closed_loop_guard import ClosedLoopGuard
+            self.closed_loop = ClosedLoopGuard(config.closed_loop_config())
+            self.guard_async = bool(config.guard_async)
         self.updates = 0
         self.last_loss = float('nan')
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
@@ -298,7 +333,18 @@ class OnlineTrainer:
                            'guard_accepted': self.guard_accepted,
                            'guard_rejected': self.guard_rejected,
                            'guard_log': self.guard_log[-50:], 'epoch': self.epoch,
+                           'guard_closed_loop': self._closed_loop_meta(),
                            'schedule': self.schedule.to_dict()})
+
+    def _closed_loop_meta(self):
+        if self.closed_loop is None:
+            return None
+        c = self.closed_loop.config
+        return {'draws': c.draws, 'seed': c.seed, 'scenarios': list(c.scenarios),
+                'window_s': c.window_s, 'tolerance': c.tolerance,
+                'scenario_tolerance': c.scenario_tolerance,
+                'cost': {'pos': c.cost.pos, 'vel': c.cost.vel, 'tv': c.cost.tv},
+                'check_s': self.guard_timing()}
 
     def publish(self):
         """Save the published actors (if ``checkpoint_out``) and hand them to ``on_publish``."""
@@ -413,47 +459,135 @@ class OnlineTrainer:
         ``bc`` its MSE to the hindsight u* is not above the published actor's times
         (1 + tolerance); ``q`` (DDPG phase after the critic warm-up only; in the warm start
         it falls back to ``bc``) the critic's Q(Gamma, mu(Gamma)) is not below the published
-        actor's minus tolerance |Q|; ``both`` both; ``off`` always.  With ``guard_rollback``
-        a rejected DDPG actor is reset to the published one (its optimiser state is kept).
+        actor's minus tolerance |Q|; ``both`` both; ``off`` always; ``closed_loop`` the
+        closed-loop rollouts of :mod:`.closed_loop_guard` (run here, synchronously) score
+        the candidate pair, or one joint's candidate with the other's published actor, not
+        worse than the published pair.  With ``guard_rollback`` a rejected DDPG actor is reset
+        to the published one (its optimiser state is kept).
         """
+        ctx = self._guard_begin()
+        if ctx is None:
+            return False
+        if self.guard == 'closed_loop':
+            decision = self.closed_loop.choose(ctx['candidate'], ctx['published'],
+                                               ctx['changed'])
+            return self._guard_finish(ctx, decision)
+        return self._guard_finish(ctx, None)
+
+    def _guard_begin(self):
+        """Score the held-out set, reset non-finite candidates; return the check's context."""
         last = self.schedule.phase(self.updates - 1)  # phase of the last update run
         ddpg = last != WARM  # the steps since the last check were DDPG
         critic_ready = last == DDPG
         if ddpg and not critic_ready:
-            return False  # critic warm-up: the actors did not change
+            return None  # critic warm-up: the actors did not change
         tol = self.guard_tolerance
-        any_accepted = False
         entry = {'updates': self.updates, 'phase': 'ddpg' if ddpg else 'warm'}
+        ok, finite = [], []
         for j, agent in enumerate(self.agents):
             mse_c, q_c = self.holdout_scores(j)
             mse_p, q_p = self.holdout_scores(j, self.published[j])
-            finite = _finite_module(agent.actor) and not (len(self.holdout[j]) and not (
+            fin = _finite_module(agent.actor) and not (len(self.holdout[j]) and not (
                 math.isfinite(mse_c) and math.isfinite(q_c)))
             bc_ok = not mse_c > mse_p * (1.0 + tol)  # nan (no held-out set): accept
             q_ok = not q_c < q_p - tol * abs(q_p)
-            ok = finite and {'off': True, 'bc': bc_ok,
-                             'q': q_ok if critic_ready else bc_ok,
-                             'both': bc_ok and (q_ok or not critic_ready)}[self.guard]
+            ok.append(fin and {'off': True, 'bc': bc_ok, 'closed_loop': True,
+                               'q': q_ok if critic_ready else bc_ok,
+                               'both': bc_ok and (q_ok or not critic_ready)}[self.guard])
+            finite.append(fin)
             entry[f'j{j + 1}'] = {'mse': mse_c, 'mse_published': mse_p, 'q': q_c,
-                                  'q_published': q_p, 'accepted': bool(ok)}
+                                  'q_published': q_p, 'accepted': bool(ok[-1])}
             if self.warm_actors is not None:
                 entry[f'j{j + 1}']['mse_warm_start'] = self.holdout_scores(
                     j, self.warm_actors[j])[0]
-            if ok:
+            if not fin:  # never offered, never trained on
+                self._reset_actor(j)
+        ctx = {'entry': entry, 'ddpg': ddpg, 'ok': ok, 'finite': finite}
+        if self.guard == 'closed_loop':
+            changed = tuple(j for j in range(2) if finite[j] and not _same_module(
+                self.agents[j].actor, self.published[j]))
+            ctx.update(candidate=self.training_weights(), published=self.weights(),
+                       changed=changed)
+        return ctx
+
+    def _guard_finish(self, ctx, decision):
+        """Apply a check's outcome (per joint: publish or reject and roll back)."""
+        entry, ok = ctx['entry'], list(ctx['ok'])
+        if decision is not None:
+            taken = decision.joints
+            ok = [ok[j] and j in taken for j in range(2)]
+            entry['closed_loop'] = decision.summary()
+            for j in range(2):
+                entry[f'j{j + 1}']['accepted'] = bool(ok[j])
+            self.guard_times = (self.guard_times + [decision.wall_s])[-50:]
+        any_accepted = False
+        for j, agent in enumerate(self.agents):
+            if ok[j]:
                 self.published[j].load_state_dict(agent.actor.state_dict())
                 self.guard_accepted[j] += 1
                 any_accepted = True
             else:
                 self.guard_rejected[j] += 1
-                if not finite:
+                if not ctx['finite'][j]:
                     self.guard_nonfinite[j] += 1
-                if (ddpg and self.guard_rollback) or not finite:
-                    agent.actor.load_state_dict(self.published[j].state_dict())
-                    agent.actor_target.load_state_dict(self.published[j].state_dict())
+                elif ctx['ddpg'] and self.guard_rollback:
+                    self._reset_actor(j)
         self.guard_log.append(entry)
         if any_accepted:
             self.published_version = self.train_version
         return any_accepted
+
+    def _reset_actor(self, j):
+        """Return joint j's actor (and its target) to the published one."""
+        self.agents[j].actor.load_state_dict(self.published[j].state_dict())
+        self.agents[j].actor_target.load_state_dict(self.published[j].state_dict())
+
+    @property
+    def guard_pending(self):
+        """Return True while an asynchronous closed-loop check runs (training waits)."""
+        return self._pending is not None
+
+    def _guard_submit(self):
+        """Start a closed-loop check in the worker thread (training waits for its result)."""
+        ctx = self._guard_begin()
+        if ctx is None:
+            return
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix='closed_loop_guard')
+        future = self._pool.submit(self.closed_loop.choose, ctx['candidate'],
+                                   ctx['published'], ctx['changed'])
+        self._pending = (ctx, future)
+
+    def _guard_poll(self, wait=False):
+        """Apply a finished asynchronous check; return True if none is in flight any more."""
+        if self._pending is None:
+            return True
+        ctx, future = self._pending
+        if not wait and not future.done():
+            return False
+        self._pending = None
+        try:
+            decision = future.result()
+        except Exception as exc:  # noqa: B902 - a failed check publishes nothing
+            self.counters['training_errors'] += 1
+            self.last_error = f'closed-loop guard failed: {type(exc).__name__}: {exc}'
+            self._log('error', self.last_error)
+            from .closed_loop_guard import Decision, Evaluation
+            bad = Evaluation(np.full((1, 2), np.inf), [], 0.0, self.last_error)
+            decision = Decision('', bad, bad, {}, 0.0)
+        if self._guard_finish(ctx, decision):
+            self.publish()
+        self._snapshot()
+        return True
+
+    def close(self):
+        """Finish an asynchronous check in flight and stop the worker thread."""
+        if self._pending is not None:
+            self._guard_poll(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     # ------------------------------------------------------------------ training
     def _snapshot(self):
@@ -479,6 +613,8 @@ class OnlineTrainer:
         and accepted actors are published.  A non-finite loss stops the burst: it is counted,
         the agents return to the last good snapshot and the step is not counted.
         """
+        if not self._guard_poll():
+            return 0  # a closed-loop check is running: the actors wait for its verdict
         if len(self.buffers[0]) < self.min_buffer:
             return 0
         for ran in range(n):
@@ -504,6 +640,12 @@ class OnlineTrainer:
             self.last_loss = loss
             self.updates += 1
             if self.updates % self.publish_every == 0 or self.schedule.ends_warm(k):
+                if self.closed_loop is not None and self.guard_async:
+                    self._guard_submit()
+                    if self._pending is not None:
+                        return ran + 1  # the next burst starts after the verdict
+                    self._snapshot()
+                    continue
                 if self.guard_check():
                     self.publish()
                 self._snapshot()
@@ -551,8 +693,16 @@ class OnlineTrainer:
             'last_error': self.last_error, 'guard': self.guard,
             'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
             'guard_nonfinite': self.guard_nonfinite, 'guard_last': last,
+            'guard_pending': self.guard_pending, 'guard_check_s': self.guard_timing(),
             'actors': self.actor_counts(), 'lost_batches': self.lost_batches(),
             'unlabelled_batches': self.unlabelled_batches})
+
+    def guard_timing(self):
+        """Return {last, max, mean} s of the closed-loop checks (empty without any)."""
+        t = self.guard_times
+        if not t:
+            return {}
+        return {'last': t[-1], 'max': max(t), 'mean': sum(t) / len(t), 'checks': len(t)}
 
     def actor_counts(self):
         """Return {actor id: counters of :class:`ActorCounts`}."""

@@ -78,12 +78,21 @@ PARAMETERS = {
     'holdout_every': (_C.holdout_every, 'every n-th transition goes to the held-out set, not '
                       'the replay (0: no held-out set, no guard)'),
     'holdout_size': (_C.holdout_size, 'most recent held-out transitions kept per joint'),
-    'guard': (_C.guard, 'publish a new actor only if it is not worse on the held-out set: bc '
-              '(MSE to u*), q (critic value), both, off'),
+    'guard': (_C.guard, 'publish a new actor only if it is not worse: bc (MSE to u* on the '
+              'held-out set), q (critic value), both, closed_loop (headless rollouts on guard '
+              'scenarios, learning/closed_loop_guard.py), off'),
     'guard_tolerance': (_C.guard_tolerance, 'relative slack of the guard (0: must not get '
                         'worse)'),
     'guard_rollback': (_C.guard_rollback, 'a DDPG actor the guard rejects restarts from the '
                        'published one'),
+    'guard_draws': (_C.guard_draws, 'closed_loop: guard scenarios drawn (seeded) from the '
+                    'training distribution, without its default-reference share'),
+    'guard_seed': (_C.guard_seed, 'closed_loop: seed of the drawn guard scenarios'),
+    'guard_window': (_C.guard_window, 'closed_loop: s of each guard rollout, from its start'),
+    'guard_scenario_tolerance': (_C.guard_scenario_tolerance, 'closed_loop: relative slack '
+                                 'of each scenario and joint cost (caps any one regression)'),
+    'guard_async': (True, 'closed_loop: roll out in a worker thread (ingestion goes on, '
+                    'training waits for the verdict)'),
     'diagnostics_period': (1.0, 's between two /diagnostics messages'),
     'threads': (1, 'torch threads'),
     'executor': ('single', f'executor: one of {EXECUTORS}'),
@@ -101,6 +110,9 @@ class Trainer(Node):
         self.declare_parameter('bags', [], ParameterDescriptor(
             description='bags of recorded runs preloading the replay (bags/dataset)',
             dynamic_typing=True))
+        self.declare_parameter('guard_scenarios', [], ParameterDescriptor(
+            description='closed_loop: scenario files added to the drawn guard scenarios '
+            '(cut to guard_window)', dynamic_typing=True))
         self.declare_parameter('bags_scenario', '', ParameterDescriptor(
             description='scenario YAML of the bagged runs (empty: paper_default)'))
         gp = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -113,10 +125,19 @@ class Trainer(Node):
                           logit_bound=gp('logit_bound'))
         ints = ('seed', 'buffer_size', 'batch_size', 'min_buffer', 'publish_every',
                 'warm_updates', 'critic_warmup', 'holdout_every', 'holdout_size')
+        scenarios = gp('guard_scenarios')
+        scenarios = [scenarios] if isinstance(scenarios, str) else list(scenarios or [])
         config = OnlineConfig(**{n: int(gp(n)) for n in ints}, guard=str(gp('guard')),
                               guard_tolerance=float(gp('guard_tolerance')),
                               guard_rollback=bool(gp('guard_rollback')),
+                              guard_draws=int(gp('guard_draws')),
+                              guard_seed=int(gp('guard_seed')),
+                              guard_scenarios=tuple(str(p) for p in scenarios if str(p)),
+                              guard_window=float(gp('guard_window')),
+                              guard_scenario_tolerance=float(gp('guard_scenario_tolerance')),
+                              guard_async=bool(gp('guard_async')),
                               resume_newest=bool(gp('resume_newest')), ddpg=ddpg)
+        config.validate()  # ValueError (one line) on a bad parameter
         self.key, self.trainer_id = None, str(gp('trainer_id'))
         key_file = gp('weights_key_file')
         if key_file:
@@ -196,7 +217,11 @@ class Trainer(Node):
                 raise
 
     def on_exit(self):
-        """Save the last actors on shutdown (if ``checkpoint_out`` is set)."""
+        """Finish a closed-loop check in flight; save the last actors (``checkpoint_out``)."""
+        try:
+            self.core.close()
+        except Exception as exc:  # noqa: B902 - the actors are saved whatever happened here
+            self.get_logger().error(f'closed-loop guard: {exc}')
         try:
             self.core.save()
         except (OSError, WeightError) as exc:

@@ -2,12 +2,18 @@
 The main job (``make demo``): learn online over ROS, compare the five laws, write a report.
 
     demo [--episodes 4] [--output runs/<id>] [--scenario FILE] [--controllers LIST]
-         [--duration S] [--no-bags]
+         [--duration S] [--no-bags] [--from-scratch] [--guard closed_loop]
 
-1. Starts a ``trainer`` process from untrained actors (random init, seeded) and runs
+1. Starts a ``trainer`` process from the shipped checkpoint (``--from-scratch``: from
+   untrained actors, random init, seeded) with the closed-loop publication guard
+   (``--guard``, default ``closed_loop``: a new actor pair is published only if headless
+   rollouts on guard scenarios, drawn from the training distribution and not the demo's,
+   score it not worse, :mod:`nnftsmc_ros.learning.closed_loop_guard`) and runs
    ``--episodes`` episodes of the scenario through the ROS graph in lockstep: ``arm_sim``,
    ``controller`` with ``ddpg_nnftsmc`` and ``learn_online`` (transitions out, weights in
-   live), and a ``recorder`` writing one bag per episode.  Progress: one line per episode.
+   live), and a ``recorder`` writing one bag per episode.  Progress: one line per episode
+   (E_s, E_v, TV, the published version); then the checks "no episode more than 10 % worse
+   than the one before" and "improved over the episodes" (:func:`episode_checks`).
 2. Runs every law of ``--controllers`` through ROS on the scenario (``ddpg_nnftsmc`` with the
    actors learned online in step 1), each recorded to its own bag.
 3. Writes ``runs/<id>/``: ``bags/``, ``results.json`` (the benchmark schema), the CSVs,
@@ -20,6 +26,7 @@ Every process it started is stopped on return, on error and on Ctrl-C.
 import argparse
 import datetime
 import json
+import math
 import os
 import sys
 import time
@@ -33,7 +40,7 @@ from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
-from ..names import TRAINER_NODE, WEIGHTS_TOPIC
+from ..names import GUARDS, TRAINER_NODE, WEIGHTS_TOPIC
 from ..reporting.report import (effort_table_md, is_paper_scenario, law_label,
                                 learning_table_md, paper_tables_md, write_figures,
                                 write_results, write_training_curve)
@@ -67,15 +74,88 @@ def _summary(m):
             f'TV = {m["torque_tv_per_s"][0]:.0f} / {m["torque_tv_per_s"][1]:.0f} N m/s')
 
 
-def learn_online(scenario_path, run_dir, episodes, untrained, seed, bags, log,
-                 exploration=0.02, warm_updates=3000):
-    """Run the online-learning episodes; return (per-episode metrics, learned checkpoint)."""
+#: Metrics of an episode that :func:`episode_checks` compares, per joint.
+CHECKED = (('rms_position', 'E_s'), ('rms_velocity', 'E_v'), ('torque_tv_per_s', 'TV'))
+
+
+def episode_cost(m):
+    """Return an episode's tracking cost: mean over joints of E_s / 0.01 rad + E_v / 0.1 rad/s."""
+    return float(sum(m['rms_position'][j] / 0.01 + m['rms_velocity'][j] / 0.1
+                     for j in range(2)) / 2.0)
+
+
+def episode_checks(curve, limit=0.10):
+    """
+    Return the checks of the online episodes (a JSON-able dict).
+
+    ``worst`` is the largest ratio episode k+1 / episode k over E_s, E_v and TV of both joints
+    (with where it happened); ``no_worse`` is True if it is at most 1 + ``limit``.
+    ``improved`` compares the last episode's :func:`episode_cost` with the first's (the TV is
+    left out: in the episodes it is that of the exploration noise).
+    """
+    worst = (0.0, None)
+    for k in range(1, len(curve)):
+        for key, name in CHECKED:
+            for j in range(2):
+                before, after = curve[k - 1][key][j], curve[k][key][j]
+                ratio = after / before if before > 0 else float('inf')
+                if ratio > worst[0]:
+                    worst = (ratio, f'{name}{j + 1} episode {k + 1} vs {k}')
+    first = episode_cost(curve[0]) if curve else float('nan')
+    last = episode_cost(curve[-1]) if curve else float('nan')
+    return {'limit': limit, 'worst_ratio': worst[0] if len(curve) > 1 else None,
+            'worst_at': worst[1], 'no_worse': len(curve) < 2 or worst[0] <= 1.0 + limit,
+            'cost_first': first, 'cost_last': last,
+            'improvement': (first - last) / first if curve else None,
+            'improved': len(curve) > 1 and last < first,
+            'es_change': [(curve[-1]['rms_position'][j] - curve[0]['rms_position'][j])
+                          / curve[0]['rms_position'][j] for j in range(2)] if curve else None}
+
+
+def checks_text(checks):
+    """Return the two check lines the demo prints."""
+    worst = checks['worst_ratio']
+    a = ('no episode more than {:.0f} % worse than the one before: {} (worst {})'.format(
+        100 * checks['limit'], 'yes' if checks['no_worse'] else 'NO',
+        f'{100 * (worst - 1):+.1f} %, {checks["worst_at"]}' if worst else 'n/a'))
+    es = checks['es_change'] or [float('nan')] * 2
+    b = ('improved over the episodes (cost E_s/0.01 + E_v/0.1, first -> last): {} '
+         '({:.4f} -> {:.4f}, {:+.2f} %; E_s {:+.2f} % / {:+.2f} %)'.format(
+             'yes' if checks['improved'] else 'NO', checks['cost_first'], checks['cost_last'],
+             -100 * (checks['improvement'] or 0.0), 100 * es[0], 100 * es[1]))
+    return a, b
+
+
+def _finite_json(value):
+    """Return ``value`` with non-finite floats as None (results.json is strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_json(v) for v in value]
+    return value
+
+
+def _version(path):
+    return load_checkpoint(path)[0].version if os.path.isfile(path) else None
+
+
+def learn_online(scenario_path, run_dir, episodes, start, seed, bags, log,
+                 exploration=0.02, warm_updates=3000, guard='closed_loop', guard_params=()):
+    """
+    Run the online-learning episodes; return (per-episode metrics, learned checkpoint).
+
+    ``start`` is the checkpoint the trainer and the controllers start from (the shipped one,
+    or untrained actors); ``guard`` the trainer's publication guard, ``guard_params`` more
+    trainer parameters (name, value).
+    """
     learned = os.path.join(run_dir, 'online_compensator.npz')
     curve = []
     with ProcessGroup(output=log, log_dir=os.path.join(run_dir, 'logs')) as group:
         trainer = start_node(group, TRAINER_NODE, args=ros_args(params=[
-            ('checkpoint_in', untrained), ('checkpoint_out', learned), ('seed', seed),
-            ('warm_updates', warm_updates)]))
+            ('checkpoint_in', start), ('checkpoint_out', learned), ('seed', seed),
+            ('warm_updates', warm_updates), ('guard', guard)] + list(guard_params)))
         # The first episode starts once the trainer is up (its latched weights are out): a
         # trainer still importing torch when a short run ends would never have learned.
         from std_msgs.msg import Float64MultiArray
@@ -85,20 +165,22 @@ def learn_online(scenario_path, run_dir, episodes, untrained, seed, bags, log,
         for k in range(1, episodes + 1):
             if not trainer.running():
                 raise RuntimeError('the trainer died: ' + trainer.describe())
-            start = time.monotonic()
+            t_start = time.monotonic()
+            v_start = _version(learned)
             bag = os.path.join(run_dir, 'bags', f'online_episode_{k}') if bags else None
             episode = run_ros_episode(
                 scenario_path, 'ddpg_nnftsmc', bag_output=bag,
-                extra_controller_params={'checkpoint': untrained, 'learn_online': True,
+                extra_controller_params={'checkpoint': start, 'learn_online': True,
                                          'exploration_sigma': float(exploration)},
                 workdir=os.path.join(run_dir, 'work', f'online_episode_{k}'))
             m = episode.metrics()
-            m['wall_s'] = time.monotonic() - start
-            m['weights_version'] = (load_checkpoint(learned)[0].version
-                                    if os.path.isfile(learned) else 0)
+            m['wall_s'] = time.monotonic() - t_start
+            m['weights_version_start'] = v_start
+            m['weights_version'] = _version(learned) or 0
             curve.append(m)
             _say(f'[demo] online episode {k}/{episodes}: {_summary(m)} '
-                 f'(weights version {m["weights_version"]}, {m["wall_s"]:.1f} s)')
+                 f'(published version {v_start} -> {m["weights_version"]}, '
+                 f'{m["wall_s"]:.1f} s)')
         group.stop_all()  # SIGINT: the trainer saves its last actors to ``learned``
     if not os.path.isfile(learned):
         raise RuntimeError(f'the trainer did not save {learned}')
@@ -121,6 +203,23 @@ def compare_laws(scenario_path, run_dir, controllers, checkpoint, bags):
         _say(f'[demo] {law_label(name):>12s} over ROS: {_summary(results[name])} '
              f'({results[name]["ticks_per_second"]:.0f} ticks/s)')
     return results, episodes
+
+
+def guard_summary(learned):
+    """Return the trainer's guard counts and check times saved with ``learned`` (or {})."""
+    if not learned or not os.path.isfile(learned):
+        return {}
+    meta = load_checkpoint(learned)[1]
+    out = {k: meta.get(k) for k in ('guard', 'guard_accepted', 'guard_rejected', 'updates')}
+    closed = meta.get('guard_closed_loop') or {}
+    out['check_s'] = closed.get('check_s')
+    out['published'] = [
+        {'updates': e.get('updates'), 'phase': e.get('phase'),
+         'choice': (e.get('closed_loop') or {}).get('choice'),
+         'cost': (e.get('closed_loop') or {}).get('cost'),
+         'cost_published': (e.get('closed_loop') or {}).get('cost_published')}
+        for e in meta.get('guard_log', []) if (e.get('closed_loop') or {}).get('choice')]
+    return out
 
 
 def learning_cases(scenario_path, untrained, learned):
@@ -155,7 +254,7 @@ def bag_summary(run_dir):
 
 
 def write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv,
-                 exploration=0.0):
+                 exploration=0.0, online=None):
     """Write ``report.md`` from the numbers of this run."""
     scenario = load_scenario(scenario_path)
     paper = is_paper_scenario(scenario)
@@ -182,16 +281,50 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
         'leaves the band again).', '',
         effort_table_md(results), '']
     if curve:
+        online = online or {}
+        checks = episode_checks(curve)
+        rows = ['| episode | published version (start -> end) | E_s1 / E_s2 rad | '
+                'E_v1 / E_v2 rad/s | TV1 / TV2 N m/s | cost | vs previous (worst metric) |',
+                '|---|---|---|---|---|---|---|']
+        for k, m in enumerate(curve):
+            worst = ''
+            if k:
+                ratios = [m[key][j] / curve[k - 1][key][j] for key, _ in CHECKED
+                          for j in range(2) if curve[k - 1][key][j] > 0]
+                worst = f'{100 * (max(ratios) - 1):+.1f} %'
+            rows.append(
+                f'| {k + 1} | {m.get("weights_version_start")} -> {m["weights_version"]} | '
+                f'{m["rms_position"][0]:.5f} / {m["rms_position"][1]:.5f} | '
+                f'{m["rms_velocity"][0]:.4f} / {m["rms_velocity"][1]:.4f} | '
+                f'{m["torque_tv_per_s"][0]:.0f} / {m["torque_tv_per_s"][1]:.0f} | '
+                f'{episode_cost(m):.4f} | {worst} |')
+        guard = online.get('guard') or {}
         lines += ['## Online learning over ROS', '',
                   'Episodes of the scenario with `ddpg_nnftsmc`, `learn_online: true`: the '
                   'controller sends transitions to the trainer, the trainer sends versioned '
-                  'weights back live (transient local), starting from untrained actors. The '
-                  'episodes run with the exploration noise of eq. 27 on the action (std '
+                  'weights back live (transient local), starting from '
+                  f'{online.get("start_label", "the given actors")}, publication guard '
+                  f'`{guard.get("guard", "?")}`. The episodes run with the exploration noise '
+                  'of eq. 27 on the action (std '
                   f'{exploration:g} of a_max), which is most of their torque variation; the '
                   'comparison above runs the learned actors without it.', '',
-                  learning_table_md({f'episode {k + 1} (weights v{m["weights_version"]})': m
-                                     for k, m in enumerate(curve)}), '',
-                  '![training curve](training_curve.png)', '']
+                  '\n'.join(rows), '',
+                  'cost = mean over the joints of E_s / 0.01 rad + E_v / 0.1 rad/s; "vs '
+                  'previous" = the largest increase over E_s, E_v, TV of both joints.', '']
+        lines += [f'- {text}' for text in checks_text(checks)]
+        if guard:
+            timing = guard.get('check_s') or {}
+            lines += [f'- guard: accepted {guard.get("guard_accepted")} / rejected '
+                      f'{guard.get("guard_rejected")} checks per joint over '
+                      f'{guard.get("updates")} updates'
+                      + (f'; a closed-loop check took {timing.get("mean", 0):.2f} s on mean, '
+                         f'{timing.get("max", 0):.2f} s at most ({timing.get("checks")} '
+                         'checks)' if timing else '')]
+            for e in guard.get('published', []):
+                lines.append(f'  - update {e["updates"]} ({e["phase"]}): {e["choice"]}, '
+                             f'guard cost {e["cost"]:.4f} vs {e["cost_published"]:.4f} '
+                             'published')
+        lines += ['', '![training curve](training_curve.png)', '']
     lines += ['## What learning adds (headless, same scenario)', '',
               learning_table_md(cases), '', "## Figures (the paper's Figures 4-8)", '']
     for name in ('fig4_positions', 'fig5_speeds', 'fig6_position_errors', 'fig7_speed_errors',
@@ -223,7 +356,16 @@ def main(argv=None):
                         help='override the scenario duration, s (short runs)')
     parser.add_argument('--controllers', default=','.join(LAW_NAMES),
                         help='laws to compare (default: all five)')
-    parser.add_argument('--seed', type=int, default=0, help='seed of the untrained actors')
+    parser.add_argument('--seed', type=int, default=0,
+                        help='seed of the trainer (and of the untrained actors)')
+    parser.add_argument('--from-scratch', action='store_true',
+                        help='learn online from untrained actors, not the shipped checkpoint')
+    parser.add_argument('--guard', default='closed_loop', choices=GUARDS,
+                        help="the trainer's publication guard")
+    parser.add_argument('--guard-draws', type=int, default=None,
+                        help="closed_loop: guard scenarios drawn (default: the trainer's, 8)")
+    parser.add_argument('--guard-window', type=float, default=None,
+                        help="closed_loop: s per guard rollout (default: the trainer's, 2)")
     parser.add_argument('--no-bags', action='store_true', help='do not record bags')
     parser.add_argument('--exploration', type=float, default=0.02,
                         help='exploration noise std on the normalised action (eq. 27)')
@@ -235,6 +377,13 @@ def main(argv=None):
     bad = [c for c in controllers if c not in LAW_NAMES]
     if bad or ns.episodes < 0:
         parser.error(f'unknown controllers {bad}' if bad else '--episodes must be >= 0')
+    shipped = default_checkpoint_path()
+    if not ns.from_scratch and not shipped:
+        parser.error('no shipped checkpoint (checkpoints/ddpg_compensator.npz): use '
+                     '--from-scratch')
+    guard_params = [(name, value) for name, value in (('guard_draws', ns.guard_draws),
+                                                      ('guard_window', ns.guard_window))
+                    if value is not None]
     started = datetime.datetime.now(datetime.timezone.utc)
     run_dir = os.path.abspath(ns.output or os.path.join('runs', f'{started:%Y%m%d-%H%M%S}'))
     os.makedirs(os.path.join(run_dir, 'bags'), exist_ok=True)
@@ -249,11 +398,20 @@ def main(argv=None):
             untrained = os.path.join(run_dir, 'untrained_compensator.npz')
             save_checkpoint(untrained, ActorWeights.random(CompensatorDesign(), seed=ns.seed),
                             {'what': 'untrained actors (random init)', 'seed': ns.seed})
+            start = untrained if ns.from_scratch else os.path.abspath(shipped)
+            online = {'start': start, 'start_label': 'untrained actors (random init, seed '
+                      f'{ns.seed})' if ns.from_scratch else
+                      'the shipped checkpoint (checkpoints/ddpg_compensator.npz)'}
             if ns.episodes:
-                _say(f'[demo] learning online over ROS: {ns.episodes} episodes')
-                curve, learned = learn_online(scenario_path, run_dir, ns.episodes, untrained,
+                _say(f'[demo] learning online over ROS: {ns.episodes} episodes from '
+                     f'{online["start_label"]}, guard {ns.guard}')
+                curve, learned = learn_online(scenario_path, run_dir, ns.episodes, start,
                                               ns.seed, not ns.no_bags, log, ns.exploration,
-                                              ns.warm_updates)
+                                              ns.warm_updates, ns.guard, guard_params)
+                online['guard'] = guard_summary(learned)
+                online['checks'] = episode_checks(curve)
+                for text in checks_text(online['checks']):
+                    _say(f'[demo] {text}')
             checkpoint = learned or default_checkpoint_path() or ''
             _say(f'[demo] comparing {", ".join(controllers)} over ROS')
             results, episodes = compare_laws(scenario_path, run_dir, controllers, checkpoint,
@@ -263,7 +421,9 @@ def main(argv=None):
         return 130
     write_results(os.path.join(run_dir, 'results.json'), load_scenario(scenario_path).name,
                   results, {'mode': 'ros', 'checkpoint': checkpoint,
-                            'online_learning': curve})
+                            'online_learning': curve,
+                            'online': _finite_json({k: v for k, v in online.items()
+                                                    if k != 'start_label'})})
     write_figures(run_dir, episodes)
     if curve:
         write_training_curve(os.path.join(run_dir, 'training_curve.png'), curve,
@@ -273,7 +433,7 @@ def main(argv=None):
         json.dump(cases, f, indent=2)
     bags = [] if ns.no_bags else bag_summary(run_dir)
     report = write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv,
-                          ns.exploration)
+                          ns.exploration, online)
     _say(f'[demo] done in {time.monotonic() - t0:.0f} s; report: {report}')
     return 0
 

@@ -1,0 +1,360 @@
+"""
+The closed-loop publication guard of online training (no rclpy): rollouts, not hindsight.
+
+A candidate actor pair is published only if headless closed-loop rollouts of the
+DDPG-NNFTSMC law with it (:func:`nnftsmc_ros.control.simulate.run_episode` with
+:func:`~nnftsmc_ros.control.simulate.build_law`, the loop the benchmark runs; the law gains of
+training, ``e2_boundary`` 0.05 rad/s) score not worse than the published pair on the same
+*guard scenarios*, within a declared tolerance.
+
+Guard scenarios (:func:`guard_scenarios`): ``draws`` scenarios drawn, seeded, from the
+training distribution (:class:`~nnftsmc_ros.learning.training.Randomisation`: payload
+0.5-1.5, friction 0-4 N m, disturbance 0-20 N m, model error +-20 %, multi-sines of 1-3
+terms, initial error U(+-0.4 rad) on half of them, at rest), *without* the share of the
+default reference (``p_default`` is 0 here), so the demo's scenario (q_d = sin t from rest,
+default plant) is not among them; plus any scenario files given.  Each is cut to a window of
+``window_s`` seconds from its start (the reaching phase included), with the default torque
+limit [400, 200] N m unless the file sets one.
+
+Cost of one rollout, per joint j (dimensionless; weights of :class:`GuardCost`)::
+
+    c_j = E_s,j / 0.01 rad + E_v,j / 0.1 rad/s + TV_j / 1000 N m/s
+
+E_s, E_v the RMS position and velocity errors over the window (eq. 34), TV the torque total
+variation per second.  The cost of an actor pair is the mean of c_j over scenarios and joints.
+A candidate is accepted if every rollout is finite (no divergence, no non-finite action:
+the law would replace it by 0, the guard counts it as a failure) and
+
+    mean_s,j c_s,j(candidate) <= (1 + tolerance) mean_s,j c_s,j(published)   and
+    c_s,j(candidate) <= (1 + scenario_tolerance) c_s,j(published)   for every s and j,
+
+so a gain on one joint or scenario may pay for at most ``scenario_tolerance`` (10 %) of loss
+on another.
+
+:meth:`ClosedLoopGuard.choose` also tries the candidate of one joint with the published actor
+of the other (when the pair fails), and takes the lowest-cost variant that passes.
+"""
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import numpy as np
+
+from .compensator import ActorWeights, Compensator, WeightError
+from .training import LAW_GAINS, Randomisation
+from ..arm.scenario import load_scenario, scenario_from_dict, ScenarioError
+from ..control.simulate import build_law, run_episode
+
+
+@dataclass(frozen=True)
+class GuardCost:
+    """Scales of the closed-loop cost c_j = E_s / pos + E_v / vel + TV / tv (per joint)."""
+
+    pos: float = 0.01
+    """rad: E_s of 0.01 rad costs 1."""
+    vel: float = 0.1
+    """rad/s: E_v of 0.1 rad/s costs 1."""
+    tv: float = 1000.0
+    """N m/s: a torque total variation of 1000 N m/s costs 1 (0: TV not counted)."""
+
+    def joint_costs(self, metrics):
+        """Return c_j (2,) of one rollout's metrics (``Episode.metrics()``)."""
+        es = np.asarray(metrics['rms_position'], dtype=np.float64)
+        ev = np.asarray(metrics['rms_velocity'], dtype=np.float64)
+        cost = es / self.pos + ev / self.vel
+        if self.tv > 0:
+            cost = cost + np.asarray(metrics['torque_tv_per_s'], dtype=np.float64) / self.tv
+        return cost
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Guard scenarios, window, tolerances (the trainer's ``guard_*`` parameters)."""
+
+    draws: int = 8
+    """Scenarios drawn from the training distribution (without the default reference)."""
+    seed: int = 1000
+    """Seed of the draws (fixed: the same scenarios at every check and every run)."""
+    scenarios: tuple = ()
+    """Scenario files added to the draws."""
+    window_s: float = 2.0
+    """s of each rollout, from the scenario's start."""
+    tolerance: float = 0.0
+    """Relative slack on the mean cost."""
+    scenario_tolerance: float = 0.1
+    """Relative slack on each scenario's and joint's cost (caps any one regression)."""
+    cost: GuardCost = field(default_factory=GuardCost)
+
+    def validate(self):
+        """Raise ValueError with the reason for a value that cannot work."""
+        if int(self.draws) < 0:
+            raise ValueError(f'guard_draws must be >= 0, got {self.draws!r}')
+        if int(self.draws) == 0 and not self.scenarios:
+            raise ValueError('the closed-loop guard needs guard scenarios: guard_draws >= 1 '
+                             'or guard_scenarios files')
+        if not (math.isfinite(self.window_s) and 0.01 <= self.window_s <= 60.0):
+            raise ValueError(f'guard_window must be in [0.01, 60] s, got {self.window_s!r}')
+        for name in ('tolerance', 'scenario_tolerance'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'guard_{name} must be finite and >= 0, got {value!r}')
+        c = self.cost
+        if not (c.pos > 0 and c.vel > 0 and c.tv >= 0 and all(
+                math.isfinite(v) for v in (c.pos, c.vel, c.tv))):
+            raise ValueError(f'guard cost scales must be finite, pos and vel > 0: {c}')
+
+
+def draw_scenario_dicts(n, seed, ranges=Randomisation(), window_s=2.0, dt=0.001):
+    """
+    Return ``n`` scenario dictionaries drawn from the training distribution, seeded.
+
+    The ranges are those of :class:`~.training.Randomisation` (per joint 1-3 sines, total
+    amplitude, frequencies, phases, offset; payload, friction, disturbance, model error; an
+    initial error U(+-initial_error) on half the draws, at rest), without its share of the
+    default reference.
+    """
+    rng = np.random.default_rng(int(seed))
+    out = []
+    for i in range(int(n)):
+        payload = float(rng.uniform(*ranges.payload))
+        friction = float(rng.uniform(*ranges.friction))
+        dist = float(rng.uniform(*ranges.disturbance))
+        err = float(rng.uniform(*ranges.model_error))
+        reference, q0 = [], []
+        for _ in range(2):
+            k = int(rng.integers(1, 4))
+            split = rng.dirichlet(np.ones(k))
+            amp = float(rng.uniform(*ranges.amplitude)) * split
+            w = rng.uniform(*ranges.frequency, k)
+            phase = rng.uniform(0.0, 2.0 * np.pi, k)
+            offset = float(rng.uniform(*ranges.offset))
+            reference.append({'offset': offset, 'sines': [
+                {'amplitude': float(a), 'frequency': float(f), 'phase': float(p)}
+                for a, f, p in zip(amp, w, phase)]})
+            q0.append(offset + float(np.sum(amp * np.sin(phase))))
+        e0 = rng.uniform(-ranges.initial_error, ranges.initial_error, 2)
+        if rng.random() < 0.5:
+            q0 = [q + float(e) for q, e in zip(q0, e0)]
+        out.append({'name': f'guard_draw_{seed}_{i}', 'duration': float(window_s), 'dt': dt,
+                    'initial_state': {'position': q0, 'velocity': [0.0, 0.0]},
+                    'reference': reference,
+                    'plant': {'payload_scale': payload, 'friction': friction,
+                              'disturbance_amplitude': dist},
+                    'model_error': err})
+    return out
+
+
+def guard_scenarios(config):
+    """Return the guard's scenarios: the seeded draws, then the files, cut to the window."""
+    from dataclasses import replace
+    scenarios = [scenario_from_dict(d) for d in draw_scenario_dicts(
+        config.draws, config.seed, window_s=config.window_s)]
+    for path in config.scenarios:
+        sc = load_scenario(path)  # ScenarioError (one line) on a bad file
+        scenarios.append(replace(sc, duration=min(sc.duration, float(config.window_s))))
+    return scenarios
+
+
+@dataclass
+class Evaluation:
+    """Closed-loop scores of one actor pair on the guard scenarios."""
+
+    costs: np.ndarray
+    """(n_scenarios, 2): c_j per scenario and joint (inf where a rollout failed)."""
+    metrics: list
+    """Per scenario: E_s, E_v, TV (per joint) and diverged_at."""
+    wall_s: float
+    error: str = ''
+
+    @property
+    def scenario_costs(self):
+        """Return (n_scenarios,): the mean of c_j over the joints."""
+        return self.costs.mean(axis=1)
+
+    @property
+    def cost(self):
+        """Return the mean cost over scenarios and joints (inf if any rollout failed)."""
+        return float(np.mean(self.costs)) if self.costs.size else float('inf')
+
+    @property
+    def finite(self):
+        """Return True if every rollout ran to its end with finite scores."""
+        return not self.error and bool(np.all(np.isfinite(self.costs)))
+
+    def summary(self):
+        """Return a JSON-able summary: the guard log's entry."""
+        return {'cost': self.cost, 'scenario_costs': [float(c) for c in self.scenario_costs],
+                'wall_s': self.wall_s, 'error': self.error}
+
+
+@dataclass
+class Decision:
+    """Outcome of :meth:`ClosedLoopGuard.choose`."""
+
+    choice: str
+    """'pair', 'j1' (candidate joint 1 only), 'j2', or '' (rejected)."""
+    evaluation: Evaluation
+    """Of the chosen variant (of the best rejected one if rejected)."""
+    published: Evaluation
+    tried: dict
+    wall_s: float
+
+    @property
+    def accepted(self):
+        """Return True if a variant passed."""
+        return bool(self.choice)
+
+    @property
+    def joints(self):
+        """Return the indices (0, 1) of the joints whose candidate actor is taken."""
+        return {'pair': (0, 1), 'j1': (0,), 'j2': (1,)}.get(self.choice, ())
+
+    def summary(self):
+        """Return a JSON-able summary."""
+        return {'choice': self.choice, 'cost': self.evaluation.cost,
+                'cost_published': self.published.cost,
+                'scenario_costs': [float(c) for c in self.evaluation.scenario_costs],
+                'scenario_costs_published': [float(c) for c in
+                                             self.published.scenario_costs],
+                'tried': dict(self.tried), 'wall_s': self.wall_s,
+                'error': self.evaluation.error}
+
+
+def mix(candidate, published, joints):
+    """Return ActorWeights with the candidate's actors for ``joints``, the published ones else."""
+    layers = [candidate.layers[j] if j in joints else published.layers[j] for j in range(2)]
+    return ActorWeights(layers, candidate.feature_scale, candidate.a_max, candidate.version)
+
+
+class _Counting:
+    """A compensator that counts its non-finite outputs (the law replaces them by 0)."""
+
+    def __init__(self, compensator):
+        self.compensator = compensator
+        self.nonfinite = 0
+
+    def bind(self, nominal, dt):
+        self.compensator.bind(nominal, dt)
+
+    def __getattr__(self, name):
+        return getattr(self.compensator, name)
+
+    def __call__(self, signals):
+        a = self.compensator(signals)
+        if not np.all(np.isfinite(a)):
+            self.nonfinite += 1
+        return a
+
+
+class ClosedLoopGuard:
+    """
+    Score actor pairs in closed loop on fixed guard scenarios; choose what may be published.
+
+    Parameters
+    ----------
+    config : ClosedLoopConfig
+        Scenarios, window, tolerances, cost scales (validated here).
+    gains : dict or None
+        Law gains of the rollouts (default: training's, ``e2_boundary`` 0.05 rad/s).
+
+    """
+
+    def __init__(self, config=ClosedLoopConfig(), gains=None):
+        config.validate()
+        self.config = config
+        self.gains = dict(LAW_GAINS if gains is None else gains)
+        try:
+            self.scenarios = guard_scenarios(config)
+        except ScenarioError as exc:
+            raise ValueError(f'guard_scenarios: {exc}') from None
+        self._published = None  # (flat vector bytes, Evaluation)
+
+    def evaluate(self, weights):
+        """Return the :class:`Evaluation` of ``weights`` (never raises on bad weights)."""
+        start = time.perf_counter()
+        n = len(self.scenarios)
+        costs = np.full((n, 2), np.inf)
+        metrics = []
+        try:
+            weights.validate()
+        except WeightError as exc:
+            return Evaluation(costs, metrics, time.perf_counter() - start,
+                              f'invalid weights: {exc}')
+        for i, sc in enumerate(self.scenarios):
+            law = build_law(sc, 'ddpg_nnftsmc', dict(self.gains))
+            comp = _Counting(Compensator(weights, law.nominal, sc.dt))
+            law.set_compensator(comp)
+            with np.errstate(all='ignore'):
+                m = run_episode(sc, law).metrics()
+            metrics.append({'name': sc.name, 'rms_position': m['rms_position'],
+                            'rms_velocity': m['rms_velocity'],
+                            'torque_tv_per_s': m['torque_tv_per_s'],
+                            'diverged_at': m['diverged_at'],
+                            'nonfinite_actions': comp.nonfinite})
+            if m['diverged_at'] is None and not comp.nonfinite:
+                c = self.config.cost.joint_costs(m)
+                costs[i] = np.where(np.isfinite(c), c, np.inf)
+        return Evaluation(costs, metrics, time.perf_counter() - start)
+
+    def evaluate_published(self, weights):
+        """Return the evaluation of the published pair (cached while it does not change)."""
+        key = weights.to_flat()[0][8:].tobytes()  # without the header (its version)
+        if self._published is None or self._published[0] != key:
+            self._published = (key, self.evaluate(weights))
+        return self._published[1]
+
+    def passes(self, candidate, published):
+        """
+        Return True if Evaluation ``candidate`` may replace Evaluation ``published``.
+
+        The mean cost (scenarios and joints) not above the published pair's times
+        (1 + tolerance), and no scenario's joint cost above its times (1 + scenario_tolerance):
+        a gain on one joint may pay for at most that much loss on the other, per scenario.
+        """
+        if not candidate.finite:
+            return False
+        if not published.finite:
+            return True  # anything finite beats a published pair that fails in closed loop
+        cfg = self.config
+        if candidate.cost > published.cost * (1.0 + cfg.tolerance):
+            return False
+        return bool(np.all(candidate.costs
+                           <= published.costs * (1.0 + cfg.scenario_tolerance)))
+
+    def choose(self, candidate, published, changed=(0, 1)):
+        """
+        Return the :class:`Decision` between ActorWeights ``candidate`` and ``published``.
+
+        ``changed`` are the joints whose candidate actor differs from the published one.  With
+        both changed the pair is tried first; if it fails, each joint's candidate alone (with
+        the other joint's published actor); the passing variant of lowest cost wins.
+        """
+        start = time.perf_counter()
+        pub = self.evaluate_published(published)
+        changed = tuple(sorted(set(changed)))
+        if len(changed) == 2:
+            variants = [('pair', (0, 1)), ('j1', (0,)), ('j2', (1,))]
+        else:
+            variants = [(f'j{j + 1}', (j,)) for j in changed]
+        tried, passing, best_fail = {}, [], None
+        for name, joints in variants:
+            if passing and passing[0][1] == 'pair':
+                break  # the pair passed: the single joints are not tried
+            try:
+                ev = self.evaluate(mix(candidate, published, joints))
+            except WeightError as exc:  # a non-finite actor of the variant
+                ev = Evaluation(np.full((len(self.scenarios), 2), np.inf), [], 0.0,
+                                f'invalid weights: {exc}')
+            tried[name] = ev.cost
+            if self.passes(ev, pub):
+                passing.append((ev.cost, name, joints, ev))
+            elif best_fail is None or ev.cost < best_fail.cost:
+                best_fail = ev
+        wall = time.perf_counter() - start
+        if passing:
+            _, name, joints, ev = min(passing, key=lambda item: item[0])
+            self._published = (mix(candidate, published, joints).to_flat()[0][8:].tobytes(),
+                               ev)
+            return Decision(name, ev, pub, tried, wall)
+        return Decision('', best_fail if best_fail is not None else pub, pub, tried, wall)
