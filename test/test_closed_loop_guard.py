@@ -85,8 +85,11 @@ def test_worse_candidate_rejected_better_accepted(guard, shipped):
     worse = scaled(shipped, (0, 1), 0.3)
     d = guard.choose(worse, shipped)
     assert not d.accepted and d.joints == ()
-    assert min(d.tried.values()) > d.published.cost * 1.1
     assert set(d.tried) == {'pair', 'j1', 'j2'}  # the single joints were tried too
+    # Each variant failed: stopped at the per-scenario cap (None), or scored worse.
+    assert all(v is None or v > d.published.cost for v in d.tried.values())
+    assert None in d.tried.values() and 'above the cap' in guard.evaluate(
+        worse, d.published.costs * 1.1).error
     back = guard.choose(shipped, worse)
     assert back.accepted and back.choice == 'pair' and back.joints == (0, 1)
     assert back.evaluation.cost < back.published.cost
@@ -245,28 +248,45 @@ def test_nonfinite_actor_in_the_trainer(shipped):
     assert np.all(np.isfinite(trainer.training_weights().to_flat()[0]))
 
 
-def test_async_check_never_blocks_ingestion(shipped, monkeypatch):
-    """With guard_async the rollouts run in a worker; rows are stored meanwhile, training waits."""
+def test_async_check_never_blocks_ingestion_or_training(shipped, monkeypatch):
+    """
+    With guard_async the rollouts run in a worker; rows are stored and training goes on.
+
+    The verdict publishes the actors that were judged (kept at submission, with their
+    version), not the ones trained meanwhile.
+    """
     trainer = _trainer(guard_async=True)
     gate = threading.Event()
     real = trainer.closed_loop.choose
+    judged = []
 
-    def slow_choose(*args, **kwargs):
+    def slow_choose(candidate, published, changed):
+        judged.append(candidate)
         gate.wait(20.0)
-        return real(*args, **kwargs)
+        return real(candidate, published, changed)
 
     monkeypatch.setattr(trainer.closed_loop, 'choose', slow_choose)
     rows = _rows(shipped, 800, 0)
     trainer.add_rows(rows[:500])
-    assert trainer.train_steps(50) == 20  # stops at the first check, which is in flight
-    assert trainer.guard_pending
+    assert trainer.train_steps(50) == 50  # training goes on past the check at update 20
+    assert trainer.guard_pending and trainer.counters['guard_skipped'] == 1  # update 40
     stored = len(trainer.buffers[0])
     trainer.add_rows(rows[500:])  # ingestion goes on while the rollouts run
     assert len(trainer.buffers[0]) > stored
-    assert trainer.train_steps(10) == 0 and trainer.updates == 20  # training waits
     gate.set()
     trainer.close()
     assert not trainer.guard_pending and 'closed_loop' in trainer.guard_log[-1]
+    entry = trainer.guard_log[-1]
+    assert entry['updates'] == 20
+    if entry['closed_loop']['choice']:
+        assert trainer.version == trainer.base_version + 20
+        taken = {'pair': (0, 1), 'j1': (0,), 'j2': (1,)}[entry['closed_loop']['choice']]
+        flat = trainer.weights()
+        for j in taken:  # the judged actor was published, not the one trained since
+            for (w, b), (w2, b2) in zip(flat.layers[j], judged[0].layers[j]):
+                assert np.allclose(w, w2) and np.allclose(b, b2)
+    else:
+        assert trainer.version == trainer.base_version
     assert trainer.train_steps(10) == 10
 
 

@@ -32,7 +32,9 @@ so a gain on one joint or scenario may pay for at most ``scenario_tolerance`` (1
 on another.
 
 :meth:`ClosedLoopGuard.choose` also tries the candidate of one joint with the published actor
-of the other (when the pair fails), and takes the lowest-cost variant that passes.
+of the other (when the pair fails), and takes the lowest-cost variant that passes.  A variant
+stops at the first scenario where it exceeds the per-scenario cap (it has failed already), so
+a clearly worse candidate costs about one rollout; the published pair's scores are cached.
 """
 
 from dataclasses import dataclass, field
@@ -143,6 +145,25 @@ def draw_scenario_dicts(n, seed, ranges=Randomisation(), window_s=2.0, dt=0.001)
                               'disturbance_amplitude': dist},
                     'model_error': err})
     return out
+
+
+def nominal_twin_dict(data):
+    """
+    Return the nominal-model twin of a scenario dictionary (the YAML's content).
+
+    Same reference, initial state, duration, payload and torque limit, but none of what the
+    controller does not model: no friction, no disturbance, no model error.  It is what a
+    trainer could simulate of the task it serves (the reference and the nominal model), not
+    the plant it runs on.
+    """
+    twin = dict(data)
+    twin['name'] = f"{data.get('name', 'scenario')}_nominal_twin"
+    plant = dict(data.get('plant') or {})
+    plant.update(friction=0.0, disturbance_amplitude=0.0)
+    twin['plant'] = plant
+    twin['model_error'] = 0.0
+    twin.pop('description', None)
+    return twin
 
 
 def guard_scenarios(config):
@@ -270,8 +291,14 @@ class ClosedLoopGuard:
             raise ValueError(f'guard_scenarios: {exc}') from None
         self._published = None  # (flat vector bytes, Evaluation)
 
-    def evaluate(self, weights):
-        """Return the :class:`Evaluation` of ``weights`` (never raises on bad weights)."""
+    def evaluate(self, weights, cap=None):
+        """
+        Return the :class:`Evaluation` of ``weights`` (never raises on bad weights).
+
+        ``cap`` (n_scenarios, 2): stop at the first scenario whose cost exceeds it (the
+        variant has failed the per-scenario test of :meth:`passes` already); the scenarios
+        not run keep an infinite cost and ``error`` says where it stopped.
+        """
         start = time.perf_counter()
         n = len(self.scenarios)
         costs = np.full((n, 2), np.inf)
@@ -295,6 +322,10 @@ class ClosedLoopGuard:
             if m['diverged_at'] is None and not comp.nonfinite:
                 c = self.config.cost.joint_costs(m)
                 costs[i] = np.where(np.isfinite(c), c, np.inf)
+            if cap is not None and not np.all(costs[i] <= cap[i]):
+                return Evaluation(costs, metrics, time.perf_counter() - start,
+                                  f'above the cap on {sc.name}: stopped after {i + 1} of '
+                                  f'{n} scenarios')
         return Evaluation(costs, metrics, time.perf_counter() - start)
 
     def evaluate_published(self, weights):
@@ -332,6 +363,7 @@ class ClosedLoopGuard:
         """
         start = time.perf_counter()
         pub = self.evaluate_published(published)
+        cap = (pub.costs * (1.0 + self.config.scenario_tolerance)) if pub.finite else None
         changed = tuple(sorted(set(changed)))
         if len(changed) == 2:
             variants = [('pair', (0, 1)), ('j1', (0,)), ('j2', (1,))]
@@ -342,14 +374,14 @@ class ClosedLoopGuard:
             if passing and passing[0][1] == 'pair':
                 break  # the pair passed: the single joints are not tried
             try:
-                ev = self.evaluate(mix(candidate, published, joints))
+                ev = self.evaluate(mix(candidate, published, joints), cap)
             except WeightError as exc:  # a non-finite actor of the variant
                 ev = Evaluation(np.full((len(self.scenarios), 2), np.inf), [], 0.0,
                                 f'invalid weights: {exc}')
-            tried[name] = ev.cost
+            tried[name] = ev.cost if ev.finite else None  # None: failed (stopped early)
             if self.passes(ev, pub):
                 passing.append((ev.cost, name, joints, ev))
-            elif best_fail is None or ev.cost < best_fail.cost:
+            elif best_fail is None or (ev.finite and ev.cost < best_fail.cost):
                 best_fail = ev
         wall = time.perf_counter() - start
         if passing:

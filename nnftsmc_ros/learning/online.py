@@ -14,8 +14,8 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   MSE to u* on the held-out transitions is not worse than the published actor's; with
   ``closed_loop`` (:mod:`.closed_loop_guard`) only if headless closed-loop rollouts on guard
   scenarios score it not worse than the published pair (optionally in a worker thread, so
-  ingestion never waits for the rollouts); a rejected DDPG actor is reset to the published
-  one;
+  ingestion and training never wait for the rollouts); a rejected DDPG actor is reset to the
+  published one;
 - versions: published version = initial version + updates at acceptance; the initial version
   is the newest of ``checkpoint_in`` and ``checkpoint_out`` (:func:`starting_point`), so a
   restarted trainer never writes an older version over ``checkpoint_out``; each run has an
@@ -291,7 +291,8 @@ class OnlineTrainer:
         self.last_loss = float('nan')
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
                          'out_of_bounds_rows': 0, 'training_errors': 0, 'nonfinite_losses': 0,
-                         'restored': 0, 'save_errors': 0, 'published': 0}
+                         'restored': 0, 'save_errors': 0, 'published': 0,
+                         'guard_skipped': 0}
         self.last_error = ''
         self.bag_reports = []
         self.actors = {}  # actor id -> ActorCounts
@@ -521,9 +522,11 @@ class OnlineTrainer:
                 entry[f'j{j + 1}']['accepted'] = bool(ok[j])
             self.guard_times = (self.guard_times + [decision.wall_s])[-50:]
         any_accepted = False
+        snapshot = ctx.get('snapshot')  # asynchronous: the actors judged, not the current ones
         for j, agent in enumerate(self.agents):
             if ok[j]:
-                self.published[j].load_state_dict(agent.actor.state_dict())
+                self.published[j].load_state_dict(
+                    snapshot[j] if snapshot else agent.actor.state_dict())
                 self.guard_accepted[j] += 1
                 any_accepted = True
             else:
@@ -534,7 +537,7 @@ class OnlineTrainer:
                     self._reset_actor(j)
         self.guard_log.append(entry)
         if any_accepted:
-            self.published_version = self.train_version
+            self.published_version = ctx.get('version', self.train_version)
         return any_accepted
 
     def _reset_actor(self, j):
@@ -544,17 +547,27 @@ class OnlineTrainer:
 
     @property
     def guard_pending(self):
-        """Return True while an asynchronous closed-loop check runs (training waits)."""
+        """Return True while an asynchronous closed-loop check runs."""
         return self._pending is not None
 
     def _guard_submit(self):
-        """Start a closed-loop check in the worker thread (training waits for its result)."""
+        """
+        Start a closed-loop check of the current actors in the worker thread.
+
+        Training and ingestion go on meanwhile.  When the verdict arrives
+        (:meth:`_guard_poll`), accepted actors are the ones judged (kept at submission) and
+        take the version they had then; a rejected DDPG actor is reset to the published one
+        (the steps trained since are dropped for that joint).
+        """
         ctx = self._guard_begin()
         if ctx is None:
             return
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
             self._pool = ThreadPoolExecutor(1, thread_name_prefix='closed_loop_guard')
+        # Training goes on meanwhile: keep the candidate that is being judged.
+        ctx['snapshot'] = [copy.deepcopy(agent.actor.state_dict()) for agent in self.agents]
+        ctx['version'] = self.train_version
         future = self._pool.submit(self.closed_loop.choose, ctx['candidate'],
                                    ctx['published'], ctx['changed'])
         self._pending = (ctx, future)
@@ -613,8 +626,7 @@ class OnlineTrainer:
         and accepted actors are published.  A non-finite loss stops the burst: it is counted,
         the agents return to the last good snapshot and the step is not counted.
         """
-        if not self._guard_poll():
-            return 0  # a closed-loop check is running: the actors wait for its verdict
+        self._guard_poll()  # apply a finished asynchronous closed-loop check
         if len(self.buffers[0]) < self.min_buffer:
             return 0
         for ran in range(n):
@@ -641,9 +653,10 @@ class OnlineTrainer:
             self.updates += 1
             if self.updates % self.publish_every == 0 or self.schedule.ends_warm(k):
                 if self.closed_loop is not None and self.guard_async:
-                    self._guard_submit()
-                    if self._pending is not None:
-                        return ran + 1  # the next burst starts after the verdict
+                    if self._pending is None:
+                        self._guard_submit()
+                    else:
+                        self.counters['guard_skipped'] += 1  # the last one still runs
                     self._snapshot()
                     continue
                 if self.guard_check():

@@ -64,6 +64,19 @@ def prepare_scenario(path, duration, out_dir):
     return out
 
 
+def write_twin(scenario_path, run_dir):
+    """Write the scenario's nominal-model twin (a guard scenario) to the run; return its path."""
+    import yaml
+    from ..learning.closed_loop_guard import nominal_twin_dict
+    with open(scenario_path, 'r', encoding='utf-8') as f:
+        twin = nominal_twin_dict(yaml.safe_load(f))
+    scenario_from_dict(twin)  # validate
+    out = os.path.join(run_dir, 'guard_twin.yaml')
+    with open(out, 'w', encoding='utf-8') as f:
+        yaml.safe_dump(twin, f, sort_keys=False)
+    return out
+
+
 def _say(text):
     print(text, flush=True)
 
@@ -283,7 +296,7 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
     if curve:
         online = online or {}
         checks = episode_checks(curve)
-        rows = ['| episode | published version (start -> end) | E_s1 / E_s2 rad | '
+        rows = ['| episode | published version before -> after | E_s1 / E_s2 rad | '
                 'E_v1 / E_v2 rad/s | TV1 / TV2 N m/s | cost | vs previous (worst metric) |',
                 '|---|---|---|---|---|---|---|']
         for k, m in enumerate(curve):
@@ -304,13 +317,18 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
                   'controller sends transitions to the trainer, the trainer sends versioned '
                   'weights back live (transient local), starting from '
                   f'{online.get("start_label", "the given actors")}, publication guard '
-                  f'`{guard.get("guard", "?")}`. The episodes run with the exploration noise '
-                  'of eq. 27 on the action (std '
-                  f'{exploration:g} of a_max), which is most of their torque variation; the '
-                  'comparison above runs the learned actors without it.', '',
+                  f'`{guard.get("guard", "?")}`. ' + (
+                      'The episodes run with the exploration noise of eq. 27 on the action '
+                      f'(std {exploration:g} of a_max), which is most of their torque '
+                      'variation; the comparison above runs the learned actors without it.'
+                      if exploration > 0 else 'The episodes run without exploration noise '
+                      '(`--exploration 0`): each is the deployed actor of its time.'), '',
                   '\n'.join(rows), '',
                   'cost = mean over the joints of E_s / 0.01 rad + E_v / 0.1 rad/s; "vs '
-                  'previous" = the largest increase over E_s, E_v, TV of both joints.', '']
+                  'previous" = the largest increase over E_s, E_v, TV of both joints; the '
+                  'versions are those saved in `checkpoint_out` before and after the '
+                  'episode (one published while an episode starts may show as its "after" '
+                  'although the episode runs it from the start).', '']
         lines += [f'- {text}' for text in checks_text(checks)]
         if guard:
             timing = guard.get('check_s') or {}
@@ -362,13 +380,17 @@ def main(argv=None):
                         help='learn online from untrained actors, not the shipped checkpoint')
     parser.add_argument('--guard', default='closed_loop', choices=GUARDS,
                         help="the trainer's publication guard")
+    parser.add_argument('--no-guard-twin', action='store_true',
+                        help="closed_loop: no nominal-model twin of the scenario among the "
+                        'guard scenarios (only the draws)')
     parser.add_argument('--guard-draws', type=int, default=None,
                         help="closed_loop: guard scenarios drawn (default: the trainer's, 8)")
     parser.add_argument('--guard-window', type=float, default=None,
                         help="closed_loop: s per guard rollout (default: the trainer's, 2)")
     parser.add_argument('--no-bags', action='store_true', help='do not record bags')
-    parser.add_argument('--exploration', type=float, default=0.02,
-                        help='exploration noise std on the normalised action (eq. 27)')
+    parser.add_argument('--exploration', type=float, default=0.0,
+                        help='exploration noise std on the normalised action during the '
+                        'online episodes (eq. 27; 0: the episodes run the deployed actor)')
     parser.add_argument('--warm-updates', type=int, default=3000,
                         help="trainer's supervised warm-start steps before DDPG")
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -392,6 +414,8 @@ def main(argv=None):
     try:
         scenario_path = prepare_scenario(ns.scenario, ns.duration, run_dir)
         _say(f'[demo] writing to {run_dir}')
+        if ns.guard == 'closed_loop' and not ns.no_guard_twin:
+            guard_params.append(('guard_scenarios', [write_twin(scenario_path, run_dir)]))
         log = open(os.path.join(run_dir, 'demo.log'), 'w', encoding='utf-8')
         with log:
             curve, learned = [], None
