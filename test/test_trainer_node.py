@@ -285,3 +285,31 @@ def test_live_link_waits_for_a_key_file_created_later(ros, tmp_path):
     assert link.ready() and link.accepted == 1 and link.rejected == 1 and called == [0]
     link.on_ready(lambda: called.append('again'))  # already ready: called at once
     assert called == [0, 'again']
+
+
+def test_closed_loop_guard_parameters_and_yaml_defaults(ros, tmp_path):
+    """guard:=closed_loop builds the rollout guard; a bad option stops the node with the reason."""
+    import os
+    from nnftsmc_ros.nodes.trainer import PARAMETERS
+    import yaml
+    scenario = os.path.join(os.path.dirname(__file__), '..', 'config', 'scenarios',
+                            'paper_default.yaml')
+    trainer = make_trainer(ros, guard='closed_loop', guard_draws=2, guard_window=0.5,
+                           guard_scenarios=[scenario], guard_scenario_tolerance=0.2)
+    core = trainer.core
+    assert core.closed_loop is not None and core.guard_async is True
+    assert [s.duration for s in core.closed_loop.scenarios] == [0.5, 0.5, 0.5]
+    assert core.closed_loop.config.scenario_tolerance == 0.2
+    status = core.status_dict()
+    assert status['guard'] == 'closed_loop' and status['guard_pending'] is False
+    with pytest.raises(ValueError, match='guard_window'):
+        make_trainer(ros, guard='closed_loop', guard_window=-1.0)
+    with pytest.raises(ValueError, match='guard must be one of'):
+        make_trainer(ros, guard='rollouts')
+    with open(os.path.join(os.path.dirname(__file__), '..', 'config', 'trainer.yaml'),
+              'r', encoding='utf-8') as f:
+        params = yaml.safe_load(f)['trainer']['ros__parameters']
+    for name, value in params.items():  # the params file holds the node's defaults
+        if name in PARAMETERS:
+            assert value == PARAMETERS[name][0], name
+    assert {'guard_draws', 'guard_async', 'timer_period'} <= set(params)

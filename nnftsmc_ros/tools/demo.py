@@ -381,7 +381,7 @@ def main(argv=None):
     parser.add_argument('--guard', default='closed_loop', choices=GUARDS,
                         help="the trainer's publication guard")
     parser.add_argument('--no-guard-twin', action='store_true',
-                        help="closed_loop: no nominal-model twin of the scenario among the "
+                        help='closed_loop: no nominal-model twin of the scenario among the '
                         'guard scenarios (only the draws)')
     parser.add_argument('--guard-draws', type=int, default=None,
                         help="closed_loop: guard scenarios drawn (default: the trainer's, 8)")
