@@ -146,12 +146,30 @@ def test_per_scenario_cap(shipped):
     assert g.passes(cand, pub)
 
 
+def test_metric_cap_on_the_scenario_files(shipped):
+    """On a file (the task), E_s of one joint 12 % higher is refused though the cost passes."""
+    twin = os.path.join(CONFIG, 'scenarios', 'paper_default.yaml')
+    g = ClosedLoopGuard(ClosedLoopConfig(draws=1, seed=7, window_s=0.3, scenarios=(twin,)))
+    pub = g.evaluate(shipped)
+    cand = g.evaluate(shipped)
+    assert g.passes(cand, pub)
+    cand.metrics = [dict(m) for m in pub.metrics]
+    cand.metrics[1]['rms_position'] = [pub.metrics[1]['rms_position'][0],
+                                       1.12 * pub.metrics[1]['rms_position'][1]]
+    assert not g.passes(cand, pub)  # the costs are those of the published pair
+    cand.metrics[0] = dict(pub.metrics[0], rms_position=[1.5 * v for v in
+                                                         pub.metrics[0]['rms_position']])
+    cand.metrics[1] = pub.metrics[1]
+    assert g.passes(cand, pub)  # a draw's metrics alone are not capped (its cost is)
+
+
 def test_config_is_validated():
     """Bad guard parameters give a clear ValueError."""
     for bad, text in (({'draws': 0}, 'needs guard scenarios'),
                       ({'window_s': 0.0}, 'guard_window'),
                       ({'window_s': float('nan')}, 'guard_window'),
                       ({'scenario_tolerance': -0.1}, 'guard_scenario_tolerance'),
+                      ({'metric_tolerance': float('inf')}, 'guard_metric_tolerance'),
                       ({'draws': -1}, 'guard_draws')):
         with pytest.raises(ValueError, match=text):
             ClosedLoopConfig(**bad).validate()

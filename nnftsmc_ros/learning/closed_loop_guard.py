@@ -29,7 +29,9 @@ the law would replace it by 0, the guard counts it as a failure) and
     c_s,j(candidate) <= (1 + scenario_tolerance) c_s,j(published)   for every s and j,
 
 so a gain on one joint or scenario may pay for at most ``scenario_tolerance`` (10 %) of loss
-on another.
+on another; on the scenario files (the task the trainer serves, e.g. its nominal-model twin)
+each of E_s, E_v and TV of both joints must also stay within (1 + ``metric_tolerance``, 10 %)
+of the published pair's: the combined cost alone let E_s of one joint grow by 12 % there.
 
 :meth:`ClosedLoopGuard.choose` also tries the candidate of one joint with the published actor
 of the other (when the pair fails), and takes the lowest-cost variant that passes.  A variant
@@ -47,6 +49,10 @@ from .compensator import ActorWeights, Compensator, WeightError
 from .training import LAW_GAINS, Randomisation
 from ..arm.scenario import load_scenario, scenario_from_dict, ScenarioError
 from ..control.simulate import build_law, run_episode
+
+
+#: The per-joint metrics the files' cap compares (key of ``Episode.metrics()``, name).
+METRICS = (('rms_position', 'E_s'), ('rms_velocity', 'E_v'), ('torque_tv_per_s', 'TV'))
 
 
 @dataclass(frozen=True)
@@ -86,6 +92,8 @@ class ClosedLoopConfig:
     """Relative slack on the mean cost."""
     scenario_tolerance: float = 0.1
     """Relative slack on each scenario's and joint's cost (caps any one regression)."""
+    metric_tolerance: float = 0.1
+    """On the scenario *files* only: relative slack on each of E_s, E_v, TV per joint."""
     cost: GuardCost = field(default_factory=GuardCost)
 
     def validate(self):
@@ -97,7 +105,7 @@ class ClosedLoopConfig:
                              'or guard_scenarios files')
         if not (math.isfinite(self.window_s) and 0.01 <= self.window_s <= 60.0):
             raise ValueError(f'guard_window must be in [0.01, 60] s, got {self.window_s!r}')
-        for name in ('tolerance', 'scenario_tolerance'):
+        for name in ('tolerance', 'scenario_tolerance', 'metric_tolerance'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'guard_{name} must be finite and >= 0, got {value!r}')
@@ -340,8 +348,10 @@ class ClosedLoopGuard:
         Return True if Evaluation ``candidate`` may replace Evaluation ``published``.
 
         The mean cost (scenarios and joints) not above the published pair's times
-        (1 + tolerance), and no scenario's joint cost above its times (1 + scenario_tolerance):
-        a gain on one joint may pay for at most that much loss on the other, per scenario.
+        (1 + tolerance), no scenario's joint cost above its times (1 + scenario_tolerance): a
+        gain on one joint may pay for at most that much loss on the other, per scenario; and
+        on the scenario files (the task, e.g. a nominal-model twin of it) none of E_s, E_v,
+        TV of either joint above the published pair's times (1 + metric_tolerance).
         """
         if not candidate.finite:
             return False
@@ -350,8 +360,15 @@ class ClosedLoopGuard:
         cfg = self.config
         if candidate.cost > published.cost * (1.0 + cfg.tolerance):
             return False
-        return bool(np.all(candidate.costs
-                           <= published.costs * (1.0 + cfg.scenario_tolerance)))
+        if not np.all(candidate.costs <= published.costs * (1.0 + cfg.scenario_tolerance)):
+            return False
+        limit = 1.0 + cfg.metric_tolerance
+        for i in range(int(cfg.draws), len(self.scenarios)):  # the files: each metric
+            c, p = candidate.metrics[i], published.metrics[i]
+            for key, _ in METRICS:
+                if not np.all(np.asarray(c[key]) <= limit * np.asarray(p[key])):
+                    return False
+        return True
 
     def choose(self, candidate, published, changed=(0, 1)):
         """

@@ -72,6 +72,7 @@ class OnlineConfig:
     guard_scenarios: tuple = ()
     guard_window: float = 2.0
     guard_scenario_tolerance: float = 0.1
+    guard_metric_tolerance: float = 0.1
     guard_async: bool = False
     resume_newest: bool = True
     ddpg: DDPGConfig = ONLINE_DDPG
@@ -102,7 +103,8 @@ class OnlineConfig:
         return ClosedLoopConfig(draws=int(self.guard_draws), seed=int(self.guard_seed),
                                 scenarios=scenarios, window_s=float(self.guard_window),
                                 tolerance=float(self.guard_tolerance),
-                                scenario_tolerance=float(self.guard_scenario_tolerance))
+                                scenario_tolerance=float(self.guard_scenario_tolerance),
+                                metric_tolerance=float(self.guard_metric_tolerance))
 
 
 def _checkpoint_epoch(meta):
@@ -344,6 +346,7 @@ class OnlineTrainer:
         return {'draws': c.draws, 'seed': c.seed, 'scenarios': list(c.scenarios),
                 'window_s': c.window_s, 'tolerance': c.tolerance,
                 'scenario_tolerance': c.scenario_tolerance,
+                'metric_tolerance': c.metric_tolerance,
                 'cost': {'pos': c.cost.pos, 'vel': c.cost.vel, 'tv': c.cost.tv},
                 'check_s': self.guard_timing()}
 

@@ -91,6 +91,8 @@ PARAMETERS = {
     'guard_window': (_C.guard_window, 'closed_loop: s of each guard rollout, from its start'),
     'guard_scenario_tolerance': (_C.guard_scenario_tolerance, 'closed_loop: relative slack '
                                  'of each scenario and joint cost (caps any one regression)'),
+    'guard_metric_tolerance': (_C.guard_metric_tolerance, 'closed_loop: relative slack of '
+                               'each of E_s, E_v, TV per joint on the guard_scenarios files'),
     'guard_async': (True, 'closed_loop: roll out in a worker thread (ingestion goes on, '
                     'training waits for the verdict)'),
     'diagnostics_period': (1.0, 's between two /diagnostics messages'),
@@ -135,6 +137,7 @@ class Trainer(Node):
                               guard_scenarios=tuple(str(p) for p in scenarios if str(p)),
                               guard_window=float(gp('guard_window')),
                               guard_scenario_tolerance=float(gp('guard_scenario_tolerance')),
+                              guard_metric_tolerance=float(gp('guard_metric_tolerance')),
                               guard_async=bool(gp('guard_async')),
                               resume_newest=bool(gp('resume_newest')), ddpg=ddpg)
         config.validate()  # ValueError (one line) on a bad parameter
