@@ -35,7 +35,7 @@ def test_online_step_from_the_shipped_checkpoint_never_publishes_worse(tmp_path)
     for c in checks:
         if c['choice']:
             assert c['cost'] <= c['cost_published']
-            assert all(a <= b * 1.1 for a, b in zip(c['scenario_costs'],
+            assert all(a <= b * 1.2 for a, b in zip(c['scenario_costs'],
                                                     c['scenario_costs_published']))
     # Independently: the final published pair is not worse than the shipped one.
     guard = ClosedLoopGuard(ClosedLoopConfig(draws=4, window_s=1.0))

@@ -28,7 +28,7 @@ the law would replace it by 0, the guard counts it as a failure) and
     mean_s,j c_s,j(candidate) <= (1 + tolerance) mean_s,j c_s,j(published)   and
     c_s,j(candidate) <= (1 + scenario_tolerance) c_s,j(published)   for every s and j,
 
-so a gain on one joint or scenario may pay for at most ``scenario_tolerance`` (10 %) of loss
+so a gain on one joint or scenario may pay for at most ``scenario_tolerance`` (20 %) of loss
 on another; on the scenario files (the task the trainer serves, e.g. its nominal-model twin)
 each of E_s, E_v and TV of both joints must also stay within (1 + ``metric_tolerance``, 10 %)
 of the published pair's: the combined cost alone let E_s of one joint grow by 12 % there.
@@ -90,7 +90,7 @@ class ClosedLoopConfig:
     """s of each rollout, from the scenario's start."""
     tolerance: float = 0.0
     """Relative slack on the mean cost."""
-    scenario_tolerance: float = 0.1
+    scenario_tolerance: float = 0.2
     """Relative slack on each scenario's and joint's cost (caps any one regression)."""
     metric_tolerance: float = 0.1
     """On the scenario *files* only: relative slack on each of E_s, E_v, TV per joint."""

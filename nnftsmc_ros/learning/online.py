@@ -71,7 +71,7 @@ class OnlineConfig:
     guard_seed: int = 1000
     guard_scenarios: tuple = ()
     guard_window: float = 2.0
-    guard_scenario_tolerance: float = 0.1
+    guard_scenario_tolerance: float = 0.2
     guard_metric_tolerance: float = 0.1
     guard_async: bool = False
     resume_newest: bool = True

@@ -385,6 +385,9 @@ def main(argv=None):
                         'guard scenarios (only the draws)')
     parser.add_argument('--guard-draws', type=int, default=None,
                         help="closed_loop: guard scenarios drawn (default: the trainer's, 8)")
+    parser.add_argument('--guard-scenario-tolerance', type=float, default=None,
+                        help="closed_loop: slack per guard scenario and joint (default: the "
+                        "trainer's)")
     parser.add_argument('--guard-window', type=float, default=None,
                         help="closed_loop: s per guard rollout (default: the trainer's, 2)")
     parser.add_argument('--no-bags', action='store_true', help='do not record bags')
@@ -404,7 +407,9 @@ def main(argv=None):
         parser.error('no shipped checkpoint (checkpoints/ddpg_compensator.npz): use '
                      '--from-scratch')
     guard_params = [(name, value) for name, value in (('guard_draws', ns.guard_draws),
-                                                      ('guard_window', ns.guard_window))
+                                                      ('guard_window', ns.guard_window),
+                                                      ('guard_scenario_tolerance',
+                                                       ns.guard_scenario_tolerance))
                     if value is not None]
     started = datetime.datetime.now(datetime.timezone.utc)
     run_dir = os.path.abspath(ns.output or os.path.join('runs', f'{started:%Y%m%d-%H%M%S}'))
