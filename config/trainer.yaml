@@ -37,7 +37,7 @@ trainer:
     guard_seed: 1000           # their seed: the same scenarios at every check and every run
     guard_scenarios: ['']      # scenario files added (cut to guard_window); [''] or []: none
     guard_window: 2.0          # s of each rollout, from the scenario's start
-    guard_scenario_tolerance: 0.2   # no drawn scenario and joint more than this much worse
+    guard_scenario_tolerance: 0.2   # no scenario and joint cost more than this much worse
     guard_metric_tolerance: 0.1     # on the guard_scenarios files: none of E_s, E_v, TV either
     guard_async: true          # rollouts in a worker thread: ingestion goes on meanwhile
     bags: ['']                 # bags preloading the replay; [''] or []: none

@@ -386,8 +386,8 @@ def main(argv=None):
     parser.add_argument('--guard-draws', type=int, default=None,
                         help="closed_loop: guard scenarios drawn (default: the trainer's, 8)")
     parser.add_argument('--guard-scenario-tolerance', type=float, default=None,
-                        help="closed_loop: slack per guard scenario and joint (default: the "
-                        "trainer's)")
+                        help='closed_loop: slack per guard scenario and joint cost '
+                        "(default: the trainer's, 0.2)")
     parser.add_argument('--guard-window', type=float, default=None,
                         help="closed_loop: s per guard rollout (default: the trainer's, 2)")
     parser.add_argument('--no-bags', action='store_true', help='do not record bags')
