@@ -80,7 +80,7 @@ MODES = ('lockstep', 'realtime')
 #: Executors a node's ``executor`` parameter may name.
 EXECUTORS = ('events', 'single')
 #: The trainer's guard variants.
-GUARDS = ('off', 'bc', 'q', 'both')
+GUARDS = ('off', 'bc', 'q', 'both', 'closed_loop')
 
 #: arm_sim's DiagnosticStatus name.
 ARM_SIM_DIAGNOSTIC_NAME = 'arm_sim'
