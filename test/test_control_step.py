@@ -329,3 +329,42 @@ def test_status_and_compute_percentiles(scenario):
     assert level == 1 and '1 states rejected' in message
     assert values['rejected_nonfinite'] == 1 and values['states_rejected'] == 1
     assert step.status(dict(step.counters))[0] == 0
+
+
+@pytest.mark.parametrize('law', ['tde_nnftsmc', 'ddpg_nnftsmc'])
+def test_effort_feeds_the_time_delay_estimate(scenario, law):
+    """
+    The state's effort (arm_sim: the torque applied over the last step) becomes tau_prev.
+
+    In the message's joint order; an empty effort is no effort (the clamped output stays); a
+    bad one (NaN, 1e300, wrong size) is ignored and counted.  Laws without a time-delay
+    estimate ignore it (no count).
+    """
+    comp = None
+    if law == 'ddpg_nnftsmc':
+        from nnftsmc_ros.learning.compensator import load_compensator
+        comp = load_compensator(default_checkpoint_path())
+    step = make_step(scenario, law, compensator=comp)
+    tau = step.step(NAMES, (1.0, -1.0), (0.0, 0.0), 0, effort=[]).tau
+    limit = scenario.torque_limit
+    clamped = tuple(max(-lim, min(lim, v)) for v, lim in zip(tau, limit))
+    assert clamped != tau  # 1 rad off: the first command is beyond the limit
+    assert step.law.tau_prev == clamped and step.counters['effort_ignored'] == 0
+    for k, bad in enumerate(([math.nan, 1.0], [1e300, 0.0], [1.0, 2.0, 3.0]), start=1):
+        tau = step.step(NAMES, (1.0, -1.0), (0.0, 0.0), k, effort=bad).tau
+        assert step.counters['effort_ignored'] == k
+        assert step.law.tau_prev == tuple(max(-lim, min(lim, v)) for v, lim in zip(tau, limit))
+    # A good effort, joints named in reverse order: handed in before the law computes.
+    seen = []
+    original = step.law.compute
+
+    def spy(*args):
+        seen.append(step.law.tau_prev)
+        return original(*args)
+
+    step.law.compute = spy
+    step.step(tuple(reversed(NAMES)), (-1.0, 1.0), (0.0, 0.0), 4, effort=[-7.5, 12.25])
+    assert seen == [(12.25, -7.5)] and step.counters['effort_ignored'] == 3
+    other = make_step(scenario, 'nnftsmc')
+    other.step(NAMES, Q, DQ, 0, effort=[math.nan, 0.0])
+    assert other.counters['effort_ignored'] == 0

@@ -1,13 +1,15 @@
 """The non-learned expert as a law: tde_nnftsmc (NNFTSMC + time-delay estimate + reaching)."""
 
+import dataclasses
 import math
 
-from nnftsmc_ros.arm.dynamics import ArmParameters, ARRAY_OPS, NominalModel
+from nnftsmc_ros.arm.dynamics import ArmParameters, ARRAY_OPS, NominalModel, Plant
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.controllers import (DEFAULT_GAINS, LAW_NAMES, LAWS, make_law,
                                              nnftsmc_kernel, validate_gains)
 from nnftsmc_ros.control.simulate import build_law, run_episode
-from nnftsmc_ros.learning.compensator import CompensatorDesign, needed_compensation
+from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
+                                              needed_compensation)
 from nnftsmc_ros.learning.live import RewardWeights
 from nnftsmc_ros.learning.training import LAW_GAINS, Randomisation, VecArms
 import numpy as np
@@ -54,11 +56,18 @@ def test_tde_nnftsmc_cancels_known_d():
     assert tau == pytest.approx((base[0] + a[0], base[1] + a[1]), abs=1e-6)
 
 
-def test_equals_the_training_expert():
-    """Tick by tick, the law's compensation is the expert of learning.training (one arm)."""
-    sc = load_scenario()
+@pytest.mark.parametrize('limit', [None, (400.0, 200.0)])
+def test_equals_the_training_expert(limit):
+    """
+    Tick by tick, the law's compensation is the expert of learning.training (one arm).
+
+    Also with the plant's torque limit (the t = 0 spike of the default scenario is clamped):
+    the law's estimate from its clamped output equals the training arms' from the applied
+    torque.
+    """
+    sc = dataclasses.replace(load_scenario(), torque_limit=limit)
     env = VecArms(1, sc.dt, CompensatorDesign(), LAW_GAINS, Randomisation(p_default=1.0),
-                  RewardWeights(), seed=3)
+                  RewardWeights(), seed=3, torque_limit=limit)
     env.reset()
     # Make the batch arm the default scenario's arm exactly.
     env.plant.reset(np.zeros((1, 2)), np.zeros((1, 2)))
@@ -105,3 +114,81 @@ def test_non_finite_state_gives_no_nan_torque_from_the_estimate():
     law.compute(0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     law.compute(0.001, (0.0, 0.0), (float('nan'), 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     assert law.compensation == (0.0, 0.0)
+
+
+def _saturated_run(name, known_limit, measured, limit=(45.0, 45.0), n=1000):
+    """
+    Run a law from 1 rad off on an arm with a low torque limit; return the estimate errors.
+
+    Returns |D_tde - D| (N m, worse joint) on every tick that follows a clamped one, D the
+    true lumped uncertainty G + F + tau_d at the start of that clamped tick (rho^ = rho).
+    ``known_limit``: the law is told the plant's limit; ``measured``: it is handed the
+    applied torque after each tick (as run_episode and the controller node do).
+    """
+    params, dt = ArmParameters(), 0.001
+    nominal = NominalModel.from_params(params)
+    comp = None
+    if name == 'ddpg_nnftsmc':
+        comp = Compensator(ActorWeights.random(seed=1))
+    law = make_law(name, nominal, dt, compensator=comp,
+                   torque_limit=limit if known_limit else None)
+    plant = Plant(params, dt, limit)
+    plant.reset((1.0, 0.0), (0.0, 0.0))
+    errors, d_true, clamped = [], None, False
+    for k in range(n):
+        t = k * dt
+        x = plant.x
+        tau = law.compute(t, (x[0], x[1]), (x[2], x[3]), (math.sin(t),) * 2,
+                          (math.cos(t),) * 2, (-math.sin(t),) * 2)
+        d_hat = comp.d_hat if comp is not None else law.d_hat
+        if clamped:  # this tick's estimate covers the clamped tick before it
+            errors.append(max(abs(d_hat[0] - d_true[0]), abs(d_hat[1] - d_true[1])))
+        applied = plant.step(*tau)
+        clamped = applied != (float(tau[0]), float(tau[1]))
+        if measured:
+            law.set_applied(*applied)
+        acc = plant.model.acceleration(x[0], x[1], x[2], x[3], 0.0, 0.0)
+        m11, m12, m22, cd1, cd2 = nominal.terms(x[1], x[2], x[3])
+        d_true = (-(m11 * acc[0] + m12 * acc[1]) - cd1, -(m12 * acc[0] + m22 * acc[1]) - cd2)
+    return np.array(errors)
+
+
+@pytest.mark.parametrize('law', ['tde_nnftsmc', 'ddpg_nnftsmc'])
+def test_estimate_at_the_torque_limit_does_not_wind_up(law):
+    """
+    At the torque limit D_tde uses the applied (clamped) torque and stays on the true D.
+
+    45 N m on both joints from 1 rad off: the commands are clamped for hundreds of ticks.
+    Whether the law clamps its own output to the limit it knows or is handed the applied
+    torque, the estimate stays within a few N m of D (the median within 0.5 N m); with
+    neither (the estimate from the command, the behaviour before) it is off by the clipped
+    excess, which grows tick by tick: the same check fails there.
+    """
+    known = _saturated_run(law, known_limit=True, measured=False)
+    handed = _saturated_run(law, known_limit=False, measured=True)
+    wound = _saturated_run(law, known_limit=False, measured=False)
+    assert len(known) > 300 and len(wound) > 300
+    np.testing.assert_array_equal(known, handed)  # the two ways give the same estimate
+    assert np.median(known) < 0.5 and known.max() < 10.0
+    assert np.median(wound) > 10.0 and wound.max() > 100.0
+
+
+def test_set_applied_ignores_non_finite_and_keeps_the_clamped_output():
+    """tau_prev: the output clamped to the known limit; a finite applied torque replaces it."""
+    nominal = NominalModel.from_params(ArmParameters())
+    law = make_law('tde_nnftsmc', nominal, 0.001, torque_limit=(5.0, 3.0))
+    tau = law.compute(0.0, (1.0, -1.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    assert abs(tau[0]) > 5.0 and abs(tau[1]) > 3.0  # far off: the output exceeds the limit
+    assert law.tau_prev == (math.copysign(5.0, tau[0]), math.copysign(3.0, tau[1]))
+    assert not law.set_applied(math.nan, 1.0) and law.tau_prev[0] == math.copysign(5.0, tau[0])
+    assert law.set_applied(1.5, -2.5) and law.tau_prev == (1.5, -2.5)
+    unlimited = make_law('tde_nnftsmc', nominal, 0.001)
+    assert unlimited.compute(0.0, (1.0, -1.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0),
+                             (0.0, 0.0)) == unlimited.tau_prev
+
+
+def test_build_law_knows_the_scenario_limit():
+    """build_law hands the scenario's plant.torque_limit to the law (default [400, 200])."""
+    sc = load_scenario()
+    assert build_law(sc, 'tde_nnftsmc').torque_limit == (400.0, 200.0)
+    assert build_law(sc, 'ddpg_nnftsmc').torque_limit == sc.torque_limit

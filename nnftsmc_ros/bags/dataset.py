@@ -33,7 +33,9 @@ Pairing and reconstruction (see ``doc/train_from_bags.md``):
   scenario's nominal model rho^ = (1 + model_error) rho), and the action is
   u_k = clip((tau_k - tau_base_k) / a_max, -1, 1): bags of any law are off-policy data;
 - d_hat_k is the time-delay estimate over [t_k-1, t_k] from q2, dq of k - 1, dq of k and
-  tau_k-1 (0 at k = 0, as after a compensator reset); u_prev_k = u_k-1 (0 at k = 0).
+  the torque applied over that step (the effort of state k, clamped at the torque limit as
+  the controller's estimate uses it; tau_k-1 where state k has no effort) (0 at k = 0, as
+  after a compensator reset); u_prev_k = u_k-1 (0 at k = 0).
 
 A transition t -> t+1 needs Gamma_t, Gamma_t+1 and tau_t; ticks that miss a state, a
 reference or a torque break the chain and the transitions that need them are dropped and
@@ -418,8 +420,11 @@ def episode_rows(episode, scenario, design=CompensatorDesign(), gains=None, ddqd
         u = np.clip(raw_u, -1.0, 1.0)
         d_hat = np.zeros((n, 2))
         if n > 1:
+            # The estimate uses the torque applied (the next state's effort: clamped at the
+            # torque limit), as the controller does; the command where no effort is known.
+            tau_app = np.where(np.isfinite(nxt_eff), nxt_eff, tau)
             d1, d2 = tde_estimate(nominal, q[:-1, 1], dq[:-1, 0], dq[:-1, 1], dq[1:, 0],
-                                  dq[1:, 1], tau[:-1, 0], tau[:-1, 1], dt, ARRAY_OPS)
+                                  dq[1:, 1], tau_app[:-1, 0], tau_app[:-1, 1], dt, ARRAY_OPS)
             d_hat[1:] = np.stack([d1, d2], axis=1)
     u_prev = np.zeros((n, 2))
     u_prev[1:] = u[:-1]

@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
+from ..arm.limits import clamp_torque, parse_torque_limit
 
 LAW_NAMES = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc', 'tde_nnftsmc')
 
@@ -228,6 +229,10 @@ class ControlLaw:
     """
 
     name = ''
+    #: Per-joint torque limit of the plant that the law assumes, N m (None: unknown, no
+    #: limit); set by :func:`make_law`.  Laws with a time-delay estimate use it (see
+    #: :class:`AppliedTorque`).
+    torque_limit = None
 
     def __init__(self, nominal, dt, gains=None):
         """Validate the gains and reset the law's state."""
@@ -367,7 +372,44 @@ class NNFTSMC(ControlLaw):
         return tau1, tau2
 
 
-class DDPGNNFTSMC(NNFTSMC):
+class AppliedTorque:
+    """
+    The torque applied over the last tick, for a time-delay estimate of D (eq. 2).
+
+    The estimate D_tde = tau_prev - M~ ddq - C~ dq must use the torque the arm actually got.
+    Beyond the plant's torque limit the applied torque is the clamped command, not the law's
+    output: with the output, D_tde over-estimates D by the clipped excess each tick, the law
+    adds it to the next command and the estimate winds up (the command runs away while the
+    arm sits at the limit).  So ``tau_prev`` is, in order of preference:
+
+    1. the measured applied torque, handed in by :meth:`set_applied` before the tick (the
+       headless loop passes the plant's clamped torque; the controller node passes the
+       ``effort`` of the /joint_states message, which arm_sim fills with the torque applied
+       over the step that ended at that state);
+    2. otherwise the law's own output clamped to :attr:`ControlLaw.torque_limit` (the
+       scenario's ``plant.torque_limit``, the clamp the law knows from its scenario);
+       with no limit known, the output itself.
+    """
+
+    def _keep_output(self, tau1, tau2):
+        """Record this tick's output, clamped to the known limit, as the next tau_prev."""
+        self.tau_prev = clamp_torque(tau1, tau2, self.torque_limit)[0]
+
+    def set_applied(self, tau1, tau2):
+        """
+        Use (tau1, tau2), N m, the torque applied over the last tick, as tau_prev.
+
+        Call it between two ticks (before :meth:`compute`).  Non-finite values are ignored
+        (the clamped output stays); returns whether the values were taken.
+        """
+        tau1, tau2 = float(tau1), float(tau2)
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            return False
+        self.tau_prev = (tau1, tau2)
+        return True
+
+
+class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     """
     DDPG-NNFTSMC: the NNFTSMC law plus a learned compensation torque (section 3.2).
 
@@ -427,7 +469,7 @@ class DDPGNNFTSMC(NNFTSMC):
                 a1 = a2 = 0.0  # a broken compensator never reaches the arm
             self.compensation = (a1, a2)
             tau1, tau2 = tau1 + a1, tau2 + a2
-        self.tau_prev = (tau1, tau2)
+        self._keep_output(tau1, tau2)
         return tau1, tau2
 
     def diagnostics(self):
@@ -452,7 +494,7 @@ _RULES.update({
 })
 
 
-class TDENNFTSMC(NNFTSMC):
+class TDENNFTSMC(AppliedTorque, NNFTSMC):
     """
     TDE-NNFTSMC: NNFTSMC with a time-delay estimate of D and a designed reaching term.
 
@@ -469,9 +511,11 @@ class TDENNFTSMC(NNFTSMC):
         e2_ref(e1) = -(lambda_l e1 + (lambda_s - lambda_l) e_c tanh(e1 / e_c))        rad/s
         a_j   = a_max_j tanh(a*_j / a_max_j)                                         N m
 
-    with tau_prev the law's own output of the last tick (N m; the law does not know a plant
-    torque limit), kv = (400, 200) N m s/rad, lambda_s = 25 1/s, lambda_l = 1.5 1/s,
-    e_c = 0.01 rad, a_max = (400, 200) N m.  D_tde = 0 on the first tick after a reset.
+    with tau_prev the torque applied over the last tick (N m; :class:`AppliedTorque`: the
+    measured one if handed in, else the law's output clamped to the known torque limit, so
+    that the estimate does not wind up at the limit), kv = (400, 200) N m s/rad,
+    lambda_s = 25 1/s, lambda_l = 1.5 1/s, e_c = 0.01 rad, a_max = (400, 200) N m.
+    D_tde = 0 on the first tick after a reset.
     With the exact nominal model (rho^ = rho) and a D that is constant over the tick,
     D_tde = D exactly, so the law cancels D (test_tde_nnftsmc_cancels_known_d).
     """
@@ -514,7 +558,7 @@ class TDENNFTSMC(NNFTSMC):
             a1 = a2 = 0.0  # a non-finite estimate (bad input) never reaches the arm
         self.compensation = (a1, a2)
         tau1, tau2 = tau1 + a1, tau2 + a2
-        self.tau_prev = (tau1, tau2)
+        self._keep_output(tau1, tau2)
         return tau1, tau2
 
     def diagnostics(self):
@@ -525,13 +569,22 @@ class TDENNFTSMC(NNFTSMC):
 LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC, TDENNFTSMC)}
 
 
-def make_law(name, nominal, dt, gains=None, compensator=None):
-    """Return the control law ``name`` (one of :data:`LAW_NAMES`)."""
+def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None):
+    """
+    Return the control law ``name`` (one of :data:`LAW_NAMES`).
+
+    ``torque_limit`` (N m, a number or one per joint; None: unknown) is the plant's limit the
+    law assumes (:class:`AppliedTorque`: the time-delay estimate of tde_nnftsmc and
+    ddpg_nnftsmc uses the clamped torque when no measured one is handed in).
+    """
     if name not in LAWS:
         raise ValueError(f'unknown control law {name!r}; expected one of {", ".join(LAW_NAMES)}')
     if name == 'ddpg_nnftsmc':
-        return DDPGNNFTSMC(nominal, dt, gains, compensator)
-    return LAWS[name](nominal, dt, gains)
+        law = DDPGNNFTSMC(nominal, dt, gains, compensator)
+    else:
+        law = LAWS[name](nominal, dt, gains)
+    law.torque_limit = parse_torque_limit(torque_limit)
+    return law
 
 
 def nnftsmc_batch(gains, nominal, q2, dq1, dq2, e11, e12, e21, e22, ddqd1, ddqd2):

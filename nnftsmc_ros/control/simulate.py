@@ -67,9 +67,14 @@ def read_csv(path):
 
 
 def build_law(scenario, name, gains=None, compensator=None):
-    """Return the law ``name`` with the scenario's nominal model rho^ = (1 + err) rho."""
+    """
+    Return the law ``name`` with the scenario's nominal model rho^ = (1 + err) rho.
+
+    The law is told the scenario's ``plant.torque_limit`` (the time-delay estimate of
+    tde_nnftsmc / ddpg_nnftsmc uses the clamped torque, ``controllers.AppliedTorque``).
+    """
     nominal = NominalModel.from_params(scenario.params, scenario.model_error)
-    return make_law(name, nominal, scenario.dt, gains, compensator)
+    return make_law(name, nominal, scenario.dt, gains, compensator, scenario.torque_limit)
 
 
 def build_plant(scenario):
@@ -84,7 +89,9 @@ def run_episode(scenario, law, progress=None, steps=None):
     Run ``law`` on ``scenario`` headless and return the :class:`Episode`.
 
     ``progress(k, n)`` is called every 1000 ticks if given.  A law that produces a
-    non-finite torque ends the run there (``diverged_at`` = that time, rows truncated).
+    non-finite torque ends the run there (``diverged_at`` = that time, rows truncated).  A law
+    with ``set_applied`` (a time-delay estimate) is handed the torque the plant applied (the
+    clamped one) after each tick, as the controller node hands it the state's effort.
     """
     plant = build_plant(scenario)
     law.reset()
@@ -96,6 +103,7 @@ def run_episode(scenario, law, progress=None, steps=None):
     sample = scenario.reference.sample
     clock = time.perf_counter_ns
     diverged = None
+    set_applied = getattr(law, 'set_applied', None)
     start = time.perf_counter()
     k = 0
     for k in range(n):
@@ -110,6 +118,8 @@ def run_episode(scenario, law, progress=None, steps=None):
         except ValueError:
             diverged = t
             break
+        if set_applied is not None:
+            set_applied(tau1, tau2)
         rows[k] = (t, x[0], x[1], x[2], x[3], tau1, tau2, qd[0], qd[1], dqd[0], dqd[1])
         s[k] = law.s
         if progress is not None and k % 1000 == 0:

@@ -29,6 +29,8 @@ from .record import EpisodeRecord
 from .simulate import build_law
 from .state_check import (check_age, check_joint_state, EPISODE, MAX_JUMP_S, max_tick,
                           Rejected, REPEAT, RESYNC, Timeline)
+from ..arm.limits import MAX_TORQUE
+from ..names import JOINT_NAMES
 
 #: Entries of the ``~/state`` diagnostics vector, in order.  e1 = q - q_d (rad),
 #: e2 = dq - dq_d (rad/s), a = DDPG compensation (N m, 0 for the other laws),
@@ -44,7 +46,8 @@ COMMAND, REPEATED, SAFE, REJECTED = 'command', 'repeat', 'safe', 'rejected'
 COUNTERS = ('states', 'ticks', 'commands', 'rejected_size', 'rejected_names', 'rejected_nonfinite',
             'rejected_out_of_bounds', 'rejected_tick', 'rejected_stale', 'rejected_jump',
             'resynced', 'repeated', 'nonfinite_torque', 'torque_out_of_bounds', 'law_errors',
-            'faults', 'fault_ticks', 'callback_errors', 'episodes', 'waiting_weights')
+            'faults', 'fault_ticks', 'callback_errors', 'episodes', 'waiting_weights',
+            'effort_ignored')
 #: Compute times kept for the p50 / p99 on /diagnostics.
 COMPUTE_WINDOW = 1000
 
@@ -57,6 +60,25 @@ class Answer:
     def __init__(self, kind, k, tau=None, reason=None, computed=False):
         """Store the answer (``computed``: the law ran this tick)."""
         self.kind, self.k, self.tau, self.reason, self.computed = kind, k, tau, reason, computed
+
+
+def applied_torque(names, effort):
+    """
+    Return the effort (tau1, tau2), N m, in joint order, or None if it is not usable.
+
+    ``names`` are the state's joint names (already checked by ``check_joint_state``: the two
+    joints in either order); usable = exactly 2 finite values within ``MAX_TORQUE``.
+    """
+    if len(effort) != 2:
+        return None
+    tau = (effort[0], effort[1]) if names[0] == JOINT_NAMES[0] else (effort[1], effort[0])
+    try:
+        tau = (float(tau[0]), float(tau[1]))
+    except (TypeError, ValueError):
+        return None
+    if not (abs(tau[0]) <= MAX_TORQUE and abs(tau[1]) <= MAX_TORQUE):  # NaN fails too
+        return None
+    return tau
 
 
 def load_checkpoint_compensator(scenario, path):
@@ -187,11 +209,17 @@ class ControllerStep:
         return True, '', plan
 
     # ------------------------------------------------------------------ the tick
-    def step(self, names, position, velocity, k, stamp_ns=0, now_ns=0):
+    def step(self, names, position, velocity, k, stamp_ns=0, now_ns=0, effort=None):
         """
         Answer one joint state (names, positions rad, velocities rad/s) at tick k.
 
         ``stamp_ns`` and ``now_ns`` (the caller's clock) serve the ``max_state_age`` check.
+        ``effort`` (N m, in ``names`` order; arm_sim: the torque applied over the step that
+        ended at this state) is handed to a law with a time-delay estimate
+        (``controllers.AppliedTorque.set_applied``) before it computes; an empty one is
+        ignored, one that is not 2 finite values within ``MAX_TORQUE`` is ignored and counted
+        (``effort_ignored``): the law then uses its own output clamped to the scenario's
+        torque limit.
         Returns an :class:`Answer`: COMMAND (publish ``tau``, the reference and
         :meth:`fill_state`), REPEATED (publish ``tau`` again), SAFE (publish ``tau`` =
         :data:`SAFE_TORQUE` and the reference; a fault is latched) or REJECTED (publish
@@ -227,6 +255,12 @@ class ControllerStep:
             counters['fault_ticks'] += 1
             return self._safe(k, qd, dqd, 0, False)
         law = self.law
+        if effort is not None and len(effort) and hasattr(law, 'set_applied'):
+            applied = applied_torque(names, effort)
+            if applied is None:
+                counters['effort_ignored'] += 1
+            else:
+                law.set_applied(*applied)
         c0 = time.perf_counter_ns()
         try:
             tau1, tau2 = law.compute(t, q, dq, qd, dqd, ddqd)

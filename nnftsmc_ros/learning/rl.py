@@ -217,7 +217,7 @@ def validation_metrics(agents, config):
     env = VecArms(config.validation_arms, b.dt, b.design, b.law_gains,
                   curriculum_ranges(config, 1.0), b.reward,
                   seed=(config.seed + 5000 if config.validation_seed is None
-                        else config.validation_seed))
+                        else config.validation_seed), torque_limit=b.torque_limit)
     obs = env.reset()
     n = int(round(config.validation_s / b.dt))
     se1 = np.zeros((env.n, 2))
@@ -226,11 +226,11 @@ def validation_metrics(agents, config):
     tau_prev = None
     for _ in range(n):
         u = _act(agents, obs)
-        tau = env.tau_base + env.a_max * u
+        obs, _, _ = env.step(u)
+        tau = env.tau_prev  # the torque applied (clamped at the plant's limit, if any)
         if tau_prev is not None:
             tv += np.abs(tau - tau_prev)
         tau_prev = tau
-        obs, _, _ = env.step(u)
         se1 += env.e1 ** 2
         se2 += env.e2 ** 2
     es = np.nan_to_num(np.sqrt(se1 / n), nan=10.0)
@@ -276,7 +276,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     b = config.base
     k = max(1, int(config.decision_period))
     env = VecArms(b.n_envs, b.dt, b.design, b.law_gains, curriculum_ranges(config, 0.0),
-                  b.reward, seed=config.seed + 2)
+                  b.reward, seed=config.seed + 2, torque_limit=b.torque_limit)
     agents = [DDPGAgent(OBS_DIM, 1, config.agent, seed=config.seed + 10 + j) for j in range(2)]
     _load_start(agents, start)
     for agent in agents:

@@ -99,6 +99,10 @@ class TrainConfig:
     reward: RewardWeights = RewardWeights()
     randomisation: Randomisation = Randomisation()
     law_gains: dict = field(default_factory=lambda: dict(LAW_GAINS))
+    torque_limit: tuple = None
+    """Per-joint torque limit of the training plant, N m (None: unlimited, the shipped run;
+    the scenarios' plant default is (400, 200)).  The time-delay feature d_hat is always
+    computed from the torque the plant applied (clamped)."""
 
 
 class VecArms:
@@ -108,11 +112,14 @@ class VecArms:
     ``observe()`` returns Gamma (N, 2, obs_dim) at the current tick; ``step(u)`` applies the
     normalised actions u (N, 2), advances one tick and returns the reward (N, 2), the
     normalised needed compensation u* (N, 2) of the tick just applied (known in hindsight)
-    and the expert's normalised action for the new tick (N, 2).
+    and the expert's normalised action for the new tick (N, 2).  ``torque_limit`` (N m per
+    joint, None: unlimited) clamps the plant's torque; the time-delay estimate d_hat uses the
+    applied (clamped) torque, as the deployed law does (``controllers.AppliedTorque``).
     """
 
-    def __init__(self, n, dt, design, gains, ranges, reward, seed=0):
+    def __init__(self, n, dt, design, gains, ranges, reward, seed=0, torque_limit=None):
         self.n, self.dt = int(n), float(dt)
+        self.torque_limit = torque_limit
         self.design, self.ranges, self.reward = design, ranges, reward
         self.gains = validate_gains('ddpg_nnftsmc', gains)
         self.rng = np.random.default_rng(seed)
@@ -130,7 +137,7 @@ class VecArms:
         err = np.where(default & (rng.random(n) < 0.5), 0.0, rng.uniform(*r.model_error, n))
         params = [ArmParameters(payload_scale=p, friction=f, disturbance_amplitude=d)
                   for p, f, d in zip(payload, friction, dist)]
-        self.plant = BatchPlant(params, self.dt)
+        self.plant = BatchPlant(params, self.dt, self.torque_limit)
         rho = np.array([p.rho() for p in params]).T
         self.nominal = NominalModel(tuple((1.0 + err) * rho))
         # References: q_d = offset + sum_k A_k sin(w_k t + phi_k), K = 3 terms per joint.
@@ -246,7 +253,8 @@ def validation_cost(agents, config):
     mean over arms and joints of RMS e1 / 0.01 rad + RMS e2 / 0.1 rad/s.
     """
     env = VecArms(config.validation_arms, config.dt, config.design, config.law_gains,
-                  config.randomisation, config.reward, seed=config.seed + 1000)
+                  config.randomisation, config.reward, seed=config.seed + 1000,
+                  torque_limit=config.torque_limit)
     obs = env.reset()
     n = int(round(config.validation_s / config.dt))
     se1 = np.zeros((env.n, 2))
@@ -291,7 +299,7 @@ def train(config=TrainConfig(), progress=None):
     rng = np.random.default_rng(config.seed + 1)
     design = config.design
     env = VecArms(config.n_envs, config.dt, design, config.law_gains, config.randomisation,
-                  config.reward, seed=config.seed + 2)
+                  config.reward, seed=config.seed + 2, torque_limit=config.torque_limit)
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
     buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(2)]

@@ -1,7 +1,9 @@
 """
 The controller node: a core control law answering every /joint_states (thin layer).
 
-Tick logic (checks, timeline, law, fault latch, record): :mod:`nnftsmc_ros.control.step`;
+Tick logic (checks, timeline, law, fault latch, record): :mod:`nnftsmc_ros.control.step`
+(the state's ``effort``, the torque arm_sim applied over the last step, feeds the time-delay
+estimate of tde_nnftsmc / ddpg_nnftsmc);
 parameters: :mod:`nnftsmc_ros.control.parameters`.  Per answered state (stamp k dt) it
 publishes, in order, ``/effort_controller/commands`` ([tau1, tau2] N m), ``/reference`` (q_d
 rad, dq_d rad/s, the state's stamp) and ``~/state`` (:data:`STATE_LAYOUT`; not while a fault
@@ -170,7 +172,7 @@ class Controller(Node):
         now_ns = self.get_clock().now().nanoseconds if self.core.max_state_age > 0.0 else 0
         faulted = self.core.fault is not None
         ans = self.core.step(msg.name, msg.position, msg.velocity,
-                             stamp_to_tick(stamp, self.dt_ns), stamp_ns, now_ns)
+                             stamp_to_tick(stamp, self.dt_ns), stamp_ns, now_ns, msg.effort)
         if ans.kind == REJECTED:
             return self._warn(ans.reason.counter, ans.reason.text)
         if ans.computed and self.link is not None:

@@ -135,6 +135,11 @@ def build_parser():
                    help='weight of the (e1/0.1)^2 and (e2/1)^2 reward terms')
     p.add_argument('--reward-du', type=float, default=d.reward.du,
                    help='weight of the action-rate reward term')
+    p.add_argument('--torque-limit', type=float, nargs='+', default=None, metavar='N_M',
+                   help='torque limit of the training plant, N m: one number (both joints) '
+                   'or two (e.g. 400 200, the plant default of the scenarios); default: '
+                   'unlimited '
+                   '(the shipped run)')
     _rl_arguments(p)
     p.add_argument('--output', default=os.path.join('runs', 'ddpg_compensator.npz'),
                    help='checkpoint to write; the shipped checkpoints/ddpg_compensator.npz is '
@@ -164,11 +169,16 @@ def main(argv=None):
     for path in (args.output, args.torch_output):
         if path and os.path.isdir(path):
             raise ValueError(f'output {path!r} is a directory, not a file')
+    from nnftsmc_ros.arm.limits import parse_torque_limit
+    limit = args.torque_limit
+    limit = parse_torque_limit(limit[0] if limit and len(limit) == 1 else limit,
+                               '--torque-limit')
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
     config = dataclasses.replace(
-        TrainConfig(), seed=args.seed, n_envs=args.n_envs, warm_steps=args.warm_steps,
+        TrainConfig(), seed=args.seed, torque_limit=limit, n_envs=args.n_envs,
+        warm_steps=args.warm_steps,
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
         critic_warmup=args.critic_warmup,
         reward=dataclasses.replace(TrainConfig().reward, e1=args.reward_tracking,
