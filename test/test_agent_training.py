@@ -1,6 +1,6 @@
 """A short seeded training run: the trained compensator beats the untrained one."""
 
-from nnftsmc_ros.arm.dynamics import ArmParameters, NominalModel
+from nnftsmc_ros.arm.dynamics import ArmParameters, ARRAY_OPS, NominalModel
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.controllers import nnftsmc_batch
 from nnftsmc_ros.control.simulate import build_law, run_episode
@@ -75,3 +75,51 @@ def test_train_cli_writes_loadable_checkpoint(tmp_path):
     law.set_compensator(Compensator(weights, law.nominal, sc.dt))
     ep = run_episode(sc, law, steps=200)
     assert ep.diverged_at is None and np.all(np.isfinite(ep.tau))
+
+
+def test_vec_arms_with_a_torque_limit_clamp_and_estimate_from_the_applied_torque():
+    """
+    With a torque limit the training arms are clamped and d_hat comes from what was applied.
+
+    A low (60 N m) limit: the arms never get more than the limit, and their time-delay
+    estimate stays within a few N m of the D implied by the applied torque, while an
+    estimate from the command would be off by the clipped excess (> 100 N m here).
+    """
+    cfg = quick_config()
+    env = VecArms(8, cfg.dt, cfg.design, cfg.law_gains, cfg.randomisation, cfg.reward, 5,
+                  torque_limit=(60.0, 60.0))
+    env.reset()
+    clipped = 0
+    worst = excess = 0.0
+    for _ in range(300):
+        x = env.plant.x
+        u = env.expert()
+        command = env.tau_base + env.a_max * u
+        env.step(u)
+        assert np.all(np.abs(env.tau_prev) <= 60.0)
+        clipped += int(np.sum(np.abs(command) > 60.0))
+        excess = max(excess, float(np.abs(command - env.tau_prev).max()))
+        # True D over the tick just applied (rho^ = (1 + err) rho: compare in the plant's
+        # own model, where D_tde - D = the nominal-model error times the acceleration).
+        acc = env.plant.model.acceleration(*x, env.tau_prev[:, 0], env.tau_prev[:, 1],
+                                           ops=ARRAY_OPS)
+        m11, m12, m22, cd1, cd2 = env.nominal.terms(x[1], x[2], x[3], ARRAY_OPS)
+        implied = np.stack([env.tau_prev[:, 0] - m11 * acc[0] - m12 * acc[1] - cd1,
+                            env.tau_prev[:, 1] - m12 * acc[0] - m22 * acc[1] - cd2], axis=1)
+        worst = max(worst, float(np.abs(env.d_hat - implied).max()))
+    assert clipped > 100 and excess > 100.0
+    assert worst < 10.0
+
+
+def test_train_cli_torque_limit(tmp_path):
+    """--torque-limit: one number or two (N m), recorded in the checkpoint; others refused."""
+    out = tmp_path / 'ck.npz'
+    assert train_main(['--warm-steps', '200', '--ddpg-steps', '0', '--n-envs', '4',
+                       '--torque-limit', '400', '200', '--output', str(out), '--no-eval',
+                       '--quiet']) == 0
+    _, meta = load_checkpoint(str(out))
+    assert meta['config']['torque_limit'] == [400.0, 200.0]
+    for bad in (['1', '2', '3'], ['0'], ['nan']):
+        with pytest.raises(ValueError, match='--torque-limit'):
+            train_main(['--warm-steps', '10', '--torque-limit', *bad, '--output',
+                        str(out), '--quiet'])
