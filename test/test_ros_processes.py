@@ -4,6 +4,7 @@ Multi-process tests: arm_sim and controller as the installed executables, over D
 Each test stops every process it started, also when it fails.
 """
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -29,7 +30,8 @@ def _config(name):
     return installed if os.path.isfile(installed) else os.path.join(ROOT, 'config', name)
 
 
-@pytest.mark.parametrize('law', ['nnftsmc', 'rbf_smc', 'tsmc', 'ntsmc', 'ddpg_nnftsmc'])
+@pytest.mark.parametrize('law', ['nnftsmc', 'rbf_smc', 'tsmc', 'ntsmc', 'ddpg_nnftsmc',
+                                 'tde_nnftsmc'])
 def test_lockstep_equals_headless(tmp_path, law):
     """Lockstep over DDS reproduces the headless time series (max abs difference <= 1e-9)."""
     path = write_scenario(tmp_path / 'short.yaml', 0.5,
@@ -150,3 +152,31 @@ def test_lockstep_equals_headless_with_compensator(tmp_path):
     for name in ('q', 'dq', 'tau', 's'):
         assert np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name))) <= 1e-9, name
     assert np.max(np.abs(ros_ep.tau - none.tau)) > 1e-3  # the compensator did act
+
+
+def test_tde_uses_arm_sims_applied_torque_over_ros(tmp_path):
+    """
+    tde_nnftsmc over ROS estimates D from the state's effort (what arm_sim applied).
+
+    arm_sim runs with its own ``torque_limit`` of 45 N m, below the scenario's [400, 200]
+    that the controller knows: the commands are clamped for many ticks, and only the effort
+    tells the controller so.  The run equals the headless loop on a plant with the 45 N m
+    limit (where run_episode hands the law the clamped torque); a law that estimated from its
+    own (400 / 200-clamped) output would follow another trajectory.
+    """
+    path = write_scenario(tmp_path / 'far.yaml', 0.5,
+                          initial_state={'position': [1.0, 0.0], 'velocity': [0.0, 0.0]})
+    ros_ep = run_ros_episode(path, 'tde_nnftsmc', timeout=60.0,
+                             extra_sim_params={'torque_limit': 45.0},
+                             workdir=str(tmp_path / 'run'))
+    scenario = load_scenario(path)
+    low = dataclasses.replace(scenario, torque_limit=(45.0, 45.0))
+    ref = run_episode(low, build_law(scenario, 'tde_nnftsmc'))  # law told [400, 200]
+    assert np.sum(np.abs(ros_ep.extra['controller_tau']) > 45.0) > 100  # clamped often
+    for name in ('q', 'dq', 'tau', 's'):
+        assert np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name))) <= 1e-9, name
+    # Without the applied torque (the law's own output, clamped to 400 / 200) it differs.
+    law = build_law(scenario, 'tde_nnftsmc')
+    law.set_applied = None  # run_episode then hands nothing in
+    blind = run_episode(low, law)
+    assert np.max(np.abs(blind.tau - ref.tau)) > 10.0 and np.max(np.abs(blind.q - ref.q)) > 1e-4
