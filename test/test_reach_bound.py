@@ -37,8 +37,8 @@ def test_double_integrator_formula(v0):
     """2 sqrt(e0 / a) from rest; with an initial speed toward the target, less."""
     assert double_integrator_time(1.0, 4.0) == pytest.approx(1.0)
     t = double_integrator_time(1.0, 30.0, band=0.01, v0=v0)
-    assert t == pytest.approx(_brute_force_double_integrator(1.0, v0, 30.0, 0.01),
-                           abs=1e-4)
+    brute = _brute_force_double_integrator(1.0, v0, 30.0, 0.01)
+    assert t == pytest.approx(brute, abs=1e-4)
 
 
 def test_oracle_on_a_pure_double_integrator():
