@@ -123,3 +123,20 @@ def test_train_cli_torque_limit(tmp_path):
         with pytest.raises(ValueError, match='--torque-limit'):
             train_main(['--warm-steps', '10', '--torque-limit', *bad, '--output',
                         str(out), '--quiet'])
+
+
+def test_train_cli_lambda_large(tmp_path):
+    """--lambda-large sets the design's far slope (1/s) of the expert and the checkpoint."""
+    out = tmp_path / 'ck.npz'
+    assert CompensatorDesign().lambda_large == 1.5
+    assert train_main(['--warm-steps', '200', '--ddpg-steps', '0', '--n-envs', '4',
+                       '--lambda-large', '6', '--output', str(out), '--no-eval',
+                       '--quiet']) == 0
+    _, meta = load_checkpoint(str(out))
+    assert meta['config']['design']['lambda_large'] == 6.0
+    assert CompensatorDesign.from_dict(meta['config']['design']) == CompensatorDesign(
+        lambda_large=6.0)
+    for bad in ('nan', 'inf', '-1'):
+        with pytest.raises(ValueError, match='--lambda-large'):
+            train_main(['--warm-steps', '10', '--lambda-large', bad, '--output', str(out),
+                        '--quiet'])

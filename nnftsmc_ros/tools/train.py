@@ -17,6 +17,7 @@ targets, optimisers) for resuming.
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -135,6 +136,11 @@ def build_parser():
                    help='weight of the (e1/0.1)^2 and (e2/1)^2 reward terms')
     p.add_argument('--reward-du', type=float, default=d.reward.du,
                    help='weight of the action-rate reward term')
+    p.add_argument('--lambda-large', type=float, default=d.design.lambda_large,
+                   metavar='PER_S',
+                   help='slope of the designed reaching reference far from the surface, 1/s '
+                   '(CompensatorDesign.lambda_large: e2_ref = -(lambda_l e1 + (lambda_s - '
+                   'lambda_l) e_c tanh(e1/e_c)), the expert the actor is warm-started on)')
     p.add_argument('--torque-limit', type=float, nargs='+', default=None, metavar='N_M',
                    help='torque limit of the training plant, N m: one number (both joints) '
                    'or two (e.g. 400 200, the plant default of the scenarios); default: '
@@ -173,6 +179,9 @@ def main(argv=None):
     limit = args.torque_limit
     limit = parse_torque_limit(limit[0] if limit and len(limit) == 1 else limit,
                                '--torque-limit')
+    if not (math.isfinite(args.lambda_large) and args.lambda_large >= 0.0):
+        raise ValueError(f'--lambda-large must be a finite slope >= 0 1/s, got '
+                         f'{args.lambda_large!r}')
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
@@ -181,6 +190,7 @@ def main(argv=None):
         warm_steps=args.warm_steps,
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
         critic_warmup=args.critic_warmup,
+        design=dataclasses.replace(TrainConfig().design, lambda_large=args.lambda_large),
         reward=dataclasses.replace(TrainConfig().reward, e1=args.reward_tracking,
                                    e2=args.reward_tracking, du=args.reward_du),
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
