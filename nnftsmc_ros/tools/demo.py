@@ -8,7 +8,8 @@ The main job (``make demo``): learn online over ROS, compare the five laws, writ
    untrained actors, random init, seeded) with the closed-loop publication guard
    (``--guard``, default ``closed_loop``: a new actor pair is published only if headless
    rollouts on guard scenarios, drawn from the training distribution and not the demo's,
-   score it not worse, :mod:`nnftsmc_ros.learning.closed_loop_guard`) and runs
+   score it not worse, :mod:`nnftsmc_ros.learning.closed_loop_guard`; no supervised warm
+   start on top of the shipped checkpoint, so the updates are the DDPG phase) and runs
    ``--episodes`` episodes of the scenario through the ROS graph in lockstep: ``arm_sim``,
    ``controller`` with ``ddpg_nnftsmc`` and ``learn_online`` (transitions out, weights in
    live), and a ``recorder`` writing one bag per episode.  Progress: one line per episode
@@ -390,14 +391,25 @@ def main(argv=None):
                         "(default: the trainer's, 0.2)")
     parser.add_argument('--guard-window', type=float, default=None,
                         help="closed_loop: s per guard rollout (default: the trainer's, 2)")
+    parser.add_argument('--guard-metric-tolerance', type=float, default=0.05,
+                        help='closed_loop: slack on each of E_s, E_v, TV on the scenario '
+                        "files, i.e. the twin (the trainer's default is 0.1; twin and plant "
+                        'ratios differ by up to ~3 points, and an episode may be at most '
+                        '10 %% worse)')
     parser.add_argument('--no-bags', action='store_true', help='do not record bags')
     parser.add_argument('--exploration', type=float, default=0.0,
                         help='exploration noise std on the normalised action during the '
                         'online episodes (eq. 27; 0: the episodes run the deployed actor)')
-    parser.add_argument('--warm-updates', type=int, default=3000,
-                        help="trainer's supervised warm-start steps before DDPG")
+    parser.add_argument('--warm-updates', type=int, default=None,
+                        help="trainer's supervised warm-start steps before DDPG (default: 0 "
+                        'from the shipped checkpoint, which is warm-started already: the '
+                        'episodes run the DDPG phase, eq. 23-26; 3000 with --from-scratch)')
     argv = list(sys.argv[1:] if argv is None else argv)
     ns = parser.parse_args(argv)
+    if ns.warm_updates is None:
+        ns.warm_updates = 3000 if ns.from_scratch else 0
+    if ns.warm_updates < 0:
+        parser.error('--warm-updates must be >= 0')
     controllers = [c.strip() for c in ns.controllers.split(',') if c.strip()]
     bad = [c for c in controllers if c not in LAW_NAMES]
     if bad or ns.episodes < 0:
@@ -409,7 +421,9 @@ def main(argv=None):
     guard_params = [(name, value) for name, value in (('guard_draws', ns.guard_draws),
                                                       ('guard_window', ns.guard_window),
                                                       ('guard_scenario_tolerance',
-                                                       ns.guard_scenario_tolerance))
+                                                       ns.guard_scenario_tolerance),
+                                                      ('guard_metric_tolerance',
+                                                       ns.guard_metric_tolerance))
                     if value is not None]
     started = datetime.datetime.now(datetime.timezone.utc)
     run_dir = os.path.abspath(ns.output or os.path.join('runs', f'{started:%Y%m%d-%H%M%S}'))
@@ -433,7 +447,8 @@ def main(argv=None):
                       'the shipped checkpoint (checkpoints/ddpg_compensator.npz)'}
             if ns.episodes:
                 _say(f'[demo] learning online over ROS: {ns.episodes} episodes from '
-                     f'{online["start_label"]}, guard {ns.guard}')
+                     f'{online["start_label"]}, guard {ns.guard}, warm start '
+                     f'{ns.warm_updates} updates')
                 curve, learned = learn_online(scenario_path, run_dir, ns.episodes, start,
                                               ns.seed, not ns.no_bags, log, ns.exploration,
                                               ns.warm_updates, ns.guard, guard_params)
