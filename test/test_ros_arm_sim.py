@@ -353,7 +353,13 @@ def test_fuzz_command_messages_over_dds(ros, tmp_path):
         assert _finite_states(probe)
 
     one_command()
-    assert handled() >= 40 and len(probe.states) > 1 and _finite_states(probe)
+    assert handled() >= 40 and _finite_states(probe)
+    # Hypothesis may draw no valid command at all (length 2, finite) in 40 examples, so one
+    # is sent here: after the fuzz the loop must still step on a valid command.
+    states = len(probe.states)
+    probe.command([1.0, -1.0])
+    assert ros.spin_until(lambda: len(probe.states) > states, 2.0)
+    assert sim.counters['commands'] >= 1 and _finite_states(probe)
 
 
 def test_callback_failure_counted_node_goes_on(ros, tmp_path):
