@@ -25,7 +25,8 @@ def test_torque_limit_parsing_and_clamp():
     assert parse_torque_limit(None) is None
     for bad, text in ((0.0, 'must be > 0'), (-1.0, 'must be > 0'), (math.nan, 'finite'),
                       (1e6, '<= 100000'), ([1.0], 'list of 2'), ('abc', 'expected a number'),
-                      ([1.0, True], 'x[1]: expected a number')):
+                      ([1.0, True], 'x[1]: expected a number'), (10 ** 400, 'too large'),
+                      ([1.0, -10 ** 400], 'x[1]: must be finite')):
         with pytest.raises(ValueError, match=re.escape(text)):
             parse_torque_limit(bad, 'x')
     assert clamp_torque(500.0, -300.0, (400.0, 200.0)) == ((400.0, -200.0), True)

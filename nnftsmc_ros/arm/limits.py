@@ -29,7 +29,10 @@ N_JOINTS = 2
 def _finite_number(value, field):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f'{field}: expected a number, got {value!r}')
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an int beyond the float range (YAML has no size limit)
+        raise ValueError(f'{field}: must be finite, got a too large integer') from None
     if not math.isfinite(value):
         raise ValueError(f'{field}: must be finite, got {value!r}')
     return value
