@@ -35,18 +35,24 @@ class FillingFile(io.FileIO):
         return super().write(data)
 
 
-@pytest.fixture
-def small_disk(monkeypatch):
-    """Make the writer's .mcap files live on a 'disk' whose free bytes the test sets."""
-    budget = {'bytes': 10**9}
+def patch_mcap_files(monkeypatch, make):
+    """Make the writer open the .mcap files it writes as ``make(path, raw mode)``."""
     real_open = builtins.open
 
     def fake_open(path, mode='r', *args, **kwargs):
         if str(path).endswith('.mcap') and 'b' in mode and ('x' in mode or 'w' in mode):
-            return io.BufferedWriter(FillingFile(path, mode.replace('b', ''), budget))
+            return make(path, mode.replace('b', ''))
         return real_open(path, mode, *args, **kwargs)
 
     monkeypatch.setattr(writer_module, 'open', fake_open, raising=False)
+
+
+@pytest.fixture
+def small_disk(monkeypatch):
+    """Make the writer's .mcap files live on a 'disk' whose free bytes the test sets."""
+    budget = {'bytes': 10**9}
+    patch_mcap_files(monkeypatch,
+                     lambda path, mode: io.BufferedWriter(FillingFile(path, mode, budget)))
     return budget
 
 
@@ -144,14 +150,8 @@ def test_disk_full_mid_chunk_counts_the_messages_that_landed(monkeypatch, tmp_pa
     tmpfs of test_recorder_process).  Lost is the rest.
     """
     budget = {'bytes': free, 'freed': freed}
-    real_open = builtins.open
-
-    def fake_open(path, mode='r', *args, **kwargs):
-        if str(path).endswith('.mcap') and 'b' in mode and ('x' in mode or 'w' in mode):
-            return FreedAtClose(ShortWriteFile(path, mode.replace('b', ''), budget), budget)
-        return real_open(path, mode, *args, **kwargs)
-
-    monkeypatch.setattr(writer_module, 'open', fake_open, raising=False)
+    patch_mcap_files(monkeypatch, lambda path, mode: FreedAtClose(
+        ShortWriteFile(path, mode, budget), budget))
     out = tmp_path / 'short'
     writer = bag.BagWriter(out, compression='none', chunk_size=4096, retry_period=1e9)
     writer.add_topic(TOPIC, TYPE)

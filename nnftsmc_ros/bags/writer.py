@@ -4,13 +4,12 @@ import os
 import time
 from typing import Dict, List, Optional
 
-from mcap.records import Message
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 import yaml
 
 from .errors import BagError, BagWriteError
 from .metadata import bag_information, TopicInfo, write_metadata
-from .reader import FileScanner, ReadReport
+from .reader import BagReader
 from .schema import normalize_type_name, qos_to_yaml, resolve_schema, type_hash
 
 _COMPRESSIONS = {
@@ -317,7 +316,7 @@ class BagWriter:
 
         A failed write can still have put part of the chunk in progress on the disk (a
         chunk whose message index did not fit, a buffer pushed out by ``close``), so the
-        file is read back once (:class:`FileScanner`, tolerant of the truncated tail) and
+        file is read back once (:meth:`BagReader.scan`, tolerant of the truncated tail) and
         the pending messages found in it count as written, the others as lost.
         """
         self._disk_errors += 1
@@ -344,14 +343,12 @@ class BagWriter:
     @staticmethod
     def _held_in_file(path: str) -> Dict[str, int]:
         """Return the messages per topic that one (possibly truncated) file holds."""
-        scanner = FileScanner(path, ReadReport())
-        held: Dict[str, int] = {}
-        for record in scanner.records():
-            if isinstance(record, Message):
-                channel = scanner.channels.get(record.channel_id)
-                if channel is not None:
-                    held[channel.topic] = held.get(channel.topic, 0) + 1
-        return held
+        try:
+            info = BagReader(path).scan()
+        except BagError:  # the file is gone: it holds nothing
+            return {}
+        return {t['topic_metadata']['name']: int(t['message_count'])
+                for t in info['topics_with_message_count']}
 
     def _retry(self) -> bool:
         """Try a new split file after a disk error (every ``retry_period`` s); True: resumed."""
