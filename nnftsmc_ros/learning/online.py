@@ -38,6 +38,7 @@ import time
 import numpy as np
 
 from .agent import DDPGAgent, DDPGConfig
+from .closed_loop_guard import ClosedLoopConfig, ClosedLoopGuard, Decision, Evaluation
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
 from .live import (add_rows_to_buffers, check_rows, ROW, transition_source,
@@ -49,6 +50,10 @@ from ..names import GUARDS
 #: The DDPG hyper-parameters of online training (the trainer node's parameter defaults).
 ONLINE_DDPG = DDPGConfig(actor_lr=1e-5, bc_weight=20.0, grad_clip=1.0, policy_delay=2,
                          target_noise=0.02, q_normalise=True, logit_bound=3.0)
+
+
+#: The closed-loop guard's defaults: the ``guard_*`` fields below take theirs from it.
+_CLOSED_LOOP = ClosedLoopConfig()
 
 
 @dataclass(frozen=True)
@@ -67,12 +72,12 @@ class OnlineConfig:
     guard: str = 'bc'
     guard_tolerance: float = 0.0
     guard_rollback: bool = True
-    guard_draws: int = 8
-    guard_seed: int = 1000
-    guard_scenarios: tuple = ()
-    guard_window: float = 2.0
-    guard_scenario_tolerance: float = 0.2
-    guard_metric_tolerance: float = 0.1
+    guard_draws: int = _CLOSED_LOOP.draws
+    guard_seed: int = _CLOSED_LOOP.seed
+    guard_scenarios: tuple = _CLOSED_LOOP.scenarios
+    guard_window: float = _CLOSED_LOOP.window_s
+    guard_scenario_tolerance: float = _CLOSED_LOOP.scenario_tolerance
+    guard_metric_tolerance: float = _CLOSED_LOOP.metric_tolerance
     guard_async: bool = False
     resume_newest: bool = True
     ddpg: DDPGConfig = ONLINE_DDPG
@@ -96,7 +101,6 @@ class OnlineConfig:
 
     def closed_loop_config(self):
         """Return the :class:`.closed_loop_guard.ClosedLoopConfig` of the guard_* fields."""
-        from .closed_loop_guard import ClosedLoopConfig
         scenarios = self.guard_scenarios
         scenarios = (scenarios,) if isinstance(scenarios, str) else tuple(
             str(p) for p in scenarios or () if str(p))
@@ -286,7 +290,6 @@ class OnlineTrainer:
         self._pool = None
         self.guard_times = []  # s per closed-loop check (the last 50)
         if self.guard == 'closed_loop':
-            from .closed_loop_guard import ClosedLoopGuard
             self.closed_loop = ClosedLoopGuard(config.closed_loop_config())
             self.guard_async = bool(config.guard_async)
         self.updates = 0
@@ -589,7 +592,6 @@ class OnlineTrainer:
             self.counters['training_errors'] += 1
             self.last_error = f'closed-loop guard failed: {type(exc).__name__}: {exc}'
             self._log('error', self.last_error)
-            from .closed_loop_guard import Decision, Evaluation
             bad = Evaluation(np.full((1, 2), np.inf), [], 0.0, self.last_error)
             decision = Decision('', bad, bad, {}, 0.0)
         if self._guard_finish(ctx, decision):
