@@ -199,3 +199,18 @@ def test_train_never_overwrites_the_shipped_checkpoint_by_default(tmp_path, caps
     assert cli.run_verb('train', ['--output', str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert 'missing.yaml' in err and 'is a directory' in err and 'Traceback' not in err
+
+
+@pytest.mark.parametrize('tail', ['', "raise ImportError('as numpy does')"])
+def test_ctrl_c_while_a_verb_loads_is_an_interruption(tmp_path, monkeypatch, capsys, tail):
+    """A SIGINT in the verb's import: 'interrupted', 130, even if it became an ImportError."""
+    (tmp_path / 'slow_verb.py').write_text(
+        'import os\nimport signal\nos.kill(os.getpid(), signal.SIGINT)\n' + tail + '\n'
+        'def main(argv=None):\n    return 0\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(cli.VERBS, 'slow', ('slow_verb',) + tuple(cli.VERBS['train'][1:]))
+    monkeypatch.delitem(sys.modules, 'slow_verb', raising=False)
+    assert cli.run_verb('slow', []) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == 'nnftsmc slow: interrupted' and 'cannot load' not in err
+    assert cli._import_holding_sigint('os')[2] is False  # the holder is gone after each import

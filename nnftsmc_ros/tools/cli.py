@@ -20,6 +20,7 @@ import argparse
 import copy
 import importlib
 import os
+import signal
 import sys
 from typing import Callable, List, Optional
 
@@ -141,17 +142,43 @@ def run_verb(verb: str, argv: List[str]) -> int:
     saved = sys.argv[0]
     sys.argv[0] = prog  # argparse's default prog
     try:
-        try:
-            module = importlib.import_module(VERBS[verb][0])
-        except ImportError as err:
-            sys.stderr.write(f'{prog}: error: cannot load {VERBS[verb][0]}: {err}\n')
-            return 1
-        except KeyboardInterrupt:  # Ctrl-C while the verb's module (numpy, torch) loads
+        module, error, interrupted = _import_holding_sigint(VERBS[verb][0])
+        if interrupted:  # Ctrl-C while the verb's module (numpy, torch) loaded
             sys.stderr.write(f'{prog}: interrupted\n')
             return 130
+        if error is not None:
+            sys.stderr.write(f'{prog}: error: cannot load {VERBS[verb][0]}: {error}\n')
+            return 1
         return run_tool(module.main, argv, prog)
     finally:
         sys.argv[0] = saved
+
+
+def _import_holding_sigint(name):
+    """
+    Import module ``name`` with SIGINT held, as the launcher holds it for the entry point.
+
+    Return (module or None, ImportError or None, whether a SIGINT came meanwhile).  A
+    KeyboardInterrupt raised inside an import can come out as another error (numpy's C
+    extensions turn it into an ImportError: 'PyCapsule_Import could not import module
+    "datetime"'), so the signal is kept and answered once the import is over.
+    """
+    held = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda signum, _frame: held.append(signum))
+    except ValueError:  # not the main thread: signals are not this thread's to hold
+        previous = None
+    module = error = None
+    try:
+        module = importlib.import_module(name)
+    except ImportError as err:
+        error = err
+    except KeyboardInterrupt:  # a handler of the imported code raised it
+        held.append(signal.SIGINT)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    return module, error, bool(held)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
