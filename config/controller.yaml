@@ -11,6 +11,7 @@ controller:
     exploration_sigma: 0.05    # learn_online: exploration noise std (normalised action)
     max_state_age: 0.0         # s; reject older states by the node clock (0: off)
     fault_torque: 10000.0      # N m; |tau| above it (or non-finite) latches a fault: zero torque until ~/reset
+    max_loop_delay: 2.0        # periods; median command delay (state effort) at which a = 0 (0: never)
     diagnostics_period: 1.0    # s between two /diagnostics messages (steady clock); 0: none
     publish_reference: true
     publish_state: true        # ~/state diagnostics

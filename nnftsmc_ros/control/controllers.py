@@ -472,6 +472,16 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         self._keep_output(tau1, tau2)
         return tau1, tau2
 
+    def forget_estimate(self):
+        """
+        Forget the compensator's tick memory (time-delay estimate, a_prev), as after a reset.
+
+        For a controller that did not run this law for a while (:mod:`.loop_delay`): no
+        estimate then spans the ticks it did not see.
+        """
+        if self.compensator is not None and hasattr(self.compensator, 'reset'):
+            self.compensator.reset()
+
     def diagnostics(self):
         """Return s, the compensation (N m) and the compensator's compute time (us)."""
         return {'s': self.s, 'compensation': self.compensation,
@@ -560,6 +570,10 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
         tau1, tau2 = tau1 + a1, tau2 + a2
         self._keep_output(tau1, tau2)
         return tau1, tau2
+
+    def forget_estimate(self):
+        """Forget the previous tick: the next estimate is 0, as after a reset."""
+        self._prev = None
 
     def diagnostics(self):
         """Return s, the time-delay estimate D_tde (N m) and the compensation a (N m)."""

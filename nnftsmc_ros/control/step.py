@@ -16,6 +16,13 @@ the counters, the episode record and the last compute times.  Per state
    torque off, as arm_sim's watchdog does) without running the law, until :meth:`reset`
    (the node's ``~/reset``).  A new episode does not clear it.
 
+Before the law computes, the state's effort (the torque arm_sim applied) gives the loop delay
+of the commands (:class:`.loop_delay.LoopDelay`); while its median over the last 20 ticks is
+at least ``max_loop_delay`` periods (a real-time controller too slow for the stiff
+time-delay loop), a law with a time-delay estimate (tde_nnftsmc, ddpg_nnftsmc) hands over
+to NNFTSMC with its own gains (eq. 11-12, switching term included), until the median is back
+to 0; the law then starts with a fresh estimate (``degraded`` on /diagnostics, WARN).
+
 :data:`STATE_LAYOUT` is the 12-value ``/controller/state`` vector (:meth:`fill_state`).
 """
 
@@ -24,7 +31,8 @@ import time
 
 import numpy as np
 
-from .parameters import plan_changes
+from .loop_delay import LoopDelay
+from .parameters import PARAMETERS, plan_changes
 from .record import EpisodeRecord
 from .simulate import build_law
 from .state_check import (check_age, check_joint_state, EPISODE, MAX_JUMP_S, max_tick,
@@ -114,11 +122,15 @@ class ControllerStep:
         N m; a computed |tau| above it latches a fault.
     max_state_age : float
         s; states older than this by the caller's clock are stale (0: no age check).
+    max_loop_delay : float
+        Periods; the median loop delay at which the compensation is suspended (0: never;
+        the delay is measured and reported in any case).
 
     """
 
     def __init__(self, scenario, law_name, gains, compensator=None, version_of=None,
-                 fault_torque=1e4, max_state_age=0.0):
+                 fault_torque=1e4, max_state_age=0.0,
+                 max_loop_delay=PARAMETERS['max_loop_delay'].default):
         """Build the law and the empty record."""
         self.scenario = scenario
         self.dt = scenario.dt
@@ -129,6 +141,9 @@ class ControllerStep:
         self.version_of = version_of
         self.fault_torque = float(fault_torque)
         self.max_state_age = float(max_state_age)
+        self.loop = LoopDelay(limit=max_loop_delay)
+        self._fallback_law = self._fallback_gains = None
+        self._fallen_back = False
         self._pending = None
         last = max_tick(scenario.steps)
         self.timeline = Timeline(last, max(1, int(round(MAX_JUMP_S / self.dt))))
@@ -141,12 +156,20 @@ class ControllerStep:
         self._computed = 0
         self.law_name = law_name
         self.law = self.build(law_name, gains[law_name])
+        self._active = self.law  # the law that computed the last tick (the fallback or it)
 
     # ------------------------------------------------------------------ law and compensator
     def build(self, name, gains):
         """Return a fresh law ``name`` with ``gains`` (the compensator for ddpg_nnftsmc)."""
         comp = self.compensator if name == 'ddpg_nnftsmc' else None
         return build_law(self.scenario, name, gains, comp)
+
+    def _fallback(self):
+        """Return the NNFTSMC law (its current gains) that stands in for a too-slow loop."""
+        gains = self.gains['nnftsmc']
+        if self._fallback_law is None or self._fallback_gains is not gains:
+            self._fallback_law, self._fallback_gains = self.build('nnftsmc', gains), gains
+        return self._fallback_law
 
     def set_compensator(self, compensator, version=None):
         """
@@ -204,6 +227,8 @@ class ControllerStep:
         for name in ('max_state_age', 'fault_torque'):
             if name in plan.settings:
                 setattr(self, name, plan.settings[name])
+        if 'max_loop_delay' in plan.settings:
+            self.loop.limit = float(plan.settings['max_loop_delay'])
         if plan.checkpoint is not None:
             self.set_compensator(compensator, getattr(compensator, 'version', None))
         return True, '', plan
@@ -255,12 +280,23 @@ class ControllerStep:
             counters['fault_ticks'] += 1
             return self._safe(k, qd, dqd, 0, False)
         law = self.law
-        if effort is not None and len(effort) and hasattr(law, 'set_applied'):
+        if effort is not None and len(effort):
             applied = applied_torque(names, effort)
-            if applied is None:
-                counters['effort_ignored'] += 1
-            else:
-                law.set_applied(*applied)
+            if applied is not None:
+                self.loop.observe(k, applied)
+            if hasattr(law, 'set_applied'):
+                if applied is None:
+                    counters['effort_ignored'] += 1
+                else:
+                    law.set_applied(*applied)
+        if hasattr(law, 'forget_estimate'):  # a time-delay loop: too slow -> NNFTSMC
+            if self.loop.degraded:
+                self._fallen_back = True
+                law = self._fallback()
+            elif self._fallen_back:
+                self._fallen_back = False
+                law.forget_estimate()
+        self._active = law
         c0 = time.perf_counter_ns()
         try:
             tau1, tau2 = law.compute(t, q, dq, qd, dqd, ddqd)
@@ -283,6 +319,7 @@ class ControllerStep:
             return self._safe(k, qd, dqd, compute_ns, True)
         tau = (tau1, tau2)
         self.last_command = tau
+        self.loop.sent(k, tau)
         s = law.s
         self._last = (k, t, q, dq, qd, dqd, compute_ns)
         self.record.put(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
@@ -308,8 +345,8 @@ class ControllerStep:
     def fill_state(self, d):
         """Write the :data:`STATE_LAYOUT` vector of the last COMMAND answer into ``d``."""
         k, t, q, dq, qd, dqd, compute_ns = self._last
-        s = self.law.s
-        law = self.law
+        law = self._active
+        s = law.s
         a = getattr(law, 'compensation', (0.0, 0.0))
         d[0], d[1], d[2], d[3] = k, t, s[0], s[1]
         d[4], d[5] = q[0] - qd[0], q[1] - qd[1]
@@ -323,6 +360,9 @@ class ControllerStep:
         """Tick 0: reset the law (as the headless loop does), the timeline and the record."""
         self.law.reset()
         self.timeline.reset()
+        self.loop.reset()
+        self._fallen_back = False
+        self._active = self.law
         self.last_command = None
         self.counters['episodes'] += 1
         self.record.clear()
@@ -340,12 +380,23 @@ class ControllerStep:
         p50, p99 = np.percentile(self._compute[:n], (50, 99)) * 1e-3
         return float(p50), float(p99)
 
+    def loop_summary(self):
+        """Return the loop delay: p50 / p99 / max (periods, 'none' before any), counts, flag."""
+        d50, d99, dmax = self.loop.percentiles()
+        out = {f'loop_delay_{name}': value if value == value else 'none'
+               for name, value in (('p50', d50), ('p99', d99), ('max', dmax))}
+        out.update({f'loop_delay_{key}': n for key, n in self.loop.counts.items()})
+        out['degraded'] = self.loop.degraded
+        return out
+
     def status(self, previous=None):
         """
         Return (level, message, values) for /diagnostics.
 
-        level 2 (ERROR) while a fault is latched, 1 (WARN) if states were rejected or
-        callbacks failed since the ``previous`` counters (a dict copy), else 0 (OK).
+        level 2 (ERROR) while a fault is latched, 1 (WARN) while the compensation is
+        suspended for the loop delay or if states were rejected or callbacks failed since the
+        ``previous`` counters (a dict copy), else 0 (OK).  ``values`` also hold the loop
+        delay (p50 / p99 / max periods, counts).
         ``values`` holds every counter, the fault, the law, the compensator version and the
         compute time p50 / p99 (us; 'none' before the first tick).
         """
@@ -358,9 +409,12 @@ class ControllerStep:
         values = dict(c, states_rejected=rejected, fault=self.fault or 'none',
                       law=self.law_name, compensator_version=self.version(),
                       compute_us_p50=p50 if p50 == p50 else 'none',
-                      compute_us_p99=p99 if p99 == p99 else 'none')
+                      compute_us_p99=p99 if p99 == p99 else 'none', **self.loop_summary())
         if self.fault is not None:
             return 2, f'fault latched, answering zero torque until ~/reset: {self.fault}', values
+        if self.loop.degraded:
+            return 1, (f'loop delay median >= {self.loop.limit:g} periods: NNFTSMC stands '
+                       f'in for {self.law_name}'), values
         if new or errors:
             return 1, f'{new} states rejected, {errors} callback errors since the last report', \
                 values

@@ -63,7 +63,7 @@ class Controller(Node):
             version_of = lambda: self.link.version  # noqa: E731
         self.core = ControllerStep(scenario, settings['control_law'], self._gains, compensator,
                                    version_of, settings['fault_torque'],
-                                   settings['max_state_age'])
+                                   settings['max_state_age'], settings['max_loop_delay'])
         for name in ('publish_reference', 'publish_state', 'warn_period', 'record_file',
                      'exit_on_done'):
             setattr(self, name, settings[name])
@@ -211,7 +211,7 @@ class Controller(Node):
         if not msg.data:
             return
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
-                               f'{self.counters}')
+                               f'{self.counters}, {self.core.loop_summary()}')
         if self.record_file:
             self.write_record(self.record_file)
             self._written_episode = self.counters['episodes']
@@ -220,7 +220,8 @@ class Controller(Node):
 
     def write_record(self, path):
         """Write the episode's rows 0..n-1 to ``path`` (npz, written atomically)."""
-        self.core.record.write(path, self.core.dt, self.law_name, self.counters)
+        self.core.record.write(path, self.core.dt, self.law_name,
+                               dict(self.counters, **self.core.loop_summary()))
 
     def _on_reset(self, request, response):
         self.core.reset()
