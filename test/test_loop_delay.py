@@ -3,17 +3,15 @@
 import math
 
 from nnftsmc_ros.arm.scenario import load_scenario
-from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
 from nnftsmc_ros.control.loop_delay import LoopDelay
-from nnftsmc_ros.control.simulate import build_law, build_plant
-from nnftsmc_ros.control.step import ControllerStep
+from nnftsmc_ros.control.late_loop import run_late_loop
+from nnftsmc_ros.control.simulate import build_law
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_compensator
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.unit
 
-NAMES = ('joint1', 'joint2')
 
 
 @pytest.fixture(scope='module')
@@ -85,33 +83,10 @@ def test_forget_estimate_restarts_the_time_delay_estimate(scenario, law):
 
 
 def run_starved(scenario, law, every, late, max_loop_delay, seconds=3.0):
-    """
-    Close the loop through ControllerStep answering every ``every``-th state only.
-
-    Each answer reaches the arm ``late`` periods after its state (real-time arm_sim: the
-    latest command is held); the state's effort is the torque applied over the last step.
-    Return (max |tau| N m, RMS position error rad per joint over the last 2/3, step).
-    """
-    gains = {name: validate_gains(name) for name in DEFAULT_GAINS}
+    """Return (peak N m, RMS error per joint rad, step) of the late loop (control/late_loop)."""
     comp = load_compensator(default_checkpoint_path()) if law == 'ddpg_nnftsmc' else None
-    step = ControllerStep(scenario, law, gains, comp, max_loop_delay=max_loop_delay)
-    plant = build_plant(scenario)
-    held, applied, pending, peak, errors = (0.0, 0.0), (0.0, 0.0), None, 0.0, []
-    n = int(round(seconds / scenario.dt))
-    for k in range(n):
-        x = plant.x
-        if k % every == 0:
-            answer = step.step(NAMES, (x[0], x[1]), (x[2], x[3]), k,
-                               effort=list(applied) if k else [])
-            peak = max(peak, abs(answer.tau[0]), abs(answer.tau[1]))
-            pending = (k + late, answer.tau)
-            if k >= n // 3:
-                qd = step.reference[0]
-                errors.append((x[0] - qd[0], x[1] - qd[1]))
-        if pending is not None and k >= pending[0]:
-            held, pending = pending[1], None
-        applied = plant.step(*held)
-    return peak, np.sqrt(np.mean(np.square(errors), axis=0)), step
+    r = run_late_loop(scenario, law, every, late, max_loop_delay, seconds, comp)
+    return r.peak_torque, r.rms_error, r.step
 
 
 @pytest.mark.parametrize('law', ['tde_nnftsmc', 'ddpg_nnftsmc'])

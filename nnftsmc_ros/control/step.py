@@ -386,7 +386,8 @@ class ControllerStep:
         out = {f'loop_delay_{name}': value if value == value else 'none'
                for name, value in (('p50', d50), ('p99', d99), ('max', dmax))}
         out.update({f'loop_delay_{key}': n for key, n in self.loop.counts.items()})
-        out['degraded'] = self.loop.degraded
+        out['degraded'] = self.loop.degraded  # the delay is too long (any law)
+        out['handed_over'] = self._fallen_back  # NNFTSMC computes for a time-delay law
         return out
 
     def status(self, previous=None):
@@ -412,7 +413,7 @@ class ControllerStep:
                       compute_us_p99=p99 if p99 == p99 else 'none', **self.loop_summary())
         if self.fault is not None:
             return 2, f'fault latched, answering zero torque until ~/reset: {self.fault}', values
-        if self.loop.degraded:
+        if self._fallen_back:
             return 1, (f'loop delay median >= {self.loop.limit:g} periods: NNFTSMC stands '
                        f'in for {self.law_name}'), values
         if new or errors:

@@ -54,6 +54,8 @@ VERBS = {
                        'random moments: deaths, non-finite outputs, data lost'),
     'fleet': ('nnftsmc_ros.tools.fleet', 'N namespaced arms learning into one trainer '
               '(locally or one netns per host); report'),
+    'loop-delay': ('nnftsmc_ros.tools.loop_delay_bench', 'the time-delay laws in a late '
+                   'real-time loop, with and without the hand-over to NNFTSMC'),
 }
 #: The installed per-tool executables (setup.py console scripts) and their verbs.
 ALIASES = {verb.replace('-', '_'): verb for verb in VERBS}
