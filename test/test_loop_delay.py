@@ -1,17 +1,16 @@
-"""The loop delay from the effort echo, and the suspended compensation of a too-slow loop."""
+"""The loop delay from the effort echo, and the hand-over of a too-slow loop to NNFTSMC."""
 
 import math
 
 from nnftsmc_ros.arm.scenario import load_scenario
-from nnftsmc_ros.control.loop_delay import LoopDelay
 from nnftsmc_ros.control.late_loop import run_late_loop
+from nnftsmc_ros.control.loop_delay import LoopDelay
 from nnftsmc_ros.control.simulate import build_law
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_compensator
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.unit
-
 
 
 @pytest.fixture(scope='module')

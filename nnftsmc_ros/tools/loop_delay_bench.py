@@ -15,6 +15,7 @@ from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.late_loop import run_late_loop
 from nnftsmc_ros.control.parameters import PARAMETERS
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_compensator
+from nnftsmc_ros.tools.cli import HelpFormatter
 
 PATTERNS = ((1, 0), (2, 1), (3, 2), (4, 3), (5, 4))
 LAWS = ('nnftsmc', 'tde_nnftsmc', 'ddpg_nnftsmc')
@@ -22,7 +23,8 @@ LAWS = ('nnftsmc', 'tde_nnftsmc', 'ddpg_nnftsmc')
 
 def main(argv=None):
     """Print the table; return 0."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip('`'))
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip('`'),
+                                     formatter_class=HelpFormatter)
     parser.add_argument('--scenario', default=None, help='scenario YAML (default: paper)')
     parser.add_argument('--seconds', type=float, default=6.0, help='run length, s')
     parser.add_argument('--max-loop-delay', type=float,
