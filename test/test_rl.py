@@ -219,3 +219,63 @@ def test_pure_rl_logit_penalty_revives_a_saturated_actor():
     with torch.no_grad():
         after = float(agent.actor.logits(obs).abs().max())
     assert before > 10.0 and after < 0.5 * before
+
+
+def test_final_init_starts_near_zero_and_leaves_the_default_init_alone():
+    """final_init draws only the last layers from U[-b, b]; 0 keeps PyTorch's default init."""
+    from nnftsmc_ros.learning.agent import Actor, Critic
+    obs = torch.as_tensor(np.random.default_rng(3).normal(0.0, 3.0, (256, 5)),
+                          dtype=torch.float32)
+    default = DDPGAgent(5, 1, DDPGConfig(twin_critics=True), seed=10)
+    torch.manual_seed(10)
+    plain = [Actor(5, 1), Critic(5, 1)]
+    small = DDPGAgent(5, 1, DDPGConfig(twin_critics=True, final_init=3e-3), seed=10)
+    for net, ref in zip((default.actor, default.critic), plain):
+        for p, q in zip(net.parameters(), ref.parameters()):
+            assert torch.equal(p, q)  # the option off: the seeded init of before
+    # PyTorch's default bound of the last actor layer is 1/sqrt(64) = 0.125.
+    with torch.no_grad():
+        assert float(default.actor.net[4].weight.abs().max()) > 0.03
+        assert float(default.actor(obs).abs().max()) > 0.3
+        mu = small.actor(obs)
+        q = torch.cat([c(obs, mu) for c in (small.critic, small.critic2)])
+        hidden = small.actor.net[:4](obs)
+    # |z| <= b (||h||_1 + 1) for the last layer z = W h + c drawn from U[-b, b].
+    assert torch.all(mu.abs() <= 3e-3 * (hidden.abs().sum(-1, keepdim=True) + 1.0))
+    assert float(mu.abs().max()) < 0.05 and float(q.abs().max()) < 0.05
+    for net in (small.actor, small.critic, small.critic2):
+        last = [m for m in net.net if isinstance(m, torch.nn.Linear)][-1]
+        assert float(last.weight.abs().max()) <= 3e-3 and float(last.bias.abs().max()) <= 3e-3
+    # The hidden layers are drawn as without the option; the targets copy the networks.
+    for a, b in ((small.actor, default.actor), (small.critic, default.critic)):
+        assert torch.equal(a.net[0].weight, b.net[0].weight)
+        assert torch.equal(a.net[2].weight, b.net[2].weight)
+    for net, target in ((small.actor, small.actor_target), (small.critic, small.critic_target),
+                        (small.critic2, small.critic2_target)):
+        for p, q in zip(net.parameters(), target.parameters()):
+            assert torch.equal(p, q)
+    with pytest.raises(ValueError):
+        DDPGAgent(5, 1, DDPGConfig(final_init=float('nan')), seed=0)
+
+
+def test_train_cli_pure_rl_with_final_init_starts_from_the_base_law(tmp_path):
+    """``--warm-steps 0 --ddpg-steps 0 --rl-final-init``: untrained actors near a = 0."""
+    from nnftsmc_ros.learning.compensator import load_checkpoint
+    from nnftsmc_ros.tools.train import main as train_main
+    common = ['--warm-steps', '0', '--ddpg-steps', '0', '--n-envs', '8', '--rl-steps', '80',
+              '--rl-validate-every', '0', '--rl-critic-warmup', '10', '--rl-n-step', '2',
+              '--rl-validation-arms', '4', '--rl-validation-s', '1', '--rl-bc-start', '0',
+              '--rl-initial-error', '0', '0', '--no-eval', '--quiet']
+    first = {}
+    for bound in ('0', '3e-3'):
+        out = tmp_path / f'pure_{bound}.npz'
+        assert train_main(common + ['--rl-final-init', bound, '--output', str(out)]) == 0
+        _, meta = load_checkpoint(str(out))
+        assert meta['rl']['start'] == 'untrained'
+        assert meta['rl']['config']['agent']['final_init'] == float(bound)
+        first[bound] = meta['rl']['log'][0]['validation']['E_s']
+    # PyTorch's init saturates joint 1 (a ~ +-400 N m drives it away); U[-3e-3, 3e-3] does
+    # not: the untrained actor tracks about as the base law does.
+    assert first['0'][0] > 0.05 and first['3e-3'][0] < 0.2 * first['0'][0]
+    with pytest.raises(ValueError, match='rl-final-init'):
+        train_main(common + ['--rl-final-init', '-1', '--output', str(tmp_path / 'x.npz')])

@@ -45,6 +45,25 @@ class Actor(nn.Module):
         return self.net[:-1](obs)
 
 
+def init_final_layer(module, bound):
+    """
+    Draw the last Linear layer of an :class:`Actor` or :class:`Critic` from U[-bound, bound].
+
+    Lillicrap et al. 2016 (DDPG), section 7: the final layers of actor and critic are drawn
+    from U[-3e-3, 3e-3] "to ensure the initial outputs for the policy and value estimates were
+    near zero".  Here an untrained actor then outputs a = a_max tanh(~0) ~ 0 N m, i.e. it starts
+    as the base NNFTSMC law.  Weights and bias, in place; returns the layer.
+    """
+    bound = float(bound)
+    if not (np.isfinite(bound) and bound > 0.0):
+        raise ValueError(f'final_init bound must be finite and > 0, got {bound!r}')
+    last = [m for m in module.net if isinstance(m, nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.uniform_(-bound, bound)
+        last.bias.uniform_(-bound, bound)
+    return last
+
+
 def _logit_penalty(actor, obs, bound):
     """Return mean(relu(|z| - bound)^2) of the actor's pre-activations (0 if bound <= 0)."""
     z = actor.logits(obs)
@@ -157,6 +176,9 @@ class DDPGConfig(NamedTuple):
     """Hidden layer sizes of the critic(s) (the paper's 32, 32 by default)."""
     rl_logit_weight: float = 0.0
     """Weight of the logit penalty in the actor loss when there is no BC term (0: none)."""
+    final_init: float = 0.0
+    """Draw the last layers of actor and critic(s) from U[-this, this] (Lillicrap et al. 2016,
+    section 7: 3e-3; 0: PyTorch's default init, the shipped runs), see init_final_layer."""
 
 
 class UpdateInfo(NamedTuple):
@@ -179,6 +201,10 @@ class DDPGAgent:
         self.config = config
         self.actor = Actor(self.obs_dim, self.act_dim, tuple(config.actor_hidden))
         self.critic = Critic(self.obs_dim, self.act_dim, tuple(config.critic_hidden))
+        if config.final_init != 0.0:
+            # Drawn after both networks: with the option off, seeded runs are unchanged.
+            init_final_layer(self.actor, config.final_init)
+            init_final_layer(self.critic, config.final_init)
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_target = copy.deepcopy(self.critic)
         for p in list(self.actor_target.parameters()) + list(self.critic_target.parameters()):
@@ -189,6 +215,8 @@ class DDPGAgent:
         if config.twin_critics:
             # Created after the paper's networks: with the option off, seeded runs are unchanged.
             self.critic2 = Critic(self.obs_dim, self.act_dim, tuple(config.critic_hidden))
+            if config.final_init != 0.0:
+                init_final_layer(self.critic2, config.final_init)
             self.critic2_target = copy.deepcopy(self.critic2)
             for p in self.critic2_target.parameters():
                 p.requires_grad_(False)

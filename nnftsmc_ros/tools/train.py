@@ -69,6 +69,10 @@ def _rl_arguments(p):
     g.add_argument('--rl-reward-scale', type=float, default=r.reward.scale)
     g.add_argument('--rl-logit-bound', type=float, default=0.0,
                    help='pure RL: penalise actor logits beyond +-this (weight 1; 0: off)')
+    g.add_argument('--rl-final-init', type=float, default=r.agent.final_init, metavar='BOUND',
+                   help='draw the last layers of the RL actors and critics from U[-BOUND, '
+                   'BOUND] (Lillicrap et al. 2016: 3e-3; an untrained actor then starts as '
+                   'the base law, a ~ 0); 0: PyTorch default init')
     g.add_argument('--rl-reward-e2', type=float, default=r.reward.e2,
                    help='weight of the velocity-error term')
     g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
@@ -104,7 +108,8 @@ def rl_config_from_args(args, base):
                                policy_delay=args.rl_policy_delay, grad_clip=args.rl_grad_clip,
                                target_noise=args.rl_target_noise,
                                logit_bound=args.rl_logit_bound,
-                               rl_logit_weight=1.0 if args.rl_logit_bound > 0 else 0.0),
+                               rl_logit_weight=1.0 if args.rl_logit_bound > 0 else 0.0,
+                               final_init=args.rl_final_init),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
                                    du=args.rl_reward_du))
 
@@ -200,10 +205,17 @@ def main(argv=None):
         if not args.quiet:
             print(json.dumps(entry), flush=True)
 
+    if not (math.isfinite(args.rl_final_init) and args.rl_final_init >= 0.0):
+        raise ValueError(f'--rl-final-init must be a finite bound >= 0, got '
+                         f'{args.rl_final_init!r}')
     if args.rl_start:
         from nnftsmc_ros.learning.compensator import load_checkpoint
         start, _ = load_checkpoint(args.rl_start)
         result = None
+    elif args.rl_steps > 0 and args.warm_steps == 0 and args.ddpg_steps == 0:
+        # Pure RL: the stage builds its own untrained actors (its agent options, e.g.
+        # --rl-final-init, apply to them).
+        start = result = None
     else:
         result = train(config, progress=progress)
         start = result.weights
@@ -234,7 +246,7 @@ def main(argv=None):
     if rl is not None:
         weights = rl.weights
         meta['rl'] = {'config': config_to_dict(rl.config) | {'base': None},
-                      'start': args.rl_start or 'this run', 'log': rl.log, 'wall_s': rl.wall_s,
+                      'start': args.rl_start or ('untrained' if start is None else 'this run'), 'log': rl.log, 'wall_s': rl.wall_s,
                       'env_ticks': rl.env_ticks, 'updates': rl.updates}
         meta['wall_s'] = result.wall_s + rl.wall_s
     if not args.no_eval:
