@@ -72,7 +72,8 @@ def _rl_arguments(p):
     g.add_argument('--rl-final-init', type=float, default=r.agent.final_init, metavar='BOUND',
                    help='draw the last layers of the RL actors and critics from U[-BOUND, '
                    'BOUND] (Lillicrap et al. 2016: 3e-3; an untrained actor then starts as '
-                   'the base law, a ~ 0); 0: PyTorch default init')
+                   'the base law, a ~ 0; with a start actor only the critics change); 0: '
+                   'PyTorch default init')
     g.add_argument('--rl-reward-e2', type=float, default=r.reward.e2,
                    help='weight of the velocity-error term')
     g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
@@ -187,6 +188,9 @@ def main(argv=None):
     if not (math.isfinite(args.lambda_large) and args.lambda_large >= 0.0):
         raise ValueError(f'--lambda-large must be a finite slope >= 0 1/s, got '
                          f'{args.lambda_large!r}')
+    if not (math.isfinite(args.rl_final_init) and args.rl_final_init >= 0.0):
+        raise ValueError(f'--rl-final-init must be a finite bound >= 0, got '
+                         f'{args.rl_final_init!r}')
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
@@ -205,9 +209,6 @@ def main(argv=None):
         if not args.quiet:
             print(json.dumps(entry), flush=True)
 
-    if not (math.isfinite(args.rl_final_init) and args.rl_final_init >= 0.0):
-        raise ValueError(f'--rl-final-init must be a finite bound >= 0, got '
-                         f'{args.rl_final_init!r}')
     if args.rl_start:
         from nnftsmc_ros.learning.compensator import load_checkpoint
         start, _ = load_checkpoint(args.rl_start)
@@ -246,7 +247,8 @@ def main(argv=None):
     if rl is not None:
         weights = rl.weights
         meta['rl'] = {'config': config_to_dict(rl.config) | {'base': None},
-                      'start': args.rl_start or ('untrained' if start is None else 'this run'), 'log': rl.log, 'wall_s': rl.wall_s,
+                      'start': args.rl_start or ('untrained' if start is None else 'this run'),
+                      'log': rl.log, 'wall_s': rl.wall_s,
                       'env_ticks': rl.env_ticks, 'updates': rl.updates}
         meta['wall_s'] = result.wall_s + rl.wall_s
     if not args.no_eval:
