@@ -245,7 +245,8 @@ def test_final_init_starts_near_zero_and_leaves_the_default_init_alone():
     assert float(mu.abs().max()) < 0.05 and float(q.abs().max()) < 0.05
     for net in (small.actor, small.critic, small.critic2):
         last = [m for m in net.net if isinstance(m, torch.nn.Linear)][-1]
-        assert float(last.weight.abs().max()) <= 3e-3 and float(last.bias.abs().max()) <= 3e-3
+        w, c = last.weight.detach(), last.bias.detach()
+        assert float(w.abs().max()) <= 3e-3 and float(c.abs().max()) <= 3e-3
     # The hidden layers are drawn as without the option; the targets copy the networks.
     for a, b in ((small.actor, default.actor), (small.critic, default.critic)):
         assert torch.equal(a.net[0].weight, b.net[0].weight)
