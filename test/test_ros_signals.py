@@ -122,6 +122,15 @@ def test_sigint_at_any_moment_exits_0(ros, mode):
     """
     seen = _commands_seen(ros)
     for phase in ('importing', 'starting', 'running'):
+        # The last phase's commands may still wait in this subscription's queue (depth 10;
+        # nothing spun it then): take them all before counting the new nodes' commands, or
+        # 'running' could see 3 old ones while the new arm_sim is still importing.
+        quiet_since = time.monotonic()
+        while time.monotonic() - quiet_since < 0.2:
+            before = len(seen)
+            ros.executor.spin_once(timeout_sec=0.02)
+            if len(seen) != before:
+                quiet_since = time.monotonic()
         seen.clear()
         procs = [_start('arm_sim', ['-p', f'mode:={mode}']), _start('controller')]
         try:
