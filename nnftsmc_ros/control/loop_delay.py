@@ -77,7 +77,6 @@ class LoopDelay:
         self._sent = deque(maxlen=self.history)
         self._recent = deque(maxlen=self.window)
         self.degraded = False
-        self.last = None
 
     def sent(self, k, tau):
         """Record the command (tau1, tau2), N m, that answered state k."""
@@ -103,7 +102,6 @@ class LoopDelay:
         n = self.counts['measured']
         self._stats[n % STATS_WINDOW] = delay
         self.counts['measured'] = n + 1
-        self.last = delay
         recent = self._recent
         recent.append(delay)
         if self.limit > 0.0 and len(recent) == self.window:

@@ -51,7 +51,7 @@ PARAMETERS = {
                           high=1e9),
     'max_loop_delay': Param(2.0, 'periods; while the median delay of the commands arm_sim '
                             'applied (from the state effort, last 20 ticks) is at least this, '
-                            'tde_nnftsmc / ddpg_nnftsmc run without the compensation (a = 0) '
+                            'tde_nnftsmc / ddpg_nnftsmc hand over to NNFTSMC (its own gains) '
                             'until it is 0 again; 0: never', True, low=0.0, high=1e6),
     'publish_reference': Param(True, 'publish /reference', True),
     'publish_state': Param(True, 'publish ~/state diagnostics', True),

@@ -21,7 +21,7 @@ of the commands (:class:`.loop_delay.LoopDelay`); while its median over the last
 at least ``max_loop_delay`` periods (a real-time controller too slow for the stiff
 time-delay loop), a law with a time-delay estimate (tde_nnftsmc, ddpg_nnftsmc) hands over
 to NNFTSMC with its own gains (eq. 11-12, switching term included), until the median is back
-to 0; the law then starts with a fresh estimate (``degraded`` on /diagnostics, WARN).
+to 0; the law then starts with a fresh estimate (``handed_over`` on /diagnostics, WARN).
 
 :data:`STATE_LAYOUT` is the 12-value ``/controller/state`` vector (:meth:`fill_state`).
 """
@@ -123,8 +123,8 @@ class ControllerStep:
     max_state_age : float
         s; states older than this by the caller's clock are stale (0: no age check).
     max_loop_delay : float
-        Periods; the median loop delay at which the compensation is suspended (0: never;
-        the delay is measured and reported in any case).
+        Periods; the median loop delay at which a time-delay law hands over to NNFTSMC (0:
+        never; the delay is measured and reported in any case).
 
     """
 
@@ -394,8 +394,8 @@ class ControllerStep:
         """
         Return (level, message, values) for /diagnostics.
 
-        level 2 (ERROR) while a fault is latched, 1 (WARN) while the compensation is
-        suspended for the loop delay or if states were rejected or callbacks failed since the
+        level 2 (ERROR) while a fault is latched, 1 (WARN) while NNFTSMC stands in for a
+        time-delay law (the loop delay) or if states were rejected or callbacks failed since the
         ``previous`` counters (a dict copy), else 0 (OK).  ``values`` also hold the loop
         delay (p50 / p99 / max periods, counts).
         ``values`` holds every counter, the fault, the law, the compensator version and the

@@ -34,11 +34,11 @@ def main(argv=None):
     scenario = load_scenario(args.scenario)
     print('law, every m-th state, d late: peak N m, E_s1 / E_s2 rad | with the hand-over')
     for law in LAWS:
+        # Loaded once: every run starts an episode, which resets the compensator's state.
+        comp = load_compensator(default_checkpoint_path()) if law == 'ddpg_nnftsmc' else None
         for every, late in PATTERNS:
             cells = []
             for limit in (0.0, args.max_loop_delay):
-                comp = (load_compensator(default_checkpoint_path()) if law == 'ddpg_nnftsmc'
-                        else None)
                 r = run_late_loop(scenario, law, every, late, limit, args.seconds, comp)
                 handed = (r.step.loop.counts['degradations'] if law != 'nnftsmc' else '-')
                 cells.append(f'{r.peak_torque:7.0f}, {r.rms_error[0]:.4f} / '
