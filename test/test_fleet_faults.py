@@ -88,8 +88,11 @@ def cut_trainer_host(fleet, k, children, seconds=5.0):
     time.sleep(seconds - 1.0)
     line['rows_during'] = fleet.rows(k)  # the monitor is on the trainer host: still sees it
     assert all(c.running() for c in children), f'arm{k} ended before the heal'
-    fleet.lan.heal('trainer')
+    # the heal's times are taken before the link comes up: a message the trainer repeats
+    # reaches the actor within milliseconds of it, before this process (not real-time, on
+    # cores shared with SCHED_FIFO actors) would read the clock after the command returned
     line.update(heal=time.monotonic(), heal_wall=time.time())
+    fleet.lan.heal('trainer')
     wait_children(children, 60.0, f'arm{k} across the cut', [fleet.trainer])
     return line
 
