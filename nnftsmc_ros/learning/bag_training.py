@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from .agent import DDPGAgent, DDPGConfig
-from .compensator import ActorWeights, CompensatorDesign, OBS_DIM
+from .compensator import ActorWeights, CompensatorDesign, normalise_features, OBS_DIM
 from .live import add_rows_to_buffers, RewardWeights, ROW, split_rows
 from .replay import ReplayBuffer
 from .schedule import PhaseSchedule
@@ -64,7 +64,7 @@ class OfflineResult:
     extra: dict = field(default_factory=dict)
 
 
-def holdout_mse(agents, rows, scale):
+def holdout_mse(agents, rows, scale, clip=None):
     """Return the mean over joints of the actor's MSE to u* on raw rows (nan if none)."""
     if rows.shape[0] == 0:
         return float('nan')
@@ -72,7 +72,7 @@ def holdout_mse(agents, rows, scale):
     out = []
     with torch.no_grad():
         for j, agent in enumerate(agents):
-            x = torch.as_tensor((obs[:, j] / scale).astype(np.float32))
+            x = torch.as_tensor(normalise_features(obs[:, j], scale, clip).astype(np.float32))
             out.append(float(np.mean((agent.actor(x).numpy()[:, 0] - u_star[:, j]) ** 2)))
     return float(np.mean(out))
 
@@ -95,11 +95,13 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     hold, train_rows = rows[order[:n_hold]], rows[order[n_hold:]]
     design = config.design
     scale = np.asarray(design.feature_scale, dtype=np.float64)
+    clip = design.feature_clip
+    clip2 = None if clip is None else [clip] * 2
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
     buffers = [ReplayBuffer(train_rows.shape[0], OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(2)]
-    add_rows_to_buffers(buffers, train_rows, scale, config.reward)
-    log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale)}]
+    add_rows_to_buffers(buffers, train_rows, scale, config.reward, clip)
+    log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale, clip)}]
     start = time.perf_counter()
     schedule = PhaseSchedule(config.warm_updates, config.critic_warmup, config.ddpg_updates)
     total = schedule.total
@@ -122,10 +124,10 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
             entry = {'update': k + 1, 'phase': 'warm' if warm else 'ddpg',
                      'loss': float(np.mean(losses)), 'wall_s': time.perf_counter() - start}
             if end_of_phase:
-                entry['holdout_mse'] = holdout_mse(agents, hold, scale)
+                entry['holdout_mse'] = holdout_mse(agents, hold, scale, clip)
             if k + 1 == config.warm_updates:
                 extra['warm_weights'] = ActorWeights.from_agents(
-                    agents, [design.feature_scale] * 2, design.a_max, k + 1)
+                    agents, [design.feature_scale] * 2, design.a_max, k + 1, clip2)
                 extra['warm_holdout_mse'] = entry['holdout_mse']
             losses = []
             log.append(entry)
@@ -133,6 +135,6 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
                 progress(entry)
     wall = time.perf_counter() - start
     weights = ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max,
-                                       total)
+                                       total, clip2)
     return OfflineResult(agents, weights, log, wall, total, train_rows.shape[0], n_hold,
                          config, extra)

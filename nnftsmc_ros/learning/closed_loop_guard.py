@@ -253,7 +253,8 @@ class Decision:
 def mix(candidate, published, joints):
     """Return ActorWeights with the candidate's actors for ``joints``, the published ones else."""
     layers = [candidate.layers[j] if j in joints else published.layers[j] for j in range(2)]
-    return ActorWeights(layers, candidate.feature_scale, candidate.a_max, candidate.version)
+    return ActorWeights(layers, candidate.feature_scale, candidate.a_max, candidate.version,
+                        candidate.feature_clip)
 
 
 class _Counting:

@@ -24,6 +24,7 @@ Flat weight layout (format 1), ``data`` is float64 and ``dims`` lists one block 
     header           8   [magic 4685, format 1, weights version, n_joints 2, obs_dim,
                           hidden1, hidden2, act_dim]
     j{j}/feature_scale  obs_dim     Gamma_j = raw features / feature_scale
+    j{j}/feature_clip   obs_dim     format 2 only: Gamma_j clipped to [-clip, clip] (inf: none)
     j{j}/a_max          1           bound of a_j, N m
     j{j}/l1/weight      hidden1 x obs_dim (row-major, torch's (out, in))
     j{j}/l1/bias        hidden1
@@ -33,7 +34,9 @@ Flat weight layout (format 1), ``data`` is float64 and ``dims`` lists one block 
     j{j}/l3/bias        act_dim
 
 for j = 0, 1 in that order.  Labels are ``name:shape`` (e.g. ``j0/l1/weight:32x5``).  The
-actor is relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, then tanh, times a_max.
+actor is relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, then tanh, times a_max.  Weights without
+a feature clip (the default, the shipped checkpoint) are written in format 1, without the
+``feature_clip`` blocks; weights with one in format 2 (:func:`normalise_features`).
 """
 
 from dataclasses import dataclass
@@ -55,8 +58,10 @@ FEATURE_UNITS = ('rad', 'rad/s', 'rad', 'N m', '1')
 OBS_DIM = len(FEATURE_NAMES)
 #: First header entry of a weight vector (the paper's article number).
 FORMAT_MAGIC = 4685.0
-#: Version of the flat layout documented in the module docstring.
+#: Version of the flat layout documented in the module docstring (no feature clip).
 FORMAT_VERSION = 1
+#: Version of the layout with ``j{j}/feature_clip`` blocks (weights with a feature clip).
+FORMAT_VERSION_CLIP = 2
 HEADER_LABELS = ('magic', 'format_version', 'weights_version', 'n_joints', 'obs_dim',
                  'hidden1', 'hidden2', 'act_dim')
 N_JOINTS = 2
@@ -84,6 +89,11 @@ class CompensatorDesign:
     e_corner : float
         Position error where the reference slope turns from ``lambda_small`` to
         ``lambda_large``, rad.
+    feature_clip : tuple or None
+        Bound of each normalised feature (after the division by ``feature_scale``, one value
+        per :data:`FEATURE_NAMES`, inf: that feature unclipped): Gamma_j is clipped to
+        [-clip, clip] (:func:`normalise_features`) in training and on the tick.  None (the
+        default, the shipped checkpoint): no clip.
 
     """
 
@@ -93,19 +103,70 @@ class CompensatorDesign:
     lambda_small: float = 25.0
     lambda_large: float = 1.5
     e_corner: float = 0.01
+    feature_clip: tuple = None
+
+    def __post_init__(self):
+        """Refuse a bad feature clip (checked once, here)."""
+        if self.feature_clip is not None:
+            object.__setattr__(self, 'feature_clip',
+                               tuple(float(c) for c in check_feature_clip(self.feature_clip)))
 
     def to_dict(self):
         """Return the design as a JSON-friendly dict."""
         return {'feature_scale': list(self.feature_scale), 'a_max': list(self.a_max),
                 'kv': list(self.kv), 'lambda_small': self.lambda_small,
-                'lambda_large': self.lambda_large, 'e_corner': self.e_corner}
+                'lambda_large': self.lambda_large, 'e_corner': self.e_corner,
+                'feature_clip': None if self.feature_clip is None else
+                [_json_float(c) for c in self.feature_clip]}
 
     @classmethod
     def from_dict(cls, data):
-        """Rebuild a design from :meth:`to_dict` output."""
+        """Rebuild a design from :meth:`to_dict` output (older dicts: no feature clip)."""
+        clip = data.get('feature_clip')
         return cls(tuple(data['feature_scale']), tuple(data['a_max']), tuple(data['kv']),
                    float(data['lambda_small']), float(data['lambda_large']),
-                   float(data['e_corner']))
+                   float(data['e_corner']),
+                   None if clip is None else tuple(float(c) for c in clip))
+
+
+def _json_float(value):
+    """Return a float for JSON; inf as the string 'inf' (JSON has no infinity)."""
+    return 'inf' if math.isinf(value) else float(value)
+
+
+def check_feature_clip(clip, n=OBS_DIM, name='feature_clip'):
+    """
+    Return a feature clip as a float array of n bounds, or raise ValueError saying why.
+
+    ``clip`` is one bound (all features) or n bounds (one per :data:`FEATURE_NAMES`), in
+    normalised units (Gamma = raw / feature_scale); each must be > 0 and not NaN; inf leaves
+    that feature unclipped.
+    """
+    try:
+        c = np.atleast_1d(np.asarray(clip, dtype=np.float64))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{name} must be numbers, got {clip!r}') from exc
+    if c.ndim != 1 or c.size not in (1, n):
+        raise ValueError(f'{name} needs 1 or {n} bounds ({", ".join(FEATURE_NAMES)}), got '
+                         f'{c.size}')
+    if np.any(np.isnan(c)) or np.any(c <= 0.0):
+        raise ValueError(f'{name} bounds must be > 0 (inf: no clip), got {c.tolist()}')
+    return np.broadcast_to(c, (n,)).copy()
+
+
+def normalise_features(raw, scale, clip=None):
+    """
+    Return Gamma = raw / scale, clipped to [-clip, clip] per feature if ``clip`` is given.
+
+    The one transform from raw features (:data:`FEATURE_NAMES`, units :data:`FEATURE_UNITS`,
+    last axis) to the actor's input, used by training (:func:`features`, the replay rows) and
+    by the tick (:class:`NumpyActors`).  ``scale`` and ``clip`` broadcast against the last
+    axis; ``clip`` None: no clip (the default design).
+    """
+    x = np.asarray(raw) / scale
+    if clip is not None:
+        x = np.clip(x, -np.asarray(clip), np.asarray(clip))
+    return x
 
 
 def tde_estimate(nominal, q2p, dq1p, dq2p, dq1, dq2, tau1p, tau2p, dt, ops=SCALAR_OPS):
@@ -151,17 +212,18 @@ def needed_compensation(d, e1, e2, kv, design, ops=SCALAR_OPS):
     return d - kv * (e2 - reaching_velocity(e1, design, ops))
 
 
-def features(e1, e2, s, d_hat, a_prev, scale):
+def features(e1, e2, s, d_hat, a_prev, scale, clip=None):
     """
     Return Gamma_j, the normalised per-joint state, stacked on a new last axis.
 
     Inputs are floats or arrays of one shape: position error e1 (rad), velocity error e2
     (rad/s), sliding variable s (eq. 11), estimated uncertainty d_hat (N m, eq. 2-3), previous
-    normalised action a_prev; ``scale`` has one divisor per feature (:data:`FEATURE_NAMES`).
+    normalised action a_prev; ``scale`` has one divisor per feature (:data:`FEATURE_NAMES`),
+    ``clip`` one bound per feature or None (:func:`normalise_features`).
     """
-    return np.stack([np.asarray(e1) / scale[0], np.asarray(e2) / scale[1],
-                     np.asarray(s) / scale[2], np.asarray(d_hat) / scale[3],
-                     np.asarray(a_prev) / scale[4]], axis=-1)
+    raw = np.stack([np.asarray(e1), np.asarray(e2), np.asarray(s), np.asarray(d_hat),
+                    np.asarray(a_prev)], axis=-1)
+    return normalise_features(raw, np.asarray(scale), clip)
 
 
 def _label(name, shape):
@@ -182,15 +244,21 @@ class ActorWeights:
         Shape (2,): bound of each joint's compensation torque, N m.
     version : int
         Monotone counter of the weights (0 for a fresh actor).
+    feature_clip : array_like or None
+        Shape (2, obs_dim): bound of each normalised feature, Gamma_j clipped to
+        [-feature_clip[j], feature_clip[j]] (inf: unclipped; :func:`normalise_features`).
+        None: no clip (format 1 of the flat layout).
 
     """
 
-    def __init__(self, layers, feature_scale, a_max, version=0):
+    def __init__(self, layers, feature_scale, a_max, version=0, feature_clip=None):
         self.layers = [[(np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64))
                         for w, b in joint] for joint in layers]
         self.feature_scale = np.asarray(feature_scale, dtype=np.float64).reshape(N_JOINTS, -1)
         self.a_max = np.asarray(a_max, dtype=np.float64).reshape(N_JOINTS)
         self.version = int(version)
+        self.feature_clip = (None if feature_clip is None else
+                             np.asarray(feature_clip, dtype=np.float64).reshape(N_JOINTS, -1))
         self.validate()
 
     @property
@@ -239,13 +307,24 @@ class ActorWeights:
             raise WeightError('feature_scale must be finite and > 0')
         if not (np.all(np.isfinite(self.a_max)) and np.all(self.a_max > 0)):
             raise WeightError('a_max must be finite and > 0')
+        if self.feature_clip is not None:
+            if self.feature_clip.shape != (N_JOINTS, self.obs_dim):
+                raise WeightError(f'feature_clip shape {self.feature_clip.shape} != '
+                                  f'{(N_JOINTS, self.obs_dim)}')
+            if np.any(np.isnan(self.feature_clip)) or np.any(self.feature_clip <= 0):
+                raise WeightError('feature_clip must be > 0 (inf: no clip), not NaN')
         if self.version < 0:
             raise WeightError(f'version must be >= 0, got {self.version}')
 
     @classmethod
-    def from_agents(cls, agents, feature_scale, a_max, version=0):
+    def from_agents(cls, agents, feature_scale, a_max, version=0, feature_clip=None):
         """Copy the actors of two :class:`~nnftsmc_ros.learning.agent.DDPGAgent` objects."""
-        return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version)
+        return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version,
+                   feature_clip)
+
+    def design_clip(self):
+        """Return the feature clip as a design tuple (joint 0's; None: no clip)."""
+        return None if self.feature_clip is None else tuple(self.feature_clip[0].tolist())
 
     @classmethod
     def random(cls, design=CompensatorDesign(), hidden=(32, 64), seed=0, version=0):
@@ -260,7 +339,8 @@ class ActorWeights:
                               rng.uniform(-bound, bound, n_out)))
                 n_in = n_out
             layers.append(joint)
-        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version)
+        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version,
+                   None if design.feature_clip is None else [design.feature_clip] * N_JOINTS)
 
     def to_flat(self):
         """
@@ -270,10 +350,14 @@ class ActorWeights:
         std_msgs/MultiArrayDimension; ``stride`` is the block's offset in ``data``.
         """
         h1, h2 = self.hidden
-        blocks = [('header', np.array([FORMAT_MAGIC, FORMAT_VERSION, self.version, N_JOINTS,
+        clip = self.feature_clip is not None
+        fmt = FORMAT_VERSION_CLIP if clip else FORMAT_VERSION
+        blocks = [('header', np.array([FORMAT_MAGIC, fmt, self.version, N_JOINTS,
                                        self.obs_dim, h1, h2, self.act_dim], dtype=np.float64))]
         for j, joint in enumerate(self.layers):
             blocks.append((f'j{j}/feature_scale', self.feature_scale[j]))
+            if clip:
+                blocks.append((f'j{j}/feature_clip', self.feature_clip[j]))
             blocks.append((f'j{j}/a_max', self.a_max[j:j + 1]))
             for k, (w, b) in enumerate(joint):
                 blocks.append((f'j{j}/l{k + 1}/weight', w))
@@ -286,11 +370,14 @@ class ActorWeights:
         return np.concatenate(data), dims
 
     @staticmethod
-    def expected_layout(obs_dim, h1, h2, act_dim):
-        """Return the (label, size, stride) list of a vector with these sizes."""
+    def expected_layout(obs_dim, h1, h2, act_dim, clip=False):
+        """Return the (label, size, stride) list of a vector with these sizes (clip: format 2)."""
         shapes = [('header', (len(HEADER_LABELS),))]
         for j in range(N_JOINTS):
-            shapes += [(f'j{j}/feature_scale', (obs_dim,)), (f'j{j}/a_max', (1,)),
+            shapes += [(f'j{j}/feature_scale', (obs_dim,))]
+            if clip:
+                shapes += [(f'j{j}/feature_clip', (obs_dim,))]
+            shapes += [(f'j{j}/a_max', (1,)),
                        (f'j{j}/l1/weight', (h1, obs_dim)), (f'j{j}/l1/bias', (h1,)),
                        (f'j{j}/l2/weight', (h2, h1)), (f'j{j}/l2/bias', (h2,)),
                        (f'j{j}/l3/weight', (act_dim, h2)), (f'j{j}/l3/bias', (act_dim,))]
@@ -326,9 +413,10 @@ class ActorWeights:
             raise WeightError('non-finite header')
         if head[0] != FORMAT_MAGIC:
             raise WeightError(f'bad magic {head[0]!r} (expected {FORMAT_MAGIC})')
-        if head[1] != FORMAT_VERSION:
+        if head[1] not in (FORMAT_VERSION, FORMAT_VERSION_CLIP):
             raise WeightError(f'unsupported format version {head[1]!r} (this reader: '
-                              f'{FORMAT_VERSION})')
+                              f'{FORMAT_VERSION}, {FORMAT_VERSION_CLIP})')
+        clip = head[1] == FORMAT_VERSION_CLIP
         version = head[2]
         if version < 0 or version != math.floor(version) or version > 2.0 ** 53:
             raise WeightError(f'weights version must be a non-negative integer, got {version!r}')
@@ -345,7 +433,7 @@ class ActorWeights:
                               f'({", ".join(FEATURE_NAMES)})')
         if n_act != 1:
             raise WeightError(f'expected 1 action per joint, header says {n_act}')
-        layout = cls.expected_layout(n_obs, h1, h2, n_act)
+        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip)
         total = layout[-1][1] + layout[-1][2]
         if data.size != total:
             raise WeightError(f'weights vector has {data.size} values, its header implies '
@@ -357,8 +445,13 @@ class ActorWeights:
             for got, want in zip(dims, layout):
                 if got != want:
                     raise WeightError(f'layout dim {got} != expected {want}')
-        if not np.all(np.isfinite(data)):
-            bad = int(np.flatnonzero(~np.isfinite(data))[0])
+        finite = np.isfinite(data)
+        if clip:  # inf is a valid clip bound (that feature unclipped), NaN is not
+            for lbl, size, off in layout:
+                if '/feature_clip' in lbl:
+                    finite[off:off + size] = ~np.isnan(data[off:off + size])
+        if not np.all(finite):
+            bad = int(np.flatnonzero(~finite)[0])
             name = [lbl for lbl, size, off in layout if off <= bad < off + size][0]
             raise WeightError(f'non-finite value at index {bad} ({name})')
         blocks = {}
@@ -369,7 +462,8 @@ class ActorWeights:
                   for j in range(N_JOINTS)]
         scale = [blocks[f'j{j}/feature_scale'] for j in range(N_JOINTS)]
         a_max = [blocks[f'j{j}/a_max'][0] for j in range(N_JOINTS)]
-        weights = cls(layers, scale, a_max, int(version))
+        fclip = [blocks[f'j{j}/feature_clip'] for j in range(N_JOINTS)] if clip else None
+        weights = cls(layers, scale, a_max, int(version), fclip)
         weights.validate(obs_dim)
         return weights
 
@@ -379,13 +473,16 @@ class NumpyActors:
     Both actors evaluated at once with block-diagonal matrices (three mat-vec products).
 
     ``forward(x)`` takes the raw features of both joints concatenated, shape (2 obs_dim,) or
-    (n, 2 obs_dim), divides by the feature scales and returns tanh outputs in [-1, 1], shape
+    (n, 2 obs_dim), divides by the feature scales (and clips them, if the weights have a
+    feature clip: :func:`normalise_features`) and returns tanh outputs in [-1, 1], shape
     (2,) or (n, 2).  Multiply by ``a_max`` for N m.
     """
 
     def __init__(self, weights):
         self.weights = weights
         self.inv_scale = (1.0 / weights.feature_scale).ravel()
+        self.scale = weights.feature_scale.ravel().copy()
+        self.clip = None if weights.feature_clip is None else weights.feature_clip.ravel().copy()
         self.a_max = weights.a_max.copy()
         self.W, self.b = [], []
         for k in range(3):
@@ -399,14 +496,17 @@ class NumpyActors:
                 r, c = r + w.shape[0], c + w.shape[1]
             self.W.append(big)
             self.b.append(np.concatenate(bs))
-        # Fold the feature scales into the first layer: W1 (x / scale) = (W1 / scale) x.
-        self.W[0] = self.W[0] * self.inv_scale
+        if self.clip is None:
+            # Fold the feature scales into the first layer: W1 (x / scale) = (W1 / scale) x.
+            self.W[0] = self.W[0] * self.inv_scale
         self.WT = [w.T.copy() for w in self.W]
         self._h = [np.empty(w.shape[0]) for w in self.W]
 
     def forward(self, raw):
         """Return tanh(mu(Gamma)) of both joints (normalised action) from raw features."""
         x = np.asarray(raw, dtype=np.float64)
+        if self.clip is not None:
+            x = normalise_features(x, self.scale, self.clip)
         W, b = self.W, self.b
         if x.ndim == 1:
             h1, h2, out = self._h

@@ -260,10 +260,13 @@ class OnlineTrainer:
             d = self.design
             self.design = CompensatorDesign(tuple(weights.feature_scale[0]),
                                             tuple(weights.a_max), d.kv, d.lambda_small,
-                                            d.lambda_large, d.e_corner)
+                                            d.lambda_large, d.e_corner, weights.design_clip())
         self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
                                                               previous_epoch + 1)
         self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)
+        clip = self.design.feature_clip
+        self.clip = None if clip is None else np.asarray(clip, dtype=np.float64)
+        self._clip2 = None if clip is None else [clip] * 2
         self.buffers = [ReplayBuffer(int(config.buffer_size), OBS_DIM, 1, aux_dim=1,
                                      seed=seed + 20 + j) for j in range(2)]
         self.batch_size = int(config.batch_size)
@@ -325,12 +328,12 @@ class OnlineTrainer:
         """Return the published (accepted) actors as :class:`ActorWeights`."""
         layers = [DDPGAgent.module_arrays(actor) for actor in self.published]
         return ActorWeights(layers, [self.design.feature_scale] * 2, self.design.a_max,
-                            self.published_version)
+                            self.published_version, self._clip2)
 
     def training_weights(self):
         """Return the actors being trained (not necessarily accepted) as ActorWeights."""
         return ActorWeights.from_agents(self.agents, [self.design.feature_scale] * 2,
-                                        self.design.a_max, self.train_version)
+                                        self.design.a_max, self.train_version, self._clip2)
 
     def metadata(self):
         """Return the JSON metadata saved with a checkpoint."""
@@ -423,10 +426,10 @@ class OnlineTrainer:
             held = (self._rows_seen + np.arange(rows.shape[0])) % self.holdout_every == 0
             self._rows_seen += rows.shape[0]
             if held.any():
-                add_rows_to_buffers(self.holdout, rows[held], self.scale)
+                add_rows_to_buffers(self.holdout, rows[held], self.scale, clip=self.clip)
             rows = rows[~held]
         if rows.shape[0]:
-            add_rows_to_buffers(self.buffers, rows, self.scale)
+            add_rows_to_buffers(self.buffers, rows, self.scale, clip=self.clip)
         return stored
 
     def load_bags(self, paths, scenario_path=None):

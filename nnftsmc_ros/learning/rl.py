@@ -28,7 +28,8 @@ Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
   and the per-tick rewards of a decision summed; gamma is per decision, so the horizon
   1 / (1 - gamma) decisions spans ``decision_period / (1 - gamma)`` ticks;
 - reward scale c; observation scaling is the design's fixed feature scales (they ship with
-  the weights, so the stage keeps them);
+  the weights, so the stage keeps them), optionally clipped per feature (the design's
+  ``feature_clip``, :func:`.compensator.normalise_features`; it ships with the weights too);
 - a curriculum over initial errors and payloads (:func:`curriculum_ranges`);
 - a behaviour-cloning term toward the starting actor, weight decaying linearly from
   ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage.
@@ -270,10 +271,14 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     with).  ``progress(entry)`` gets each log entry.  ``wall_offset`` and ``tick_offset``
     shift the logged wall time and env ticks (a stage after a warm start).  Seeded.
     """
+    b = config.base
+    if start is not None and start.feature_clip is not None and (
+            start.design_clip() != b.design.feature_clip):
+        raise ValueError(f'the start actor has feature_clip {start.design_clip()}, the '
+                         f'design of the stage {b.design.feature_clip}: give the same clip')
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed + 1)
-    b = config.base
     k = max(1, int(config.decision_period))
     env = VecArms(b.n_envs, b.dt, b.design, b.law_gains, curriculum_ranges(config, 0.0),
                   b.reward, seed=config.seed + 2, torque_limit=b.torque_limit)

@@ -124,6 +124,7 @@ class VecArms:
         self.gains = validate_gains('ddpg_nnftsmc', gains)
         self.rng = np.random.default_rng(seed)
         self.scale = np.asarray(design.feature_scale)
+        self.clip = None if design.feature_clip is None else np.asarray(design.feature_clip)
         self.a_max = np.asarray(design.a_max)
         self.kv = np.asarray(design.kv)
 
@@ -190,7 +191,8 @@ class VecArms:
                                   x[2], x[3], self.tau_prev[:, 0], self.tau_prev[:, 1],
                                   self.dt, ARRAY_OPS)
             self.d_hat = np.stack([d1, d2], axis=1)
-        self.obs = features(self.e1, self.e2, self.s, self.d_hat, self.u_prev, self.scale)
+        self.obs = features(self.e1, self.e2, self.s, self.d_hat, self.u_prev, self.scale,
+                            self.clip)
         return self.obs.astype(np.float32)
 
     def expert(self):
@@ -232,8 +234,10 @@ class TrainResult:
 
 
 def make_weights(agents, design, version=0):
-    """Return :class:`ActorWeights` of the two agents with the design's scales and bounds."""
-    return ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max, version)
+    """Return :class:`ActorWeights` of the two agents with the design's scales, clip, bounds."""
+    clip = None if design.feature_clip is None else [design.feature_clip] * 2
+    return ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max, version,
+                                    clip)
 
 
 def evaluate(weights, scenario=None, gains=None, steps=None):

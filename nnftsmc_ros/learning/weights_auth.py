@@ -232,7 +232,8 @@ class WeightGate:
                  max_change=MAX_CHANGE, max_parameter=MAX_PARAMETER):
         self.reference = reference
         self.layout = ActorWeights.expected_layout(reference.obs_dim, *reference.hidden,
-                                                   reference.act_dim)
+                                                   reference.act_dim,
+                                                   reference.feature_clip is not None)
         self.size = self.layout[-1][1] + self.layout[-1][2]
         self.a_max = np.asarray(reference.a_max, dtype=np.float64)
         self.key = key

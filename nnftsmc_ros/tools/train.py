@@ -152,6 +152,12 @@ def build_parser():
                    'or two (e.g. 400 200, the plant default of the scenarios); default: '
                    'unlimited '
                    '(the shipped run)')
+    p.add_argument('--feature-clip', type=float, nargs='+', default=None, metavar='BOUND',
+                   help='clip the actor inputs Gamma (after the division by the feature '
+                   'scales: e1/0.01 rad, e2/0.5 rad/s, s/0.01, d_hat/50 N m, a_prev) to '
+                   '[-BOUND, BOUND]: one bound (all features) or 5 (one per feature, inf: '
+                   'that one unclipped); in the warm start, the RL stage and, stored in the '
+                   'checkpoint, on the tick; default: no clip (the shipped run)')
     _rl_arguments(p)
     p.add_argument('--output', default=os.path.join('runs', 'ddpg_compensator.npz'),
                    help='checkpoint to write; the shipped checkpoints/ddpg_compensator.npz is '
@@ -191,6 +197,10 @@ def main(argv=None):
     if not (math.isfinite(args.rl_final_init) and args.rl_final_init >= 0.0):
         raise ValueError(f'--rl-final-init must be a finite bound >= 0, got '
                          f'{args.rl_final_init!r}')
+    feature_clip = None
+    if args.feature_clip is not None:
+        from nnftsmc_ros.learning.compensator import check_feature_clip
+        feature_clip = tuple(check_feature_clip(args.feature_clip, name='--feature-clip'))
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
@@ -199,7 +209,8 @@ def main(argv=None):
         warm_steps=args.warm_steps,
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
         critic_warmup=args.critic_warmup,
-        design=dataclasses.replace(TrainConfig().design, lambda_large=args.lambda_large),
+        design=dataclasses.replace(TrainConfig().design, lambda_large=args.lambda_large,
+                                   feature_clip=feature_clip),
         reward=dataclasses.replace(TrainConfig().reward, e1=args.reward_tracking,
                                    e2=args.reward_tracking, du=args.reward_du),
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
