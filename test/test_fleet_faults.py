@@ -24,10 +24,10 @@ WATCHDOG_TIMEOUT = 0.05
 #: A real-time actor as deployed: SCHED_FIFO for arm_sim's and the controller's threads (root
 #: here and in CI); without it the 1 kHz Python loop on 2 shared cores misses its periods.
 RT = {'realtime_priority': 50}
-#: The real-time half of the trainer-cut test runs only with NNFTSMC_RT_FAULT_TESTS=1: on a
-#: quiet machine it failed 2 of 5 runs (2026-12-16), once because the 1 kHz controller latched
-#: a torque fault at t = 1.1 s (ddpg_nnftsmc |tau| > 10,000 N m with a mid-warm-start actor),
-#: after which it sends no transitions; cause open (doc/fleet.md, *Faults measured*).
+#: The real-time half of the trainer-cut test runs only with NNFTSMC_RT_FAULT_TESTS=1: it is a
+#: timing measurement on 2 shared cores; 2026-12-16 it passed 50 of 52 runs, the 2 failures a
+#: Fast DDS writer that stopped sending weights to the real-time actor after the heal and a
+#: 67 ms stall of every thread of the actor host (doc/fleet.md, *Faults measured*).
 RT_CUT = os.environ.get('NNFTSMC_RT_FAULT_TESTS') == '1'
 
 
