@@ -96,7 +96,6 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     design = config.design
     scale = np.asarray(design.feature_scale, dtype=np.float64)
     clip = design.feature_clip
-    clip2 = None if clip is None else [clip] * 2
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
     buffers = [ReplayBuffer(train_rows.shape[0], OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(2)]
@@ -126,15 +125,15 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
             if end_of_phase:
                 entry['holdout_mse'] = holdout_mse(agents, hold, scale, clip)
             if k + 1 == config.warm_updates:
-                extra['warm_weights'] = ActorWeights.from_agents(
-                    agents, [design.feature_scale] * 2, design.a_max, k + 1, clip2)
+                extra['warm_weights'] = ActorWeights.for_design(
+                    [agent.actor_arrays() for agent in agents], design, k + 1)
                 extra['warm_holdout_mse'] = entry['holdout_mse']
             losses = []
             log.append(entry)
             if progress is not None:
                 progress(entry)
     wall = time.perf_counter() - start
-    weights = ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max,
-                                       total, clip2)
+    weights = ActorWeights.for_design([agent.actor_arrays() for agent in agents], design,
+                                      total)
     return OfflineResult(agents, weights, log, wall, total, train_rows.shape[0], n_hold,
                          config, extra)

@@ -322,6 +322,12 @@ class ActorWeights:
         return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version,
                    feature_clip)
 
+    @classmethod
+    def for_design(cls, layers, design, version=0):
+        """Return weights of ``layers`` with a :class:`CompensatorDesign`'s scales, bounds, clip."""
+        clip = None if design.feature_clip is None else [design.feature_clip] * N_JOINTS
+        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version, clip)
+
     def design_clip(self):
         """Return the feature clip as a design tuple (joint 0's; None: no clip)."""
         return None if self.feature_clip is None else tuple(self.feature_clip[0].tolist())
@@ -339,8 +345,7 @@ class ActorWeights:
                               rng.uniform(-bound, bound, n_out)))
                 n_in = n_out
             layers.append(joint)
-        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version,
-                   None if design.feature_clip is None else [design.feature_clip] * N_JOINTS)
+        return cls.for_design(layers, design, version)
 
     def to_flat(self):
         """

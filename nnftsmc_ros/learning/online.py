@@ -266,7 +266,6 @@ class OnlineTrainer:
         self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)
         clip = self.design.feature_clip
         self.clip = None if clip is None else np.asarray(clip, dtype=np.float64)
-        self._clip2 = None if clip is None else [clip] * 2
         self.buffers = [ReplayBuffer(int(config.buffer_size), OBS_DIM, 1, aux_dim=1,
                                      seed=seed + 20 + j) for j in range(2)]
         self.batch_size = int(config.batch_size)
@@ -327,13 +326,12 @@ class OnlineTrainer:
     def weights(self):
         """Return the published (accepted) actors as :class:`ActorWeights`."""
         layers = [DDPGAgent.module_arrays(actor) for actor in self.published]
-        return ActorWeights(layers, [self.design.feature_scale] * 2, self.design.a_max,
-                            self.published_version, self._clip2)
+        return ActorWeights.for_design(layers, self.design, self.published_version)
 
     def training_weights(self):
         """Return the actors being trained (not necessarily accepted) as ActorWeights."""
-        return ActorWeights.from_agents(self.agents, [self.design.feature_scale] * 2,
-                                        self.design.a_max, self.train_version, self._clip2)
+        return ActorWeights.for_design([agent.actor_arrays() for agent in self.agents],
+                                       self.design, self.train_version)
 
     def metadata(self):
         """Return the JSON metadata saved with a checkpoint."""

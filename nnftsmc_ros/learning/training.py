@@ -235,9 +235,7 @@ class TrainResult:
 
 def make_weights(agents, design, version=0):
     """Return :class:`ActorWeights` of the two agents with the design's scales, clip, bounds."""
-    clip = None if design.feature_clip is None else [design.feature_clip] * 2
-    return ActorWeights.from_agents(agents, [design.feature_scale] * 2, design.a_max, version,
-                                    clip)
+    return ActorWeights.for_design([agent.actor_arrays() for agent in agents], design, version)
 
 
 def evaluate(weights, scenario=None, gains=None, steps=None):
