@@ -324,7 +324,7 @@ class ActorWeights:
 
     @classmethod
     def for_design(cls, layers, design, version=0):
-        """Return weights of ``layers`` with a :class:`CompensatorDesign`'s scales, bounds, clip."""
+        """Return weights of ``layers`` with a design's scales, bounds and feature clip."""
         clip = None if design.feature_clip is None else [design.feature_clip] * N_JOINTS
         return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version, clip)
 
