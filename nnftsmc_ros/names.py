@@ -31,17 +31,6 @@ WATCHDOG_TOPIC = '/arm_sim/watchdog'
 TRANSITIONS_TOPIC = '/ddpg/transitions'
 #: trainer -> controllers: versioned flat actor weights (latched).
 WEIGHTS_TOPIC = '/ddpg/actor_weights'
-#: trainer -> controllers: std_msgs/Int64MultiArray [epoch, version] of the weights it
-#: published last (best effort, with every publication and every diagnostics period); a
-#: controller whose weights stay behind it remakes its weights subscription (LiveLink).
-WEIGHTS_VERSION_TOPIC = WEIGHTS_TOPIC + '/version'
-
-
-def weights_version_topic(weights_topic):
-    """Return the version announcement topic of a weights topic (``<weights_topic>/version``)."""
-    return weights_topic.rstrip('/') + '/version'
-
-
 #: trainer: std_msgs/String JSON status.
 TRAINER_STATUS_TOPIC = '/trainer/status'
 #: Every node: diagnostic_msgs/DiagnosticArray, one DiagnosticStatus per node (~1 Hz).

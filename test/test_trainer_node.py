@@ -9,19 +9,18 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, default
                                               load_checkpoint)
 from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
 from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
-from nnftsmc_ros.names import (EXECUTORS, TRANSITIONS_TOPIC, WEIGHTS_TOPIC,
-                               WEIGHTS_VERSION_TOPIC)
+from nnftsmc_ros.names import EXECUTORS, TRAINER_STATUS_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.nodes.trainer import Trainer
 from nnftsmc_ros.ros.drain import take_pending
 from nnftsmc_ros.ros.messages import msg_to_flat
-from nnftsmc_ros.ros.qos import announce_qos, latched_qos
+from nnftsmc_ros.ros.qos import latched_qos
 import numpy as np
 import pytest
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 pytestmark = pytest.mark.ros
 
@@ -348,13 +347,13 @@ def test_live_link_makes_a_stalled_weights_subscription_anew(ros, executor):
                     key_file='', allow_unsigned=True, stale_after=0.3)
     trainer = ros.add(Node('fake_trainer', context=ros.context))
     wpub = trainer.create_publisher(Float64MultiArray, WEIGHTS_TOPIC, latched_qos())
-    spub = trainer.create_publisher(Int64MultiArray, WEIGHTS_VERSION_TOPIC, announce_qos())
+    spub = trainer.create_publisher(String, TRAINER_STATUS_TOPIC, 10)
 
     def publish(version, status_for=0.0):
         wpub.publish(weights_to_msg(ActorWeights.random(design, seed=version, version=version)))
         deadline = time.monotonic() + status_for
-        while True:  # the trainer's announcement, every ~20 ms
-            spub.publish(Int64MultiArray(data=[7, version]))
+        while True:  # the trainer's status, every ~20 ms
+            spub.publish(String(data=json.dumps({'epoch': 7, 'version': version})))
             ros.spin_for(0.02)
             if time.monotonic() >= deadline:
                 return
@@ -369,14 +368,3 @@ def test_live_link_makes_a_stalled_weights_subscription_anew(ros, executor):
     assert link.version == 2 and link.resubscribed == 1 and link.accepted == 2, link.status()
     status = link.status()
     assert status['resubscribed'] == 1 and status['behind_s'] == 0.0
-
-
-def test_trainer_announces_the_epoch_and_version_it_published(ros):
-    """<weights_topic>/version: [epoch, version] of the latched weights, repeated."""
-    trainer = make_trainer(ros, diagnostics_period=0.05)
-    peer = ros.add(Peer(ros.context))
-    heard = []
-    peer.create_subscription(Int64MultiArray, WEIGHTS_VERSION_TOPIC,
-                             lambda m: heard.append(tuple(m.data)), announce_qos())
-    assert ros.spin_until(lambda: len(heard) >= 3 and peer.weights, timeout=5.0)
-    assert set(heard) == {(trainer.core.epoch, peer.weights[-1].version)}

@@ -9,14 +9,13 @@ stops sending data to one reader after the heal while the rest of the traffic fl
 remedy a node can apply is to make a new reader: the writer matches it as a new reader and
 hands it the latched sample, as it does for any late joiner.
 
-The trainer announces which weights it published last (``<weights topic>/version``,
-``[epoch, version]``, with every publication and every second).  :class:`WeightsWatch`
-compares that with the newest authentic weights the subscription delivered and asks for a
-new subscription when the actor has stayed behind for ``stale_after`` seconds while the
-trainer was heard.  Requests are spaced by a backoff
+The trainer says in its status (``/trainer/status``: ``epoch``, ``version``) which weights
+it published last.  :class:`WeightsWatch` compares that with the newest authentic weights
+the subscription delivered and asks for a new subscription when the actor has stayed behind
+for ``stale_after`` seconds while the trainer was heard.  Requests are spaced by a backoff
 that doubles up to ``backoff_max`` (a gate that refuses the new weights, or a fault the new
 reader does not mend, does not make it churn) and starts again at ``stale_after`` once the
-actor has caught up.  The announcement is not authenticated: a forged one can make the actor
+actor has caught up.  The status is not authenticated: a forged one can make the actor
 resubscribe, at most once per backoff, which costs a re-delivery of the latched weights and
 nothing else (the weight gate still decides what runs).
 
@@ -86,7 +85,7 @@ class WeightsWatch:
 
         Returns True when the subscription should be made anew now (counted in ``requests``).
         """
-        self.announced = tuple(key)  # the latest, not the largest: a forged one passes
+        self.announced = tuple(key)  # the latest status, not the largest: a forged one passes
         if not self.enabled or not behind(self.heard, self.announced):
             self.behind_since = None
             return False

@@ -14,10 +14,6 @@ types only):
   weight vector of :meth:`nnftsmc_ros.learning.compensator.ActorWeights.to_flat` (version in
   ``data[2]``), signed with HMAC-SHA256 under the key of ``weights_key_file``
   (:mod:`nnftsmc_ros.learning.weights_auth`; the key file is created if missing);
-- publishes ``<weights_topic>/version`` (std_msgs/Int64MultiArray ``[epoch, version]``, best
-  effort) with every publication and every ``diagnostics_period`` s: controllers whose
-  weights stay behind it make their weights subscription anew
-  (:mod:`nnftsmc_ros.learning.weights_watch`);
 - publishes ``~/status`` (std_msgs/String, strict JSON: NaN as null) after every training
   burst, and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``
   s: counters, version, epoch, phase, loss, rejected inputs, failed steps.
@@ -37,17 +33,16 @@ from nnftsmc_ros.learning.agent import DDPGConfig
 from nnftsmc_ros.learning.compensator import WeightError
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key
-from nnftsmc_ros.names import (EXECUTORS, TRAINER_NODE, TRANSITIONS_TOPIC, WEIGHTS_TOPIC,
-                               weights_version_topic)
+from nnftsmc_ros.names import EXECUTORS, TRAINER_NODE, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.drain import drain
 from nnftsmc_ros.ros.messages import msg_to_flat, weights_to_msg
-from nnftsmc_ros.ros.qos import announce_qos, latched_qos
+from nnftsmc_ros.ros.qos import latched_qos
 from nnftsmc_ros.ros.runtime import run_main
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String
 
 _C, _D = OnlineConfig(), ONLINE_DDPG
 #: The node's parameters: name -> (default, description).
@@ -159,8 +154,6 @@ class Trainer(Node):
         self._last_warn = 0.0
         self.weights_pub = self.create_publisher(Float64MultiArray, gp('weights_topic'),
                                                  latched_qos())
-        self.version_pub = self.create_publisher(
-            Int64MultiArray, weights_version_topic(gp('weights_topic')), announce_qos())
         self.core = OnlineTrainer(config, gp('checkpoint_in'), gp('checkpoint_out'),
                                   on_publish=self._publish, log=self._log)
         self.status_pub = self.create_publisher(String, '~/status', 10)
@@ -189,11 +182,6 @@ class Trainer(Node):
         self.weights_pub.publish(weights_to_msg(weights, key=self.key,
                                                 trainer_id=self.trainer_id,
                                                 epoch=self.core.epoch))
-        self._announce(weights.version)
-
-    def _announce(self, version):
-        """Publish [epoch, version] of the weights published last (``<weights_topic>/version``)."""
-        self.version_pub.publish(Int64MultiArray(data=[int(self.core.epoch), int(version)]))
 
     def _on_transitions(self, msg):
         """Hand this and every other waiting transition batch to the OnlineTrainer."""
@@ -232,7 +220,6 @@ class Trainer(Node):
                 raise
 
     def _on_status(self):
-        self._announce(self.core.version)
         level, text = self.core.health()
         msg = make_array([make_status(
             f'{self.get_name()}: online DDPG trainer', level, text,

@@ -38,13 +38,14 @@ the node (if it has not declared them).  A key file that does not exist yet (the
 creates the default one) is looked for again on every weight message.  If the trainer dies
 nothing happens here: no weights arrive, the actor in use stays.
 
-- subscribes ``<weights topic>/version`` (std_msgs/Int64MultiArray [epoch, version], best
-  effort) and, when the newest authentic weights delivered stay behind the (epoch, version)
-  the trainer announces for ``weights_stale_after`` s, makes the weights subscription anew
-  (a writer that stopped sending to this reader after a partition;
-  :mod:`nnftsmc_ros.learning.weights_watch`), counted in ``resubscribed``.
+- subscribes ``weights_status_topic`` (default ``/trainer/status``) and, when the newest
+  authentic weights delivered stay behind the (epoch, version) the trainer says it published
+  for ``weights_stale_after`` s, makes the weights subscription anew (a writer that stopped
+  sending to this reader after a partition; :mod:`nnftsmc_ros.learning.weights_watch`),
+  counted in ``resubscribed``.
 """
 
+import json
 import math
 import time
 
@@ -52,13 +53,13 @@ from nnftsmc_ros.learning.live import pack_transitions, source_label, Transition
 from nnftsmc_ros.learning.weights_auth import (AuthError, default_key_path, load_key,
                                                MAX_CHANGE, Verdict, WeightGate)
 from nnftsmc_ros.learning.weights_watch import WeightsWatch
-from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC, weights_version_topic
+from nnftsmc_ros.names import TRAINER_STATUS_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.messages import msg_to_flat
-from nnftsmc_ros.ros.qos import announce_qos, latched_qos
+from nnftsmc_ros.ros.qos import latched_qos
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 #: The link's node parameters: name -> (default, description).
 PARAMETERS = {
@@ -73,9 +74,10 @@ PARAMETERS = {
     'weights_max_change': (MAX_CHANGE, 'learn_online: largest RMS change (normalised action, '
                            'per joint) of a new actor on the recent states; inf: no check'),
     'weights_check_states': (200, 'learn_online: recent states the new actor is checked on'),
-    'weights_stale_after': (2.0, 'learn_online: s behind the version the trainer announces '
-                            '(<weights topic>/version) before the weights subscription is '
-                            'made anew; 0: never'),
+    'weights_stale_after': (2.0, 'learn_online: s behind the version named in the trainer '
+                            'status before the weights subscription is made anew; 0: never'),
+    'weights_status_topic': (TRAINER_STATUS_TOPIC, 'learn_online: the trainer status '
+                             '(std_msgs/String JSON with epoch and version) watched'),
 }
 
 
@@ -147,12 +149,12 @@ class LiveLink:
         self.sub = self._subscribe()
         self._msg = Float64MultiArray()
         self.watch = WeightsWatch(float(_parameter(node, 'weights_stale_after', stale_after)))
-        self.resubscribed = self.announce_errors = 0
-        self.version_sub = None
+        self.resubscribed = self.status_errors = 0
+        self.status_sub = None
         if self.watch.enabled:
-            self.version_sub = node.create_subscription(
-                Int64MultiArray, weights_version_topic(weights_topic), self._on_announce,
-                announce_qos())
+            self.status_sub = node.create_subscription(
+                String, str(_parameter(node, 'weights_status_topic', None)), self._on_status,
+                10)
 
     def _subscribe(self):
         return self.node.create_subscription(Float64MultiArray, self.weights_topic,
@@ -276,14 +278,15 @@ class LiveLink:
         elif verdict.kind != 'duplicate':
             self._warn(f'rejected actor weights ({verdict.kind}): {verdict.reason}')
 
-    def _on_announce(self, msg):
+    def _on_status(self, msg):
         """Compare the trainer's published (epoch, version) with ours; resubscribe if stuck."""
-        data = msg.data
-        if len(data) != 2:
-            self.announce_errors += 1
-            self._warn(f'weights version announcement of {len(data)} values, expected 2')
+        try:
+            status = json.loads(msg.data)
+            key = (int(status['epoch']), int(status['version']))
+        except (ValueError, TypeError, KeyError) as exc:
+            self.status_errors += 1
+            self._warn(f'unreadable trainer status: {type(exc).__name__}: {exc}')
             return
-        key = (int(data[0]), int(data[1]))
         if self.watch.on_announce(key, time.monotonic()):
             self.resubscribe(f'the trainer published version {key[1]} (epoch {key[0]}), the '
                              f'newest received is {self.watch.heard}')
@@ -309,6 +312,6 @@ class LiveLink:
                 'rejected': self.rejected, 'sent': self.sent, 'rows_sent': self.rows_sent,
                 'errors': self.errors, 'resubscribed': self.resubscribed,
                 'behind_s': self.watch.behind_for(time.monotonic()),
-                'announce_errors': self.announce_errors,
+                'status_errors': self.status_errors,
                 'trainer': self.gate.trainer or '', 'last_reason': self.last_reason,
                 **{f'refused_{k}': v for k, v in self.gate.counts.items()}}

@@ -17,13 +17,6 @@ def latched_qos():
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def announce_qos():
-    """Return the QoS of a repeated announcement: best effort, volatile, keep last 1."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
 def _duration_dict(duration) -> dict:
     ns = int(getattr(duration, 'nanoseconds', 0))
     if ns < 0:
