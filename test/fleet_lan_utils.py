@@ -33,8 +33,6 @@ import numpy as np
 #: A controller's log line for weights it took: (wall time s, version, epoch).
 ACCEPTED = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: actor weights: accepted version (\d+) '
                       r'\(trainer \S+, epoch (\d+)\)')
-#: The controller's log line when it made its weights subscription anew (LiveLink.resubscribe).
-RESUBSCRIBED = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: weights subscription made anew')
 #: The controller's exit line: batches sent, last sequence number, rows sent.
 SENT = re.compile(r'transitions sent: (\d+) batches \(seq 0\.\.(-?\d+)\), (\d+) rows, '
                   r'(all|NOT all) acknowledged')
@@ -154,10 +152,6 @@ class LanFleet:
         """Return [(wall time s, version, epoch)] of the weights actor k's controller took."""
         return [(float(t), int(v), int(e))
                 for t, v, e in ACCEPTED.findall(self.controller_log(k, episode))]
-
-    def resubscribed(self, k, episode=0):
-        """Return the wall times (s) at which actor k's controller remade its weights reader."""
-        return [float(t) for t in RESUBSCRIBED.findall(self.controller_log(k, episode))]
 
     def sent(self, k, episode=0):
         """Return {'batches', 'last_seq', 'rows', 'acknowledged'} of actor k's controller."""

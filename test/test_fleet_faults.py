@@ -148,8 +148,6 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
         report[f'arm{k}'] = {
             'mode': mode, 'steps': steps, 'cut_s': round(heal - cut, 2), 'trainer': got,
             'sent': sent[0], 'versions': versions, 'before_cut': line['before'],
-            'resubscribed_after_heal_s': [round(t - line['heal_wall'], 2)
-                                          for t in fleet.resubscribed(k, k)],
             'rows_at_cut_1s': line['rows_at_cut'], 'rows_at_heal': line['rows_during'],
             'max_tick_gap_in_cut_s': round(float(published.max()), 4),
             'ticks_per_s_in_cut': round(float(in_cut.sum() / (heal - cut))),

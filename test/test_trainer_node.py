@@ -1,7 +1,6 @@
 """In-process tests of the trainer node (private rclpy Context): weights out, transitions in."""
 
 import json
-import time
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
@@ -9,7 +8,7 @@ from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, default
                                               load_checkpoint)
 from nnftsmc_ros.learning.live import pack_transitions, TransitionRecorder
 from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
-from nnftsmc_ros.names import EXECUTORS, TRAINER_STATUS_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.nodes.trainer import Trainer
 from nnftsmc_ros.ros.drain import take_pending
 from nnftsmc_ros.ros.messages import msg_to_flat
@@ -331,40 +330,3 @@ def test_closed_loop_guard_parameters_and_yaml_defaults(ros, tmp_path):
         if name in PARAMETERS:
             assert value == PARAMETERS[name][0], name
     assert {'guard_draws', 'guard_async', 'timer_period'} <= set(params)
-
-
-@pytest.mark.parametrize('executor', EXECUTORS)
-def test_live_link_makes_a_stalled_weights_subscription_anew(ros, executor):
-    """A reader that stopped receiving while the trainer status names newer weights is remade."""
-    from nnftsmc_ros.learning.compensator import CompensatorDesign
-    from nnftsmc_ros.ros.live_link import LiveLink
-    from nnftsmc_ros.ros.messages import weights_to_msg
-    from nnftsmc_ros.ros.runtime import make_executor
-    ros.executor = make_executor(executor, ros.context)
-    design = CompensatorDesign()
-    host = ros.add(Node('controller_host', context=ros.context))
-    link = LiveLink(host, Compensator(ActorWeights.random(design, seed=0)), send_every=0,
-                    key_file='', allow_unsigned=True, stale_after=0.3)
-    trainer = ros.add(Node('fake_trainer', context=ros.context))
-    wpub = trainer.create_publisher(Float64MultiArray, WEIGHTS_TOPIC, latched_qos())
-    spub = trainer.create_publisher(String, TRAINER_STATUS_TOPIC, 10)
-
-    def publish(version, status_for=0.0):
-        wpub.publish(weights_to_msg(ActorWeights.random(design, seed=version, version=version)))
-        deadline = time.monotonic() + status_for
-        while True:  # the trainer's status, every ~20 ms
-            spub.publish(String(data=json.dumps({'epoch': 7, 'version': version})))
-            ros.spin_for(0.02)
-            if time.monotonic() >= deadline:
-                return
-
-    publish(1, 0.2)
-    assert ros.spin_until(lambda: link.version == 1)
-    dropped = []
-    link.sub.callback = dropped.append  # this reader now receives but never delivers
-    publish(2, 0.15)
-    assert dropped and link.version == 1 and link.resubscribed == 0  # stuck, not yet stale
-    publish(2, 0.6)
-    assert link.version == 2 and link.resubscribed == 1 and link.accepted == 2, link.status()
-    status = link.status()
-    assert status['resubscribed'] == 1 and status['behind_s'] == 0.0

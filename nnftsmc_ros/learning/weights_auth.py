@@ -242,7 +242,6 @@ class WeightGate:
         self.max_change = float(max_change)
         self.max_parameter = float(max_parameter)
         self.last = None  # (epoch, version) of the last accepted weights
-        self.heard = None  # (epoch, version) of the message last checked, if it was authentic
         self.trainer = None
         self.ready = False
         self.counts = {}
@@ -260,7 +259,6 @@ class WeightGate:
         applies once ``ready``, i.e. after the first accepted weights), ``u_star`` (n, 2) the
         hindsight needed compensation of those states (normalised), if known.
         """
-        self.heard = None
         try:
             data = np.asarray(data, dtype=np.float64).ravel()
             dims = [(str(a), int(b), int(c)) for a, b, c in dims]
@@ -293,7 +291,6 @@ class WeightGate:
         except WeightError as exc:
             return self._refuse('invalid', str(exc))
         order = (-1 if epoch is None else epoch, weights.version)
-        self.heard = order
         if self.last is not None:
             if order == self.last:
                 return self._refuse('duplicate', f'version {weights.version} already in use')

@@ -203,9 +203,6 @@ class Controller(Node):
         """Publish the counters, fault, law, compensator version and compute times."""
         level, message, values = self.core.status(self._reported)
         self._reported = dict(self.counters)
-        if self.link is not None:  # learn_online: the weights link (gate and watch)
-            values.update({f'weights_{key}': value for key, value in self.link.status().items()
-                           if key in ('accepted', 'rejected', 'resubscribed', 'behind_s')})
         status = make_status(f'{self.get_name()}: control loop', level, message, values)
         self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 

@@ -37,29 +37,21 @@ The parameters ``actor_id``, ``weights_key_file``, ``weights_allow_unsigned``,
 the node (if it has not declared them).  A key file that does not exist yet (the trainer
 creates the default one) is looked for again on every weight message.  If the trainer dies
 nothing happens here: no weights arrive, the actor in use stays.
-
-- subscribes ``weights_status_topic`` (default ``/trainer/status``) and, when the newest
-  authentic weights delivered stay behind the (epoch, version) the trainer says it published
-  for ``weights_stale_after`` s, makes the weights subscription anew (a writer that stopped
-  sending to this reader after a partition; :mod:`nnftsmc_ros.learning.weights_watch`),
-  counted in ``resubscribed``.
 """
 
-import json
 import math
 import time
 
 from nnftsmc_ros.learning.live import pack_transitions, source_label, TransitionRecorder
 from nnftsmc_ros.learning.weights_auth import (AuthError, default_key_path, load_key,
                                                MAX_CHANGE, Verdict, WeightGate)
-from nnftsmc_ros.learning.weights_watch import WeightsWatch
-from nnftsmc_ros.names import TRAINER_STATUS_TOPIC, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.messages import msg_to_flat
 from nnftsmc_ros.ros.qos import latched_qos
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 #: The link's node parameters: name -> (default, description).
 PARAMETERS = {
@@ -74,10 +66,6 @@ PARAMETERS = {
     'weights_max_change': (MAX_CHANGE, 'learn_online: largest RMS change (normalised action, '
                            'per joint) of a new actor on the recent states; inf: no check'),
     'weights_check_states': (200, 'learn_online: recent states the new actor is checked on'),
-    'weights_stale_after': (2.0, 'learn_online: s behind the version named in the trainer '
-                            'status before the weights subscription is made anew; 0: never'),
-    'weights_status_topic': (TRAINER_STATUS_TOPIC, 'learn_online: the trainer status '
-                             '(std_msgs/String JSON with epoch and version) watched'),
 }
 
 
@@ -106,7 +94,7 @@ class LiveLink:
         Transitions per message (0: do not record or send, only receive weights).
     exploration_sigma : float
         Std of the exploration noise of eq. 27 (normalised action); 0 at deployment.
-    key_file, allow_unsigned, trainer_id, max_change, check_states, actor_id, stale_after
+    key_file, allow_unsigned, trainer_id, max_change, check_states, actor_id
         Override the node parameters ``weights_*`` and ``actor_id`` (None: use them).
 
     """
@@ -114,7 +102,7 @@ class LiveLink:
     def __init__(self, node, compensator, send_every=100, exploration_sigma=0.0, seed=None,
                  transitions_topic=TRANSITIONS_TOPIC, weights_topic=WEIGHTS_TOPIC,
                  key_file=None, allow_unsigned=None, trainer_id=None, max_change=None,
-                 check_states=None, actor_id=None, stale_after=None):
+                 check_states=None, actor_id=None):
         self.node = node
         self.compensator = compensator
         compensator.set_exploration(exploration_sigma, seed)
@@ -145,20 +133,9 @@ class LiveLink:
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.pub = node.create_publisher(Float64MultiArray, transitions_topic, qos)
-        self.weights_topic = weights_topic
-        self.sub = self._subscribe()
+        self.sub = node.create_subscription(Float64MultiArray, weights_topic, self._on_weights,
+                                            latched_qos())
         self._msg = Float64MultiArray()
-        self.watch = WeightsWatch(float(_parameter(node, 'weights_stale_after', stale_after)))
-        self.resubscribed = self.status_errors = 0
-        self.status_sub = None
-        if self.watch.enabled:
-            self.status_sub = node.create_subscription(
-                String, str(_parameter(node, 'weights_status_topic', None)), self._on_status,
-                10)
-
-    def _subscribe(self):
-        return self.node.create_subscription(Float64MultiArray, self.weights_topic,
-                                             self._on_weights, latched_qos())
 
     def _load_key(self):
         """Load the key file (if configured and not loaded yet); return the reason if it fails."""
@@ -251,8 +228,6 @@ class LiveLink:
             return Verdict(None, self.last_reason, 'no_key')
         recent, u_star = self.recent_states()
         verdict = self.gate.check(data, dims, recent, self.compensator.weights, u_star)
-        if self.gate.heard is not None:
-            self.watch.on_weights(self.gate.heard)
         self.last_reason = verdict.reason
         if verdict.weights is not None:
             self.compensator.set_weights(verdict.weights)
@@ -278,27 +253,6 @@ class LiveLink:
         elif verdict.kind != 'duplicate':
             self._warn(f'rejected actor weights ({verdict.kind}): {verdict.reason}')
 
-    def _on_status(self, msg):
-        """Compare the trainer's published (epoch, version) with ours; resubscribe if stuck."""
-        try:
-            status = json.loads(msg.data)
-            key = (int(status['epoch']), int(status['version']))
-        except (ValueError, TypeError, KeyError) as exc:
-            self.status_errors += 1
-            self._warn(f'unreadable trainer status: {type(exc).__name__}: {exc}')
-            return
-        if self.watch.on_announce(key, time.monotonic()):
-            self.resubscribe(f'the trainer published version {key[1]} (epoch {key[0]}), the '
-                             f'newest received is {self.watch.heard}')
-
-    def resubscribe(self, why=''):
-        """Make the weights subscription anew (the latched weights are delivered again)."""
-        old, self.sub = self.sub, self._subscribe()
-        self.node.destroy_subscription(old)
-        self.resubscribed += 1
-        self.node.get_logger().warning(f'weights subscription made anew ({self.resubscribed}): '
-                                       f'{why}')
-
     def _warn(self, text):
         now = time.monotonic()
         if now - self._last_warn >= 1.0:
@@ -310,8 +264,6 @@ class LiveLink:
         return {'ready': self.ready(), 'version': self.version, 'accepted': self.accepted,
                 'actor_id': self.actor_id, 'seq': self.seq,
                 'rejected': self.rejected, 'sent': self.sent, 'rows_sent': self.rows_sent,
-                'errors': self.errors, 'resubscribed': self.resubscribed,
-                'behind_s': self.watch.behind_for(time.monotonic()),
-                'status_errors': self.status_errors,
+                'errors': self.errors,
                 'trainer': self.gate.trainer or '', 'last_reason': self.last_reason,
                 **{f'refused_{k}': v for k, v in self.gate.counts.items()}}
