@@ -1,7 +1,6 @@
 """In-process tests of the trainer node (private rclpy Context): weights out, transitions in."""
 
 import json
-import os
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
@@ -331,17 +330,3 @@ def test_closed_loop_guard_parameters_and_yaml_defaults(ros, tmp_path):
         if name in PARAMETERS:
             assert value == PARAMETERS[name][0], name
     assert {'guard_draws', 'guard_async', 'timer_period'} <= set(params)
-
-
-def test_trainer_main_publishes_synchronously_unless_told_otherwise(monkeypatch):
-    """main() sets Fast DDS's synchronous publication before rclpy.init; a set mode is kept."""
-    import nnftsmc_ros.nodes.trainer as trainer_module
-    from nnftsmc_ros.ros.runtime import PUBLICATION_MODE_ENV
-    seen = []
-    monkeypatch.setattr(trainer_module, 'run_main',
-                        lambda cls, args=None: seen.append(os.environ.get(PUBLICATION_MODE_ENV)))
-    monkeypatch.delenv(PUBLICATION_MODE_ENV, raising=False)
-    trainer_module.main([])
-    monkeypatch.setenv(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
-    trainer_module.main([])
-    assert seen == ['SYNCHRONOUS', 'ASYNCHRONOUS']

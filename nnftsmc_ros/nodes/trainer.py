@@ -14,9 +14,6 @@ types only):
   weight vector of :meth:`nnftsmc_ros.learning.compensator.ActorWeights.to_flat` (version in
   ``data[2]``), signed with HMAC-SHA256 under the key of ``weights_key_file``
   (:mod:`nnftsmc_ros.learning.weights_auth`; the key file is created if missing);
-- publishes synchronously (``RMW_FASTRTPS_PUBLICATION_MODE=SYNCHRONOUS`` unless set: Fast
-  DDS's asynchronous sender stopped delivering to one actor host after a partition,
-  :func:`nnftsmc_ros.ros.runtime.prefer_synchronous_publication`);
 - publishes ``~/status`` (std_msgs/String, strict JSON: NaN as null) after every training
   burst, and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``
   s: counters, version, epoch, phase, loss, rejected inputs, failed steps.
@@ -41,7 +38,7 @@ from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array
 from nnftsmc_ros.ros.drain import drain
 from nnftsmc_ros.ros.messages import msg_to_flat, weights_to_msg
 from nnftsmc_ros.ros.qos import latched_qos
-from nnftsmc_ros.ros.runtime import prefer_synchronous_publication, run_main
+from nnftsmc_ros.ros.runtime import run_main
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -246,8 +243,7 @@ class Trainer(Node):
 
 
 def main(args=None):
-    """Entry point of ``ros2 run nnftsmc_ros trainer`` (Fast DDS synchronous publication)."""
-    prefer_synchronous_publication()
+    """Entry point of ``ros2 run nnftsmc_ros trainer``."""
     run_main(Trainer, args)
 
 

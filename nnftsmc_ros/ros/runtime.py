@@ -95,24 +95,6 @@ def spin_node(node, executor, stop=None):
             pass
 
 
-#: rmw_fastrtps' publication mode (read when the process's participant is created).
-PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
-
-
-def prefer_synchronous_publication():
-    """
-    Make Fast DDS send this process's data from the publishing thread, unless a mode is set.
-
-    Call before ``rclpy.init``.  rmw_fastrtps publishes asynchronously by default: a
-    participant-wide sender thread delivers the data.  In the trainer that thread stopped
-    sending to one actor host after a partition healed (3 runs of 120 of the real-time
-    trainer-cut test: after the heal no data of any of the trainer's writers reached that
-    host, only its heartbeats and acknowledgements; `doc/fleet.md`, *Faults measured*).  An
-    ``RMW_FASTRTPS_PUBLICATION_MODE`` already in the environment is kept.  Returns the mode.
-    """
-    return os.environ.setdefault(PUBLICATION_MODE_ENV, 'SYNCHRONOUS')
-
-
 def run_main(node_class, args=None, on_start=None):
     """
     Run a node program: init, spin, stop on SIGINT / SIGTERM / ``stop_requested``, clean up.
