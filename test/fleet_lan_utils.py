@@ -33,6 +33,8 @@ import numpy as np
 #: A controller's log line for weights it took: (wall time s, version, epoch).
 ACCEPTED = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: actor weights: accepted version (\d+) '
                       r'\(trainer \S+, epoch (\d+)\)')
+#: The controller's end-of-run line.
+RUN_DONE = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: run done')
 #: The controller's exit line: batches sent, last sequence number, rows sent.
 SENT = re.compile(r'transitions sent: (\d+) batches \(seq 0\.\.(-?\d+)\), (\d+) rows, '
                   r'(all|NOT all) acknowledged')
@@ -152,6 +154,19 @@ class LanFleet:
         """Return [(wall time s, version, epoch)] of the weights actor k's controller took."""
         return [(float(t), int(v), int(e))
                 for t, v, e in ACCEPTED.findall(self.controller_log(k, episode))]
+
+    def run_done(self, k, episode=0):
+        """Return the wall time (s) at which actor k's controller saw its run end (or None)."""
+        found = RUN_DONE.findall(self.controller_log(k, episode))
+        return float(found[0]) if found else None
+
+    def published(self):
+        """Return [(wall time s, version)] of each version the monitor saw the trainer publish."""
+        state, out = self.state(), []
+        for entry in state.get('history') or []:
+            if entry.get('version') is not None and (not out or entry['version'] != out[-1][1]):
+                out.append((float(state['started']) + float(entry['t']), int(entry['version'])))
+        return out
 
     def sent(self, k, episode=0):
         """Return {'batches', 'last_seq', 'rows', 'acknowledged'} of actor k's controller."""

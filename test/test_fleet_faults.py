@@ -29,6 +29,9 @@ RT = {'realtime_priority': 50}
 #: Fast DDS writer that stopped sending weights to the real-time actor after the heal and a
 #: 67 ms stall of every thread of the actor host (doc/fleet.md, *Faults measured*).
 RT_CUT = os.environ.get('NNFTSMC_RT_FAULT_TESTS') == '1'
+#: The trainer's warm start in the trainer-cut test, updates: it publishes every 25 of them, and
+#: the warm start must outlast the test (~40 s at 100-300 updates/s).
+WARM_UPDATES = 30000
 
 
 def tick_gaps(times, start, end):
@@ -102,8 +105,12 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
     """
     Actors go on with their last actor while the trainer host is away; after it all arrives.
 
-    The trainer publishes a new version every 25 updates (its warm start, 3,000 updates,
-    lasts the whole test), so that one can come after each heal.  Two actor hosts, one after
+    The trainer publishes a new version every 25 updates of its warm start, so that one can
+    come after each heal; the warm start (``WARM_UPDATES``) outlasts the test, and the test
+    checks that the trainer did publish between the heal and the actor's end.  (With 3,000
+    updates it ended mid-test when the trainer ran fast, and after it the trainer published
+    nothing for ~12 s: sessions 4-6 read those runs as a Fast DDS writer that stopped
+    sending, doc/fleet.md *Faults measured*.)  Two actor hosts, one after
     the other (on 2 shared cores a lockstep actor and a 1 kHz
     real-time one side by side starve each other): a0 lockstep, a1 real time with SCHED_FIFO
     (``RT``; at nice 0 or -10 the 1 kHz loop missed periods, tripped its watchdog and once
@@ -115,13 +122,15 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
     lines = {}
     modes = ((0, 'lockstep'), (1, 'realtime')) if RT_CUT else ((0, 'lockstep'),)
     with LanFleet(tmp_path, ['a0', 'a1'][:len(modes)], run_id=os.getpid() + 23,
-                  trainer_params=(('warm_updates', 3000), ('publish_every', 25))) as fleet:
+                  trainer_params=(('warm_updates', WARM_UPDATES),
+                                  ('publish_every', 25))) as fleet:
         lines[0] = cut_trainer_host(fleet, 0, fleet.start_actor(0, lock, episode=0))
         if RT_CUT:
             lines[1] = cut_trainer_host(fleet, 1, fleet.start_actor(
                 1, real, mode='realtime', sim=RT, ctl=RT, episode=1))
         state = fleet.settle({k: (k,) for k, _ in modes})
         trainer_version = (state.get('status') or {}).get('version')
+        published = fleet.published()
     report = {'wall_s': round(time.monotonic() - t_start, 1)}
     for k, mode in modes:
         line, cut, heal = lines[k], lines[k]['cut'], lines[k]['heal']
@@ -140,6 +149,12 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
         assert not [v for t, v, _ in accepted
                     if line['cut_wall'] + 0.5 < t < line['heal_wall']], accepted
         after = [v for t, v, _ in accepted if t >= line['heal_wall']]
+        end_wall = fleet.run_done(k, k)
+        newer = [v for t, v in published
+                 if line['heal_wall'] < t < end_wall - 1.0 and v > max(line['before'])]
+        assert newer, (f'arm{k}: the trainer published nothing newer between the heal and 1 s '
+                       f'before the end of the run, so the test cannot check that the actor '
+                       f'takes it (a longer warm start is needed): {published}')
         assert after and after[0] > max(line['before']), \
             f'arm{k}: no newer version after the heal: {accepted} (trainer {trainer_version})'
         published = tick_gaps(record['times'][:, 0], cut, heal)
