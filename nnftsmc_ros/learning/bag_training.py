@@ -64,7 +64,7 @@ class OfflineResult:
     extra: dict = field(default_factory=dict)
 
 
-def holdout_mse(agents, rows, scale, clip=None):
+def holdout_mse(agents, rows, scale, clip=None, squash=None):
     """Return the mean over joints of the actor's MSE to u* on raw rows (nan if none)."""
     if rows.shape[0] == 0:
         return float('nan')
@@ -72,7 +72,8 @@ def holdout_mse(agents, rows, scale, clip=None):
     out = []
     with torch.no_grad():
         for j, agent in enumerate(agents):
-            x = torch.as_tensor(normalise_features(obs[:, j], scale, clip).astype(np.float32))
+            x = normalise_features(obs[:, j], scale, clip, squash)
+            x = torch.as_tensor(x.astype(np.float32))
             out.append(float(np.mean((agent.actor(x).numpy()[:, 0] - u_star[:, j]) ** 2)))
     return float(np.mean(out))
 
@@ -95,12 +96,12 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     hold, train_rows = rows[order[:n_hold]], rows[order[n_hold:]]
     design = config.design
     scale = np.asarray(design.feature_scale, dtype=np.float64)
-    clip = design.feature_clip
+    clip, squash = design.feature_clip, design.feature_squash
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
     buffers = [ReplayBuffer(train_rows.shape[0], OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(2)]
-    add_rows_to_buffers(buffers, train_rows, scale, config.reward, clip)
-    log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale, clip)}]
+    add_rows_to_buffers(buffers, train_rows, scale, config.reward, clip, squash)
+    log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale, clip, squash)}]
     start = time.perf_counter()
     schedule = PhaseSchedule(config.warm_updates, config.critic_warmup, config.ddpg_updates)
     total = schedule.total
@@ -123,7 +124,7 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
             entry = {'update': k + 1, 'phase': 'warm' if warm else 'ddpg',
                      'loss': float(np.mean(losses)), 'wall_s': time.perf_counter() - start}
             if end_of_phase:
-                entry['holdout_mse'] = holdout_mse(agents, hold, scale, clip)
+                entry['holdout_mse'] = holdout_mse(agents, hold, scale, clip, squash)
             if k + 1 == config.warm_updates:
                 extra['warm_weights'] = ActorWeights.for_design(
                     [agent.actor_arrays() for agent in agents], design, k + 1)

@@ -45,7 +45,7 @@ import time
 
 import numpy as np
 
-from .compensator import ActorWeights, Compensator, WeightError
+from .compensator import Compensator, WeightError
 from .training import LAW_GAINS, Randomisation
 from ..arm.scenario import load_scenario, scenario_from_dict, ScenarioError
 from ..control.simulate import build_law, run_episode
@@ -253,8 +253,7 @@ class Decision:
 def mix(candidate, published, joints):
     """Return ActorWeights with the candidate's actors for ``joints``, the published ones else."""
     layers = [candidate.layers[j] if j in joints else published.layers[j] for j in range(2)]
-    return ActorWeights(layers, candidate.feature_scale, candidate.a_max, candidate.version,
-                        candidate.feature_clip)
+    return candidate.with_layers(layers)
 
 
 class _Counting:

@@ -25,6 +25,7 @@ Flat weight layout (format 1), ``data`` is float64 and ``dims`` lists one block 
                           hidden1, hidden2, act_dim]
     j{j}/feature_scale  obs_dim     Gamma_j = raw features / feature_scale
     j{j}/feature_clip   obs_dim     format 2 only: Gamma_j clipped to [-clip, clip] (inf: none)
+    j{j}/feature_tanh   obs_dim     format 3 only: Gamma_j = c tanh((raw / scale) / c) (inf: none)
     j{j}/a_max          1           bound of a_j, N m
     j{j}/l1/weight      hidden1 x obs_dim (row-major, torch's (out, in))
     j{j}/l1/bias        hidden1
@@ -36,7 +37,9 @@ Flat weight layout (format 1), ``data`` is float64 and ``dims`` lists one block 
 for j = 0, 1 in that order.  Labels are ``name:shape`` (e.g. ``j0/l1/weight:32x5``).  The
 actor is relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, then tanh, times a_max.  Weights without
 a feature clip (the default, the shipped checkpoint) are written in format 1, without the
-``feature_clip`` blocks; weights with one in format 2 (:func:`normalise_features`).
+``feature_clip`` blocks; weights with one in format 2, weights with the saturating rescale
+(``feature_squash='tanh'``) in format 3 with ``feature_tanh`` blocks in the same place
+(:func:`normalise_features`).
 """
 
 from dataclasses import dataclass
@@ -62,6 +65,12 @@ FORMAT_MAGIC = 4685.0
 FORMAT_VERSION = 1
 #: Version of the layout with ``j{j}/feature_clip`` blocks (weights with a feature clip).
 FORMAT_VERSION_CLIP = 2
+#: Version of the layout with ``j{j}/feature_tanh`` blocks (the saturating rescale).
+FORMAT_VERSION_TANH = 3
+#: Transforms of a bounded feature (``feature_squash``): None the hard clip, 'tanh' the
+#: saturating rescale c tanh(x / c); with the format and the block label each is shipped in.
+SQUASH_FORMATS = {None: (FORMAT_VERSION_CLIP, 'feature_clip'),
+                  'tanh': (FORMAT_VERSION_TANH, 'feature_tanh')}
 HEADER_LABELS = ('magic', 'format_version', 'weights_version', 'n_joints', 'obs_dim',
                  'hidden1', 'hidden2', 'act_dim')
 N_JOINTS = 2
@@ -94,6 +103,11 @@ class CompensatorDesign:
         per :data:`FEATURE_NAMES`, inf: that feature unclipped): Gamma_j is clipped to
         [-clip, clip] (:func:`normalise_features`) in training and on the tick.  None (the
         default, the shipped checkpoint): no clip.
+    feature_squash : str or None
+        How a feature is held inside its bound c = ``feature_clip``: None (or 'clip', stored
+        as None) the hard clip, 'tanh' the saturating rescale Gamma = c tanh((raw / scale) /
+        c), which is the identity near 0 and keeps a (shrinking) slope up to the bound.
+        'tanh' needs a ``feature_clip``.
 
     """
 
@@ -104,12 +118,15 @@ class CompensatorDesign:
     lambda_large: float = 1.5
     e_corner: float = 0.01
     feature_clip: tuple = None
+    feature_squash: str = None
 
     def __post_init__(self):
-        """Refuse a bad feature clip (checked once, here)."""
+        """Refuse a bad feature clip or squash (checked once, here)."""
         if self.feature_clip is not None:
             object.__setattr__(self, 'feature_clip',
                                tuple(float(c) for c in check_feature_clip(self.feature_clip)))
+        object.__setattr__(self, 'feature_squash', check_feature_squash(self.feature_squash,
+                                                                        self.feature_clip))
 
     def to_dict(self):
         """Return the design as a JSON-friendly dict."""
@@ -117,16 +134,18 @@ class CompensatorDesign:
                 'kv': list(self.kv), 'lambda_small': self.lambda_small,
                 'lambda_large': self.lambda_large, 'e_corner': self.e_corner,
                 'feature_clip': None if self.feature_clip is None else
-                [_json_float(c) for c in self.feature_clip]}
+                [_json_float(c) for c in self.feature_clip],
+                'feature_squash': self.feature_squash}
 
     @classmethod
     def from_dict(cls, data):
-        """Rebuild a design from :meth:`to_dict` output (older dicts: no feature clip)."""
+        """Rebuild a design from :meth:`to_dict` output (older dicts: no clip, no squash)."""
         clip = data.get('feature_clip')
         return cls(tuple(data['feature_scale']), tuple(data['a_max']), tuple(data['kv']),
                    float(data['lambda_small']), float(data['lambda_large']),
                    float(data['e_corner']),
-                   None if clip is None else tuple(float(c) for c in clip))
+                   None if clip is None else tuple(float(c) for c in clip),
+                   data.get('feature_squash'))
 
 
 def _json_float(value):
@@ -154,19 +173,47 @@ def check_feature_clip(clip, n=OBS_DIM, name='feature_clip'):
     return np.broadcast_to(c, (n,)).copy()
 
 
-def normalise_features(raw, scale, clip=None):
+def check_feature_squash(squash, clip=None, name='feature_squash'):
     """
-    Return Gamma = raw / scale, clipped to [-clip, clip] per feature if ``clip`` is given.
+    Return a feature squash as None (the hard clip) or 'tanh', or raise ValueError saying why.
+
+    'clip' and None both mean the hard clip; 'tanh' (the saturating rescale of
+    :func:`normalise_features`) needs a bound, ``clip`` not None.
+    """
+    if squash in (None, 'clip'):
+        return None
+    if squash not in SQUASH_FORMATS:
+        raise ValueError(f'{name} must be clip or tanh, got {squash!r}')
+    if clip is None:
+        raise ValueError(f'{name} {squash} needs a bound (feature_clip / --feature-clip)')
+    return squash
+
+
+def normalise_features(raw, scale, clip=None, squash=None):
+    """
+    Return Gamma = raw / scale, held inside [-clip, clip] per feature if ``clip`` is given.
 
     The one transform from raw features (:data:`FEATURE_NAMES`, units :data:`FEATURE_UNITS`,
     last axis) to the actor's input, used by training (:func:`features`, the replay rows) and
     by the tick (:class:`NumpyActors`).  ``scale`` and ``clip`` broadcast against the last
-    axis; ``clip`` None: no clip (the default design).
+    axis; ``clip`` None: no bound (the default design).  ``squash`` None: the hard clip,
+    Gamma = clip(x, -c, c) with x = raw / scale and c = clip; 'tanh': the saturating rescale
+    Gamma = c tanh(x / c) (slope 1 at 0, |Gamma| < c).  A bound of inf leaves that feature
+    unchanged in both.
     """
     x = np.asarray(raw) / scale
-    if clip is not None:
-        x = np.clip(x, -np.asarray(clip), np.asarray(clip))
-    return x
+    if clip is None:
+        return x
+    c = np.asarray(clip)
+    if squash is None:
+        return np.clip(x, -c, c)
+    if squash != 'tanh':
+        raise ValueError(f'feature squash must be None or tanh, got {squash!r}')
+    finite = np.isfinite(c)
+    if np.all(finite):
+        return c * np.tanh(x / c)
+    cf = np.where(finite, c, 1.0)
+    return np.where(finite, cf * np.tanh(x / cf), x)
 
 
 def tde_estimate(nominal, q2p, dq1p, dq2p, dq1, dq2, tau1p, tau2p, dt, ops=SCALAR_OPS):
@@ -212,18 +259,19 @@ def needed_compensation(d, e1, e2, kv, design, ops=SCALAR_OPS):
     return d - kv * (e2 - reaching_velocity(e1, design, ops))
 
 
-def features(e1, e2, s, d_hat, a_prev, scale, clip=None):
+def features(e1, e2, s, d_hat, a_prev, scale, clip=None, squash=None):
     """
     Return Gamma_j, the normalised per-joint state, stacked on a new last axis.
 
     Inputs are floats or arrays of one shape: position error e1 (rad), velocity error e2
     (rad/s), sliding variable s (eq. 11), estimated uncertainty d_hat (N m, eq. 2-3), previous
     normalised action a_prev; ``scale`` has one divisor per feature (:data:`FEATURE_NAMES`),
-    ``clip`` one bound per feature or None (:func:`normalise_features`).
+    ``clip`` one bound per feature or None, ``squash`` how it bounds
+    (:func:`normalise_features`).
     """
     raw = np.stack([np.asarray(e1), np.asarray(e2), np.asarray(s), np.asarray(d_hat),
                     np.asarray(a_prev)], axis=-1)
-    return normalise_features(raw, np.asarray(scale), clip)
+    return normalise_features(raw, np.asarray(scale), clip, squash)
 
 
 def _label(name, shape):
@@ -248,10 +296,14 @@ class ActorWeights:
         Shape (2, obs_dim): bound of each normalised feature, Gamma_j clipped to
         [-feature_clip[j], feature_clip[j]] (inf: unclipped; :func:`normalise_features`).
         None: no clip (format 1 of the flat layout).
+    feature_squash : str or None
+        None: the hard clip (format 2); 'tanh': the saturating rescale inside the same bounds
+        (format 3; :func:`normalise_features`).  'tanh' needs a ``feature_clip``.
 
     """
 
-    def __init__(self, layers, feature_scale, a_max, version=0, feature_clip=None):
+    def __init__(self, layers, feature_scale, a_max, version=0, feature_clip=None,
+                 feature_squash=None):
         self.layers = [[(np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64))
                         for w, b in joint] for joint in layers]
         self.feature_scale = np.asarray(feature_scale, dtype=np.float64).reshape(N_JOINTS, -1)
@@ -259,6 +311,10 @@ class ActorWeights:
         self.version = int(version)
         self.feature_clip = (None if feature_clip is None else
                              np.asarray(feature_clip, dtype=np.float64).reshape(N_JOINTS, -1))
+        try:
+            self.feature_squash = check_feature_squash(feature_squash, self.feature_clip)
+        except ValueError as exc:
+            raise WeightError(str(exc)) from exc
         self.validate()
 
     @property
@@ -317,16 +373,24 @@ class ActorWeights:
             raise WeightError(f'version must be >= 0, got {self.version}')
 
     @classmethod
-    def from_agents(cls, agents, feature_scale, a_max, version=0, feature_clip=None):
+    def from_agents(cls, agents, feature_scale, a_max, version=0, feature_clip=None,
+                    feature_squash=None):
         """Copy the actors of two :class:`~nnftsmc_ros.learning.agent.DDPGAgent` objects."""
         return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version,
-                   feature_clip)
+                   feature_clip, feature_squash)
 
     @classmethod
     def for_design(cls, layers, design, version=0):
-        """Return weights of ``layers`` with a design's scales, bounds and feature clip."""
+        """Return weights of ``layers`` with a design's scales, bounds, clip and squash."""
         clip = None if design.feature_clip is None else [design.feature_clip] * N_JOINTS
-        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version, clip)
+        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version, clip,
+                   design.feature_squash)
+
+    def with_layers(self, layers, version=None):
+        """Return weights of ``layers`` with these weights' scales, bounds, clip and squash."""
+        return ActorWeights(layers, self.feature_scale, self.a_max,
+                            self.version if version is None else version, self.feature_clip,
+                            self.feature_squash)
 
     def design_clip(self):
         """Return the feature clip as a design tuple (joint 0's; None: no clip)."""
@@ -356,13 +420,13 @@ class ActorWeights:
         """
         h1, h2 = self.hidden
         clip = self.feature_clip is not None
-        fmt = FORMAT_VERSION_CLIP if clip else FORMAT_VERSION
+        fmt, block = SQUASH_FORMATS[self.feature_squash] if clip else (FORMAT_VERSION, None)
         blocks = [('header', np.array([FORMAT_MAGIC, fmt, self.version, N_JOINTS,
                                        self.obs_dim, h1, h2, self.act_dim], dtype=np.float64))]
         for j, joint in enumerate(self.layers):
             blocks.append((f'j{j}/feature_scale', self.feature_scale[j]))
             if clip:
-                blocks.append((f'j{j}/feature_clip', self.feature_clip[j]))
+                blocks.append((f'j{j}/{block}', self.feature_clip[j]))
             blocks.append((f'j{j}/a_max', self.a_max[j:j + 1]))
             for k, (w, b) in enumerate(joint):
                 blocks.append((f'j{j}/l{k + 1}/weight', w))
@@ -375,13 +439,18 @@ class ActorWeights:
         return np.concatenate(data), dims
 
     @staticmethod
-    def expected_layout(obs_dim, h1, h2, act_dim, clip=False):
-        """Return the (label, size, stride) list of a vector with these sizes (clip: format 2)."""
+    def expected_layout(obs_dim, h1, h2, act_dim, clip=False, squash=None):
+        """
+        Return the (label, size, stride) list of a vector with these sizes.
+
+        ``clip`` False: format 1; True: format 2 (``squash`` None) or 3 (``squash`` 'tanh').
+        """
+        block = SQUASH_FORMATS[squash][1]
         shapes = [('header', (len(HEADER_LABELS),))]
         for j in range(N_JOINTS):
             shapes += [(f'j{j}/feature_scale', (obs_dim,))]
             if clip:
-                shapes += [(f'j{j}/feature_clip', (obs_dim,))]
+                shapes += [(f'j{j}/{block}', (obs_dim,))]
             shapes += [(f'j{j}/a_max', (1,)),
                        (f'j{j}/l1/weight', (h1, obs_dim)), (f'j{j}/l1/bias', (h1,)),
                        (f'j{j}/l2/weight', (h2, h1)), (f'j{j}/l2/bias', (h2,)),
@@ -418,10 +487,13 @@ class ActorWeights:
             raise WeightError('non-finite header')
         if head[0] != FORMAT_MAGIC:
             raise WeightError(f'bad magic {head[0]!r} (expected {FORMAT_MAGIC})')
-        if head[1] not in (FORMAT_VERSION, FORMAT_VERSION_CLIP):
+        if head[1] not in (FORMAT_VERSION, FORMAT_VERSION_CLIP, FORMAT_VERSION_TANH):
             raise WeightError(f'unsupported format version {head[1]!r} (this reader: '
-                              f'{FORMAT_VERSION}, {FORMAT_VERSION_CLIP})')
-        clip = head[1] == FORMAT_VERSION_CLIP
+                              f'{FORMAT_VERSION}, {FORMAT_VERSION_CLIP}, '
+                              f'{FORMAT_VERSION_TANH})')
+        clip = head[1] != FORMAT_VERSION
+        squash = 'tanh' if head[1] == FORMAT_VERSION_TANH else None
+        block = SQUASH_FORMATS[squash][1]
         version = head[2]
         if version < 0 or version != math.floor(version) or version > 2.0 ** 53:
             raise WeightError(f'weights version must be a non-negative integer, got {version!r}')
@@ -438,7 +510,7 @@ class ActorWeights:
                               f'({", ".join(FEATURE_NAMES)})')
         if n_act != 1:
             raise WeightError(f'expected 1 action per joint, header says {n_act}')
-        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip)
+        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip, squash)
         total = layout[-1][1] + layout[-1][2]
         if data.size != total:
             raise WeightError(f'weights vector has {data.size} values, its header implies '
@@ -453,7 +525,7 @@ class ActorWeights:
         finite = np.isfinite(data)
         if clip:  # inf is a valid clip bound (that feature unclipped), NaN is not
             for lbl, size, off in layout:
-                if '/feature_clip' in lbl:
+                if f'/{block}' in lbl:
                     finite[off:off + size] = ~np.isnan(data[off:off + size])
         if not np.all(finite):
             bad = int(np.flatnonzero(~finite)[0])
@@ -467,8 +539,8 @@ class ActorWeights:
                   for j in range(N_JOINTS)]
         scale = [blocks[f'j{j}/feature_scale'] for j in range(N_JOINTS)]
         a_max = [blocks[f'j{j}/a_max'][0] for j in range(N_JOINTS)]
-        fclip = [blocks[f'j{j}/feature_clip'] for j in range(N_JOINTS)] if clip else None
-        weights = cls(layers, scale, a_max, int(version), fclip)
+        fclip = [blocks[f'j{j}/{block}'] for j in range(N_JOINTS)] if clip else None
+        weights = cls(layers, scale, a_max, int(version), fclip, squash)
         weights.validate(obs_dim)
         return weights
 
@@ -478,9 +550,9 @@ class NumpyActors:
     Both actors evaluated at once with block-diagonal matrices (three mat-vec products).
 
     ``forward(x)`` takes the raw features of both joints concatenated, shape (2 obs_dim,) or
-    (n, 2 obs_dim), divides by the feature scales (and clips them, if the weights have a
-    feature clip: :func:`normalise_features`) and returns tanh outputs in [-1, 1], shape
-    (2,) or (n, 2).  Multiply by ``a_max`` for N m.
+    (n, 2 obs_dim), divides by the feature scales (and bounds them, if the weights have a
+    feature clip, hard or tanh: :func:`normalise_features`) and returns tanh outputs in
+    [-1, 1], shape (2,) or (n, 2).  Multiply by ``a_max`` for N m.
     """
 
     def __init__(self, weights):
@@ -488,6 +560,7 @@ class NumpyActors:
         self.inv_scale = (1.0 / weights.feature_scale).ravel()
         self.scale = weights.feature_scale.ravel().copy()
         self.clip = None if weights.feature_clip is None else weights.feature_clip.ravel().copy()
+        self.squash = weights.feature_squash
         self.a_max = weights.a_max.copy()
         self.W, self.b = [], []
         for k in range(3):
@@ -511,7 +584,7 @@ class NumpyActors:
         """Return tanh(mu(Gamma)) of both joints (normalised action) from raw features."""
         x = np.asarray(raw, dtype=np.float64)
         if self.clip is not None:
-            x = normalise_features(x, self.scale, self.clip)
+            x = normalise_features(x, self.scale, self.clip, self.squash)
         W, b = self.W, self.b
         if x.ndim == 1:
             h1, h2, out = self._h

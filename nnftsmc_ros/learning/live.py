@@ -108,13 +108,14 @@ def hindsight_u_star(d_next, e1, e2, design=CompensatorDesign(), kv=None, a_max=
     return np.tanh(a_star / a_max)
 
 
-def add_rows_to_buffers(buffers, rows, scale, weights=RewardWeights(), clip=None):
+def add_rows_to_buffers(buffers, rows, scale, weights=RewardWeights(), clip=None, squash=None):
     """
     Store raw transition rows (n, 24) in both joints' replay buffers, with their reward.
 
     ``buffers`` are two :class:`.replay.ReplayBuffer` (obs_dim 5, act_dim 1, aux_dim 1),
-    ``scale`` the feature scales and ``clip`` the feature clip or None (Gamma =
-    :func:`.compensator.normalise_features` of the raw features); the reward is
+    ``scale`` the feature scales, ``clip`` the feature clip or None and ``squash`` its
+    transform (Gamma = :func:`.compensator.normalise_features` of the raw features); the
+    reward is
     :func:`rows_reward` and the aux column u*.  Used by the trainer node and by training
     from bags.
     """
@@ -122,8 +123,9 @@ def add_rows_to_buffers(buffers, rows, scale, weights=RewardWeights(), clip=None
     r = rows_reward(rows, weights)
     scale = np.asarray(scale, dtype=np.float64)
     for j in range(2):
-        buffers[j].add(normalise_features(obs[:, j], scale, clip), u[:, j:j + 1], r[:, j],
-                       normalise_features(nxt[:, j], scale, clip), aux=u_star[:, j:j + 1])
+        buffers[j].add(normalise_features(obs[:, j], scale, clip, squash), u[:, j:j + 1],
+                       r[:, j], normalise_features(nxt[:, j], scale, clip, squash),
+                       aux=u_star[:, j:j + 1])
 
 
 class TransitionRecorder:

@@ -260,12 +260,14 @@ class OnlineTrainer:
             d = self.design
             self.design = CompensatorDesign(tuple(weights.feature_scale[0]),
                                             tuple(weights.a_max), d.kv, d.lambda_small,
-                                            d.lambda_large, d.e_corner, weights.design_clip())
+                                            d.lambda_large, d.e_corner, weights.design_clip(),
+                                            weights.feature_squash)
         self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
                                                               previous_epoch + 1)
         self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)
         clip = self.design.feature_clip
         self.clip = None if clip is None else np.asarray(clip, dtype=np.float64)
+        self.squash = self.design.feature_squash
         self.buffers = [ReplayBuffer(int(config.buffer_size), OBS_DIM, 1, aux_dim=1,
                                      seed=seed + 20 + j) for j in range(2)]
         self.batch_size = int(config.batch_size)
@@ -424,10 +426,12 @@ class OnlineTrainer:
             held = (self._rows_seen + np.arange(rows.shape[0])) % self.holdout_every == 0
             self._rows_seen += rows.shape[0]
             if held.any():
-                add_rows_to_buffers(self.holdout, rows[held], self.scale, clip=self.clip)
+                add_rows_to_buffers(self.holdout, rows[held], self.scale, clip=self.clip,
+                                    squash=self.squash)
             rows = rows[~held]
         if rows.shape[0]:
-            add_rows_to_buffers(self.buffers, rows, self.scale, clip=self.clip)
+            add_rows_to_buffers(self.buffers, rows, self.scale, clip=self.clip,
+                                squash=self.squash)
         return stored
 
     def load_bags(self, paths, scenario_path=None):

@@ -273,9 +273,12 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     """
     b = config.base
     if start is not None and start.feature_clip is not None and (
-            start.design_clip() != b.design.feature_clip):
-        raise ValueError(f'the start actor has feature_clip {start.design_clip()}, the '
-                         f'design of the stage {b.design.feature_clip}: give the same clip')
+            start.design_clip() != b.design.feature_clip
+            or start.feature_squash != b.design.feature_squash):
+        raise ValueError(f'the start actor has feature_clip {start.design_clip()} '
+                         f'(feature_squash {start.feature_squash}), the design of the stage '
+                         f'{b.design.feature_clip} ({b.design.feature_squash}): give the same '
+                         'clip and squash')
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed + 1)

@@ -125,6 +125,7 @@ class VecArms:
         self.rng = np.random.default_rng(seed)
         self.scale = np.asarray(design.feature_scale)
         self.clip = None if design.feature_clip is None else np.asarray(design.feature_clip)
+        self.squash = design.feature_squash
         self.a_max = np.asarray(design.a_max)
         self.kv = np.asarray(design.kv)
 
@@ -192,7 +193,7 @@ class VecArms:
                                   self.dt, ARRAY_OPS)
             self.d_hat = np.stack([d1, d2], axis=1)
         self.obs = features(self.e1, self.e2, self.s, self.d_hat, self.u_prev, self.scale,
-                            self.clip)
+                            self.clip, self.squash)
         return self.obs.astype(np.float32)
 
     def expert(self):

@@ -28,7 +28,8 @@ checks first: its size fits the controller's own network (:meth:`WeightGate.chec
 carries a valid MAC under the controller's key (or, only with ``allow_unsigned`` and no key,
 no MAC at all), its (epoch, version) is newer than the last accepted (a new epoch — a
 restarted trainer — may restart the version count; an old or equal one is refused), it is a
-valid weight vector of the same network shape, its a_max does not exceed the controller's and
+valid weight vector of the same network shape and input transform (none, clip or tanh), its
+a_max does not exceed the controller's and
 no parameter exceeds :data:`MAX_PARAMETER`, and its actions on the last observed states are
 finite and, per joint, either within ``max_change`` (RMS, normalised units, default
 :data:`MAX_CHANGE` = 0.5 of the range [-1, 1]) of the running actor's, or — where the
@@ -195,6 +196,13 @@ def verify(key, data, dims):
     return weight_dims, trainer, epoch
 
 
+def _transform(weights):
+    """Return a name for the input transform of weights: none, clip or tanh."""
+    if weights.feature_clip is None:
+        return 'none'
+    return weights.feature_squash or 'clip'
+
+
 @dataclass
 class Verdict:
     """Outcome of :meth:`WeightGate.check`: weights (None if refused), reason, counter key."""
@@ -211,7 +219,8 @@ class WeightGate:
     Parameters
     ----------
     reference : ActorWeights
-        The controller's own configured actors: the network shape candidates must have, and
+        The controller's own configured actors: the network shape and input transform (none,
+        clip or tanh: :func:`.compensator.normalise_features`) candidates must have, and
         the a_max bound they must not exceed.
     key : bytes or None
         The shared key; None: no key configured.
@@ -233,7 +242,8 @@ class WeightGate:
         self.reference = reference
         self.layout = ActorWeights.expected_layout(reference.obs_dim, *reference.hidden,
                                                    reference.act_dim,
-                                                   reference.feature_clip is not None)
+                                                   reference.feature_clip is not None,
+                                                   reference.feature_squash)
         self.size = self.layout[-1][1] + self.layout[-1][2]
         self.a_max = np.asarray(reference.a_max, dtype=np.float64)
         self.key = key
@@ -302,6 +312,12 @@ class WeightGate:
                 return self._refuse('stale', f'epoch {epoch} older than {self.last[0]}')
         if weights.hidden != self.reference.hidden or weights.obs_dim != self.reference.obs_dim:
             return self._refuse('shape', f'network {weights.hidden} != {self.reference.hidden}')
+        ref = self.reference
+        if ((weights.feature_clip is None) != (ref.feature_clip is None)
+                or weights.feature_squash != ref.feature_squash):
+            return self._refuse('shape', f'input transform {_transform(weights)} != this '
+                                f"controller's {_transform(ref)} (the actor was trained on "
+                                'other inputs)')
         if np.any(weights.a_max > self.a_max * (1.0 + 1e-12)):
             return self._refuse('a_max', f'a_max {weights.a_max.tolist()} N m exceeds this '
                                 f'controller limit {self.a_max.tolist()}')

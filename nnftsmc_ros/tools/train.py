@@ -158,6 +158,11 @@ def build_parser():
                    '[-BOUND, BOUND]: one bound (all features) or 5 (one per feature, inf: '
                    'that one unclipped); in the warm start, the RL stage and, stored in the '
                    'checkpoint, on the tick; default: no clip (the shipped run)')
+    p.add_argument('--feature-squash', choices=('clip', 'tanh'), default='clip',
+                   help='how --feature-clip bounds a feature x = raw / scale: clip (the hard '
+                   'clip, the default) or tanh (the saturating rescale BOUND tanh(x / BOUND), '
+                   'slope 1 at 0); stored in the checkpoint and the weight message (format 3) '
+                   'like the clip; needs --feature-clip')
     _rl_arguments(p)
     p.add_argument('--output', default=os.path.join('runs', 'ddpg_compensator.npz'),
                    help='checkpoint to write; the shipped checkpoints/ddpg_compensator.npz is '
@@ -197,10 +202,11 @@ def main(argv=None):
     if not (math.isfinite(args.rl_final_init) and args.rl_final_init >= 0.0):
         raise ValueError(f'--rl-final-init must be a finite bound >= 0, got '
                          f'{args.rl_final_init!r}')
+    from nnftsmc_ros.learning.compensator import check_feature_clip, check_feature_squash
     feature_clip = None
     if args.feature_clip is not None:
-        from nnftsmc_ros.learning.compensator import check_feature_clip
         feature_clip = tuple(check_feature_clip(args.feature_clip, name='--feature-clip'))
+    feature_squash = check_feature_squash(args.feature_squash, feature_clip, '--feature-squash')
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
@@ -210,7 +216,7 @@ def main(argv=None):
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
         critic_warmup=args.critic_warmup,
         design=dataclasses.replace(TrainConfig().design, lambda_large=args.lambda_large,
-                                   feature_clip=feature_clip),
+                                   feature_clip=feature_clip, feature_squash=feature_squash),
         reward=dataclasses.replace(TrainConfig().reward, e1=args.reward_tracking,
                                    e2=args.reward_tracking, du=args.reward_du),
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
