@@ -32,7 +32,8 @@ Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
   ``feature_clip``, :func:`.compensator.normalise_features`; it ships with the weights too);
 - a curriculum over initial errors and payloads (:func:`curriculum_ranges`);
 - a behaviour-cloning term toward the starting actor, weight decaying linearly from
-  ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage.
+  ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage; ``bc_end`` one floor for both
+  joints or one per joint (e.g. a higher floor that holds joint 2 near its start).
 
 The actor kept is the best of the validations (seeded arms of the final curriculum ranges,
 never the benchmark scenarios) by :func:`validation_metrics`; the log holds the held-out
@@ -150,6 +151,7 @@ class RLConfig:
     bc_start: float = 1.0
     """Weight of (mu - mu_start)^2 in the actor loss at the first actor update."""
     bc_end: float = 0.0
+    """Floor of the BC weight: one for both joints, or a pair (joint 1, joint 2)."""
     bc_decay: float = 0.5
     """Share of the actor updates over which the BC weight decays linearly to bc_end."""
     agent: DDPGConfig = DDPGConfig(actor_lr=1e-5, critic_lr=1e-3, twin_critics=True,
@@ -177,6 +179,23 @@ class RLConfig:
     threads: int = 1
     base: TrainConfig = field(default_factory=TrainConfig)
     """Arms, law gains, design and randomisation (its ranges seed the curriculum)."""
+
+
+def check_bc_end(bc_end):
+    """
+    Return None for one BC floor (a number), or the pair of per-joint floors [j1, j2].
+
+    Raises ValueError, saying why, for a floor that is not a finite number >= 0 or a count
+    other than 1 or 2.
+    """
+    values = np.atleast_1d(np.asarray(bc_end, dtype=np.float64))
+    if values.ndim != 1 or values.size not in (1, 2):
+        raise ValueError(f'bc_end needs 1 floor or 2 (joint 1, joint 2), got {values.size}')
+    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
+        raise ValueError(f'bc_end floors must be finite and >= 0, got {values.tolist()}')
+    if np.ndim(bc_end) == 0:
+        return None
+    return [float(v) for v in np.broadcast_to(values, (2,))]
 
 
 def run_decision(env, u, k, reward=RLReward()):
@@ -279,6 +298,8 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                          f'(feature_squash {start.feature_squash}), the design of the stage '
                          f'{b.design.feature_clip} ({b.design.feature_squash}): give the same '
                          'clip and squash')
+    per_joint_bc = check_bc_end(config.bc_end)
+    bc_ends = [config.bc_end] * 2 if per_joint_bc is None else per_joint_bc
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed + 1)
@@ -310,7 +331,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                  'wall_s': wall_offset + time.perf_counter() - start_t,
                  'reward': float(np.mean(stats['reward'])) if stats['reward'] else None,
                  'critic_loss': float(np.mean(stats['loss'])) if stats['loss'] else None,
-                 'bc_weight': bc_weight(), 'validation': m}
+                 'bc_weight': logged_bc(), 'validation': m}
         stats['reward'], stats['loss'] = [], []
         log.append(entry)
         if progress is not None:
@@ -321,9 +342,12 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                 best_joint[j] = (cj, tick, agents[j].actor_arrays())
         return m['cost']
 
-    def bc_weight():
+    def bc_weight(j=0):
         f = min(1.0, actor_updates / max(1.0, config.bc_decay * actor_updates_total))
-        return config.bc_start + f * (config.bc_end - config.bc_start)
+        return config.bc_start + f * (bc_ends[j] - config.bc_start)
+
+    def logged_bc():
+        return bc_weight() if per_joint_bc is None else [bc_weight(0), bc_weight(1)]
 
     v0 = 0 if start is None else int(start.version)
     best_joint = [None, None]
@@ -350,11 +374,10 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                 ns.clear()
         if len(buffers[0]) >= config.batch_size and d % config.updates_every == 0:
             warm = updates < config.critic_warmup
-            w = bc_weight()
             for j in range(2):
                 agent = agents[j]
                 batch = buffers[j].sample(config.batch_size)
-                agent.config = agent.config._replace(bc_weight=w)
+                agent.config = agent.config._replace(bc_weight=bc_weight(j))
                 with torch.no_grad():
                     target = start_actors[j](torch.as_tensor(batch.obs)).numpy()
                 info = agent.update(batch, update_actor=not warm, discount=batch.aux[:, 0],

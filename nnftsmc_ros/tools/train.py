@@ -58,7 +58,9 @@ def _rl_arguments(p):
     g.add_argument('--rl-critic-warmup', type=int, default=r.critic_warmup)
     g.add_argument('--rl-bc-start', type=float, default=r.bc_start,
                    help='weight of (mu - mu_start)^2 at the first actor update')
-    g.add_argument('--rl-bc-end', type=float, default=r.bc_end)
+    g.add_argument('--rl-bc-end', type=float, nargs='+', default=[r.bc_end], metavar='W',
+                   help='floor of the BC weight after the decay: one for both joints, or '
+                   'two (joint 1, joint 2: e.g. 0.2 1.0 holds joint 2 nearer its start)')
     g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
                    help='share of the actor updates over which the BC weight decays')
     g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
@@ -91,6 +93,20 @@ def _rl_arguments(p):
                    help='seed of the validation arms (default: seed + 5000)')
 
 
+def _bc_end(values):
+    """Return --rl-bc-end as one float (both joints) or a (joint 1, joint 2) tuple."""
+    from nnftsmc_ros.learning.rl import check_bc_end
+    if len(values) > 2:
+        raise ValueError(f'--rl-bc-end needs 1 floor or 2 (joint 1, joint 2), got '
+                         f'{len(values)}')
+    out = float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
+    try:
+        check_bc_end(out)
+    except ValueError as exc:
+        raise ValueError(f'--rl-bc-end: {exc}') from exc
+    return out
+
+
 def rl_config_from_args(args, base):
     """Return the :class:`RLConfig` of the command line (``base``: the TrainConfig)."""
     from nnftsmc_ros.learning.rl import RLConfig
@@ -98,8 +114,9 @@ def rl_config_from_args(args, base):
     return dataclasses.replace(
         r, steps=args.rl_steps, decision_period=args.rl_decision_period,
         n_step=args.rl_n_step, gamma=args.rl_gamma, noise_sigma=args.rl_noise,
-        critic_warmup=args.rl_critic_warmup, bc_start=args.rl_bc_start, bc_end=args.rl_bc_end,
-        bc_decay=args.rl_bc_decay, seed=args.seed, threads=args.threads,
+        critic_warmup=args.rl_critic_warmup, bc_start=args.rl_bc_start,
+        bc_end=_bc_end(args.rl_bc_end), bc_decay=args.rl_bc_decay, seed=args.seed,
+        threads=args.threads,
         initial_error=tuple(args.rl_initial_error), curriculum=args.rl_curriculum,
         validate_every=args.rl_validate_every, validation_arms=args.rl_validation_arms,
         validation_s=args.rl_validation_s, validation_seed=args.rl_validation_seed,
