@@ -235,3 +235,15 @@ def test_train_cli_feature_squash(tmp_path):
     with pytest.raises(ValueError, match='--feature-squash'):
         train_main(['--warm-steps', '10', '--feature-squash', 'tanh', '--output', str(out),
                     '--quiet'])
+
+
+def test_online_trainer_keeps_the_squash_of_its_checkpoint(tmp_path):
+    """An OnlineTrainer from tanh weights keeps tanh: design, replay rows, published weights."""
+    from nnftsmc_ros.learning.online import OnlineConfig, OnlineTrainer
+    path = str(tmp_path / 'tanh.npz')
+    save_checkpoint(path, make_weights(_agents(), TANH, version=3))
+    trainer = OnlineTrainer(OnlineConfig(), checkpoint_in=path)
+    assert trainer.design.feature_squash == 'tanh' and trainer.design.feature_clip == CLIP
+    assert trainer.squash == 'tanh'
+    assert trainer.weights().feature_squash == 'tanh'
+    assert trainer.training_weights().to_flat()[0][1] == FORMAT_VERSION_TANH
