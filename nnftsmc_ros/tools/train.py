@@ -58,7 +58,9 @@ def _rl_arguments(p):
     g.add_argument('--rl-critic-warmup', type=int, default=r.critic_warmup)
     g.add_argument('--rl-bc-start', type=float, default=r.bc_start,
                    help='weight of (mu - mu_start)^2 at the first actor update')
-    g.add_argument('--rl-bc-end', type=float, default=r.bc_end)
+    g.add_argument('--rl-bc-end', type=float, nargs='+', default=[r.bc_end], metavar='W',
+                   help='floor of the BC weight after the decay: one for both joints, or '
+                   'two (joint 1, joint 2: e.g. 0.2 1.0 holds joint 2 nearer its start)')
     g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
                    help='share of the actor updates over which the BC weight decays')
     g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
@@ -91,6 +93,20 @@ def _rl_arguments(p):
                    help='seed of the validation arms (default: seed + 5000)')
 
 
+def _bc_end(values):
+    """Return --rl-bc-end as one float (both joints) or a (joint 1, joint 2) tuple."""
+    from nnftsmc_ros.learning.rl import check_bc_end
+    if len(values) > 2:
+        raise ValueError(f'--rl-bc-end needs 1 floor or 2 (joint 1, joint 2), got '
+                         f'{len(values)}')
+    out = float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
+    try:
+        check_bc_end(out)
+    except ValueError as exc:
+        raise ValueError(f'--rl-bc-end: {exc}') from exc
+    return out
+
+
 def rl_config_from_args(args, base):
     """Return the :class:`RLConfig` of the command line (``base``: the TrainConfig)."""
     from nnftsmc_ros.learning.rl import RLConfig
@@ -98,8 +114,9 @@ def rl_config_from_args(args, base):
     return dataclasses.replace(
         r, steps=args.rl_steps, decision_period=args.rl_decision_period,
         n_step=args.rl_n_step, gamma=args.rl_gamma, noise_sigma=args.rl_noise,
-        critic_warmup=args.rl_critic_warmup, bc_start=args.rl_bc_start, bc_end=args.rl_bc_end,
-        bc_decay=args.rl_bc_decay, seed=args.seed, threads=args.threads,
+        critic_warmup=args.rl_critic_warmup, bc_start=args.rl_bc_start,
+        bc_end=_bc_end(args.rl_bc_end), bc_decay=args.rl_bc_decay, seed=args.seed,
+        threads=args.threads,
         initial_error=tuple(args.rl_initial_error), curriculum=args.rl_curriculum,
         validate_every=args.rl_validate_every, validation_arms=args.rl_validation_arms,
         validation_s=args.rl_validation_s, validation_seed=args.rl_validation_seed,
@@ -158,6 +175,11 @@ def build_parser():
                    '[-BOUND, BOUND]: one bound (all features) or 5 (one per feature, inf: '
                    'that one unclipped); in the warm start, the RL stage and, stored in the '
                    'checkpoint, on the tick; default: no clip (the shipped run)')
+    p.add_argument('--feature-squash', choices=('clip', 'tanh'), default='clip',
+                   help='how --feature-clip bounds a feature x = raw / scale: clip (the hard '
+                   'clip, the default) or tanh (the saturating rescale BOUND tanh(x / BOUND), '
+                   'slope 1 at 0); stored in the checkpoint and the weight message (format 3) '
+                   'like the clip; needs --feature-clip')
     _rl_arguments(p)
     p.add_argument('--output', default=os.path.join('runs', 'ddpg_compensator.npz'),
                    help='checkpoint to write; the shipped checkpoints/ddpg_compensator.npz is '
@@ -197,10 +219,11 @@ def main(argv=None):
     if not (math.isfinite(args.rl_final_init) and args.rl_final_init >= 0.0):
         raise ValueError(f'--rl-final-init must be a finite bound >= 0, got '
                          f'{args.rl_final_init!r}')
+    from nnftsmc_ros.learning.compensator import check_feature_clip, check_feature_squash
     feature_clip = None
     if args.feature_clip is not None:
-        from nnftsmc_ros.learning.compensator import check_feature_clip
         feature_clip = tuple(check_feature_clip(args.feature_clip, name='--feature-clip'))
+    feature_squash = check_feature_squash(args.feature_squash, feature_clip, '--feature-squash')
     import torch
 
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
@@ -210,7 +233,7 @@ def main(argv=None):
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
         critic_warmup=args.critic_warmup,
         design=dataclasses.replace(TrainConfig().design, lambda_large=args.lambda_large,
-                                   feature_clip=feature_clip),
+                                   feature_clip=feature_clip, feature_squash=feature_squash),
         reward=dataclasses.replace(TrainConfig().reward, e1=args.reward_tracking,
                                    e2=args.reward_tracking, du=args.reward_du),
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
