@@ -130,7 +130,7 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
                 1, real, mode='realtime', sim=RT, ctl=RT, episode=1))
         state = fleet.settle({k: (k,) for k, _ in modes})
         trainer_version = (state.get('status') or {}).get('version')
-        published = fleet.published()
+        trainer_versions = fleet.published()
     report = {'wall_s': round(time.monotonic() - t_start, 1)}
     for k, mode in modes:
         line, cut, heal = lines[k], lines[k]['cut'], lines[k]['heal']
@@ -150,11 +150,11 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
                     if line['cut_wall'] + 0.5 < t < line['heal_wall']], accepted
         after = [v for t, v, _ in accepted if t >= line['heal_wall']]
         end_wall = fleet.run_done(k, k)
-        newer = [v for t, v in published
+        newer = [v for t, v in trainer_versions
                  if line['heal_wall'] < t < end_wall - 1.0 and v > max(line['before'])]
         assert newer, (f'arm{k}: the trainer published nothing newer between the heal and 1 s '
                        f'before the end of the run, so the test cannot check that the actor '
-                       f'takes it (a longer warm start is needed): {published}')
+                       f'takes it (a longer warm start is needed): {trainer_versions}')
         assert after and after[0] > max(line['before']), \
             f'arm{k}: no newer version after the heal: {accepted} (trainer {trainer_version})'
         published = tick_gaps(record['times'][:, 0], cut, heal)
