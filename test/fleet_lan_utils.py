@@ -144,6 +144,12 @@ class LanFleet:
         with np.load(os.path.join(self._dir('work', episode), f'arm{k}_arm_sim.npz')) as sim:
             return json.loads(str(sim['counters'])), {n: sim[n] for n in sim.files}
 
+    def sim_log(self, k, episode=0):
+        """Return actor k's arm_sim log."""
+        path = os.path.join(self._dir('logs', episode), f'arm{k}_{ARM_SIM_NODE}.log')
+        with open(path, encoding='utf-8', errors='replace') as f:
+            return f.read()
+
     def controller_log(self, k, episode=0):
         """Return actor k's controller log."""
         path = os.path.join(self._dir('logs', episode), f'arm{k}_{CONTROLLER_NODE}.log')

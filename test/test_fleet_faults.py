@@ -172,9 +172,12 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
                                                   'watchdog_ticks', 'late_ticks',
                                                   'dropped_periods')}}
         if mode == 'lockstep':
-            # every tick answered exactly once; the loop never waited for a republish
+            # every tick answered exactly once; the loop never waited for a republish once
+            # commands flowed (arm_sim warns at the first; before the first command it
+            # republishes state 0 every 0.1 s by design, while discovery may still go on:
+            # 1 in ~150 runs, 2026-12-16)
             assert counters['commands'] - counters['duplicates_dropped'] == steps
-            assert counters['republished'] == 0, counters
+            assert 'publishing it again' not in fleet.sim_log(k, k), counters
         else:
             # a step every dt of wall time with fresh commands: the watchdog (0.05 s) never
             # engaged while the trainer was away (it does at the start, before the first
@@ -245,7 +248,9 @@ def test_ten_percent_loss_on_every_link_lockstep_completes(tmp_path):
             assert steps == round(lock_s / 0.001), (k, episode, steps)  # the episode finished
             assert counters['commands'] - counters['duplicates_dropped'] == steps
             report[f'arm{k}'][f'republished{episode}'] = counters['republished']
-            assert counters['republished'] == 0, counters  # the loop is on one host: no loss
+            # the loop is on one host: no loss, no republish once commands flow (state 0 is
+            # republished every 0.1 s before the first command by design: discovery)
+            assert 'publishing it again' not in fleet.sim_log(k, episode), counters
     counters, record = fleet.sim_record(0, 2)
     assert record['rows'].shape[0] == round(real_s / 0.001)
     report['realtime'] = {n: counters[n] for n in ('states', 'commands', 'watchdog_trips',
