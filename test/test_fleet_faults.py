@@ -25,9 +25,9 @@ WATCHDOG_TIMEOUT = 0.05
 #: here and in CI); without it the 1 kHz Python loop on 2 shared cores misses its periods.
 RT = {'realtime_priority': 50}
 #: The real-time half of the trainer-cut test runs only with NNFTSMC_RT_FAULT_TESTS=1: it is a
-#: timing measurement on 2 shared cores; 2026-12-16 it passed 50 of 52 runs, the 2 failures a
-#: Fast DDS writer that stopped sending weights to the real-time actor after the heal and a
-#: 67 ms stall of every thread of the actor host (doc/fleet.md, *Faults measured*).
+#: timing measurement on 2 shared cores; 2026-12-16, after the warm-start fix, 45 of 47 runs
+#: passed, the failures a start-up republish the test counted (fixed) and 32 watchdog ticks of
+#: a SCHED_FIFO controller that did not run for 82 ms (doc/fleet.md, *Faults measured*).
 RT_CUT = os.environ.get('NNFTSMC_RT_FAULT_TESTS') == '1'
 #: The trainer's warm start in the trainer-cut test, updates: it publishes every 25 of them, and
 #: the warm start must outlast the test (~40 s at 100-300 updates/s).
