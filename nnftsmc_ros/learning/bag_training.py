@@ -30,6 +30,7 @@ from .compensator import ActorWeights, CompensatorDesign, normalise_features, OB
 from .live import add_rows_to_buffers, RewardWeights, ROW, split_rows
 from .replay import ReplayBuffer
 from .schedule import PhaseSchedule
+from .training import make_weights
 
 
 @dataclass(frozen=True)
@@ -126,15 +127,13 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
             if end_of_phase:
                 entry['holdout_mse'] = holdout_mse(agents, hold, scale, clip, squash)
             if k + 1 == config.warm_updates:
-                extra['warm_weights'] = ActorWeights.for_design(
-                    [agent.actor_arrays() for agent in agents], design, k + 1)
+                extra['warm_weights'] = make_weights(agents, design, k + 1)
                 extra['warm_holdout_mse'] = entry['holdout_mse']
             losses = []
             log.append(entry)
             if progress is not None:
                 progress(entry)
     wall = time.perf_counter() - start
-    weights = ActorWeights.for_design([agent.actor_arrays() for agent in agents], design,
-                                      total)
+    weights = make_weights(agents, design, total)
     return OfflineResult(agents, weights, log, wall, total, train_rows.shape[0], n_hold,
                          config, extra)

@@ -45,6 +45,7 @@ from .live import (add_rows_to_buffers, check_rows, ROW, transition_source,
                    unpack_all_transitions)
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
+from .training import make_weights
 from ..names import GUARDS
 
 #: The DDPG hyper-parameters of online training (the trainer node's parameter defaults).
@@ -332,8 +333,7 @@ class OnlineTrainer:
 
     def training_weights(self):
         """Return the actors being trained (not necessarily accepted) as ActorWeights."""
-        return ActorWeights.for_design([agent.actor_arrays() for agent in self.agents],
-                                       self.design, self.train_version)
+        return make_weights(self.agents, self.design, self.train_version)
 
     def metadata(self):
         """Return the JSON metadata saved with a checkpoint."""

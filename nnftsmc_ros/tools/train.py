@@ -96,9 +96,6 @@ def _rl_arguments(p):
 def _bc_end(values):
     """Return --rl-bc-end as one float (both joints) or a (joint 1, joint 2) tuple."""
     from nnftsmc_ros.learning.rl import check_bc_end
-    if len(values) > 2:
-        raise ValueError(f'--rl-bc-end needs 1 floor or 2 (joint 1, joint 2), got '
-                         f'{len(values)}')
     out = float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
     try:
         check_bc_end(out)
