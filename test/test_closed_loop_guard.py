@@ -146,6 +146,45 @@ def test_per_scenario_cap(shipped):
     assert g.passes(cand, pub)
 
 
+def test_slack_does_not_add_up_over_publications(shipped):
+    """Two +15 % steps on one scenario pass one by one, but not against the start pair."""
+    g = ClosedLoopGuard(ClosedLoopConfig(draws=2, seed=7, window_s=0.3))
+    start = g.evaluate_published(shipped)
+    assert g.start is start and start.finite
+
+    def stepped(ref, factor_00, factor_rest):
+        ev = g.evaluate(shipped)
+        ev.costs = ref.costs * factor_rest
+        ev.costs[0, 0] = ref.costs[0, 0] * factor_00
+        return ev
+
+    first = stepped(start, 1.15, 0.8)
+    assert first.cost < start.cost and g.passes(first, start, start)
+    second = stepped(first, 1.15, 0.9)
+    assert second.cost < first.cost
+    assert g.passes(second, first)  # against the last publication only: +15 %
+    assert not g.passes(second, first, start)  # +32 % over the start pair
+    assert second.costs[0, 0] > 1.2 * start.costs[0, 0]
+
+
+def test_start_pair_is_the_first_finite_published_one(shipped):
+    """The start pair is kept over publications; decisions report its cost."""
+    g = ClosedLoopGuard(ClosedLoopConfig(draws=2, seed=7, window_s=0.3))
+    poor = scaled(shipped, (0, 1), 0.0)  # no compensation: finite, worse
+    d = g.choose(shipped, poor)
+    assert d.accepted and d.start is g.start and g.start.cost == d.published.cost
+    first = g.start
+    d2 = g.choose(poor, shipped)  # the published pair is now shipped (cached)
+    assert not d2.accepted and g.start is first
+    assert d2.summary()['cost_start'] == first.cost
+    fresh = ClosedLoopGuard(ClosedLoopConfig(draws=2, seed=7, window_s=0.3))
+    huge = scaled(shipped, (0, 1), 1.0)
+    huge.layers = [[(w * 1e200, b * 1e200) for w, b in joint] for joint in huge.layers]
+    assert fresh.evaluate_published(huge).finite is False and fresh.start is None
+    assert fresh.choose(shipped, huge).accepted and fresh.start is None  # not scored yet
+    assert fresh.evaluate_published(shipped).finite and fresh.start is not None
+
+
 def test_metric_cap_on_the_scenario_files(shipped):
     """On a file (the task), E_s of one joint 12 % higher is refused though the cost passes."""
     twin = os.path.join(CONFIG, 'scenarios', 'paper_default.yaml')

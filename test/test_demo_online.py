@@ -37,9 +37,16 @@ def test_online_step_from_the_shipped_checkpoint_never_publishes_worse(tmp_path)
             assert c['cost'] <= c['cost_published']
             assert all(a <= b * 1.2 for a, b in zip(c['scenario_costs'],
                                                     c['scenario_costs_published']))
-    # Independently: the final published pair is not worse than the shipped one.
-    guard = ClosedLoopGuard(ClosedLoopConfig(draws=4, window_s=1.0))
+    # Independently: the final published pair is not worse than the shipped one, on the
+    # guard's own scenarios (the 4 draws and the scenario's nominal-model twin): the guard
+    # judges every publication against the start pair too, so its slack does not add up.
+    twin = out / 'guard_twin.yaml'
+    assert str(twin) in meta['guard_closed_loop']['scenarios']
+    guard = ClosedLoopGuard(ClosedLoopConfig(draws=4, window_s=1.0, scenarios=(str(twin),)))
     assert guard.passes(guard.evaluate(learned), guard.evaluate(shipped))
+    for c in checks:
+        if c['choice']:
+            assert c['cost_start'] is not None and c['cost'] <= c['cost_start']
     # The episodes: none more than 10 % worse than the one before, on E_s, E_v, TV.
     for before, after in zip(curve, curve[1:]):
         for key, name in CHECKED:

@@ -33,6 +33,14 @@ on another; on the scenario files (the task the trainer serves, e.g. its nominal
 each of E_s, E_v and TV of both joints must also stay within (1 + ``metric_tolerance``, 10 %)
 of the published pair's: the combined cost alone let E_s of one joint grow by 12 % there.
 
+The same tests are also made against the *start* pair (:attr:`ClosedLoopGuard.start`: the
+first published pair the guard scored that ran finite, e.g. the shipped checkpoint the trainer
+latched).  Judged only against the last publication, the slack could add up over several:
+two accepted steps of +20 % on one scenario are +44 % over the start.  With both references
+the guarantee holds for whatever is published: its mean cost is not above the start pair's
+(times 1 + tolerance), no scenario's joint cost more than ``scenario_tolerance`` above the
+start pair's, no metric on the files more than ``metric_tolerance`` above it.
+
 :meth:`ClosedLoopGuard.choose` also tries the candidate of one joint with the published actor
 of the other (when the pair fails), and takes the lowest-cost variant that passes.  A variant
 stops at the first scenario where it exceeds the per-scenario cap (it has failed already), so
@@ -228,6 +236,8 @@ class Decision:
     published: Evaluation
     tried: dict
     wall_s: float
+    start: Evaluation = None
+    """Of the start pair (:attr:`ClosedLoopGuard.start`), None before one ran finite."""
 
     @property
     def accepted(self):
@@ -246,6 +256,7 @@ class Decision:
                 'scenario_costs': [float(c) for c in self.evaluation.scenario_costs],
                 'scenario_costs_published': [float(c) for c in
                                              self.published.scenario_costs],
+                'cost_start': None if self.start is None else self.start.cost,
                 'tried': dict(self.tried), 'wall_s': self.wall_s,
                 'error': self.evaluation.error}
 
@@ -298,6 +309,8 @@ class ClosedLoopGuard:
         except ScenarioError as exc:
             raise ValueError(f'guard_scenarios: {exc}') from None
         self._published = None  # (flat vector bytes, Evaluation)
+        self.start = None
+        """Evaluation of the start pair: the first published pair scored that ran finite."""
 
     def evaluate(self, weights, cap=None):
         """
@@ -341,9 +354,11 @@ class ClosedLoopGuard:
         key = weights.to_flat()[0][8:].tobytes()  # without the header (its version)
         if self._published is None or self._published[0] != key:
             self._published = (key, self.evaluate(weights))
+        if self.start is None and self._published[1].finite:
+            self.start = self._published[1]
         return self._published[1]
 
-    def passes(self, candidate, published):
+    def passes(self, candidate, published, start=None):
         """
         Return True if Evaluation ``candidate`` may replace Evaluation ``published``.
 
@@ -351,20 +366,29 @@ class ClosedLoopGuard:
         (1 + tolerance), no scenario's joint cost above its times (1 + scenario_tolerance): a
         gain on one joint may pay for at most that much loss on the other, per scenario; and
         on the scenario files (the task, e.g. a nominal-model twin of it) none of E_s, E_v,
-        TV of either joint above the published pair's times (1 + metric_tolerance).
+        TV of either joint above the published pair's times (1 + metric_tolerance).  With
+        ``start`` (the start pair's Evaluation, :attr:`start` in :meth:`choose`) the same
+        tests against it as well, so that the slack does not add up over publications.
         """
         if not candidate.finite:
             return False
         if not published.finite:
             return True  # anything finite beats a published pair that fails in closed loop
+        references = [published]
+        if start is not None and start is not published:
+            references.append(start)
+        return all(self._within(candidate, ref) for ref in references)
+
+    def _within(self, candidate, reference):
+        """Return True if ``candidate`` is within the tolerances of finite ``reference``."""
         cfg = self.config
-        if candidate.cost > published.cost * (1.0 + cfg.tolerance):
+        if candidate.cost > reference.cost * (1.0 + cfg.tolerance):
             return False
-        if not np.all(candidate.costs <= published.costs * (1.0 + cfg.scenario_tolerance)):
+        if not np.all(candidate.costs <= reference.costs * (1.0 + cfg.scenario_tolerance)):
             return False
         limit = 1.0 + cfg.metric_tolerance
         for i in range(int(cfg.draws), len(self.scenarios)):  # the files: each metric
-            c, p = candidate.metrics[i], published.metrics[i]
+            c, p = candidate.metrics[i], reference.metrics[i]
             for key, _ in METRICS:
                 if not np.all(np.asarray(c[key]) <= limit * np.asarray(p[key])):
                     return False
@@ -380,7 +404,11 @@ class ClosedLoopGuard:
         """
         start = time.perf_counter()
         pub = self.evaluate_published(published)
-        cap = (pub.costs * (1.0 + self.config.scenario_tolerance)) if pub.finite else None
+        first = self.start
+        cap = None
+        if pub.finite:
+            ref = pub.costs if first is None else np.minimum(pub.costs, first.costs)
+            cap = ref * (1.0 + self.config.scenario_tolerance)
         changed = tuple(sorted(set(changed)))
         if len(changed) == 2:
             variants = [('pair', (0, 1)), ('j1', (0,)), ('j2', (1,))]
@@ -396,7 +424,7 @@ class ClosedLoopGuard:
                 ev = Evaluation(np.full((len(self.scenarios), 2), np.inf), [], 0.0,
                                 f'invalid weights: {exc}')
             tried[name] = ev.cost if ev.finite else None  # None: failed (stopped early)
-            if self.passes(ev, pub):
+            if self.passes(ev, pub, first):
                 passing.append((ev.cost, name, joints, ev))
             elif best_fail is None or (ev.finite and ev.cost < best_fail.cost):
                 best_fail = ev
@@ -405,5 +433,6 @@ class ClosedLoopGuard:
             _, name, joints, ev = min(passing, key=lambda item: item[0])
             self._published = (mix(candidate, published, joints).to_flat()[0][8:].tobytes(),
                                ev)
-            return Decision(name, ev, pub, tried, wall)
-        return Decision('', best_fail if best_fail is not None else pub, pub, tried, wall)
+            return Decision(name, ev, pub, tried, wall, first)
+        return Decision('', best_fail if best_fail is not None else pub, pub, tried, wall,
+                        first)

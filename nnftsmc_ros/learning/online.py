@@ -354,6 +354,8 @@ class OnlineTrainer:
                 'scenario_tolerance': c.scenario_tolerance,
                 'metric_tolerance': c.metric_tolerance,
                 'cost': {'pos': c.cost.pos, 'vel': c.cost.vel, 'tv': c.cost.tv},
+                'start_cost': (None if self.closed_loop.start is None
+                               else self.closed_loop.start.cost),
                 'check_s': self.guard_timing()}
 
     def publish(self):
