@@ -89,6 +89,10 @@ def test_checkpoint_and_weight_message_round_trip_the_clip(tmp_path):
     d = CompensatorDesign(feature_clip=CLIP)
     w = make_weights(_agents(), d, version=5)
     assert w.design_clip() == CLIP
+    other = ActorWeights(w.layers, w.feature_scale, w.a_max, 5,
+                         [w.feature_clip[0], w.feature_clip[1] * 2.0])
+    with pytest.raises(ValueError, match='different feature clips'):
+        other.design_clip()  # not joint 0's standing for both
     data, dims = w.to_flat()
     assert data[1] == FORMAT_VERSION_CLIP
     assert dims == ActorWeights.expected_layout(OBS_DIM, 32, 64, 1, clip=True)

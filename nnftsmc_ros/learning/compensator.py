@@ -393,8 +393,18 @@ class ActorWeights:
                             self.feature_squash)
 
     def design_clip(self):
-        """Return the feature clip as a design tuple (joint 0's; None: no clip)."""
-        return None if self.feature_clip is None else tuple(self.feature_clip[0].tolist())
+        """
+        Return the feature clip as a design tuple (None: no clip).
+
+        A :class:`CompensatorDesign` has one clip for both joints; weights whose joints are
+        clipped differently have none (ValueError), rather than joint 0's standing for both.
+        """
+        if self.feature_clip is None:
+            return None
+        clip = tuple(self.feature_clip[0].tolist())
+        if any(tuple(c.tolist()) != clip for c in self.feature_clip[1:]):
+            raise ValueError('the joints have different feature clips: no single design clip')
+        return clip
 
     @classmethod
     def random(cls, design=CompensatorDesign(), hidden=(32, 64), seed=0, version=0):
