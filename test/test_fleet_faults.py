@@ -117,8 +117,11 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
     diverged into a latched fault on this loaded machine, cut or not).
     """
     t_start = time.monotonic()
-    lock_s = real_s = 13.0
-    lock, real = write_scenarios(str(tmp_path / 'scenarios'), 2, seed=3, duration=lock_s)
+    # lockstep runs faster than real time (1.8x in one make test): at 13 s its run ended
+    # 0.35 s after the heal; 20 s leave it several seconds after the heal
+    lock_s, real_s = 20.0, 13.0
+    lock = write_scenarios(str(tmp_path / 'scenarios'), 2, seed=3, duration=lock_s)[0]
+    real = write_scenarios(str(tmp_path / 'realtime'), 2, seed=3, duration=real_s)[1]
     lines = {}
     modes = ((0, 'lockstep'), (1, 'realtime')) if RT_CUT else ((0, 'lockstep'),)
     with LanFleet(tmp_path, ['a0', 'a1'][:len(modes)], run_id=os.getpid() + 23,
@@ -149,13 +152,15 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
         assert not [v for t, v, _ in accepted
                     if line['cut_wall'] + 0.5 < t < line['heal_wall']], accepted
         after = [v for t, v, _ in accepted if t >= line['heal_wall']]
-        end_wall = fleet.run_done(k, k)
-        newer = [v for t, v in trainer_versions
-                 if line['heal_wall'] < t < end_wall - 1.0 and v > max(line['before'])]
-        assert newer, (f'arm{k}: the trainer published nothing newer between the heal and 1 s '
-                       f'before the end of the run, so the test cannot check that the actor '
-                       f'takes it (a longer warm start is needed): {trainer_versions}')
-        assert after and after[0] > max(line['before']), \
+        took_newer = bool(after) and after[0] > max(line['before'])
+        if not took_newer:  # the actor's fault only if the trainer had something newer
+            end_wall = fleet.run_done(k, k)
+            newer = [v for t, v in trainer_versions
+                     if line['heal_wall'] < t < end_wall - 1.0 and v > max(line['before'])]
+            assert newer, (f'arm{k}: the trainer published nothing newer between the heal '
+                           f'and 1 s before the end of the run, so the test cannot check that '
+                           f'the actor takes it: {trainer_versions}')
+        assert took_newer, \
             f'arm{k}: no newer version after the heal: {accepted} (trainer {trainer_version})'
         published = tick_gaps(record['times'][:, 0], cut, heal)
         steps_at = record['times'][:steps, 1]
