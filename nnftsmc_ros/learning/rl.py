@@ -19,6 +19,15 @@ e1' (rad), e2' (rad/s) the errors after the tick, u the normalised action (a / a
 h(x) = sqrt(1 + x^2) - 1 (pseudo-Huber, quadratic near 0, linear far: large initial errors do
 not swamp the critic) or h(x) = x^2 (``form='square'``), c the reward scale.
 
+Joint-coupling term (``RLReward.cross``, default 0: the reward above, bit for bit): the two
+joints are coupled through M(q) (eq. 1), so joint j's actor also moves the other joint k; with
+cross weight x_j the reward of joint j also pays for joint k's errors after the tick::
+
+    r_j -= c x_j ( w_e1 h(e1'_k/s_e1) + w_e2 h(e2'_k/s_e2) ),   k = the other joint
+
+with the same h, weights, scales and c as the own-joint terms (x_j dimensionless, >= 0; one
+value for both joints or a pair (joint 1, joint 2), e.g. (x, 0): only joint 1 pays for joint 2).
+
 Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
 
 - TD3 (Fujimoto et al. 2018): twin critics, delayed actor, target policy smoothing
@@ -73,6 +82,27 @@ class RLReward:
     """'huber' (pseudo-Huber h) or 'square'."""
     scale: float = 0.1
     """Reward scale c."""
+    cross: object = 0.0
+    """
+    Joint-coupling weight x (dimensionless, >= 0): joint j's reward also carries the other
+    joint's error terms times x (module docstring).  One number (both joints) or a pair
+    (joint 1, joint 2); 0: off, the reward without the term bit for bit.
+    """
+
+
+def check_cross(cross):
+    """
+    Return the per-joint coupling weights [x_1, x_2] of ``RLReward.cross`` (a number or a pair).
+
+    Raises ValueError, saying why, for a weight that is not a finite number >= 0 or a count
+    other than 1 or 2.
+    """
+    values = np.atleast_1d(np.asarray(cross, dtype=np.float64))
+    if values.ndim != 1 or values.size not in (1, 2):
+        raise ValueError(f'cross needs 1 weight or 2 (joint 1, joint 2), got {values.size}')
+    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
+        raise ValueError(f'cross weights must be finite and >= 0, got {values.tolist()}')
+    return [float(v) for v in np.broadcast_to(values, (2,))]
 
 
 def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
@@ -80,7 +110,9 @@ def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
     Return the closed-loop reward per joint (module docstring), same shape as ``u``.
 
     Inputs: errors after the tick e1' (rad), e2' (rad/s), the applied and the previous
-    normalised actions.  No hindsight target enters.
+    normalised actions.  No hindsight target enters.  With a coupling weight
+    (``w.cross`` > 0) the last axis must be the two joints: joint j also pays c x_j times
+    the other joint's error terms.
     """
     x1 = np.asarray(e1_next) / w.e1_scale
     x2 = np.asarray(e2_next) / w.e2_scale
@@ -92,7 +124,15 @@ def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
         raise ValueError(f'unknown reward form {w.form!r} (huber, square)')
     du = (np.asarray(u) - np.asarray(u_prev)) / w.du_scale
     over = np.maximum(np.abs(u) - w.u_bound, 0.0)
-    return -w.scale * (w.e1 * h1 + w.e2 * h2 + w.du * du ** 2 + w.effort * over ** 2)
+    cross = check_cross(w.cross)
+    if cross == [0.0, 0.0]:
+        return -w.scale * (w.e1 * h1 + w.e2 * h2 + w.du * du ** 2 + w.effort * over ** 2)
+    own = w.e1 * h1 + w.e2 * h2
+    if np.ndim(own) < 1 or np.shape(own)[-1] != 2:
+        raise ValueError(f'the cross term needs errors with a last axis of 2 joints, got '
+                         f'shape {np.shape(own)}')
+    other = np.asarray(cross) * own[..., ::-1]
+    return -w.scale * (own + w.du * du ** 2 + w.effort * over ** 2 + other)
 
 
 class NStep:
@@ -299,6 +339,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                          f'{b.design.feature_clip} ({b.design.feature_squash}): give the same '
                          'clip and squash')
     per_joint_bc = check_bc_end(config.bc_end)
+    check_cross(config.reward.cross)
     bc_ends = [config.bc_end] * 2 if per_joint_bc is None else per_joint_bc
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)

@@ -80,6 +80,11 @@ def _rl_arguments(p):
                    help='weight of the velocity-error term')
     g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
                    help='weight of the action-rate term')
+    g.add_argument('--rl-reward-cross', type=_cross_weight, nargs='+', default=[0.0],
+                   metavar='X',
+                   help="joint-coupling weight: joint j's reward also pays X times the other "
+                   "joint's error terms (RLReward.cross); one weight (both joints) or two "
+                   '(joint 1, joint 2: e.g. 0.5 0, joint 1 pays for joint 2); 0: off')
     g.add_argument('--rl-initial-error', type=float, nargs=2, default=list(r.initial_error),
                    metavar=('START', 'END'), help='curriculum of the initial error, rad')
     g.add_argument('--rl-curriculum', type=float, default=r.curriculum,
@@ -91,6 +96,22 @@ def _rl_arguments(p):
                    help="do not combine each joint's best validated actor")
     g.add_argument('--rl-validation-seed', type=int, default=None,
                    help='seed of the validation arms (default: seed + 5000)')
+
+
+def _cross_weight(text):
+    """Return one --rl-reward-cross weight (argparse type: finite, >= 0, else exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float('nan')
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f'must be a finite weight >= 0, got {text!r}')
+    return value
+
+
+def _cross(values):
+    """Return --rl-reward-cross as one float (both joints) or a (joint 1, joint 2) tuple."""
+    return float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
 
 
 def _bc_end(values):
@@ -126,7 +147,7 @@ def rl_config_from_args(args, base):
                                rl_logit_weight=1.0 if args.rl_logit_bound > 0 else 0.0,
                                final_init=args.rl_final_init),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
-                                   du=args.rl_reward_du))
+                                   du=args.rl_reward_du, cross=_cross(args.rl_reward_cross)))
 
 
 def build_parser():
@@ -199,7 +220,11 @@ def _no_first_stage(rl, config):
 
 def main(argv=None):
     """Train, evaluate on the default scenario, write the checkpoint; return 0 on success."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if len(args.rl_reward_cross) > 2:
+        parser.error(f'argument --rl-reward-cross: 1 weight or 2 (joint 1, joint 2), got '
+                     f'{len(args.rl_reward_cross)}')
     # Bad paths fail now, not after the training.
     from nnftsmc_ros.arm.scenario import load_scenario
     scenario = load_scenario(args.scenario) if args.scenario else None
