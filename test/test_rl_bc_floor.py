@@ -46,7 +46,7 @@ def test_per_joint_floors_reach_each_joint():
         train_rl(replace(cfg, bc_end=(0.3, -1.0)), start=start)
 
 
-def test_train_cli_per_joint_bc_end(tmp_path):
+def test_train_cli_per_joint_bc_end(tmp_path, capsys):
     """--rl-bc-end takes 1 or 2 floors; the pair reaches the RL config in the metadata."""
     out = tmp_path / 'ck.npz'
     args = ['--warm-steps', '100', '--ddpg-steps', '0', '--n-envs', '4', '--rl-steps', '200',
@@ -58,6 +58,11 @@ def test_train_cli_per_joint_bc_end(tmp_path):
     assert train_main(args + ['--rl-bc-end', '0.2']) == 0
     _, meta = load_checkpoint(str(out))
     assert meta['rl']['config']['bc_end'] == 0.2
-    for bad in (['0.1', '0.2', '0.3'], ['nan'], ['-1']):
-        with pytest.raises(ValueError, match='--rl-bc-end'):
+    out.unlink()
+    for bad in (['0.1', '0.2', '0.3'], ['nan'], ['-1']):  # refused before any training
+        with pytest.raises(SystemExit) as exit_:
             train_main(args + ['--rl-bc-end', *bad])
+        assert exit_.value.code == 2
+        assert capsys.readouterr().err.strip().splitlines()[-1].startswith(
+            'train: error: argument --rl-bc-end')
+        assert not out.exists()

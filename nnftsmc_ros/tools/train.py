@@ -225,6 +225,10 @@ def main(argv=None):
     if len(args.rl_reward_cross) > 2:
         parser.error(f'argument --rl-reward-cross: 1 weight or 2 (joint 1, joint 2), got '
                      f'{len(args.rl_reward_cross)}')
+    try:  # refused now, not after the warm start
+        _bc_end(args.rl_bc_end)
+    except ValueError as exc:
+        parser.error(f'argument {exc}')
     # Bad paths fail now, not after the training.
     from nnftsmc_ros.arm.scenario import load_scenario
     scenario = load_scenario(args.scenario) if args.scenario else None
