@@ -81,7 +81,7 @@ def goal_checks(rows, scenarios):
     red = 1.0 - es[LEARNED].mean() / es[EXPERT].mean()
     out.append(('mean E_s >= 25 % below tde_nnftsmc', red >= 0.25,
                 f'{es[LEARNED].mean():.4f} vs {es[EXPERT].mean():.4f} rad '
-                f'({100 * red:+.1f} % lower)'))
+                f'({-100 * red:+.1f} %)'))
     ratio = es[LEARNED] / es[EXPERT]
     worse = [f'{names[i]} j{j + 1} {100 * (ratio[i, j] - 1):+.1f} %'
              for i, j in zip(*np.nonzero(ratio > 1.05))]
