@@ -179,6 +179,10 @@ class DDPGConfig(NamedTuple):
     final_init: float = 0.0
     """Draw the last layers of actor and critic(s) from U[-this, this] (Lillicrap et al. 2016,
     section 7: 3e-3; 0: PyTorch's default init, the shipped runs), see init_final_layer."""
+    central_critic: bool = False
+    """Centralised critic (MADDPG, Lowe et al. 2017; training only): the critic(s) see both
+    joints' features, Q_j([Gamma_j, Gamma_k], a_j), the actor still mu_j(Gamma_j); the
+    agent's observations are then [Gamma_j, Gamma_k] (2 obs_dim wide), see DDPGAgent."""
 
 
 class UpdateInfo(NamedTuple):
@@ -191,7 +195,25 @@ class UpdateInfo(NamedTuple):
 
 
 class DDPGAgent:
-    """One joint's DDPG agent: actor, critic, their targets and optimisers (eq. 23-27)."""
+    """
+    One joint's DDPG agent: actor, critic, their targets and optimisers (eq. 23-27).
+
+    ``obs_dim`` is the actor's input size (the 5 features Gamma_j of the joint).  With
+    ``config.central_critic`` (off by default: the paper's agent, bit for bit) the critic is
+    centralised as in MADDPG (Lowe et al. 2017, "Multi-agent actor-critic for mixed
+    cooperative-competitive environments"), a departure from eq. 23-26, whose critic sees the
+    joint's own Gamma_j only: the observations given to :meth:`update`, :meth:`critic_loss`,
+    :meth:`bellman_target` and :meth:`critic_value` are then o = [Gamma_j, Gamma_k]
+    (2 obs_dim wide, k the other joint, own features first) and::
+
+        Q_j(o, a_j) = Q_j([Gamma_j, Gamma_k, a_j])                      (critic input 11)
+        y_i = r_i + gamma (1 - done_i) Q'_j(o_i+1, mu'_j(Gamma_j,i+1))  (eq. 23)
+        grad J = mean grad_a Q_j(o_i, a)|a=mu_j(Gamma_j,i) grad mu_j    (eq. 25)
+
+    The actor (and its target, the BC terms, :meth:`act`) still read Gamma_j = o[:, :obs_dim]
+    only, so the tick side and the shipped weight format are unchanged; the critics are
+    training-only.  The other joint's action a_k does not enter (see ``doc/ddpg.md``).
+    """
 
     def __init__(self, obs_dim, act_dim=1, config=DDPGConfig(), seed=None):
         if seed is not None:
@@ -199,8 +221,10 @@ class DDPGAgent:
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
         self.config = config
+        self.critic_obs_dim = self.obs_dim * (2 if config.central_critic else 1)
+        """Width of the critic's observation: obs_dim, or 2 obs_dim when centralised."""
         self.actor = Actor(self.obs_dim, self.act_dim, tuple(config.actor_hidden))
-        self.critic = Critic(self.obs_dim, self.act_dim, tuple(config.critic_hidden))
+        self.critic = Critic(self.critic_obs_dim, self.act_dim, tuple(config.critic_hidden))
         if config.final_init != 0.0:
             # Drawn after both networks: with the option off, seeded runs are unchanged.
             init_final_layer(self.actor, config.final_init)
@@ -214,7 +238,8 @@ class DDPGAgent:
         self.critic2 = self.critic2_target = None
         if config.twin_critics:
             # Created after the paper's networks: with the option off, seeded runs are unchanged.
-            self.critic2 = Critic(self.obs_dim, self.act_dim, tuple(config.critic_hidden))
+            self.critic2 = Critic(self.critic_obs_dim, self.act_dim,
+                                  tuple(config.critic_hidden))
             if config.final_init != 0.0:
                 init_final_layer(self.critic2, config.final_init)
             self.critic2_target = copy.deepcopy(self.critic2)
@@ -225,6 +250,12 @@ class DDPGAgent:
         self.bc_opt = torch.optim.Adam(self.actor.parameters(), lr=config.bc_lr)
         self.updates = 0
 
+    def own(self, obs):
+        """Return the actor's part Gamma_j of an observation (all of it, critic not central)."""
+        if self.critic_obs_dim == self.obs_dim:
+            return obs
+        return obs[..., :self.obs_dim]
+
     def act(self, obs, noise=None):
         """
         Return a_t = mu(Gamma_t) + N_t (eq. 27), clipped to [-1, 1]; numpy in and out.
@@ -232,7 +263,8 @@ class DDPGAgent:
         ``noise`` is an array (or None at deployment, which removes N_t).
         """
         with torch.no_grad():
-            a = self.actor(torch.as_tensor(np.asarray(obs, dtype=np.float32))).numpy()
+            obs = self.own(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+            a = self.actor(obs).numpy()
         if noise is not None:
             a = np.clip(a + noise, -1.0, 1.0)
         return a
@@ -243,10 +275,11 @@ class DDPGAgent:
 
         ``discount`` (tensor (n, 1), optional) replaces gamma per sample, e.g. gamma^n of an
         n-step return (:mod:`.rl`).  With ``twin_critics`` Q' is the smaller of the two target
-        critics (TD3's clipped double Q).
+        critics (TD3's clipped double Q).  With ``central_critic`` Gamma_i+1 is both joints'
+        features and the target action is mu'_j of the own joint's part (class docstring).
         """
         with torch.no_grad():
-            next_actions = self.actor_target(next_obs)
+            next_actions = self.actor_target(self.own(next_obs))
             c = self.config
             if c.target_noise > 0.0:
                 noise = torch.clamp(c.target_noise * torch.randn_like(next_actions),
@@ -304,7 +337,7 @@ class DDPGAgent:
                 frozen += list(self.critic2.parameters())
             for p in frozen:
                 p.requires_grad_(False)
-            pi = self.actor(obs)
+            pi = self.actor(self.own(obs))
             q = self.critic(obs, pi)
             loss = -q.mean()
             if self.config.q_normalise:
@@ -315,11 +348,11 @@ class DDPGAgent:
                 loss = loss + self.config.bc_weight * torch.mean((pi - aux) ** 2)
                 if self.config.logit_bound > 0.0:
                     loss = loss + self.config.bc_weight * _logit_penalty(
-                        self.actor, obs, self.config.logit_bound)
+                        self.actor, self.own(obs), self.config.logit_bound)
             elif self.config.rl_logit_weight > 0.0 and self.config.logit_bound > 0.0:
                 # Pure RL: keep the tanh out of saturation, where the policy gradient vanishes.
                 loss = loss + self.config.rl_logit_weight * _logit_penalty(
-                    self.actor, obs, self.config.logit_bound)
+                    self.actor, self.own(obs), self.config.logit_bound)
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward()
             if clip > 0.0:
@@ -369,7 +402,7 @@ class DDPGAgent:
         actor = self.actor if actor is None else actor
         with torch.no_grad():
             obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-            return float(self.critic(obs, actor(obs)).mean())
+            return float(self.critic(obs, actor(self.own(obs))).mean())
 
     def sync_targets(self):
         """Copy the current networks into the target networks (eq. 26 with tau = 1)."""

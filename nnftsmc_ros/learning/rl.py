@@ -40,6 +40,10 @@ Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
   the weights, so the stage keeps them), optionally clipped per feature (the design's
   ``feature_clip``, :func:`.compensator.normalise_features`; it ships with the weights too);
 - a curriculum over initial errors and payloads (:func:`curriculum_ranges`);
+- a centralised critic (``agent.central_critic``, MADDPG, Lowe et al. 2017; off by default):
+  joint j's replay stores o_j = [Gamma_j, Gamma_k] (own features first, k the other joint)
+  and its critic(s) Q_j(o_j, a_j) see both joints (:func:`critic_observation`), where the
+  critic of eq. 23-26 sees Gamma_j only; the actor stays mu_j(Gamma_j), 5 inputs;
 - a behaviour-cloning term toward the starting actor, weight decaying linearly from
   ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage; ``bc_end`` one floor for both
   joints or one per joint (e.g. a higher floor that holds joint 2 near its start).
@@ -238,6 +242,18 @@ def check_bc_end(bc_end):
     return [float(v) for v in np.broadcast_to(values, (2,))]
 
 
+def critic_observation(obs, j, central):
+    """
+    Return joint j's stored observation: Gamma_j (N, 5), or [Gamma_j, Gamma_k] (N, 10).
+
+    ``obs`` (N, 2, 5) the features of both joints; ``central`` (the agent's
+    ``central_critic``) gives the centralised critic's input, own joint first, k = 1 - j.
+    """
+    if not central:
+        return obs[:, j]
+    return np.concatenate([obs[:, j], obs[:, 1 - j]], axis=-1)
+
+
 def run_decision(env, u, k, reward=RLReward()):
     """
     Apply the normalised actions u (N, 2) for k ticks (action repeat); return (obs, r).
@@ -355,7 +371,8 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     for actor in start_actors:
         for p in actor.parameters():
             p.requires_grad_(False)
-    buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
+    central = bool(config.agent.central_critic)
+    buffers = [ReplayBuffer(config.buffer_size, agents[j].critic_obs_dim, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(2)]
     nsteps = [NStep(config.n_step, config.gamma) for _ in range(2)]
     episode_ticks = int(round(config.episode_s / b.dt))
@@ -404,10 +421,12 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
         tick += k
         stats['reward'].append(float(r.mean()))
         for j in range(2):
-            sample = nsteps[j].push(obs0[:, j], u[:, j:j + 1], r[:, j])
+            sample = nsteps[j].push(critic_observation(obs0, j, central), u[:, j:j + 1],
+                                    r[:, j])
             if sample is not None:
                 o0, a0, ret, disc = sample
-                buffers[j].add(o0, a0, ret, obs[:, j], aux=np.full((b.n_envs, 1), disc))
+                buffers[j].add(o0, a0, ret, critic_observation(obs, j, central),
+                               aux=np.full((b.n_envs, 1), disc))
         if env.k >= episode_ticks:
             env.ranges = curriculum_ranges(config, tick / max(1, config.steps))
             obs = env.reset()
@@ -420,7 +439,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                 batch = buffers[j].sample(config.batch_size)
                 agent.config = agent.config._replace(bc_weight=bc_weight(j))
                 with torch.no_grad():
-                    target = start_actors[j](torch.as_tensor(batch.obs)).numpy()
+                    target = start_actors[j](agent.own(torch.as_tensor(batch.obs))).numpy()
                 info = agent.update(batch, update_actor=not warm, discount=batch.aux[:, 0],
                                     bc_target=target)
                 stats['loss'].append(info.critic_loss)

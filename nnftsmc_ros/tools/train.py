@@ -64,6 +64,10 @@ def _rl_arguments(p):
     g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
                    help='share of the actor updates over which the BC weight decays')
     g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
+    g.add_argument('--rl-central-critic', action='store_true',
+                   help="centralised critic (MADDPG): joint j's critic(s) see both joints' "
+                   'features [Gamma_j, Gamma_k] and a_j, the actor still Gamma_j only '
+                   '(training only; DDPGConfig.central_critic)')
     g.add_argument('--rl-grad-clip', type=float, default=r.agent.grad_clip,
                    help='max gradient norm of actor and critic steps (0: none)')
     g.add_argument('--rl-policy-delay', type=int, default=r.agent.policy_delay)
@@ -145,7 +149,8 @@ def rl_config_from_args(args, base):
                                target_noise=args.rl_target_noise,
                                logit_bound=args.rl_logit_bound,
                                rl_logit_weight=1.0 if args.rl_logit_bound > 0 else 0.0,
-                               final_init=args.rl_final_init),
+                               final_init=args.rl_final_init,
+                               central_critic=args.rl_central_critic),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
                                    du=args.rl_reward_du, cross=_cross(args.rl_reward_cross)))
 
