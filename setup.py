@@ -107,6 +107,7 @@ setup(
         ('share/' + package_name + '/config/scenarios', glob('config/scenarios/*.yaml')),
         ('share/' + package_name + '/config/foxglove', glob('config/foxglove/*.json')),
         ('share/' + package_name + '/checkpoints', glob('checkpoints/*')),
+        ('share/' + package_name + '/doc', glob('doc/rl_curves_*.png')),
     ],
     package_data={package_name: ['data/*']},
     install_requires=['setuptools'],

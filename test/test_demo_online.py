@@ -54,5 +54,8 @@ def test_online_step_from_the_shipped_checkpoint_never_publishes_worse(tmp_path)
                 assert after[key][j] <= 1.10 * before[key][j], (name, j, before, after)
     assert online['checks']['no_worse'] is True
     report = (out / 'report.md').read_text()
+    for name in ('rl_curves_joint1.png', 'rl_curves_joint2.png', 'rl_curves_pure.png'):
+        assert (out / name).stat().st_size > 1000 and f']({name})' in report
+    assert 'Learning curves of the RL stage (5 seeds; made offline' in report
     assert 'no episode more than 10 % worse than the one before: yes' in report
     assert '| 3 |' in report and 'published version' in report

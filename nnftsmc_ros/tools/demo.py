@@ -29,6 +29,7 @@ import datetime
 import json
 import math
 import os
+import shutil
 import sys
 import time
 
@@ -267,6 +268,30 @@ def bag_summary(run_dir):
     return rows
 
 
+#: The RL stage's learning curves over 5 seeds (``rl_curves``, made offline; doc/ddpg.md).
+RL_CURVES = (('rl_curves_joint1.png', 'joint 1, residual TD3 from the warm start (the v4 '
+              'recipe, "RL results")'),
+             ('rl_curves_joint2.png', 'joint 2, the same runs'),
+             ('rl_curves_pure.png', 'both joints, pure RL from untrained actors ("Pure RL '
+              'from the base law")'))
+
+
+def copy_rl_curves(run_dir):
+    """Copy the package's RL learning curves (source tree or share/) into the run."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    dirs = [os.path.join(here, '..', '..', 'doc'),
+            os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros', 'doc')]
+    copied = []
+    for name, caption in RL_CURVES:
+        for d in dirs:
+            path = os.path.join(d, name)
+            if os.path.isfile(path):
+                shutil.copyfile(path, os.path.join(run_dir, name))
+                copied.append((name, caption))
+                break
+    return copied
+
+
 def write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv,
                  exploration=0.0, online=None):
     """Write ``report.md`` from the numbers of this run."""
@@ -345,7 +370,17 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
                              'published')
         lines += ['', '![training curve](training_curve.png)', '']
     lines += ['## What learning adds (headless, same scenario)', '',
-              learning_table_md(cases), '', "## Figures (the paper's Figures 4-8)", '']
+              learning_table_md(cases), '']
+    curves = copy_rl_curves(run_dir)
+    if curves:
+        lines += ['## Learning curves of the RL stage (5 seeds; made offline, not by this run)',
+                  '', 'Held-out E_s (validation arms of the training distribution, never the '
+                  'benchmark or unseen scenarios) against environment steps and wall time, '
+                  'mean and min-max over 5 seeds, as `nnftsmc rl-curves` draws them from the '
+                  'checkpoints of `train --rl-steps N` (commands: doc/ddpg.md). Copied from '
+                  "the package's doc/: this demo does not run the 5 trainings.", '']
+        lines += [f'![{caption}]({name})' for name, caption in curves] + ['']
+    lines += ["## Figures (the paper's Figures 4-8)", '']
     for name in ('fig4_positions', 'fig5_speeds', 'fig6_position_errors', 'fig7_speed_errors',
                  'fig8_torques'):
         lines.append(f'![{name}]({name}.png)')
