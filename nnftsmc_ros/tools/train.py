@@ -68,6 +68,11 @@ def _rl_arguments(p):
                    help="centralised critic (MADDPG): joint j's critic(s) see both joints' "
                    'features [Gamma_j, Gamma_k] and a_j, the actor still Gamma_j only '
                    '(training only; DDPGConfig.central_critic)')
+    g.add_argument('--rl-critic-hidden', type=_hidden_size, nargs='+',
+                   default=list(r.agent.critic_hidden), metavar='H',
+                   help="two hidden layer sizes of the RL stage's critic(s) (training only, "
+                   "the actors and the weight format are unchanged; default: the paper's "
+                   '32 32; DDPGConfig.critic_hidden)')
     g.add_argument('--rl-grad-clip', type=float, default=r.agent.grad_clip,
                    help='max gradient norm of actor and critic steps (0: none)')
     g.add_argument('--rl-policy-delay', type=int, default=r.agent.policy_delay)
@@ -113,6 +118,18 @@ def _cross_weight(text):
     return value
 
 
+def _hidden_size(text):
+    """Return one --rl-critic-hidden layer size (argparse type: int 1..4096, else exit 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 4096:
+        raise argparse.ArgumentTypeError(f'must be a layer size (integer 1..4096), got '
+                                         f'{text!r}')
+    return value
+
+
 def _cross(values):
     """Return --rl-reward-cross as one float (both joints) or a (joint 1, joint 2) tuple."""
     return float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
@@ -150,7 +167,8 @@ def rl_config_from_args(args, base):
                                logit_bound=args.rl_logit_bound,
                                rl_logit_weight=1.0 if args.rl_logit_bound > 0 else 0.0,
                                final_init=args.rl_final_init,
-                               central_critic=args.rl_central_critic),
+                               central_critic=args.rl_central_critic,
+                               critic_hidden=tuple(args.rl_critic_hidden)),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
                                    du=args.rl_reward_du, cross=_cross(args.rl_reward_cross)))
 
@@ -230,6 +248,9 @@ def main(argv=None):
     if len(args.rl_reward_cross) > 2:
         parser.error(f'argument --rl-reward-cross: 1 weight or 2 (joint 1, joint 2), got '
                      f'{len(args.rl_reward_cross)}')
+    if len(args.rl_critic_hidden) != 2:
+        parser.error(f'argument --rl-critic-hidden: 2 layer sizes (H1 H2), got '
+                     f'{len(args.rl_critic_hidden)}')
     try:  # refused now, not after the warm start
         _bc_end(args.rl_bc_end)
     except ValueError as exc:
