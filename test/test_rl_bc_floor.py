@@ -7,6 +7,7 @@ from nnftsmc_ros.learning.rl import check_bc_end, quick_rl_config, train_rl
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
 import pytest
+from rl_test_utils import SHORT_TRAIN
 
 pytestmark = pytest.mark.unit
 
@@ -49,9 +50,7 @@ def test_per_joint_floors_reach_each_joint():
 def test_train_cli_per_joint_bc_end(tmp_path, capsys):
     """--rl-bc-end takes 1 or 2 floors; the pair reaches the RL config in the metadata."""
     out = tmp_path / 'ck.npz'
-    args = ['--warm-steps', '100', '--ddpg-steps', '0', '--n-envs', '4', '--rl-steps', '200',
-            '--rl-critic-warmup', '20', '--rl-validate-every', '0', '--rl-validation-arms',
-            '2', '--rl-validation-s', '0.1', '--output', str(out), '--no-eval', '--quiet']
+    args = SHORT_TRAIN + ['--output', str(out)]
     assert train_main(args + ['--rl-bc-end', '0.2', '0.8']) == 0
     _, meta = load_checkpoint(str(out))
     assert meta['rl']['config']['bc_end'] == [0.2, 0.8]

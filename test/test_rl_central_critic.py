@@ -1,16 +1,15 @@
 """The centralised critic of the RL stage (DDPGConfig.central_critic, --rl-central-critic)."""
 
-from dataclasses import replace
-
 from nnftsmc_ros.learning import rl
 from nnftsmc_ros.learning.agent import DDPGAgent, DDPGConfig
 from nnftsmc_ros.learning.compensator import ActorWeights, load_checkpoint, OBS_DIM
 from nnftsmc_ros.learning.replay import Batch, ReplayBuffer
-from nnftsmc_ros.learning.rl import critic_observation, quick_rl_config, train_rl
+from nnftsmc_ros.learning.rl import critic_observation, train_rl
 from nnftsmc_ros.learning.training import TrainConfig
 from nnftsmc_ros.tools.train import build_parser, main as train_main, rl_config_from_args
 import numpy as np
 import pytest
+from rl_test_utils import actor_vector, SHORT_TRAIN, tiny_rl_config
 import torch
 from torch import nn
 
@@ -89,21 +88,10 @@ def test_bellman_target_twin_smoothing_on_both_joints_features():
         assert torch.equal(p, q)
 
 
-def _tiny_cfg(**agent_changes):
-    cfg = quick_rl_config(steps=120, critic_warmup=10, validate_every=0, validation_arms=2,
-                          validation_s=0.05, base=replace(TrainConfig(), n_envs=4))
-    return replace(cfg, agent=cfg.agent._replace(**agent_changes))
-
-
-def _final_actor(result, j):
-    return np.concatenate([np.ravel(x) for layer in result.agents[j].actor_arrays()
-                           for x in layer])
-
-
 def test_off_is_the_old_stage_and_on_changes_it(monkeypatch):
     """Off (default) = the stage as before, bit for bit; on: 10-wide replay rows, k's in it."""
     start = ActorWeights.random(seed=2)
-    cfg = _tiny_cfg()
+    cfg = tiny_rl_config()
     assert cfg.agent.central_critic is False and DDPGConfig().central_critic is False
     rows = []
 
@@ -115,19 +103,19 @@ def test_off_is_the_old_stage_and_on_changes_it(monkeypatch):
     monkeypatch.setattr(rl, 'ReplayBuffer', Recording)
     base = train_rl(cfg, start=start)
     assert rows and all(width == OBS_DIM and o.shape[1] == OBS_DIM for width, o, _ in rows)
-    explicit = train_rl(_tiny_cfg(central_critic=False), start=start)
+    explicit = train_rl(tiny_rl_config(central_critic=False), start=start)
     assert np.array_equal(base.weights.to_flat()[0], explicit.weights.to_flat()[0])
-    assert all(np.array_equal(_final_actor(base, j), _final_actor(explicit, j))
+    assert all(np.array_equal(actor_vector(base, j), actor_vector(explicit, j))
                for j in range(2))
     rows.clear()
-    on = train_rl(_tiny_cfg(central_critic=True), start=start)
+    on = train_rl(tiny_rl_config(central_critic=True), start=start)
     assert rows and all(width == 2 * OBS_DIM for width, _, _ in rows)
     # Rows come in pairs (joint 1, joint 2) of the same arms and decision.
     for (_, o1, n1), (_, o2, n2) in zip(rows[0::2], rows[1::2]):
         assert np.array_equal(o1[:, :OBS_DIM], o2[:, OBS_DIM:])
         assert np.array_equal(o1[:, OBS_DIM:], o2[:, :OBS_DIM])
         assert np.array_equal(n1[:, OBS_DIM:], n2[:, :OBS_DIM])
-    assert not np.array_equal(_final_actor(base, 0), _final_actor(on, 0))
+    assert not np.array_equal(actor_vector(base, 0), actor_vector(on, 0))
     # The shipped format is unchanged: 5 inputs per actor, same flat layout.
     assert on.weights.obs_dim == OBS_DIM
     assert on.weights.to_flat()[1] == base.weights.to_flat()[1]
@@ -140,12 +128,8 @@ def test_cli_flag_reaches_the_config_and_the_metadata(tmp_path):
     on = rl_config_from_args(p.parse_args(['--rl-central-critic']), TrainConfig())
     assert on.agent.central_critic is True
     out = tmp_path / 'ck.npz'
-    assert train_main(['--warm-steps', '100', '--ddpg-steps', '0', '--n-envs', '4',
-                       '--rl-steps', '200', '--rl-critic-warmup', '20',
-                       '--rl-validate-every', '0', '--rl-validation-arms', '2',
-                       '--rl-validation-s', '0.1', '--rl-central-critic',
-                       '--rl-reward-cross', '0.2', '0',
-                       '--output', str(out), '--no-eval', '--quiet']) == 0
+    assert train_main(SHORT_TRAIN + ['--rl-central-critic', '--rl-reward-cross', '0.2', '0',
+                                     '--output', str(out)]) == 0
     weights, meta = load_checkpoint(str(out))
     assert meta['rl']['config']['agent']['central_critic'] is True
     assert meta['rl']['config']['reward']['cross'] == [0.2, 0.0]

@@ -1,14 +1,13 @@
 """Larger critics of the RL stage (DDPGConfig.critic_hidden, train --rl-critic-hidden)."""
 
-from dataclasses import replace
-
 from nnftsmc_ros.learning.agent import CRITIC_HIDDEN, DDPGAgent, DDPGConfig
 from nnftsmc_ros.learning.compensator import ActorWeights, load_checkpoint, OBS_DIM
-from nnftsmc_ros.learning.rl import quick_rl_config, train_rl
+from nnftsmc_ros.learning.rl import train_rl
 from nnftsmc_ros.learning.training import TrainConfig
 from nnftsmc_ros.tools.train import build_parser, main as train_main, rl_config_from_args
 import numpy as np
 import pytest
+from rl_test_utils import actor_vector, SHORT_TRAIN, tiny_rl_config
 from torch import nn
 
 pytestmark = pytest.mark.unit
@@ -17,17 +16,6 @@ pytestmark = pytest.mark.unit
 def _sizes(module):
     """Return the (in, out) sizes of the Linear layers of ``module``."""
     return [(m.in_features, m.out_features) for m in module.net if isinstance(m, nn.Linear)]
-
-
-def _tiny_cfg(**agent_changes):
-    cfg = quick_rl_config(steps=120, critic_warmup=10, validate_every=0, validation_arms=2,
-                          validation_s=0.05, base=replace(TrainConfig(), n_envs=4))
-    return replace(cfg, agent=cfg.agent._replace(**agent_changes))
-
-
-def _actor_vector(result, j):
-    return np.concatenate([np.ravel(x) for layer in result.agents[j].actor_arrays()
-                           for x in layer])
 
 
 def test_cli_sizes_reach_both_critics_and_not_the_actor():
@@ -48,12 +36,12 @@ def test_cli_sizes_reach_both_critics_and_not_the_actor():
 def test_larger_critic_trains_and_keeps_the_weight_format():
     """A short stage with 48-40 critics: critics of that size, another actor, the same layout."""
     start = ActorWeights.random(seed=2)
-    base = train_rl(_tiny_cfg(), start=start)
-    big = train_rl(_tiny_cfg(critic_hidden=(48, 40)), start=start)
+    base = train_rl(tiny_rl_config(), start=start)
+    big = train_rl(tiny_rl_config(critic_hidden=(48, 40)), start=start)
     for j in range(2):
         assert _sizes(big.agents[j].critic) == [(OBS_DIM + 1, 48), (48, 40), (40, 1)]
         assert _sizes(base.agents[j].critic) == [(OBS_DIM + 1, 32), (32, 32), (32, 1)]
-    assert not np.array_equal(_actor_vector(base, 0), _actor_vector(big, 0))
+    assert not np.array_equal(actor_vector(base, 0), actor_vector(big, 0))
     assert big.weights.hidden == base.weights.hidden == (32, 64)
     assert big.weights.to_flat()[1] == base.weights.to_flat()[1]
 
@@ -64,10 +52,10 @@ def test_default_is_the_papers_critic_bit_for_bit():
     default = rl_config_from_args(build_parser().parse_args([]), TrainConfig())
     assert default.agent.critic_hidden == (32, 32)
     start = ActorWeights.random(seed=3)
-    a = train_rl(_tiny_cfg(), start=start)
-    b = train_rl(_tiny_cfg(critic_hidden=(32, 32)), start=start)
+    a = train_rl(tiny_rl_config(), start=start)
+    b = train_rl(tiny_rl_config(critic_hidden=(32, 32)), start=start)
     assert np.array_equal(a.weights.to_flat()[0], b.weights.to_flat()[0])
-    assert all(np.array_equal(_actor_vector(a, j), _actor_vector(b, j)) for j in range(2))
+    assert all(np.array_equal(actor_vector(a, j), actor_vector(b, j)) for j in range(2))
 
 
 @pytest.mark.parametrize('values', [['0', '32'], ['32', '-1'], ['32'], ['32', 'x'],
@@ -87,11 +75,8 @@ def test_cli_refuses_bad_sizes_with_exit_2(values, tmp_path, capsys):
 def test_cli_option_reaches_the_checkpoint_metadata(tmp_path):
     """The sizes are stored in meta['rl']['config']['agent'] and the command line."""
     out = tmp_path / 'ck.npz'
-    assert train_main(['--warm-steps', '100', '--ddpg-steps', '0', '--n-envs', '4',
-                       '--rl-steps', '200', '--rl-critic-warmup', '20',
-                       '--rl-validate-every', '0', '--rl-validation-arms', '2',
-                       '--rl-validation-s', '0.1', '--rl-critic-hidden', '48', '40',
-                       '--output', str(out), '--no-eval', '--quiet']) == 0
+    assert train_main(SHORT_TRAIN + ['--rl-critic-hidden', '48', '40',
+                                     '--output', str(out)]) == 0
     weights, meta = load_checkpoint(str(out))
     assert meta['rl']['config']['agent']['critic_hidden'] == [48, 40]
     assert '--rl-critic-hidden 48 40' in meta['command']

@@ -9,6 +9,7 @@ from nnftsmc_ros.learning.training import TrainConfig
 from nnftsmc_ros.tools.train import build_parser, main as train_main, rl_config_from_args
 import numpy as np
 import pytest
+from rl_test_utils import SHORT_TRAIN
 
 pytestmark = pytest.mark.unit
 
@@ -103,11 +104,8 @@ def test_cli_option_reaches_the_rl_config(tmp_path):
     pair = rl_config_from_args(p.parse_args(['--rl-reward-cross', '2', '0']), TrainConfig())
     assert pair.reward.cross == (2.0, 0.0)
     out = tmp_path / 'ck.npz'
-    assert train_main(['--warm-steps', '100', '--ddpg-steps', '0', '--n-envs', '4',
-                       '--rl-steps', '200', '--rl-critic-warmup', '20',
-                       '--rl-validate-every', '0', '--rl-validation-arms', '2',
-                       '--rl-validation-s', '0.1', '--rl-reward-cross', '0.5', '0',
-                       '--output', str(out), '--no-eval', '--quiet']) == 0
+    assert train_main(SHORT_TRAIN + ['--rl-reward-cross', '0.5', '0',
+                                     '--output', str(out)]) == 0
     _, meta = load_checkpoint(str(out))
     assert meta['rl']['config']['reward']['cross'] == [0.5, 0.0]
 

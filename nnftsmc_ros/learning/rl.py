@@ -101,11 +101,16 @@ def check_cross(cross):
     Raises ValueError, saying why, for a weight that is not a finite number >= 0 or a count
     other than 1 or 2.
     """
-    values = np.atleast_1d(np.asarray(cross, dtype=np.float64))
+    return _per_joint(cross, 'cross', 'weight')
+
+
+def _per_joint(value, name, what):
+    """Return [j1, j2] of one number or a pair, each finite and >= 0 (else ValueError)."""
+    values = np.atleast_1d(np.asarray(value, dtype=np.float64))
     if values.ndim != 1 or values.size not in (1, 2):
-        raise ValueError(f'cross needs 1 weight or 2 (joint 1, joint 2), got {values.size}')
+        raise ValueError(f'{name} needs 1 {what} or 2 (joint 1, joint 2), got {values.size}')
     if not np.all(np.isfinite(values)) or np.any(values < 0.0):
-        raise ValueError(f'cross weights must be finite and >= 0, got {values.tolist()}')
+        raise ValueError(f'{name} {what}s must be finite and >= 0, got {values.tolist()}')
     return [float(v) for v in np.broadcast_to(values, (2,))]
 
 
@@ -232,14 +237,8 @@ def check_bc_end(bc_end):
     Raises ValueError, saying why, for a floor that is not a finite number >= 0 or a count
     other than 1 or 2.
     """
-    values = np.atleast_1d(np.asarray(bc_end, dtype=np.float64))
-    if values.ndim != 1 or values.size not in (1, 2):
-        raise ValueError(f'bc_end needs 1 floor or 2 (joint 1, joint 2), got {values.size}')
-    if not np.all(np.isfinite(values)) or np.any(values < 0.0):
-        raise ValueError(f'bc_end floors must be finite and >= 0, got {values.tolist()}')
-    if np.ndim(bc_end) == 0:
-        return None
-    return [float(v) for v in np.broadcast_to(values, (2,))]
+    floors = _per_joint(bc_end, 'bc_end', 'floor')
+    return None if np.ndim(bc_end) == 0 else floors
 
 
 def critic_observation(obs, j, central):
