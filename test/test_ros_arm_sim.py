@@ -355,11 +355,14 @@ def test_fuzz_command_messages_over_dds(ros, tmp_path):
     one_command()
     assert handled() >= 40 and _finite_states(probe)
     # Hypothesis may draw no valid command at all (length 2, finite) in 40 examples, so one
-    # is sent here: after the fuzz the loop must still step on a valid command.
+    # is sent here: after the fuzz the loop must still step on a valid command. Before its
+    # first command arm_sim republishes state 0 every 0.1 s (discovery may still go on), so
+    # a new state alone is not a step: wait for a state of tick >= 1.
     states = len(probe.states)
     probe.command([1.0, -1.0])
-    assert ros.spin_until(lambda: len(probe.states) > states, 2.0)
-    assert sim.counters['commands'] >= 1 and _finite_states(probe)
+    assert ros.spin_until(lambda: sim.counters['commands'] >= 1 and any(
+        stamp_to_tick(m.header.stamp, sim.dt_ns) >= 1 for m in probe.states[states:]), 2.0)
+    assert _finite_states(probe)
 
 
 def test_callback_failure_counted_node_goes_on(ros, tmp_path):
