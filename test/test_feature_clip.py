@@ -3,33 +3,22 @@
 import dataclasses
 import math
 
-from nnftsmc_ros.arm.dynamics import NominalModel
-from nnftsmc_ros.arm.scenario import load_scenario
-from nnftsmc_ros.control.simulate import build_law
-from nnftsmc_ros.learning.agent import DDPGAgent
-from nnftsmc_ros.learning.compensator import (ActorWeights, check_feature_clip, Compensator,
+from feature_test_utils import agents, CLIP, SCALE, tick_and_training_side
+from nnftsmc_ros.learning.compensator import (ActorWeights, check_feature_clip,
                                               CompensatorDesign, features, FORMAT_VERSION,
                                               FORMAT_VERSION_CLIP, load_checkpoint,
                                               normalise_features, NumpyActors, OBS_DIM,
                                               save_checkpoint, WeightError)
-from nnftsmc_ros.learning.live import add_rows_to_buffers, RewardWeights, ROW
+from nnftsmc_ros.learning.live import add_rows_to_buffers, ROW
 from nnftsmc_ros.learning.replay import ReplayBuffer
 from nnftsmc_ros.learning.rl import quick_rl_config, train_rl
-from nnftsmc_ros.learning.training import (_act, LAW_GAINS, make_weights, Randomisation,
-                                           VecArms)
+from nnftsmc_ros.learning.training import make_weights
 from nnftsmc_ros.learning.weights_auth import WeightGate
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.unit
-
-SCALE = np.asarray(CompensatorDesign().feature_scale)
-CLIP = (40.0, math.inf, 40.0, math.inf, math.inf)
-
-
-def _agents(seed=0):
-    return [DDPGAgent(OBS_DIM, seed=seed + j) for j in range(2)]
 
 
 def test_normalise_features_divides_then_clips_per_feature():
@@ -71,7 +60,7 @@ def test_default_off_is_the_old_computation_bit_for_bit():
     assert d.feature_clip is None and d.to_dict()['feature_clip'] is None
     assert CompensatorDesign.from_dict({k: v for k, v in d.to_dict().items()
                                         if k != 'feature_clip'}) == d
-    w = make_weights(_agents(), d)
+    w = make_weights(agents(), d)
     assert w.feature_clip is None
     data, dims = w.to_flat()
     assert data[1] == FORMAT_VERSION
@@ -87,7 +76,7 @@ def test_default_off_is_the_old_computation_bit_for_bit():
 def test_checkpoint_and_weight_message_round_trip_the_clip(tmp_path):
     """Checkpoint and flat vector carry the clip (format 2, inf kept); NaN in it is refused."""
     d = CompensatorDesign(feature_clip=CLIP)
-    w = make_weights(_agents(), d, version=5)
+    w = make_weights(agents(), d, version=5)
     assert w.design_clip() == CLIP
     other = ActorWeights(w.layers, w.feature_scale, w.a_max, 5,
                          [w.feature_clip[0], w.feature_clip[1] * 2.0])
@@ -116,14 +105,14 @@ def test_checkpoint_and_weight_message_round_trip_the_clip(tmp_path):
     # A controller running clipped weights accepts clipped weight messages (same layout).
     gate = WeightGate(w, allow_unsigned=True)
     assert gate.check(data, dims).weights is not None
-    assert WeightGate(make_weights(_agents(), CompensatorDesign()),
+    assert WeightGate(make_weights(agents(), CompensatorDesign()),
                       allow_unsigned=True).check(data, dims).kind == 'shape'
 
 
 def test_tick_applies_the_clip():
     """On the tick, a feature beyond its bound acts as the bound; inside, no change."""
-    w = make_weights(_agents(), CompensatorDesign(feature_clip=CLIP))
-    plain = make_weights(_agents(), CompensatorDesign())
+    w = make_weights(agents(), CompensatorDesign(feature_clip=CLIP))
+    plain = make_weights(agents(), CompensatorDesign())
     clipped, unclipped = NumpyActors(w), NumpyActors(plain)
     raw = np.array([0.9, 0.3, -0.8, 20.0, 0.1, 0.05, -0.2, 0.02, -10.0, -0.3])
     at_bound = raw.copy()
@@ -147,34 +136,9 @@ def test_tick_side_and_training_side_features_agree(clip):
     and one :class:`VecArms` arm with the same design and torque limit (training side): the
     normalised features and the torque agree every tick, and the clip is active.
     """
-    design = CompensatorDesign(feature_clip=clip)
-    sc = load_scenario()
-    env = VecArms(1, sc.dt, design, LAW_GAINS, Randomisation(p_default=1.0), RewardWeights(),
-                  seed=3, torque_limit=sc.torque_limit)
-    env.reset()
-    env.plant.reset(np.array([[1.0, 0.0]]), np.zeros((1, 2)))  # joint 1 1 rad off
-    env.nominal = NominalModel.from_params(sc.params)
-    env.prev = None
-    obs = env.observe()
-    assert env.obs[0, 0, 0] == pytest.approx(100.0 if clip is None else 40.0)
-    agents = _agents(4)
-    law = build_law(sc, 'ddpg_nnftsmc', dict(LAW_GAINS))
-    comp = Compensator(make_weights(agents, design), law.nominal, sc.dt)
-    law.set_compensator(comp)
-    law.reset()
-    saturated = 0
-    for _ in range(200):
-        x = env.plant.x
-        qd, dqd, ddqd = env.reference(env.k * env.dt)
-        tau = law.compute(env.k * env.dt, (x[0][0], x[1][0]), (x[2][0], x[3][0]),
-                          qd[0], dqd[0], ddqd[0])
-        tick_gamma = normalise_features(comp.last_raw.reshape(2, OBS_DIM), SCALE, clip)
-        assert np.allclose(tick_gamma, env.obs[0], rtol=1e-9, atol=1e-9)
-        u = _act(agents, obs)
-        assert np.allclose(comp.last_u, u[0], atol=2e-5)  # float32 torch vs float64 numpy
-        assert tau == pytest.approx(tuple(env.tau_base[0] + env.a_max * comp.last_u), abs=1e-6)
-        saturated += int(np.any(np.abs(env.obs[0, 0, [0, 2]]) >= 40.0))
-        obs, _, _ = env.step(comp.last_u[None, :])
+    first, seen, env = tick_and_training_side(CompensatorDesign(feature_clip=clip))
+    assert first[0, 0] == pytest.approx(100.0 if clip is None else 40.0)
+    saturated = sum(int(np.any(np.abs(gamma[0, [0, 2]]) >= 40.0)) for _, gamma in seen)
     assert saturated > 0
     if clip is not None:
         assert np.abs(env.obs[..., [0, 2]]).max() <= 40.0
@@ -198,7 +162,7 @@ def test_rl_stage_keeps_the_clip_and_refuses_a_mismatch():
     cfg = quick_rl_config(steps=200, validate_every=0)
     clipped = dataclasses.replace(cfg, base=dataclasses.replace(
         cfg.base, design=CompensatorDesign(feature_clip=CLIP)))
-    start = make_weights(_agents(), CompensatorDesign())  # unclipped start: allowed
+    start = make_weights(agents(), CompensatorDesign())  # unclipped start: allowed
     result = train_rl(clipped, start=start)
     assert result.weights.design_clip() == CLIP
     with pytest.raises(ValueError, match='feature_clip'):

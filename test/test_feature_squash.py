@@ -3,21 +3,17 @@
 import dataclasses
 import math
 
-from nnftsmc_ros.arm.dynamics import NominalModel
-from nnftsmc_ros.arm.scenario import load_scenario
-from nnftsmc_ros.control.simulate import build_law
-from nnftsmc_ros.learning.agent import DDPGAgent
+from feature_test_utils import agents, CLIP, SCALE, tick_and_training_side
 from nnftsmc_ros.learning.closed_loop_guard import mix
-from nnftsmc_ros.learning.compensator import (ActorWeights, check_feature_squash, Compensator,
+from nnftsmc_ros.learning.compensator import (ActorWeights, check_feature_squash,
                                               CompensatorDesign, FORMAT_VERSION_CLIP,
                                               FORMAT_VERSION_TANH, load_checkpoint,
                                               normalise_features, NumpyActors, OBS_DIM,
                                               save_checkpoint, WeightError)
-from nnftsmc_ros.learning.live import add_rows_to_buffers, RewardWeights, ROW
+from nnftsmc_ros.learning.live import add_rows_to_buffers, ROW
 from nnftsmc_ros.learning.replay import ReplayBuffer
 from nnftsmc_ros.learning.rl import quick_rl_config, train_rl
-from nnftsmc_ros.learning.training import (_act, LAW_GAINS, make_weights, Randomisation,
-                                           VecArms)
+from nnftsmc_ros.learning.training import make_weights
 from nnftsmc_ros.learning.weights_auth import WeightGate
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
@@ -25,13 +21,7 @@ import pytest
 
 pytestmark = pytest.mark.unit
 
-SCALE = np.asarray(CompensatorDesign().feature_scale)
-CLIP = (40.0, math.inf, 40.0, math.inf, math.inf)
 TANH = CompensatorDesign(feature_clip=CLIP, feature_squash='tanh')
-
-
-def _agents(seed=0):
-    return [DDPGAgent(OBS_DIM, seed=seed + j) for j in range(2)]
 
 
 def test_tanh_against_hand_values():
@@ -78,9 +68,9 @@ def test_bad_squash_is_refused_with_a_reason():
 
 def test_default_and_hard_clip_messages_keep_their_format():
     """Without the squash, format 1 (no clip) and format 2 (clip) are unchanged."""
-    plain = make_weights(_agents(), CompensatorDesign())
+    plain = make_weights(agents(), CompensatorDesign())
     assert plain.feature_squash is None and plain.to_flat()[0][1] == 1
-    hard = make_weights(_agents(), CompensatorDesign(feature_clip=CLIP))
+    hard = make_weights(agents(), CompensatorDesign(feature_clip=CLIP))
     data, dims = hard.to_flat()
     assert data[1] == FORMAT_VERSION_CLIP
     assert [lbl for lbl, _, _ in dims if 'feature_' in lbl and 'scale' not in lbl] == [
@@ -93,7 +83,7 @@ def test_default_and_hard_clip_messages_keep_their_format():
 
 def test_checkpoint_and_weight_message_round_trip_the_squash(tmp_path):
     """Format 3 with feature_tanh blocks; checkpoint, flat vector and design carry it."""
-    w = make_weights(_agents(), TANH, version=7)
+    w = make_weights(agents(), TANH, version=7)
     assert w.feature_squash == 'tanh' and w.design_clip() == CLIP
     data, dims = w.to_flat()
     assert data[1] == FORMAT_VERSION_TANH
@@ -120,13 +110,13 @@ def test_checkpoint_and_weight_message_round_trip_the_squash(tmp_path):
     assert np.array_equal(loaded.to_flat()[0], data)
     assert CompensatorDesign.from_dict(meta['config']['design']) == TANH
     # Mixing joints (the online guard) keeps the transform.
-    assert mix(w, make_weights(_agents(3), TANH), {0}).feature_squash == 'tanh'
+    assert mix(w, make_weights(agents(3), TANH), {0}).feature_squash == 'tanh'
 
 
 def test_gate_refuses_a_transform_mismatch():
     """A controller takes tanh weights only if it runs tanh weights, and the other way round."""
-    tanh_w = make_weights(_agents(), TANH)
-    hard_w = make_weights(_agents(), CompensatorDesign(feature_clip=CLIP))
+    tanh_w = make_weights(agents(), TANH)
+    hard_w = make_weights(agents(), CompensatorDesign(feature_clip=CLIP))
     tanh_msg, hard_msg = tanh_w.to_flat(), hard_w.to_flat()
     assert tanh_msg[0].size == hard_msg[0].size  # same size: the size check cannot tell
     ok = WeightGate(tanh_w, allow_unsigned=True).check(*tanh_msg)
@@ -137,14 +127,14 @@ def test_gate_refuses_a_transform_mismatch():
         assert verdict.weights is None and verdict.kind == 'shape'
         assert 'input transform' in verdict.reason
         assert gate.counts == {'shape': 1}
-    plain = WeightGate(make_weights(_agents(), CompensatorDesign()), allow_unsigned=True)
+    plain = WeightGate(make_weights(agents(), CompensatorDesign()), allow_unsigned=True)
     assert plain.check(*tanh_msg).kind == 'shape'
 
 
 def test_tick_applies_the_squash():
     """On the tick, the actor sees c tanh(x / c): the unbounded actor fed squashed inputs."""
-    w = make_weights(_agents(), TANH)
-    plain = make_weights(_agents(), CompensatorDesign())
+    w = make_weights(agents(), TANH)
+    plain = make_weights(agents(), CompensatorDesign())
     squashed, unbounded = NumpyActors(w), NumpyActors(plain)
     raw = np.array([0.9, 0.3, -0.8, 20.0, 0.1, 0.05, -0.2, 0.02, -10.0, -0.3])
     by_hand = raw.copy()
@@ -152,7 +142,7 @@ def test_tick_applies_the_squash():
         by_hand[i] = 40.0 * math.tanh(raw[i] / 0.01 / 40.0) * 0.01
     assert np.allclose(squashed.forward(raw), unbounded.forward(by_hand), atol=1e-12)
     assert not np.allclose(squashed.forward(raw), unbounded.forward(raw), atol=1e-6)
-    hard = NumpyActors(make_weights(_agents(), CompensatorDesign(feature_clip=CLIP)))
+    hard = NumpyActors(make_weights(agents(), CompensatorDesign(feature_clip=CLIP)))
     assert not np.allclose(squashed.forward(raw), hard.forward(raw), atol=1e-6)
     batch = np.stack([raw, by_hand])
     assert np.allclose(squashed.forward(batch),
@@ -167,36 +157,11 @@ def test_tick_side_and_training_side_agree_with_tanh():
     :class:`VecArms` arm (training side) with the tanh design; Gamma and torque agree every
     tick, and the squash is active (|Gamma| beyond 20 but below the bound 40).
     """
-    sc = load_scenario()
-    env = VecArms(1, sc.dt, TANH, LAW_GAINS, Randomisation(p_default=1.0), RewardWeights(),
-                  seed=3, torque_limit=sc.torque_limit)
-    env.reset()
-    env.plant.reset(np.array([[1.0, 0.0]]), np.zeros((1, 2)))
-    env.nominal = NominalModel.from_params(sc.params)
-    env.prev = None
-    obs = env.observe()
-    assert env.obs[0, 0, 0] == pytest.approx(40.0 * math.tanh(2.5))
-    agents = _agents(4)
-    law = build_law(sc, 'ddpg_nnftsmc', dict(LAW_GAINS))
-    comp = Compensator(make_weights(agents, TANH), law.nominal, sc.dt)
-    law.set_compensator(comp)
-    law.reset()
-    squashed = differs = 0
-    for _ in range(200):
-        x = env.plant.x
-        qd, dqd, ddqd = env.reference(env.k * env.dt)
-        tau = law.compute(env.k * env.dt, (x[0][0], x[1][0]), (x[2][0], x[3][0]),
-                          qd[0], dqd[0], ddqd[0])
-        raw = comp.last_raw.reshape(2, OBS_DIM)
-        tick_gamma = normalise_features(raw, SCALE, CLIP, 'tanh')
-        assert np.allclose(tick_gamma, env.obs[0], rtol=1e-9, atol=1e-9)
-        differs += int(not np.allclose(tick_gamma, normalise_features(raw, SCALE, CLIP),
-                                       atol=1e-3))
-        u = _act(agents, obs)
-        assert np.allclose(comp.last_u, u[0], atol=2e-5)
-        assert tau == pytest.approx(tuple(env.tau_base[0] + env.a_max * comp.last_u), abs=1e-6)
-        squashed += int(np.any(np.abs(env.obs[0, 0, [0, 2]]) > 20.0))
-        obs, _, _ = env.step(comp.last_u[None, :])
+    first, seen, env = tick_and_training_side(TANH)
+    assert first[0, 0] == pytest.approx(40.0 * math.tanh(2.5))
+    differs = sum(int(not np.allclose(gamma, normalise_features(raw, SCALE, CLIP), atol=1e-3))
+                  for raw, gamma in seen)
+    squashed = sum(int(np.any(np.abs(gamma[0, [0, 2]]) > 20.0)) for _, gamma in seen)
     assert squashed > 0 and differs > 0  # not the hard clip
     assert np.abs(env.obs[..., [0, 2]]).max() < 40.0
 
@@ -216,9 +181,9 @@ def test_rl_stage_keeps_the_squash_and_refuses_a_mismatch():
     """The RL stage returns tanh actors; a start with the hard clip (same bound) is refused."""
     cfg = quick_rl_config(steps=200, validate_every=0)
     with_tanh = dataclasses.replace(cfg, base=dataclasses.replace(cfg.base, design=TANH))
-    result = train_rl(with_tanh, start=make_weights(_agents(), CompensatorDesign()))
+    result = train_rl(with_tanh, start=make_weights(agents(), CompensatorDesign()))
     assert result.weights.feature_squash == 'tanh' and result.weights.design_clip() == CLIP
-    hard = make_weights(_agents(), CompensatorDesign(feature_clip=CLIP))
+    hard = make_weights(agents(), CompensatorDesign(feature_clip=CLIP))
     with pytest.raises(ValueError, match='feature_squash'):
         train_rl(with_tanh, start=hard)
 
@@ -241,7 +206,7 @@ def test_online_trainer_keeps_the_squash_of_its_checkpoint(tmp_path):
     """An OnlineTrainer from tanh weights keeps tanh: design, replay rows, published weights."""
     from nnftsmc_ros.learning.online import OnlineConfig, OnlineTrainer
     path = str(tmp_path / 'tanh.npz')
-    save_checkpoint(path, make_weights(_agents(), TANH, version=3))
+    save_checkpoint(path, make_weights(agents(), TANH, version=3))
     trainer = OnlineTrainer(OnlineConfig(), checkpoint_in=path)
     assert trainer.design.feature_squash == 'tanh' and trainer.design.feature_clip == CLIP
     assert trainer.squash == 'tanh'
