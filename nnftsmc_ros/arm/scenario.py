@@ -30,13 +30,13 @@ so does every field that does not follow the schema, e.g.
 
 from dataclasses import dataclass
 import math
-import os
 
 import yaml
 
 from .dynamics import ArmParameters
 from .limits import DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_VELOCITY, parse_torque_limit
 from .trajectory import JointReference, MultiSineReference, Sine
+from ..package_files import find_shipped_file, shipped_file_candidates
 
 
 class ScenarioError(ValueError):
@@ -81,16 +81,12 @@ class Scenario:
 
 def default_scenario_path():
     """Return the path of ``paper_default.yaml`` (source tree or installed share/)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join(here, '..', '..', 'config', 'scenarios', 'paper_default.yaml')]
-    # Installed layout: <prefix>/lib/python3.X/site-packages/nnftsmc_ros/arm -> <prefix>/share
-    prefix = os.path.abspath(os.path.join(here, '..', '..', '..', '..', '..'))
-    candidates.append(os.path.join(prefix, 'share', 'nnftsmc_ros', 'config', 'scenarios',
-                                   'paper_default.yaml'))
-    for path in candidates:
-        if os.path.isfile(path):
-            return os.path.abspath(path)
-    raise ScenarioError('paper_default.yaml not found in ' + ', '.join(candidates))
+    parts = ('config', 'scenarios', 'paper_default.yaml')
+    path = find_shipped_file(*parts)
+    if path is None:
+        raise ScenarioError('paper_default.yaml not found in '
+                            + ', '.join(shipped_file_candidates(*parts)))
+    return path
 
 
 def _short(value, limit=80):

@@ -53,6 +53,7 @@ import zlib
 import numpy as np
 
 from ..arm.dynamics import SCALAR_OPS
+from ..package_files import find_shipped_file
 
 #: Names of the per-joint state Gamma_j, in order (each divided by its feature scale).
 FEATURE_NAMES = ('e1', 'e2', 's', 'd_hat', 'a_prev')
@@ -797,15 +798,7 @@ def _reason(exc):
 
 def default_checkpoint_path():
     """Return the shipped checkpoint's path (source tree or installed share/), or None."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    name = 'ddpg_compensator.npz'
-    candidates = [os.path.join(here, '..', '..', 'checkpoints', name),
-                  os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros',
-                               'checkpoints', name)]
-    for path in candidates:
-        if os.path.isfile(path):
-            return os.path.abspath(path)
-    return None
+    return find_shipped_file('checkpoints', 'ddpg_compensator.npz')
 
 
 def load_compensator(path, nominal=None, dt=0.001):

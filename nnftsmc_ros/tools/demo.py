@@ -278,17 +278,13 @@ RL_CURVES = (('rl_curves_joint1.png', 'joint 1, residual TD3 from the warm start
 
 def copy_rl_curves(run_dir):
     """Copy the package's RL learning curves (source tree or share/) into the run."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    dirs = [os.path.join(here, '..', '..', 'doc'),
-            os.path.join(here, '..', '..', '..', '..', '..', 'share', 'nnftsmc_ros', 'doc')]
+    from ..package_files import find_shipped_file
     copied = []
     for name, caption in RL_CURVES:
-        for d in dirs:
-            path = os.path.join(d, name)
-            if os.path.isfile(path):
-                shutil.copyfile(path, os.path.join(run_dir, name))
-                copied.append((name, caption))
-                break
+        path = find_shipped_file('doc', name)
+        if path is not None:
+            shutil.copyfile(path, os.path.join(run_dir, name))
+            copied.append((name, caption))
     return copied
 
 
