@@ -130,20 +130,9 @@ def _hidden_size(text):
     return value
 
 
-def _cross(values):
-    """Return --rl-reward-cross as one float (both joints) or a (joint 1, joint 2) tuple."""
+def _per_joint(values):
+    """Return a per-joint option's values as one float (both joints) or a (j1, j2) tuple."""
     return float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
-
-
-def _bc_end(values):
-    """Return --rl-bc-end as one float (both joints) or a (joint 1, joint 2) tuple."""
-    from nnftsmc_ros.learning.rl import check_bc_end
-    out = float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
-    try:
-        check_bc_end(out)
-    except ValueError as exc:
-        raise ValueError(f'--rl-bc-end: {exc}') from exc
-    return out
 
 
 def rl_config_from_args(args, base):
@@ -154,7 +143,7 @@ def rl_config_from_args(args, base):
         r, steps=args.rl_steps, decision_period=args.rl_decision_period,
         n_step=args.rl_n_step, gamma=args.rl_gamma, noise_sigma=args.rl_noise,
         critic_warmup=args.rl_critic_warmup, bc_start=args.rl_bc_start,
-        bc_end=_bc_end(args.rl_bc_end), bc_decay=args.rl_bc_decay, seed=args.seed,
+        bc_end=_per_joint(args.rl_bc_end), bc_decay=args.rl_bc_decay, seed=args.seed,
         threads=args.threads,
         initial_error=tuple(args.rl_initial_error), curriculum=args.rl_curriculum,
         validate_every=args.rl_validate_every, validation_arms=args.rl_validation_arms,
@@ -170,7 +159,7 @@ def rl_config_from_args(args, base):
                                central_critic=args.rl_central_critic,
                                critic_hidden=tuple(args.rl_critic_hidden)),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
-                                   du=args.rl_reward_du, cross=_cross(args.rl_reward_cross)))
+                                   du=args.rl_reward_du, cross=_per_joint(args.rl_reward_cross)))
 
 
 def build_parser():
@@ -245,16 +234,16 @@ def main(argv=None):
     """Train, evaluate on the default scenario, write the checkpoint; return 0 on success."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if len(args.rl_reward_cross) > 2:
-        parser.error(f'argument --rl-reward-cross: 1 weight or 2 (joint 1, joint 2), got '
-                     f'{len(args.rl_reward_cross)}')
     if len(args.rl_critic_hidden) != 2:
         parser.error(f'argument --rl-critic-hidden: 2 layer sizes (H1 H2), got '
                      f'{len(args.rl_critic_hidden)}')
-    try:  # refused now, not after the warm start
-        _bc_end(args.rl_bc_end)
-    except ValueError as exc:
-        parser.error(f'argument {exc}')
+    from nnftsmc_ros.learning.rl import check_bc_end, check_cross
+    for name, values, check in (('--rl-reward-cross', args.rl_reward_cross, check_cross),
+                                ('--rl-bc-end', args.rl_bc_end, check_bc_end)):
+        try:  # refused now, not after the warm start
+            check(_per_joint(values))
+        except ValueError as exc:
+            parser.error(f'argument {name}: {exc}')
     # Bad paths fail now, not after the training.
     from nnftsmc_ros.arm.scenario import load_scenario
     scenario = load_scenario(args.scenario) if args.scenario else None
