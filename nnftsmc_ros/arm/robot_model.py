@@ -138,6 +138,10 @@ def _rot_z(angle):
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+#: The paper arm's base_link in the world frame: 90 deg about x (its y axis is the world's z).
+_BASE_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
 class PaperArmModel(RobotModel):
     """
     The paper's two-link arm (eq. 28-30, Table 2) as a :class:`RobotModel`, in closed form.
@@ -146,9 +150,10 @@ class PaperArmModel(RobotModel):
     :class:`.dynamics.NominalModel`'s rho^ and :meth:`bias` is C~ dq only (gravity, friction
     and the disturbance are in D, eq. 3).  :meth:`gravity` is eq. 30 with that rho (the paper's
     coefficient, not first principles).  Position and velocity limits: none (inf); effort limit
-    :data:`~.limits.DEFAULT_TORQUE_LIMIT` unless given.  Kinematics: both joints turn about z,
-    link 1 is l1 long, the end effector's frame sits at l1 along link 1 (the base y axis points
-    up: gravity along -y, as ``config/robots/paper_arm.urdf``).
+    :data:`~.limits.DEFAULT_TORQUE_LIMIT` unless given.  Kinematics as
+    ``config/robots/paper_arm.urdf``: both joints turn about base_link's z, link 2's frame sits
+    at l1 along link 1, and base_link is the world frame turned 90 deg about x (the arm's plane
+    upright: gravity along base_link's -y is the world's -z); poses are in the world frame.
     """
 
     name = 'paper_arm'
@@ -164,7 +169,7 @@ class PaperArmModel(RobotModel):
         self.nominal = paper.NominalModel.from_params(self.params, self.model_error)
         self.rho = self.nominal.rho
         self.joint_names = tuple(JOINT_NAMES)
-        self.link_names = ('link1', 'link2')
+        self.link_names = ('base_link', 'link1', 'link2')
         self.position_lower = np.full(2, -np.inf)
         self.position_upper = np.full(2, np.inf)
         self.velocity_limit = np.full(2, np.inf)
@@ -198,8 +203,11 @@ class PaperArmModel(RobotModel):
                                      float(tau[1]) - c[1] - g[1]))
 
     def link_poses(self, q):
-        """Return {'link1': (R, p), 'link2': (R, p)} (planar, about z), m."""
+        """Return {link: (R, p)} of base_link, link1, link2 in the world frame, m."""
         q1, q2 = float(q[0]), float(q[1])
         l1 = self.params.l1
-        return {'link1': (_rot_z(q1), np.zeros(3)),
-                'link2': (_rot_z(q1 + q2), np.array([l1 * math.cos(q1), l1 * math.sin(q1), 0.0]))}
+        base = _BASE_ROTATION
+        return {'base_link': (base.copy(), np.zeros(3)),
+                'link1': (base @ _rot_z(q1), np.zeros(3)),
+                'link2': (base @ _rot_z(q1 + q2),
+                          base @ np.array([l1 * math.cos(q1), l1 * math.sin(q1), 0.0]))}
