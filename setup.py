@@ -105,6 +105,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/config/scenarios', glob('config/scenarios/*.yaml')),
+        ('share/' + package_name + '/config/robots', glob('config/robots/*.urdf')),
         ('share/' + package_name + '/config/foxglove', glob('config/foxglove/*.json')),
         ('share/' + package_name + '/checkpoints', glob('checkpoints/*')),
         ('share/' + package_name + '/doc', glob('doc/rl_curves_*.png')),

@@ -22,6 +22,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .limits import clamp_torque, parse_torque_limit
+from ..names import JOINT_NAMES
 
 
 def _sgn_scalar(x):
@@ -273,6 +274,19 @@ class Plant:
     def clamp(self, tau1, tau2):
         """Return the torque actually applied: clamped to the torque limit, if any."""
         return clamp_torque(tau1, tau2, self._torque_limit)[0]
+
+    #: The n-joint surface shared with :class:`.robot_plant.RobotPlant` (doc/robots.md).
+    n = 2
+    joint_names = JOINT_NAMES
+
+    def clamp_joints(self, tau):
+        """Return (applied torque (2,), which joints were clamped (2,) bool): n-joint surface."""
+        applied = np.array(self.clamp(tau[0], tau[1]))
+        return applied, applied != np.asarray(tau, dtype=float)
+
+    def step_joints(self, tau):
+        """Step with a sequence of 2 torques, N m (the n-joint surface); return the applied."""
+        return self.step(float(tau[0]), float(tau[1]))
 
     def step(self, tau1, tau2):
         """

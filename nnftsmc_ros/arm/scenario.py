@@ -26,15 +26,34 @@ number finite and within the magnitudes of :data:`BOUNDS`.  A malformed file (no
 UTF-8, not a mapping, larger than :data:`MAX_FILE_BYTES`) raises :class:`ScenarioError`, and
 so does every field that does not follow the schema, e.g.
 ``reference[1].sines[0].amplitude: missing``; nothing else is raised.
+
+**Robot** (issue 22; doc/robots.md): ``robot:`` absent (or ``{name: paper_arm}``) is the paper's
+arm above, bit for bit.  ``robot: {name: ur5}`` / ``{name: panda}`` (example-robot-data, panda
+with its 7 arm joints) or ``{urdf: path}`` (relative to the scenario's folder, then the working
+directory, then the shipped ``config/robots/``) is a URDF arm of n joints: the position,
+velocity and reference lists have n entries, and ``plant:`` takes (every per-joint value one
+number or a list of n)::
+
+    plant: {payload_mass: 1.0, payload_com: [0, 0, 0.05], payload_inertia: [0.001, 0.001, 0.001],
+            inertia_error: 0.0,        # true links (1 + e) x the URDF's (one or n numbers)
+            viscous: 0.5, friction: 1.0,   # N m s/rad, N m; absent: the URDF's <dynamics>
+            disturbance_amplitude: 1.0,    # d of d sin(dq), N m
+            torque_limit: [...]}           # absent: the URDF's effort limits; null: none
+    model_error: 0.0           # nominal links (1 + model_error) x the URDF's (no payload)
+
+:func:`.robot_plant.plant_and_model` builds (true plant, nominal model) from either kind.
 """
 
 from dataclasses import dataclass
 import math
+import os
 
 import yaml
 
 from .dynamics import ArmParameters
-from .limits import DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_VELOCITY, parse_torque_limit
+from .limits import (DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_TORQUE, MAX_VELOCITY,
+                     parse_torque_limit)
+from .robot_model import RobotModelError
 from .trajectory import JointReference, MultiSineReference, Sine
 from ..package_files import find_shipped_file, shipped_file_candidates
 
@@ -56,7 +75,27 @@ MAX_FILE_BYTES = 1_000_000
 #: Largest magnitude of each field (beyond it the value is physically meaningless here).
 BOUNDS = {'position': MAX_POSITION, 'velocity': MAX_VELOCITY, 'offset': 1e3,
           'amplitude': 1e3, 'frequency': 1e3, 'phase': 1e6, 'payload_scale': 1e3,
-          'friction': 1e4, 'disturbance_amplitude': 1e4, 'model_error': 1e3}
+          'friction': 1e4, 'disturbance_amplitude': 1e4, 'model_error': 1e3,
+          'payload_mass': 1e4, 'payload_com': 1e2, 'payload_inertia': 1e4, 'viscous': 1e4,
+          'inertia_error': 1e3}
+#: Keys of a URDF arm's ``plant:``.
+ROBOT_PLANT_KEYS = ('payload_mass', 'payload_com', 'payload_inertia', 'inertia_error',
+                    'viscous', 'friction', 'disturbance_amplitude', 'torque_limit')
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A scenario's URDF robot: example-robot-data ``name`` or ``urdf`` path, n, joint names."""
+
+    name: str
+    urdf: str
+    n: int
+    joint_names: tuple
+
+    @property
+    def source(self):
+        """Return what :meth:`.urdf_model.UrdfModel.load` takes: the name or the path."""
+        return self.urdf if self.urdf is not None else self.name
 
 
 @dataclass(frozen=True)
@@ -72,6 +111,13 @@ class Scenario:
     params: ArmParameters
     model_error: float = 0.0
     torque_limit: tuple = DEFAULT_TORQUE_LIMIT
+    robot: RobotSpec = None
+    robot_plant: object = None
+
+    @property
+    def n(self):
+        """Return the number of joints."""
+        return len(self.position)
 
     @property
     def steps(self):
@@ -168,8 +214,122 @@ def _joint_reference(data, field):
     return JointReference(offset, tuple(terms))
 
 
-def scenario_from_dict(data):
-    """Validate a scenario dictionary (the YAML's content) and return a :class:`Scenario`."""
+def _numbers(value, field, n):
+    """Return a list of exactly n numbers as a tuple (``field`` names it in errors)."""
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ScenarioError(f'{field}: expected a list of {n} numbers (one per joint), got '
+                            f'{_short(value)}')
+    return tuple(_number(v, f'{field}[{i}]') for i, v in enumerate(value))
+
+
+def _one_or_n(value, field, n, minimum=None):
+    """Return one number (float) or a list of n numbers (tuple), checked."""
+    if isinstance(value, (list, tuple)):
+        out = _numbers(value, field, n)
+        if minimum is not None and any(v < minimum for v in out):
+            raise ScenarioError(f'{field}: every entry must be >= {minimum}, got {list(out)}')
+        return out
+    return _number(value, field, minimum=minimum)
+
+
+def _urdf_path(path, base_dir):
+    """Resolve a scenario's URDF path: absolute, the scenario's folder, cwd, shipped files."""
+    if not isinstance(path, str) or not path:
+        raise ScenarioError(f'robot.urdf: expected a path, got {_short(path)}')
+    if os.path.isabs(path):
+        return path
+    candidates = ([os.path.join(base_dir, path)] if base_dir else []) + [os.path.abspath(path)]
+    shipped = find_shipped_file(*path.split('/')) or find_shipped_file(
+        'config', 'robots', *path.split('/'))
+    candidates += [shipped] if shipped else []
+    return next((c for c in candidates if os.path.isfile(c)), candidates[0])
+
+
+def _robot_spec(data, base_dir):
+    """Return the scenario's RobotSpec (loads the URDF to know n), or None: the paper's arm."""
+    robot = data.get('robot')
+    if robot is None:
+        return None
+    robot = _mapping(robot, 'robot')
+    unknown = set(robot) - {'name', 'urdf'}
+    if unknown:
+        raise ScenarioError(f'robot: unknown keys {_keys(unknown)}')
+    if ('name' in robot) == ('urdf' in robot):
+        raise ScenarioError('robot: give exactly one of name (paper_arm, ur5, panda) and urdf')
+    if robot.get('name') == 'paper_arm':
+        return None
+    from .urdf_model import UrdfModel
+    urdf = _urdf_path(robot['urdf'], base_dir) if 'urdf' in robot else None
+    name = robot.get('name')
+    if name is not None and not isinstance(name, str):
+        raise ScenarioError(f'robot.name: expected a string, got {_short(name)}')
+    try:
+        model = UrdfModel.load(urdf if urdf is not None else name)
+    except RobotModelError as exc:
+        raise ScenarioError(f'robot: {_cut(exc, 300)}') from None
+    return RobotSpec(model.name, urdf, model.n, model.joint_names), model
+
+
+def _robot_scenario(data, name, duration, dt, spec, model):
+    """Validate the n-joint part of a URDF arm's scenario and return its :class:`Scenario`."""
+    from .robot_plant import RobotPlantParameters
+    n = spec.n
+    init = _mapping(_required(data, 'initial_state', ''), 'initial_state')
+    position = _numbers(_required(init, 'position', 'initial_state.'),
+                        'initial_state.position', n)
+    velocity = _numbers(_required(init, 'velocity', 'initial_state.'),
+                        'initial_state.velocity', n)
+    ref = _required(data, 'reference', '')
+    if not isinstance(ref, list) or len(ref) != n:
+        raise ScenarioError(f'reference: expected a list of {n} joint references (joints '
+                            f'{", ".join(spec.joint_names)}), got {_short(ref)}')
+    reference = MultiSineReference((_joint_reference(r, f'reference[{j}]')
+                                    for j, r in enumerate(ref)), n)
+    plant = _mapping(data.get('plant', {}), 'plant')
+    unknown = set(plant) - set(ROBOT_PLANT_KEYS)
+    if unknown:
+        raise ScenarioError(f'plant: unknown keys {_keys(unknown)} (a URDF arm takes '
+                            f'{", ".join(ROBOT_PLANT_KEYS)})')
+    com = _numbers(plant.get('payload_com', [0.0, 0.0, 0.0]), 'plant.payload_com', 3)
+    inertia = _numbers(plant.get('payload_inertia', [0.0, 0.0, 0.0]), 'plant.payload_inertia',
+                       3)
+    if min(inertia) < 0.0:
+        raise ScenarioError(f'plant.payload_inertia: must be >= 0, got {list(inertia)}')
+    inertia_error = _one_or_n(plant.get('inertia_error', 0.0), 'plant.inertia_error', n)
+    model_error = _one_or_n(data.get('model_error', 0.0), 'model_error', n)
+    for field, err in (('plant.inertia_error', inertia_error), ('model_error', model_error)):
+        if min(err if isinstance(err, tuple) else (err,)) <= -1.0:
+            raise ScenarioError(f'{field}: must be > -1, got {err}')
+    friction = {k: (None if plant.get(k) is None else _one_or_n(plant[k], f'plant.{k}', n,
+                                                              minimum=0.0))
+                for k in ('viscous', 'friction')}
+    params = RobotPlantParameters(
+        payload_mass=_number(plant.get('payload_mass', 0.0), 'plant.payload_mass',
+                             minimum=0.0),
+        payload_com=com, payload_inertia=inertia, inertia_error=inertia_error,
+        viscous=friction['viscous'], friction=friction['friction'],
+        disturbance_amplitude=_one_or_n(plant.get('disturbance_amplitude', 0.0),
+                                        'plant.disturbance_amplitude', n))
+    if 'torque_limit' not in plant:
+        limit = tuple(float(v) for v in model.effort_limit)
+    elif plant['torque_limit'] is None:
+        limit = None
+    else:
+        limit = _one_or_n(plant['torque_limit'], 'plant.torque_limit', n)
+        limit = limit if isinstance(limit, tuple) else (limit,) * n
+        if not all(0.0 < v <= MAX_TORQUE for v in limit):
+            raise ScenarioError(f'plant.torque_limit: every entry must be > 0 and <= '
+                                f'{MAX_TORQUE:g} N m, got {list(limit)}')
+    return Scenario(name, duration, dt, position, velocity, reference, None, model_error,
+                    limit, spec, params)
+
+
+def scenario_from_dict(data, base_dir=None):
+    """
+    Validate a scenario dictionary (the YAML's content) and return a :class:`Scenario`.
+
+    ``base_dir``: the scenario file's folder, for a relative ``robot.urdf`` path.
+    """
     data = _mapping(data, 'scenario')
     name = _required(data, 'name', '')
     if not isinstance(name, str) or not name:
@@ -184,6 +344,9 @@ def scenario_from_dict(data):
     if duration / dt > MAX_STEPS:
         raise ScenarioError(f'duration: {duration:g} s at dt {dt:g} s is '
                             f'{duration / dt:.0f} ticks, more than {MAX_STEPS}')
+    robot = _robot_spec(data, base_dir)
+    if robot is not None:
+        return _robot_scenario(data, name, duration, dt, *robot)
     init = _mapping(_required(data, 'initial_state', ''), 'initial_state')
     position = _pair(_required(init, 'position', 'initial_state.'), 'initial_state.position')
     velocity = _pair(_required(init, 'velocity', 'initial_state.'), 'initial_state.velocity')
@@ -215,9 +378,11 @@ def scenario_from_dict(data):
                     model_error, limit)
 
 
-def scenario_from_text(text, source='scenario'):
+def scenario_from_text(text, source='scenario', base_dir=None):
     """
     Parse and validate a scenario from YAML ``text`` (str or bytes); ``source`` names it.
+
+    ``base_dir``: the folder a relative ``robot.urdf`` path is taken from first.
 
     Raises only :class:`ScenarioError`: for bytes that are not UTF-8, text that is not YAML
     (or a YAML that Python cannot hold: a too deep nesting, an integer of too many digits),
@@ -239,7 +404,7 @@ def scenario_from_text(text, source='scenario'):
         raise ScenarioError(f'{source}: not a usable YAML file: {type(exc).__name__}: '
                             f'{_cut(exc, 200)}') from None
     try:
-        return scenario_from_dict(data)
+        return scenario_from_dict(data, base_dir)
     except ScenarioError as exc:
         raise ScenarioError(f'{source}: {exc}') from None
     except RecursionError:
@@ -254,4 +419,4 @@ def load_scenario(path=None):
             raw = f.read(MAX_FILE_BYTES + 1)
     except (OSError, ValueError, TypeError) as exc:
         raise ScenarioError(f'cannot read scenario file {path}: {exc}') from None
-    return scenario_from_text(raw, str(path))
+    return scenario_from_text(raw, str(path), os.path.dirname(os.path.abspath(path)))

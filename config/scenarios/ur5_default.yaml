@@ -1,0 +1,21 @@
+name: ur5_default
+description: "ur5 default: one sine per joint over a good part of its range at up to half its velocity limit, 1 kg payload at the tool point unknown to the nominal model, friction 1 % / 0.5 % and disturbance 2 % of the effort limits (rigid-body torque of the reference at most 0.45 of the effort limit)"
+robot: {name: ur5}
+duration: 10.0
+dt: 0.001
+initial_state: {position: [0, -1.5708, 0, -1.5708, 0, 0], velocity: [0, 0, 0, 0, 0, 0]}
+reference:    # per joint, in URDF order
+  - {offset: 0, sines: [{amplitude: 2.5, frequency: 0.5, phase: 0}]}
+  - {offset: -1.5708, sines: [{amplitude: 1.4, frequency: 0.6, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 2, frequency: 0.7, phase: 0}]}
+  - {offset: -1.5708, sines: [{amplitude: 2, frequency: 0.8, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 2.5, frequency: 0.64, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 2.5, frequency: 0.64, phase: 0}]}
+plant:
+  payload_mass: 1.0
+  payload_com: [0, 0.0823, 0]
+  payload_inertia: [0.001667, 0.001667, 0.001667]
+  viscous: [0.75, 0.75, 0.75, 0.14, 0.14, 0.14]
+  friction: [1.5, 1.5, 1.5, 0.28, 0.28, 0.28]
+  disturbance_amplitude: [3, 3, 3, 0.56, 0.56, 0.56]
+model_error: 0.0

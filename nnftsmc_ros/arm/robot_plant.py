@@ -1,0 +1,274 @@
+"""
+The n-joint plant of URDF arms (issue 22): the true arm differs from the nominal model.
+
+The true plant is a perturbed copy of the URDF model (:meth:`.urdf_model.UrdfModel.perturbed`:
+a payload on the last link, an error on the link inertias) with, per joint, viscous friction
+b dq, Coulomb friction f sgn(dq) (eq. 31) and the disturbance d sin(dq) (eq. 32)::
+
+    M(q) ddq + C(q, dq) dq + G(q) + b dq + f sgn(dq) + d sin(dq) = tau        (eq. 1)
+
+``pin.aba`` gives ddq of the rigid body for tau - b dq - f sgn(dq) - d sin(dq) (it ignores the
+URDF's damping and friction, so they are applied here).  :class:`RobotPlant` integrates with
+the RK4 scheme of :func:`.dynamics.rk4_step` (torque held over dt, zero-order hold), clamps the
+command to the effort limit and counts the clamps.  Position and velocity limits are not
+enforced by the plant (no joint stops); they are the model's, for trajectories and checks.
+
+The common surface of :class:`RobotPlant` and the paper arm's :class:`.dynamics.Plant`
+(unchanged, the measured fast path): ``n``, ``joint_names``, ``dt``, ``reset(position,
+velocity)``, ``position``, ``velocity`` (tuples of n floats), ``clamp_joints(tau)`` and
+``step_joints(tau)`` (a sequence of n torques, N m; returns the applied torque).
+
+:class:`BatchRobotPlant` steps many arms for training: a Python loop over pinocchio (it has no
+batched call), the RK4 stage arithmetic vectorised over the arms.  :func:`plant_and_model`
+builds (true plant, nominal :class:`~.robot_model.RobotModel`) from a scenario.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from .robot_model import per_joint, RobotModelError
+
+
+def rk4_arrays(acceleration, q, w, tau, dt):
+    """
+    Advance (q, dq) by dt (s) with RK4, torque held: :func:`.dynamics.rk4_step` on arrays.
+
+    ``acceleration(q, dq, tau)`` returns ddq; q, w are arrays (n,) or (K, n).
+    """
+    h = 0.5 * dt
+    a = acceleration(q, w, tau)
+    k2 = w + h * a
+    b = acceleration(q + h * w, k2, tau)
+    k3 = w + h * b
+    c = acceleration(q + h * k2, k3, tau)
+    k4 = w + dt * c
+    d = acceleration(q + dt * k3, k4, tau)
+    s = dt / 6.0
+    return (q + s * (w + 2.0 * k2 + 2.0 * k3 + k4),
+            w + s * (a + 2.0 * b + 2.0 * c + d))
+
+
+@dataclass(frozen=True)
+class RobotPlantParameters:
+    """
+    How the true URDF arm differs from its nominal model (a scenario's ``plant:``).
+
+    Attributes
+    ----------
+    payload_mass : float
+        kg, added to the last link.
+    payload_com : tuple
+        Payload centre of mass in the last joint's frame, m.
+    payload_inertia : tuple
+        Payload rotational inertia about its centre of mass (Ixx, Iyy, Izz), kg m^2.
+    inertia_error : float or tuple
+        The true links' masses and inertias are (1 + e) times the URDF's (one per link).
+    viscous, friction : float, tuple or None
+        Viscous b (N m s/rad) and Coulomb f (N m) friction per joint; None: the URDF's
+        ``<dynamics damping friction>``.
+    disturbance_amplitude : float or tuple
+        d of d sin(dq) (eq. 32) per joint, N m.
+
+    """
+
+    payload_mass: float = 0.0
+    payload_com: tuple = (0.0, 0.0, 0.0)
+    payload_inertia: tuple = (0.0, 0.0, 0.0)
+    inertia_error: object = 0.0
+    viscous: object = None
+    friction: object = None
+    disturbance_amplitude: object = 0.0
+
+
+def _friction_arrays(model, params):
+    """Return (b, f, d) arrays (n,) of the plant: scenario values or the URDF's."""
+    n = model.n
+    b = model.damping.copy() if params.viscous is None else per_joint(
+        params.viscous, n, 'plant.viscous', minimum=0.0)
+    f = model.friction.copy() if params.friction is None else per_joint(
+        params.friction, n, 'plant.friction', minimum=0.0)
+    d = per_joint(params.disturbance_amplitude, n, 'plant.disturbance_amplitude')
+    return b, f, d
+
+
+def _torque_limit(model, torque_limit):
+    """Return the clamp limit (n,) (default: the URDF's effort limits) or None."""
+    if isinstance(torque_limit, str) and torque_limit == 'urdf':
+        return model.effort_limit.copy()
+    if torque_limit is None:
+        return None
+    return per_joint(torque_limit, model.n, 'torque_limit', positive=True)
+
+
+class RobotPlant:
+    """
+    One simulated URDF arm: state (q, dq), RK4 at dt with ZOH torque, clamp and count.
+
+    Parameters
+    ----------
+    model : UrdfModel
+        The nominal URDF model; the true arm is ``model.perturbed(...)`` with ``params``.
+    params : RobotPlantParameters
+        Payload, inertia error, friction, disturbance.
+    dt : float
+        Integration step, s.
+    torque_limit : 'urdf', float, sequence of n or None
+        Clamp limit per joint, N m (default the URDF's effort limits; None: no clamp).
+
+    """
+
+    def __init__(self, model, params=None, dt=0.001, torque_limit='urdf'):
+        """Build the true arm at rest at q = 0 (clamped into the position limits)."""
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+            raise RobotModelError(f'dt must be finite and > 0, got {dt!r}')
+        self.params = params if params is not None else RobotPlantParameters()
+        p = self.params
+        self.nominal = model
+        self.true_model = model.perturbed(p.payload_mass, p.payload_com, p.payload_inertia,
+                                          p.inertia_error)
+        self.n = model.n
+        self.joint_names = model.joint_names
+        self.dt = float(dt)
+        self.viscous, self.friction, self.disturbance = _friction_arrays(model, p)
+        self.torque_limit = _torque_limit(model, torque_limit)
+        self._pin = self.true_model.pin
+        self._m, self._d = self.true_model.model, self.true_model.data
+        self.clamped = 0
+        self.clamped_joints = np.zeros(self.n, dtype=np.int64)
+        self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
+        self.dq = np.zeros(self.n)
+
+    def reset(self, position, velocity):
+        """Set the state: position (rad), velocity (rad/s), n values each; clear the counts."""
+        q = self.true_model.joint_vector(position, 'initial position')
+        dq = self.true_model.joint_vector(velocity, 'initial velocity')
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise RobotModelError('initial state must be finite')
+        self.q, self.dq = q.copy(), dq.copy()
+        self.clamped = 0
+        self.clamped_joints[:] = 0
+
+    @property
+    def position(self):
+        """Joint positions, rad (tuple of n floats)."""
+        return tuple(self.q.tolist())
+
+    @property
+    def velocity(self):
+        """Joint velocities, rad/s (tuple of n floats)."""
+        return tuple(self.dq.tolist())
+
+    def acceleration(self, q, dq, tau):
+        """Return ddq of eq. 1: ABA for tau - b dq - f sgn(dq) - d sin(dq), rad/s^2."""
+        drive = tau - self.viscous * dq - self.friction * np.sign(dq) - self.disturbance * np.sin(dq)
+        return self._pin.aba(self._m, self._d, q, dq, drive)
+
+    def clamp_joints(self, tau):
+        """Return (applied torque (n,), which joints were clamped (n,) bool)."""
+        tau = np.asarray(tau, dtype=float)
+        if self.torque_limit is None:
+            return tau, np.zeros(self.n, dtype=bool)
+        out = np.clip(tau, -self.torque_limit, self.torque_limit)
+        return out, out != tau
+
+    def step_joints(self, tau):
+        """
+        Hold tau (n torques, N m) over one dt and integrate (RK4); return the applied torque.
+
+        A wrong length or a non-finite value raises RobotModelError, the state untouched.
+        """
+        tau = self.true_model.joint_vector(tau, 'torque')
+        if not np.all(np.isfinite(tau)):
+            raise RobotModelError(f'torque must be finite, got {tau.tolist()}')
+        tau, hit = self.clamp_joints(tau)
+        if hit.any():
+            self.clamped += 1
+            self.clamped_joints += hit
+        self.q, self.dq = rk4_arrays(self.acceleration, self.q, self.dq, tau, self.dt)
+        return tau
+
+    def energy(self):
+        """Return the true arm's kinetic plus potential energy, J."""
+        return self.true_model.energy(self.q, self.dq)
+
+
+class BatchRobotPlant:
+    """
+    K URDF arms stepped at once, each with its own :class:`RobotPlantParameters`.
+
+    The RK4 stage arithmetic, friction and clamps run on (K, n) arrays; the 4 K ABA calls per
+    step are a Python loop over pinocchio (pinocchio has no batched call).  Same scheme and
+    same numbers as K :class:`RobotPlant` (checked in test/test_robot_plant.py).
+    """
+
+    def __init__(self, model, params, dt=0.001, torque_limit='urdf'):
+        """Build one true arm per entry of ``params`` (a sequence), all at rest."""
+        params = list(params)
+        if not params:
+            raise RobotModelError('BatchRobotPlant needs at least one arm')
+        self.arms = [RobotPlant(model, p, dt, torque_limit) for p in params]
+        self.k, self.n, self.dt = len(params), model.n, float(dt)
+        self.viscous = np.stack([a.viscous for a in self.arms])
+        self.friction = np.stack([a.friction for a in self.arms])
+        self.disturbance = np.stack([a.disturbance for a in self.arms])
+        self.torque_limit = self.arms[0].torque_limit
+        self._calls = [(a._pin.aba, a._m, a._d) for a in self.arms]
+        self.q = np.stack([a.q for a in self.arms])
+        self.dq = np.zeros((self.k, self.n))
+        self.clamped = np.zeros(self.k, dtype=np.int64)
+
+    def reset(self, position, velocity):
+        """Set the states from arrays (K, n): rad, rad/s."""
+        self.q = np.array(position, dtype=float).reshape(self.k, self.n)
+        self.dq = np.array(velocity, dtype=float).reshape(self.k, self.n)
+        self.clamped[:] = 0
+
+    def acceleration(self, q, dq, tau):
+        """Return ddq (K, n) of eq. 1 for every arm."""
+        drive = tau - self.viscous * dq - self.friction * np.sign(dq) - self.disturbance * np.sin(dq)
+        out = np.empty_like(q)
+        for i, (aba, m, d) in enumerate(self._calls):
+            out[i] = aba(m, d, q[i], dq[i], drive[i])
+        return out
+
+    def step(self, tau):
+        """Hold tau (K, n) N m over dt for every arm (RK4); return the applied torque (K, n)."""
+        tau = np.asarray(tau, dtype=float).reshape(self.k, self.n)
+        if self.torque_limit is not None:
+            clipped = np.clip(tau, -self.torque_limit, self.torque_limit)
+            self.clamped += np.any(clipped != tau, axis=1)
+            tau = clipped
+        self.q, self.dq = rk4_arrays(self.acceleration, self.q, self.dq, tau, self.dt)
+        return tau
+
+    @property
+    def state(self):
+        """States as an array (K, 2 n): q then dq."""
+        return np.concatenate([self.q, self.dq], axis=1)
+
+
+def plant_and_model(scenario):
+    """
+    Return (true plant, nominal :class:`~.robot_model.RobotModel`) of a scenario, plant reset.
+
+    The paper's arm (no ``robot:``): ``dynamics.Plant(params, dt, torque_limit)`` as
+    ``control.simulate.build_plant`` builds it, and :class:`~.robot_model.PaperArmModel` with
+    rho^ = (1 + model_error) rho (bias C~ dq only).  A URDF arm: :class:`RobotPlant` (payload,
+    inertia error, friction, disturbance of ``scenario.robot_plant``) and the URDF model with
+    its links scaled by (1 + model_error) (no payload: the nominal model does not know it).
+    """
+    if scenario.robot is None:
+        from .dynamics import Plant
+        from .robot_model import PaperArmModel
+        plant = Plant(scenario.params, scenario.dt, scenario.torque_limit)
+        plant.reset(scenario.position, scenario.velocity)
+        return plant, PaperArmModel(scenario.params, scenario.model_error,
+                                    scenario.torque_limit)
+    from .urdf_model import UrdfModel
+    urdf = UrdfModel.load(scenario.robot.source)
+    limit = scenario.torque_limit
+    plant = RobotPlant(urdf, scenario.robot_plant, scenario.dt, limit)
+    plant.reset(scenario.position, scenario.velocity)
+    return plant, urdf.perturbed(inertia_error=scenario.model_error)

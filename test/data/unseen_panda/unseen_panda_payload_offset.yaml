@@ -1,0 +1,22 @@
+name: unseen_panda_payload_offset
+description: "panda held out: payload 1.5 kg off the tool axis (rigid-body torque of the reference at most 0.65 of the effort limit)"
+robot: {name: panda}
+duration: 10.0
+dt: 0.001
+initial_state: {position: [0, 0, 0, -1.5708, 0, 1.8675, 0], velocity: [0, 0, 0, 0, 0, 0, 0]}
+reference:    # per joint, in URDF order
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.5, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.058, frequency: 0.6, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.626, phase: 0}]}
+  - {offset: -1.5708, sines: [{amplitude: 0.901, frequency: 0.8, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.751, phase: 0}]}
+  - {offset: 1.8675, sines: [{amplitude: 1.131, frequency: 1, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.751, phase: 0}]}
+plant:
+  payload_mass: 1.5
+  payload_com: [0.05, 0.05, 0.2604]
+  payload_inertia: [0.0025, 0.0025, 0.0025]
+  viscous: [0.435, 0.435, 0.435, 0.435, 0.06, 0.06, 0.06]
+  friction: [0.87, 0.87, 0.87, 0.87, 0.12, 0.12, 0.12]
+  disturbance_amplitude: [1.74, 1.74, 1.74, 1.74, 0.24, 0.24, 0.24]
+model_error: 0.0
