@@ -174,8 +174,9 @@ class UrdfModel(RobotModel):
         dynamics do not).
         """
         pin = _pin()
-        if robot in ROBOTS:
-            path, locked = robot_urdf_path(robot)
+        if robot in ROBOTS or (isinstance(robot, str) and os.sep not in robot
+                               and not robot.endswith('.urdf') and not os.path.exists(robot)):
+            path, locked = robot_urdf_path(robot)  # unknown names refused there
             name = robot
         else:
             path, locked, name = os.fspath(robot), (), None

@@ -7,11 +7,11 @@ initial_state: {position: [0, 0.2422, 0.7529, -1.0398, 1.1828, 2.6558, 1.1066], 
 reference:    # per joint, in URDF order
   - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.5, phase: 0}, {amplitude: 0.348, frequency: 1.15, phase: 1}]}
   - {offset: 0, sines: [{amplitude: 0.741, frequency: 0.6, phase: 0.333}, {amplitude: 0.212, frequency: 1.38, phase: 1}]}
-  - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.626, phase: 0.667}, {amplitude: 0.348, frequency: 1.44, phase: 1}]}
+  - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.625, phase: 0.667}, {amplitude: 0.348, frequency: 1.438, phase: 1}]}
   - {offset: -1.5708, sines: [{amplitude: 0.631, frequency: 0.8, phase: 1}, {amplitude: 0.18, frequency: 1.84, phase: 1}]}
-  - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.751, phase: 1.333}, {amplitude: 0.348, frequency: 1.727, phase: 1}]}
+  - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.75, phase: 1.333}, {amplitude: 0.348, frequency: 1.725, phase: 1}]}
   - {offset: 1.8675, sines: [{amplitude: 0.792, frequency: 1, phase: 1.667}, {amplitude: 0.226, frequency: 2.3, phase: 1}]}
-  - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.751, phase: 2}, {amplitude: 0.348, frequency: 1.727, phase: 1}]}
+  - {offset: 0, sines: [{amplitude: 1.217, frequency: 0.75, phase: 2}, {amplitude: 0.348, frequency: 1.725, phase: 1}]}
 plant:
   payload_mass: 3.0
   payload_com: [0, 0, 0.2104]

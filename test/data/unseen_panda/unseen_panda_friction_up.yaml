@@ -7,11 +7,11 @@ initial_state: {position: [0, 0, 0, -1.5708, 0, 1.8675, 0], velocity: [0, 0, 0, 
 reference:    # per joint, in URDF order
   - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.5, phase: 0}]}
   - {offset: 0, sines: [{amplitude: 1.058, frequency: 0.6, phase: 0}]}
-  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.626, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.625, phase: 0}]}
   - {offset: -1.5708, sines: [{amplitude: 0.901, frequency: 0.8, phase: 0}]}
-  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.751, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.75, phase: 0}]}
   - {offset: 1.8675, sines: [{amplitude: 1.131, frequency: 1, phase: 0}]}
-  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.751, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 1.738, frequency: 0.75, phase: 0}]}
 plant:
   payload_mass: 1.0
   payload_com: [0, 0, 0.2104]

@@ -7,10 +7,10 @@ initial_state: {position: [0, -1.5708, 0, -1.5708, 0, 0], velocity: [0, 0, 0, 0,
 reference:    # per joint, in URDF order
   - {offset: 0, sines: [{amplitude: 3.095, frequency: 0.865, phase: 0}]}
   - {offset: -1.5708, sines: [{amplitude: 3.095, frequency: 0.865, phase: 0}]}
-  - {offset: 0, sines: [{amplitude: 2.67, frequency: 1.003, phase: 0}]}
-  - {offset: -1.5708, sines: [{amplitude: 3.095, frequency: 0.879, phase: 0}]}
-  - {offset: 0, sines: [{amplitude: 3.095, frequency: 0.879, phase: 0}]}
-  - {offset: 0, sines: [{amplitude: 3.095, frequency: 0.879, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 2.67, frequency: 1.002, phase: 0}]}
+  - {offset: -1.5708, sines: [{amplitude: 3.095, frequency: 0.878, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 3.095, frequency: 0.878, phase: 0}]}
+  - {offset: 0, sines: [{amplitude: 3.095, frequency: 0.878, phase: 0}]}
 plant:
   payload_mass: 2.5
   payload_com: [0, 0.0823, 0]
