@@ -82,6 +82,19 @@ class RobotPlantParameters:
     disturbance_amplitude: object = 0.0
 
 
+def _loss_terms(viscous, friction, disturbance):
+    """Return the non-zero terms of b dq + f sgn(dq) + d sin(dq) as (coefficient, function)."""
+    return tuple((c, fn) for c, fn in ((viscous, None), (friction, np.sign),
+                                       (disturbance, np.sin)) if c.any())
+
+
+def _drive(terms, tau, dq):
+    """Return tau - b dq - f sgn(dq) - d sin(dq) (eq. 1, 31, 32) from :func:`_loss_terms`."""
+    for c, fn in terms:
+        tau = tau - c * (dq if fn is None else fn(dq))
+    return tau
+
+
 def _friction_arrays(model, params):
     """Return (b, f, d) arrays (n,) of the plant: scenario values or the URDF's."""
     n = model.n
@@ -132,7 +145,9 @@ class RobotPlant:
         self.joint_names = model.joint_names
         self.dt = float(dt)
         self.viscous, self.friction, self.disturbance = _friction_arrays(model, p)
+        self._terms = _loss_terms(self.viscous, self.friction, self.disturbance)
         self.torque_limit = _torque_limit(model, torque_limit)
+        self._lower = None if self.torque_limit is None else -self.torque_limit
         self._pin = self.true_model.pin
         self._m, self._d = self.true_model.model, self.true_model.data
         self.clamped = 0
@@ -162,15 +177,14 @@ class RobotPlant:
 
     def acceleration(self, q, dq, tau):
         """Return ddq of eq. 1: ABA for tau - b dq - f sgn(dq) - d sin(dq), rad/s^2."""
-        drive = tau - self.viscous * dq - self.friction * np.sign(dq) - self.disturbance * np.sin(dq)
-        return self._pin.aba(self._m, self._d, q, dq, drive)
+        return self._pin.aba(self._m, self._d, q, dq, _drive(self._terms, tau, dq))
 
     def clamp_joints(self, tau):
         """Return (applied torque (n,), which joints were clamped (n,) bool)."""
         tau = np.asarray(tau, dtype=float)
         if self.torque_limit is None:
             return tau, np.zeros(self.n, dtype=bool)
-        out = np.clip(tau, -self.torque_limit, self.torque_limit)
+        out = np.minimum(np.maximum(tau, self._lower), self.torque_limit)
         return out, out != tau
 
     def step_joints(self, tau):
@@ -180,7 +194,7 @@ class RobotPlant:
         A wrong length or a non-finite value raises RobotModelError, the state untouched.
         """
         tau = self.true_model.joint_vector(tau, 'torque')
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             raise RobotModelError(f'torque must be finite, got {tau.tolist()}')
         tau, hit = self.clamp_joints(tau)
         if hit.any():
@@ -213,6 +227,7 @@ class BatchRobotPlant:
         self.viscous = np.stack([a.viscous for a in self.arms])
         self.friction = np.stack([a.friction for a in self.arms])
         self.disturbance = np.stack([a.disturbance for a in self.arms])
+        self._terms = _loss_terms(self.viscous, self.friction, self.disturbance)
         self.torque_limit = self.arms[0].torque_limit
         self._calls = [(a._pin.aba, a._m, a._d) for a in self.arms]
         self.q = np.stack([a.q for a in self.arms])
@@ -227,7 +242,7 @@ class BatchRobotPlant:
 
     def acceleration(self, q, dq, tau):
         """Return ddq (K, n) of eq. 1 for every arm."""
-        drive = tau - self.viscous * dq - self.friction * np.sign(dq) - self.disturbance * np.sin(dq)
+        drive = _drive(self._terms, tau, dq)
         out = np.empty_like(q)
         for i, (aba, m, d) in enumerate(self._calls):
             out[i] = aba(m, d, q[i], dq[i], drive[i])
