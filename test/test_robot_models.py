@@ -91,7 +91,7 @@ def test_payload_on_the_paper_urdf_is_the_papers_payload_scale():
 
 @pytest.mark.parametrize('robot', ('ur5', 'panda'))
 def test_payload_changes_gravity_by_its_potential_gradient(robot):
-    """dG = d/dq (m g z) of the payload point, z from forward kinematics alone."""
+    """The gravity change is d/dq (m g z) of the payload point, z from kinematics alone."""
     model = UrdfModel.load(robot)
     last = model.link_names[[model.model.frames[f].parentJoint
                              for f in model._body_frames].index(model.n)]

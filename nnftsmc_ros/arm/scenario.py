@@ -300,8 +300,8 @@ def _robot_scenario(data, name, duration, dt, spec, model):
     for field, err in (('plant.inertia_error', inertia_error), ('model_error', model_error)):
         if min(err if isinstance(err, tuple) else (err,)) <= -1.0:
             raise ScenarioError(f'{field}: must be > -1, got {err}')
-    friction = {k: (None if plant.get(k) is None else _one_or_n(plant[k], f'plant.{k}', n,
-                                                              minimum=0.0))
+    friction = {k: None if plant.get(k) is None
+                else _one_or_n(plant[k], f'plant.{k}', n, minimum=0.0)
                 for k in ('viscous', 'friction')}
     params = RobotPlantParameters(
         payload_mass=_number(plant.get('payload_mass', 0.0), 'plant.payload_mass',
