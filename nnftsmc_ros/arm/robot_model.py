@@ -27,6 +27,29 @@ class RobotModelError(ValueError):
     """A robot model that cannot be used (bad URDF, floating base, wrong list length, ...)."""
 
 
+def checked_number(value, field, positive=False, minimum=None, error=RobotModelError,
+                   show=repr):
+    """
+    Return ``value`` as a finite float, or raise ``error`` naming ``field`` (one line).
+
+    Refused: a bool or a non-number (shown with ``show``), an integer beyond the float range,
+    NaN or inf, a value <= 0 with ``positive``, a value below ``minimum``.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise error(f'{field}: expected a number, got {show(value)}')
+    try:
+        value = float(value)
+    except OverflowError:
+        raise error(f'{field}: must be finite, got a too large integer') from None
+    if not math.isfinite(value):
+        raise error(f'{field}: must be finite, got {value!r}')
+    if positive and value <= 0.0:
+        raise error(f'{field}: must be > 0, got {value!r}')
+    if minimum is not None and value < minimum:
+        raise error(f'{field}: must be >= {minimum}, got {value!r}')
+    return value
+
+
 def per_joint(value, n, field, minimum=None, positive=False):
     """
     Return ``value`` as a float array (n,): one number for every joint or a list of n numbers.
@@ -45,20 +68,7 @@ def per_joint(value, n, field, minimum=None, positive=False):
         values = [value] * n
     out = np.empty(n)
     for j, v in enumerate(values):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise RobotModelError(f'{field}[{j}]: expected a number, got {v!r}')
-        try:
-            v = float(v)
-        except OverflowError:
-            raise RobotModelError(f'{field}[{j}]: must be finite, got a too large integer') \
-                from None
-        if not math.isfinite(v):
-            raise RobotModelError(f'{field}[{j}]: must be finite, got {v!r}')
-        if positive and v <= 0.0:
-            raise RobotModelError(f'{field}[{j}]: must be > 0, got {v!r}')
-        if minimum is not None and v < minimum:
-            raise RobotModelError(f'{field}[{j}]: must be >= {minimum}, got {v!r}')
-        out[j] = v
+        out[j] = checked_number(v, f'{field}[{j}]', positive, minimum)
     return out
 
 

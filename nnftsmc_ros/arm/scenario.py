@@ -45,7 +45,6 @@ number or a list of n)::
 """
 
 from dataclasses import dataclass
-import math
 import os
 
 import yaml
@@ -53,7 +52,7 @@ import yaml
 from .dynamics import ArmParameters
 from .limits import (DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_TORQUE, MAX_VELOCITY,
                      parse_torque_limit)
-from .robot_model import RobotModelError
+from .robot_model import checked_number, RobotModelError
 from .trajectory import JointReference, MultiSineReference, Sine
 from ..package_files import find_shipped_file, shipped_file_candidates
 
@@ -151,18 +150,7 @@ def _cut(text, limit):
 
 
 def _number(value, field, positive=False, minimum=None, bound=None):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f'{field}: expected a number, got {_short(value)}')
-    try:
-        value = float(value)
-    except OverflowError:
-        raise ScenarioError(f'{field}: must be finite, got a too large integer') from None
-    if not math.isfinite(value):
-        raise ScenarioError(f'{field}: must be finite, got {value!r}')
-    if positive and value <= 0.0:
-        raise ScenarioError(f'{field}: must be > 0, got {value!r}')
-    if minimum is not None and value < minimum:
-        raise ScenarioError(f'{field}: must be >= {minimum}, got {value!r}')
+    value = checked_number(value, field, positive, minimum, ScenarioError, _short)
     if bound is None:
         bound = BOUNDS.get(field.rsplit('.', 1)[-1].split('[', 1)[0])
     if bound is not None and abs(value) > bound:
