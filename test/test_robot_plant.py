@@ -242,3 +242,25 @@ def test_shipped_scenarios_of_urdf_arms(robot):
     assert any(s.position != tuple(s.reference.sample(0.0)[0]) for s in held_out)
     fast = max(held_out, key=lambda s: np.max(_reference_extremes(s)[2] / model.velocity_limit))
     assert np.max(_reference_extremes(fast)[2] / model.velocity_limit) >= 0.7
+
+
+def test_shipped_urdf_scenarios_are_reproduced_by_their_command(tmp_path):
+    """``python -m nnftsmc_ros.arm.robot_scenarios`` writes exactly the shipped files."""
+    from nnftsmc_ros.arm.robot_scenarios import main
+    assert main(['--out', str(tmp_path)]) == 0
+    written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob('*.yaml'))
+    assert len(written) == 22
+    for rel in written:
+        assert (tmp_path / rel).read_bytes() == open(os.path.join(ROOT, rel), 'rb').read(), rel
+    (tmp_path / written[0]).write_text('name: changed\n')
+    assert main(['--out', str(tmp_path), '--check']) == 1
+
+
+def test_paper_plant_has_the_n_joint_surface():
+    plant = Plant(ArmParameters(), dt=0.001, torque_limit=(400.0, 200.0))
+    applied, hit = plant.clamp_joints([500.0, -10.0])
+    assert applied.tolist() == [400.0, -10.0] and hit.tolist() == [True, False]
+    assert plant.n == 2 and plant.joint_names == ('joint1', 'joint2')
+    twin = Plant(ArmParameters(), dt=0.001, torque_limit=(400.0, 200.0))
+    assert plant.step_joints([500.0, -10.0]) == twin.step(500.0, -10.0) == (400.0, -10.0)
+    assert plant.x == twin.x
