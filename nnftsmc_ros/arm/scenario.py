@@ -267,6 +267,14 @@ def _robot_scenario(data, name, duration, dt, spec, model):
                         'initial_state.position', n)
     velocity = _numbers(_required(init, 'velocity', 'initial_state.'),
                         'initial_state.velocity', n)
+    for j, jn in enumerate(spec.joint_names):
+        lo, hi = model.position_lower[j], model.position_upper[j]
+        if not lo <= position[j] <= hi:
+            raise ScenarioError(f'initial_state.position[{j}]: {position[j]} rad is outside '
+                                f'{jn}\'s limits [{lo:g}, {hi:g}] (URDF)')
+        if abs(velocity[j]) > model.velocity_limit[j]:
+            raise ScenarioError(f'initial_state.velocity[{j}]: {velocity[j]} rad/s is beyond '
+                                f'{jn}\'s velocity limit {model.velocity_limit[j]:g} (URDF)')
     ref = _required(data, 'reference', '')
     if not isinstance(ref, list) or len(ref) != n:
         raise ScenarioError(f'reference: expected a list of {n} joint references (joints '
