@@ -271,10 +271,10 @@ def _robot_scenario(data, name, duration, dt, spec, model):
         lo, hi = model.position_lower[j], model.position_upper[j]
         if not lo <= position[j] <= hi:
             raise ScenarioError(f'initial_state.position[{j}]: {position[j]} rad is outside '
-                                f'{jn}\'s limits [{lo:g}, {hi:g}] (URDF)')
+                                f"{jn}'s limits [{lo:g}, {hi:g}] (URDF)")
         if abs(velocity[j]) > model.velocity_limit[j]:
             raise ScenarioError(f'initial_state.velocity[{j}]: {velocity[j]} rad/s is beyond '
-                                f'{jn}\'s velocity limit {model.velocity_limit[j]:g} (URDF)')
+                                f"{jn}'s velocity limit {model.velocity_limit[j]:g} (URDF)")
     ref = _required(data, 'reference', '')
     if not isinstance(ref, list) or len(ref) != n:
         raise ScenarioError(f'reference: expected a list of {n} joint references (joints '
