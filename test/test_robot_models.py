@@ -234,3 +234,12 @@ def test_paper_model_forward_dynamics_is_eq_1_without_friction():
     assert paper.bias(q, dq).tolist() == paper.coriolis(q, dq).tolist()  # gravity stays in D
     assert np.max(np.abs(paper.inverse_dynamics(q, dq, paper.forward_dynamics(q, dq, tau))
                          - tau)) < 1e-12
+
+
+def test_computed_torque_is_m_v_plus_bias():
+    rng = np.random.default_rng(6)
+    for model in (UrdfModel.load('panda'), PaperArmModel(ArmParameters(payload_scale=1.3), 0.1)):
+        q, dq = _random_state(model, rng)
+        v = rng.uniform(-3.0, 3.0, model.n)
+        expected = model.mass_matrix(q) @ v + model.bias(q, dq)
+        assert np.max(np.abs(model.computed_torque(q, dq, v) - expected)) < 1e-10

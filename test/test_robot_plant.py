@@ -269,3 +269,16 @@ def test_paper_plant_has_the_n_joint_surface():
     twin = Plant(ArmParameters(), dt=0.001, torque_limit=(400.0, 200.0))
     assert plant.step_joints([500.0, -10.0]) == twin.step(500.0, -10.0) == (400.0, -10.0)
     assert plant.x == twin.x
+
+
+def test_robot_plant_state_can_be_undone():
+    plant = RobotPlant(UrdfModel.load('ur5'), dt=0.001)
+    plant.reset([0.1] * 6, [0.2] * 6)
+    saved = plant.x
+    assert saved == (0.1,) * 6 + (0.2,) * 6
+    plant.step_joints([1.0] * 6)
+    assert plant.x != saved
+    plant.x = saved
+    assert plant.position == (0.1,) * 6 and plant.velocity == (0.2,) * 6
+    with pytest.raises(RobotModelError, match='state: expected 12 values'):
+        plant.x = saved[:4]

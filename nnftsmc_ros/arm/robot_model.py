@@ -125,6 +125,10 @@ class RobotModel:
         return (self.mass_matrix(q) @ np.asarray(ddq, float) + self.coriolis(q, dq)
                 + self.gravity(q))
 
+    def computed_torque(self, q, dq, v):
+        """Return M(q) v + bias(q, dq), N m: a law's model-based torque for acceleration v."""
+        return self.mass_matrix(q) @ np.asarray(v, float) + self.bias(q, dq)
+
     def link_poses(self, q):
         """Return {link name: (R 3x3, p 3)} in the base frame (forward kinematics), m."""
         raise NotImplementedError

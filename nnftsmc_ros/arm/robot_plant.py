@@ -15,8 +15,9 @@ enforced by the plant (no joint stops); they are the model's, for trajectories a
 
 The common surface of :class:`RobotPlant` and the paper arm's :class:`.dynamics.Plant`
 (unchanged, the measured fast path): ``n``, ``joint_names``, ``dt``, ``reset(position,
-velocity)``, ``position``, ``velocity`` (tuples of n floats), ``clamp_joints(tau)`` and
-``step_joints(tau)`` (a sequence of n torques, N m; returns the applied torque).
+velocity)``, ``position``, ``velocity`` (tuples of n floats), ``x`` (the whole state, q then dq,
+settable: a step can be undone), ``clamp_joints(tau)`` and ``step_joints(tau)`` (a sequence of
+n torques, N m; returns the applied torque).
 
 :class:`BatchRobotPlant` steps many arms for training: a Python loop over pinocchio (it has no
 batched call), the RK4 stage arithmetic vectorised over the arms.  :func:`plant_and_model`
@@ -164,6 +165,20 @@ class RobotPlant:
         self.q, self.dq = q.copy(), dq.copy()
         self.clamped = 0
         self.clamped_joints[:] = 0
+
+    @property
+    def x(self):
+        """The state as one tuple (q_1 .. q_n, dq_1 .. dq_n), as ``dynamics.Plant.x``."""
+        return tuple(self.q.tolist()) + tuple(self.dq.tolist())
+
+    @x.setter
+    def x(self, value):
+        """Set the whole state (2 n floats: positions rad, then velocities rad/s), e.g. undo."""
+        value = np.array(value, dtype=float)
+        if value.shape != (2 * self.n,):
+            raise RobotModelError(f'state: expected {2 * self.n} values, got shape '
+                                  f'{value.shape}')
+        self.q, self.dq = value[:self.n].copy(), value[self.n:].copy()
 
     @property
     def position(self):

@@ -284,6 +284,10 @@ class UrdfModel(RobotModel):
         """Return tau = M ddq + C dq + G from RNEA, N m."""
         return self.pin.rnea(self.model, self.data, self._q(q), self._q(dq), self._q(ddq)).copy()
 
+    def computed_torque(self, q, dq, v):
+        """Return M v + C dq + G in one RNEA call (the bias includes gravity), N m."""
+        return self.inverse_dynamics(q, dq, v)
+
     def energy(self, q, dq):
         """Return kinetic plus potential energy, J (pinocchio's, for the conservation test)."""
         pin = self.pin
