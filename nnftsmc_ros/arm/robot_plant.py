@@ -168,7 +168,7 @@ class RobotPlant:
 
     @property
     def x(self):
-        """The state as one tuple (q_1 .. q_n, dq_1 .. dq_n), as ``dynamics.Plant.x``."""
+        """Return the state as one tuple (q_1 .. q_n, dq_1 .. dq_n), as ``dynamics.Plant.x``."""
         return tuple(self.q.tolist()) + tuple(self.dq.tolist())
 
     @x.setter
