@@ -199,6 +199,11 @@ def test_bad_models_are_refused_with_one_line(tmp_path):
     _refused(_urdf(tmp_path, [('j1', 'fixed', 'base', 'l1', '')]), ['no movable joint'])
     _refused(_urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', LIMIT.format(effort=0))]),
              ['j1', 'effort limit 0'])
+    one = open(_urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', ok)]), encoding='utf-8').read()
+    (tmp_path / 'neg.urdf').write_text(one.replace('value="1"', 'value="-1"'))
+    _refused(str(tmp_path / 'neg.urdf'), ['links moved by joint j1 have mass -1'])
+    (tmp_path / 'axis.urdf').write_text(one.replace('0 0 1', '0 0 0'))
+    _refused(str(tmp_path / 'axis.urdf'), ['M(q) is not positive definite'])
     mesh = '<visual><geometry><mesh filename="meshes/missing.stl"/></geometry></visual>'
     path = _urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', ok)], visual=mesh)
     _refused(path, ['mesh meshes/missing.stl', 'link l1', 'not found'], require_meshes=True)

@@ -15,8 +15,9 @@ XML, a URDF that urdfdom cannot parse (e.g. a revolute joint without ``<limit>``
 base (a ``floating`` joint or a free-flyer root), a joint type the laws cannot handle
 (continuous joints have nq = 2 != nv = 1: refused, give the joint revolute limits; planar,
 spherical, ...: refused; revolute and prismatic are accepted), a tree that is not one serial
-chain, no movable joint, an effort or velocity limit <= 0, and, when ``require_meshes`` (the 3D
-view), a mesh file that does not exist.  Units: rad, rad/s, N m, kg, m, kg m^2.
+chain, no movable joint, an effort or velocity limit <= 0, a negative or non-finite mass, an
+indefinite inertia, M(q) not positive definite at mid-range (a massless tip, a zero axis), and,
+when ``require_meshes`` (the 3D view), a mesh file that does not exist.  Units: rad, rad/s, N m, kg, m, kg m^2.
 """
 
 import math
@@ -110,6 +111,25 @@ def _mesh_paths(root, path, package_dirs):
             yield link.get('name'), name, resolved
 
 
+def _check_inertias(model, where, joint_names, q):
+    """Refuse a negative or non-finite mass, an indefinite inertia or a singular M(q)."""
+    for j, name in enumerate(joint_names, start=1):
+        body = model.inertias[j]
+        inertia = np.array(body.inertia)
+        if not (math.isfinite(body.mass) and body.mass >= 0.0
+                and np.all(np.isfinite(inertia)) and np.all(np.isfinite(body.lever))):
+            raise RobotModelError(f'{where}: the links moved by joint {name} have mass '
+                                  f'{body.mass:g} (must be finite and >= 0)')
+        if np.linalg.eigvalsh(0.5 * (inertia + inertia.T)).min() < -1e-12:
+            raise RobotModelError(f'{where}: the links moved by joint {name} have an inertia '
+                                  'that is not positive semi-definite')
+    data = model.createData()
+    mass = _pin().crba(model, data, q)
+    if not np.all(np.isfinite(mass)) or np.linalg.eigvalsh(mass).min() <= 0.0:
+        raise RobotModelError(f'{where}: M(q) is not positive definite at mid-range (a link '
+                              'without mass or inertia, or a zero joint axis)')
+
+
 class UrdfModel(RobotModel):
     """
     A fixed-base serial arm's rigid-body model from pinocchio (nominal bias = C0 dq + G0).
@@ -158,6 +178,7 @@ class UrdfModel(RobotModel):
                 if not v > 0.0:
                     raise RobotModelError(f'{where}: joint {jn} has {field} limit {v:g} '
                                           '(must be > 0)')
+        _check_inertias(model, where, self.joint_names, self.neutral())
         self.damping = np.array(model.damping, dtype=float)
         self.friction = np.array(model.friction, dtype=float)
         self.link_names = tuple(f.name for f in model.frames
