@@ -17,7 +17,8 @@ base (a ``floating`` joint or a free-flyer root), a joint type the laws cannot h
 spherical, ...: refused; revolute and prismatic are accepted), a tree that is not one serial
 chain, no movable joint, an effort or velocity limit <= 0, a negative or non-finite mass, an
 indefinite inertia, M(q) not positive definite at mid-range (a massless tip, a zero axis), and,
-when ``require_meshes`` (the 3D view), a mesh file that does not exist.  Units: rad, rad/s, N m, kg, m, kg m^2.
+when ``require_meshes`` (the 3D view), a mesh file that does not exist.
+Units: rad, rad/s, N m, kg, m, kg m^2.
 """
 
 import math
