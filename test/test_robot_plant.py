@@ -282,3 +282,31 @@ def test_robot_plant_state_can_be_undone():
     assert plant.position == (0.1,) * 6 and plant.velocity == (0.2,) * 6
     with pytest.raises(RobotModelError, match='state: expected 12 values'):
         plant.x = saved[:4]
+
+
+def test_batch_plant_groups_arms_of_one_model_into_batched_aba():
+    model = UrdfModel.load('ur5')
+    light = RobotPlantParameters(payload_mass=1.0, disturbance_amplitude=1.0)
+    heavy = RobotPlantParameters(payload_mass=4.0, friction=[0.5] * 6)
+    params = [light, heavy, light, light, heavy, RobotPlantParameters()]
+    batch = BatchRobotPlant(model, params, dt=0.001)
+    assert batch.groups == 3
+    singles = [RobotPlant(model, p, dt=0.001) for p in params]
+    rng = np.random.default_rng(7)
+    q0 = rng.uniform(-1.0, 1.0, (6, 6))
+    batch.reset(q0, np.zeros((6, 6)))
+    for plant, q in zip(singles, q0):
+        plant.reset(q, np.zeros(6))
+    for _ in range(300):
+        tau = rng.uniform(-60.0, 60.0, (6, 6))
+        batch.step(tau)
+        for plant, t in zip(singles, tau):
+            plant.step_joints(t)
+    single_state = np.array([np.concatenate([p.q, p.dq]) for p in singles])
+    assert np.max(np.abs(batch.state - single_state)) < 1e-12
+    assert np.max(np.abs(batch.state[0] - batch.state[1])) > 1e-3  # the arms differ
+    one = BatchRobotPlant(model, [light] * 4, dt=0.001)
+    assert one.groups == 1
+    one.reset(np.tile(q0[0], (4, 1)), np.zeros((4, 6)))
+    one.step(np.zeros((4, 6)))
+    assert np.max(np.abs(one.state - one.state[0])) == 0.0

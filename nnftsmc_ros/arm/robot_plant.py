@@ -19,9 +19,10 @@ velocity)``, ``position``, ``velocity`` (tuples of n floats), ``x`` (the whole s
 settable: a step can be undone), ``clamp_joints(tau)`` and ``step_joints(tau)`` (a sequence of
 n torques, N m; returns the applied torque).
 
-:class:`BatchRobotPlant` steps many arms for training: a Python loop over pinocchio (it has no
-batched call), the RK4 stage arithmetic vectorised over the arms.  :func:`plant_and_model`
-builds (true plant, nominal :class:`~.robot_model.RobotModel`) from a scenario.
+:class:`BatchRobotPlant` steps many arms for training: the RK4 stage arithmetic vectorised
+over the arms, pinocchio's batched ``abaInParallel`` for the arms that share a true model.
+:func:`plant_and_model` builds (true plant, nominal :class:`~.robot_model.RobotModel`) from a
+scenario.
 """
 
 from dataclasses import dataclass
@@ -223,31 +224,59 @@ class RobotPlant:
         return self.true_model.energy(self.q, self.dq)
 
 
+def _model_key(params):
+    """Return what makes two arms' true rigid-body models the same (payload, inertia error)."""
+    return (float(params.payload_mass), tuple(np.ravel(params.payload_com).tolist()),
+            tuple(np.ravel(params.payload_inertia).tolist()),
+            tuple(np.ravel(params.inertia_error).tolist()))
+
+
 class BatchRobotPlant:
     """
     K URDF arms stepped at once, each with its own :class:`RobotPlantParameters`.
 
-    The RK4 stage arithmetic, friction and clamps run on (K, n) arrays; the 4 K ABA calls per
-    step are a Python loop over pinocchio (pinocchio has no batched call).  Same scheme and
-    same numbers as K :class:`RobotPlant` (checked in test/test_robot_plant.py).
+    The RK4 stage arithmetic, friction and clamps run on (K, n) arrays.  Arms whose true
+    rigid-body model is the same (same payload and inertia error; friction and disturbance may
+    differ) share one ``pin.abaInParallel`` call per RK4 stage (pinocchio's batched ABA over a
+    ``ModelPool``, ``threads`` OpenMP threads); an arm alone in its group is a plain
+    ``pin.aba`` call.  The states agree with K :class:`RobotPlant` to 1e-12 (the batched ABA
+    is not bit for bit the single one: accelerations differ by ~1e-13; test/test_robot_plant.py).
     """
 
-    def __init__(self, model, params, dt=0.001, torque_limit='urdf'):
+    def __init__(self, model, params, dt=0.001, torque_limit='urdf', threads=1):
         """Build one true arm per entry of ``params`` (a sequence), all at rest."""
         params = list(params)
         if not params:
             raise RobotModelError('BatchRobotPlant needs at least one arm')
-        self.arms = [RobotPlant(model, p, dt, torque_limit) for p in params]
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+            raise RobotModelError(f'dt must be finite and > 0, got {dt!r}')
         self.k, self.n, self.dt = len(params), model.n, float(dt)
-        self.viscous = np.stack([a.viscous for a in self.arms])
-        self.friction = np.stack([a.friction for a in self.arms])
-        self.disturbance = np.stack([a.disturbance for a in self.arms])
+        self.threads = max(1, int(threads))
+        losses = [_friction_arrays(model, p) for p in params]
+        self.viscous, self.friction, self.disturbance = (
+            np.stack([arm[i] for arm in losses]) for i in range(3))
         self._terms = _loss_terms(self.viscous, self.friction, self.disturbance)
-        self.torque_limit = self.arms[0].torque_limit
-        self._calls = [(a._pin.aba, a._m, a._d) for a in self.arms]
-        self.q = np.stack([a.q for a in self.arms])
+        self.torque_limit = _torque_limit(model, torque_limit)
+        groups = {}
+        for i, p in enumerate(params):
+            groups.setdefault(_model_key(p), []).append(i)
+        self._groups = []
+        for rows in groups.values():
+            p = params[rows[0]]
+            true = model.perturbed(p.payload_mass, p.payload_com, p.payload_inertia,
+                                   p.inertia_error)
+            pool = true.pin.ModelPool(true.model, self.threads) if len(rows) > 1 else None
+            index = slice(None) if len(rows) == self.k else np.array(rows)
+            self._groups.append((index if pool is not None else rows[0], true, pool))
+        start = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
+        self.q = np.tile(start, (self.k, 1))
         self.dq = np.zeros((self.k, self.n))
         self.clamped = np.zeros(self.k, dtype=np.int64)
+
+    @property
+    def groups(self):
+        """Return the number of distinct true models (batched ABA calls per RK4 stage)."""
+        return len(self._groups)
 
     def reset(self, position, velocity):
         """Set the states from arrays (K, n): rad, rad/s."""
@@ -259,15 +288,20 @@ class BatchRobotPlant:
         """Return ddq (K, n) of eq. 1 for every arm."""
         drive = _drive(self._terms, tau, dq)
         out = np.empty_like(q)
-        for i, (aba, m, d) in enumerate(self._calls):
-            out[i] = aba(m, d, q[i], dq[i], drive[i])
+        for index, true, pool in self._groups:
+            pin = true.pin
+            if pool is None:
+                out[index] = pin.aba(true.model, true.data, q[index], dq[index], drive[index])
+            else:
+                out[index] = pin.abaInParallel(self.threads, pool, q[index].T, dq[index].T,
+                                               drive[index].T).reshape(self.n, -1).T
         return out
 
     def step(self, tau):
         """Hold tau (K, n) N m over dt for every arm (RK4); return the applied torque (K, n)."""
         tau = np.asarray(tau, dtype=float).reshape(self.k, self.n)
         if self.torque_limit is not None:
-            clipped = np.clip(tau, -self.torque_limit, self.torque_limit)
+            clipped = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
             self.clamped += np.any(clipped != tau, axis=1)
             tau = clipped
         self.q, self.dq = rk4_arrays(self.acceleration, self.q, self.dq, tau, self.dt)

@@ -4,12 +4,13 @@ What a simulated arm-step costs for training rollouts (issue 22 section 4), prin
 ``python -m nnftsmc_ros.arm.rollout_timing [--robot panda] [--steps 200]`` times, per arm-step
 (one RK4 step of one arm at dt = 1 ms, zero torque on a moving arm), the options installed
 here: one :class:`.robot_plant.RobotPlant` stepped in a Python loop, a
-:class:`.robot_plant.BatchRobotPlant` of K arms (pinocchio ABA looped, RK4 arithmetic
-vectorised), the floor of four bare ``pin.aba`` calls, and today's numpy ``BatchPlant`` of the
-paper's arm for comparison.  Pinocchio has no batched call; MuJoCo and batched rigid-body
-libraries are not installed.  Each figure is the best of ``--repeats`` runs, in wall time and in
-the process's CPU time (on a loaded machine wall time includes the waits for a core: the load
-average is printed beside them).
+:class:`.robot_plant.BatchRobotPlant` of K arms of one true model (``pin.abaInParallel``, one
+thread, RK4 arithmetic vectorised) and of K different payloads (an ABA call per arm), the floor
+of four bare ``pin.aba`` calls, and today's numpy ``BatchPlant`` of the paper's arm for
+comparison.  MuJoCo and batched rigid-body libraries (adam-robotics, MJX) are not installed.
+Each figure is the best of ``--repeats`` runs, in wall time and in the process's CPU time (on a
+loaded machine wall time includes the waits for a core: the load average is printed beside
+them).
 """
 
 import argparse
@@ -48,15 +49,20 @@ def measure(robot='panda', steps=200, repeats=3, batch_sizes=(1, 16, 64, 256)):
         for _ in range(steps):
             plant.step_joints(zero)
     rows.append(('RobotPlant.step_joints, one arm', _best(single, repeats) / steps))
-    for k in batch_sizes:
-        batch = BatchRobotPlant(model, [params] * k)
+    cases = [(f'BatchRobotPlant, K = {k}, one model', [params] * k) for k in batch_sizes]
+    cases.append(('BatchRobotPlant, K = 64, 64 payloads (loop)',
+                  [RobotPlantParameters(payload_mass=0.05 * i, disturbance_amplitude=1.0)
+                   for i in range(64)]))
+    for name, arms in cases:
+        batch = BatchRobotPlant(model, arms)
+        k = len(arms)
         tau = np.zeros((k, model.n))
 
         def batched():
             batch.reset(np.tile(q0, (k, 1)), np.tile(dq0, (k, 1)))
             for _ in range(steps):
                 batch.step(tau)
-        rows.append((f'BatchRobotPlant, K = {k}', _best(batched, repeats) / (steps * k)))
+        rows.append((name, _best(batched, repeats) / (steps * k)))
     m, d = model.model, model.data
 
     def floor():
