@@ -87,26 +87,32 @@ def test_bad_commands_leave_the_state_untouched():
     assert (plant.position, plant.velocity) == before
 
 
-def test_batch_plant_matches_single_plants():
-    model = UrdfModel.load('panda')
-    params = [RobotPlantParameters(payload_mass=m, disturbance_amplitude=d, friction=f)
-              for m, d, f in ((0.0, 0.0, None), (1.5, 2.0, 0.5), (3.0, 1.0, [0.1] * 7))]
+def _batch_against_singles(model, params, q0, steps, torque, seed):
+    """Step a BatchRobotPlant and one RobotPlant per arm alike; return (batch, singles)."""
     batch = BatchRobotPlant(model, params, dt=0.001)
     singles = [RobotPlant(model, p, dt=0.001) for p in params]
-    rng = np.random.default_rng(5)
-    q0 = model.neutral() + rng.uniform(-0.2, 0.2, (3, 7))
-    batch.reset(q0, np.zeros((3, 7)))
+    batch.reset(q0, np.zeros(q0.shape))
     for plant, q in zip(singles, q0):
-        plant.reset(q, np.zeros(7))
-    for _ in range(200):
-        tau = rng.uniform(-20.0, 20.0, (3, 7))
+        plant.reset(q, np.zeros(model.n))
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        tau = rng.uniform(-torque, torque, q0.shape)
         batch.step(tau)
         for plant, t in zip(singles, tau):
             plant.step_joints(t)
     single_state = np.array([np.concatenate([p.q, p.dq]) for p in singles])
     assert np.max(np.abs(batch.state - single_state)) < 1e-12
     assert batch.clamped.tolist() == [p.clamped for p in singles]
-    assert max(batch.clamped) > 0
+    return batch, singles
+
+
+def test_batch_plant_matches_single_plants():
+    model = UrdfModel.load('panda')
+    params = [RobotPlantParameters(payload_mass=m, disturbance_amplitude=d, friction=f)
+              for m, d, f in ((0.0, 0.0, None), (1.5, 2.0, 0.5), (3.0, 1.0, [0.1] * 7))]
+    q0 = model.neutral() + np.random.default_rng(5).uniform(-0.2, 0.2, (3, 7))
+    batch, _ = _batch_against_singles(model, params, q0, 200, 20.0, 5)
+    assert batch.groups == 3 and max(batch.clamped) > 0
 
 
 def test_paper_scenario_is_unchanged_and_builds_the_closed_form():
@@ -289,21 +295,9 @@ def test_batch_plant_groups_arms_of_one_model_into_batched_aba():
     light = RobotPlantParameters(payload_mass=1.0, disturbance_amplitude=1.0)
     heavy = RobotPlantParameters(payload_mass=4.0, friction=[0.5] * 6)
     params = [light, heavy, light, light, heavy, RobotPlantParameters()]
-    batch = BatchRobotPlant(model, params, dt=0.001)
+    q0 = np.random.default_rng(7).uniform(-1.0, 1.0, (6, 6))
+    batch, _ = _batch_against_singles(model, params, q0, 300, 60.0, 7)
     assert batch.groups == 3
-    singles = [RobotPlant(model, p, dt=0.001) for p in params]
-    rng = np.random.default_rng(7)
-    q0 = rng.uniform(-1.0, 1.0, (6, 6))
-    batch.reset(q0, np.zeros((6, 6)))
-    for plant, q in zip(singles, q0):
-        plant.reset(q, np.zeros(6))
-    for _ in range(300):
-        tau = rng.uniform(-60.0, 60.0, (6, 6))
-        batch.step(tau)
-        for plant, t in zip(singles, tau):
-            plant.step_joints(t)
-    single_state = np.array([np.concatenate([p.q, p.dq]) for p in singles])
-    assert np.max(np.abs(batch.state - single_state)) < 1e-12
     assert np.max(np.abs(batch.state[0] - batch.state[1])) > 1e-3  # the arms differ
     one = BatchRobotPlant(model, [light] * 4, dt=0.001)
     assert one.groups == 1
