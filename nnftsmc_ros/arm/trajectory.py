@@ -52,8 +52,8 @@ class MultiSineReference:
     ``sample(t)`` returns ((qd_1 .. qd_n), (dqd_1 .. dqd_n), (ddqd_1 .. ddqd_n)): each joint is
     sampled by its own :class:`JointReference`, so the paper's two joints give the same floats
     as before the generalisation.  Two joints take a spelled-out path: measured here (loaded
-    machine) 7.4 us per call against 12.3 us for the generic ``zip``, a tenth of the paper
-    arm's whole tick.
+    machine) 7.4 us per call against 12.3 us for the generic ``zip``, on every tick of the
+    paper arm's loop.
     """
 
     def __init__(self, joints, n=None):
