@@ -256,7 +256,15 @@ def read_streams(path):
 
 @dataclass
 class Episode:
-    """Dense per-tick arrays of one episode (index i = tick k0 + i), NaN where missing."""
+    """
+    Per-tick arrays of one episode (index i = tick ``ticks[i]``), NaN where missing.
+
+    Consecutive ticks are consecutive indices; a gap of any length in the bag's ticks is held
+    as one missing (NaN) index, since a transition, a difference or an estimate only ever
+    joins ticks t and t + 1.  So the arrays never span more than twice the states of the
+    bag, whatever its stamps (0 and 20,000 s, or 2^31 s), and the rows are those of the dense
+    array.  ``ticks``: None when the episode has no gap (then ``ticks[i] = k0 + i``).
+    """
 
     k0: int
     q: np.ndarray
@@ -265,16 +273,43 @@ class Episode:
     qd: np.ndarray
     dqd: np.ndarray
     tau_cmd: np.ndarray
+    ticks: np.ndarray = None
 
     @property
     def n(self):
         """Return the number of ticks spanned."""
         return self.q.shape[0]
 
+    def times(self, dt):
+        """Return the time (s) of every index (a gap's index: the tick after its start)."""
+        ticks = self.k0 + np.arange(self.n) if self.ticks is None else self.ticks
+        return ticks * dt
+
 
 def _episode_ids(log_times, starts):
     """Return, per message, the index of the last episode start at or before its log time."""
     return np.searchsorted(starts, np.asarray(log_times, dtype=np.int64), side='right') - 1
+
+
+class _TickIndex:
+    """Index of each tick of an episode in its arrays, one NaN index standing for each gap."""
+
+    def __init__(self, ticks):
+        self.unique = np.unique(ticks)
+        gap = np.diff(self.unique) > 1
+        self.position = np.arange(self.unique.size) + np.concatenate([[0], np.cumsum(gap)])
+        self.n = int(self.position[-1]) + 1
+        self.ticks = None
+        if gap.any():
+            self.ticks = self.unique[0] + np.arange(self.n)  # filled below where held
+            self.ticks[self.position] = self.unique
+            holes = self.position[:-1][gap] + 1
+            self.ticks[holes] = self.unique[:-1][gap] + 1
+
+    def __call__(self, k):
+        """Return the index of tick k, or -1 if the episode has no state at it."""
+        i = int(np.searchsorted(self.unique, k))
+        return int(self.position[i]) if i < self.unique.size and self.unique[i] == k else -1
 
 
 def episodes_from_streams(streams, dt, report):
@@ -288,17 +323,17 @@ def episodes_from_streams(streams, dt, report):
     start_idx = [0] + [i for i in range(1, len(states)) if ks[i] == 0 and ks[i - 1] != 0]
     starts = logs[start_idx]
     ep_of_state = np.searchsorted(np.array(start_idx), np.arange(len(states)), side='right') - 1
-    episodes = []
+    episodes, index = [], []
     for e, first in enumerate(start_idx):
         last = start_idx[e + 1] if e + 1 < len(start_idx) else len(states)
-        k_lo = int(ks[first:last].min())
-        k_hi = int(ks[first:last].max())
-        n = k_hi - k_lo + 1
+        index.append(_TickIndex(ks[first:last]))
+        n = index[-1].n
         nan2 = lambda: np.full((n, 2), np.nan)  # noqa: E731
-        episodes.append(Episode(k_lo, nan2(), nan2(), nan2(), nan2(), nan2(), nan2()))
+        episodes.append(Episode(int(index[-1].unique[0]), nan2(), nan2(), nan2(), nan2(),
+                                nan2(), nan2(), index[-1].ticks))
     for i, (_, _, q, dq, eff) in enumerate(states):
         ep = episodes[ep_of_state[i]]
-        j = int(ks[i]) - ep.k0
+        j = index[ep_of_state[i]](ks[i])
         if np.isfinite(ep.q[j, 0]):
             report.duplicate_states += 1
             continue
@@ -309,22 +344,22 @@ def episodes_from_streams(streams, dt, report):
     refs = sorted(streams.references, key=lambda m: m[1])
     ref_k = np.array([(m[2] + dt_ns // 2) // dt_ns for m in refs], dtype=np.int64)
     ref_ep = _episode_ids([m[0] for m in refs], starts)
-    ref_ok = np.zeros(len(refs), dtype=bool)
+    ref_j = np.full(len(refs), -1, dtype=np.int64)
     for r, (_, _, _, qd, dqd) in enumerate(refs):
         e = ref_ep[r]
         if e < 0:
             report.unpaired_references += 1
             continue
         ep = episodes[e]
-        j = int(ref_k[r]) - ep.k0
-        if not 0 <= j < ep.n or not np.isfinite(ep.q[j, 0]):
+        j = index[e](ref_k[r])
+        if j < 0 or not np.isfinite(ep.q[j, 0]):
             report.unpaired_references += 1
             continue
         if np.isfinite(ep.qd[j, 0]):
             report.duplicate_references += 1
             continue
         ep.qd[j], ep.dqd[j] = qd, dqd
-        ref_ok[r] = True
+        ref_j[r] = j
     # Commands: each answers the first reference published after it (controller's clock).
     if streams.commands and refs:
         ref_pub = np.array([m[1] for m in refs], dtype=np.int64)
@@ -333,15 +368,14 @@ def episodes_from_streams(streams, dt, report):
                               side='left')
         taken = {}
         for c, r in enumerate(idx):
-            if r >= len(refs) or not ref_ok[r]:
+            if r >= len(refs) or ref_j[r] < 0:
                 report.unpaired_commands += 1
                 continue
             if r in taken:
                 report.repeated_commands += 1
             taken[r] = cmds[c][2]
         for r, tau in taken.items():
-            ep = episodes[ref_ep[r]]
-            ep.tau_cmd[int(ref_k[r]) - ep.k0] = tau
+            episodes[ref_ep[r]].tau_cmd[ref_j[r]] = tau
     elif streams.commands:
         report.unpaired_commands += len(streams.commands)
     for ep in episodes:
@@ -359,8 +393,7 @@ def reference_acceleration(episode, scenario, dt, mode='auto'):
     the /reference velocity, one-sided at the ends, NaN next to a gap) or 'auto' (the scenario
     when its q_d, dq_d match the bag's within :data:`REFERENCE_TOLERANCE`, else 'diff').
     """
-    t = (episode.k0 + np.arange(episode.n)) * dt
-    qd_s, dqd_s, ddqd_s = scenario.reference.sample_array(t)
+    qd_s, dqd_s, ddqd_s = scenario.reference.sample_array(episode.times(dt))
     if mode not in ('auto', 'scenario', 'diff'):
         raise ValueError(f"ddqd mode must be 'auto', 'scenario' or 'diff', got {mode!r}")
     if mode == 'auto':

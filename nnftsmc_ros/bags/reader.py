@@ -5,28 +5,31 @@ Truncated files, corrupt chunks and missing metadata are read as far as they go,
 report of what could not be read.
 """
 
-import glob
+from array import array
 import io
 import mmap
 import os
 import re
 import struct
 from typing import Dict, Iterable, Iterator, List, NamedTuple, Optional
+import zlib
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
-from mcap.stream_reader import breakup_chunk
-import yaml
+import numpy as np
 
 from .errors import BagError
+from .limits import (load_yaml, MAX_CHUNK_BYTES, MAX_COMPRESSION_RATIO, MAX_METADATA_BYTES,
+                     MAX_RECORD_BYTES, MIN_DECOMPRESSED_BYTES, YAMLLimitError)
 from .metadata import (bag_file_paths, bag_information, check_information, METADATA_FILE,
                        MetadataError, TopicInfo)
 from .schema import parse_qos
+from ..files import check_regular, inside, open_regular, read_regular, short_text
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
-_MAX_RECORD = 1 << 32  # 4 GiB, the mcap library's default record size limit
+#: Errors kept in a report (the others are only counted).
+MAX_ERRORS = 100
 
 
 def _count(value) -> int:
@@ -53,9 +56,19 @@ class ReadReport:
         self.chunks = 0
         self.bad_chunks = 0
         self.skipped_messages = 0
+        self.corrupt_records = 0
+        self.refused_files = 0
         self.truncated_files = []
         self.complete_files = []
         self.errors = []
+        self.more_errors = 0
+
+    def add_error(self, text: str):
+        """Keep one error text (the first :data:`MAX_ERRORS`; the others are counted)."""
+        if len(self.errors) < MAX_ERRORS:
+            self.errors.append(text)
+        else:
+            self.more_errors += 1
 
     @property
     def ok(self) -> bool:
@@ -68,11 +81,16 @@ class ReadReport:
                 f'{self.chunks} chunk(s)')
         if self.errors:
             text += (f'; could not read: {self.bad_chunks} corrupt chunk(s), '
-                     f'{self.skipped_messages} message(s) without a channel, '
+                     + (f'{self.corrupt_records} corrupt record(s), ' if self.corrupt_records
+                        else '')
+                     + (f'{self.refused_files} refused file(s), ' if self.refused_files
+                        else '')
+                     + f'{self.skipped_messages} message(s) without a channel, '
                      f'{len(self.truncated_files)} truncated file(s): '
                      + '; '.join(self.errors[:5]))
-            if len(self.errors) > 5:
-                text += f' (+{len(self.errors) - 5} more)'
+            more = len(self.errors) - 5 + self.more_errors
+            if more > 0:
+                text += f' (+{more} more)'
         return text
 
     def __repr__(self):
@@ -81,25 +99,36 @@ class ReadReport:
 
 
 class FileScanner:
-    """Walk the records of one MCAP file, tolerating truncation and corruption."""
+    """
+    Walk the records of one MCAP file, tolerating truncation and corruption.
 
-    def __init__(self, path: str, report: ReadReport):
+    Every length the file declares is checked before anything is read or allocated
+    (:mod:`.limits`): a record longer than the file or than ``MAX_RECORD_BYTES`` is corrupt
+    and the walk resumes at the next sound chunk; a chunk is decompressed only if its declared
+    size is within ``MAX_CHUNK_BYTES`` and the file's decompression budget, and into a
+    bounded buffer.  ``root``: the bag folder the file must stay in (links resolved).
+    """
+
+    def __init__(self, path: str, report: ReadReport, root: Optional[str] = None):
         self.path = path
         self.report = report
+        self.root = root
         self.schemas: Dict[int, Schema] = {}
         self.channels: Dict[int, Channel] = {}
         self.metadata: List[Metadata] = []
         self.complete = False
+        self.budget = 0
 
     def _error(self, text: str):
-        self.report.errors.append(f'{os.path.basename(self.path)}: {text}')
+        self.report.add_error(f'{os.path.basename(self.path)}: {text}')
 
     def records(self, decode_chunks: bool = True) -> Iterator:
         """Yield the top-level records; chunks are broken up unless decode_chunks is False."""
         try:
-            handle = open(self.path, 'rb')
+            handle = open_regular(self.path, self.root)
         except OSError as err:
             self._error(f'cannot open: {err.strerror or err}')
+            self.report.refused_files += 1
             return
         with handle:
             size = os.fstat(handle.fileno()).st_size
@@ -112,25 +141,38 @@ class FileScanner:
                 if data[:8] != MCAP_MAGIC:
                     self._error('not an MCAP file (bad magic)')
                     return
-                self._read_summary(handle)
+                self.budget = max(MIN_DECOMPRESSED_BYTES, MAX_COMPRESSION_RATIO * size)
+                self._read_summary(data, size)
                 yield from self._walk(data, size, decode_chunks)
             finally:
                 del data
 
-    def _read_summary(self, handle):
+    def _read_summary(self, data, size: int):
         """
         Take schemas and channels from the summary of a finished file, if it has one.
 
         So messages stay decodable when the chunk that first held their channel is damaged.
+        Only Schema and Channel records of the summary section are parsed (bounded by the
+        file; a damaged summary is ignored: the walk will tell).
         """
-        try:
-            summary = make_reader(handle).get_summary()
-        except Exception:  # noqa: B902 - no footer or damaged summary: the walk will tell
+        footer = size - 8 - _FOOTER_RECORD
+        if footer < 8 or data[size - 8:size] != MCAP_MAGIC or data[footer] != Opcode.FOOTER:
             return
-        if summary is None:
+        (length, start) = struct.unpack_from('<QQ', data, footer + 1)
+        if length != _FOOTER_RECORD - 9 or not 8 <= start < footer:
             return
-        self.schemas.update(summary.schemas)
-        self.channels.update(summary.channels)
+        pos = start
+        while pos + 9 <= footer:
+            opcode = data[pos]
+            (length,) = struct.unpack_from('<Q', data, pos + 1)
+            if length > footer - pos - 9:
+                return
+            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                try:
+                    self._remember(self._parse(opcode, data[pos + 9:pos + 9 + length], length))
+                except Exception:  # noqa: B902 - a damaged summary: the walk will tell
+                    return
+            pos += 9 + length
 
     def _walk(self, data, size: int, decode_chunks: bool) -> Iterator:
         pos = 8
@@ -141,55 +183,53 @@ class FileScanner:
             opcode = data[pos]
             (length,) = struct.unpack_from('<Q', data, pos + 1)
             body_start = pos + 9
-            if length > _MAX_RECORD or body_start + length > size or not (
+            if length > MAX_RECORD_BYTES or length > size - body_start or not (
                     0x01 <= opcode <= 0x0F or opcode >= 0x80):
-                if body_start + length > size and length <= _MAX_RECORD and (
-                        0x01 <= opcode <= 0x0F):
+                nxt = _resync(data, pos + 1, size)
+                if nxt is None and 0x01 <= opcode <= 0x0F and length > size - body_start:
                     self._truncated(pos, size)
                     return
-                nxt = self._resync(data, pos + 1)
-                self._error(f'corrupt record at byte {pos}; '
+                self.report.corrupt_records += 1
+                self._error(f'corrupt record at byte {pos} (opcode {opcode:#x}, length '
+                            f'{length}); '
                             + (f'resumed at byte {nxt}' if nxt is not None
                                else 'nothing readable after it'))
                 if nxt is None:
                     return
                 pos = nxt
                 continue
-            body = data[body_start:body_start + length]
             pos = body_start + length
+            if opcode not in _PARSED:
+                continue
+            body = data[body_start:pos]
             try:
                 record = self._parse(opcode, body, length)
             except Exception as err:  # noqa: B902 - any parse failure is corruption here
                 self._error(f'unreadable record (opcode {opcode:#x}) at byte '
-                            f'{body_start - 9}: {err!r}')
+                            f'{body_start - 9}: {_brief(err)}')
                 if opcode == Opcode.CHUNK:
                     self.report.bad_chunks += 1
+                else:
+                    self.report.corrupt_records += 1
                 continue
-            if record is None:
-                continue
+            del body
             if isinstance(record, Chunk):
                 if not decode_chunks:
                     yield record
                     continue
                 try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except Exception as err:  # noqa: B902 - corrupt or undecodable chunk
+                    others, messages = self._open_chunk(record)
+                except Exception as err:  # noqa: B902 - corrupt, undecodable, over a cap
                     self.report.bad_chunks += 1
                     self._error(f'corrupt chunk at byte {body_start - 9} '
                                 f'({record.message_start_time}-{record.message_end_time} ns): '
-                                f'{err!r}')
+                                f'{_brief(err)}')
                     continue
                 self.report.chunks += 1
-                msgs = []
-                for item in inner:
-                    if isinstance(item, Message):
-                        msgs.append(item)
-                    else:
-                        self._remember(item)
-                        yield item
-                msgs.sort(key=lambda m: m.log_time)
-                for item in msgs:
+                for item in others:
+                    self._remember(item)
                     yield item
+                yield from messages
                 continue
             if opcode == Opcode.FOOTER:
                 self.complete = data[pos:pos + 8] == MCAP_MAGIC
@@ -199,6 +239,20 @@ class FileScanner:
             self._remember(record)
             yield record
         self._truncated(pos, size)
+
+    def _open_chunk(self, chunk: Chunk):
+        """Return (schema and channel records, message iterator) of a chunk, within caps."""
+        declared = chunk.uncompressed_size
+        if declared > MAX_CHUNK_BYTES:
+            raise ChunkError(f'declares {declared} bytes uncompressed, more than the '
+                             f'{MAX_CHUNK_BYTES} read')
+        if declared > self.budget:
+            raise ChunkError(f'declares {declared} bytes uncompressed, past the file '
+                             f'decompression budget ({MAX_COMPRESSION_RATIO}x its size, at '
+                             f'least {MIN_DECOMPRESSED_BYTES} bytes): a compression bomb?')
+        self.budget -= declared
+        raw = decompress_chunk(chunk)
+        return chunk_records(raw)
 
     def _truncated(self, pos: int, size: int):
         self.report.truncated_files.append(self.path)
@@ -231,25 +285,148 @@ class FileScanner:
         elif isinstance(record, Metadata):
             self.metadata.append(record)
 
-    @staticmethod
-    def _resync(data: bytes, start: int) -> Optional[int]:
-        """Return the offset of the next record that parses as a sound Chunk, or None."""
-        pos = start
-        size = len(data)
-        while True:
-            pos = data.find(bytes([Opcode.CHUNK]), pos)
-            if pos < 0 or pos + 9 > size:
-                return None
-            (length,) = struct.unpack_from('<Q', data, pos + 1)
-            if 40 <= length <= size - pos - 9:
-                try:
-                    chunk = Chunk.read(ReadDataStream(io.BytesIO(
-                        data[pos + 9:pos + 9 + length])))
-                    breakup_chunk(chunk, validate_crc=True)
-                    return pos
-                except Exception:  # noqa: B902 - not a chunk; keep scanning
-                    pass
-            pos += 1
+
+class ChunkError(ValueError):
+    """A chunk over a cap of :mod:`.limits`, or whose data does not decode (one line)."""
+
+
+def _brief(err) -> str:
+    """Return a one-line, bounded text of an exception."""
+    text = str(err).replace('\n', ' ')
+    if len(text) > 200:
+        text = text[:200] + '...'
+    return f'{type(err).__name__}: {text}' if not isinstance(err, ChunkError) else text
+
+
+#: Opcodes of the top-level records the walk parses (the others are skipped by length).
+_PARSED = frozenset((Opcode.CHUNK, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL,
+                     Opcode.METADATA, Opcode.HEADER, Opcode.FOOTER))
+#: A Footer record: opcode, length, summary start, summary offset start, summary CRC.
+_FOOTER_RECORD = 1 + 8 + 8 + 8 + 4
+#: Fixed part of a Chunk body: start and end times, uncompressed size, CRC, compression
+#: string length, (compression), data length.
+_CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8
+_COMPRESSIONS = (b'', b'zstd', b'lz4')
+#: Fixed part of a Message body: channel id, sequence, log time, publish time.
+_MESSAGE_FIXED = 2 + 4 + 8 + 8
+
+
+def decompress_chunk(chunk: Chunk) -> bytes:
+    """
+    Return the records of a chunk, decompressed into at most its declared size.
+
+    The declared ``uncompressed_size`` is the bound of the output (a zstd frame that says
+    more, or data that inflates past it, is refused without allocating it), and the CRC is
+    checked when the writer set one.
+    """
+    size = chunk.uncompressed_size
+    if chunk.compression == '':
+        raw = chunk.data
+    elif chunk.compression == 'zstd':
+        import zstandard
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
+        parts, got = [], 0
+        while got <= size:
+            part = reader.read(size + 1 - got)
+            if not part:
+                break
+            parts.append(part)
+            got += len(part)
+        raw = b''.join(parts)
+    elif chunk.compression == 'lz4':
+        import lz4.frame
+        raw = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
+    else:
+        raise ChunkError(f'unknown compression {chunk.compression[:40]!r}')
+    if len(raw) > size:
+        raise ChunkError(f'inflates past its declared {size} bytes')
+    if len(raw) < size:
+        raise ChunkError(f'decompresses to {len(raw)} bytes, declared {size}')
+    if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
+        raise ChunkError('CRC mismatch')
+    return raw
+
+
+def chunk_records(raw: bytes):
+    """
+    Return (schema and channel records, messages sorted by log time) of decompressed chunk data.
+
+    The whole chunk is checked before anything is returned (a record that overruns it makes
+    the chunk corrupt); messages are built lazily from their offsets, so a chunk of many tiny
+    messages costs 24 bytes per message until it is read.
+    """
+    size = len(raw)
+    others = []
+    offsets, ends, times = array('Q'), array('Q'), array('Q')
+    pos = 0
+    ordered = True
+    last = 0
+    while pos < size:
+        if pos + 9 > size:
+            raise ChunkError(f'record header cut at byte {pos} of the chunk')
+        opcode = raw[pos]
+        (length,) = struct.unpack_from('<Q', raw, pos + 1)
+        if length > size - pos - 9:
+            raise ChunkError(f'record of {length} bytes at byte {pos} overruns the chunk '
+                             f'({size} bytes)')
+        end = pos + 9 + length
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_FIXED:
+                raise ChunkError(f'message record of {length} bytes at byte {pos}')
+            (log_time,) = struct.unpack_from('<Q', raw, pos + 15)
+            ordered = ordered and log_time >= last
+            last = log_time
+            offsets.append(pos)
+            ends.append(end)
+            times.append(log_time)
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            stream = ReadDataStream(io.BytesIO(raw[pos + 9:end]))
+            others.append(Schema.read(stream) if opcode == Opcode.SCHEMA
+                          else Channel.read(stream))
+        pos = end
+    order = (range(len(offsets)) if ordered
+             else np.argsort(np.frombuffer(times, dtype=np.uint64), kind='stable').tolist())
+
+    def messages():
+        for i in order:
+            at = offsets[i]
+            channel, sequence, log_time, publish_time = struct.unpack_from('<HIQQ', raw, at + 9)
+            yield Message(channel_id=channel, sequence=sequence, log_time=log_time,
+                          publish_time=publish_time, data=raw[at + 9 + _MESSAGE_FIXED:ends[i]])
+
+    return others, messages()
+
+
+def _chunk_header_ok(data, pos: int, size: int) -> bool:
+    """Tell whether a sound Chunk record starts at ``pos`` (its framing and header only)."""
+    if pos + 9 + _CHUNK_FIXED > size or data[pos] != Opcode.CHUNK:
+        return False
+    (length,) = struct.unpack_from('<Q', data, pos + 1)
+    if not _CHUNK_FIXED <= length <= min(size - pos - 9, MAX_RECORD_BYTES):
+        return False
+    body = pos + 9
+    start, end, uncompressed, _, name_len = struct.unpack_from('<QQQII', data, body)
+    if start > end or uncompressed > MAX_CHUNK_BYTES or name_len > 4:
+        return False
+    if data[body + 32:body + 32 + name_len] not in _COMPRESSIONS:
+        return False
+    if body + 32 + name_len + 8 > size:
+        return False
+    (data_len,) = struct.unpack_from('<Q', data, body + 32 + name_len)
+    return data_len == length - _CHUNK_FIXED - name_len
+
+
+def _resync(data, start: int, size: int) -> Optional[int]:
+    """Return the offset of the next record that frames as a sound Chunk, or None."""
+    pos = start
+    marker = bytes([Opcode.CHUNK])
+    while True:
+        pos = data.find(marker, pos)
+        if pos < 0:
+            return None
+        if _chunk_header_ok(data, pos, size):
+            return pos
+        pos += 1
 
 
 class BagReader:
@@ -266,53 +443,82 @@ class BagReader:
         self.path = os.path.abspath(os.path.expanduser(str(path)))
         self.metadata = None
         self.report = ReadReport()
+        #: The folder every file must stay in (links resolved), None for a bare .mcap.
+        self.root = None
         if os.path.isdir(self.path):
+            self.root = self.path
             self.files = self._dir_files()
-        elif os.path.isfile(self.path):
+        elif os.path.lexists(self.path):
+            try:
+                check_regular(self.path)
+            except OSError as err:
+                raise BagError(f'bag {short_text(self.path)}: {err.strerror or err}') from None
             self.files = [self.path]
         else:
-            raise BagError(f'bag {self.path!r} does not exist')
+            raise BagError(f'bag {short_text(self.path)} does not exist')
         if not self.files:
-            raise BagError(f'bag directory {self.path!r} holds no .mcap file')
+            raise BagError(f'bag directory {short_text(self.path)} holds no readable .mcap '
+                           'file' + (f' ({"; ".join(self.report.errors[:3])})'
+                                     if self.report.errors else ''))
         #: What opening the bag found wrong (metadata.yaml); kept in every later report.
         self.open_errors = list(self.report.errors)
+        self.open_refused = self.report.refused_files
 
     def _new_report(self) -> ReadReport:
         """Return a fresh report that keeps what opening the bag found (metadata.yaml)."""
         report = ReadReport()
         report.errors.extend(self.open_errors)
+        report.refused_files = self.open_refused
         return report
+
+    def _read_metadata(self, meta_path: str) -> List[str]:
+        """Read metadata.yaml within the caps; return the files it lists inside the bag."""
+        try:
+            text = read_regular(meta_path, self.path, MAX_METADATA_BYTES).decode('utf-8')
+            self.metadata, problems = check_information(load_yaml(text))
+            listed, outside = bag_file_paths(self.path, self.metadata)
+            problems += [f'relative_file_paths entry {short_text(p)} leaves the bag '
+                         'directory; ignored' for p in outside]
+        except (OSError, UnicodeError, YAMLLimitError, MetadataError) as err:
+            reason = err.strerror if isinstance(err, OSError) and err.strerror else err
+            problems = [f'{METADATA_FILE} unreadable ({reason}); scanning the .mcap files']
+            self.metadata = None
+            listed = []
+        for problem in problems:
+            self.report.add_error(problem)
+        return listed
 
     def _dir_files(self) -> List[str]:
         meta_path = os.path.join(self.path, METADATA_FILE)
-        listed = []
-        if os.path.isfile(meta_path):
-            try:
-                with open(meta_path, encoding='utf-8') as handle:
-                    raw = yaml.safe_load(handle)
-                self.metadata, problems = check_information(raw)
-                listed, outside = bag_file_paths(self.path, self.metadata)
-                problems += [f'relative_file_paths entry {p!r} leaves the bag directory; '
-                             'ignored' for p in outside]
-            except (OSError, UnicodeError, yaml.YAMLError, MetadataError) as err:
-                problems = [f'{METADATA_FILE} unreadable ({err}); scanning the .mcap files']
-                self.metadata = None
-            self.report.errors.extend(problems)
-        found = glob.glob(os.path.join(self.path, '*.mcap'))
+        listed = self._read_metadata(meta_path) if os.path.lexists(meta_path) else []
+        try:
+            found = [os.path.join(self.path, name) for name in os.listdir(self.path)
+                     if name.endswith('.mcap') and not name.startswith('.')]
+        except OSError as err:
+            raise BagError(f'bag directory {short_text(self.path)}: {err.strerror or err}') \
+                from None
 
         def order(path):
             match = re.search(r'_(\d+)\.mcap$', path)
             return (int(match.group(1)) if match else -1, path)
 
         found.sort(key=order)
-        files = [p for p in listed if os.path.isfile(p)]
-        for path in listed:
-            if not os.path.isfile(path):
-                self.report.errors.append(f'{os.path.basename(path)} listed in '
-                                          f'{METADATA_FILE} is missing')
-        for path in found:
-            if path not in files:
-                files.append(path)
+        files = []
+        for path in listed + found:
+            if path in files:
+                continue
+            if not os.path.lexists(path):
+                self.report.add_error(f'{short_text(os.path.basename(path))} listed in '
+                                      f'{METADATA_FILE} is missing')
+                continue
+            try:
+                check_regular(inside(path, self.path))
+            except OSError as err:
+                self.report.refused_files += 1
+                self.report.add_error(f'{short_text(os.path.basename(path))}: refused: '
+                                      f'{err.strerror or err}')
+                continue
+            files.append(path)
         return files
 
     def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[BagMessage]:
@@ -322,7 +528,7 @@ class BagReader:
         report = self.report
         for path in self.files:
             report.files.append(path)
-            scanner = FileScanner(path, report)
+            scanner = FileScanner(path, report, self.root)
             unknown = {}
             for record in scanner.records():
                 if not isinstance(record, Message):
@@ -339,7 +545,7 @@ class BagReader:
                 yield BagMessage(channel.topic, schema.name if schema else '',
                                  record.data, record.log_time, record.publish_time)
             for channel_id, count in unknown.items():
-                report.errors.append(
+                report.add_error(
                     f'{os.path.basename(path)}: {count} message(s) on channel {channel_id} '
                     'whose channel record was lost')
             if scanner.complete:
@@ -362,7 +568,7 @@ class BagReader:
         report = self.report
         for path in self.files:
             report.files.append(path)
-            scanner = FileScanner(path, report)
+            scanner = FileScanner(path, report, self.root)
             count = 0
             start = None
             end = 0
@@ -430,7 +636,7 @@ class BagReader:
         seen: Dict[str, TopicInfo] = {}
         report = ReadReport()
         for path in self.files:
-            scanner = FileScanner(path, report)
+            scanner = FileScanner(path, report, self.root)
             for _ in scanner.records():
                 pass
             for channel in scanner.channels.values():
@@ -452,7 +658,7 @@ class BagReader:
         best = None
         report = ReadReport()
         for path in self.files:
-            for record in FileScanner(path, report).records(decode_chunks=False):
+            for record in FileScanner(path, report, self.root).records(decode_chunks=False):
                 if isinstance(record, Chunk):
                     value = record.message_start_time
                 elif isinstance(record, Message):

@@ -7,9 +7,10 @@ from mcap.records import Message
 
 from .errors import BagError
 from .metadata import write_metadata
-from .reader import BagReader, FileScanner, ReadReport
+from .reader import BagReader, FileScanner
 from .schema import parse_qos
 from .writer import BagWriter
+from ..files import short_text
 
 
 def reindex(path: str) -> Dict:
@@ -43,12 +44,13 @@ def repair(source: str, output: str, compression: str = 'zstd') -> Dict:
     what could not be read in ``custom_data['nnftsmc_ros.repair']`` when anything was lost.
     """
     reader = BagReader(source)
-    report = ReadReport()
+    report = reader._new_report()
     writer = BagWriter(output, compression=compression)
+    refused = {}
     try:
         for path in reader.files:
             report.files.append(path)
-            scanner = FileScanner(path, report)
+            scanner = FileScanner(path, report, reader.root)
             for record in scanner.records():
                 if not isinstance(record, Message):
                     continue
@@ -56,21 +58,38 @@ def repair(source: str, output: str, compression: str = 'zstd') -> Dict:
                 if channel is None:
                     report.skipped_messages += 1
                     continue
+                if channel.topic in refused:
+                    refused[channel.topic][1] += 1
+                    continue
                 if not writer.has_topic(channel.topic):
-                    schema = scanner.schemas.get(channel.schema_id)
-                    if schema is None:
-                        report.skipped_messages += 1
+                    reason = _add_topic(writer, channel, scanner.schemas.get(channel.schema_id))
+                    if reason:
+                        refused[channel.topic] = [reason, 1]
                         continue
-                    writer.add_topic(
-                        channel.topic, schema.name,
-                        parse_qos(channel.metadata.get('offered_qos_profiles', '')),
-                        channel.metadata.get('topic_type_hash', ''),
-                        schema=schema.data.decode('utf-8', errors='replace'))
                 writer.write(channel.topic, record.data, record.log_time, record.publish_time,
                              record.sequence)
                 report.messages += 1
+        for topic, (reason, count) in refused.items():
+            report.skipped_messages += count
+            report.add_error(f'{count} message(s) of topic {short_text(topic)} not copied: '
+                             f'{reason}')
         if report.errors:
             writer.set_custom_data('nnftsmc_ros.repair', report.summary())
     finally:
         information = writer.close()
     return information
+
+
+def _add_topic(writer: BagWriter, channel, schema) -> str:
+    """Declare a channel's topic in the repaired bag; return '' or why it cannot be copied."""
+    if schema is None:
+        return f'its schema (id {channel.schema_id}) was lost'
+    try:
+        writer.add_topic(channel.topic, schema.name,
+                         parse_qos(channel.metadata.get('offered_qos_profiles', '')),
+                         channel.metadata.get('topic_type_hash', ''),
+                         schema=schema.data.decode('utf-8', errors='replace'))
+    except BagError as err:
+        text = str(err)
+        return text if len(text) <= 300 else text[:300] + '...'
+    return ''

@@ -15,6 +15,8 @@ from typing import Dict, List, Optional
 import yaml
 
 from .errors import SchemaError
+from .limits import load_yaml, YAMLLimitError
+from ..files import short_text
 
 SEPARATOR = '=' * 80
 # rmw's "infinite" duration as rosbag2 Jazzy writes it (RMW_DURATION_INFINITE).
@@ -31,7 +33,7 @@ def normalize_type_name(type_name: str) -> str:
     match = _TYPE_RE.match(str(type_name).strip())
     if not match:
         raise SchemaError(
-            f'message type {type_name!r} is not of the form pkg/msg/Type')
+            f'message type {short_text(type_name)} is not of the form pkg/msg/Type')
     return f'{match.group(1)}/{match.group(2) or "msg"}/{match.group(3)}'
 
 
@@ -74,7 +76,7 @@ def find_interface_file(type_name: str, extension: str = '.msg') -> str:
             return path
         tried.append(path)
     raise SchemaError(
-        f'unknown message type {full!r}: no {name}{extension} found (searched '
+        f'unknown message type {short_text(full)}: no {name}{extension} found (searched '
         f'{", ".join(tried[:4])}{" ..." if len(tried) > 4 else ""}); is the package installed '
         'and AMENT_PREFIX_PATH set?')
 
@@ -117,15 +119,15 @@ def resolve_schema(type_name: str) -> str:
 
     def load(full_name: str, depth: int) -> str:
         if depth > 50:
-            raise SchemaError(f'type {root!r}: dependencies nest deeper than 50 levels')
+            raise SchemaError(f'type {short_text(root)}: dependencies nest deeper than 50 levels')
         try:
             path = find_interface_file(full_name, '.msg')
         except SchemaError as err:
             if full_name == root:
                 raise
             raise SchemaError(
-                f'type {root!r} depends on {full_name!r}, which cannot be resolved: {err}'
-            ) from None
+                f'type {short_text(root)} depends on {short_text(full_name)}, which cannot be '
+                f'resolved: {err}') from None
         with open(path, encoding='utf-8') as handle:
             text = handle.read()
         package = full_name.split('/')[0]
@@ -211,8 +213,8 @@ def parse_qos(value) -> List[Dict]:
         return []
     if isinstance(value, str):
         try:
-            value = yaml.safe_load(value)
-        except yaml.YAMLError:
+            value = load_yaml(value)
+        except YAMLLimitError:
             return []
     if not isinstance(value, list):
         return []

@@ -11,6 +11,7 @@ from .errors import BagError, BagWriteError
 from .metadata import bag_information, TopicInfo, write_metadata
 from .reader import BagReader
 from .schema import normalize_type_name, qos_to_yaml, resolve_schema, type_hash
+from ..files import short_text
 
 _COMPRESSIONS = {
     'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE,
@@ -181,7 +182,7 @@ class BagWriter:
         """
         self._check_open()
         if not isinstance(name, str) or not name.startswith('/') or len(name) < 2:
-            raise BagError(f'topic name {name!r} must be an absolute ROS name')
+            raise BagError(f'topic name {short_text(name)} must be an absolute ROS name')
         full = normalize_type_name(type_name)
         existing = self._topics.get(name)
         if existing is not None:

@@ -53,6 +53,7 @@ import zlib
 import numpy as np
 
 from ..arm.dynamics import SCALAR_OPS
+from ..files import open_regular
 from ..package_files import find_shipped_file
 
 #: Names of the per-joint state Gamma_j, in order (each divided by its feature scale).
@@ -765,23 +766,41 @@ def load_checkpoint(path):
     bad metadata JSON, or weights that do not validate.
     """
     try:
-        archive = np.load(path, allow_pickle=False)
-    except _READ_ERRORS as exc:
-        raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise WeightError(f'cannot read checkpoint {path}: not an .npz archive (a single '
-                          f'array of shape {getattr(archive, "shape", "?")}: an .npy file?)')
-    try:
-        with archive as f:
-            data = f['data']
-            dims = list(zip(f['labels'].tolist(), f['sizes'].tolist(), f['strides'].tolist()))
-            metadata = json.loads(str(f['metadata'])) if 'metadata' in f.files else {}
-        weights = ActorWeights.from_flat(data, dims)
-    except WeightError as exc:
-        raise WeightError(f'checkpoint {path}: {exc}') from exc
-    except _READ_ERRORS as exc:
-        raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
+        # A regular file only: a FIFO or /dev/stdin is refused at once, never waited on.
+        handle = open_regular(path, max_bytes=MAX_CHECKPOINT_BYTES)
+    except OSError as exc:
+        raise WeightError(f'cannot read checkpoint {path}: {exc.strerror or exc}') from exc
+    with handle:
+        try:
+            archive = np.load(handle, allow_pickle=False)
+        except _READ_ERRORS as exc:
+            raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
+        if not isinstance(archive, np.lib.npyio.NpzFile):
+            raise WeightError(f'cannot read checkpoint {path}: not an .npz archive (a single '
+                              f'array of shape {getattr(archive, "shape", "?")}: an .npy '
+                              'file?)')
+        try:
+            with archive as f:
+                big = [i for i in f.zip.infolist() if i.file_size > MAX_CHECKPOINT_BYTES]
+                if big:
+                    raise WeightError(f'entry {big[0].filename[:40]!r} inflates to '
+                                      f'{big[0].file_size} bytes (more than '
+                                      f'{MAX_CHECKPOINT_BYTES})')
+                data = f['data']
+                dims = list(zip(f['labels'].tolist(), f['sizes'].tolist(),
+                                f['strides'].tolist()))
+                metadata = json.loads(str(f['metadata'])) if 'metadata' in f.files else {}
+            weights = ActorWeights.from_flat(data, dims)
+        except WeightError as exc:
+            raise WeightError(f'checkpoint {path}: {exc}') from exc
+        except _READ_ERRORS as exc:
+            raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
     return weights, metadata
+
+
+#: Largest checkpoint file read, and largest entry inflated from it, bytes (the shipped one
+#: is 55 kB).
+MAX_CHECKPOINT_BYTES = 64 << 20
 
 
 #: What numpy, zipfile and zlib raise on a bad file (an empty one is an EOFError, a truncated

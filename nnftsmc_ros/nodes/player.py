@@ -68,6 +68,11 @@ def publisher_qos(offered, depth: int) -> QoSProfile:
                     else DurabilityPolicy.VOLATILE))
 
 
+#: How far (ns) the bag's declared start may lie before its first message read: messages
+#: of a chunk are sorted, chunks of one file nearly so.
+START_SLACK_NS = 1_000_000_000
+
+
 class Player(Node):
     """Replay a bag; see the module docstring for the parameters."""
 
@@ -216,8 +221,15 @@ class Player(Node):
         return 0
 
     def _play_once(self, start, offset_ns):
-        """Play the bag once; the wall clock starts at the first message read."""
-        base = None if start is None else start + offset_ns
+        """
+        Play the bag once; the wall clock starts at the first message read.
+
+        ``start``: the bag's start (ns, metadata.yaml or the chunk headers); one that is not
+        within :data:`START_SLACK_NS` before the bag's first message (``starting_time: 0``,
+        a damaged header) is replaced by that message's log time, so the player never
+        sleeps for the gap.
+        """
+        base = None
         wall0 = None
         rate = self.rate
         publishers = self.publishers_by_topic
@@ -225,12 +237,21 @@ class Player(Node):
         def bag_time_at(now):
             return int(base + (now - wall0) * rate * 1e9)
 
-        topics = list(publishers)
-        if not topics:
+        if not publishers:
             return
-        for message in self.reader.messages(topics=topics):
-            if base is None:
-                base = message.log_time + offset_ns
+        first = True
+        for message in self.reader.messages():  # all topics: the first one checks ``start``
+            if first:
+                first = False
+                if start is None or not 0 <= message.log_time - start <= START_SLACK_NS:
+                    if start is not None:
+                        self.get_logger().warning(
+                            f'the bag says it starts at {start} ns, its first message is at '
+                            f'{message.log_time} ns: timing from the first message')
+                    start = message.log_time
+                base = start + offset_ns
+            if message.topic not in publishers:
+                continue
             relative = message.log_time - base
             if relative < 0:
                 continue

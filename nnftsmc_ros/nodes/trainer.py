@@ -29,6 +29,7 @@ preloads the replay with the transitions of bags of recorded runs
 import json
 import time
 
+from nnftsmc_ros.bags.errors import BagError
 from nnftsmc_ros.learning.agent import DDPGConfig
 from nnftsmc_ros.learning.compensator import WeightError
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
@@ -104,6 +105,9 @@ PARAMETERS = {
 
 class Trainer(Node):
     """Feed transition messages to an OnlineTrainer; publish its signed weights and status."""
+
+    #: A bag of ``bags`` that cannot be read: one line and exit 1 (run_main).
+    START_ERRORS = (BagError,)
 
     def __init__(self, **kwargs):
         """Declare the parameters, build the OnlineTrainer and wire the topics."""
