@@ -87,7 +87,7 @@ def state_bag(folder, stamps, name='run'):
 
 
 def records(*items):
-    """Return the bytes of MCAP records (mcap.records objects or raw bytes), in order."""
+    """Return the bytes of MCAP records, in order (mcap.records objects or raw bytes)."""
     builder = RecordBuilder()
     for item in items:
         if isinstance(item, (bytes, bytearray)):

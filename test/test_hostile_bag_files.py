@@ -12,8 +12,8 @@ import signal
 import subprocess
 import time
 
-from hostile_bag_utils import (bomb_file, MAGIC, run_measured, state_bag, tool, write_mcap,
-                               js_schema, joint_state, JS, T0)
+from hostile_bag_utils import (bomb_file, joint_state, JS, js_schema, MAGIC, run_measured,
+                               state_bag, T0, tool, write_mcap)
 from mcap.reader import make_reader
 from nnftsmc_ros.bags import BagReader, reindex
 import pytest
@@ -30,7 +30,7 @@ MAX_SECONDS = 30.0
 
 
 def assert_clean(result, what):
-    """The run ended by itself, within the bounds, without a traceback."""
+    """Check that the run ended by itself, within the bounds, without a traceback."""
     text = result['out'] + result['err']
     assert result['rc'] is not None, f'{what}: still running after {result["seconds"]:.0f} s'
     assert 'Traceback' not in text, f'{what}: {text[-2000:]}'

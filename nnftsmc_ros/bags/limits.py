@@ -17,9 +17,10 @@ MAX_CHUNK_BYTES = 64 << 20
 MAX_RECORD_BYTES = 256 << 20
 #: Decompressed bytes one file may give, as a multiple of its size on disk, with a floor of
 #: :data:`MIN_DECOMPRESSED_BYTES`: real ROS data compresses 2-10x (this package's bags:
-#: about 2.6x); a file that asks for more is a compression bomb and its excess chunks are
-#: skipped (counted).
-MAX_COMPRESSION_RATIO = 32
+#: about 2.6x, 4.1x for an arm at rest); a file that asks for more is a compression bomb
+#: and its excess chunks are skipped (counted).  Reading costs about 3 us per message, so
+#: this also bounds the time of a 10 MB file of tiny messages.
+MAX_COMPRESSION_RATIO = 16
 MIN_DECOMPRESSED_BYTES = 64 << 20
 #: Size of a metadata.yaml that is read at all.
 MAX_METADATA_BYTES = 1 << 20

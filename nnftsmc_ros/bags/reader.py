@@ -555,12 +555,13 @@ class BagReader:
         """Iterate all messages."""
         return self.messages()
 
-    def scan(self) -> Dict:
+    def scan(self, visit=None) -> Dict:
         """
         Read every file (decoding every chunk) and return rebuilt bag information.
 
         The returned mapping is ``rosbag2_bagfile_information`` version 9 built only from
-        what could be read, so it holds for a truncated bag too.
+        what could be read, so it holds for a truncated bag too.  ``visit(topic, log time
+        ns, data)``, if given, sees every message counted (one pass for ``bag info``).
         """
         topics: Dict[str, Dict] = {}
         files = []
@@ -590,6 +591,8 @@ class BagReader:
                         entry['schema'] = schema.name
                     count += 1
                     report.messages += 1
+                    if visit is not None:
+                        visit(channel.topic, record.log_time, record.data)
                     start = record.log_time if start is None else min(start, record.log_time)
                     end = max(end, record.log_time)
             for channel in scanner.channels.values():

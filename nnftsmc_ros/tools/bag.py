@@ -27,27 +27,36 @@ def clock_seconds(data: bytes):
     return sec + nanosec * 1e-9
 
 
-def topic_times(reader: BagReader):
+class TopicTimes:
     """
-    Return {topic: [count, first log ns, last log ns]} and the /clock sim-time span.
+    Per topic [count, first log ns, last log ns] and the /clock sim-time span, as scanned.
 
-    One pass over the readable messages; the span is (first, last) in s or None.
+    Fed one message at a time by :meth:`BagReader.scan` (``visit``), so ``info`` reads the
+    bag once; ``clock_span()`` is (first, last) in s or None.
     """
-    times = {}
-    clock = []
-    for item in reader.messages():
-        entry = times.get(item.topic)
+
+    def __init__(self):
+        """Start empty."""
+        self.times = {}
+        self.clock = []
+
+    def __call__(self, topic: str, log_time: int, data: bytes):
+        """Count one message."""
+        entry = self.times.get(topic)
         if entry is None:
-            times[item.topic] = [1, item.log_time, item.log_time]
+            self.times[topic] = [1, log_time, log_time]
         else:
             entry[0] += 1
-            entry[1] = min(entry[1], item.log_time)
-            entry[2] = max(entry[2], item.log_time)
-        if item.topic == CLOCK_TOPIC:
-            value = clock_seconds(item.data)
+            entry[1] = min(entry[1], log_time)
+            entry[2] = max(entry[2], log_time)
+        if topic == CLOCK_TOPIC:
+            value = clock_seconds(data)
             if value is not None:
-                clock.append(value)
-    return times, ((min(clock), max(clock)) if clock else None)
+                self.clock.append(value)
+
+    def clock_span(self):
+        """Return the (first, last) /clock sim time in s, or None without /clock."""
+        return (min(self.clock), max(self.clock)) if self.clock else None
 
 
 def rate_text(count: int, first: int, last: int) -> str:
@@ -57,18 +66,18 @@ def rate_text(count: int, first: int, last: int) -> str:
     return f'{(count - 1) / ((last - first) * 1e-9):.1f} Hz'
 
 
-def info_text(reader: BagReader, info) -> str:
+def info_text(reader: BagReader, info, seen: TopicTimes) -> str:
     """
     Return ``bag info``'s report of a scanned bag.
 
     Start and end as ISO 8601 UTC date-times (and ns since the epoch), the duration from
     the messages' log times (recorder clock, first to last message) in seconds, the sim
     time span of /clock if the bag has it, and per topic: type, message count and the mean
-    rate over its own log times.
+    rate over its own log times (``seen``: what the scan counted).
     """
     start = info['starting_time']['nanoseconds_since_epoch']
     duration = info['duration']['nanoseconds']
-    times, clock = topic_times(reader)
+    times, clock = seen.times, seen.clock_span()
     lines = [f'bag:      {reader.path}', f'files:    {len(reader.files)}',
              f'messages: {info["message_count"]}']
     if info['message_count']:
@@ -129,9 +138,10 @@ def main(argv=None) -> int:
             return 2 if lost else 0
         reader = BagReader(args.bag)
         reader.metadata = None
-        info = reader.scan()
+        seen = TopicTimes()
+        info = reader.scan(visit=seen)
         report = reader.report
-        print(info_text(reader, info))
+        print(info_text(reader, info, seen))
         print(report.summary())
         return 0 if report.ok else 2
     except BagError as err:
