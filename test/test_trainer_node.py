@@ -43,13 +43,17 @@ class Peer(Node):
     def _on_weights(self, msg):
         data, dims = msg_to_flat(msg)
         if self.key is not None:
-            dims, trainer, epoch = verify(self.key, data, dims)
+            dims, trainer, epoch, _ = verify(self.key, data, dims)
             self.auth.append((trainer, epoch))
         self.weights.append(ActorWeights.from_flat(data, dims))
 
     def send(self, rows):
-        """Publish a batch of transition rows."""
-        data, dims = pack_transitions(rows)
+        """Publish a batch of transition rows (signed, with a source, if the peer has a key)."""
+        if self.key is None:
+            data, dims = pack_transitions(rows)
+        else:
+            self.seq = getattr(self, 'seq', -1) + 1
+            data, dims = pack_transitions(rows, 'peer', self.seq, 's', key=self.key)
         msg = Float64MultiArray()
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in dims]
         msg.data = data.tolist()
@@ -59,6 +63,7 @@ class Peer(Node):
 def make_trainer(ros, **params):
     """Create a trainer with parameter overrides (by default an unsigned one)."""
     params.setdefault('weights_key_file', '')
+    params.setdefault('transitions_allow_unsigned', not params['weights_key_file'])
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return ros.add(Trainer(context=ros.context, parameter_overrides=overrides))
 
@@ -292,7 +297,8 @@ def test_live_link_waits_for_a_key_file_created_later(ros, tmp_path):
 def test_timer_takes_every_queued_batch_before_a_burst(ros):
     """A burst first takes all batches received (not one per executor wait), none dropped."""
     trainer = Trainer(context=ros.context, parameter_overrides=[
-        Parameter('weights_key_file', value=''), Parameter('min_buffer', value=10000)])
+        Parameter('weights_key_file', value=''), Parameter('min_buffer', value=10000),
+        Parameter('transitions_allow_unsigned', value=True)])
     ros.nodes.append(trainer)  # never spun: only its timer callback is called, below
     peer = ros.add(Peer(ros.context))
     assert ros.spin_until(lambda: peer.pub.get_subscription_count() > 0)

@@ -116,7 +116,7 @@ def test_trainer_process_survives_1e300_transitions_and_trains_on(ros, tmp_path)
 
         def on_weights(msg):
             data, dims = msg_to_flat(msg)
-            dims, _, _ = verify(key, data, dims)
+            dims, _, _, _ = verify(key, data, dims)
             got.append(ActorWeights.from_flat(data, dims))
         host.create_subscription(Float64MultiArray, WEIGHTS_TOPIC, on_weights, latched_qos())
         host.create_subscription(String, '/trainer/status',

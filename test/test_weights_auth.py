@@ -55,7 +55,7 @@ def test_key_file_roundtrip_permissions_and_errors(tmp_path):
 def test_signed_weights_verify_and_tampering_fails():
     """The MAC covers the vector, the layout, the trainer id and the epoch."""
     data, dims = signed(shipped())
-    weight_dims, trainer, epoch = verify(KEY, data, dims)
+    weight_dims, trainer, epoch, _ = verify(KEY, data, dims)
     assert (trainer, epoch) == ('trainer', 1) and weight_dims == dims[:-1]
     label = dims[-1][0]
     tampered = [
@@ -73,7 +73,7 @@ def test_signed_weights_verify_and_tampering_fails():
     with pytest.raises(AuthError, match='unsigned'):
         verify(KEY, data, dims[:-1])
     with pytest.raises(AuthError, match='malformed'):
-        split_auth(dims[:-1] + [('auth:hmac-sha256:v1;trainer=a;epoch=x;mac=00', 0, 1)])
+        split_auth(dims[:-1] + [('auth:hmac-sha256:v2;trainer=a;epoch=x;time=1;mac=00', 0, 1)])
 
 
 def test_gate_refuses_forged_unsigned_wrong_key_and_counts():

@@ -21,7 +21,9 @@ Message layout: ``layout.dim[0]`` = ('transition', n, 24 n), ``layout.dim[1]`` =
 ``layout.dim[2]`` = ('actor=<id>;session=<s>;seq=<n>', 0, 0), the source of the batch
 (:func:`source_label`): the actor's id (no ';' or '='), the session (any token without ';',
 e.g. the start time in ns: a restarted actor is a new session) and the batch's sequence
-number in the session (0, 1, 2, ...), from which the trainer counts lost batches.
+number in the session (0, 1, 2, ...), from which the trainer counts lost batches; and, signed
+(``key`` of :func:`pack_transitions`), a fourth dim with the time of sending and the batch's
+HMAC-SHA256 (:func:`.weights_auth.sign_transitions`), which a trainer with the key requires.
 
 Bounds (:data:`FEATURE_BOUNDS`, :func:`check_rows`): a row enters the replay only if every
 value is finite and |e1| <= 10 rad, |e2| <= 100 rad/s, |s| <= 1e4, |d_hat| <= 1e5 N m and the
@@ -243,18 +245,26 @@ def parse_source_label(label):
     return fields['actor'], fields.get('session', ''), seq
 
 
-def pack_transitions(rows, actor=None, seq=0, session=''):
+def pack_transitions(rows, actor=None, seq=0, session='', key=None, stamp_ns=None):
     """
     Return (data, dims) of a transition batch for std_msgs/Float64MultiArray.
 
-    With ``actor`` (an id, not None) the third dim names the source (:func:`source_label`).
+    With ``actor`` (an id, not None) the third dim names the source (:func:`source_label`);
+    with a ``key`` (bytes; needs ``actor``) the fourth dim signs the batch at ``stamp_ns``
+    (ns since 1970, default now; :func:`.weights_auth.sign_transitions`).
     """
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
     n = rows.shape[0]
     dims = [('transition', n, n * ROW), (TRANSITION_LABEL, ROW, ROW)]
     if actor is not None:
         dims.append((source_label(actor, seq, session), 0, 0))
-    return rows.ravel(), dims
+    data = rows.ravel()
+    if key is not None:
+        if actor is None:
+            raise ValueError('a signed transition batch needs an actor id')
+        from .weights_auth import sign_transitions
+        dims = sign_transitions(key, data, dims, stamp_ns)
+    return data, dims
 
 
 def transition_source(dims):
@@ -279,11 +289,17 @@ def unpack_transitions(data, dims):
 
 
 def unpack_all_transitions(data, dims):
-    """Return the rows (n, 24) of a transition message, unchecked; ValueError on its layout."""
+    """
+    Return the rows (n, 24) of a transition message, unchecked; ValueError on its layout.
+
+    A trailing auth dim (a signed batch) is passed over: its MAC is the trainer's to check.
+    """
     try:
         dims = [(str(a), int(b), int(c)) for a, b, c in dims]
     except (TypeError, ValueError) as exc:
         raise ValueError(f'malformed transition layout: {exc}') from None
+    if len(dims) == 4 and dims[3][0].startswith('auth:'):
+        dims = dims[:3]  # the MAC: checked by the trainer (weights_auth.verify_transitions)
     if len(dims) == 3:
         parse_source_label(dims[2][0])  # raises on a malformed source
         dims = dims[:2]

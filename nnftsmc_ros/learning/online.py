@@ -23,12 +23,21 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   covers (:mod:`.weights_auth`);
 - failures of a training step (an exception, a non-finite loss or parameter) are caught,
   counted and reported; the agents restart from the last good snapshot;
-- per actor (the source dim of a batch, :func:`.live.transition_source`): batches and rows
-  received, and batches lost from gaps in the sequence numbers (:class:`ActorCounts`);
+- admission of a batch (:meth:`OnlineTrainer.add_message`): with a ``key``, only batches
+  signed under it (:func:`.weights_auth.verify_transitions`), at a time within ``max_age``
+  of the trainer's clock, whose source (the source dim, :func:`.live.transition_source`)
+  moves forward: within a session the sequence number must increase, a new session must be
+  signed later than the source's last batch (a replayed, reordered or older batch is
+  refused); every refusal is counted per kind (``refused_*``) and in ``rejected``;
+- per actor: batches and rows received, and batches lost from gaps in the sequence numbers
+  (:class:`ActorCounts`), in a table of at most ``max_actors`` entries (the least recently
+  seen is dropped for a new one, counted ``actors_evicted``); the status lists the
+  :data:`STATUS_ACTORS` most recently seen;
 - the status (:meth:`OnlineTrainer.status_dict`, strict JSON: NaN as null) and flat values for
   ``/diagnostics`` (:meth:`OnlineTrainer.diagnostic_values`).
 """
 
+from collections import OrderedDict
 import copy
 from dataclasses import dataclass, field
 import math
@@ -46,7 +55,15 @@ from .live import (add_rows_to_buffers, check_rows, ROW, transition_source,
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
 from .training import make_weights
+from .weights_auth import AuthError, check_age, MAX_AGE_S, split_transition_auth, \
+    verify_transitions
 from ..names import GUARDS
+
+#: Actors listed in ``~/status`` and ``/diagnostics`` (the most recently seen); all of them
+#: are counted in ``actors_tracked``.
+STATUS_ACTORS = 32
+#: Kinds of refused transition batches (``refused_<kind>`` counters).
+REFUSALS = ('no_key', 'unsigned', 'bad_mac', 'expired', 'replayed', 'unlabelled')
 
 #: The DDPG hyper-parameters of online training (the trainer node's parameter defaults).
 ONLINE_DDPG = DDPGConfig(actor_lr=1e-5, bc_weight=20.0, grad_clip=1.0, policy_delay=2,
@@ -81,6 +98,8 @@ class OnlineConfig:
     guard_metric_tolerance: float = _CLOSED_LOOP.metric_tolerance
     guard_async: bool = False
     resume_newest: bool = True
+    max_actors: int = 256
+    transitions_max_age: float = MAX_AGE_S
     ddpg: DDPGConfig = ONLINE_DDPG
     design: CompensatorDesign = field(default_factory=CompensatorDesign)
 
@@ -88,7 +107,11 @@ class OnlineConfig:
         """Raise ValueError with the reason for a value that cannot work."""
         if self.guard not in GUARDS:
             raise ValueError(f'guard must be one of {GUARDS}, not {self.guard!r}')
-        for name in ('buffer_size', 'batch_size', 'holdout_size', 'publish_every'):
+        if not float(self.transitions_max_age) > 0.0:
+            raise ValueError(f'transitions_max_age must be > 0 s, got '
+                             f'{self.transitions_max_age!r}')
+        for name in ('buffer_size', 'batch_size', 'holdout_size', 'publish_every',
+                     'max_actors'):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f'{name} must be >= 1, got {getattr(self, name)!r}')
         for name in ('min_buffer', 'warm_updates', 'critic_warmup', 'holdout_every'):
@@ -173,6 +196,29 @@ class ActorCounts:
         self.session = None
         self.last_seq = -1
         self.last_time = None
+        self.last_stamp = None  # signing time (ns) of the last batch taken, if signed
+
+    def refusal(self, session, seq, stamp=None):
+        """
+        Return why a batch (session, seq, signing time ns or None) must be refused, or ''.
+
+        Within the current session seq must increase (a replayed or reordered batch is
+        refused, counted ``out_of_order``); another session is a restarted actor only if its
+        batch is signed later than the last one taken (an old session's batch replayed is
+        refused); unsigned, another session (or seq 0 without tokens) is taken.
+        """
+        if self.session is None:
+            return ''
+        new = session != self.session or (not session and seq == 0)
+        if not new and seq <= self.last_seq:
+            why = f'seq {seq} not above {self.last_seq} of session {session!r}'
+        elif new and stamp is not None and self.last_stamp is not None \
+                and stamp <= self.last_stamp:
+            why = f'session {session!r} signed before the last batch taken'
+        else:
+            return ''
+        self.out_of_order += 1
+        return why
 
     def add(self, session, seq, rows, now=None):
         """Count one batch of ``rows`` rows; return the batches it shows lost."""
@@ -191,6 +237,13 @@ class ActorCounts:
         self.batches += 1
         self.rows += int(rows)
         self.last_time = time.monotonic() if now is None else now
+        return lost
+
+    def taken(self, session, seq, rows, stamp=None):
+        """Count a batch that passed :meth:`refusal`; return the batches it shows lost."""
+        lost = self.add(session, seq, rows)
+        if stamp is not None:
+            self.last_stamp = stamp
         return lost
 
     def to_dict(self):
@@ -239,11 +292,16 @@ class OnlineTrainer:
         ``log(level, text)`` for notes ('info', 'warning', 'error').
     epoch : int or None
         This run's epoch (default: ns since 1970, above the one in ``checkpoint_out``).
+    key : bytes or None
+        The key transition batches must be signed with (None: none checked).
+    require_signed : bool or None
+        Refuse unsigned batches (default: when there is a ``key``; with ``require_signed``
+        and no key every batch is refused, ``refused_no_key``).
 
     """
 
     def __init__(self, config=OnlineConfig(), checkpoint_in='', checkpoint_out='',
-                 on_publish=None, log=None, epoch=None):
+                 on_publish=None, log=None, epoch=None, key=None, require_signed=None):
         config.validate()
         self.config = config
         self.on_publish = on_publish
@@ -302,10 +360,17 @@ class OnlineTrainer:
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
                          'out_of_bounds_rows': 0, 'training_errors': 0, 'nonfinite_losses': 0,
                          'restored': 0, 'save_errors': 0, 'published': 0,
-                         'guard_skipped': 0}
+                         'guard_skipped': 0, 'actors_evicted': 0,
+                         **{f'refused_{kind}': 0 for kind in REFUSALS}}
         self.last_error = ''
         self.bag_reports = []
-        self.actors = {}  # actor id -> ActorCounts
+        self.key = key
+        self.require_signed = (key is not None) if require_signed is None else \
+            bool(require_signed)
+        self.max_actors = int(config.max_actors)
+        self.max_age = float(config.transitions_max_age)
+        self.actors = OrderedDict()  # actor id -> ActorCounts, least recently seen first
+        self._lost_evicted = 0  # batches lost by actors no longer in the table
         self.unlabelled_batches = 0
         self._good = None
         self._snapshot()
@@ -383,29 +448,65 @@ class OnlineTrainer:
         return True
 
     # ------------------------------------------------------------------ transitions in
-    def add_message(self, data, dims):
+    def add_message(self, data, dims, now_ns=None):
         """
-        Validate one transition message (data, dims) and store its good rows.
+        Admit one transition message (data, dims) and store its good rows.
 
-        Returns (accepted, reason): a message with a bad layout is rejected as a whole
-        (counted in ``rejected``); rows that are non-finite or out of bounds are dropped and
-        counted, the others stored (:meth:`add_rows`).
+        Returns (accepted, reason).  Refused as a whole (counted in ``rejected`` and, for the
+        admission checks of the module docstring, in ``refused_<kind>``): a bad layout; with
+        ``require_signed`` a batch without a valid MAC under ``key``, signed more than
+        ``transitions_max_age`` s from ``now_ns`` (ns since 1970, default now), without a
+        source, or not moving its source forward (:meth:`ActorCounts.refusal`).  Rows that
+        are non-finite or out of bounds are dropped and counted, the others stored
+        (:meth:`add_rows`).
         """
+        stamp = None
         try:
+            if self.require_signed:
+                if self.key is None:
+                    return self._refuse('no_key', 'no key to check transition batches')
+                dims, stamp = verify_transitions(self.key, data, dims)
+                late = check_age(stamp, time.time_ns() if now_ns is None else now_ns,
+                                 self.max_age)
+                if late:
+                    return self._refuse('expired', f'transition batch {late}')
+            else:
+                dims, _ = split_transition_auth(dims)  # unchecked without a key
             rows = unpack_all_transitions(data, dims)
             source = transition_source(dims)
+        except AuthError as exc:
+            return self._refuse('unsigned' if 'unsigned' in str(exc) else 'bad_mac', str(exc))
         except (ValueError, TypeError) as exc:
             self.counters['rejected'] += 1
-            return False, str(exc)
-        self.counters['accepted'] += 1
+            return False, str(exc)[:300]
         if source is None:
+            if self.require_signed:
+                return self._refuse('unlabelled', 'signed batch without a source dim')
             self.unlabelled_batches += 1
         else:
             actor, session, seq = source
-            self.actors.setdefault(actor, ActorCounts()).add(session, seq, rows.shape[0])
+            counts = self.actors.get(actor)
+            if counts is not None:
+                why = counts.refusal(session, seq, stamp)
+                if why:
+                    return self._refuse('replayed', f'actor {actor[:80]!r}: {why[:200]}')
+                self.actors.move_to_end(actor)
+            else:
+                counts = self.actors[actor] = ActorCounts()
+                while len(self.actors) > self.max_actors:
+                    self._lost_evicted += self.actors.popitem(last=False)[1].lost
+                    self.counters['actors_evicted'] += 1
+            counts.taken(session, seq, rows.shape[0], stamp)
+        self.counters['accepted'] += 1
         n = self.add_rows(rows)
         dropped = rows.shape[0] - n
         return True, f'{n} rows stored, {dropped} dropped' if dropped else f'{n} rows stored'
+
+    def _refuse(self, kind, reason):
+        """Count a refused batch (``rejected`` and ``refused_<kind>``); return (False, reason)."""
+        self.counters['rejected'] += 1
+        self.counters[f'refused_{kind}'] += 1
+        return False, f'refused ({kind}): {reason}'
 
     def add_rows(self, rows, holdout=True):
         """
@@ -719,7 +820,10 @@ class OnlineTrainer:
             'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
             'guard_nonfinite': self.guard_nonfinite, 'guard_last': last,
             'guard_pending': self.guard_pending, 'guard_check_s': self.guard_timing(),
-            'actors': self.actor_counts(), 'lost_batches': self.lost_batches(),
+            'actors': self.actor_counts(), 'actors_tracked': len(self.actors),
+            'actors_evicted': c['actors_evicted'],
+            'refused': {kind: c[f'refused_{kind}'] for kind in REFUSALS},
+            'lost_batches': self.lost_batches(),
             'unlabelled_batches': self.unlabelled_batches})
 
     def guard_timing(self):
@@ -729,13 +833,18 @@ class OnlineTrainer:
             return {}
         return {'last': t[-1], 'max': max(t), 'mean': sum(t) / len(t), 'checks': len(t)}
 
+    def recent_actors(self):
+        """Return [(actor id, ActorCounts)] of the :data:`STATUS_ACTORS` most recently seen."""
+        recent = list(self.actors.items())[-STATUS_ACTORS:]
+        return sorted(recent)
+
     def actor_counts(self):
-        """Return {actor id: counters of :class:`ActorCounts`}."""
-        return {actor: counts.to_dict() for actor, counts in sorted(self.actors.items())}
+        """Return {actor id: counters of :class:`ActorCounts`} (the most recently seen)."""
+        return {actor: counts.to_dict() for actor, counts in self.recent_actors()}
 
     def lost_batches(self):
         """Return the batches lost over all actors (from sequence gaps)."""
-        return sum(counts.lost for counts in self.actors.values())
+        return self._lost_evicted + sum(counts.lost for counts in self.actors.values())
 
     def health(self):
         """Return (level, message): 0 OK, 1 WARN (inputs dropped or saves failed), 2 ERROR."""
@@ -762,7 +871,7 @@ class OnlineTrainer:
         values.update(self.counters)
         values.update({'actors': len(self.actors), 'lost_batches': self.lost_batches(),
                        'unlabelled_batches': self.unlabelled_batches})
-        for actor, counts in sorted(self.actors.items()):
+        for actor, counts in self.recent_actors():
             for key in ('batches', 'rows', 'lost', 'sessions'):
                 values[f'actor {actor} {key}'] = getattr(counts, key)
         return values

@@ -1,19 +1,42 @@
 """
-Authenticated, sane actor weights: key files, the weight MAC and the controller's gate.
+Authenticated, sane actor weights and learning data: key files, the MACs and the gates.
 
 No rclpy, no torch.  DDS Security (SROS2) is not available in the Fast DDS wheels this package
-runs on, so a weight message proves its origin with a keyed MAC: HMAC-SHA256 (Python's
-:mod:`hmac`, RFC 2104) with a key file that the trainer and the controllers share.
+runs on, so a weight message and a transition batch prove their origin with a keyed MAC:
+HMAC-SHA256 (Python's :mod:`hmac`, RFC 2104) with a key file that the trainer and the
+controllers share.  doc/threat_model.md says what this covers and what it does not.
 
-**The MAC** covers, in this order (:func:`weights_mac`): a domain string, the trainer's id,
-its epoch (a run counter, ns since 1970 at the trainer's start), the weight layout (the
-(label, size, stride) of every block, JSON) and the flat weight vector (float64 little-endian
-bytes; the vector holds the version in ``data[2]``).  It travels in one extra
-``MultiArrayDimension`` after the weight blocks (:func:`sign_layout`)::
+**The weight MAC** covers, in this order (:func:`weights_mac`): a domain string, the trainer's
+id, its epoch (a run counter, ns since 1970 at the trainer's start), the time of signing (ns
+since 1970, the trainer's clock), the weight layout (the (label, size, stride) of every block,
+JSON) and the flat weight vector (float64 little-endian bytes; the vector holds the version in
+``data[2]``).  It travels in one extra ``MultiArrayDimension`` after the weight blocks
+(:func:`sign_layout`)::
 
-    label  = 'auth:hmac-sha256:v1;trainer=<id>;epoch=<epoch>;mac=<64 hex digits>'
+    label  = 'auth:hmac-sha256:v2;trainer=<id>;epoch=<epoch>;time=<ns>;mac=<64 hex digits>'
     size   = 0
     stride = len(data)
+
+**Freshness**: the trainer re-signs its latched weights with the current time every second
+(its ``weights_heartbeat``), and the gate takes only weights signed within ``max_age``
+(:data:`MAX_AGE_S` = 30 s) of the controller's own clock (:meth:`WeightGate.check`), so a
+genuine message of an older trainer run (a bag holds them) cannot start a controller.  A
+signed time, rather than a challenge the trainer must answer, because it needs no topic back
+to the trainer, works for any number of controllers joining late (a latched message answers
+them all) and keeps the trainer's publishing independent of who listens; its price is that the
+hosts' clocks must agree within the window (one host: always; several: NTP/chrony).
+
+**The transition MAC** (:func:`sign_transitions`, :func:`verify_transitions`) is the same
+HMAC-SHA256 under the same key with another domain string (so neither MAC can stand for the
+other), over the time of sending, the batch's layout (which holds its source label
+'actor=<id>;session=<s>;seq=<n>', :mod:`.live`) and its rows; it travels in a fourth dim::
+
+    label  = 'auth:hmac-sha256:t1;time=<ns>;mac=<64 hex digits>'
+    size   = 0
+    stride = len(data)
+
+The trainer checks the MAC, the time against its clock and the sequence numbers per source
+(:class:`.online.SourceBook`).
 
 **Keys** (:func:`load_key`): a text file holding at least 32 random bytes as hex (64 or more
 hex digits; whitespace ignored), readable by the user only (0600).  ``weights_key --output
@@ -26,7 +49,8 @@ need the same file copied to each.
 **The gate** (:class:`WeightGate`), in the controller, takes a candidate only if, cheapest
 checks first: its size fits the controller's own network (:meth:`WeightGate.check`), it
 carries a valid MAC under the controller's key (or, only with ``allow_unsigned`` and no key,
-no MAC at all), its (epoch, version) is newer than the last accepted (a new epoch — a
+no MAC at all), it was signed within ``max_age`` of the controller's clock, its (epoch,
+version) is newer than the last accepted (a new epoch — a
 restarted trainer — may restart the version count; an old or equal one is refused), it is a
 valid weight vector of the same network shape and input transform (none, clip or tanh), its
 a_max does not exceed the controller's and
@@ -45,17 +69,25 @@ from dataclasses import dataclass
 import hashlib
 import hmac
 import json
+import math
 import os
 import re
+import time
 
 import numpy as np
 
 from .compensator import ActorWeights, NumpyActors, OBS_DIM, WeightError
 
 #: Scheme of the auth dim's label (changing the MAC's content changes the version).
-AUTH_SCHEME = 'auth:hmac-sha256:v1'
+AUTH_SCHEME = 'auth:hmac-sha256:v2'
 #: Domain separation string, first in the MAC's input.
-MAC_DOMAIN = b'nnftsmc_ros actor weights v1\0'
+MAC_DOMAIN = b'nnftsmc_ros actor weights v2\0'
+#: Scheme of a transition batch's auth dim.
+TRANSITION_SCHEME = 'auth:hmac-sha256:t1'
+#: Domain separation string of the transition MAC.
+TRANSITION_DOMAIN = b'nnftsmc_ros transitions v1\0'
+#: Default largest |receiver's clock - signing time| of a weight message or batch taken, s.
+MAX_AGE_S = 30.0
 #: Shortest key, bytes.
 MIN_KEY_BYTES = 32
 #: Largest |parameter| of an actor the controller takes (trained actors hold O(1) values).
@@ -67,8 +99,9 @@ MAX_CHANGE = 0.5
 #: that a change beyond ``max_change`` may bring.
 U_STAR_SLACK = 0.05
 _ID = re.compile(r'^[A-Za-z0-9_./-]{1,64}$')
-_LABEL = re.compile(r'^auth:hmac-sha256:v1;trainer=([A-Za-z0-9_./-]{1,64});epoch=(\d{1,20});'
-                    r'mac=([0-9a-f]{64})$')
+_LABEL = re.compile(r'^auth:hmac-sha256:v2;trainer=([A-Za-z0-9_./-]{1,64});epoch=(\d{1,20});'
+                    r'time=(\d{1,20});mac=([0-9a-f]{64})$')
+_TLABEL = re.compile(r'^auth:hmac-sha256:t1;time=(\d{1,20});mac=([0-9a-f]{64})$')
 
 
 class AuthError(WeightError):
@@ -145,55 +178,122 @@ def _dims_json(dims):
     return json.dumps([[str(a), int(b), int(c)] for a, b, c in dims], separators=(',', ':'))
 
 
-def weights_mac(key, data, dims, trainer_id, epoch):
-    """Return the HMAC-SHA256 hex digest of a weight vector, its layout, trainer and epoch."""
+def _mac(key, domain, header, data, dims):
+    """Return HMAC-SHA256 hex of domain, header (str), layout JSON and float64 LE data."""
     data = np.ascontiguousarray(np.asarray(data, dtype='<f8'))
-    m = hmac.new(key, MAC_DOMAIN, hashlib.sha256)
-    m.update(f'{trainer_id}\0{int(epoch)}\0'.encode())
+    m = hmac.new(key, domain, hashlib.sha256)
+    m.update(header.encode())
     m.update(_dims_json(dims).encode() + b'\0')
     m.update(data.tobytes())
     return m.hexdigest()
 
 
-def sign_layout(key, data, dims, trainer_id, epoch):
-    """Return ``dims`` with the auth dim appended (module docstring)."""
+def _now_ns(now_ns):
+    return time.time_ns() if now_ns is None else int(now_ns)
+
+
+def weights_mac(key, data, dims, trainer_id, epoch, stamp_ns):
+    """Return the HMAC-SHA256 hex digest of a weight vector, its layout, trainer, epoch, time."""
+    return _mac(key, MAC_DOMAIN, f'{trainer_id}\0{int(epoch)}\0{int(stamp_ns)}\0', data, dims)
+
+
+def sign_layout(key, data, dims, trainer_id, epoch, stamp_ns=None):
+    """Return ``dims`` with the auth dim appended, signed at ``stamp_ns`` (default: now)."""
     if not _ID.match(str(trainer_id)):
         raise ValueError(f'trainer id {trainer_id!r}: 1-64 of A-Z a-z 0-9 _ . / -')
     if int(epoch) < 0:
         raise ValueError(f'epoch must be >= 0, got {epoch!r}')
-    digest = weights_mac(key, data, dims, trainer_id, epoch)
-    label = f'{AUTH_SCHEME};trainer={trainer_id};epoch={int(epoch)};mac={digest}'
+    stamp_ns = _now_ns(stamp_ns)
+    digest = weights_mac(key, data, dims, trainer_id, epoch, stamp_ns)
+    label = f'{AUTH_SCHEME};trainer={trainer_id};epoch={int(epoch)};time={stamp_ns};mac={digest}'
     return list(dims) + [(label, 0, int(np.asarray(data).size))]
 
 
 def split_auth(dims):
-    """Return (weight dims, (trainer, epoch, mac) or None) of a received layout."""
+    """Return (weight dims, (trainer, epoch, time ns, mac) or None) of a received layout."""
     dims = list(dims)
     if dims and str(dims[-1][0]).startswith('auth:'):
         label = str(dims[-1][0])
         match = _LABEL.match(label)
         if match is None:
-            raise AuthError(f'malformed auth label {label[:120]!r}')
-        return dims[:-1], (match.group(1), int(match.group(2)), match.group(3))
+            raise AuthError(f'malformed auth label {label[:120]!r} (expected '
+                            f"'{AUTH_SCHEME};trainer=..;epoch=..;time=..;mac=..')")
+        return dims[:-1], (match.group(1), int(match.group(2)), int(match.group(3)),
+                           match.group(4))
     return dims, None
 
 
 def verify(key, data, dims):
     """
-    Return (weight dims, trainer, epoch) of a signed weight message; AuthError if it is not.
+    Return (weight dims, trainer, epoch, time ns) of a signed weight message; AuthError if not.
 
-    The MAC is compared in constant time (:func:`hmac.compare_digest`).
+    The MAC is compared in constant time (:func:`hmac.compare_digest`).  The time is the
+    signer's; :meth:`WeightGate.check` compares it with the receiver's clock.
     """
     weight_dims, auth = split_auth(dims)
     if auth is None:
         raise AuthError('unsigned weights (no auth dim)')
-    trainer, epoch, digest = auth
+    trainer, epoch, stamp, digest = auth
     if int(dims[-1][2]) != int(np.asarray(data).size):
         raise AuthError('auth dim does not match the vector size')
-    want = weights_mac(key, data, weight_dims, trainer, epoch)
+    want = weights_mac(key, data, weight_dims, trainer, epoch, stamp)
     if not hmac.compare_digest(want, digest):
         raise AuthError(f'bad MAC (wrong key, or weights altered) from trainer {trainer!r}')
-    return weight_dims, trainer, epoch
+    return weight_dims, trainer, epoch, stamp
+
+
+def sign_transitions(key, data, dims, stamp_ns=None):
+    """Return the layout ``dims`` of a transition batch with its auth dim appended."""
+    stamp_ns = _now_ns(stamp_ns)
+    digest = _mac(key, TRANSITION_DOMAIN, f'{stamp_ns}\0', data, dims)
+    return list(dims) + [(f'{TRANSITION_SCHEME};time={stamp_ns};mac={digest}', 0,
+                          int(np.asarray(data).size))]
+
+
+def split_transition_auth(dims):
+    """Return (batch dims, (time ns, mac) or None) of a transition layout; AuthError if bad."""
+    dims = list(dims)
+    if dims and str(dims[-1][0]).startswith('auth:'):
+        label = str(dims[-1][0])
+        match = _TLABEL.match(label)
+        if match is None:
+            raise AuthError(f'malformed transition auth label {label[:120]!r}')
+        return dims[:-1], (int(match.group(1)), match.group(2))
+    return dims, None
+
+
+def verify_transitions(key, data, dims):
+    """
+    Return (batch dims, time ns) of a signed transition batch; AuthError if it is not.
+
+    The MAC covers the time, the layout (with the source label) and the rows.
+    """
+    batch_dims, auth = split_transition_auth(dims)
+    if auth is None:
+        raise AuthError('unsigned transition batch (no auth dim)')
+    stamp, digest = auth
+    try:
+        size_ok = int(dims[-1][2]) == int(np.asarray(data).size)
+    except (TypeError, ValueError):
+        size_ok = False
+    if not size_ok:
+        raise AuthError('auth dim does not match the batch size')
+    try:
+        want = _mac(key, TRANSITION_DOMAIN, f'{stamp}\0', data, batch_dims)
+    except (TypeError, ValueError) as exc:
+        raise AuthError(f'unreadable transition layout: {exc}') from None
+    if not hmac.compare_digest(want, digest):
+        raise AuthError('bad MAC (wrong key, or batch altered)')
+    return batch_dims, stamp
+
+
+def check_age(stamp_ns, now_ns, max_age_s):
+    """Return None if ``stamp_ns`` is within ``max_age_s`` of ``now_ns``, else the reason."""
+    age = (int(now_ns) - int(stamp_ns)) / 1e9
+    if abs(age) <= float(max_age_s):
+        return None
+    return (f'signed {age:.1f} s ' + ('ago' if age > 0 else 'in the future')
+            + f' (more than {float(max_age_s):g} s from this clock)')
 
 
 def _transform(weights):
@@ -234,11 +334,14 @@ class WeightGate:
         from the running actor's on the recent states; inf: no check.
     max_parameter : float
         Largest |parameter| accepted.
+    max_age : float
+        Largest |controller's clock - signing time| (s) of signed weights taken; inf: no
+        check (unsigned weights carry no time).
 
     """
 
     def __init__(self, reference, key=None, allow_unsigned=False, trainer_id='',
-                 max_change=MAX_CHANGE, max_parameter=MAX_PARAMETER):
+                 max_change=MAX_CHANGE, max_parameter=MAX_PARAMETER, max_age=MAX_AGE_S):
         self.reference = reference
         self.layout = ActorWeights.expected_layout(reference.obs_dim, *reference.hidden,
                                                    reference.act_dim,
@@ -251,6 +354,7 @@ class WeightGate:
         self.trainer_id = str(trainer_id or '')
         self.max_change = float(max_change)
         self.max_parameter = float(max_parameter)
+        self.max_age = float(max_age)
         self.last = None  # (epoch, version) of the last accepted weights
         self.trainer = None
         self.ready = False
@@ -260,14 +364,16 @@ class WeightGate:
         self.counts[kind] = self.counts.get(kind, 0) + 1
         return Verdict(None, reason, kind)
 
-    def check(self, data, dims, recent=None, running=None, u_star=None):
+    def check(self, data, dims, recent=None, running=None, u_star=None, now_ns=None):
         """
         Return a :class:`Verdict` on (data, dims) of a weight message.
 
         ``recent`` are the raw features (n, 2 obs_dim) of the last states the controller saw,
         ``running`` the :class:`ActorWeights` in use (the reference of the action check; it
         applies once ``ready``, i.e. after the first accepted weights), ``u_star`` (n, 2) the
-        hindsight needed compensation of those states (normalised), if known.
+        hindsight needed compensation of those states (normalised), if known; ``now_ns`` the
+        controller's clock (ns since 1970; default: now), against which the signing time is
+        checked.
         """
         try:
             data = np.asarray(data, dtype=np.float64).ravel()
@@ -282,14 +388,14 @@ class WeightGate:
         try:
             weight_dims, auth = split_auth(dims)
             if self.key is not None:
-                weight_dims, trainer, epoch = verify(self.key, data, dims)
+                weight_dims, trainer, epoch, stamp = verify(self.key, data, dims)
             elif not self.allow_unsigned:
                 return self._refuse('no_key', 'no weights key configured and unsigned '
                                     'weights not allowed')
             elif auth is not None:
                 return self._refuse('no_key', 'signed weights but no key to check them')
             else:
-                trainer, epoch = None, None
+                trainer, epoch, stamp = None, None, None
         except AuthError as exc:
             kind = 'unsigned' if 'unsigned' in str(exc) else 'bad_mac'
             return self._refuse(kind, str(exc))
@@ -310,6 +416,11 @@ class WeightGate:
                                         f'{self.last[1]} of the same trainer run')
             elif order[0] < self.last[0]:
                 return self._refuse('stale', f'epoch {epoch} older than {self.last[0]}')
+        if epoch is not None and math.isfinite(self.max_age):
+            late = check_age(stamp, _now_ns(now_ns), self.max_age)
+            if late:
+                return self._refuse('expired', f'weights of trainer {trainer!r} (epoch {epoch}) '
+                                    + late)
         if weights.hidden != self.reference.hidden or weights.obs_dim != self.reference.obs_dim:
             return self._refuse('shape', f'network {weights.hidden} != {self.reference.hidden}')
         ref = self.reference

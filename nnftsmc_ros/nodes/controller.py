@@ -10,6 +10,13 @@ rad, dq_d rad/s, the state's stamp) and ``~/state`` (:data:`STATE_LAYOUT`; not w
 is latched).  Rejected states get no answer (counted, a throttled warning); a latched fault
 answers zero torque until ``~/reset``.  ``/diagnostics`` every ``diagnostics_period`` s
 (steady clock) and at once when a fault latches.
+
+``done_topic`` (latched std_msgs/Bool, anyone on the domain may publish it) ends a run only at
+the scenario's end time, read from the simulator's own stamps: a ``true`` counts once this
+controller has answered a state of tick >= the scenario's steps in the current episode; one
+that comes earlier (a forged one, or the real one overtaking the final state) waits for that
+state (``done_early`` counts them), and ``false`` (arm_sim's reset) cancels it
+(doc/threat_model.md).
 """
 
 import time
@@ -68,6 +75,10 @@ class Controller(Node):
                      'exit_on_done'):
             setattr(self, name, settings[name])
         self.stop_requested = False
+        self._end_tick = scenario.steps  # the final state's tick (arm_sim's stamp N dt)
+        self._end_episode = None  # counters['episodes'] when the end tick was answered
+        self._done_pending = False
+        self.done_early = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = stream_qos(settings['publisher_depth'] or settings['qos_depth'])
@@ -175,6 +186,7 @@ class Controller(Node):
                              stamp_to_tick(stamp, self.dt_ns), stamp_ns, now_ns, msg.effort)
         if ans.kind == REJECTED:
             return self._warn(ans.reason.counter, ans.reason.text)
+        self._note_tick(ans.k)
         if ans.computed and self.link is not None:
             self.link.after_tick()
         if not self.reuse_messages:
@@ -207,9 +219,30 @@ class Controller(Node):
         self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 
     # ------------------------------------------------------------------ end of run, reset
-    def _on_done(self, msg):
-        if not msg.data:
+    def _note_tick(self, k):
+        """Note an answered tick; at the scenario's end time run a ``done`` that came early."""
+        if k < self._end_tick:
             return
+        self._end_episode = self.counters['episodes']
+        if self._done_pending:
+            self._done_pending = False
+            self._end_run()
+
+    def _on_done(self, msg):
+        """Follow ``done_topic``: end the run, but only at the scenario's end time."""
+        if not msg.data:
+            self._done_pending = False
+            return
+        if self._end_episode == self.counters['episodes']:
+            self._end_run()
+            return
+        self._done_pending = True
+        self.done_early += 1
+        self._warn('done_early', f'{self.done_early} done message(s) before the end of the '
+                   f'run (tick {self._end_tick} not answered yet): waiting for it')
+
+    def _end_run(self):
+        """The run has ended: log, write the record, stop with ``exit_on_done``."""
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
                                f'{self.counters}, {self.core.loop_summary()}')
         if self.record_file:

@@ -13,7 +13,9 @@ types only):
   reliable, transient local, depth 1, so a controller started later gets the latest): the flat
   weight vector of :meth:`nnftsmc_ros.learning.compensator.ActorWeights.to_flat` (version in
   ``data[2]``), signed with HMAC-SHA256 under the key of ``weights_key_file``
-  (:mod:`nnftsmc_ros.learning.weights_auth`; the key file is created if missing);
+  (:mod:`nnftsmc_ros.learning.weights_auth`; the key file is created if missing), and
+  re-signed with the current time every ``weights_heartbeat`` s, so that a controller
+  starting now gets weights signed within its ``weights_max_age``;
 - publishes ``~/status`` (std_msgs/String, strict JSON: NaN as null) after every training
   burst, and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``
   s: counters, version, epoch, phase, loss, rejected inputs, failed steps.
@@ -32,7 +34,8 @@ import time
 from nnftsmc_ros.learning.agent import DDPGConfig
 from nnftsmc_ros.learning.compensator import WeightError
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
-from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key
+from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key, \
+    MAX_AGE_S
 from nnftsmc_ros.names import EXECUTORS, TRAINER_NODE, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.drain import drain
@@ -56,6 +59,14 @@ PARAMETERS = {
     'weights_key_file': (default_key_path(), 'HMAC key shared with the controllers (created '
                          'if missing); empty: publish unsigned weights'),
     'trainer_id': (TRAINER_NODE, 'id of this trainer in the weight MAC'),
+    'weights_heartbeat': (5.0, 's between two re-signed publications of the latched weights '
+                          '(below the controllers\' weights_max_age)'),
+    'transitions_allow_unsigned': (False, 'take unsigned transition batches (anyone on the '
+                                   'DDS domain can then feed the trainer)'),
+    'transitions_max_age': (MAX_AGE_S, 'take only batches signed within this many s of this '
+                            'clock'),
+    'max_actors': (_C.max_actors, 'transition sources tracked at most (the least recently '
+                   'seen is dropped for a new one)'),
     'seed': (_C.seed, 'seed of the networks and of the replay sampling'),
     'buffer_size': (_C.buffer_size, 'replay capacity per joint (transitions)'),
     'batch_size': (_C.batch_size, 'minibatch size'),
@@ -127,7 +138,7 @@ class Trainer(Node):
                           target_noise=gp('target_noise'), q_normalise=bool(gp('q_normalise')),
                           logit_bound=gp('logit_bound'))
         ints = ('seed', 'buffer_size', 'batch_size', 'min_buffer', 'publish_every',
-                'warm_updates', 'critic_warmup', 'holdout_every', 'holdout_size')
+                'warm_updates', 'critic_warmup', 'holdout_every', 'holdout_size', 'max_actors')
         scenarios = gp('guard_scenarios')
         scenarios = [scenarios] if isinstance(scenarios, str) else list(scenarios or [])
         config = OnlineConfig(**{n: int(gp(n)) for n in ints}, guard=str(gp('guard')),
@@ -140,7 +151,8 @@ class Trainer(Node):
                               guard_scenario_tolerance=float(gp('guard_scenario_tolerance')),
                               guard_metric_tolerance=float(gp('guard_metric_tolerance')),
                               guard_async=bool(gp('guard_async')),
-                              resume_newest=bool(gp('resume_newest')), ddpg=ddpg)
+                              resume_newest=bool(gp('resume_newest')),
+                              transitions_max_age=float(gp('transitions_max_age')), ddpg=ddpg)
         config.validate()  # ValueError (one line) on a bad parameter
         self.key, self.trainer_id = None, str(gp('trainer_id'))
         key_file = gp('weights_key_file')
@@ -154,8 +166,17 @@ class Trainer(Node):
         self._last_warn = 0.0
         self.weights_pub = self.create_publisher(Float64MultiArray, gp('weights_topic'),
                                                  latched_qos())
+        unsigned = bool(gp('transitions_allow_unsigned'))
+        if unsigned:
+            self.get_logger().warning('transitions_allow_unsigned: unsigned transition batches '
+                                      'are taken (anyone on the DDS domain can feed them)')
+        elif self.key is None:
+            self.get_logger().warning('no key: every transition batch is refused (set '
+                                      'weights_key_file, or transitions_allow_unsigned)')
         self.core = OnlineTrainer(config, gp('checkpoint_in'), gp('checkpoint_out'),
-                                  on_publish=self._publish, log=self._log)
+                                  on_publish=self._publish, log=self._log, key=self.key,
+                                  require_signed=not unsigned)
+        self._last_weights = None
         self.status_pub = self.create_publisher(String, '~/status', 10)
         self.diag_pub = create_diagnostics_publisher(self)
         # Deep enough for a fleet: at N = 8 actors on 2 cores a depth of 100 overflowed while
@@ -173,15 +194,29 @@ class Trainer(Node):
         self.timer = self.create_timer(float(gp('timer_period')), self._on_timer)
         self.status_timer = self.create_timer(max(0.01, float(gp('diagnostics_period'))),
                                               self._on_status)
+        heartbeat = float(gp('weights_heartbeat'))
+        if self.key is not None and heartbeat > 0.0:
+            self.heartbeat_timer = self.create_timer(heartbeat, self._on_heartbeat)
         self.core.publish()
 
     def _log(self, level, text):
         getattr(self.get_logger(), level)(text)
 
     def _publish(self, weights):
+        """Publish weights signed now (the MAC covers the time: weights_auth)."""
+        self._last_weights = weights
         self.weights_pub.publish(weights_to_msg(weights, key=self.key,
                                                 trainer_id=self.trainer_id,
                                                 epoch=self.core.epoch))
+
+    def _on_heartbeat(self):
+        """Re-sign the published weights with the current time (controllers' freshness)."""
+        if self._last_weights is not None:
+            try:
+                self._publish(self._last_weights)
+            except Exception:  # noqa: B902 - rclpy's RCLError once the context is shut down
+                if self.context.ok():
+                    raise
 
     def _on_transitions(self, msg):
         """Hand this and every other waiting transition batch to the OnlineTrainer."""

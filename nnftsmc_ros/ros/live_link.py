@@ -14,14 +14,20 @@ The controller's half of the live learning loop, as a helper any node can own.
   (``layout.dim[2]`` = 'actor=<id>;session=<s>;seq=<n>'): the ``actor_id`` parameter (empty:
   the node's fully qualified name, e.g. ``/arm0/controller``), this link's session (its start
   time, ns) and the batch's sequence number 0, 1, 2, ... so that the trainer counts lost
-  batches per actor;
+  batches per actor and refuses replayed ones; with a key, every batch is signed
+  (``layout.dim[3]``: the time of sending and HMAC-SHA256 under the key of
+  ``weights_key_file``, :func:`nnftsmc_ros.learning.weights_auth.sign_transitions`), and a
+  trainer with the key takes only signed batches;
 - subscribes ``/ddpg/actor_weights`` (transient local) and swaps weights that pass the
   :class:`nnftsmc_ros.learning.weights_auth.WeightGate` into the compensator in the
   subscription callback, i.e. between two ticks of a single-threaded executor, with one
   reference assignment.  The gate takes only weights with a valid HMAC-SHA256 under the key of
   ``weights_key_file`` (or, with an empty ``weights_key_file`` and
   ``weights_allow_unsigned: true``, unsigned ones), a newer (epoch, version) than the last
-  accepted, the shape and at most the a_max of the compensator the node was configured with,
+  accepted, signed within ``weights_max_age`` [30 s] of this node's clock (the trainer
+  re-signs its latched weights every few seconds, so an old genuine message, e.g. from a bag,
+  cannot start a controller), the shape and at most the a_max of the compensator the node
+  was configured with,
   no parameter above 1e4, and, once it runs authenticated weights, actions on the last
   ``weights_check_states`` observed states that are finite and, per joint, within
   ``weights_max_change`` (RMS, normalised) of the running actor's, or no further from the
@@ -33,7 +39,8 @@ The controller's half of the live learning loop, as a helper any node can own.
   states before (it would run the configured checkpoint, not the trainer's actor).
 
 The parameters ``actor_id``, ``weights_key_file``, ``weights_allow_unsigned``,
-``weights_trainer_id``, ``weights_max_change`` and ``weights_check_states`` are declared on
+``weights_trainer_id``, ``weights_max_change``, ``weights_max_age`` and
+``weights_check_states`` are declared on
 the node (if it has not declared them).  A key file that does not exist yet (the trainer
 creates the default one) is looked for again on every weight message.  If the trainer dies
 nothing happens here: no weights arrive, the actor in use stays.
@@ -44,7 +51,7 @@ import time
 
 from nnftsmc_ros.learning.live import pack_transitions, source_label, TransitionRecorder
 from nnftsmc_ros.learning.weights_auth import (AuthError, default_key_path, load_key,
-                                               MAX_CHANGE, Verdict, WeightGate)
+                                               MAX_AGE_S, MAX_CHANGE, Verdict, WeightGate)
 from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.messages import msg_to_flat
 from nnftsmc_ros.ros.qos import latched_qos
@@ -66,6 +73,8 @@ PARAMETERS = {
     'weights_max_change': (MAX_CHANGE, 'learn_online: largest RMS change (normalised action, '
                            'per joint) of a new actor on the recent states; inf: no check'),
     'weights_check_states': (200, 'learn_online: recent states the new actor is checked on'),
+    'weights_max_age': (MAX_AGE_S, 'learn_online: take only weights signed within this many s '
+                        "of this node's clock (the trainer re-signs them every few s)"),
 }
 
 
@@ -94,7 +103,7 @@ class LiveLink:
         Transitions per message (0: do not record or send, only receive weights).
     exploration_sigma : float
         Std of the exploration noise of eq. 27 (normalised action); 0 at deployment.
-    key_file, allow_unsigned, trainer_id, max_change, check_states, actor_id
+    key_file, allow_unsigned, trainer_id, max_change, check_states, actor_id, max_age
         Override the node parameters ``weights_*`` and ``actor_id`` (None: use them).
 
     """
@@ -102,7 +111,7 @@ class LiveLink:
     def __init__(self, node, compensator, send_every=100, exploration_sigma=0.0, seed=None,
                  transitions_topic=TRANSITIONS_TOPIC, weights_topic=WEIGHTS_TOPIC,
                  key_file=None, allow_unsigned=None, trainer_id=None, max_change=None,
-                 check_states=None, actor_id=None):
+                 check_states=None, actor_id=None, max_age=None):
         self.node = node
         self.compensator = compensator
         compensator.set_exploration(exploration_sigma, seed)
@@ -122,7 +131,8 @@ class LiveLink:
             compensator.weights, None, bool(_parameter(node, 'weights_allow_unsigned',
                                                        allow_unsigned)),
             str(_parameter(node, 'weights_trainer_id', trainer_id)),
-            float(_parameter(node, 'weights_max_change', max_change)))
+            float(_parameter(node, 'weights_max_change', max_change)),
+            max_age=float(_parameter(node, 'weights_max_age', max_age)))
         n = max(0, int(_parameter(node, 'weights_check_states', check_states)))
         self._recent = np.zeros((n, 10))
         self._n_recent = 0
@@ -200,7 +210,7 @@ class LiveLink:
         return self._recent[:min(self._n_recent, self._recent.shape[0])], None
 
     def flush(self):
-        """Publish the transitions recorded since the last message (if any)."""
+        """Publish the transitions recorded since the last message (signed with the key)."""
         self._ticks = 0
         if self.recorder is None:
             return
@@ -209,7 +219,8 @@ class LiveLink:
             return
         n = self._recent.shape[0]
         self._recent_rows = np.concatenate((self._recent_rows, rows))[-n:] if n else rows[:0]
-        data, dims = pack_transitions(rows, self.actor_id, self.seq, self.session)
+        data, dims = pack_transitions(rows, self.actor_id, self.seq, self.session,
+                                      key=self.gate.key)
         msg = self._msg
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in dims]
         msg.data = data.tolist()
