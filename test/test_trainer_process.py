@@ -126,8 +126,11 @@ def test_trainer_process_survives_1e300_transitions_and_trains_on(ros, tmp_path)
         assert ros.spin_until(lambda: got and pub.get_subscription_count(), timeout=60.0), (
             (tmp_path / 'trainer.log').read_text())
 
-        def send(rows):
-            data, dims = pack_transitions(rows)
+        seq = []
+
+        def send(rows):  # signed: a trainer with a key takes nothing else
+            seq.append(len(seq))
+            data, dims = pack_transitions(rows, 'peer', seq[-1], 's', key=key)
             msg = Float64MultiArray()
             msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c)
                               for a, b, c in dims]

@@ -498,6 +498,8 @@ class OnlineTrainer:
                     self.counters['actors_evicted'] += 1
             counts.taken(session, seq, rows.shape[0], stamp)
         self.counters['accepted'] += 1
+        if rows.shape[0] == 0:
+            return True, '0 rows stored'
         n = self.add_rows(rows)
         dropped = rows.shape[0] - n
         return True, f'{n} rows stored, {dropped} dropped' if dropped else f'{n} rows stored'
