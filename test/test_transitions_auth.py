@@ -125,3 +125,32 @@ def test_weight_gate_takes_only_fresh_signatures():
     again = gate.check(data, sign_layout(KEY, data, dims, 'trainer', 5, now), now_ns=now)
     assert again.kind == 'duplicate'  # the trainer's heartbeat: the same version re-signed
     assert verify(KEY, data, sign_layout(KEY, data, dims, 'trainer', 5, 42))[3] == 42
+
+
+def test_own_rows_bound_what_a_poisoning_source_moves():
+    """
+    guard_own_rows: rows of the trainer's own rollouts, which no source feeds, judge too.
+
+    A source holding the key sends the shipped actor's rows with u* shifted by +0.6: the
+    plain bc guard (held-out rows of the same stream) publishes the poisoned actors, the
+    own rows refuse them; honest rows are still published.
+    """
+    from nnftsmc_ros.tools.poison_probe import episode_rows, poison
+    honest = episode_rows(steps=1500)
+    small = dict(min_buffer=500, batch_size=64, publish_every=50, warm_updates=400,
+                 critic_warmup=100, guard_draws=2, guard_window=0.5)
+
+    def run(rows, own):
+        t = OnlineTrainer(OnlineConfig(guard_own_rows=own, **small),
+                          checkpoint_in=default_checkpoint_path(), key=KEY)
+        for k in range(0, len(rows), 500):
+            assert t.add_message(*pack_transitions(rows[k:k + 500], 'a', k, 's', key=KEY))[0]
+        t.train_steps(400)
+        return t
+    poisoned = poison(honest, 0.6)
+    assert sum(run(poisoned, own=False).guard_accepted) >= 2  # main's guard: published
+    guarded = run(poisoned, own=True)
+    assert guarded.guard_accepted == [0, 0] and sum(guarded.guard_rejected) >= 2
+    assert guarded.version == guarded.base_version
+    assert guarded.guard_log[-1]['j1']['own_rms'] > guarded.own_rows_start[0] + 0.05
+    assert sum(run(honest, own=True).guard_accepted) >= 1

@@ -193,6 +193,27 @@ def guard_scenarios(config):
     return scenarios
 
 
+def record_rows(weights, scenarios, design, gains=None, every=10):
+    """
+    Return transition rows (n, 24) of headless rollouts of ``weights`` on ``scenarios``.
+
+    Every ``every``-th tick of each rollout (:class:`.live.TransitionRecorder`, u* with the
+    gains of ``design``), law gains ``gains`` (default: training's).  The trainer's own
+    held-out rows (:class:`.online.OnlineTrainer`, ``guard_own_rows``): their u* is that of
+    simulated plants, which no transition source can feed.
+    """
+    from .live import ROW, TransitionRecorder
+    out = []
+    for sc in scenarios:
+        law = build_law(sc, 'ddpg_nnftsmc', dict(LAW_GAINS if gains is None else gains))
+        rec = TransitionRecorder(Compensator(weights, law.nominal, sc.dt), design)
+        law.set_compensator(rec)
+        with np.errstate(all='ignore'):
+            run_episode(sc, law)
+        out.append(rec.drain()[::max(1, int(every))])
+    return np.concatenate(out) if out else np.zeros((0, ROW))
+
+
 @dataclass
 class Evaluation:
     """Closed-loop scores of one actor pair on the guard scenarios."""

@@ -47,10 +47,12 @@ import time
 import numpy as np
 
 from .agent import DDPGAgent, DDPGConfig
-from .closed_loop_guard import ClosedLoopConfig, ClosedLoopGuard, Decision, Evaluation
+from .closed_loop_guard import (ClosedLoopConfig, ClosedLoopGuard, Decision, Evaluation,
+                                guard_scenarios, record_rows)
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
-from .live import (add_rows_to_buffers, check_rows, ROW, transition_source,
+from .compensator import normalise_features
+from .live import (add_rows_to_buffers, check_rows, ROW, split_rows, transition_source,
                    unpack_all_transitions)
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
@@ -62,6 +64,9 @@ from ..names import GUARDS
 #: Actors listed in ``~/status`` and ``/diagnostics`` (the most recently seen); all of them
 #: are counted in ``actors_tracked``.
 STATUS_ACTORS = 32
+#: Largest rise (RMS per joint, normalised action) of a candidate's distance to the u* of the
+#: trainer's own held-out rows over the start actor's (``guard_own_rows``).
+OWN_ROWS_SLACK = 0.05
 #: Kinds of refused transition batches (``refused_<kind>`` counters).
 REFUSALS = ('no_key', 'unsigned', 'bad_mac', 'expired', 'replayed', 'unlabelled')
 
@@ -97,6 +102,7 @@ class OnlineConfig:
     guard_scenario_tolerance: float = _CLOSED_LOOP.scenario_tolerance
     guard_metric_tolerance: float = _CLOSED_LOOP.metric_tolerance
     guard_async: bool = False
+    guard_own_rows: bool = False
     resume_newest: bool = True
     max_actors: int = 256
     transitions_max_age: float = MAX_AGE_S
@@ -355,6 +361,10 @@ class OnlineTrainer:
         if self.guard == 'closed_loop':
             self.closed_loop = ClosedLoopGuard(config.closed_loop_config())
             self.guard_async = bool(config.guard_async)
+        self.own_rows = None  # per joint (Gamma, u*) of the trainer's own rollouts
+        self.own_rows_start = None  # the start actors' RMS distance to their u*
+        if config.guard_own_rows and self.guard in ('bc', 'q', 'both'):
+            self._record_own_rows(config)
         self.updates = 0
         self.last_loss = float('nan')
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
@@ -374,6 +384,26 @@ class OnlineTrainer:
         self.unlabelled_batches = 0
         self._good = None
         self._snapshot()
+
+    def _record_own_rows(self, config):
+        """Record the own held-out rows: rollouts of the start actors on the guard draws."""
+        rows = record_rows(self.weights(), guard_scenarios(config.closed_loop_config()),
+                           self.design)
+        rows = rows[check_rows(rows)[0]]
+        if not rows.shape[0]:
+            self._log('warning', 'guard_own_rows: no valid row from the rollouts')
+            return
+        obs, _, _, u_star = split_rows(rows)
+        self.own_rows = [(normalise_features(obs[:, j], self.scale, self.clip, self.squash),
+                          u_star[:, j:j + 1]) for j in range(2)]
+        self.own_rows_start = [self.own_rms(j, self.published[j]) for j in range(2)]
+
+    def own_rms(self, j, actor=None):
+        """Return the RMS distance of joint j's actor to the u* of the own rows (nan: none)."""
+        if self.own_rows is None:
+            return float('nan')
+        obs, u_star = self.own_rows[j]
+        return math.sqrt(self.agents[j].actor_mse(obs, u_star, actor))
 
     # ------------------------------------------------------------------ versions, weights
     @property
@@ -607,13 +637,21 @@ class OnlineTrainer:
             fin = _finite_module(agent.actor) and not (len(self.holdout[j]) and not (
                 math.isfinite(mse_c) and math.isfinite(q_c)))
             bc_ok = not mse_c > mse_p * (1.0 + tol)  # nan (no held-out set): accept
+            if self.own_rows is not None:  # rows no transition source feeds
+                own = self.own_rms(j)
+                own_ok = not own > self.own_rows_start[j] + OWN_ROWS_SLACK
+                bc_ok = bc_ok and own_ok
+                entry_own = {'own_rms': own, 'own_rms_start': self.own_rows_start[j],
+                             'own_ok': own_ok}
+            else:
+                own_ok, entry_own = True, {}
             q_ok = not q_c < q_p - tol * abs(q_p)
             ok.append(fin and {'off': True, 'bc': bc_ok, 'closed_loop': True,
-                               'q': q_ok if critic_ready else bc_ok,
+                               'q': (q_ok and own_ok) if critic_ready else bc_ok,
                                'both': bc_ok and (q_ok or not critic_ready)}[self.guard])
             finite.append(fin)
             entry[f'j{j + 1}'] = {'mse': mse_c, 'mse_published': mse_p, 'q': q_c,
-                                  'q_published': q_p, 'accepted': bool(ok[-1])}
+                                  'q_published': q_p, 'accepted': bool(ok[-1]), **entry_own}
             if self.warm_actors is not None:
                 entry[f'j{j + 1}']['mse_warm_start'] = self.holdout_scores(
                     j, self.warm_actors[j])[0]

@@ -105,6 +105,9 @@ PARAMETERS = {
                                  'of each scenario and joint cost (caps any one regression)'),
     'guard_metric_tolerance': (_C.guard_metric_tolerance, 'closed_loop: relative slack of '
                                'each of E_s, E_v, TV per joint on the guard_scenarios files'),
+    'guard_own_rows': (True, 'bc, q, both: also refuse a candidate more than 0.05 RMS further '
+                       "than the start actor from the u* of the trainer's own rollouts (the "
+                       'start actor on the guard_draws scenarios: rows no source feeds)'),
     'guard_async': (True, 'closed_loop: roll out in a worker thread (ingestion goes on, '
                     'training waits for the verdict)'),
     'diagnostics_period': (1.0, 's between two /diagnostics messages'),
@@ -151,6 +154,7 @@ class Trainer(Node):
                               guard_scenario_tolerance=float(gp('guard_scenario_tolerance')),
                               guard_metric_tolerance=float(gp('guard_metric_tolerance')),
                               guard_async=bool(gp('guard_async')),
+                              guard_own_rows=bool(gp('guard_own_rows')),
                               resume_newest=bool(gp('resume_newest')),
                               transitions_max_age=float(gp('transitions_max_age')), ddpg=ddpg)
         config.validate()  # ValueError (one line) on a bad parameter
