@@ -245,3 +245,44 @@ def test_replay_is_recorded_identically(ros, rosbags_bag, tmp_path):
     assert [raw for _, raw in rows] == [js_bytes(i) for i in range(N)]
     gaps = np.diff([t for t, _ in rows]) / 1e6  # ms; recorded 10 ms apart
     assert abs(np.median(gaps) - 10.0) < 1.0, gaps
+
+
+def test_live_conflicts_message():
+    """No other publisher: no refusal; otherwise the topics, their nodes and the way out."""
+    from nnftsmc_ros.nodes.player import live_conflicts, namespaced
+    assert live_conflicts({'/joint_states': [], '/clock': []}) == ''
+    text = live_conflicts({'/joint_states': ['/arm_sim'], '/clock': ['/arm_sim', '/arm_sim'],
+                           '/reference': []})
+    assert '/clock (published by /arm_sim), /joint_states (published by /arm_sim)' in text
+    assert 'namespace:=/replay' in text and 'force:=true' in text and '/reference' not in text
+    assert namespaced('/joint_states', '/replay/') == '/replay/joint_states'
+    assert namespaced('joint_states', '') == '/joint_states'
+
+
+def test_refuses_to_play_into_a_live_graph(ros, rosbags_bag):
+    """
+    A live publisher of /joint_states (a running arm_sim): the player refuses to start.
+
+    Under a namespace it plays beside it (the live topic gets nothing), and force:=true plays
+    over it with a warning (issue 25, item 1).
+    """
+    live = ros.add(Node('arm_sim', context=ros.context))
+    live.create_publisher(JointState, '/joint_states', 10)
+    live.create_publisher(Clock, '/clock', 10)
+    with pytest.raises(bag.BagError, match=r'refusing to play: a live graph publishes on '
+                       r'/clock \(published by /arm_sim\), /joint_states \(published by '
+                       r'/arm_sim\)'):
+        make_player(ros, rosbags_bag, clock=True, graph_wait=5.0)
+    sink = Sink(ros, {'/joint_states': JointState, '/replay/joint_states': JointState,
+                      '/replay/effort_controller/commands': Float64MultiArray})
+    beside = make_player(ros, rosbags_bag, namespace='/replay', clock=True, graph_wait=0.5)
+    assert sorted(beside.targets.values()) == ['/replay/effort_controller/commands',
+                                               '/replay/joint_states']
+    assert wait_for(lambda: matched(beside), 10.0)
+    beside.start()
+    assert beside.done.wait(10.0)
+    assert wait_for(lambda: sink.count('/replay/joint_states') == N, 5.0)
+    assert sink.count('/joint_states') == 0
+    forced = make_player(ros, rosbags_bag, topics=['/joint_states'], force=True,
+                         graph_wait=5.0)
+    assert list(forced.targets.values()) == ['/joint_states']

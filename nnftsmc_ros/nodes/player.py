@@ -16,9 +16,20 @@ The node takes these ROS parameters.
 - ``delay`` (float, s, default 0.0): wait after creating the publishers (discovery) before
   playing.
 - ``qos_depth`` (int, messages, default 100): publisher history depth.
+- ``namespace`` (string, default ''): play every topic (and ``/clock``) under this namespace,
+  e.g. ``/replay``: ``/joint_states`` -> ``/replay/joint_states``, beside a live graph.
+- ``force`` (bool, default false): play even on topics a live node publishes (a warning).
+- ``graph_wait`` (float, s, default 1.0): how long to look for live publishers (discovery)
+  before playing.
 
 Messages are published serialized, as recorded; the log (receive) times set the timing.
 A truncated or corrupt bag plays what can be read; what could not is logged at the end.
+
+A live graph is not fed by mistake: when another node already publishes on a topic the
+player would play (e.g. a running arm_sim on ``/joint_states`` and ``/clock``), the player
+refuses to start (exit 1, one line naming the topics and their publishers), because its
+messages would reach the live subscribers (the controller takes replayed states as its
+own).  Play beside it with ``namespace`` or ``remap``, or over it with ``force:=true``.
 """
 
 import sys
@@ -52,6 +63,31 @@ def parse_remaps(entries):
             continue
         remaps['/' + source.lstrip('/')] = '/' + target.lstrip('/')
     return remaps, bad
+
+
+def namespaced(topic: str, namespace: str) -> str:
+    """Return ``topic`` under ``namespace`` ('' or '/': unchanged); both made absolute."""
+    topic = '/' + topic.lstrip('/')
+    namespace = namespace.strip().strip('/')
+    return f'/{namespace}{topic}' if namespace else topic
+
+
+def live_conflicts(publishers):
+    """
+    Return the message of a refusal to play into a live graph, or '' when there is none.
+
+    ``publishers`` maps each topic the player would publish on to the fully qualified names
+    of the other nodes publishing there (the graph API's publisher info).
+    """
+    busy = {topic: sorted(set(names)) for topic, names in sorted(publishers.items()) if names}
+    if not busy:
+        return ''
+    listed = ', '.join(f'{topic} (published by {", ".join(names)})'
+                       for topic, names in busy.items())
+    return (f'a live graph publishes on {listed}: the replayed messages would reach its '
+            'subscribers (a running controller takes them as its own states). Play beside '
+            'it under a namespace (-p namespace:=/replay), remap the topics (-p remap:='
+            '"[/joint_states:=/replay/joint_states]"), or play anyway with -p force:=true')
 
 
 def publisher_qos(offered, depth: int) -> QoSProfile:
@@ -88,6 +124,9 @@ class Player(Node):
         self.declare_parameter('clock_frequency', 40.0)
         self.declare_parameter('delay', 0.0)
         self.declare_parameter('qos_depth', 100)
+        self.declare_parameter('namespace', '')
+        self.declare_parameter('force', False)
+        self.declare_parameter('graph_wait', 1.0)
         param = self.get_parameter
         path = param('bag').value
         if not path:
@@ -105,15 +144,22 @@ class Player(Node):
         self.remaps, bad = parse_remaps(param('remap').value)
         for entry in bad:
             self.get_logger().warning(f'ignoring remap {entry!r}: expected "/from:=/to"')
+        namespace = str(param('namespace').value or '')
         self.reader = BagReader(path)
         self.publishers_by_topic = {}
         self.counts = {}
         self.skipped_topics = {}
-        for info in self.reader.topics():
-            if wanted and info.name not in wanted:
-                continue
-            target = self.remaps.get(info.name, info.name)
-            if self.clock_enabled and target == CLOCK_TOPIC:
+        infos = [info for info in self.reader.topics() if not wanted or info.name in wanted]
+        self.targets = {info.name: namespaced(self.remaps.get(info.name, info.name), namespace)
+                        for info in infos}
+        clock_topic = namespaced(CLOCK_TOPIC, namespace)
+        self._refuse_live_graph(
+            [t for t in self.targets.values() if t != clock_topic or not self.clock_enabled]
+            + ([clock_topic] if self.clock_enabled else []),
+            float(param('graph_wait').value), bool(param('force').value))
+        for info in infos:
+            target = self.targets[info.name]
+            if self.clock_enabled and target == clock_topic:
                 self.get_logger().warning(
                     'the bag has /clock and clock:=true: playing only the clock of the player')
                 continue
@@ -128,7 +174,7 @@ class Player(Node):
             self.counts[info.name] = 0
         for name in sorted(wanted - set(self.counts) - set(self.skipped_topics)):
             self.get_logger().warning(f'topic {name} is not in the bag')
-        self.clock_publisher = (self.create_publisher(Clock, CLOCK_TOPIC, 10)
+        self.clock_publisher = (self.create_publisher(Clock, clock_topic, 10)
                                 if self.clock_enabled else None)
         self.done = threading.Event()
         self.failure = None
@@ -136,11 +182,38 @@ class Player(Node):
         self._stop = threading.Event()
         self._thread = None
         self.loops = 0
-        extras = (', looping' if self.loop else '') + (
+        extras = (f', under /{namespace.strip("/")}' if namespace.strip('/') else '') + (', looping' if self.loop else '') + (
             ', publishing /clock' if self.clock_enabled else '')
         self.get_logger().info(
             f'playing {self.reader.path}: {len(self.publishers_by_topic)} topic(s), '
             f'rate {self.rate}, start offset {self.start_offset} s{extras}')
+
+    def _refuse_live_graph(self, topics, wait: float, force: bool) -> None:
+        """
+        Raise BagError when other nodes publish on ``topics`` (unless ``force``: a warning).
+
+        Looks for up to ``wait`` s (discovery), stopping at the first publisher found.
+        """
+        me = self.get_fully_qualified_name()
+        deadline = time.monotonic() + max(0.0, wait)
+        while True:
+            found = {}
+            for topic in topics:
+                names = []
+                for info in self.get_publishers_info_by_topic(topic):
+                    ns = info.node_namespace.rstrip('/')
+                    name = f'{ns}/{info.node_name}'
+                    if name != me:
+                        names.append(name)
+                found[topic] = names
+            message = live_conflicts(found)
+            if message or time.monotonic() >= deadline:
+                break
+            time.sleep(0.05)
+        if message and not force:
+            raise BagError(f'refusing to play: {message}')
+        if message:
+            self.get_logger().warning(f'playing anyway (force:=true): {message}')
 
     # -- playback --------------------------------------------------------------------------
 
@@ -246,7 +319,7 @@ class Player(Node):
     def _final_report(self):
         report = self.reader.report
         total = sum(self.counts.values())
-        per_topic = ', '.join(f'{self.remaps.get(k, k)}: {v}'
+        per_topic = ', '.join(f'{self.targets.get(k, k)}: {v}'
                               for k, v in sorted(self.counts.items()))
         self.get_logger().info(f'played {total} messages ({per_topic or "none"})'
                                + (f' in {self.loops} loops' if self.loops > 1 else ''))
