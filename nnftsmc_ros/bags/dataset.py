@@ -44,6 +44,7 @@ counted (:class:`BagReport`).
 
 from dataclasses import dataclass, field
 import os
+import time
 
 import numpy as np
 
@@ -501,44 +502,49 @@ def load_bags(paths, scenarios=None, design=CompensatorDesign(), gains=None, ddq
 
 
 def write_episode_bag(path, episode, compression='zstd', commands=True, references=True,
-                      start_ns=1_000_000_000_000_000_000):
+                      start_ns=None, custom_data=None):
     """
     Write a headless :class:`.simulate.Episode` as a bag of the ROS run it stands for.
 
     Per tick k: /joint_states (stamp k dt; effort = torque of tick k - 1, 0 at k = 0), then
-    /effort_controller/commands (the torque answering it), then /reference (stamp k dt); log
-    and publish times start at ``start_ns`` and grow by 1 us per message.  Serialised with
-    mcap_ros2's CDR encoder (no rclpy).  Returns the message counts per topic.
+    /effort_controller/commands (the torque answering it), then /reference (stamp k dt).  Log
+    and publish times are those of a real-time run started at ``start_ns`` (ns since the
+    epoch; default: now): tick k at ``start_ns`` + k dt, its messages 1 us apart, so the bag
+    has a real start, the run's duration and rate.  ``custom_data``: the bag information's
+    ``custom_data`` (str -> str).  Serialised with mcap_ros2's CDR encoder (no rclpy).
+    Returns the message counts per topic.
     """
     enc_js = _codec(JOINT_STATE)[1]
     enc_fa = _codec(FLOAT_ARRAY)[1]
     dt_ns = max(1, int(round(episode.dt * 1e9)))
+    step_ns = max(1, min(1000, dt_ns // 4))  # between the messages of one tick
+    start_ns = time.time_ns() if start_ns is None else int(start_ns)
     qos = [default_qos()]
-    with BagWriter(path, compression=compression, fsync=False) as bag:
+    with BagWriter(path, compression=compression, fsync=False,
+                   custom_data=custom_data) as bag:
         bag.add_topic(STATE_TOPIC, JOINT_STATE, qos)
         if commands:
             bag.add_topic(COMMAND_TOPIC, FLOAT_ARRAY, qos)
         if references:
             bag.add_topic(REFERENCE_TOPIC, JOINT_STATE, qos)
-        clock = start_ns
         layout = {'dim': [], 'data_offset': 0}
         for k in range(len(episode.t)):
+            clock = start_ns + k * dt_ns
             stamp = {'sec': (k * dt_ns) // 1_000_000_000, 'nanosec': (k * dt_ns) % 1_000_000_000}
             header = {'stamp': stamp, 'frame_id': ''}
             eff = episode.tau[k - 1].tolist() if k > 0 else [0.0, 0.0]
             bag.write(STATE_TOPIC, bytes(enc_js({
                 'header': header, 'name': list(JOINT_NAMES), 'position': episode.q[k].tolist(),
                 'velocity': episode.dq[k].tolist(), 'effort': eff})), clock)
-            clock += 1000
+            clock += step_ns
             if commands:
                 bag.write(COMMAND_TOPIC, bytes(enc_fa({'layout': layout,
                                                        'data': episode.tau[k].tolist()})),
                           clock)
-                clock += 1000
+                clock += step_ns
             if references:
                 bag.write(REFERENCE_TOPIC, bytes(enc_js({
                     'header': header, 'name': list(JOINT_NAMES),
                     'position': episode.qd[k].tolist(), 'velocity': episode.dqd[k].tolist(),
                     'effort': []})), clock)
-                clock += 1000
         return bag.counts()

@@ -7,8 +7,12 @@ Example::
 
 The bag holds what the ROS graph would have recorded in lockstep: /joint_states (effort =
 torque of the previous step), /effort_controller/commands and /reference, per tick
-(:func:`nnftsmc_ros.bags.dataset.write_episode_bag`; no rclpy, no DDS).
-``ddpg_nnftsmc`` runs with ``--checkpoint`` or, by default, untrained actors (seed 0).
+(:func:`nnftsmc_ros.bags.dataset.write_episode_bag`; no rclpy, no DDS), with the times of a
+real-time run started now (header stamps: sim time k dt, as arm_sim stamps them).
+``ddpg_nnftsmc`` runs with the shipped checkpoint, as bringup and benchmark do, or with
+``--checkpoint PATH``; ``--checkpoint untrained`` runs untrained actors (``--seed``), with a
+warning, and marks the bag so (``custom_data`` ``nnftsmc_ros.compensator: untrained ...``),
+which ``train_from_bags`` warns about.
 """
 
 import argparse
@@ -25,26 +29,44 @@ def main(argv=None):
     p.add_argument('--law', choices=LAW_NAMES, required=True)
     p.add_argument('--scenario', default=None, help='scenario YAML (default paper_default)')
     p.add_argument('--seconds', type=float, default=None, help='default: the scenario')
-    p.add_argument('--checkpoint', default=None, help='ddpg_nnftsmc actors (.npz)')
+    p.add_argument('--checkpoint', default=None, metavar='PATH|untrained',
+                   help='ddpg_nnftsmc actors (.npz; default: the shipped checkpoint, as '
+                   'bringup and benchmark; untrained: untrained actors of --seed)')
     p.add_argument('--seed', type=int, default=0, help='seed of untrained actors')
     p.add_argument('--output', required=True, help='bag directory to create')
     args = p.parse_args(argv)
     from nnftsmc_ros.bags.dataset import LAW_GAINS, write_episode_bag
-    from nnftsmc_ros.learning.compensator import ActorWeights, Compensator, load_checkpoint
+    from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator,
+                                                  default_checkpoint_path, load_checkpoint)
     from nnftsmc_ros.arm.scenario import load_scenario
     from nnftsmc_ros.control.simulate import build_law, run_episode
+    from nnftsmc_ros.log_text import describe_checkpoint, UNTRAINED_MARK
     scenario = load_scenario(args.scenario)
     gains = dict(LAW_GAINS) if args.law == 'ddpg_nnftsmc' else None
     law = build_law(scenario, args.law, gains)
+    custom = {'nnftsmc_ros.source': 'headless_bag', 'nnftsmc_ros.law': args.law,
+              'nnftsmc_ros.scenario': scenario.name}
     if args.law == 'ddpg_nnftsmc':
-        weights = (load_checkpoint(args.checkpoint)[0] if args.checkpoint
-                   else ActorWeights.random(seed=args.seed))
+        if args.checkpoint == UNTRAINED_MARK:
+            weights = ActorWeights.random(seed=args.seed)
+            custom['nnftsmc_ros.compensator'] = f'{UNTRAINED_MARK} actors (seed {args.seed})'
+            sys.stderr.write(f'headless_bag: warning: ddpg_nnftsmc runs UNTRAINED actors (seed '
+                             f'{args.seed}), not the shipped checkpoint; a bag of it is poor '
+                             'training data (marked as such in its custom_data)\n')
+        else:
+            path = args.checkpoint or default_checkpoint_path()
+            if not path:
+                raise ValueError('no shipped checkpoint found; pass --checkpoint PATH '
+                                 '(or --checkpoint untrained)')
+            weights = load_checkpoint(path)[0]
+            custom['nnftsmc_ros.compensator'] = describe_checkpoint(path)
         law.set_compensator(Compensator(weights))
     steps = None if args.seconds is None else int(round(args.seconds / scenario.dt))
     episode = run_episode(scenario, law, steps=steps)
-    counts = write_episode_bag(args.output, episode)
+    counts = write_episode_bag(args.output, episode, custom_data=custom)
     m = episode.metrics()
     print(json.dumps({'output': args.output, 'law': args.law, 'scenario': scenario.name,
+                      'compensator': custom.get('nnftsmc_ros.compensator'),
                       'counts': counts, 'rms_position': m['rms_position'],
                       'diverged_at': m['diverged_at']}), flush=True)
     return 0

@@ -71,6 +71,24 @@ def _scenarios(args):
     return scenarios * len(args.bags) if len(scenarios) == 1 else scenarios
 
 
+def untrained_bags(paths):
+    """
+    Return {bag: its compensator note} of the bags marked as runs of untrained actors.
+
+    ``headless_bag --checkpoint untrained`` writes ``custom_data``
+    ``nnftsmc_ros.compensator: untrained ...`` into the bag's metadata.yaml.
+    """
+    from nnftsmc_ros.bags import BagReader
+    from nnftsmc_ros.log_text import UNTRAINED_MARK
+    found = {}
+    for path in paths:
+        custom = (BagReader(path).metadata or {}).get('custom_data') or {}
+        note = str(custom.get('nnftsmc_ros.compensator', ''))
+        if note.startswith(UNTRAINED_MARK):
+            found[path] = note
+    return found
+
+
 def _metrics(weights, scenario, steps):
     from nnftsmc_ros.learning.training import evaluate
     m = evaluate(weights, scenario, steps=steps)
@@ -118,6 +136,12 @@ def main(argv=None):
     for rep in reports:
         if not args.quiet:
             print(rep.summary(), flush=True)
+    untrained = untrained_bags(args.bags)
+    for path, note in untrained.items():
+        print(f'train_from_bags: warning: {path} is a run of ddpg_nnftsmc with {note}, not '
+              'of a trained law: its torques track poorly, and the actor learned from it may '
+              'too (record the shipped checkpoint or another law instead)', file=sys.stderr,
+              flush=True)
     if rows.shape[0] < 2 * args.batch_size:
         print(f'train_from_bags: only {rows.shape[0]} transitions in the bags; need at least '
               f'{2 * args.batch_size}', file=sys.stderr)
@@ -145,6 +169,7 @@ def main(argv=None):
                    for k, v in dataclasses.asdict(config).items()},
         'transitions': int(rows.shape[0]), 'read_s': read_s, 'wall_s': result.wall_s,
         'updates': result.updates, 'log': result.log, 'kept': kept,
+        'untrained_bags': untrained,
         'warm_holdout_mse': result.extra.get('warm_holdout_mse'),
         'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
     }
