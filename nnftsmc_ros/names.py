@@ -74,6 +74,7 @@ CONTROLLER_NODE = 'controller'
 TRAINER_NODE = 'trainer'
 RECORDER_NODE = 'recorder'
 PLAYER_NODE = 'player'
+FOXGLOVE_NODE = 'foxglove_bridge'
 
 #: arm_sim's ``mode`` parameter: publish-wait-integrate, or a 1/dt wall-clock loop.
 MODES = ('lockstep', 'realtime')

@@ -2,6 +2,7 @@
 
 import io
 import os
+import re
 from pathlib import Path
 import signal
 import subprocess
@@ -384,3 +385,48 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)
     assert 'trainer: exit code 0' in summary and 'SIGTERM' not in summary, summary
     assert not any(pid_alive(p) for p in child_pids(out))
+
+
+@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
+def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
+    """
+    --learn-online: the checkpoint loaded (path, short hash), the trainer's progress, and the
+    learned actors saved under runs/ by default, so that Ctrl-C keeps them (issue 25 item 5).
+    """
+    from nnftsmc_ros.learning.compensator import load_checkpoint
+    from nnftsmc_ros.log_text import file_digest
+    path = short_scenario(tmp_path, 0.5)
+    shipped = default_checkpoint_path()
+    proc = run_bringup(['--scenario', str(path), '--learn-online', '--loop',
+                        '--sigint-timeout', '20'], tmp_path)
+    lines = []
+    try:
+        end = time.monotonic() + 150
+        while time.monotonic() < end and not (
+                any('[trainer] [INFO]' in x and 'training started' in x for x in lines)
+                and any(x.startswith('[bringup] episode 2 done') for x in lines)):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=40)
+    finally:
+        stop_bringup(proc)
+    out = ''.join(lines) + out
+    assert proc.returncode == 0, out
+    digest = file_digest(shipped)
+    assert f'[bringup] controller checkpoint: {shipped} (sha256 {digest})' in out, out
+    assert f'checkpoint {shipped} (sha256 {digest})' in out  # the controller's own line
+    saved = re.search(r'\[bringup\] the trainer saves the actors it publishes to (\S+) ', out)
+    assert saved, out
+    saved = saved.group(1)
+    assert os.path.dirname(saved) == str(tmp_path / 'runs')
+    assert re.fullmatch(r'learn_online_\d{4}_\d\d_\d\d-\d\d_\d\d_\d\d\.npz',
+                        os.path.basename(saved))
+    assert f'saves the published actors to {saved}' in out  # the trainer's own line
+    progress = [x for x in out.splitlines() if '[trainer] [INFO]' in x and 'updates, +' in x]
+    assert progress and 'transitions, +' in progress[0], out
+    assert os.path.isfile(saved), out
+    weights, _meta = load_checkpoint(saved)
+    assert weights.version >= load_checkpoint(shipped)[0].version

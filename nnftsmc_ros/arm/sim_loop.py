@@ -45,6 +45,9 @@ from .limits import FaultLatch, state_fault, torque_fault
 PUBLISH = 'publish'  # publish the state of tick k
 FINISHED = 'finished'  # the run reached its duration: publish the final state, end the run
 
+#: The counter a warning kind of :meth:`ArmSimCore._warn` counts (named in its log line).
+WARNING_COUNTERS = {'callback': 'callback_errors', 'length': 'rejected_length',
+                    'nonfinite': 'rejected_nonfinite', 'timeout': 'republished'}
 COUNTERS = ('states', 'commands', 'rejected_length', 'rejected_nonfinite', 'clamped',
             'ignored_not_running', 'republished', 'duplicates_dropped', 'watchdog_trips',
             'watchdog_ticks', 'late_ticks', 'dropped_periods', 'faults', 'fault_ticks',
@@ -344,6 +347,7 @@ class ArmSimCore:
         self.lockstep.reset()
         self.watchdog.reset()
         self.fault.clear()
+        self._clamp_said = False
         self.record = SimRecord(self.steps, self.dt)
         self.wall_start = None
         self.wall_s = 0.0
@@ -375,7 +379,9 @@ class ArmSimCore:
     def _warn(self, kind, text, now):
         if now - self._last_warn.get(kind, -math.inf) >= self.warn_period:
             self._last_warn[kind] = now
-            self.events.append(('warning', f'{text} (counters: {self.counters})', None))
+            counter = WARNING_COUNTERS.get(kind)
+            count = f' ({counter}={self.counters[counter]})' if counter else ''
+            self.events.append(('warning', f'{text}{count}', None))
 
     def callback_error(self, where, exc, now):
         """Count an exception that a node callback caught (the node goes on); warn."""
@@ -409,7 +415,15 @@ class ArmSimCore:
         limit = self.plant.torque_limit
         if limit is not None and (abs(tau1) > limit[0] or abs(tau2) > limit[1]):
             self.counters['clamped'] += 1
-            self._warn('clamp', f'command ({tau1}, {tau2}) clamped to +/-{list(limit)} N m', now)
+            if not self._clamp_said:
+                # Expected once per episode: a stiff law's start-up transient reaches the
+                # limit (ddpg_nnftsmc on the default scenario: its first ~30 ticks).
+                self._clamp_said = True
+                self.events.append(('info', f'command ({tau1:.1f}, {tau2:.1f}) N m beyond the '
+                                    f'torque limit: clamped to +/-{list(limit)} N m (the '
+                                    "scenario's plant.torque_limit or torque_limit); each "
+                                    "clamp is counted ('clamped'), said once per episode",
+                                    None))
         return float(tau1), float(tau2)
 
     def command(self, data, now):

@@ -18,6 +18,7 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
                                       REJECTED, REPEATED, SAFE, STATE_LAYOUT)
+from nnftsmc_ros.log_text import changed_counters, describe_checkpoint
 from nnftsmc_ros.names import (COMMANDS_NAME, JOINT_NAMES, JOINT_STATES_NAME,
                                REFERENCE_NAME, RESET_SERVICE_PRIVATE, STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
@@ -91,8 +92,10 @@ class Controller(Node):
         self._last_warn = {}
         self._reported = {}
         self._written_episode = None  # counters['episodes'] when the record was written
+        loaded = (f", checkpoint {describe_checkpoint(settings['checkpoint'])}"
+                  if settings['checkpoint'] else '')
         self.get_logger().info(f'controller: law {self.law_name}, scenario {scenario.name!r} '
-                               f'({path}), dt {scenario.dt} s')
+                               f'({path}), dt {scenario.dt} s{loaded}')
 
     def _declare(self):
         """Declare every parameter; return the checked settings (ValueError: one line)."""
@@ -152,7 +155,8 @@ class Controller(Node):
         now = time.monotonic()
         if now - self._last_warn.get(kind, -1e300) >= self.warn_period:
             self._last_warn[kind] = now
-            self.get_logger().warning(f'{text} (counters: {self.counters})')
+            count = f' ({kind}={self.counters[kind]})' if kind in self.counters else ''
+            self.get_logger().warning(f'{text}{count}')
 
     def _on_state(self, msg):
         """Check the state, compute the torque, publish command, reference and diagnostics."""
@@ -211,7 +215,7 @@ class Controller(Node):
         if not msg.data:
             return
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
-                               f'{self.counters}, {self.core.loop_summary()}')
+                               f'{self._counters_changed()}, {self.core.loop_summary()}')
         if self.record_file:
             self.write_record(self.record_file)
             self._written_episode = self.counters['episodes']
@@ -242,7 +246,14 @@ class Controller(Node):
                 f', transitions sent: {self.link.sent} batches (seq 0..{self.link.seq - 1}), '
                 f'{self.link.rows_sent} rows, '
                 + ('all acknowledged' if acked else 'NOT all acknowledged in time'))
-            self.get_logger().info(f'controller stopping, counters {self.counters}{sent}')
+            self.get_logger().info(f'controller stopping, counters {self._counters_changed()}'
+                                   f'{sent}')
+
+    def _counters_changed(self):
+        """Return the counters changed since the last line that named them (first: non-zero)."""
+        text = changed_counters(self.counters, getattr(self, '_counters_said', None))
+        self._counters_said = dict(self.counters)
+        return text
 
 
 def main(args=None):

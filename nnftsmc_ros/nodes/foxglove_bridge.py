@@ -32,6 +32,7 @@ from foxglove.websocket import ServerListener
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
+from ..names import FOXGLOVE_NODE
 from ..ros.foxglove_channels import (ChannelBook, MESSAGE_ENCODING, PARAMETERS, parse_settings,
                                      SCHEMA_ENCODING)
 from ..ros.messages import import_message_class
@@ -58,7 +59,7 @@ class _Listener(ServerListener):
 class FoxgloveBridge(Node):
     """Serve graph topics as Foxglove channels; see the module docstring for parameters."""
 
-    NODE_NAME = 'foxglove_bridge'
+    NODE_NAME = FOXGLOVE_NODE
 
     def __init__(self, **kwargs):
         """Declare the parameters and start the WebSocket server (OSError if it cannot)."""

@@ -182,8 +182,9 @@ class Player(Node):
         self._stop = threading.Event()
         self._thread = None
         self.loops = 0
-        extras = (f', under /{namespace.strip("/")}' if namespace.strip('/') else '') + (', looping' if self.loop else '') + (
-            ', publishing /clock' if self.clock_enabled else '')
+        extras = ((f', under /{namespace.strip("/")}' if namespace.strip('/') else '')
+                  + (', looping' if self.loop else '')
+                  + (', publishing /clock' if self.clock_enabled else ''))
         self.get_logger().info(
             f'playing {self.reader.path}: {len(self.publishers_by_topic)} topic(s), '
             f'rate {self.rate}, start offset {self.start_offset} s{extras}')

@@ -33,6 +33,7 @@ from nnftsmc_ros.learning.agent import DDPGConfig
 from nnftsmc_ros.learning.compensator import WeightError
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key
+from nnftsmc_ros.log_text import describe_checkpoint
 from nnftsmc_ros.names import EXECUTORS, TRAINER_NODE, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.drain import drain
@@ -102,6 +103,10 @@ PARAMETERS = {
 }
 
 
+#: s between two progress lines while training goes on (changes are logged at once).
+PROGRESS_PERIOD = 10.0
+
+
 class Trainer(Node):
     """Feed transition messages to an OnlineTrainer; publish its signed weights and status."""
 
@@ -156,6 +161,13 @@ class Trainer(Node):
                                                  latched_qos())
         self.core = OnlineTrainer(config, gp('checkpoint_in'), gp('checkpoint_out'),
                                   on_publish=self._publish, log=self._log)
+        start = describe_checkpoint(gp('checkpoint_in')) if gp('checkpoint_in') else 'untrained'
+        if gp('checkpoint_out'):
+            self.get_logger().info(f'trainer: from {start}, version {self.core.version}; saves '
+                                   f"the published actors to {gp('checkpoint_out')}")
+        else:
+            self.get_logger().warning(f'trainer: from {start}; checkpoint_out is empty: the '
+                                      'learned actors are not saved (lost at the end)')
         self.status_pub = self.create_publisher(String, '~/status', 10)
         self.diag_pub = create_diagnostics_publisher(self)
         # Deep enough for a fleet: at N = 8 actors on 2 cores a depth of 100 overflowed while
@@ -211,6 +223,7 @@ class Trainer(Node):
         # trainer would take one batch per burst (ros/drain.py, doc/fleet.md *Faults*).
         drain(self.transitions_sub, self._ingest)
         self.core.step(self.updates_per_timer)
+        self._log_progress()
         msg = String()
         msg.data = json.dumps(self.core.status_dict(), allow_nan=False)
         try:
@@ -218,6 +231,35 @@ class Trainer(Node):
         except Exception:  # noqa: B902 - rclpy's RCLError once the context is shut down
             if self.context.ok():
                 raise
+
+    def _log_progress(self):
+        """
+        Log what changed: the published version, the phase, a guard verdict, an error.
+
+        Also the first training update, and every :data:`PROGRESS_PERIOD` s while updates go
+        on; each line gives the updates and transitions (and their change) and the loss.
+        """
+        c = self.core
+        now = {'version': c.version, 'phase': c.phase, 'guard accepted': sum(c.guard_accepted),
+               'guard rejected': sum(c.guard_rejected),
+               'training errors': c.counters['training_errors']}
+        counts = (c.updates, len(c.buffers[0]))
+        clock = time.monotonic()
+        before = getattr(self, '_progress', None)
+        if before is None:
+            self._progress = (now, counts, clock)
+            return
+        changed = ', '.join(f'{k} {before[0][k]} -> {v}' for k, v in now.items()
+                            if v != before[0][k])
+        if not changed and counts[0] > before[1][0] and (
+                before[1][0] == 0 or clock - before[2] >= PROGRESS_PERIOD):
+            changed = 'training' if before[1][0] else 'training started'
+        if not changed:
+            return
+        loss = '' if c.last_loss != c.last_loss else f', loss {c.last_loss:.3g}'
+        self.get_logger().info(f'{changed} ({counts[0]} updates, +{counts[0] - before[1][0]}; '
+                               f'{counts[1]} transitions, +{counts[1] - before[1][1]}{loss})')
+        self._progress = (now, counts, clock)
 
     def _on_status(self):
         level, text = self.core.health()

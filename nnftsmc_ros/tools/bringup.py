@@ -38,8 +38,9 @@ from typing import Dict, List, Optional, Tuple
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
-from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, MODES, RECORDER_NODE,
-                               TRAINER_NODE)
+from nnftsmc_ros.log_text import describe_checkpoint
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, FOXGLOVE_NODE, MODES,
+                               RECORDER_NODE, TRAINER_NODE)
 from nnftsmc_ros.tools.launch import (find_config_dir, format_value, gate_entries,
                                       LaunchError, node_command, params_file, parse_param,
                                       record_gate, RECORD_PUBLISHER_DEPTH, ros_args,
@@ -47,7 +48,9 @@ from nnftsmc_ros.tools.launch import (find_config_dir, format_value, gate_entrie
 from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup
 
 #: The nodes bringup can start, in start order.
-NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE)
+NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE, FOXGLOVE_NODE)
+#: Where the tools' default outputs go (relative to the working directory).
+RUNS_DIR = 'runs'
 #: The law bringup runs by default, and the one that takes a checkpoint.
 LEARNED_LAW = 'ddpg_nnftsmc'
 #: The node bringup runs in-process to report each episode (tools.monitor).
@@ -79,6 +82,19 @@ def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[st
     return default_checkpoint_path() if args.law == LEARNED_LAW else None
 
 
+def default_outputs(stamp: Optional[str] = None) -> Dict[str, str]:
+    """
+    Return the default output paths under ``runs/`` (absolute), stamped with the start time.
+
+    ``bag``: the recorder's bag directory of ``--record``; ``checkpoint_out``: where the
+    trainer saves the actors it publishes (so that learned weights survive Ctrl-C).
+    """
+    stamp = stamp or time.strftime('%Y_%m_%d-%H_%M_%S')
+    runs = os.path.abspath(RUNS_DIR)
+    return {'bag': os.path.join(runs, f'rosbag2_{stamp}'),
+            'checkpoint_out': os.path.join(runs, f'learn_online_{stamp}.npz')}
+
+
 def plan(args) -> List[Tuple[str, List[str]]]:
     """Return ``[(node, command)]`` for the requested graph, in start order."""
     config = find_config_dir(args.config_dir)
@@ -98,8 +114,10 @@ def plan(args) -> List[Tuple[str, List[str]]]:
             raise BringupError(f'scenario file {args.scenario!r} does not exist')
         for node in (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE):
             overrides[node].append(('scenario_file', scenario))
-    if args.record and args.output:
-        overrides[RECORDER_NODE].append(('output', os.path.abspath(args.output)))
+    defaults = default_outputs()
+    if args.record:
+        overrides[RECORDER_NODE].append(('output', os.path.abspath(args.output)
+                                         if args.output else defaults['bag']))
     controller = dict(overrides[CONTROLLER_NODE])
     controller.update({name: value for node, name, value in user if node == CONTROLLER_NODE})
     learning = truthy(controller.get('learn_online', False))
@@ -108,6 +126,13 @@ def plan(args) -> List[Tuple[str, List[str]]]:
                                           for node, name, _ in user):
         # The trainer starts from the controller's actors (its versions follow them).
         overrides[TRAINER_NODE].append(('checkpoint_in', checkpoint))
+    if trainer and not any(node == TRAINER_NODE and name == 'checkpoint_out'
+                           for node, name, _ in user):
+        # Learned weights survive Ctrl-C: saved at every publication and at the end.
+        overrides[TRAINER_NODE].append(('checkpoint_out', os.path.abspath(args.checkpoint_out)
+                                        if args.checkpoint_out else defaults['checkpoint_out']))
+    elif args.checkpoint_out and not trainer:
+        raise BringupError('--checkpoint-out needs a trainer (--learn-online or --trainer)')
     gate = gate_entries(record_gate(controller)) if args.record else []
     if not args.no_report and truthy(controller.get('publish_state', True)):
         # The episode report sees every tick: tick 0 waits until the monitor is matched to
@@ -126,6 +151,8 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     nodes += [ARM_SIM_NODE, CONTROLLER_NODE]
     if trainer:
         nodes.append(TRAINER_NODE)
+    if args.foxglove:
+        nodes.append(FOXGLOVE_NODE)
     result = []
     if getattr(args, 'composed', False):
         # One process for the loop (and the recorder): each node's params file and
@@ -179,10 +206,17 @@ def build_parser() -> argparse.ArgumentParser:
                         help='start a trainer even without learn_online (e.g. trainer:bags)')
     parser.add_argument('--no-trainer', action='store_true',
                         help="don't start the trainer, even with learn_online")
+    parser.add_argument('--checkpoint-out', default=None, metavar='PATH',
+                        help='with a trainer: where it saves the actors it publishes (at '
+                        'every publication and at Ctrl-C; default: '
+                        'runs/learn_online_<date>-<time>.npz)')
     parser.add_argument('--record', action='store_true', help='also start the recorder')
     parser.add_argument('--output', default=None, metavar='DIR',
-                        help='with --record: the bag directory (default: the recorder default, '
-                        'rosbag2_<date>-<time> in the working directory)')
+                        help='with --record: the bag directory (default: '
+                        'runs/rosbag2_<date>-<time>)')
+    parser.add_argument('--foxglove', action='store_true',
+                        help='also start foxglove_bridge (live topics for Foxglove on '
+                        'ws://127.0.0.1:8765; --param foxglove_bridge:port:=N)')
     parser.add_argument('--record-wait', type=float, default=15.0, metavar='S',
                         help='arm_sim waits up to S s for the recorder (--record) and the '
                         'episode report to subscribe before tick 0 (start_gate_timeout)')
@@ -275,10 +309,13 @@ def run(args) -> int:
             sys.stdout.write(f'{node}: {" ".join(_quote(c) for c in command)}\n')
         return 0
     controller = dict(commands)[CONTROLLER_NODE]
-    if _command_value(controller, 'control_law') == LEARNED_LAW \
-            and not _command_value(controller, 'checkpoint'):
+    loaded = _command_value(controller, 'checkpoint')
+    if _command_value(controller, 'control_law') == LEARNED_LAW and not loaded:
         _say('WARNING: ddpg_nnftsmc runs WITHOUT a compensator checkpoint: the learned '
              'compensation a = 0 (the weakest law; pass --checkpoint PATH)')
+    elif loaded:
+        _say(f'controller checkpoint: {describe_checkpoint(loaded)}')
+    _announce(dict(commands))
     stop = threading.Event()
     received = []
 
@@ -339,6 +376,24 @@ def run(args) -> int:
     summary = ', '.join(f'{n}: {describe_returncode(c)}' for n, c in codes.items())
     _say(f'all nodes stopped in {time.monotonic() - started:.1f} s ({summary})')
     return code
+
+
+def _announce(commands: Dict[str, List[str]]):
+    """Say where the trainer saves its actors and where Foxglove connects (made dirs)."""
+    saved = _command_value(commands.get(TRAINER_NODE, []), 'checkpoint_out')
+    if saved:
+        os.makedirs(os.path.dirname(saved) or '.', exist_ok=True)
+        _say(f'the trainer saves the actors it publishes to {saved} (at every publication '
+             f'and at Ctrl-C); run them with: nnftsmc bringup --checkpoint {saved}')
+    bag = _command_value(commands.get(RECORDER_NODE, []), 'output')
+    if bag:
+        os.makedirs(os.path.dirname(bag) or '.', exist_ok=True)
+        _say(f'recording to {bag}')
+    if FOXGLOVE_NODE in commands:
+        port = _command_value(commands[FOXGLOVE_NODE], 'port') or '8765'
+        host = _command_value(commands[FOXGLOVE_NODE], 'host') or '127.0.0.1'
+        _say(f'Foxglove: Open connection > Foxglove WebSocket > ws://{host}:{port} '
+             '(subprotocol foxglove.sdk.v1), then import config/foxglove/nnftsmc_layout.json')
 
 
 def _quote(text: str) -> str:

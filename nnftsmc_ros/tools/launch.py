@@ -26,8 +26,9 @@ import sys
 from typing import Dict, Iterable, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC,
-                               GRAPH_TOPICS, PLAYER_NODE, RECORD_GATE, RECORDER_NODE,
-                               REFERENCE_TOPIC, TRAINER_NODE, TRANSITIONS_TOPIC)
+                               FOXGLOVE_NODE, GRAPH_TOPICS, PLAYER_NODE, RECORD_GATE,
+                               RECORDER_NODE, REFERENCE_TOPIC, TRAINER_NODE,
+                               TRANSITIONS_TOPIC)
 from nnftsmc_ros.tools.procs import Child, ProcessGroup
 
 __all__ = ['LaunchError', 'NodeCommand', 'NODE_MODULES', 'RECORD_PUBLISHER_DEPTH',
@@ -44,6 +45,7 @@ NODE_MODULES = {
     TRAINER_NODE: 'nnftsmc_ros.nodes.trainer',
     RECORDER_NODE: 'nnftsmc_ros.nodes.recorder',
     PLAYER_NODE: 'nnftsmc_ros.nodes.player',
+    FOXGLOVE_NODE: 'nnftsmc_ros.nodes.foxglove_bridge',
     'composed': 'nnftsmc_ros.nodes.composed',
 }
 #: With a recorder, the loop topics' publisher history depth (``publisher_depth``), so that
