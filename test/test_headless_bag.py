@@ -1,4 +1,4 @@
-"""headless_bag: the shipped checkpoint by default, real times, untrained runs marked (issue 25)."""
+"""headless_bag: the shipped checkpoint by default, real times, untrained runs marked."""
 
 import json
 import time

@@ -2,8 +2,8 @@
 
 import io
 import os
-import re
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -390,8 +390,10 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
 @pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
 def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
     """
-    --learn-online: the checkpoint loaded (path, short hash), the trainer's progress, and the
-    learned actors saved under runs/ by default, so that Ctrl-C keeps them (issue 25 item 5).
+    --learn-online says what it loads (path, short hash), learns and saves (issue 25 item 5).
+
+    The trainer's progress is logged, and the learned actors are saved under runs/ by
+    default, so that Ctrl-C keeps them.
     """
     from nnftsmc_ros.learning.compensator import load_checkpoint
     from nnftsmc_ros.log_text import file_digest
