@@ -178,7 +178,7 @@ def test_plot_process_writes_what_it_has_on_sigint(publisher, tmp_path):
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
         assert 'interrupted; writing what was collected' in err
-        assert (tmp_path / 'plot.png').read_bytes()[:4] == b'\x89PNG'  # the default name
+        assert (tmp_path / 'runs' / 'plot.png').read_bytes()[:4] == b'\x89PNG'  # default
         assert int(out.split('(')[1].split()[0]) > 10
     finally:
         if proc.poll() is None:

@@ -171,3 +171,91 @@ def test_bag_info_iso_start_log_time_duration_counts_and_rates(tmp_path, capsys)
         assert rows[topic] == [kind, '50', '200.0', 'Hz']
     assert bag_tool.rate_text(1, 5, 5) == 'n/a'
     assert bag_tool.clock_seconds(b'\x00\x01') is None
+
+
+def looped_bag(path, episodes=3, ticks=20):
+    """
+    Write a bag of ``episodes`` lockstep episodes as ``bringup --loop`` records them.
+
+    Sim time restarts at 0 each episode (stamps and /clock k ms, k < ``ticks``), log time
+    goes on; /controller/state carries its layout names (k,t,...,e1_1,...) and e1_1 = k.
+    """
+    from nnftsmc_ros.control.step import STATE_LAYOUT
+    from std_msgs.msg import MultiArrayDimension
+    with BagWriter(str(path)) as writer:
+        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        writer.add_topic('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray')
+        writer.add_topic('/controller/state', 'std_msgs/msg/Float64MultiArray')
+        log = T0
+        for _episode in range(episodes):
+            for k in range(ticks):
+                log += WALL
+                clock = Clock()
+                clock.clock.sec, clock.clock.nanosec = divmod(k * SIM, 1_000_000_000)
+                writer.write('/clock', serialize_message(clock), log)
+                state = JointState(name=['joint1', 'joint2'], position=[0.1 * k, 0.0],
+                                   velocity=[0.0, 0.0], effort=[0.0, 0.0])
+                state.header.stamp = clock.clock
+                writer.write('/joint_states', serialize_message(state), log + 1000)
+                writer.write('/effort_controller/commands',
+                             serialize_message(Float64MultiArray(data=[1.0 * k, 0.0])),
+                             log + 2000)
+                row = Float64MultiArray(data=[0.0] * len(STATE_LAYOUT))
+                row.data[STATE_LAYOUT.index('e1_1')] = float(k)
+                row.layout.dim = [MultiArrayDimension(label=','.join(STATE_LAYOUT),
+                                                      size=len(STATE_LAYOUT),
+                                                      stride=len(STATE_LAYOUT))]
+                writer.write('/controller/state', serialize_message(row), log + 3000)
+    return str(path)
+
+
+@pytest.mark.parametrize('options', [[], ['--time', 'sim']])
+def test_plot_across_loop_resets_lays_episodes_end_to_end(tmp_path, options):
+    """
+    Sim time restarting per episode: episodes end to end, the line broken at each reset.
+
+    No segment goes back in time (the diagonal from t = end to t = 0 of issue 25 item 7),
+    every line shares the shift, and the resets are marked.
+    """
+    import math
+    path = looped_bag(tmp_path / 'loop')
+    series = _series(path, ['/joint_states/position[0]', '/effort_controller/commands/data[0]'],
+                     *options)
+    data = series.snapshot()
+    for label, (times, values) in data.items():
+        finite = [(t, v) for t, v in zip(times, values) if not math.isnan(v)]
+        assert len(finite) == 60, label
+        # within a drawn segment time never goes back; the breaks sit at the resets
+        for (t0, v0), (t1, v1) in zip(zip(times, values), list(zip(times, values))[1:]):
+            if not (math.isnan(v0) or math.isnan(v1)):
+                assert t1 >= t0, (label, t0, t1)
+        assert sum(math.isnan(v) for v in values) == 2, label
+        assert finite[-1][0] == pytest.approx(3 * 0.019, abs=1e-9), label
+    times, values = data['/joint_states/position[0]']
+    assert (times[19], values[19]) == pytest.approx((0.019, 1.9))  # the end of episode 1
+    assert math.isnan(values[20]) and (times[21], values[21]) == pytest.approx((0.019, 0.0))
+    assert series.resets == pytest.approx([0.019, 0.038])
+    assert 'episodes end to end' in series.xlabel() and '3 episodes' in series.xlabel()
+    assert plot.main(['--bag', path, '/joint_states/position[0]', '-o',
+                      str(tmp_path / 'loop.png'), *options]) == 0
+
+
+def test_plot_names_array_entries_by_their_layout(tmp_path):
+    """/controller/state entries are labelled e1_1, ..., not data[4] (issue 25 item 7)."""
+    path = looped_bag(tmp_path / 'names', episodes=1)
+    series = _series(path, ['/controller/state/data[4]', '/effort_controller/commands/data'])
+    assert series.names['/controller/state/data[4]'] == '/controller/state/e1_1'
+    # no names in the layout: the index stays
+    assert series.names['/effort_controller/commands/data[0]'] == \
+        '/effort_controller/commands/data[0]'
+    assert series.ylabel(['/controller/state/data[4]']) == 'e1_1 [rad]'
+    import matplotlib.pyplot as plt
+    figure = plt.figure()
+    try:
+        axes = plot.draw_figure(figure, series, 'x')[0]
+        labels = [line.get_label() for line in axes.get_lines()]
+    finally:
+        plt.close(figure)
+    assert '/controller/state/e1_1' in labels and '/controller/state/data[4]' not in labels
+    assert plot.layout_name(Float64MultiArray(data=[1.0]), 'data[0]') is None

@@ -25,17 +25,23 @@ One time base for every line (``--time``):
 - ``header``: ``header.stamp`` (an error for a topic without one).
 
 Times are in seconds from the first sample; stamps below 1e8 s (sim time) are kept as they
-are.
+are.  Sim time that restarts (``bringup --loop`` resets each episode to t = 0) does not
+overlay the episodes: each one is put after the one before (episodes end to end, a dotted
+line at each reset, the lines broken there), so no line joins the end of an episode back to
+its start.  Arrays whose ``layout`` names their entries (``/controller/state``: ``k, t,
+s1, ...``) are labelled by name (``/controller/state/e1_1``), not by index.
 
 Live with a display (``DISPLAY`` / ``WAYLAND_DISPLAY`` set, interactive matplotlib
 backend) and no ``--output``: an animated window with the last ``--window`` seconds.
 Otherwise collect for ``--duration`` seconds (live) or the whole bag and write a PNG
-(``--output``, default ``plot.png``).
+(``--output``, default ``runs/plot.png``).
 """
 
 import argparse
 import collections
+import math
 import os
+import re
 import sys
 import textwrap
 import threading
@@ -64,6 +70,12 @@ UNITS = {
     (JOINT_STATES_TOPIC, 'effort'): 'N m', (REFERENCE_TOPIC, 'position'): 'rad',
     (REFERENCE_TOPIC, 'velocity'): 'rad/s', (COMMANDS_TOPIC, 'data'): 'N m',
 }
+#: Where the PNG goes without ``--output``.
+DEFAULT_OUTPUT = os.path.join('runs', 'plot.png')
+#: s; a topic's stamp going back by more than this is a reset (a new episode).
+RESET_BACK = 1e-6
+#: An element of an array field by index: ``data[4]``, ``data/4``, ``data.4``.
+_ELEMENT = re.compile(r'(?P<field>[A-Za-z_][\w]*)(?:\[(?P<a>-?\d+)\]|[./](?P<b>-?\d+))$')
 #: /controller/state data[i]: k, t, s1, s2, e1_1, e1_2, e2_1, e2_2, a1, a2, version, compute.
 CONTROLLER_STATE_UNITS = ('', 's', '', '', 'rad', 'rad', 'rad/s', 'rad/s', 'N m', 'N m', '',
                           'us')
@@ -90,6 +102,69 @@ def unit_of(topic: str, field: str) -> str:
             -len(CONTROLLER_STATE_UNITS) <= index < len(CONTROLLER_STATE_UNITS)):
         return CONTROLLER_STATE_UNITS[index]
     return ''
+
+
+def layout_name(msg, field: str) -> Optional[str]:
+    """
+    Return the name of element ``field`` (``data[4]``) from the message's layout, or None.
+
+    A ``*MultiArray`` whose ``layout.dim[0].label`` lists one comma-separated name per
+    element of ``data`` (the controller's ``~/state``: ``k,t,s1,...``) names them.
+    """
+    match = _ELEMENT.fullmatch(field)
+    dims = getattr(getattr(msg, 'layout', None), 'dim', None)
+    if not match or match.group('field') != 'data' or not dims:
+        return None
+    names = [n.strip() for n in str(dims[0].label).split(',')]
+    size = len(getattr(msg, 'data', ()))
+    index = int(match.group('a') if match.group('a') is not None else match.group('b'))
+    if len(names) != size or not all(names) or not -size <= index < size:
+        return None
+    return names[index]
+
+
+class Episodes:
+    """
+    Sim time that restarts (a reset) laid end to end, one offset per episode.
+
+    Each topic's stamps are its own clock: one going back by more than :data:`RESET_BACK`
+    starts that topic's next episode.  Episode e is shifted so that it starts where episode
+    e - 1 ended (the latest stamp any topic had in it).
+    """
+
+    def __init__(self):
+        """No episode seen yet."""
+        self.last: Dict[str, float] = {}
+        self.index: Dict[str, int] = {}
+        self.first: List[float] = []
+        self.end: List[float] = []
+
+    def note(self, source: str, stamp: float) -> int:
+        """Note a stamp (s) of ``source`` (a topic); return its episode index."""
+        episode = self.index.get(source, 0)
+        last = self.last.get(source)
+        if last is not None and stamp < last - RESET_BACK:
+            episode += 1
+            self.index[source] = episode
+        self.last[source] = stamp
+        while len(self.end) <= episode:
+            self.first.append(stamp)
+            self.end.append(stamp)
+        self.first[episode] = min(self.first[episode], stamp)
+        self.end[episode] = max(self.end[episode], stamp)
+        return episode
+
+    def offsets(self) -> List[float]:
+        """Return the shift (s) of each episode."""
+        result = [0.0]
+        for e in range(1, len(self.end)):
+            result.append(result[-1] + self.end[e - 1] - self.first[e])
+        return result
+
+    @property
+    def count(self) -> int:
+        """Return the number of episodes seen."""
+        return len(self.end)
 
 
 class Spec:
@@ -129,12 +204,23 @@ class Series:
         self.error: Optional[Exception] = None
         self.count = 0
         self.sim_time: Optional[float] = None
+        self.sim_episode = 0
+        self.episodes = Episodes()
+        self.names: Dict[str, str] = {}
+        self.resets: List[float] = []
         self.base = 'receive' if time_source == 'receive' else 'header'
+
+    def _note_sim(self, source: str, stamp: float) -> int:
+        """Note a sim time of ``source``; keep the latest (episode, time); return its episode."""
+        episode = self.episodes.note(source, stamp)
+        if self.sim_time is None or (episode, stamp) >= (self.sim_episode, self.sim_time):
+            self.sim_time, self.sim_episode = stamp, episode
+        return episode
 
     def add_clock(self, sim_time: float):
         """Note the latest sim time (a /clock message) for ``--time sim``."""
         with self.lock:
-            self.sim_time = sim_time
+            self._note_sim(CLOCK_TOPIC, sim_time)
 
     def add(self, topic: str, msg, receive_time: float):
         """Add the values the specs of ``topic`` select in ``msg`` (raises FieldError)."""
@@ -143,9 +229,9 @@ class Series:
             raise FieldError(f'{topic!r} has no header.stamp; use --time receive or --time sim')
         with self.lock:
             self.count += 1
-            if stamp is not None:
-                self.sim_time = stamp
+            episode = None if stamp is None else self._note_sim(topic, stamp)
             sim = stamp if stamp is not None else self.sim_time
+            sim_episode = episode if stamp is not None else self.sim_episode
             if stamp is None:
                 self.headerless.add(topic)
             for number, spec in enumerate(self.specs):
@@ -159,15 +245,20 @@ class Series:
                     line = self.lines.get(label)
                     if line is None:
                         line = tuple(collections.deque(maxlen=self.max_points)
-                                     for _ in range(4))
+                                     for _ in range(6))
                         self.lines[label] = line
                         self.order[label] = (number, element)
                         self.topic_of[label] = topic
-                        self.units[label] = unit_of(topic, label[len(topic) + 1:])
+                        field = label[len(topic) + 1:]
+                        self.units[label] = unit_of(topic, field)
+                        name = layout_name(msg, field)
+                        self.names[label] = f'{topic}/{name}' if name else label
                     line[0].append(receive_time)
                     line[1].append(stamp)
                     line[2].append(sim)
                     line[3].append(value)
+                    line[4].append(episode)
+                    line[5].append(sim_episode)
 
     def labels(self) -> List[str]:
         """Return the line labels in the order of the specs (then of the array elements)."""
@@ -192,28 +283,45 @@ class Series:
         with self.lock:
             base = self._base()
             column = {'receive': 0, 'header': 1, 'sim': 2}[base]
+            offsets = self.episodes.offsets() if base != 'receive' else [0.0]
             data = {}
             for label, line in self.lines.items():
-                pairs = [(t, v) for t, v in zip(line[column], line[3]) if t is not None]
-                data[label] = ([t for t, _ in pairs], [v for _, v in pairs])
+                times, values, previous = [], [], None
+                episodes = line[4 if base == 'header' else 5] if base != 'receive' else ()
+                for t, v, e in zip(line[column], line[3], episodes or [None] * len(line[3])):
+                    if t is None:
+                        continue
+                    e = e or 0
+                    if previous is not None and e != previous:
+                        times.append(t + offsets[e])  # break the line at a reset
+                        values.append(math.nan)
+                    times.append(t + offsets[e])
+                    values.append(v)
+                    previous = e
+                data[label] = (times, values)
             self.base = base
+            starts = [self.episodes.first[e] + offsets[e] for e in range(1, len(offsets))]
         firsts = [times[0] for times, _v in data.values() if times]
         origin = min(firsts) if firsts else 0.0
         if base != 'receive' and origin < SIM_TIME_LIMIT:
             origin = 0.0
+        self.resets = [x - origin for x in starts]
         return {label: ([x - origin for x in times], values)
                 for label, (times, values) in data.items()}
 
     def xlabel(self) -> str:
         """Return the time axis label naming the time base."""
         base = self._base()
+        n = self.episodes.count
+        joined = (f'; {n} episodes end to end' if n > 1 and base != 'receive'
+                  else '')
         if base == 'header':
-            return 'time [s] (header.stamp)'
+            return f'time [s] (header.stamp{joined})'
         if base == 'sim':
             with self.lock:
                 headerless = ', '.join(sorted(self.headerless))
             return (f'sim time [s] (header.stamp; {headerless or "headerless topics"}: '
-                    'the latest sim time before each message)')
+                    f'the latest sim time before each message{joined})')
         return 'time [s] (receive / log time)'
 
     def ylabel(self, labels: Optional[List[str]] = None) -> str:
@@ -225,7 +333,8 @@ class Series:
         fields = []
         for label in labels:
             topic = self.topic_of.get(label, '')
-            field = label[len(topic) + 1:] if topic else label
+            named = self.names.get(label, label)
+            field = named[len(topic) + 1:] if topic else named
             field = field.split('[', 1)[0] if len(labels) > 1 else field
             if field not in fields:
                 fields.append(field)
@@ -273,7 +382,11 @@ def draw(axes, series: Series, title: str, window: float = 0.0,
             first = next((i for i, t in enumerate(times) if t >= left), len(times))
             times, values = times[first:], values[first:]
         colour = f'C{every.index(label) % 10}' if label in every else None
-        axes.plot(times, values, label=label, linewidth=1.0, color=colour)
+        axes.plot(times, values, label=series.names.get(label, label), linewidth=1.0,
+                  color=colour)
+    for reset in series.resets:
+        if left is None or reset >= left:
+            axes.axvline(reset, color='0.5', linestyle=':', linewidth=0.8)
     axes.set_xlabel(series.xlabel())
     axes.set_ylabel(series.ylabel(chosen))
     axes.grid(True, alpha=0.3)
@@ -281,7 +394,7 @@ def draw(axes, series: Series, title: str, window: float = 0.0,
         axes.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small',
                     borderaxespad=0.0)
     elif chosen:
-        axes.set_title(chosen[0], loc='left', fontsize='small')
+        axes.set_title(series.names.get(chosen[0], chosen[0]), loc='left', fontsize='small')
     if title:
         axes.set_title(textwrap.shorten(title, 110, placeholder=' ...'))
     if left is not None:
@@ -485,7 +598,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--bag', default=None, metavar='PATH',
                         help='plot from this rosbag2 MCAP bag (directory or .mcap)')
     parser.add_argument('-o', '--output', default=None, metavar='FILE.png',
-                        help='write a PNG (default plot.png when there is no display)')
+                        help=f'write a PNG (default {DEFAULT_OUTPUT} when there is no '
+                        'display)')
     parser.add_argument('--duration', type=float, default=10.0, metavar='S',
                         help='live without a window: seconds to collect (default 10)')
     parser.add_argument('--window', type=float, default=10.0, metavar='S',
@@ -505,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args, ros_args: List[str]) -> int:
     """Collect and plot as the arguments ask; return the exit code."""
     headless = bool(args.output) or not has_display()
-    output = args.output or 'plot.png'
+    output = args.output or DEFAULT_OUTPUT
     title = args.title or ' '.join(args.specs)
     if args.bag:
         series = collect_bag(args)
