@@ -145,7 +145,8 @@ def test_robust_ylim_and_envelope_by_hand():
     assert env.tolist() == [3.0, 3.0, 3.0, 1.0, 2.0, 2.0]
 
 
-def test_training_curve_has_integer_episode_ticks_log_axes_and_both_errors(tmp_path):
+def test_training_curve_has_integer_episode_ticks_linear_axes_from_0_and_both_errors(tmp_path):
+    """Linear y from 0: a 10 % change reads as 10 % (issue 25 item 11), the change named."""
     import matplotlib.pyplot as plt
     from nnftsmc_ros.reporting import report
     curve = [{'rms_position': [0.19 / 10 ** k, 0.07 / 10 ** k],
@@ -162,14 +163,50 @@ def test_training_curve_has_integer_episode_ticks_log_axes_and_both_errors(tmp_p
         assert (tmp_path / 'curve.png').stat().st_size > 0 and path.endswith('curve.png')
         es, ev = fig.axes
         for ax in (es, ev):
-            assert ax.get_yscale() == 'log'
+            assert ax.get_yscale() == 'linear' and ax.get_ylim()[0] == 0.0
             assert list(ax.get_xticks()) == [1, 2, 3, 4, 5]
             assert len(ax.get_lines()) == 2
         assert 'E_s' in es.get_ylabel() and 'rad]' in es.get_ylabel()
         assert 'E_v' in ev.get_ylabel() and 'rad/s' in ev.get_ylabel()
         assert list(es.get_lines()[0].get_ydata()) == [m['rms_position'][0] for m in curve]
+        assert 'j1 -100.0 %' in es.get_title() and 'j2 -93.8 %' in ev.get_title()
     finally:
         real_close(fig)
+
+
+def test_table_numbers_keep_significant_digits():
+    """A small non-zero value is never 0.0000 (TDE's max |e| of the last 20 %, item 11)."""
+    from nnftsmc_ros.reporting import report
+    assert report._fmt(0.0069) == '0.0069' and report._fmt(3.2e-05) == '3.2e-05'
+    assert report._fmt(0.00032) == '0.00032' and report._fmt(0.0) == '0.0000'
+    assert report._fmt(-4.5e-06) == '-4.5e-06' and report._fmt(12345.6) == '12346'
+    assert report._fmt(0.04, 1) == '0.04' and report._fmt(152.34, 1) == '152.3'
+    metrics = {'torque_tv_per_s': [1.0, 2.0], 'max_abs_torque': [3.0, 4.0],
+               'reaching_time': [0.1, 0.2], 'reaching_time_stays': [0.3, 0.4],
+               'max_abs_error_last_20pct': [2.1e-05, 7.7e-06], 'control_energy': [5.0, 6.0]}
+    row = report.effort_table_md({'tde_nnftsmc': metrics}).splitlines()[-1]
+    assert '| 2.1e-05 | 7.7e-06 |' in row and '0.0000' not in row
+
+
+def test_fig8_says_saturated_where_the_torque_sits_at_its_limit():
+    """A torque clamped to the limit (exactly +/-limit on several ticks) is saturated."""
+    import matplotlib.pyplot as plt
+    from nnftsmc_ros.reporting import report
+    clamped = _episode()
+    clamped.tau[:, 0] = np.clip(clamped.tau[:, 0] * 100.0, -400.0, 400.0)
+    held = report.saturated(clamped.tau[:, 0])
+    assert held.sum() == int((np.abs(clamped.tau[:, 0]) == 400.0).sum()) >= 2
+    assert not report.saturated(_episode().tau[:, 0]).any()
+    assert not report.saturated(np.array([1.0, -2.0, 2.0 - 1e-9])).any()
+    figures = dict(report.make_figures({'ddpg_nnftsmc': clamped}))
+    try:
+        joint1, joint2 = figures['fig8_torques.png'].axes
+        assert joint1.get_title(loc='right').startswith(
+            f'saturated: |tau| = 400 N m (the limit) on {held.sum()} ticks')
+        assert 'saturated' not in joint2.get_title(loc='right')
+    finally:
+        for fig in figures.values():
+            plt.close(fig)
 
 
 def test_results_table_shows_the_paper_only_on_its_scenario():

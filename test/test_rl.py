@@ -173,7 +173,7 @@ def test_train_cli_runs_the_rl_stage_and_logs_curves(tmp_path):
     weights, meta = load_checkpoint(str(out))
     assert meta['rl']['config']['decision_period'] == 2 and meta['rl']['env_ticks'] == 120
     steps, wall, es, _ = curve(meta)
-    assert steps.size >= 2 and steps[0] == 200 * 8 and np.all(np.diff(wall) >= 0)
+    assert steps.size >= 2 and steps[0] == 0 and wall[0] == 0 and np.all(np.diff(wall) >= 0)
     assert np.all(np.isfinite(es))
 
 

@@ -84,10 +84,18 @@ def law_color(name):
 
 
 def _fmt(value, digits=4):
+    """
+    Return ``value`` with ``digits`` decimals, or 2 significant digits when it is smaller.
+
+    A small non-zero value never prints as 0.0000 (3.2e-05 stays 3.2e-05); >= 1000: no
+    decimals.
+    """
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return 'n/a'
     if abs(value) >= 1000:
         return f'{value:.0f}'
+    if value != 0 and abs(value) < 10.0 ** (1 - digits):
+        return f'{value:.2g}'
     return f'{value:.{digits}f}'
 
 
@@ -339,12 +347,29 @@ def _error_figure(plt, episodes, title, key, unit, t_skip):
     return fig
 
 
+def saturated(tau, min_ticks=2):
+    """
+    Return the mask of the ticks where the torque sits at its limit (saturated).
+
+    The torque a run records is the one applied, clamped to the limit: a clamped torque is
+    exactly +/- the limit, so the peak |tau| held on at least ``min_ticks`` ticks is the limit
+    (an unclamped float torque does not repeat its peak exactly).  All False otherwise.
+    """
+    tau = np.abs(np.asarray(tau, dtype=float))
+    if not tau.size:
+        return np.zeros(0, dtype=bool)
+    held = tau == tau.max()
+    return held if tau.max() > 0 and held.sum() >= min_ticks else np.zeros_like(held)
+
+
 def _torque_figure(plt, episodes, title, unit, t_skip):
     """
     Figure 8: one row per law, one column per joint, shared y-range per joint.
 
     The y-range comes from t >= ``t_skip`` over all laws, so one law's start-up spike does
-    not flatten the others; each panel names its peak |tau| and when it happened.
+    not flatten the others; each panel names its peak |tau| and when it happened, or, where
+    the torque sits at the limit (:func:`saturated`), says "saturated" in red and marks
+    those ticks.
     """
     n = max(1, len(episodes))
     fig, axes = plt.subplots(n, 2, figsize=(12, 1.25 + 1.45 * n), sharex=True,
@@ -365,10 +390,19 @@ def _torque_figure(plt, episodes, title, unit, t_skip):
                          color=law_color(name), fontweight='bold')
             if len(tau):
                 k = int(np.argmax(np.abs(tau)))
-                peak = f'peak |tau| {abs(tau[k]):.0f} {unit} at t = {ep.t[k]:.2f} s'
+                held = saturated(tau)
+                if held.any():
+                    at = ep.t[held]
+                    peak = (f'saturated: |tau| = {abs(tau[k]):.0f} {unit} (the limit) on '
+                            f'{int(held.sum())} ticks, t = {at[0]:.2f}-{at[-1]:.2f} s')
+                    ax.plot(at, tau[held], linestyle='none', marker='.', markersize=2.5,
+                            color='red', label='_saturated')
+                else:
+                    peak = f'peak |tau| {abs(tau[k]):.0f} {unit} at t = {ep.t[k]:.2f} s'
                 if tau[k] < lo or tau[k] > hi:
                     peak += ' (off scale)'
-                ax.set_title(peak, loc='right', fontsize=7, color='0.3')
+                ax.set_title(peak, loc='right', fontsize=7,
+                             color='red' if held.any() else '0.3')
             ax.set_ylabel(f'tau{j + 1} [{unit}]', fontsize=8)
         axes[-1][j].set_xlabel('t [s]')
     scale = (f'shared y-range per joint from t >= {t_skip:.2g} s' if any_clipped
@@ -447,38 +481,16 @@ def write_curve(path, x, ys, xlabel, ylabel, title, log=False):
     return path
 
 
-def _label_short_log_axis(ax, values):
-    """
-    Label more ticks of a log y-axis that spans few decades (numbers, not 10^k).
-
-    Under one decade every minor tick, under 2.5 decades the 1, 2 and 5 multiples.
-    """
-    from matplotlib.ticker import FuncFormatter
-    values = [v for v in values if v is not None and v > 0 and math.isfinite(v)]
-    if not values:
-        return
-    span = math.log10(max(values) / min(values))
-    if span >= 2.5:
-        return
-
-    def label(v, _pos):
-        if v <= 0:
-            return ''
-        mantissa = round(v / 10.0 ** math.floor(math.log10(v) + 1e-9), 6)
-        return f'{v:.3g}' if span < 1.0 or mantissa in (1.0, 2.0, 5.0) else ''
-    fmt = FuncFormatter(label)
-    ax.yaxis.set_minor_formatter(fmt)
-    ax.yaxis.set_major_formatter(fmt)
-    ax.tick_params(axis='y', which='minor', labelsize=7)
-
-
 def write_training_curve(path, curve, xlabel='episode',
                          title='DDPG-NNFTSMC learning curve'):
     """
-    Write the training curve by episode: E_s (rad) and E_v (rad/s) per joint, log y-axes.
+    Write the training curve by episode: E_s (rad) and E_v (rad/s) per joint.
 
     ``curve`` is the list of per-episode metric dicts (eq. 34's ``rms_position`` and
-    ``rms_velocity``); episode k is plotted at x = k (integer ticks).
+    ``rms_velocity``); episode k is plotted at x = k (integer ticks).  Linear y-axes from 0,
+    so that a change reads as its size (a 10 % change is 10 % of the height, not a decade
+    of a log axis spanning 0.0041-0.0047); each panel's title gives the change from the
+    first to the last episode in per cent.
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -489,20 +501,23 @@ def write_training_curve(path, curve, xlabel='episode',
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout='constrained')
     for ax, key, name, unit in ((axes[0], 'rms_position', 'E_s', 'rad'),
                                 (axes[1], 'rms_velocity', 'E_v', 'rad/s')):
+        changes = []
         for j, marker in ((0, 'o'), (1, 's')):
             values = [m[key][j] for m in curve]
             ax.plot(ks, values, marker=marker, markersize=4, label=f'joint {j + 1}')
-        ax.set_yscale('log')
-        _label_short_log_axis(ax, [m[key][j] for m in curve for j in range(2)])
+            if values and values[0]:
+                changes.append(f'j{j + 1} {100.0 * (values[-1] / values[0] - 1.0):+.1f} %')
+        ax.set_ylim(bottom=0.0)
         if len(ks) <= 20:
             ax.set_xticks(ks)
         else:
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlim(0.5, len(ks) + 0.5)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel(f'{name}, RMS (eq. 34) [{unit}], log')
-        ax.set_title(f'{name}: RMS {"position" if key == "rms_position" else "velocity"} error',
-                     fontsize=10)
+        ax.set_ylabel(f'{name}, RMS (eq. 34) [{unit}]')
+        what = 'position' if key == 'rms_position' else 'velocity'
+        ax.set_title(f'{name}: RMS {what} error; first -> last episode: {", ".join(changes)}',
+                     fontsize=9)
         ax.grid(True, alpha=0.3)
         ax.grid(True, which='minor', axis='y', alpha=0.1)
     fig.suptitle(title)
