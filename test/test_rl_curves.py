@@ -24,7 +24,7 @@ def write_run(path, walls, joint2, start_tick=6000):
 
 
 def test_curves_start_at_0_and_the_band_covers_every_seed(tmp_path, capsys, monkeypatch):
-    """x from the stage's start; the wall-time band goes on to the longest seed's end."""
+    """The x axes start at the stage's start; the wall-time band reaches the longest seed."""
     from nnftsmc_ros.learning.compensator import load_checkpoint
     short = write_run(tmp_path / 'a.npz', [0.0, 50.0, 175.0], [0.03, 0.06, 0.2])
     long = write_run(tmp_path / 'b.npz', [0.0, 80.0, 160.0, 240.0], [0.03, 0.04, 0.1, 0.18])
