@@ -402,3 +402,63 @@ def test_legacy_subprotocol_alone_is_refused():
         assert asyncio.run(connect(SUBPROTOCOLS)) == 'foxglove.sdk.v1'
     finally:
         server.stop()
+
+
+async def watch_graph(url, wanted, timeout=20.0):
+    """
+    Connect, subscribe to the connection graph, merge its updates until ``wanted`` holds.
+
+    Returns (serverInfo, {topic: publisher ids}, {topic: subscriber ids}, {service: ids}).
+    """
+    import websockets
+    deadline = time.monotonic() + timeout
+    published, subscribed, services = {}, {}, {}
+    async with websockets.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=timeout) as ws:
+        info = json.loads(await asyncio.wait_for(ws.recv(), timeout))
+        await ws.send(json.dumps({'op': 'subscribeConnectionGraph'}))
+        while not wanted(published, subscribed, services):
+            frame = await asyncio.wait_for(ws.recv(), max(0.1, deadline - time.monotonic()))
+            if isinstance(frame, bytes) or json.loads(frame)['op'] != 'connectionGraphUpdate':
+                continue
+            update = json.loads(frame)
+            published.update({t['name']: t['publisherIds'] for t in update['publishedTopics']})
+            subscribed.update({t['name']: t['subscriberIds']
+                               for t in update['subscribedTopics']})
+            services.update({s['name']: s['providerIds'] for s in update['advertisedServices']})
+            for name in update.get('removedTopics', []):
+                published.pop(name, None)
+                subscribed.pop(name, None)
+    return info, published, subscribed, services
+
+
+def test_bridge_advertises_and_serves_the_connection_graph(ros):
+    """serverInfo names connectionGraph; the Topic Graph gets publishers, subscribers, services."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+    from nnftsmc_ros.nodes.foxglove_bridge import FoxgloveBridge
+
+    bridge = FoxgloveBridge(context=ros.context, parameter_overrides=[
+        Parameter('port', value=0), Parameter('discovery_period', value=0.1)])
+    try:
+        talker = Node('arm_sim', context=ros.context)
+        listener = Node('controller', context=ros.context)
+        ros.add(bridge)
+        ros.add(talker)
+        ros.add(listener)
+        talker.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
+        listener.create_subscription(JointState, JOINT_STATES_TOPIC, lambda _m: None, 10)
+        listener.create_service(Trigger, '/controller/reset', lambda _q, r: r)
+
+        def wanted(published, subscribed, services):
+            return ('/arm_sim' in published.get(JOINT_STATES_TOPIC, [])
+                    and '/controller' in subscribed.get(JOINT_STATES_TOPIC, [])
+                    and '/controller' in services.get('/controller/reset', []))
+
+        info, published, subscribed, services = asyncio.run(
+            watch_graph(bridge.url, wanted))
+        assert 'connectionGraph' in info['capabilities'], info
+        assert wanted(published, subscribed, services)
+    finally:
+        bridge.close()

@@ -22,19 +22,25 @@ Parameters (all optional):
 
 A topic whose type cannot be resolved (no .msg definition, no Python class) is skipped with
 one warning and counted; a client that disconnects only ends its subscriptions.
+
+Capabilities (:data:`~nnftsmc_ros.ros.foxglove_channels.CAPABILITIES`): ``connectionGraph``:
+while a client subscribes to it (Foxglove's Topic Graph panel), the graph's publishers,
+subscribers and services per node are sent, and again whenever they change (polled every
+``discovery_period`` s).
 """
 
 import queue
+import threading
 import time
 
 import foxglove
-from foxglove.websocket import ServerListener
+from foxglove.websocket import Capability, ConnectionGraph, ServerListener
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from ..names import FOXGLOVE_NODE
-from ..ros.foxglove_channels import (ChannelBook, MESSAGE_ENCODING, PARAMETERS, parse_settings,
-                                     SCHEMA_ENCODING)
+from ..ros.foxglove_channels import (CAPABILITIES, ChannelBook, graph_view, MESSAGE_ENCODING,
+                                     PARAMETERS, parse_settings, SCHEMA_ENCODING)
 from ..ros.messages import import_message_class
 from ..ros.qos import subscription_qos
 from ..ros.runtime import run_main
@@ -46,8 +52,15 @@ CLIENT_EVENT_PERIOD = 0.05
 class _Listener(ServerListener):
     """Queue the clients' (un)subscriptions (SDK thread) for the executor thread."""
 
-    def __init__(self, events):
+    def __init__(self, events, graph_wanted):
         self.events = events
+        self.graph_wanted = graph_wanted
+
+    def on_connection_graph_subscribe(self):
+        self.graph_wanted.set()
+
+    def on_connection_graph_unsubscribe(self):
+        self.graph_wanted.clear()
 
     def on_subscribe(self, client, channel):
         self.events.put((int(channel.id), int(client.id), 1))
@@ -77,19 +90,23 @@ class FoxgloveBridge(Node):
         self._classes = {}    # topic -> message class
         self._ros_subs = {}   # topic -> raw subscription (while watched)
         self._events = queue.SimpleQueue()
+        self._graph_wanted = threading.Event()  # a client watches the connection graph
+        self._graph_sent = None                 # the GraphView last sent
         self._closed = False
         self._fox = foxglove.Context()
         try:
             self.server = foxglove.start_server(
                 name=self.get_fully_qualified_name(), host=host, port=port, context=self._fox,
-                server_listener=_Listener(self._events))
+                server_listener=_Listener(self._events, self._graph_wanted),
+                capabilities=[getattr(Capability, name) for name in CAPABILITIES])
         except (RuntimeError, OverflowError, ValueError) as err:
             raise OSError(f'cannot serve the Foxglove WebSocket on {host}:{port}: {err}') \
                 from None
         self.url = f'ws://{host}:{self.server.port}'
         wanted = ', '.join(self.book.wanted) or 'all topics'
         self.get_logger().info(f'serving {wanted} on {self.url} (Foxglove: Open connection > '
-                               'Foxglove WebSocket)')
+                               'Foxglove WebSocket; subprotocol foxglove.sdk.v1; capabilities: '
+                               f'{", ".join(CAPABILITIES)})')
         self.create_timer(max(0.05, settings.discovery_period), self.discover)
         # (guard conditions would wake sooner, but the EventsExecutor does not support them)
         self.create_timer(CLIENT_EVENT_PERIOD, self._apply_client_events)
@@ -122,6 +139,44 @@ class FoxgloveBridge(Node):
             self._channels[name], self._classes[name] = channel, cls
             self.book.add(plan, channel.id())
             self.get_logger().info(f'advertising {name} ({plan.type_name})')
+        self._send_graph()
+
+    def _send_graph(self):
+        """Send the connection graph when a client watches it and it changed."""
+        if not self._graph_wanted.is_set():
+            self._graph_sent = None  # the next subscriber gets it at once
+            return
+
+        def names(infos):
+            return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+
+        def services():
+            for node, namespace in self.get_node_names_and_namespaces():
+                full = f"{namespace.rstrip('/')}/{node}"
+                for service, _types in self.get_service_names_and_types_by_node(node,
+                                                                                namespace):
+                    yield service, full
+
+        try:
+            view = graph_view([n for n, _t in self.get_topic_names_and_types()],
+                              lambda t: names(self.get_publishers_info_by_topic(t)),
+                              lambda t: names(self.get_subscriptions_info_by_topic(t)),
+                              services())
+        except Exception as err:  # noqa: B902 - rclpy's graph errors: count, keep serving
+            self.book.log_errors += 1
+            self.get_logger().warning(f'cannot read the connection graph: {err!r}')
+            return
+        if view == self._graph_sent:
+            return
+        graph = ConnectionGraph()
+        for topic, nodes in view.published.items():
+            graph.set_published_topic(topic, list(nodes))
+        for topic, nodes in view.subscribed.items():
+            graph.set_subscribed_topic(topic, list(nodes))
+        for service, nodes in view.services.items():
+            graph.set_advertised_service(service, list(nodes))
+        self.server.publish_connection_graph(graph)
+        self._graph_sent = view
 
     def _warn_skipped(self, topic, skipped_before):
         if self.book.skipped != skipped_before:

@@ -30,6 +30,13 @@ DEFAULT_PORT = 8765
 #: How the channels are advertised: ROS 2 .msg schemas, CDR-serialized messages.
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
+#: The capabilities the bridge advertises (``foxglove.websocket.Capability`` names of
+#: foxglove-sdk 0.30): the connection graph (the Topic Graph panel: which node publishes and
+#: subscribes to what, and provides which service).  Not advertised, because the bridge does
+#: not do them: ``ClientPublish`` (clients publishing into the graph), ``Parameters``,
+#: ``Services``, ``Time`` (the messages carry their receive time, not sim time) and
+#: ``PlaybackControl`` (a live graph, no playback).
+CAPABILITIES = ('ConnectionGraph',)
 
 #: Entries of ``/controller/state`` the layout plots (the controller's ``STATE_LAYOUT``).
 STATE_E1 = (4, 5)          # e1 = q - q_d per joint, rad
@@ -134,6 +141,34 @@ def check_endpoint(host, port) -> Tuple[str, int]:
                    for part in host.split('.')):
             raise ValueError(f'host {host!r} is neither an IP address nor a host name') from None
     return host, port
+
+
+class GraphView(NamedTuple):
+    """The connection graph: topic -> publisher / subscriber node names, service -> nodes."""
+
+    published: Dict[str, Tuple[str, ...]]
+    subscribed: Dict[str, Tuple[str, ...]]
+    services: Dict[str, Tuple[str, ...]]
+
+
+def graph_view(topics, publishers, subscribers, services) -> GraphView:
+    """
+    Return the :class:`GraphView` of what the graph API gave, sorted and de-duplicated.
+
+    ``topics``: names; ``publishers(topic)`` / ``subscribers(topic)``: node names;
+    ``services``: (service, node name) pairs.  Topics nobody publishes (subscribes to) are
+    left out of ``published`` (``subscribed``).
+    """
+    published, subscribed, provided = {}, {}, {}
+    for topic in topics:
+        for table, names in ((published, publishers(topic)), (subscribed, subscribers(topic))):
+            names = tuple(sorted(set(names)))
+            if names:
+                table[topic] = names
+    for service, node in services:
+        provided.setdefault(service, set()).add(node)
+    return GraphView(dict(sorted(published.items())), dict(sorted(subscribed.items())),
+                     {k: tuple(sorted(v)) for k, v in sorted(provided.items())})
 
 
 class TopicPlan(NamedTuple):
