@@ -432,7 +432,7 @@ async def watch_graph(url, wanted, timeout=20.0):
 
 
 def test_bridge_advertises_and_serves_the_connection_graph(ros):
-    """serverInfo names connectionGraph; the Topic Graph gets publishers, subscribers, services."""
+    """The serverInfo names connectionGraph; the graph has publishers, subscribers, services."""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
