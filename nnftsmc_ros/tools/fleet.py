@@ -32,6 +32,7 @@ episode's start until the held-out error (:func:`held_out_error`) first reached 
 import argparse
 import json
 import os
+import shutil
 import sys
 import time
 
@@ -644,6 +645,12 @@ def write_report(output, report):
         f.write('\n'.join(lines) + '\n')
 
 
+def find_nft():
+    """Return the path of ``nft`` (nftables: PATH, /usr/sbin, /sbin), or None."""
+    path = os.pathsep.join([os.environ.get('PATH', ''), '/usr/sbin', '/sbin'])
+    return shutil.which('nft', path=path)
+
+
 def main(argv=None):
     """Parse the arguments and run the fleet (or, ``monitor``, the monitor process)."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -682,6 +689,10 @@ def main(argv=None):
         parser.error('--actors and --episodes must be >= 1')
     if ns.block_multicast and not ns.hosts:
         parser.error('--block-multicast needs --hosts')
+    if ns.block_multicast and find_nft() is None:
+        print('fleet: error: --block-multicast needs nft (nftables), which is not installed '
+              '(apt-get install nftables)', file=sys.stderr)
+        return 1
     if ns.target is not None and not (ns.target > 0 and np.isfinite(ns.target)):
         parser.error('--target must be a finite number > 0')
     try:
