@@ -215,7 +215,8 @@ class Controller(Node):
         if not msg.data:
             return
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
-                               f'{self._counters_changed()}, {self.core.loop_summary()}')
+                               f'{self._counters_changed()}; loop delay (non-zero): '
+                               f'{changed_counters(self.core.loop_summary())}')
         if self.record_file:
             self.write_record(self.record_file)
             self._written_episode = self.counters['episodes']

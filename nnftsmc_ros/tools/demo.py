@@ -270,10 +270,25 @@ def bag_summary(run_dir):
 
 #: The RL stage's learning curves over 5 seeds (``rl_curves``, made offline; doc/ddpg.md).
 RL_CURVES = (('rl_curves_joint1.png', 'joint 1, residual TD3 from the warm start (the v4 '
-              'recipe, "RL results")'),
-             ('rl_curves_joint2.png', 'joint 2, the same runs'),
+              'recipe, "RL results"): it learns a little (best 9-23 % below the start in 4 '
+              'of 5 seeds)'),
+             ('rl_curves_joint2.png', 'joint 2, the same runs: RL makes it worse in every '
+              'seed once the behaviour-cloning weight reaches its floor (0.2), so the '
+              "per-joint selection keeps joint 2's start actor"),
              ('rl_curves_pure.png', 'both joints, pure RL from untrained actors ("Pure RL '
               'from the base law")'))
+#: What the RL curves' E_s is measured on, and why it is ~10x this report's E_s.
+RL_CURVES_TEXT = (
+    'Held-out E_s (validation arms of the training distribution, never the benchmark or '
+    'unseen scenarios) against environment steps and wall time of the RL stage (both from 0, '
+    'the start actor), mean and min-max over 5 seeds, as `nnftsmc rl-curves` draws them from '
+    'the checkpoints of `train --rl-steps N` (commands: doc/ddpg.md). For joints 1 and 2 the '
+    'held-out arms are 16 randomised arms of 2 s each that start 0.4-1.2 rad off the '
+    'reference: the reaching from there dominates their RMS error, which is why their E_s '
+    "(0.03-0.05 rad at the start) is about 10x this report's E_s on the default scenario, "
+    'which starts on the reference. The pure-RL runs start from the base law with a = 0 '
+    "(0.116 / 0.064 rad on their arms). Each figure's caption gives the change of the mean "
+    "over the run. Copied from the package's doc/: this demo does not run the trainings.")
 
 
 def copy_rl_curves(run_dir):
@@ -364,17 +379,15 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
                 lines.append(f'  - update {e["updates"]} ({e["phase"]}): {e["choice"]}, '
                              f'guard cost {e["cost"]:.4f} vs {e["cost_published"]:.4f} '
                              'published')
-        lines += ['', '![training curve](training_curve.png)', '']
+        lines += ['', '![training curve](training_curve.png)', '',
+                  'The training curve has linear axes from 0 (a change reads as its size); '
+                  'its panel titles give the change from the first to the last episode.', '']
     lines += ['## What learning adds (headless, same scenario)', '',
               learning_table_md(cases), '']
     curves = copy_rl_curves(run_dir)
     if curves:
         lines += ['## Learning curves of the RL stage (5 seeds; made offline, not by this run)',
-                  '', 'Held-out E_s (validation arms of the training distribution, never the '
-                  'benchmark or unseen scenarios) against environment steps and wall time, '
-                  'mean and min-max over 5 seeds, as `nnftsmc rl-curves` draws them from the '
-                  'checkpoints of `train --rl-steps N` (commands: doc/ddpg.md). Copied from '
-                  "the package's doc/: this demo does not run the 5 trainings.", '']
+                  '', RL_CURVES_TEXT, '']
         lines += [f'![{caption}]({name})' for name, caption in curves] + ['']
     lines += ["## Figures (the paper's Figures 4-8)", '']
     for name in ('fig4_positions', 'fig5_speeds', 'fig6_position_errors', 'fig7_speed_errors',

@@ -86,7 +86,9 @@ class NodeThread:
 
         self._rclpy = rclpy
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        # args=[]: not the tool's sys.argv, whose --param node:name:=value rcl would read as
+        # a deprecated remap rule (a WARN at every start).
+        rclpy.init(args=[], context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         try:
             self.node = rclpy.create_node(name, context=self.context)
         except BaseException:
