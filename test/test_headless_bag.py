@@ -27,10 +27,10 @@ def test_ddpg_default_is_the_shipped_checkpoint(tmp_path, capsys):
     line, err = run(capsys, '--law', 'ddpg_nnftsmc', '--seconds', str(SECONDS),
                     '--output', str(tmp_path / 'bag'))
     shipped = default_checkpoint_path()
-    assert line['compensator'].startswith(f'{shipped} (sha256 ')
     steps = int(round(SECONDS / load_scenario().dt))
     expected = evaluate(load_checkpoint(shipped)[0], steps=steps)['rms_position']
     assert line['rms_position'] == pytest.approx(expected, rel=1e-12)
+    assert line['compensator'].startswith(f'{shipped} (sha256 ')
     assert 'UNTRAINED' not in err
     custom = BagReader(str(tmp_path / 'bag')).metadata['custom_data']
     assert custom['nnftsmc_ros.compensator'] == line['compensator']

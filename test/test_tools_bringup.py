@@ -395,8 +395,8 @@ def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
     The trainer's progress is logged, and the learned actors are saved under runs/ by
     default, so that Ctrl-C keeps them.
     """
+    import hashlib
     from nnftsmc_ros.learning.compensator import load_checkpoint
-    from nnftsmc_ros.log_text import file_digest
     path = short_scenario(tmp_path, 0.5)
     shipped = default_checkpoint_path()
     proc = run_bringup(['--scenario', str(path), '--learn-online', '--loop',
@@ -417,7 +417,8 @@ def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
         stop_bringup(proc)
     out = ''.join(lines) + out
     assert proc.returncode == 0, out
-    digest = file_digest(shipped)
+    with open(shipped, 'rb') as handle:
+        digest = hashlib.sha256(handle.read()).hexdigest()[:12]
     assert f'[bringup] controller checkpoint: {shipped} (sha256 {digest})' in out, out
     assert f'checkpoint {shipped} (sha256 {digest})' in out  # the controller's own line
     saved = re.search(r'\[bringup\] the trainer saves the actors it publishes to (\S+) ', out)
