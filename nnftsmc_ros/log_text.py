@@ -10,7 +10,8 @@ hex digits of its SHA-256 (:func:`file_digest`), enough to tell two files apart.
 import hashlib
 from typing import Mapping, Optional
 
-__all__ = ['changed_counters', 'file_digest', 'UNTRAINED_MARK', 'describe_checkpoint']
+__all__ = ['changed_counters', 'CountersSaid', 'describe_checkpoint', 'file_digest',
+           'UNTRAINED_MARK']
 
 #: The ``custom_data`` value (prefix) that marks a bag as run with untrained actors.
 UNTRAINED_MARK = 'untrained'
@@ -30,6 +31,20 @@ def changed_counters(counters: Mapping[str, int],
         if value != before:
             parts.append(f'{name}={value}' + (f' ({value - before:+})' if previous else ''))
     return ', '.join(parts) or 'none'
+
+
+class CountersSaid:
+    """The counters a node's log lines last named; each call says what changed since."""
+
+    def __init__(self):
+        """Nothing said yet (the first line names the non-zero counters)."""
+        self.said: Optional[Mapping[str, int]] = None
+
+    def __call__(self, counters: Mapping[str, int]) -> str:
+        """Return :func:`changed_counters` since the last call, and remember ``counters``."""
+        text = changed_counters(counters, self.said)
+        self.said = dict(counters)
+        return text
 
 
 def file_digest(path: str, digits: int = 12) -> str:

@@ -29,7 +29,7 @@ from nnftsmc_ros.arm.sim_loop import ArmSimCore, FINISHED, PUBLISH, run_periodic
 from nnftsmc_ros.arm.sim_params import (ARM_SIM_PARAMETERS, ParameterError, validate_parameters,
                                         validate_runtime_change)
 from nnftsmc_ros.arm.start_gate import StartGate
-from nnftsmc_ros.log_text import changed_counters
+from nnftsmc_ros.log_text import CountersSaid
 from nnftsmc_ros.names import (ARM_SIM_DIAGNOSTIC_NAME, CLOCK_NAME, COMMANDS_NAME,
                                JOINT_NAMES, JOINT_STATES_NAME)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
@@ -68,6 +68,7 @@ class ArmSim(Node):
                                v['warn_period'])
         self.plant, self.dt, self.steps = self.core.plant, self.scenario.dt, self.scenario.steps
         self.dt_ns = dt_to_ns(self.dt)
+        self._counters_said = CountersSaid()  # log lines name the counters that changed
         self.gate = StartGate(v['start_requires_subscribers'], v['start_gate_settle'],
                               v['start_gate_timeout'])
         apply_cpu_affinity(self, list(v['cpu_affinity']))
@@ -262,7 +263,8 @@ class ArmSim(Node):
         wall = self.core.wall_s
         rate = self.core.k / wall if wall > 0 else float('nan')
         self.get_logger().info(f'run done: {self.core.k} ticks in {wall:.3f} s wall '
-                               f'({rate:.0f} ticks/s), counters {self._counters_changed()}')
+                               f'({rate:.0f} ticks/s), counters '
+                               f'{self._counters_said(self.counters)}')
         if self.params['exit_on_done']:
             self._stop_at = time.monotonic() + 0.3  # the latched ~/done reaches subscribers
 
@@ -314,13 +316,7 @@ class ArmSim(Node):
         if self.context.ok():
             wait_for_acks((self.state_pub, self.clock_pub, self.done_pub))
             self.get_logger().info(f'arm_sim stopping at tick {self.k}, counters '
-                                   f'{self._counters_changed()}')
-
-    def _counters_changed(self):
-        """Return the counters changed since the last line that named them (first: non-zero)."""
-        text = changed_counters(self.counters, getattr(self, '_counters_said', None))
-        self._counters_said = dict(self.counters)
-        return text
+                                   f'{self._counters_said(self.counters)}')
 
 
 def main(args=None):

@@ -18,7 +18,7 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
                                       REJECTED, REPEATED, SAFE, STATE_LAYOUT)
-from nnftsmc_ros.log_text import changed_counters, describe_checkpoint
+from nnftsmc_ros.log_text import changed_counters, CountersSaid, describe_checkpoint
 from nnftsmc_ros.names import (COMMANDS_NAME, JOINT_NAMES, JOINT_STATES_NAME,
                                REFERENCE_NAME, RESET_SERVICE_PRIVATE, STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
@@ -90,6 +90,7 @@ class Controller(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._make_messages()
         self._last_warn = {}
+        self._counters_said = CountersSaid()  # log lines name the counters that changed
         self._reported = {}
         self._written_episode = None  # counters['episodes'] when the record was written
         loaded = (f", checkpoint {describe_checkpoint(settings['checkpoint'])}"
@@ -215,7 +216,7 @@ class Controller(Node):
         if not msg.data:
             return
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
-                               f'{self._counters_changed()}; loop delay (non-zero): '
+                               f'{self._counters_said(self.counters)}; loop delay (non-zero): '
                                f'{changed_counters(self.core.loop_summary())}')
         if self.record_file:
             self.write_record(self.record_file)
@@ -247,14 +248,8 @@ class Controller(Node):
                 f', transitions sent: {self.link.sent} batches (seq 0..{self.link.seq - 1}), '
                 f'{self.link.rows_sent} rows, '
                 + ('all acknowledged' if acked else 'NOT all acknowledged in time'))
-            self.get_logger().info(f'controller stopping, counters {self._counters_changed()}'
-                                   f'{sent}')
-
-    def _counters_changed(self):
-        """Return the counters changed since the last line that named them (first: non-zero)."""
-        text = changed_counters(self.counters, getattr(self, '_counters_said', None))
-        self._counters_said = dict(self.counters)
-        return text
+            self.get_logger().info('controller stopping, counters '
+                                   f'{self._counters_said(self.counters)}{sent}')
 
 
 def main(args=None):
