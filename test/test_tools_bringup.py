@@ -194,7 +194,26 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
         assert 'controller' in yaml.safe_load(handle)
 
 
+def test_bringup_dry_run_defaults_under_runs_and_foxglove(capsys, tmp_path, monkeypatch):
+    """A trainer's checkpoint_out and --record's bag default under runs/; --foxglove plans it."""
+    monkeypatch.chdir(tmp_path)
+    assert bringup.main(['--dry-run', '--learn-online', '--record', '--foxglove']) == 0
+    lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
+    assert list(lines) == ['recorder', 'arm_sim', 'controller', 'trainer', 'foxglove_bridge']
+    assert re.search(r'checkpoint_out:=' + re.escape(str(tmp_path / 'runs' / 'learn_online_'))
+                     + r'\S+\.npz', lines['trainer'])
+    assert f'output:={tmp_path / "runs" / "rosbag2_"}' in lines['recorder']
+    assert lines['foxglove_bridge'].split()[0].endswith('foxglove_bridge')
+    assert not (tmp_path / 'runs').exists()  # a dry run creates nothing
+    assert bringup.main(['--dry-run', '--learn-online', '--checkpoint-out', 'x.npz']) == 0
+    assert f'checkpoint_out:={tmp_path / "x.npz"}' in capsys.readouterr().out
+    assert bringup.main(['--dry-run', '--learn-online', '--param',
+                         'trainer:checkpoint_out:=/tmp/y.npz']) == 0
+    assert capsys.readouterr().out.count('checkpoint_out:=') == 1
+
+
 @pytest.mark.parametrize('args, message', [
+    (['--checkpoint-out', 'x.npz'], '--checkpoint-out needs a trainer'),
     (['--param', 'controller:qos_depth=3'], 'node:name:=value'),
     (['--param', 'nobody:x:=1'], 'unknown node'),
     (['--output', 'x'], '--output needs --record'),
