@@ -125,7 +125,7 @@ def main(argv=None):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.0))
     which = 'mean of joints' if args.joint is None else f'joint {args.joint}'
     ylabel = (f'held-out E_s / start, {which}' if args.relative
               else f'held-out E_s, {which} (rad)')
@@ -146,10 +146,11 @@ def main(argv=None):
     ax.legend()
     text = caption(meta0, runs, which, args.relative) + (
         f' {args.caption}' if args.caption else '')
-    fig.text(0.01, 0.01, textwrap.fill(text, 150), fontsize=8, va='bottom')
+    wrapped = textwrap.wrap(text, 150)
+    fig.text(0.01, 0.01, '\n'.join(wrapped), fontsize=8, va='bottom')
     print(text)
     fig.suptitle(args.title)
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.tight_layout(rect=(0, min(0.4, 0.035 + 0.045 * len(wrapped)), 1, 1))
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     fig.savefig(args.output, dpi=110)
     print(f'wrote {args.output}')
