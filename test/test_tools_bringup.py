@@ -3,6 +3,7 @@
 import io
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -193,7 +194,26 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
         assert 'controller' in yaml.safe_load(handle)
 
 
+def test_bringup_dry_run_defaults_under_runs_and_foxglove(capsys, tmp_path, monkeypatch):
+    """A trainer's checkpoint_out and --record's bag default under runs/; --foxglove plans it."""
+    monkeypatch.chdir(tmp_path)
+    assert bringup.main(['--dry-run', '--learn-online', '--record', '--foxglove']) == 0
+    lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
+    assert list(lines) == ['recorder', 'arm_sim', 'controller', 'trainer', 'foxglove_bridge']
+    assert re.search(r'checkpoint_out:=' + re.escape(str(tmp_path / 'runs' / 'learn_online_'))
+                     + r'\S+\.npz', lines['trainer'])
+    assert f'output:={tmp_path / "runs" / "rosbag2_"}' in lines['recorder']
+    assert lines['foxglove_bridge'].split()[0].endswith('foxglove_bridge')
+    assert not (tmp_path / 'runs').exists()  # a dry run creates nothing
+    assert bringup.main(['--dry-run', '--learn-online', '--checkpoint-out', 'x.npz']) == 0
+    assert f'checkpoint_out:={tmp_path / "x.npz"}' in capsys.readouterr().out
+    assert bringup.main(['--dry-run', '--learn-online', '--param',
+                         'trainer:checkpoint_out:=/tmp/y.npz']) == 0
+    assert capsys.readouterr().out.count('checkpoint_out:=') == 1
+
+
 @pytest.mark.parametrize('args, message', [
+    (['--checkpoint-out', 'x.npz'], '--checkpoint-out needs a trainer'),
     (['--param', 'controller:qos_depth=3'], 'node:name:=value'),
     (['--param', 'nobody:x:=1'], 'unknown node'),
     (['--output', 'x'], '--output needs --record'),
@@ -384,3 +404,51 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)
     assert 'trainer: exit code 0' in summary and 'SIGTERM' not in summary, summary
     assert not any(pid_alive(p) for p in child_pids(out))
+
+
+@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
+def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
+    """
+    --learn-online says what it loads (path, short hash), learns and saves (issue 25 item 5).
+
+    The trainer's progress is logged, and the learned actors are saved under runs/ by
+    default, so that Ctrl-C keeps them.
+    """
+    import hashlib
+    from nnftsmc_ros.learning.compensator import load_checkpoint
+    path = short_scenario(tmp_path, 0.5)
+    shipped = default_checkpoint_path()
+    proc = run_bringup(['--scenario', str(path), '--learn-online', '--loop',
+                        '--sigint-timeout', '20'], tmp_path)
+    lines = []
+    try:
+        end = time.monotonic() + 150
+        while time.monotonic() < end and not (
+                any('[trainer] [INFO]' in x and 'training started' in x for x in lines)
+                and any(x.startswith('[bringup] episode 2 done') for x in lines)):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=40)
+    finally:
+        stop_bringup(proc)
+    out = ''.join(lines) + out
+    assert proc.returncode == 0, out
+    with open(shipped, 'rb') as handle:
+        digest = hashlib.sha256(handle.read()).hexdigest()[:12]
+    assert f'[bringup] controller checkpoint: {shipped} (sha256 {digest})' in out, out
+    assert f'checkpoint {shipped} (sha256 {digest})' in out  # the controller's own line
+    saved = re.search(r'\[bringup\] the trainer saves the actors it publishes to (\S+) ', out)
+    assert saved, out
+    saved = saved.group(1)
+    assert os.path.dirname(saved) == str(tmp_path / 'runs')
+    assert re.fullmatch(r'learn_online_\d{4}_\d\d_\d\d-\d\d_\d\d_\d\d\.npz',
+                        os.path.basename(saved))
+    assert f'saves the published actors to {saved}' in out  # the trainer's own line
+    progress = [x for x in out.splitlines() if '[trainer] [INFO]' in x and 'updates, +' in x]
+    assert progress and 'transitions, +' in progress[0], out
+    assert os.path.isfile(saved), out
+    weights, _meta = load_checkpoint(saved)
+    assert weights.version >= load_checkpoint(shipped)[0].version

@@ -25,6 +25,7 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
                                       REJECTED, REPEATED, SAFE, STATE_LAYOUT)
+from nnftsmc_ros.log_text import changed_counters, CountersSaid, describe_checkpoint
 from nnftsmc_ros.names import (COMMANDS_NAME, JOINT_NAMES, JOINT_STATES_NAME,
                                REFERENCE_NAME, RESET_SERVICE_PRIVATE, STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
@@ -100,10 +101,13 @@ class Controller(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._make_messages()
         self._last_warn = {}
+        self._counters_said = CountersSaid()  # log lines name the counters that changed
         self._reported = {}
         self._written_episode = None  # counters['episodes'] when the record was written
+        loaded = (f", checkpoint {describe_checkpoint(settings['checkpoint'])}"
+                  if settings['checkpoint'] else '')
         self.get_logger().info(f'controller: law {self.law_name}, scenario {scenario.name!r} '
-                               f'({path}), dt {scenario.dt} s')
+                               f'({path}), dt {scenario.dt} s{loaded}')
 
     def _declare(self):
         """Declare every parameter; return the checked settings (ValueError: one line)."""
@@ -163,7 +167,8 @@ class Controller(Node):
         now = time.monotonic()
         if now - self._last_warn.get(kind, -1e300) >= self.warn_period:
             self._last_warn[kind] = now
-            self.get_logger().warning(f'{text} (counters: {self.counters})')
+            count = f' ({kind}={self.counters[kind]})' if kind in self.counters else ''
+            self.get_logger().warning(f'{text}{count}')
 
     def _on_state(self, msg):
         """Check the state, compute the torque, publish command, reference and diagnostics."""
@@ -244,7 +249,8 @@ class Controller(Node):
     def _end_run(self):
         """The run has ended: log, write the record, stop with ``exit_on_done``."""
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
-                               f'{self.counters}, {self.core.loop_summary()}')
+                               f'{self._counters_said(self.counters)}; loop delay (non-zero): '
+                               f'{changed_counters(self.core.loop_summary())}')
         if self.record_file:
             self.write_record(self.record_file)
             self._written_episode = self.counters['episodes']
@@ -275,7 +281,8 @@ class Controller(Node):
                 f', transitions sent: {self.link.sent} batches (seq 0..{self.link.seq - 1}), '
                 f'{self.link.rows_sent} rows, '
                 + ('all acknowledged' if acked else 'NOT all acknowledged in time'))
-            self.get_logger().info(f'controller stopping, counters {self.counters}{sent}')
+            self.get_logger().info('controller stopping, counters '
+                                   f'{self._counters_said(self.counters)}{sent}')
 
 
 def main(args=None):
