@@ -14,6 +14,15 @@ Schema (``config/scenarios/paper_default.yaml`` is the default)::
             torque_limit: [400.0, 200.0]}
     model_error: 0.0          # nominal rho^ = (1 + model_error) rho
 
+Instead of ``reference`` a scenario may carry JTC-style waypoints (:mod:`.joint_trajectory`;
+doc/trajectories.md), followed from the initial state at t = 0 and held after the last one::
+
+    trajectory:
+      joint_names: [joint1, joint2]   # optional; default: the model's joints, in order
+      points:                         # positions rad; velocities rad/s and accelerations
+        - {positions: [0.5, -0.4], velocities: [0.0, 0.0], accelerations: [0.0, 0.0],
+           time_from_start: 2.0}      # rad/s^2 optional (cubic / quintic), all points alike
+
 ``plant.torque_limit`` (N m) is a number (both joints) or a list [joint1, joint2]; when the key
 is absent it is :data:`~.limits.DEFAULT_TORQUE_LIMIT` = [400, 200] (the compensator's design
 bounds a_max, like ros2_control's effort limits); ``null`` means no limit (then only arm_sim's
@@ -34,8 +43,10 @@ import math
 import yaml
 
 from .dynamics import ArmParameters
+from .joint_trajectory import JointLimits, trajectory_reference, TrajectoryRefused, validate
 from .limits import DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_VELOCITY, parse_torque_limit
 from .trajectory import JointReference, MultiSineReference, Sine
+from ..names import JOINT_NAMES
 from ..package_files import find_shipped_file, shipped_file_candidates
 
 
@@ -168,6 +179,49 @@ def _joint_reference(data, field):
     return JointReference(offset, tuple(terms))
 
 
+def _sines(ref):
+    if not isinstance(ref, list) or len(ref) != 2:
+        raise ScenarioError('reference: expected a list of 2 joint references, got '
+                            f'{_short(ref)}')
+    return MultiSineReference(_joint_reference(r, f'reference[{j}]')
+                              for j, r in enumerate(ref))
+
+
+def _trajectory(data, position, velocity):
+    """Return the reference of a ``trajectory:`` (JTC-style points from the initial state)."""
+    data = _mapping(data, 'trajectory')
+    unknown = set(data) - {'joint_names', 'points'}
+    if unknown:
+        raise ScenarioError(f'trajectory: unknown keys {_keys(unknown)}')
+    joints = JOINT_NAMES[:len(position)]
+    names = data.get('joint_names', list(joints))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ScenarioError(f'trajectory.joint_names: expected a list of names, got '
+                            f'{_short(names)}')
+    points = _required(data, 'points', 'trajectory.')
+    if not isinstance(points, list):
+        raise ScenarioError(f'trajectory.points: expected a list, got {_short(points)}')
+    rows = []
+    for i, point in enumerate(points):
+        field = f'trajectory.points[{i}]'
+        point = _mapping(point, field)
+        unknown = set(point) - {'positions', 'velocities', 'accelerations', 'time_from_start'}
+        if unknown:
+            raise ScenarioError(f'{field}: unknown keys {_keys(unknown)}')
+        arrays = [point.get(key, []) for key in ('positions', 'velocities', 'accelerations')]
+        for key, values in zip(('positions', 'velocities', 'accelerations'), arrays):
+            if not isinstance(values, list):
+                raise ScenarioError(f'{field}.{key}: expected a list, got {_short(values)}')
+        rows.append((*arrays, _required(point, 'time_from_start', field + '.')))
+    limits = JointLimits.uniform(len(joints), MAX_POSITION, MAX_VELOCITY)
+    try:
+        goal = validate(joints, names, rows, limits)
+    except TrajectoryRefused as exc:
+        raise ScenarioError(f'trajectory: {exc.text}') from None
+    zero = (0.0,) * len(position)
+    return trajectory_reference(goal, (position, velocity, zero))
+
+
 def scenario_from_dict(data):
     """Validate a scenario dictionary (the YAML's content) and return a :class:`Scenario`."""
     data = _mapping(data, 'scenario')
@@ -187,12 +241,12 @@ def scenario_from_dict(data):
     init = _mapping(_required(data, 'initial_state', ''), 'initial_state')
     position = _pair(_required(init, 'position', 'initial_state.'), 'initial_state.position')
     velocity = _pair(_required(init, 'velocity', 'initial_state.'), 'initial_state.velocity')
-    ref = _required(data, 'reference', '')
-    if not isinstance(ref, list) or len(ref) != 2:
-        raise ScenarioError('reference: expected a list of 2 joint references, got '
-                            f'{_short(ref)}')
-    reference = MultiSineReference(_joint_reference(r, f'reference[{j}]')
-                                   for j, r in enumerate(ref))
+    if 'trajectory' in data:
+        if 'reference' in data:
+            raise ScenarioError('trajectory: give either reference or trajectory, not both')
+        reference = _trajectory(data['trajectory'], position, velocity)
+    else:
+        reference = _sines(_required(data, 'reference', ''))
     plant = _mapping(_required(data, 'plant', ''), 'plant')
     unknown = set(plant) - {'payload_scale', 'friction', 'disturbance_amplitude', 'torque_limit'}
     if unknown:
