@@ -41,32 +41,51 @@ class Rejected(Exception):
         self.text = text
 
 
-def check_joint_state(names, position, velocity, joint_names=JOINT_NAMES):
+def joint_order(names, joint_names=JOINT_NAMES, extra_ok=False):
+    """
+    Return the index in ``names`` of every joint of ``joint_names``, or raise :class:`Rejected`.
+
+    ``rejected_names``: a joint missing, a name given twice, or (unless ``extra_ok``, a
+    driver's joint_state_broadcaster may publish more joints than the controller drives) a
+    name that is not one of ``joint_names``.
+    """
+    names = tuple(names)
+    if names == tuple(joint_names):
+        return range(len(names))
+    index = {}
+    for i, name in enumerate(names):
+        if name in index or (name not in joint_names and not extra_ok):
+            break
+        index[name] = i
+    else:
+        if all(j in index for j in joint_names):
+            return [index[j] for j in joint_names]
+    raise Rejected('rejected_names', f'rejected a state naming {list(names)} '
+                   f'(expected {list(joint_names)})')
+
+
+def check_joint_state(names, position, velocity, joint_names=JOINT_NAMES, extra_ok=False):
     """
     Return (q, dq), rad and rad/s, in ``joint_names`` order, or raise :class:`Rejected`.
 
-    Counters: ``rejected_size`` (not exactly 2 positions and 2 velocities),
-    ``rejected_names`` (names other than the two joints, in either order),
-    ``rejected_nonfinite`` (NaN / Inf), ``rejected_out_of_bounds`` (|q| > MAX_POSITION or
-    |dq| > MAX_VELOCITY).
+    Counters: ``rejected_size`` (not one position and one velocity per joint named; without
+    ``extra_ok`` exactly one per joint of ``joint_names``), ``rejected_names``
+    (:func:`joint_order`), ``rejected_nonfinite`` (NaN / Inf), ``rejected_out_of_bounds``
+    (|q| > MAX_POSITION or |dq| > MAX_VELOCITY).
     """
-    if len(position) != 2 or len(velocity) != 2:
+    n = len(names) if extra_ok else len(joint_names)
+    if len(position) != n or len(velocity) != n:
         raise Rejected('rejected_size', f'rejected a state with {len(position)} positions '
-                       f'and {len(velocity)} velocities (expected 2 and 2)')
-    if len(names) != 2:
-        raise Rejected('rejected_names', f'rejected a state naming {list(names)}')
-    if names[0] == joint_names[0] and names[1] == joint_names[1]:
-        q, dq = (position[0], position[1]), (velocity[0], velocity[1])
-    elif names[0] == joint_names[1] and names[1] == joint_names[0]:
-        q, dq = (position[1], position[0]), (velocity[1], velocity[0])
+                       f'and {len(velocity)} velocities (expected {n} and {n})')
+    order = joint_order(names, joint_names, extra_ok)
+    if isinstance(order, range) and n == len(joint_names):
+        q, dq = tuple(position), tuple(velocity)
     else:
-        raise Rejected('rejected_names', f'rejected a state naming {list(names)} '
-                       f'(expected {list(joint_names)})')
-    if not (math.isfinite(q[0]) and math.isfinite(q[1]) and math.isfinite(dq[0])
-            and math.isfinite(dq[1])):
+        q = tuple(position[i] for i in order)
+        dq = tuple(velocity[i] for i in order)
+    if not all(map(math.isfinite, q + dq)):
         raise Rejected('rejected_nonfinite', f'rejected a non-finite state {q}, {dq}')
-    if (abs(q[0]) > MAX_POSITION or abs(q[1]) > MAX_POSITION or abs(dq[0]) > MAX_VELOCITY
-            or abs(dq[1]) > MAX_VELOCITY):
+    if not (all(abs(x) <= MAX_POSITION for x in q) and all(abs(x) <= MAX_VELOCITY for x in dq)):
         raise Rejected('rejected_out_of_bounds', f'rejected a state out of the physical '
                        f'bounds (|q| <= {MAX_POSITION:g} rad, |dq| <= {MAX_VELOCITY:g} '
                        f'rad/s): {q}, {dq}')
@@ -146,3 +165,85 @@ class Timeline:
         """Forget the last tick (a new episode)."""
         self.last_k = None
         self._seen = None
+
+
+class StampClock:
+    """
+    A real driver's timeline: tick k and time t (s) from the states' stamps (any clock).
+
+    The first state is tick 0 at t = 0 (its stamp is the origin); after it the period, the
+    stamp minus the last answered one, decides (:meth:`classify`):
+
+    - the same stamp -> :data:`REPEAT` (a republish gets the last command again);
+    - an older stamp -> ``rejected_stale`` (reordered);
+    - a period below ``min_period`` -> ``rejected_period`` (too early: a duplicate driver,
+      a burst);
+    - a period above ``max_period`` -> ``rejected_jump`` (a gap), unless the state before
+      was rejected the same way and this one follows it within the bounds -> :data:`RESYNC`
+      (the driver resumed; the law continues);
+    - else :data:`NEXT`, tick k + 1.
+
+    :meth:`accept` commits an answered state and keeps the measured periods (:meth:`summary`).
+    There is no last tick: the run has no fixed length.
+    """
+
+    #: Periods kept for the p50 / p99 / max on /diagnostics.
+    WINDOW = 1000
+
+    def __init__(self, min_period, max_period):
+        """Take the bounds on the period, s (0 < min_period < max_period)."""
+        self.min_ns, self.max_ns = int(min_period * 1e9), int(max_period * 1e9)
+        self.periods = []
+        self.reset()
+
+    def reset(self):
+        """Forget the timeline: the next state is tick 0."""
+        self.origin = self.last = self._seen = None
+        self.k = -1
+
+    def classify(self, stamp_ns):
+        """Return (decision, k, t) for a state stamped ``stamp_ns``, or raise Rejected."""
+        last = self.last
+        if last is None:
+            return EPISODE, 0, 0.0
+        if stamp_ns == last:
+            return REPEAT, self.k, (stamp_ns - self.origin) * 1e-9
+        period = stamp_ns - last
+        k, t = self.k + 1, (stamp_ns - self.origin) * 1e-9
+        if period < 0:
+            raise Rejected('rejected_stale', f'rejected a reordered state: stamp '
+                           f'{period * 1e-9:.6f} s before the last one')
+        if period < self.min_ns:
+            raise Rejected('rejected_period', f'rejected a state {period * 1e-9:.6f} s after '
+                           f'the last one (min_period {self.min_ns * 1e-9:g} s)')
+        if period > self.max_ns:
+            seen, self._seen = self._seen, stamp_ns
+            if seen is not None and self.min_ns <= stamp_ns - seen <= self.max_ns:
+                return RESYNC, k, t
+            raise Rejected('rejected_jump', f'rejected a state {period * 1e-9:.6f} s after '
+                           f'the last one (max_period {self.max_ns * 1e-9:g} s; taken if the '
+                           'next state follows it)')
+        return NEXT, k, t
+
+    def accept(self, stamp_ns, k):
+        """Commit an answered state at tick k."""
+        if self.last is None:
+            self.origin = stamp_ns
+        elif k > self.k:
+            self.periods.append(stamp_ns - self.last)
+            if len(self.periods) > 2 * self.WINDOW:
+                del self.periods[:-self.WINDOW]
+        self.last, self.k, self._seen = stamp_ns, k, None
+
+    def time(self, stamp_ns):
+        """Return the time (s) of ``stamp_ns`` on this timeline (0 before the first state)."""
+        return 0.0 if self.origin is None else (stamp_ns - self.origin) * 1e-9
+
+    def summary(self):
+        """Return the measured period p50 / p99 / max (s; 'none' before two states)."""
+        if not self.periods:
+            return {'period_p50': 'none', 'period_p99': 'none', 'period_max': 'none'}
+        window = sorted(self.periods[-self.WINDOW:])
+        pick = [window[min(len(window) - 1, int(q * len(window)))] for q in (0.5, 0.99)]
+        return {'period_p50': pick[0] * 1e-9, 'period_p99': pick[1] * 1e-9,
+                'period_max': window[-1] * 1e-9}

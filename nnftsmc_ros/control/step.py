@@ -35,8 +35,9 @@ from .loop_delay import LoopDelay
 from .parameters import PARAMETERS, plan_changes
 from .record import EpisodeRecord
 from .simulate import build_law
-from .state_check import (check_age, check_joint_state, EPISODE, MAX_JUMP_S, max_tick,
-                          Rejected, REPEAT, RESYNC, Timeline)
+from .state_check import (check_age, check_joint_state, EPISODE, joint_order, MAX_JUMP_S,
+                          max_tick, Rejected, REPEAT, RESYNC, Timeline)
+from ..arm.joint_trajectory import Hold
 from ..arm.limits import MAX_TORQUE
 from ..names import JOINT_NAMES
 
@@ -55,7 +56,7 @@ COUNTERS = ('states', 'ticks', 'commands', 'rejected_size', 'rejected_names', 'r
             'rejected_out_of_bounds', 'rejected_tick', 'rejected_stale', 'rejected_jump',
             'resynced', 'repeated', 'nonfinite_torque', 'torque_out_of_bounds', 'law_errors',
             'faults', 'fault_ticks', 'callback_errors', 'episodes', 'waiting_weights',
-            'effort_ignored')
+            'effort_ignored', 'rejected_period')
 #: Compute times kept for the p50 / p99 on /diagnostics.
 COMPUTE_WINDOW = 1000
 
@@ -70,21 +71,20 @@ class Answer:
         self.kind, self.k, self.tau, self.reason, self.computed = kind, k, tau, reason, computed
 
 
-def applied_torque(names, effort):
+def applied_torque(names, effort, joint_names=JOINT_NAMES):
     """
-    Return the effort (tau1, tau2), N m, in joint order, or None if it is not usable.
+    Return the effort, N m, in ``joint_names`` order, or None if it is not usable.
 
-    ``names`` are the state's joint names (already checked by ``check_joint_state``: the two
-    joints in either order); usable = exactly 2 finite values within ``MAX_TORQUE``.
+    ``names`` are the state's joint names (already checked by ``check_joint_state``);
+    usable = one finite value within ``MAX_TORQUE`` per name.
     """
-    if len(effort) != 2:
+    if len(effort) != len(names):
         return None
-    tau = (effort[0], effort[1]) if names[0] == JOINT_NAMES[0] else (effort[1], effort[0])
     try:
-        tau = (float(tau[0]), float(tau[1]))
-    except (TypeError, ValueError):
+        tau = tuple(float(effort[i]) for i in joint_order(names, joint_names, True))
+    except (TypeError, ValueError, Rejected):
         return None
-    if not (abs(tau[0]) <= MAX_TORQUE and abs(tau[1]) <= MAX_TORQUE):  # NaN fails too
+    if not all(abs(x) <= MAX_TORQUE for x in tau):  # NaN fails too
         return None
     return tau
 
@@ -157,6 +157,43 @@ class ControllerStep:
         self.law_name = law_name
         self.law = self.build(law_name, gains[law_name])
         self._active = self.law  # the law that computed the last tick (the fallback or it)
+        self.joint_names, self.extra_ok = JOINT_NAMES, False
+        self.follower = self.stamps = None  # see use_trajectories, use_stamps
+        self.now = 0.0  # s: the time of the last answered tick
+
+    # ------------------------------------------------------------------ reference and time
+    def use_trajectories(self, follower):
+        """
+        Take the reference from ``follower`` (a ``joint_trajectory.TrajectoryFollower``).
+
+        At every episode start it is reset to its base: the scenario's reference (lockstep),
+        or, with :meth:`use_stamps`, the hold of the first state's position.  While a
+        trajectory runs its path tolerance is checked on every tick (a violation holds q).
+        """
+        self.follower = follower
+        self._sample = follower.sample
+
+    def use_stamps(self, stamps, joint_names, extra_ok=True):
+        """
+        Run against a real driver: ticks and times from ``stamps`` (a ``StampClock``).
+
+        ``joint_names``: the driven joints, in the order of the law's arrays; ``extra_ok``:
+        states may name more joints (a joint_state_broadcaster).  No fixed run length: the
+        record keeps its first ticks only (its capacity).
+        """
+        self.stamps = stamps
+        self.joint_names, self.extra_ok = tuple(joint_names), bool(extra_ok)
+
+    def trajectory_time(self, stamp_ns):
+        """Return a trajectory's start time (s) on the ticks' timeline; None for stamp 0."""
+        if stamp_ns == 0:
+            return None
+        return self.stamps.time(stamp_ns) if self.stamps is not None else stamp_ns * 1e-9
+
+    def _reset_reference(self, q):
+        if self.follower is not None:
+            self.follower.reset(Hold(q) if self.stamps is not None
+                                else self.scenario.reference)
 
     # ------------------------------------------------------------------ law and compensator
     def build(self, name, gains):
@@ -253,14 +290,20 @@ class ControllerStep:
         counters = self.counters
         counters['states'] += 1
         try:
-            q, dq = check_joint_state(names, position, velocity)
-            decision = self.timeline.classify(k, self.last_command is not None)
+            q, dq = check_joint_state(names, position, velocity, self.joint_names,
+                                      self.extra_ok)
+            if self.stamps is None:
+                decision = self.timeline.classify(k, self.last_command is not None)
+                t = k * self.dt
+            else:  # a real driver: k and t from the stamps
+                decision, k, t = self.stamps.classify(stamp_ns)
             if decision == REPEAT:
                 counters['repeated'] += 1
                 counters['commands'] += 1
                 return Answer(REPEATED, k, self.last_command)
             if decision == EPISODE:
                 self.start_episode()
+                self._reset_reference(q)
             check_age(stamp_ns, now_ns, self.max_state_age)
         except Rejected as rejected:
             counters[rejected.counter] += 1
@@ -270,10 +313,17 @@ class ControllerStep:
             self.record.truncate(k)
         if self._pending is not None:
             self._apply_pending()
-        t = k * self.dt
         qd, dqd, ddqd = self._sample(t)
+        if self.follower is not None and self.follower.check_path(q, qd) is not None:
+            qd, dqd, ddqd = self._sample(t)  # aborted: the hold of q
         self._reference = (qd, dqd)
-        self.timeline.accept(k)
+        self._reference_acc = ddqd
+        self._measured = (q, dq)
+        self.now = t
+        if self.stamps is None:
+            self.timeline.accept(k)
+        else:
+            self.stamps.accept(stamp_ns, k)
         counters['ticks'] += 1
         counters['commands'] += 1
         if self.fault is not None:
@@ -281,7 +331,7 @@ class ControllerStep:
             return self._safe(k, qd, dqd, 0, False)
         law = self.law
         if effort is not None and len(effort):
-            applied = applied_torque(names, effort)
+            applied = applied_torque(names, effort, self.joint_names)
             if applied is not None:
                 self.loop.observe(k, applied)
             if hasattr(law, 'set_applied'):
@@ -322,9 +372,13 @@ class ControllerStep:
         self.loop.sent(k, tau)
         s = law.s
         self._last = (k, t, q, dq, qd, dqd, compute_ns)
-        self.record.put(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
+        self._put(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
                             np.nan))
         return Answer(COMMAND, k, tau, computed=True)
+
+    def _put(self, k, row):
+        if k < self.record.capacity:  # a real driver's run may be longer than the record
+            self.record.put(k, row)
 
     def _latch(self, counter, text):
         self.counters[counter] += 1
@@ -333,7 +387,7 @@ class ControllerStep:
 
     def _safe(self, k, qd, dqd, compute_ns, computed):
         self.last_command = SAFE_TORQUE
-        self.record.put(k, (qd[0], qd[1], dqd[0], dqd[1], np.nan, np.nan, SAFE_TORQUE[0],
+        self._put(k, (qd[0], qd[1], dqd[0], dqd[1], np.nan, np.nan, SAFE_TORQUE[0],
                             SAFE_TORQUE[1], compute_ns, np.nan))
         return Answer(SAFE, k, SAFE_TORQUE, self.fault, computed)
 
@@ -341,6 +395,16 @@ class ControllerStep:
     def reference(self):
         """Return (q_d, dq_d) of the last answered tick (rad, rad/s)."""
         return self._reference
+
+    @property
+    def reference_acceleration(self):
+        """Return ddq_d of the last answered tick (rad/s^2)."""
+        return self._reference_acc
+
+    @property
+    def measured(self):
+        """Return (q, dq) of the last answered tick (rad, rad/s)."""
+        return self._measured
 
     def fill_state(self, d):
         """Write the :data:`STATE_LAYOUT` vector of the last COMMAND answer into ``d``."""
@@ -371,6 +435,10 @@ class ControllerStep:
         """Clear a latched fault and start a new episode (the node's ``~/reset``)."""
         self.fault = None
         self.start_episode()
+        if self.stamps is not None:  # a real driver: the next state is tick 0, held there
+            self.stamps.reset()
+        else:
+            self._reset_reference(None)
 
     def compute_percentiles(self):
         """Return (p50, p99) of the last COMPUTE_WINDOW law.compute times, us (NaN: none)."""
