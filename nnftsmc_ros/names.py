@@ -68,6 +68,21 @@ RECORD_GATE = (JOINT_STATES_TOPIC, CLOCK_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC,
 STATE_TOPIC_PRIVATE = '~/state'
 RESET_SERVICE_PRIVATE = '~/reset'
 
+#: controller: trajectory_msgs/JointTrajectory in, joint_trajectory_controller's topic name
+#: relative to the node (``/controller/joint_trajectory``; doc/trajectories.md).
+JOINT_TRAJECTORY_PRIVATE = '~/joint_trajectory'
+#: controller: its progress as JTC's state topic, a trajectory_msgs/JointTrajectory whose
+#: points are :data:`CONTROLLER_STATE_POINTS` (control_msgs is not among the wheels).
+CONTROLLER_STATE_PRIVATE = '~/controller_state'
+#: The points of ``~/controller_state``, in order (JTC's JointTrajectoryControllerState
+#: fields): q_d, dq_d, ddq_d; q, dq; q_d - q, dq_d - dq; the torque (effort, N m).
+CONTROLLER_STATE_POINTS = ('reference', 'feedback', 'error', 'output')
+#: The absolute names for the controller in the root namespace.
+JOINT_TRAJECTORY_TOPIC = '/controller/joint_trajectory'
+CONTROLLER_STATE_TRAJECTORY_TOPIC = '/controller/controller_state'
+#: The controller's ``mode`` parameter: arm_sim's lockstep ticks, or any driver's states.
+CONTROLLER_MODES = ('lockstep', 'driver')
+
 #: The node names as they run.
 ARM_SIM_NODE = 'arm_sim'
 CONTROLLER_NODE = 'controller'

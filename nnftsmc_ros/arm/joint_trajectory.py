@@ -42,7 +42,8 @@ import numpy as np
 LINEAR, CUBIC, QUINTIC = 'linear', 'cubic', 'quintic'
 #: Refusal counters (every one starts at 0 in :attr:`TrajectoryFollower.counters`).
 REFUSALS = ('refused_empty', 'refused_lengths', 'refused_nonfinite', 'refused_times',
-            'refused_limits', 'refused_joints', 'refused_past', 'refused_flood')
+            'refused_limits', 'refused_joints', 'refused_past', 'refused_flood',
+            'refused_no_state')
 #: Other counters of :class:`TrajectoryFollower`.
 EVENTS = ('accepted', 'started', 'replaced', 'finished', 'path_aborts')
 #: Most points in one trajectory.
@@ -263,8 +264,8 @@ class Spline:
         q, dq, ddq = [], [], []
         for c0, c1, c2, c3, c4, c5 in self.segments[i]:
             q.append(c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))))
-            dq.append(c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4
-                                                                         + tau * 5.0 * c5))))
+            dq.append(c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (
+                4.0 * c4 + tau * 5.0 * c5))))
             ddq.append(2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5)))
         return tuple(q), tuple(dq), tuple(ddq)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import math
 
 from .controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
-from ..names import DONE_NAME, EXECUTORS
+from ..names import CONTROLLER_MODES, DONE_NAME, EXECUTORS
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,8 @@ class Param:
     dynamic: bool = False
     #: A value other than 0 must be at least this (e.g. a timer period).
     floor: float = None
+    #: A list of distinct non-empty names (dynamic typing: the default is empty).
+    names: bool = False
 
 
 #: Every parameter of the controller but the gains, in declaration order.
@@ -77,6 +79,29 @@ PARAMETERS = {
                           '[1]; empty: all', dynamic=True),
     'gc_disable': Param(False, 'turn the garbage collector off while running (a '
                         'young-generation collection every second instead)'),
+    # Trajectories and a real driver (doc/trajectories.md, arm/joint_trajectory.py).
+    'mode': Param('lockstep', "lockstep: arm_sim's ticks (stamp k dt, the scenario's run "
+                  "length); driver: any driver's /joint_states (any stamp, no run length, "
+                  'hold the first position until a trajectory comes)',
+                  choices=CONTROLLER_MODES),
+    'joint_names': Param([], "the driven joints in the order of the law's arrays; empty: "
+                         "the model's (joint1, joint2)", dynamic=True, names=True),
+    'allow_partial_joints_goal': Param(False, 'take trajectories naming only some joints '
+                                       "(the others hold), as JTC's", True),
+    'path_tolerance': Param(0.0, 'rad; |q - q_d| above it on any joint while a trajectory '
+                            'runs aborts it and holds the position; 0: no check', True,
+                            low=0.0, high=1e3),
+    'trajectory_rate': Param(50.0, 'trajectories per second taken on average (bursts of 10); '
+                             'more are refused and counted; 0: no limit', True, low=0.0,
+                             high=1e6),
+    'min_period': Param(0.25, 'driver: a state less than this many dt after the last one is '
+                        'refused (rejected_period)', low=0.0, high=1e3),
+    'max_period': Param(10.0, 'driver: a state more than this many dt after the last one is '
+                        'refused unless the next follows it (rejected_jump, resynced)',
+                        low=0.0, high=1e6),
+    'controller_state_every': Param(10, 'ticks between two ~/controller_state messages '
+                                    '(reference, feedback, error, output); 0: none', True,
+                                    low=0, high=1_000_000),
 }
 
 #: Gains whose change rebuilds (and so resets) the law instead of editing it in place.
@@ -112,6 +137,12 @@ def check_value(name, value):
     """
     spec = PARAMETERS[name]
     default = spec.default
+    if spec.names:
+        names = list(value) if isinstance(value, (list, tuple)) else None
+        if names is None or not all(isinstance(v, str) and v for v in names) \
+                or len(set(names)) != len(names):
+            raise ValueError(f'{name} must be a list of distinct names, got {value!r}')
+        return names
     if spec.dynamic:
         values = list(value) if isinstance(value, (list, tuple)) else None
         if values is not None:  # strings of digits too (a params file may quote them)

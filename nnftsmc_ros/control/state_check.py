@@ -236,7 +236,7 @@ class StampClock:
         self.last, self.k, self._seen = stamp_ns, k, None
 
     def time(self, stamp_ns):
-        """Return the time (s) of ``stamp_ns`` on this timeline (0 before the first state)."""
+        """Return the time, s, of ``stamp_ns`` on this timeline (0 before the first state)."""
         return 0.0 if self.origin is None else (stamp_ns - self.origin) * 1e-9
 
     def summary(self):

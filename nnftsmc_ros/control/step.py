@@ -37,7 +37,7 @@ from .record import EpisodeRecord
 from .simulate import build_law
 from .state_check import (check_age, check_joint_state, EPISODE, joint_order, MAX_JUMP_S,
                           max_tick, Rejected, REPEAT, RESYNC, Timeline)
-from ..arm.joint_trajectory import Hold
+from ..arm.joint_trajectory import Hold, TrajectoryRefused
 from ..arm.limits import MAX_TORQUE
 from ..names import JOINT_NAMES
 
@@ -189,6 +189,23 @@ class ControllerStep:
         if stamp_ns == 0:
             return None
         return self.stamps.time(stamp_ns) if self.stamps is not None else stamp_ns * 1e-9
+
+    def submit_trajectory(self, names, points, stamp_ns=0, clock=None):
+        """
+        Queue a trajectory on the follower: start at ``stamp_ns`` (the states' clock; 0: now).
+
+        ``points``: (positions, velocities, accelerations, time_from_start s) each; ``clock``
+        (s, monotonic) feeds the flood limit.  Returns the ``Goal``; raises
+        ``TrajectoryRefused`` (counted), also before the first answered state
+        (``refused_no_state``: the reference starts there).
+        """
+        last = self.stamps.last if self.stamps is not None else self.timeline.last_k
+        if last is None:
+            self.follower.counters['refused_no_state'] += 1
+            raise TrajectoryRefused('refused_no_state', 'refused: no joint state answered yet '
+                                    '(the reference starts at the first one)')
+        return self.follower.submit(names, points, self.trajectory_time(stamp_ns), self.now,
+                                    clock)
 
     def _reset_reference(self, q):
         if self.follower is not None:
@@ -373,7 +390,7 @@ class ControllerStep:
         s = law.s
         self._last = (k, t, q, dq, qd, dqd, compute_ns)
         self._put(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
-                            np.nan))
+                      np.nan))
         return Answer(COMMAND, k, tau, computed=True)
 
     def _put(self, k, row):
@@ -388,7 +405,7 @@ class ControllerStep:
     def _safe(self, k, qd, dqd, compute_ns, computed):
         self.last_command = SAFE_TORQUE
         self._put(k, (qd[0], qd[1], dqd[0], dqd[1], np.nan, np.nan, SAFE_TORQUE[0],
-                            SAFE_TORQUE[1], compute_ns, np.nan))
+                      SAFE_TORQUE[1], compute_ns, np.nan))
         return Answer(SAFE, k, SAFE_TORQUE, self.fault, computed)
 
     @property
@@ -479,6 +496,10 @@ class ControllerStep:
                       law=self.law_name, compensator_version=self.version(),
                       compute_us_p50=p50 if p50 == p50 else 'none',
                       compute_us_p99=p99 if p99 == p99 else 'none', **self.loop_summary())
+        if self.follower is not None:
+            values.update(self.follower.counters, trajectory=self.follower.status())
+        if self.stamps is not None:
+            values.update(self.stamps.summary())
         if self.fault is not None:
             return 2, f'fault latched, answering zero torque until ~/reset: {self.fault}', values
         if self._fallen_back:

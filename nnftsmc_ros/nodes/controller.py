@@ -14,12 +14,17 @@ answers zero torque until ``~/reset``.  ``/diagnostics`` every ``diagnostics_per
 
 import time
 
+from nnftsmc_ros.arm.joint_trajectory import JointLimits, TrajectoryFollower, TrajectoryRefused
+from nnftsmc_ros.arm.limits import MAX_VELOCITY
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
+from nnftsmc_ros.control.state_check import MAX_POSITION, StampClock
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
                                       REJECTED, REPEATED, SAFE, STATE_LAYOUT)
-from nnftsmc_ros.names import (COMMANDS_NAME, JOINT_NAMES, JOINT_STATES_NAME,
-                               REFERENCE_NAME, RESET_SERVICE_PRIVATE, STATE_TOPIC_PRIVATE)
+from nnftsmc_ros.names import (COMMANDS_NAME, CONTROLLER_STATE_POINTS,
+                               CONTROLLER_STATE_PRIVATE, JOINT_NAMES, JOINT_STATES_NAME,
+                               JOINT_TRAJECTORY_PRIVATE, REFERENCE_NAME, RESET_SERVICE_PRIVATE,
+                               STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
@@ -32,6 +37,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 
 class Controller(Node):
@@ -67,6 +73,7 @@ class Controller(Node):
         for name in ('publish_reference', 'publish_state', 'warn_period', 'record_file',
                      'exit_on_done'):
             setattr(self, name, settings[name])
+        self._setup_trajectories(settings, scenario)
         self.stop_requested = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -126,6 +133,7 @@ class Controller(Node):
         for name in ('publish_reference', 'publish_state', 'warn_period'):
             if name in plan.settings:
                 setattr(self, name, plan.settings[name])
+        self._apply_trajectory_settings(plan.settings)
         if plan.rebuild or plan.gains_changed:
             self.get_logger().info(f'{plan.law_name} now with gains {plan.gains[plan.law_name]}'
                                    + (' (fresh state)' if plan.rebuild else ''))
@@ -140,7 +148,7 @@ class Controller(Node):
         self._command_msg = Float64MultiArray()
         self._command_msg.data = [0.0, 0.0]
         self._reference_msg = JointState()
-        self._reference_msg.name = list(JOINT_NAMES)
+        self._reference_msg.name = list(self.core.joint_names)
         self._reference_msg.position = [0.0, 0.0]
         self._reference_msg.velocity = [0.0, 0.0]
         self._diag_msg = Float64MultiArray()
@@ -149,9 +157,7 @@ class Controller(Node):
         self._diag_msg.data = [0.0] * len(STATE_LAYOUT)
 
     def _warn(self, kind, text):
-        now = time.monotonic()
-        if now - self._last_warn.get(kind, -1e300) >= self.warn_period:
-            self._last_warn[kind] = now
+        if self._may_warn(kind):
             self.get_logger().warning(f'{text} (counters: {self.counters})')
 
     def _on_state(self, msg):
@@ -171,10 +177,13 @@ class Controller(Node):
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         now_ns = self.get_clock().now().nanoseconds if self.core.max_state_age > 0.0 else 0
         faulted = self.core.fault is not None
-        ans = self.core.step(msg.name, msg.position, msg.velocity,
-                             stamp_to_tick(stamp, self.dt_ns), stamp_ns, now_ns, msg.effort)
+        k = stamp_to_tick(stamp, self.dt_ns) if self.core.stamps is None else 0
+        ans = self.core.step(msg.name, msg.position, msg.velocity, k, stamp_ns, now_ns,
+                             msg.effort)
         if ans.kind == REJECTED:
             return self._warn(ans.reason.counter, ans.reason.text)
+        if ans.kind != REPEATED:
+            self._publish_progress(stamp, ans)
         if ans.computed and self.link is not None:
             self.link.after_tick()
         if not self.reuse_messages:
@@ -198,6 +207,112 @@ class Controller(Node):
             self.core.fill_state(self._diag_msg.data)
             self.state_pub.publish(self._diag_msg)
         return None
+
+    # ------------------------------------------------------------------ trajectories, driver
+    def _setup_trajectories(self, settings, scenario):
+        """
+        Wire the trajectory input, ``~/controller_state`` and the mode (doc/trajectories.md).
+
+        Joint names: the ``joint_names`` parameter, else the model's; limits: the model's
+        (``scenario.joint_limits`` where a model gives them, else the state bounds).
+        """
+        model = tuple(getattr(scenario, 'joint_names', JOINT_NAMES))
+        joints = tuple(settings['joint_names']) or model
+        if len(joints) != len(model):
+            raise ValueError(f'joint_names: {len(joints)} names for the {len(model)} joints '
+                             f'of the model ({list(model)})')
+        self.mode = settings['mode']
+        if self.mode == 'driver':
+            dt = scenario.dt
+            low, high = settings['min_period'] * dt, settings['max_period'] * dt
+            if not 0.0 <= low < high:
+                raise ValueError(f'min_period {settings["min_period"]} must be below '
+                                 f'max_period {settings["max_period"]} (periods of dt)')
+            self.core.use_stamps(StampClock(low, high), joints)
+        else:
+            self.core.joint_names = joints
+        n = len(joints)
+        limits = getattr(scenario, 'joint_limits', None) or JointLimits.uniform(
+            n, MAX_POSITION, MAX_VELOCITY)
+        self.core.use_trajectories(TrajectoryFollower(
+            joints, scenario.reference, limits, settings['allow_partial_joints_goal'],
+            (settings['path_tolerance'],) * n, settings['trajectory_rate']))
+        self.controller_state_every = settings['controller_state_every']
+        self._progress_ticks = 0
+        self._aborted = None
+        qos = stream_qos(settings['publisher_depth'] or settings['qos_depth'])
+        self.controller_state_pub = self.create_publisher(JointTrajectory,
+                                                          CONTROLLER_STATE_PRIVATE, qos)
+        self._progress_msg = JointTrajectory()
+        self._progress_msg.joint_names = list(joints)
+        self._progress_msg.points = [JointTrajectoryPoint() for _ in CONTROLLER_STATE_POINTS]
+        self.trajectory_sub = self.create_subscription(
+            JointTrajectory, JOINT_TRAJECTORY_PRIVATE, self._on_trajectory, stream_qos(10))
+
+    def _apply_trajectory_settings(self, settings):
+        follower = self.core.follower
+        if 'allow_partial_joints_goal' in settings:
+            follower.allow_partial = settings['allow_partial_joints_goal']
+        if 'path_tolerance' in settings:
+            follower.path_tolerance = (settings['path_tolerance'],) * len(follower.joint_names)
+        if 'trajectory_rate' in settings:
+            follower.bucket.rate = settings['trajectory_rate']
+        if 'controller_state_every' in settings:
+            self.controller_state_every = settings['controller_state_every']
+
+    def _on_trajectory(self, msg):
+        """Validate a JointTrajectory and queue it; a refusal changes nothing (one line)."""
+        try:
+            points = [(p.positions, p.velocities, p.accelerations,
+                       p.time_from_start.sec + p.time_from_start.nanosec * 1e-9)
+                      for p in msg.points]
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            goal = self.core.submit_trajectory(msg.joint_names, points, stamp_ns,
+                                               time.monotonic())
+        except TrajectoryRefused as exc:
+            if self._may_warn(exc.counter):
+                self.get_logger().warning(f'trajectory {exc.text}')
+            return
+        except Exception as exc:  # noqa: B902 - a running node never dies on one message
+            self.counters['callback_errors'] += 1
+            self._warn('callback_errors', f'trajectory callback failed: {type(exc).__name__}: '
+                       f'{exc}')
+            return
+        start = self.core.follower.pending[0]
+        self.get_logger().info(f'trajectory accepted: {len(goal.times)} points ({goal.kind}), '
+                               f'from t = {start:.3f} s to {start + goal.times[-1]:.3f} s')
+
+    def _may_warn(self, kind):
+        now = time.monotonic()
+        if now - self._last_warn.get(kind, -1e300) >= self.warn_period:
+            self._last_warn[kind] = now
+            return True
+        return False
+
+    def _publish_progress(self, stamp, ans):
+        """Every ``controller_state_every`` ticks: reference, feedback, error, output."""
+        follower = self.core.follower
+        if follower.aborted is not None and follower.aborted != self._aborted:
+            self.get_logger().warning(f'trajectory aborted: {follower.aborted}')
+        self._aborted = follower.aborted
+        every = self.controller_state_every
+        self._progress_ticks += 1
+        if every <= 0 or self._progress_ticks % every:
+            return
+        msg = self._progress_msg
+        msg.header.stamp = stamp
+        ref, fb, err, out = msg.points
+        (qd, dqd), ddqd = self.core.reference, self.core.reference_acceleration
+        q, dq = self.core.measured
+        ref.positions, ref.velocities, ref.accelerations = list(qd), list(dqd), list(ddqd)
+        fb.positions, fb.velocities = list(q), list(dq)
+        err.positions = [a - b for a, b in zip(qd, q)]
+        err.velocities = [a - b for a, b in zip(dqd, dq)]
+        out.effort = list(ans.tau)
+        t_ns = int(round(self.core.now * 1e9))
+        for point in msg.points:
+            point.time_from_start.sec, point.time_from_start.nanosec = divmod(t_ns, 10**9)
+        self.controller_state_pub.publish(msg)
 
     def publish_diagnostics(self):
         """Publish the counters, fault, law, compensator version and compute times."""

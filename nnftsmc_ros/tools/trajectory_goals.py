@@ -24,6 +24,7 @@ import sys
 
 import numpy as np
 
+from .benchmark import run_one
 from ..arm.joint_trajectory import Hold, JointLimits, TrajectoryFollower
 from ..arm.limits import MAX_VELOCITY
 from ..arm.scenario import default_scenario_path, load_scenario
@@ -31,7 +32,6 @@ from ..control.state_check import MAX_POSITION
 from ..learning.compensator import default_checkpoint_path
 from ..names import JOINT_NAMES
 from ..package_files import find_shipped_file
-from .benchmark import run_one
 
 #: rad: the hold's steady-state error goal.
 HOLD_GOAL = 1e-3
@@ -117,7 +117,8 @@ def main(argv=None):
     print(f'{jumps["replacements"]} replacements: largest tick-to-tick jump at a replacement '
           f'q_d {jumps["replacement_jump_qd"]:.3e} rad, dq_d {jumps["replacement_jump_dqd"]:.3e}'
           f' rad/s; at the end of one q_d {jumps["end_jump_qd"]:.3e} rad, dq_d '
-          f'{jumps["end_jump_dqd"]:.3e} rad/s; within a trajectory q_d {jumps["within_jump_qd"]:.3e} rad, dq_d '
+          f'{jumps["end_jump_dqd"]:.3e} rad/s; within a trajectory q_d '
+          f'{jumps["within_jump_qd"]:.3e} rad, dq_d '
           f'{jumps["within_jump_dqd"]:.3e} rad/s: ' + ('met' if smooth else 'NOT met'))
     print(json.dumps({'law': ns.law, **track, **{k: float(v) for k, v in jumps.items()}}))
     return 0 if tracked and held and smooth else 1
