@@ -149,7 +149,7 @@ def test_cli_verbs_and_aliases(capsys):
 
 
 #: Verbs whose modules import rclpy (their --help test is in the ros tier).
-ROS_VERBS = ('echo', 'plot')
+ROS_VERBS = ('echo', 'plot', 'send')
 
 
 @pytest.mark.parametrize('verb', [pytest.param(v, marks=pytest.mark.ros) if v in ROS_VERBS

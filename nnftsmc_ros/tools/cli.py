@@ -56,6 +56,7 @@ VERBS = {
               '(locally or one netns per host); report'),
     'loop-delay': ('nnftsmc_ros.tools.loop_delay_bench', 'the time-delay laws in a late '
                    'real-time loop, with and without the hand-over to NNFTSMC'),
+    'send': ('nnftsmc_ros.tools.send', 'send a JointTrajectory to the controller; --wait TOL'),
 }
 #: The installed per-tool executables (setup.py console scripts) and their verbs.
 ALIASES = {verb.replace('-', '_'): verb for verb in VERBS}

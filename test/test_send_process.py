@@ -1,0 +1,103 @@
+"""
+Trajectories over processes: lockstep equals headless on a trajectory scenario, and
+``nnftsmc send`` against arm_sim and the controller as executables.
+
+Each test stops every process it started, also when it fails.
+"""
+
+import os
+import subprocess
+import sys
+
+from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.tools.launch import node_command, package_root, ros_environment
+from nnftsmc_ros.tools.procs import stop_popens as stop_processes
+from nnftsmc_ros.tools.ros_runner import run_ros_episode
+import numpy as np
+import pytest
+from ros_graph_test_utils import write_scenario
+import yaml
+
+pytestmark = pytest.mark.processes
+
+
+#: Two quintic points inside a 0.5 s run (rad, rad/s, rad/s^2, s).
+POINTS = [{'positions': [0.3, -0.2], 'velocities': [0.5, 0.0], 'accelerations': [0.0, 1.0],
+           'time_from_start': 0.2},
+          {'positions': [0.1, 0.1], 'velocities': [0.0, 0.0], 'accelerations': [0.0, 0.0],
+           'time_from_start': 0.35}]
+
+
+def test_lockstep_equals_headless_on_a_trajectory_scenario(tmp_path):
+    """The JTC-style waypoints of a scenario give the same series over DDS as headless."""
+    path = write_scenario(tmp_path / 'traj.yaml', 0.5, trajectory={'points': POINTS})
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    del data['reference']
+    with open(path, 'w') as f:
+        yaml.safe_dump(data, f)
+    ros_ep = run_ros_episode(path, 'tde_nnftsmc', timeout=60.0, workdir=str(tmp_path / 'run'))
+    scenario = load_scenario(path)
+    ref = run_episode(scenario, build_law(scenario, 'tde_nnftsmc'))
+    assert len(ros_ep.t) == len(ref.t) == 500
+    assert ref.qd[-1].tolist() == [0.1, 0.1]  # the last point (at 0.35 s), held
+    assert ros_ep.extra['controller_counters']['faults'] == 0
+    for name in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
+        diff = np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name)))
+        assert diff <= 1e-9, (name, diff)
+
+
+def send(args, timeout=120.0):
+    """Run ``nnftsmc send args``; return the CompletedProcess."""
+    env = ros_environment({'PYTHONPATH': package_root()})
+    return subprocess.run([sys.executable, '-m', 'nnftsmc_ros.tools.cli', 'send'] + args,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_send_prints_what_it_sent_and_waits_until_the_point_is_held(tmp_path):
+    path = write_scenario(tmp_path / 'long.yaml', 300.0)
+    points = tmp_path / 'points.yaml'
+    points.write_text(yaml.safe_dump({'joint_names': ['joint2', 'joint1'], 'points': [
+        {'positions': [-0.2, 0.3], 'velocities': [0.0, 0.0], 'accelerations': [0.0, 0.0],
+         'time_from_start': 0.5}]}))
+    log = open(tmp_path / 'nodes.log', 'wb')
+    procs = []
+    try:
+        for node, params in (('controller', ['control_law:=tde_nnftsmc',
+                                             'controller_state_every:=10']),
+                             ('arm_sim', [])):
+            argv, env = node_command(node)
+            args = ['-p', f'scenario_file:={path}']
+            for p in params:
+                args += ['-p', p]
+            procs.append(subprocess.Popen(argv + ['--ros-args'] + args,
+                                          env=ros_environment(env), stdout=log,
+                                          stderr=subprocess.STDOUT, start_new_session=True))
+        done = send(['-p', '0.4,-0.3', '-t', '0.5', '--wait', '0.01', '--timeout', '90'])
+        assert done.returncode == 0, (done.stdout, done.stderr,
+                                      (tmp_path / 'nodes.log').read_text())
+        out = done.stdout
+        assert ("sent to /controller/joint_trajectory: joints ['joint1', 'joint2'], 1 points "
+                '(linear), stamp 0 (start now)') in out
+        assert 'point 0 at 0.500 s: positions [0.4, -0.3]' in out
+        assert 'within 0.01 rad: final error (q_d - q) joint1 ' in out
+        done = send(['--file', str(points), '--wait', '0.01', '--timeout', '90'])
+        assert done.returncode == 0, (done.stdout, done.stderr)
+        assert '(quintic)' in done.stdout and "joints ['joint2', 'joint1']" in done.stdout
+        assert 'within 0.01 rad: final error (q_d - q) joint2 ' in done.stdout
+        assert all(p.poll() is None for p in procs)
+    finally:
+        stop_processes(procs)
+        log.close()
+
+
+def test_send_refuses_bad_points_with_one_line():
+    for args, text in ((['-p', 'nan,0'], 'refused: point 0 positions holds nan'),
+                       (['-p', '0,0', '-p', '1,1', '-t', '2,1'], 'times not increasing'),
+                       (['-p', '0,0', '-t', '1,2'], '--times: 2 times for 1 points'),
+                       ([], 'give the points with --positions or with --file')):
+        done = send(args, timeout=60.0)
+        assert done.returncode == 1 and text in done.stderr, (args, done.stderr)
+        assert 'Traceback' not in done.stderr and done.stderr.count('\n') == 1
+    assert os.environ.get('ROS_DOMAIN_ID')  # a private DDS world (conftest / the caller)
