@@ -80,8 +80,8 @@ CONTROLLER_STATE_POINTS = ('reference', 'feedback', 'error', 'output')
 #: The absolute names for the controller in the root namespace.
 JOINT_TRAJECTORY_TOPIC = '/controller/joint_trajectory'
 CONTROLLER_STATE_TRAJECTORY_TOPIC = '/controller/controller_state'
-#: The controller's ``mode`` parameter: arm_sim's lockstep ticks, or any driver's states.
-CONTROLLER_MODES = ('lockstep', 'driver')
+#: The controller's ``mode`` parameter: arm_sim's ticks (stamps k dt), or any driver's states.
+CONTROLLER_MODES = ('ticks', 'driver')
 
 #: The node names as they run.
 ARM_SIM_NODE = 'arm_sim'

@@ -57,7 +57,8 @@ class Watcher(Node):
 
 
 def test_lockstep_topic_input_replaces_the_reference_and_reports_progress(ros):
-    ctl = make_controller(ros, controller_state_every=1, warn_period=0.0)
+    ctl = make_controller(ros, controller_state_every=1, warn_period=0.0,
+                          trajectory_rate=1.0)
     probe, watcher = ros.add(Probe(ros.context)), ros.add(Watcher(ros.context))
     assert ros.spin_until(lambda: ctl.state_sub.get_publisher_count() >= 1
                           and ctl.command_pub.get_subscription_count() >= 1
@@ -71,8 +72,8 @@ def test_lockstep_topic_input_replaces_the_reference_and_reports_progress(ros):
     for names, counter in bad:
         watcher.pub.publish(trajectory(names, [((0.5,) * len(names), (), (), 1.0)]))
         assert ros.spin_until(lambda: ctl.core.follower.counters[counter] >= 1)
-    watcher.pub.publish(trajectory(('joint2', 'joint1'), [((-0.4, 0.6), (0.0, 0.0),
-                                                            (0.0, 0.0), 0.2)]))
+    watcher.pub.publish(trajectory(('joint2', 'joint1'),
+                                   [((-0.4, 0.6), (0.0, 0.0), (0.0, 0.0), 0.2)]))
     assert ros.spin_until(lambda: ctl.core.follower.pending is not None)
     for k in range(3, 300):
         probe.state(k, q, q)
@@ -92,6 +93,12 @@ def test_lockstep_topic_input_replaces_the_reference_and_reports_progress(ros):
     assert (reference.time_from_start.sec, reference.time_from_start.nanosec) == \
         (0, 299_000_000)
     assert ctl.core.follower.counters['accepted'] == 1
+    # A flood: 40 at once, 1 per second taken on average (bursts of 10).
+    counters = ctl.core.follower.counters
+    for i in range(40):
+        watcher.pub.publish(trajectory(('joint1', 'joint2'), [((0.6, -0.4), (), (), 0.1)]))
+        assert ros.spin_until(lambda: counters['accepted'] + counters['refused_flood'] == i + 2)
+    assert counters['refused_flood'] >= 25  # 7 tokens left, refills: 1 per second
 
 
 class Driver(Node):

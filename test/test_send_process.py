@@ -1,6 +1,7 @@
 """
-Trajectories over processes: lockstep equals headless on a trajectory scenario, and
-``nnftsmc send`` against arm_sim and the controller as executables.
+Trajectories over processes: lockstep = headless on a trajectory scenario; ``nnftsmc send``.
+
+``nnftsmc send`` runs against arm_sim and the controller as executables.
 
 Each test stops every process it started, also when it fails.
 """

@@ -80,9 +80,10 @@ PARAMETERS = {
     'gc_disable': Param(False, 'turn the garbage collector off while running (a '
                         'young-generation collection every second instead)'),
     # Trajectories and a real driver (doc/trajectories.md, arm/joint_trajectory.py).
-    'mode': Param('lockstep', "lockstep: arm_sim's ticks (stamp k dt, the scenario's run "
-                  "length); driver: any driver's /joint_states (any stamp, no run length, "
-                  'hold the first position until a trajectory comes)',
+    'mode': Param('ticks', "ticks: arm_sim's states, stamped k dt (lockstep or realtime; "
+                  "the scenario's run length and reference); driver: any driver's "
+                  '/joint_states (any stamp, no run length, hold the first position until a '
+                  'trajectory comes)',
                   choices=CONTROLLER_MODES),
     'joint_names': Param([], "the driven joints in the order of the law's arrays; empty: "
                          "the model's (joint1, joint2)", dynamic=True, names=True),

@@ -314,8 +314,19 @@ class Controller(Node):
             point.time_from_start.sec, point.time_from_start.nanosec = divmod(t_ns, 10**9)
         self.controller_state_pub.publish(msg)
 
+    def _check_period(self):
+        """Driver mode: warn while the measured period p50 is 25 % or more off dt."""
+        if self.core.stamps is None:
+            return
+        p50, dt = self.core.stamps.summary()['period_p50'], self.core.dt
+        if p50 != 'none' and abs(p50 - dt) >= 0.25 * dt and self._may_warn('period'):
+            self.get_logger().warning(f"the driver's period p50 is {p50:.6f} s, the law's "
+                                      f"dt {dt:g} s (the scenario's): its discrete parts "
+                                      'assume dt')
+
     def publish_diagnostics(self):
         """Publish the counters, fault, law, compensator version and compute times."""
+        self._check_period()
         level, message, values = self.core.status(self._reported)
         self._reported = dict(self.counters)
         status = make_status(f'{self.get_name()}: control loop', level, message, values)

@@ -26,9 +26,9 @@ from typing import List, Optional
 
 import yaml
 
+from .topics import RosSession, signals_raise, split_ros_args, ToolError
 from ..arm.joint_trajectory import TrajectoryRefused, validate
 from ..names import CONTROLLER_STATE_TRAJECTORY_TOPIC, JOINT_NAMES, JOINT_TRAJECTORY_TOPIC
-from .topics import RosSession, signals_raise, split_ros_args, ToolError
 
 #: s: the time of the first point when ``--times`` is not given, then one more per point.
 DEFAULT_STEP = 2.0
