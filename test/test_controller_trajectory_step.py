@@ -32,7 +32,7 @@ def follower_for(step, names=NAMES, **kw):
 
 def driver_step(law='nnftsmc', **kw):
     step = ControllerStep(load_scenario(), law, gains())
-    step.use_stamps(StampClock(0.0005, 0.002), DRIVER)
+    step.use_stamps(StampClock(0.0005, 0.002, 0.001), DRIVER)
     step.use_trajectories(follower_for(step, DRIVER, **kw))
     return step
 
@@ -77,10 +77,12 @@ def test_a_driver_with_its_own_names_and_wall_clock_stamps_is_held_then_follows(
                       stamp)  # any order, extra joints of a joint_state_broadcaster
     assert first.kind == COMMAND and first.k == 0
     assert step.reference == (q0, (0.0, 0.0))  # no trajectory: hold the start position
+    k = 0
     for i in range(1, 200):
         stamp += int(1e6 + rng.uniform(-2e5, 2e5))  # 1 ms with +/- 0.2 ms jitter
         ans = step.step(DRIVER, q0, (0.0, 0.0), 0, stamp)
-        assert ans.kind == COMMAND and ans.k == i
+        assert ans.kind == COMMAND and ans.k == max(k + 1, round((stamp - WALL) / 1e6))
+        k = ans.k
     assert step.reference == (q0, (0.0, 0.0))
     assert step.now == pytest.approx((stamp - WALL) * 1e-9)
     summary = step.stamps.summary()
@@ -106,7 +108,7 @@ def test_driver_repeated_reordered_early_late_and_malformed_states():
         assert ans.kind == REJECTED and ans.reason.counter == counter
         assert counters[counter] == 1
     resumed = step.step(DRIVER, (0.0, 0.0), (0.0, 0.0), 0, WALL + 11_000_000)
-    assert resumed.kind == COMMAND and resumed.k == 2 and counters['resynced'] == 1
+    assert resumed.kind == COMMAND and resumed.k == 11 and counters['resynced'] == 1
     for names, q, counter in ((('joint1', 'joint2'), (0.0, 0.0), 'rejected_names'),
                               (DRIVER, (0.0,), 'rejected_size'),
                               (DRIVER, (float('nan'), 0.0), 'rejected_nonfinite')):
@@ -118,15 +120,19 @@ def test_driver_repeated_reordered_early_late_and_malformed_states():
 
 
 def test_stamp_clock_decisions():
-    clock = StampClock(0.5, 2.0)
+    clock = StampClock(0.5, 2.0, 1.0)
     assert clock.classify(10**9) == (EPISODE, 0, 0.0)
     clock.accept(10**9, 0)
     assert clock.classify(2 * 10**9) == (NEXT, 1, 1.0)
     clock.accept(2 * 10**9, 1)
     assert clock.classify(2 * 10**9)[0] == REPEAT
+    assert clock.classify(2_600_000_000) == (NEXT, 2, 1.6)  # k advances, at least by 1
+    assert clock.classify(3_900_000_000) == (NEXT, 3, 2.9)  # periods of dt: 2.9 s -> 3
+    clock.accept(3_900_000_000, 3)
+    assert clock.classify(5_500_000_000)[1] == 5  # 4.5 s: a period of dt was missed
     with pytest.raises(Rejected):
         clock.classify(9 * 10**9)
-    assert clock.classify(10 * 10**9) == (RESYNC, 2, 9.0)
+    assert clock.classify(10 * 10**9) == (RESYNC, 9, 9.0)
 
 
 def test_path_tolerance_in_the_tick_holds_the_measured_position():

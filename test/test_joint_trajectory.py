@@ -200,3 +200,12 @@ def test_a_flood_is_refused_and_counted_then_the_bucket_refills():
             refused += 1
     assert (ok, refused) == (3, 17) and f.counters['refused_flood'] == 17
     f.submit(J3, [pt((0.1,) * 3)], None, now=0.0, clock=100.5)  # 0.5 s later: refilled
+
+
+def test_the_replacement_measurement_of_the_goals_tool():
+    from nnftsmc_ros.tools.trajectory_goals import replacements
+    jumps = replacements(20, 1e-3, seed=1, joints=J3)
+    assert jumps['replacements'] == 20
+    assert 0.0 < jumps['replacement_jump_qd'] <= jumps['within_jump_qd']
+    assert 0.0 < jumps['replacement_jump_dqd'] <= jumps['within_jump_dqd']
+    assert jumps['end_jump_qd'] < 1e-5  # the last point is at rest: the hold is smooth

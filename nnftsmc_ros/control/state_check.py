@@ -171,7 +171,9 @@ class StampClock:
     """
     A real driver's timeline: tick k and time t (s) from the states' stamps (any clock).
 
-    The first state is tick 0 at t = 0 (its stamp is the origin); after it the period, the
+    The first state is tick 0 at t = 0 (its stamp is the origin); a later one is tick
+    k = max(last k + 1, round(t / dt)): k counts periods of dt, as arm_sim's ticks do (the
+    loop delay of the commands is measured in them), and always advances.  The period, the
     stamp minus the last answered one, decides (:meth:`classify`):
 
     - the same stamp -> :data:`REPEAT` (a republish gets the last command again);
@@ -181,7 +183,7 @@ class StampClock:
     - a period above ``max_period`` -> ``rejected_jump`` (a gap), unless the state before
       was rejected the same way and this one follows it within the bounds -> :data:`RESYNC`
       (the driver resumed; the law continues);
-    - else :data:`NEXT`, tick k + 1.
+    - else :data:`NEXT`.
 
     :meth:`accept` commits an answered state and keeps the measured periods (:meth:`summary`).
     There is no last tick: the run has no fixed length.
@@ -190,9 +192,10 @@ class StampClock:
     #: Periods kept for the p50 / p99 / max on /diagnostics.
     WINDOW = 1000
 
-    def __init__(self, min_period, max_period):
-        """Take the bounds on the period, s (0 < min_period < max_period)."""
+    def __init__(self, min_period, max_period, dt):
+        """Take the bounds on the period and the control period dt, s."""
         self.min_ns, self.max_ns = int(min_period * 1e9), int(max_period * 1e9)
+        self.dt_ns = max(1, int(round(dt * 1e9)))
         self.periods = []
         self.reset()
 
@@ -207,9 +210,10 @@ class StampClock:
         if last is None:
             return EPISODE, 0, 0.0
         if stamp_ns == last:
-            return REPEAT, self.k, (stamp_ns - self.origin) * 1e-9
+            return REPEAT, self.k, (stamp_ns - self.origin) / 1e9
         period = stamp_ns - last
-        k, t = self.k + 1, (stamp_ns - self.origin) * 1e-9
+        since = stamp_ns - self.origin
+        k, t = max(self.k + 1, (since + self.dt_ns // 2) // self.dt_ns), since / 1e9
         if period < 0:
             raise Rejected('rejected_stale', f'rejected a reordered state: stamp '
                            f'{period * 1e-9:.6f} s before the last one')
@@ -237,7 +241,7 @@ class StampClock:
 
     def time(self, stamp_ns):
         """Return the time, s, of ``stamp_ns`` on this timeline (0 before the first state)."""
-        return 0.0 if self.origin is None else (stamp_ns - self.origin) * 1e-9
+        return 0.0 if self.origin is None else (stamp_ns - self.origin) / 1e9
 
     def summary(self):
         """Return the measured period p50 / p99 / max (s; 'none' before two states)."""

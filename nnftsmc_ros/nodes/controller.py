@@ -228,7 +228,7 @@ class Controller(Node):
             if not 0.0 <= low < high:
                 raise ValueError(f'min_period {settings["min_period"]} must be below '
                                  f'max_period {settings["max_period"]} (periods of dt)')
-            self.core.use_stamps(StampClock(low, high), joints)
+            self.core.use_stamps(StampClock(low, high, dt), joints)
         else:
             self.core.joint_names = joints
         n = len(joints)
