@@ -27,6 +27,16 @@ controller:
     gc_disable: false          # gc off while running, a young collection every 1 s
     # cpu_affinity: [1]        # CPUs of this process (default: all)
     use_sim_time: false
+    # Trajectories and a real driver (doc/trajectories.md).
+    mode: ticks                # ticks: arm_sim's states (stamps k dt) | driver: any driver's
+    hold_first_position: false  # ticks: hold the first state's position until a trajectory
+    # joint_names: [shoulder, elbow]  # the driven joints (default: the model's)
+    allow_partial_joints_goal: false
+    path_tolerance: 0.0        # rad; |q - q_d| above it aborts a trajectory and holds (0: off)
+    trajectory_rate: 50.0      # trajectories/s on average (bursts of 10); more are refused
+    min_period: 0.25           # driver: periods of dt; a state sooner is refused
+    max_period: 10.0           # driver: periods of dt; a state later is refused unless the next follows
+    controller_state_every: 10  # ticks between two ~/controller_state messages; 0: none
     tsmc:
       beta: 0.9
       q_over_p: 0.75

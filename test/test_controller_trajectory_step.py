@@ -69,6 +69,17 @@ def test_lockstep_trajectory_replaces_the_scenario_reference_from_its_start():
     assert step.reference == ((0.0, 0.0), (1.0, 1.0))
 
 
+def test_ticks_mode_can_hold_the_first_position_until_a_trajectory_comes():
+    step = ControllerStep(load_scenario(), 'nnftsmc', gains())
+    step.use_trajectories(follower_for(step), hold_first=True)
+    for k in range(100):
+        step.step(NAMES, (0.2, -0.1), (0.0, 0.0), k)
+        assert step.reference == ((0.2, -0.1), (0.0, 0.0))
+    step.reset()
+    step.step(NAMES, (0.3, 0.0), (0.0, 0.0), 0)
+    assert step.reference == ((0.3, 0.0), (0.0, 0.0))
+
+
 def test_a_driver_with_its_own_names_and_wall_clock_stamps_is_held_then_follows():
     step = driver_step()
     rng = np.random.default_rng(7)

@@ -85,6 +85,9 @@ PARAMETERS = {
                   '/joint_states (any stamp, no run length, hold the first position until a '
                   'trajectory comes)',
                   choices=CONTROLLER_MODES),
+    'hold_first_position': Param(False, 'ticks mode: until a trajectory comes, hold the '
+                                 "position of the episode's first state instead of the "
+                                 "scenario's reference (driver mode always does)"),
     'joint_names': Param([], "the driven joints in the order of the law's arrays; empty: "
                          "the model's (joint1, joint2)", dynamic=True, names=True),
     'allow_partial_joints_goal': Param(False, 'take trajectories naming only some joints '

@@ -162,15 +162,17 @@ class ControllerStep:
         self.now = 0.0  # s: the time of the last answered tick
 
     # ------------------------------------------------------------------ reference and time
-    def use_trajectories(self, follower):
+    def use_trajectories(self, follower, hold_first=False):
         """
         Take the reference from ``follower`` (a ``joint_trajectory.TrajectoryFollower``).
 
-        At every episode start it is reset to its base: the scenario's reference (lockstep),
-        or, with :meth:`use_stamps`, the hold of the first state's position.  While a
-        trajectory runs its path tolerance is checked on every tick (a violation holds q).
+        At every episode start it is reset to its base: the scenario's reference (arm_sim's
+        ticks), or, with :meth:`use_stamps` or ``hold_first``, the hold of the first state's
+        position.  While a trajectory runs its path tolerance is checked on every tick (a
+        violation holds q).
         """
         self.follower = follower
+        self.hold_first = bool(hold_first)
         self._sample = follower.sample
 
     def use_stamps(self, stamps, joint_names, extra_ok=True):
@@ -209,8 +211,8 @@ class ControllerStep:
 
     def _reset_reference(self, q):
         if self.follower is not None:
-            self.follower.reset(Hold(q) if self.stamps is not None
-                                else self.scenario.reference)
+            hold = q is not None and (self.stamps is not None or self.hold_first)
+            self.follower.reset(Hold(q) if hold else self.scenario.reference)
 
     # ------------------------------------------------------------------ law and compensator
     def build(self, name, gains):

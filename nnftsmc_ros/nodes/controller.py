@@ -236,7 +236,8 @@ class Controller(Node):
             n, MAX_POSITION, MAX_VELOCITY)
         self.core.use_trajectories(TrajectoryFollower(
             joints, scenario.reference, limits, settings['allow_partial_joints_goal'],
-            (settings['path_tolerance'],) * n, settings['trajectory_rate']))
+            (settings['path_tolerance'],) * n, settings['trajectory_rate']),
+            settings['hold_first_position'])
         self.controller_state_every = settings['controller_state_every']
         self._progress_ticks = 0
         self._aborted = None
@@ -248,6 +249,10 @@ class Controller(Node):
         self._progress_msg.points = [JointTrajectoryPoint() for _ in CONTROLLER_STATE_POINTS]
         self.trajectory_sub = self.create_subscription(
             JointTrajectory, JOINT_TRAJECTORY_PRIVATE, self._on_trajectory, stream_qos(10))
+        self.get_logger().info(
+            f'mode {self.mode}, joints {list(joints)}; trajectories on '
+            f'{self.trajectory_sub.topic_name}, progress on '
+            f'{self.controller_state_pub.topic_name}')
 
     def _apply_trajectory_settings(self, settings):
         follower = self.core.follower
