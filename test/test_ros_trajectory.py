@@ -115,15 +115,20 @@ class Driver(Node):
         self.pub = self.create_publisher(JointState, '/joint_states', 10)
         self.create_subscription(Float64MultiArray, '/effort_controller/commands',
                                  lambda m: self.commands.append(tuple(m.data)), 10)
-        self.last_stamp = 0
+        self.start = time.time_ns()
+        self.n = 0
 
     def publish(self):
-        """Publish the plant's state, stamped by the wall clock +/- 0.2 ms, elbow first."""
+        """
+        Publish the plant's state, elbow first, stamped on the wall clock with jitter.
+
+        The stamp is the sample time: the wall clock at the start plus the plant's time
+        (one 1 ms step per state), +/- 0.2 ms of jitter, as a driver stamps its samples.
+        """
         x = self.plant.x
         msg = JointState()
-        stamp = time.time_ns() + int(self.rng.uniform(-2e5, 2e5))
-        stamp = max(stamp, self.last_stamp + 300_000)  # a driver's stamps increase
-        self.last_stamp = stamp
+        stamp = self.start + self.n * 1_000_000 + int(self.rng.uniform(-2e5, 2e5))
+        self.n += 1
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
         msg.name = [DRIVER[1], DRIVER[0]]
         msg.position = [x[1], x[0]]
@@ -171,4 +176,4 @@ def test_driver_mode_holds_then_follows_a_trajectory_with_its_own_names(ros):
     assert counters['ticks'] == 1500 and counters['episodes'] == 1
     assert sum(v for key, v in counters.items() if key.startswith('rejected_')) == 0
     summary = ctl.core.stamps.summary()
-    assert 0.0 < summary['period_p50'] < 1.0  # wall-clock periods, measured
+    assert 0.0008 <= summary['period_p50'] <= 0.0012  # measured from the stamps
