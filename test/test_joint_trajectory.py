@@ -209,3 +209,37 @@ def test_the_replacement_measurement_of_the_goals_tool():
     assert 0.0 < jumps['replacement_jump_qd'] <= jumps['within_jump_qd']
     assert 0.0 < jumps['replacement_jump_dqd'] <= jumps['within_jump_dqd']
     assert jumps['end_jump_qd'] < 1e-5  # the last point is at rest: the hold is smooth
+
+
+def test_fuzz_any_trajectory_is_taken_or_refused_and_the_reference_stays_finite():
+    rng = np.random.default_rng(11)
+    f = follower(allow_partial=True)
+    special = [math.nan, math.inf, -math.inf, 1e308, -1e-300, 0.0, 2.0, 'x', None]
+
+    def value():
+        return special[rng.integers(len(special))] if rng.random() < 0.02 else \
+            float(rng.uniform(-2.2, 2.2))
+
+    def array(n):
+        return tuple(value() for _ in range(n))
+    taken = 0
+    for i in range(2000):
+        names = tuple(rng.permutation(J3)[:rng.integers(1, 4)]) if rng.random() < 0.9 else \
+            tuple(rng.choice(['a', 'b', 'c', 'd', ''], rng.integers(0, 5)))
+        m = len(names) + int(rng.integers(-1, 2)) * (rng.random() < 0.2)
+        points = []
+        t = 0.0
+        for _ in range(int(rng.integers(0, 5))):
+            t += float(rng.uniform(-0.2, 1.0))
+            points.append((array(m), array(m) if rng.random() < 0.6 else (),
+                           array(m) if rng.random() < 0.3 else (),
+                           value() if rng.random() < 0.05 else t))
+        try:
+            f.submit(names, points, None if rng.random() < 0.7 else float(rng.uniform(0, 50)),
+                     now=i * 0.01, clock=i * 1.0)
+            taken += 1
+        except TrajectoryRefused as exc:
+            assert exc.counter in f.counters and '\n' not in exc.text
+        q, dq, ddq = f.sample(i * 0.01)
+        assert all(math.isfinite(x) for x in q + dq + ddq)
+    assert taken > 200 and f.counters['accepted'] == taken, taken
