@@ -14,6 +14,15 @@ Schema (``config/scenarios/paper_default.yaml`` is the default)::
             torque_limit: [400.0, 200.0]}
     model_error: 0.0          # nominal rho^ = (1 + model_error) rho
 
+Instead of ``reference`` a scenario may carry JTC-style waypoints (:mod:`.joint_trajectory`;
+doc/trajectories.md), followed from the initial state at t = 0 and held after the last one::
+
+    trajectory:
+      joint_names: [joint1, joint2]   # optional; default: the model's joints, in order
+      points:                         # positions rad; velocities rad/s and accelerations
+        - {positions: [0.5, -0.4], velocities: [0.0, 0.0], accelerations: [0.0, 0.0],
+           time_from_start: 2.0}      # rad/s^2 optional (cubic / quintic), all points alike
+
 ``plant.torque_limit`` (N m) is a number (both joints) or a list [joint1, joint2]; when the key
 is absent it is :data:`~.limits.DEFAULT_TORQUE_LIMIT` = [400, 200] (the compensator's design
 bounds a_max, like ros2_control's effort limits); ``null`` means no limit (then only arm_sim's
@@ -50,10 +59,12 @@ import os
 import yaml
 
 from .dynamics import ArmParameters
+from .joint_trajectory import JointLimits, trajectory_reference, TrajectoryRefused, validate
 from .limits import (DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_TORQUE, MAX_VELOCITY,
                      parse_torque_limit)
 from .robot_model import checked_number, RobotModelError
 from .trajectory import JointReference, MultiSineReference, Sine
+from ..names import JOINT_NAMES
 from ..package_files import find_shipped_file, shipped_file_candidates
 
 
@@ -202,6 +213,59 @@ def _joint_reference(data, field):
     return JointReference(offset, tuple(terms))
 
 
+def _sines(ref, joint_names):
+    """Return the multi-sine reference of a ``reference:`` list (one entry per joint)."""
+    n = len(joint_names)
+    if not isinstance(ref, list) or len(ref) != n:
+        joints = f' (joints {", ".join(joint_names)})' if n != 2 else ''
+        raise ScenarioError(f'reference: expected a list of {n} joint references{joints}, '
+                            f'got {_short(ref)}')
+    return MultiSineReference((_joint_reference(r, f'reference[{j}]')
+                               for j, r in enumerate(ref)), n)
+
+
+def _trajectory(data, position, velocity, joints, limits):
+    """Return the reference of a ``trajectory:`` (JTC-style points from the initial state)."""
+    data = _mapping(data, 'trajectory')
+    unknown = set(data) - {'joint_names', 'points'}
+    if unknown:
+        raise ScenarioError(f'trajectory: unknown keys {_keys(unknown)}')
+    names = data.get('joint_names', list(joints))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ScenarioError(f'trajectory.joint_names: expected a list of names, got '
+                            f'{_short(names)}')
+    points = _required(data, 'points', 'trajectory.')
+    if not isinstance(points, list):
+        raise ScenarioError(f'trajectory.points: expected a list, got {_short(points)}')
+    rows = []
+    for i, point in enumerate(points):
+        field = f'trajectory.points[{i}]'
+        point = _mapping(point, field)
+        unknown = set(point) - {'positions', 'velocities', 'accelerations', 'time_from_start'}
+        if unknown:
+            raise ScenarioError(f'{field}: unknown keys {_keys(unknown)}')
+        arrays = [point.get(key, []) for key in ('positions', 'velocities', 'accelerations')]
+        for key, values in zip(('positions', 'velocities', 'accelerations'), arrays):
+            if not isinstance(values, list):
+                raise ScenarioError(f'{field}.{key}: expected a list, got {_short(values)}')
+        rows.append((*arrays, _required(point, 'time_from_start', field + '.')))
+    try:
+        goal = validate(tuple(joints), names, rows, limits)
+    except TrajectoryRefused as exc:
+        raise ScenarioError(f'trajectory: {exc.text}') from None
+    zero = (0.0,) * len(position)
+    return trajectory_reference(goal, (position, velocity, zero))
+
+
+def _reference(data, position, velocity, joints, limits):
+    """Return the scenario's reference: the ``reference:`` sines or a ``trajectory:``."""
+    if 'trajectory' in data:
+        if 'reference' in data:
+            raise ScenarioError('trajectory: give either reference or trajectory, not both')
+        return _trajectory(data['trajectory'], position, velocity, joints, limits)
+    return _sines(_required(data, 'reference', ''), joints)
+
+
 def _numbers(value, field, n):
     """Return a list of exactly n numbers as a tuple (``field`` names it in errors)."""
     if not isinstance(value, (list, tuple)) or len(value) != n:
@@ -275,12 +339,10 @@ def _robot_scenario(data, name, duration, dt, spec, model):
         if abs(velocity[j]) > model.velocity_limit[j]:
             raise ScenarioError(f'initial_state.velocity[{j}]: {velocity[j]} rad/s is beyond '
                                 f"{jn}'s velocity limit {model.velocity_limit[j]:g} (URDF)")
-    ref = _required(data, 'reference', '')
-    if not isinstance(ref, list) or len(ref) != n:
-        raise ScenarioError(f'reference: expected a list of {n} joint references (joints '
-                            f'{", ".join(spec.joint_names)}), got {_short(ref)}')
-    reference = MultiSineReference((_joint_reference(r, f'reference[{j}]')
-                                    for j, r in enumerate(ref)), n)
+    limits = JointLimits(tuple(float(v) for v in model.position_lower),
+                         tuple(float(v) for v in model.position_upper),
+                         tuple(float(v) for v in model.velocity_limit))
+    reference = _reference(data, position, velocity, spec.joint_names, limits)
     plant = _mapping(data.get('plant', {}), 'plant')
     unknown = set(plant) - set(ROBOT_PLANT_KEYS)
     if unknown:
@@ -346,12 +408,8 @@ def scenario_from_dict(data, base_dir=None):
     init = _mapping(_required(data, 'initial_state', ''), 'initial_state')
     position = _pair(_required(init, 'position', 'initial_state.'), 'initial_state.position')
     velocity = _pair(_required(init, 'velocity', 'initial_state.'), 'initial_state.velocity')
-    ref = _required(data, 'reference', '')
-    if not isinstance(ref, list) or len(ref) != 2:
-        raise ScenarioError('reference: expected a list of 2 joint references, got '
-                            f'{_short(ref)}')
-    reference = MultiSineReference(_joint_reference(r, f'reference[{j}]')
-                                   for j, r in enumerate(ref))
+    reference = _reference(data, position, velocity, JOINT_NAMES,
+                           JointLimits.uniform(len(JOINT_NAMES), MAX_POSITION, MAX_VELOCITY))
     plant = _mapping(_required(data, 'plant', ''), 'plant')
     unknown = set(plant) - {'payload_scale', 'friction', 'disturbance_amplitude', 'torque_limit'}
     if unknown:
