@@ -12,7 +12,7 @@ import pytest
 pytestmark = pytest.mark.unit
 
 PAPER_URDF = find_shipped_file('config', 'robots', 'paper_arm.urdf')
-ARMS = ('ur5', 'panda', PAPER_URDF)
+ARMS = ('ur5', 'panda', 'kinova', PAPER_URDF)
 
 
 def _random_state(model, rng, speed=2.0):
@@ -187,12 +187,12 @@ def test_bad_models_are_refused_with_one_line(tmp_path):
     _refused(str(tmp_path / 'sdf.urdf'), ['not a URDF', '<sdf>'])
     _refused(_urdf(tmp_path, [('j1', 'floating', 'base', 'l1', '')]),
              ['floating base', 'j1'])
-    _refused(_urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', ok),
-                              ('j2', 'continuous', 'l1', 'l2', '')]),
-             ['j2', 'continuous', 'nq 2 != nv 1'])
+    wheel = UrdfModel.load(_urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', ok),
+                                            ('j2', 'continuous', 'l1', 'l2', '')]))
+    assert wheel.continuous == (1,) and wheel.position_upper.tolist() == [1.0, np.inf]
     _refused(_urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', '')]), ['j1', 'no <limit>'])
     _refused(_urdf(tmp_path, [('j1', 'planar', 'base', 'l1', '')]),
-             ['j1', 'JointModelPlanar', 'only revolute and prismatic'])
+             ['j1', 'JointModelPlanar', 'only revolute, continuous and prismatic'])
     _refused(_urdf(tmp_path, [('j1', 'revolute', 'base', 'l1', ok),
                               ('j2', 'revolute', 'base', 'l2', ok)]),
              ['not a serial chain', 'j2'])
@@ -248,3 +248,30 @@ def test_computed_torque_is_m_v_plus_bias():
         v = rng.uniform(-3.0, 3.0, model.n)
         expected = model.mass_matrix(q) @ v + model.bias(q, dq)
         assert np.max(np.abs(model.computed_torque(q, dq, v) - expected)) < 1e-10
+
+
+def test_continuous_joints_take_angles(tmp_path):
+    """Kinova's three continuous joints ((cos, sin) in pinocchio) equal revolute ones."""
+    from nnftsmc_ros.arm.urdf_model import robot_urdf_path
+    kinova = UrdfModel.load('kinova')
+    assert kinova.n == 6 and kinova.model.nq == 9 and kinova.continuous == (0, 3, 5)
+    assert kinova.position_lower[[0, 3, 5]].tolist() == [-np.inf] * 3
+    assert kinova.position_lower[1] == pytest.approx(0.820304748437)
+    assert kinova.effort_limit.tolist() == [40.0, 80.0, 40.0, 20.0, 20.0, 20.0]
+    text = open(robot_urdf_path('kinova')[0], encoding='utf-8').read()
+    (tmp_path / 'revolute.urdf').write_text(text.replace('type="continuous"', 'type="revolute"'))
+    revolute = UrdfModel.load(str(tmp_path / 'revolute.urdf'))
+    assert revolute.continuous == () and revolute.model.nq == 6
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        q, dq = rng.uniform(-6.0, 6.0, 6), rng.uniform(-2.0, 2.0, 6)
+        tau = rng.uniform(-10.0, 10.0, 6)
+        for name in ('mass_matrix', 'gravity'):
+            assert np.max(np.abs(getattr(kinova, name)(q) - getattr(revolute, name)(q))) < 1e-12
+        assert np.max(np.abs(kinova.bias(q, dq) - revolute.bias(q, dq))) < 1e-12
+        assert np.max(np.abs(kinova.forward_dynamics(q, dq, tau)
+                             - revolute.forward_dynamics(q, dq, tau))) < 1e-9
+        poses, poses_r = kinova.link_poses(q), revolute.link_poses(q)
+        assert all(np.max(np.abs(poses[k][1] - poses_r[k][1])) < 1e-12 for k in poses)
+    both = kinova.pin_q(np.array([[0.5, 1.0, 1.0, np.pi, 2.0, -0.5]] * 2))
+    assert both.shape == (2, 9) and both[0, :2] == pytest.approx([np.cos(0.5), np.sin(0.5)])

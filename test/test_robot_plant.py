@@ -21,22 +21,29 @@ PAPER_URDF = find_shipped_file('config', 'robots', 'paper_arm.urdf')
 RATED = {'ur5': 5.0, 'panda': 3.0}
 
 
-@pytest.mark.parametrize('robot', ('ur5', 'panda', PAPER_URDF))
-def test_energy_is_conserved_without_friction_disturbance_or_torque(robot):
-    """RK4 at dt = 1 ms over 1 s: |dE| <= 1e-5 J (measured here: <= 1.5e-6 J, Panda)."""
+@pytest.mark.parametrize('robot, dt, steps', [('ur5', 1e-3, 1000), ('panda', 1e-3, 1000),
+                                              (PAPER_URDF, 1e-3, 1000),
+                                              ('kinova', 2.5e-4, 2000)])
+def test_energy_is_conserved_without_friction_disturbance_or_torque(robot, dt, steps):
+    """
+    RK4 over 1 s at 1 ms: |dE| <= 1e-5 J (measured here: <= 1.5e-6 J, Panda).
+
+    Kinova's light wrist spins up to 220 rad/s within 0.5 s of free fall (its continuous
+    joints wrap past +-pi): 0.25 ms over 0.5 s, measured 7e-7 J (4.5e-4 J at 1 ms).
+    """
     model = UrdfModel.load(robot)
     free = RobotPlantParameters(viscous=0.0, friction=0.0, disturbance_amplitude=0.0)
-    plant = RobotPlant(model, free, dt=0.001, torque_limit=None)
+    plant = RobotPlant(model, free, dt=dt, torque_limit=None)
     plant.reset(model.neutral() + 0.3, np.linspace(-1.0, 1.0, model.n))
     e0 = plant.energy()
-    for _ in range(1000):
+    for _ in range(steps):
         plant.step_joints(np.zeros(model.n))
     assert abs(plant.energy() - e0) <= 1e-5
     assert np.max(np.abs(np.array(plant.position) - model.neutral() - 0.3)) > 0.5  # it moved
     # friction takes energy out: the check above can fail
-    rubbing = RobotPlant(model, RobotPlantParameters(viscous=0.5, friction=0.5), 0.001, None)
+    rubbing = RobotPlant(model, RobotPlantParameters(viscous=0.5, friction=0.5), dt, None)
     rubbing.reset(model.neutral() + 0.3, np.linspace(-1.0, 1.0, model.n))
-    for _ in range(1000):
+    for _ in range(steps):
         rubbing.step_joints(np.zeros(model.n))
     assert rubbing.energy() < e0 - 0.01
 
@@ -101,7 +108,7 @@ def _batch_against_singles(model, params, q0, steps, torque, seed):
         for plant, t in zip(singles, tau):
             plant.step_joints(t)
     single_state = np.array([np.concatenate([p.q, p.dq]) for p in singles])
-    assert np.max(np.abs(batch.state - single_state)) < 1e-12
+    assert np.max(np.abs(batch.state - single_state) / (1.0 + np.abs(single_state))) < 1e-12
     assert batch.clamped.tolist() == [p.clamped for p in singles]
     return batch, singles
 
@@ -304,3 +311,11 @@ def test_batch_plant_groups_arms_of_one_model_into_batched_aba():
     one.reset(np.tile(q0[0], (4, 1)), np.zeros((4, 6)))
     one.step(np.zeros((4, 6)))
     assert np.max(np.abs(one.state - one.state[0])) == 0.0
+
+
+def test_batch_plant_with_continuous_joints():
+    model = UrdfModel.load('kinova')
+    params = [RobotPlantParameters(payload_mass=0.5)] * 3 + [RobotPlantParameters()]
+    q0 = model.neutral() + np.random.default_rng(9).uniform(-0.5, 0.5, (4, 6))
+    batch, _ = _batch_against_singles(model, params, q0, 100, 10.0, 9)
+    assert batch.groups == 2

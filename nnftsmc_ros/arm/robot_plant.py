@@ -152,6 +152,7 @@ class RobotPlant:
         self._lower = None if self.torque_limit is None else -self.torque_limit
         self._pin = self.true_model.pin
         self._m, self._d = self.true_model.model, self.true_model.data
+        self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
@@ -193,6 +194,8 @@ class RobotPlant:
 
     def acceleration(self, q, dq, tau):
         """Return ddq of eq. 1: ABA for tau - b dq - f sgn(dq) - d sin(dq), rad/s^2."""
+        if self._to_pin is not None:
+            q = self._to_pin(q)
         return self._pin.aba(self._m, self._d, q, dq, _drive(self._terms, tau, dq))
 
     def clamp_joints(self, tau):
@@ -239,8 +242,9 @@ class BatchRobotPlant:
     rigid-body model is the same (same payload and inertia error; friction and disturbance may
     differ) share one ``pin.abaInParallel`` call per RK4 stage (pinocchio's batched ABA over a
     ``ModelPool``, ``threads`` OpenMP threads); an arm alone in its group is a plain
-    ``pin.aba`` call.  The states agree with K :class:`RobotPlant` to 1e-12 (the batched ABA
-    is not bit for bit the single one: accelerations differ by ~1e-13; test/test_robot_plant.py).
+    ``pin.aba`` call.  The states agree with K :class:`RobotPlant` to 1e-12 relative (the
+    batched ABA is not bit for bit the single one: accelerations differ by ~1e-13;
+    test/test_robot_plant.py).
     """
 
     def __init__(self, model, params, dt=0.001, torque_limit='urdf', threads=1):
@@ -289,11 +293,11 @@ class BatchRobotPlant:
         drive = _drive(self._terms, tau, dq)
         out = np.empty_like(q)
         for index, true, pool in self._groups:
-            pin = true.pin
+            pin, qi = true.pin, true.pin_q(q[index])
             if pool is None:
-                out[index] = pin.aba(true.model, true.data, q[index], dq[index], drive[index])
+                out[index] = pin.aba(true.model, true.data, qi, dq[index], drive[index])
             else:
-                out[index] = pin.abaInParallel(self.threads, pool, q[index].T, dq[index].T,
+                out[index] = pin.abaInParallel(self.threads, pool, qi.T, dq[index].T,
                                                drive[index].T).reshape(self.n, -1).T
         return out
 

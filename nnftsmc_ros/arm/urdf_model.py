@@ -3,7 +3,8 @@ Serial arms from their URDF: the pinocchio implementation of :class:`.robot_mode
 
 A model is loaded by the name of an ``example-robot-data`` robot (:data:`ROBOTS`: ``ur5``, six
 joints; ``panda``, its seven arm joints, the two finger joints locked at 0 with pinocchio's
-``buildReducedModel``) or from the path of any URDF of a fixed-base serial arm.  Dynamics are
+``buildReducedModel``; ``kinova``, a Jaco 2 of six joints, three of them continuous) or from
+the path of any URDF of a fixed-base serial arm.  Dynamics are
 pinocchio's (never written by hand here): M(q) from CRBA, C(q, dq) dq + G(q) from the
 non-linear effects, G(q) from ``computeGeneralizedGravity``, forward dynamics from ABA,
 inverse dynamics from RNEA, link poses from ``forwardKinematics``.  ``pin.aba`` ignores the
@@ -13,8 +14,8 @@ URDF's ``<dynamics damping friction>``: they are read into :attr:`UrdfModel.damp
 Refused, with a one-line :class:`~.robot_model.RobotModelError`: a file that is missing or not
 XML, a URDF that urdfdom cannot parse (e.g. a revolute joint without ``<limit>``), a floating
 base (a ``floating`` joint or a free-flyer root), a joint type the laws cannot handle
-(continuous joints have nq = 2 != nv = 1: refused, give the joint revolute limits; planar,
-spherical, ...: refused; revolute and prismatic are accepted), a tree that is not one serial
+(planar, spherical, ...; revolute, continuous and prismatic joints are accepted), a tree that
+is not one serial
 chain, no movable joint, an effort or velocity limit <= 0, a negative or non-finite mass, an
 indefinite inertia, M(q) not positive definite at mid-range (a massless tip, a zero axis), and,
 when ``require_meshes`` (the 3D view), a mesh file that does not exist.
@@ -35,12 +36,17 @@ ROBOTS = {
     'ur5': ('ur_description/urdf/ur5_robot.urdf', ()),
     'panda': ('panda_description/urdf/panda.urdf', ('panda_finger_joint1',
                                                     'panda_finger_joint2')),
+    'kinova': ('kinova_description/robots/kinova.urdf', ()),
 }
 
 #: pinocchio joint models of one degree of freedom that the laws handle (nq = nv = 1).
 SUPPORTED_JOINTS = ('JointModelRX', 'JointModelRY', 'JointModelRZ',
                     'JointModelRevoluteUnaligned', 'JointModelPX', 'JointModelPY',
                     'JointModelPZ', 'JointModelPrismaticUnaligned')
+#: Continuous (unbounded revolute) joints: pinocchio keeps (cos, sin) of the angle (nq = 2,
+#: nv = 1); the interface takes the angle and converts (:meth:`UrdfModel.pin_q`).
+UNBOUNDED_JOINTS = ('JointModelRUBX', 'JointModelRUBY', 'JointModelRUBZ',
+                    'JointModelRevoluteUnboundedUnaligned')
 
 
 def _pin():
@@ -86,9 +92,6 @@ def _check_xml(path):
         if jtype == 'floating':
             raise RobotModelError(f'{path}: floating base (joint {jname} is floating); '
                                   'only fixed-base arms are supported')
-        if jtype == 'continuous':
-            raise RobotModelError(f'{path}: joint {jname} is continuous (nq 2 != nv 1), not '
-                                  'supported: give it type revolute with <limit lower upper>')
         if jtype in ('revolute', 'prismatic') and joint.find('limit') is None:
             raise RobotModelError(f'{path}: {jtype} joint {jname} has no <limit>')
     return root
@@ -159,18 +162,26 @@ class UrdfModel(RobotModel):
             jname = model.names[j]
             if kind == 'JointModelFreeFlyer':
                 raise RobotModelError(f'{where}: floating base (joint {jname} is a free flyer)')
-            if kind not in SUPPORTED_JOINTS:
+            if kind not in SUPPORTED_JOINTS + UNBOUNDED_JOINTS:
                 raise RobotModelError(f'{where}: joint {jname} is {kind} (nq {jm.nq}, nv '
-                                      f'{jm.nv}): only revolute and prismatic joints are '
-                                      'supported')
+                                      f'{jm.nv}): only revolute, continuous and prismatic '
+                                      'joints are supported')
             if model.parents[j] != j - 1:
                 raise RobotModelError(f'{where}: not a serial chain: joint {jname} hangs on '
                                       f'{model.names[model.parents[j]]}, not on '
                                       f'{model.names[j - 1]}')
         self.n = model.nv
         self.joint_names = tuple(model.names[1:])
-        self.position_lower = np.array(model.lowerPositionLimit, dtype=float)
-        self.position_upper = np.array(model.upperPositionLimit, dtype=float)
+        kinds = [model.joints[j].shortname() for j in range(1, model.njoints)]
+        idx_q = np.array([model.joints[j].idx_q for j in range(1, model.njoints)])
+        unbounded = np.array([k in UNBOUNDED_JOINTS for k in kinds])
+        self.continuous = tuple(np.flatnonzero(unbounded).tolist())
+        self._plain = (idx_q[~unbounded], np.flatnonzero(~unbounded))
+        self._unbounded = (idx_q[unbounded], np.flatnonzero(unbounded))
+        lower = np.array(model.lowerPositionLimit, dtype=float)[idx_q]
+        upper = np.array(model.upperPositionLimit, dtype=float)[idx_q]
+        self.position_lower = np.where(unbounded, -np.inf, lower)
+        self.position_upper = np.where(unbounded, np.inf, upper)
         self.velocity_limit = np.array(model.velocityLimit, dtype=float)
         self.effort_limit = np.array(model.effortLimit, dtype=float)
         for field, values in (('effort', self.effort_limit),
@@ -179,7 +190,7 @@ class UrdfModel(RobotModel):
                 if not v > 0.0:
                     raise RobotModelError(f'{where}: joint {jn} has {field} limit {v:g} '
                                           '(must be > 0)')
-        _check_inertias(model, where, self.joint_names, self.neutral())
+        _check_inertias(model, where, self.joint_names, self.pin_q(self.neutral()))
         self.damping = np.array(model.damping, dtype=float)
         self.friction = np.array(model.friction, dtype=float)
         self.link_names = tuple(f.name for f in model.frames
@@ -279,32 +290,52 @@ class UrdfModel(RobotModel):
     def _q(self, q):
         return np.asarray(q, dtype=float)
 
+    def pin_q(self, q):
+        """
+        Return pinocchio's configuration (nq) for joint angles q (n, or (K, n) for K arms).
+
+        The identity without continuous joints; a continuous joint's angle becomes its
+        (cos, sin) pair.
+        """
+        q = np.asarray(q, dtype=float)
+        if not self.continuous:
+            return q
+        out = np.empty(q.shape[:-1] + (self.model.nq,))
+        (plain_q, plain_v), (cont_q, cont_v) = self._plain, self._unbounded
+        out[..., plain_q] = q[..., plain_v]
+        angle = q[..., cont_v]
+        out[..., cont_q] = np.cos(angle)
+        out[..., cont_q + 1] = np.sin(angle)
+        return out
+
     def mass_matrix(self, q):
         """Return M(q) from CRBA (symmetric, both triangles), kg m^2."""
-        return self.pin.crba(self.model, self.data, self._q(q)).copy()
+        return self.pin.crba(self.model, self.data, self.pin_q(q)).copy()
 
     def coriolis(self, q, dq):
         """Return C(q, dq) dq = nle - G, N m."""
         pin = self.pin
-        q, dq = self._q(q), self._q(dq)
+        q, dq = self.pin_q(q), self._q(dq)
         return (pin.nonLinearEffects(self.model, self.data, q, dq).copy()
                 - pin.computeGeneralizedGravity(self.model, self.data, q))
 
     def gravity(self, q):
         """Return G(q), N m."""
-        return self.pin.computeGeneralizedGravity(self.model, self.data, self._q(q)).copy()
+        return self.pin.computeGeneralizedGravity(self.model, self.data, self.pin_q(q)).copy()
 
     def bias(self, q, dq):
         """Return C(q, dq) dq + G(q) (pinocchio's non-linear effects), N m."""
-        return self.pin.nonLinearEffects(self.model, self.data, self._q(q), self._q(dq)).copy()
+        return self.pin.nonLinearEffects(self.model, self.data, self.pin_q(q),
+                                         self._q(dq)).copy()
 
     def forward_dynamics(self, q, dq, tau):
         """Return ddq from ABA (rigid body: no friction, no damping), rad/s^2."""
-        return self.pin.aba(self.model, self.data, self._q(q), self._q(dq), self._q(tau)).copy()
+        return self.pin.aba(self.model, self.data, self.pin_q(q), self._q(dq), self._q(tau)).copy()
 
     def inverse_dynamics(self, q, dq, ddq):
         """Return tau = M ddq + C dq + G from RNEA, N m."""
-        return self.pin.rnea(self.model, self.data, self._q(q), self._q(dq), self._q(ddq)).copy()
+        return self.pin.rnea(self.model, self.data, self.pin_q(q), self._q(dq),
+                             self._q(ddq)).copy()
 
     def computed_torque(self, q, dq, v):
         """Return M v + C dq + G in one RNEA call (the bias includes gravity), N m."""
@@ -313,14 +344,14 @@ class UrdfModel(RobotModel):
     def energy(self, q, dq):
         """Return kinetic plus potential energy, J (pinocchio's, for the conservation test)."""
         pin = self.pin
-        q, dq = self._q(q), self._q(dq)
+        q, dq = self.pin_q(q), self._q(dq)
         return (pin.computeKineticEnergy(self.model, self.data, q, dq)
                 + pin.computePotentialEnergy(self.model, self.data, q))
 
     def link_poses(self, q):
         """Return {link: (R 3x3, p 3)} of every URDF link (body frame) in the base frame, m."""
         pin = self.pin
-        pin.framesForwardKinematics(self.model, self.data, self._q(q))
+        pin.framesForwardKinematics(self.model, self.data, self.pin_q(q))
         out = {}
         for name, fid in zip(self.link_names, self._body_frames):
             pose = self.data.oMf[fid]
@@ -330,4 +361,5 @@ class UrdfModel(RobotModel):
     def neutral(self):
         """Return a configuration inside the limits: the middle of each finite range, rad."""
         lo, hi = self.position_lower, self.position_upper
-        return np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        return 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0))
