@@ -4,21 +4,21 @@ Serial arms from their URDF: the pinocchio implementation of :class:`.robot_mode
 A model is loaded by the name of an ``example-robot-data`` robot (:data:`ROBOTS`: ``ur5``, six
 joints; ``panda``, its seven arm joints, the two finger joints locked at 0 with pinocchio's
 ``buildReducedModel``; ``kinova``, a Jaco 2 of six joints, three of them continuous) or from
-the path of any URDF of a fixed-base serial arm.  Dynamics are
-pinocchio's (never written by hand here): M(q) from CRBA, C(q, dq) dq + G(q) from the
-non-linear effects, G(q) from ``computeGeneralizedGravity``, forward dynamics from ABA,
-inverse dynamics from RNEA, link poses from ``forwardKinematics``.  ``pin.aba`` ignores the
-URDF's ``<dynamics damping friction>``: they are read into :attr:`UrdfModel.damping` and
-:attr:`UrdfModel.friction` for the plant (:mod:`.robot_plant`) to apply.
+the path of any URDF of a fixed-base serial arm.  Dynamics are pinocchio's (never written by
+hand here): M(q) from CRBA, C(q, dq) dq + G(q) from the non-linear effects, G(q) from
+``computeGeneralizedGravity``, forward dynamics from ABA, inverse dynamics from RNEA, link
+poses from ``forwardKinematics``.  ``pin.aba`` ignores the URDF's ``<dynamics damping
+friction>``: they are read into :attr:`UrdfModel.damping` and :attr:`UrdfModel.friction` for
+the plant (:mod:`.robot_plant`) to apply.  Continuous joints are kept as angles (pinocchio's
+(cos, sin) pair is built by :meth:`UrdfModel.pin_q`).
 
 Refused, with a one-line :class:`~.robot_model.RobotModelError`: a file that is missing or not
 XML, a URDF that urdfdom cannot parse (e.g. a revolute joint without ``<limit>``), a floating
 base (a ``floating`` joint or a free-flyer root), a joint type the laws cannot handle
 (planar, spherical, ...; revolute, continuous and prismatic joints are accepted), a tree that
-is not one serial
-chain, no movable joint, an effort or velocity limit <= 0, a negative or non-finite mass, an
-indefinite inertia, M(q) not positive definite at mid-range (a massless tip, a zero axis), and,
-when ``require_meshes`` (the 3D view), a mesh file that does not exist.
+is not one serial chain, no movable joint, an effort or velocity limit <= 0, a negative or
+non-finite mass, an indefinite inertia, M(q) not positive definite at mid-range (a massless
+tip, a zero axis), and, when ``require_meshes`` (the 3D view), a mesh file that does not exist.
 Units: rad, rad/s, N m, kg, m, kg m^2.
 """
 
