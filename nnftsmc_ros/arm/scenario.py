@@ -243,7 +243,8 @@ def _robot_spec(data, base_dir):
     if unknown:
         raise ScenarioError(f'robot: unknown keys {_keys(unknown)}')
     if ('name' in robot) == ('urdf' in robot):
-        raise ScenarioError('robot: give exactly one of name (paper_arm, ur5, panda) and urdf')
+        raise ScenarioError('robot: give exactly one of name (paper_arm, ur5, panda, kinova) and '
+                            'urdf')
     if robot.get('name') == 'paper_arm':
         return None
     from .urdf_model import UrdfModel
