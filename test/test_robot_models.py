@@ -275,3 +275,14 @@ def test_continuous_joints_take_angles(tmp_path):
         assert all(np.max(np.abs(poses[k][1] - poses_r[k][1])) < 1e-12 for k in poses)
     both = kinova.pin_q(np.array([[0.5, 1.0, 1.0, np.pi, 2.0, -0.5]] * 2))
     assert both.shape == (2, 9) and both[0, :2] == pytest.approx([np.cos(0.5), np.sin(0.5)])
+
+
+def test_robot_info_command(capsys, tmp_path):
+    from nnftsmc_ros.arm.urdf_model import main
+    assert main(['ur5']) == 0
+    out = capsys.readouterr().out
+    assert 'ur5: 6 joints' in out and 'wrist_3_joint' in out and '150' in out
+    (tmp_path / 'bad.urdf').write_text('<robot')
+    assert main([str(tmp_path / 'bad.urdf')]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith('refused: ') and 'not an XML file' in err[-1]

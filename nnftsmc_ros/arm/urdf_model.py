@@ -363,3 +363,38 @@ class UrdfModel(RobotModel):
         lo, hi = self.position_lower, self.position_upper
         finite = np.isfinite(lo) & np.isfinite(hi)
         return 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0))
+
+
+def main(argv=None):
+    """
+    Print a robot's joints and limits, or its one-line refusal (exit status 1).
+
+    ``python -m nnftsmc_ros.arm.urdf_model ROBOT [--meshes]``: ROBOT is a name of
+    :data:`ROBOTS` or a URDF path; ``--meshes`` also checks that every mesh file exists.
+    """
+    import argparse
+    parser = argparse.ArgumentParser(description=main.__doc__.strip().split('\n')[0])
+    parser.add_argument('robot', help=f'one of {sorted(ROBOTS)} or a URDF path')
+    parser.add_argument('--meshes', action='store_true', help='require the mesh files')
+    args = parser.parse_args(argv)
+    try:
+        model = UrdfModel.load(args.robot, require_meshes=args.meshes)
+    except RobotModelError as exc:
+        print(f'refused: {exc}', file=sys.stderr)
+        return 1
+    print(f'{model.name}: {model.n} joints ({model.urdf_path})')
+    print(f'  {"joint":28s} {"lower rad":>10s} {"upper rad":>10s} {"rad/s":>7s} {"N m":>7s} '
+          f'{"damping":>8s} {"friction":>8s}')
+    for j, name in enumerate(model.joint_names):
+        kind = ' (continuous)' if j in model.continuous else ''
+        print(f'  {name:28s} {model.position_lower[j]:10.4g} {model.position_upper[j]:10.4g} '
+              f'{model.velocity_limit[j]:7.4g} {model.effort_limit[j]:7.4g} '
+              f'{model.damping[j]:8.4g} {model.friction[j]:8.4g}{kind}')
+    q = model.neutral()
+    print(f'  mass {sum(y.mass for y in model.model.inertias):.4g} kg, gravity torque at '
+          f'mid-range {[round(float(g), 3) for g in model.gravity(q)]} N m')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
