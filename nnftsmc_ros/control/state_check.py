@@ -77,19 +77,26 @@ def check_joint_state(names, position, velocity, joint_names=JOINT_NAMES, extra_
     if len(position) != n or len(velocity) != n:
         raise Rejected('rejected_size', f'rejected a state with {len(position)} positions '
                        f'and {len(velocity)} velocities (expected {n} and {n})')
-    order = joint_order(names, joint_names, extra_ok)
-    if isinstance(order, range) and n == len(joint_names):
+    if n == len(joint_names) and tuple(names) == tuple(joint_names):  # the usual order
         q, dq = tuple(position), tuple(velocity)
     else:
+        order = joint_order(names, joint_names, extra_ok)
         q = tuple(position[i] for i in order)
         dq = tuple(velocity[i] for i in order)
+    for x in q:  # the fast check: NaN fails every comparison
+        if not abs(x) <= MAX_POSITION:
+            break
+    else:
+        for x in dq:
+            if not abs(x) <= MAX_VELOCITY:
+                break
+        else:
+            return q, dq
     if not all(map(math.isfinite, q + dq)):
         raise Rejected('rejected_nonfinite', f'rejected a non-finite state {q}, {dq}')
-    if not (all(abs(x) <= MAX_POSITION for x in q) and all(abs(x) <= MAX_VELOCITY for x in dq)):
-        raise Rejected('rejected_out_of_bounds', f'rejected a state out of the physical '
-                       f'bounds (|q| <= {MAX_POSITION:g} rad, |dq| <= {MAX_VELOCITY:g} '
-                       f'rad/s): {q}, {dq}')
-    return q, dq
+    raise Rejected('rejected_out_of_bounds', f'rejected a state out of the physical '
+                   f'bounds (|q| <= {MAX_POSITION:g} rad, |dq| <= {MAX_VELOCITY:g} '
+                   f'rad/s): {q}, {dq}')
 
 
 def check_age(stamp_ns, now_ns, max_age):

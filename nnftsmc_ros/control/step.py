@@ -81,11 +81,15 @@ def applied_torque(names, effort, joint_names=JOINT_NAMES):
     if len(effort) != len(names):
         return None
     try:
-        tau = tuple(float(effort[i]) for i in joint_order(names, joint_names, True))
+        if tuple(names) == tuple(joint_names):
+            tau = tuple(map(float, effort))
+        else:
+            tau = tuple(float(effort[i]) for i in joint_order(names, joint_names, True))
     except (TypeError, ValueError, Rejected):
         return None
-    if not all(abs(x) <= MAX_TORQUE for x in tau):  # NaN fails too
-        return None
+    for x in tau:
+        if not abs(x) <= MAX_TORQUE:  # NaN fails too
+            return None
     return tau
 
 
