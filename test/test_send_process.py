@@ -6,10 +6,13 @@ Trajectories over processes: lockstep = headless on a trajectory scenario; ``nnf
 Each test stops every process it started, also when it fails.
 """
 
+import dataclasses
 import os
 import subprocess
 import sys
 
+from builtin_interfaces.msg import Duration
+from nnftsmc_ros.arm.joint_trajectory import JointLimits, TrajectoryFollower
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.tools.launch import node_command, package_root, ros_environment
@@ -17,7 +20,8 @@ from nnftsmc_ros.tools.procs import stop_popens as stop_processes
 from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import pytest
-from ros_graph_test_utils import write_scenario
+from ros_graph_test_utils import Probe, Ros, write_scenario
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 import yaml
 
 pytestmark = pytest.mark.processes
@@ -47,6 +51,65 @@ def test_lockstep_equals_headless_on_a_trajectory_scenario(tmp_path):
     for name in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
         diff = np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name)))
         assert diff <= 1e-9, (name, diff)
+
+
+def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_path):
+    """
+    A trajectory stamped 1.5 s (sim time) replaces the sines over DDS as headless.
+
+    The controller and arm_sim run as executables in lockstep; the trajectory arrives long
+    before its start time, so the series is deterministic: the controller's q_d and arm_sim's
+    q equal a headless run whose reference is a follower given the same trajectory.
+    """
+    path = write_scenario(tmp_path / 'mid.yaml', 2.5)
+    names, points, start = ('joint2', 'joint1'), [((0.3, -0.5), (0.2, 0.0), (0.0, 0.0), 0.3),
+                                                  ((0.0, 0.4), (0.0, 0.0), (0.0, 0.0), 0.6)], 1.5
+    sim_rec, ctl_rec = str(tmp_path / 'sim.npz'), str(tmp_path / 'ctl.npz')
+    log = open(tmp_path / 'nodes.log', 'wb')
+    procs, harness = [], Ros()
+    try:
+        probe = harness.add(Probe(harness.context))
+        pub = probe.create_publisher(JointTrajectory, '/controller/joint_trajectory', 10)
+        for node, params in (('controller', ['control_law:=tde_nnftsmc',
+                                             f'record_file:={ctl_rec}']),
+                             ('arm_sim', [f'record_file:={sim_rec}'])):
+            argv, env = node_command(node)
+            args = ['-p', f'scenario_file:={path}']
+            for p in params:
+                args += ['-p', p]
+            procs.append(subprocess.Popen(argv + ['--ros-args'] + args,
+                                          env=ros_environment(env), stdout=log,
+                                          stderr=subprocess.STDOUT, start_new_session=True))
+        assert harness.spin_until(lambda: pub.get_subscription_count() >= 1
+                                  and len(probe.states) >= 1, 60.0)
+        msg = JointTrajectory()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 500_000_000
+        msg.joint_names = list(names)
+        for p, v, a, t in points:
+            msg.points.append(JointTrajectoryPoint(
+                positions=list(p), velocities=list(v), accelerations=list(a),
+                time_from_start=Duration(sec=0, nanosec=int(round(t * 1e9)))))
+        pub.publish(msg)
+        assert harness.spin_until(lambda: True in probe.done and os.path.exists(ctl_rec),
+                                  120.0), (tmp_path / 'nodes.log').read_text()
+        with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
+            rows, crow = sim['rows'], ctl['rows']
+    finally:
+        stop_processes(procs)
+        log.close()
+        harness.close()
+    scenario = load_scenario(path)
+    follower = TrajectoryFollower(('joint1', 'joint2'), scenario.reference,
+                                  JointLimits.uniform(2, 1e3, 1e3), rate=0.0)
+    follower.submit(names, points, start, now=0.0)
+    headless = dataclasses.replace(scenario, reference=follower)
+    ref = run_episode(headless, build_law(headless, 'tde_nnftsmc'))
+    assert len(ref.t) == 2500 and follower.counters['started'] == 1
+    assert ref.qd[-1].tolist() == [0.4, 0.0]  # the last point (joint2 0, joint1 0.4), held
+    assert np.max(np.abs(crow[:2500, 0:2] - ref.qd)) <= 1e-9
+    assert np.max(np.abs(crow[:2500, 2:4] - ref.dqd)) <= 1e-9
+    assert np.max(np.abs(rows[:2500, 1:3] - ref.q)) <= 1e-9
+    assert np.abs(ref.qd[1499:1502] - ref.qd[1498:1501]).max() < 2e-3  # no jump at 1.5 s
 
 
 def send(args, timeout=120.0):
