@@ -6,7 +6,9 @@ What a launch file would do, for a pip-only ROS 2 (no ``ros2 launch``)::
     nnftsmc bringup                           # arm_sim (lockstep), controller: ddpg_nnftsmc
                                               # with the shipped checkpoint; errors per episode
     nnftsmc bringup --loop                    # episode after episode (~/reset), live viewing
-    nnftsmc bringup --learn-online            # + trainer: live learning, weights back live
+    nnftsmc bringup --learn-online            # + trainer: live learning, weights back live,
+                                              # saved to runs/learn_online_<time>.npz
+    nnftsmc bringup --foxglove                # + foxglove_bridge on ws://127.0.0.1:8765
     nnftsmc bringup --law tsmc --mode realtime
     nnftsmc bringup --record --output runs/my_bag   # + recorder writing a rosbag2 MCAP bag
     nnftsmc bringup --scenario my.yaml --param controller:max_state_age:=0.1
@@ -22,6 +24,10 @@ only when something feeds it: ``learn_online`` (``--learn-online`` or ``--param
 controller:learn_online:=true``), or ``--trainer``.  When an episode ends (``/arm_sim/done``)
 bringup prints its errors (E_s, E_v per joint, eq. 34, from ``/controller/state``); with
 ``--loop`` it then resets arm_sim and the controller (``~/reset``) for the next one.
+A trainer saves the actors it publishes to ``--checkpoint-out`` (default
+``runs/learn_online_<date>-<time>.npz``), ``--record`` writes ``runs/rosbag2_<date>-<time>``
+unless ``--output`` says otherwise; bringup says where, and names the controller's checkpoint
+with a short SHA-256.
 Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM, then SIGKILL after timeouts).
 If a node exits by itself, the others are stopped: exit code 0 if it exited with 0 (e.g.
 ``exit_on_done``), else 1 with a message naming it.
