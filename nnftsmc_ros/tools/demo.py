@@ -270,7 +270,7 @@ def bag_summary(run_dir):
 
 #: The RL stage's learning curves over 5 seeds (``rl_curves``, made offline; doc/ddpg.md).
 RL_CURVES = (('rl_curves_joint1.png', 'joint 1, residual TD3 from the warm start (the v4 '
-              'recipe, "RL results"): it learns a little (best 9-23 % below the start in 4 '
+              'recipe, "RL results"): it learns a little (best 3-31 % below the start in 5 '
               'of 5 seeds)'),
              ('rl_curves_joint2.png', 'joint 2, the same runs: RL makes it worse in every '
               'seed once the behaviour-cloning weight reaches its floor (0.2), so the '
