@@ -8,7 +8,6 @@ print no traceback.
 """
 
 import os
-import signal
 import subprocess
 import time
 
@@ -17,6 +16,7 @@ from hostile_bag_utils import (bomb_file, joint_state, JS, js_schema, MAGIC, run
 from mcap.reader import make_reader
 from nnftsmc_ros.bags import BagReader, reindex
 import pytest
+from test_tools_bringup import stop_bringup
 import yaml
 
 pytestmark = pytest.mark.processes
@@ -164,12 +164,7 @@ def test_sparse_stamps_do_not_allocate_their_span(tmp_path, sec):
         assert 'Traceback' not in text and 'bag: ' in text, text[-2000:]
         assert 'transitions=597' in text, text[-2000:]
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_bringup(proc)  # SIGINT, SIGKILL after 15 s
 
 
 # --------------------------------------------------------------------------------- case 6
@@ -291,11 +286,6 @@ def test_a_checkpoint_fifo_or_stdin_is_refused_at_run_time(ros, tmp_path):
             assert ros.spin_until(lambda: len(probe.commands) > k, timeout=10.0), \
                 log.read_text()[-2000:]
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_bringup(proc)  # SIGINT, SIGKILL after 15 s
         proc.stdin.close()
     assert 'Traceback' not in log.read_text()

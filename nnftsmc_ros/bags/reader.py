@@ -503,10 +503,11 @@ class BagReader:
             return (int(match.group(1)) if match else -1, path)
 
         found.sort(key=order)
-        files = []
+        files, seen = [], set()
         for path in listed + found:
-            if path in files:
+            if os.path.realpath(path) in seen:
                 continue
+            seen.add(os.path.realpath(path))
             if not os.path.lexists(path):
                 self.report.add_error(f'{short_text(os.path.basename(path))} listed in '
                                       f'{METADATA_FILE} is missing')
