@@ -29,6 +29,7 @@ so does every field that does not follow the schema, e.g.
 """
 
 from dataclasses import dataclass
+import difflib
 import math
 
 import yaml
@@ -37,6 +38,7 @@ from .dynamics import ArmParameters
 from .limits import DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_VELOCITY, parse_torque_limit
 from .trajectory import JointReference, MultiSineReference, Sine
 from ..package_files import find_shipped_file, shipped_file_candidates
+from ..param_values import cut, short_repr
 
 
 class ScenarioError(ValueError):
@@ -91,17 +93,10 @@ def default_scenario_path():
 
 def _short(value, limit=80):
     """Return repr(value), cut to ``limit`` characters (error messages stay one line)."""
-    try:
-        text = repr(value)
-    except (ValueError, RecursionError):  # e.g. an int of more digits than repr allows
-        text = f'<{type(value).__name__}>'
-    return text if len(text) <= limit else text[:limit - 3] + '...'
+    return short_repr(value, limit)
 
 
-def _cut(text, limit):
-    """Return ``text`` on one line, cut to ``limit`` characters."""
-    text = ' '.join(str(text).split())
-    return text if len(text) <= limit else text[:limit - 3] + '...'
+_cut = cut  # text on one line, cut to a limit
 
 
 def _number(value, field, positive=False, minimum=None, bound=None):
@@ -142,8 +137,12 @@ def _keys(keys):
 
 
 def _required(data, key, field):
+    """Return ``data[key]``; else ScenarioError, naming a near key (a typo) if there is one."""
     if key not in data:
-        raise ScenarioError(f'{field}{key}: missing')
+        near = difflib.get_close_matches(key, [k for k in data if isinstance(k, str)], 1, 0.75)
+        hint = (f' (unknown key {_short(near[0], 60)}: did you mean {key!r}?)' if near
+                else '')
+        raise ScenarioError(f'{field}{key}: missing{hint}')
     return data[key]
 
 

@@ -15,6 +15,7 @@ import math
 
 from .limits import MAX_TORQUE, parse_torque_limit
 from ..names import EXECUTORS, MODES
+from ..param_values import check_regular_file, short_repr
 
 
 class ParameterError(ValueError):
@@ -22,8 +23,7 @@ class ParameterError(ValueError):
 
 
 def _short(value):
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + '...'
+    return short_repr(value, 60)
 
 
 def _is_number(value):
@@ -63,6 +63,8 @@ class ParamSpec:
     choices: tuple = ()
     length: int = None
     runtime: bool = False
+    #: ``str`` only: a file path, refused unless empty, not there yet or a regular file.
+    file: bool = False
 
     def _range_text(self):
         unit = f' {self.unit}' if self.unit else ''
@@ -104,6 +106,11 @@ class ParamSpec:
         if kind == 'str':
             if not isinstance(value, str):
                 raise ParameterError(f'{self.name}: expected a string, got {_short(value)}')
+            if self.file:
+                try:
+                    check_regular_file(self.name, value)
+                except ValueError as exc:
+                    raise ParameterError(str(exc)) from None
             return value
         if kind == 'choice':
             if value not in self.choices:
@@ -166,7 +173,8 @@ def _p(name, default, kind, description, **kw):
 
 #: The arm_sim node's parameters (README "arm_sim parameters" and doc/ros_graph.md).
 ARM_SIM_PARAMETERS = (
-    _p('scenario_file', '', 'str', 'scenario YAML; empty: the packaged paper_default'),
+    _p('scenario_file', '', 'str', 'scenario YAML; empty: the packaged paper_default',
+       file=True),
     _p('mode', 'lockstep', 'choice', 'lockstep | realtime', choices=MODES),
     _p('torque_limit', 0.0, 'torque_limit',
        'clamp |tau_j| to this, N m: a number (both joints) or [joint1, joint2]; 0 or []: the '
@@ -215,7 +223,8 @@ ARM_SIM_PARAMETERS = (
     _p('publisher_depth', 0, 'int',
        'history depth of the publishers of /joint_states and /clock (a slow reader such as a '
        'recorder loses what falls out of it); 0: qos_depth', low=0, high=1000000),
-    _p('record_file', '', 'str', 'write the run (npz) here when it ends; empty: do not record'),
+    _p('record_file', '', 'str', 'write the run (npz) here when it ends; empty: do not record',
+       file=True),
     _p('exit_on_done', False, 'bool', 'stop the node once the run has ended'),
     _p('warn_period', 1.0, 'float',
        'minimum time between two warnings of a kind, s [0, 3600]', low=0.0, high=3600.0,

@@ -14,6 +14,7 @@ import math
 
 from .controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
 from ..names import DONE_NAME, EXECUTORS
+from ..param_values import check_regular_file, short_repr
 
 
 @dataclass(frozen=True)
@@ -29,15 +30,17 @@ class Param:
     dynamic: bool = False
     #: A value other than 0 must be at least this (e.g. a timer period).
     floor: float = None
+    #: A file path (to read or to write): '', a path not there yet, or a regular file.
+    file: bool = False
 
 
 #: Every parameter of the controller but the gains, in declaration order.
 PARAMETERS = {
     'scenario_file': Param('', 'scenario YAML (reference, dt, nominal model); empty: '
-                           'paper_default'),
+                           'paper_default', file=True),
     'control_law': Param('nnftsmc', ' | '.join(LAW_NAMES), True, choices=LAW_NAMES),
     'checkpoint': Param('', 'ddpg_nnftsmc compensator checkpoint (npz); empty: no '
-                        'compensator, a = 0', True),
+                        'compensator, a = 0', True, file=True),
     'learn_online': Param(False, 'ddpg_nnftsmc: send transitions to the trainer and take its '
                           'weights (ros/live_link.py); needs a checkpoint'),
     'transitions_every': Param(100, 'learn_online: ticks per transition batch', low=0,
@@ -63,7 +66,8 @@ PARAMETERS = {
                              'out of it); 0: qos_depth', low=0, high=100_000),
     'done_topic': Param(DONE_NAME, 'latched end-of-run flag to follow (relative: inside the '
                         'namespace of the node)'),
-    'record_file': Param('', 'write the episode (npz) here when the run ends'),
+    'record_file': Param('', 'write the episode (npz) here when the run ends',
+                         file=True),
     'exit_on_done': Param(False, 'stop the node once the run has ended'),
     'warn_period': Param(1.0, 'minimum time between two warnings of a kind, s', True,
                          low=0.0, high=3600.0),
@@ -108,7 +112,9 @@ def check_value(name, value):
 
     The type must be the default's (an integer is taken for a float and returned as float);
     numbers must be finite and inside [low, high]; strings with choices one of them;
-    ``cpu_affinity`` a list of CPU numbers >= 0.
+    ``cpu_affinity`` a list of CPU numbers >= 0; a file parameter (``file``) empty or a
+    regular file (a FIFO, a device or a directory is refused: reading one blocks).  Values
+    in messages are cut (``param_values.short_repr``).
     """
     spec = PARAMETERS[name]
     default = spec.default
@@ -119,17 +125,21 @@ def check_value(name, value):
                       for v in values]
         if values is None or not all(isinstance(v, int) and not isinstance(v, bool)
                                      and v >= 0 for v in values):
-            raise ValueError(f'{name} must be a list of CPU numbers >= 0, got {value!r}')
+            raise ValueError(f'{name} must be a list of CPU numbers >= 0, got '
+                             f'{short_repr(value)}')
         return values
     if isinstance(default, bool) or isinstance(default, str):
         if type(value) is not type(default):
-            raise ValueError(f'{name} must be {_type_name(default)}, got {value!r}')
+            raise ValueError(f'{name} must be {_type_name(default)}, got {short_repr(value)}')
         if spec.choices and value not in spec.choices:
-            raise ValueError(f'{name} {value!r} is not one of {", ".join(spec.choices)}')
+            raise ValueError(f'{name} {short_repr(value)} is not one of '
+                             f'{", ".join(spec.choices)}')
+        if spec.file:
+            check_regular_file(name, value)
         return value
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if not number or (isinstance(default, int) and not isinstance(value, int)):
-        raise ValueError(f'{name} must be {_type_name(default)}, got {value!r}')
+        raise ValueError(f'{name} must be {_type_name(default)}, got {short_repr(value)}')
     if not math.isfinite(value):
         raise ValueError(f'{name} must be finite, got {value!r}')
     if ((spec.low is not None and value < spec.low)

@@ -61,11 +61,12 @@ from nnftsmc_ros.nodes.arm_sim import ArmSim  # noqa: E402
 from nnftsmc_ros.nodes.controller import Controller  # noqa: E402
 from nnftsmc_ros.nodes.recorder import Recorder  # noqa: E402
 from nnftsmc_ros.ros.intra_process import ignore_local_endpoints, IntraProcess  # noqa: E402
-from nnftsmc_ros.ros.runtime import (make_executor, shutdown_executor,  # noqa: E402
-                                     STOP_DUMP_AFTER)
+from nnftsmc_ros.ros.runtime import (bad_command_line, guard_parameters,  # noqa: E402
+                                     init_rclpy, make_executor, shutdown_executor,
+                                     start_error, STOP_DUMP_AFTER)
 import rclpy  # noqa: E402
+from rclpy.exceptions import ParameterException  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from rclpy.utilities import remove_ros_args  # noqa: E402
 
 NODE_NAME = 'composed'
@@ -98,7 +99,8 @@ def make_nodes(record, context=None, on_made=None):
     nodes = []
     try:
         for cls in classes:
-            nodes.append(cls(context=context) if context is not None else cls())
+            nodes.append(guard_parameters(cls(context=context) if context is not None
+                                          else cls()))
             if on_made is not None:
                 on_made(nodes[-1])
     except BaseException:
@@ -210,6 +212,8 @@ def main(args=None):
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, _on_stop_signal)
     argv = list(sys.argv if args is None else args)
+    if bad_command_line(NODE_NAME, argv):
+        sys.exit(1)
     options = parse_args(argv)
     if _STOP.is_set():
         names = ', '.join(signal.Signals(s).name for s in STOP_SIGNALS)
@@ -221,7 +225,8 @@ def main(args=None):
             profile = ignore_local_endpoints()
         except RuntimeError as exc:
             sys.stderr.write(f'{NODE_NAME}: {exc}; delivering over DDS\n')
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    if not init_rclpy(NODE_NAME, argv):
+        sys.exit(1)
     context = rclpy.get_default_context()
     log = rclpy.logging.get_logger(NODE_NAME)
     if profile is not None:
@@ -231,9 +236,8 @@ def main(args=None):
         try:
             nodes = make_nodes(options.record,
                                on_made=router.add_node if router is not None else None)
-        except (ValueError, KeyError, OSError, BagError) as exc:
-            reason = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-            log.error(f'cannot start: {type(exc).__name__}: {reason}')
+        except (ValueError, KeyError, OSError, BagError, ParameterException) as exc:
+            log.error(start_error(exc))
             code = 1
             return code
         sim, controller = nodes[-1], nodes[-2]

@@ -6,6 +6,7 @@ Time stamps and message conversions are in :mod:`nnftsmc_ros.ros.messages`, QoS 
 """
 
 import faulthandler
+import functools
 import gc
 import os
 import signal
@@ -13,12 +14,17 @@ import sys
 import threading
 import time
 
+from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from .stop import _on_stop_signal, _STOP, defer_stop_signals, STOP_SIGNALS  # noqa: F401
 from ..names import EXECUTORS
+from ..param_values import check_overrides, cut
 
 #: s; a node still stopping after this long dumps every thread's stack to stderr.
 STOP_DUMP_AFTER = 4.0
@@ -107,7 +113,10 @@ def run_main(node_class, args=None, on_start=None):
     program with 0 before it starts.  A node that cannot start (a bad parameter: ValueError,
     KeyError, OSError from its constructor) logs the reason and the program exits 1 without a
     traceback (``node_class.START_ERRORS`` names more exception types meaning the same).
-    ``on_start(node)`` runs once the node exists, before spinning.  The exit code is the
+    A command line rcl cannot parse (a malformed ``-p name:=value``) or an override of the
+    wrong type for a statically typed parameter ends it the same way, with one line.  Every
+    node gets :func:`guard_parameters` (all-or-nothing sets, NOT_SET refused, long reasons
+    cut).  ``on_start(node)`` runs once the node exists, before spinning.  The exit code is the
     node's ``exit_code`` attribute after the spin (0 if it has none).  Returns 0; exits with
     the non-zero code otherwise (``SystemExit``).
     """
@@ -119,19 +128,19 @@ def run_main(node_class, args=None, on_start=None):
     if _STOP.is_set():
         sys.stderr.write(f'{name}: stopped by {_signal_names()} before it started\n')
         return 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if not init_rclpy(name, args):
+        sys.exit(1)
     node = None
     executor = None
     try:
         try:
             node = node_class()
-        except (ValueError, KeyError, OSError) + tuple(
+        except (ValueError, KeyError, OSError, ParameterException) + tuple(
                 getattr(node_class, 'START_ERRORS', ())) as exc:
-            reason = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-            rclpy.logging.get_logger(name).error(
-                f'cannot start: {type(exc).__name__}: {reason}')
+            rclpy.logging.get_logger(name).error(start_error(exc))
             code = 1
             return code
+        guard_parameters(node)
         executor = make_executor(node.get_parameter('executor').value
                                  if node.has_parameter('executor') else 'single')
         # Everything allocated so far (modules, the node) is long-lived: keep it out of the
@@ -162,6 +171,102 @@ def run_main(node_class, args=None, on_start=None):
         if code:
             sys.exit(code)
     return 0
+
+
+def init_rclpy(name, args=None, **kwargs):
+    """
+    ``rclpy.init`` with rclpy's signal handlers off; False (one line on stderr) if it fails.
+
+    The ``-p`` overrides are checked first (:func:`bad_command_line`), so a malformed one is
+    named in one line, ``<name>: error: bad parameter override ...``, instead of rcl's error
+    and a traceback; anything else rcl refuses (an unknown ``--ros-args`` flag) gives its
+    first line.
+    """
+    if bad_command_line(name, args):
+        return False
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+        return True
+    except (RuntimeError, ValueError) as exc:  # rcl's RCLError is a RuntimeError
+        problem = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+        if type(exc).__name__ == 'UnknownROSArgsError':
+            problem = f'unknown ROS arguments {problem} (after --ros-args)'
+        sys.stderr.write(f'{name}: error: {cut(problem.split(", at /")[0])}\n')
+        return False
+
+
+def bad_command_line(name, args=None):
+    """Say (one line on stderr) and return True if a ``-p`` override of ``args`` is malformed."""
+    problem = check_overrides(list(sys.argv if args is None else args))
+    if problem is not None:
+        sys.stderr.write(f'{name}: error: {cut(problem)}\n')
+    return problem is not None
+
+
+def start_error(exc):
+    """Return the one log line of a node that cannot start because of ``exc`` (cut)."""
+    reason = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+    return f'cannot start: {type(exc).__name__}: {cut(reason)}'
+
+
+def guard_parameters(node):
+    """
+    Make ``node``'s parameter services safe against any peer; return ``node``.
+
+    - Every ``~/set_parameters`` call is all-or-nothing, as ``~/set_parameters_atomically``
+      (rclpy sets the parameters of a call one by one: one good and one bad value applied
+      the good one): refused, none is applied and every result carries the reason.
+    - A NOT_SET value is refused for every parameter (rclpy undeclares the parameter:
+      an operator's ``torque_limit`` would silently revert to the default and could not be
+      set again).
+    - Reasons are cut to :data:`nnftsmc_ros.param_values.MAX_ECHO` characters (a 1 MB
+      value is not echoed back whole), and an exception out of the node's own check is a
+      refusal with its one line, never a crash of the node.
+    """
+    node.add_on_set_parameters_callback(_refuse_not_set)
+    own = getattr(node, '_parameter_service', None)  # rclpy's ParameterService
+    handlers = {SetParameters: _set_all, SetParametersAtomically: _set_atomic}
+    for service in list(node.services) if own is not None else ():
+        handler = handlers.get(service.srv_type)
+        if handler is not None and getattr(service.callback, '__self__', None) is own:
+            service.callback = functools.partial(handler, node)
+    return node
+
+
+def _refuse_not_set(params):
+    unset = [p.name for p in params if p.type_ == Parameter.Type.NOT_SET]
+    if unset:
+        return SetParametersResult(successful=False, reason=cut(
+            f'{", ".join(unset)}: a parameter cannot be unset (NOT_SET); give it a value'))
+    return SetParametersResult(successful=True)
+
+
+def _apply_all(node, messages):
+    """Set the parameter messages at once; return a SetParametersResult (reason cut)."""
+    try:
+        params = [Parameter.from_parameter_msg(p) for p in messages]
+        result = node.set_parameters_atomically(params)
+    except Exception as exc:  # noqa: B902 - a peer's request never crashes the node
+        result = SetParametersResult(successful=False, reason=f'{type(exc).__name__}: {exc}')
+    result.reason = cut(result.reason)
+    if not result.successful:
+        node.get_logger().warning(f'parameter change refused: {result.reason}',
+                                  throttle_duration_sec=1.0)
+    return result
+
+
+def _set_all(node, request, response):
+    result = _apply_all(node, request.parameters) if request.parameters else None
+    if result is not None and not result.successful and len(request.parameters) > 1:
+        result.reason = cut(f'none of the {len(request.parameters)} parameters was set: '
+                            f'{result.reason}')
+    response.results = [result] * len(request.parameters)
+    return response
+
+
+def _set_atomic(node, request, response):
+    response.result = _apply_all(node, request.parameters)
+    return response
 
 
 def shutdown_executor(executor):
