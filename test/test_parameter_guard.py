@@ -59,7 +59,7 @@ class Peer:
         assert self.ros.spin_until(future.done, timeout=timeout), key
         return future.result(), time.monotonic() - started
 
-    def set(self, node, *params):
+    def set_raw(self, node, *params):
         """Send one non-atomic SetParameters of ``params`` (rclpy Parameters or messages)."""
         from rcl_interfaces.srv import SetParameters
         msgs = [p if not hasattr(p, 'to_parameter_msg') else p.to_parameter_msg()
@@ -108,17 +108,17 @@ def test_sets_are_all_or_nothing_and_not_set_is_refused(ros, graph, tmp_path):
     procs, logs = graph
     peer = Peer(ros)
     # arm_sim: a good warn_period and a bad command_timeout in one call: neither applies.
-    results, _ = peer.set('arm_sim', param('warn_period', 2.0), param('command_timeout', -1.0))
+    results, _ = peer.set_raw('arm_sim', param('warn_period', 2.0), param('command_timeout', -1.0))
     assert [ok for ok, _ in results] == [False, False], results
     assert all('command_timeout' in reason for _, reason in results), results
     assert peer.get('arm_sim', 'warn_period', 'command_timeout') == [1.0, 1.0]
     # The controller: a good gain and a bad law.
-    results, _ = peer.set('controller', param('nnftsmc.kd', 100.0),
+    results, _ = peer.set_raw('controller', param('nnftsmc.kd', 100.0),
                           param('control_law', 'bogus'))
     assert [ok for ok, _ in results] == [False, False], results
     assert peer.get('controller', 'nnftsmc.kd', 'control_law') == [160.0, 'nnftsmc']
     # The trainer has no checks of its own: rclpy's type check refuses tau, and gamma stays.
-    results, _ = peer.set('trainer', param('gamma', 0.5), param('tau', 'abc'))
+    results, _ = peer.set_raw('trainer', param('gamma', 0.5), param('tau', 'abc'))
     assert [ok for ok, _ in results] == [False, False], results
     assert peer.get('trainer', 'gamma')[0] != 0.5
     # NOT_SET: refused everywhere (rclpy refuses it for a statically typed parameter, the
@@ -127,15 +127,15 @@ def test_sets_are_all_or_nothing_and_not_set_is_refused(ros, graph, tmp_path):
                        ('controller', 'cpu_affinity'), ('controller', 'max_state_age'),
                        ('trainer', 'bags'), ('trainer', 'gamma')):
         before = peer.get(node, name)
-        results, _ = peer.set(node, not_set(name))
+        results, _ = peer.set_raw(node, not_set(name))
         assert not results[0][0], (node, name, results)
         assert peer.get(node, name) == before, (node, name)
-    assert 'NOT_SET' in peer.set('arm_sim', not_set('torque_limit'))[0][0][1]
-    results, _ = peer.set('arm_sim', param('torque_limit', 50.0))
+    assert 'NOT_SET' in peer.set_raw('arm_sim', not_set('torque_limit'))[0][0][1]
+    results, _ = peer.set_raw('arm_sim', param('torque_limit', 50.0))
     assert results == [(True, '')], results
     assert peer.get('arm_sim', 'torque_limit') == [50.0]
     # Each alone still works (all-or-nothing is not "nothing").
-    results, _ = peer.set('controller', param('nnftsmc.kd', 100.0), param('warn_period', 2.0))
+    results, _ = peer.set_raw('controller', param('nnftsmc.kd', 100.0), param('warn_period', 2.0))
     assert results == [(True, ''), (True, '')], results
     assert peer.get('controller', 'nnftsmc.kd') == [100.0]
     assert all(p.poll() is None for p in procs.values()), [p.poll() for p in procs.values()]
@@ -147,14 +147,14 @@ def test_long_values_are_cut_and_file_parameters_refuse_fifos(ros, graph, tmp_pa
     huge = 'x' * 1_000_000
     for node, name in (('controller', 'control_law'), ('arm_sim', 'watchdog_torque'),
                        ('arm_sim', 'mode')):
-        results, _ = peer.set(node, param(name, huge))
+        results, _ = peer.set_raw(node, param(name, huge))
         assert not results[0][0] and len(results[0][1]) <= 200, (node, len(results[0][1]))
         assert name in results[0][1], results
     fifo = str(tmp_path / 'checkpoint.npz')
     os.mkfifo(fifo)
     for path, kind in ((fifo, 'FIFO'), ('/dev/zero', 'character device'),
                        (str(tmp_path), 'directory')):
-        results, seconds = peer.set('controller', param('checkpoint', path))
+        results, seconds = peer.set_raw('controller', param('checkpoint', path))
         assert not results[0][0] and kind in results[0][1], results
         assert seconds < 10.0, seconds  # refused, never read (np.load would block)
     assert peer.get('controller', 'checkpoint') == ['']
