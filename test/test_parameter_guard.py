@@ -114,7 +114,7 @@ def test_sets_are_all_or_nothing_and_not_set_is_refused(ros, graph, tmp_path):
     assert peer.get('arm_sim', 'warn_period', 'command_timeout') == [1.0, 1.0]
     # The controller: a good gain and a bad law.
     results, _ = peer.set_raw('controller', param('nnftsmc.kd', 100.0),
-                          param('control_law', 'bogus'))
+                              param('control_law', 'bogus'))
     assert [ok for ok, _ in results] == [False, False], results
     assert peer.get('controller', 'nnftsmc.kd', 'control_law') == [160.0, 'nnftsmc']
     # The trainer has no checks of its own: rclpy's type check refuses tau, and gamma stays.
