@@ -15,11 +15,10 @@ NODES = ('arm_sim', 'controller', 'trainer', 'recorder', 'player', 'foxglove_bri
          'composed')
 TOOLS = ('benchmark', 'train', 'bringup', 'echo', 'plot', 'demo', 'bag', 'bag_benchmark',
          'ros_benchmark', 'train_from_bags', 'headless_bag', 'ddpg_eval', 'fault_campaign',
-         'rl_eval', 'rl_curves', 'fleet')
+         'rl_eval', 'rl_curves', 'fleet', 'weights_key')
 EXECUTABLES = {name: f'nnftsmc_ros.nodes.{name}:main' for name in NODES}
 EXECUTABLES['nnftsmc'] = 'nnftsmc_ros.tools.cli:main'
 EXECUTABLES.update({name: f'nnftsmc_ros.tools.cli:{name}' for name in TOOLS})
-EXECUTABLES['weights_key'] = 'nnftsmc_ros.tools.weights_key:main'
 
 # The installed executables: a few lines that find the package's site-packages next to the
 # script (no `source install/setup.bash` needed; an explicit PYTHONPATH still wins) and call

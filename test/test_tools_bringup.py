@@ -193,17 +193,18 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
         assert 'controller' in yaml.safe_load(handle)
 
 
-@pytest.mark.parametrize('args, message', [
-    (['--param', 'controller:qos_depth=3'], 'node:name:=value'),
-    (['--param', 'nobody:x:=1'], 'unknown node'),
-    (['--output', 'x'], '--output needs --record'),
-    (['--scenario', '/nonexistent.yaml'], 'does not exist'),
-    (['--checkpoint', '/nonexistent.npz'], 'does not exist'),
-    (['--episodes', '2'], '--episodes needs --loop'),
+@pytest.mark.parametrize('args, message, code', [
+    (['--param', 'controller:qos_depth=3'], 'node:name:=value', 2),
+    (['--param', 'nobody:x:=1'], 'unknown node', 2),
+    (['--output', 'x'], '--output needs --record', 2),
+    (['--scenario', '/nonexistent.yaml'], 'does not exist', 1),  # a file: 1, as every verb
+    (['--checkpoint', '/nonexistent.npz'], 'does not exist', 1),
+    (['--episodes', '2'], '--episodes needs --loop', 2),
 ])
-def test_bringup_refuses_bad_requests(args, message, capsys):
-    assert bringup.main(['--dry-run'] + args) == 2
-    assert message in capsys.readouterr().err
+def test_bringup_refuses_bad_requests(args, message, code, capsys):
+    assert bringup.main(['--dry-run'] + args) == code
+    err = capsys.readouterr().err
+    assert message in err and err.count('\n') == 1 and err.startswith('bringup: error: ')
 
 
 def run_bringup(args, tmp_path):

@@ -139,7 +139,7 @@ def test_echo_process_stops_on_sigint_and_sigterm(publisher):
             assert first.strip() and float(first) >= 0
             proc.send_signal(sig)
             out, err = proc.communicate(timeout=10)
-            assert proc.returncode == 0, err.decode()
+            assert proc.returncode == 130, err.decode()  # as a shell expects of Ctrl-C
             assert b'Traceback' not in err
         finally:
             if proc.poll() is None:
@@ -176,7 +176,7 @@ def test_plot_process_writes_what_it_has_on_sigint(publisher, tmp_path):
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=20)
-        assert proc.returncode == 0, err
+        assert proc.returncode == 130, err
         assert 'interrupted; writing what was collected' in err
         assert (tmp_path / 'plot.png').read_bytes()[:4] == b'\x89PNG'  # the default name
         assert int(out.split('(')[1].split()[0]) > 10

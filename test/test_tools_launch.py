@@ -149,7 +149,7 @@ def test_cli_verbs_and_aliases(capsys):
 
 
 #: Verbs whose modules import rclpy (their --help test is in the ros tier).
-ROS_VERBS = ('echo', 'plot')
+ROS_VERBS = ('echo', 'plot', 'param', 'topic')
 
 
 @pytest.mark.parametrize('verb', [pytest.param(v, marks=pytest.mark.ros) if v in ROS_VERBS
@@ -185,7 +185,7 @@ def test_every_help_shows_the_defaults(verb, capsys, monkeypatch):
             block = blocks[action.option_strings[0]]
             assert 'default' in block.lower(), (verb, block)
             checked += 1
-    assert checked >= 1 or verb == 'bag', verb  # bag: subcommands, no options
+    assert checked >= 1 or verb in ('bag', 'param', 'topic'), verb  # subcommands only
 
 
 def test_train_never_overwrites_the_shipped_checkpoint_by_default(tmp_path, capsys):

@@ -8,6 +8,8 @@ Prints Tables 4-5 with our numbers (beside the paper's on the paper's default sc
 only), chattering, peak torque, reaching times (t_enter: first entry into |s| < 0.01, t_stay:
 from when |s| stays below) and timing, and writes DIR/results.json,
 DIR/<controller>.csv (t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG.
+A law's CSV left in DIR by an earlier run of a law not run now is removed (results.json
+names the laws of the run), so DIR holds one run.
 """
 
 import argparse
@@ -61,6 +63,7 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
     """
     scenario = load_scenario(scenario_path)
     os.makedirs(output, exist_ok=True)
+    remove_stale_csvs(output, controllers)
     results, episodes = {}, {}
     for name in controllers:
         timings = []
@@ -85,15 +88,23 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
     return results, episodes
 
 
+def remove_stale_csvs(output, controllers):
+    """Remove ``<law>.csv`` of every known law not in ``controllers`` from ``output``."""
+    for name in LAW_NAMES:
+        path = os.path.join(output, f'{name}.csv')
+        if name not in controllers and os.path.isfile(path):
+            os.remove(path)
+
+
 def main(args=None):
-    """Parse the command line and run the benchmark."""
+    """Parse the command line and run the benchmark (exit 1: a bad file, 2: bad usage)."""
     from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='benchmark', description=__doc__.split('\n')[1])
     parser.formatter_class = HelpFormatter
     parser.add_argument('--scenario', default=None,
                         help='scenario YAML (default: config/scenarios/paper_default.yaml)')
     parser.add_argument('--controllers', default=','.join(LAW_NAMES),
-                        help='comma-separated laws (default: all five)')
+                        help=f'comma-separated laws (default: all {len(LAW_NAMES)})')
     parser.add_argument('--output', default='runs/benchmark', help='output directory')
     parser.add_argument('--ros', action='store_true',
                         help='run arm_sim and controller as processes over DDS (lockstep)')
@@ -114,13 +125,16 @@ def main(args=None):
     elif checkpoint == 'none':
         checkpoint = None
     elif not os.path.isfile(checkpoint):
-        parser.error(f'checkpoint {checkpoint} does not exist')
+        sys.stderr.write(f'benchmark: error: checkpoint {checkpoint} does not exist\n')
+        return 1
     scenario_path = ns.scenario or default_scenario_path()
     try:
+        load_scenario(scenario_path)  # before any output is written
         results, _ = run_benchmark(scenario_path, controllers, ns.output, ns.ros, checkpoint,
                                    not ns.no_figures, repeat=ns.repeat)
     except ScenarioError as exc:
-        parser.exit(2, f'benchmark: {exc}\n')
+        sys.stderr.write(f'benchmark: error: {exc}\n')
+        return 1
     print(f'scenario: {scenario_path}')
     if 'ddpg_nnftsmc' in controllers:
         print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')

@@ -59,6 +59,14 @@ COMPOSED_NODES = (RECORDER_NODE, ARM_SIM_NODE, CONTROLLER_NODE)
 class BringupError(LaunchError):
     """A bad bringup request (printed without a traceback, exit code 2)."""
 
+    exit_code = 2
+
+
+class BringupFileError(BringupError):
+    """A file named on the command line that is not there (exit code 1, as every verb)."""
+
+    exit_code = 1
+
 
 def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[str]:
     """
@@ -74,7 +82,7 @@ def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[st
             return None
         path = os.path.abspath(args.checkpoint)
         if not os.path.isfile(path):
-            raise BringupError(f'checkpoint file {args.checkpoint!r} does not exist')
+            raise BringupFileError(f'checkpoint file {args.checkpoint!r} does not exist')
         return path
     return default_checkpoint_path() if args.law == LEARNED_LAW else None
 
@@ -95,7 +103,7 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if args.scenario:
         scenario = os.path.abspath(args.scenario)
         if not os.path.isfile(scenario):
-            raise BringupError(f'scenario file {args.scenario!r} does not exist')
+            raise BringupFileError(f'scenario file {args.scenario!r} does not exist')
         for node in (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE):
             overrides[node].append(('scenario_file', scenario))
     if args.record and args.output:
@@ -348,13 +356,13 @@ def _quote(text: str) -> str:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run ``bringup``; return the exit code (0 ok, 1 a node died, 2 bad request)."""
+    """Run ``bringup``; the exit code: 0 ok, 1 a node died or a file is missing, 2 bad request."""
     parsed = build_parser().parse_args(args)
     try:
         return run(parsed)
     except LaunchError as err:
         sys.stderr.write(f'bringup: error: {err}\n')
-        return 2
+        return getattr(err, 'exit_code', 2)
     except OSError as err:
         sys.stderr.write(f'bringup: error: cannot start a node: {err}\n')
         return 1

@@ -17,6 +17,7 @@ non-zero exit, never a traceback (``NNFTSMC_TRACEBACK=1`` shows it, for debuggin
 """
 
 import argparse
+import contextlib
 import copy
 import importlib
 import os
@@ -39,6 +40,10 @@ VERBS = {
                   'scenarios'),
     'echo': ('nnftsmc_ros.tools.echo', 'print a topic live or from a bag (like ros2 topic '
              'echo)'),
+    'topic': ('nnftsmc_ros.tools.topic', "list / info / hz / type / echo of the graph's "
+              'topics (like ros2 topic)'),
+    'param': ('nnftsmc_ros.tools.param', "list / get / set / describe / dump / load a node's "
+              'parameters (like ros2 param)'),
     'plot': ('nnftsmc_ros.tools.plot', 'plot topic fields live or from a bag'),
     'bag': ('nnftsmc_ros.tools.bag', 'bag info / reindex / repair (like ros2 bag)'),
     'ros-benchmark': ('nnftsmc_ros.tools.ros_benchmark', 'lockstep ticks/s and real-time '
@@ -56,6 +61,8 @@ VERBS = {
               '(locally or one netns per host); report'),
     'loop-delay': ('nnftsmc_ros.tools.loop_delay_bench', 'the time-delay laws in a late '
                    'real-time loop, with and without the hand-over to NNFTSMC'),
+    'weights-key': ('nnftsmc_ros.tools.weights_key', 'make the key file that signs the actor '
+                    'weights (trainer and controllers)'),
 }
 #: The installed per-tool executables (setup.py console scripts) and their verbs.
 ALIASES = {verb.replace('-', '_'): verb for verb in VERBS}
@@ -102,15 +109,19 @@ def run_tool(main: Callable[[Optional[List[str]]], Optional[int]],
     """
     Run a tool's ``main(argv)``; return its exit code, one error line instead of a traceback.
 
-    argparse's usage errors (exit 2) and ``--help`` (exit 0) pass through; Ctrl-C gives 130;
-    any other exception ``<prog>: error: <message>`` on stderr and exit code 1.
+    argparse's usage errors are one line too, ``<prog>: error: <message> (<prog> --help
+    shows the usage)``, exit code 2 (:func:`one_line_usage_errors`); ``--help`` exits 0;
+    Ctrl-C gives 130; any other exception ``<prog>: error: <message>`` on stderr and exit
+    code 1.
     """
     prog = prog or os.path.basename(sys.argv[0] or 'nnftsmc')
     try:
-        code = main(argv)
+        with one_line_usage_errors(prog):
+            code = main(argv)
     except SystemExit as exit_:
         return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
     except KeyboardInterrupt:
+        _ignore_sigint()  # leaving: a second Ctrl-C must not interrupt the goodbye
         sys.stderr.write(f'{prog}: interrupted\n')
         return 130
     except Exception as err:  # noqa: B902 - every error of a tool ends in one line
@@ -119,6 +130,37 @@ def run_tool(main: Callable[[Optional[List[str]]], Optional[int]],
         sys.stderr.write(f'{prog}: error: {_one_line(err)}\n')
         return 1
     return int(code or 0)
+
+
+@contextlib.contextmanager
+def one_line_usage_errors(prog: str):
+    """
+    While active, every argparse error is one line: ``<prog> [sub]: error: <message> (...)``.
+
+    Instead of argparse's usage block (5-10 lines) before the error: the message and where
+    the usage is (``--help``), exit code 2.  ``prog`` replaces the parser's own first word
+    (a tool's ``prog='echo'`` becomes ``nnftsmc echo``; a sub-command keeps its word).
+    """
+    original = argparse.ArgumentParser.error
+
+    def error(parser, message):
+        words = (parser.prog or prog).split()
+        name = ' '.join([prog] + words[1:]) if words and words[0] != prog.split()[0] \
+            else ' '.join(words) or prog
+        parser.exit(2, f'{name}: error: {message} ({name} --help shows the usage)\n')
+
+    argparse.ArgumentParser.error = error
+    try:
+        yield
+    finally:
+        argparse.ArgumentParser.error = original
+
+
+def _ignore_sigint():
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        pass
 
 
 def usage() -> str:

@@ -12,7 +12,8 @@ Usage::
 The type is looked up in the graph (waiting up to ``--timeout`` s for the topic) unless
 ``--type`` gives it; from a bag it is the recorded type.  ``--field`` selects a nested
 field (``a.b[2]``); a field that does not exist is an error listing the available ones.
-Exit code 0 after ``--once`` / ``--count`` / the end of the bag / Ctrl-C, 1 on an error.
+Exit code 0 after ``--once`` / ``--count`` / the end of the bag, 1 on an error, 130 on
+Ctrl-C (SIGINT or SIGTERM; ``nnftsmc_ros.tools.topics.signals_raise``).
 """
 
 import argparse
@@ -119,7 +120,7 @@ def echo_live(args, printer: Printer, ros_args: List[str]) -> int:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run ``echo``; return the exit code (0 done or interrupted, 1 error, 2 usage)."""
+    """Run ``echo``; return the exit code (0 done, 1 error, 2 usage, 130 interrupted)."""
     tool_args, ros_args = split_ros_args(args)
     parsed = build_parser().parse_args(tool_args)
     limit = 1 if parsed.once else max(0, parsed.count)
@@ -133,7 +134,8 @@ def main(args: Optional[List[str]] = None) -> int:
                 return echo_bag(parsed, printer)
             return echo_live(parsed, printer, ros_args)
     except KeyboardInterrupt:
-        return 0
+        sys.stderr.write('echo: interrupted\n')
+        return 130
     except BrokenPipeError:
         # e.g. `echo /joint_states | head`: stop quietly, without a second error at exit
         devnull = os.open(os.devnull, os.O_WRONLY)

@@ -524,6 +524,7 @@ def run(args, ros_args: List[str]) -> int:
             live_window(collector, args)
             return 0
         sys.stderr.write(f'plot: collecting for {args.duration:g} s ...\n')
+        interrupted = False
         try:
             end = time.monotonic() + args.duration
             while session.ok() and time.monotonic() < end:
@@ -531,24 +532,26 @@ def run(args, ros_args: List[str]) -> int:
                 collector.check()
         except KeyboardInterrupt:
             sys.stderr.write('plot: interrupted; writing what was collected\n')
+            interrupted = True
         series = collector.series
         if not series.count:
             topics = ', '.join(sorted({s.topic for s in series.specs}))
             raise ToolError(f'no message received on {topics} in {args.duration:g} s')
         print(f'plot: wrote {write_png(series, output, title, args.subplots)} '
               f'({series.count} messages)')
-    return 0
+    return 130 if interrupted else 0
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run ``plot``; return the exit code (0 done, 1 error, 2 usage)."""
+    """Run ``plot``; return the exit code (0 done, 1 error, 2 usage, 130 Ctrl-C)."""
     tool_args, ros_args = split_ros_args(args)
     parsed = build_parser().parse_args(tool_args)
     try:
         with signals_raise():
             return run(parsed, ros_args)
     except KeyboardInterrupt:
-        return 0
+        sys.stderr.write('plot: interrupted\n')
+        return 130
     except (ToolError, FieldError) as err:
         sys.stderr.write(f'plot: error: {err}\n')
         return 1

@@ -7,7 +7,12 @@ What the echo and plot tools share: message classes, a private ROS session, grap
   their types; :func:`subscriber_qos` adapts to what the publishers offer, as
   ``ros2 topic echo`` does.
 - :func:`read_bag` yields deserialized messages of some topics of a rosbag2 MCAP bag.
-- :func:`signals_raise` turns SIGTERM into KeyboardInterrupt while a tool runs.
+- :func:`signals_raise` turns SIGINT / SIGTERM into KeyboardInterrupt while a tool runs,
+  never inside rclpy: while the tool is in an rclpy call of a :class:`RosSession` (spinning,
+  starting, closing) the signal is only noted, and the call's return raises it.  A
+  KeyboardInterrupt raised inside rclpy's executor or a pybind11 conversion came out as a
+  pybind11 "Unable to convert call argument" error, an AttributeError of a Task, or was
+  swallowed (issue 25 item 3); rclpy's own signal handlers are off in a session.
 """
 
 import contextlib
@@ -24,6 +29,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 __all__ = [
@@ -71,15 +77,23 @@ class RosSession:
     def __init__(self, node_name: str, ros_args: Optional[List[str]] = None):
         """Create the context, the node (anonymous name) and the executor."""
         self.context = rclpy.Context()
-        rclpy.init(args=['tool'] + list(ros_args or []), context=self.context)
+        with inside_rclpy(raise_after=False):
+            rclpy.init(args=['tool'] + list(ros_args or []), context=self.context,
+                       signal_handler_options=SignalHandlerOptions.NO)
+            try:
+                name = (f'{node_name}_{threading.get_native_id()}_'
+                        f'{int(time.time() * 1e3) % 100000}')
+                self.node = rclpy.create_node(name, context=self.context,
+                                              start_parameter_services=False)
+                self.executor = SingleThreadedExecutor(context=self.context)
+                self.executor.add_node(self.node)
+            except BaseException:
+                self.context.try_shutdown()
+                raise
         try:
-            name = f'{node_name}_{threading.get_native_id()}_{int(time.time() * 1e3) % 100000}'
-            self.node = rclpy.create_node(name, context=self.context,
-                                          start_parameter_services=False)
-            self.executor = SingleThreadedExecutor(context=self.context)
-            self.executor.add_node(self.node)
-        except BaseException:
-            self.context.try_shutdown()
+            raise_pending()
+        except KeyboardInterrupt:
+            self.close()
             raise
 
     def ok(self) -> bool:
@@ -88,7 +102,8 @@ class RosSession:
 
     def spin_once(self, timeout: float = 0.1):
         """Process at most one pending callback, waiting up to ``timeout`` s."""
-        self.executor.spin_once(timeout_sec=timeout)
+        with inside_rclpy():
+            self.executor.spin_once(timeout_sec=timeout)
 
     def spin_for(self, seconds: float, until=None):
         """Spin for ``seconds`` (wall time) or until ``until()`` is true."""
@@ -99,7 +114,11 @@ class RosSession:
             self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
 
     def close(self):
-        """Destroy the node and shut the context down (idempotent)."""
+        """Destroy the node and shut the context down (idempotent; a signal waits for it)."""
+        with inside_rclpy(raise_after=False):
+            self._close()
+
+    def _close(self):
         try:
             self.executor.shutdown(timeout_sec=0.5)
         except Exception:  # noqa: B902 - closing anyway
@@ -209,25 +228,63 @@ def read_bag(path: str, topics: Iterable[str],
         yield item.topic, msg, item.log_time
 
 
+#: Signals that came while the main thread was inside rclpy (see :func:`inside_rclpy`).
+_PENDING = []
+_DEPTH = [0]
+_HANDLING = [False]
+
+
+@contextlib.contextmanager
+def inside_rclpy(raise_after=True):
+    """
+    Mark an rclpy call of the main thread: a signal meanwhile is noted, raised after it.
+
+    Under :func:`signals_raise`, a SIGINT / SIGTERM that comes inside the block does not
+    raise there (inside rclpy's executor or a pybind11 conversion it would come out as
+    another error, or be lost); the block's end raises KeyboardInterrupt instead
+    (``raise_after``; else the signal stays pending for the next block's end).
+    """
+    _DEPTH[0] += 1
+    try:
+        yield
+    finally:
+        _DEPTH[0] -= 1
+    if raise_after:
+        raise_pending()
+
+
+def raise_pending():
+    """Raise KeyboardInterrupt if a signal came inside rclpy under :func:`signals_raise`."""
+    if _DEPTH[0] == 0 and _PENDING and _HANDLING[0]:
+        raise KeyboardInterrupt(signal.Signals(_PENDING[0]).name)
+
+
 @contextlib.contextmanager
 def signals_raise():
     """
-    While active, SIGTERM (and SIGINT) raise KeyboardInterrupt in the main thread.
+    While active, SIGINT and SIGTERM raise KeyboardInterrupt in the main thread.
 
-    Outside the main thread this does nothing.  The previous handlers are restored.
+    Raised at once in the tool's own code; inside an rclpy call (:func:`inside_rclpy`) noted
+    and raised when the call returns (within its timeout, 0.1 s for a spin).  Outside the
+    main thread this does nothing.  The previous handlers are restored.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):
-        raise KeyboardInterrupt(signal.Signals(signum).name)
+        _PENDING.append(signum)
+        if _DEPTH[0] == 0:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
 
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[sig] = signal.signal(sig, handler)
+    _HANDLING[0] = True
+    del _PENDING[:]
     try:
         yield
     finally:
+        _HANDLING[0] = False
         for sig, old in previous.items():
             signal.signal(sig, old)

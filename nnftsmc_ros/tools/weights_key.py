@@ -3,13 +3,14 @@ Make the key file that the trainer and the controllers share to sign actor weigh
 
 ::
 
-    weights_key                          # the default key: $ROS_HOME/nnftsmc_ros/weights.key
-    weights_key --output run/weights.key # a per-run key (pass it as weights_key_file)
-    weights_key --output k.key --force   # replace an existing key
+    nnftsmc weights-key                     # the default: $ROS_HOME/nnftsmc_ros/weights.key
+    nnftsmc weights-key --output run/w.key  # a per-run key (pass it as weights_key_file)
+    nnftsmc weights-key --output k.key --force   # replace an existing key
 
 The key is 32 random bytes as hex, mode 0600 (see
 :mod:`nnftsmc_ros.learning.weights_auth`).  Copy the same file to every host of a deployment.
 Prints the path; exits 1 with one line on an error (an existing key without ``--force``).
+Also the executable ``weights_key``, an alias of the verb as the other tools' are.
 """
 
 import argparse
@@ -28,14 +29,16 @@ def main(argv=None):
     try:
         path = generate_key(ns.output, overwrite=ns.force)
     except FileExistsError:
-        print(f'weights_key: {ns.output} exists (use --force to replace it)', file=sys.stderr)
+        print(f'weights_key: error: {ns.output} exists (use --force to replace it)',
+              file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f'weights_key: cannot write {ns.output}: {exc}', file=sys.stderr)
+        print(f'weights_key: error: cannot write {ns.output}: {exc}', file=sys.stderr)
         return 1
     print(path)
     return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from nnftsmc_ros.tools.cli import run_tool
+    sys.exit(run_tool(main))
