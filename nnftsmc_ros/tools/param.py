@@ -377,20 +377,51 @@ def param_dump(args, session) -> int:
     return 0
 
 
+#: Bytes a params file may have (a dump of a node is a few KB).
+MAX_PARAMS_FILE = 10_000_000
+
+
 def read_params_file(path: str, node: str) -> Dict[str, object]:
-    """Return {name: Python value} for ``node`` from a params file (rclpy's reader)."""
+    """
+    Return {name: Python value} for ``node`` from a params file, as rcl would give them.
+
+    The file's ``/**`` entry, then the node's own (``/name`` or ``name``), which wins; nested
+    names joined with ``.`` and the types as rclpy's ``parameter_dict_from_yaml_file``
+    reads them.  ToolError for a file that is missing, not a regular file, too large, not
+    YAML or without an entry for the node.
+    """
+    import tempfile
     from nnftsmc_ros.param_values import check_regular_file
     from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
-    check_regular_file('params file', path)
     try:
-        found = parameter_dict_from_yaml_file(path, use_wildcard=True, target_nodes=[node])
+        check_regular_file('params file', path)
+        with open(path, 'rb') as handle:
+            raw = handle.read(MAX_PARAMS_FILE + 1)
     except FileNotFoundError:
         raise ToolError(f'params file {path!r} does not exist') from None
-    except (RuntimeError, ValueError, yaml.YAMLError, TypeError, AttributeError) as exc:
+    except (OSError, ValueError) as exc:
         raise ToolError(f'params file {path!r}: {cut(exc)}') from None
-    if not found:
-        raise ToolError(f'params file {path!r} has no parameters for {node} (a key {node} or '
-                        '/** with ros__parameters)')
+    if len(raw) > MAX_PARAMS_FILE:
+        raise ToolError(f'params file {path!r} is larger than {MAX_PARAMS_FILE} bytes')
+    try:
+        data = yaml.safe_load(raw)
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
+        raise ToolError(f'params file {path!r} is not YAML: {cut(exc)}') from None
+    keys = [k for k in ('/**', node.lstrip('/'), node) if isinstance(data, dict) and k in data]
+    if not keys:
+        listed = ', '.join(str(k) for k in data) if isinstance(data, dict) else 'none'
+        raise ToolError(f'params file {path!r} has no entry for {node} (nor /**); entries: '
+                        f'{cut(listed, 120)}')
+    with tempfile.NamedTemporaryFile('w', suffix='.yaml') as selected:
+        yaml.safe_dump({str(k): data[k] for k in keys}, selected)
+        selected.flush()
+        try:
+            found = {}
+            for key in keys:  # in order: the node's own entry wins over /**
+                found.update(parameter_dict_from_yaml_file(selected.name,
+                                                           target_nodes=[str(key)]))
+        except (RuntimeError, ValueError, TypeError, AttributeError) as exc:
+            raise ToolError(f'params file {path!r}: {cut(exc)}') from None
     return {name: parameter_value_to_python(msg.value) for name, msg in found.items()}
 
 

@@ -9,8 +9,10 @@ Usage::
     nnftsmc topic type /joint_states
     nnftsmc topic echo /joint_states ...    # = nnftsmc echo
 
-As ``ros2 topic`` without its daemon: ``list`` looks at the graph for ``--spin-time`` s
-(default 1) first, ``info`` and ``hz`` wait up to ``--timeout`` s for the topic.  ``hz``
+As ``ros2 topic`` without its daemon: ``list`` and ``info`` look at the graph for
+``--spin-time`` s (default 1) first (a new participant discovers the others' endpoints in
+that time; a count can be short on a loaded machine), ``info``, ``type`` and ``hz`` wait up
+to ``--timeout`` s for the topic.  ``hz``
 prints, once a second, the rate over the last ``--window`` messages (default 10,000) and
 the min, max and standard deviation of the gaps between them, from the receive times
 (``time.monotonic``), in ``ros2 topic hz``'s layout; it takes the raw bytes (no
@@ -53,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help='each endpoint: node, QoS')
     info.add_argument('--timeout', type=float, default=5.0, metavar='S',
                       help='seconds to wait for the topic to appear')
+    info.add_argument('--spin-time', type=float, default=1.0, metavar='S',
+                      help='seconds to look at the graph before counting (discovery of the '
+                      'other endpoints)')
     kind = verbs.add_parser('type', help="the topic's type", formatter_class=HelpFormatter)
     kind.add_argument('topic')
     kind.add_argument('--timeout', type=float, default=5.0, metavar='S',
@@ -107,8 +112,10 @@ def _endpoint_lines(info) -> List[str]:
 
 def topic_info(args, session) -> int:
     """Print the type and the publisher / subscription counts (``-v``: each endpoint)."""
+    start = time.monotonic()
     topic = session.node.resolve_topic_name(args.topic)
     type_name = _types(session, topic, args.timeout)
+    session.spin_for(max(0.0, start + args.spin_time - time.monotonic()))
     end = time.monotonic() + (1.0 if args.verbose else 0.0)
     while True:  # an endpoint's node name comes with its participant's discovery
         publishers = session.node.get_publishers_info_by_topic(topic)

@@ -266,7 +266,9 @@ def signals_raise():
 
     Raised at once in the tool's own code; inside an rclpy call (:func:`inside_rclpy`) noted
     and raised when the call returns (within its timeout, 0.1 s for a spin).  Outside the
-    main thread this does nothing.  The previous handlers are restored.
+    main thread this does nothing.  The previous handlers are restored, unless a signal came:
+    the tool is leaving, and a second Ctrl-C is then ignored (it ended the process by SIGINT
+    instead of exit code 130).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -287,4 +289,4 @@ def signals_raise():
     finally:
         _HANDLING[0] = False
         for sig, old in previous.items():
-            signal.signal(sig, old)
+            signal.signal(sig, signal.SIG_IGN if _PENDING else old)
