@@ -113,6 +113,33 @@ def check_overrides(argv):
     return None
 
 
+def override_value(text):
+    """
+    Return the value of a ``-p name:=TEXT`` override as rcl reads it (YAML, then numbers).
+
+    As YAML (``true`` a bool, ``[1, 2]`` a list), and an unquoted scalar that YAML 1.1 leaves
+    as text but rcl reads as a number (``1e6``, ``.5e-3``) as that number.  Raises
+    yaml.YAMLError for text that is not YAML.
+    """
+    value = yaml.safe_load(text)
+    if isinstance(value, list):
+        return [_number_or_text(v) for v in value]
+    if isinstance(value, str) and not text.strip().startswith(('"', "'")):
+        return _number_or_text(value)
+    return value
+
+
+def _number_or_text(value):
+    if not isinstance(value, str):
+        return value
+    for kind in (int, float):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    return value
+
+
 def _override_problem(value):
     """Say why rcl refuses a parsed override value (a mapping, a mixed list), else ''."""
     if isinstance(value, dict):

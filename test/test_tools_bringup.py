@@ -301,7 +301,7 @@ def test_bringup_real_graph_runs_records_and_finishes(tmp_path):
 def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
     proc = run_bringup(['--no-trainer', '--law', 'tsmc', '--mode', 'realtime'], tmp_path)
     out = sigint_bringup_after(proc, '[controller] [INFO]', 30, 20)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out  # Ctrl-C, as a shell expects
     assert '[bringup] SIGINT: stopping all nodes' in out
     summary = next(line for line in out.splitlines() if 'all nodes stopped' in line)
     # Every node stopped on SIGINT, without the SIGTERM / SIGKILL escalation.  (Their own
@@ -311,8 +311,10 @@ def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
     assert 'SIGTERM' not in summary and 'SIGKILL' not in summary, out
     assert not any(pid_alive(p) for p in child_pids(out))
 
-    proc, out = bringup_to_end(['--no-trainer', '--param', 'controller:control_law:=bogus'],
-                               tmp_path, 30)
+    # A value bringup cannot check before the start (a bad law is refused by bringup itself,
+    # test_tools_small_things): the controller dies at start.
+    proc, out = bringup_to_end(['--no-trainer', '--param',
+                                'controller:checkpoint:=/nonexistent.npz'], tmp_path, 30)
     assert proc.returncode == 1, out
     assert '[bringup] error: controller died (exit code' in out
     assert not any(pid_alive(p) for p in child_pids(out))
@@ -379,7 +381,7 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     proc = run_bringup(['--scenario', str(path), '--param', 'controller:learn_online:=true',
                         '--loop', '--sigint-timeout', '20'], tmp_path)
     out = sigint_bringup_after(proc, '[bringup] episode 2 done', 90, 30)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out
     assert '[bringup] started trainer' in out
     assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
     summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)

@@ -162,6 +162,25 @@ def check_start(values):
     return settings, gains
 
 
+def check_given(values):
+    """
+    Check some start-time values {name: value} (e.g. a launcher's overrides); raise ValueError.
+
+    Each parameter of :data:`PARAMETERS` through :func:`check_value`, the gains of each law
+    together (:func:`validate_gains`: a bound may involve several gains); names of neither
+    pass (the node has more, such as ``use_sim_time``).
+    """
+    gains = {}
+    for name, value in values.items():
+        law, _, key = name.partition('.')
+        if name in PARAMETERS:
+            check_value(name, value)
+        elif key and law in DEFAULT_GAINS:
+            gains.setdefault(law, {})[key] = value
+    for law, given in gains.items():
+        validate_gains(law, given)
+
+
 @dataclass
 class ChangePlan:
     """What a set of valid run-time changes does (see :func:`plan_changes`)."""

@@ -22,7 +22,8 @@ only when something feeds it: ``learn_online`` (``--learn-online`` or ``--param
 controller:learn_online:=true``), or ``--trainer``.  When an episode ends (``/arm_sim/done``)
 bringup prints its errors (E_s, E_v per joint, eq. 34, from ``/controller/state``); with
 ``--loop`` it then resets arm_sim and the controller (``~/reset``) for the next one.
-Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM, then SIGKILL after timeouts).
+Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM, then SIGKILL after timeouts);
+bringup then exits 130.
 If a node exits by itself, the others are stopped: exit code 0 if it exited with 0 (e.g.
 ``exit_on_done``), else 1 with a message naming it.
 """
@@ -87,6 +88,42 @@ def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[st
     return default_checkpoint_path() if args.law == LEARNED_LAW else None
 
 
+def check_user_params(user: List[Tuple[str, str, str]]):
+    """
+    Refuse, before any node starts, a ``--param`` value its node would refuse at start.
+
+    The value as rcl reads it (YAML; a malformed one is named), then arm_sim's schema
+    (``arm/sim_params.py``) or the controller's (``control/parameters.py``); one line,
+    ``bringup: error: --param NODE:NAME:=VALUE: <reason>``, exit code 2, instead of the
+    node's error and the stop of the others (9 lines).  Other nodes' values start as given.
+    """
+    from nnftsmc_ros.arm.sim_params import SPECS
+    from nnftsmc_ros.control.parameters import check_given
+    from nnftsmc_ros.param_values import check_overrides, cut, override_value
+    gains = {}
+    for node, name, text in user:
+        where = cut(f'--param {node}:{name}:={text}', 120)
+        problem = check_overrides(['--ros-args', '-p', f'{name}:={text}'])
+        if problem:
+            raise BringupError(f'{where}: {problem.split(": ", 1)[-1]}')
+        value = override_value(text)
+        try:
+            if node == ARM_SIM_NODE and name in SPECS:
+                SPECS[name].validate(value)
+            elif node == CONTROLLER_NODE and '.' in name:
+                gains.setdefault(name.split('.')[0], {})[name] = (value, where)
+            elif node == CONTROLLER_NODE:
+                check_given({name: value})
+        except ValueError as exc:
+            raise BringupError(f'{where}: {cut(exc)}') from None
+    for given in gains.values():  # a law's gains together (a bound may involve several)
+        try:
+            check_given({name: value for name, (value, _) in given.items()})
+        except ValueError as exc:
+            where = ', '.join(w for _, w in given.values())
+            raise BringupError(f'{cut(where, 120)}: {cut(exc)}') from None
+
+
 def plan(args) -> List[Tuple[str, List[str]]]:
     """Return ``[(node, command)]`` for the requested graph, in start order."""
     config = find_config_dir(args.config_dir)
@@ -95,6 +132,7 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if args.law:
         overrides[CONTROLLER_NODE].append(('control_law', args.law))
     user = [parse_param(text, NODES) for text in args.param or []]
+    check_user_params(user)
     checkpoint = controller_checkpoint(args, user)
     if checkpoint:
         overrides[CONTROLLER_NODE].append(('checkpoint', checkpoint))
@@ -298,7 +336,7 @@ def run(args) -> int:
     group = ProcessGroup(log_dir=args.log_dir, sigint_timeout=args.sigint_timeout,
                          sigterm_timeout=args.sigterm_timeout)
     code = 0
-    reporter = None
+    reporter = first = None
     try:
         if not args.no_report:
             # First: tick 0 waits for its subscription (start gate).
@@ -346,7 +384,7 @@ def run(args) -> int:
             signal.signal(signum, handler)
     summary = ', '.join(f'{n}: {describe_returncode(c)}' for n, c in codes.items())
     _say(f'all nodes stopped in {time.monotonic() - started:.1f} s ({summary})')
-    return code
+    return 130 if received and first is None else code  # Ctrl-C: 130, as every verb
 
 
 def _quote(text: str) -> str:
@@ -356,7 +394,7 @@ def _quote(text: str) -> str:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run ``bringup``; the exit code: 0 ok, 1 a node died or a file is missing, 2 bad request."""
+    """Run ``bringup``; exit code 0 ok, 1 a node died or a file is missing, 2 bad usage, 130."""
     parsed = build_parser().parse_args(args)
     try:
         return run(parsed)

@@ -30,7 +30,7 @@ import time
 from typing import Dict, List, Optional
 
 from nnftsmc_ros.param_values import cut
-from nnftsmc_ros.tools.topics import RosSession, signals_raise, split_ros_args, ToolError
+from nnftsmc_ros.tools.topics import RosSession, run_session_verb, split_ros_args, ToolError
 import yaml
 
 #: ParameterType number -> (name in messages, ``get``'s word), as ros2param prints them.
@@ -463,18 +463,8 @@ def main(args: Optional[List[str]] = None) -> int:
     parsed = build_parser().parse_args(tool_args)
     run = {'list': param_list, 'get': param_get, 'set': param_set,
            'describe': param_describe, 'dump': param_dump, 'load': param_load}
-    try:
-        with signals_raise():
-            with RosSession('param', ros_args) as session:
-                return run[parsed.verb](parsed, session)
-    except KeyboardInterrupt:
-        sys.stderr.write('param: interrupted\n')
-        return 130
-    except BrokenPipeError:
-        return 0
-    except (ToolError, ValueError, OSError) as err:
-        sys.stderr.write(f'param: error: {cut(err, 300)}\n')
-        return 1
+    return run_session_verb('param', ros_args, run[parsed.verb], parsed,
+                            (ToolError, ValueError, OSError))
 
 
 if __name__ == '__main__':

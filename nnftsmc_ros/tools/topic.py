@@ -27,7 +27,7 @@ import time
 from typing import List, Optional
 
 from nnftsmc_ros.tools.topics import (
-    message_class, RosSession, signals_raise, split_ros_args, subscriber_qos, ToolError,
+    message_class, run_session_verb, split_ros_args, subscriber_qos, ToolError,
     wait_for_types)
 
 
@@ -216,18 +216,7 @@ def main(args: Optional[List[str]] = None) -> int:
         return echo.main(list(args if args is not None else sys.argv[1:])[1:])
     parsed = build_parser().parse_args(tool_args)
     run = {'list': topic_list, 'info': topic_info, 'hz': topic_hz, 'type': topic_type}
-    try:
-        with signals_raise():
-            with RosSession('topic', ros_args) as session:
-                return run[parsed.verb](parsed, session)
-    except KeyboardInterrupt:
-        sys.stderr.write('topic: interrupted\n')
-        return 130
-    except BrokenPipeError:
-        return 0
-    except ToolError as err:
-        sys.stderr.write(f'topic: error: {err}\n')
-        return 1
+    return run_session_verb('topic', ros_args, run[parsed.verb], parsed)
 
 
 if __name__ == '__main__':

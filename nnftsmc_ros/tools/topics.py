@@ -34,7 +34,8 @@ from rclpy.utilities import remove_ros_args
 
 __all__ = [
     'ToolError', 'message_class', 'RosSession', 'wait_for_types', 'subscriber_qos',
-    'read_bag', 'bag_topics', 'signals_raise', 'split_ros_args',
+    'read_bag', 'bag_topics', 'signals_raise', 'split_ros_args', 'run_session_verb',
+    'inside_rclpy',
 ]
 
 
@@ -226,6 +227,31 @@ def read_bag(path: str, topics: Iterable[str],
             raise ToolError(f'cannot deserialize a message of {item.topic!r} as '
                             f'{klass.__module__}.{klass.__name__}: {err}') from None
         yield item.topic, msg, item.log_time
+
+
+def run_session_verb(name: str, ros_args: List[str], verb, args,
+                     errors: Tuple[type, ...] = (ToolError,)) -> int:
+    """
+    Run ``verb(args, session)`` in a :class:`RosSession` named ``name``; return the exit code.
+
+    The verb's own code, or 130 on Ctrl-C (``<name>: interrupted``), 1 on one of ``errors``
+    (``<name>: error: <what>``, one line), 0 when the reader of the output went away.
+    """
+    from nnftsmc_ros.param_values import cut
+    try:
+        with signals_raise():
+            with RosSession(name, ros_args) as session:
+                return verb(args, session)
+    except KeyboardInterrupt:
+        sys.stderr.write(f'{name}: interrupted\n')
+        return 130
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)  # no second error at exit
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except errors as err:
+        sys.stderr.write(f'{name}: error: {cut(err, 300)}\n')
+        return 1
 
 
 #: Signals that came while the main thread was inside rclpy (see :func:`inside_rclpy`).
