@@ -212,18 +212,19 @@ def test_bringup_dry_run_defaults_under_runs_and_foxglove(capsys, tmp_path, monk
     assert capsys.readouterr().out.count('checkpoint_out:=') == 1
 
 
-@pytest.mark.parametrize('args, message', [
-    (['--checkpoint-out', 'x.npz'], '--checkpoint-out needs a trainer'),
-    (['--param', 'controller:qos_depth=3'], 'node:name:=value'),
-    (['--param', 'nobody:x:=1'], 'unknown node'),
-    (['--output', 'x'], '--output needs --record'),
-    (['--scenario', '/nonexistent.yaml'], 'does not exist'),
-    (['--checkpoint', '/nonexistent.npz'], 'does not exist'),
-    (['--episodes', '2'], '--episodes needs --loop'),
+@pytest.mark.parametrize('args, message, code', [
+    (['--checkpoint-out', 'x.npz'], '--checkpoint-out needs a trainer', 2),
+    (['--param', 'controller:qos_depth=3'], 'node:name:=value', 2),
+    (['--param', 'nobody:x:=1'], 'unknown node', 2),
+    (['--output', 'x'], '--output needs --record', 2),
+    (['--scenario', '/nonexistent.yaml'], 'does not exist', 1),  # a file: 1, as every verb
+    (['--checkpoint', '/nonexistent.npz'], 'does not exist', 1),
+    (['--episodes', '2'], '--episodes needs --loop', 2),
 ])
-def test_bringup_refuses_bad_requests(args, message, capsys):
-    assert bringup.main(['--dry-run'] + args) == 2
-    assert message in capsys.readouterr().err
+def test_bringup_refuses_bad_requests(args, message, code, capsys):
+    assert bringup.main(['--dry-run'] + args) == code
+    err = capsys.readouterr().err
+    assert message in err and err.count('\n') == 1 and err.startswith('bringup: error: ')
 
 
 def run_bringup(args, tmp_path):
@@ -320,7 +321,7 @@ def test_bringup_real_graph_runs_records_and_finishes(tmp_path):
 def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
     proc = run_bringup(['--no-trainer', '--law', 'tsmc', '--mode', 'realtime'], tmp_path)
     out = sigint_bringup_after(proc, '[controller] [INFO]', 30, 20)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out  # Ctrl-C, as a shell expects
     assert '[bringup] SIGINT: stopping all nodes' in out
     summary = next(line for line in out.splitlines() if 'all nodes stopped' in line)
     # Every node stopped on SIGINT, without the SIGTERM / SIGKILL escalation.  (Their own
@@ -330,8 +331,10 @@ def test_bringup_sigint_stops_all_and_a_dead_node_is_named(tmp_path):
     assert 'SIGTERM' not in summary and 'SIGKILL' not in summary, out
     assert not any(pid_alive(p) for p in child_pids(out))
 
-    proc, out = bringup_to_end(['--no-trainer', '--param', 'controller:control_law:=bogus'],
-                               tmp_path, 30)
+    # A value bringup cannot check before the start (a bad law is refused by bringup itself,
+    # test_tools_small_things): the controller dies at start.
+    proc, out = bringup_to_end(['--no-trainer', '--param',
+                                'controller:checkpoint:=/nonexistent.npz'], tmp_path, 30)
     assert proc.returncode == 1, out
     assert '[bringup] error: controller died (exit code' in out
     assert not any(pid_alive(p) for p in child_pids(out))
@@ -398,7 +401,7 @@ def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
     proc = run_bringup(['--scenario', str(path), '--param', 'controller:learn_online:=true',
                         '--loop', '--sigint-timeout', '20'], tmp_path)
     out = sigint_bringup_after(proc, '[bringup] episode 2 done', 90, 30)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out
     assert '[bringup] started trainer' in out
     assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
     summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)

@@ -28,7 +28,8 @@ A trainer saves the actors it publishes to ``--checkpoint-out`` (default
 ``runs/learn_online_<date>-<time>.npz``), ``--record`` writes ``runs/rosbag2_<date>-<time>``
 unless ``--output`` says otherwise; bringup says where, and names the controller's checkpoint
 with a short SHA-256.
-Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM, then SIGKILL after timeouts).
+Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM, then SIGKILL after timeouts);
+bringup then exits 130.
 If a node exits by itself, the others are stopped: exit code 0 if it exited with 0 (e.g.
 ``exit_on_done``), else 1 with a message naming it.
 """
@@ -68,6 +69,14 @@ COMPOSED_NODES = (RECORDER_NODE, ARM_SIM_NODE, CONTROLLER_NODE)
 class BringupError(LaunchError):
     """A bad bringup request (printed without a traceback, exit code 2)."""
 
+    exit_code = 2
+
+
+class BringupFileError(BringupError):
+    """A file named on the command line that is not there (exit code 1, as every verb)."""
+
+    exit_code = 1
+
 
 def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[str]:
     """
@@ -83,7 +92,7 @@ def controller_checkpoint(args, user: List[Tuple[str, str, str]]) -> Optional[st
             return None
         path = os.path.abspath(args.checkpoint)
         if not os.path.isfile(path):
-            raise BringupError(f'checkpoint file {args.checkpoint!r} does not exist')
+            raise BringupFileError(f'checkpoint file {args.checkpoint!r} does not exist')
         return path
     return default_checkpoint_path() if args.law == LEARNED_LAW else None
 
@@ -99,6 +108,40 @@ def default_outputs(stamp: Optional[str] = None) -> Dict[str, str]:
     runs = os.path.abspath(RUNS_DIR)
     return {'bag': os.path.join(runs, f'rosbag2_{stamp}'),
             'checkpoint_out': os.path.join(runs, f'learn_online_{stamp}.npz')}
+def check_user_params(user: List[Tuple[str, str, str]]):
+    """
+    Refuse, before any node starts, a ``--param`` value its node would refuse at start.
+
+    The value as rcl reads it (YAML; a malformed one is named), then arm_sim's schema
+    (``arm/sim_params.py``) or the controller's (``control/parameters.py``); one line,
+    ``bringup: error: --param NODE:NAME:=VALUE: <reason>``, exit code 2, instead of the
+    node's error and the stop of the others (9 lines).  Other nodes' values start as given.
+    """
+    from nnftsmc_ros.arm.sim_params import SPECS
+    from nnftsmc_ros.control.parameters import check_given
+    from nnftsmc_ros.param_values import check_overrides, cut, override_value
+    gains = {}
+    for node, name, text in user:
+        where = cut(f'--param {node}:{name}:={text}', 120)
+        problem = check_overrides(['--ros-args', '-p', f'{name}:={text}'])
+        if problem:
+            raise BringupError(f'{where}: {problem.split(": ", 1)[-1]}')
+        value = override_value(text)
+        try:
+            if node == ARM_SIM_NODE and name in SPECS:
+                SPECS[name].validate(value)
+            elif node == CONTROLLER_NODE and '.' in name:
+                gains.setdefault(name.split('.')[0], {})[name] = (value, where)
+            elif node == CONTROLLER_NODE:
+                check_given({name: value})
+        except ValueError as exc:
+            raise BringupError(f'{where}: {cut(exc)}') from None
+    for given in gains.values():  # a law's gains together (a bound may involve several)
+        try:
+            check_given({name: value for name, (value, _) in given.items()})
+        except ValueError as exc:
+            where = ', '.join(w for _, w in given.values())
+            raise BringupError(f'{cut(where, 120)}: {cut(exc)}') from None
 
 
 def plan(args) -> List[Tuple[str, List[str]]]:
@@ -109,6 +152,7 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if args.law:
         overrides[CONTROLLER_NODE].append(('control_law', args.law))
     user = [parse_param(text, NODES) for text in args.param or []]
+    check_user_params(user)
     checkpoint = controller_checkpoint(args, user)
     if checkpoint:
         overrides[CONTROLLER_NODE].append(('checkpoint', checkpoint))
@@ -117,7 +161,7 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if args.scenario:
         scenario = os.path.abspath(args.scenario)
         if not os.path.isfile(scenario):
-            raise BringupError(f'scenario file {args.scenario!r} does not exist')
+            raise BringupFileError(f'scenario file {args.scenario!r} does not exist')
         for node in (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE):
             overrides[node].append(('scenario_file', scenario))
     defaults = default_outputs()
@@ -333,7 +377,7 @@ def run(args) -> int:
     group = ProcessGroup(log_dir=args.log_dir, sigint_timeout=args.sigint_timeout,
                          sigterm_timeout=args.sigterm_timeout)
     code = 0
-    reporter = None
+    reporter = first = None
     try:
         if not args.no_report:
             # First: tick 0 waits for its subscription (start gate).
@@ -381,7 +425,7 @@ def run(args) -> int:
             signal.signal(signum, handler)
     summary = ', '.join(f'{n}: {describe_returncode(c)}' for n, c in codes.items())
     _say(f'all nodes stopped in {time.monotonic() - started:.1f} s ({summary})')
-    return code
+    return 130 if received and first is None else code  # Ctrl-C: 130, as every verb
 
 
 def _announce(commands: Dict[str, List[str]]):
@@ -409,13 +453,13 @@ def _quote(text: str) -> str:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run ``bringup``; return the exit code (0 ok, 1 a node died, 2 bad request)."""
+    """Run ``bringup``; exit code 0 ok, 1 a node died or a file is missing, 2 bad usage, 130."""
     parsed = build_parser().parse_args(args)
     try:
         return run(parsed)
     except LaunchError as err:
         sys.stderr.write(f'bringup: error: {err}\n')
-        return 2
+        return getattr(err, 'exit_code', 2)
     except OSError as err:
         sys.stderr.write(f'bringup: error: cannot start a node: {err}\n')
         return 1
