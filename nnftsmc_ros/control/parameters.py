@@ -14,7 +14,6 @@ import math
 
 from .controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
 from ..names import CONTROLLER_MODES, DONE_NAME, EXECUTORS
-from ..names import DONE_NAME, EXECUTORS
 from ..param_values import check_regular_file, short_repr
 
 

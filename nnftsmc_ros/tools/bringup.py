@@ -108,6 +108,8 @@ def default_outputs(stamp: Optional[str] = None) -> Dict[str, str]:
     runs = os.path.abspath(RUNS_DIR)
     return {'bag': os.path.join(runs, f'rosbag2_{stamp}'),
             'checkpoint_out': os.path.join(runs, f'learn_online_{stamp}.npz')}
+
+
 def check_user_params(user: List[Tuple[str, str, str]]):
     """
     Refuse, before any node starts, a ``--param`` value its node would refuse at start.
