@@ -286,3 +286,30 @@ def test_refuses_to_play_into_a_live_graph(ros, rosbags_bag):
     forced = make_player(ros, rosbags_bag, topics=['/joint_states'], force=True,
                          graph_wait=5.0)
     assert list(forced.targets.values()) == ['/joint_states']
+
+
+def test_headless_bag_plays_at_its_recorded_rate(ros, tmp_path, capsys):
+    """
+    A headless bag has a real run's times: 0.3 s at 1 kHz plays at that pace (item 8).
+
+    Before, its log times were 1 us apart: 900 messages in a millisecond, which a live
+    subscriber (echo) did not see.
+    """
+    from nnftsmc_ros.tools import headless_bag
+    path = tmp_path / 'headless'
+    assert headless_bag.main(['--law', 'nnftsmc', '--seconds', '0.3', '--output',
+                              str(path)]) == 0
+    capsys.readouterr()
+    sink = Sink(ros, {'/joint_states': JointState,
+                      '/effort_controller/commands': Float64MultiArray,
+                      '/reference': JointState})
+    # rate 0.2: the bag's 0.3 s take 1.5 s, far from the cost of publishing 900 messages
+    # (0.27 s at load ~20 here), so the pace is the bag's, whatever the load
+    player = make_player(ros, path, graph_wait=0.0, rate=0.2)
+    assert wait_for(lambda: matched(player), 10.0)
+    started = time.monotonic()
+    player.start()
+    assert player.done.wait(20.0)
+    playing = time.monotonic() - started  # the player's own pace, not the sink's callbacks
+    assert wait_for(lambda: sink.count('/joint_states') == 300, 5.0)
+    assert 1.45 < playing < 10.0, playing
