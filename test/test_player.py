@@ -288,6 +288,23 @@ def test_refuses_to_play_into_a_live_graph(ros, rosbags_bag):
     assert list(forced.targets.values()) == ['/joint_states']
 
 
+def test_stops_playing_when_a_live_graph_appears(ros, rosbags_bag):
+    """A graph discovered only after the start: the playback stops, exit code 1."""
+    sink = Sink(ros, {'/late/joint_states': JointState})
+    player = make_player(ros, rosbags_bag, topics=['/joint_states'], loop=True,
+                         remap=['/joint_states:=/late/joint_states'], graph_wait=0.0)
+    assert wait_for(lambda: matched(player), 10.0)
+    player.start()
+    assert wait_for(lambda: sink.count('/late/joint_states') >= 5, 10.0)
+    assert not player.done.is_set()
+    live = ros.add(Node('arm_sim', context=ros.context))
+    live.create_publisher(JointState, '/late/joint_states', 10)
+    assert player.done.wait(10.0)
+    assert player.failure.startswith('BagError: stopped playing: a live graph publishes on '
+                                     '/late/joint_states'), player.failure
+    assert player.exit_code == 1
+
+
 def test_headless_bag_plays_at_its_recorded_rate(ros, tmp_path, capsys):
     """
     A headless bag has a real run's times: 0.3 s at 1 kHz plays at that pace (item 8).

@@ -19,8 +19,9 @@ The node takes these ROS parameters.
 - ``namespace`` (string, default ''): play every topic (and ``/clock``) under this namespace,
   e.g. ``/replay``: ``/joint_states`` -> ``/replay/joint_states``, beside a live graph.
 - ``force`` (bool, default false): play even on topics a live node publishes (a warning).
-- ``graph_wait`` (float, s, default 1.0): how long to look for live publishers (discovery)
-  before playing.
+- ``graph_wait`` (float, s, default 2.0): how long to look for live publishers (discovery)
+  before playing; while playing it looks again every 0.2 s and stops (exit 1) when one
+  appears.
 
 Messages are published serialized, as recorded; the log (receive) times set the timing.
 A truncated or corrupt bag plays what can be read; what could not is logged at the end.
@@ -63,6 +64,10 @@ def parse_remaps(entries):
             continue
         remaps['/' + source.lstrip('/')] = '/' + target.lstrip('/')
     return remaps, bad
+
+
+#: s between two looks for live publishers while playing.
+LIVE_CHECK_PERIOD = 0.2
 
 
 def namespaced(topic: str, namespace: str) -> str:
@@ -126,7 +131,7 @@ class Player(Node):
         self.declare_parameter('qos_depth', 100)
         self.declare_parameter('namespace', '')
         self.declare_parameter('force', False)
-        self.declare_parameter('graph_wait', 1.0)
+        self.declare_parameter('graph_wait', 2.0)
         param = self.get_parameter
         path = param('bag').value
         if not path:
@@ -176,6 +181,8 @@ class Player(Node):
             self.get_logger().warning(f'topic {name} is not in the bag')
         self.clock_publisher = (self.create_publisher(Clock, clock_topic, 10)
                                 if self.clock_enabled else None)
+        self._own = {self.targets[name] for name in self.publishers_by_topic} | (
+            {clock_topic} if self.clock_enabled else set())
         self.done = threading.Event()
         self.failure = None
         self.interrupted = False
@@ -189,32 +196,54 @@ class Player(Node):
             f'playing {self.reader.path}: {len(self.publishers_by_topic)} topic(s), '
             f'rate {self.rate}, start offset {self.start_offset} s{extras}')
 
+    def _live_publishers(self, topics):
+        """Return ({topic: other publishing nodes}, whether a node is not named yet)."""
+        me = self.get_fully_qualified_name()
+        found, unnamed = {}, False
+        for topic in topics:
+            names = []
+            for info in self.get_publishers_info_by_topic(topic):
+                if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
+                    unnamed = True  # the endpoint is discovered before its node's name
+                    names.append('a node not yet named')
+                    continue
+                name = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                if name != me:
+                    names.append(name)
+            found[topic] = names
+        return found, unnamed
+
     def _refuse_live_graph(self, topics, wait: float, force: bool) -> None:
         """
         Raise BagError when other nodes publish on ``topics`` (unless ``force``: a warning).
 
-        Looks for up to ``wait`` s (discovery), stopping at the first publisher found.
+        Looks for up to ``wait`` s (discovery), stopping at the first publisher found (once
+        its node is named).  The playback looks again (:meth:`_check_live`), for a graph
+        discovered later.
         """
-        me = self.get_fully_qualified_name()
+        self._guarded = [] if force else list(topics)
+        self._next_check = 0.0
         deadline = time.monotonic() + max(0.0, wait)
         while True:
-            found = {}
-            for topic in topics:
-                names = []
-                for info in self.get_publishers_info_by_topic(topic):
-                    ns = info.node_namespace.rstrip('/')
-                    name = f'{ns}/{info.node_name}'
-                    if name != me:
-                        names.append(name)
-                found[topic] = names
+            found, unnamed = self._live_publishers(topics)
             message = live_conflicts(found)
-            if message or time.monotonic() >= deadline:
+            if (message and not unnamed) or time.monotonic() >= deadline:
                 break
             time.sleep(0.05)
         if message and not force:
             raise BagError(f'refusing to play: {message}')
         if message:
             self.get_logger().warning(f'playing anyway (force:=true): {message}')
+
+    def _check_live(self, now: float) -> None:
+        """Every :data:`LIVE_CHECK_PERIOD` s: raise BagError if a live node publishes too."""
+        if not self._guarded or now < self._next_check:
+            return
+        self._next_check = now + LIVE_CHECK_PERIOD
+        if any(self.count_publishers(topic) > (topic in self._own) for topic in self._guarded):
+            message = live_conflicts(self._live_publishers(self._guarded)[0])
+            if message:
+                raise BagError(f'stopped playing: {message}')
 
     # -- playback --------------------------------------------------------------------------
 
@@ -314,6 +343,7 @@ class Player(Node):
                 self._next_clock = wall0
             if not self._wait_until(wall0 + relative / (rate * 1e9), bag_time_at):
                 return
+            self._check_live(time.monotonic())
             publishers[message.topic].publish(message.data)
             self.counts[message.topic] += 1
 
