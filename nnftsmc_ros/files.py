@@ -13,6 +13,7 @@ the resolved path must stay inside ``root`` (a symlink leaving the bag folder is
 and the final component is opened with ``O_NOFOLLOW``.
 """
 
+import errno
 import os
 import stat
 
@@ -41,6 +42,14 @@ def _kind(mode: int) -> str:
     return 'not a regular file'
 
 
+def _refusal(path: str, mode: int) -> OSError:
+    """Return the error for a path of this mode (a directory: IsADirectoryError, as open's)."""
+    text = f'{short_text(path)} is {_kind(mode)}: only regular files are read'
+    if stat.S_ISDIR(mode):
+        return IsADirectoryError(errno.EISDIR, text)
+    return FileRefused(text)
+
+
 def inside(path: str, root: str) -> str:
     """
     Return the resolved ``path`` if it stays inside the folder ``root``; else FileRefused.
@@ -60,8 +69,7 @@ def check_regular(path: str) -> os.stat_result:
     """Return the ``stat`` of ``path`` if it is a regular file; else FileRefused or OSError."""
     info = os.stat(path)
     if not stat.S_ISREG(info.st_mode):
-        raise FileRefused(f'{short_text(path)} is {_kind(info.st_mode)}: only regular files '
-                          'are read')
+        raise _refusal(path, info.st_mode)
     return info
 
 
@@ -82,8 +90,7 @@ def open_regular(path: str, root: str = None, max_bytes: int = None):
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
-            raise FileRefused(f'{short_text(path)} is {_kind(info.st_mode)}: only regular '
-                              'files are read')
+            raise _refusal(path, info.st_mode)
         if max_bytes is not None and info.st_size > max_bytes:
             raise FileRefused(f'{short_text(path)} is {info.st_size} bytes, more than the '
                               f'{max_bytes} read')

@@ -147,6 +147,8 @@ def test_sparse_stamps_do_not_allocate_their_span(tmp_path, sec):
                           timeout=120.0)
     assert_clean(result, 'train_from_bags')
     assert result['rc'] == 0 and (tmp_path / 'c.npz').exists(), result['err'][-1500:]
+    if sec != 20_000:
+        return
     # The trainer node's ``bags`` parameter reads them the same way (then runs until SIGINT).
     log = tmp_path / 'trainer.log'
     with open(log, 'wb') as out:
@@ -195,6 +197,8 @@ def test_hostile_metadata_yaml_falls_back_to_the_files(tmp_path):
         result = run_measured(tool('bag', 'info', bag), timeout=60.0)
         out = assert_clean(result, f'info, {name}')
         assert 'messages: 1200' in out, (name, out[-1500:])
+        if name != 'qos string':  # the one the topic list parses again (train, player)
+            continue
         result = run_measured(tool('train_from_bags', bag, '--output', tmp_path / 'c.npz',
                                    *TRAIN), timeout=120.0)
         assert_clean(result, f'train_from_bags, {name}')

@@ -43,6 +43,7 @@ counted (:class:`BagReport`).
 """
 
 from dataclasses import dataclass, field
+import math
 import os
 
 import numpy as np
@@ -159,10 +160,15 @@ class Streams:
     """Arrays of rows (n, 24)."""
 
 
+def _floats(values):
+    """Return a list of Python floats (from a list or an array)."""
+    return values.tolist() if hasattr(values, 'tolist') else [float(v) for v in values]
+
+
 def _joint_arrays(msg, need_effort=False):
     """Return (position, velocity, effort or None) in joint1, joint2 order, or None if bad."""
     names = list(msg.name)
-    pos, vel, eff = list(msg.position), list(msg.velocity), list(msg.effort)
+    pos, vel, eff = _floats(msg.position), _floats(msg.velocity), _floats(msg.effort)
     if len(pos) != 2 or len(vel) != 2:
         return None
     if not names or names == list(JOINT_NAMES):
@@ -171,14 +177,14 @@ def _joint_arrays(msg, need_effort=False):
         order = (1, 0)
     else:
         return None
-    p = np.array([pos[i] for i in order])
-    v = np.array([vel[i] for i in order])
-    e = np.array([eff[i] for i in order]) if len(eff) == 2 else None
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+    p = [pos[i] for i in order]
+    v = [vel[i] for i in order]
+    if not all(map(math.isfinite, p + v)):
         return None
-    if e is not None and not np.all(np.isfinite(e)):
+    e = [eff[i] for i in order] if len(eff) == 2 else None
+    if e is not None and not all(map(math.isfinite, e)):
         e = None
-    return p, v, e
+    return np.array(p), np.array(v), None if e is None else np.array(e)
 
 
 def read_streams(path):

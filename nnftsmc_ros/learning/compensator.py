@@ -769,7 +769,7 @@ def load_checkpoint(path):
         # A regular file only: a FIFO or /dev/stdin is refused at once, never waited on.
         handle = open_regular(path, max_bytes=MAX_CHECKPOINT_BYTES)
     except OSError as exc:
-        raise WeightError(f'cannot read checkpoint {path}: {exc.strerror or exc}') from exc
+        raise WeightError(f'cannot read checkpoint {path}: {_reason(exc)}') from exc
     with handle:
         try:
             archive = np.load(handle, allow_pickle=False)
