@@ -12,6 +12,12 @@ The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.learnin
 plus JSON metadata (command, configuration, training log, wall time, updates per second and
 the default-scenario metrics); ``--torch-output`` also saves the full agents (actors, critics,
 targets, optimisers) for resuming.
+
+Numerics are pinned (:mod:`nnftsmc_ros.learning.numerics`: torch's AVX2 kernels, MKL's
+COMPATIBLE branch, numpy's baseline loops, set before numpy and torch are loaded), so the same
+command gives the same weights bit for bit on any x86-64 CPU with AVX2;
+``--host-numerics`` lets the libraries pick their kernels by the CPU instead (how the shipped
+checkpoint was made).  The checkpoint's metadata says which numerics were in force.
 """
 
 import argparse
@@ -22,7 +28,11 @@ import os
 import sys
 import time
 
-from nnftsmc_ros.learning.compensator import save_checkpoint
+# No numpy or torch at module level: main pins their numerics before they are loaded.
+from nnftsmc_ros.learning import numerics
+
+#: The option that leaves the numerics to the host (read before the parser, which loads torch).
+HOST_NUMERICS = '--host-numerics'
 
 
 def config_to_dict(config):
@@ -175,7 +185,11 @@ def build_parser():
                    help='env ticks of the supervised warm start')
     p.add_argument('--ddpg-steps', type=int, default=d.ddpg_steps,
                    help='env ticks of DDPG training')
-    p.add_argument('--threads', type=int, default=d.threads, help='torch threads')
+    p.add_argument('--threads', type=int, default=d.threads,
+                   help='torch threads')
+    p.add_argument('--validate-every', type=int, default=d.validate_every, metavar='TICKS',
+                   help='env ticks between validations of the DDPG phase, each keeping the '
+                   'best actor (0: none, the last actor is kept)')
     p.add_argument('--noise', type=float, default=d.noise_sigma,
                    help='exploration noise std (normalised action, eq. 27)')
     p.add_argument('--bc-weight', type=float, default=d.ddpg.bc_weight,
@@ -220,6 +234,11 @@ def build_parser():
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
+    p.add_argument(HOST_NUMERICS, action='store_true',
+                   help='let torch, MKL and numpy pick their kernels by this CPU (the weights '
+                   'then differ between CPUs; the shipped checkpoint was made so) instead of '
+                   'the pinned numerics (learning/numerics.py: the same weights on any x86-64 '
+                   'CPU with AVX2)')
     p.add_argument('--quiet', action='store_true')
     return p
 
@@ -232,6 +251,9 @@ def _no_first_stage(rl, config):
 
 def main(argv=None):
     """Train, evaluate on the default scenario, write the checkpoint; return 0 on success."""
+    words = sys.argv[1:] if argv is None else list(argv)
+    if HOST_NUMERICS not in words:
+        numerics.pin_environment()  # before build_parser loads numpy and torch
     parser = build_parser()
     args = parser.parse_args(argv)
     if len(args.rl_critic_hidden) != 2:
@@ -244,6 +266,8 @@ def main(argv=None):
             check(_per_joint(values))
         except ValueError as exc:
             parser.error(f'argument {name}: {exc}')
+    if args.validate_every < 0:
+        parser.error(f'argument --validate-every: must be >= 0 ticks, got {args.validate_every}')
     # Bad paths fail now, not after the training.
     from nnftsmc_ros.arm.scenario import load_scenario
     scenario = load_scenario(args.scenario) if args.scenario else None
@@ -267,11 +291,19 @@ def main(argv=None):
     feature_squash = check_feature_squash(args.feature_squash, feature_clip, '--feature-squash')
     import torch
 
+    from nnftsmc_ros.learning.compensator import save_checkpoint
     from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
+    state = numerics.in_force()
+    state['pinned'] = numerics.is_pinned(state)
+    if not args.host_numerics and not state['pinned']:
+        print(f'train: warning: numerics not pinned ({numerics.describe(state)}; numpy or '
+              'torch was loaded before train started, or this CPU has no AVX2): the weights '
+              'may differ on another CPU', file=sys.stderr, flush=True)
     config = dataclasses.replace(
         TrainConfig(), seed=args.seed, torque_limit=limit, n_envs=args.n_envs,
         warm_steps=args.warm_steps,
         ddpg_steps=args.ddpg_steps, threads=args.threads, noise_sigma=args.noise,
+        validate_every=args.validate_every,
         critic_warmup=args.critic_warmup,
         design=dataclasses.replace(TrainConfig().design, lambda_large=args.lambda_large,
                                    feature_clip=feature_clip, feature_squash=feature_squash),
@@ -317,6 +349,7 @@ def main(argv=None):
         'timings': result.timings, 'log': result.log,
         'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
         'torch': torch.__version__,
+        'numerics': state,
     }
     weights = result.weights
     if rl is not None:
@@ -341,7 +374,8 @@ def main(argv=None):
     summary = {'output': args.output, 'wall_s': round(meta['wall_s'], 2),
                'updates': result.updates + (rl.updates if rl else 0),
                'updates_per_s': round(result.updates / max(result.wall_s, 1e-9), 1),
-               'weights_version': weights.version}
+               'weights_version': weights.version,
+               'numerics': 'pinned' if state['pinned'] else numerics.describe(state)}
     for key in ('default_scenario', 'scenario'):
         if key in meta:
             summary[key] = meta[key]
