@@ -53,6 +53,19 @@ def test_lockstep_equals_headless_on_a_trajectory_scenario(tmp_path):
         assert diff <= 1e-9, (name, diff)
 
 
+def start_nodes(procs, path, log, controller_params, sim_params):
+    """Start the controller (tde_nnftsmc) and arm_sim on ``path``, appending to ``procs``."""
+    for node, params in (('controller', ['control_law:=tde_nnftsmc'] + controller_params),
+                         ('arm_sim', sim_params)):
+        argv, env = node_command(node)
+        args = ['-p', f'scenario_file:={path}']
+        for p in params:
+            args += ['-p', p]
+        procs.append(subprocess.Popen(argv + ['--ros-args'] + args, env=ros_environment(env),
+                                      stdout=log, stderr=subprocess.STDOUT,
+                                      start_new_session=True))
+
+
 def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_path):
     """
     A trajectory stamped 1.5 s (sim time) replaces the sines over DDS as headless.
@@ -70,16 +83,7 @@ def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_
     try:
         probe = harness.add(Probe(harness.context))
         pub = probe.create_publisher(JointTrajectory, '/controller/joint_trajectory', 10)
-        for node, params in (('controller', ['control_law:=tde_nnftsmc',
-                                             f'record_file:={ctl_rec}']),
-                             ('arm_sim', [f'record_file:={sim_rec}'])):
-            argv, env = node_command(node)
-            args = ['-p', f'scenario_file:={path}']
-            for p in params:
-                args += ['-p', p]
-            procs.append(subprocess.Popen(argv + ['--ros-args'] + args,
-                                          env=ros_environment(env), stdout=log,
-                                          stderr=subprocess.STDOUT, start_new_session=True))
+        start_nodes(procs, path, log, [f'record_file:={ctl_rec}'], [f'record_file:={sim_rec}'])
         assert harness.spin_until(lambda: pub.get_subscription_count() >= 1
                                   and len(probe.states) >= 1, 60.0)
         msg = JointTrajectory()
@@ -128,16 +132,7 @@ def test_send_prints_what_it_sent_and_waits_until_the_point_is_held(tmp_path):
     log = open(tmp_path / 'nodes.log', 'wb')
     procs = []
     try:
-        for node, params in (('controller', ['control_law:=tde_nnftsmc',
-                                             'controller_state_every:=10']),
-                             ('arm_sim', [])):
-            argv, env = node_command(node)
-            args = ['-p', f'scenario_file:={path}']
-            for p in params:
-                args += ['-p', p]
-            procs.append(subprocess.Popen(argv + ['--ros-args'] + args,
-                                          env=ros_environment(env), stdout=log,
-                                          stderr=subprocess.STDOUT, start_new_session=True))
+        start_nodes(procs, path, log, ['controller_state_every:=10'], [])
         done = send(['-p', '0.4,-0.3', '-t', '0.5', '--wait', '0.01', '--timeout', '90'])
         assert done.returncode == 0, (done.stdout, done.stderr,
                                       (tmp_path / 'nodes.log').read_text())
