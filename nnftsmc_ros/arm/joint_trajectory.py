@@ -417,6 +417,48 @@ class TrajectoryFollower:
         return 'aborted' if self.aborted else 'holding'
 
 
+#: The keys of a point in the YAML form (scenario files, ``nnftsmc send --file``).
+POINT_KEYS = ('positions', 'velocities', 'accelerations', 'time_from_start')
+
+
+def parse_points(data, default_names, field='trajectory'):
+    """
+    Return (joint names, points) of the YAML form, for :func:`validate`.
+
+    ``data``: {``joint_names``: [...] (optional, default ``default_names``), ``points``:
+    [{``positions``, ``velocities``, ``accelerations`` (lists, the last two optional),
+    ``time_from_start``}]}.  Raises ValueError naming the field (``field.points[1]: ...``).
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f'{field}: expected a mapping, got {type(data).__name__}')
+    unknown = sorted(str(k) for k in set(data) - {'joint_names', 'points'})
+    if unknown:
+        raise ValueError(f'{field}: unknown keys {unknown}')
+    names = data.get('joint_names', list(default_names))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f'{field}.joint_names: expected a list of names')
+    if 'points' not in data:
+        raise ValueError(f'{field}.points: missing')
+    if not isinstance(data['points'], list):
+        raise ValueError(f'{field}.points: expected a list')
+    points = []
+    for i, point in enumerate(data['points']):
+        where = f'{field}.points[{i}]'
+        if not isinstance(point, dict):
+            raise ValueError(f'{where}: expected a mapping')
+        unknown = sorted(str(k) for k in set(point) - set(POINT_KEYS))
+        if unknown:
+            raise ValueError(f'{where}: unknown keys {unknown}')
+        for key in POINT_KEYS[:3]:
+            if not isinstance(point.get(key, []), list):
+                raise ValueError(f'{where}.{key}: expected a list')
+        if 'time_from_start' not in point:
+            raise ValueError(f'{where}.time_from_start: missing')
+        points.append(tuple(point.get(key, []) for key in POINT_KEYS[:3])
+                      + (point['time_from_start'],))
+    return names, points
+
+
 def trajectory_reference(goal, start_state, start=0.0):
     """Return a scenario reference: ``goal`` from ``start_state`` at ``start`` (s)."""
     return SplineReference(Spline(goal, start, start_state))

@@ -43,7 +43,8 @@ import math
 import yaml
 
 from .dynamics import ArmParameters
-from .joint_trajectory import JointLimits, trajectory_reference, TrajectoryRefused, validate
+from .joint_trajectory import (JointLimits, parse_points, trajectory_reference,
+                               TrajectoryRefused, validate)
 from .limits import DEFAULT_TORQUE_LIMIT, MAX_POSITION, MAX_VELOCITY, parse_torque_limit
 from .trajectory import JointReference, MultiSineReference, Sine
 from ..names import JOINT_NAMES
@@ -189,35 +190,15 @@ def _sines(ref):
 
 def _trajectory(data, position, velocity):
     """Return the reference of a ``trajectory:`` (JTC-style points from the initial state)."""
-    data = _mapping(data, 'trajectory')
-    unknown = set(data) - {'joint_names', 'points'}
-    if unknown:
-        raise ScenarioError(f'trajectory: unknown keys {_keys(unknown)}')
     joints = JOINT_NAMES[:len(position)]
-    names = data.get('joint_names', list(joints))
-    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-        raise ScenarioError(f'trajectory.joint_names: expected a list of names, got '
-                            f'{_short(names)}')
-    points = _required(data, 'points', 'trajectory.')
-    if not isinstance(points, list):
-        raise ScenarioError(f'trajectory.points: expected a list, got {_short(points)}')
-    rows = []
-    for i, point in enumerate(points):
-        field = f'trajectory.points[{i}]'
-        point = _mapping(point, field)
-        unknown = set(point) - {'positions', 'velocities', 'accelerations', 'time_from_start'}
-        if unknown:
-            raise ScenarioError(f'{field}: unknown keys {_keys(unknown)}')
-        arrays = [point.get(key, []) for key in ('positions', 'velocities', 'accelerations')]
-        for key, values in zip(('positions', 'velocities', 'accelerations'), arrays):
-            if not isinstance(values, list):
-                raise ScenarioError(f'{field}.{key}: expected a list, got {_short(values)}')
-        rows.append((*arrays, _required(point, 'time_from_start', field + '.')))
     limits = JointLimits.uniform(len(joints), MAX_POSITION, MAX_VELOCITY)
     try:
+        names, rows = parse_points(data, joints)
         goal = validate(joints, names, rows, limits)
     except TrajectoryRefused as exc:
         raise ScenarioError(f'trajectory: {exc.text}') from None
+    except ValueError as exc:
+        raise ScenarioError(_cut(exc, 200)) from None
     zero = (0.0,) * len(position)
     return trajectory_reference(goal, (position, velocity, zero))
 

@@ -27,7 +27,7 @@ from typing import List, Optional
 import yaml
 
 from .topics import RosSession, signals_raise, split_ros_args, ToolError
-from ..arm.joint_trajectory import TrajectoryRefused, validate
+from ..arm.joint_trajectory import parse_points, TrajectoryRefused, validate
 from ..names import CONTROLLER_STATE_TRAJECTORY_TOPIC, JOINT_NAMES, JOINT_TRAJECTORY_TOPIC
 
 #: s: the time of the first point when ``--times`` is not given, then one more per point.
@@ -56,7 +56,7 @@ def points_from_args(ns):
     for what, rows in (('--velocities', velocities), ('--accelerations', accelerations)):
         if len(rows) != n:
             raise ToolError(f'{what}: given {len(rows)} times for {n} points')
-    names = ns.joints.split(',') if ns.joints else list(JOINT_NAMES[:len(positions[0])])
+    names = ns.joints.split(',') if ns.joints else list(JOINT_NAMES)
     return names, list(zip(positions, velocities, accelerations, times))
 
 
@@ -67,23 +67,13 @@ def points_from_file(path, joints=None):
             data = yaml.safe_load(f)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ToolError(f'{path}: {" ".join(str(exc).split())}') from None
-    if isinstance(data, dict) and 'trajectory' in data:
+    if isinstance(data, dict) and 'trajectory' in data:  # a scenario file
         data = data['trajectory']
-    if not isinstance(data, dict) or not isinstance(data.get('points'), list):
-        raise ToolError(f'{path}: expected a mapping with a list of points')
-    points = []
-    for i, point in enumerate(data['points']):
-        if not isinstance(point, dict) or 'positions' not in point \
-                or 'time_from_start' not in point:
-            raise ToolError(f'{path}: points[{i}] needs positions and time_from_start')
-        rows = [point.get(key) or [] for key in ('positions', 'velocities', 'accelerations')]
-        if not all(isinstance(r, list) for r in rows):
-            raise ToolError(f'{path}: points[{i}]: positions, velocities, accelerations '
-                            'must be lists')
-        points.append((*rows, point['time_from_start']))
-    names = joints.split(',') if joints else data.get('joint_names') or list(
-        JOINT_NAMES[:len(points[0][0]) if points else 2])
-    return [str(n) for n in names], points
+    try:
+        names, points = parse_points(data, JOINT_NAMES, 'points file')
+    except ValueError as exc:
+        raise ToolError(f'{path}: {exc}') from None
+    return (joints.split(',') if joints else names), points
 
 
 def build_message(names, points):
