@@ -76,10 +76,8 @@ controller:
       epsilon: 0.0
       switching_boundary: 0.0
       e2_boundary: 0.05
-      kv1: 400.0
-      kv2: 200.0
+      kv: [400.0, 200.0]        # N m s/rad per joint (a number: every joint)
       lambda_small: 25.0
       lambda_large: 1.5
       e_corner: 0.01
-      a_max1: 400.0
-      a_max2: 200.0
+      a_max: [400.0, 200.0]     # N m per joint (a number: every joint)

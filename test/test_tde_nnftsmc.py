@@ -26,7 +26,7 @@ def test_registered_after_the_paper_laws():
     law = make_law('tde_nnftsmc', NominalModel.from_params(ArmParameters()), 0.001)
     assert law.name == 'tde_nnftsmc'
     with pytest.raises(ValueError):
-        validate_gains('tde_nnftsmc', {'a_max1': 0.0})
+        validate_gains('tde_nnftsmc', {'a_max': [400.0, 0.0]})
     with pytest.raises(ValueError):
         validate_gains('tde_nnftsmc', {'e_corner': -1.0})
 
@@ -94,7 +94,7 @@ def test_reaching_term_matches_the_compensator_design():
     want = needed_compensation(5.0, e1, e2, 400.0, design, ARRAY_OPS)
     g = validate_gains('tde_nnftsmc')
     ls, ll, ec = g['lambda_small'], g['lambda_large'], g['e_corner']
-    got = 5.0 - g['kv1'] * (e2 + ll * e1 + (ls - ll) * ec * np.tanh(e1 / ec))
+    got = 5.0 - g['kv'][0] * (e2 + ll * e1 + (ls - ll) * ec * np.tanh(e1 / ec))
     assert np.allclose(got, want)
 
 

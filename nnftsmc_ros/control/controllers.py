@@ -1,17 +1,34 @@
 """
-The five control laws compared by the paper: TSMC, NTSMC, RBF-SMC, NNFTSMC, DDPG-NNFTSMC.
+The six control laws: TSMC, NTSMC, RBF-SMC, NNFTSMC, DDPG-NNFTSMC, TDE-NNFTSMC, for n joints.
 
 One interface for all (:class:`ControlLaw`)::
 
     law = make_law('nnftsmc', nominal, dt)
-    tau1, tau2 = law.compute(t, q, dq, qd, dqd, ddqd)   # N m
-    law.s, law.diagnostics()                             # sliding variable and the rest
+    tau = law.compute(t, q, dq, qd, dqd, ddqd)   # tuple of n torques, N m
+    law.s, law.diagnostics()                     # sliding variables (n) and the rest
 
-Errors follow eq. 4-5: e1 = q - q_d (rad), e2 = dq - dq_d (rad/s).  Every law uses only the
-nominal model M~, C~ dq (eq. 2); gravity, friction, disturbance and model error are the
-lumped uncertainty D (eq. 3).  The per-joint arithmetic is written with an ``ops``
-namespace (see :mod:`.dynamics`) so that the same kernel runs on floats (one arm, per tick)
-and on numpy arrays (many arms, training).
+Errors follow eq. 4-5: e1 = q - q_d (rad), e2 = dq - dq_d (rad/s), per joint.  Every law
+uses only the nominal model (eq. 2): its sliding surfaces and reaching terms are per joint
+(elementwise), and the joints are coupled only through the nominal inverse dynamics
+
+    tau = bias~(q, dq) + M~(q) v - kd s   (+ the law's own per-joint terms),
+
+v the law's per-joint acceleration command.  ``nominal`` is either a
+:class:`~nnftsmc_ros.arm.robot_model.RobotModel` (any arm: ``mass_matrix``, ``bias``; for
+URDF arms bias~ = C0 dq + G0) or the paper arm's closed-form :class:`.dynamics.NominalModel`
+(``terms``: M~ and C~ dq of eq. 28-29, bias~ = C~ dq, gravity left in D).  The closed form is
+the paper arm's specialised fast path (:func:`model_torque`, kept because its measured
+ticks/s are needed, doc/n_joints.md); both give the same torque to rounding.
+
+The per-joint arithmetic (:func:`tsmc_joint`, :func:`ntsmc_joint`, :func:`rbf_joint`,
+:func:`nnftsmc_joint`) is written once with an ``ops`` namespace (see :mod:`.dynamics`): it
+runs on floats (one arm per tick, a loop over the joints) and on numpy arrays (many arms at
+once, :func:`nnftsmc_batch` and :func:`nnftsmc_arrays`).
+
+Gains: every gain is one number (all joints) or a list of n numbers (one per joint;
+:func:`validate_gains`), except the RBF network's structure (:data:`SHARED_GAINS`).  Defaults:
+:data:`DEFAULT_GAINS` for the paper's arm, :data:`ROBOT_GAINS` on top for the URDF arms
+(:func:`default_gains`).
 
 Table 3 readings (the extracted table lists more symbols than values; see the README's
 "Deviations from the paper"):
@@ -26,25 +43,41 @@ Table 3 readings (the extracted table lists more symbols than values; see the RE
   p/q = gamma = 1.1, switching gain epsilon = 22/11 = 2 rad/s^2, kd = phi = 160; alpha,
   delta and mu have no counterpart.
 - RBF-SMC: Liu's adaptive RBF sliding mode controller (s = e2 + Lambda e1, Gaussian RBF
-  network f^ = W^T h(x) over x = [e1, e2, q_d, dq_d, ddq_d], adaptive law dW/dt = -Gamma h s^T,
-  robust term): Lambda = epsilon = 5, Gamma = mu = 10, robust gain = phi = 0.1, with Liu's
-  7 nodes, centres in [-1.5, 1.5] and width 10, and Kv = 50 N m s/rad (not in Table 3).
+  network f^ = W^T h(x) over x = [e1, e2, q_d, dq_d, ddq_d] (5 n inputs), adaptive law
+  dW/dt = -Gamma h s^T, robust term): Lambda = epsilon = 5, Gamma = mu = 10, robust gain =
+  phi = 0.1, with Liu's 7 nodes, centres in [-1.5, 1.5] and width 10, and Kv = 50 N m s/rad
+  (not in Table 3).
 """
 
 import math
+from operator import add, mul, sub
 import time
 
 import numpy as np
 
 from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
-from ..arm.limits import clamp_torque, parse_torque_limit
+from ..arm.limits import parse_torque_limit
+from ..learning.compensator import tde_estimate, tde_estimate_joints
 
 LAW_NAMES = ('tsmc', 'ntsmc', 'rbf_smc', 'nnftsmc', 'ddpg_nnftsmc', 'tde_nnftsmc')
 
-#: Layout of the signal vector handed to a DDPG-NNFTSMC compensator each tick.
-SIGNAL_NAMES = ('q1', 'q2', 'dq1', 'dq2', 'qd1', 'qd2', 'dqd1', 'dqd2', 'ddqd1', 'ddqd2',
-                'e1_1', 'e1_2', 'e2_1', 'e2_2', 's1', 's2', 'tau_prev1', 'tau_prev2',
-                'tau_base1', 'tau_base2')
+#: The blocks of the signal vector handed to a DDPG-NNFTSMC compensator each tick, in order;
+#: each block holds one value per joint (:func:`signal_names`).
+SIGNAL_BLOCKS = ('q', 'dq', 'qd', 'dqd', 'ddqd', 'e1_', 'e2_', 's', 'tau_prev', 'tau_base')
+
+
+def signal_names(n):
+    """
+    Return the names of the signal vector of an n-joint arm: 10 blocks of n (joints 1..n).
+
+    For n = 2 this is the paper arm's layout ``q1, q2, dq1, dq2, ..., tau_base2``
+    (:data:`SIGNAL_NAMES`, which the shipped checkpoint's compensator reads).
+    """
+    return tuple(f'{block}{j + 1}' for block in SIGNAL_BLOCKS for j in range(n))
+
+
+#: Layout of the signal vector of the paper's two-joint arm.
+SIGNAL_NAMES = signal_names(2)
 
 #: Default gains per law (config/controller.yaml mirrors these; a test checks it).
 DEFAULT_GAINS = {
@@ -103,49 +136,115 @@ GAIN_SUM_BOUNDS = {'nnftsmc': ((('Lambda', 'epsilon'), 252.0),),
                    'ddpg_nnftsmc': ((('Lambda', 'epsilon'), 250.0),)}
 
 
-def validate_gains(law, gains=None, bounds=None):
+#: Gains that describe the RBF network as a whole: one number, never a list per joint.
+SHARED_GAINS = ('nodes', 'center_range', 'width')
+
+
+def _is_list(value):
+    """Return whether a gain value is a per-joint list (list, tuple, array; not a string)."""
+    return (not isinstance(value, (str, bytes, dict)) and hasattr(value, '__len__')
+            and hasattr(value, '__iter__'))
+
+
+def _check_gain(law, label, key, value, upper):
+    """Return one gain value as a float, or raise ValueError naming ``law.label``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f'{law}.{label} must be a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{law}.{label} must be finite, got {value!r}')
+    low, inclusive, high = _RULES[key]
+    if value < low or (value == low and not inclusive) or (high is not None and value >= high):
+        bound = f'{"[" if inclusive else "("}{low}, {high if high is not None else "inf"})'
+        raise ValueError(f'{law}.{label} = {value} is outside {bound}')
+    lo, hi = upper.get(key, (None, None))
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ValueError(f'{law}.{label} = {value:g} is outside '
+                         f'[{lo if lo is not None else 0:g}, '
+                         f'{hi if hi is not None else math.inf:g}], the range measured to '
+                         'keep the loop stable (doc/ros_graph.md, "Gain bounds")')
+    if key == 'nodes' and value != math.floor(value):
+        raise ValueError(f'{law}.{label} must be a whole number, got {value!r}')
+    return value
+
+
+def _check_length(law, key, values, n):
+    """Raise a one-line ValueError unless a per-joint list has n entries (n None: any > 0)."""
+    if (n is not None and len(values) != n) or not values:
+        want = f'{n}' if n is not None else 'one or more'
+        raise ValueError(f'{law}.{key}: expected one number or a list of {want} numbers (one '
+                         f'per joint), got {len(values)}')
+
+
+def validate_gains(law, gains=None, bounds=None, n=None, defaults=None):
     """
     Return the law's full gain dict with ``gains`` applied, or raise ValueError.
 
-    Unknown laws or keys, non-numbers, non-finite values and values outside the law's
-    admissible range (e.g. 1 < eta < 2 for eq. 11) are refused with the reason, and so are
-    values outside the stability bounds ``bounds`` ({gain: (lowest, highest)}, default
-    :data:`GAIN_BOUNDS` ``[law]`` and :data:`GAIN_SUM_BOUNDS`; e.g. ``nnftsmc.kd`` <= 1000,
-    ``rbf_smc.nodes`` <= 200).  ``nodes`` must be a whole number.
+    Each gain is one number (every joint) or a list of ``n`` numbers (one per joint; n None:
+    any length, checked when the law is built), except :data:`SHARED_GAINS`.  Unknown laws or
+    keys, non-numbers, non-finite values and values outside the law's admissible range (e.g.
+    1 < eta < 2 for eq. 11) are refused with the reason, per joint, and so are values outside
+    the stability bounds ``bounds`` ({gain: (lowest, highest)}, default :data:`GAIN_BOUNDS`
+    ``[law]`` and :data:`GAIN_SUM_BOUNDS`, per joint; e.g. ``nnftsmc.kd`` <= 1000,
+    ``rbf_smc.nodes`` <= 200), and a list whose length is not n.  ``nodes`` must be a whole
+    number.  ``defaults``: the law's defaults (default :data:`DEFAULT_GAINS` ``[law]``, the
+    paper arm's; :func:`default_gains` for another arm).  Lists come back as lists of floats.
     """
     upper = GAIN_BOUNDS.get(law, {}) if bounds is None else bounds
     if law not in DEFAULT_GAINS:
         raise ValueError(f'unknown control law {law!r}; expected one of {", ".join(LAW_NAMES)}')
-    merged = dict(DEFAULT_GAINS[law])
+    merged = dict(DEFAULT_GAINS[law] if defaults is None else defaults)
     for key, value in (gains or {}).items():
         if key not in merged:
             raise ValueError(f'{law} has no gain {key!r}; known: {", ".join(sorted(merged))}')
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'{law}.{key} must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            raise ValueError(f'{law}.{key} must be finite, got {value!r}')
-        low, inclusive, high = _RULES[key]
-        if value < low or (value == low and not inclusive) or (high is not None
-                                                               and value >= high):
-            bound = f'{"[" if inclusive else "("}{low}, {high if high is not None else "inf"})'
-            raise ValueError(f'{law}.{key} = {value} is outside {bound}')
-        lo, hi = upper.get(key, (None, None))
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ValueError(f'{law}.{key} = {value:g} is outside '
-                             f'[{lo if lo is not None else 0:g}, '
-                             f'{hi if hi is not None else math.inf:g}], the range measured to '
-                             'keep the loop stable (doc/ros_graph.md, "Gain bounds")')
-        if key == 'nodes' and value != math.floor(value):
-            raise ValueError(f'{law}.{key} must be a whole number, got {value!r}')
-        merged[key] = value
+        if not _is_list(value):
+            merged[key] = _check_gain(law, key, key, value, upper)
+            continue
+        if key in SHARED_GAINS:
+            raise ValueError(f'{law}.{key} is one number for all joints, got a list {value!r}')
+        values = list(value)
+        _check_length(law, key, values, n)
+        merged[key] = [_check_gain(law, f'{key}[{j}]', key, v, upper)
+                       for j, v in enumerate(values)]
+    lengths = {}
+    for key, value in merged.items():
+        if _is_list(value):
+            _check_length(law, key, list(value), n)
+            lengths[key] = len(value)
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f'{law}: per-joint gain lists of different lengths '
+                         f'{dict(sorted(lengths.items()))}')
     for keys, most in (GAIN_SUM_BOUNDS.get(law, ()) if bounds is None else ()):
-        total = sum(merged[k] for k in keys)
-        if total > most:
-            raise ValueError(f'{law}: {" + ".join(keys)} = {total:g} is above {most:g}, the '
-                             'range measured to keep the loop stable (doc/ros_graph.md)')
+        width = max((len(merged[k]) for k in keys if _is_list(merged[k])), default=0)
+        for j in range(max(width, 1)):
+            total = sum(merged[k][j] if _is_list(merged[k]) else merged[k] for k in keys)
+            if total > most:
+                where = f' (joint {j + 1})' if width else ''
+                raise ValueError(f'{law}: {" + ".join(keys)} = {total:g}{where} is above '
+                                 f'{most:g}, the range measured to keep the loop stable '
+                                 '(doc/ros_graph.md)')
     if law == 'rbf_smc':
         merged['nodes'] = int(merged['nodes'])
+    return merged
+
+
+def joint_gains(gains, n):
+    """Return a validated gain dict as n dicts of floats, one per joint (lists split)."""
+    return [{key: (value[j] if _is_list(value) else value) for key, value in gains.items()}
+            for j in range(n)]
+
+
+def default_gains(law, robot=None):
+    """
+    Return the default gains of ``law`` on the arm named ``robot`` (None: the paper's arm).
+
+    :data:`DEFAULT_GAINS` with the arm's :data:`ROBOT_GAINS` entry on top; a URDF arm
+    without an entry of its own gets the ``'urdf'`` entry (the defaults chosen for UR5 and
+    Panda together, doc/n_joints.md).
+    """
+    merged = dict(DEFAULT_GAINS[law])
+    if robot is not None and robot != 'paper_arm':
+        merged.update(ROBOT_GAINS.get(robot, ROBOT_GAINS['urdf']).get(law, {}))
     return merged
 
 
@@ -182,35 +281,159 @@ def sat(x, phi, ops=SCALAR_OPS):
     return ops.maximum(-1.0, ops.minimum(1.0, x / phi))
 
 
-def nnftsmc_kernel(g, nominal, q2, dq1, dq2, e11, e12, e21, e22, ddqd1, ddqd2,
-                   ops=SCALAR_OPS):
-    """
-    Return (tau1, tau2, s1, s2) of the NNFTSMC law (eq. 11, corrected eq. 12).
+# --- Per-joint kernels: floats (one joint of one arm) or arrays (one joint of many arms). ---
 
-    s   = e1 + (1/alpha) sig(e1)^gamma + (1/beta) sig(e2)^eta                      (eq. 11)
-    tau = C~ dq + M~ [ddq_d - (beta/eta) sig(e2)^(2-eta) (1 + (gamma/alpha)|e1|^(gamma-1))
-                      - (Lambda + epsilon) sgn(s)] - kd s                             (eq. 12)
+def tsmc_joint(g, e1, e2, ddqd, ops=SCALAR_OPS):
+    """
+    Return (s, v) of TSMC for one joint: s = e2 + beta sig(e1)^(q/p) and the command.
+
+    v = ddq_d - beta (q/p) max(|e1|, e1_floor)^(q/p-1) e2 - K sgn(s), rad/s^2.
+    """
+    beta, r = g['beta'], g['q_over_p']
+    s = e2 + beta * sig(e1, r, ops)
+    v = (ddqd - beta * r * ops.maximum(abs(e1), g['e1_floor']) ** (r - 1.0) * e2
+         - g['switching_gain'] * ops.sgn(s))
+    return s, v
+
+
+def ntsmc_joint(g, e1, e2, ddqd, ops=SCALAR_OPS):
+    """
+    Return (s, v) of NTSMC for one joint: s = e1 + (1/beta) sig(e2)^(p/q) (eq. 10).
+
+    v = ddq_d - beta (q/p) sig(e2)^(2-p/q) - K sgn(s), rad/s^2.
+    """
+    beta, r = g['beta'], g['p_over_q']
+    s = e1 + sig(e2, r, ops) / beta
+    v = ddqd - (beta / r) * sig(e2, 2.0 - r, ops) - g['switching_gain'] * ops.sgn(s)
+    return s, v
+
+
+def rbf_joint(g, e1, e2, ddqd, ops=SCALAR_OPS):
+    """Return (s, v) of RBF-SMC for one joint: s = e2 + Lambda e1, v = ddq_d - Lambda e2."""
+    lam = g['lambda']
+    return e2 + lam * e1, ddqd - lam * e2
+
+
+def nnftsmc_joint(g, e1, e2, ddqd, ops=SCALAR_OPS):
+    """
+    Return (s, v) of NNFTSMC for one joint (eq. 11, corrected eq. 12).
+
+    s = e1 + (1/alpha) sig(e1)^gamma + (1/beta) sig(e2)^eta                         (eq. 11)
+    v = ddq_d - (beta/eta) sig(e2)^(2-eta) (1 + (gamma/alpha)|e1|^(gamma-1))
+        - (Lambda + epsilon) sgn(s)                                                   (eq. 12)
 
     without the printed stand-alone (gamma/alpha) sig(e1)^(gamma-1) term, which eq. 13 does
-    not use.  Optional deviations: ``switching_boundary`` replaces sgn(s) by sat(s/phi), and
-    ``e2_boundary`` puts a linear boundary layer on sig(e2)^(2-eta).  Torque in N m.
+    not use; the torque is then bias~ + M~ v - kd s.  Optional deviations:
+    ``switching_boundary`` replaces sgn(s) by sat(s/phi), and ``e2_boundary`` puts a linear
+    boundary layer on sig(e2)^(2-eta).
     """
     alpha, beta, gamma, eta = g['alpha'], g['beta'], g['gamma'], g['eta']
     k_sw = g['Lambda'] + g['epsilon']
-    phi_s, phi_e = g['switching_boundary'], g['e2_boundary']
-    s1 = e11 + sig(e11, gamma, ops) / alpha + sig(e21, eta, ops) / beta
-    s2 = e12 + sig(e12, gamma, ops) / alpha + sig(e22, eta, ops) / beta
-    ga = gamma / alpha
-    v1 = ddqd1 - (beta / eta) * sig_bl(e21, 2.0 - eta, phi_e, ops) * (
-        1.0 + ga * abs(e11) ** (gamma - 1.0))
-    v2 = ddqd2 - (beta / eta) * sig_bl(e22, 2.0 - eta, phi_e, ops) * (
-        1.0 + ga * abs(e12) ** (gamma - 1.0))
+    s = e1 + sig(e1, gamma, ops) / alpha + sig(e2, eta, ops) / beta
+    v = ddqd - (beta / eta) * sig_bl(e2, 2.0 - eta, g['e2_boundary'], ops) * (
+        1.0 + (gamma / alpha) * abs(e1) ** (gamma - 1.0))
     if k_sw > 0.0:
-        v1 = v1 - k_sw * sat(s1, phi_s, ops)
-        v2 = v2 - k_sw * sat(s2, phi_s, ops)
+        v = v - k_sw * sat(s, g['switching_boundary'], ops)
+    return s, v
+
+
+# --- The coupling through the nominal model (eq. 2). ---
+
+def coupling(nominal):
+    """
+    Return f(q, dq, v) = bias~(q, dq) + M~(q) v per joint, N m (a tuple of n floats).
+
+    ``nominal`` with ``terms`` is the paper arm's closed form (eq. 28-29, the specialised
+    fast path: plain float arithmetic, no numpy); otherwise a
+    :class:`~nnftsmc_ros.arm.robot_model.RobotModel` (``mass_matrix``, ``bias``).
+    """
+    terms = getattr(nominal, 'terms', None)
+    if terms is not None:
+        def closed_form(q, dq, v):
+            m11, m12, m22, cd1, cd2 = terms(q[1], dq[0], dq[1])
+            return cd1 + m11 * v[0] + m12 * v[1], cd2 + m12 * v[0] + m22 * v[1]
+        return closed_form
+    mass, bias, asarray = nominal.mass_matrix, nominal.bias, np.asarray
+
+    def general(q, dq, v):
+        q = asarray(q, dtype=float)
+        return tuple((bias(q, asarray(dq, dtype=float)) + mass(q) @ asarray(v, dtype=float))
+                     .tolist())
+    return general
+
+
+def model_torque(nominal, q, dq, v):
+    """Return bias~(q, dq) + M~(q) v per joint, N m (:func:`coupling`)."""
+    return coupling(nominal)(q, dq, v)
+
+
+def model_joints(nominal):
+    """Return the number of joints of a nominal model (the paper's closed form: 2)."""
+    return int(getattr(nominal, 'n', 2))
+
+
+def model_name(nominal):
+    """Return the arm's name of a nominal model ('paper_arm' for the closed form)."""
+    return getattr(nominal, 'name', 'paper_arm')
+
+
+def nnftsmc_kernel(g, nominal, q2, dq1, dq2, e11, e12, e21, e22, ddqd1, ddqd2,
+                   ops=SCALAR_OPS):
+    """
+    Return (tau1, tau2, s1, s2) of the NNFTSMC law on the paper's arm (closed form, eq. 28-29).
+
+    :func:`nnftsmc_joint` per joint, coupled by the closed-form M~, C~ dq; floats or arrays
+    of many arms (``ops``); ``g`` holds numbers (a list gain: :func:`joint_gains` first).
+    """
+    s1, v1 = nnftsmc_joint(g, e11, e21, ddqd1, ops)
+    s2, v2 = nnftsmc_joint(g, e12, e22, ddqd2, ops)
     m11, m12, m22, cd1, cd2 = nominal.terms(q2, dq1, dq2, ops)
     kd = g['kd']
     return (cd1 + m11 * v1 + m12 * v2 - kd * s1, cd2 + m12 * v1 + m22 * v2 - kd * s2, s1, s2)
+
+
+def nnftsmc_arrays(gains, mass, bias, e1, e2, ddqd):
+    """
+    Return (tau, s) of NNFTSMC for arrays (..., n): one arm or a batch of arms, any n.
+
+    ``mass`` (..., n, n) and ``bias`` (..., n) are M~(q) and bias~(q, dq) of each arm (eq. 2),
+    ``e1``, ``e2``, ``ddqd`` the errors (eq. 4-5) and the reference acceleration; ``gains`` a
+    validated gain dict (numbers or lists of n).  tau = bias + M v - kd s, N m.
+    """
+    e1, e2, ddqd = (np.asarray(a, dtype=float) for a in (e1, e2, ddqd))
+    n = e1.shape[-1]
+    per_joint = joint_gains(gains, n)
+    s = np.empty_like(e1)
+    v = np.empty_like(e1)
+    for j, g in enumerate(per_joint):
+        s[..., j], v[..., j] = nnftsmc_joint(g, e1[..., j], e2[..., j], ddqd[..., j], ARRAY_OPS)
+    kd = np.array([g['kd'] for g in per_joint])
+    tau = np.asarray(bias) + np.einsum('...ij,...j->...i', np.asarray(mass), v) - kd * s
+    return tau, s
+
+
+def clamp_joints(tau, limit):
+    """Return the torques (a tuple) clamped to +/- limit per joint (limit None: unchanged)."""
+    if limit is None:
+        return tuple(map(float, tau))
+    return tuple(map(min, map(max, map(float, tau), [-lim for lim in limit]), limit))
+
+
+def parse_joint_limit(value, n, field='torque_limit'):
+    """
+    Return a torque limit per joint (a tuple of n floats, N m) or None (no limit).
+
+    A number (all joints) or a list of n; the bounds of :func:`.limits.parse_torque_limit`.
+    """
+    if value is None:
+        return None
+    if _is_list(value):
+        values = [float(v) if isinstance(v, np.floating) else v for v in value]
+        if len(values) != n:
+            raise ValueError(f'{field}: expected a number or a list of {n} numbers (one per '
+                             f'joint), got {len(values)}')
+        return tuple(parse_torque_limit(v, f'{field}[{j}]')[0] for j, v in enumerate(values))
+    return parse_torque_limit(value, field)[:1] * n
 
 
 class ControlLaw:
@@ -219,36 +442,83 @@ class ControlLaw:
 
     Parameters
     ----------
-    nominal : NominalModel
-        M~, C~ from rho^ (eq. 2).
+    nominal : RobotModel or NominalModel
+        The nominal model (eq. 2): M~, bias~ of any arm, or the paper arm's closed form.
     dt : float
         Control period, s (used by adaptive laws).
     gains : dict or None
-        Overrides of :data:`DEFAULT_GAINS`; validated by :func:`validate_gains`.
+        Overrides of the arm's defaults (:func:`default_gains`); each a number or a list of
+        n, validated by :func:`validate_gains`.
 
+    The arrays in and out (q, dq, references, torques, ``s``) have one entry per joint, in
+    the model's joint order.  Subclasses give :attr:`joint_law` (s, v of one joint) and add
+    their own terms in :meth:`compute`.
     """
 
     name = ''
-    #: Per-joint torque limit of the plant that the law assumes, N m (None: unknown, no
-    #: limit); set by :func:`make_law`.  Laws with a time-delay estimate use it (see
-    #: :class:`AppliedTorque`).
-    torque_limit = None
+    joint_law = None
+    _torque_limit = _neg_limit = None
+
+    @property
+    def torque_limit(self):
+        """
+        The plant's torque limit per joint that the law assumes (a tuple, N m) or None.
+
+        None: unknown, no limit; set by :func:`make_law`.  Laws with a time-delay estimate
+        use it (see :class:`AppliedTorque`).
+        """
+        return self._torque_limit
+
+    @torque_limit.setter
+    def torque_limit(self, value):
+        self._torque_limit = parse_joint_limit(value, self.n)
+        self._neg_limit = None if value is None else tuple(-v for v in self._torque_limit)
 
     def __init__(self, nominal, dt, gains=None):
         """Validate the gains and reset the law's state."""
         self.nominal = nominal
+        self.n = model_joints(nominal)
+        self._couple = coupling(nominal)
+        self._closed_form = getattr(nominal, 'terms', None) is not None
         self.dt = float(dt)
-        self.gains = validate_gains(self.name, gains)
-        self.s = (0.0, 0.0)
+        self.defaults = default_gains(self.name, model_name(nominal))
+        self.gains = gains
         self.reset()
+
+    @property
+    def gains(self):
+        """The full gain dict (numbers or lists of n); assigning one validates it."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, value):
+        self._gains = validate_gains(self.name, value, n=self.n, defaults=self.defaults)
+        self._joint = joint_gains(self._gains, self.n)
+        self._kd = tuple(g.get('kd', 0.0) for g in self._joint)
 
     def reset(self):
         """Forget any internal state (adaptive weights, previous torque)."""
-        self.s = (0.0, 0.0)
+        self.s = (0.0,) * self.n
+
+    def surfaces(self, q, dq, qd, dqd, ddqd):
+        """Return (e1, e2, s, v) per joint (lists of floats) from :attr:`joint_law`."""
+        law = type(self).joint_law
+        e1, e2, s, v = [], [], [], []
+        for j, g in enumerate(self._joint):
+            a, b = q[j] - qd[j], dq[j] - dqd[j]
+            s_j, v_j = law(g, a, b, ddqd[j])
+            e1.append(a)
+            e2.append(b)
+            s.append(s_j)
+            v.append(v_j)
+        return e1, e2, tuple(s), v
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return (tau1, tau2), N m, for the state (q, dq) and the reference at time t."""
-        raise NotImplementedError
+        """Return the torque per joint (a tuple, N m): bias~ + M~ v - kd s."""
+        _, _, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+        self.s = s
+        u = self._couple(q, dq, v)
+        return tuple(map(sub, u, map(mul, self._kd, s)))
 
     def diagnostics(self):
         """Return a dict of the law's last internal signals (at least ``s``)."""
@@ -259,99 +529,83 @@ class TSMC(ControlLaw):
     """
     Terminal sliding mode control (Man, Paplinski & Wu 1994; the paper's ref. 5).
 
-    s = e2 + beta sig(e1)^(q/p), 0 < q/p < 1;  ds/dt = de2 + beta (q/p)|e1|^(q/p-1) e2, so
-    tau = C~ dq + M~ [ddq_d - beta (q/p) |e1|^(q/p-1) e2 - K sgn(s)] - kd s.
-    The factor |e1|^(q/p-1) is TSMC's singularity at e1 = 0: |e1| is floored at ``e1_floor``.
+    Per joint s = e2 + beta sig(e1)^(q/p), 0 < q/p < 1;  ds/dt = de2 + beta (q/p)|e1|^(q/p-1)
+    e2, so tau = bias~ + M~ [ddq_d - beta (q/p) |e1|^(q/p-1) e2 - K sgn(s)] - kd s
+    (:func:`tsmc_joint`).  The factor |e1|^(q/p-1) is TSMC's singularity at e1 = 0: |e1| is
+    floored at ``e1_floor``.
     """
 
     name = 'tsmc'
-
-    def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return the TSMC torque, N m."""
-        g = self.gains
-        beta, r, k, kd, floor = (g['beta'], g['q_over_p'], g['switching_gain'], g['kd'],
-                                 g['e1_floor'])
-        e11, e12 = q[0] - qd[0], q[1] - qd[1]
-        e21, e22 = dq[0] - dqd[0], dq[1] - dqd[1]
-        s1 = e21 + beta * sig(e11, r)
-        s2 = e22 + beta * sig(e12, r)
-        v1 = ddqd[0] - beta * r * max(abs(e11), floor) ** (r - 1.0) * e21 - k * SCALAR_OPS.sgn(s1)
-        v2 = ddqd[1] - beta * r * max(abs(e12), floor) ** (r - 1.0) * e22 - k * SCALAR_OPS.sgn(s2)
-        m11, m12, m22, cd1, cd2 = self.nominal.terms(q[1], dq[0], dq[1])
-        self.s = (s1, s2)
-        return cd1 + m11 * v1 + m12 * v2 - kd * s1, cd2 + m12 * v1 + m22 * v2 - kd * s2
+    joint_law = staticmethod(tsmc_joint)
 
 
 class NTSMC(ControlLaw):
     """
     Nonsingular terminal sliding mode control (Feng, Yu & Man 2002; the paper's eq. 10).
 
-    s = e1 + (1/beta) sig(e2)^(p/q), 1 < p/q < 2, and
-    tau = C~ dq + M~ [ddq_d - beta (q/p) sig(e2)^(2-p/q) - K sgn(s)] - kd s.
+    Per joint s = e1 + (1/beta) sig(e2)^(p/q), 1 < p/q < 2, and
+    tau = bias~ + M~ [ddq_d - beta (q/p) sig(e2)^(2-p/q) - K sgn(s)] - kd s
+    (:func:`ntsmc_joint`).
     """
 
     name = 'ntsmc'
-
-    def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return the NTSMC torque, N m."""
-        g = self.gains
-        beta, r, k, kd = g['beta'], g['p_over_q'], g['switching_gain'], g['kd']
-        e11, e12 = q[0] - qd[0], q[1] - qd[1]
-        e21, e22 = dq[0] - dqd[0], dq[1] - dqd[1]
-        s1 = e11 + sig(e21, r) / beta
-        s2 = e12 + sig(e22, r) / beta
-        v1 = ddqd[0] - (beta / r) * sig(e21, 2.0 - r) - k * SCALAR_OPS.sgn(s1)
-        v2 = ddqd[1] - (beta / r) * sig(e22, 2.0 - r) - k * SCALAR_OPS.sgn(s2)
-        m11, m12, m22, cd1, cd2 = self.nominal.terms(q[1], dq[0], dq[1])
-        self.s = (s1, s2)
-        return cd1 + m11 * v1 + m12 * v2 - kd * s1, cd2 + m12 * v1 + m22 * v2 - kd * s2
+    joint_law = staticmethod(ntsmc_joint)
 
 
 class RBFSMC(ControlLaw):
     """
     Liu's adaptive RBF network sliding mode controller (the paper's refs. 5, 19).
 
-    s = e2 + Lambda e1;  the unknown part f = G + F + tau_d + model error is approximated by
-    a Gaussian RBF network f^ = W^T h(x), x = [e1, e2, q_d, dq_d, ddq_d] (10 inputs),
-    h_i = exp(-||x - c_i||^2 / (2 b^2)), with the adaptive law dW/dt = -Gamma h s^T
-    (Euler at dt), and
+    Per joint s = e2 + Lambda e1;  the unknown part f = G + F + tau_d + model error (for the
+    paper's arm; the rest of D for a URDF arm) is approximated by a Gaussian RBF network
+    f^ = W^T h(x), x = [e1, e2, q_d, dq_d, ddq_d] (5 n inputs, block by block),
+    h_i = exp(-||x - c_i||^2 / (2 b^2)), W (nodes, n), with the adaptive law
+    dW/dt = -Gamma h s^T (Euler at dt), and
 
-    tau = C~ dq + M~ (ddq_d - Lambda e2) + f^ - Kv s - k_r sgn(s).
+    tau = bias~ + M~ (ddq_d - Lambda e2) + f^ - Kv s - k_r sgn(s).
     """
 
     name = 'rbf_smc'
+    joint_law = staticmethod(rbf_joint)
+
+    @ControlLaw.gains.setter
+    def gains(self, value):
+        """Validate the gains; keep Gamma dt and (Kv, k_r) per joint."""
+        ControlLaw.gains.fset(self, value)
+        g = self._gains
+        adapt = g['adaptation_gain']
+        self._adapt = (adapt * self.dt if not _is_list(adapt) else
+                       np.asarray(adapt, dtype=float) * self.dt)
+        self._kv_kr = tuple((j['kv'], j['robust_gain']) for j in self._joint)
 
     def reset(self):
         """Zero the RBF weights."""
         super().reset()
         g = self.gains
-        n = g['nodes']
-        self.centers = np.tile(np.linspace(-g['center_range'], g['center_range'], n)[:, None],
-                               (1, 10))
+        nodes, n = g['nodes'], self.n
+        self.centers = np.tile(
+            np.linspace(-g['center_range'], g['center_range'], nodes)[:, None], (1, 5 * n))
         self.inv_2b2 = 1.0 / (2.0 * g['width'] ** 2)
-        self.W = np.zeros((n, 2))
-        self.f_hat = (0.0, 0.0)
+        self.W = np.zeros((nodes, n))
+        self.f_hat = (0.0,) * n
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return the RBF-SMC torque, N m, and adapt the weights."""
-        g = self.gains
-        lam = g['lambda']
-        e11, e12 = q[0] - qd[0], q[1] - qd[1]
-        e21, e22 = dq[0] - dqd[0], dq[1] - dqd[1]
-        s1, s2 = e21 + lam * e11, e22 + lam * e12
-        x = np.array((e11, e12, e21, e22, qd[0], qd[1], dqd[0], dqd[1], ddqd[0], ddqd[1]))
+        """Return the RBF-SMC torque per joint, N m, and adapt the weights."""
+        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+        x = np.array((*e1, *e2, *qd, *dqd, *ddqd))
         d = self.centers - x
         h = np.exp(-np.einsum('ij,ij->i', d, d) * self.inv_2b2)
-        f1, f2 = (self.W.T @ h).tolist()
-        self.W -= (g['adaptation_gain'] * self.dt) * np.outer(h, (s1, s2))
-        v1, v2 = ddqd[0] - lam * e21, ddqd[1] - lam * e22
-        m11, m12, m22, cd1, cd2 = self.nominal.terms(q[1], dq[0], dq[1])
-        kv, kr = g['kv'], g['robust_gain']
+        f = (self.W.T @ h).tolist()
+        if _is_list(self._adapt):
+            self.W -= np.outer(h, s) * self._adapt
+        else:
+            self.W -= self._adapt * np.outer(h, s)
+        u = self._couple(q, dq, v)
         sg = SCALAR_OPS.sgn
-        self.s = (s1, s2)
-        self.f_hat = (f1, f2)
-        return (cd1 + m11 * v1 + m12 * v2 + f1 - kv * s1 - kr * sg(s1),
-                cd2 + m12 * v1 + m22 * v2 + f2 - kv * s2 - kr * sg(s2))
+        self.s = s
+        self.f_hat = tuple(f)
+        return tuple([u_j + f_j - kv * s_j - kr * sg(s_j)
+                      for u_j, f_j, (kv, kr), s_j in zip(u, f, self._kv_kr, s)])
 
     def diagnostics(self):
         """Return s, the network output f^ (N m) and the weight norm."""
@@ -362,21 +616,14 @@ class NNFTSMC(ControlLaw):
     """The paper's nonlinear nonsingular fast terminal SMC (eq. 11, corrected eq. 12)."""
 
     name = 'nnftsmc'
-
-    def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return the NNFTSMC torque, N m (see :func:`nnftsmc_kernel`)."""
-        tau1, tau2, s1, s2 = nnftsmc_kernel(
-            self.gains, self.nominal, q[1], dq[0], dq[1], q[0] - qd[0], q[1] - qd[1],
-            dq[0] - dqd[0], dq[1] - dqd[1], ddqd[0], ddqd[1])
-        self.s = (s1, s2)
-        return tau1, tau2
+    joint_law = staticmethod(nnftsmc_joint)
 
 
 class AppliedTorque:
     """
     The torque applied over the last tick, for a time-delay estimate of D (eq. 2).
 
-    The estimate D_tde = tau_prev - M~ ddq - C~ dq must use the torque the arm actually got.
+    The estimate D_tde = tau_prev - M~ ddq - bias~ must use the torque the arm actually got.
     Beyond the plant's torque limit the applied torque is the clamped command, not the law's
     output: with the output, D_tde over-estimates D by the clipped excess each tick, the law
     adds it to the next command and the estimate winds up (the command runs away while the
@@ -391,21 +638,26 @@ class AppliedTorque:
        with no limit known, the output itself.
     """
 
-    def _keep_output(self, tau1, tau2):
-        """Record this tick's output, clamped to the known limit, as the next tau_prev."""
-        self.tau_prev = clamp_torque(tau1, tau2, self.torque_limit)[0]
+    def _keep_output(self, tau):
+        """Record this tick's output (per joint), clamped to the known limit, as tau_prev."""
+        limit = self._torque_limit
+        if limit is None:
+            self.tau_prev = tau
+        else:
+            self.tau_prev = tuple(map(min, map(max, tau, self._neg_limit), limit))
 
-    def set_applied(self, tau1, tau2):
+    def set_applied(self, *tau):
         """
-        Use (tau1, tau2), N m, the torque applied over the last tick, as tau_prev.
+        Use tau (one value per joint, N m), the torque applied over the last tick, as tau_prev.
 
-        Call it between two ticks (before :meth:`compute`).  Non-finite values are ignored
-        (the clamped output stays); returns whether the values were taken.
+        Call it between two ticks (before :meth:`compute`), as ``set_applied(tau1, ...,
+        tau_n)`` or ``set_applied(sequence)``.  Non-finite values are ignored (the clamped
+        output stays); returns whether the values were taken.
         """
-        tau1, tau2 = float(tau1), float(tau2)
-        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+        tau = tuple(map(float, tau[0] if len(tau) == 1 else tau))
+        if len(tau) != self.n or not all(map(math.isfinite, tau)):
             return False
-        self.tau_prev = (tau1, tau2)
+        self.tau_prev = tau
         return True
 
 
@@ -414,11 +666,12 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     DDPG-NNFTSMC: the NNFTSMC law plus a learned compensation torque (section 3.2).
 
     tau = tau_NNFTSMC(switching gain Lambda + epsilon, default 0: switching term dropped)
-          + a,  a = compensator(signals) in N m,
+          + a,  a = compensator(signals) in N m (one per joint),
 
-    where ``signals`` is a float array laid out as :data:`SIGNAL_NAMES`.  The compensator is
-    any object with ``reset()`` and ``__call__(signals) -> (2,) array``; None gives a = 0.
-    ``set_compensator`` swaps it between two ticks.
+    where ``signals`` is a float array laid out as :func:`signal_names` (n) (for the paper's
+    arm :data:`SIGNAL_NAMES`).  The compensator is any object with ``reset()`` and
+    ``__call__(signals) -> (n,) array``; None gives a = 0.  ``set_compensator`` swaps it
+    between two ticks.
     """
 
     name = 'ddpg_nnftsmc'
@@ -426,15 +679,15 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     def __init__(self, nominal, dt, gains=None, compensator=None):
         """Build the law with an optional compensator."""
         self.compensator = compensator
-        self._signals = np.zeros(len(SIGNAL_NAMES))
+        self._signals = np.zeros(len(SIGNAL_BLOCKS) * model_joints(nominal))
         super().__init__(nominal, dt, gains)
         self.set_compensator(compensator)
 
     def reset(self):
         """Reset the previous torque and the compensator's state."""
         super().reset()
-        self.tau_prev = (0.0, 0.0)
-        self.compensation = (0.0, 0.0)
+        self.tau_prev = (0.0,) * self.n
+        self.compensation = (0.0,) * self.n
         self.compensator_us = 0.0
         if self.compensator is not None and hasattr(self.compensator, 'reset'):
             self.compensator.reset()
@@ -443,34 +696,37 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         """
         Swap in a new compensator (None to disable) for the next tick.
 
-        A compensator with a ``bind(nominal, dt)`` method is given the law's nominal model.
+        A compensator with a ``bind(nominal, dt)`` method is given the law's nominal model;
+        one with ``n_joints`` other than the arm's is refused (ValueError, one line).
         """
+        joints = getattr(compensator, 'n_joints', self.n)
+        if joints != self.n:
+            raise ValueError(f'the compensator has {joints} actors, the arm {self.n} joints')
         if compensator is not None and hasattr(compensator, 'bind'):
             compensator.bind(self.nominal, self.dt)
         self.compensator = compensator
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return NNFTSMC torque plus the compensation, N m."""
-        e11, e12 = q[0] - qd[0], q[1] - qd[1]
-        e21, e22 = dq[0] - dqd[0], dq[1] - dqd[1]
-        tau1, tau2, s1, s2 = nnftsmc_kernel(self.gains, self.nominal, q[1], dq[0], dq[1],
-                                            e11, e12, e21, e22, ddqd[0], ddqd[1])
-        self.s = (s1, s2)
+        """Return NNFTSMC torque plus the compensation per joint, N m."""
+        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+        self.s = s
+        u = self._couple(q, dq, v)
+        tau = list(map(sub, u, map(mul, self._kd, s)))
         comp = self.compensator
         if comp is not None:
             x = self._signals
-            x[:] = (q[0], q[1], dq[0], dq[1], qd[0], qd[1], dqd[0], dqd[1], ddqd[0], ddqd[1],
-                    e11, e12, e21, e22, s1, s2, self.tau_prev[0], self.tau_prev[1], tau1, tau2)
+            x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
             start = time.perf_counter()
             a = comp(x)
             self.compensator_us = (time.perf_counter() - start) * 1e6
-            a1, a2 = float(a[0]), float(a[1])
-            if not (math.isfinite(a1) and math.isfinite(a2)):
-                a1 = a2 = 0.0  # a broken compensator never reaches the arm
-            self.compensation = (a1, a2)
-            tau1, tau2 = tau1 + a1, tau2 + a2
-        self._keep_output(tau1, tau2)
-        return tau1, tau2
+            a = a.tolist() if isinstance(a, np.ndarray) else [float(a_j) for a_j in a]
+            if len(a) != self.n or not all(map(math.isfinite, a)):
+                a = [0.0] * self.n  # a broken compensator never reaches the arm
+            self.compensation = tuple(a)
+            tau = [t_j + a_j for t_j, a_j in zip(tau, a)]
+        tau = tuple(tau)
+        self._keep_output(tau)
+        return tau
 
     def forget_estimate(self):
         """
@@ -493,15 +749,22 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
 DEFAULT_GAINS['tde_nnftsmc'] = {
     'alpha': 10.0, 'beta': 10.0, 'gamma': 25.0 / 11.0, 'eta': 21.0 / 11.0, 'kd': 160.0,
     'Lambda': 0.0, 'epsilon': 0.0, 'switching_boundary': 0.0, 'e2_boundary': 0.05,
-    # Needed compensation a* = D_tde - kv (e2 - e2_ref(e1)) (learning.compensator design).
-    'kv1': 400.0, 'kv2': 200.0, 'lambda_small': 25.0, 'lambda_large': 1.5, 'e_corner': 0.01,
-    'a_max1': 400.0, 'a_max2': 200.0,
+    # Needed compensation a* = D_tde - kv (e2 - e2_ref(e1)) (learning.compensator design),
+    # kv and a_max per joint (the paper's arm: joint 1, joint 2).
+    'kv': [400.0, 200.0], 'lambda_small': 25.0, 'lambda_large': 1.5, 'e_corner': 0.01,
+    'a_max': [400.0, 200.0],
 }
 _RULES.update({
-    'kv1': (0.0, True, None), 'kv2': (0.0, True, None), 'lambda_small': (0.0, True, None),
+    'kv': (0.0, True, None), 'lambda_small': (0.0, True, None),
     'lambda_large': (0.0, True, None), 'e_corner': (0.0, False, None),
-    'a_max1': (0.0, False, None), 'a_max2': (0.0, False, None),
+    'a_max': (0.0, False, None),
 })
+
+
+def _tde_action(gains, d, e1, e2, tanh=math.tanh):
+    """Return a_j = a_max tanh((D_tde - kv (e2 - e2_ref(e1))) / a_max) of one joint, N m."""
+    ls, ll, ec, am, kv = gains
+    return am * tanh((d - kv * (e2 + (ll * e1 + (ls - ll) * ec * tanh(e1 / ec)))) / am)
 
 
 class TDENNFTSMC(AppliedTorque, NNFTSMC):
@@ -513,63 +776,64 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
     time-delay control with a nonsingular terminal sliding surface, the classical design of
     Jin, Lee, Chang & Choi, "Practical nonsingular terminal sliding-mode control of robot
     manipulators for high-accuracy tracking control", IEEE Trans. Ind. Electron. 56(9),
-    3593-3601, 2009.  Per tick::
+    3593-3601, 2009.  Per tick and joint j::
 
         tau   = tau_NNFTSMC(Lambda = epsilon = 0, e2_boundary 0.05 rad/s) + a      (eq. 11-12)
-        D_tde = tau_prev - M~(q_prev) (dq - dq_prev)/dt - C~(q_prev, dq_prev) dq_prev  (eq. 2)
+        D_tde = tau_prev - M~(q_prev) (dq - dq_prev)/dt - bias~(q_prev, dq_prev)     (eq. 2)
         a*_j  = D_tde,j - kv_j (e2_j - e2_ref(e1_j))                                 N m
         e2_ref(e1) = -(lambda_l e1 + (lambda_s - lambda_l) e_c tanh(e1 / e_c))        rad/s
         a_j   = a_max_j tanh(a*_j / a_max_j)                                         N m
 
     with tau_prev the torque applied over the last tick (N m; :class:`AppliedTorque`: the
     measured one if handed in, else the law's output clamped to the known torque limit, so
-    that the estimate does not wind up at the limit), kv = (400, 200) N m s/rad,
-    lambda_s = 25 1/s, lambda_l = 1.5 1/s, e_c = 0.01 rad, a_max = (400, 200) N m.
-    D_tde = 0 on the first tick after a reset.
+    that the estimate does not wind up at the limit), on the paper's arm kv = (400, 200)
+    N m s/rad, lambda_s = 25 1/s, lambda_l = 1.5 1/s, e_c = 0.01 rad, a_max = (400, 200) N m.
+    D_tde = 0 on the first tick after a reset
+    (:func:`~nnftsmc_ros.learning.compensator.tde_estimate_joints`).
     With the exact nominal model (rho^ = rho) and a D that is constant over the tick,
     D_tde = D exactly, so the law cancels D (test_tde_nnftsmc_cancels_known_d).
     """
 
     name = 'tde_nnftsmc'
 
+    @ControlLaw.gains.setter
+    def gains(self, value):
+        """Validate the gains; keep (lambda_s, lambda_l, e_c, a_max, kv) per joint."""
+        ControlLaw.gains.fset(self, value)
+        self._tde = tuple((g['lambda_small'], g['lambda_large'], g['e_corner'], g['a_max'],
+                           g['kv']) for g in self._joint)
+
     def reset(self):
-        """Forget the previous tick (torque, q2, dq) and the estimate."""
+        """Forget the previous tick (torque, q, dq) and the estimate."""
         super().reset()
         self._prev = None
-        self.tau_prev = (0.0, 0.0)
-        self.d_hat = (0.0, 0.0)
-        self.compensation = (0.0, 0.0)
+        self.tau_prev = (0.0,) * self.n
+        self.d_hat = (0.0,) * self.n
+        self.compensation = (0.0,) * self.n
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
-        """Return the TDE-NNFTSMC torque, N m."""
-        g = self.gains
-        e11, e12 = q[0] - qd[0], q[1] - qd[1]
-        e21, e22 = dq[0] - dqd[0], dq[1] - dqd[1]
-        tau1, tau2, s1, s2 = nnftsmc_kernel(g, self.nominal, q[1], dq[0], dq[1],
-                                            e11, e12, e21, e22, ddqd[0], ddqd[1])
-        self.s = (s1, s2)
+        """Return the TDE-NNFTSMC torque per joint, N m."""
+        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+        self.s = s
+        u = self._couple(q, dq, v)
         prev = self._prev
         if prev is None:
-            d1 = d2 = 0.0
+            d = (0.0,) * self.n
+        elif self._closed_form:  # the paper arm's fast path (tde_estimate_joints' first case)
+            tp = self.tau_prev
+            d = tde_estimate(self.nominal, prev[0][1], prev[1][0], prev[1][1], dq[0], dq[1],
+                             tp[0], tp[1], self.dt)
         else:
-            m11, m12, m22, cd1, cd2 = self.nominal.terms(prev[0], prev[1], prev[2])
-            acc1, acc2 = (dq[0] - prev[1]) / self.dt, (dq[1] - prev[2]) / self.dt
-            d1 = self.tau_prev[0] - m11 * acc1 - m12 * acc2 - cd1
-            d2 = self.tau_prev[1] - m12 * acc1 - m22 * acc2 - cd2
-        self._prev = (q[1], dq[0], dq[1])
-        self.d_hat = (d1, d2)
-        ls, ll, ec = g['lambda_small'], g['lambda_large'], g['e_corner']
-        ref1 = -(ll * e11 + (ls - ll) * ec * math.tanh(e11 / ec))
-        ref2 = -(ll * e12 + (ls - ll) * ec * math.tanh(e12 / ec))
-        am1, am2 = g['a_max1'], g['a_max2']
-        a1 = am1 * math.tanh((d1 - g['kv1'] * (e21 - ref1)) / am1)
-        a2 = am2 * math.tanh((d2 - g['kv2'] * (e22 - ref2)) / am2)
-        if not (math.isfinite(a1) and math.isfinite(a2)):
-            a1 = a2 = 0.0  # a non-finite estimate (bad input) never reaches the arm
-        self.compensation = (a1, a2)
-        tau1, tau2 = tau1 + a1, tau2 + a2
-        self._keep_output(tau1, tau2)
-        return tau1, tau2
+            d = tde_estimate_joints(self.nominal, prev[0], prev[1], dq, self.tau_prev, self.dt)
+        self._prev = (tuple(q), tuple(dq))
+        self.d_hat = d
+        a = list(map(_tde_action, self._tde, d, e1, e2))
+        if not all(map(math.isfinite, a)):
+            a = [0.0] * self.n  # a non-finite estimate (bad input) never reaches the arm
+        self.compensation = tuple(a)
+        tau = tuple(map(add, map(sub, u, map(mul, self._kd, s)), a))
+        self._keep_output(tau)
+        return tau
 
     def forget_estimate(self):
         """Forget the previous tick: the next estimate is 0, as after a reset."""
@@ -582,10 +846,22 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
 
 LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC, TDENNFTSMC)}
 
+#: Default gains of the URDF arms, on top of :data:`DEFAULT_GAINS` ({robot: {law: gains}});
+#: ``'urdf'`` for every URDF arm without an entry of its own.  How they were chosen:
+#: doc/n_joints.md ("Default gains").
+ROBOT_GAINS = {
+    'urdf': {'tsmc': {'kd': 10.0}, 'ntsmc': {'kd': 10.0},
+             'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}},
+    'ur5': {'tsmc': {'kd': 20.0}, 'ntsmc': {'kd': 20.0},
+            'tde_nnftsmc': {'kd': 20.0, 'kv': 20.0, 'a_max': 50.0}},
+    'panda': {'tsmc': {'kd': 10.0}, 'ntsmc': {'kd': 10.0},
+              'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}},
+}
+
 
 def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None):
     """
-    Return the control law ``name`` (one of :data:`LAW_NAMES`).
+    Return the control law ``name`` (one of :data:`LAW_NAMES`) for the arm of ``nominal``.
 
     ``torque_limit`` (N m, a number or one per joint; None: unknown) is the plant's limit the
     law assumes (:class:`AppliedTorque`: the time-delay estimate of tde_nnftsmc and
@@ -597,11 +873,11 @@ def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None)
         law = DDPGNNFTSMC(nominal, dt, gains, compensator)
     else:
         law = LAWS[name](nominal, dt, gains)
-    law.torque_limit = parse_torque_limit(torque_limit)
+    law.torque_limit = torque_limit
     return law
 
 
 def nnftsmc_batch(gains, nominal, q2, dq1, dq2, e11, e12, e21, e22, ddqd1, ddqd2):
-    """Vectorised :func:`nnftsmc_kernel` over arrays (many arms at once, for training)."""
+    """Vectorised :func:`nnftsmc_kernel` over arrays (many paper arms at once, for training)."""
     return nnftsmc_kernel(validate_gains('ddpg_nnftsmc', None) | dict(gains), nominal,
                           q2, dq1, dq2, e11, e12, e21, e22, ddqd1, ddqd2, ARRAY_OPS)

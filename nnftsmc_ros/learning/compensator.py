@@ -3,7 +3,7 @@ The learned compensator on the control tick: state Gamma, numpy actors, weight m
 
 DDPG-NNFTSMC (section 3.2) adds a learned torque a (N m) to the NNFTSMC law (eq. 12)::
 
-    tau = tau_NNFTSMC + a,   a_j = a_max_j tanh(mu_j(Gamma_j)),   j = 1, 2
+    tau = tau_NNFTSMC + a,   a_j = a_max_j tanh(mu_j(Gamma_j)),   j = 1 ... n
 
 with one actor mu_j per joint (trained by :mod:`.agent`).  This module holds everything the tick
 needs, with numpy only (no torch, no rclpy):
@@ -13,8 +13,9 @@ needs, with numpy only (no torch, no rclpy):
 - the per-joint state Gamma_j (:data:`FEATURE_NAMES`), :func:`features`;
 - the needed compensation a* that the reward and the warm start compare the action with,
   :func:`needed_compensation` (uncertainty cancellation plus reaching effort);
-- :class:`ActorWeights`: both actors with their input scales and bounds, (de)serialised to a
-  flat float64 vector with a self-describing layout (std_msgs/Float64MultiArray), validated;
+- :class:`ActorWeights`: the actors (one per joint) with their input scales and bounds,
+  (de)serialised to a flat float64 vector with a self-describing layout
+  (std_msgs/Float64MultiArray), validated;
 - :class:`Compensator`: the callable the law queries every tick (p99 well under 30 us);
 - checkpoints (.npz) and an inference benchmark.
 
@@ -34,9 +35,10 @@ Flat weight layout (format 1), ``data`` is float64 and ``dims`` lists one block 
     j{j}/l3/weight      act_dim x hidden2
     j{j}/l3/bias        act_dim
 
-for j = 0, 1 in that order.  Labels are ``name:shape`` (e.g. ``j0/l1/weight:32x5``).  The
-actor is relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, then tanh, times a_max.  Weights without
-a feature clip (the default, the shipped checkpoint) are written in format 1, without the
+for j = 0 ... n-1 in that order (n = n_joints of the header: 2 for the paper's arm).  Labels
+are ``name:shape`` (e.g. ``j0/l1/weight:32x5``).  The actor is
+relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, then tanh, times a_max.  Weights without a
+feature clip (the default, the shipped checkpoint) are written in format 1, without the
 ``feature_clip`` blocks; weights with one in format 2, weights with the saturating rescale
 (``feature_squash='tanh'``) in format 3 with ``feature_tanh`` blocks in the same place
 (:func:`normalise_features`).
@@ -235,6 +237,26 @@ def tde_estimate(nominal, q2p, dq1p, dq2p, dq1, dq2, tau1p, tau2p, dt, ops=SCALA
     return tau1p - m11 * a1 - m12 * a2 - cd1, tau2p - m12 * a1 - m22 * a2 - cd2
 
 
+def tde_estimate_joints(nominal, q_prev, dq_prev, dq, tau_prev, dt):
+    """
+    Return the time-delay estimate of D over the last tick for n joints (a tuple, N m).
+
+    D_t-1 = tau_prev - M~(q_t-1) (dq_t - dq_t-1) / dt - bias~(q_t-1, dq_t-1) (eq. 2), with
+    ``q_prev``, ``dq_prev`` of the previous tick (rad, rad/s), ``dq`` of this one and
+    ``tau_prev`` the torque held over the tick.  ``nominal`` with ``terms`` (the paper arm's
+    closed form) is :func:`tde_estimate`, the fast path; otherwise a RobotModel's
+    ``mass_matrix`` and ``bias``.
+    """
+    if getattr(nominal, 'terms', None) is not None:
+        return tde_estimate(nominal, q_prev[1], dq_prev[0], dq_prev[1], dq[0], dq[1],
+                            tau_prev[0], tau_prev[1], dt)
+    q_prev = np.asarray(q_prev, dtype=float)
+    dq_prev = np.asarray(dq_prev, dtype=float)
+    acc = (np.asarray(dq, dtype=float) - dq_prev) / dt
+    return tuple((np.asarray(tau_prev, dtype=float) - nominal.mass_matrix(q_prev) @ acc
+                  - nominal.bias(q_prev, dq_prev)).tolist())
+
+
 def reaching_velocity(e1, design, ops=SCALAR_OPS):
     """
     Return the velocity-error reference e2_ref(e1) of the reaching effort, rad/s.
@@ -307,16 +329,28 @@ class ActorWeights:
                  feature_squash=None):
         self.layers = [[(np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64))
                         for w, b in joint] for joint in layers]
-        self.feature_scale = np.asarray(feature_scale, dtype=np.float64).reshape(N_JOINTS, -1)
-        self.a_max = np.asarray(a_max, dtype=np.float64).reshape(N_JOINTS)
+        n = self.n_joints
+        if n < 1:
+            raise WeightError('expected one actor per joint, got none')
+        try:
+            self.feature_scale = np.asarray(feature_scale, dtype=np.float64).reshape(n, -1)
+            self.a_max = np.asarray(a_max, dtype=np.float64).reshape(n)
+            self.feature_clip = (None if feature_clip is None else
+                                 np.asarray(feature_clip, dtype=np.float64).reshape(n, -1))
+        except ValueError as exc:
+            raise WeightError(f'{n} actors: feature scales, bounds or clips do not fit: '
+                              f'{exc}') from exc
         self.version = int(version)
-        self.feature_clip = (None if feature_clip is None else
-                             np.asarray(feature_clip, dtype=np.float64).reshape(N_JOINTS, -1))
         try:
             self.feature_squash = check_feature_squash(feature_squash, self.feature_clip)
         except ValueError as exc:
             raise WeightError(str(exc)) from exc
         self.validate()
+
+    @property
+    def n_joints(self):
+        """Number of joints (one actor each)."""
+        return len(self.layers)
 
     @property
     def obs_dim(self):
@@ -335,8 +369,7 @@ class ActorWeights:
 
     def validate(self, obs_dim=None):
         """Raise :class:`WeightError` unless shapes chain, values are finite and bounds > 0."""
-        if len(self.layers) != N_JOINTS:
-            raise WeightError(f'expected {N_JOINTS} actors, got {len(self.layers)}')
+        n = self.n_joints
         if obs_dim is not None and self.obs_dim != obs_dim:
             raise WeightError(f'actor input size {self.obs_dim} != expected {obs_dim} '
                               f'({", ".join(FEATURE_NAMES)})')
@@ -357,17 +390,17 @@ class ActorWeights:
                 if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
                     raise WeightError(f'{where}: non-finite values')
                 n_in = w.shape[0]
-        if self.feature_scale.shape != (N_JOINTS, self.obs_dim):
+        if self.feature_scale.shape != (n, self.obs_dim):
             raise WeightError(f'feature_scale shape {self.feature_scale.shape} != '
-                              f'{(N_JOINTS, self.obs_dim)}')
+                              f'{(n, self.obs_dim)}')
         if not (np.all(np.isfinite(self.feature_scale)) and np.all(self.feature_scale > 0)):
             raise WeightError('feature_scale must be finite and > 0')
         if not (np.all(np.isfinite(self.a_max)) and np.all(self.a_max > 0)):
             raise WeightError('a_max must be finite and > 0')
         if self.feature_clip is not None:
-            if self.feature_clip.shape != (N_JOINTS, self.obs_dim):
+            if self.feature_clip.shape != (n, self.obs_dim):
                 raise WeightError(f'feature_clip shape {self.feature_clip.shape} != '
-                                  f'{(N_JOINTS, self.obs_dim)}')
+                                  f'{(n, self.obs_dim)}')
             if np.any(np.isnan(self.feature_clip)) or np.any(self.feature_clip <= 0):
                 raise WeightError('feature_clip must be > 0 (inf: no clip), not NaN')
         if self.version < 0:
@@ -376,15 +409,22 @@ class ActorWeights:
     @classmethod
     def from_agents(cls, agents, feature_scale, a_max, version=0, feature_clip=None,
                     feature_squash=None):
-        """Copy the actors of two :class:`~nnftsmc_ros.learning.agent.DDPGAgent` objects."""
+        """Copy the actors of :class:`~nnftsmc_ros.learning.agent.DDPGAgent` s (one per joint)."""
         return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version,
                    feature_clip, feature_squash)
 
     @classmethod
     def for_design(cls, layers, design, version=0):
-        """Return weights of ``layers`` with a design's scales, bounds, clip and squash."""
-        clip = None if design.feature_clip is None else [design.feature_clip] * N_JOINTS
-        return cls(layers, [design.feature_scale] * N_JOINTS, design.a_max, version, clip,
+        """
+        Return weights of ``layers`` (one actor per joint) with a design's scales and bounds.
+
+        The design's feature scale, clip and squash hold for every joint; its ``a_max`` has one
+        bound per joint (or one for all).
+        """
+        n = len(layers)
+        clip = None if design.feature_clip is None else [design.feature_clip] * n
+        a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64).ravel(), (n,))
+        return cls(layers, [design.feature_scale] * n, a_max, version, clip,
                    design.feature_squash)
 
     def with_layers(self, layers, version=None):
@@ -408,11 +448,16 @@ class ActorWeights:
         return clip
 
     @classmethod
-    def random(cls, design=CompensatorDesign(), hidden=(32, 64), seed=0, version=0):
-        """Return untrained actors with torch's default init ranges (U(+-1/sqrt(fan_in)))."""
+    def random(cls, design=CompensatorDesign(), hidden=(32, 64), seed=0, version=0,
+               n_joints=None):
+        """
+        Return untrained actors with torch's default init ranges (U(+-1/sqrt(fan_in))).
+
+        ``n_joints``: one actor per joint (default: one per entry of the design's ``a_max``).
+        """
         rng = np.random.default_rng(seed)
         layers = []
-        for _ in range(N_JOINTS):
+        for _ in range(len(design.a_max) if n_joints is None else int(n_joints)):
             joint, n_in = [], OBS_DIM
             for n_out in (hidden[0], hidden[1], 1):
                 bound = 1.0 / math.sqrt(n_in)
@@ -432,7 +477,7 @@ class ActorWeights:
         h1, h2 = self.hidden
         clip = self.feature_clip is not None
         fmt, block = SQUASH_FORMATS[self.feature_squash] if clip else (FORMAT_VERSION, None)
-        blocks = [('header', np.array([FORMAT_MAGIC, fmt, self.version, N_JOINTS,
+        blocks = [('header', np.array([FORMAT_MAGIC, fmt, self.version, self.n_joints,
                                        self.obs_dim, h1, h2, self.act_dim], dtype=np.float64))]
         for j, joint in enumerate(self.layers):
             blocks.append((f'j{j}/feature_scale', self.feature_scale[j]))
@@ -450,15 +495,16 @@ class ActorWeights:
         return np.concatenate(data), dims
 
     @staticmethod
-    def expected_layout(obs_dim, h1, h2, act_dim, clip=False, squash=None):
+    def expected_layout(obs_dim, h1, h2, act_dim, clip=False, squash=None, n_joints=N_JOINTS):
         """
         Return the (label, size, stride) list of a vector with these sizes.
 
-        ``clip`` False: format 1; True: format 2 (``squash`` None) or 3 (``squash`` 'tanh').
+        ``clip`` False: format 1; True: format 2 (``squash`` None) or 3 (``squash`` 'tanh');
+        blocks for ``n_joints`` actors (j0 ... j{n-1}).
         """
         block = SQUASH_FORMATS[squash][1]
         shapes = [('header', (len(HEADER_LABELS),))]
-        for j in range(N_JOINTS):
+        for j in range(n_joints):
             shapes += [(f'j{j}/feature_scale', (obs_dim,))]
             if clip:
                 shapes += [(f'j{j}/{block}', (obs_dim,))]
@@ -474,14 +520,15 @@ class ActorWeights:
         return dims
 
     @classmethod
-    def from_flat(cls, data, dims=None, obs_dim=OBS_DIM, min_version=None):
+    def from_flat(cls, data, dims=None, obs_dim=OBS_DIM, min_version=None, n_joints=N_JOINTS):
         """
         Rebuild and validate weights from (data, dims) made by :meth:`to_flat`.
 
         Raises :class:`WeightError` with the reason for: wrong type or size, a bad magic or
         format, a header that does not match ``obs_dim`` (default :data:`OBS_DIM`), labels,
         sizes or offsets that differ from the layout, non-finite values, a version below
-        ``min_version`` or not a non-negative integer.  ``dims=None`` skips the label check.
+        ``min_version`` or not a non-negative integer, a joint count other than ``n_joints``
+        (None: any, the header's).  ``dims=None`` skips the label check.
         """
         try:
             data = np.asarray(data, dtype=np.float64)
@@ -513,15 +560,16 @@ class ActorWeights:
         sizes = head[3:]
         if np.any(sizes != np.floor(sizes)) or np.any(sizes < 1) or np.any(sizes > 4096):
             raise WeightError(f'bad sizes in header: {sizes.tolist()}')
-        n_joints, n_obs, h1, h2, n_act = (int(v) for v in sizes)
-        if n_joints != N_JOINTS:
-            raise WeightError(f'expected {N_JOINTS} joints, header says {n_joints}')
+        n_obs, h1, h2, n_act = (int(v) for v in sizes[1:])
+        n_expected, n_joints = n_joints, int(sizes[0])
+        if n_expected is not None and n_joints != n_expected:
+            raise WeightError(f'expected {n_expected} joints, header says {n_joints}')
         if obs_dim is not None and n_obs != obs_dim:
             raise WeightError(f'actor input size {n_obs} != expected {obs_dim} '
                               f'({", ".join(FEATURE_NAMES)})')
         if n_act != 1:
             raise WeightError(f'expected 1 action per joint, header says {n_act}')
-        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip, squash)
+        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip, squash, n_joints)
         total = layout[-1][1] + layout[-1][2]
         if data.size != total:
             raise WeightError(f'weights vector has {data.size} values, its header implies '
@@ -547,10 +595,10 @@ class ActorWeights:
             name, shape = lbl.split(':')
             blocks[name] = data[off:off + size].reshape(tuple(int(n) for n in shape.split('x')))
         layers = [[(blocks[f'j{j}/l{k}/weight'], blocks[f'j{j}/l{k}/bias']) for k in (1, 2, 3)]
-                  for j in range(N_JOINTS)]
-        scale = [blocks[f'j{j}/feature_scale'] for j in range(N_JOINTS)]
-        a_max = [blocks[f'j{j}/a_max'][0] for j in range(N_JOINTS)]
-        fclip = [blocks[f'j{j}/{block}'] for j in range(N_JOINTS)] if clip else None
+                  for j in range(n_joints)]
+        scale = [blocks[f'j{j}/feature_scale'] for j in range(n_joints)]
+        a_max = [blocks[f'j{j}/a_max'][0] for j in range(n_joints)]
+        fclip = [blocks[f'j{j}/{block}'] for j in range(n_joints)] if clip else None
         weights = cls(layers, scale, a_max, int(version), fclip, squash)
         weights.validate(obs_dim)
         return weights
@@ -568,6 +616,7 @@ class NumpyActors:
 
     def __init__(self, weights):
         self.weights = weights
+        self.n = weights.n_joints
         self.inv_scale = (1.0 / weights.feature_scale).ravel()
         self.scale = weights.feature_scale.ravel().copy()
         self.clip = None if weights.feature_clip is None else weights.feature_clip.ravel().copy()
@@ -649,13 +698,15 @@ class Compensator:
             from ..arm.dynamics import ArmParameters, NominalModel
             nominal = NominalModel.from_params(ArmParameters())
         self.nominal = nominal
+        self._closed_form = getattr(nominal, 'terms', None) is not None
         self.dt = float(dt)
 
     def reset(self):
         """Forget the previous tick (the first tick after a reset uses d_hat = 0)."""
+        n = self._actors.n
         self._prev = None
-        self._a_prev = (0.0, 0.0)
-        self.d_hat = (0.0, 0.0)
+        self._a_prev = (0.0,) * n
+        self.d_hat = (0.0,) * n
         self.last_raw = None
         self.last_u = None
 
@@ -669,9 +720,16 @@ class Compensator:
         """Return the version of the weights in use."""
         return self._actors.weights.version
 
+    @property
+    def n_joints(self):
+        """Number of joints (actors) of the weights in use."""
+        return self._actors.n
+
     def set_weights(self, weights):
         """Swap in validated :class:`ActorWeights` (takes effect on the next tick)."""
         weights.validate(OBS_DIM)
+        if weights.n_joints != self._actors.n:
+            raise WeightError(f'expected {self._actors.n} actors, got {weights.n_joints}')
         self._actors = NumpyActors(weights)
 
     def try_set_flat(self, data, dims=None, min_version=None):
@@ -681,33 +739,44 @@ class Compensator:
         On any problem the current actors stay and ``reason`` says why.
         """
         try:
-            weights = ActorWeights.from_flat(data, dims, OBS_DIM, min_version)
+            weights = ActorWeights.from_flat(data, dims, OBS_DIM, min_version, self._actors.n)
         except WeightError as exc:
             return False, str(exc)
         self._actors = NumpyActors(weights)
         return True, 'accepted version %d' % weights.version
 
     def __call__(self, signals):
-        """Return the compensation torque (a1, a2), N m, as a numpy array of shape (2,)."""
-        (q1, q2, dq1, dq2, _, _, _, _, _, _, e11, e12, e21, e22, s1, s2, tp1, tp2,
-         _, _) = signals.tolist()
+        """
+        Return the compensation torque a (N m), a numpy array of shape (n,).
+
+        ``signals`` has the layout ``controllers.signal_names(n)``: 10 blocks of n values (q,
+        dq, q_d, dq_d, ddq_d, e1, e2, s, tau_prev, tau_base), n the actors' joints.
+        """
+        actors = self._actors
+        n = actors.n
+        x = signals.tolist()
+        dq = x[n:2 * n]
         prev = self._prev
         if prev is None:
-            d1 = d2 = 0.0
+            d = (0.0,) * n
+        elif self._closed_form:  # the paper arm's fast path (tde_estimate_joints' first case)
+            d = tde_estimate(self.nominal, prev[0][1], prev[1][0], prev[1][1], dq[0], dq[1],
+                             x[16], x[17], self.dt)
         else:
-            d1, d2 = tde_estimate(self.nominal, prev[0], prev[1], prev[2], dq1, dq2, tp1, tp2,
-                                  self.dt)
-        self._prev = (q2, dq1, dq2)
-        self.d_hat = (d1, d2)
-        actors = self._actors
-        raw = np.array((e11, e21, s1, d1, self._a_prev[0], e12, e22, s2, d2, self._a_prev[1]))
+            d = tde_estimate_joints(self.nominal, prev[0], prev[1], dq, x[8 * n:9 * n], self.dt)
+        self._prev = (x[0:n], dq)
+        self.d_hat = d
+        raw = [0.0] * (5 * n)  # per joint: e1, e2, s, d_hat, a_prev (FEATURE_NAMES)
+        raw[0::5], raw[1::5], raw[2::5] = x[5 * n:6 * n], x[6 * n:7 * n], x[7 * n:8 * n]
+        raw[3::5], raw[4::5] = d, self._a_prev
+        raw = np.array(raw)
         u = actors.forward(raw)
         if self.exploration_sigma > 0.0:
             # Eq. 27 while learning online: a_t = mu(Gamma_t) + N_t (normalised), clipped.
-            u = np.clip(u + self.exploration_sigma * self._rng.standard_normal(2), -1.0, 1.0)
+            u = np.clip(u + self.exploration_sigma * self._rng.standard_normal(n), -1.0, 1.0)
         self.last_raw = raw
         self.last_u = u
-        self._a_prev = (u[0], u[1])
+        self._a_prev = tuple(u.tolist())
         return u * actors.a_max
 
     def set_exploration(self, sigma, seed=None):
@@ -724,8 +793,9 @@ def benchmark_inference(compensator, n=20000, seed=0):
     (errors of realistic size), prepared before timing.
     """
     rng = np.random.default_rng(seed)
-    x = rng.normal(0.0, 0.05, (n, 20))
-    x[:, 16:] *= 1000.0
+    joints = compensator.n_joints
+    x = rng.normal(0.0, 0.05, (n, 10 * joints))
+    x[:, 8 * joints:] *= 1000.0  # tau_prev, tau_base: N m
     compensator.reset()
     clock = time.perf_counter_ns
     out = np.empty(n)
@@ -776,7 +846,7 @@ def load_checkpoint(path):
             data = f['data']
             dims = list(zip(f['labels'].tolist(), f['sizes'].tolist(), f['strides'].tolist()))
             metadata = json.loads(str(f['metadata'])) if 'metadata' in f.files else {}
-        weights = ActorWeights.from_flat(data, dims)
+        weights = ActorWeights.from_flat(data, dims, n_joints=None)
     except WeightError as exc:
         raise WeightError(f'checkpoint {path}: {exc}') from exc
     except _READ_ERRORS as exc:
