@@ -50,7 +50,7 @@ Table 3 readings (the extracted table lists more symbols than values; see the RE
 """
 
 import math
-from operator import add, mul, sub
+from operator import mul, sub
 import time
 
 import numpy as np
@@ -440,6 +440,10 @@ class ControlLaw:
     """
     Base class: state, reference and time in, torque out (N m), diagnostics kept.
 
+    The arrays in and out (q, dq, references, torques, ``s``) have one entry per joint, in
+    the model's joint order.  Subclasses give :attr:`joint_law` (s, v of one joint) and add
+    their own terms in :meth:`compute`.
+
     Parameters
     ----------
     nominal : RobotModel or NominalModel
@@ -450,9 +454,6 @@ class ControlLaw:
         Overrides of the arm's defaults (:func:`default_gains`); each a number or a list of
         n, validated by :func:`validate_gains`.
 
-    The arrays in and out (q, dq, references, torques, ``s``) have one entry per joint, in
-    the model's joint order.  Subclasses give :attr:`joint_law` (s, v of one joint) and add
-    their own terms in :meth:`compute`.
     """
 
     name = ''
@@ -462,7 +463,7 @@ class ControlLaw:
     @property
     def torque_limit(self):
         """
-        The plant's torque limit per joint that the law assumes (a tuple, N m) or None.
+        Return the plant's torque limit per joint that the law assumes (a tuple, N m), or None.
 
         None: unknown, no limit; set by :func:`make_law`.  Laws with a time-delay estimate
         use it (see :class:`AppliedTorque`).
@@ -487,14 +488,27 @@ class ControlLaw:
 
     @property
     def gains(self):
-        """The full gain dict (numbers or lists of n); assigning one validates it."""
+        """Return the full gain dict (numbers or lists of n); assigning one validates it."""
         return self._gains
 
     @gains.setter
     def gains(self, value):
-        self._gains = validate_gains(self.name, value, n=self.n, defaults=self.defaults)
+        self.set_gains(value)
+
+    def set_gains(self, gains, bounds=None):
+        """
+        Validate ``gains`` (:func:`validate_gains` with ``bounds``) and use them from now on.
+
+        ``bounds`` None: the measured stability bounds; ``{}``: none (the gain sweep's way to
+        measure them).  The law's state is kept (see :meth:`reset`).
+        """
+        self._gains = validate_gains(self.name, gains, bounds, self.n, self.defaults)
         self._joint = joint_gains(self._gains, self.n)
         self._kd = tuple(g.get('kd', 0.0) for g in self._joint)
+        self._derive()
+
+    def _derive(self):
+        """Precompute what the law needs from its gains (subclasses)."""
 
     def reset(self):
         """Forget any internal state (adaptive weights, previous torque)."""
@@ -568,10 +582,8 @@ class RBFSMC(ControlLaw):
     name = 'rbf_smc'
     joint_law = staticmethod(rbf_joint)
 
-    @ControlLaw.gains.setter
-    def gains(self, value):
-        """Validate the gains; keep Gamma dt and (Kv, k_r) per joint."""
-        ControlLaw.gains.fset(self, value)
+    def _derive(self):
+        """Keep Gamma dt and (Kv, k_r) per joint."""
         g = self._gains
         adapt = g['adaptation_gain']
         self._adapt = (adapt * self.dt if not _is_list(adapt) else
@@ -761,12 +773,6 @@ _RULES.update({
 })
 
 
-def _tde_action(gains, d, e1, e2, tanh=math.tanh):
-    """Return a_j = a_max tanh((D_tde - kv (e2 - e2_ref(e1))) / a_max) of one joint, N m."""
-    ls, ll, ec, am, kv = gains
-    return am * tanh((d - kv * (e2 + (ll * e1 + (ls - ll) * ec * tanh(e1 / ec)))) / am)
-
-
 class TDENNFTSMC(AppliedTorque, NNFTSMC):
     """
     TDE-NNFTSMC: NNFTSMC with a time-delay estimate of D and a designed reaching term.
@@ -796,10 +802,8 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
 
     name = 'tde_nnftsmc'
 
-    @ControlLaw.gains.setter
-    def gains(self, value):
-        """Validate the gains; keep (lambda_s, lambda_l, e_c, a_max, kv) per joint."""
-        ControlLaw.gains.fset(self, value)
+    def _derive(self):
+        """Keep (lambda_s, lambda_l, e_c, a_max, kv) per joint."""
         self._tde = tuple((g['lambda_small'], g['lambda_large'], g['e_corner'], g['a_max'],
                            g['kv']) for g in self._joint)
 
@@ -827,11 +831,20 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
             d = tde_estimate_joints(self.nominal, prev[0], prev[1], dq, self.tau_prev, self.dt)
         self._prev = (tuple(q), tuple(dq))
         self.d_hat = d
-        a = list(map(_tde_action, self._tde, d, e1, e2))
+        tanh = math.tanh
+        a, tau = [], []
+        for (ls, ll, ec, am, kv), d_j, e1_j, e2_j, u_j, kd, s_j in zip(self._tde, d, e1, e2, u,
+                                                                       self._kd, s):
+            # a_j = a_max tanh((D_tde - kv (e2 - e2_ref(e1))) / a_max), N m
+            a_j = am * tanh((d_j - kv * (e2_j + (ll * e1_j + (ls - ll) * ec * tanh(e1_j / ec))))
+                            / am)
+            a.append(a_j)
+            tau.append(u_j - kd * s_j + a_j)
         if not all(map(math.isfinite, a)):
             a = [0.0] * self.n  # a non-finite estimate (bad input) never reaches the arm
+            tau = list(map(sub, u, map(mul, self._kd, s)))
         self.compensation = tuple(a)
-        tau = tuple(map(add, map(sub, u, map(mul, self._kd, s)), a))
+        tau = tuple(tau)
         self._keep_output(tau)
         return tau
 

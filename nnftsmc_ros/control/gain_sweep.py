@@ -48,7 +48,7 @@ def run(scenario, law, gains, compensator=None):
     # down, and the bounds must hold for arms with any limit).
     scenario = dataclasses.replace(scenario, torque_limit=None)
     ctl = build_law(scenario, law, None, compensator)
-    ctl.gains = dict(gains)
+    ctl.set_gains(dict(gains), bounds={})
     try:
         ep = run_episode(scenario, ctl)
     except (ArithmeticError, ValueError):
@@ -171,6 +171,8 @@ def main(argv=None):
             if key == 'nodes':
                 continue  # a compute-time bound, not a stability one (doc/ros_graph.md)
             default = DEFAULT_GAINS[law][key]
+            if isinstance(default, list):
+                continue  # a per-joint default (tde kv, a_max): no bound of one number
             bad = edge(scenario, law, key, comp)
             low = edge(scenario, law, key, comp, factor=0.5) if default > 0 else None
             proposed = (None if low is None else propose(checks, law, key, low, False, comp),

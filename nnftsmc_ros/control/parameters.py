@@ -94,7 +94,8 @@ def declarations():
     return ([(name, spec.default, spec.text, not spec.runtime, spec.dynamic)
              for name, spec in PARAMETERS.items()]
             + [(name, value, f'{name.split(".")[0]} gain (control/controllers.py, validated, '
-                'bounded)', False, False) for name, value in gain_parameters()])
+                'bounded; a number or a list per joint)', False, True)
+               for name, value in gain_parameters()])
 
 
 def _type_name(value):

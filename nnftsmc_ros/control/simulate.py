@@ -53,7 +53,7 @@ class Episode:
 
     @property
     def n_joints(self):
-        """Number of joints (columns of q)."""
+        """Return the number of joints (columns of q)."""
         return self.q.shape[1]
 
     def table(self):

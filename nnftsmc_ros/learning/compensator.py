@@ -349,7 +349,7 @@ class ActorWeights:
 
     @property
     def n_joints(self):
-        """Number of joints (one actor each)."""
+        """Return the number of joints (one actor each)."""
         return len(self.layers)
 
     @property
@@ -722,7 +722,7 @@ class Compensator:
 
     @property
     def n_joints(self):
-        """Number of joints (actors) of the weights in use."""
+        """Return the number of joints (actors) of the weights in use."""
         return self._actors.n
 
     def set_weights(self, weights):

@@ -92,8 +92,8 @@ def _fmt(value, digits=4):
 
 
 def _pair(m, key):
-    """Return the per-joint list ``m[key]``, or (None, None) for a metric the dict lacks."""
-    return m.get(key) or [None, None]
+    """Return the per-joint list ``m[key]``, or Nones (one per joint) for a missing metric."""
+    return m.get(key) or [None] * len(m['rms_position'])
 
 
 def results_table(results, paper=True):
@@ -105,20 +105,24 @@ def results_table(results, paper=True):
     (the columns are left out).  t_enter: first entry into |s| < 0.01; t_stay: from when it
     stays there; peak: max |tau|.
     """
+    n = max((len(m['rms_position']) for m in results.values()), default=2)
+    joints = range(1, n + 1)
     head = ['controller']
-    for key in ('E_s1', 'E_s2', 'E_v1', 'E_v2'):
-        head += [f'{key} ours', f'{key} paper'] if paper else [key]
-    head += ['TV1 N m/s', 'TV2 N m/s', 'peak1 N m', 'peak2 N m', 't_enter1 s', 't_enter2 s',
-             't_stay1 s', 't_stay2 s', 'p99 us', 'ticks/s']
+    for key in ('E_s', 'E_v'):
+        for j in joints:
+            head += [f'{key}{j} ours', f'{key}{j} paper'] if paper else [f'{key}{j}']
+    for key, unit in (('TV', ' N m/s'), ('peak', ' N m'), ('t_enter', ' s'), ('t_stay', ' s')):
+        head += [f'{key}{j}{unit}' for j in joints]
+    head += ['p99 us', 'ticks/s']
     rows = []
     for name, m in results.items():
         ref = PAPER_RESULTS.get(name, {})
         row = [law_label(name)]
         for key in ('rms_position', 'rms_velocity'):
-            for j in range(2):
+            for j in range(n):
                 row.append(_fmt(m[key][j]))
                 if paper:
-                    row.append(_fmt(ref.get(key, [None, None])[j]))
+                    row.append(_fmt(ref.get(key, [None] * n)[j]))
         row += [_fmt(v, 1) for v in m['torque_tv_per_s']]
         row += [_fmt(v, 1) for v in _pair(m, 'max_abs_torque')]
         row += [_fmt(v, 3) for v in m['reaching_time']]

@@ -6,8 +6,10 @@ Benchmark: every control law on a scenario, headless (in-process) or over ROS.
 
 Prints Tables 4-5 with our numbers (beside the paper's on the paper's default scenario
 only), chattering, peak torque, reaching times (t_enter: first entry into |s| < 0.01, t_stay:
-from when |s| stays below) and timing, and writes DIR/results.json,
-DIR/<controller>.csv (t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG.
+from when |s| stays below) and timing, per joint, and writes DIR/results.json,
+DIR/<controller>.csv (t, q1..qn, dq1..dqn, tau1..taun, qd1..qdn, dqd1..dqdn; for the paper's
+arm t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG (two-joint arms only).
+The scenario's ``robot:`` picks the arm (absent: the paper's; ur5, panda or a URDF).
 """
 
 import argparse
@@ -60,6 +62,8 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
     (deterministic), and the timing figures reported are the medians over the repeats.
     """
     scenario = load_scenario(scenario_path)
+    if scenario.robot is not None and checkpoint == default_checkpoint_path():
+        checkpoint = None  # the shipped checkpoint is the paper arm's (two actors)
     os.makedirs(output, exist_ok=True)
     results, episodes = {}, {}
     for name in controllers:
@@ -78,9 +82,12 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
         m['repeats'] = len(timings)
         results[name] = m
         episodes[name] = episode
-    write_results(os.path.join(output, 'results.json'), scenario.name, results,
-                  {'mode': 'ros' if ros else 'headless', 'checkpoint': checkpoint})
-    if figures:
+    extra = {'mode': 'ros' if ros else 'headless', 'checkpoint': checkpoint}
+    if scenario.robot is not None:
+        extra['robot'] = scenario.robot.name
+        extra['joint_names'] = list(scenario.robot.joint_names)
+    write_results(os.path.join(output, 'results.json'), scenario.name, results, extra)
+    if figures and scenario.n == 2:
         write_figures(output, episodes)
     return results, episodes
 
@@ -93,13 +100,14 @@ def main(args=None):
     parser.add_argument('--scenario', default=None,
                         help='scenario YAML (default: config/scenarios/paper_default.yaml)')
     parser.add_argument('--controllers', default=','.join(LAW_NAMES),
-                        help='comma-separated laws (default: all five)')
+                        help='comma-separated laws (default: all six)')
     parser.add_argument('--output', default='runs/benchmark', help='output directory')
     parser.add_argument('--ros', action='store_true',
                         help='run arm_sim and controller as processes over DDS (lockstep)')
     parser.add_argument('--checkpoint', default='default',
                         help="compensator checkpoint for ddpg_nnftsmc ('default': the shipped "
-                             "one; 'none': no compensator)")
+                             "one, the paper arm's (a URDF arm: none); 'none': no "
+                             'compensator)')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
     parser.add_argument('--repeat', type=int, default=1,
                         help='runs per controller; timing figures are medians (default 1)')
@@ -119,12 +127,22 @@ def main(args=None):
     try:
         results, _ = run_benchmark(scenario_path, controllers, ns.output, ns.ros, checkpoint,
                                    not ns.no_figures, repeat=ns.repeat)
-    except ScenarioError as exc:
+    except (ScenarioError, ValueError) as exc:  # a bad scenario, robot model or gain list
         parser.exit(2, f'benchmark: {exc}\n')
+    scenario = load_scenario(scenario_path)
     print(f'scenario: {scenario_path}')
+    if scenario.robot is not None:
+        print(f'robot: {scenario.robot.name}, {scenario.n} joints '
+              f'({", ".join(scenario.robot.joint_names)})')
+        if checkpoint == default_checkpoint_path():
+            checkpoint = None
+            print("the shipped checkpoint is the paper arm's: ddpg_nnftsmc runs with a = 0 "
+                  '(--checkpoint PATH for one of this arm)')
+        if not ns.no_figures:
+            print('figures: not written (the report draws two-joint arms only)')
     if 'ddpg_nnftsmc' in controllers:
         print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
-    paper = is_paper_scenario(load_scenario(scenario_path))
+    paper = is_paper_scenario(scenario)
     if not paper:
         print("not the paper's default scenario: the paper's Tables 4-5 numbers do not apply "
               'and are not shown')
@@ -133,7 +151,7 @@ def main(args=None):
     if diverged:
         print(f'diverged: {", ".join(diverged)}')
     print(f'wrote {ns.output}/results.json, <controller>.csv'
-          + ('' if ns.no_figures else ' and Figures 4-8 (PNG)'))
+          + ('' if ns.no_figures or scenario.n != 2 else ' and Figures 4-8 (PNG)'))
     return 0
 
 
