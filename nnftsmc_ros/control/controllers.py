@@ -239,8 +239,7 @@ def default_gains(law, robot=None):
     Return the default gains of ``law`` on the arm named ``robot`` (None: the paper's arm).
 
     :data:`DEFAULT_GAINS` with the arm's :data:`ROBOT_GAINS` entry on top; a URDF arm
-    without an entry of its own gets the ``'urdf'`` entry (the defaults chosen for UR5 and
-    Panda together, doc/n_joints.md).
+    without an entry of its own (Panda too) gets the ``'urdf'`` entry (doc/n_joints.md).
     """
     merged = dict(DEFAULT_GAINS[law])
     if robot is not None and robot != 'paper_arm':
@@ -860,15 +859,16 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
 LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC, TDENNFTSMC)}
 
 #: Default gains of the URDF arms, on top of :data:`DEFAULT_GAINS` ({robot: {law: gains}});
-#: ``'urdf'`` for every URDF arm without an entry of its own.  How they were chosen:
-#: doc/n_joints.md ("Default gains").
+#: ``'urdf'`` (chosen on Panda) for every URDF arm without an entry of its own, Panda
+#: included.  Chosen by ``gain_sweep --try`` on each arm's default scenario (3 s): the least
+#: chattering values whose worst joint tracks (doc/n_joints.md, "Default gains").
 ROBOT_GAINS = {
-    'urdf': {'tsmc': {'kd': 10.0}, 'ntsmc': {'kd': 10.0},
+    'urdf': {'tsmc': {'kd': 10.0, 'beta': 3.0}, 'ntsmc': {'kd': 10.0},
+             'rbf_smc': {'kv': 10.0},
              'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}},
-    'ur5': {'tsmc': {'kd': 20.0}, 'ntsmc': {'kd': 20.0},
+    'ur5': {'tsmc': {'kd': 20.0, 'beta': 3.0}, 'ntsmc': {'kd': 40.0, 'beta': 3.0},
+            'rbf_smc': {'kv': 20.0},
             'tde_nnftsmc': {'kd': 20.0, 'kv': 20.0, 'a_max': 50.0}},
-    'panda': {'tsmc': {'kd': 10.0}, 'ntsmc': {'kd': 10.0},
-              'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}},
 }
 
 

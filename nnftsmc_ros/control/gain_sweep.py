@@ -13,6 +13,13 @@ the benchmark's business.
 ::
 
     python -m nnftsmc_ros.control.gain_sweep [--scenario F] [--laws nnftsmc,...] [--json F]
+    python -m nnftsmc_ros.control.gain_sweep --scenario F --laws tsmc --steps 3000 \
+        --try '{kd: 10}' '{kd: 20, switching_gain: 5}'
+
+The second form measures tracking instead (:func:`tracking`: max and mean E_s over the
+joints, max TV) for each gain set given, on the scenario's arm (its default gains below the
+ones given, ``controllers.default_gains``): how the URDF arms' defaults were chosen
+(doc/n_joints.md, "Default gains").
 
 The bounds in :data:`nnftsmc_ros.control.controllers.GAIN_BOUNDS` come from this on the
 default scenario (dt = 1 ms), checked at the bound on the unseen scenarios
@@ -61,6 +68,20 @@ def run(scenario, law, gains, compensator=None):
     err = float(np.max(np.abs(ep.q - ep.qd)))
     tau = float(np.max(np.abs(ep.tau)))
     return err < STABLE_ERROR and tau < STABLE_TORQUE, err, tau
+
+
+def tracking(scenario, law, gains=None, steps=None, compensator=None):
+    """
+    Return {max_E_s, mean_E_s (rad), max_TV (N m/s), diverged_at} of one headless run.
+
+    ``gains`` (number or list per joint) on top of the arm's defaults, validated with the
+    bounds; ``steps`` ticks (None: the whole scenario).  Max and mean over the joints.
+    """
+    ep = run_episode(scenario, build_law(scenario, law, gains, compensator), steps=steps)
+    m = ep.metrics()
+    return {'max_E_s': float(np.max(m['rms_position'])),
+            'mean_E_s': float(np.mean(m['rms_position'])),
+            'max_TV': float(np.max(m['torque_tv_per_s'])), 'diverged_at': m['diverged_at']}
 
 
 def _unbounded(law, key):
@@ -154,8 +175,15 @@ def main(argv=None):
     parser.add_argument('--check', nargs='*', default=[],
                         help='scenario YAMLs the proposed bounds must also be stable on')
     parser.add_argument('--json', default=None, help='write the results here')
+    parser.add_argument('--try', dest='tries', nargs='*', default=None,
+                        help="gain sets to measure tracking with (YAML mappings, e.g. "
+                             "'{kd: 10}'), instead of the stability sweep")
+    parser.add_argument('--steps', type=int, default=None,
+                        help='--try: ticks per run (default: the whole scenario)')
     ns = parser.parse_args(argv)
     scenario = load_scenario(ns.scenario) if ns.scenario else load_scenario()
+    if ns.tries is not None:
+        return _main_tracking(parser, ns, scenario)
     checks = [scenario] + [load_scenario(path) for path in ns.check]
     only = {g for g in ns.gains.split(',') if g}
     results = {}
@@ -184,6 +212,28 @@ def main(argv=None):
                   f'{"none up to 1e9" if bad is None else f"{bad:.4g}"}, below '
                   f'{"none" if low is None else f"{low:.4g}"}; proposed {proposed}, bound '
                   f'{GAIN_BOUNDS.get(law, {}).get(key)}', flush=True)
+    if ns.json:
+        write_json(ns.json, results, indent=1)
+    return 0
+
+
+def _main_tracking(parser, ns, scenario):
+    """Measure :func:`tracking` for every law and ``--try`` gain set; print (and write)."""
+    import yaml
+    results = {}
+    for law in ns.laws.split(','):
+        for text in ns.tries or ['{}']:
+            try:
+                gains = yaml.safe_load(text) or {}
+                if not isinstance(gains, dict):
+                    raise ValueError(f'--try {text!r}: expected a mapping gain: value')
+                out = tracking(scenario, law, gains, ns.steps)
+            except (ValueError, yaml.YAMLError) as exc:
+                parser.exit(2, f'gain_sweep: {exc}\n')
+            results[f'{law} {text}'] = out
+            print(f'{law} {text}: max E_s {out["max_E_s"]:.4f} rad, mean E_s '
+                  f'{out["mean_E_s"]:.4f} rad, max TV {out["max_TV"]:.0f} N m/s, diverged '
+                  f'{out["diverged_at"]}', flush=True)
     if ns.json:
         write_json(ns.json, results, indent=1)
     return 0
