@@ -411,13 +411,6 @@ def nnftsmc_arrays(gains, mass, bias, e1, e2, ddqd):
     return tau, s
 
 
-def clamp_joints(tau, limit):
-    """Return the torques (a tuple) clamped to +/- limit per joint (limit None: unchanged)."""
-    if limit is None:
-        return tuple(map(float, tau))
-    return tuple(map(min, map(max, map(float, tau), [-lim for lim in limit]), limit))
-
-
 def parse_joint_limit(value, n, field='torque_limit'):
     """
     Return a torque limit per joint (a tuple of n floats, N m) or None (no limit).
@@ -482,17 +475,19 @@ class ControlLaw:
         self._closed_form = getattr(nominal, 'terms', None) is not None
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
-        self.gains = gains
+        self.set_gains(gains)
         self.reset()
 
     @property
     def gains(self):
-        """Return the full gain dict (numbers or lists of n); assigning one validates it."""
+        """Return the full gain dict (numbers or lists of n); see :meth:`set_gains`."""
         return self._gains
 
     @gains.setter
     def gains(self, value):
-        self.set_gains(value)
+        # Assigning checks the admissible ranges and the lengths, not the stability bounds:
+        # the caller has (the node's plan_changes); a test drives a law beyond them.
+        self.set_gains(value, bounds={})
 
     def set_gains(self, gains, bounds=None):
         """

@@ -176,8 +176,8 @@ def main(argv=None):
                         help='scenario YAMLs the proposed bounds must also be stable on')
     parser.add_argument('--json', default=None, help='write the results here')
     parser.add_argument('--try', dest='tries', nargs='*', default=None,
-                        help="gain sets to measure tracking with (YAML mappings, e.g. "
-                             "'{kd: 10}'), instead of the stability sweep")
+                        help='gain sets to measure tracking with (YAML mappings, e.g. '
+                             '"{kd: 10}"), instead of the stability sweep')
     parser.add_argument('--steps', type=int, default=None,
                         help='--try: ticks per run (default: the whole scenario)')
     ns = parser.parse_args(argv)

@@ -755,16 +755,16 @@ class Compensator:
         actors = self._actors
         n = actors.n
         x = signals.tolist()
-        dq = x[n:2 * n]
-        prev = self._prev
+        prev = self._prev  # q, dq of the previous tick
         if prev is None:
             d = (0.0,) * n
         elif self._closed_form:  # the paper arm's fast path (tde_estimate_joints' first case)
-            d = tde_estimate(self.nominal, prev[0][1], prev[1][0], prev[1][1], dq[0], dq[1],
-                             x[16], x[17], self.dt)
+            d = tde_estimate(self.nominal, prev[1], prev[2], prev[3], x[2], x[3], x[16], x[17],
+                             self.dt)
         else:
-            d = tde_estimate_joints(self.nominal, prev[0], prev[1], dq, x[8 * n:9 * n], self.dt)
-        self._prev = (x[0:n], dq)
+            d = tde_estimate_joints(self.nominal, prev[:n], prev[n:], x[n:2 * n],
+                                    x[8 * n:9 * n], self.dt)
+        self._prev = x[:2 * n]
         self.d_hat = d
         raw = [0.0] * (5 * n)  # per joint: e1, e2, s, d_hat, a_prev (FEATURE_NAMES)
         raw[0::5], raw[1::5], raw[2::5] = x[5 * n:6 * n], x[6 * n:7 * n], x[7 * n:8 * n]
