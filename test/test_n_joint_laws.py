@@ -231,3 +231,20 @@ def test_rbf_network_has_five_n_inputs(urdf_scenario):
     law = build_law(urdf_scenario, 'rbf_smc')
     n = urdf_scenario.n
     assert law.centers.shape == (7, 5 * n) and law.W.shape == (7, n)
+
+
+def test_controller_step_refuses_a_gain_list_of_the_wrong_length(paper):
+    """A run-time change with a list of 3 on the paper arm is refused whole, nothing changes."""
+    from nnftsmc_ros.control.parameters import check_start, gain_parameters, PARAMETERS
+    from nnftsmc_ros.control.step import ControllerStep
+    values = {name: spec.default for name, spec in PARAMETERS.items()}
+    values.update(gain_parameters())
+    _, gains = check_start(values)
+    step = ControllerStep(paper, 'nnftsmc', gains)
+    ok, reason, _ = step.change({'nnftsmc.kd': [100.0, 90.0, 80.0]})
+    assert not ok and 'list of 2' in reason and '\n' not in reason
+    assert step.law.gains['kd'] == 160.0
+    ok, reason, _ = step.change({'tsmc.kd': [100.0, 90.0, 80.0]})  # not the running law
+    assert not ok and 'tsmc.kd' in reason
+    ok, _, _ = step.change({'nnftsmc.kd': [100.0, 90.0]})
+    assert ok and step.law.gains['kd'] == [100.0, 90.0]

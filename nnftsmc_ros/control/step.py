@@ -31,6 +31,7 @@ import time
 
 import numpy as np
 
+from .controllers import validate_gains
 from .loop_delay import LoopDelay
 from .parameters import PARAMETERS, plan_changes
 from .record import EpisodeRecord
@@ -204,6 +205,8 @@ class ControllerStep:
         """
         try:
             plan = plan_changes(self.law_name, self.gains, changes)
+            for law, gains in plan.gains.items():  # per-joint lists: one per joint of the arm
+                validate_gains(law, gains, bounds={}, n=self.law.n)
         except ValueError as exc:
             return False, str(exc), None
         compensator = None
