@@ -6,8 +6,10 @@ Benchmark: every control law on a scenario, headless (in-process) or over ROS.
 
 Prints Tables 4-5 with our numbers (beside the paper's on the paper's default scenario
 only), chattering, peak torque, reaching times (t_enter: first entry into |s| < 0.01, t_stay:
-from when |s| stays below) and timing, and writes DIR/results.json,
-DIR/<controller>.csv (t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG.
+from when |s| stays below) and timing, per joint, and writes DIR/results.json,
+DIR/<controller>.csv (t, q1..qn, dq1..dqn, tau1..taun, qd1..qdn, dqd1..dqdn; for the paper's
+arm t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG (two-joint arms only).
+The scenario's ``robot:`` picks the arm (absent: the paper's; ur5, panda or a URDF).
 A law's CSV left in DIR by an earlier run of a law not run now is removed (results.json
 names the laws of the run), so DIR holds one run.
 """
@@ -62,6 +64,8 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
     (deterministic), and the timing figures reported are the medians over the repeats.
     """
     scenario = load_scenario(scenario_path)
+    if scenario.robot is not None and checkpoint == default_checkpoint_path():
+        checkpoint = None  # the shipped checkpoint is the paper arm's (two actors)
     os.makedirs(output, exist_ok=True)
     remove_stale_csvs(output, controllers)
     results, episodes = {}, {}
@@ -81,9 +85,12 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
         m['repeats'] = len(timings)
         results[name] = m
         episodes[name] = episode
-    write_results(os.path.join(output, 'results.json'), scenario.name, results,
-                  {'mode': 'ros' if ros else 'headless', 'checkpoint': checkpoint})
-    if figures:
+    extra = {'mode': 'ros' if ros else 'headless', 'checkpoint': checkpoint}
+    if scenario.robot is not None:
+        extra['robot'] = scenario.robot.name
+        extra['joint_names'] = list(scenario.robot.joint_names)
+    write_results(os.path.join(output, 'results.json'), scenario.name, results, extra)
+    if figures and scenario.n == 2:
         write_figures(output, episodes)
     return results, episodes
 
@@ -110,7 +117,8 @@ def main(args=None):
                         help='run arm_sim and controller as processes over DDS (lockstep)')
     parser.add_argument('--checkpoint', default='default',
                         help="compensator checkpoint for ddpg_nnftsmc ('default': the shipped "
-                             "one; 'none': no compensator)")
+                             "one, the paper arm's (a URDF arm: none); 'none': no "
+                             'compensator)')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
     parser.add_argument('--repeat', type=int, default=1,
                         help='runs per controller; timing figures are medians (default 1)')
@@ -132,13 +140,23 @@ def main(args=None):
         load_scenario(scenario_path)  # before any output is written
         results, _ = run_benchmark(scenario_path, controllers, ns.output, ns.ros, checkpoint,
                                    not ns.no_figures, repeat=ns.repeat)
-    except ScenarioError as exc:
+    except (ScenarioError, ValueError) as exc:  # a bad scenario, robot model or gain list
         sys.stderr.write(f'benchmark: error: {exc}\n')
         return 1
+    scenario = load_scenario(scenario_path)
     print(f'scenario: {scenario_path}')
+    if scenario.robot is not None:
+        print(f'robot: {scenario.robot.name}, {scenario.n} joints '
+              f'({", ".join(scenario.robot.joint_names)})')
+        if checkpoint == default_checkpoint_path():
+            checkpoint = None
+            print("the shipped checkpoint is the paper arm's: ddpg_nnftsmc runs with a = 0 "
+                  '(--checkpoint PATH for one of this arm)')
+        if not ns.no_figures:
+            print('figures: not written (the report draws two-joint arms only)')
     if 'ddpg_nnftsmc' in controllers:
         print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
-    paper = is_paper_scenario(load_scenario(scenario_path))
+    paper = is_paper_scenario(scenario)
     if not paper:
         print("not the paper's default scenario: the paper's Tables 4-5 numbers do not apply "
               'and are not shown')
@@ -147,7 +165,7 @@ def main(args=None):
     if diverged:
         print(f'diverged: {", ".join(diverged)}')
     print(f'wrote {ns.output}/results.json, <controller>.csv'
-          + ('' if ns.no_figures else ' and Figures 4-8 (PNG)'))
+          + ('' if ns.no_figures or scenario.n != 2 else ' and Figures 4-8 (PNG)'))
     return 0
 
 
