@@ -138,6 +138,8 @@ def test_shipped_layout_is_the_built_one_and_its_paths_exist():
                CONTROLLER_STATE_TOPIC: state}
     plotted = {}
     for panel_id, config in panels.items():
+        if panel_id.startswith('3D!'):
+            continue  # test/test_foxglove_3d.py
         assert panel_id.startswith('Plot!')
         assert set(config) <= plot_keys, set(config) - plot_keys
         assert config['xAxisVal'] == 'timestamp'

@@ -10,9 +10,11 @@ What the Foxglove bridge keeps track of, without rclpy or the Foxglove SDK.
   subscribes to a ROS topic only while someone watches it) and the messages forwarded, and
   records each topic that cannot be bridged (skipped once, with the reason, and counted).
 - :func:`build_layout` returns the shipped Foxglove layout
-  (``config/foxglove/nnftsmc_layout.json``): plots of q vs q_d per joint, the tracking errors
-  e1 = q - q_d, the torques tau, the DDPG compensation a and the compensator version, all on
-  one time base (receive time).
+  (``config/foxglove/nnftsmc_layout.json``): a 3D panel of the arm (its URDF from
+  :data:`ROBOT_DESCRIPTION_TOPIC`, posed by :data:`TF_TOPIC`) with the reference ghost
+  (:data:`GHOST_DESCRIPTION_TOPIC`, frames ``ref/...``) beside plots of q vs q_d per joint, the
+  tracking errors e1 = q - q_d, the torques tau, the DDPG compensation a and the compensator
+  version, all on one time base (receive time).
 """
 
 import ipaddress
@@ -38,6 +40,21 @@ MESSAGE_ENCODING = 'cdr'
 #: ``PlaybackControl`` (a live graph, no playback).
 CAPABILITIES = ('ConnectionGraph',)
 
+#: The 3D view's channels (bridge parameter ``robot``; ``nnftsmc_ros.arm.kinematics``): the
+#: URDF (std_msgs/String, sent to every client that subscribes, as a latched topic is), the
+#: transforms of every URDF joint (foxglove.FrameTransforms, real arm and ghost), and the
+#: ghost's URDF (links ``ref/<link>``, translucent).  ROS topics of these names are not
+#: bridged while the 3D view is on (the bridge's own channels have them).
+ROBOT_DESCRIPTION_TOPIC = '/robot_description'
+TF_TOPIC = '/tf'
+GHOST_DESCRIPTION_TOPIC = '/reference/robot_description'
+VIEW_TOPICS = (ROBOT_DESCRIPTION_TOPIC, TF_TOPIC, GHOST_DESCRIPTION_TOPIC)
+#: Default rate of the transforms, Hz (the latest /joint_states and /reference at each tick:
+#: 1 in 20 of arm_sim's 1 kHz states).
+DEFAULT_TF_RATE = 50.0
+#: Highest ``tf_rate`` accepted, Hz.
+MAX_TF_RATE = 1000.0
+
 #: Entries of ``/controller/state`` the layout plots (the controller's ``STATE_LAYOUT``).
 STATE_E1 = (4, 5)          # e1 = q - q_d per joint, rad
 STATE_COMPENSATION = (8, 9)  # a, DDPG compensation per joint, N m
@@ -55,6 +72,10 @@ PARAMETERS = {
     'discovery_period': (0.5, 'graph polling period, s'),
     'report_period': (0.0, 'counter logging period, s; 0: only at the end'),
     'executor': ('single', 'executor: single (the EventsExecutor is not supported here)'),
+    'robot': ('', 'the arm of the 3D view: paper_arm, ur5, panda, kinova or a URDF path; '
+              'empty: no 3D view'),
+    'tf_rate': (DEFAULT_TF_RATE, 'rate of the 3D view transforms, Hz'),
+    'reference_ghost': (True, 'also show the reference q_d as a translucent arm (ref/...)'),
 }
 
 
@@ -68,6 +89,9 @@ class Settings(NamedTuple):
     qos_depth: int
     discovery_period: float
     report_period: float
+    robot: str = ''
+    tf_rate: float = DEFAULT_TF_RATE
+    reference_ghost: bool = True
 
 
 def _number(name, value, kind, minimum, exclusive=False):
@@ -101,7 +125,18 @@ def parse_settings(values: dict) -> Settings:
         # tries (connections refused, a subscription without data; cause not found).
         raise ValueError(f'parameter executor must be single for the bridge, got '
                          f'{values.get("executor")!r}')
+    robot = values.get('robot', '') or ''
+    if not isinstance(robot, str):
+        raise ValueError(f'parameter robot must be a robot name or a URDF path, got {robot!r}')
+    ghost = values.get('reference_ghost', True)
+    if not isinstance(ghost, bool):
+        raise ValueError(f'parameter reference_ghost must be true or false, got {ghost!r}')
+    tf_rate = _number('tf_rate', values.get('tf_rate', DEFAULT_TF_RATE), float, 0.0,
+                      exclusive=True)
+    if tf_rate > MAX_TF_RATE:
+        raise ValueError(f'parameter tf_rate must be <= {MAX_TF_RATE:g} Hz, got {tf_rate!r}')
     return Settings(
+        robot=robot.strip(), tf_rate=tf_rate, reference_ghost=ghost,
         topics=tuple(absolute_topic(t) for t in topics if t.strip()), host=host, port=port,
         include_hidden=include_hidden,
         qos_depth=_number('qos_depth', values.get('qos_depth', 10), int, 1),
@@ -188,9 +223,10 @@ class ChannelBook:
     """
 
     def __init__(self, topics: Iterable[str] = (), include_hidden: bool = False,
-                 resolve: Callable[[str], str] = resolve_schema):
-        """Bridge ``topics`` (empty: every visible topic); see the class docstring."""
+                 resolve: Callable[[str], str] = resolve_schema, reserved: Iterable[str] = ()):
+        """Bridge ``topics`` (empty: every visible topic) but never ``reserved`` ones."""
         self.wanted = [absolute_topic(t) for t in topics]
+        self.reserved = frozenset(absolute_topic(t) for t in reserved)
         self.include_hidden = bool(include_hidden)
         self.resolve = resolve
         self.types: Dict[str, str] = {}          # topic -> type of its channel
@@ -206,6 +242,8 @@ class ChannelBook:
 
     def selected(self, topic: str) -> bool:
         """Return whether ``topic`` is to be bridged."""
+        if topic in self.reserved:
+            return False
         if self.wanted:
             return topic in self.wanted
         return self.include_hidden or not is_hidden(topic)
@@ -338,14 +376,44 @@ def layout_panels() -> Dict[str, dict]:
     return panels
 
 
+#: Id of the layout's 3D panel and of its ghost layer.
+PANEL_3D = '3D!arm'
+GHOST_LAYER = 'reference_ghost'
+#: Opacity of the ghost layer (the ghost URDF's own colour is translucent too).
+GHOST_OPACITY = 0.35
+
+
+def three_d_panel() -> dict:
+    """
+    Return the 3D panel's config: the arm from /robot_description, the ghost as a layer.
+
+    Both robots are posed by the bridge's transforms (``controlMode`` ``transforms``; frame
+    names = URDF link names, the ghost's prefixed ``ref/`` in its own URDF, so the layer's
+    ``framePrefix`` stays empty).  Keys are those of the SDK's layout model
+    (``foxglove.layouts.ThreeDeeConfig``, ``BaseRendererUrdfTopicSettings``,
+    ``BaseRendererUrdfLayerSettings``).
+    """
+    return {
+        'title': 'arm (3D): q solid, reference q_d translucent',
+        'topics': {ROBOT_DESCRIPTION_TOPIC: {'visible': True, 'controlMode': 'transforms',
+                                             'displayMode': 'auto'}},
+        'layers': {GHOST_LAYER: {
+            'visible': True, 'instanceId': GHOST_LAYER, 'layerId': 'foxglove.Urdf',
+            'label': 'reference q_d (ghost)', 'order': 1, 'sourceType': 'topic',
+            'topic': GHOST_DESCRIPTION_TOPIC, 'framePrefix': '', 'controlMode': 'transforms',
+            'displayMode': 'visual', 'opacity': GHOST_OPACITY}},
+    }
+
+
 def build_layout() -> dict:
     """
-    Return the Foxglove layout: three rows of two plots.
+    Return the Foxglove layout: the 3D panel on the left, three rows of two plots beside it.
 
-    Row 1: q vs q_d of joint 1 and joint 2; row 2: errors e1 and torques tau; row 3: the
-    compensation a and the compensator version.  The structure is the app's exported layout
-    (``configById``, a mosaic ``layout`` tree of ``first`` / ``second`` / ``direction`` /
-    ``splitPercentage``, ``globalVariables``, ``userNodes``, ``playbackConfig``).
+    Plots, row 1: q vs q_d of joint 1 and joint 2; row 2: errors e1 and torques tau; row 3:
+    the compensation a and the compensator version.  The structure is the app's exported
+    layout (``configById``, a mosaic ``layout`` tree of ``first`` / ``second`` /
+    ``direction`` / ``splitPercentage``, ``globalVariables``, ``userNodes``,
+    ``playbackConfig``).
     """
     ids = list(layout_panels())
 
@@ -353,9 +421,11 @@ def build_layout() -> dict:
         return {'first': a, 'second': b, 'direction': 'row', 'splitPercentage': 50}
 
     rows = [row(ids[0], ids[1]), row(ids[2], ids[3]), row(ids[4], ids[5])]
-    mosaic = {'first': rows[0],
-              'second': {'first': rows[1], 'second': rows[2], 'direction': 'column',
-                         'splitPercentage': 50},
-              'direction': 'column', 'splitPercentage': 33.3}
-    return {'configById': layout_panels(), 'globalVariables': {}, 'userNodes': {},
-            'playbackConfig': {'speed': 1}, 'layout': mosaic}
+    plots = {'first': rows[0],
+             'second': {'first': rows[1], 'second': rows[2], 'direction': 'column',
+                        'splitPercentage': 50},
+             'direction': 'column', 'splitPercentage': 33.3}
+    mosaic = {'first': PANEL_3D, 'second': plots, 'direction': 'row', 'splitPercentage': 40}
+    return {'configById': {PANEL_3D: three_d_panel(), **layout_panels()},
+            'globalVariables': {}, 'userNodes': {}, 'playbackConfig': {'speed': 1},
+            'layout': mosaic}
