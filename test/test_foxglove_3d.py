@@ -15,13 +15,12 @@ import struct
 import time
 import xml.etree.ElementTree as ET
 
-import numpy as np
-import pytest
-
 from nnftsmc_ros.arm.kinematics import GHOST_PREFIX, load_view
 from nnftsmc_ros.names import JOINT_STATES_TOPIC, REFERENCE_TOPIC
 from nnftsmc_ros.ros.foxglove_channels import (GHOST_DESCRIPTION_TOPIC, ROBOT_DESCRIPTION_TOPIC,
                                                TF_TOPIC)
+import numpy as np
+import pytest
 from test_foxglove_bridge import decoder_for, ROS_HARNESS, SUBPROTOCOLS  # noqa: F401
 
 pytestmark = pytest.mark.processes
@@ -212,8 +211,8 @@ def _check(view, stats, result, q, q_d, seconds=2.0):
     links = {link.get('name') for link in root.findall('link')}
     ghost = ET.fromstring(decoder_for(channels[GHOST_DESCRIPTION_TOPIC])(
         payloads[GHOST_DESCRIPTION_TOPIC][0]).data)
-    assert {link.get('name') for link in ghost.findall('link')} == {GHOST_PREFIX + n
-                                                                      for n in links}
+    ghost_links = {link.get('name') for link in ghost.findall('link')}
+    assert ghost_links == {GHOST_PREFIX + n for n in links}
     # /tf: every message names every link once (real and ghost), values from FK of q / q_d
     assert channels[TF_TOPIC]['schemaName'] == 'foxglove.FrameTransforms'
     expected = {(t.parent, t.child): t for t in view.transforms(q) + view.ghost_transforms(q_d)}

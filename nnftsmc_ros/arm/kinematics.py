@@ -27,14 +27,14 @@ No rclpy, no Foxglove SDK: the Foxglove bridge (``nodes/foxglove_bridge.py``) on
 
 import math
 import os
-import xml.etree.ElementTree as ET
 from typing import List, NamedTuple, Sequence, Tuple
+import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from .robot_model import RobotModelError
 from ..files import FileRefused, read_regular
 from ..package_files import find_shipped_file
-from .robot_model import RobotModelError
 
 #: Frame prefix of the reference ghost's links.
 GHOST_PREFIX = 'ref/'
@@ -207,7 +207,7 @@ class RobotView:
 
 
 def paper_arm_urdf() -> str:
-    """Return the path of the shipped ``config/robots/paper_arm.urdf``; RobotModelError if absent."""
+    """Return the path of the shipped ``config/robots/paper_arm.urdf`` or RobotModelError."""
     path = find_shipped_file('config', 'robots', 'paper_arm.urdf')
     if path is None:
         raise RobotModelError('config/robots/paper_arm.urdf not found (package not installed?)')

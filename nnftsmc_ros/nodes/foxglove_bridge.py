@@ -235,7 +235,7 @@ class FoxgloveBridge(Node):
         self.view_stats['tf_messages'] += 1
 
     def _fetch_asset(self, uri):
-        """Return the bytes of a ``package://example-robot-data/...`` asset, or None (SDK thread)."""
+        """Return a ``package://example-robot-data/...`` asset's bytes or None (SDK thread)."""
         try:
             data = self.assets.fetch(uri)
         except FileRefused as err:

@@ -144,6 +144,12 @@ def plan(args) -> List[Tuple[str, List[str]]]:
         # Deep publisher histories: a recorder that falls behind for a moment loses nothing.
         for node in (ARM_SIM_NODE, CONTROLLER_NODE) if args.record else (CONTROLLER_NODE,):
             overrides[node].append(('publisher_depth', RECORD_PUBLISHER_DEPTH))
+    if args.foxglove:
+        # The 3D view shows the scenario's arm (doc/foxglove.md); -p foxglove_bridge:robot:=
+        # overrides it.
+        spec = load_scenario(args.scenario).robot
+        overrides[FOXGLOVE_NODE].append(('robot', 'paper_arm' if spec is None
+                                         else spec.source))
     for node, name, value in user:
         overrides[node].append((name, value))
     # The recorder first, so that it is subscribed as early as possible.
