@@ -11,6 +11,7 @@ SDK's own encoder), and fetches meshes through the asset handler (``fetchAsset``
 
 import asyncio
 import json
+import signal
 import struct
 import time
 import xml.etree.ElementTree as ET
@@ -275,3 +276,18 @@ def test_bad_robot_is_refused_before_the_port(ros):
     with pytest.raises(ValueError, match='unknown robot'):
         FoxgloveBridge(context=ros.context, parameter_overrides=[
             Parameter('port', value=0), Parameter('robot', value='no_such_arm')])
+
+
+def test_bridge_process_with_a_bad_robot_is_one_error_line_and_exit_1(tmp_path):
+    from rosbag_test_utils import start_node_process, stop_process
+    proc, log = start_node_process('nnftsmc_ros.nodes.foxglove_bridge',
+                                   {'port': 0, 'robot': 'no_such_arm'}, tmp_path / 'bad.log')
+    try:
+        assert proc.wait(timeout=60.0) == 1
+        text = (tmp_path / 'bad.log').read_text(errors='replace')
+        errors = [line for line in text.splitlines() if 'ERROR' in line]
+        assert len(errors) == 1 and "unknown robot 'no_such_arm'" in errors[0], text
+        assert 'Traceback' not in text and 'serving' not in text
+    finally:
+        stop_process(proc, signal.SIGKILL)
+        log.close()
