@@ -193,7 +193,13 @@ def _run_view(ros, robot, q, q_d, names_order=None, seconds=2.0):
 
         talker.create_timer(0.002, publish)  # 500 Hz: the bridge decimates to TF_RATE
         result = asyncio.run(view_client(bridge.url, seconds, (DAE, STL) + REFUSED))
-        return view, bridge.stats(), result
+        stats = bridge.stats()
+        # the client left: nobody watches /tf, no forward kinematics any more
+        time.sleep(0.5)
+        idle = bridge.stats()['tf_messages']
+        time.sleep(0.5)
+        assert bridge.stats()['tf_messages'] == idle > 0
+        return view, stats, result
     finally:
         bridge.close()
 
@@ -259,14 +265,15 @@ def test_paper_arm_in_3d(ros):
     assert tf['link1'][0] == 'base_link' and np.allclose(tf['link1'][1], 0.0)
 
 
-def test_ur5_in_3d_joints_matched_by_name(ros):
-    view = load_view('ur5')
+@pytest.mark.parametrize('robot', ('ur5', 'panda'))
+def test_urdf_arm_in_3d_joints_matched_by_name(ros, robot):
+    view = load_view(robot)
     rng = np.random.default_rng(3)
     q = rng.uniform(-1.5, 1.5, view.model.n)
     q_d = q + 0.2
     order = list(rng.permutation(view.model.n))  # a driver's own order
-    view, stats, result = _run_view(ros, 'ur5', q, q_d, names_order=order)
-    assert view.model.n == 6
+    view, stats, result = _run_view(ros, robot, q, q_d, names_order=order)
+    assert view.model.n == {'ur5': 6, 'panda': 7}[robot]
     _check(view, stats, result, q, q_d)
 
 

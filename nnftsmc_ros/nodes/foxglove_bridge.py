@@ -211,8 +211,8 @@ class FoxgloveBridge(Node):
         """Log the transforms of the latest /joint_states (and the ghost of /reference)."""
         from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, \
             Vector3
-        if self._closed:
-            return
+        if self._closed or not self._tf.has_sinks():
+            return  # nobody watches /tf: no forward kinematics
         q, q_d = self._pose(JOINT_STATES_TOPIC), self._pose(REFERENCE_TOPIC)
         if q is None and q_d is None:
             return
