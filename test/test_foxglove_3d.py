@@ -298,3 +298,51 @@ def test_bridge_process_with_a_bad_robot_is_one_error_line_and_exit_1(tmp_path):
     finally:
         stop_process(proc, signal.SIGKILL)
         log.close()
+
+
+async def _watch_tf_for(url, seconds, timeout=30.0):
+    """Subscribe to /tf for ``seconds``; return the /tf payloads that came."""
+    import websockets
+    async with websockets.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=timeout) as ws:
+        await ws.recv()
+        channels = {}
+        while TF_TOPIC not in channels:
+            frame = json.loads(await asyncio.wait_for(ws.recv(), timeout))
+            if frame['op'] == 'advertise':
+                channels.update({c['topic']: c for c in frame['channels']})
+        await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+            {'id': 1, 'channelId': channels[TF_TOPIC]['id']}]}))
+        payloads, end = [], time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                frame = await asyncio.wait_for(ws.recv(), max(0.05, end - time.monotonic()))
+            except asyncio.TimeoutError:
+                break
+            if isinstance(frame, bytes):
+                payloads.append(frame[13:])
+        return payloads
+
+
+def test_joint_states_of_other_joints_are_counted_not_drawn(ros):
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from nnftsmc_ros.nodes.foxglove_bridge import FoxgloveBridge
+    bridge = FoxgloveBridge(context=ros.context, parameter_overrides=[
+        Parameter('port', value=0), Parameter('robot', value='paper_arm'),
+        Parameter('topics', value=['/none'])])
+    try:
+        talker = Node('bad_driver', context=ros.context)
+        ros.add(bridge)
+        ros.add(talker)
+        pub = talker.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
+        talker.create_timer(0.01, lambda: pub.publish(JointState(
+            name=['shoulder', 'elbow'], position=[0.1, 0.2])))
+        payloads = asyncio.run(_watch_tf_for(bridge.url, 1.5))
+        stats = bridge.stats()
+        assert payloads == [] and stats['tf_messages'] == 0
+        assert stats['tf_errors'] >= 5, stats  # one per 50 Hz tick that saw a new bad state
+        assert len(bridge._warned) == 1 and "['joint1', 'joint2'] missing" in next(
+            iter(bridge._warned))
+    finally:
+        bridge.close()
