@@ -60,14 +60,32 @@ def bag_information(topics: List[TopicInfo], files: List[Dict], compression: str
     }
 
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """A safe dumper that writes a repeated object in full, never as an anchor and alias."""
+
+    def ignore_aliases(self, data):  # noqa: D102 - PyYAML's hook
+        return True
+
+
+def dump_yaml(data, stream=None):
+    """
+    Return (or write to ``stream``) ``data`` as block YAML in insertion order, without aliases.
+
+    The bag's readers refuse YAML aliases (:mod:`.limits`), and repeated QoS dictionaries
+    (the same ``deadline`` for every topic) would otherwise be written as ``&id001`` /
+    ``*id001``: a bag written here must read back here, and in readers without alias support.
+    """
+    return yaml.dump(data, stream, Dumper=_NoAliasDumper, default_flow_style=False,
+                     sort_keys=False)
+
+
 def write_metadata(bag_dir: str, information: Dict) -> str:
     """Write ``metadata.yaml`` atomically (temp file + rename); return its path."""
     path = os.path.join(bag_dir, METADATA_FILE)
     tmp = path + '.tmp'
     try:
         with open(tmp, 'w', encoding='utf-8') as handle:
-            yaml.safe_dump({'rosbag2_bagfile_information': information}, handle,
-                           default_flow_style=False, sort_keys=False)
+            dump_yaml({'rosbag2_bagfile_information': information}, handle)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)

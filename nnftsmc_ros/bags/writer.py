@@ -5,10 +5,9 @@ import time
 from typing import Dict, List, Optional
 
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
-import yaml
 
 from .errors import BagError, BagWriteError
-from .metadata import bag_information, TopicInfo, write_metadata
+from .metadata import bag_information, dump_yaml, TopicInfo, write_metadata
 from .reader import BagReader
 from .schema import normalize_type_name, qos_to_yaml, resolve_schema, type_hash
 from ..files import short_text
@@ -406,8 +405,7 @@ class BagWriter:
         self._commit_pending()
         information = self.information()
         self._writer.add_metadata(
-            'rosbag2', {'serialized_metadata': yaml.safe_dump(
-                information, default_flow_style=False, sort_keys=False)})
+            'rosbag2', {'serialized_metadata': dump_yaml(information)})
         self._writer.finish()
         self._stream.flush()
         if self._fsync:
