@@ -137,8 +137,8 @@ def test_own_rows_bound_what_a_poisoning_source_moves():
     """
     from nnftsmc_ros.tools.poison_probe import episode_rows, poison
     honest = episode_rows(steps=1500)
-    small = dict(min_buffer=500, batch_size=64, publish_every=50, warm_updates=400,
-                 critic_warmup=100, guard_draws=2, guard_window=0.5)
+    small = {'min_buffer': 500, 'batch_size': 64, 'publish_every': 50, 'warm_updates': 400,
+             'critic_warmup': 100, 'guard_draws': 2, 'guard_window': 0.5}
 
     def run(rows, own):
         t = OnlineTrainer(OnlineConfig(guard_own_rows=own, **small),

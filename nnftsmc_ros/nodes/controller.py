@@ -242,7 +242,7 @@ class Controller(Node):
                    f'run (tick {self._end_tick} not answered yet): waiting for it')
 
     def _end_run(self):
-        """The run has ended: log, write the record, stop with ``exit_on_done``."""
+        """End the run: log, write the record, stop with ``exit_on_done``."""
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
                                f'{self.counters}, {self.core.loop_summary()}')
         if self.record_file:

@@ -60,7 +60,7 @@ PARAMETERS = {
                          'if missing); empty: publish unsigned weights'),
     'trainer_id': (TRAINER_NODE, 'id of this trainer in the weight MAC'),
     'weights_heartbeat': (5.0, 's between two re-signed publications of the latched weights '
-                          '(below the controllers\' weights_max_age)'),
+                          "(below the controllers' weights_max_age)"),
     'transitions_allow_unsigned': (False, 'take unsigned transition batches (anyone on the '
                                    'DDS domain can then feed the trainer)'),
     'transitions_max_age': (MAX_AGE_S, 'take only batches signed within this many s of this '
