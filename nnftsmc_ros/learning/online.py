@@ -363,8 +363,9 @@ class OnlineTrainer:
             self.guard_async = bool(config.guard_async)
         self.own_rows = None  # per joint (Gamma, u*) of the trainer's own rollouts
         self.own_rows_start = None  # the start actors' RMS distance to their u*
-        if config.guard_own_rows and self.guard in ('bc', 'q', 'both'):
-            self._record_own_rows(config)
+        # recorded at the first check (the published actors are still the start ones then),
+        # so that a trainer starts publishing at once
+        self._own_rows_due = bool(config.guard_own_rows) and self.guard in ('bc', 'q', 'both')
         self.updates = 0
         self.last_loss = float('nan')
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
@@ -385,9 +386,10 @@ class OnlineTrainer:
         self._good = None
         self._snapshot()
 
-    def _record_own_rows(self, config):
+    def _record_own_rows(self):
         """Record the own held-out rows: rollouts of the start actors on the guard draws."""
-        rows = record_rows(self.weights(), guard_scenarios(config.closed_loop_config()),
+        self._own_rows_due = False
+        rows = record_rows(self.weights(), guard_scenarios(self.config.closed_loop_config()),
                            self.design)
         rows = rows[check_rows(rows)[0]]
         if not rows.shape[0]:
@@ -628,6 +630,8 @@ class OnlineTrainer:
         critic_ready = last == DDPG
         if ddpg and not critic_ready:
             return None  # critic warm-up: the actors did not change
+        if self._own_rows_due:
+            self._record_own_rows()
         tol = self.guard_tolerance
         entry = {'updates': self.updates, 'phase': 'ddpg' if ddpg else 'warm'}
         ok, finite = [], []
