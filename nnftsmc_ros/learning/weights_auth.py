@@ -209,18 +209,25 @@ def sign_layout(key, data, dims, trainer_id, epoch, stamp_ns=None):
     return list(dims) + [(label, 0, int(np.asarray(data).size))]
 
 
+def _split_label(dims, pattern, expected):
+    """Return (dims before a trailing auth dim, its regex match or None); AuthError if bad."""
+    dims = list(dims)
+    if not dims or not str(dims[-1][0]).startswith('auth:'):
+        return dims, None
+    label = str(dims[-1][0])
+    match = pattern.match(label)
+    if match is None:
+        raise AuthError(f'malformed auth label {label[:120]!r} (expected {expected!r})')
+    return dims[:-1], match
+
+
 def split_auth(dims):
     """Return (weight dims, (trainer, epoch, time ns, mac) or None) of a received layout."""
-    dims = list(dims)
-    if dims and str(dims[-1][0]).startswith('auth:'):
-        label = str(dims[-1][0])
-        match = _LABEL.match(label)
-        if match is None:
-            raise AuthError(f'malformed auth label {label[:120]!r} (expected '
-                            f"'{AUTH_SCHEME};trainer=..;epoch=..;time=..;mac=..')")
-        return dims[:-1], (match.group(1), int(match.group(2)), int(match.group(3)),
-                           match.group(4))
-    return dims, None
+    dims, match = _split_label(dims, _LABEL, f'{AUTH_SCHEME};trainer=..;epoch=..;time=..;'
+                               'mac=..')
+    if match is None:
+        return dims, None
+    return dims, (match.group(1), int(match.group(2)), int(match.group(3)), match.group(4))
 
 
 def verify(key, data, dims):
@@ -252,14 +259,10 @@ def sign_transitions(key, data, dims, stamp_ns=None):
 
 def split_transition_auth(dims):
     """Return (batch dims, (time ns, mac) or None) of a transition layout; AuthError if bad."""
-    dims = list(dims)
-    if dims and str(dims[-1][0]).startswith('auth:'):
-        label = str(dims[-1][0])
-        match = _TLABEL.match(label)
-        if match is None:
-            raise AuthError(f'malformed transition auth label {label[:120]!r}')
-        return dims[:-1], (int(match.group(1)), match.group(2))
-    return dims, None
+    dims, match = _split_label(dims, _TLABEL, f'{TRANSITION_SCHEME};time=..;mac=..')
+    if match is None:
+        return dims, None
+    return dims, (int(match.group(1)), match.group(2))
 
 
 def verify_transitions(key, data, dims):
