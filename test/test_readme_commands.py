@@ -145,6 +145,11 @@ def test_the_tour_is_run_as_written():
         'change a gain': r'--param controller:\w+\.\w+:=',
         'train': r'^nnftsmc train\b',
         'use the result': r'--checkpoint runs/',
+        'list topics and their rate': r'^nnftsmc topic (list|hz)\b',
+        'set a parameter at run time': r'^nnftsmc param set /controller ',
+        'use your arm': r'--scenario (panda|ur5)_default',
+        'send a trajectory': r'^nnftsmc send .*--wait',
+        'see it in 3D': r'^nnftsmc bringup\b.*--foxglove',
     }
     missing = [name for name, pattern in journeys.items()
                if not any(re.search(pattern, c) for c in commands)]

@@ -446,9 +446,27 @@ def scenario_from_text(text, source='scenario', base_dir=None):
         raise ScenarioError(f'{source}: nested too deeply') from None
 
 
+def resolve_scenario_path(path):
+    """
+    Return ``path`` if it is a file, else the shipped scenario of that name, else ``path``.
+
+    A shipped scenario is named by its file name (``panda_default.yaml``) or its stem
+    (``panda_default``), from any working directory: ``config/scenarios/`` of the source
+    tree or of the installed share/.
+    """
+    if os.path.isfile(path) or os.sep in str(path):
+        return path
+    name = str(path) if str(path).endswith('.yaml') else f'{path}.yaml'
+    return find_shipped_file('config', 'scenarios', name) or path
+
+
 def load_scenario(path=None):
-    """Read and validate a scenario YAML file (default: ``paper_default.yaml``)."""
-    path = path or default_scenario_path()
+    """
+    Read and validate a scenario YAML file (default: ``paper_default.yaml``).
+
+    ``path`` may name a shipped scenario (:func:`resolve_scenario_path`).
+    """
+    path = resolve_scenario_path(path) if path else default_scenario_path()
     try:
         with open(path, 'rb') as f:
             raw = f.read(MAX_FILE_BYTES + 1)

@@ -42,7 +42,7 @@ import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
-from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.arm.scenario import load_scenario, resolve_scenario_path
 from nnftsmc_ros.control.controllers import LAW_NAMES
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.log_text import describe_checkpoint
@@ -161,7 +161,7 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     if args.learn_online:
         overrides[CONTROLLER_NODE].append(('learn_online', True))
     if args.scenario:
-        scenario = os.path.abspath(args.scenario)
+        scenario = os.path.abspath(resolve_scenario_path(args.scenario))
         if not os.path.isfile(scenario):
             raise BringupFileError(f'scenario file {args.scenario!r} does not exist')
         for node in (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE):
