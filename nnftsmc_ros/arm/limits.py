@@ -14,7 +14,7 @@ fault then (:class:`FaultLatch`) instead of publishing such a state, or NaN.
 
 import math
 
-#: N m per joint (joint1, joint2): the default torque limit of a scenario's plant.
+#: N m per joint (joint1, joint2): the default torque limit of the paper arm's scenarios.
 DEFAULT_TORQUE_LIMIT = (400.0, 200.0)
 #: N m: the largest torque limit accepted, and a torque beyond it is a fault (no limit set).
 MAX_TORQUE = 1e5
@@ -23,6 +23,7 @@ MAX_POSITION = 1e5
 #: rad/s: a joint velocity beyond +/- this is a fault.
 MAX_VELOCITY = 1e3
 
+#: The paper arm's joint count (a URDF arm's is its model's ``n``).
 N_JOINTS = 2
 
 
@@ -38,27 +39,32 @@ def _finite_number(value, field):
     return value
 
 
-def parse_torque_limit(value, field='torque_limit'):
+def parse_torque_limit(value, field='torque_limit', n=N_JOINTS):
     """
-    Return a torque limit as a per-joint tuple (N m), from a number or a list of 2 numbers.
+    Return a torque limit as a per-joint tuple (N m), from a number or a list of ``n`` numbers.
 
     Each limit must be finite, > 0 and <= :data:`MAX_TORQUE`.  ``None`` stays None (no limit).
-    Raises ValueError naming ``field`` otherwise.
+    ``n`` None (the joint count not known yet, e.g. arm_sim's parameter schema): a list of any
+    length >= 1 passes as a tuple and a number as a float.  Raises ValueError naming ``field``
+    otherwise.
     """
     if value is None:
         return None
     if isinstance(value, (list, tuple)):
-        if len(value) != N_JOINTS:
-            raise ValueError(f'{field}: expected a number or a list of {N_JOINTS} numbers, '
+        if (n is not None and len(value) != n) or not value:
+            count = 'n >= 1' if n is None else n
+            raise ValueError(f'{field}: expected a number or a list of {count} numbers, '
                              f'got {value!r}')
         limits = tuple(_finite_number(v, f'{field}[{j}]') for j, v in enumerate(value))
-        names = [f'{field}[{j}]' for j in range(N_JOINTS)]
+        names = [f'{field}[{j}]' for j in range(len(value))]
     else:
-        limits = (_finite_number(value, field),) * N_JOINTS
-        names = [field] * N_JOINTS
+        limits = (_finite_number(value, field),) * (1 if n is None else n)
+        names = [field] * len(limits)
     for name, limit in zip(names, limits):
         if not 0.0 < limit <= MAX_TORQUE:
             raise ValueError(f'{name}: must be > 0 and <= {MAX_TORQUE:g} N m, got {limit!r}')
+    if n is None and not isinstance(value, (list, tuple)):
+        return limits[0]
     return limits
 
 
@@ -72,29 +78,35 @@ def clamp_torque(tau1, tau2, limit):
     return out, out != (tau1, tau2)
 
 
+def _fmt(values):
+    return ', '.join(f'{v:.6g}' for v in values)
+
+
 def state_fault(x):
-    """Return why the state (q1, q2, dq1, dq2) is a fault (non-finite, out of bounds), or None."""
-    if (abs(x[0]) <= MAX_POSITION and abs(x[1]) <= MAX_POSITION  # NaN fails every comparison
-            and abs(x[2]) <= MAX_VELOCITY and abs(x[3]) <= MAX_VELOCITY):
+    """
+    Return why the state (q_1 .. q_n, dq_1 .. dq_n) is a fault (non-finite, out of bounds).
+
+    None if it is not.  Positions in rad, velocities in rad/s.
+    """
+    n = len(x) // 2
+    q, dq = x[:n], x[n:]
+    # NaN fails every comparison: a non-finite value never passes.
+    if all(abs(v) <= MAX_POSITION for v in q) and all(abs(v) <= MAX_VELOCITY for v in dq):
         return None
     if not all(math.isfinite(v) for v in x):
         return f'non-finite state {tuple(x)}'
-    if abs(x[0]) > MAX_POSITION or abs(x[1]) > MAX_POSITION:
-        return f'|q| beyond {MAX_POSITION:g} rad: q = ({x[0]:.6g}, {x[1]:.6g})'
-    if abs(x[2]) > MAX_VELOCITY or abs(x[3]) > MAX_VELOCITY:
-        return f'|dq| beyond {MAX_VELOCITY:g} rad/s: dq = ({x[2]:.6g}, {x[3]:.6g})'
-    return None
+    if any(abs(v) > MAX_POSITION for v in q):
+        return f'|q| beyond {MAX_POSITION:g} rad: q = ({_fmt(q)})'
+    return f'|dq| beyond {MAX_VELOCITY:g} rad/s: dq = ({_fmt(dq)})'
 
 
 def torque_fault(tau):
-    """Return why an applied torque is a fault (non-finite, beyond MAX_TORQUE), or None."""
-    if abs(tau[0]) <= MAX_TORQUE and abs(tau[1]) <= MAX_TORQUE:
+    """Return why an applied torque (n values, N m) is a fault (non-finite, too large), or None."""
+    if all(abs(v) <= MAX_TORQUE for v in tau):
         return None
     if not all(math.isfinite(v) for v in tau):
         return f'non-finite torque {tuple(tau)}'
-    if any(abs(v) > MAX_TORQUE for v in tau):
-        return f'|tau| beyond {MAX_TORQUE:g} N m: tau = {tuple(tau)}'
-    return None
+    return f'|tau| beyond {MAX_TORQUE:g} N m: tau = {tuple(tau)}'
 
 
 class FaultLatch:

@@ -149,7 +149,6 @@ class RobotPlant:
         self.viscous, self.friction, self.disturbance = _friction_arrays(model, p)
         self._terms = _loss_terms(self.viscous, self.friction, self.disturbance)
         self.torque_limit = _torque_limit(model, torque_limit)
-        self._lower = None if self.torque_limit is None else -self.torque_limit
         self._pin = self.true_model.pin
         self._m, self._d = self.true_model.model, self.true_model.data
         self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
@@ -167,6 +166,16 @@ class RobotPlant:
         self.q, self.dq = q.copy(), dq.copy()
         self.clamped = 0
         self.clamped_joints[:] = 0
+
+    @property
+    def torque_limit(self):
+        """Clamp limit per joint, N m (array (n,)), or None: settable (arm_sim's parameter)."""
+        return self._limit
+
+    @torque_limit.setter
+    def torque_limit(self, value):
+        self._limit = None if value is None else np.array(value, dtype=float)
+        self._lower = None if value is None else -self._limit
 
     @property
     def x(self):

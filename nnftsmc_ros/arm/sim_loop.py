@@ -39,7 +39,9 @@ import time
 import numpy as np
 
 from .dynamics import Plant, rk4_step
-from .limits import FaultLatch, state_fault, torque_fault
+from .limits import FaultLatch, parse_torque_limit, state_fault, torque_fault
+from .robot_plant import plant_and_model
+from .sim_params import ParameterError
 
 #: Actions returned to the node.
 PUBLISH = 'publish'  # publish the state of tick k
@@ -153,7 +155,7 @@ class Watchdog:
     """
 
     def __init__(self, timeout, safe_torque):
-        """``timeout`` in s (> 0), ``safe_torque`` (tau1, tau2) in N m."""
+        """``timeout`` in s (> 0), ``safe_torque`` (one per joint) in N m."""
         self.timeout = float(timeout)
         self.safe_torque = tuple(safe_torque)
         self.reset()
@@ -202,18 +204,18 @@ def run_periodic(deadline, tick, keep_going, spin=0.0, clock=time.monotonic, sle
 
 class SimRecord:
     """
-    The npz record of one run: row k = (t_k, q1, q2, dq1, dq2, tau1, tau2) of tick k.
+    The npz record of one run: row k = (t_k, q_1 .. q_n, dq_1 .. dq_n, tau_1 .. tau_n) of tick k.
 
     Also per tick: real-time (on_time, latency_s, watchdog); steady times of state k
     published and step k begun; the arrival of every valid command (the benchmark's latency
     pairing).
     """
 
-    def __init__(self, steps, dt):
-        """Allocate for ``steps`` ticks of ``dt`` s."""
+    def __init__(self, steps, dt, joints=2):
+        """Allocate for ``steps`` ticks of ``dt`` s of an arm of ``joints`` joints."""
         n = int(steps) + 1
         self.dt = dt
-        self.rows = np.full((n, 7), np.nan)
+        self.rows = np.full((n, 1 + 3 * joints), np.nan)
         self.realtime = np.full((n, 3), np.nan)
         self.times = np.full((n + 1, 2), np.nan)
         self.arrivals = np.full(2 * n + 16, np.nan)
@@ -235,7 +237,9 @@ class SimRecord:
         if k < len(self.times):
             self.times[k, 1] = now
         if k < len(self.rows):
-            self.rows[k] = (k * self.dt, x[0], x[1], x[2], x[3], applied[0], applied[1])
+            self.rows[k, 0] = k * self.dt
+            self.rows[k, 1:1 + len(x)] = x
+            self.rows[k, 1 + len(x):] = applied
 
     def realtime_row(self, k, on_time, latency, watchdog):
         """Note the real-time columns of tick k."""
@@ -265,35 +269,48 @@ class ArmSimCore:
     Parameters
     ----------
     scenario : Scenario
-        Plant, dt, duration, initial state and the default torque limit.
+        Plant (the paper arm or a URDF arm, ``robot:``), dt, duration, initial state and the
+        default torque limit.
     mode : str
         ``lockstep`` or ``realtime``.
-    torque_limit : tuple or None
-        Per-joint limit, N m, overriding the scenario's; None: the scenario's.
+    torque_limit : float, tuple or None
+        Limit, N m, one number (every joint) or one per joint, overriding the scenario's;
+        None: the scenario's.
     command_timeout, watchdog_timeout : float
         s (see the module docstring).
     watchdog_torque : tuple
-        The safe torque, N m (clamped to the limit).
+        The safe torque, N m, one per joint (clamped to the limit); empty or all zero: zero
+        on every joint.
     max_catch_up : int
         Most missed real-time periods stepped at once.
     warn_period : float
         s between two warnings of a kind.
+    plant : optional
+        The plant of :func:`.robot_plant.plant_and_model` if the caller built it already.
 
+    ``n`` and ``joint_names`` are the plant's (the order of states and commands).
     """
 
     def __init__(self, scenario, mode='lockstep', torque_limit=None, command_timeout=1.0,
                  watchdog_timeout=0.05, watchdog_torque=(0.0, 0.0), max_catch_up=10,
-                 warn_period=1.0):
+                 warn_period=1.0, plant=None):
         """Build the plant of ``scenario`` and start an episode (not running yet)."""
         self.scenario = scenario
         self.mode = mode
         self.dt = scenario.dt
         self.steps = scenario.steps
-        self.plant = Plant(scenario.params, scenario.dt, scenario.torque_limit)
+        if plant is None:  # the paper arm: no nominal model needed (it refuses no limit)
+            plant = (Plant(scenario.params, scenario.dt, scenario.torque_limit)
+                     if scenario.robot is None else plant_and_model(scenario)[0])
+        self.plant = plant
+        self.n = self.plant.n
+        self.joint_names = tuple(self.plant.joint_names)
+        # The paper arm keeps its scalar RK4 path (bit for bit the headless run, and fast).
+        self._paper = isinstance(self.plant, Plant)
         self.command_timeout = float(command_timeout)
         self.lockstep = Lockstep()
         self.schedule = RealtimeSchedule(self.dt, max_catch_up)
-        self.watchdog = Watchdog(watchdog_timeout, (0.0, 0.0))
+        self.watchdog = Watchdog(watchdog_timeout, (0.0,) * self.n)
         self.set_torque_limit(torque_limit)
         self.set_safe_torque(watchdog_torque)
         self.fault = FaultLatch()
@@ -305,16 +322,46 @@ class ArmSimCore:
         self.begin_episode()
 
     # ------------------------------------------------------------------ settings
+    def check_parameter(self, name, value):
+        """
+        Return a validated parameter value checked against the joint count, else raise.
+
+        ``torque_limit``: a number or n numbers; ``watchdog_torque``: n numbers (empty or all
+        zero: zero on every joint).  Raises :class:`~.sim_params.ParameterError`.
+        """
+        if name == 'torque_limit' and value is not None:
+            try:
+                return parse_torque_limit(value, name, self.n)
+            except ValueError as exc:
+                raise ParameterError(f'{exc} (one per joint: {", ".join(self.joint_names)})'
+                                     ) from None
+        if name == 'watchdog_torque':
+            tau = tuple(float(v) for v in value)
+            if not any(tau):
+                return (0.0,) * self.n
+            if len(tau) != self.n:
+                raise ParameterError(f'watchdog_torque: expected {self.n} numbers (one per '
+                                     f'joint: {", ".join(self.joint_names)}), got {list(tau)}')
+            return tau
+        return value
+
     def set_torque_limit(self, limit):
-        """Set the per-joint torque limit (N m); None: the scenario's."""
+        """Set the torque limit (N m, a number or one per joint); None: the scenario's."""
+        limit = self.check_parameter('torque_limit', limit)
         self.plant.torque_limit = limit if limit is not None else self.scenario.torque_limit
         if hasattr(self, '_safe_request'):
             self.set_safe_torque(self._safe_request)
 
     def set_safe_torque(self, tau):
-        """Set the safe torque (N m), clamped to the torque limit."""
-        self._safe_request = tuple(float(v) for v in tau)
-        self.watchdog.safe_torque = self.plant.clamp(*self._safe_request)
+        """Set the safe torque (N m, one per joint), clamped to the torque limit."""
+        self._safe_request = self.check_parameter('watchdog_torque', tau)
+        self.watchdog.safe_torque = self._clamp(self._safe_request)
+
+    def _clamp(self, tau):
+        """Return tau (n values, N m) clamped to the torque limit, as a tuple of floats."""
+        if self._paper:
+            return self.plant.clamp(tau[0], tau[1])
+        return tuple(self.plant.clamp_joints(tau)[0].tolist())
 
     def apply_parameter(self, name, value):
         """Apply a validated run-time parameter change (:mod:`.sim_params`); others: ignored."""
@@ -343,12 +390,12 @@ class ArmSimCore:
         self.k = 0
         self.done = False
         self.running = False
-        self.applied = (0.0, 0.0)
+        self.applied = (0.0,) * self.n
         self.lockstep.reset()
         self.watchdog.reset()
         self.fault.clear()
         self._clamp_said = False
-        self.record = SimRecord(self.steps, self.dt)
+        self.record = SimRecord(self.steps, self.dt, self.n)
         self.wall_start = None
         self.wall_s = 0.0
         self._fresh = False  # real time: a command came since the last state went out
@@ -365,8 +412,8 @@ class ArmSimCore:
 
     def state(self):
         """Return (position, velocity, effort) of tick k: rad, rad/s, N m (always finite)."""
-        x = self.plant.x
-        return (x[0], x[1]), (x[2], x[3]), self.applied
+        x, n = self.plant.x, self.n
+        return x[:n], x[n:], self.applied
 
     def published(self, now):
         """Note that the node published the state of tick k at ``now``."""
@@ -394,37 +441,40 @@ class ArmSimCore:
         return events
 
     def validate(self, data, now=0.0):
-        """Return (tau1, tau2) of a command's data, or None (rejected and counted)."""
+        """Return the command's data as n torques (N m, a tuple), or None (rejected, counted)."""
         try:
             n = len(data)
         except TypeError:
             n = -1
-        if n != 2:
+        if n != self.n:
             self.counters['rejected_length'] += 1
-            self._warn('length', f'rejected a command of length {n} (expected 2)', now)
+            self._warn('length', f'rejected a command of length {n} (expected {self.n}: '
+                       f'{", ".join(self.joint_names)})', now)
             return None
-        tau1, tau2 = data[0], data[1]
         try:
-            finite = math.isfinite(tau1) and math.isfinite(tau2)
+            finite = all(math.isfinite(v) for v in data)
         except TypeError:
             finite = False
         if not finite:
             self.counters['rejected_nonfinite'] += 1
-            self._warn('nonfinite', f'rejected a non-finite command ({tau1}, {tau2})', now)
+            self._warn('nonfinite', f'rejected a non-finite command ({", ".join(map(str, data))})',
+                       now)
             return None
+        tau = tuple(float(v) for v in data)
         limit = self.plant.torque_limit
-        if limit is not None and (abs(tau1) > limit[0] or abs(tau2) > limit[1]):
+        if limit is not None and any(abs(t) > lim for t, lim in zip(tau, limit)):
             self.counters['clamped'] += 1
             if not self._clamp_said:
                 # Expected once per episode: a stiff law's start-up transient reaches the
                 # limit (ddpg_nnftsmc on the default scenario: its first ~30 ticks).
                 self._clamp_said = True
-                self.events.append(('info', f'command ({tau1:.1f}, {tau2:.1f}) N m beyond the '
-                                    f'torque limit: clamped to +/-{list(limit)} N m (the '
+                self.events.append(('info', f'command ({", ".join(f"{t:.1f}" for t in tau)}) '
+                                    f'N m beyond the torque limit: clamped to '
+                                    f'+/-{[float(v) for v in limit]} N m (the '
                                     "scenario's plant.torque_limit or torque_limit); each "
                                     "clamp is counted ('clamped'), said once per episode",
                                     None))
-        return float(tau1), float(tau2)
+        return tau
 
     def command(self, data, now):
         """Take a command's data at ``now``; return :data:`PUBLISH`, :data:`FINISHED` or None."""
@@ -507,12 +557,15 @@ class ArmSimCore:
             applied = self.safe_torque
             self.counters['fault_ticks'] += 1
         else:
-            applied = self.plant.clamp(tau[0], tau[1])
+            applied = self._clamp(tau)
             reason = torque_fault(applied)
             if reason is None:
                 try:
-                    self.plant.x = rk4_step(self.plant.model, x, applied[0], applied[1],
-                                            self.plant.dt)
+                    if self._paper:
+                        self.plant.x = rk4_step(self.plant.model, x, applied[0], applied[1],
+                                                self.plant.dt)
+                    else:
+                        self.plant.step_joints(applied)
                     reason = state_fault(self.plant.x)
                 except (ValueError, OverflowError, ZeroDivisionError) as exc:
                     reason = f'integration failed: {exc}'
@@ -528,11 +581,13 @@ class ArmSimCore:
 
     def _trip(self, reason, x):
         """Latch a fault at tick k: hold the arm at x (velocity 0); return the safe torque."""
-        self.plant.x = (x[0], x[1], 0.0, 0.0)
+        q = tuple(x[:self.n])
+        self.plant.x = q + (0.0,) * self.n
         if self.fault.trip(reason, self.k):
             self.counters['faults'] += 1
             self.events.append(('error', f'fault at tick {self.k}: {reason}; holding the arm '
-                                f'at q = ({x[0]:.6g}, {x[1]:.6g}) rad with the safe torque '
+                                f'at q = ({", ".join(f"{v:.6g}" for v in q)}) rad with the '
+                                f'safe torque '
                                 f'{self.safe_torque} N m until ~/reset', ('fault', reason)))
         return self.safe_torque
 
@@ -575,7 +630,7 @@ class ArmSimCore:
             'commands rejected (length)': c['rejected_length'],
             'commands rejected (non-finite)': c['rejected_nonfinite'],
             'commands clamped': c['clamped'],
-            'torque limit (N m)': 'none' if limit is None else list(limit),
+            'torque limit (N m)': 'none' if limit is None else [float(v) for v in limit],
             'watchdog trips': c['watchdog_trips'],
             'watchdog active': self.watchdog.active,
             'fault': self.fault.active,

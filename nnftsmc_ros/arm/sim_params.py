@@ -48,8 +48,9 @@ class ParamSpec:
     Kinds: ``float`` and ``int`` (``low`` <= v <= ``high``; ``low_open``: v > ``low``), ``bool``,
     ``str``, ``choice`` (one of ``choices``), ``floats`` (a list of ``length`` finite numbers,
     each |v| <= ``high``), ``ints`` (a list of integers >= 0), ``strings`` (a list of strings),
-    ``torque_limit`` (0 or an empty list: the scenario's; else a number or a list of 2, each
-    in (0, MAX_TORQUE] N m).
+    ``torque_limit`` (0 or an empty list: the scenario's; else a number or a list, each in
+    (0, MAX_TORQUE] N m).  The joint count is the scenario's, known only once it is loaded:
+    :class:`~.sim_loop.ArmSimCore` checks that a list has one entry per joint.
     """
 
     name: str
@@ -162,7 +163,7 @@ class ParamSpec:
         if _is_number(value) and value == 0:
             return None
         try:
-            return parse_torque_limit(items if items is not None else value, self.name)
+            return parse_torque_limit(items if items is not None else value, self.name, n=None)
         except ValueError as exc:
             raise ParameterError(f'{exc} (0 or []: the scenario limit)') from None
 
@@ -177,8 +178,9 @@ ARM_SIM_PARAMETERS = (
        file=True),
     _p('mode', 'lockstep', 'choice', 'lockstep | realtime', choices=MODES),
     _p('torque_limit', 0.0, 'torque_limit',
-       'clamp |tau_j| to this, N m: a number (both joints) or [joint1, joint2]; 0 or []: the '
-       'plant.torque_limit of the scenario (default [400, 200])', runtime=True),
+       'clamp |tau_j| to this, N m: a number (every joint) or one per joint, in the order of '
+       '/joint_states; 0 or []: the plant.torque_limit of the scenario (the paper arm: '
+       '[400, 200]; a URDF arm: its effort limits)', runtime=True),
     _p('command_timeout', 1.0, 'float',
        'lockstep: republish the state when no command came for this long, s (0, 3600]',
        low=0.0, low_open=True, high=3600.0, unit='s', runtime=True),
@@ -186,8 +188,9 @@ ARM_SIM_PARAMETERS = (
        'realtime: apply watchdog_torque when no valid command came for this long, s (0, 60]',
        low=0.0, low_open=True, high=60.0, unit='s', runtime=True),
     _p('watchdog_torque', [0.0, 0.0], 'floats',
-       'the safe torque, N m (realtime watchdog and faults; clamped by the torque limit)',
-       length=2, high=MAX_TORQUE, unit='N m', runtime=True),
+       'the safe torque, N m, one per joint (realtime watchdog and faults; clamped by the '
+       'torque limit); [] or all zero: 0 on every joint', high=MAX_TORQUE, unit='N m',
+       runtime=True),
     _p('realtime_loop', 'thread', 'choice',
        'realtime: thread (a loop sleeping to each period) | timer (an rclpy timer)',
        choices=('thread', 'timer')),

@@ -31,7 +31,7 @@ from nnftsmc_ros.arm.sim_params import (ARM_SIM_PARAMETERS, ParameterError, vali
 from nnftsmc_ros.arm.start_gate import StartGate
 from nnftsmc_ros.log_text import CountersSaid
 from nnftsmc_ros.names import (ARM_SIM_DIAGNOSTIC_NAME, CLOCK_NAME, COMMANDS_NAME,
-                               JOINT_NAMES, JOINT_STATES_NAME)
+                               JOINT_STATES_NAME)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.messages import dt_to_ns, tick_to_stamp
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
@@ -112,11 +112,11 @@ class ArmSim(Node):
     watchdog_torque = property(lambda self: self.core.safe_torque)
     watchdog_timeout = property(lambda self: self.core.watchdog.timeout)
 
-    @staticmethod
-    def _new_state_msg():
+    def _new_state_msg(self):
         msg = JointState()
-        msg.name = list(JOINT_NAMES)
-        msg.position, msg.velocity, msg.effort = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+        msg.name = list(self.core.joint_names)
+        zeros = [0.0] * self.core.n
+        msg.position, msg.velocity, msg.effort = zeros, list(zeros), list(zeros)
         return msg
 
     def _publish_bool(self, pub, value):
@@ -233,12 +233,12 @@ class ArmSim(Node):
     # ------------------------------------------------------------------ messages
     def _publish_state(self):
         """Publish /joint_states and /clock for the current tick k."""
-        (q1, q2), (dq1, dq2), (tau1, tau2) = self.core.state()
+        q, dq, tau = self.core.state()
         msg = self._state_msg if self.reuse_messages else self._new_state_msg()
         tick_to_stamp(self.core.k, self.dt_ns, msg.header.stamp)
-        msg.position[0], msg.position[1] = q1, q2
-        msg.velocity[0], msg.velocity[1] = dq1, dq2
-        msg.effort[0], msg.effort[1] = tau1, tau2
+        position, velocity, effort = msg.position, msg.velocity, msg.effort
+        for j in range(self.core.n):  # in the order of msg.name (the model's joints)
+            position[j], velocity[j], effort[j] = q[j], dq[j], tau[j]
         published = time.monotonic()
         self.state_pub.publish(msg)  # first: the controller's deadline runs from here
         self._clock_msg.clock.sec = msg.header.stamp.sec
@@ -283,7 +283,9 @@ class ArmSim(Node):
     def _on_set_parameters(self, params):
         """Check run-time changes with the schema; refuse with the reason, else apply."""
         try:
-            new = {p.name: validate_runtime_change(p.name, p.value) for p in params}
+            new = {p.name: self.core.check_parameter(p.name,
+                                                     validate_runtime_change(p.name, p.value))
+                   for p in params}
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
