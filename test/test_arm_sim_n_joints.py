@@ -96,3 +96,52 @@ def test_panda_lockstep_equals_headless_bit_for_bit():
     assert np.array_equal(rows[:, 1:1 + n], ref.q)
     assert np.array_equal(rows[:, 1 + n:1 + 2 * n], ref.dq)
     assert np.array_equal(rows[:, 1 + 2 * n:], ref.tau)
+
+
+@pytest.mark.parametrize('name', ['panda_default', 'ur5_default'])
+def test_controller_step_on_urdf_arm(name):
+    """ControllerStep: the model's joints, the arm's law, n torques, 4 + 4 n state, record."""
+    from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
+    from nnftsmc_ros.control.step import COMMAND, ControllerStep, SAFE, state_layout
+    sc = robot_scenario(name, 0.01)
+    _, model = plant_and_model(sc)
+    gains = {law: validate_gains(law) for law in DEFAULT_GAINS}  # the node's defaults
+    step = ControllerStep(sc, 'nnftsmc', gains)
+    n = model.n
+    assert step.joint_names == tuple(model.joint_names) and step.n == n
+    names = list(model.joint_names)
+    ans = step.step(names, list(sc.position), list(sc.velocity), 0)
+    assert ans.kind == COMMAND and len(ans.tau) == n
+    ref = build_law(sc, 'nnftsmc')
+    ref.reset()
+    qd, dqd, ddqd = sc.reference.sample(0.0)
+    assert ans.tau == tuple(ref.compute(0.0, sc.position, sc.velocity, qd, dqd, ddqd))
+    d = [0.0] * len(step.layout)
+    step.fill_state(d)
+    assert step.layout == state_layout(n) and len(d) == 4 + 4 * n
+    e1 = dict(zip(step.layout, d))
+    assert [e1[f'e1_{j + 1}'] for j in range(n)] == [q - r for q, r in zip(sc.position, qd)]
+    assert step.record.rows().shape == (1, 4 * n + 2)
+    assert step.step(names[:2], [0.0, 0.0], [0.0, 0.0], 1).kind == 'rejected'
+    step.fault_torque = 1e-9
+    assert step.step(names, list(sc.position), list(sc.velocity), 1).tau == (0.0,) * n
+    assert step.fault is not None and step.step(names, list(sc.position), list(sc.velocity),
+                                                2).kind == SAFE
+
+
+def test_monitor_errors_of_seven_joints():
+    """bringup's episode errors read the 4 + 4 n layout: E_s, E_v, |a| of every joint."""
+    from nnftsmc_ros.control.step import state_layout
+    from nnftsmc_ros.tools.monitor import EpisodeErrors, format_summary
+    layout = state_layout(7)
+    errors = EpisodeErrors(3)
+    for k in range(3):
+        row = dict.fromkeys(layout, 0.0)
+        row['k'] = float(k)
+        row['e1_7'], row['e2_3'], row['a5'] = 0.5, -2.0, 1.0
+        errors.add([row[name] for name in layout])
+    s = errors.summary()
+    assert s['ticks'] == 3 and len(s['rms_position']) == 7
+    assert s['rms_position'] == [0.0] * 6 + [0.5] and s['rms_velocity'][2] == 2.0
+    assert s['mean_abs_a'][4] == 1.0 and sum(s['mean_abs_a']) == 1.0
+    assert 'joint 1 / 2 / 3 / 4 / 5 / 6 / 7' in format_summary(s)

@@ -379,6 +379,12 @@ class ArmSimCore:
             self.warn_period = value
 
     @property
+    def torque_limit(self):
+        """Return the torque limit in use, N m: a list of n floats, or None (no limit)."""
+        limit = self.plant.torque_limit
+        return None if limit is None else [float(v) for v in limit]
+
+    @property
     def safe_torque(self):
         """Return the safe torque actually applied, N m."""
         return self.watchdog.safe_torque
@@ -470,7 +476,7 @@ class ArmSimCore:
                 self._clamp_said = True
                 self.events.append(('info', f'command ({", ".join(f"{t:.1f}" for t in tau)}) '
                                     f'N m beyond the torque limit: clamped to '
-                                    f'+/-{[float(v) for v in limit]} N m (the '
+                                    f'+/-{self.torque_limit} N m (the '
                                     "scenario's plant.torque_limit or torque_limit); each "
                                     "clamp is counted ('clamped'), said once per episode",
                                     None))
@@ -618,7 +624,7 @@ class ArmSimCore:
         else:
             level, message = 'OK', 'done' if self.done else (
                 'running' if self.running else 'waiting to start')
-        limit = self.plant.torque_limit
+        limit = self.torque_limit
         values = {
             'mode': self.mode,
             'state': 'done' if self.done else ('running' if self.running else 'waiting'),
@@ -630,7 +636,7 @@ class ArmSimCore:
             'commands rejected (length)': c['rejected_length'],
             'commands rejected (non-finite)': c['rejected_nonfinite'],
             'commands clamped': c['clamped'],
-            'torque limit (N m)': 'none' if limit is None else [float(v) for v in limit],
+            'torque limit (N m)': 'none' if limit is None else limit,
             'watchdog trips': c['watchdog_trips'],
             'watchdog active': self.watchdog.active,
             'fault': self.fault.active,

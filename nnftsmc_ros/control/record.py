@@ -17,7 +17,14 @@ import os
 
 import numpy as np
 
-COLUMNS = ('qd1', 'qd2', 'dqd1', 'dqd2', 's1', 's2', 'tau1', 'tau2', 'compute_ns', 'sent')
+def columns(n):
+    """Return the column names of the record of an arm of n joints (4 n + 2)."""
+    per = [tuple(f'{block}{j}' for j in range(1, n + 1)) for block in ('qd', 'dqd', 's', 'tau')]
+    return sum(per, ()) + ('compute_ns', 'sent')
+
+
+#: The paper arm's columns.
+COLUMNS = columns(2)
 #: Rows allocated up front at most (10 s at 1 kHz takes 10,001).
 INITIAL_ROWS = 1 << 20
 
@@ -25,20 +32,21 @@ INITIAL_ROWS = 1 << 20
 class EpisodeRecord:
     """Rows by tick index, at most ``capacity`` of them."""
 
-    def __init__(self, capacity, initial=None):
+    def __init__(self, capacity, initial=None, joints=2):
         """Allocate ``initial`` rows (default min(capacity, INITIAL_ROWS)), all NaN."""
         self.capacity = int(capacity)
+        self.columns = columns(joints)
         n = min(self.capacity, INITIAL_ROWS) if initial is None else int(initial)
-        self._rows = np.full((max(1, n), len(COLUMNS)), np.nan)
+        self._rows = np.full((max(1, n), len(self.columns)), np.nan)
         self.n = 0
 
     def put(self, k, row):
-        """Store ``row`` (len(COLUMNS) values) at tick k (0 <= k < capacity)."""
+        """Store ``row`` (len(columns) values) at tick k (0 <= k < capacity)."""
         if not 0 <= k < self.capacity:
             raise IndexError(f'tick {k} outside the record (0..{self.capacity - 1})')
         if k >= len(self._rows):
             grown = np.full((min(self.capacity, max(2 * len(self._rows), k + 1)),
-                             len(COLUMNS)), np.nan)
+                             len(self.columns)), np.nan)
             grown[:len(self._rows)] = self._rows
             self._rows = grown
         self._rows[k] = row

@@ -23,7 +23,10 @@ time-delay loop), a law with a time-delay estimate (tde_nnftsmc, ddpg_nnftsmc) h
 to NNFTSMC with its own gains (eq. 11-12, switching term included), until the median is back
 to 0; the law then starts with a fresh estimate (``handed_over`` on /diagnostics, WARN).
 
-:data:`STATE_LAYOUT` is the 12-value ``/controller/state`` vector (:meth:`fill_state`).
+:func:`state_layout` is the ``/controller/state`` vector of n joints (:meth:`fill_state`):
+4 + 4 n values, :data:`STATE_LAYOUT` the paper arm's 12.  A URDF arm (the scenario's
+``robot:``) is served the same way: the law on its nominal model, states naming its joints
+(:func:`model_joint_names`), n torques per command.
 """
 
 import math
@@ -45,9 +48,15 @@ from ..names import JOINT_NAMES
 #: Entries of the ``~/state`` diagnostics vector, in order.  e1 = q - q_d (rad),
 #: e2 = dq - dq_d (rad/s), a = DDPG compensation (N m, 0 for the other laws),
 #: compensator_version = -1 without a compensator, compute_us = law.compute time (us).
-STATE_LAYOUT = ('k', 't', 's1', 's2', 'e1_1', 'e1_2', 'e2_1', 'e2_2', 'a1', 'a2',
-                'compensator_version', 'compute_us')
-#: N m; the torque answered while a fault is latched.
+def state_layout(n):
+    """Return the names of the ``~/state`` entries of an arm of n joints (4 + 4 n)."""
+    per = [tuple(f'{block}{j}' for j in range(1, n + 1)) for block in ('s', 'e1_', 'e2_', 'a')]
+    return ('k', 't') + sum(per, ()) + ('compensator_version', 'compute_us')
+
+
+#: The paper arm's ``~/state`` entries (12).
+STATE_LAYOUT = state_layout(2)
+#: N m; the torque answered while a fault is latched (the paper arm's; n zeros in general).
 SAFE_TORQUE = (0.0, 0.0)
 #: Kinds of :class:`Answer`.
 COMMAND, REPEATED, SAFE, REJECTED = 'command', 'repeat', 'safe', 'rejected'
@@ -92,6 +101,26 @@ def applied_torque(names, effort, joint_names=JOINT_NAMES):
         if not abs(x) <= MAX_TORQUE:  # NaN fails too
             return None
     return tau
+
+
+def model_joint_names(scenario):
+    """Return the joints of the scenario's arm, in the order of the law's arrays."""
+    robot = getattr(scenario, 'robot', None)
+    return JOINT_NAMES if robot is None else tuple(robot.joint_names)
+
+
+def arm_gains(scenario, law, gains):
+    """
+    Return the gains to build ``law`` with on the scenario's arm (``controllers.make_law``).
+
+    The node's parameters default to the paper arm's gains; on a URDF arm only the gains that
+    differ from those are passed on, the others are the arm's own defaults
+    (``controllers.default_gains``), as the headless benchmark uses.
+    """
+    if getattr(scenario, 'robot', None) is None:
+        return gains
+    paper = validate_gains(law)
+    return {key: value for key, value in gains.items() if paper.get(key) != value}
 
 
 def load_checkpoint_compensator(scenario, path):
@@ -152,7 +181,6 @@ class ControllerStep:
         self._pending = None
         last = max_tick(scenario.steps)
         self.timeline = Timeline(last, max(1, int(round(MAX_JUMP_S / self.dt))))
-        self.record = EpisodeRecord(last + 1)
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.fault = None
         self.last_command = None
@@ -162,7 +190,14 @@ class ControllerStep:
         self.law_name = law_name
         self.law = self.build(law_name, gains[law_name])
         self._active = self.law  # the law that computed the last tick (the fallback or it)
-        self.joint_names, self.extra_ok = JOINT_NAMES, False
+        self.n = self.law.n
+        self.safe_torque = (0.0,) * self.n
+        self.layout = state_layout(self.n)
+        self.record = EpisodeRecord(last + 1, joints=self.n)
+        self.joint_names, self.extra_ok = model_joint_names(scenario), False
+        if len(self.joint_names) != self.n:  # a scenario bug: the law and the model disagree
+            raise ValueError(f'{law_name}: {self.n} joints, but the model names '
+                             f'{len(self.joint_names)}: {list(self.joint_names)}')
         self.follower = self.stamps = None  # see use_trajectories, use_stamps
         self.now = 0.0  # s: the time of the last answered tick
 
@@ -223,7 +258,7 @@ class ControllerStep:
     def build(self, name, gains):
         """Return a fresh law ``name`` with ``gains`` (the compensator for ddpg_nnftsmc)."""
         comp = self.compensator if name == 'ddpg_nnftsmc' else None
-        return build_law(self.scenario, name, gains, comp)
+        return build_law(self.scenario, name, arm_gains(self.scenario, name, gains), comp)
 
     def _fallback(self):
         """Return the NNFTSMC law (its current gains) that stands in for a too-slow loop."""
@@ -286,7 +321,7 @@ class ControllerStep:
         if new_law is not None:
             self.law, self.law_name = new_law, plan.law_name
         elif plan.gains_changed:
-            self.law.gains = plan.gains[plan.law_name]
+            self.law.gains = arm_gains(self.scenario, plan.law_name, plan.gains[plan.law_name])
         for name in ('max_state_age', 'fault_torque'):
             if name in plan.settings:
                 setattr(self, name, plan.settings[name])
@@ -305,12 +340,12 @@ class ControllerStep:
         ``effort`` (N m, in ``names`` order; arm_sim: the torque applied over the step that
         ended at this state) is handed to a law with a time-delay estimate
         (``controllers.AppliedTorque.set_applied``) before it computes; an empty one is
-        ignored, one that is not 2 finite values within ``MAX_TORQUE`` is ignored and counted
+        ignored, one that is not n finite values within ``MAX_TORQUE`` is ignored and counted
         (``effort_ignored``): the law then uses its own output clamped to the scenario's
         torque limit.
-        Returns an :class:`Answer`: COMMAND (publish ``tau``, the reference and
+        Returns an :class:`Answer`: COMMAND (publish ``tau``, n torques, the reference and
         :meth:`fill_state`), REPEATED (publish ``tau`` again), SAFE (publish ``tau`` =
-        :data:`SAFE_TORQUE` and the reference; a fault is latched) or REJECTED (publish
+        ``safe_torque``, zeros, and the reference; a fault is latched) or REJECTED (publish
         nothing; ``reason`` is the :class:`Rejected`).
         """
         counters = self.counters
@@ -375,7 +410,7 @@ class ControllerStep:
         self._active = law
         c0 = time.perf_counter_ns()
         try:
-            tau1, tau2 = law.compute(t, q, dq, qd, dqd, ddqd)
+            tau = tuple(law.compute(t, q, dq, qd, dqd, ddqd))
         except (ArithmeticError, ValueError) as exc:
             compute_ns = time.perf_counter_ns() - c0
             self._latch('law_errors', f'{self.law_name} raised {type(exc).__name__}: {exc} '
@@ -384,22 +419,19 @@ class ControllerStep:
         compute_ns = time.perf_counter_ns() - c0
         self._compute[self._computed % COMPUTE_WINDOW] = compute_ns
         self._computed += 1
-        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+        if not all(math.isfinite(v) for v in tau):
             self._latch('nonfinite_torque', f'{self.law_name} gave a non-finite torque '
-                        f'({tau1}, {tau2}) at t = {t} s')
+                        f'({", ".join(map(str, tau))}) at t = {t} s')
             return self._safe(k, qd, dqd, compute_ns, True)
         limit = self.fault_torque
-        if abs(tau1) > limit or abs(tau2) > limit:
+        if any(abs(v) > limit for v in tau):
             self._latch('torque_out_of_bounds', f'{self.law_name} gave |tau| > fault_torque '
-                        f'{limit:g} N m ({tau1:.6g}, {tau2:.6g}) at t = {t} s')
+                        f'{limit:g} N m ({", ".join(f"{v:.6g}" for v in tau)}) at t = {t} s')
             return self._safe(k, qd, dqd, compute_ns, True)
-        tau = (tau1, tau2)
         self.last_command = tau
         self.loop.sent(k, tau)
-        s = law.s
         self._last = (k, t, q, dq, qd, dqd, compute_ns)
-        self._put(k, (qd[0], qd[1], dqd[0], dqd[1], s[0], s[1], tau1, tau2, compute_ns,
-                      np.nan))
+        self._put(k, (*qd, *dqd, *law.s, *tau, compute_ns, np.nan))
         return Answer(COMMAND, k, tau, computed=True)
 
     def _put(self, k, row):
@@ -412,10 +444,10 @@ class ControllerStep:
         self.fault = f'{counter}: {text}'
 
     def _safe(self, k, qd, dqd, compute_ns, computed):
-        self.last_command = SAFE_TORQUE
-        self._put(k, (qd[0], qd[1], dqd[0], dqd[1], np.nan, np.nan, SAFE_TORQUE[0],
-                      SAFE_TORQUE[1], compute_ns, np.nan))
-        return Answer(SAFE, k, SAFE_TORQUE, self.fault, computed)
+        self.last_command = self.safe_torque
+        nan = (np.nan,) * self.n
+        self._put(k, (*qd, *dqd, *nan, *self.safe_torque, compute_ns, np.nan))
+        return Answer(SAFE, k, self.safe_torque, self.fault, computed)
 
     @property
     def reference(self):
@@ -433,17 +465,19 @@ class ControllerStep:
         return self._measured
 
     def fill_state(self, d):
-        """Write the :data:`STATE_LAYOUT` vector of the last COMMAND answer into ``d``."""
+        """Write the ``layout`` vector (:func:`state_layout`) of the last COMMAND into ``d``."""
         k, t, q, dq, qd, dqd, compute_ns = self._last
-        law = self._active
+        law, n = self._active, self.n
         s = law.s
-        a = getattr(law, 'compensation', (0.0, 0.0))
-        d[0], d[1], d[2], d[3] = k, t, s[0], s[1]
-        d[4], d[5] = q[0] - qd[0], q[1] - qd[1]
-        d[6], d[7] = dq[0] - dqd[0], dq[1] - dqd[1]
-        d[8], d[9] = a
-        d[10] = self.version() if self.law_name == 'ddpg_nnftsmc' else -1.0
-        d[11] = compute_ns * 1e-3
+        a = getattr(law, 'compensation', None)
+        d[0], d[1] = k, t
+        for j in range(n):
+            d[2 + j] = s[j]
+            d[2 + n + j] = q[j] - qd[j]
+            d[2 + 2 * n + j] = dq[j] - dqd[j]
+            d[2 + 3 * n + j] = 0.0 if a is None else a[j]
+        d[2 + 4 * n] = self.version() if self.law_name == 'ddpg_nnftsmc' else -1.0
+        d[3 + 4 * n] = compute_ns * 1e-3
 
     # ------------------------------------------------------------------ episodes, faults
     def start_episode(self):

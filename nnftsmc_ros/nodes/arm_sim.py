@@ -102,7 +102,8 @@ class ArmSim(Node):
                                              clock=self._steady)
         self.get_logger().info(
             f'arm_sim: scenario {self.scenario.name!r} ({path}), mode {self.mode}, '
-            f'dt {self.dt} s, {self.steps} steps, torque limit {self.plant.torque_limit} N m')
+            f'dt {self.dt} s, {self.steps} steps, joints {list(self.core.joint_names)}, torque '
+            f'limit {self.core.torque_limit} N m')
 
     # The core's state, under the names the tests and tools read.
     counters = property(lambda self: self.core.counters)

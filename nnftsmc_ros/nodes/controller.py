@@ -5,10 +5,11 @@ Tick logic (checks, timeline, law, fault latch, record): :mod:`nnftsmc_ros.contr
 (the state's ``effort``, the torque arm_sim applied over the last step, feeds the time-delay
 estimate of tde_nnftsmc / ddpg_nnftsmc);
 parameters: :mod:`nnftsmc_ros.control.parameters`.  Per answered state (stamp k dt) it
-publishes, in order, ``/effort_controller/commands`` ([tau1, tau2] N m), ``/reference`` (q_d
-rad, dq_d rad/s, the state's stamp) and ``~/state`` (:data:`STATE_LAYOUT`; not while a fault
-is latched).  Rejected states get no answer (counted, a throttled warning); a latched fault
-answers zero torque until ``~/reset``.  ``/diagnostics`` every ``diagnostics_period`` s
+publishes, in order, ``/effort_controller/commands`` (n torques, N m, in the order of the
+model's joints), ``/reference`` (q_d rad, dq_d rad/s, the state's stamp) and ``~/state``
+(``step.state_layout(n)``, the paper arm's :data:`STATE_LAYOUT`; not while a fault is latched).
+Rejected states get no answer (counted, a throttled warning); a latched fault answers zero
+torque until ``~/reset``.  ``/diagnostics`` every ``diagnostics_period`` s
 (steady clock) and at once when a fault latches.
 
 ``done_topic`` (latched std_msgs/Bool, anyone on the domain may publish it) ends a run only at
@@ -27,10 +28,11 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.state_check import MAX_POSITION, StampClock
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
-                                      REJECTED, REPEATED, SAFE, STATE_LAYOUT)
+                                      model_joint_names, REJECTED, REPEATED, SAFE,
+                                      STATE_LAYOUT)
 from nnftsmc_ros.log_text import changed_counters, CountersSaid, describe_checkpoint
 from nnftsmc_ros.names import (COMMANDS_NAME, CONTROLLER_STATE_POINTS,
-                               CONTROLLER_STATE_PRIVATE, JOINT_NAMES, JOINT_STATES_NAME,
+                               CONTROLLER_STATE_PRIVATE, JOINT_STATES_NAME,
                                JOINT_TRAJECTORY_PRIVATE, REFERENCE_NAME, RESET_SERVICE_PRIVATE,
                                STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
@@ -161,15 +163,16 @@ class Controller(Node):
     def _make_messages(self):
         """Allocate the outgoing messages (once, or per tick without reuse_messages)."""
         self._command_msg = Float64MultiArray()
-        self._command_msg.data = [0.0, 0.0]
+        n, layout = self.core.n, self.core.layout
+        self._command_msg.data = [0.0] * n
         self._reference_msg = JointState()
         self._reference_msg.name = list(self.core.joint_names)
-        self._reference_msg.position = [0.0, 0.0]
-        self._reference_msg.velocity = [0.0, 0.0]
+        self._reference_msg.position = [0.0] * n
+        self._reference_msg.velocity = [0.0] * n
         self._diag_msg = Float64MultiArray()
         self._diag_msg.layout.dim = [MultiArrayDimension(
-            label=','.join(STATE_LAYOUT), size=len(STATE_LAYOUT), stride=len(STATE_LAYOUT))]
-        self._diag_msg.data = [0.0] * len(STATE_LAYOUT)
+            label=','.join(layout), size=len(layout), stride=len(layout))]
+        self._diag_msg.data = [0.0] * len(layout)
 
     def _warn(self, kind, text):
         if self._may_warn(kind):
@@ -206,7 +209,8 @@ class Controller(Node):
         if not self.reuse_messages:
             self._make_messages()
         data = self._command_msg.data
-        data[0], data[1] = ans.tau
+        for j, tau in enumerate(ans.tau):  # n torques, in the order of core.joint_names
+            data[j] = tau
         self.command_pub.publish(self._command_msg)
         if ans.kind == REPEATED:
             return None
@@ -217,8 +221,9 @@ class Controller(Node):
         if self.publish_reference:
             ref = self._reference_msg
             ref.header.stamp = stamp
-            (ref.position[0], ref.position[1]), (ref.velocity[0], ref.velocity[1]) = \
-                self.core.reference
+            (qd, dqd), position, velocity = self.core.reference, ref.position, ref.velocity
+            for j in range(self.core.n):
+                position[j], velocity[j] = qd[j], dqd[j]
             self.reference_pub.publish(ref)
         if ans.kind == COMMAND and self.publish_state:
             self.core.fill_state(self._diag_msg.data)
@@ -233,7 +238,7 @@ class Controller(Node):
         Joint names: the ``joint_names`` parameter, else the model's; limits: the model's
         (``scenario.joint_limits`` where a model gives them, else the state bounds).
         """
-        model = tuple(getattr(scenario, 'joint_names', JOINT_NAMES))
+        model = tuple(model_joint_names(scenario))
         joints = tuple(settings['joint_names']) or model
         if len(joints) != len(model):
             raise ValueError(f'joint_names: {len(joints)} names for the {len(model)} joints '

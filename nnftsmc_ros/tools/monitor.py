@@ -2,7 +2,8 @@
 Watch a running graph from a tool: each episode's errors, and the ``~/reset`` services.
 
 :class:`EpisodeErrors` (no rclpy) collects the controller's ``/controller/state`` rows
-(``k, t, s1, s2, e1_1, e1_2, e2_1, e2_2, a1, a2, version, compute_us``) of one episode and
+(``k, t, s1, s2, e1_1, e1_2, e2_1, e2_2, a1, a2, version, compute_us`` on the paper arm;
+``control.step.state_layout(n)``: 4 + 4 n values on an arm of n joints) of one episode and
 returns eq. 34's RMS errors per joint: E_s over e1 = q - q_d (rad), E_v over e2 = dq - dq_d
 (rad/s), and the mean |a| of the learned compensation (N m).  :class:`GraphMonitor` is the
 rclpy side bringup uses: a node in a context of its own (no signal handlers, so the tool keeps
@@ -36,24 +37,26 @@ class EpisodeErrors:
     def add(self, data) -> None:
         """Add one ``/controller/state`` row; a row with k = 0 starts a new episode."""
         data = np.asarray(data, dtype=float)
-        if data.shape[0] < 10 or not np.isfinite(data[0]):
+        n = (data.shape[0] - 4) // 4  # joints: 4 + 4 n values
+        if n < 1 or data.shape[0] != 4 + 4 * n or not np.isfinite(data[0]):
             return
         k = int(data[0])
-        if k == 0:
+        if k == 0 or (self.rows and len(next(iter(self.rows.values()))) != 3 * n):
             self.rows.clear()
         if self.steps is not None and k >= self.steps:
             return
-        self.rows[k] = data[4:10].copy()
+        self.rows[k] = data[2 + n:2 + 4 * n].copy()  # e1, e2, a: n each
 
     def summary(self) -> Optional[dict]:
         """Return ``{'ticks', 'steps', 'rms_position', 'rms_velocity', 'mean_abs_a'}`` or None."""
         if not self.rows:
             return None
         table = np.array([self.rows[k] for k in sorted(self.rows)])
+        n = table.shape[1] // 3
         return {'ticks': int(table.shape[0]), 'steps': self.steps,
-                'rms_position': rms(table[:, 0:2]).tolist(),
-                'rms_velocity': rms(table[:, 2:4]).tolist(),
-                'mean_abs_a': np.mean(np.abs(table[:, 4:6]), axis=0).tolist()}
+                'rms_position': rms(table[:, 0:n]).tolist(),
+                'rms_velocity': rms(table[:, n:2 * n]).tolist(),
+                'mean_abs_a': np.mean(np.abs(table[:, 2 * n:3 * n]), axis=0).tolist()}
 
 
 def format_summary(summary: Optional[dict]) -> str:
@@ -64,8 +67,11 @@ def format_summary(summary: Optional[dict]) -> str:
     ticks = f'{summary["ticks"]} ticks'
     if summary.get('steps') and summary['ticks'] < summary['steps']:
         ticks = f'only {summary["ticks"]} of {summary["steps"]} ticks received'
-    return (f'E_s = {es[0]:.4f} / {es[1]:.4f} rad, E_v = {ev[0]:.4f} / {ev[1]:.4f} rad/s '
-            f'(joint 1 / 2, eq. 34, {ticks}), mean |a| = {a[0]:.2f} / {a[1]:.2f} N m')
+    joints = ' / '.join(str(j + 1) for j in range(len(es)))
+    return (f'E_s = {" / ".join(f"{v:.4f}" for v in es)} rad, '
+            f'E_v = {" / ".join(f"{v:.4f}" for v in ev)} rad/s '
+            f'(joint {joints}, eq. 34, {ticks}), '
+            f'mean |a| = {" / ".join(f"{v:.2f}" for v in a)} N m')
 
 
 class NodeThread:
