@@ -56,7 +56,7 @@ class EpisodeRecord:
     def mark_sent(self, k, sent):
         """Set the send time (s, time.monotonic) of tick k, if it was recorded."""
         if 0 <= k < self.n:
-            self._rows[k, 9] = sent
+            self._rows[k, -1] = sent  # the last column, ``sent``
 
     def truncate(self, n):
         """Forget the rows from tick n on."""

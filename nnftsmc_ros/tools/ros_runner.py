@@ -40,24 +40,38 @@ def typed_gains(law, gains):
 
 
 def merge_records(sim, ctl, dt):
-    """Return the Episode from arm_sim's and controller's npz records (row k = tick k)."""
+    """
+    Return the Episode from arm_sim's and controller's npz records (row k = tick k).
+
+    Any number of joints j: arm_sim's rows are (t, q, dq, tau), 1 + 3 j columns; the
+    controller's (q_d, dq_d, s, tau, compute_ns, sent), 4 j + 2 (``control.record.columns``).
+    """
     rows = sim['rows']
     n = len(rows)
+    j = (rows.shape[1] - 1) // 3
     crow = ctl['rows']
     if len(crow) < n:
         raise RuntimeError(f'the controller recorded {len(crow)} ticks, arm_sim {n}')
+    if crow.shape[1] != 4 * j + 2:
+        raise RuntimeError(f'the controller recorded {crow.shape[1]} columns, arm_sim '
+                           f'{j} joints ({4 * j + 2} expected)')
     crow = crow[:n]
     wall = float(sim['wall_s'])
-    compute_ns = np.nan_to_num(crow[:, 8], nan=-1).astype(np.int64)  # -1: tick not answered
-    return Episode(dt, rows[:, 0].copy(), rows[:, 1:3].copy(), rows[:, 3:5].copy(),
-                   rows[:, 5:7].copy(), crow[:, 0:2].copy(), crow[:, 2:4].copy(),
-                   crow[:, 4:6].copy(), compute_ns, wall, None,
+    compute_ns = np.nan_to_num(crow[:, 4 * j], nan=-1).astype(np.int64)  # -1: not answered
+
+    def block(table, b, start=0):
+        return table[:, start + b * j:start + (b + 1) * j].copy()
+
+    return Episode(dt, rows[:, 0].copy(), block(rows, 0, 1), block(rows, 1, 1),
+                   block(rows, 2, 1), block(crow, 0), block(crow, 1), block(crow, 2),
+                   compute_ns, wall, None,
                    {'ticks_per_second': n / wall if wall > 0 else None,
                     'sim_counters': json.loads(str(sim['counters'])),
                     'controller_counters': json.loads(str(ctl['counters'])),
-                    'controller_tau': crow[:, 6:8].copy(), 'mode': str(sim['mode']),
+                    'controller_tau': block(crow, 3), 'mode': str(sim['mode']),
                     'realtime': sim['realtime'].copy(), 'sim_times': sim['times'].copy(),
-                    'arrivals': sim['arrivals'].copy(), 'controller_sent': crow[:, 9].copy()})
+                    'arrivals': sim['arrivals'].copy(),
+                    'controller_sent': crow[:, 4 * j + 1].copy()})
 
 
 def _tail_lines(child, n=40):
