@@ -31,7 +31,7 @@ def short_scenario(tmp_path, name, duration):
 
 @pytest.mark.parametrize('name,joints', [('panda_default', 7), ('ur5_default', 6)])
 def test_lockstep_equals_headless_on_urdf_arm(tmp_path, name, joints):
-    """nnftsmc over 1 s: the ROS series equals the headless one exactly, n joints each."""
+    """Run nnftsmc over 1 s: the ROS series equals the headless one exactly, n joints each."""
     path = short_scenario(tmp_path, name, 1.0)
     ros_ep = run_ros_episode(path, 'nnftsmc', timeout=120.0, workdir=str(tmp_path / 'run'))
     scenario = load_scenario(path)

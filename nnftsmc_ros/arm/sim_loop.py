@@ -289,6 +289,7 @@ class ArmSimCore:
         The plant of :func:`.robot_plant.plant_and_model` if the caller built it already.
 
     ``n`` and ``joint_names`` are the plant's (the order of states and commands).
+
     """
 
     def __init__(self, scenario, mode='lockstep', torque_limit=None, command_timeout=1.0,

@@ -17,6 +17,7 @@ import os
 
 import numpy as np
 
+
 def columns(n):
     """Return the column names of the record of an arm of n joints (4 n + 2)."""
     per = [tuple(f'{block}{j}' for j in range(1, n + 1)) for block in ('qd', 'dqd', 's', 'tau')]

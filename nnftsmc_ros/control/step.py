@@ -45,11 +45,14 @@ from ..arm.joint_trajectory import Hold, TrajectoryRefused
 from ..arm.limits import MAX_TORQUE
 from ..names import JOINT_NAMES
 
-#: Entries of the ``~/state`` diagnostics vector, in order.  e1 = q - q_d (rad),
-#: e2 = dq - dq_d (rad/s), a = DDPG compensation (N m, 0 for the other laws),
-#: compensator_version = -1 without a compensator, compute_us = law.compute time (us).
+
 def state_layout(n):
-    """Return the names of the ``~/state`` entries of an arm of n joints (4 + 4 n)."""
+    """
+    Return the names of the ``~/state`` entries of an arm of n joints (4 + 4 n), in order.
+
+    e1 = q - q_d (rad), e2 = dq - dq_d (rad/s), a = DDPG compensation (N m, 0 for the other
+    laws), compensator_version = -1 without a compensator, compute_us = law.compute time (us).
+    """
     per = [tuple(f'{block}{j}' for j in range(1, n + 1)) for block in ('s', 'e1_', 'e2_', 'a')]
     return ('k', 't') + sum(per, ()) + ('compensator_version', 'compute_us')
 

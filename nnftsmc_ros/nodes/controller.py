@@ -28,8 +28,8 @@ from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.state_check import MAX_POSITION, StampClock
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
-                                      model_joint_names, REJECTED, REPEATED, SAFE,
-                                      STATE_LAYOUT)
+                                      model_joint_names, REJECTED, REPEATED, SAFE)
+from nnftsmc_ros.control.step import STATE_LAYOUT  # noqa: F401 - the paper arm's, for tests
 from nnftsmc_ros.log_text import changed_counters, CountersSaid, describe_checkpoint
 from nnftsmc_ros.names import (COMMANDS_NAME, CONTROLLER_STATE_POINTS,
                                CONTROLLER_STATE_PRIVATE, JOINT_STATES_NAME,
@@ -383,7 +383,7 @@ class Controller(Node):
                    f'run (tick {self._end_tick} not answered yet): waiting for it')
 
     def _end_run(self):
-        """The run has ended: log, write the record, stop with ``exit_on_done``."""
+        """End the run: log, write the record, stop with ``exit_on_done``."""
         self.get_logger().info(f'run done: {self.core.record.n} ticks answered, counters '
                                f'{self._counters_said(self.counters)}; loop delay (non-zero): '
                                f'{changed_counters(self.core.loop_summary())}')
