@@ -79,12 +79,18 @@ def gains_inside_bounds(law):
     """Strategy: one gain of ``law`` anywhere inside its admissible and measured bounds."""
     keys = [k for k in DEFAULT_GAINS[law] if k != 'nodes']
 
-    def one(key):
-        default = DEFAULT_GAINS[law][key]
+    def value(key, default):
         lo, hi = GAIN_BOUNDS.get(law, {}).get(key, (None, None))
         lo = lo if lo is not None else default * 0.5
         hi = hi if hi is not None else max(default * 2.0, 1.0)
-        return st.floats(min_value=lo, max_value=hi).map(lambda v: {key: v})
+        return st.floats(min_value=lo, max_value=hi)
+
+    def one(key):
+        default = DEFAULT_GAINS[law][key]
+        if isinstance(default, (list, tuple)):  # one value per joint (tde_nnftsmc.kv, a_max)
+            return st.tuples(*(value(key, d) for d in default)).map(
+                lambda v: {key: list(v)})
+        return value(key, default).map(lambda v: {key: v})
     return st.sampled_from(keys).flatmap(one)
 
 
