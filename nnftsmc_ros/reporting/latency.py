@@ -1,7 +1,7 @@
 """
 Per-period latency statistics and histograms of the control loop, in the manner of cyclictest.
 
-Definitions (also in README.md, "Performance"):
+Definitions (also in doc/results.md, "Performance"):
 
 - Period k of a real-time run starts when arm_sim publishes state k (steady clock, P_k);
   arm_sim integrates step k (holding the latest command over [t_k, t_k + dt), ZOH) one period
