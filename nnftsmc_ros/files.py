@@ -33,8 +33,9 @@ def short_text(value, limit: int = QUOTE_LIMIT) -> str:
     return f'{text[:limit]}... ({len(text)} characters)'
 
 
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISFIFO, 'a FIFO'), (stat.S_ISCHR, 'a character device'),
+def file_kind(mode: int) -> str:
+    """Name the kind of a file from its ``st_mode`` (``'a FIFO (pipe)'``, ``'a socket'``)."""
+    for test, name in ((stat.S_ISFIFO, 'a FIFO (pipe)'), (stat.S_ISCHR, 'a character device'),
                        (stat.S_ISBLK, 'a block device'), (stat.S_ISSOCK, 'a socket'),
                        (stat.S_ISDIR, 'a directory')):
         if test(mode):
@@ -44,7 +45,7 @@ def _kind(mode: int) -> str:
 
 def _refusal(path: str, mode: int) -> OSError:
     """Return the error for a path of this mode (a directory: IsADirectoryError, as open's)."""
-    text = f'{short_text(path)} is {_kind(mode)}: only regular files are read'
+    text = f'{short_text(path)} is {file_kind(mode)}: only regular files are read'
     if stat.S_ISDIR(mode):
         return IsADirectoryError(errno.EISDIR, text)
     return FileRefused(text)

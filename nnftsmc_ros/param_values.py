@@ -17,6 +17,8 @@ import stat
 
 import yaml
 
+from .files import file_kind
+
 #: Characters of a value or reason echoed in a reply or a log line; longer ones are cut.
 MAX_ECHO = 200
 
@@ -53,17 +55,8 @@ def check_regular_file(name, path):
     except (OSError, ValueError):  # missing, unreadable, a NUL byte: the reader says so
         return path
     if not stat.S_ISREG(mode):
-        raise ValueError(f'{name}: {short_repr(path)} is {_kind(mode)}, not a regular file')
+        raise ValueError(f'{name}: {short_repr(path)} is {file_kind(mode)}, not a regular file')
     return path
-
-
-def _kind(mode):
-    for test, text in ((stat.S_ISDIR, 'a directory'), (stat.S_ISFIFO, 'a FIFO (pipe)'),
-                       (stat.S_ISCHR, 'a character device'), (stat.S_ISBLK, 'a block device'),
-                       (stat.S_ISSOCK, 'a socket')):
-        if test(mode):
-            return text
-    return 'not a file'
 
 
 def ros_args_overrides(argv):
