@@ -82,9 +82,13 @@ def test_param_values_parse_fit_format_and_dump():
     assert parse_value('[1, 2.5]') == [1.0, 2.5] and parse_value('[1, abc]') == '[1, abc]'
     assert parse_value('{a: 1}') == '{a: 1}' and parse_value('') == ''
     assert fit_type('kd', 120, 3, False) == 120.0 and fit_type('kd', '1e9', 3, False) == 1e9
-    assert fit_type('w', [1, 2], 8, False) == [1.0, 2.0] and fit_type('x', 'abc', 3, True) == 'abc'
-    with pytest.raises(ToolError, match="kd is a double; 'abc' is a string"):
-        fit_type('kd', 'abc', 3, False)
+    assert fit_type('w', [1, 2], 8, False) == [1.0, 2.0] and fit_type('x', 'abc', 4, True) == 'abc'
+    # A dynamically typed number (a gain: one number or one per joint) takes numbers as doubles.
+    assert fit_type('kd', 120, 3, True) == 120.0 and fit_type('kd', [1, 2], 3, True) == [1.0, 2.0]
+    assert fit_type('torque_limit', 50, 8, True) == 50.0
+    for dynamic in (False, True):
+        with pytest.raises(ToolError, match="kd is a double; 'abc' is a string"):
+            fit_type('kd', 'abc', 3, dynamic)
     with pytest.raises(ToolError, match='flag is a bool; 1 is an integer'):
         fit_type('flag', 1, 1, False)
     assert format_get(160.0, 3) == 'Double value is: 160.0'

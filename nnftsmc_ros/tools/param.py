@@ -128,10 +128,16 @@ def fit_type(name: str, value, declared: int, dynamic: bool):
     Return ``value`` as the declared type ``declared`` (a ParameterType number); else raise.
 
     An integer (or a list of integers, an empty list) is taken for a double (array), and so
-    is a text that is a number for Python (``1e9``, ``nan``: YAML 1.1 reads them as text); a
-    dynamically typed parameter takes any value.  ToolError names both types.
+    is a text that is a number for Python (``1e9``, ``nan``: YAML 1.1 reads them as text).  A
+    dynamically typed parameter whose value now is a double or a list of doubles (a gain, one
+    number or one per joint; arm_sim's ``torque_limit``) takes a number or a list of numbers,
+    as doubles; any other dynamically typed one takes any value.  ToolError names both types.
     """
-    if dynamic or declared == 0:
+    if declared == 0:
+        return value
+    if dynamic and declared in (3, 8):
+        return fit_type(name, value, 8 if isinstance(value, list) else 3, False)
+    if dynamic:
         return value
     given = python_type(value)
     if declared == 3 and given == 2:
