@@ -438,7 +438,7 @@ def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
     finally:
         stop_bringup(proc)
     out = ''.join(lines) + out
-    assert proc.returncode == 0, out
+    assert proc.returncode == 130, out  # Ctrl-C: 130, as every verb (issue 25 item 3)
     with open(shipped, 'rb') as handle:
         digest = hashlib.sha256(handle.read()).hexdigest()[:12]
     assert f'[bringup] controller checkpoint: {shipped} (sha256 {digest})' in out, out
