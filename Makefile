@@ -36,7 +36,7 @@ test: $(BUILT)
 
 # The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
 # only the modules marked unit are collected, so no ROS module is even imported.  The
-# linters (make test runs them) are left out: 91 s of CPU for the rest (457 tests).
+# linters (make test runs them) are left out: the rest is 780 tests (2026-12-24; 457 and 91 s of CPU on 2026-12-16).
 UNIT_TESTS = $(shell grep -l '^pytestmark = pytest.mark.unit' test/test_*.py)
 test-unit: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider \
