@@ -68,15 +68,17 @@ def start_nodes(procs, path, log, controller_params, sim_params):
 
 def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_path):
     """
-    A trajectory stamped 1.5 s (sim time) replaces the sines over DDS as headless.
+    A trajectory stamped 8 s (sim time) replaces the sines over DDS as headless.
 
     The controller and arm_sim run as executables in lockstep; the trajectory arrives long
-    before its start time, so the series is deterministic: the controller's q_d and arm_sim's
-    q equal a headless run whose reference is a follower given the same trajectory.
+    before its start time (it is sent after the first state; at 1 s of sim time it arrived
+    too late in both full runs at load 3-5), so the series is deterministic: the
+    controller's q_d and arm_sim's q equal a headless run whose reference is a follower given
+    the same trajectory.
     """
-    path = write_scenario(tmp_path / 'mid.yaml', 2.5)
+    path = write_scenario(tmp_path / 'mid.yaml', 9.0)
     names, points, start = ('joint2', 'joint1'), [((0.3, -0.5), (0.2, 0.0), (0.0, 0.0), 0.3),
-                                                  ((0.0, 0.4), (0.0, 0.0), (0.0, 0.0), 0.6)], 1.5
+                                                  ((0.0, 0.4), (0.0, 0.0), (0.0, 0.0), 0.6)], 8.0
     sim_rec, ctl_rec = str(tmp_path / 'sim.npz'), str(tmp_path / 'ctl.npz')
     log = open(tmp_path / 'nodes.log', 'wb')
     procs, harness = [], Ros()
@@ -87,7 +89,7 @@ def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_
         assert harness.spin_until(lambda: pub.get_subscription_count() >= 1
                                   and len(probe.states) >= 1, 60.0)
         msg = JointTrajectory()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 500_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 8, 0
         msg.joint_names = list(names)
         for p, v, a, t in points:
             msg.points.append(JointTrajectoryPoint(
@@ -108,12 +110,12 @@ def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_
     follower.submit(names, points, start, now=0.0)
     headless = dataclasses.replace(scenario, reference=follower)
     ref = run_episode(headless, build_law(headless, 'tde_nnftsmc'))
-    assert len(ref.t) == 2500 and follower.counters['started'] == 1
+    assert len(ref.t) == 9000 and follower.counters['started'] == 1
     assert ref.qd[-1].tolist() == [0.4, 0.0]  # the last point (joint2 0, joint1 0.4), held
-    assert np.max(np.abs(crow[:2500, 0:2] - ref.qd)) <= 1e-9
-    assert np.max(np.abs(crow[:2500, 2:4] - ref.dqd)) <= 1e-9
-    assert np.max(np.abs(rows[:2500, 1:3] - ref.q)) <= 1e-9
-    assert np.abs(ref.qd[1499:1502] - ref.qd[1498:1501]).max() < 2e-3  # no jump at 1.5 s
+    assert np.max(np.abs(crow[:9000, 0:2] - ref.qd)) <= 1e-9
+    assert np.max(np.abs(crow[:9000, 2:4] - ref.dqd)) <= 1e-9
+    assert np.max(np.abs(rows[:9000, 1:3] - ref.q)) <= 1e-9
+    assert np.abs(ref.qd[7999:8002] - ref.qd[7998:8001]).max() < 2e-3  # no jump at 8 s
 
 
 def send(args, timeout=120.0):
