@@ -155,9 +155,14 @@ def test_topic_list_info_type(graph, capsys):
     assert code == 0 and '/joint_states [sensor_msgs/msg/JointState]\n' in out
     assert f'{RATE_TOPIC} [std_msgs/msg/Float64MultiArray]\n' in out
     assert out.splitlines() == sorted(out.splitlines())
-    code, out, _ = run(capsys, 'topic', 'info', '/joint_states', '--timeout', '30')
-    assert code == 0 and out.splitlines() == [
-        'Type: sensor_msgs/msg/JointState', 'Publisher count: 1', 'Subscription count: 1']
+    expected = ['Type: sensor_msgs/msg/JointState', 'Publisher count: 1',
+                'Subscription count: 1']
+    for _ in range(5):  # the topic appears before both endpoints are discovered (load 3-5)
+        code, out, _ = run(capsys, 'topic', 'info', '/joint_states', '--timeout', '30',
+                           '--spin-time', '2')
+        if out.splitlines() == expected:
+            break
+    assert code == 0 and out.splitlines() == expected
     for _ in range(5):  # discovery of both endpoints can take longer than --spin-time
         code, out, _ = run(capsys, 'topic', 'info', '/effort_controller/commands', '-v',
                            '--spin-time', '2')
