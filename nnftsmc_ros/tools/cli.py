@@ -96,6 +96,20 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter,
         return f'{text} (default: %(default)s)'.strip()
 
 
+def sub_verb_parser(prog: str, description: str, names: List[str]):
+    """
+    Return ``(parser, verbs)``: a verb's parser whose sub-verb ``names`` is required.
+
+    ``verbs`` is the argparse sub-parser action (``verbs.add_parser(...)``); the parsed
+    sub-verb is ``args.verb``.  ``nnftsmc param`` and ``nnftsmc topic`` are made this way.
+    """
+    parser = argparse.ArgumentParser(prog=prog, description=description,
+                                     formatter_class=HelpFormatter)
+    verbs = parser.add_subparsers(dest='verb', metavar='{' + ','.join(names) + '}')
+    verbs.required = True
+    return parser, verbs
+
+
 def _one_line(err: BaseException) -> str:
     text = str(err).strip().splitlines()
     if isinstance(err, KeyError) or not text:

@@ -42,12 +42,10 @@ TYPES = {0: ('not set', None), 1: ('bool', 'Boolean'), 2: ('integer', 'Integer')
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``param``."""
-    from nnftsmc_ros.tools.cli import HelpFormatter
-    parser = argparse.ArgumentParser(
-        prog='param', description="A node's parameters, like ros2 param "
-        '(list, get, set, describe, dump, load).', formatter_class=HelpFormatter)
-    verbs = parser.add_subparsers(dest='verb', metavar='{list,get,set,describe,dump,load}')
-    verbs.required = True
+    from nnftsmc_ros.tools.cli import HelpFormatter, sub_verb_parser
+    parser, verbs = sub_verb_parser(
+        'param', "A node's parameters, like ros2 param (list, get, set, describe, dump, load).",
+        ['list', 'get', 'set', 'describe', 'dump', 'load'])
 
     def verb(name, text, *positionals):
         sub = verbs.add_parser(name, help=text, description=text,

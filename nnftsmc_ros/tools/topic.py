@@ -33,12 +33,10 @@ from nnftsmc_ros.tools.topics import (
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser of ``topic``."""
-    from nnftsmc_ros.tools.cli import HelpFormatter
-    parser = argparse.ArgumentParser(
-        prog='topic', description='The topics of the graph, like ros2 topic '
-        '(list, info, hz, type, echo).', formatter_class=HelpFormatter)
-    verbs = parser.add_subparsers(dest='verb', metavar='{list,info,hz,type,echo}')
-    verbs.required = True
+    from nnftsmc_ros.tools.cli import HelpFormatter, sub_verb_parser
+    parser, verbs = sub_verb_parser(
+        'topic', 'The topics of the graph, like ros2 topic (list, info, hz, type, echo).',
+        ['list', 'info', 'hz', 'type', 'echo'])
     listing = verbs.add_parser('list', help='list the topics', formatter_class=HelpFormatter)
     listing.add_argument('-t', '--show-types', action='store_true',
                          help='show the type of each topic')
