@@ -151,7 +151,10 @@ def test_topic_list_info_type(graph, capsys):
     # without its daemon has the same wait): first wait for the topic, then list.
     assert run(capsys, 'topic', 'type', RATE_TOPIC, '--timeout', '30')[:2] == \
         (0, 'std_msgs/msg/Float64MultiArray\n')
-    code, out, _ = run(capsys, 'topic', 'list', '-t', '--spin-time', '2')
+    for _ in range(5):  # each verb is a new participant: it may not see every one in 2 s
+        code, out, _ = run(capsys, 'topic', 'list', '-t', '--spin-time', '2')
+        if f'{RATE_TOPIC} [' in out:
+            break
     assert code == 0 and '/joint_states [sensor_msgs/msg/JointState]\n' in out
     assert f'{RATE_TOPIC} [std_msgs/msg/Float64MultiArray]\n' in out
     assert out.splitlines() == sorted(out.splitlines())
