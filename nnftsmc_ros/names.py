@@ -60,7 +60,7 @@ GRAPH_TOPICS = (JOINT_STATES_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC, CLOCK_TOPIC
 #: The loop topics a recorder must be subscribed to before arm_sim's tick 0 (its start gate,
 #: with ``bringup --record`` and the runners' bags), so that a bag holds every message from
 #: tick 0; the controller's ones only when it publishes them, TRANSITIONS_TOPIC too with
-#: ``learn_online`` (``tools.launch.record_gate``).
+#: ``learn_online`` (``harness.launch.record_gate``).
 RECORD_GATE = (JOINT_STATES_TOPIC, CLOCK_TOPIC, COMMANDS_TOPIC, REFERENCE_TOPIC,
                CONTROLLER_STATE_TOPIC)
 

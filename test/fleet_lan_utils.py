@@ -21,13 +21,13 @@ import re
 import sys
 import time
 
+from nnftsmc_ros.harness import netns
+from nnftsmc_ros.harness.launch import ros_args, ros_environment
+from nnftsmc_ros.harness.procs import ProcessGroup
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.names import ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE
-from nnftsmc_ros.tools import netns
 from nnftsmc_ros.tools.fleet import (actor_params, namespace, read_monitor, settle, start,
                                      start_actor, wait_monitor)
-from nnftsmc_ros.tools.launch import ros_args, ros_environment
-from nnftsmc_ros.tools.procs import ProcessGroup
 import numpy as np
 
 #: A controller's log line for weights it took: (wall time s, version, epoch).

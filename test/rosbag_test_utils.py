@@ -12,8 +12,8 @@ import time
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
+from nnftsmc_ros.harness.launch import ros_environment  # noqa: E402 - after the environment
 from nnftsmc_ros.tools.bag_benchmark import sleep_until  # noqa: E402 - after the environment
-from nnftsmc_ros.tools.launch import ros_environment  # noqa: E402 - after the environment
 from ros_graph_test_utils import Ros  # noqa: E402 - after the environment above
 
 REPO = Path(__file__).resolve().parents[1]

@@ -132,7 +132,7 @@ def test_controller_step_on_urdf_arm(name):
 def test_monitor_errors_of_seven_joints():
     """Read episode errors (bringup's) from the 4 + 4 n layout: E_s, E_v, |a| of every joint."""
     from nnftsmc_ros.control.step import state_layout
-    from nnftsmc_ros.tools.monitor import EpisodeErrors, format_summary
+    from nnftsmc_ros.harness.monitor import EpisodeErrors, format_summary
     layout = state_layout(7)
     errors = EpisodeErrors(3)
     for k in range(3):

@@ -2,7 +2,7 @@
 
 import os
 
-from nnftsmc_ros.tools import discovery_server as ds
+from nnftsmc_ros.harness import discovery_server as ds
 import pytest
 
 pytestmark = pytest.mark.unit
@@ -91,7 +91,7 @@ def test_client_env():
 @pytest.mark.processes
 def test_the_installed_server_starts_and_stops(tmp_path):
     """The venv's server runs with the found libraries (skipped if it is not installed)."""
-    from nnftsmc_ros.tools.procs import ProcessGroup
+    from nnftsmc_ros.harness.procs import ProcessGroup
     try:
         ds.find_server()
     except ds.DiscoveryServerError as exc:

@@ -20,7 +20,7 @@ import signal
 import subprocess
 import time
 
-from nnftsmc_ros.tools.procs import stop_popens
+from nnftsmc_ros.harness.procs import stop_popens
 import pytest
 
 pytestmark = pytest.mark.processes

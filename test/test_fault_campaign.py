@@ -2,7 +2,7 @@
 
 import signal
 
-from nnftsmc_ros.tools import fault_campaign
+from nnftsmc_ros.harness import fault_campaign
 import pytest
 
 pytestmark = pytest.mark.processes

@@ -10,8 +10,8 @@ import subprocess
 import sys
 import time
 
-from nnftsmc_ros.tools import discovery_server as ds
-from nnftsmc_ros.tools import netns
+from nnftsmc_ros.harness import discovery_server as ds
+from nnftsmc_ros.harness import netns
 from nnftsmc_ros.tools.fleet import run_fleet
 import pytest
 
@@ -56,7 +56,7 @@ rclpy.try_shutdown()
 
 def _probe(lan, env, seconds=8.0):
     """Run the publisher on the trainer host and the subscriber on a0; return messages got."""
-    from nnftsmc_ros.tools.launch import ros_environment
+    from nnftsmc_ros.harness.launch import ros_environment
     full = ros_environment(env)
     procs = [subprocess.Popen(lan.prefix(host) + [sys.executable, '-c', PUBSUB, role,
                                                   str(seconds)],
@@ -67,7 +67,7 @@ def _probe(lan, env, seconds=8.0):
         out = procs[1].communicate(timeout=seconds + 30)[0]
         procs[0].communicate(timeout=30)
     finally:
-        from nnftsmc_ros.tools.procs import stop_popens
+        from nnftsmc_ros.harness.procs import stop_popens
         stop_popens(procs)
     lines = [line for line in out.splitlines() if line.startswith('received ')]
     assert lines, f'the subscriber printed no count: {out[-500:]}'
@@ -77,7 +77,7 @@ def _probe(lan, env, seconds=8.0):
 @pytest.mark.skipif(REASON is not None, reason=str(REASON))
 def test_multicast_blocked_no_discovery_without_the_server_and_with_it(tmp_path):
     """Control: with multicast dropped, the two hosts meet only through the server."""
-    from nnftsmc_ros.tools.procs import ProcessGroup
+    from nnftsmc_ros.harness.procs import ProcessGroup
     start = time.monotonic()
     lan = netns.TestLan(['trainer', 'a0'], run_id=os.getpid() + 17).up()
     try:

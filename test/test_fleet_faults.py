@@ -10,7 +10,7 @@ import os
 import time
 
 from fleet_lan_utils import LanFleet
-from nnftsmc_ros.tools import netns
+from nnftsmc_ros.harness import netns
 from nnftsmc_ros.tools.fleet import wait_children, write_scenarios
 import numpy as np
 import pytest

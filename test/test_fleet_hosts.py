@@ -3,7 +3,7 @@
 import os
 import time
 
-from nnftsmc_ros.tools import netns
+from nnftsmc_ros.harness import netns
 from nnftsmc_ros.tools.fleet import run_fleet
 import pytest
 

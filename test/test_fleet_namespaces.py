@@ -4,10 +4,10 @@ import os
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.harness.procs import ProcessGroup
+from nnftsmc_ros.harness.ros_runner import merge_records
 from nnftsmc_ros.names import in_namespace, JOINT_STATES_TOPIC
 from nnftsmc_ros.tools.fleet import actor_params, start_actor, wait_children, write_scenarios
-from nnftsmc_ros.tools.procs import ProcessGroup
-from nnftsmc_ros.tools.ros_runner import merge_records
 import numpy as np
 import pytest
 

@@ -6,12 +6,12 @@ import signal
 import sys
 import time
 
+from nnftsmc_ros.harness.launch import ros_args, ros_environment
+from nnftsmc_ros.harness.procs import ProcessGroup
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_checkpoint
 from nnftsmc_ros.names import TRAINER_NODE
 from nnftsmc_ros.tools.fleet import (actor_params, read_monitor, start, start_actor,
                                      wait_children, wait_monitor, write_scenarios)
-from nnftsmc_ros.tools.launch import ros_args, ros_environment
-from nnftsmc_ros.tools.procs import ProcessGroup
 import pytest
 
 pytestmark = pytest.mark.processes

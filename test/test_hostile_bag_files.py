@@ -52,7 +52,7 @@ def episode_bag(folder):
 
 def node(name, *params):
     """Return the argv of a node program with ``-p`` parameters."""
-    from nnftsmc_ros.tools.launch import node_command
+    from nnftsmc_ros.harness.launch import node_command
     argv, _ = node_command(name)
     out = list(argv) + ['--ros-args']
     for p in params:

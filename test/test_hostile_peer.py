@@ -15,8 +15,8 @@ import subprocess
 import sys
 import time
 
+from nnftsmc_ros.harness.launch import ros_environment
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_checkpoint
-from nnftsmc_ros.tools.launch import ros_environment
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -52,7 +52,7 @@ def log_tail(tmp_path, name):
 
 def test_poisoned_unsigned_rows_move_no_published_actor(tmp_path):
     """Case 1: 12 s of poisoned rows at 20 Hz in 1,000-row batches: no new version published."""
-    from nnftsmc_ros.tools.poison_probe import run_probe
+    from nnftsmc_ros.harness.poison_probe import run_probe
     result = run_probe(seconds=12.0, signed=False, guard='bc', workdir=str(tmp_path),
                        mixed=False)
     assert result['sent']['unsigned'] >= 100, result

@@ -5,7 +5,7 @@ import subprocess
 import sys
 import time
 
-from nnftsmc_ros.tools import netns
+from nnftsmc_ros.harness import netns
 import pytest
 
 pytestmark = pytest.mark.network

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from nnftsmc_ros.arm.start_gate import parse_start_gate
 from nnftsmc_ros.bags import BagReader
-from nnftsmc_ros.tools.ros_runner import bag_plan, run_ros_episode
+from nnftsmc_ros.harness.ros_runner import bag_plan, run_ros_episode
 import pytest
 from rclpy.serialization import deserialize_message
 from ros_graph_test_utils import write_scenario

@@ -11,9 +11,9 @@ import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nnftsmc_ros.control.controllers import LAW_NAMES
+from nnftsmc_ros.harness.launch import node_command, ros_environment
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.nodes.controller import Controller
-from nnftsmc_ros.tools.launch import node_command, ros_environment
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -167,7 +167,7 @@ def test_bad_start_is_one_line_and_exit_1(tmp_path):
 
 def test_fault_in_lockstep_completes_the_run(tmp_path):
     """A fault mid-run (fault_torque 60 N m): zero torque from then on, the run still ends."""
-    from nnftsmc_ros.tools.ros_runner import run_ros_episode
+    from nnftsmc_ros.harness.ros_runner import run_ros_episode
     from ros_graph_test_utils import write_scenario
     path = write_scenario(tmp_path / 'short.yaml', 0.3,
                           initial_state={'position': [0.0, 0.0], 'velocity': [1.0, 1.0]})

@@ -9,7 +9,7 @@ import os
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
-from nnftsmc_ros.tools.ros_runner import run_ros_episode
+from nnftsmc_ros.harness.ros_runner import run_ros_episode
 import numpy as np
 import pytest
 import yaml

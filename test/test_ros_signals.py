@@ -11,8 +11,8 @@ import subprocess
 import threading
 import time
 
-from nnftsmc_ros.tools.launch import node_command, ros_environment
-from nnftsmc_ros.tools.procs import stop_popens as stop_processes
+from nnftsmc_ros.harness.launch import node_command, ros_environment
+from nnftsmc_ros.harness.procs import stop_popens as stop_processes
 import pytest
 
 pytestmark = pytest.mark.processes

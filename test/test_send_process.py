@@ -15,9 +15,9 @@ from builtin_interfaces.msg import Duration
 from nnftsmc_ros.arm.joint_trajectory import JointLimits, TrajectoryFollower
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
-from nnftsmc_ros.tools.launch import node_command, package_root, ros_environment
-from nnftsmc_ros.tools.procs import stop_popens as stop_processes
-from nnftsmc_ros.tools.ros_runner import run_ros_episode
+from nnftsmc_ros.harness.launch import node_command, package_root, ros_environment
+from nnftsmc_ros.harness.procs import stop_popens as stop_processes
+from nnftsmc_ros.harness.ros_runner import run_ros_episode
 import numpy as np
 import pytest
 from ros_graph_test_utils import Probe, Ros, write_scenario

@@ -14,9 +14,9 @@ import time
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
 
+from nnftsmc_ros.harness.procs import describe_returncode, ProcessGroup  # noqa: E402
 from nnftsmc_ros.learning.compensator import default_checkpoint_path  # noqa: E402
 from nnftsmc_ros.tools import bringup  # noqa: E402
-from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup  # noqa: E402
 import pytest  # noqa: E402
 import yaml  # noqa: E402
 
@@ -124,7 +124,7 @@ def test_procs_children_die_with_a_killed_parent():
         [sys.executable, '-c', textwrap.dedent(f"""
             import sys, time
             sys.path.insert(0, {str(REPO)!r})
-            from nnftsmc_ros.tools.procs import ProcessGroup
+            from nnftsmc_ros.harness.procs import ProcessGroup
             group = ProcessGroup(output=None)
             child = group.start('sleeper', [sys.executable, '-c', 'import time; time.sleep(60)'])
             print(child.pid, flush=True)

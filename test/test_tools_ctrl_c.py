@@ -14,8 +14,8 @@ import subprocess
 import sys
 import time
 
-from nnftsmc_ros.tools.launch import node_command, ros_environment
-from nnftsmc_ros.tools.procs import stop_popens
+from nnftsmc_ros.harness.launch import node_command, ros_environment
+from nnftsmc_ros.harness.procs import stop_popens
 import pytest
 
 pytestmark = pytest.mark.processes

@@ -6,11 +6,12 @@ import sys
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
+from nnftsmc_ros.harness import launch
+from nnftsmc_ros.harness.monitor import EpisodeErrors, format_summary
 from nnftsmc_ros.names import (CLOCK_TOPIC, COMMANDS_TOPIC, CONTROLLER_STATE_TOPIC,
                                GRAPH_TOPICS, JOINT_STATES_TOPIC, RECORD_GATE, REFERENCE_TOPIC,
                                TRANSITIONS_TOPIC)
-from nnftsmc_ros.tools import cli, launch
-from nnftsmc_ros.tools.monitor import EpisodeErrors, format_summary
+from nnftsmc_ros.tools import cli
 import numpy as np
 import pytest
 

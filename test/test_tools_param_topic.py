@@ -10,9 +10,9 @@ rclpy's own reader), topic list / info / type / hz with a window.
 import subprocess
 import sys
 
+from nnftsmc_ros.harness.launch import node_command, ros_environment
+from nnftsmc_ros.harness.procs import stop_popens
 from nnftsmc_ros.tools import cli
-from nnftsmc_ros.tools.launch import node_command, ros_environment
-from nnftsmc_ros.tools.procs import stop_popens
 import pytest
 import yaml
 

@@ -8,10 +8,10 @@ import time
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, build_plant
+from nnftsmc_ros.harness.launch import ros_environment
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
                                               default_checkpoint_path, load_checkpoint)
 from nnftsmc_ros.ros.live_link import LiveLink
-from nnftsmc_ros.tools.launch import ros_environment
 import numpy as np
 import pytest
 from rclpy.node import Node

@@ -135,7 +135,7 @@ def test_own_rows_bound_what_a_poisoning_source_moves():
     plain bc guard (held-out rows of the same stream) publishes the poisoned actors, the
     own rows refuse them; honest rows are still published.
     """
-    from nnftsmc_ros.tools.poison_probe import episode_rows, poison
+    from nnftsmc_ros.harness.poison_probe import episode_rows, poison
     honest = episode_rows(steps=1500)
     small = {'min_buffer': 500, 'batch_size': 64, 'publish_every': 50, 'warm_updates': 400,
              'critic_warmup': 100, 'guard_draws': 2, 'guard_window': 0.5}

@@ -3,7 +3,7 @@ The controller's record of one episode: one row per tick k, bounded, written as 
 
 Columns (:data:`COLUMNS`): q_d (rad), dq_d (rad/s), s (the law's), tau (N m, the torque
 sent), compute_ns (law.compute wall time, ns) and sent (time.monotonic() just after the
-command was published, s).  A tick never answered stays NaN.  ``tools/ros_runner.py`` merges
+command was published, s).  A tick never answered stays NaN.  ``harness/ros_runner.py`` merges
 it with arm_sim's record by tick.
 
 The capacity is fixed when the record is made (the run's last admissible tick + 1, see

@@ -1,1 +1,1 @@
-"""Command-line tools of nnftsmc_ros: benchmark, training, bringup, echo, plot, demo."""
+"""The user's verbs of nnftsmc_ros (`nnftsmc <verb>`); what starts processes is in `harness`."""

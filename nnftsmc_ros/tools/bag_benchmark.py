@@ -26,9 +26,9 @@ import sys
 import tempfile
 import time
 
+from nnftsmc_ros.harness.launch import node_command, ros_args, ros_environment
 from nnftsmc_ros.names import (COMMANDS_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, PLAYER_NODE,
                                RECORDER_NODE, REFERENCE_TOPIC)
-from nnftsmc_ros.tools.launch import node_command, ros_args, ros_environment
 
 
 def sleep_until(target):

@@ -47,7 +47,7 @@ def _progress(name):
 def run_one(scenario, scenario_path, name, ros=False, checkpoint=None, progress=None):
     """Run one controller on the scenario, headless or over ROS; return the Episode."""
     if ros:
-        from .ros_runner import run_ros_episode
+        from ..harness.ros_runner import run_ros_episode
         params = {'checkpoint': checkpoint or ''} if name == 'ddpg_nnftsmc' else None
         return run_ros_episode(scenario_path, name, extra_controller_params=params)
     comp = load_compensator(checkpoint) if name == 'ddpg_nnftsmc' else None

@@ -14,7 +14,7 @@ What a launch file would do, for a pip-only ROS 2 (no ``ros2 launch``)::
     nnftsmc bringup --scenario my.yaml --param controller:max_state_age:=0.1
     nnftsmc bringup --dry-run                 # print the commands, start nothing
 
-Each node is started by :mod:`nnftsmc_ros.tools.launch` as ``ros2 run`` would (the installed
+Each node is started by :mod:`nnftsmc_ros.harness.launch` as ``ros2 run`` would (the installed
 executable, else this Python with the package's module), with ``--ros-args --params-file
 <config>/<node>.yaml`` when that file exists (installed ``share/nnftsmc_ros/config`` or the
 source ``config/``) and ``-p`` overrides, on the caller's ROS_DOMAIN_ID.  Output lines are
@@ -44,15 +44,15 @@ from typing import Dict, List, Optional, Tuple
 
 from nnftsmc_ros.arm.scenario import load_scenario, resolve_scenario_path
 from nnftsmc_ros.control.controllers import LAW_NAMES
+from nnftsmc_ros.harness.launch import (find_config_dir, format_value, gate_entries,
+                                        LaunchError, node_command, params_file, parse_param,
+                                        record_gate, RECORD_PUBLISHER_DEPTH, ros_args,
+                                        ros_environment, truthy)
+from nnftsmc_ros.harness.procs import describe_returncode, ProcessGroup
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.log_text import describe_checkpoint
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, FOXGLOVE_NODE, MODES,
                                RECORDER_NODE, TRAINER_NODE)
-from nnftsmc_ros.tools.launch import (find_config_dir, format_value, gate_entries,
-                                      LaunchError, node_command, params_file, parse_param,
-                                      record_gate, RECORD_PUBLISHER_DEPTH, ros_args,
-                                      ros_environment, truthy)
-from nnftsmc_ros.tools.procs import describe_returncode, ProcessGroup
 
 #: The nodes bringup can start, in start order.
 NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE, FOXGLOVE_NODE)
@@ -60,7 +60,7 @@ NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE, FOXGLOVE_NO
 RUNS_DIR = 'runs'
 #: The law bringup runs by default, and the one that takes a checkpoint.
 LEARNED_LAW = 'ddpg_nnftsmc'
-#: The node bringup runs in-process to report each episode (tools.monitor).
+#: The node bringup runs in-process to report each episode (harness.monitor).
 MONITOR_NODE = 'bringup_monitor'
 #: With --composed, the nodes that run inside the one ``composed`` process.
 COMPOSED_NODES = (RECORDER_NODE, ARM_SIM_NODE, CONTROLLER_NODE)
@@ -188,7 +188,7 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     gate = gate_entries(record_gate(controller)) if args.record else []
     if not args.no_report and truthy(controller.get('publish_state', True)):
         # The episode report sees every tick: tick 0 waits until the monitor is matched to
-        # the controller's ~/state (it then subscribes to ~/done: tools.monitor).
+        # the controller's ~/state (it then subscribes to ~/done: harness.monitor).
         gate += gate_entries([DONE_TOPIC], MONITOR_NODE)
     if gate:
         overrides[ARM_SIM_NODE].append(('start_requires_subscribers', gate))
@@ -321,7 +321,7 @@ class EpisodeReporter:
     def __init__(self, loop: bool, episodes: int, stop: threading.Event,
                  steps: Optional[int] = None, state: bool = True):
         """Start the monitor node (rclpy in a context of its own); ``steps`` per episode."""
-        from nnftsmc_ros.tools.monitor import GraphMonitor
+        from nnftsmc_ros.harness.monitor import GraphMonitor
         self.loop, self.episodes, self.stop = loop, episodes, stop
         self.count = 0
         self.pending = threading.Event()
@@ -329,7 +329,7 @@ class EpisodeReporter:
                                     wait_for_state=state)
 
     def _on_done(self, summary):
-        from nnftsmc_ros.tools.monitor import format_summary
+        from nnftsmc_ros.harness.monitor import format_summary
         self.count += 1
         _say(f'episode {self.count} done: {format_summary(summary)}')
         if self.loop and (self.episodes <= 0 or self.count < self.episodes):

@@ -55,7 +55,7 @@ VERBS = {
                 'goal checks'),
     'rl-curves': ('nnftsmc_ros.tools.rl_curves', 'learning curves (mean and spread over '
                   'seeds) as PNG'),
-    'fault-campaign': ('nnftsmc_ros.tools.fault_campaign', 'SIGINT / SIGKILL the nodes at '
+    'fault-campaign': ('nnftsmc_ros.harness.fault_campaign', 'SIGINT / SIGKILL the nodes at '
                        'random moments: deaths, non-finite outputs, data lost'),
     'fleet': ('nnftsmc_ros.tools.fleet', 'N namespaced arms learning into one trainer '
               '(locally or one netns per host); report'),

@@ -33,13 +33,13 @@ import shutil
 import sys
 import time
 
-from .launch import isolate_this_process, ros_args, start_node
-from .monitor import wait_for_latched
-from .procs import ProcessGroup
-from .ros_runner import run_ros_episode
 from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
 from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
+from ..harness.launch import isolate_this_process, ros_args, start_node
+from ..harness.monitor import wait_for_latched
+from ..harness.procs import ProcessGroup
+from ..harness.ros_runner import run_ros_episode
 from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
                                     load_checkpoint, load_compensator, save_checkpoint)
 from ..names import GUARDS, TRAINER_NODE, WEIGHTS_TOPIC

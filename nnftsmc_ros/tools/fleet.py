@@ -18,9 +18,9 @@ the trainer's status to ``<output>/monitor.json`` (with ``--states`` also the we
 on ``/armk/controller/state`` data[10]: 1 kHz per actor, a measurable CPU cost); the weight
 versions each actor accepted come from its controller's log.  ``--hosts``: the trainer and
 the monitor on one network namespace, each actor on its own
-(:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).
+(:class:`nnftsmc_ros.harness.netns.TestLan`, UDP only, discovery over the LAN).
 ``--discovery-server``: discovery through a Fast DDS discovery server in the trainer's
-namespace (:mod:`nnftsmc_ros.tools.discovery_server`) instead of multicast;
+namespace (:mod:`nnftsmc_ros.harness.discovery_server`) instead of multicast;
 ``--block-multicast`` (with ``--hosts``) drops all multicast on every host (nftables), so
 that nothing else could work.  ``--fresh``: the trainer and the actors start from the same
 untrained actors (version 0) instead of the shipped checkpoint, so that the held-out error
@@ -36,15 +36,15 @@ import shutil
 import sys
 import time
 
+from nnftsmc_ros.harness import discovery_server as ds
+from nnftsmc_ros.harness.launch import (node_command, ros_args, ros_environment,
+                                        write_params_file)
+from nnftsmc_ros.harness.procs import ProcessGroup
 from nnftsmc_ros.learning.compensator import (ActorWeights, default_checkpoint_path,
                                               load_checkpoint, save_checkpoint)
 from nnftsmc_ros.learning.training import Randomisation
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_NAME, TRAINER_NODE,
                                TRAINER_STATUS_TOPIC, WEIGHTS_TOPIC)
-from nnftsmc_ros.tools import discovery_server as ds
-from nnftsmc_ros.tools.launch import (node_command, ros_args, ros_environment,
-                                      write_params_file)
-from nnftsmc_ros.tools.procs import ProcessGroup
 import numpy as np
 
 #: Sim time step of the fleet's scenarios, s (the training distribution's).
@@ -507,7 +507,7 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
     trainer_prefix, actor_prefix = (), {k: () for k in range(n)}
     env = {}
     if hosts:
-        from nnftsmc_ros.tools import netns
+        from nnftsmc_ros.harness import netns
         reason = netns.available()
         if reason:
             raise RuntimeError(f'--hosts: {reason}')

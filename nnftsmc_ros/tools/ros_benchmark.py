@@ -25,10 +25,10 @@ import tempfile
 
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.controllers import LAW_NAMES
+from nnftsmc_ros.harness.ros_runner import run_ros_episode
 from nnftsmc_ros.reporting.latency import (format_stats, latency_stats, median_stats,
                                            plot_histograms)
 from nnftsmc_ros.reporting.report import write_json
-from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import yaml
 

@@ -1,7 +1,7 @@
 """
 Run one scenario through the ROS graph: arm_sim and controller as two processes, lockstep.
 
-``run_ros_episode`` starts the two nodes with :mod:`nnftsmc_ros.tools.launch` (the way
+``run_ros_episode`` starts the two nodes with :mod:`nnftsmc_ros.harness.launch` (the way
 ``ros2 run`` would: the installed executables ``install/nnftsmc_ros/lib/nnftsmc_ros/
 {arm_sim,controller}`` if present, else ``python -m nnftsmc_ros.nodes.<node>``; a private
 DDS world) with a generated params file, lets them close the
@@ -23,11 +23,11 @@ import time
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
 from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
 from nnftsmc_ros.control.simulate import Episode
+from nnftsmc_ros.harness.launch import (gate_entries, record_gate, RECORD_PUBLISHER_DEPTH,
+                                        recorded_topics, ros_args, start_node,
+                                        write_params_file)
+from nnftsmc_ros.harness.procs import ProcessGroup
 from nnftsmc_ros.names import ARM_SIM_NODE, CONTROLLER_NODE, RECORDER_NODE
-from nnftsmc_ros.tools.launch import (gate_entries, record_gate, RECORD_PUBLISHER_DEPTH,
-                                      recorded_topics, ros_args, start_node,
-                                      write_params_file)
-from nnftsmc_ros.tools.procs import ProcessGroup
 import numpy as np
 
 _RECORDER_IDS = itertools.count()
@@ -84,7 +84,7 @@ def bag_plan(ctl_params, bag_topics=None):
 
     Recorded: ``bag_topics``, or every topic of :data:`nnftsmc_ros.names.GRAPH_TOPICS`; the
     recorder takes the ones that appear (``/ddpg/actor_weights`` only when a trainer
-    publishes it).  The gate: :func:`nnftsmc_ros.tools.launch.record_gate` of this run's
+    publishes it).  The gate: :func:`nnftsmc_ros.harness.launch.record_gate` of this run's
     controller parameters, among the recorded topics.
     """
     topics = recorded_topics(bag_topics)

@@ -3,9 +3,9 @@ The poisoning probe of issue 24 case 1: a peer on the domain feeds the trainer p
 
 ::
 
-    python -m nnftsmc_ros.tools.poison_probe --seconds 60                 # no key: refused
-    python -m nnftsmc_ros.tools.poison_probe --seconds 60 --signed --guard bc
-    python -m nnftsmc_ros.tools.poison_probe --seconds 60 --signed --guard closed_loop
+    python -m nnftsmc_ros.harness.poison_probe --seconds 60                 # no key: refused
+    python -m nnftsmc_ros.harness.poison_probe --seconds 60 --signed --guard bc
+    python -m nnftsmc_ros.harness.poison_probe --seconds 60 --signed --guard closed_loop
 
 It starts a trainer process (from the shipped checkpoint, with a fresh key file, the node's
 defaults otherwise) and, once its first weights are out, publishes real-looking transition
@@ -70,7 +70,7 @@ def start_trainer(workdir, key_file, guard, extra=None):
     """Start the trainer process on the shipped checkpoint; return the Popen (log in workdir)."""
     import yaml
     from nnftsmc_ros.learning.compensator import default_checkpoint_path
-    from nnftsmc_ros.tools.launch import package_root, ros_environment
+    from nnftsmc_ros.harness.launch import package_root, ros_environment
     params = {'checkpoint_in': default_checkpoint_path(), 'weights_key_file': key_file,
               'guard': guard, **(extra or {})}
     path = os.path.join(workdir, 'trainer.yaml')

@@ -1,7 +1,7 @@
 """
 Fault campaign: SIGINT and SIGKILL of the graph's nodes at random moments, repeated.
 
-``python -m nnftsmc_ros.tools.fault_campaign --rounds 20 --seed 0 --output runs/faults``
+``python -m nnftsmc_ros.harness.fault_campaign --rounds 20 --seed 0 --output runs/faults``
 starts arm_sim (real time, a long scenario), the controller and a recorder, and a monitor in
 this process that checks every ``/joint_states`` and ``/effort_controller/commands`` message
 for non-finite values.  Each round picks a node and a signal at random (seeded), waits a
@@ -27,9 +27,9 @@ import sys
 import time
 
 from nnftsmc_ros.arm.scenario import default_scenario_path
+from nnftsmc_ros.harness.launch import isolate_this_process, ros_args, start_node
+from nnftsmc_ros.harness.procs import ProcessGroup
 from nnftsmc_ros.reporting.report import write_json
-from nnftsmc_ros.tools.launch import isolate_this_process, ros_args, start_node
-from nnftsmc_ros.tools.procs import ProcessGroup
 import yaml
 
 #: s: a SIGKILLed recorder may lose at most this much (its flush period is 0.5 s).
@@ -45,7 +45,7 @@ class Monitor:
         """Create the node on a private context and spin it in a thread."""
         from nnftsmc_ros.names import COMMANDS_TOPIC, JOINT_STATES_TOPIC
         from nnftsmc_ros.ros.qos import stream_qos
-        from nnftsmc_ros.tools.monitor import NodeThread
+        from nnftsmc_ros.harness.monitor import NodeThread
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
         self._spinner = NodeThread('fault_monitor')

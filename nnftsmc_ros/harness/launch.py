@@ -17,7 +17,7 @@ What a launch file does, for a pip-only ROS 2 (no ``ros2 launch``), in one place
 - **record gates** (:func:`record_gate`): which topics a recorder must be subscribed to
   before arm_sim's start gate opens, so that a bag holds every message from tick 0;
 - **process groups** (:func:`start_node`): a node started as a named child of a
-  :class:`nnftsmc_ros.tools.procs.ProcessGroup` (the process primitive: prefixed output,
+  :class:`nnftsmc_ros.harness.procs.ProcessGroup` (the process primitive: prefixed output,
   SIGINT -> SIGTERM -> SIGKILL stop, children die with their parent).
 """
 
@@ -25,11 +25,11 @@ import os
 import sys
 from typing import Dict, Iterable, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
+from nnftsmc_ros.harness.procs import Child, ProcessGroup
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC,
                                FOXGLOVE_NODE, GRAPH_TOPICS, PLAYER_NODE, RECORD_GATE,
                                RECORDER_NODE, REFERENCE_TOPIC, TRAINER_NODE,
                                TRANSITIONS_TOPIC)
-from nnftsmc_ros.tools.procs import Child, ProcessGroup
 
 __all__ = ['LaunchError', 'NodeCommand', 'NODE_MODULES', 'RECORD_PUBLISHER_DEPTH',
            'config_dirs', 'find_config_dir', 'format_value', 'gate_entries', 'install_prefix',
