@@ -7,8 +7,14 @@ Watch a running graph from a tool: each episode's errors, and the ``~/reset`` se
 returns eq. 34's RMS errors per joint: E_s over e1 = q - q_d (rad), E_v over e2 = dq - dq_d
 (rad/s), and the mean |a| of the learned compensation (N m).  :class:`GraphMonitor` is the
 rclpy side bringup uses: a node in a context of its own (no signal handlers, so the tool keeps
-its own Ctrl-C), spinning in a thread, that calls back when ``/arm_sim/done`` turns true and
-can reset arm_sim and the controller for the next episode.  It subscribes to
+its own Ctrl-C), spinning in a thread, that calls back when an episode has ended and can reset
+arm_sim and the controller for the next episode.  Like the controller, it takes the latched
+``/arm_sim/done`` (anyone on the domain may publish it) only at the scenario's end time, from
+the simulator's own stamps: once it has seen a ``/joint_states`` of tick >= the scenario's
+steps in the current episode (the controller's tick timeline,
+:class:`nnftsmc_ros.control.state_check.Timeline`, with a new episode at tick 0);
+an earlier ``true`` waits for that tick (:class:`nnftsmc_ros.control.end_of_run.EndOfRun`,
+doc/threat_model.md).  It subscribes to
 ``/arm_sim/done`` only once its ``/controller/state`` subscription has matched the
 controller's publisher, so that arm_sim's start gate ``/arm_sim/done@<monitor>`` holds tick 0
 until the monitor can see every row.  :class:`NodeThread` is the node, context, executor and
@@ -20,9 +26,12 @@ import threading
 import time
 from typing import Callable, Dict, Optional
 
+from nnftsmc_ros.control.end_of_run import END, EndOfRun
 from nnftsmc_ros.control.metrics import rms
+from nnftsmc_ros.control.state_check import (EPISODE, MAX_JUMP_S, max_tick, Rejected, REPEAT,
+                                             Timeline)
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC,
-                               DONE_TOPIC)
+                               DONE_TOPIC, JOINT_STATES_TOPIC)
 import numpy as np
 
 
@@ -134,8 +143,11 @@ class GraphMonitor:
     """
     An rclpy node in its own context that reports episode ends and resets episodes.
 
-    ``on_done(summary)`` is called from the spin thread when ``/arm_sim/done`` has become
-    true and the episode's rows are in (all ``steps`` of them, or none came for SETTLE s).
+    ``on_done(summary)`` is called from the spin thread when the episode has ended (a
+    ``/arm_sim/done`` true taken at the end tick, see the module text) and its rows are in
+    (all ``steps`` of them, or none came for SETTLE s).  :attr:`end_of_run` counts the early
+    ``done`` messages (``early``), :attr:`rejected_states` the ``/joint_states`` off the
+    timeline.
     """
 
     #: s without a new row after the end of an episode before it is reported as it is.
@@ -143,16 +155,19 @@ class GraphMonitor:
     #: The topic the monitor subscribes to once it is ready (arm_sim's gate: READY_TOPIC@node).
     READY_TOPIC = DONE_TOPIC
 
-    def __init__(self, on_done: Callable[[Optional[dict]], None], name: str = 'bringup_monitor',
-                 steps: Optional[int] = None, wait_for_state: bool = True):
+    def __init__(self, on_done: Callable[[Optional[dict]], None], steps: int, dt: float,
+                 name: str = 'bringup_monitor', wait_for_state: bool = True):
         """
         Create the context and node and start spinning.
 
-        ``steps``: see EpisodeErrors; ``wait_for_state``: subscribe to ``~/done`` only once
-        ``/controller/state`` is matched (False: at once, for a controller that does not
-        publish its state).
+        ``steps``: the scenario's ticks (duration / dt; the end tick, and see EpisodeErrors);
+        ``dt``: its period (s), which turns the stamps into ticks; ``wait_for_state``:
+        subscribe to ``~/done`` only once ``/controller/state`` is matched (False: at once,
+        for a controller that does not publish its state).
         """
+        from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
         from nnftsmc_ros.ros.qos import latched_qos, stream_qos
+        from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, Float64MultiArray
         from std_srvs.srv import Trigger
 
@@ -163,6 +178,13 @@ class GraphMonitor:
         self.context, self.node = self._spinner.context, self._spinner.node
         self._state_sub = self.node.create_subscription(
             Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, stream_qos(1000))
+        self.end_of_run = EndOfRun(steps)
+        self.rejected_states = 0
+        self._tick_of = lambda stamp, dt_ns=dt_to_ns(dt): stamp_to_tick(stamp, dt_ns)
+        self._timeline = Timeline(max_tick(steps), int(round(MAX_JUMP_S / dt)))
+        self._episode = 0  # +1 at each new episode of arm_sim's stamps
+        self.node.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state,
+                                      stream_qos(1000))
         # Ready (READY_TOPIC@<name> in arm_sim's start gate) only once the controller's
         # ~/state publisher is matched: the latched ~/done is subscribed to then.
         self._done_sub = None
@@ -172,7 +194,6 @@ class GraphMonitor:
         self._clients = [self.node.create_client(Trigger, f'/{node}/reset')
                          for node in (CONTROLLER_NODE, ARM_SIM_NODE)]
         self._trigger = Trigger
-        self._was_done = False
         self._done_at = None
         self._last_row = 0.0
         self.node.create_timer(0.05, self._on_timer)
@@ -183,12 +204,31 @@ class GraphMonitor:
             self.errors.add(msg.data)
             self._last_row = time.monotonic()
 
+    def _on_joint_state(self, msg):
+        """Follow arm_sim's stamps: the tick timeline, new episodes, the end tick."""
+        k = self._tick_of(msg.header.stamp)
+        try:
+            decision = self._timeline.classify(k, True)
+        except Rejected:
+            self.rejected_states += 1
+            return
+        if decision == REPEAT:
+            return
+        last = self._timeline.last_k
+        if decision == EPISODE or (last is not None and k < last):
+            self._episode += 1
+            self._timeline.reset()
+        self._timeline.accept(k)
+        if self.end_of_run.tick(k, self._episode):
+            self._ended()
+
     def _on_done_msg(self, msg):
-        done = bool(msg.data)
-        if done and not self._was_done:
-            # The rows still queued on the other topic come first (see _on_timer).
-            self._done_at = time.monotonic()
-        self._was_done = done
+        if self.end_of_run.done(bool(msg.data), self._episode) == END:
+            self._ended()
+
+    def _ended(self):
+        # The rows still queued on the other topic come first (see _on_timer).
+        self._done_at = time.monotonic()
 
     def _on_timer(self):
         """Get ready; report an ended episode once its rows are in (all, or none for SETTLE s)."""

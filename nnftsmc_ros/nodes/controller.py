@@ -17,7 +17,7 @@ the scenario's end time, read from the simulator's own stamps: a ``true`` counts
 controller has answered a state of tick >= the scenario's steps in the current episode; one
 that comes earlier (a forged one, or the real one overtaking the final state) waits for that
 state (``done_early`` counts them), and ``false`` (arm_sim's reset) cancels it
-(doc/threat_model.md).
+(:mod:`nnftsmc_ros.control.end_of_run`, doc/threat_model.md).
 """
 
 import time
@@ -25,6 +25,7 @@ import time
 from nnftsmc_ros.arm.joint_trajectory import JointLimits, TrajectoryFollower, TrajectoryRefused
 from nnftsmc_ros.arm.limits import MAX_VELOCITY
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
+from nnftsmc_ros.control.end_of_run import EARLY, END, EndOfRun
 from nnftsmc_ros.control.parameters import check_start, declarations
 from nnftsmc_ros.control.state_check import MAX_POSITION, StampClock
 from nnftsmc_ros.control.step import (COMMAND, ControllerStep, load_checkpoint_compensator,
@@ -85,10 +86,7 @@ class Controller(Node):
             setattr(self, name, settings[name])
         self._setup_trajectories(settings, scenario)
         self.stop_requested = False
-        self._end_tick = scenario.steps  # the final state's tick (arm_sim's stamp N dt)
-        self._end_episode = None  # counters['episodes'] when the end tick was answered
-        self._done_pending = False
-        self.done_early = 0
+        self.end_of_run = EndOfRun(scenario.steps)  # the final state's tick (stamp N dt)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = stream_qos(settings['publisher_depth'] or settings['qos_depth'])
@@ -362,25 +360,18 @@ class Controller(Node):
     # ------------------------------------------------------------------ end of run, reset
     def _note_tick(self, k):
         """Note an answered tick; at the scenario's end time run a ``done`` that came early."""
-        if k < self._end_tick:
-            return
-        self._end_episode = self.counters['episodes']
-        if self._done_pending:
-            self._done_pending = False
+        if self.end_of_run.tick(k, self.counters['episodes']):
             self._end_run()
 
     def _on_done(self, msg):
         """Follow ``done_topic``: end the run, but only at the scenario's end time."""
-        if not msg.data:
-            self._done_pending = False
-            return
-        if self._end_episode == self.counters['episodes']:
+        said = self.end_of_run.done(bool(msg.data), self.counters['episodes'])
+        if said == END:
             self._end_run()
-            return
-        self._done_pending = True
-        self.done_early += 1
-        self._warn('done_early', f'{self.done_early} done message(s) before the end of the '
-                   f'run (tick {self._end_tick} not answered yet): waiting for it')
+        elif said == EARLY:
+            self._warn('done_early', f'{self.end_of_run.early} done message(s) before the end of '
+                       f'the run (tick {self.end_of_run.end_tick} not answered yet): waiting '
+                       'for it')
 
     def _end_run(self):
         """End the run: log, write the record, stop with ``exit_on_done``."""

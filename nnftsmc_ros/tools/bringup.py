@@ -318,20 +318,25 @@ def _command_value(command: List[str], name: str) -> Optional[str]:
 class EpisodeReporter:
     """Prints each episode's errors; with ``loop``, resets for the next episode."""
 
-    def __init__(self, loop: bool, episodes: int, stop: threading.Event,
-                 steps: Optional[int] = None, state: bool = True):
-        """Start the monitor node (rclpy in a context of its own); ``steps`` per episode."""
+    def __init__(self, loop: bool, episodes: int, stop: threading.Event, steps: int,
+                 dt: float, state: bool = True):
+        """Start the monitor node (rclpy in a context of its own); ``steps`` of ``dt`` s."""
         from nnftsmc_ros.harness.monitor import GraphMonitor
         self.loop, self.episodes, self.stop = loop, episodes, stop
         self.count = 0
+        self._early = 0  # the monitor's early done messages already said
         self.pending = threading.Event()
-        self.monitor = GraphMonitor(self._on_done, name=MONITOR_NODE, steps=steps,
+        self.monitor = GraphMonitor(self._on_done, steps, dt, name=MONITOR_NODE,
                                     wait_for_state=state)
 
     def _on_done(self, summary):
         from nnftsmc_ros.harness.monitor import format_summary
         self.count += 1
-        _say(f'episode {self.count} done: {format_summary(summary)}')
+        total = self.monitor.end_of_run.early
+        early, self._early = total - self._early, total
+        note = (f'; {early} done message(s) before the end tick waited for it (a forged '
+                'one, or the real one ahead of the final state)' if early else '')
+        _say(f'episode {self.count} done: {format_summary(summary)}{note}')
         if self.loop and (self.episodes <= 0 or self.count < self.episodes):
             self.pending.set()  # reset from the main thread, not the spin thread
         elif self.loop:
@@ -389,9 +394,10 @@ def run(args) -> int:
     try:
         if not args.no_report:
             # First: tick 0 waits for its subscription (start gate).
-            steps = load_scenario(args.scenario).steps
+            scenario = load_scenario(args.scenario)
             state = MONITOR_NODE in ' '.join(dict(commands)[ARM_SIM_NODE])  # gated on it
-            reporter = EpisodeReporter(args.loop, args.episodes, stop, steps, state)
+            reporter = EpisodeReporter(args.loop, args.episodes, stop, scenario.steps,
+                                       scenario.dt, state)
         for node, command in commands:
             if stop.is_set():
                 break

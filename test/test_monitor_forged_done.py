@@ -1,0 +1,58 @@
+"""
+Issue 24 case 10 for the bringup monitor: a forged latched ``/arm_sim/done`` ends no episode.
+
+A peer on the domain latches ``done = true`` before bringup starts; the monitor (like the
+controller) takes a ``done`` only at the scenario's end tick of arm_sim's own stamps.  The
+controller publishes no ``~/state`` here, so no row flow holds the report back: on main the
+monitor reported episode 1 0.5 s after the forged message and reset the graph in the middle
+of arm_sim's first run (arm_sim then completed one run of the two).
+"""
+
+import os
+import subprocess
+import sys
+
+import pytest
+from rclpy.node import Node
+
+pytestmark = pytest.mark.processes
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
+
+
+def test_a_forged_done_ends_no_episode_of_the_monitor(ros, tmp_path):
+    from nnftsmc_ros.names import DONE_TOPIC
+    from nnftsmc_ros.ros.qos import latched_qos
+    from ros_graph_test_utils import write_scenario
+    from std_msgs.msg import Bool
+    path = write_scenario(tmp_path / 'short.yaml', duration=2.0)  # 2,000 ticks
+    forger = ros.add(Node('forger', context=ros.context))
+    done_pub = forger.create_publisher(Bool, DONE_TOPIC, latched_qos())
+    forged = Bool()
+    forged.data = True
+    done_pub.publish(forged)  # latched: every late subscriber gets it
+    env = dict(os.environ, PYTHONUNBUFFERED='1',
+               PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'nnftsmc_ros.tools.bringup', '--law', 'nnftsmc', '--scenario',
+         path, '--loop', '--episodes', '2', '--param', 'controller:publish_state:=false'],
+        env=env, cwd=str(tmp_path),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out
+    lines = [x for x in out.splitlines() if x.startswith('[bringup] episode ')
+             and ' done: ' in x]
+    assert len(lines) == 2, out
+    # Both runs went to their end: no reset cut one short.
+    runs = [x for x in out.splitlines() if x.startswith('[arm_sim]') and 'run done: 2000 ticks'
+            in x]
+    assert len(runs) == 2, out
+    assert 'did not answer' not in out, out
+    # The forged message reached the monitor in episode 1 and waited for its end tick.
+    assert 'done message(s) before the end tick waited for it' in lines[0], out
+    assert '2 episodes done (--episodes): stopping' in out
