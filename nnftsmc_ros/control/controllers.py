@@ -854,15 +854,26 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
 LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC, TDENNFTSMC)}
 
 #: Default gains of the URDF arms, on top of :data:`DEFAULT_GAINS` ({robot: {law: gains}});
-#: ``'urdf'`` (chosen on Panda) for every URDF arm without an entry of its own, Panda
-#: included.  Chosen by ``gain_sweep --try`` on each arm's default scenario (3 s): the least
-#: chattering values whose worst joint tracks (doc/n_joints.md, "Default gains").
+#: ``'urdf'`` for every URDF arm without an entry of its own (one number per gain, any n).
+#: tde_nnftsmc: chosen by ``gain_sweep --try`` on each arm's default scenario (3 s), the
+#: least chattering values whose worst joint tracks; Panda keeps the ``'urdf'`` set for it.
+#: tsmc, ntsmc, rbf_smc on UR5 and Panda: per joint kd (kv) from the ladder 5 .. 160 (x 2),
+#: the least E_s of that joint among the values whose torque TV stays below 5 % of the
+#: chatter scale 2 tau_max / dt on the default scenario (3 s), stepped down where a held-out
+#: scenario (test/data/unseen_<arm>) chattered (doc/n_joints.md, "Default gains").
+_URDF_GAINS = {
+    'tsmc': {'kd': 10.0, 'beta': 3.0}, 'ntsmc': {'kd': 10.0},
+    'rbf_smc': {'kv': 10.0},
+    'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}}
 ROBOT_GAINS = {
-    'urdf': {'tsmc': {'kd': 10.0, 'beta': 3.0}, 'ntsmc': {'kd': 10.0},
-             'rbf_smc': {'kv': 10.0},
-             'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}},
-    'ur5': {'tsmc': {'kd': 20.0, 'beta': 3.0}, 'ntsmc': {'kd': 40.0, 'beta': 3.0},
-            'rbf_smc': {'kv': 20.0},
+    'urdf': _URDF_GAINS,
+    'panda': dict(_URDF_GAINS,
+                  tsmc={'beta': 3.0, 'kd': [20.0, 20.0, 20.0, 40.0, 10.0, 20.0, 5.0]},
+                  ntsmc={'beta': 3.0, 'kd': [80.0, 40.0, 80.0, 160.0, 40.0, 80.0, 20.0]},
+                  rbf_smc={'kv': [20.0, 40.0, 20.0, 40.0, 10.0, 20.0, 5.0]}),
+    'ur5': {'tsmc': {'beta': 3.0, 'kd': [160.0, 160.0, 160.0, 20.0, 40.0, 20.0]},
+            'ntsmc': {'beta': 3.0, 'kd': [160.0, 160.0, 160.0, 80.0, 160.0, 80.0]},
+            'rbf_smc': {'kv': [160.0, 160.0, 160.0, 20.0, 40.0, 20.0]},
             'tde_nnftsmc': {'kd': 20.0, 'kv': 20.0, 'a_max': 50.0}},
 }
 

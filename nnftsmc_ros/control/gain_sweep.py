@@ -16,10 +16,15 @@ the benchmark's business.
     python -m nnftsmc_ros.control.gain_sweep --scenario F --laws tsmc --steps 3000 \
         --try '{kd: 10}' '{kd: 20, switching_gain: 5}'
 
-The second form measures tracking instead (:func:`tracking`: max and mean E_s over the
-joints, max TV) for each gain set given, on the scenario's arm (its default gains below the
-ones given, ``controllers.default_gains``): how the URDF arms' defaults were chosen
-(doc/n_joints.md, "Default gains").
+The second form measures tracking instead (:func:`tracking`: E_s and TV per joint, their max
+and mean) for each gain set given, on the scenario's arm (its default gains below the ones
+given, ``controllers.default_gains``).  The third picks one gain per joint
+(:func:`pick_per_joint`), the gain set of ``--try`` (at most one) below it::
+
+    python -m nnftsmc_ros.control.gain_sweep --scenario F --laws ntsmc --steps 3000 \
+        --ladder kd --try '{beta: 3}'
+
+how the URDF arms' defaults were chosen (doc/n_joints.md, "Default gains").
 
 The bounds in :data:`nnftsmc_ros.control.controllers.GAIN_BOUNDS` come from this on the
 default scenario (dt = 1 ms), checked at the bound on the unseen scenarios
@@ -81,7 +86,39 @@ def tracking(scenario, law, gains=None, steps=None, compensator=None):
     m = ep.metrics()
     return {'max_E_s': float(np.max(m['rms_position'])),
             'mean_E_s': float(np.mean(m['rms_position'])),
-            'max_TV': float(np.max(m['torque_tv_per_s'])), 'diverged_at': m['diverged_at']}
+            'max_TV': float(np.max(m['torque_tv_per_s'])), 'diverged_at': m['diverged_at'],
+            'E_s': [float(v) for v in m['rms_position']],
+            'TV': [float(v) for v in m['torque_tv_per_s']]}
+
+
+#: The values :func:`pick_per_joint` tries (x 2 from 5 to the bound of kd and kv, 160).
+LADDER = (5.0, 10.0, 20.0, 40.0, 80.0, 160.0)
+#: A joint chatters when its torque TV (N m/s) is above this fraction of 2 tau_max / dt, the
+#: TV of a torque flipping between its limits at every tick.
+CHATTER_FRACTION = 0.05
+
+
+def pick_per_joint(scenario, law, key, gains=None, steps=None, ladder=LADDER):
+    """
+    Return ({value: tracking}, picks): per joint, the ``key`` of ``ladder`` that tracks best.
+
+    Every value of ``ladder`` for all joints at once (``gains`` below it); for joint j the
+    pick is the value with the least E_s of joint j (to 4 digits; the smaller value on a tie)
+    among the runs that did not diverge and whose TV of joint j is below
+    :data:`CHATTER_FRACTION` x 2 tau_max_j / dt (tau_max: the plant's clamp; none: no TV
+    test).  The laws cancel the coupling through M~, so the joints' picks hardly interact;
+    the caller checks the list of picks (``--try``) on the arm's held-out scenarios.
+    """
+    law_obj = build_law(scenario, law, gains)
+    limit = law_obj.torque_limit
+    runs = {v: tracking(scenario, law, dict(gains or {}, **{key: v}), steps) for v in ladder}
+    picks = []
+    for j in range(law_obj.n):
+        scale = math.inf if limit is None else CHATTER_FRACTION * 2.0 * limit[j] / scenario.dt
+        ok = [(round(r['E_s'][j], 4), v) for v, r in runs.items()
+              if r['diverged_at'] is None and r['TV'][j] < scale]
+        picks.append(min(ok)[1] if ok else None)
+    return runs, picks
 
 
 def _unbounded(law, key):
@@ -179,9 +216,13 @@ def main(argv=None):
                         help='gain sets to measure tracking with (YAML mappings, e.g. '
                              '"{kd: 10}"), instead of the stability sweep')
     parser.add_argument('--steps', type=int, default=None,
-                        help='--try: ticks per run (default: the whole scenario)')
+                        help='--try / --ladder: ticks per run (default: the whole scenario)')
+    parser.add_argument('--ladder', default=None, metavar='GAIN',
+                        help='pick GAIN per joint from 5, 10, ..., 160 (the --try set below)')
     ns = parser.parse_args(argv)
     scenario = load_scenario(ns.scenario) if ns.scenario else load_scenario()
+    if ns.ladder is not None:
+        return _main_ladder(parser, ns, scenario)
     if ns.tries is not None:
         return _main_tracking(parser, ns, scenario)
     checks = [scenario] + [load_scenario(path) for path in ns.check]
@@ -217,23 +258,58 @@ def main(argv=None):
     return 0
 
 
+def _gain_set(parser, text):
+    """Return the ``--try`` mapping ``text``, or exit 2 with one line."""
+    import yaml
+    try:
+        gains = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        parser.exit(2, f'gain_sweep: --try {text!r}: {exc}\n')
+    if not isinstance(gains, dict):
+        parser.exit(2, f'gain_sweep: --try {text!r}: expected a mapping gain: value\n')
+    return gains
+
+
+def _per_joint(values, digits):
+    return ' / '.join(f'{v:.{digits}f}' for v in values)
+
+
 def _main_tracking(parser, ns, scenario):
     """Measure :func:`tracking` for every law and ``--try`` gain set; print (and write)."""
-    import yaml
     results = {}
     for law in ns.laws.split(','):
         for text in ns.tries or ['{}']:
             try:
-                gains = yaml.safe_load(text) or {}
-                if not isinstance(gains, dict):
-                    raise ValueError(f'--try {text!r}: expected a mapping gain: value')
-                out = tracking(scenario, law, gains, ns.steps)
-            except (ValueError, yaml.YAMLError) as exc:
+                out = tracking(scenario, law, _gain_set(parser, text), ns.steps)
+            except ValueError as exc:
                 parser.exit(2, f'gain_sweep: {exc}\n')
             results[f'{law} {text}'] = out
             print(f'{law} {text}: max E_s {out["max_E_s"]:.4f} rad, mean E_s '
                   f'{out["mean_E_s"]:.4f} rad, max TV {out["max_TV"]:.0f} N m/s, diverged '
-                  f'{out["diverged_at"]}', flush=True)
+                  f'{out["diverged_at"]}; per joint E_s {_per_joint(out["E_s"], 4)} rad, TV '
+                  f'{_per_joint(out["TV"], 0)} N m/s', flush=True)
+    if ns.json:
+        write_json(ns.json, results, indent=1)
+    return 0
+
+
+def _main_ladder(parser, ns, scenario):
+    """Pick ``--ladder`` per joint for every law (:func:`pick_per_joint`); print (and write)."""
+    if ns.tries is not None and len(ns.tries) > 1:
+        parser.exit(2, 'gain_sweep: --ladder takes at most one --try gain set\n')
+    base = _gain_set(parser, ns.tries[0]) if ns.tries else {}
+    results = {}
+    for law in ns.laws.split(','):
+        try:
+            runs, picks = pick_per_joint(scenario, law, ns.ladder, base, ns.steps)
+        except ValueError as exc:
+            parser.exit(2, f'gain_sweep: {exc}\n')
+        for value, out in runs.items():
+            print(f'{law} {ns.ladder} {value:g}: per joint E_s {_per_joint(out["E_s"], 4)} '
+                  f'rad, TV {_per_joint(out["TV"], 0)} N m/s, diverged {out["diverged_at"]}',
+                  flush=True)
+        print(f'{law} {base}: {ns.ladder} per joint {picks}', flush=True)
+        results[law] = {'runs': {str(v): r for v, r in runs.items()}, 'picks': picks}
     if ns.json:
         write_json(ns.json, results, indent=1)
     return 0
