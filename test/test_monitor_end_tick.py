@@ -36,7 +36,7 @@ def test_monitor_takes_done_only_at_the_end_tick_of_the_timeline(ros):
         forged = Bool()
         forged.data = True
         done_pub.publish(forged)
-        assert ros.spin_until(lambda: monitor.end_of_run.early == 1, timeout=10.0)
+        assert ros.spin_until(lambda: monitor.early_at == [None], timeout=10.0)
 
         def state(k):
             msg = JointState()

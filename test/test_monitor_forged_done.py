@@ -54,5 +54,5 @@ def test_a_forged_done_ends_no_episode_of_the_monitor(ros, tmp_path):
     assert len(runs) == 2, out
     assert 'did not answer' not in out, out
     # The forged message reached the monitor in episode 1 and waited for its end tick.
-    assert 'done message(s) before the end tick waited for it' in lines[0], out
+    assert 'done message(s) came before the end tick (at tick none yet' in lines[0], out
     assert '2 episodes done (--episodes): stopping' in out

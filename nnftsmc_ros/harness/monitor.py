@@ -26,7 +26,7 @@ import threading
 import time
 from typing import Callable, Dict, Optional
 
-from nnftsmc_ros.control.end_of_run import END, EndOfRun
+from nnftsmc_ros.control.end_of_run import EARLY, END, EndOfRun
 from nnftsmc_ros.control.metrics import rms
 from nnftsmc_ros.control.state_check import (EPISODE, MAX_JUMP_S, max_tick, Rejected, REPEAT,
                                              Timeline)
@@ -145,9 +145,9 @@ class GraphMonitor:
 
     ``on_done(summary)`` is called from the spin thread when the episode has ended (a
     ``/arm_sim/done`` true taken at the end tick, see the module text) and its rows are in
-    (all ``steps`` of them, or none came for SETTLE s).  :attr:`end_of_run` counts the early
-    ``done`` messages (``early``), :attr:`rejected_states` the ``/joint_states`` off the
-    timeline.
+    (all ``steps`` of them, or none came for SETTLE s).  :attr:`early_at` holds, per early
+    ``done`` message, the last tick taken when it came, :attr:`rejected_states` counts the
+    ``/joint_states`` off the timeline.
     """
 
     #: s without a new row after the end of an episode before it is reported as it is.
@@ -179,6 +179,7 @@ class GraphMonitor:
         self._state_sub = self.node.create_subscription(
             Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, stream_qos(1000))
         self.end_of_run = EndOfRun(steps)
+        self.early_at = []  # per early done: the last tick taken then (None: none yet)
         self.rejected_states = 0
         self._tick_of = lambda stamp, dt_ns=dt_to_ns(dt): stamp_to_tick(stamp, dt_ns)
         self._timeline = Timeline(max_tick(steps), int(round(MAX_JUMP_S / dt)))
@@ -223,8 +224,11 @@ class GraphMonitor:
             self._ended()
 
     def _on_done_msg(self, msg):
-        if self.end_of_run.done(bool(msg.data), self._episode) == END:
+        said = self.end_of_run.done(bool(msg.data), self._episode)
+        if said == END:
             self._ended()
+        elif said == EARLY:
+            self.early_at.append(self._timeline.last_k)
 
     def _ended(self):
         # The rows still queued on the other topic come first (see _on_timer).

@@ -315,6 +315,13 @@ def _command_value(command: List[str], name: str) -> Optional[str]:
     return value
 
 
+def _node_value(commands: Dict[str, List[str]], node: str, name: str) -> Optional[str]:
+    """Return the last planned ``-p name:=value`` of ``node``, alone or in ``composed``."""
+    if node in commands:
+        return _command_value(commands[node], name)
+    return _command_value(commands.get('composed', []), f'{node}:{name}')
+
+
 class EpisodeReporter:
     """Prints each episode's errors; with ``loop``, resets for the next episode."""
 
@@ -324,7 +331,7 @@ class EpisodeReporter:
         from nnftsmc_ros.harness.monitor import GraphMonitor
         self.loop, self.episodes, self.stop = loop, episodes, stop
         self.count = 0
-        self._early = 0  # the monitor's early done messages already said
+        self._early = 0  # the monitor's early done messages said so far
         self.pending = threading.Event()
         self.monitor = GraphMonitor(self._on_done, steps, dt, name=MONITOR_NODE,
                                     wait_for_state=state)
@@ -332,10 +339,11 @@ class EpisodeReporter:
     def _on_done(self, summary):
         from nnftsmc_ros.harness.monitor import format_summary
         self.count += 1
-        total = self.monitor.end_of_run.early
-        early, self._early = total - self._early, total
-        note = (f'; {early} done message(s) before the end tick waited for it (a forged '
-                'one, or the real one ahead of the final state)' if early else '')
+        early = self.monitor.early_at[self._early:]
+        self._early += len(early)
+        ticks = ', '.join('none yet' if k is None else str(k) for k in early)
+        note = (f'; {len(early)} done message(s) came before the end tick (at tick {ticks}) '
+                'and waited for it' if early else '')
         _say(f'episode {self.count} done: {format_summary(summary)}{note}')
         if self.loop and (self.episodes <= 0 or self.count < self.episodes):
             self.pending.set()  # reset from the main thread, not the spin thread
@@ -371,14 +379,14 @@ def run(args) -> int:
         for node, command in commands:
             sys.stdout.write(f'{node}: {" ".join(_quote(c) for c in command)}\n')
         return 0
-    controller = dict(commands)[CONTROLLER_NODE]
-    loaded = _command_value(controller, 'checkpoint')
-    if _command_value(controller, 'control_law') == LEARNED_LAW and not loaded:
+    planned = dict(commands)
+    loaded = _node_value(planned, CONTROLLER_NODE, 'checkpoint')
+    if _node_value(planned, CONTROLLER_NODE, 'control_law') == LEARNED_LAW and not loaded:
         _say('WARNING: ddpg_nnftsmc runs WITHOUT a compensator checkpoint: the learned '
              'compensation a = 0 (the weakest law; pass --checkpoint PATH)')
     elif loaded:
         _say(f'controller checkpoint: {describe_checkpoint(loaded)}')
-    _announce(dict(commands))
+    _announce(planned)
     stop = threading.Event()
     received = []
 
@@ -395,7 +403,8 @@ def run(args) -> int:
         if not args.no_report:
             # First: tick 0 waits for its subscription (start gate).
             scenario = load_scenario(args.scenario)
-            state = MONITOR_NODE in ' '.join(dict(commands)[ARM_SIM_NODE])  # gated on it
+            gate = _node_value(planned, ARM_SIM_NODE, 'start_requires_subscribers') or ''
+            state = MONITOR_NODE in gate  # arm_sim's start waits for it
             reporter = EpisodeReporter(args.loop, args.episodes, stop, scenario.steps,
                                        scenario.dt, state)
         for node, command in commands:
@@ -444,12 +453,12 @@ def run(args) -> int:
 
 def _announce(commands: Dict[str, List[str]]):
     """Say where the trainer saves its actors and where Foxglove connects (made dirs)."""
-    saved = _command_value(commands.get(TRAINER_NODE, []), 'checkpoint_out')
+    saved = _node_value(commands, TRAINER_NODE, 'checkpoint_out')
     if saved:
         os.makedirs(os.path.dirname(saved) or '.', exist_ok=True)
         _say(f'the trainer saves the actors it publishes to {saved} (at every publication '
              f'and at Ctrl-C); run them with: nnftsmc bringup --checkpoint {saved}')
-    bag = _command_value(commands.get(RECORDER_NODE, []), 'output')
+    bag = _node_value(commands, RECORDER_NODE, 'output')
     if bag:
         os.makedirs(os.path.dirname(bag) or '.', exist_ok=True)
         _say(f'recording to {bag}')
