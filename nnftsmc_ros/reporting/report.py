@@ -297,33 +297,104 @@ def _plot_laws(ax, episodes, key, j, envelope=None, reference=True):
     return curves
 
 
-def _tracking_figure(plt, episodes, title, key, unit):
+def joint_titles(n, joint_names=None):
+    """
+    Return the title of each of ``n`` joints: the model's joint names, else 'joint 1' ...
+
+    ``joint_names`` must hold n names (ValueError otherwise: a figure would mislabel joints).
+    """
+    if joint_names is None:
+        return [f'joint {j + 1}' for j in range(n)]
+    names = [str(name) for name in joint_names]
+    if len(names) != n:
+        raise ValueError(f'{len(names)} joint names for {n} joints')
+    return names
+
+
+def paper_layout(n, joint_names):
+    """
+    Return whether the figures keep the paper arm's compact two-joint layout.
+
+    Two joints without model names (the paper's arm: its figures are those of the paper's
+    Figures 4-8 as before); any other arm gets one titled panel per joint
+    (:func:`joint_grid`).
+    """
+    return n == 2 and joint_names is None
+
+
+def grid_shape(n):
+    """Return (rows, columns) of one panel per joint: one column up to 3 joints, else two."""
+    cols = 1 if n <= 3 else 2
+    return math.ceil(n / cols), cols
+
+
+def joint_grid(plt, n, joint_names, width=12.0, row_height=2.3):
+    """
+    Return (figure, [axes of joint j]) of one panel per joint on a shared time axis.
+
+    The panels fill a :func:`grid_shape` grid row by row, each titled with its joint's name;
+    a left-over cell is switched off and the panel above it shows the time ticks.
+    """
+    rows, cols = grid_shape(n)
+    fig, grid = plt.subplots(rows, cols, figsize=(width, 1.0 + row_height * rows),
+                             sharex=True, layout='constrained', squeeze=False)
+    cells = [grid[r][c] for r in range(rows) for c in range(cols)]
+    for ax, name in zip(cells, joint_titles(n, joint_names)):
+        ax.set_title(name, loc='left', fontsize=10, fontweight='bold')
+    for ax in cells[n:]:
+        ax.set_axis_off()
+    bottom = {}
+    for k in range(n):
+        bottom[k % cols] = cells[k]
+    for ax in bottom.values():
+        ax.xaxis.set_tick_params(labelbottom=True)
+        ax.set_xlabel('t [s]')
+    return fig, cells[:n]
+
+
+def _tracking_figure(plt, episodes, title, key, unit, joint_names=None):
     """Figures 4-5: q (dq) of every law over the reference, one panel per joint."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout='constrained')
+    n = _joints(episodes)
+    if paper_layout(n, joint_names):
+        fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout='constrained')
+        labels = [f'joint {j + 1} [{unit}]' for j in range(n)]
+        axes[-1].set_xlabel('t [s]')
+    else:
+        fig, axes = joint_grid(plt, n, joint_names)
+        labels = [f'{key} [{unit}]'] * n
     for j, ax in enumerate(axes):
         _plot_laws(ax, episodes, key, j)
-        ax.set_ylabel(f'joint {j + 1} [{unit}]')
+        ax.set_ylabel(labels[j])
         ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel('t [s]')
     fig.suptitle(title)
     _legend_outside(fig, axes)
     return fig
 
 
-def _error_figure(plt, episodes, title, key, unit, t_skip):
+def _joints(episodes):
+    """Return the number of joints of the episodes (2 when there are none)."""
+    return max((ep.q.shape[1] for ep in episodes.values()), default=2)
+
+
+def _error_figure(plt, episodes, title, key, unit, t_skip, joint_names=None):
     """
-    Figures 6-7: the error per joint, linear (left) and as log |e| (right).
+    Figures 6-7: the error per joint (one row each), linear (left) and as log |e| (right).
 
     Linear panels take their y-range from t >= ``t_skip`` (the start-up transient is marked
     off scale); the log panels show everything, so errors that differ by decades (DDPG-
     NNFTSMC against the switching laws) are all readable.  They draw the envelope
-    max |e| over windows of :func:`envelope_window` (0.1 s for 10 s runs).
+    max |e| over windows of :func:`envelope_window` (0.1 s for 10 s runs).  Other arms than
+    the paper's (:func:`paper_layout`): each row's linear panel is titled with its joint.
     """
-    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True, layout='constrained')
+    n = _joints(episodes)
+    paper = paper_layout(n, joint_names)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 7) if paper else (12, 1.2 + 1.8 * n),
+                             sharex=True, layout='constrained', squeeze=False)
     symbol = 'e1 = q - q_d' if key == 'e1' else 'e2 = dq - dq_d'
     window = envelope_window(episodes)
+    names = joint_titles(n, joint_names)
     any_clipped = False
-    for j in range(2):
+    for j in range(n):
         ax, ax_log = axes[j]
         curves = _plot_laws(ax, episodes, key, j)
         lo, hi, clipped = robust_ylim(curves, t_skip)
@@ -332,18 +403,24 @@ def _error_figure(plt, episodes, title, key, unit, t_skip):
         if clipped:
             _off_scale_note(ax, curves, lo, hi, unit)
         ax.axhline(0.0, color='0.5', linewidth=0.6)
-        ax.set_ylabel(f'joint {j + 1}: {symbol} [{unit}]')
         log_curves = _plot_laws(ax_log, episodes, key, j, envelope=window)
         ax_log.set_yscale('log')
         ax_log.set_ylim(*_log_ylim(log_curves, t_skip))
-        ax_log.set_ylabel(f'joint {j + 1}: |{symbol.split(" ")[0]}| [{unit}]')
+        if paper:
+            ax.set_ylabel(f'joint {j + 1}: {symbol} [{unit}]')
+            ax_log.set_ylabel(f'joint {j + 1}: |{symbol.split(" ")[0]}| [{unit}]')
+        else:
+            ax.set_ylabel(f'{symbol} [{unit}]')
+            ax_log.set_ylabel(f'|{symbol.split(" ")[0]}| [{unit}]')
+            ax.set_title(names[j], loc='left', fontsize=10, fontweight='bold')
         for a in (ax, ax_log):
             a.grid(True, alpha=0.3)
             a.grid(True, which='minor', axis='y', alpha=0.1)
+    where = 'center' if paper else 'right'
     axes[0][0].set_title(f'linear, y-range from t >= {t_skip:.2g} s (start-up transient off '
-                         'scale)' if any_clipped else 'linear', fontsize=9)
+                         'scale)' if any_clipped else 'linear', fontsize=9, loc=where)
     axes[0][1].set_title(f'|error|, log scale, max over {window:.2g} s windows (all of the run)',
-                         fontsize=9)
+                         fontsize=9, loc=where)
     for ax in axes[-1]:
         ax.set_xlabel('t [s]')
     fig.suptitle(title)
@@ -366,20 +443,25 @@ def saturated(tau, min_ticks=2):
     return held if tau.max() > 0 and held.sum() >= min_ticks else np.zeros_like(held)
 
 
-def _torque_figure(plt, episodes, title, unit, t_skip):
+def _torque_figure(plt, episodes, title, unit, t_skip, joint_names=None):
     """
     Figure 8: one row per law, one column per joint, shared y-range per joint.
 
     The y-range comes from t >= ``t_skip`` over all laws, so one law's start-up spike does
     not flatten the others; each panel names its peak |tau| and when it happened, or, where
     the torque sits at the limit (:func:`saturated`), says "saturated" in red and marks
-    those ticks.
+    those ticks.  Other arms than the paper's (:func:`paper_layout`): 3 in per joint column,
+    panels titled with the joint's name, the law named on each row's y-label, a shorter note
+    inside the panel's top right corner.
     """
-    n = max(1, len(episodes))
-    fig, axes = plt.subplots(n, 2, figsize=(12, 1.25 + 1.45 * n), sharex=True,
-                             sharey='col', layout='constrained', squeeze=False)
+    rows = max(1, len(episodes))
+    n = _joints(episodes)
+    paper = paper_layout(n, joint_names)
+    names = joint_titles(n, joint_names)
+    fig, axes = plt.subplots(rows, n, figsize=(12 if paper else 3.0 * n, 1.25 + 1.45 * rows),
+                             sharex=True, sharey='col', layout='constrained', squeeze=False)
     any_clipped = False
-    for j in range(2):
+    for j in range(n):
         curves = [(ep.t, ep.tau[:, j]) for ep in episodes.values()]
         lo, hi, clipped = robust_ylim(curves, t_skip, keep_full=1.2) if curves else (-1, 1, 0)
         any_clipped = any_clipped or clipped
@@ -390,24 +472,22 @@ def _torque_figure(plt, episodes, title, unit, t_skip):
             ax.set_ylim(lo, hi)
             ax.axhline(0.0, color='0.5', linewidth=0.6)
             ax.grid(True, alpha=0.3)
-            ax.set_title(f'{law_label(name)}, joint {j + 1}', loc='left', fontsize=8,
-                         color=law_color(name), fontweight='bold')
+            ax.set_title(f'{law_label(name)}, joint {j + 1}' if paper else names[j],
+                         loc='left', fontsize=8, color=law_color(name), fontweight='bold')
             if len(tau):
-                k = int(np.argmax(np.abs(tau)))
-                held = saturated(tau)
-                if held.any():
-                    at = ep.t[held]
-                    peak = (f'saturated: |tau| = {abs(tau[k]):.0f} {unit} (the limit) on '
-                            f'{int(held.sum())} ticks, t = {at[0]:.2f}-{at[-1]:.2f} s')
-                    ax.plot(at, tau[held], linestyle='none', marker='.', markersize=2.5,
-                            color='red', label='_saturated')
-                else:
-                    peak = f'peak |tau| {abs(tau[k]):.0f} {unit} at t = {ep.t[k]:.2f} s'
-                if tau[k] < lo or tau[k] > hi:
-                    peak += ' (off scale)'
-                ax.set_title(peak, loc='right', fontsize=7,
-                             color='red' if held.any() else '0.3')
-            ax.set_ylabel(f'tau{j + 1} [{unit}]', fontsize=8)
+                note = _peak_note(ax, ep.t, tau, unit, lo, hi, paper)
+                color = 'red' if saturated(tau).any() else '0.3'
+                if paper:
+                    ax.set_title(note, loc='right', fontsize=7, color=color)
+                else:  # inside the panel, below the joint's name
+                    ax.text(0.99, 0.97, note, transform=ax.transAxes, ha='right', va='top',
+                            fontsize=7, color=color, bbox={'facecolor': 'white', 'alpha': 0.8,
+                                                           'edgecolor': 'none', 'pad': 1.0})
+            if paper:
+                ax.set_ylabel(f'tau{j + 1} [{unit}]', fontsize=8)
+            elif j == 0:
+                ax.set_ylabel(f'{law_label(name)}\ntau [{unit}]', fontsize=8,
+                              color=law_color(name), fontweight='bold')
         axes[-1][j].set_xlabel('t [s]')
     scale = (f'shared y-range per joint from t >= {t_skip:.2g} s' if any_clipped
              else 'shared y-range per joint')
@@ -415,38 +495,65 @@ def _torque_figure(plt, episodes, title, unit, t_skip):
     return fig
 
 
-def make_figures(episodes):
+def _peak_note(ax, t, tau, unit, lo, hi, long=True):
+    """
+    Return a torque panel's note: its peak |tau| and when, or where it is saturated.
+
+    Saturated ticks (:func:`saturated`) are marked red on ``ax``.  ``long``: the paper
+    arm's wording; else a shorter one that fits a 3 in panel.
+    """
+    k = int(np.argmax(np.abs(tau)))
+    held = saturated(tau)
+    if held.any():
+        at = t[held]
+        ax.plot(at, tau[held], linestyle='none', marker='.', markersize=2.5,
+                color='red', label='_saturated')
+        peak = (f'saturated: |tau| = {abs(tau[k]):.0f} {unit} (the limit) on '
+                f'{int(held.sum())} ticks, t = {at[0]:.2f}-{at[-1]:.2f} s' if long else
+                f'saturated: {abs(tau[k]):.3g} {unit}, {int(held.sum())} ticks')
+    else:
+        peak = (f'peak |tau| {abs(tau[k]):.0f} {unit} at t = {t[k]:.2f} s' if long else
+                f'peak {abs(tau[k]):.3g} {unit} at {t[k]:.2f} s')
+    if tau[k] < lo or tau[k] > hi:
+        peak += ' (off scale)'
+    return peak
+
+
+def make_figures(episodes, joint_names=None):
     """
     Return [(file name, matplotlib Figure)] of Figures 4-8 for ``episodes`` (name -> Episode).
 
     Every law has its fixed colour (:func:`law_color`); the legend sits below the panels.
     Figures 4-5: q and dq over the reference per joint.  Figures 6-7: the errors, linear
     (y-range after the start-up transient, :func:`transient_time`) beside log |e|.
-    Figure 8: the torques, one panel per law and joint.  The caller closes the figures.
+    Figure 8: the torques, one panel per law and joint.  ``joint_names`` (the model's, one
+    per joint) title the panels; without them a two-joint run keeps the paper arm's layout
+    (:func:`paper_layout`).  The caller closes the figures.
     """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
+    joint_titles(_joints(episodes), joint_names)  # a wrong count fails before any drawing
     t_skip = transient_time(episodes)
     out = []
     for filename, title, key, unit in FIGURES:
         if key in ('q', 'dq'):
-            fig = _tracking_figure(plt, episodes, title, key, unit)
+            fig = _tracking_figure(plt, episodes, title, key, unit, joint_names)
         elif key in ('e1', 'e2'):
-            fig = _error_figure(plt, episodes, title, key, unit, t_skip)
+            fig = _error_figure(plt, episodes, title, key, unit, t_skip, joint_names)
         else:
-            fig = _torque_figure(plt, episodes, title, unit, t_skip)
+            fig = _torque_figure(plt, episodes, title, unit, t_skip, joint_names)
         out.append((filename, fig))
     return out
 
 
-def write_figures(outdir, episodes):
+def write_figures(outdir, episodes, joint_names=None):
     """Write the Figures 4-8 PNGs of :func:`make_figures` into ``outdir``; return the paths."""
     import matplotlib.pyplot as plt
 
     paths = []
-    for filename, fig in make_figures(episodes):
+    for filename, fig in make_figures(episodes, joint_names):
         path = os.path.join(outdir, filename)
         try:
             fig.savefig(path, dpi=110)
@@ -485,10 +592,16 @@ def write_curve(path, x, ys, xlabel, ylabel, title, log=False):
     return path
 
 
+#: Markers of the joints in line plots by episode (joint j: MARKERS[j % len]).
+MARKERS = ('o', 's', '^', 'v', 'D', 'P', 'X', '*')
+
+
 def write_training_curve(path, curve, xlabel='episode',
-                         title='DDPG-NNFTSMC learning curve'):
+                         title='DDPG-NNFTSMC learning curve', joint_names=None):
     """
     Write the training curve by episode: E_s (rad) and E_v (rad/s) per joint.
+
+    ``joint_names`` label the joints (default 'joint 1', ...).
 
     ``curve`` is the list of per-episode metric dicts (eq. 34's ``rms_position`` and
     ``rms_velocity``); episode k is plotted at x = k (integer ticks).  Linear y-axes from 0,
@@ -502,13 +615,15 @@ def write_training_curve(path, curve, xlabel='episode',
     from matplotlib.ticker import MaxNLocator
 
     ks = list(range(1, len(curve) + 1))
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout='constrained')
+    n = len(curve[0]['rms_position']) if curve else 2
+    names = joint_titles(n, joint_names)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4) if n <= 3 else (12, 5), layout='constrained')
     for ax, key, name, unit in ((axes[0], 'rms_position', 'E_s', 'rad'),
                                 (axes[1], 'rms_velocity', 'E_v', 'rad/s')):
         changes = []
-        for j, marker in ((0, 'o'), (1, 's')):
+        for j, label in enumerate(names):
             values = [m[key][j] for m in curve]
-            ax.plot(ks, values, marker=marker, markersize=4, label=f'joint {j + 1}')
+            ax.plot(ks, values, marker=MARKERS[j % len(MARKERS)], markersize=4, label=label)
             if values and values[0]:
                 changes.append(f'j{j + 1} {100.0 * (values[-1] / values[0] - 1.0):+.1f} %')
         ax.set_ylim(bottom=0.0)
@@ -520,8 +635,9 @@ def write_training_curve(path, curve, xlabel='episode',
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f'{name}, RMS (eq. 34) [{unit}]')
         what = 'position' if key == 'rms_position' else 'velocity'
-        ax.set_title(f'{name}: RMS {what} error; first -> last episode: {", ".join(changes)}',
-                     fontsize=9)
+        change = (f'first -> last episode: {", ".join(changes)}' if len(changes) <= 3 else
+                  'first -> last episode:\n' + ', '.join(changes))
+        ax.set_title(f'{name}: RMS {what} error; {change}', fontsize=9 if n <= 3 else 8)
         ax.grid(True, alpha=0.3)
         ax.grid(True, which='minor', axis='y', alpha=0.1)
     fig.suptitle(title)
@@ -558,13 +674,19 @@ def paper_tables_md(results, paper=True):
     return '\n\n'.join(out)
 
 
+def _columns(results, *names, key='rms_position'):
+    """Return the header columns ``name`` + joint number for every joint of ``results``."""
+    n = max((len(m[key]) for m in results.values()), default=2)
+    return [name.format(j=j + 1) for name in names for j in range(n)]
+
+
 def rms_table_md(results):
     """Return Tables 4 and 5 with our numbers only (markdown), for other scenarios."""
     rows = [[law_label(name)] + [_fmt(v) for v in m['rms_position']]
             + [_fmt(v) for v in m['rms_velocity']] for name, m in results.items()]
     return ('**Table 4 and Table 5, ours only: RMS position and velocity error (eq. 34). '
             "The paper's numbers are for its own scenario and do not apply here.**\n\n"
-            + _md_table(['controller', 'E_s1 rad', 'E_s2 rad', 'E_v1 rad/s', 'E_v2 rad/s'],
+            + _md_table(['controller'] + _columns(results, 'E_s{j} rad', 'E_v{j} rad/s'),
                         rows))
 
 
@@ -572,7 +694,8 @@ def effort_table_md(results):
     """
     Return chattering (torque TV/s), peak torque, reaching times, last-20% error, energy.
 
-    Markdown.  t_enter: first t with |s| < 0.01; t_stay: the t after which |s| stays below.
+    Markdown, one column per joint and quantity.  t_enter: first t with |s| < 0.01; t_stay:
+    the t after which |s| stays below.
     """
     rows = []
     for name, m in results.items():
@@ -583,10 +706,9 @@ def effort_table_md(results):
                     + [_fmt(v, 3) for v in _pair(m, 'reaching_time_stays')]
                     + [_fmt(v) for v in m['max_abs_error_last_20pct']]
                     + [_fmt(v, 0) for v in m['control_energy']])
-    return _md_table(['controller', 'TV1 N m/s', 'TV2 N m/s', 'peak tau1 N m', 'peak tau2 N m',
-                      't_enter1 s', 't_enter2 s', 't_stay1 s', 't_stay2 s',
-                      'max abs e1 last 20% rad', 'max abs e2 last 20% rad',
-                      'energy1 N^2 m^2 s', 'energy2 N^2 m^2 s'], rows)
+    return _md_table(['controller'] + _columns(
+        results, 'TV{j} N m/s', 'peak tau{j} N m', 't_enter{j} s', 't_stay{j} s',
+        'max abs e{j} last 20% rad', 'energy{j} N^2 m^2 s', key='torque_tv_per_s'), rows)
 
 
 def learning_table_md(cases):
@@ -596,5 +718,5 @@ def learning_table_md(cases):
         rows.append([label] + [_fmt(v) for v in m['rms_position']]
                     + [_fmt(v) for v in m['rms_velocity']]
                     + [_fmt(v, 1) for v in m['torque_tv_per_s']])
-    return _md_table(['case', 'E_s1 rad', 'E_s2 rad', 'E_v1 rad/s', 'E_v2 rad/s',
-                      'TV1 N m/s', 'TV2 N m/s'], rows)
+    return _md_table(['case'] + _columns(cases, 'E_s{j} rad', 'E_v{j} rad/s', 'TV{j} N m/s'),
+                     rows)

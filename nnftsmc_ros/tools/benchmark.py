@@ -8,7 +8,8 @@ Prints Tables 4-5 with our numbers (beside the paper's on the paper's default sc
 only), chattering, peak torque, reaching times (t_enter: first entry into |s| < 0.01, t_stay:
 from when |s| stays below) and timing, per joint, and writes DIR/results.json,
 DIR/<controller>.csv (t, q1..qn, dq1..dqn, tau1..taun, qd1..qdn, dqd1..dqdn; for the paper's
-arm t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG (two-joint arms only).
+arm t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG (one panel per joint,
+titled with the model's joint names on a URDF arm; the paper arm's figures as before).
 The scenario's ``robot:`` picks the arm (absent: the paper's; ur5, panda or a URDF).
 A law's CSV left in DIR by an earlier run of a law not run now is removed (results.json
 names the laws of the run), so DIR holds one run.
@@ -90,9 +91,14 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
         extra['robot'] = scenario.robot.name
         extra['joint_names'] = list(scenario.robot.joint_names)
     write_results(os.path.join(output, 'results.json'), scenario.name, results, extra)
-    if figures and scenario.n == 2:
-        write_figures(output, episodes)
+    if figures:
+        write_figures(output, episodes, figure_joint_names(scenario))
     return results, episodes
+
+
+def figure_joint_names(scenario):
+    """Return the joint names the figures title their panels with (None: the paper arm)."""
+    return None if scenario.robot is None else list(scenario.robot.joint_names)
 
 
 def remove_stale_csvs(output, controllers):
@@ -152,8 +158,6 @@ def main(args=None):
             checkpoint = None
             print("the shipped checkpoint is the paper arm's: ddpg_nnftsmc runs with a = 0 "
                   '(--checkpoint PATH for one of this arm)')
-        if not ns.no_figures:
-            print('figures: not written (the report draws two-joint arms only)')
     if 'ddpg_nnftsmc' in controllers:
         print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
     paper = is_paper_scenario(scenario)
@@ -165,7 +169,7 @@ def main(args=None):
     if diverged:
         print(f'diverged: {", ".join(diverged)}')
     print(f'wrote {ns.output}/results.json, <controller>.csv'
-          + ('' if ns.no_figures or scenario.n != 2 else ' and Figures 4-8 (PNG)'))
+          + ('' if ns.no_figures else ' and Figures 4-8 (PNG)'))
     return 0
 
 
