@@ -130,12 +130,18 @@ def load_checkpoint_compensator(scenario, path):
     """
     Return the compensator of checkpoint ``path`` bound to the scenario's nominal model.
 
-    Any bad file raises :class:`nnftsmc_ros.learning.compensator.WeightError` (a
-    ValueError) with a one-line reason.
+    The paper's arm: the closed form rho^ = (1 + model_error) rho (eq. 2, 28-29); a URDF arm:
+    the nominal model of ``arm.robot_plant.plant_and_model`` (the one the law uses).  Any bad
+    file raises :class:`nnftsmc_ros.learning.compensator.WeightError` (a ValueError) with a
+    one-line reason.
     """
-    from ..arm.dynamics import NominalModel
     from ..learning.compensator import load_compensator
-    nominal = NominalModel.from_params(scenario.params, scenario.model_error)
+    if getattr(scenario, 'robot', None) is None:
+        from ..arm.dynamics import NominalModel
+        nominal = NominalModel.from_params(scenario.params, scenario.model_error)
+    else:
+        from ..arm.robot_plant import plant_and_model
+        nominal = plant_and_model(scenario)[1]
     return load_compensator(path, nominal, scenario.dt)
 
 

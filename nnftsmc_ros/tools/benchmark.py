@@ -65,8 +65,6 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
     (deterministic), and the timing figures reported are the medians over the repeats.
     """
     scenario = load_scenario(scenario_path)
-    if scenario.robot is not None and checkpoint == default_checkpoint_path():
-        checkpoint = None  # the shipped checkpoint is the paper arm's (two actors)
     os.makedirs(output, exist_ok=True)
     remove_stale_csvs(output, controllers)
     results, episodes = {}, {}
@@ -96,6 +94,19 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
     return results, episodes
 
 
+def shipped_checkpoint(scenario):
+    """
+    Return the shipped checkpoint of the scenario's arm, or None (none shipped for it).
+
+    ``learning.compensator.default_checkpoint_path`` of the robot's name: the paper's arm,
+    or a model shipped by name (ur5, panda); a URDF given by its path has none.
+    """
+    robot = scenario.robot
+    if robot is not None and robot.urdf is not None:
+        return None
+    return default_checkpoint_path(None if robot is None else robot.name)
+
+
 def figure_joint_names(scenario):
     """Return the joint names the figures title their panels with (None: the paper arm)."""
     return None if scenario.robot is None else list(scenario.robot.joint_names)
@@ -122,9 +133,9 @@ def main(args=None):
     parser.add_argument('--ros', action='store_true',
                         help='run arm_sim and controller as processes over DDS (lockstep)')
     parser.add_argument('--checkpoint', default='default',
-                        help="compensator checkpoint for ddpg_nnftsmc ('default': the shipped "
-                             "one, the paper arm's (a URDF arm: none); 'none': no "
-                             'compensator)')
+                        help="compensator checkpoint for ddpg_nnftsmc ('default': the one "
+                             "shipped for the scenario's arm, checkpoints/ddpg_compensator"
+                             "[_<robot>].npz, a = 0 if there is none; 'none': no compensator)")
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
     parser.add_argument('--repeat', type=int, default=1,
                         help='runs per controller; timing figures are medians (default 1)')
@@ -134,32 +145,30 @@ def main(args=None):
     if unknown or not controllers:
         parser.error(f'unknown controllers {unknown}; choose from {",".join(LAW_NAMES)}')
     checkpoint = ns.checkpoint
-    if checkpoint == 'default':
-        checkpoint = default_checkpoint_path()
-    elif checkpoint == 'none':
+    if checkpoint == 'none':
         checkpoint = None
-    elif not os.path.isfile(checkpoint):
+    elif checkpoint != 'default' and not os.path.isfile(checkpoint):
         sys.stderr.write(f'benchmark: error: checkpoint {checkpoint} does not exist\n')
         return 1
     scenario_path = ns.scenario or default_scenario_path()
     try:
-        load_scenario(scenario_path)  # before any output is written
+        scenario = load_scenario(scenario_path)  # before any output is written
+        if checkpoint == 'default':
+            checkpoint = shipped_checkpoint(scenario)
         results, _ = run_benchmark(scenario_path, controllers, ns.output, ns.ros, checkpoint,
                                    not ns.no_figures, repeat=ns.repeat)
     except (ScenarioError, ValueError) as exc:  # a bad scenario, robot model or gain list
         sys.stderr.write(f'benchmark: error: {exc}\n')
         return 1
-    scenario = load_scenario(scenario_path)
     print(f'scenario: {scenario_path}')
     if scenario.robot is not None:
         print(f'robot: {scenario.robot.name}, {scenario.n} joints '
               f'({", ".join(scenario.robot.joint_names)})')
-        if checkpoint == default_checkpoint_path():
-            checkpoint = None
-            print("the shipped checkpoint is the paper arm's: ddpg_nnftsmc runs with a = 0 "
-                  '(--checkpoint PATH for one of this arm)')
     if 'ddpg_nnftsmc' in controllers:
         print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
+        if checkpoint is None and ns.checkpoint == 'default':
+            print('no checkpoint is shipped for this arm: ddpg_nnftsmc ran with a = 0 '
+                  '(--checkpoint PATH for one of this arm)')
     paper = is_paper_scenario(scenario)
     if not paper:
         print("not the paper's default scenario: the paper's Tables 4-5 numbers do not apply "
