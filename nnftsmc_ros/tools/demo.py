@@ -1,8 +1,16 @@
 """
 The main job (``make demo``): learn online over ROS, compare the five laws, write a report.
 
-    demo [--episodes 4] [--output runs/<id>] [--scenario FILE] [--controllers LIST]
-         [--duration S] [--no-bags] [--from-scratch] [--guard closed_loop]
+    demo [--episodes 4] [--output runs/<id>] [--scenario FILE | --robot panda]
+         [--controllers LIST] [--duration S] [--quick] [--no-bags] [--from-scratch]
+         [--guard closed_loop]
+
+``--robot ur5`` / ``panda`` runs the same job on that arm's default scenario
+(``config/scenarios/<robot>_default.yaml``) from its shipped checkpoint
+(``checkpoints/ddpg_compensator_<robot>.npz``; none shipped: the online learning is skipped
+and DDPG-NNFTSMC runs with a = 0, said in the report); the figures and tables have one panel
+or column per joint, titled with the model's joint names.  ``--quick``: one online episode
+of 0.5 s and the laws nnftsmc, ddpg_nnftsmc (a smoke test of the whole job).
 
 1. Starts a ``trainer`` process from the shipped checkpoint (``--from-scratch``: from
    untrained actors, random init, seeded) with the closed-loop publication guard
@@ -33,19 +41,52 @@ import shutil
 import sys
 import time
 
+import numpy as np
+
+from .benchmark import figure_joint_names, shipped_checkpoint
 from .launch import isolate_this_process, ros_args, start_node
 from .monitor import wait_for_latched
 from .procs import ProcessGroup
 from .ros_runner import run_ros_episode
-from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict
-from ..control.controllers import LAW_NAMES
+from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict, ScenarioError
+from ..control.controllers import default_gains, LAW_NAMES
 from ..control.simulate import build_law, run_episode
-from ..learning.compensator import (ActorWeights, CompensatorDesign, default_checkpoint_path,
-                                    load_checkpoint, load_compensator, save_checkpoint)
+from ..learning.compensator import (ActorWeights, CompensatorDesign, load_checkpoint,
+                                    load_compensator, save_checkpoint)
 from ..names import GUARDS, TRAINER_NODE, WEIGHTS_TOPIC
 from ..reporting.report import (effort_table_md, is_paper_scenario, law_label,
                                 learning_table_md, paper_tables_md, write_figures,
                                 write_results, write_training_curve)
+
+
+#: Defaults of the options --quick shortens (an option given explicitly wins).
+FULL = {'episodes': 4, 'duration': None, 'controllers': ','.join(LAW_NAMES)}
+QUICK = {'episodes': 1, 'duration': 0.5, 'controllers': 'nnftsmc,ddpg_nnftsmc'}
+
+
+def robot_scenario_path(robot):
+    """Return the shipped default scenario of ``robot`` (paper_arm: the paper's), or None."""
+    from ..package_files import find_shipped_file
+    if robot == 'paper_arm':
+        return default_scenario_path()
+    return find_shipped_file('config/scenarios', f'{robot}_default.yaml')
+
+
+def arm_design(scenario):
+    """
+    Return the compensator design of the scenario's arm (the untrained actors' bounds).
+
+    The paper's arm: :class:`CompensatorDesign` (a_max 400 / 200 N m).  A URDF arm: a_max and
+    kv of its TDE-NNFTSMC default gains (``controllers.default_gains``), one per joint.
+    """
+    if scenario.robot is None:
+        return CompensatorDesign()
+    gains = default_gains('tde_nnftsmc', scenario.robot.name)
+
+    def per_joint(value):
+        return tuple(float(v) for v in np.broadcast_to(np.asarray(value, float), (scenario.n,)))
+
+    return CompensatorDesign(a_max=per_joint(gains['a_max']), kv=per_joint(gains['kv']))
 
 
 def prepare_scenario(path, duration, out_dir):
@@ -83,10 +124,15 @@ def _say(text):
     print(text, flush=True)
 
 
+def _per_joint(values, digits):
+    """Return the per-joint values joined by ' / ' with ``digits`` decimals."""
+    return ' / '.join(f'{v:.{digits}f}' for v in values)
+
+
 def _summary(m):
-    return (f'E_s = {m["rms_position"][0]:.4f} / {m["rms_position"][1]:.4f} rad, '
-            f'E_v = {m["rms_velocity"][0]:.4f} / {m["rms_velocity"][1]:.4f} rad/s, '
-            f'TV = {m["torque_tv_per_s"][0]:.0f} / {m["torque_tv_per_s"][1]:.0f} N m/s')
+    return (f'E_s = {_per_joint(m["rms_position"], 4)} rad, '
+            f'E_v = {_per_joint(m["rms_velocity"], 4)} rad/s, '
+            f'TV = {_per_joint(m["torque_tv_per_s"], 0)} N m/s')
 
 
 #: Metrics of an episode that :func:`episode_checks` compares, per joint.
@@ -95,23 +141,25 @@ CHECKED = (('rms_position', 'E_s'), ('rms_velocity', 'E_v'), ('torque_tv_per_s',
 
 def episode_cost(m):
     """Return an episode's tracking cost: mean over joints of E_s / 0.01 rad + E_v / 0.1 rad/s."""
+    n = len(m['rms_position'])
     return float(sum(m['rms_position'][j] / 0.01 + m['rms_velocity'][j] / 0.1
-                     for j in range(2)) / 2.0)
+                     for j in range(n)) / float(n))
 
 
 def episode_checks(curve, limit=0.10):
     """
     Return the checks of the online episodes (a JSON-able dict).
 
-    ``worst`` is the largest ratio episode k+1 / episode k over E_s, E_v and TV of both joints
+    ``worst`` is the largest ratio episode k+1 / episode k over E_s, E_v and TV of every joint
     (with where it happened); ``no_worse`` is True if it is at most 1 + ``limit``.
     ``improved`` compares the last episode's :func:`episode_cost` with the first's (the TV is
     left out: in the episodes it is that of the exploration noise).
     """
     worst = (0.0, None)
+    n = len(curve[0]['rms_position']) if curve else 0
     for k in range(1, len(curve)):
         for key, name in CHECKED:
-            for j in range(2):
+            for j in range(n):
                 before, after = curve[k - 1][key][j], curve[k][key][j]
                 ratio = after / before if before > 0 else float('inf')
                 if ratio > worst[0]:
@@ -124,7 +172,7 @@ def episode_checks(curve, limit=0.10):
             'improvement': (first - last) / first if curve else None,
             'improved': len(curve) > 1 and last < first,
             'es_change': [(curve[-1]['rms_position'][j] - curve[0]['rms_position'][j])
-                          / curve[0]['rms_position'][j] for j in range(2)] if curve else None}
+                          / curve[0]['rms_position'][j] for j in range(n)] if curve else None}
 
 
 def checks_text(checks):
@@ -135,9 +183,10 @@ def checks_text(checks):
         f'{100 * (worst - 1):+.1f} %, {checks["worst_at"]}' if worst else 'n/a'))
     es = checks['es_change'] or [float('nan')] * 2
     b = ('improved over the episodes (cost E_s/0.01 + E_v/0.1, first -> last): {} '
-         '({:.4f} -> {:.4f}, {:+.2f} %; E_s {:+.2f} % / {:+.2f} %)'.format(
+         '({:.4f} -> {:.4f}, {:+.2f} %; E_s {})'.format(
              'yes' if checks['improved'] else 'NO', checks['cost_first'], checks['cost_last'],
-             -100 * (checks['improvement'] or 0.0), 100 * es[0], 100 * es[1]))
+             -100 * (checks['improvement'] or 0.0),
+             ' / '.join(f'{100 * v:+.2f} %' for v in es)))
     return a, b
 
 
@@ -175,8 +224,10 @@ def learn_online(scenario_path, run_dir, episodes, start, seed, bags, log,
         # trainer still importing torch when a short run ends would never have learned.
         from std_msgs.msg import Float64MultiArray
         if not wait_for_latched(WEIGHTS_TOPIC, Float64MultiArray, 120.0, trainer.running):
-            raise RuntimeError('the trainer did not come up within 120 s: '
-                               + trainer.describe())
+            last = [line for line in trainer.tail if 'ERROR' in line][-1:]
+            raise RuntimeError(('the trainer exited: ' if not trainer.running() else
+                                'the trainer did not come up within 120 s: ')
+                               + trainer.describe() + ''.join(f'; {x.strip()}' for x in last))
         for k in range(1, episodes + 1):
             if not trainer.running():
                 raise RuntimeError('the trainer died: ' + trainer.describe())
@@ -245,7 +296,7 @@ def learning_cases(scenario_path, untrained, learned):
              'DDPG-NNFTSMC, untrained actors': ('ddpg_nnftsmc', untrained)}
     if learned:
         cases['DDPG-NNFTSMC, learned online in this demo'] = ('ddpg_nnftsmc', learned)
-    shipped = default_checkpoint_path()
+    shipped = shipped_checkpoint(scenario)
     if shipped:
         cases['DDPG-NNFTSMC, shipped checkpoint (train --seed 0)'] = ('ddpg_nnftsmc', shipped)
     out = {}
@@ -303,6 +354,32 @@ def copy_rl_curves(run_dir):
     return copied
 
 
+def scenario_text(scenario, path):
+    """Return the report's line on the scenario: duration, dt and how the plant differs."""
+    head = (f'Scenario `{scenario.name}` ({path}): {scenario.duration:g} s at dt = '
+            f'{scenario.dt:g} s')
+    if scenario.robot is None:
+        p = scenario.params
+        return (f'{head}, payload {p.payload_scale:g}, friction {p.friction:g} N m, '
+                f'disturbance {p.disturbance_amplitude:g} sin(dq) N m, model error '
+                f'{scenario.model_error:+g}.')
+    r = scenario.robot_plant
+    return (f'{head}, robot {scenario.robot.name} ({scenario.n} joints), payload '
+            f'{r.payload_mass:g} kg, viscous friction {_quantity(r.viscous, " N m s/rad")}, '
+            f'Coulomb friction {_quantity(r.friction, " N m")}, disturbance '
+            f'{_quantity(r.disturbance_amplitude, " N m")} sin(dq), inertia error '
+            f'{_quantity(r.inertia_error)}, nominal-model error {scenario.model_error:+g}.')
+
+
+def _quantity(value, unit=''):
+    """Return a plant value as text: None is the URDF's own, a list one value per joint."""
+    if value is None:
+        return "the URDF's"
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(f'{v:g}' for v in value) + ']' + unit
+    return f'{value:g}{unit}'
+
+
 def write_report(run_dir, scenario_path, results, curve, cases, bags, started, argv,
                  exploration=0.0, online=None):
     """Write ``report.md`` from the numbers of this run."""
@@ -312,18 +389,18 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
         '# nnftsmc_ros demo report', '',
         f'Run `{os.path.basename(run_dir)}`, {started:%Y-%m-%d %H:%M:%S} UTC, '
         f'command `demo {" ".join(argv)}`.',
-        f'Scenario `{scenario.name}` ({scenario_path}): {scenario.duration:g} s at '
-        f'dt = {scenario.dt:g} s, payload {scenario.params.payload_scale:g}, friction '
-        f'{scenario.params.friction:g} N m, disturbance {scenario.params.disturbance_amplitude:g}'
-        f' sin(dq) N m, model error {scenario.model_error:+g}.',
+        scenario_text(scenario, scenario_path),
         'Every run below went through the ROS graph (arm_sim and controller as separate '
-        'processes, lockstep over DDS) unless it says headless.', '',
+        'processes, lockstep over DDS) unless it says headless.', '']
+    lines += [line for note in (online or {}).get('notes', []) for line in (note, '')]
+    lines += [
         "## The paper's Tables 4 and 5, ours beside theirs" if paper else
         "## Tables 4 and 5 (ours; not the paper's scenario)", '',
         'The paper does not state its trajectory or initial state; ours is the default '
         'scenario (q_d = sin t on both joints from rest at 0). Its numbers are context, the '
-        'comparison between our rows is the result.', '',
-        paper_tables_md(results, paper=paper), '',
+        'comparison between our rows is the result.' if scenario.robot is None else
+        f'Joints 1-{scenario.n} are {", ".join(scenario.robot.joint_names)} (URDF order).',
+        '', paper_tables_md(results, paper=paper), '',
         '## Chattering, reaching time, steady error, effort', '',
         'Chattering is the torque total variation per second, sum |tau_k - tau_k-1| / T; '
         "peak tau = max |tau_k|. Reaching times, in the law's own s: t_enter = first t with "
@@ -333,21 +410,24 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
     if curve:
         online = online or {}
         checks = episode_checks(curve)
-        rows = ['| episode | published version before -> after | E_s1 / E_s2 rad | '
-                'E_v1 / E_v2 rad/s | TV1 / TV2 N m/s | cost | vs previous (worst metric) |',
-                '|---|---|---|---|---|---|---|']
+        n = len(curve[0]['rms_position'])
+
+        def head(name):
+            return ' / '.join(f'{name}{j + 1}' for j in range(n))
+
+        rows = [f'| episode | published version before -> after | {head("E_s")} rad | '
+                f'{head("E_v")} rad/s | {head("TV")} N m/s | cost | vs previous (worst '
+                'metric) |', '|---|---|---|---|---|---|---|']
         for k, m in enumerate(curve):
             worst = ''
             if k:
                 ratios = [m[key][j] / curve[k - 1][key][j] for key, _ in CHECKED
-                          for j in range(2) if curve[k - 1][key][j] > 0]
+                          for j in range(n) if curve[k - 1][key][j] > 0]
                 worst = f'{100 * (max(ratios) - 1):+.1f} %'
             rows.append(
                 f'| {k + 1} | {m.get("weights_version_start")} -> {m["weights_version"]} | '
-                f'{m["rms_position"][0]:.5f} / {m["rms_position"][1]:.5f} | '
-                f'{m["rms_velocity"][0]:.4f} / {m["rms_velocity"][1]:.4f} | '
-                f'{m["torque_tv_per_s"][0]:.0f} / {m["torque_tv_per_s"][1]:.0f} | '
-                f'{episode_cost(m):.4f} | {worst} |')
+                f'{_per_joint(m["rms_position"], 5)} | {_per_joint(m["rms_velocity"], 4)} | '
+                f'{_per_joint(m["torque_tv_per_s"], 0)} | {episode_cost(m):.4f} | {worst} |')
         guard = online.get('guard') or {}
         lines += ['## Online learning over ROS', '',
                   'Episodes of the scenario with `ddpg_nnftsmc`, `learn_online: true`: the '
@@ -362,7 +442,8 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
                       '(`--exploration 0`): each is the deployed actor of its time.'), '',
                   '\n'.join(rows), '',
                   'cost = mean over the joints of E_s / 0.01 rad + E_v / 0.1 rad/s; "vs '
-                  'previous" = the largest increase over E_s, E_v, TV of both joints; the '
+                  'previous" = the largest increase over E_s, E_v, TV of '
+                  f'{"both joints" if n == 2 else "every joint"}; the '
                   'versions are those saved in `checkpoint_out` before and after the '
                   'episode (one published while an episode starts may show as its "after" '
                   'although the episode runs it from the start).', '']
@@ -384,7 +465,7 @@ def write_report(run_dir, scenario_path, results, curve, cases, bags, started, a
                   'its panel titles give the change from the first to the last episode.', '']
     lines += ['## What learning adds (headless, same scenario)', '',
               learning_table_md(cases), '']
-    curves = copy_rl_curves(run_dir)
+    curves = copy_rl_curves(run_dir) if scenario.robot is None else []
     if curves:
         lines += ['## Learning curves of the RL stage (5 seeds; made offline, not by this run)',
                   '', RL_CURVES_TEXT, '']
@@ -412,13 +493,26 @@ def main(argv=None):
     from nnftsmc_ros.tools.cli import HelpFormatter
     parser = argparse.ArgumentParser(prog='demo', description=__doc__.split('\n')[1])
     parser.formatter_class = HelpFormatter
-    parser.add_argument('--episodes', type=int, default=4, help='online-learning episodes')
+    parser.add_argument('--episodes', type=int, default=None,
+                        help='online-learning episodes (default 4; --quick: 1)')
     parser.add_argument('--output', default=None, help='run directory (default runs/<id>)')
-    parser.add_argument('--scenario', default=None, help='scenario YAML (default: the paper)')
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument('--scenario', default=None, help='scenario YAML (default: the paper)')
+    where.add_argument('--robot', default=None,
+                       help="the arm's default scenario, config/scenarios/<robot>_default.yaml "
+                       "(paper_arm: the paper's; ur5, panda), its shipped checkpoint "
+                       'checkpoints/ddpg_compensator_<robot>.npz')
     parser.add_argument('--duration', type=float, default=None,
-                        help='override the scenario duration, s (short runs)')
-    parser.add_argument('--controllers', default=','.join(LAW_NAMES),
-                        help='laws to compare (default: all five)')
+                        help=f'override the scenario duration, s (short runs; --quick: '
+                        f'{QUICK["duration"]:g})')
+    parser.add_argument('--controllers', default=None,
+                        help=f'laws to compare (default: all six; --quick: '
+                        f'{QUICK["controllers"]})')
+    parser.add_argument('--quick', action='store_true',
+                        help='a short run of the whole job (a smoke test): '
+                        f'{QUICK["episodes"]} online episode of {QUICK["duration"]:g} s, '
+                        f'the laws {QUICK["controllers"]}; any of these options given '
+                        'explicitly wins')
     parser.add_argument('--seed', type=int, default=0,
                         help='seed of the trainer (and of the untrained actors)')
     parser.add_argument('--from-scratch', action='store_true',
@@ -450,6 +544,14 @@ def main(argv=None):
                         'episodes run the DDPG phase, eq. 23-26; 3000 with --from-scratch)')
     argv = list(sys.argv[1:] if argv is None else argv)
     ns = parser.parse_args(argv)
+    for name, value in (QUICK if ns.quick else FULL).items():
+        if getattr(ns, name) is None:
+            setattr(ns, name, value)
+    if ns.robot is not None:
+        ns.scenario = robot_scenario_path(ns.robot)
+        if ns.scenario is None:
+            parser.error(f'no default scenario for robot {ns.robot!r} (config/scenarios/'
+                         f'{ns.robot}_default.yaml): give --scenario FILE')
     if ns.warm_updates is None:
         ns.warm_updates = 3000 if ns.from_scratch else 0
     if ns.warm_updates < 0:
@@ -458,10 +560,24 @@ def main(argv=None):
     bad = [c for c in controllers if c not in LAW_NAMES]
     if bad or ns.episodes < 0:
         parser.error(f'unknown controllers {bad}' if bad else '--episodes must be >= 0')
-    shipped = default_checkpoint_path()
-    if not ns.from_scratch and not shipped:
+    try:
+        scenario = load_scenario(ns.scenario or default_scenario_path())
+    except ScenarioError as exc:
+        parser.error(str(exc))
+    shipped = shipped_checkpoint(scenario)
+    notes = []
+    if not shipped and scenario.robot is None and not ns.from_scratch:
         parser.error('no shipped checkpoint (checkpoints/ddpg_compensator.npz): use '
                      '--from-scratch')
+    if not shipped and not ns.from_scratch:
+        notes.append(f'No checkpoint is shipped for {scenario.robot.name} '
+                     f'(checkpoints/ddpg_compensator_{scenario.robot.name}.npz): the online '
+                     'learning, which starts from it, is skipped (`--from-scratch` learns '
+                     'from untrained actors), and DDPG-NNFTSMC runs with a = 0 (no '
+                     'compensator) in the comparison below.')
+        ns.episodes = 0
+    if scenario.robot is not None and ns.guard == 'closed_loop' and ns.guard_draws is None:
+        ns.guard_draws = 0  # the guard's draws are the paper arm's: only the arm's twin
     guard_params = [(name, value) for name, value in (('guard_draws', ns.guard_draws),
                                                       ('guard_window', ns.guard_window),
                                                       ('guard_scenario_tolerance',
@@ -483,12 +599,16 @@ def main(argv=None):
         with log:
             curve, learned = [], None
             untrained = os.path.join(run_dir, 'untrained_compensator.npz')
-            save_checkpoint(untrained, ActorWeights.random(CompensatorDesign(), seed=ns.seed),
+            save_checkpoint(untrained, ActorWeights.random(arm_design(scenario), seed=ns.seed,
+                                                           n_joints=scenario.n),
                             {'what': 'untrained actors (random init)', 'seed': ns.seed})
-            start = untrained if ns.from_scratch else os.path.abspath(shipped)
+            start = untrained if ns.from_scratch or not shipped else os.path.abspath(shipped)
             online = {'start': start, 'start_label': 'untrained actors (random init, seed '
                       f'{ns.seed})' if ns.from_scratch else
-                      'the shipped checkpoint (checkpoints/ddpg_compensator.npz)'}
+                      f'the shipped checkpoint ({os.path.relpath(shipped)})' if shipped else
+                      'none', 'notes': notes}
+            for note in notes:
+                _say(f'[demo] {note}')
             if ns.episodes:
                 _say(f'[demo] learning online over ROS: {ns.episodes} episodes from '
                      f'{online["start_label"]}, guard {ns.guard}, warm start '
@@ -500,7 +620,7 @@ def main(argv=None):
                 online['checks'] = episode_checks(curve)
                 for text in checks_text(online['checks']):
                     _say(f'[demo] {text}')
-            checkpoint = learned or default_checkpoint_path() or ''
+            checkpoint = learned or shipped or ''
             _say(f'[demo] comparing {", ".join(controllers)} over ROS')
             results, episodes = compare_laws(scenario_path, run_dir, controllers, checkpoint,
                                              not ns.no_bags)
@@ -512,10 +632,11 @@ def main(argv=None):
                             'online_learning': curve,
                             'online': _finite_json({k: v for k, v in online.items()
                                                     if k != 'start_label'})})
-    write_figures(run_dir, episodes)
+    names = figure_joint_names(scenario)
+    write_figures(run_dir, episodes, names)
     if curve:
         write_training_curve(os.path.join(run_dir, 'training_curve.png'), curve,
-                             'online episode', 'DDPG-NNFTSMC learning online over ROS')
+                             'online episode', 'DDPG-NNFTSMC learning online over ROS', names)
     cases = learning_cases(scenario_path, untrained, learned)
     with open(os.path.join(run_dir, 'learning.json'), 'w', encoding='utf-8') as f:
         json.dump(cases, f, indent=2)
