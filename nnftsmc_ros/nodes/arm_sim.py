@@ -32,7 +32,8 @@ from nnftsmc_ros.arm.start_gate import StartGate
 from nnftsmc_ros.log_text import CountersSaid
 from nnftsmc_ros.names import (ARM_SIM_DIAGNOSTIC_NAME, CLOCK_NAME, COMMANDS_NAME,
                                JOINT_STATES_NAME)
-from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
+from nnftsmc_ros.ros.diagnostics import (arm_sim_joint_values, create_diagnostics_publisher,
+                                         make_array, make_status)
 from nnftsmc_ros.ros.messages import dt_to_ns, tick_to_stamp
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
 from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
@@ -277,6 +278,7 @@ class ArmSim(Node):
         """Publish the arm_sim status on /diagnostics."""
         with self._lock:
             level, message, values = self.core.status()
+            values.update(arm_sim_joint_values(self.core))
         status = make_status(ARM_SIM_DIAGNOSTIC_NAME, level, message, values,
                              hardware_id=self.scenario.name)
         self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))

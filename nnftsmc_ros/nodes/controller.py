@@ -35,7 +35,8 @@ from nnftsmc_ros.names import (COMMANDS_NAME, CONTROLLER_STATE_POINTS,
                                CONTROLLER_STATE_PRIVATE, JOINT_STATES_NAME,
                                JOINT_TRAJECTORY_PRIVATE, REFERENCE_NAME, RESET_SERVICE_PRIVATE,
                                STATE_TOPIC_PRIVATE)
-from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
+from nnftsmc_ros.ros.diagnostics import (controller_joint_values,
+                                         create_diagnostics_publisher, make_array, make_status)
 from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
 from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
@@ -355,6 +356,7 @@ class Controller(Node):
         """Publish the counters, fault, law, compensator version and compute times."""
         self._check_period()
         level, message, values = self.core.status(self._reported)
+        values.update(controller_joint_values(self.core))
         self._reported = dict(self.counters)
         status = make_status(f'{self.get_name()}: control loop', level, message, values)
         self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))

@@ -8,7 +8,8 @@ pairs) on :data:`~nnftsmc_ros.names.DIAGNOSTICS_TOPIC`, about once a second::
     pub.publish(make_array([status], stamp=node.get_clock().now().to_msg()))
 
 This module imports diagnostic_msgs only (no rclpy); :func:`create_diagnostics_publisher`
-takes the node.
+takes the node.  Per-joint values are named by the model's joints (:func:`joint_values`:
+``panda_joint3 position (rad)``), for any number of joints.
 """
 
 import math
@@ -84,3 +85,62 @@ def create_diagnostics_publisher(node, depth=10):
     """Return ``node``'s publisher of /diagnostics (reliable, volatile, keep last ``depth``)."""
     from .qos import stream_qos
     return node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, stream_qos(depth))
+
+
+def joint_values(joint_names, series):
+    """
+    Return ``{'<joint> <label> (<unit>)': value}`` of per-joint series, joint by joint.
+
+    ``series`` holds (label, unit, values) with one value per joint of ``joint_names`` (the
+    model's names, URDF order); values None (not known yet) is left out; another length is a
+    ValueError naming the series.  Joint by joint, so a monitor lists each joint's values
+    together: ``panda_joint1 position (rad)``, ``panda_joint1 velocity (rad/s)``, ...
+    """
+    names = [str(name) for name in joint_names]
+    rows = []
+    for label, unit, values in series:
+        if values is None:
+            continue
+        values = list(values)
+        if len(values) != len(names):
+            raise ValueError(f'{label}: {len(values)} values for {len(names)} joints')
+        rows.append((f' {label} ({unit})' if unit else f' {label}', values))
+    return {joint + key: values[j] for j, joint in enumerate(names) for key, values in rows}
+
+
+def arm_sim_joint_values(core):
+    """
+    Return arm_sim's per-joint /diagnostics values (:func:`joint_values`).
+
+    ``core`` is an :class:`nnftsmc_ros.arm.sim_loop.ArmSimCore`: the plant's q (rad), dq
+    (rad/s), the torque applied on the last tick (N m, clamped) and the torque limit (N m;
+    left out when there is none).
+    """
+    q, dq, applied = core.state()
+    return joint_values(core.joint_names, (
+        ('position', 'rad', [float(v) for v in q]),
+        ('velocity', 'rad/s', [float(v) for v in dq]),
+        ('effort', 'N m', [float(v) for v in applied]),
+        ('torque limit', 'N m', core.torque_limit)))
+
+
+def controller_joint_values(step):
+    """
+    Return the controller's per-joint /diagnostics values (:func:`joint_values`).
+
+    ``step`` is a :class:`nnftsmc_ros.control.step.ControllerStep`; of the last answered tick:
+    e1 = q - q_d (rad), e2 = dq - dq_d (rad/s), the law's s, the torque sent tau (N m) and,
+    for the laws with one, the compensation a (N m, eq. 22).  Before the first tick: none.
+    """
+    measured, reference = getattr(step, 'measured', None), getattr(step, 'reference', None)
+    if measured is None or reference is None:
+        return {}
+    (q, dq), (qd, dqd) = measured, reference
+    law = step.law
+    compensation = getattr(law, 'compensation', None)
+    return joint_values(step.joint_names, (
+        ('e1', 'rad', [float(a) - float(b) for a, b in zip(q, qd)]),
+        ('e2', 'rad/s', [float(a) - float(b) for a, b in zip(dq, dqd)]),
+        ('s', '', [float(v) for v in law.s]),
+        ('tau', 'N m', step.last_command),
+        ('a', 'N m', None if compensation is None else [float(v) for v in compensation])))

@@ -55,11 +55,6 @@ DEFAULT_TF_RATE = 50.0
 #: Highest ``tf_rate`` accepted, Hz.
 MAX_TF_RATE = 1000.0
 
-#: Entries of ``/controller/state`` the layout plots (the controller's ``STATE_LAYOUT``).
-STATE_E1 = (4, 5)          # e1 = q - q_d per joint, rad
-STATE_COMPENSATION = (8, 9)  # a, DDPG compensation per joint, N m
-STATE_VERSION = 10         # compensator version (-1: none)
-
 
 #: The bridge's parameters: name -> (default, description).
 PARAMETERS = {
@@ -349,30 +344,50 @@ def _plot(title: str, y_label: str, series: List[dict]) -> dict:
     return {'title': title, 'paths': series, 'yAxisLabel': y_label, **_PLOT_DEFAULTS}
 
 
-def layout_panels() -> Dict[str, dict]:
-    """Return the Plot panels of the layout by panel id (``Plot!<name>``)."""
-    colors = ('#1f77b4', '#d62728')  # measured / reference, joint 1 / joint 2
+#: Colours of the joints' series (matplotlib's tab10; joint j: JOINT_COLORS[j % 10]); for one
+#: joint's q vs q_d, the first two (measured, reference).
+JOINT_COLORS = ('#1f77b4', '#d62728', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2',
+                '#7f7f7f', '#bcbd22', '#17becf')
+
+
+def state_index(name: str, n: int) -> int:
+    """Return the index of entry ``name`` in an n-joint arm's ``/controller/state``."""
+    from ..control.step import state_layout
+    return state_layout(n).index(name)
+
+
+def layout_panels(joint_names: Sequence[str] = JOINT_NAMES) -> Dict[str, dict]:
+    """
+    Return the Plot panels of the layout by panel id (``Plot!<name>``), for the arm's joints.
+
+    One q vs q_d plot per joint (titled with the model's joint name, URDF order = the index in
+    ``/joint_states`` and ``/reference``), then e1, tau and a of every joint in one plot each
+    (``/controller/state`` entries of :func:`nnftsmc_ros.control.step.state_layout`), and the
+    compensator version.
+    """
+    n = len(joint_names)
+    colors = [JOINT_COLORS[j % len(JOINT_COLORS)] for j in range(max(n, 2))]
     panels = {}
-    for j, joint in enumerate(JOINT_NAMES):
+    for j, joint in enumerate(joint_names):
         panels[f'Plot!q_{joint}'] = _plot(
             f'{joint}: q vs q_d (rad)', 'rad',
             [_series(f'{JOINT_STATES_TOPIC}.position[{j}]', f'q{j + 1}', colors[0]),
              _series(f'{REFERENCE_TOPIC}.position[{j}]', f'q_d{j + 1}', colors[1])])
     panels['Plot!errors'] = _plot(
         'tracking errors e1 = q - q_d (rad)', 'rad',
-        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{i}]', f'e1_{j + 1}', colors[j])
-         for j, i in enumerate(STATE_E1)])
+        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{state_index(f"e1_{j + 1}", n)}]',
+                 f'e1_{j + 1}', colors[j]) for j in range(n)])
     panels['Plot!torques'] = _plot(
         'torques tau (N m)', 'N m',
-        [_series(f'{COMMANDS_TOPIC}.data[{j}]', f'tau{j + 1}', colors[j])
-         for j in range(len(JOINT_NAMES))])
+        [_series(f'{COMMANDS_TOPIC}.data[{j}]', f'tau{j + 1}', colors[j]) for j in range(n)])
     panels['Plot!compensation'] = _plot(
         'DDPG compensation a (N m)', 'N m',
-        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{i}]', f'a{j + 1}', colors[j])
-         for j, i in enumerate(STATE_COMPENSATION)])
+        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{state_index(f"a{j + 1}", n)}]',
+                 f'a{j + 1}', colors[j]) for j in range(n)])
     panels['Plot!version'] = _plot(
         'compensator version (-1: none)', 'version',
-        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{STATE_VERSION}]', 'version', colors[0])])
+        [_series(f'{CONTROLLER_STATE_TOPIC}.data[{state_index("compensator_version", n)}]',
+                 'version', colors[0])])
     return panels
 
 
@@ -405,27 +420,90 @@ def three_d_panel() -> dict:
     }
 
 
-def build_layout() -> dict:
+def _split(items: List, direction: str):
+    """Return a mosaic tree of ``items`` side by side along ``direction``, equal shares."""
+    if len(items) == 1:
+        return items[0]
+    share = round(100.0 / len(items), 1)
+    return {'first': items[0], 'second': _split(items[1:], direction), 'direction': direction,
+            'splitPercentage': int(share) if share.is_integer() else share}
+
+
+def build_layout(joint_names: Sequence[str] = JOINT_NAMES) -> dict:
     """
-    Return the Foxglove layout: the 3D panel on the left, three rows of two plots beside it.
+    Return the Foxglove layout: the 3D panel on the left, rows of two plots beside it.
 
-    Plots, row 1: q vs q_d of joint 1 and joint 2; row 2: errors e1 and torques tau; row 3:
-    the compensation a and the compensator version.  The structure is the app's exported
-    layout (``configById``, a mosaic ``layout`` tree of ``first`` / ``second`` /
-    ``direction`` / ``splitPercentage``, ``globalVariables``, ``userNodes``,
-    ``playbackConfig``).
+    Plots (:func:`layout_panels`), two per row in order: q vs q_d of every joint, then the
+    errors e1, the torques tau, the compensation a and the compensator version; the paper
+    arm's two joints give three rows (q of joint 1 and joint 2; e1 and tau; a and the
+    version), an arm of 7 joints six.  The structure is the app's exported layout
+    (``configById``, a mosaic ``layout`` tree of ``first`` / ``second`` / ``direction`` /
+    ``splitPercentage``, ``globalVariables``, ``userNodes``, ``playbackConfig``).
     """
-    ids = list(layout_panels())
-
-    def row(a, b):
-        return {'first': a, 'second': b, 'direction': 'row', 'splitPercentage': 50}
-
-    rows = [row(ids[0], ids[1]), row(ids[2], ids[3]), row(ids[4], ids[5])]
-    plots = {'first': rows[0],
-             'second': {'first': rows[1], 'second': rows[2], 'direction': 'column',
-                        'splitPercentage': 50},
-             'direction': 'column', 'splitPercentage': 33.3}
-    mosaic = {'first': PANEL_3D, 'second': plots, 'direction': 'row', 'splitPercentage': 40}
-    return {'configById': {PANEL_3D: three_d_panel(), **layout_panels()},
+    panels = layout_panels(joint_names)
+    ids = list(panels)
+    rows = [_split(ids[i:i + 2], 'row') for i in range(0, len(ids), 2)]
+    mosaic = {'first': PANEL_3D, 'second': _split(rows, 'column'), 'direction': 'row',
+              'splitPercentage': 40}
+    return {'configById': {PANEL_3D: three_d_panel(), **panels},
             'globalVariables': {}, 'userNodes': {}, 'playbackConfig': {'speed': 1},
             'layout': mosaic}
+
+
+#: The shipped layout files (config/foxglove/): the paper arm's, and one per URDF arm shipped
+#: by name (``layout_file``).
+LAYOUT_DIR = 'config/foxglove'
+LAYOUT_ROBOTS = ('ur5', 'panda')
+
+
+def layout_file(robot: Optional[str] = None) -> str:
+    """
+    Return the shipped layout file of an arm, relative to the package.
+
+    ``nnftsmc_layout.json`` for the paper arm (None, '' or 'paper_arm'),
+    ``nnftsmc_layout_<robot>.json`` for ur5 and panda; another arm has none (ValueError:
+    ``python -m nnftsmc_ros.ros.foxglove_channels ROBOT`` writes one).
+    """
+    if robot in (None, '', 'paper_arm'):
+        return f'{LAYOUT_DIR}/nnftsmc_layout.json'
+    if robot in LAYOUT_ROBOTS:
+        return f'{LAYOUT_DIR}/nnftsmc_layout_{robot}.json'
+    raise ValueError(f'no Foxglove layout is shipped for {robot!r}: write one with python -m '
+                     f'nnftsmc_ros.ros.foxglove_channels {robot} > layout.json')
+
+
+def layout_hint(robot: Optional[str] = None) -> str:
+    """Return which layout to import for an arm: its shipped file, else how to write one."""
+    try:
+        return layout_file(robot)
+    except ValueError:
+        return f'the layout of python -m nnftsmc_ros.ros.foxglove_channels {robot}'
+
+
+def robot_joint_names(robot: Optional[str]) -> Tuple[str, ...]:
+    """Return the joint names of an arm: the paper arm's, or its URDF model's (pinocchio)."""
+    if robot in (None, '', 'paper_arm'):
+        return tuple(JOINT_NAMES)
+    from ..arm.urdf_model import UrdfModel
+    return tuple(UrdfModel.load(robot).joint_names)
+
+
+def main(argv=None) -> int:
+    """Print the layout of an arm (paper_arm, ur5, panda, kinova or a URDF path) as JSON."""
+    import json
+    import sys
+    args = sys.argv[1:] if argv is None else list(argv)
+    if len(args) > 1:
+        sys.stderr.write('usage: python -m nnftsmc_ros.ros.foxglove_channels [ROBOT]\n')
+        return 2
+    try:
+        names = robot_joint_names(args[0] if args else None)
+    except ValueError as exc:  # RobotModelError: one line naming the problem
+        sys.stderr.write(f'foxglove_channels: error: {exc}\n')
+        return 1
+    print(json.dumps(build_layout(names), indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

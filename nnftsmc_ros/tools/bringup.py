@@ -450,8 +450,10 @@ def _announce(commands: Dict[str, List[str]]):
     if FOXGLOVE_NODE in commands:
         port = _command_value(commands[FOXGLOVE_NODE], 'port') or '8765'
         host = _command_value(commands[FOXGLOVE_NODE], 'host') or '127.0.0.1'
+        from nnftsmc_ros.ros.foxglove_channels import layout_hint
+        layout = layout_hint(_command_value(commands[FOXGLOVE_NODE], 'robot'))
         _say(f'Foxglove: Open connection > Foxglove WebSocket > ws://{host}:{port} '
-             '(subprotocol foxglove.sdk.v1), then import config/foxglove/nnftsmc_layout.json')
+             f'(subprotocol foxglove.sdk.v1), then import {layout}')
 
 
 def _quote(text: str) -> str:

@@ -194,7 +194,8 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
         recorder_name = f'run_recorder_{os.getpid()}_{next(_RECORDER_IDS)}'
         topics, gated = bag_plan(ctl_params, bag_topics)
         params[recorder_name] = {'output': bag_output, 'topics': topics}
-        sim_params['start_requires_subscribers'] = gate_entries(gated, recorder_name)
+        if gated:  # an empty list has no type in a params file: rclpy reads it as unset
+            sim_params['start_requires_subscribers'] = gate_entries(gated, recorder_name)
         # Deep publisher histories: a recorder that falls behind for a moment loses nothing.
         sim_params['publisher_depth'] = RECORD_PUBLISHER_DEPTH
         ctl_params.setdefault('publisher_depth', RECORD_PUBLISHER_DEPTH)

@@ -1,0 +1,163 @@
+"""/diagnostics and the Foxglove layout for n joints, named by the model's joints (issue 22)."""
+
+import json
+import os
+import re
+
+from nnftsmc_ros.ros import foxglove_channels as fc
+from nnftsmc_ros.ros.diagnostics import (arm_sim_joint_values, controller_joint_values,
+                                         joint_values, key_values, make_status, status_dict)
+import pytest
+import yaml
+
+pytestmark = pytest.mark.unit
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
+PANDA = tuple(f'panda_joint{j + 1}' for j in range(7))
+
+
+def short_scenario(tmp_path, name, duration):
+    """Write config/scenarios/<name>.yaml with another duration (s) to tmp_path."""
+    with open(os.path.join(ROOT, 'config', 'scenarios', name + '.yaml'), encoding='utf-8') as f:
+        data = yaml.safe_load(f)
+    data['duration'] = duration
+    path = tmp_path / f'{name}_short.yaml'
+    path.write_text(yaml.safe_dump(data), encoding='utf-8')
+    return str(path)
+
+
+def test_joint_values_are_named_by_the_joint_joint_by_joint():
+    """Keys '<joint> <label> (<unit>)', each joint's values together; None left out."""
+    values = joint_values(PANDA, [('position', 'rad', [0.1 * j for j in range(7)]),
+                                  ('s', '', [1.0] * 7), ('a', 'N m', None)])
+    assert list(values)[:3] == ['panda_joint1 position (rad)', 'panda_joint1 s',
+                                'panda_joint2 position (rad)']
+    assert len(values) == 14 and values['panda_joint7 position (rad)'] == pytest.approx(0.6)
+    with pytest.raises(ValueError, match='effort: 2 values for 7 joints'):
+        joint_values(PANDA, [('effort', 'N m', [0.0, 1.0])])
+    status = make_status('arm_sim', 'OK', 'running', values)
+    assert status_dict(status)[2]['panda_joint3 position (rad)'] == '0.2'
+
+
+def test_arm_sim_diagnostics_of_panda(tmp_path):
+    """arm_sim's status on Panda: q, dq, the applied torque and the limit of each joint."""
+    from nnftsmc_ros.arm.scenario import load_scenario
+    from nnftsmc_ros.arm.sim_loop import ArmSimCore
+    scenario = load_scenario(short_scenario(tmp_path, 'panda_default', 0.1))
+    core = ArmSimCore(scenario, 'lockstep')
+    values = arm_sim_joint_values(core)
+    assert len(values) == 4 * 7
+    for j, joint in enumerate(PANDA):
+        assert values[f'{joint} position (rad)'] == scenario.position[j]
+        assert values[f'{joint} velocity (rad/s)'] == 0.0
+        assert values[f'{joint} effort (N m)'] == 0.0
+    limits = [values[f'{joint} torque limit (N m)'] for joint in PANDA]
+    assert limits == [87.0] * 4 + [12.0] * 3  # Panda's URDF effort limits
+    level, _, status_values = core.status()
+    pairs = dict(key_values(dict(status_values, **values)))
+    assert pairs['panda_joint5 torque limit (N m)'] == '12.0'
+
+
+def test_controller_diagnostics_of_panda(tmp_path):
+    """The controller's status on Panda: e1, e2, s, tau and a of each joint after a tick."""
+    from nnftsmc_ros.arm.scenario import load_scenario
+    from nnftsmc_ros.control.controllers import validate_gains
+    from nnftsmc_ros.control.step import COMMAND, ControllerStep
+    scenario = load_scenario(short_scenario(tmp_path, 'panda_default', 0.1))
+    gains = {'ddpg_nnftsmc': validate_gains('ddpg_nnftsmc')}
+    step = ControllerStep(scenario, 'ddpg_nnftsmc', gains)
+    assert controller_joint_values(step) == {}  # nothing answered yet
+    q = [p + 0.01 for p in scenario.position]
+    answer = step.step(PANDA, q, [0.0] * 7, 0)
+    assert answer.kind == COMMAND
+    values = controller_joint_values(step)
+    qd, _ = step.reference
+    for j, joint in enumerate(PANDA):
+        assert values[f'{joint} e1 (rad)'] == pytest.approx(q[j] - qd[j])
+        assert values[f'{joint} tau (N m)'] == answer.tau[j]
+        assert values[f'{joint} a (N m)'] == 0.0  # no compensator: a = 0
+        assert f'{joint} s' in values and f'{joint} e2 (rad/s)' in values
+    assert len(values) == 5 * 7
+
+
+def _evaluate(path, samples):
+    """Evaluate a Foxglove message path '/topic.field[i]' on sample arrays {topic: {field}}."""
+    topic, field, index = re.fullmatch(r'(/[\w/]+)\.(\w+)\[(\d+)\]', path).groups()
+    return samples[topic][field][int(index)]
+
+
+@pytest.mark.parametrize('robot', ['ur5', 'panda'])
+def test_layout_of_a_urdf_arm(robot):
+    """One q plot per joint named by it; e1, tau, a of every joint; the shipped file equals it."""
+    from nnftsmc_ros.control.step import state_layout
+    names = fc.robot_joint_names(robot)
+    n = len(names)
+    layout = fc.build_layout(names)
+    plots = {k: v for k, v in layout['configById'].items() if k.startswith('Plot!')}
+    assert len(plots) == n + 4
+    assert [plots[f'Plot!q_{joint}']['title'] for joint in names] == [
+        f'{joint}: q vs q_d (rad)' for joint in names]
+    state = [float(i) for i in range(len(state_layout(n)))]  # entry i holds i
+    samples = {'/joint_states': {'position': [10.0 + j for j in range(n)]},
+               '/reference': {'position': [20.0 + j for j in range(n)]},
+               '/controller/state': {'data': state},
+               '/effort_controller/commands': {'data': [30.0 + j for j in range(n)]}}
+    for j, joint in enumerate(names):
+        q, qd = plots[f'Plot!q_{joint}']['paths']
+        assert (_evaluate(q['value'], samples), _evaluate(qd['value'], samples)) == (
+            10.0 + j, 20.0 + j)
+    layout_names = state_layout(n)
+    for panel, name in (('errors', 'e1_{}'), ('compensation', 'a{}')):
+        got = [layout_names[int(_evaluate(p['value'], samples))]
+               for p in plots[f'Plot!{panel}']['paths']]
+        assert got == [name.format(j + 1) for j in range(n)], panel
+    taus = [_evaluate(p['value'], samples) for p in plots['Plot!torques']['paths']]
+    assert taus == [30.0 + j for j in range(n)]
+    version = plots['Plot!version']['paths'][0]['value']
+    assert layout_names[int(_evaluate(version, samples))] == 'compensator_version'
+
+    def leaves(tree):
+        if isinstance(tree, str):
+            return [tree]
+        return leaves(tree['first']) + leaves(tree['second'])
+
+    assert sorted(leaves(layout['layout'])) == sorted(layout['configById'])
+    shipped = os.path.join(ROOT, fc.layout_file(robot))
+    with open(shipped, encoding='utf-8') as f:
+        assert json.load(f) == layout, f'regenerate {shipped} (doc/foxglove.md)'
+
+
+def test_paper_layout_unchanged_and_layout_files():
+    """The paper arm's layout is today's file byte for byte; other arms get theirs or a hint."""
+    with open(os.path.join(ROOT, fc.layout_file()), encoding='utf-8') as f:
+        assert f.read() == json.dumps(fc.build_layout(), indent=2) + '\n'
+    assert fc.layout_file('paper_arm') == 'config/foxglove/nnftsmc_layout.json'
+    assert fc.layout_file('panda') == 'config/foxglove/nnftsmc_layout_panda.json'
+    with pytest.raises(ValueError, match="no Foxglove layout is shipped for 'kinova'"):
+        fc.layout_file('kinova')
+    assert 'python -m nnftsmc_ros.ros.foxglove_channels kinova' in fc.layout_hint('kinova')
+    assert fc.main(['no_such_arm']) == 1
+
+
+@pytest.mark.processes
+def test_diagnostics_over_ros_name_pandas_joints(tmp_path):
+    """arm_sim and the controller on Panda publish /diagnostics with per-joint values."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nnftsmc_ros.bags import BagReader
+    from nnftsmc_ros.tools.ros_runner import run_ros_episode
+    from rclpy.serialization import deserialize_message
+    path = short_scenario(tmp_path, 'panda_default', 0.5)
+    bag = tmp_path / 'bag'
+    run_ros_episode(path, 'nnftsmc', bag_output=str(bag), bag_topics=['/diagnostics'],
+                    extra_sim_params={'diagnostics_period': 0.1},
+                    extra_controller_params={'diagnostics_period': 0.1},
+                    workdir=str(tmp_path / 'run'), timeout=120.0)
+    keys = {}
+    for msg in BagReader(str(bag)).messages(['/diagnostics']):
+        for status in deserialize_message(msg.data, DiagnosticArray).status:
+            keys.setdefault(status.name, set()).update(kv.key for kv in status.values)
+    sim = next(v for name, v in keys.items() if name.startswith('arm_sim'))
+    ctl = next(v for name, v in keys.items() if 'control loop' in name)
+    for joint in PANDA:
+        assert {f'{joint} position (rad)', f'{joint} torque limit (N m)'} <= sim
+        assert {f'{joint} e1 (rad)', f'{joint} tau (N m)'} <= ctl
