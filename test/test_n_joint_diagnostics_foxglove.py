@@ -8,22 +8,11 @@ from nnftsmc_ros.ros import foxglove_channels as fc
 from nnftsmc_ros.ros.diagnostics import (arm_sim_joint_values, controller_joint_values,
                                          joint_values, key_values, make_status, status_dict)
 import pytest
-import yaml
+from scenario_files import ROOT, short_scenario
 
 pytestmark = pytest.mark.unit
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 PANDA = tuple(f'panda_joint{j + 1}' for j in range(7))
-
-
-def short_scenario(tmp_path, name, duration):
-    """Write config/scenarios/<name>.yaml with another duration (s) to tmp_path."""
-    with open(os.path.join(ROOT, 'config', 'scenarios', name + '.yaml'), encoding='utf-8') as f:
-        data = yaml.safe_load(f)
-    data['duration'] = duration
-    path = tmp_path / f'{name}_short.yaml'
-    path.write_text(yaml.safe_dump(data), encoding='utf-8')
-    return str(path)
 
 
 def test_joint_values_are_named_by_the_joint_joint_by_joint():

@@ -4,7 +4,7 @@ import os
 
 import numpy as np
 import pytest
-import yaml
+from scenario_files import short_scenario
 
 pytestmark = pytest.mark.unit
 
@@ -140,15 +140,10 @@ def test_training_curve_for_seven_joints(tmp_path):
 
 def test_benchmark_writes_the_figures_of_a_urdf_arm(tmp_path):
     """``benchmark`` on Panda (0.2 s) writes Figures 4-8 titled with Panda's joints."""
-    from nnftsmc_ros.package_files import find_shipped_file
     from nnftsmc_ros.tools import benchmark
-    source = find_shipped_file('config/scenarios', 'panda_default.yaml')
-    data = yaml.safe_load(open(source, encoding='utf-8'))
-    data['duration'] = 0.2
-    scenario = tmp_path / 'panda_short.yaml'
-    scenario.write_text(yaml.safe_dump(data), encoding='utf-8')
+    scenario = short_scenario(tmp_path, 'panda_default', 0.2)
     out = tmp_path / 'out'
-    assert benchmark.main(['--scenario', str(scenario), '--controllers', 'nnftsmc',
+    assert benchmark.main(['--scenario', scenario, '--controllers', 'nnftsmc',
                            '--output', str(out)]) == 0
     for name in ('fig4_positions', 'fig5_speeds', 'fig6_position_errors',
                  'fig7_speed_errors', 'fig8_torques'):

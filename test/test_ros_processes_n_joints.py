@@ -12,21 +12,11 @@ from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.tools.ros_runner import run_ros_episode
 import numpy as np
 import pytest
-import yaml
+from scenario_files import short_scenario
 
 pytestmark = pytest.mark.processes
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
-
-
-def short_scenario(tmp_path, name, duration):
-    """Write config/scenarios/<name>.yaml with another duration (s) to tmp_path."""
-    with open(os.path.join(ROOT, 'config', 'scenarios', name + '.yaml'), encoding='utf-8') as f:
-        data = yaml.safe_load(f)
-    data['duration'] = duration
-    path = tmp_path / f'{name}_short.yaml'
-    path.write_text(yaml.safe_dump(data), encoding='utf-8')
-    return str(path)
 
 
 @pytest.mark.parametrize('name,joints', [('panda_default', 7), ('ur5_default', 6)])
