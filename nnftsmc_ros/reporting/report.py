@@ -384,7 +384,8 @@ def _error_figure(plt, episodes, title, key, unit, t_skip, joint_names=None):
     off scale); the log panels show everything, so errors that differ by decades (DDPG-
     NNFTSMC against the switching laws) are all readable.  They draw the envelope
     max |e| over windows of :func:`envelope_window` (0.1 s for 10 s runs).  Other arms than
-    the paper's (:func:`paper_layout`): each row's linear panel is titled with its joint.
+    the paper's (:func:`paper_layout`): each row's linear panel is titled with its joint, the
+    columns are described in the figure's title.
     """
     n = _joints(episodes)
     paper = paper_layout(n, joint_names)
@@ -416,14 +417,18 @@ def _error_figure(plt, episodes, title, key, unit, t_skip, joint_names=None):
         for a in (ax, ax_log):
             a.grid(True, alpha=0.3)
             a.grid(True, which='minor', axis='y', alpha=0.1)
-    where = 'center' if paper else 'right'
-    axes[0][0].set_title(f'linear, y-range from t >= {t_skip:.2g} s (start-up transient off '
-                         'scale)' if any_clipped else 'linear', fontsize=9, loc=where)
-    axes[0][1].set_title(f'|error|, log scale, max over {window:.2g} s windows (all of the run)',
-                         fontsize=9, loc=where)
+    linear = (f'linear, y-range from t >= {t_skip:.2g} s (start-up transient off scale)'
+              if any_clipped else 'linear')
+    log = f'|error|, log scale, max over {window:.2g} s windows (all of the run)'
+    if paper:
+        axes[0][0].set_title(linear, fontsize=9)
+        axes[0][1].set_title(log, fontsize=9)
     for ax in axes[-1]:
         ax.set_xlabel('t [s]')
-    fig.suptitle(title)
+    if paper:
+        fig.suptitle(title)
+    else:  # the joints' names title the panels: the columns are described above them
+        fig.suptitle(f'{title}\nleft: {linear}; right: {log}', fontsize=11)
     _legend_outside(fig, axes[0])
     return fig
 
