@@ -82,3 +82,17 @@ def test_lockstep_equals_headless_on_panda_with_a_checkpoint(tmp_path):
         assert np.array_equal(getattr(ros_ep, field), getattr(ref, field)), field
     assert not np.array_equal(ref.tau, none.tau)  # the compensator acted (a != 0)
     assert ros_ep.extra['sim_counters']['commands'] == 500
+
+
+def test_run_gains_are_checked_for_the_arm(tmp_path):
+    """ros_runner's gains: per-joint lists of the arm's n, numbers cast, bad lengths refused."""
+    from nnftsmc_ros.arm.scenario import load_scenario
+    from nnftsmc_ros.tools.ros_runner import typed_gains
+    panda = load_scenario(short_scenario(tmp_path, 'panda_default', 0.1))
+    assert typed_gains('tde_nnftsmc', {'kv': [10] * 7, 'kd': 12}, panda) == {
+        'kv': [10.0] * 7, 'kd': 12.0}
+    assert typed_gains('tde_nnftsmc', {'a_max': 40}, panda) == {'a_max': 40.0}
+    assert typed_gains('rbf_smc', {'nodes': 9.0}, panda) == {'nodes': 9}
+    with pytest.raises(ValueError, match='a list of 7 numbers'):
+        typed_gains('nnftsmc', {'kd': [100.0, 80.0]}, panda)
+    assert typed_gains('tde_nnftsmc', {'kv': [400, 200]}) == {'kv': [400.0, 200.0]}

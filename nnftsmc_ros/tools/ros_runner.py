@@ -21,7 +21,7 @@ import tempfile
 import time
 
 from nnftsmc_ros.arm.scenario import default_scenario_path, load_scenario
-from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
+from nnftsmc_ros.control.controllers import DEFAULT_GAINS, default_gains, validate_gains
 from nnftsmc_ros.control.simulate import Episode
 from nnftsmc_ros.names import ARM_SIM_NODE, CONTROLLER_NODE, RECORDER_NODE
 from nnftsmc_ros.tools.launch import (gate_entries, record_gate, RECORD_PUBLISHER_DEPTH,
@@ -33,10 +33,26 @@ import numpy as np
 _RECORDER_IDS = itertools.count()
 
 
-def typed_gains(law, gains):
-    """Return ``gains`` validated and cast to the parameter types of DEFAULT_GAINS."""
-    validate_gains(law, gains)
-    return {key: type(DEFAULT_GAINS[law][key])(value) for key, value in (gains or {}).items()}
+def typed_gains(law, gains, scenario=None):
+    """
+    Return ``gains`` validated for the scenario's arm and cast to parameter types.
+
+    Checked against the arm's defaults (``controllers.default_gains``) and joint count (a
+    list of n numbers, or one number for all joints); a list comes back as floats, a number
+    as the type of the paper arm's default (``nodes`` stays an int), a number for a gain whose
+    default is a list as a float.
+    """
+    robot = getattr(scenario, 'robot', None)
+    validate_gains(law, gains, n=None if scenario is None else scenario.n,
+                   defaults=default_gains(law, None if robot is None else robot.name))
+
+    def cast(key, value):
+        if isinstance(value, (list, tuple)):
+            return [float(v) for v in value]
+        kind = type(DEFAULT_GAINS[law][key])
+        return kind(value) if kind in (int, float) else float(value)
+
+    return {key: cast(key, value) for key, value in (gains or {}).items()}
 
 
 def merge_records(sim, ctl, dt):
@@ -168,7 +184,7 @@ def run_ros_episode(scenario_path, law_name, gains=None, extra_controller_params
     """
     scenario_path = os.path.abspath(scenario_path or default_scenario_path())
     scenario = load_scenario(scenario_path)
-    gains = typed_gains(law_name, gains)
+    gains = typed_gains(law_name, gains, scenario)
     if bag_output is not None:
         bag_output = os.path.abspath(bag_output)
         _check_bag_output(bag_output)
