@@ -605,7 +605,7 @@ def main(argv=None):
             start = untrained if ns.from_scratch or not shipped else os.path.abspath(shipped)
             online = {'start': start, 'start_label': 'untrained actors (random init, seed '
                       f'{ns.seed})' if ns.from_scratch else
-                      f'the shipped checkpoint ({os.path.relpath(shipped)})' if shipped else
+                      f'the shipped checkpoint (checkpoints/{os.path.basename(shipped)})' if shipped else
                       'none', 'notes': notes}
             for note in notes:
                 _say(f'[demo] {note}')
