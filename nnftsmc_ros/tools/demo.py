@@ -603,10 +603,10 @@ def main(argv=None):
                                                            n_joints=scenario.n),
                             {'what': 'untrained actors (random init)', 'seed': ns.seed})
             start = untrained if ns.from_scratch or not shipped else os.path.abspath(shipped)
-            online = {'start': start, 'start_label': 'untrained actors (random init, seed '
-                      f'{ns.seed})' if ns.from_scratch else
-                      f'the shipped checkpoint (checkpoints/{os.path.basename(shipped)})' if shipped else
-                      'none', 'notes': notes}
+            label = ('untrained actors (random init, seed 'f'{ns.seed})' if ns.from_scratch
+                     else 'the shipped checkpoint (checkpoints/'
+                     f'{os.path.basename(shipped)})' if shipped else 'none')
+            online = {'start': start, 'start_label': label, 'notes': notes}
             for note in notes:
                 _say(f'[demo] {note}')
             if ns.episodes:
