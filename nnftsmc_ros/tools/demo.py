@@ -603,7 +603,7 @@ def main(argv=None):
                                                            n_joints=scenario.n),
                             {'what': 'untrained actors (random init)', 'seed': ns.seed})
             start = untrained if ns.from_scratch or not shipped else os.path.abspath(shipped)
-            label = ('untrained actors (random init, seed 'f'{ns.seed})' if ns.from_scratch
+            label = (f'untrained actors (random init, seed {ns.seed})' if ns.from_scratch
                      else 'the shipped checkpoint (checkpoints/'
                      f'{os.path.basename(shipped)})' if shipped else 'none')
             online = {'start': start, 'start_label': label, 'notes': notes}
