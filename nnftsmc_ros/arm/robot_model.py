@@ -115,6 +115,15 @@ class RobotModel:
         b = self.coriolis(q, dq)
         return b + self.gravity(q) if self.bias_includes_gravity else b
 
+    def mass_and_bias(self, q, dq):
+        """
+        Return (M(q), bias(q, dq)) together: what a law's coupling and its estimate use.
+
+        The arrays must not be written to (:class:`~.urdf_model.UrdfModel` hands out the ones
+        it remembers for the last two states).
+        """
+        return self.mass_matrix(q), self.bias(q, dq)
+
     def forward_dynamics(self, q, dq, tau):
         """Return ddq = M^-1 (tau - C dq - G), rad/s^2: rigid body only (no friction)."""
         return np.linalg.solve(self.mass_matrix(q),

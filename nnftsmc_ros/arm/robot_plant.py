@@ -27,6 +27,7 @@ scenario.
 
 from dataclasses import dataclass
 import math
+from math import sin as _sin
 
 import numpy as np
 
@@ -50,6 +51,28 @@ def rk4_arrays(acceleration, q, w, tau, dt):
     s = dt / 6.0
     return (q + s * (w + 2.0 * k2 + 2.0 * k3 + k4),
             w + s * (a + 2.0 * b + 2.0 * c + d))
+
+
+def _rk4_lists(acceleration, q, w, tau, dt):
+    """
+    Return (q, dq) after dt (s) from lists of n floats: :func:`rk4_arrays`, the same floats.
+
+    ``acceleration(q, dq, tau)`` takes and returns lists.  Each line is :func:`rk4_arrays`'
+    array expression written per joint, in the same order of operations.
+    """
+    h = 0.5 * dt
+    a = acceleration(q, w, tau)
+    k2 = [wj + h * aj for wj, aj in zip(w, a)]
+    b = acceleration([qj + h * wj for qj, wj in zip(q, w)], k2, tau)
+    k3 = [wj + h * bj for wj, bj in zip(w, b)]
+    c = acceleration([qj + h * kj for qj, kj in zip(q, k2)], k3, tau)
+    k4 = [wj + dt * cj for wj, cj in zip(w, c)]
+    d = acceleration([qj + dt * kj for qj, kj in zip(q, k3)], k4, tau)
+    s = dt / 6.0
+    return ([qj + s * (wj + 2.0 * k2j + 2.0 * k3j + k4j)
+             for qj, wj, k2j, k3j, k4j in zip(q, w, k2, k3, k4)],
+            [wj + s * (aj + 2.0 * bj + 2.0 * cj + dj)
+             for wj, aj, bj, cj, dj in zip(w, a, b, c, d)])
 
 
 @dataclass(frozen=True)
@@ -152,6 +175,7 @@ class RobotPlant:
         self._pin = self.true_model.pin
         self._m, self._d = self.true_model.model, self.true_model.data
         self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
+        self._float_terms = tuple((c.tolist(), fn) for c, fn in self._terms)
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
@@ -163,9 +187,27 @@ class RobotPlant:
         dq = self.true_model.joint_vector(velocity, 'initial velocity')
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             raise RobotModelError('initial state must be finite')
-        self.q, self.dq = q.copy(), dq.copy()
+        self.q, self.dq = q, dq
         self.clamped = 0
         self.clamped_joints[:] = 0
+
+    @property
+    def q(self):
+        """Joint positions, rad (a new array (n,))."""
+        return np.array(self._q)
+
+    @q.setter
+    def q(self, value):
+        self._q = np.asarray(value, dtype=float).tolist()
+
+    @property
+    def dq(self):
+        """Joint velocities, rad/s (a new array (n,))."""
+        return np.array(self._w)
+
+    @dq.setter
+    def dq(self, value):
+        self._w = np.asarray(value, dtype=float).tolist()
 
     @property
     def torque_limit(self):
@@ -176,11 +218,13 @@ class RobotPlant:
     def torque_limit(self, value):
         self._limit = None if value is None else np.array(value, dtype=float)
         self._lower = None if value is None else -self._limit
+        self._limit_list = None if value is None else self._limit.tolist()
+        self._lower_list = None if value is None else self._lower.tolist()
 
     @property
     def x(self):
         """Return the state as one tuple (q_1 .. q_n, dq_1 .. dq_n), as ``dynamics.Plant.x``."""
-        return tuple(self.q.tolist()) + tuple(self.dq.tolist())
+        return tuple(self._q + self._w)
 
     @x.setter
     def x(self, value):
@@ -189,17 +233,17 @@ class RobotPlant:
         if value.shape != (2 * self.n,):
             raise RobotModelError(f'state: expected {2 * self.n} values, got shape '
                                   f'{value.shape}')
-        self.q, self.dq = value[:self.n].copy(), value[self.n:].copy()
+        self.q, self.dq = value[:self.n], value[self.n:]
 
     @property
     def position(self):
         """Joint positions, rad (tuple of n floats)."""
-        return tuple(self.q.tolist())
+        return tuple(self._q)
 
     @property
     def velocity(self):
         """Joint velocities, rad/s (tuple of n floats)."""
-        return tuple(self.dq.tolist())
+        return tuple(self._w)
 
     def acceleration(self, q, dq, tau):
         """Return ddq of eq. 1: ABA for tau - b dq - f sgn(dq) - d sin(dq), rad/s^2."""
@@ -215,21 +259,58 @@ class RobotPlant:
         out = np.minimum(np.maximum(tau, self._lower), self.torque_limit)
         return out, out != tau
 
+    def _torques(self, tau):
+        """Return tau as a list of n finite floats, or raise RobotModelError (one line)."""
+        try:
+            values = [float(t) for t in tau] if isinstance(tau, (tuple, list)) else None
+        except (TypeError, ValueError):
+            values = None
+        if values is None or len(values) != self.n:
+            values = self.true_model.joint_vector(tau, 'torque').tolist()
+        if not all(map(math.isfinite, values)):
+            raise RobotModelError(f'torque must be finite, got {values}')
+        return values
+
+    def _accelerations(self, q, w, tau):
+        """
+        Return ddq (a list, rad/s^2) of eq. 1 for lists q, w, tau: :meth:`acceleration`.
+
+        The drive tau - b dq - f sgn(dq) - d sin(dq) in float arithmetic, term by term in
+        :func:`_drive`'s order (the same floats), then one ABA call.
+        """
+        drive = tau
+        for c, fn in self._float_terms:
+            if fn is None:
+                drive = [t - cj * wj for t, cj, wj in zip(drive, c, w)]
+            elif fn is np.sign:
+                drive = [t - cj * ((wj > 0.0) - (wj < 0.0)) for t, cj, wj in zip(drive, c, w)]
+            else:
+                drive = [t - cj * _sin(wj) for t, cj, wj in zip(drive, c, w)]
+        arrays = np.array((q, w, drive))
+        q = arrays[0] if self._to_pin is None else self._to_pin(arrays[0])
+        return self._pin.aba(self._m, self._d, q, arrays[1], arrays[2]).tolist()
+
     def step_joints(self, tau):
         """
         Hold tau (n torques, N m) over one dt and integrate (RK4); return the applied torque.
 
         A wrong length or a non-finite value raises RobotModelError, the state untouched.
+        The RK4 stages of :func:`rk4_arrays` in float arithmetic on lists (the same floats,
+        in the same order: one Python expression per joint instead of ~60 numpy calls on
+        arrays of n; doc/speed.md), ABA for each stage.
         """
-        tau = self.true_model.joint_vector(tau, 'torque')
-        if not np.isfinite(tau).all():
-            raise RobotModelError(f'torque must be finite, got {tau.tolist()}')
-        tau, hit = self.clamp_joints(tau)
-        if hit.any():
-            self.clamped += 1
-            self.clamped_joints += hit
-        self.q, self.dq = rk4_arrays(self.acceleration, self.q, self.dq, tau, self.dt)
-        return tau
+        tau = self._torques(tau)
+        limit = self._limit
+        if limit is not None:
+            applied = [min(max(t, lo), hi) for t, lo, hi in zip(tau, self._lower_list,
+                                                              self._limit_list)]
+            if applied != tau:
+                hit = [a != t for a, t in zip(applied, tau)]
+                self.clamped += 1
+                self.clamped_joints += hit
+            tau = applied
+        self._q, self._w = _rk4_lists(self._accelerations, self._q, self._w, tau, self.dt)
+        return np.array(tau)
 
     def energy(self):
         """Return the true arm's kinetic plus potential energy, J."""

@@ -39,6 +39,10 @@ ROBOTS = {
     'kinova': ('kinova_description/robots/kinova.urdf', ()),
 }
 
+#: States (q, dq) whose M and bias :meth:`UrdfModel.mass_and_bias` remembers: this tick's
+#: and the last one's.
+TERMS_KEPT = 2
+
 #: pinocchio joint models of one degree of freedom that the laws handle (nq = nv = 1).
 SUPPORTED_JOINTS = ('JointModelRX', 'JointModelRY', 'JointModelRZ',
                     'JointModelRevoluteUnaligned', 'JointModelPX', 'JointModelPY',
@@ -197,6 +201,7 @@ class UrdfModel(RobotModel):
                                 if f.type == pin.FrameType.BODY)
         self._body_frames = tuple(model.getFrameId(n) for n in self.link_names)
         self.last_joint = model.njoints - 1
+        self._terms = {}
 
     @classmethod
     def load(cls, robot, require_meshes=False):
@@ -318,6 +323,28 @@ class UrdfModel(RobotModel):
         q, dq = self.pin_q(q), self._q(dq)
         return (pin.nonLinearEffects(self.model, self.data, q, dq).copy()
                 - pin.computeGeneralizedGravity(self.model, self.data, q))
+
+    def mass_and_bias(self, q, dq):
+        """
+        Return (M(q) from CRBA, C dq + G from the non-linear effects), read-only arrays.
+
+        The values of :meth:`mass_matrix` and :meth:`bias`, remembered for the last
+        :data:`TERMS_KEPT` states (q, dq), keyed by their exact floats: a law's coupling at
+        tick k and the time-delay estimate at tick k + 1 (which needs the terms of tick k's
+        state) then share one CRBA and one non-linear-effects call per tick (doc/speed.md).
+        """
+        key = (*q, *dq)
+        terms = self._terms.get(key)
+        if terms is None:
+            pin = self.pin
+            qp = self.pin_q(q)
+            mass = pin.crba(self.model, self.data, qp).copy()
+            bias = pin.nonLinearEffects(self.model, self.data, qp, self._q(dq)).copy()
+            mass.flags.writeable = bias.flags.writeable = False
+            terms = self._terms[key] = (mass, bias)
+            if len(self._terms) > TERMS_KEPT:
+                del self._terms[next(iter(self._terms))]
+        return terms
 
     def gravity(self, q):
         """Return G(q), N m."""

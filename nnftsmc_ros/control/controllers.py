@@ -352,12 +352,11 @@ def coupling(nominal):
             m11, m12, m22, cd1, cd2 = terms(q[1], dq[0], dq[1])
             return cd1 + m11 * v[0] + m12 * v[1], cd2 + m12 * v[0] + m22 * v[1]
         return closed_form
-    mass, bias, asarray = nominal.mass_matrix, nominal.bias, np.asarray
+    terms, array = nominal.mass_and_bias, np.array
 
     def general(q, dq, v):
-        q = asarray(q, dtype=float)
-        return tuple((bias(q, asarray(dq, dtype=float)) + mass(q) @ asarray(v, dtype=float))
-                     .tolist())
+        mass, bias = terms(q, dq)
+        return tuple((bias + mass @ array(v)).tolist())
     return general
 
 

@@ -251,11 +251,9 @@ def tde_estimate_joints(nominal, q_prev, dq_prev, dq, tau_prev, dt):
     if getattr(nominal, 'terms', None) is not None:
         return tde_estimate(nominal, q_prev[1], dq_prev[0], dq_prev[1], dq[0], dq[1],
                             tau_prev[0], tau_prev[1], dt)
-    q_prev = np.asarray(q_prev, dtype=float)
-    dq_prev = np.asarray(dq_prev, dtype=float)
-    acc = (np.asarray(dq, dtype=float) - dq_prev) / dt
-    return tuple((np.asarray(tau_prev, dtype=float) - nominal.mass_matrix(q_prev) @ acc
-                  - nominal.bias(q_prev, dq_prev)).tolist())
+    mass, bias = nominal.mass_and_bias(q_prev, dq_prev)
+    acc = (np.array(dq, dtype=float) - dq_prev) / dt
+    return tuple((np.array(tau_prev, dtype=float) - mass @ acc - bias).tolist())
 
 
 def reaching_velocity(e1, design, ops=SCALAR_OPS):
