@@ -175,7 +175,8 @@ class RobotPlant:
         self._pin = self.true_model.pin
         self._m, self._d = self.true_model.model, self.true_model.data
         self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
-        self._float_terms = tuple((c.tolist(), fn) for c, fn in self._terms)
+        self._coefficients = tuple(zip(self.viscous.tolist(), self.friction.tolist(),
+                                       self.disturbance.tolist()))
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
@@ -275,17 +276,13 @@ class RobotPlant:
         """
         Return ddq (a list, rad/s^2) of eq. 1 for lists q, w, tau: :meth:`acceleration`.
 
-        The drive tau - b dq - f sgn(dq) - d sin(dq) in float arithmetic, term by term in
-        :func:`_drive`'s order (the same floats), then one ABA call.
+        The drive tau - b dq - f sgn(dq) - d sin(dq) in float arithmetic, one expression per
+        joint in :func:`_drive`'s order (the same floats for a finite state: a term that
+        :func:`_drive` leaves out has zero coefficients here and subtracts an exact 0.0),
+        then one ABA call.
         """
-        drive = tau
-        for c, fn in self._float_terms:
-            if fn is None:
-                drive = [t - cj * wj for t, cj, wj in zip(drive, c, w)]
-            elif fn is np.sign:
-                drive = [t - cj * ((wj > 0.0) - (wj < 0.0)) for t, cj, wj in zip(drive, c, w)]
-            else:
-                drive = [t - cj * _sin(wj) for t, cj, wj in zip(drive, c, w)]
+        drive = [t - bj * wj - fj * ((wj > 0.0) - (wj < 0.0)) - dj * _sin(wj)
+                 for t, (bj, fj, dj), wj in zip(tau, self._coefficients, w)]
         arrays = np.array((q, w, drive))
         q = arrays[0] if self._to_pin is None else self._to_pin(arrays[0])
         return self._pin.aba(self._m, self._d, q, arrays[1], arrays[2]).tolist()

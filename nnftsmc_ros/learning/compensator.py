@@ -603,6 +603,11 @@ class ActorWeights:
         return weights
 
 
+#: From this many joints on, :class:`NumpyActors` evaluates the hidden layer as stacked
+#: per-joint blocks instead of one block-diagonal matrix (measured, see there).
+STACKED_HIDDEN_JOINTS = 3
+
+
 class NumpyActors:
     """
     Both actors evaluated at once with block-diagonal matrices (three mat-vec products).
@@ -638,6 +643,17 @@ class NumpyActors:
             self.W[0] = self.W[0] * self.inv_scale
         self.WT = [w.T.copy() for w in self.W]
         self._h = [np.empty(w.shape[0]) for w in self.W]
+        # The hidden layer as n stacked (hidden2, hidden1) blocks for n >= 3: the block-
+        # diagonal product does n^2 blocks of work for n blocks of use (Panda: 23 vs 13 us per
+        # call measured, loaded machine); the same floats as the block-diagonal dot (the zero
+        # blocks add exact zeros; test_speed_paths).  Two joints keep the block-diagonal
+        # product (3.2 vs 3.7 us).
+        self._stacked = None
+        if self.n >= STACKED_HIDDEN_JOINTS:
+            hidden1 = weights.layers[0][0][0].shape[0]
+            self._stacked = (np.stack([joint[1][0] for joint in weights.layers]),
+                             np.empty((self.n, self.W[1].shape[0] // self.n, 1)),
+                             hidden1)
 
     def forward(self, raw):
         """Return tanh(mu(Gamma)) of both joints (normalised action) from raw features."""
@@ -650,7 +666,12 @@ class NumpyActors:
             np.dot(W[0], x, out=h1)
             h1 += b[0]
             np.maximum(h1, 0.0, out=h1)
-            np.dot(W[1], h1, out=h2)
+            if self._stacked is None:
+                np.dot(W[1], h1, out=h2)
+            else:
+                blocks, product, hidden1 = self._stacked
+                np.matmul(blocks, h1.reshape(self.n, hidden1, 1), out=product)
+                h2 = product.reshape(-1)
             h2 += b[1]
             np.maximum(h2, 0.0, out=h2)
             np.dot(W[2], h2, out=out)
