@@ -45,6 +45,13 @@ def _applied_from(tau, applied):
     return True
 
 
+def _median(values):
+    """Return the median of a few numbers (np.median's value; ~20x faster on 20 of them)."""
+    ordered = sorted(values)
+    half = len(ordered) // 2
+    return float(ordered[half]) if len(ordered) % 2 else (ordered[half - 1] + ordered[half]) / 2.0
+
+
 class LoopDelay:
     """
     Commands sent and the delay of those applied; the degraded flag (see the module).
@@ -105,7 +112,7 @@ class LoopDelay:
         recent = self._recent
         recent.append(delay)
         if self.limit > 0.0 and len(recent) == self.window:
-            median = float(np.median(recent))
+            median = _median(recent)
             if not self.degraded and median >= self.limit:
                 self.degraded = True
                 self.counts['degradations'] += 1
