@@ -352,11 +352,11 @@ def coupling(nominal):
             m11, m12, m22, cd1, cd2 = terms(q[1], dq[0], dq[1])
             return cd1 + m11 * v[0] + m12 * v[1], cd2 + m12 * v[0] + m22 * v[1]
         return closed_form
-    terms, array = nominal.mass_and_bias, np.array
+    terms = nominal.mass_and_bias
 
     def general(q, dq, v):
         mass, bias = terms(q, dq)
-        return tuple((bias + mass @ array(v)).tolist())
+        return tuple([b + m for b, m in zip(bias.tolist(), mass.dot(v).tolist())])
     return general
 
 

@@ -252,8 +252,9 @@ def tde_estimate_joints(nominal, q_prev, dq_prev, dq, tau_prev, dt):
         return tde_estimate(nominal, q_prev[1], dq_prev[0], dq_prev[1], dq[0], dq[1],
                             tau_prev[0], tau_prev[1], dt)
     mass, bias = nominal.mass_and_bias(q_prev, dq_prev)
-    acc = (np.array(dq, dtype=float) - dq_prev) / dt
-    return tuple((np.array(tau_prev, dtype=float) - mass @ acc - bias).tolist())
+    acc = [(a - b) / dt for a, b in zip(dq, dq_prev)]  # floats: numpy's values, fewer calls
+    return tuple([t - m - b for t, m, b in zip(tau_prev, mass.dot(acc).tolist(),
+                                               bias.tolist())])
 
 
 def reaching_velocity(e1, design, ops=SCALAR_OPS):
