@@ -299,8 +299,8 @@ class RobotPlant:
         tau = self._torques(tau)
         limit = self._limit
         if limit is not None:
-            applied = [min(max(t, lo), hi) for t, lo, hi in zip(tau, self._lower_list,
-                                                              self._limit_list)]
+            bounds = zip(tau, self._lower_list, self._limit_list)
+            applied = [min(max(t, lo), hi) for t, lo, hi in bounds]
             if applied != tau:
                 hit = [a != t for a, t in zip(applied, tau)]
                 self.clamped += 1
