@@ -6,11 +6,12 @@ What a simulated arm-step costs for training rollouts (issue 22 section 4), prin
 here: one :class:`.robot_plant.RobotPlant` stepped in a Python loop, a
 :class:`.robot_plant.BatchRobotPlant` of K arms of one true model (``pin.abaInParallel``, one
 thread, RK4 arithmetic vectorised) and of K different payloads (an ABA call per arm), the floor
-of four bare ``pin.aba`` calls, and today's numpy ``BatchPlant`` of the paper's arm for
-comparison.  MuJoCo and batched rigid-body libraries (adam-robotics, MJX) are not installed.
-Each figure is the best of ``--repeats`` runs, in wall time and in the process's CPU time (on a
-loaded machine wall time includes the waits for a core: the load average is printed beside
-them).
+of four bare ``pin.aba`` calls, the pinocchio calls of one headless control tick (the plant's
+four ABA, the law's CRBA and non-linear effects: the floor of the tick, doc/speed.md), and
+today's numpy ``BatchPlant`` of the paper's arm for comparison.  MuJoCo and batched
+rigid-body libraries (adam-robotics, MJX) are not installed.  Each figure is the best of
+``--repeats`` runs, in wall time and in the process's CPU time (on a loaded machine wall time
+includes the waits for a core: the load average is printed beside them).
 """
 
 import argparse
@@ -70,6 +71,15 @@ def measure(robot='panda', steps=200, repeats=3, batch_sizes=(1, 16, 64, 256)):
             for _ in range(4):
                 pin.aba(m, d, q0, dq0, zero)
     rows.append(('4 bare pin.aba calls (floor)', _best(floor, repeats) / steps))
+
+    def tick_floor():
+        for _ in range(steps):
+            for _ in range(4):
+                pin.aba(m, d, q0, dq0, zero)
+            pin.crba(m, d, q0)
+            pin.nonLinearEffects(m, d, q0, dq0)
+    rows.append(("4 ABA + CRBA + NLE (a headless tick's pinocchio calls)",
+                 _best(tick_floor, repeats) / steps))
     k = 256
     paper = BatchPlant([ArmParameters()] * k)
     tau2 = np.zeros((k, 2))
@@ -93,7 +103,7 @@ def main(argv=None):
     print(f'{args.robot}: microseconds per arm-step, wall and CPU (load average '
           f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)')
     for name, (wall, cpu) in rows:
-        print(f'  {name:45s} wall {wall:8.2f} us  CPU {cpu:8.2f} us  '
+        print(f'  {name:56s} wall {wall:8.2f} us  CPU {cpu:8.2f} us  '
               f'{1e6 / cpu:8.0f} arm-steps/s of CPU')
 
 

@@ -422,12 +422,12 @@ class ControllerStep:
         compute_ns = time.perf_counter_ns() - c0
         self._compute[self._computed % COMPUTE_WINDOW] = compute_ns
         self._computed += 1
-        if not all(math.isfinite(v) for v in tau):
+        if not all(map(math.isfinite, tau)):
             self._latch('nonfinite_torque', f'{self.law_name} gave a non-finite torque '
                         f'({", ".join(map(str, tau))}) at t = {t} s')
             return self._safe(k, qd, dqd, compute_ns, True)
         limit = self.fault_torque
-        if any(abs(v) > limit for v in tau):
+        if max(map(abs, tau)) > limit:  # tau finite here
             self._latch('torque_out_of_bounds', f'{self.law_name} gave |tau| > fault_torque '
                         f'{limit:g} N m ({", ".join(f"{v:.6g}" for v in tau)}) at t = {t} s')
             return self._safe(k, qd, dqd, compute_ns, True)
