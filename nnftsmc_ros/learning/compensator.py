@@ -611,8 +611,9 @@ STACKED_HIDDEN_JOINTS = 3
 
 class NumpyActors:
     """
-    The n actors evaluated at once: block-diagonal matrices (three mat-vec products), the
-    hidden layer as n stacked blocks from :data:`STACKED_HIDDEN_JOINTS` joints on.
+    The n actors evaluated at once: block-diagonal matrices (three mat-vec products).
+
+    The hidden layer is n stacked blocks from :data:`STACKED_HIDDEN_JOINTS` joints on.
 
     ``forward(x)`` takes the raw features of both joints concatenated, shape (2 obs_dim,) or
     (n, 2 obs_dim), divides by the feature scales (and bounds them, if the weights have a
