@@ -860,7 +860,9 @@ LAWS = {cls.name: cls for cls in (TSMC, NTSMC, RBFSMC, NNFTSMC, DDPGNNFTSMC, TDE
 ROBOT_GAINS = {
     'urdf': {'tsmc': {'kd': 10.0, 'beta': 3.0}, 'ntsmc': {'kd': 10.0},
              'rbf_smc': {'kv': 10.0},
-             'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0}},
+             'tde_nnftsmc': {'kd': 10.0, 'kv': 10.0, 'a_max': 50.0},
+             # kd = 160 chatters on Panda (doc/n_joints_training.md); UR5 keeps the paper's.
+             'ddpg_nnftsmc': {'kd': 10.0}},
     'ur5': {'tsmc': {'kd': 20.0, 'beta': 3.0}, 'ntsmc': {'kd': 40.0, 'beta': 3.0},
             'rbf_smc': {'kv': 20.0},
             'tde_nnftsmc': {'kd': 20.0, 'kv': 20.0, 'a_max': 50.0}},

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import json
 import math
 import os
+import re
 import time
 import zipfile
 import zlib
@@ -815,15 +816,22 @@ def save_checkpoint(path, weights, metadata=None):
     Write the actors (flat vector + layout) and JSON metadata to an .npz file.
 
     Keys: ``data`` (float64), ``labels`` (str), ``sizes``, ``strides`` (int64) and
-    ``metadata`` (a JSON string: design, training command, seed, results).
+    ``metadata`` (a JSON string: design, training command, seed, results).  The archive's
+    entries carry a fixed date (1980-01-01), so the same weights and metadata give the same
+    bytes (``np.savez`` stamps the current time: two identical runs would not ``cmp``).
     """
     data, dims = weights.to_flat()
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    np.savez(path, data=data, labels=np.array([d[0] for d in dims]),
-             sizes=np.array([d[1] for d in dims], dtype=np.int64),
-             strides=np.array([d[2] for d in dims], dtype=np.int64),
-             metadata=np.array(json.dumps(metadata or {}, sort_keys=True)))
+    arrays = {'data': data, 'labels': np.array([d[0] for d in dims]),
+              'sizes': np.array([d[1] for d in dims], dtype=np.int64),
+              'strides': np.array([d[2] for d in dims], dtype=np.int64),
+              'metadata': np.array(json.dumps(metadata or {}, sort_keys=True))}
+    with zipfile.ZipFile(path, 'w', compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(key + '.npy', date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, 'w', force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
 
 
 def load_checkpoint(path):
@@ -885,12 +893,47 @@ def _reason(exc):
     return f'{type(exc).__name__}: {text}'
 
 
-def default_checkpoint_path():
-    """Return the shipped checkpoint's path (source tree or installed share/), or None."""
-    return find_shipped_file('checkpoints', 'ddpg_compensator.npz')
+#: Robot names a shipped checkpoint may be named after (``ddpg_compensator_<robot>.npz``).
+_CHECKPOINT_NAME = re.compile(r'[A-Za-z0-9_\-]+')
 
 
-def load_compensator(path, nominal=None, dt=0.001):
-    """Return a :class:`Compensator` with the actors of checkpoint ``path`` (see ``bind``)."""
-    weights, _ = load_checkpoint(path)
+def checkpoint_robot(metadata):
+    """Return the arm a checkpoint's metadata says it was trained for ('paper_arm' if none)."""
+    robot = metadata.get('robot') if isinstance(metadata, dict) else None
+    return robot if isinstance(robot, str) and robot else 'paper_arm'
+
+
+def default_checkpoint_path(robot=None):
+    """
+    Return the shipped checkpoint of an arm (source tree or installed share/), or None.
+
+    ``robot`` None or 'paper_arm': ``checkpoints/ddpg_compensator.npz`` (two actors); a URDF
+    arm's name (a scenario's ``robot.name``: 'ur5', 'panda'):
+    ``checkpoints/ddpg_compensator_<robot>.npz``, None when none ships for it.
+    """
+    if robot is None or robot == 'paper_arm':
+        return find_shipped_file('checkpoints', 'ddpg_compensator.npz')
+    if not (isinstance(robot, str) and _CHECKPOINT_NAME.fullmatch(robot)):
+        return None
+    return find_shipped_file('checkpoints', f'ddpg_compensator_{robot}.npz')
+
+
+def load_compensator(path, nominal=None, dt=0.001, robot=None):
+    """
+    Return a :class:`Compensator` with the actors of checkpoint ``path`` (see ``bind``).
+
+    ``robot`` (an arm's name, 'paper_arm' for the paper's; default: the ``name`` of a URDF
+    ``nominal`` model; no check without either) must be the arm the checkpoint was trained
+    for (its metadata's ``robot``; 'paper_arm' when absent), else :class:`WeightError` with
+    one line naming both.  A checkpoint with another number of actors than the arm has joints
+    is refused when the law takes it (``DDPGNNFTSMC.set_compensator``).
+    """
+    weights, metadata = load_checkpoint(path)
+    if robot is None:
+        robot = getattr(nominal, 'name', None)
+    if robot is not None:
+        trained = checkpoint_robot(metadata)
+        if trained != robot:
+            raise WeightError(f'checkpoint {path} was trained for {trained} '
+                              f'({weights.n_joints} joints), not {robot}')
     return Compensator(weights, nominal, dt)

@@ -1,11 +1,20 @@
 """
 Vectorised headless training of the DDPG compensator (section 3.2) on many simulated arms.
 
-N arms run at once on the batch plant (:class:`~.dynamics.BatchPlant`, RK4 at dt, same kernel
-as the single-arm simulator), each with its own randomised payload, friction, disturbance,
-model error, multi-sine reference and initial error, under the DDPG-NNFTSMC law (the batch
-NNFTSMC kernel of :mod:`.controllers` plus a = a_max tanh(mu(Gamma))).  Every tick gives one
-transition per arm and joint; each joint's agent has its own replay buffer.
+N arms run at once, each with its own randomised payload, friction, disturbance, model error,
+multi-sine reference and initial error, under the DDPG-NNFTSMC law (the NNFTSMC kernels of
+:mod:`.controllers` plus a = a_max tanh(mu(Gamma))).  Every tick gives one transition per arm
+and joint; each joint's agent has its own replay buffer (one agent per joint, the paper's
+sizes).  Two kinds of arms (``TrainConfig.robot``):
+
+- the paper's two-link arm (None, the shipped ``checkpoints/ddpg_compensator.npz``):
+  :class:`VecArms` on the closed-form batch plant (:class:`~.dynamics.BatchPlant`) and
+  ``controllers.nnftsmc_batch``, kept as it was (the specialised fast path: ``train --seed 0``
+  gives the same weights bit for bit as before issue 22);
+- a URDF arm (``'ur5'``, ``'panda'`` or a URDF path): :class:`VecRobotArms` on
+  :class:`~.robot_plant.BatchRobotPlant` (pinocchio's batched ABA) with the nominal model of
+  :class:`~.batch_nominal.BatchNominal` (batched RNEA), randomised in the arm's own terms
+  (:class:`RobotRanges`), one agent per joint (``doc/n_joints_training.md``).
 
 Training has two phases (see ``doc/ddpg.md``):
 
@@ -38,7 +47,8 @@ from .replay import ReplayBuffer
 from .schedule import PhaseSchedule, updates_in_ticks
 from ..arm.dynamics import ArmParameters, ARRAY_OPS, BatchPlant, NominalModel
 from ..arm.scenario import load_scenario
-from ..control.controllers import nnftsmc_batch, validate_gains
+from ..control.controllers import (default_gains, joint_gains, nnftsmc_batch, nnftsmc_joint,
+                                   validate_gains)
 from ..control.simulate import build_law, run_episode
 
 #: Law gains the compensator is trained and deployed with (the rest: DEFAULT_GAINS).
@@ -67,6 +77,87 @@ class Randomisation:
     """Half-width of the uniform initial position error, rad (applied to half the arms)."""
     p_default: float = 0.25
     """Share of arms whose reference is q_d = sin t on both joints, from rest at q = 0."""
+
+
+@dataclass(frozen=True)
+class RobotRanges:
+    """
+    Randomisation of a URDF arm in its own terms (uniform unless stated; :class:`VecRobotArms`).
+
+    Friction, disturbance and payload are scaled as the shipped scenarios scale them
+    (``arm/robot_scenarios.py``): Coulomb 1 %, viscous 0.5 % (per rad/s) and disturbance
+    amplitude 2 % of each joint's effort limit times a factor, the payload a share of the arm's
+    rated payload at its tool point.  The held-out scenarios (``test/data/unseen_<robot>``) are
+    never read: their values lie inside these ranges.
+    """
+
+    payload_groups: int = 8
+    """Distinct true rigid-body models per episode (arms are dealt round-robin into them;
+    the arms of one group share one batched ABA call); group 0 is the default scenario's
+    (the rated payload share of :attr:`default_payload` at the tool point, no inertia error)."""
+    payload: tuple = (0.0, 1.0)
+    """Payload mass, share of the rated payload (ur5 5 kg, panda 3 kg)."""
+    payload_offset: float = 0.06
+    """Half-width of the uniform offset of the payload's centre of mass from the tool, m."""
+    default_payload: float = 1.0
+    """Payload of group 0, kg (the default scenarios': 1 kg at the tool point)."""
+    inertia_error: tuple = (-0.1, 0.15)
+    """True links' masses and inertias (1 + e) times the URDF's (drawn on half the groups)."""
+    friction: tuple = (0.0, 3.5)
+    """Factor of the friction (1: Coulomb 1 %, viscous 0.5 % of the effort limit)."""
+    disturbance: tuple = (0.0, 3.5)
+    """Factor of the disturbance amplitude (1: 2 % of the effort limit)."""
+    model_error: tuple = (-0.2, 0.2)
+    """Nominal links (1 + e) times the URDF's."""
+    amplitude: tuple = (0.1, 1.0)
+    """Total amplitude of a joint's multi-sine, share of its reach."""
+    reach: float = 0.85
+    """A joint's reach: this share of min(distance of the centre to a limit, pi + 0.5), rad."""
+    frequency: tuple = (0.2, 2.5)
+    """Frequency of each sine before the speed cap, rad/s."""
+    speed: tuple = (0.05, 0.85)
+    """Cap of a joint's peak reference speed, share of its URDF velocity limit."""
+    initial_error: float = 0.4
+    """Half-width of the uniform initial position error, rad (on ``p_error`` of the arms)."""
+    initial_velocity_error: float = 0.6
+    """Half-width of the uniform initial velocity error, rad/s (same arms)."""
+    p_error: float = 0.5
+    """Share of the arms (outside group 0's default arms) that start off the reference."""
+    p_default: float = 0.5
+    """Share of group 0's arms that run the default scenario's reference from its start."""
+
+
+@dataclass(frozen=True)
+class RobotDesignRule:
+    """
+    How a URDF arm's compensator design is derived from its model (:func:`robot_design`).
+
+    kv_j = max(kv_min, kv_inertia m_j), m_j = 1 / (M~^-1(q0))_jj the effective inertia of joint
+    j at the neutral pose q0 (kg m^2: what joint j's torque moves when the other joints are
+    free; the diagonal of M~ overrates it where two axes line up, Panda's joints 1 and 3, and
+    the needed compensation then chatters); a_max_j = max(URDF effort limit, a_min); the d_hat
+    feature scale a_max_j / ``d_hat_share`` (the paper arm's 50 N m is 1/8 of its joint-1
+    a_max).
+    """
+
+    kv_inertia: float = 400.0
+    """1/s."""
+    kv_min: float = 10.0
+    """N m s/rad."""
+    a_min: float = 50.0
+    """N m."""
+    d_hat_share: float = 8.0
+
+
+#: Training recipe per URDF arm ('urdf': any other arm), chosen by the time-delay expert
+#: (tde_nnftsmc with these kv, a_max, lambda_small) on the arm's default scenario, 10 s
+#: headless, the rule that tracked every joint best without chattering
+#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.
+ROBOT_RECIPES = {
+    'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
+    'panda': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
+    'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0), 'lambda_small': 200.0},
+}
 
 
 @dataclass(frozen=True)
@@ -101,11 +192,34 @@ class TrainConfig:
     law_gains: dict = field(default_factory=lambda: dict(LAW_GAINS))
     torque_limit: tuple = None
     """Per-joint torque limit of the training plant, N m (None: unlimited, the shipped run;
-    the scenarios' plant default is (400, 200)).  The time-delay feature d_hat is always
-    computed from the torque the plant applied (clamped)."""
+    the scenarios' plant default is (400, 200); a URDF arm: None is its URDF effort limits).
+    The time-delay feature d_hat is always computed from the torque the plant applied
+    (clamped)."""
+    robot: str = None
+    """None: the paper's arm; else a URDF arm (``ur5``, ``panda`` or a URDF path)."""
+    robot_ranges: RobotRanges = RobotRanges()
+    robot_design: RobotDesignRule = RobotDesignRule()
+    """How the URDF arm's a_max, kv and feature scales follow from its model."""
 
 
-class VecArms:
+class _Arms:
+    """What both kinds of vectorised arms share: the multi-sine reference and the expert."""
+
+    def reference(self, t):
+        """Return qd, dqd, ddqd (N, joints) at time t (s) of the multi-sines ``self.ref``."""
+        amp, w, phase, offset = self.ref
+        arg = w * t + phase
+        sn, cs = np.sin(arg), np.cos(arg)
+        return (offset + (amp * sn).sum(-1), (amp * w * cs).sum(-1),
+                -(amp * w * w * sn).sum(-1))
+
+    def expert(self):
+        """Return the time-delay expert's normalised action tanh(a*(d_hat_t-1) / a_max)."""
+        a = needed_compensation(self.d_hat, self.e1, self.e2, self.kv, self.design, ARRAY_OPS)
+        return np.tanh(a / self.a_max)
+
+
+class VecArms(_Arms):
     """
     N randomised arms under the DDPG-NNFTSMC law, stepped together (numpy arrays (N,)).
 
@@ -116,6 +230,8 @@ class VecArms:
     joint, None: unlimited) clamps the plant's torque; the time-delay estimate d_hat uses the
     applied (clamped) torque, as the deployed law does (``controllers.AppliedTorque``).
     """
+
+    joints = 2
 
     def __init__(self, n, dt, design, gains, ranges, reward, seed=0, torque_limit=None):
         self.n, self.dt = int(n), float(dt)
@@ -167,14 +283,6 @@ class VecArms:
         self.d_hat = np.zeros((n, 2))
         return self.observe()
 
-    def reference(self, t):
-        """Return qd, dqd, ddqd (N, 2) at time t (s)."""
-        amp, w, phase, offset = self.ref
-        arg = w * t + phase
-        sn, cs = np.sin(arg), np.cos(arg)
-        return (offset + (amp * sn).sum(-1), (amp * w * cs).sum(-1),
-                -(amp * w * w * sn).sum(-1))
-
     def observe(self):
         """Evaluate the law at the current tick and return Gamma (N, 2, obs_dim)."""
         x = self.plant.x
@@ -196,11 +304,6 @@ class VecArms:
                             self.clip, self.squash)
         return self.obs.astype(np.float32)
 
-    def expert(self):
-        """Return the time-delay expert's normalised action tanh(a*(d_hat_t-1) / a_max)."""
-        a = needed_compensation(self.d_hat, self.e1, self.e2, self.kv, self.design, ARRAY_OPS)
-        return np.tanh(a / self.a_max)
-
     def step(self, u):
         """Apply normalised actions u (N, 2); return (next Gamma, reward, u*)."""
         u = np.asarray(u, dtype=np.float64)
@@ -217,6 +320,209 @@ class VecArms:
         u_star = np.tanh(a_star / self.a_max)
         reward = transition_reward(u, u_star, self.e1, self.e2, u_prev, self.reward)
         return obs, reward, u_star
+
+    def weights(self, agents, version=0):
+        """Return the deployable :class:`ActorWeights` of the agents (the design's scales)."""
+        return make_weights(agents, self.design, version)
+
+
+def effective_inertia(model, q=None):
+    """Return m_j = 1 / (M(q)^-1)_jj per joint, kg m^2 (q: the neutral pose by default)."""
+    q = model.neutral() if q is None else np.asarray(q, dtype=float)
+    return 1.0 / np.diag(np.linalg.inv(model.mass_matrix(q)))
+
+
+def robot_design(model, rule=RobotDesignRule(), base=CompensatorDesign()):
+    """
+    Return (design, feature scale (n, 5)) of a URDF arm's compensator (:class:`RobotDesignRule`).
+
+    The design keeps ``base``'s reaching reference (lambda_s, lambda_l, e_c), feature clip and
+    squash; a_max and kv get one entry per joint.
+    """
+    n = model.n
+    a_max = np.maximum(model.effort_limit, rule.a_min)
+    kv = np.maximum(rule.kv_min, rule.kv_inertia * effective_inertia(model))
+    design = replace(base, a_max=tuple(a_max.tolist()), kv=tuple(kv.tolist()))
+    scale = np.tile(np.asarray(base.feature_scale, dtype=float), (n, 1))
+    scale[:, 3] = a_max / rule.d_hat_share
+    return design, scale
+
+
+def robot_spec(model):
+    """Return (rated payload kg, tool point m, centre rad (n,)) of a URDF arm's randomisation."""
+    from ..arm.robot_scenarios import ARMS
+    spec = ARMS.get(model.name, {'rated': 0.0, 'tcp': (0.0, 0.0, 0.0), 'centre': None})
+    centre = model.neutral() if spec.get('centre') is None else np.array(spec['centre'])
+    return float(spec['rated']), tuple(spec['tcp']), centre
+
+
+class VecRobotArms(_Arms):
+    """
+    N randomised URDF arms under the DDPG-NNFTSMC law, stepped together (arrays (N, n)).
+
+    The interface of :class:`VecArms` for n joints: ``observe()`` returns Gamma (N, n, 5),
+    ``step(u)`` applies the normalised actions u (N, n) and returns (next Gamma, reward (N, n),
+    u* (N, n)), ``expert()`` the time-delay expert's action.  The true arms are a
+    :class:`~.robot_plant.BatchRobotPlant` (payload on the last link, true inertia error,
+    friction, disturbance, clamp at the URDF effort limits unless ``torque_limit``); the law's
+    bias~ + M~ v and the time-delay estimate's M~ ddq + bias~ come from
+    :class:`~.batch_nominal.BatchNominal` (each arm's model error).  The reference of each joint
+    is a multi-sine about the joint's centre within its reach and under a share of its URDF
+    velocity limit (:class:`RobotRanges`); group 0's default arms run the arm's default
+    scenario motion (``arm/robot_scenarios.default_motion``) from its start, at rest.
+    """
+
+    def __init__(self, n, dt, design, gains, ranges, reward, seed=0, torque_limit=None,
+                 model=None, feature_scale=None):
+        from ..arm.urdf_model import UrdfModel
+        self.model = model if hasattr(model, 'effort_limit') else UrdfModel.load(model)
+        self.joints = self.model.n
+        self.n, self.dt = int(n), float(dt)
+        self.torque_limit = 'urdf' if torque_limit is None else torque_limit
+        self.design, self.ranges, self.reward = design, ranges, reward
+        self.gains = validate_gains('ddpg_nnftsmc', gains, n=self.joints,
+                                    defaults=default_gains('ddpg_nnftsmc', self.model.name))
+        self._joint = joint_gains(self.gains, self.joints)
+        self.kd = np.array([g['kd'] for g in self._joint])
+        self.rng = np.random.default_rng(seed)
+        self.scale = np.asarray(feature_scale, dtype=float)
+        self.clip = None if design.feature_clip is None else np.asarray(design.feature_clip)
+        self.squash = design.feature_squash
+        self.a_max = np.asarray(design.a_max, dtype=float)
+        self.kv = np.asarray(design.kv, dtype=float)
+        self.rated, self.tcp, self.centre = robot_spec(self.model)
+        lo, hi = self.model.position_lower, self.model.position_upper
+        self.reach = ranges.reach * np.minimum(np.minimum(hi - self.centre, self.centre - lo),
+                                               np.pi + 0.5)
+        from ..arm.robot_scenarios import ARMS, default_motion
+        spec = ARMS.get(self.model.name)
+        self.default = None if spec is None else default_motion(self.model, spec)
+
+    def _plants(self):
+        """Return (BatchRobotPlant, default-arm mask (N,)) of a new draw."""
+        from ..arm.robot_plant import BatchRobotPlant, RobotPlantParameters
+        n, rng, r, m = self.n, self.rng, self.ranges, self.model
+        effort = m.effort_limit
+        groups = np.arange(n) % max(1, int(r.payload_groups))
+        default = (groups == 0) & (rng.random(n) < r.p_default) & (self.default is not None)
+        true = []
+        for g in range(groups.max() + 1):
+            if g == 0:
+                mass, com, err = r.default_payload, np.array(self.tcp), 0.0
+            else:
+                mass = self.rated * rng.uniform(*r.payload)
+                com = np.array(self.tcp) + rng.uniform(-r.payload_offset, r.payload_offset, 3)
+                err = rng.uniform(*r.inertia_error) if rng.random() < 0.5 else 0.0
+            cube = mass * 0.1 * 0.1 / 6.0
+            true.append((mass, tuple(com.tolist()), (cube,) * 3, err))
+        fric = np.where(default | (rng.random(n) < 0.5) & (groups == 0), 1.0,
+                        rng.uniform(*r.friction, n))
+        dist = np.where(default | (rng.random(n) < 0.5) & (groups == 0), 1.0,
+                        rng.uniform(*r.disturbance, n))
+        params = [RobotPlantParameters(*true[g], viscous=tuple(0.005 * f * effort),
+                                       friction=tuple(0.01 * f * effort),
+                                       disturbance_amplitude=tuple(0.02 * d * effort))
+                  for g, f, d in zip(groups, fric, dist)]
+        return BatchRobotPlant(m, params, self.dt, self.torque_limit), default
+
+    def reset(self):
+        """Draw new arms, references and initial states; return the first Gamma."""
+        from ..arm.batch_nominal import BatchNominal
+        n, rng, r, j = self.n, self.rng, self.ranges, self.joints
+        self.plant, default = self._plants()
+        err = np.where(default & (rng.random(n) < 0.5), 0.0, rng.uniform(*r.model_error, n))
+        self.nominal = BatchNominal(self.model, err)
+        # References: q_d = c + offset + sum_k A_k sin(w_k t + phi_k), K = 3 terms per joint.
+        k = 3
+        n_terms = rng.integers(1, k + 1, (n, j))
+        split = rng.dirichlet(np.ones(k), (n, j)) * (np.arange(k) < n_terms[..., None])
+        split /= split.sum(axis=-1, keepdims=True)
+        total = rng.uniform(*r.amplitude, (n, j)) * self.reach
+        amp = total[..., None] * split
+        w = rng.uniform(*r.frequency, (n, j, k))
+        cap = rng.uniform(*r.speed, (n, j)) * self.model.velocity_limit
+        peak = (amp * w).sum(-1)
+        w *= np.minimum(1.0, cap / np.maximum(peak, 1e-12))[..., None]
+        phase = rng.uniform(0.0, 2.0 * np.pi, (n, j, k))
+        offset = self.centre + rng.uniform(-1.0, 1.0, (n, j)) * (self.reach - total)
+        if self.default is not None and default.any():
+            centre, a0, w0 = self.default
+            amp[default] = 0.0
+            amp[default, :, 0] = a0
+            w[default] = w0[:, None]
+            phase[default] = 0.0
+            offset[default] = centre
+        self.ref = (amp, w, phase, offset)
+        qd, dqd, _ = self.reference(0.0)
+        moving = rng.random((n, 1)) < 0.5
+        off = (rng.random((n, 1)) < r.p_error) & ~default[:, None]
+        q0 = qd + off * rng.uniform(-r.initial_error, r.initial_error, (n, j))
+        dq0 = np.where(moving & ~default[:, None], dqd, 0.0) + off * rng.uniform(
+            -r.initial_velocity_error, r.initial_velocity_error, (n, j))
+        self.plant.reset(q0, dq0)
+        self.k = 0
+        self.prev = None
+        self.tau_prev = np.zeros((n, j))
+        self.u_prev = np.zeros((n, j))
+        self.d_hat = np.zeros((n, j))
+        return self.observe()
+
+    def observe(self):
+        """Evaluate the law at the current tick and return Gamma (N, n, obs_dim)."""
+        q, dq = self.plant.q, self.plant.dq
+        qd, dqd, ddqd = self.reference(self.k * self.dt)
+        self.e1, self.e2 = q - qd, dq - dqd
+        s = np.empty_like(q)
+        v = np.empty_like(q)
+        for j, g in enumerate(self._joint):  # controllers.nnftsmc_arrays' kernel, per joint
+            s[:, j], v[:, j] = nnftsmc_joint(g, self.e1[:, j], self.e2[:, j], ddqd[:, j],
+                                             ARRAY_OPS)
+        # Coupled by one batched RNEA (bias~ + M~ v) instead of M~ and bias~ apart.
+        self.tau_base = self.nominal.computed_torque(q, dq, v) - self.kd * s
+        self.s = s
+        if self.prev is not None:
+            q_prev, dq_prev = self.prev
+            acc = (dq - dq_prev) / self.dt  # tde_estimate_joints, batched
+            self.d_hat = self.tau_prev - self.nominal.computed_torque(q_prev, dq_prev, acc)
+        self.obs = features(self.e1, self.e2, self.s, self.d_hat, self.u_prev, self.scale,
+                            self.clip, self.squash)
+        return self.obs.astype(np.float32)
+
+    def step(self, u):
+        """Apply normalised actions u (N, n); return (next Gamma, reward, u*)."""
+        u = np.asarray(u, dtype=np.float64)
+        e1, e2, u_prev = self.e1, self.e2, self.u_prev
+        tau = self.tau_base + self.a_max * u
+        self.prev = (self.plant.q.copy(), self.plant.dq.copy())
+        self.tau_prev = self.plant.step(tau)
+        self.u_prev = u
+        self.k += 1
+        obs = self.observe()
+        a_star = needed_compensation(self.d_hat, e1, e2, self.kv, self.design, ARRAY_OPS)
+        u_star = np.tanh(a_star / self.a_max)
+        reward = transition_reward(u, u_star, self.e1, self.e2, u_prev, self.reward)
+        return obs, reward, u_star
+
+    def weights(self, agents, version=0):
+        """Return the deployable :class:`ActorWeights` (per-joint scales and bounds)."""
+        clip = None if self.clip is None else [self.clip] * self.joints
+        return ActorWeights([a.actor_arrays() for a in agents], self.scale, self.a_max,
+                            version, clip, self.squash)
+
+
+def make_env(config, n, seed, model=None):
+    """Return the vectorised arms of ``config`` (:class:`VecArms` or :class:`VecRobotArms`)."""
+    if config.robot is None:
+        return VecArms(n, config.dt, config.design, config.law_gains, config.randomisation,
+                       config.reward, seed=seed, torque_limit=config.torque_limit)
+    model = config.robot if model is None else model
+    if not hasattr(model, 'effort_limit'):
+        from ..arm.urdf_model import UrdfModel
+        model = UrdfModel.load(model)
+    design, scale = robot_design(model, config.robot_design, config.design)
+    return VecRobotArms(n, config.dt, design, config.law_gains, config.robot_ranges,
+                        config.reward, seed=seed, torque_limit=config.torque_limit,
+                        model=model, feature_scale=scale)
 
 
 @dataclass
@@ -247,7 +553,7 @@ def evaluate(weights, scenario=None, gains=None, steps=None):
     return run_episode(scenario, law, steps=steps).metrics()
 
 
-def validation_cost(agents, config):
+def validation_cost(agents, config, model=None):
     """
     Return the validation cost of the deterministic actors (lower is better).
 
@@ -255,13 +561,11 @@ def validation_cost(agents, config):
     the benchmark scenarios) runs ``validation_s`` seconds without noise; the cost is the
     mean over arms and joints of RMS e1 / 0.01 rad + RMS e2 / 0.1 rad/s.
     """
-    env = VecArms(config.validation_arms, config.dt, config.design, config.law_gains,
-                  config.randomisation, config.reward, seed=config.seed + 1000,
-                  torque_limit=config.torque_limit)
+    env = make_env(config, config.validation_arms, config.seed + 1000, model)
     obs = env.reset()
     n = int(round(config.validation_s / config.dt))
-    se1 = np.zeros((env.n, 2))
-    se2 = np.zeros((env.n, 2))
+    se1 = np.zeros((env.n, env.joints))
+    se2 = np.zeros((env.n, env.joints))
     for _ in range(n):
         obs, _, _ = env.step(_act(agents, obs))
         se1 += env.e1 ** 2
@@ -273,7 +577,8 @@ def validation_cost(agents, config):
 def _act(agents, obs):
     with torch.no_grad():
         t = torch.as_tensor(obs)
-        return np.concatenate([agents[j].actor(t[:, j]).numpy() for j in range(2)], axis=1)
+        return np.concatenate([agents[j].actor(t[:, j]).numpy() for j in range(len(agents))],
+                              axis=1)
 
 
 def training_schedule(config):
@@ -292,7 +597,7 @@ def training_schedule(config):
 
 def train(config=TrainConfig(), progress=None):
     """
-    Train the two joints' agents; return a :class:`TrainResult`.
+    Train one agent per joint; return a :class:`TrainResult`.
 
     ``progress(dict)`` is called about every 1000 env ticks with the phase, tick, losses and
     mean reward.  Seeded: the same config gives the same weights (single-threaded torch).
@@ -300,12 +605,16 @@ def train(config=TrainConfig(), progress=None):
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed + 1)
-    design = config.design
-    env = VecArms(config.n_envs, config.dt, design, config.law_gains, config.randomisation,
-                  config.reward, seed=config.seed + 2, torque_limit=config.torque_limit)
-    agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
+    model = None
+    if config.robot is not None:
+        from ..arm.urdf_model import UrdfModel
+        model = UrdfModel.load(config.robot)
+    env = make_env(config, config.n_envs, config.seed + 2, model)
+    joints = env.joints
+    agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
+              for j in range(joints)]
     buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
-                            seed=config.seed + 20 + j) for j in range(2)]
+                            seed=config.seed + 20 + j) for j in range(joints)]
     episode_ticks = int(round(config.episode_s / config.dt))
     total = config.warm_steps + config.ddpg_steps
     obs = env.reset()
@@ -325,7 +634,7 @@ def train(config=TrainConfig(), progress=None):
             u[expert_arms] = env.expert()[expert_arms]
         u = np.clip(u + config.noise_sigma * rng.standard_normal(u.shape), -1.0, 1.0)
         next_obs, reward, u_star = env.step(u)
-        for j in range(2):
+        for j in range(joints):
             buffers[j].add(obs[:, j], u[:, j:j + 1], reward[:, j], next_obs[:, j],
                            aux=u_star[:, j:j + 1])
         stats['reward'].append(float(reward.mean()))
@@ -338,7 +647,7 @@ def train(config=TrainConfig(), progress=None):
             if schedule.starts_ddpg(updates):
                 for agent in agents:
                     agent.sync_targets()
-            for j in range(2):
+            for j in range(joints):
                 batch = buffers[j].sample(config.batch_size)
                 if schedule.is_warm(updates):
                     loss = agents[j].bc_update(batch.obs, batch.aux)
@@ -359,10 +668,10 @@ def train(config=TrainConfig(), progress=None):
                      'wall_s': time.perf_counter() - start}
             stats = {'loss': [], 'reward': []}
             if boundary and config.validate_every:
-                entry['validation_cost'] = validation_cost(agents, config)
+                entry['validation_cost'] = validation_cost(agents, config, model)
                 if best is None or entry['validation_cost'] < best[0]:
                     best = (entry['validation_cost'], tick + 1,
-                            make_weights(agents, design, version=updates))
+                            env.weights(agents, version=updates))
             log.append(entry)
             if progress is not None:
                 progress(entry)
@@ -371,9 +680,20 @@ def train(config=TrainConfig(), progress=None):
         weights = best[2]
         log.append({'selected_tick': best[1], 'validation_cost': best[0]})
     else:
-        weights = make_weights(agents, design, version=updates)
-    return TrainResult(agents, weights, log, wall, total, total * config.n_envs * 2, updates,
-                       config, {'env_s': t_env, 'update_s': t_upd})
+        weights = env.weights(agents, version=updates)
+    return TrainResult(agents, weights, log, wall, total, total * config.n_envs * joints,
+                       updates, config, {'env_s': t_env, 'update_s': t_upd})
+
+
+def robot_config(base, robot, name=None):
+    """
+    Return ``base`` set to train for the URDF arm ``robot`` with its :data:`ROBOT_RECIPES`.
+
+    ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
+    """
+    recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
+    return replace(base, robot=robot, robot_design=recipe['rule'],
+                   design=replace(base.design, lambda_small=recipe['lambda_small']))
 
 
 def quick_config(**changes):

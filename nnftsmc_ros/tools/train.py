@@ -5,8 +5,17 @@ Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``):
 
     train --seed 0 --output checkpoints/ddpg_compensator.npz
 
-Without ``--output`` it writes ``runs/ddpg_compensator.npz``: no run overwrites the shipped
-checkpoint unless asked to.
+A URDF arm (issue 22, ``doc/n_joints_training.md``): ``--robot ur5|panda|URDF`` (or the robot of
+``--scenario``) trains one agent per joint on that arm with its recipe
+(``training.ROBOT_RECIPES``), e.g. the shipped ``checkpoints/ddpg_compensator_panda.npz``::
+
+    train --robot panda --seed 0 --output checkpoints/ddpg_compensator_panda.npz
+
+Without ``--output`` it writes ``runs/ddpg_compensator.npz`` (a URDF arm:
+``runs/ddpg_compensator_<robot>.npz``): no run overwrites a shipped checkpoint unless asked to.
+A URDF arm's checkpoint holds no wall-clock value (the command names the output by its file
+name), so the same command gives the same file bit for bit (``cmp``); the run's wall times go
+to ``<output>.timing.json`` beside it.
 
 The .npz holds the actors as the flat weight vector of :mod:`nnftsmc_ros.learning.compensator`
 plus JSON metadata (command, configuration, training log, wall time, updates per second and
@@ -229,8 +238,12 @@ def build_parser():
                    help='checkpoint to write; the shipped checkpoints/ddpg_compensator.npz is '
                    'overwritten only when named here (default: runs/ddpg_compensator.npz)')
     p.add_argument('--scenario', default=None, metavar='FILE',
-                   help='scenario of the evaluation at the end (default: paper_default; '
-                   'training runs on its own randomised arms)')
+                   help='scenario of the evaluation at the end (default: paper_default, a '
+                   "URDF arm's <robot>_default; training runs on its own randomised arms); "
+                   'its robot is the one trained unless --robot names it')
+    p.add_argument('--robot', default=None, metavar='NAME_OR_URDF',
+                   help='train for this URDF arm (ur5, panda or a URDF path), one agent per '
+                   "joint (default: the scenario's robot, else the paper's two-link arm)")
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
@@ -241,6 +254,55 @@ def build_parser():
                    'CPU with AVX2)')
     p.add_argument('--quiet', action='store_true')
     return p
+
+
+#: Metadata keys that depend on the clock (a URDF arm's checkpoint keeps them apart).
+CLOCK_KEYS = ('wall_s', 'updates_per_s', 'agent_updates_per_s', 'timings', 'created')
+
+
+class RobotChoice:
+    """The URDF arm of a run: ``source`` (name or URDF path), ``name``, ``joint_names``."""
+
+    def __init__(self, source, model):
+        self.source, self.name, self.joint_names = source, model.name, model.joint_names
+
+
+def resolve_robot(robot, scenario):
+    """
+    Return the :class:`RobotChoice` of ``--robot`` / the scenario's robot, or None (paper arm).
+
+    A ``--robot`` other than the scenario's robot is refused (ValueError, one line).
+    """
+    from nnftsmc_ros.arm.urdf_model import UrdfModel
+    own = getattr(scenario, 'robot', None)  # None: the paper arm (or no scenario)
+    if robot is None:
+        return None if own is None else RobotChoice(own.source, UrdfModel.load(own.source))
+    if robot == 'paper_arm':
+        if own is not None:
+            raise ValueError(f'--robot paper_arm, but the scenario is for {own.name}')
+        return None
+    model = UrdfModel.load(robot)
+    if scenario is not None and (own is None or own.name != model.name):
+        raise ValueError(f'--robot {robot}, but the scenario is for '
+                         f'{own.name if own is not None else "the paper arm"}')
+    return RobotChoice(robot, model)
+
+
+def robot_default_scenario(robot):
+    """Return the path of the shipped ``<robot>_default.yaml`` (None: none ships for it)."""
+    from nnftsmc_ros.package_files import find_shipped_file
+    return find_shipped_file('config', 'scenarios', f'{robot.name}_default.yaml')
+
+
+def _named_output(words):
+    """Return the command words with the --output path cut to its file name."""
+    out = list(words)
+    for i, word in enumerate(out):
+        if word == '--output' and i + 1 < len(out):
+            out[i + 1] = os.path.basename(out[i + 1])
+        elif word.startswith('--output='):
+            out[i] = '--output=' + os.path.basename(word.split('=', 1)[1])
+    return out
 
 
 def _no_first_stage(rl, config):
@@ -271,6 +333,12 @@ def main(argv=None):
     # Bad paths fail now, not after the training.
     from nnftsmc_ros.arm.scenario import load_scenario
     scenario = load_scenario(args.scenario) if args.scenario else None
+    robot = resolve_robot(args.robot, scenario)
+    if robot is not None and scenario is None:
+        args.scenario = robot_default_scenario(robot)
+        scenario = load_scenario(args.scenario) if args.scenario else None
+    if robot is not None and args.output == parser.get_default('output'):
+        args.output = os.path.join('runs', f'ddpg_compensator_{robot.name}.npz')
     for path in (args.output, args.torch_output):
         if path and os.path.isdir(path):
             raise ValueError(f'output {path!r} is a directory, not a file')
@@ -292,7 +360,8 @@ def main(argv=None):
     import torch
 
     from nnftsmc_ros.learning.compensator import save_checkpoint
-    from nnftsmc_ros.learning.training import evaluate, LAW_GAINS, TrainConfig, train
+    from nnftsmc_ros.learning.training import (evaluate, LAW_GAINS, robot_config, TrainConfig,
+                                               train)
     state = numerics.in_force()
     state['pinned'] = numerics.is_pinned(state)
     if not args.host_numerics and not state['pinned']:
@@ -311,6 +380,11 @@ def main(argv=None):
                                    e2=args.reward_tracking, du=args.reward_du),
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
                                          critic_lr=args.critic_lr, gamma=args.gamma))
+    if robot is not None:
+        if args.rl_steps > 0 or args.rl_start:
+            parser.error('the closed-loop RL stage (--rl-steps, --rl-start) is two-joint: not '
+                         'for --robot (doc/n_joints_training.md)')
+        config = robot_config(config, robot.source, robot.name)
 
     def progress(entry):
         if not args.quiet:
@@ -338,8 +412,9 @@ def main(argv=None):
         raise SystemExit('train: --rl-start needs --rl-steps > 0')
     if result is None:
         result = _no_first_stage(rl, config)
+    words = list(sys.argv[1:] if argv is None else argv)
     meta = {
-        'command': 'train ' + ' '.join(sys.argv[1:] if argv is None else argv),
+        'command': 'train ' + ' '.join(words if robot is None else _named_output(words)),
         'config': config_to_dict(config),
         'law': 'ddpg_nnftsmc', 'law_gains': dict(LAW_GAINS),
         'wall_s': result.wall_s, 'env_ticks': result.env_ticks,
@@ -365,13 +440,24 @@ def main(argv=None):
         if scenario is None:
             meta['default_scenario'] = {k: m[k] for k in keys}
         else:
-            meta['scenario'] = dict({k: m[k] for k in keys}, name=scenario.name,
-                                    path=os.path.abspath(args.scenario))
+            meta['scenario'] = dict({k: m[k] for k in keys}, name=scenario.name)
+            if robot is None:  # a URDF arm's file names no path of this machine
+                meta['scenario']['path'] = os.path.abspath(args.scenario)
+    if robot is not None:
+        meta['robot'] = robot.name
+        meta['joint_names'] = list(robot.joint_names)
+        meta['law_gains'] = config.law_gains
+        timing = {key: meta.pop(key) for key in CLOCK_KEYS if key in meta}
+        timing['log_wall_s'] = [entry.pop('wall_s', None) for entry in meta['log']]
     save_checkpoint(args.output, weights, meta)
+    if robot is not None:
+        with open(os.path.splitext(args.output)[0] + '.timing.json', 'w',
+                  encoding='utf-8') as f:
+            json.dump(timing, f, indent=1, sort_keys=True)
     if args.torch_output:
         torch.save({'agents': [a.state_dict() for a in result.agents],
                     'config': config_to_dict(config)}, args.torch_output)
-    summary = {'output': args.output, 'wall_s': round(meta['wall_s'], 2),
+    summary = {'output': args.output, 'wall_s': round(result.wall_s, 2),
                'updates': result.updates + (rl.updates if rl else 0),
                'updates_per_s': round(result.updates / max(result.wall_s, 1e-9), 1),
                'weights_version': weights.version,
