@@ -203,7 +203,7 @@ class TrainConfig:
 
 
 class _Arms:
-    """What both kinds of vectorised arms share: the multi-sine reference and the expert."""
+    """What both kinds of vectorised arms share: the multi-sine reference, expert and step."""
 
     def reference(self, t):
         """Return qd, dqd, ddqd (N, joints) at time t (s) of the multi-sines ``self.ref``."""
@@ -217,6 +217,22 @@ class _Arms:
         """Return the time-delay expert's normalised action tanh(a*(d_hat_t-1) / a_max)."""
         a = needed_compensation(self.d_hat, self.e1, self.e2, self.kv, self.design, ARRAY_OPS)
         return np.tanh(a / self.a_max)
+
+    def step(self, u):
+        """Apply normalised actions u (N, joints); return (next Gamma, reward, u*)."""
+        u = np.asarray(u, dtype=np.float64)
+        e1, e2, u_prev = self.e1, self.e2, self.u_prev
+        tau = self.tau_base + self.a_max * u
+        self.prev = self.state_before()
+        self.tau_prev = self.plant.step(tau)
+        self.u_prev = u
+        self.k += 1
+        obs = self.observe()
+        # Hindsight: d_hat now measures D over the tick just applied.
+        a_star = needed_compensation(self.d_hat, e1, e2, self.kv, self.design, ARRAY_OPS)
+        u_star = np.tanh(a_star / self.a_max)
+        reward = transition_reward(u, u_star, self.e1, self.e2, u_prev, self.reward)
+        return obs, reward, u_star
 
 
 class VecArms(_Arms):
@@ -304,22 +320,10 @@ class VecArms(_Arms):
                             self.clip, self.squash)
         return self.obs.astype(np.float32)
 
-    def step(self, u):
-        """Apply normalised actions u (N, 2); return (next Gamma, reward, u*)."""
-        u = np.asarray(u, dtype=np.float64)
-        e1, e2, u_prev = self.e1, self.e2, self.u_prev
+    def state_before(self):
+        """Return what the time-delay estimate keeps of this tick: q2, dq1, dq2 (arrays (N,))."""
         x = self.plant.x
-        tau = self.tau_base + self.a_max * u
-        self.prev = (x[1].copy(), x[2].copy(), x[3].copy())
-        self.tau_prev = self.plant.step(tau)
-        self.u_prev = u
-        self.k += 1
-        obs = self.observe()
-        # Hindsight: d_hat now measures D over the tick just applied.
-        a_star = needed_compensation(self.d_hat, e1, e2, self.kv, self.design, ARRAY_OPS)
-        u_star = np.tanh(a_star / self.a_max)
-        reward = transition_reward(u, u_star, self.e1, self.e2, u_prev, self.reward)
-        return obs, reward, u_star
+        return (x[1].copy(), x[2].copy(), x[3].copy())
 
     def weights(self, agents, version=0):
         """Return the deployable :class:`ActorWeights` of the agents (the design's scales)."""
@@ -488,20 +492,9 @@ class VecRobotArms(_Arms):
                             self.clip, self.squash)
         return self.obs.astype(np.float32)
 
-    def step(self, u):
-        """Apply normalised actions u (N, n); return (next Gamma, reward, u*)."""
-        u = np.asarray(u, dtype=np.float64)
-        e1, e2, u_prev = self.e1, self.e2, self.u_prev
-        tau = self.tau_base + self.a_max * u
-        self.prev = (self.plant.q.copy(), self.plant.dq.copy())
-        self.tau_prev = self.plant.step(tau)
-        self.u_prev = u
-        self.k += 1
-        obs = self.observe()
-        a_star = needed_compensation(self.d_hat, e1, e2, self.kv, self.design, ARRAY_OPS)
-        u_star = np.tanh(a_star / self.a_max)
-        reward = transition_reward(u, u_star, self.e1, self.e2, u_prev, self.reward)
-        return obs, reward, u_star
+    def state_before(self):
+        """Return what the time-delay estimate keeps of this tick: q, dq (arrays (N, n))."""
+        return (self.plant.q.copy(), self.plant.dq.copy())
 
     def weights(self, agents, version=0):
         """Return the deployable :class:`ActorWeights` (per-joint scales and bounds)."""

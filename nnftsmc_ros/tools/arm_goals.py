@@ -134,6 +134,8 @@ def main(argv=None):
     p.add_argument('--json', default=None, help='write every metric and check here')
     p.add_argument('--baseline', default=None,
                    help='take the five other laws from this earlier --json')
+    p.add_argument('--others-only', action='store_true',
+                   help='run only the five other laws, no checks (a --json for --baseline)')
     args = p.parse_args(argv)
     checkpoint = args.checkpoint or default_checkpoint_path(args.robot)
     if checkpoint == 'none':
@@ -161,12 +163,13 @@ def main(argv=None):
         for name in LAW_NAMES:
             if name != LEARNED and name in old:
                 results[name] = old[name]
-            else:
+            elif name != LEARNED or not args.others_only:
                 results[name] = run_law(scenario, name, checkpoint, args.steps)
         default = os.path.basename(path) == f'{args.robot}_default.yaml'
-        checks = check(results, default)
+        checks = [] if args.others_only else check(results, default)
         print(f'\n{scenario.name} ({os.path.relpath(path)})')
-        print(table(results, scenario.n))
+        if not args.others_only:
+            print(table(results, scenario.n))
         for crit, ok, detail in checks:
             print(f'  {"PASS" if ok else "FAIL"} {crit}: {detail}')
             failed += not ok
@@ -174,12 +177,12 @@ def main(argv=None):
                                               'results': results,
                                               'checks': [list(c) for c in checks]}
         sys.stdout.flush()
+        if args.json:  # after every scenario: a long run's results so far are kept
+            with open(args.json, 'w', encoding='utf-8') as f:
+                json.dump(report, f, indent=1)
     total = sum(len(s['checks']) for s in report['scenarios'].values())
     print(f'\n{args.robot}: {total - failed} of {total} checks PASS, {failed} FAIL '
           f'({len(paths)} scenarios, checkpoint {checkpoint or "none"})')
-    if args.json:
-        with open(args.json, 'w', encoding='utf-8') as f:
-            json.dump(report, f, indent=1)
     return 1 if failed else 0
 
 
