@@ -9,7 +9,8 @@ from nnftsmc_ros.control.controllers import (
 from nnftsmc_ros.control.simulate import (build_law, build_plant, CSV_HEADER, csv_header,
                                           run_episode)
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
-                                              default_checkpoint_path, load_checkpoint)
+                                              default_checkpoint_path, load_checkpoint,
+                                              load_compensator)
 from nnftsmc_ros.package_files import find_shipped_file
 import numpy as np
 import pytest
@@ -100,8 +101,8 @@ def test_every_law_on_six_and_seven_joints_is_finite_and_tracks(urdf_scenario, n
     """UR5 (6) and Panda (7), default gains, 1 s: finite, no divergence, |e1| shrinking."""
     sc = urdf_scenario
     comp = None
-    if name == 'ddpg_nnftsmc':  # untrained actors of the paper's sizes, one per joint
-        comp = Compensator(ActorWeights.random(_design(sc.n), n_joints=sc.n, seed=1))
+    if name == 'ddpg_nnftsmc':  # the arm's shipped actors (issue 22), one per joint
+        comp = load_compensator(default_checkpoint_path(sc.robot.name), robot=sc.robot.name)
     law = build_law(sc, name, compensator=comp)
     assert law.n == sc.n and len(law.s) == sc.n
     ep = run_episode(sc, law, steps=1000)

@@ -420,7 +420,7 @@ def main(argv=None):
         'wall_s': result.wall_s, 'env_ticks': result.env_ticks,
         'transitions': result.transitions, 'updates': result.updates,
         'updates_per_s': result.updates / max(result.wall_s, 1e-9),
-        'agent_updates_per_s': 2 * result.updates / max(result.wall_s, 1e-9),
+        'agent_updates_per_s': len(result.agents) * result.updates / max(result.wall_s, 1e-9),
         'timings': result.timings, 'log': result.log,
         'created': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
         'torch': torch.__version__,
