@@ -946,14 +946,17 @@ def load_compensator(path, nominal=None, dt=0.001, robot=None):
 
     ``robot`` (an arm's name, 'paper_arm' for the paper's; default: the ``name`` of a URDF
     ``nominal`` model; no check without either) must be the arm the checkpoint was trained
-    for (its metadata's ``robot``; 'paper_arm' when absent), else :class:`WeightError` with
-    one line naming both.  A checkpoint with another number of actors than the arm has joints
-    is refused when the law takes it (``DDPGNNFTSMC.set_compensator``).
+    for (its metadata's ``robot``), else :class:`WeightError` with one line naming both.  A
+    checkpoint whose metadata names no arm is the paper arm's when it has two actors (the
+    shipped file predates the field) and is checked by its actor count only otherwise: a
+    checkpoint with another number of actors than the arm has joints is refused when the law
+    takes it (``DDPGNNFTSMC.set_compensator``).
     """
     weights, metadata = load_checkpoint(path)
     if robot is None:
         robot = getattr(nominal, 'name', None)
-    if robot is not None:
+    named = isinstance(metadata, dict) and isinstance(metadata.get('robot'), str)
+    if robot is not None and (named or weights.n_joints == 2):
         trained = checkpoint_robot(metadata)
         if trained != robot:
             raise WeightError(f'checkpoint {path} was trained for {trained} '
