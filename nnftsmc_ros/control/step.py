@@ -135,7 +135,9 @@ def load_checkpoint_compensator(scenario, path):
     """
     from ..arm.dynamics import NominalModel
     from ..learning.compensator import load_compensator
-    nominal = NominalModel.from_params(scenario.params, scenario.model_error)
+    nominal = None  # a URDF arm: the law binds its nominal model (set_compensator)
+    if getattr(scenario, 'robot', None) is None:
+        nominal = NominalModel.from_params(scenario.params, scenario.model_error)
     return load_compensator(path, nominal, scenario.dt)
 
 

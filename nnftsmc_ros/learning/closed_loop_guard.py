@@ -14,7 +14,13 @@ terms, initial error U(+-0.4 rad) on half of them, at rest), *without* the share
 default reference (``p_default`` is 0 here), so the demo's scenario (q_d = sin t from rest,
 default plant) is not among them; plus any scenario files given.  Each is cut to a window of
 ``window_s`` seconds from its start (the reaching phase included), with the default torque
-limit [400, 200] N m unless the file sets one.
+limit [400, 200] N m unless the file sets one.  For a URDF arm (``scenario_file`` names a
+scenario with a ``robot:``) the draws are that arm's own (:func:`draw_robot_scenario_dicts`:
+payload 0 to the rated payload at the tool point, friction and disturbance 0-2x the shipped
+scenarios' defaults, model error +-20 %, one sine per joint within its range and half its
+velocity limit), the rollouts run on its URDF plant and nominal model
+(:func:`nnftsmc_ros.arm.robot_plant.plant_and_model`, through ``run_episode``), and every
+scenario file must be of the same arm.
 
 Cost of one rollout, per joint j (dimensionless; weights of :class:`GuardCost`)::
 
@@ -30,7 +36,7 @@ the law would replace it by 0, the guard counts it as a failure) and
 
 so a gain on one joint or scenario may pay for at most ``scenario_tolerance`` (20 %) of loss
 on another; on the scenario files (the task the trainer serves, e.g. its nominal-model twin)
-each of E_s, E_v and TV of both joints must also stay within (1 + ``metric_tolerance``, 10 %)
+each of E_s, E_v and TV of every joint must also stay within (1 + ``metric_tolerance``, 10 %)
 of the published pair's: the combined cost alone let E_s of one joint grow by 12 % there.
 
 The same tests are also made against the *start* pair (:attr:`ClosedLoopGuard.start`: the
@@ -41,8 +47,9 @@ the guarantee holds for whatever is published: its mean cost is not above the st
 (times 1 + tolerance), no scenario's joint cost more than ``scenario_tolerance`` above the
 start pair's, no metric on the files more than ``metric_tolerance`` above it.
 
-:meth:`ClosedLoopGuard.choose` also tries the candidate of one joint with the published actor
-of the other (when the pair fails), and takes the lowest-cost variant that passes.  A variant
+:meth:`ClosedLoopGuard.choose` also tries the candidate of each joint alone with the published
+actors of the others (when the candidates of all the changed joints together, the 'pair',
+fail), and takes the lowest-cost variant that passes.  A variant
 stops at the first scenario where it exceeds the per-scenario cap (it has failed already), so
 a clearly worse candidate costs about one rollout; the published pair's scores are cached.
 """
@@ -75,7 +82,7 @@ class GuardCost:
     """N m/s: a torque total variation of 1000 N m/s costs 1 (0: TV not counted)."""
 
     def joint_costs(self, metrics):
-        """Return c_j (2,) of one rollout's metrics (``Episode.metrics()``)."""
+        """Return c_j (n,) of one rollout's metrics (``Episode.metrics()``)."""
         es = np.asarray(metrics['rms_position'], dtype=np.float64)
         ev = np.asarray(metrics['rms_velocity'], dtype=np.float64)
         cost = es / self.pos + ev / self.vel
@@ -103,6 +110,8 @@ class ClosedLoopConfig:
     metric_tolerance: float = 0.1
     """On the scenario *files* only: relative slack on each of E_s, E_v, TV per joint."""
     cost: GuardCost = field(default_factory=GuardCost)
+    scenario_file: str = ''
+    """A scenario of the arm served: the draws are for its robot (empty: the paper's arm)."""
 
     def validate(self):
         """Raise ValueError with the reason for a value that cannot work."""
@@ -163,6 +172,59 @@ def draw_scenario_dicts(n, seed, ranges=Randomisation(), window_s=2.0, dt=0.001)
     return out
 
 
+#: Per URDF arm without an entry in ``arm.robot_scenarios.ARMS``: rated payload (kg) and
+#: tool point (m, in the last joint's frame) of the drawn guard scenarios.
+OTHER_ARM = {'rated': 1.0, 'tcp': (0.0, 0.0, 0.0)}
+
+
+def draw_robot_scenario_dicts(n, seed, spec, model, window_s=2.0, dt=0.001):
+    """
+    Return ``n`` guard scenario dictionaries of a URDF arm, drawn seeded.
+
+    ``spec`` the scenario's :class:`~nnftsmc_ros.arm.scenario.RobotSpec`, ``model`` its
+    :class:`~nnftsmc_ros.arm.urdf_model.UrdfModel` (joint limits).  Per draw: payload
+    U(0, rated) at the tool point (``arm.robot_scenarios.ARMS``), friction and disturbance
+    U(0, 2) times the shipped defaults (1 % Coulomb, 0.5 % viscous, 2 % disturbance of the
+    effort limits: ``plant_section``), model error U(+-0.2); per joint one sine about a
+    centre drawn in the middle half of the range, amplitude U(0.1, 0.5) of the room left to
+    the nearer limit (at most pi), frequency U(0.3, 1.5) rad/s lowered so that the peak speed
+    is at most half the velocity limit; an initial error U(+-0.1 rad) on half the draws
+    (inside the limits), at rest.
+    """
+    from ..arm.robot_scenarios import ARMS, plant_section
+    arm = ARMS.get(spec.name, OTHER_ARM) if spec.urdf is None else OTHER_ARM
+    rng = np.random.default_rng(int(seed))
+    lo = np.maximum(model.position_lower, -2.0 * np.pi)
+    hi = np.minimum(model.position_upper, 2.0 * np.pi)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    robot = {'name': spec.name} if spec.urdf is None else {'urdf': spec.urdf}
+    out = []
+    for i in range(int(n)):
+        plant = plant_section(model, arm['tcp'], float(rng.uniform(0.0, arm['rated'])),
+                              friction=float(rng.uniform(0.0, 2.0)),
+                              disturbance=float(rng.uniform(0.0, 2.0)))
+        err = float(rng.uniform(-0.2, 0.2))
+        centre = mid + rng.uniform(-0.5, 0.5, model.n) * half
+        room = np.minimum(np.minimum(centre - lo, hi - centre), np.pi)
+        amp = rng.uniform(0.1, 0.5, model.n) * room
+        freq = np.minimum(rng.uniform(0.3, 1.5, model.n),
+                          0.5 * model.velocity_limit / np.maximum(amp, 1e-9))
+        phase = rng.uniform(0.0, 2.0 * np.pi, model.n)
+        q0 = centre + amp * np.sin(phase)
+        e0 = rng.uniform(-0.1, 0.1, model.n)
+        if rng.random() < 0.5:
+            q0 = np.clip(q0 + e0, model.position_lower, model.position_upper)
+        out.append({'name': f'guard_draw_{spec.name}_{seed}_{i}', 'duration': float(window_s),
+                    'dt': dt, 'robot': dict(robot),
+                    'initial_state': {'position': [float(q) for q in q0],
+                                      'velocity': [0.0] * model.n},
+                    'reference': [{'offset': float(c), 'sines': [
+                        {'amplitude': float(a), 'frequency': float(f), 'phase': float(p)}]}
+                        for c, a, f, p in zip(centre, amp, freq, phase)],
+                    'plant': plant, 'model_error': err})
+    return out
+
+
 def nominal_twin_dict(data):
     """
     Return the nominal-model twin of a scenario dictionary (the YAML's content).
@@ -183,26 +245,44 @@ def nominal_twin_dict(data):
 
 
 def guard_scenarios(config):
-    """Return the guard's scenarios: the seeded draws, then the files, cut to the window."""
+    """
+    Return the guard's scenarios: the seeded draws, then the files, cut to the window.
+
+    The draws are for the arm of ``config.scenario_file`` (the paper's arm without one);
+    a file of another arm is a ScenarioError (one line).
+    """
     from dataclasses import replace
-    scenarios = [scenario_from_dict(d) for d in draw_scenario_dicts(
-        config.draws, config.seed, window_s=config.window_s)]
+    spec = load_scenario(config.scenario_file).robot if config.scenario_file else None
+    if spec is None:
+        dicts = draw_scenario_dicts(config.draws, config.seed, window_s=config.window_s)
+    else:
+        from ..arm.urdf_model import UrdfModel
+        dicts = draw_robot_scenario_dicts(config.draws, config.seed, spec,
+                                          UrdfModel.load(spec.source), config.window_s)
+    scenarios = [scenario_from_dict(d) for d in dicts]
     for path in config.scenarios:
         sc = load_scenario(path)  # ScenarioError (one line) on a bad file
+        if _arm_name(sc.robot) != _arm_name(spec):
+            raise ScenarioError(f'{path} is a scenario of {_arm_name(sc.robot)}, the arm of the '
+                                f'guard is {_arm_name(spec)}')
         scenarios.append(replace(sc, duration=min(sc.duration, float(config.window_s))))
     return scenarios
 
 
+def _arm_name(spec):
+    return 'paper_arm' if spec is None else (spec.urdf or spec.name)
+
+
 def record_rows(weights, scenarios, design, gains=None, every=10):
     """
-    Return transition rows (n, 24) of headless rollouts of ``weights`` on ``scenarios``.
+    Return transition rows (m, 12 n) of headless rollouts of ``weights`` on ``scenarios``.
 
     Every ``every``-th tick of each rollout (:class:`.live.TransitionRecorder`, u* with the
     gains of ``design``), law gains ``gains`` (default: training's).  The trainer's own
     held-out rows (:class:`.online.OnlineTrainer`, ``guard_own_rows``): their u* is that of
     simulated plants, which no transition source can feed.
     """
-    from .live import ROW, TransitionRecorder
+    from .live import row_width, TransitionRecorder
     out = []
     for sc in scenarios:
         law = build_law(sc, 'ddpg_nnftsmc', dict(LAW_GAINS if gains is None else gains))
@@ -211,7 +291,7 @@ def record_rows(weights, scenarios, design, gains=None, every=10):
         with np.errstate(all='ignore'):
             run_episode(sc, law)
         out.append(rec.drain()[::max(1, int(every))])
-    return np.concatenate(out) if out else np.zeros((0, ROW))
+    return np.concatenate(out) if out else np.zeros((0, row_width(weights.n_joints)))
 
 
 @dataclass
@@ -219,7 +299,7 @@ class Evaluation:
     """Closed-loop scores of one actor pair on the guard scenarios."""
 
     costs: np.ndarray
-    """(n_scenarios, 2): c_j per scenario and joint (inf where a rollout failed)."""
+    """(n_scenarios, n): c_j per scenario and joint (inf where a rollout failed)."""
     metrics: list
     """Per scenario: E_s, E_v, TV (per joint) and diverged_at."""
     wall_s: float
@@ -251,7 +331,8 @@ class Decision:
     """Outcome of :meth:`ClosedLoopGuard.choose`."""
 
     choice: str
-    """'pair', 'j1' (candidate joint 1 only), 'j2', or '' (rejected)."""
+    """'pair' (the candidates of every changed joint), 'j1' (joint 1's candidate only), 'j2',
+    ..., or '' (rejected)."""
     evaluation: Evaluation
     """Of the chosen variant (of the best rejected one if rejected)."""
     published: Evaluation
@@ -259,6 +340,8 @@ class Decision:
     wall_s: float
     start: Evaluation = None
     """Of the start pair (:attr:`ClosedLoopGuard.start`), None before one ran finite."""
+    taken: tuple = ()
+    """The indices of the joints whose candidate actor is taken (empty if rejected)."""
 
     @property
     def accepted(self):
@@ -267,8 +350,8 @@ class Decision:
 
     @property
     def joints(self):
-        """Return the indices (0, 1) of the joints whose candidate actor is taken."""
-        return {'pair': (0, 1), 'j1': (0,), 'j2': (1,)}.get(self.choice, ())
+        """Return the indices (0 ... n-1) of the joints whose candidate actor is taken."""
+        return tuple(self.taken)
 
     def summary(self):
         """Return a JSON-able summary."""
@@ -284,7 +367,8 @@ class Decision:
 
 def mix(candidate, published, joints):
     """Return ActorWeights with the candidate's actors for ``joints``, the published ones else."""
-    layers = [candidate.layers[j] if j in joints else published.layers[j] for j in range(2)]
+    layers = [candidate.layers[j] if j in joints else published.layers[j]
+              for j in range(candidate.n_joints)]
     return candidate.with_layers(layers)
 
 
@@ -337,13 +421,13 @@ class ClosedLoopGuard:
         """
         Return the :class:`Evaluation` of ``weights`` (never raises on bad weights).
 
-        ``cap`` (n_scenarios, 2): stop at the first scenario whose cost exceeds it (the
+        ``cap`` (n_scenarios, n): stop at the first scenario whose cost exceeds it (the
         variant has failed the per-scenario test of :meth:`passes` already); the scenarios
         not run keep an infinite cost and ``error`` says where it stopped.
         """
         start = time.perf_counter()
         n = len(self.scenarios)
-        costs = np.full((n, 2), np.inf)
+        costs = np.full((n, weights.n_joints), np.inf)
         metrics = []
         try:
             weights.validate()
@@ -420,8 +504,9 @@ class ClosedLoopGuard:
         Return the :class:`Decision` between ActorWeights ``candidate`` and ``published``.
 
         ``changed`` are the joints whose candidate actor differs from the published one.  With
-        both changed the pair is tried first; if it fails, each joint's candidate alone (with
-        the other joint's published actor); the passing variant of lowest cost wins.
+        two or more changed, all of them together (the 'pair') are tried first; if that fails,
+        each joint's candidate alone (with the other joints' published actors); the passing
+        variant of lowest cost wins.
         """
         start = time.perf_counter()
         pub = self.evaluate_published(published)
@@ -431,10 +516,8 @@ class ClosedLoopGuard:
             ref = pub.costs if first is None else np.minimum(pub.costs, first.costs)
             cap = ref * (1.0 + self.config.scenario_tolerance)
         changed = tuple(sorted(set(changed)))
-        if len(changed) == 2:
-            variants = [('pair', (0, 1)), ('j1', (0,)), ('j2', (1,))]
-        else:
-            variants = [(f'j{j + 1}', (j,)) for j in changed]
+        variants = [('pair', changed)] if len(changed) > 1 else []
+        variants += [(f'j{j + 1}', (j,)) for j in changed]
         tried, passing, best_fail = {}, [], None
         for name, joints in variants:
             if passing and passing[0][1] == 'pair':
@@ -442,7 +525,8 @@ class ClosedLoopGuard:
             try:
                 ev = self.evaluate(mix(candidate, published, joints), cap)
             except WeightError as exc:  # a non-finite actor of the variant
-                ev = Evaluation(np.full((len(self.scenarios), 2), np.inf), [], 0.0,
+                ev = Evaluation(np.full((len(self.scenarios), candidate.n_joints), np.inf),
+                                [], 0.0,
                                 f'invalid weights: {exc}')
             tried[name] = ev.cost if ev.finite else None  # None: failed (stopped early)
             if self.passes(ev, pub, first):
@@ -454,6 +538,6 @@ class ClosedLoopGuard:
             _, name, joints, ev = min(passing, key=lambda item: item[0])
             self._published = (mix(candidate, published, joints).to_flat()[0][8:].tobytes(),
                                ev)
-            return Decision(name, ev, pub, tried, wall, first)
+            return Decision(name, ev, pub, tried, wall, first, joints)
         return Decision('', best_fail if best_fail is not None else pub, pub, tried, wall,
                         first)

@@ -885,9 +885,16 @@ def _reason(exc):
     return f'{type(exc).__name__}: {text}'
 
 
-def default_checkpoint_path():
-    """Return the shipped checkpoint's path (source tree or installed share/), or None."""
-    return find_shipped_file('checkpoints', 'ddpg_compensator.npz')
+def default_checkpoint_path(robot=None):
+    """
+    Return the shipped checkpoint of ``robot`` (source tree or installed share/), or None.
+
+    ``robot``: a scenario's robot name; None or 'paper_arm': the paper's arm
+    (``ddpg_compensator.npz``), else ``ddpg_compensator_<robot>.npz``.
+    """
+    name = ('ddpg_compensator.npz' if robot in (None, '', 'paper_arm')
+            else f'ddpg_compensator_{robot}.npz')
+    return find_shipped_file('checkpoints', name)
 
 
 def load_compensator(path, nominal=None, dt=0.001):

@@ -3,7 +3,12 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
 
 :class:`OnlineTrainer` is everything the trainer node (:mod:`nnftsmc_ros.nodes.trainer`) runs:
 
-- two joints' replay buffers, filled with validated transition rows
+- the arm of ``scenario_file`` (:func:`.arm_design.scenario_arm`: the paper's arm without one, else
+  the scenario's URDF arm of n joints): one agent, one replay buffer and one held-out set per
+  joint, the design of the needed compensation for that arm (:func:`.arm_design.arm_design`),
+  a checkpoint whose actor count is not n refused (one line), transition batches of another
+  arm refused and counted (``refused_joints``);
+- the replay buffers, filled with validated transition rows
   (:func:`.live.check_rows`: finite and bounded; the rest dropped and counted); every
   ``holdout_every``-th live row goes to a held-out set instead (never replayed);
 - the phases of :class:`.schedule.PhaseSchedule` (supervised warm start on the hindsight u*,
@@ -47,13 +52,14 @@ import time
 import numpy as np
 
 from .agent import DDPGAgent, DDPGConfig
+from .arm_design import arm_design, scenario_arm
 from .closed_loop_guard import (ClosedLoopConfig, ClosedLoopGuard, Decision, Evaluation,
                                 guard_scenarios, record_rows)
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
 from .compensator import normalise_features
-from .live import (add_rows_to_buffers, check_rows, ROW, split_rows, transition_source,
-                   unpack_all_transitions)
+from .live import (add_rows_to_buffers, check_rows, JointCountError, row_width, split_rows,
+                   transition_source, unpack_all_transitions)
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
 from .training import make_weights
@@ -68,7 +74,7 @@ STATUS_ACTORS = 32
 #: trainer's own held-out rows over the start actor's (``guard_own_rows``).
 OWN_ROWS_SLACK = 0.05
 #: Kinds of refused transition batches (``refused_<kind>`` counters).
-REFUSALS = ('no_key', 'unsigned', 'bad_mac', 'expired', 'replayed', 'unlabelled')
+REFUSALS = ('no_key', 'unsigned', 'bad_mac', 'expired', 'replayed', 'unlabelled', 'joints')
 
 #: The DDPG hyper-parameters of online training (the trainer node's parameter defaults).
 ONLINE_DDPG = DDPGConfig(actor_lr=1e-5, bc_weight=20.0, grad_clip=1.0, policy_delay=2,
@@ -84,6 +90,8 @@ class OnlineConfig:
     """Everything that defines an online trainer (the node's parameters of the same names)."""
 
     seed: int = 0
+    scenario_file: str = ''
+    """Scenario file of the arm trained for (its ``robot:``; empty: the paper's arm)."""
     buffer_size: int = 200000
     batch_size: int = 256
     min_buffer: int = 1000
@@ -138,7 +146,8 @@ class OnlineConfig:
                                 scenarios=scenarios, window_s=float(self.guard_window),
                                 tolerance=float(self.guard_tolerance),
                                 scenario_tolerance=float(self.guard_scenario_tolerance),
-                                metric_tolerance=float(self.guard_metric_tolerance))
+                                metric_tolerance=float(self.guard_metric_tolerance),
+                                scenario_file=str(self.scenario_file or ''))
 
 
 def _checkpoint_epoch(meta):
@@ -148,7 +157,8 @@ def _checkpoint_epoch(meta):
         return 0
 
 
-def starting_point(checkpoint_in='', checkpoint_out='', resume_newest=True):
+def starting_point(checkpoint_in='', checkpoint_out='', resume_newest=True,
+                   with_metadata=False):
     """
     Return (weights or None, base version, previous epoch, notes) to start a trainer from.
 
@@ -156,13 +166,14 @@ def starting_point(checkpoint_in='', checkpoint_out='', resume_newest=True):
     ``checkpoint_out`` when that file holds a newer version and ``resume_newest`` is set (a
     restarted trainer continues where it stopped).  The base version is the highest of the
     two, so versions continue upward; the previous epoch is the one saved in
-    ``checkpoint_out`` (0 if none).  A bad ``checkpoint_in`` raises :class:`WeightError`; an
-    unreadable ``checkpoint_out`` is reported in ``notes`` and will be overwritten.
+    ``checkpoint_out`` (0 if none); ``with_metadata`` appends the metadata of the checkpoint
+    the weights come from.  A bad ``checkpoint_in`` raises :class:`WeightError`; an unreadable
+    ``checkpoint_out`` is reported in ``notes`` and will be overwritten.
     """
     notes = []
-    weights, base, epoch = None, 0, 0
+    weights, base, epoch, metadata = None, 0, 0, {}
     if checkpoint_in:
-        weights, _ = load_checkpoint(checkpoint_in)
+        weights, metadata = load_checkpoint(checkpoint_in)
         base = weights.version
     if checkpoint_out and os.path.exists(checkpoint_out):
         try:
@@ -176,12 +187,12 @@ def starting_point(checkpoint_in='', checkpoint_out='', resume_newest=True):
                 if resume_newest:
                     notes.append(f'checkpoint_out {checkpoint_out} (version {out.version}) is '
                                  f'newer than checkpoint_in (version {base}): resuming from it')
-                    weights = out
+                    weights, metadata = out, meta
                 else:
                     notes.append(f'checkpoint_out {checkpoint_out} holds version '
                                  f'{out.version}: versions continue above it')
                 base = out.version
-    return weights, base, epoch, notes
+    return (weights, base, epoch, notes) + ((metadata,) if with_metadata else ())
 
 
 class ActorCounts:
@@ -312,21 +323,21 @@ class OnlineTrainer:
         self.config = config
         self.on_publish = on_publish
         self._log = log or (lambda level, text: None)
-        self.design = config.design
+        self.arm = scenario_arm(config.scenario_file)  # ScenarioError (one line) on a bad file
+        n = self.n_joints = self.arm.n
         seed = int(config.seed)
-        self.agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=seed + j) for j in range(2)]
-        weights, self.base_version, previous_epoch, notes = starting_point(
-            checkpoint_in, checkpoint_out, config.resume_newest)
+        self.agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=seed + j) for j in range(n)]
+        weights, self.base_version, previous_epoch, notes, meta = starting_point(
+            checkpoint_in, checkpoint_out, config.resume_newest, with_metadata=True)
         for text in notes:
             self._log('warning', text)
+        if weights is not None and weights.n_joints != n:
+            raise WeightError(f'the checkpoint has {weights.n_joints} actors, the arm '
+                              f'{self.arm.label} {n} joints')
+        self.design = arm_design(n, self.arm.robot, weights, meta, config.design)
         if weights is not None:
             for agent, layers in zip(self.agents, weights.layers):
                 agent.load_actor_arrays(layers)
-            d = self.design
-            self.design = CompensatorDesign(tuple(weights.feature_scale[0]),
-                                            tuple(weights.a_max), d.kv, d.lambda_small,
-                                            d.lambda_large, d.e_corner, weights.design_clip(),
-                                            weights.feature_squash)
         self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
                                                               previous_epoch + 1)
         self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)
@@ -334,7 +345,7 @@ class OnlineTrainer:
         self.clip = None if clip is None else np.asarray(clip, dtype=np.float64)
         self.squash = self.design.feature_squash
         self.buffers = [ReplayBuffer(int(config.buffer_size), OBS_DIM, 1, aux_dim=1,
-                                     seed=seed + 20 + j) for j in range(2)]
+                                     seed=seed + 20 + j) for j in range(n)]
         self.batch_size = int(config.batch_size)
         self.min_buffer = max(int(config.min_buffer), self.batch_size)
         self.publish_every = max(1, int(config.publish_every))
@@ -342,7 +353,7 @@ class OnlineTrainer:
         self.checkpoint_out = checkpoint_out
         self.holdout_every = max(0, int(config.holdout_every))
         self.holdout = [ReplayBuffer(max(1, int(config.holdout_size)), OBS_DIM, 1, aux_dim=1,
-                                     seed=seed + 40 + j) for j in range(2)]
+                                     seed=seed + 40 + j) for j in range(n)]
         self._rows_seen = 0
         self.guard = str(config.guard)
         self.guard_tolerance = float(config.guard_tolerance)
@@ -350,9 +361,9 @@ class OnlineTrainer:
         self.published = [copy.deepcopy(agent.actor) for agent in self.agents]
         self.warm_actors = None
         self.published_version = self.base_version
-        self.guard_accepted = [0, 0]
-        self.guard_rejected = [0, 0]
-        self.guard_nonfinite = [0, 0]
+        self.guard_accepted = [0] * n
+        self.guard_rejected = [0] * n
+        self.guard_nonfinite = [0] * n
         self.guard_log = []
         self.closed_loop = None
         self._pending = None  # an asynchronous closed-loop check in flight
@@ -395,10 +406,11 @@ class OnlineTrainer:
         if not rows.shape[0]:
             self._log('warning', 'guard_own_rows: no valid row from the rollouts')
             return
-        obs, _, _, u_star = split_rows(rows)
+        n = self.n_joints
+        obs, _, _, u_star = split_rows(rows, n)
         self.own_rows = [(normalise_features(obs[:, j], self.scale, self.clip, self.squash),
-                          u_star[:, j:j + 1]) for j in range(2)]
-        self.own_rows_start = [self.own_rms(j, self.published[j]) for j in range(2)]
+                          u_star[:, j:j + 1]) for j in range(n)]
+        self.own_rows_start = [self.own_rms(j, self.published[j]) for j in range(n)]
 
     def own_rms(self, j, actor=None):
         """Return the RMS distance of joint j's actor to the u* of the own rows (nan: none)."""
@@ -434,7 +446,10 @@ class OnlineTrainer:
 
     def metadata(self):
         """Return the JSON metadata saved with a checkpoint."""
-        return _json_safe({'source': 'trainer node', 'updates': self.updates,
+        return _json_safe({'source': 'trainer node', 'robot': self.arm.label,
+                           'n_joints': self.n_joints,
+                           'config': {'design': self.design.to_dict()},
+                           'updates': self.updates,
                            'transitions': len(self.buffers[0]), 'guard': self.guard,
                            'guard_accepted': self.guard_accepted,
                            'guard_rejected': self.guard_rejected,
@@ -504,10 +519,12 @@ class OnlineTrainer:
                     return self._refuse('expired', f'transition batch {late}')
             else:
                 dims, _ = split_transition_auth(dims)  # unchecked without a key
-            rows = unpack_all_transitions(data, dims)
+            rows = unpack_all_transitions(data, dims, self.n_joints)
             source = transition_source(dims)
         except AuthError as exc:
             return self._refuse('unsigned' if 'unsigned' in str(exc) else 'bad_mac', str(exc))
+        except JointCountError as exc:
+            return self._refuse('joints', str(exc))
         except (ValueError, TypeError) as exc:
             self.counters['rejected'] += 1
             return False, str(exc)[:300]
@@ -544,15 +561,15 @@ class OnlineTrainer:
 
     def add_rows(self, rows, holdout=True):
         """
-        Store raw transition rows (n, 24) with their reward (:func:`.live.reward`).
+        Store raw transition rows (m, 12 n) with their reward (:func:`.live.reward`).
 
         Rows that fail :func:`.live.check_rows` are dropped and counted.  Every
         ``holdout_every``-th good row (counted over the rows received live) goes to the
         held-out set of the guard instead of the replay; ``holdout=False`` (rows preloaded
         from bags) stores them all in the replay.  Returns the number of rows stored.
         """
-        rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
-        good, nonfinite, bounds = check_rows(rows)
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, row_width(self.n_joints))
+        good, nonfinite, bounds = check_rows(rows, self.n_joints)
         if nonfinite or bounds:
             self.counters['nonfinite_rows'] += nonfinite
             self.counters['out_of_bounds_rows'] += bounds
@@ -575,7 +592,8 @@ class OnlineTrainer:
         """Preload the replay with the transitions of bags (raises BagError on a bad bag)."""
         from ..arm.scenario import load_scenario
         from ..bags.dataset import load_bags
-        rows, reports = load_bags(paths, load_scenario(scenario_path), self.design)
+        scenario = load_scenario(scenario_path or self.config.scenario_file or None)
+        rows, reports = load_bags(paths, scenario, self.design)
         for report in reports:
             self._log('info', f'bag: {report.summary()}')
         self.bag_reports.extend(reports)
@@ -663,7 +681,7 @@ class OnlineTrainer:
                 self._reset_actor(j)
         ctx = {'entry': entry, 'ddpg': ddpg, 'ok': ok, 'finite': finite}
         if self.guard == 'closed_loop':
-            changed = tuple(j for j in range(2) if finite[j] and not _same_module(
+            changed = tuple(j for j in range(self.n_joints) if finite[j] and not _same_module(
                 self.agents[j].actor, self.published[j]))
             ctx.update(candidate=self.training_weights(), published=self.weights(),
                        changed=changed)
@@ -674,9 +692,9 @@ class OnlineTrainer:
         entry, ok = ctx['entry'], list(ctx['ok'])
         if decision is not None:
             taken = decision.joints
-            ok = [ok[j] and j in taken for j in range(2)]
+            ok = [ok[j] and j in taken for j in range(self.n_joints)]
             entry['closed_loop'] = decision.summary()
-            for j in range(2):
+            for j in range(self.n_joints):
                 entry[f'j{j + 1}']['accepted'] = bool(ok[j])
             self.guard_times = (self.guard_times + [decision.wall_s])[-50:]
         any_accepted = False
@@ -744,7 +762,7 @@ class OnlineTrainer:
             self.counters['training_errors'] += 1
             self.last_error = f'closed-loop guard failed: {type(exc).__name__}: {exc}'
             self._log('error', self.last_error)
-            bad = Evaluation(np.full((1, 2), np.inf), [], 0.0, self.last_error)
+            bad = Evaluation(np.full((1, self.n_joints), np.inf), [], 0.0, self.last_error)
             decision = Decision('', bad, bad, {}, 0.0)
         if self._guard_finish(ctx, decision):
             self.publish()

@@ -76,7 +76,8 @@ import time
 
 import numpy as np
 
-from .compensator import ActorWeights, NumpyActors, OBS_DIM, WeightError
+from .compensator import ActorWeights, FORMAT_MAGIC, NumpyActors, OBS_DIM, WeightError
+from ..files import read_regular
 
 #: Scheme of the auth dim's label (changing the MAC's content changes the version).
 AUTH_SCHEME = 'auth:hmac-sha256:v2'
@@ -152,13 +153,13 @@ def load_key(path):
     Return the key bytes of a key file; raise AuthError with the reason.
 
     The file holds hex digits (whitespace ignored), at least :data:`MIN_KEY_BYTES` bytes, and
-    must not be readable or writable by group or others.
+    must not be readable or writable by group or others.  It must be a regular file (a FIFO
+    or a device is refused, never read: reading one would block the node).
     """
     path = os.path.expanduser(path)
     try:
         st = os.stat(path)
-        with open(path, 'r', encoding='ascii') as f:
-            text = ''.join(f.read(4096).split())
+        text = ''.join(read_regular(path, max_bytes=4096).decode('ascii').split())
     except (OSError, UnicodeDecodeError) as exc:
         raise AuthError(f'cannot read key file {path}: {exc}') from None
     if st.st_mode & 0o077:
@@ -322,9 +323,10 @@ class WeightGate:
     Parameters
     ----------
     reference : ActorWeights
-        The controller's own configured actors: the network shape and input transform (none,
-        clip or tanh: :func:`.compensator.normalise_features`) candidates must have, and
-        the a_max bound they must not exceed.
+        The controller's own configured actors: the joint count (the arm's: one actor per
+        joint), the network shape and input transform (none, clip or tanh:
+        :func:`.compensator.normalise_features`) candidates must have, and the a_max bound
+        they must not exceed.
     key : bytes or None
         The shared key; None: no key configured.
     allow_unsigned : bool
@@ -346,10 +348,11 @@ class WeightGate:
     def __init__(self, reference, key=None, allow_unsigned=False, trainer_id='',
                  max_change=MAX_CHANGE, max_parameter=MAX_PARAMETER, max_age=MAX_AGE_S):
         self.reference = reference
+        self.n_joints = reference.n_joints
         self.layout = ActorWeights.expected_layout(reference.obs_dim, *reference.hidden,
                                                    reference.act_dim,
                                                    reference.feature_clip is not None,
-                                                   reference.feature_squash)
+                                                   reference.feature_squash, self.n_joints)
         self.size = self.layout[-1][1] + self.layout[-1][2]
         self.a_max = np.asarray(reference.a_max, dtype=np.float64)
         self.key = key
@@ -371,9 +374,10 @@ class WeightGate:
         """
         Return a :class:`Verdict` on (data, dims) of a weight message.
 
-        ``recent`` are the raw features (n, 2 obs_dim) of the last states the controller saw,
-        ``running`` the :class:`ActorWeights` in use (the reference of the action check; it
-        applies once ``ready``, i.e. after the first accepted weights), ``u_star`` (n, 2) the
+        ``recent`` are the raw features (m, n obs_dim) of the last states the controller saw
+        (n joints), ``running`` the :class:`ActorWeights` in use (the reference of the action
+        check; it applies once ``ready``, i.e. after the first accepted weights), ``u_star``
+        (m, n) the
         hindsight needed compensation of those states (normalised), if known; ``now_ns`` the
         controller's clock (ns since 1970; default: now), against which the signing time is
         checked.
@@ -384,6 +388,10 @@ class WeightGate:
         except (TypeError, ValueError) as exc:
             return self._refuse('malformed', f'malformed weight message: {exc}')
         if data.size != self.size:
+            joints = _header_joints(data)
+            if joints is not None and joints != self.n_joints:
+                return self._refuse('joints', f'weights for {joints} joints, this arm has '
+                                    f'{self.n_joints}')
             return self._refuse('shape', f'{data.size} values, the network of this controller '
                                 f'{self.reference.obs_dim}-{self.reference.hidden[0]}-'
                                 f'{self.reference.hidden[1]}-{self.reference.act_dim} needs '
@@ -406,7 +414,8 @@ class WeightGate:
             return self._refuse('trainer', f'weights from trainer {trainer!r}, expected '
                                 f'{self.trainer_id!r}')
         try:
-            weights = ActorWeights.from_flat(data, weight_dims, OBS_DIM)
+            weights = ActorWeights.from_flat(data, weight_dims, OBS_DIM,
+                                             n_joints=self.n_joints)
         except WeightError as exc:
             return self._refuse('invalid', str(exc))
         order = (-1 if epoch is None else epoch, weights.version)
@@ -454,7 +463,8 @@ class WeightGate:
         """Refuse non-finite actions, or actions far from the running actor's and from u*."""
         if recent is None or len(recent) == 0:
             return None
-        recent = np.asarray(recent, dtype=np.float64).reshape(-1, 2 * OBS_DIM)
+        n = self.n_joints
+        recent = np.asarray(recent, dtype=np.float64).reshape(-1, n * OBS_DIM)
         with np.errstate(all='ignore'):
             u = NumpyActors(weights).forward(recent)
         if not np.all(np.isfinite(u)):
@@ -471,7 +481,7 @@ class WeightGate:
                 f'{np.round(rms, 3).tolist()} (limit {self.max_change:g}) on the last '
                 f'{recent.shape[0]} states')
         if u_star is not None and len(u_star) == len(recent):
-            u_star = np.asarray(u_star, dtype=np.float64).reshape(-1, 2)
+            u_star = np.asarray(u_star, dtype=np.float64).reshape(-1, n)
             err = np.sqrt(np.mean((u - u_star) ** 2, axis=0))
             err_run = np.sqrt(np.mean((u_run - u_star) ** 2, axis=0))
             ok |= err <= err_run + U_STAR_SLACK  # per joint: a large change that improves
@@ -480,3 +490,11 @@ class WeightGate:
             text += (f', and track u* worse (RMS {np.round(err, 3).tolist()} vs '
                      f'{np.round(err_run, 3).tolist()})')
         return self._refuse('actions', text)
+
+
+def _header_joints(data):
+    """Return the joint count a weight vector's header states (None: no readable header)."""
+    if data.size < 8 or data[0] != FORMAT_MAGIC:
+        return None
+    n = data[3]
+    return int(n) if np.isfinite(n) and n == int(n) and 0 < n <= 1000 else None

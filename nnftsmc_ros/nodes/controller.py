@@ -50,6 +50,16 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 
+def _live_design(scenario, checkpoint, compensator):
+    """Return the u* design of a URDF arm's transitions (None: the paper arm's default)."""
+    if getattr(scenario, 'robot', None) is None:
+        return None
+    from nnftsmc_ros.learning.arm_design import arm_design, arm_of
+    from nnftsmc_ros.learning.compensator import load_checkpoint
+    arm = arm_of(scenario)
+    return arm_design(arm.n, arm.robot, compensator.weights, load_checkpoint(checkpoint)[1])
+
+
 class Controller(Node):
     """Answer each /joint_states with one torque command computed by a core control law."""
 
@@ -74,7 +84,9 @@ class Controller(Node):
                 raise ValueError('learn_online needs a checkpoint (the actor to start from)')
             from nnftsmc_ros.ros.live_link import LiveLink
             self.link = LiveLink(self, compensator, settings['transitions_every'],
-                                 settings['exploration_sigma'])
+                                 settings['exploration_sigma'],
+                                 design=_live_design(scenario, settings['checkpoint'],
+                                                     compensator))
             compensator = self.link.law_compensator  # records a transition per tick
             version_of = lambda: self.link.version  # noqa: E731
         self.core = ControllerStep(scenario, settings['control_law'], self._gains, compensator,

@@ -49,7 +49,9 @@ nothing happens here: no weights arrive, the actor in use stays.
 import math
 import time
 
-from nnftsmc_ros.learning.live import pack_transitions, source_label, TransitionRecorder
+from nnftsmc_ros.learning.compensator import OBS_DIM
+from nnftsmc_ros.learning.live import (pack_transitions, row_width, source_label,
+                                       TransitionRecorder)
 from nnftsmc_ros.learning.weights_auth import (AuthError, default_key_path, load_key,
                                                MAX_AGE_S, MAX_CHANGE, Verdict, WeightGate)
 from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
@@ -98,25 +100,33 @@ class LiveLink:
         The node that owns the publisher and the subscription.
     compensator : nnftsmc_ros.learning.compensator.Compensator
         The tick-side compensator whose weights are replaced; its weights at construction
-        fix the network shape and the a_max bound the trainer's must fit.
+        fix the joint count (the arm's), the network shape and the a_max bound the trainer's
+        must fit.
     send_every : int
         Transitions per message (0: do not record or send, only receive weights).
     exploration_sigma : float
         Std of the exploration noise of eq. 27 (normalised action); 0 at deployment.
     key_file, allow_unsigned, trainer_id, max_change, check_states, actor_id, max_age
         Override the node parameters ``weights_*`` and ``actor_id`` (None: use them).
+    design : CompensatorDesign or None
+        The needed compensation's gains of the transitions' u* (``kv``, ``a_max`` per
+        joint; :func:`nnftsmc_ros.learning.arm_design.arm_design`); None: the paper arm's.
 
     """
 
     def __init__(self, node, compensator, send_every=100, exploration_sigma=0.0, seed=None,
                  transitions_topic=TRANSITIONS_TOPIC, weights_topic=WEIGHTS_TOPIC,
                  key_file=None, allow_unsigned=None, trainer_id=None, max_change=None,
-                 check_states=None, actor_id=None, max_age=None):
+                 check_states=None, actor_id=None, max_age=None, design=None):
         self.node = node
         self.compensator = compensator
+        self.n_joints = compensator.n_joints
         compensator.set_exploration(exploration_sigma, seed)
         self.send_every = int(send_every)
-        self.recorder = TransitionRecorder(compensator) if self.send_every > 0 else None
+        self.recorder = None
+        if self.send_every > 0:
+            self.recorder = (TransitionRecorder(compensator) if design is None
+                             else TransitionRecorder(compensator, design))
         self.accepted = self.rejected = self.sent = self.errors = 0
         self.rows_sent = 0  # transition rows in the batches sent
         self.last_reason = ''
@@ -134,9 +144,10 @@ class LiveLink:
             float(_parameter(node, 'weights_max_change', max_change)),
             max_age=float(_parameter(node, 'weights_max_age', max_age)))
         n = max(0, int(_parameter(node, 'weights_check_states', check_states)))
-        self._recent = np.zeros((n, 10))
+        self._recent = np.zeros((n, self.n_joints * OBS_DIM))
         self._n_recent = 0
-        self._recent_rows = np.zeros((0, 24))  # last transitions sent (features and u*)
+        # the last transitions sent (features and u*)
+        self._recent_rows = np.zeros((0, row_width(self.n_joints)))
         self._ready_callbacks = []
         self._load_key()
         self._last_warn = -math.inf
@@ -199,14 +210,15 @@ class LiveLink:
 
     def recent_states(self):
         """
-        Return (raw features (m, 10), u* (m, 2) or None) of the last m recent ticks.
+        Return (raw features (m, 5 n), u* (m, n) or None) of the last m recent ticks.
 
         The last transitions sent (m <= ``weights_check_states``), which carry the hindsight
         u*; without transitions, the features of the last ticks (no u*).
         """
         rows = self._recent_rows
         if rows.shape[0]:
-            return rows[:, :10], rows[:, 22:24]
+            n = self.n_joints
+            return rows[:, :n * OBS_DIM], rows[:, -n:]
         return self._recent[:min(self._n_recent, self._recent.shape[0])], None
 
     def flush(self):
@@ -220,7 +232,7 @@ class LiveLink:
         n = self._recent.shape[0]
         self._recent_rows = np.concatenate((self._recent_rows, rows))[-n:] if n else rows[:0]
         data, dims = pack_transitions(rows, self.actor_id, self.seq, self.session,
-                                      key=self.gate.key)
+                                      key=self.gate.key, n=self.n_joints)
         msg = self._msg
         msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in dims]
         msg.data = data.tolist()

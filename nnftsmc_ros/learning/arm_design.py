@@ -1,0 +1,108 @@
+"""
+The arm a learning process serves, and its compensator design (no rclpy, no torch).
+
+The trainer, the closed-loop guard, the controller's live link and the fleet must agree on
+two things about the arm: its joint count n (one actor, one replay buffer, one block of a
+transition row per joint) and the design of the needed compensation a* (``kv``, ``a_max``
+per joint: the hindsight u* of every transition row, ``doc/ddpg.md``).
+
+- :func:`scenario_arm` reads the arm of a scenario file: the paper's two-link arm when the
+  file has no ``robot:`` (or no file is given), else the URDF arm it names.
+- :func:`arm_design` is the design for n joints: the feature scales, a_max, input clip and
+  squash of the actors when there are any (a checkpoint's), ``kv`` from the checkpoint's
+  training metadata when it holds one per joint, else the arm's default: the paper arm's
+  (400, 200) N m s/rad and a_max (400, 200) N m, and for a URDF arm the gains of its
+  time-delay expert ``tde_nnftsmc`` (``controllers.default_gains``: kv, a_max per joint),
+  the law the warm start copies.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .compensator import CompensatorDesign, N_JOINTS
+
+
+@dataclass(frozen=True)
+class Arm:
+    """The arm of a scenario: its robot name (None: the paper's arm), joints, source file."""
+
+    robot: str = None
+    n: int = N_JOINTS
+    joint_names: tuple = ('joint1', 'joint2')
+    scenario: str = ''
+
+    @property
+    def label(self):
+        """Return the robot's name for messages ('paper_arm' for the paper's arm)."""
+        return self.robot or 'paper_arm'
+
+
+def scenario_arm(path=''):
+    """
+    Return the :class:`Arm` of scenario file ``path`` (empty: the paper's arm, paper_default).
+
+    Raises :class:`nnftsmc_ros.arm.scenario.ScenarioError` (one line) on a bad file.
+    """
+    if not path:
+        from ..names import JOINT_NAMES
+        return Arm(None, N_JOINTS, tuple(JOINT_NAMES), '')
+    from ..arm.scenario import load_scenario
+    return arm_of(load_scenario(path), str(path))
+
+
+def arm_of(scenario, path=''):
+    """Return the :class:`Arm` of a loaded scenario."""
+    spec = getattr(scenario, 'robot', None)
+    if spec is None:
+        from ..names import JOINT_NAMES
+        return Arm(None, N_JOINTS, tuple(JOINT_NAMES), path)
+    return Arm(spec.name, int(spec.n), tuple(spec.joint_names), path)
+
+
+def _joints(value, n, name):
+    value = tuple(float(v) for v in np.asarray(value, dtype=np.float64).ravel())
+    if len(value) == 1:
+        return value * n
+    if len(value) != n:
+        raise ValueError(f'{name}: expected one value or {n} (one per joint), got {len(value)}')
+    return value
+
+
+def _metadata_kv(metadata, n):
+    """Return the per-joint kv of a checkpoint's training metadata, or None."""
+    try:
+        kv = (metadata or {}).get('config', {}).get('design', {}).get('kv')
+        kv = tuple(float(v) for v in kv)
+    except (AttributeError, TypeError, ValueError):
+        return None
+    return kv if len(kv) == n and all(np.isfinite(kv)) and min(kv) >= 0.0 else None
+
+
+def arm_design(n, robot=None, weights=None, metadata=None, base=CompensatorDesign()):
+    """
+    Return the :class:`CompensatorDesign` of an arm of ``n`` joints (see the module).
+
+    ``robot``: the arm's name (None or 'paper_arm': the paper's arm); ``weights`` (actors of
+    n joints) give the feature scales, a_max, clip and squash, ``metadata`` (a checkpoint's)
+    the kv it was trained with; ``base`` the reaching-reference slopes and the paper arm's
+    defaults.  The paper arm without a checkpoint gets ``base`` itself.
+    """
+    n = int(n)
+    if weights is not None and weights.n_joints != n:
+        raise ValueError(f'the actors are for {weights.n_joints} joints, the arm has {n}')
+    paper = robot in (None, '', 'paper_arm')
+    if paper:
+        kv, a_max = base.kv, base.a_max
+    else:
+        from ..control.controllers import default_gains
+        expert = default_gains('tde_nnftsmc', robot)
+        kv, a_max = expert['kv'], expert['a_max']
+    kv = _metadata_kv(metadata, n) or _joints(kv, n, 'kv')
+    if weights is None:
+        if paper and n == N_JOINTS and kv == tuple(base.kv):
+            return base
+        return replace(base, a_max=_joints(a_max, n, 'a_max'), kv=kv)
+    return CompensatorDesign(tuple(weights.feature_scale[0]), tuple(weights.a_max), kv,
+                             base.lambda_small, base.lambda_large, base.e_corner,
+                             weights.design_clip(), weights.feature_squash)
