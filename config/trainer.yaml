@@ -4,7 +4,8 @@
 # the details ("The trainer node and the live loop", "The closed-loop guard").
 trainer:
   ros__parameters:
-    checkpoint_in: ''          # initial actors (npz), e.g. checkpoints/ddpg_compensator.npz; empty: untrained
+    scenario_file: ''          # the arm trained for: this scenario's robot (empty: the paper arm)
+    checkpoint_in: ''          # initial actors (npz), e.g. checkpoints/ddpg_compensator.npz; shipped: the arm's; empty: untrained
     checkpoint_out: ''         # the published actors, saved at every publication and on shutdown
     resume_newest: true        # a checkpoint_out newer than checkpoint_in is resumed from
     seed: 0

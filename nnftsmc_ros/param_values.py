@@ -38,10 +38,11 @@ def short_repr(value, limit=80):
     return text if len(text) <= limit else text[:max(0, limit - 3)] + '...'
 
 
-def check_regular_file(name, path):
+def check_regular_file(name, path, folder_ok=False):
     """
     Return ``path`` unless it names something that exists and is not a regular file.
 
+    ``folder_ok``: a directory passes too (a bag is a folder or an ``.mcap`` file).
     ValueError names the parameter and what the path is (``/dev/stdin``: a FIFO or a
     character device, never read: ``np.load`` or a YAML reader would wait on it forever; a
     FIFO to write into blocks until a reader comes).  Symlinks are followed; ``os.stat``
@@ -54,7 +55,7 @@ def check_regular_file(name, path):
         mode = os.stat(path).st_mode
     except (OSError, ValueError):  # missing, unreadable, a NUL byte: the reader says so
         return path
-    if not stat.S_ISREG(mode):
+    if not (stat.S_ISREG(mode) or (folder_ok and stat.S_ISDIR(mode))):
         raise ValueError(f'{name}: {short_repr(path)} is {file_kind(mode)}, not a regular file')
     return path
 

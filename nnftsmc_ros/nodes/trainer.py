@@ -26,6 +26,15 @@ on.  Accepted actors are published and saved to ``checkpoint_out`` (then and on 
 the trainer dies, the controller keeps its current actor.  Parameter ``bags`` (string array)
 preloads the replay with the transitions of bags of recorded runs
 (:mod:`nnftsmc_ros.bags.dataset`; ``bags_scenario`` is the runs' scenario).
+
+The arm is that of ``scenario_file`` (its ``robot:``, as for arm_sim and the controller;
+empty: the paper's arm): one agent per joint, transition batches of another joint count
+refused and counted, the closed-loop guard's draws for that arm; ``checkpoint_in: shipped``
+starts from the arm's shipped checkpoint
+(:func:`nnftsmc_ros.learning.compensator.default_checkpoint_path`; none shipped: fresh actors,
+said in one line).  The file parameters (:data:`FILE_PARAMETERS`) name regular files only (a
+bag also a folder): anything else (a FIFO, a device) is refused with one line, at start and
+at a parameter set, and never opened.
 """
 
 import json
@@ -33,18 +42,20 @@ import time
 
 from nnftsmc_ros.bags.errors import BagError
 from nnftsmc_ros.learning.agent import DDPGConfig
-from nnftsmc_ros.learning.compensator import WeightError
+from nnftsmc_ros.learning.arm_design import scenario_arm
+from nnftsmc_ros.learning.compensator import default_checkpoint_path, WeightError
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key, \
     MAX_AGE_S
 from nnftsmc_ros.log_text import describe_checkpoint
 from nnftsmc_ros.names import EXECUTORS, TRAINER_NODE, TRANSITIONS_TOPIC, WEIGHTS_TOPIC
+from nnftsmc_ros.param_values import check_regular_file
 from nnftsmc_ros.ros.diagnostics import create_diagnostics_publisher, make_array, make_status
 from nnftsmc_ros.ros.drain import drain
 from nnftsmc_ros.ros.messages import msg_to_flat, weights_to_msg
 from nnftsmc_ros.ros.qos import latched_qos
 from nnftsmc_ros.ros.runtime import run_main
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
@@ -52,7 +63,10 @@ from std_msgs.msg import Float64MultiArray, String
 _C, _D = OnlineConfig(), ONLINE_DDPG
 #: The node's parameters: name -> (default, description).
 PARAMETERS = {
-    'checkpoint_in': ('', 'initial actors (npz); empty: fresh, untrained actors'),
+    'scenario_file': ('', 'scenario of the arm trained for: its robot (empty: the paper arm); '
+                      'also the default of bags_scenario'),
+    'checkpoint_in': ('', "initial actors (npz); 'shipped': the arm's shipped checkpoint; "
+                      'empty: fresh, untrained actors'),
     'checkpoint_out': ('', 'where to save the actors (npz); empty: do not save'),
     'resume_newest': (_C.resume_newest, 'checkpoint_out newer than checkpoint_in: resume from '
                       'it (versions continue above it in any case)'),
@@ -121,6 +135,21 @@ PARAMETERS = {
 #: s between two progress lines while training goes on (changes are logged at once).
 PROGRESS_PERIOD = 10.0
 
+#: The parameters naming files: name -> whether a folder is fine too (a bag).  Anything but
+#: a regular file (or folder) is refused at start and at a set (never opened: a FIFO blocks).
+FILE_PARAMETERS = {'scenario_file': False, 'checkpoint_in': False, 'checkpoint_out': False,
+                   'weights_key_file': False, 'bags_scenario': False, 'guard_scenarios': False,
+                   'bags': True}
+#: ``checkpoint_in`` value naming the arm's shipped checkpoint.
+SHIPPED = 'shipped'
+
+
+def check_file_parameter(name, value):
+    """Return ``value`` (a path or a list of paths) of a file parameter; ValueError if bad."""
+    for path in [value] if isinstance(value, str) else list(value or []):
+        check_regular_file(name, str(path), folder_ok=FILE_PARAMETERS[name])
+    return value
+
 
 class Trainer(Node):
     """Feed transition messages to an OnlineTrainer; publish its signed weights and status."""
@@ -142,6 +171,9 @@ class Trainer(Node):
         self.declare_parameter('bags_scenario', '', ParameterDescriptor(
             description='scenario YAML of the bagged runs (empty: paper_default)'))
         gp = lambda name: self.get_parameter(name).value  # noqa: E731
+        for name in FILE_PARAMETERS:  # ValueError (one line) before any file is opened
+            check_file_parameter(name, gp(name))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         import torch
         torch.set_num_threads(int(gp('threads')))
         ddpg = DDPGConfig(gamma=gp('gamma'), tau=gp('tau'), actor_lr=gp('actor_lr'),
@@ -154,6 +186,7 @@ class Trainer(Node):
         scenarios = gp('guard_scenarios')
         scenarios = [scenarios] if isinstance(scenarios, str) else list(scenarios or [])
         config = OnlineConfig(**{n: int(gp(n)) for n in ints}, guard=str(gp('guard')),
+                              scenario_file=str(gp('scenario_file')),
                               guard_tolerance=float(gp('guard_tolerance')),
                               guard_rollback=bool(gp('guard_rollback')),
                               guard_draws=int(gp('guard_draws')),
@@ -186,11 +219,14 @@ class Trainer(Node):
         elif self.key is None:
             self.get_logger().warning('no key: every transition batch is refused (set '
                                       'weights_key_file, or transitions_allow_unsigned)')
-        self.core = OnlineTrainer(config, gp('checkpoint_in'), gp('checkpoint_out'),
+        arm = scenario_arm(config.scenario_file)  # ScenarioError (a ValueError): one line
+        checkpoint_in = self._checkpoint_in(str(gp('checkpoint_in')), arm)
+        self.core = OnlineTrainer(config, checkpoint_in, gp('checkpoint_out'),
                                   on_publish=self._publish, log=self._log, key=self.key,
                                   require_signed=not unsigned)
         self._last_weights = None
-        start = describe_checkpoint(gp('checkpoint_in')) if gp('checkpoint_in') else 'untrained'
+        start = describe_checkpoint(checkpoint_in) if checkpoint_in else 'untrained'
+        start += f', {arm.label} ({arm.n} joints)'
         if gp('checkpoint_out'):
             self.get_logger().info(f'trainer: from {start}, version {self.core.version}; saves '
                                    f"the published actors to {gp('checkpoint_out')}")
@@ -209,6 +245,10 @@ class Trainer(Node):
         bags = gp('bags')
         bags = [bags] if isinstance(bags, str) else [str(b) for b in (bags or []) if str(b)]
         if bags:
+            bags_arm = scenario_arm(gp('bags_scenario') or config.scenario_file)
+            if bags_arm.label != arm.label:
+                raise ValueError(f'bags_scenario is a scenario of {bags_arm.label}, the trainer '
+                                 f'learns {arm.label} (scenario_file)')
             self.core.load_bags(bags, gp('bags_scenario') or None)
         self.updates_per_timer = int(gp('updates_per_timer'))
         self.timer = self.create_timer(float(gp('timer_period')), self._on_timer)
@@ -221,6 +261,27 @@ class Trainer(Node):
 
     def _log(self, level, text):
         getattr(self.get_logger(), level)(text)
+
+    def _checkpoint_in(self, value, arm):
+        """Return the checkpoint_in path: 'shipped' is the arm's shipped file ('' if none)."""
+        if value != SHIPPED:
+            return value
+        path = default_checkpoint_path(arm.robot)
+        if path is None:
+            self.get_logger().warning(f'checkpoint_in: no shipped checkpoint for {arm.label}: '
+                                      'starting from fresh, untrained actors')
+            return ''
+        return path
+
+    def _on_set_parameters(self, params):
+        """Refuse a file parameter naming anything but a regular file (one line)."""
+        for p in params:
+            if p.name in FILE_PARAMETERS:
+                try:
+                    check_file_parameter(p.name, p.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
 
     def _publish(self, weights):
         """Publish weights signed now (the MAC covers the time: weights_auth)."""
