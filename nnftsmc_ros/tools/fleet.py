@@ -4,18 +4,23 @@ A fleet of arms learning into one trainer: N namespaced actor graphs and one ``t
 ::
 
     nnftsmc fleet --actors 4 --episodes 3 --output /tmp/fleet
+    nnftsmc fleet --actors 2 --robot panda --output /tmp/fleet_panda   # 7 joints each
     nnftsmc fleet --actors 2 --hosts --output /tmp/fleet   # one netns per host (root)
 
 Actor k runs ``arm_sim`` + ``controller`` under the ROS namespace ``/armk`` (``--ros-args -r
 __ns:=/armk``: ``/armk/joint_states``, ``/armk/effort_controller/commands``, ...) on its own
 scenario, drawn once per actor from the training distribution
 (:class:`nnftsmc_ros.learning.training.Randomisation`, seeded; written to
-``<output>/scenarios/armk.yaml``), with ``ddpg_nnftsmc`` and ``learn_online``; every actor
+``<output>/scenarios/armk.yaml``; ``--robot ur5|panda``: drawn for that URDF arm,
+:func:`nnftsmc_ros.learning.closed_loop_guard.draw_robot_scenario_dicts`, and the trainer
+learns that arm, its ``scenario_file`` actor 0's), with ``ddpg_nnftsmc`` and
+``learn_online``; every actor
 sends its transitions to the global ``/ddpg/transitions`` (batches named
 ``actor=armk;session=..;seq=..``) and takes the trainer's signed weights from
 ``/ddpg/actor_weights``.  A monitor process (``fleet monitor``, next to the trainer) writes
 the trainer's status to ``<output>/monitor.json`` (with ``--states`` also the weight versions
-on ``/armk/controller/state`` data[10]: 1 kHz per actor, a measurable CPU cost); the weight
+on ``/armk/controller/state``, its ``compensator_version``: 1 kHz per actor, a measurable
+CPU cost); the weight
 versions each actor accepted come from its controller's log.  ``--hosts``: the trainer and
 the monitor on one network namespace, each actor on its own
 (:class:`nnftsmc_ros.tools.netns.TestLan`, UDP only, discovery over the LAN).
@@ -23,8 +28,9 @@ the monitor on one network namespace, each actor on its own
 namespace (:mod:`nnftsmc_ros.tools.discovery_server`) instead of multicast;
 ``--block-multicast`` (with ``--hosts``) drops all multicast on every host (nftables), so
 that nothing else could work.  ``--fresh``: the trainer and the actors start from the same
-untrained actors (version 0) instead of the shipped checkpoint, so that the held-out error
-has something to learn; ``--target``: the report gives the wall time from the first
+untrained actors (version 0) instead of the arm's shipped checkpoint (also when the arm
+has none shipped), so that the held-out error has something to learn; ``--target`` (the
+paper arm only): the report gives the wall time from the first
 episode's start until the held-out error (:func:`held_out_error`) first reached it.  Writes
 ``report.json`` and ``report.md``.  See ``doc/fleet.md``.
 """
@@ -94,15 +100,31 @@ def sample_scenario(rng, name, duration, ranges=Randomisation()):
             'model_error': float(rng.uniform(*r.model_error))}
 
 
-def write_scenarios(directory, n, seed, duration):
-    """Write actor k's scenario to ``directory/armk.yaml`` for k < n; return the paths."""
+def write_scenarios(directory, n, seed, duration, robot=None):
+    """
+    Write actor k's scenario to ``directory/armk.yaml`` for k < n; return the paths.
+
+    ``robot`` (a shipped URDF arm's name; None: the paper's arm): the draws of that arm
+    (:func:`~nnftsmc_ros.learning.closed_loop_guard.draw_robot_scenario_dicts`, ``seed``).
+    """
     import yaml
-    from nnftsmc_ros.arm.scenario import scenario_from_dict
+    from nnftsmc_ros.arm.scenario import load_scenario, scenario_from_dict
     os.makedirs(directory, exist_ok=True)
     rng = np.random.default_rng(seed)
+    drawn = None
+    if robot not in (None, 'paper_arm'):
+        from nnftsmc_ros.arm.urdf_model import UrdfModel
+        from nnftsmc_ros.learning.closed_loop_guard import draw_robot_scenario_dicts
+        spec = load_scenario(f'{robot}_default').robot
+        drawn = draw_robot_scenario_dicts(n, seed, spec, UrdfModel.load(spec.source),
+                                          duration, DT)
     paths = []
     for k in range(n):
-        data = sample_scenario(rng, f'fleet_arm{k}', duration)
+        if drawn is None:
+            data = sample_scenario(rng, f'fleet_arm{k}', duration)
+        else:
+            data = dict(drawn[k], name=f'fleet_arm{k}',
+                        description=f'fleet actor, drawn for {robot}')
         scenario_from_dict(data)  # validate
         path = os.path.join(directory, f'arm{k}.yaml')
         with open(path, 'w', encoding='utf-8') as f:
@@ -192,18 +214,13 @@ def monitor_main(argv):
         except ValueError:
             return
         state['status'] = status
-        last = status.get('guard_last') or {}
-        state['history'].append({
-            't': round(time.monotonic() - t0, 3), 'transitions': status.get('transitions'),
-            'held_out': status.get('held_out'), 'updates': status.get('updates'),
-            'version': status.get('version'),
-            'mse': [(last.get(f'j{j}') or {}).get('mse_published') for j in (1, 2)]})
+        state['history'].append(history_entry(status, time.monotonic() - t0))
 
     def on_state(k):
         def callback(msg):
-            if len(msg.data) > 10:
+            if len(msg.data) >= 12:  # state_layout(n): compensator_version next to last
                 versions = state['versions'][f'arm{k}']
-                v = int(msg.data[10])
+                v = int(msg.data[-2])
                 if not versions or versions[-1] != v:
                     versions.append(v)
         return callback
@@ -245,6 +262,21 @@ def monitor_main(argv):
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def history_entry(status, t):
+    """
+    Return the monitor's history entry of one trainer status (``~/status`` JSON) at t s.
+
+    ``mse``: per joint (j1 ... jn of ``guard_last``, any n) the published actor's held-out
+    MSE to u*.
+    """
+    last = status.get('guard_last') or {}
+    joints = sorted(int(key[1:]) for key in last if key[:1] == 'j' and key[1:].isdigit())
+    return {'t': round(t, 3), 'transitions': status.get('transitions'),
+            'held_out': status.get('held_out'), 'updates': status.get('updates'),
+            'version': status.get('version'),
+            'mse': [(last.get(f'j{j}') or {}).get('mse_published') for j in joints]}
 
 
 def save_weights_log(path, log):
@@ -322,12 +354,12 @@ def held_out_error(entry):
     """
     Return the held-out error of one monitor entry, or None before the first evaluation.
 
-    The larger of the two joints' held-out MSE of the published actor to u* (normalised
+    The largest over the joints of the held-out MSE of the published actor to u* (normalised
     actions a / a_max through tanh, dimensionless: the supervised target of the warm start,
-    ``guard_last`` ``mse_published``): both joints are at or below it.
+    ``guard_last`` ``mse_published``): every joint is at or below it.
     """
     mse = entry.get('mse') or []
-    if len(mse) != 2 or any(m is None for m in mse):
+    if not mse or any(m is None for m in mse):
         return None
     return float(max(mse))
 
@@ -418,7 +450,7 @@ def eval_weights_log(path, eval_set):
     dims, _ = split_auth([tuple(d) for d in dims])
     out = []
     for ti, row in zip(t, data):
-        weights = ActorWeights.from_flat(row, dims)
+        weights = ActorWeights.from_flat(row, dims, n_joints=None)
         out.append((float(ti), int(weights.version), eval_error(weights, eval_set)))
     return out
 
@@ -456,16 +488,22 @@ def target_report(state, target, t_zero, weights_file, say=print):
     return out
 
 
-def write_untrained_checkpoint(path, seed=0):
+def write_untrained_checkpoint(path, seed=0, arm=None):
     """
-    Write untrained actors (version 0) with the shipped checkpoint's design to ``path``.
+    Write untrained actors (version 0) of ``arm`` (:class:`.arm_design.Arm`) to ``path``.
 
-    Feature scales and compensation bounds are the shipped ones (so the controllers use the
-    same features); the layers are drawn fresh (:meth:`ActorWeights.random`, ``seed``).
+    The paper arm (``arm`` None): feature scales and compensation bounds are the shipped
+    checkpoint's (so the controllers use the same features); a URDF arm: its
+    :func:`~nnftsmc_ros.learning.arm_design.arm_design`, one actor per joint.  The layers are
+    drawn fresh (:meth:`ActorWeights.random`, ``seed``).
     """
-    shipped, _ = load_checkpoint(default_checkpoint_path())
-    weights = ActorWeights.random(hidden=shipped.hidden, seed=int(seed), version=0)
-    weights = ActorWeights(weights.layers, shipped.feature_scale, shipped.a_max, version=0)
+    if arm is not None and arm.robot is not None:
+        from nnftsmc_ros.learning.arm_design import arm_design
+        weights = ActorWeights.random(arm_design(arm.n, arm.robot), seed=int(seed), version=0)
+    else:
+        shipped, _ = load_checkpoint(default_checkpoint_path())
+        weights = ActorWeights.random(hidden=shipped.hidden, seed=int(seed), version=0)
+        weights = ActorWeights(weights.layers, shipped.feature_scale, shipped.a_max, version=0)
     save_checkpoint(path, weights, {'description': 'untrained actors (fleet --fresh)',
                                     'seed': int(seed)})
     return path
@@ -477,31 +515,39 @@ def write_untrained_checkpoint(path, seed=0):
 def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updates=300,
               exploration=0.02, timeout=300.0, say=print, lan_id=None, discovery_server=False,
               discovery_port=ds.DEFAULT_PORT, block_multicast=False, fresh=False,
-              target=None, startup_timeout=120.0):
+              target=None, startup_timeout=120.0, robot=None):
     """
     Run ``episodes`` episodes of ``n`` actors into one trainer; return the report dict.
 
     ``discovery_server``: a Fast DDS discovery server (``discovery_port``) in the trainer's
     namespace (or on 127.0.0.1) and every process its client; ``block_multicast`` (hosts
     only): all multicast dropped on every host; ``fresh``: trainer and actors start from
-    untrained actors; ``target``: held-out error whose crossing time the report gives.
+    untrained actors; ``target``: held-out error whose crossing time the report gives;
+    ``robot``: the arm of every actor and of the trainer (None: the paper's arm).
     """
     if block_multicast and not hosts:
         raise ValueError('block_multicast needs hosts (network namespaces)')
+    robot = None if robot in (None, '', 'paper_arm') else str(robot)
+    if target is not None and robot is not None:
+        raise ValueError('target: the fixed evaluation set is of the paper arm (no --robot)')
     output = os.path.abspath(output)
     work = os.path.join(output, 'work')
     os.makedirs(work, exist_ok=True)
-    scenarios = write_scenarios(os.path.join(output, 'scenarios'), n, seed, duration)
+    scenarios = write_scenarios(os.path.join(output, 'scenarios'), n, seed, duration, robot)
     key_file = os.path.join(output, 'weights.key')
     monitor_file = os.path.join(output, 'monitor.json')
     weights_file = os.path.join(output, 'weights_history.npz')
     for path in (monitor_file, weights_file):
         if os.path.exists(path):
             os.remove(path)
-    start_checkpoint = default_checkpoint_path()
-    if fresh:
+    from nnftsmc_ros.learning.arm_design import scenario_arm
+    arm = scenario_arm(scenarios[0] if robot is not None else '')
+    start_checkpoint = default_checkpoint_path(robot)
+    if start_checkpoint is None and not fresh:
+        say(f'[fleet] no shipped checkpoint for {arm.label}: starting from untrained actors')
+    if fresh or start_checkpoint is None:
         start_checkpoint = write_untrained_checkpoint(os.path.join(output, 'untrained.npz'),
-                                                      seed)
+                                                      seed, arm)
     server_install = ds.find_server() if discovery_server else None  # error before any start
     lan = None
     trainer_prefix, actor_prefix = (), {k: () for k in range(n)}
@@ -537,7 +583,9 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
             trainer = start(group, TRAINER_NODE, TRAINER_NODE, ros_args(params=[
                 ('checkpoint_in', start_checkpoint), ('checkpoint_out', trainer_out),
                 ('seed', int(seed)), ('warm_updates', int(warm_updates)),
-                ('weights_key_file', key_file)]), trainer_prefix, env)
+                ('weights_key_file', key_file),
+                ('scenario_file', scenarios[0] if robot is not None else '')]),
+                trainer_prefix, env)
             monitor = group.start('monitor', list(trainer_prefix) + [
                 sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors',
                 str(n), '--out', monitor_file, '--weights-out', weights_file],
@@ -682,6 +730,8 @@ def main(argv=None):
                         'MSE to u* on a fixed evaluation set, normalised actions) whose '
                         f'crossing time the report gives; measured with --fresh: '
                         f'{DEFAULT_TARGET:g}')
+    parser.add_argument('--robot', default=None,
+                        help='the arm of every actor: ur5, panda (default: the paper arm)')
     parser.add_argument('--timeout', type=float, default=300.0, help='per episode, s')
     parser.add_argument('--output', required=True, help='run directory')
     ns = parser.parse_args(argv)
@@ -695,13 +745,15 @@ def main(argv=None):
         return 1
     if ns.target is not None and not (ns.target > 0 and np.isfinite(ns.target)):
         parser.error('--target must be a finite number > 0')
+    if ns.target is not None and ns.robot not in (None, 'paper_arm'):
+        parser.error("--target: the fixed evaluation set is the paper arm's (no --robot)")
     try:
         report = run_fleet(ns.actors, ns.episodes, ns.output, ns.seed, ns.duration, ns.hosts,
                            ns.warm_updates, ns.exploration, ns.timeout,
                            discovery_server=ns.discovery_server,
                            discovery_port=ns.discovery_port,
                            block_multicast=ns.block_multicast, fresh=ns.fresh,
-                           target=ns.target)
+                           target=ns.target, robot=ns.robot)
     except ds.DiscoveryServerError as exc:
         print(f'fleet: {exc}', file=sys.stderr)
         return 2
