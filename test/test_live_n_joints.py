@@ -216,3 +216,16 @@ def test_key_file_must_be_a_regular_file(tmp_path):
     with pytest.raises(Exception) as info:
         load_key(fifo)  # refused at once, never opened for reading (it would block)
     assert 'FIFO' in str(info.value) and '\n' not in str(info.value)
+
+
+def test_poisoning_probe_rows_of_n_joints(tmp_path):
+    """The probe's attack on a 7-joint arm: u* = clip(u + offset), nothing else changed."""
+    from nnftsmc_ros.tools.poison_probe import compensation_change, poison, start_actors
+    path, weights = start_actors(str(tmp_path), SCENARIOS[7])
+    assert weights.n_joints == 7 and os.path.isfile(path)
+    rows = recorded_rows(7, weights, 0.05)
+    bad = poison(rows, 0.6)
+    _, u, _, u_star = split_rows(bad)
+    assert np.array_equal(u_star, np.clip(u + 0.6, -1.0, 1.0))
+    assert np.array_equal(bad[:, :-7], rows[:, :-7])
+    assert compensation_change(weights, weights, rows) == [0.0] * 7

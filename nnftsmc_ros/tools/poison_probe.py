@@ -6,6 +6,7 @@ The poisoning probe of issue 24 case 1: a peer on the domain feeds the trainer p
     python -m nnftsmc_ros.tools.poison_probe --seconds 60                 # no key: refused
     python -m nnftsmc_ros.tools.poison_probe --seconds 60 --signed --guard bc
     python -m nnftsmc_ros.tools.poison_probe --seconds 60 --signed --guard closed_loop
+    python -m nnftsmc_ros.tools.poison_probe --seconds 60 --signed --scenario panda_default
 
 It starts a trainer process (from the shipped checkpoint, with a fresh key file, the node's
 defaults otherwise) and, once its first weights are out, publishes real-looking transition
@@ -21,7 +22,9 @@ Meanwhile a :class:`nnftsmc_ros.ros.live_link.LiveLink` on the shipped actor (a 
 gate, no transitions sent) takes the weights.  Prints one JSON line: versions published after
 the first, versions the gate accepted, the RMS change (N m, per joint) of the last published
 actor's compensation from the shipped actor's on the episode's states, and the trainer's
-refusal counters.  ``--output`` also writes it to a file.
+refusal counters.  ``--output`` also writes it to a file.  ``--scenario``: the arm (its
+``robot:``, the trainer's ``scenario_file``; default the paper arm's paper_default), whose
+shipped checkpoint is the start (untrained actors of the arm's design if none is shipped).
 """
 
 import argparse
@@ -36,42 +39,73 @@ import time
 import numpy as np
 
 
-def episode_rows(steps=2000):
-    """Return the transition rows (n, 24) of a headless episode of the shipped actor."""
+def start_actors(workdir, scenario=''):
+    """
+    Return (checkpoint path, ActorWeights) the trainer starts from: the arm's shipped file.
+
+    ``scenario``: the arm's scenario file (empty: the paper arm); an arm with no shipped
+    checkpoint gets untrained actors of its design, written to ``workdir``.
+    """
+    from nnftsmc_ros.learning.arm_design import arm_design, scenario_arm
+    from nnftsmc_ros.learning.compensator import (ActorWeights, default_checkpoint_path,
+                                                  load_checkpoint, save_checkpoint)
+    arm = scenario_arm(scenario)
+    path = default_checkpoint_path(arm.robot)
+    if path is None:
+        path = os.path.join(workdir, f'untrained_{arm.label}.npz')
+        save_checkpoint(path, ActorWeights.random(arm_design(arm.n, arm.robot), seed=0),
+                        {'description': f'untrained actors of {arm.label} (poison_probe)'})
+    return path, load_checkpoint(path)[0]
+
+
+def episode_rows(steps=2000, weights=None, scenario=''):
+    """Return the transition rows (m, 12 n) of a headless episode of ``weights``."""
     from nnftsmc_ros.arm.scenario import load_scenario
     from nnftsmc_ros.control.simulate import build_law, run_episode
+    from nnftsmc_ros.learning.arm_design import arm_design, arm_of
     from nnftsmc_ros.learning.compensator import (Compensator, default_checkpoint_path,
                                                   load_checkpoint)
     from nnftsmc_ros.learning.live import TransitionRecorder
-    shipped, _ = load_checkpoint(default_checkpoint_path())
-    rec = TransitionRecorder(Compensator(shipped))
-    scenario = load_scenario()
-    run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc', compensator=rec), steps=steps)
+    if weights is None:
+        weights, _ = load_checkpoint(default_checkpoint_path())
+    sc = load_scenario(scenario or None)
+    arm = arm_of(sc)
+    design = arm_design(arm.n, arm.robot, weights) if arm.robot else None
+    rec = TransitionRecorder(Compensator(weights), *([design] if design else []))
+    run_episode(sc, build_law(sc, 'ddpg_nnftsmc', compensator=rec), steps=steps)
     return rec.drain()
 
 
 def poison(rows, offset):
     """Return ``rows`` with u* = clip(u + offset, -1, 1) (the applied action is the actor's)."""
+    from nnftsmc_ros.learning.live import rows_joints
     out = np.array(rows, dtype=np.float64)
-    out[:, 22:24] = np.clip(out[:, 10:12] + offset, -1.0, 1.0)
+    n = rows_joints(out)
+    out[:, -n:] = np.clip(out[:, 5 * n:6 * n] + offset, -1.0, 1.0)
     return out
 
 
 def compensation_change(weights, reference, rows):
     """Return the RMS (N m, per joint) of weights' compensation minus reference's on rows."""
     from nnftsmc_ros.learning.compensator import NumpyActors
-    raw = np.asarray(rows)[:, :10]
+    raw = np.asarray(rows)[:, :5 * weights.n_joints]
     a = NumpyActors(weights).forward(raw) * weights.a_max
     b = NumpyActors(reference).forward(raw) * reference.a_max
     return np.sqrt(np.mean((a - b) ** 2, axis=0)).tolist()
 
 
-def start_trainer(workdir, key_file, guard, extra=None):
-    """Start the trainer process on the shipped checkpoint; return the Popen (log in workdir)."""
+def start_trainer(workdir, key_file, guard, extra=None, checkpoint=None, scenario=''):
+    """
+    Start the trainer process on ``checkpoint``; return the Popen (log in workdir).
+
+    ``checkpoint`` defaults to the paper arm's shipped one, ``scenario`` (the trainer's
+    ``scenario_file``) to the paper arm.
+    """
     import yaml
     from nnftsmc_ros.learning.compensator import default_checkpoint_path
     from nnftsmc_ros.tools.launch import package_root, ros_environment
-    params = {'checkpoint_in': default_checkpoint_path(), 'weights_key_file': key_file,
+    params = {'checkpoint_in': checkpoint or default_checkpoint_path(),
+              'weights_key_file': key_file, 'scenario_file': str(scenario or ''),
               'guard': guard, **(extra or {})}
     path = os.path.join(workdir, 'trainer.yaml')
     with open(path, 'w', encoding='utf-8') as f:
@@ -93,9 +127,12 @@ def _message(data, dims):
 
 
 def run_probe(seconds=60.0, signed=False, guard='bc', rate=20.0, batch_rows=1000,
-              workdir=None, trainer_params=None, start_timeout=120.0, mixed=True):
+              workdir=None, trainer_params=None, start_timeout=120.0, mixed=True,
+              scenario=''):
     """
     Run the probe (module docstring); return its result dict.
+
+    ``scenario``: the arm's scenario file (empty: the paper arm).
 
     ``mixed`` False: without the key only unsigned batches are sent (the attack of the issue,
     which needs no signing function of this package).
@@ -106,8 +143,7 @@ def run_probe(seconds=60.0, signed=False, guard='bc', rate=20.0, batch_rows=1000
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray, String
-    from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator,
-                                                  default_checkpoint_path, load_checkpoint)
+    from nnftsmc_ros.learning.compensator import ActorWeights, Compensator
     from nnftsmc_ros.learning.live import pack_transitions
     from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
     from nnftsmc_ros.names import TRANSITIONS_TOPIC, WEIGHTS_TOPIC
@@ -119,9 +155,9 @@ def run_probe(seconds=60.0, signed=False, guard='bc', rate=20.0, batch_rows=1000
     key_file = generate_key(os.path.join(workdir, 'weights.key'))
     key = load_key(key_file)
     wrong = os.urandom(32)
-    shipped, _ = load_checkpoint(default_checkpoint_path())
-    rows = episode_rows()
-    proc = start_trainer(workdir, key_file, guard, trainer_params)
+    checkpoint, shipped = start_actors(workdir, scenario)
+    rows = episode_rows(weights=shipped, scenario=scenario)
+    proc = start_trainer(workdir, key_file, guard, trainer_params, checkpoint, scenario)
     context = Context()
     rclpy.init(context=context, args=[])
     executor = SingleThreadedExecutor(context=context)
@@ -132,7 +168,7 @@ def run_probe(seconds=60.0, signed=False, guard='bc', rate=20.0, batch_rows=1000
     def on_weights(msg):
         data, dims = msg_to_flat(msg)
         dims = verify(key, data, dims)[0]
-        published.append(ActorWeights.from_flat(data, dims))
+        published.append(ActorWeights.from_flat(data, dims, n_joints=None))
 
     node.create_subscription(Float64MultiArray, WEIGHTS_TOPIC, on_weights, latched_qos())
     node.create_subscription(String, '/trainer/status',
@@ -218,9 +254,12 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=20.0, help='batches per second')
     parser.add_argument('--rows', type=int, default=1000, help='rows per batch')
     parser.add_argument('--output', default='', help='also write the JSON result here')
+    parser.add_argument('--scenario', default='', help="the arm's scenario (its robot: the "
+                        "trainer's scenario_file); default: the paper arm")
     ns = parser.parse_args(argv)
     try:
-        result = run_probe(ns.seconds, ns.signed, ns.guard, ns.rate, ns.rows)
+        result = run_probe(ns.seconds, ns.signed, ns.guard, ns.rate, ns.rows,
+                           scenario=ns.scenario)
     except (RuntimeError, OSError, ValueError) as exc:
         print(f'poison_probe: error: {exc}', file=sys.stderr)
         return 1
