@@ -176,6 +176,23 @@ def test_trainer_learns_n_actors_from_signed_batches(n, tmp_path):
     assert set(trainer.guard_log[-1]) >= {f'j{j + 1}' for j in range(n)}
 
 
+def test_own_rows_guard_per_joint_on_panda(tmp_path):
+    """guard_own_rows on 7 joints: the start actors' rollouts on Panda draws judge each joint."""
+    start = ActorWeights.random(arm_design(7, 'panda'), seed=6)
+    checkpoint = str(tmp_path / 'start.npz')
+    save_checkpoint(checkpoint, start, {})
+    trainer = make_trainer(7, tmp_path, checkpoint, guard='bc', guard_own_rows=True,
+                           guard_draws=1, guard_window=0.2)
+    rows = recorded_rows(7, start, 0.3)
+    assert trainer.add_message(*pack_transitions(rows, 'arm0', 0, 's', key=KEY))[0]
+    assert trainer.step(20) == 20
+    assert len(trainer.own_rows) == 7 and trainer.own_rows[6][0].shape[1] == 5
+    entry = trainer.guard_log[-1]
+    for j in range(1, 8):
+        assert np.isfinite(entry[f'j{j}']['own_rms']) and 'own_ok' in entry[f'j{j}'], entry
+    trainer.close()
+
+
 def test_trainer_refuses_a_checkpoint_of_another_arm(tmp_path):
     checkpoint = str(tmp_path / 'paper.npz')
     save_checkpoint(checkpoint, ActorWeights.random(arm_design(2), seed=0), {})
