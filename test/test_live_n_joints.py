@@ -190,7 +190,6 @@ def test_own_rows_guard_per_joint_on_panda(tmp_path):
     entry = trainer.guard_log[-1]
     for j in range(1, 8):
         assert np.isfinite(entry[f'j{j}']['own_rms']) and 'own_ok' in entry[f'j{j}'], entry
-    trainer.close()
 
 
 def test_trainer_refuses_a_checkpoint_of_another_arm(tmp_path):

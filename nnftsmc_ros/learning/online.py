@@ -374,17 +374,9 @@ class OnlineTrainer:
             self.guard_async = bool(config.guard_async)
         self.own_rows = None  # per joint (Gamma, u*) of the trainer's own rollouts
         self.own_rows_start = None  # the start actors' RMS distance to their u*
-        # the start actors' rollouts, recorded in a worker thread from here on (they cost
-        # 7 s of CPU on Panda) and taken at the first check, so that a trainer starts
-        # publishing at once
+        # recorded at the first check (the published actors are still the start ones then),
+        # so that a trainer starts publishing at once
         self._own_rows_due = bool(config.guard_own_rows) and self.guard in ('bc', 'q', 'both')
-        self._own_rows_job = None
-        if self._own_rows_due:
-            from concurrent.futures import ThreadPoolExecutor
-            self._own_rows_job = ThreadPoolExecutor(1, thread_name_prefix='guard_own_rows')
-            self._own_rows_future = self._own_rows_job.submit(
-                record_rows, self.weights(), guard_scenarios(config.closed_loop_config()),
-                self.design)
         self.updates = 0
         self.last_loss = float('nan')
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
@@ -406,13 +398,11 @@ class OnlineTrainer:
         self._snapshot()
 
     def _record_own_rows(self):
-        """Take the own held-out rows: rollouts of the start actors on the guard draws."""
+        """Record the own held-out rows: rollouts of the start actors on the guard draws."""
         self._own_rows_due = False
-        try:
-            rows = self._own_rows_future.result()  # waits if the rollouts still run
-        finally:
-            self._own_rows_job.shutdown(wait=False)
-        rows = rows[check_rows(rows, self.n_joints)[0]]
+        rows = record_rows(self.weights(), guard_scenarios(self.config.closed_loop_config()),
+                           self.design)
+        rows = rows[check_rows(rows)[0]]
         if not rows.shape[0]:
             self._log('warning', 'guard_own_rows: no valid row from the rollouts')
             return
@@ -786,8 +776,6 @@ class OnlineTrainer:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
-        if self._own_rows_job is not None:
-            self._own_rows_job.shutdown(wait=True)
 
     # ------------------------------------------------------------------ training
     def _snapshot(self):
