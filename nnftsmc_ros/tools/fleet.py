@@ -356,10 +356,11 @@ def held_out_error(entry):
 
     The largest over the joints of the held-out MSE of the published actor to u* (normalised
     actions a / a_max through tanh, dimensionless: the supervised target of the warm start,
-    ``guard_last`` ``mse_published``): every joint is at or below it.
+    ``guard_last`` ``mse_published``): every joint is at or below it.  An entry of fewer
+    than two joints (every arm here has two or more) is incomplete: None.
     """
     mse = entry.get('mse') or []
-    if not mse or any(m is None for m in mse):
+    if len(mse) < 2 or any(m is None for m in mse):
         return None
     return float(max(mse))
 
