@@ -933,7 +933,7 @@ def default_checkpoint_path(robot=None):
     arm's name (a scenario's ``robot.name``: 'ur5', 'panda'):
     ``checkpoints/ddpg_compensator_<robot>.npz``, None when none ships for it.
     """
-    if robot is None or robot == 'paper_arm':
+    if robot in (None, '', 'paper_arm'):
         return find_shipped_file('checkpoints', 'ddpg_compensator.npz')
     if not (isinstance(robot, str) and _CHECKPOINT_NAME.fullmatch(robot)):
         return None
