@@ -16,7 +16,7 @@ from nnftsmc_ros.learning.compensator import ActorWeights, NumpyActors, save_che
 from nnftsmc_ros.learning.live import row_width, split_rows, unpack_all_transitions
 from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
 from nnftsmc_ros.ros.messages import msg_to_flat
-from nnftsmc_ros.tools.procs import stop_popens
+from nnftsmc_ros.harness.procs import stop_popens
 import numpy as np
 import pytest
 from test_parameter_guard import start

@@ -8,7 +8,7 @@ a running trainer refuses a parameter set naming one, answers at once and goes o
 
 import os
 
-from nnftsmc_ros.tools.procs import stop_popens
+from nnftsmc_ros.harness.procs import stop_popens
 import pytest
 from test_parameter_guard import param, Peer, start
 
