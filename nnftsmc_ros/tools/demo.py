@@ -216,10 +216,13 @@ def learn_online(scenario_path, run_dir, episodes, start, seed, bags, log,
     """
     learned = os.path.join(run_dir, 'online_compensator.npz')
     curve = []
+    # A URDF arm's trainer learns that arm (its scenario_file); the paper arm's: as before.
+    arm = ([('scenario_file', scenario_path)]
+           if load_scenario(scenario_path).robot is not None else [])
     with ProcessGroup(output=log, log_dir=os.path.join(run_dir, 'logs')) as group:
         trainer = start_node(group, TRAINER_NODE, args=ros_args(params=[
             ('checkpoint_in', start), ('checkpoint_out', learned), ('seed', seed),
-            ('warm_updates', warm_updates), ('guard', guard)] + list(guard_params)))
+            ('warm_updates', warm_updates), ('guard', guard)] + arm + list(guard_params)))
         # The first episode starts once the trainer is up (its latched weights are out): a
         # trainer still importing torch when a short run ends would never have learned.
         from std_msgs.msg import Float64MultiArray
