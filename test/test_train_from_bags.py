@@ -248,20 +248,20 @@ def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
 def test_episodes_restart_at_tick_zero_and_republished_states_are_duplicates(tmp_path):
     scenario = load_scenario()
     episode = run(scenario, 'nnftsmc', 0.2)
-    streams = bag_dataset.Streams()
+    states, references, commands = [], [], []
     clock = 0
     for run_index in range(2):
         for k in [0, 0] + list(range(1, 200)):  # state 0 republished once, as arm_sim does
             clock += 10
             stamp = k * 1_000_000
-            streams.states.append((clock, stamp, episode.q[k], episode.dq[k], None))
-            streams.references.append((clock + 1, clock + 1, stamp, episode.qd[k],
-                                       episode.dqd[k]))
-            streams.commands.append((clock, clock, episode.tau[k]))
+            states.append((clock, stamp, episode.q[k], episode.dq[k], None))
+            references.append((clock + 1, clock + 1, stamp, episode.qd[k], episode.dqd[k]))
+            commands.append((clock, clock, episode.tau[k]))
+    streams = bag_dataset.Streams.from_messages(2, states, references, commands)
     report = bag_dataset.BagReport('mem')
     episodes = bag_dataset.episodes_from_streams(streams, scenario.dt, report)
     assert report.episodes == 2 and report.duplicate_states == 2
     assert report.duplicate_references == 2 and report.unpaired_states == 0
-    rows = [bag_dataset.episode_rows(ep, scenario, report=report) for ep in episodes]
-    assert [r.shape[0] for r in rows] == [199, 199]
-    np.testing.assert_array_equal(rows[0], rows[1])
+    rows = bag_dataset.episode_rows(episodes, scenario, report=report)
+    assert rows.shape[0] == 2 * 199
+    np.testing.assert_array_equal(rows[:199], rows[199:])

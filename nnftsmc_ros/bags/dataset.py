@@ -5,15 +5,18 @@ A bag of a run (any of the five laws, over ROS or written headless) holds
 
 - ``/joint_states`` (sensor_msgs/JointState): q, dq of sample k, stamp = k dt (sim time), and
   as effort the torque applied over the step that ended at sample k;
-- ``/effort_controller/commands`` (std_msgs/Float64MultiArray [tau1, tau2]): the command
-  answering each state (no stamp);
+- ``/effort_controller/commands`` (std_msgs/Float64MultiArray, one torque per joint in the
+  arm's order): the command answering each state (no stamp);
 - ``/reference`` (sensor_msgs/JointState): q_d, dq_d, with the stamp of the state it answers;
 - optionally ``/ddpg/transitions`` (the live loop's rows, :mod:`.live`): used as they are.
 
-From the state, reference and command streams this module rebuilds, tick by tick, the signals
-the DDPG-NNFTSMC compensator would have seen, then the transition rows of :mod:`.live`
-(Gamma_t, u_t, Gamma_t+1, u*_t) with the same core functions as the live path
-(:func:`.controllers.nnftsmc_kernel`, :func:`.compensator.tde_estimate`,
+The arm is the scenario's (its ``robot:`` key; the paper arm when absent): the states must
+name its joints (any order; empty names: the arm's order), else the bag is refused with one
+line naming both lists.  From the state, reference and command streams this module rebuilds,
+tick by tick and for n joints, the signals the DDPG-NNFTSMC compensator would have seen, then
+the transition rows of :mod:`.live` (Gamma_t, u_t, Gamma_t+1, u*_t: 12 n values) with the
+kernels of the live path on arrays (:func:`.controllers.nnftsmc_arrays` with the nominal
+M~, bias~ of eq. 2, the time-delay estimate of :func:`.compensator.tde_estimate_joints`,
 :func:`.compensator.features`, :func:`.live.hindsight_u_star`; the reward is
 :func:`.live.rows_reward` when the rows are stored).
 
@@ -29,10 +32,11 @@ Pairing and reconstruction (see ``doc/train_from_bags.md``):
   [t_k, t_k+1)); where both exist their difference is counted (torque clamp, real-time lag);
 - ddq_d comes from the scenario's reference when the scenario's q_d, dq_d match the bag's
   /reference (within 1e-9 rad), else from central differences of the /reference velocity;
-- tau_base_k is the ddpg_nnftsmc law without compensation (nnftsmc_kernel, ddpg gains, the
-  scenario's nominal model rho^ = (1 + model_error) rho), and the action is
+- tau_base_k is the ddpg_nnftsmc law without compensation (nnftsmc_arrays, ddpg gains per
+  joint, the scenario's nominal model: rho^ = (1 + model_error) rho for the paper arm, the
+  URDF's links scaled by 1 + model_error otherwise), and the action is
   u_k = clip((tau_k - tau_base_k) / a_max, -1, 1): bags of any law are off-policy data;
-- d_hat_k is the time-delay estimate over [t_k-1, t_k] from q2, dq of k - 1, dq of k and
+- d_hat_k is the time-delay estimate over [t_k-1, t_k] from q, dq of k - 1, dq of k and
   the torque applied over that step (the effort of state k, clamped at the torque limit as
   the controller's estimate uses it; tau_k-1 where state k has no effort) (0 at k = 0, as
   after a compensator reset); u_prev_k = u_k-1 (0 at k = 0).
@@ -51,9 +55,10 @@ import numpy as np
 
 from . import BagError, BagReader, BagWriter, default_qos, resolve_schema
 from ..arm.dynamics import ARRAY_OPS, NominalModel
-from ..control.controllers import nnftsmc_batch
-from ..learning.compensator import CompensatorDesign, features, tde_estimate
-from ..learning.live import hindsight_u_star, ROW, unpack_transitions
+from ..control.controllers import default_gains, nnftsmc_arrays, validate_gains
+from ..files import short_text
+from ..learning.compensator import features
+from ..learning.live import hindsight_u_star, ROW, row_width, unpack_transitions
 from ..names import (COMMANDS_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, REFERENCE_TOPIC,
                      TRANSITIONS_TOPIC)
 
@@ -108,7 +113,7 @@ class BagReport:
     dropped_transitions: int = 0
     """Ticks t of the episodes without a complete transition t -> t+1 (the last tick too)."""
     saturated_actions: int = 0
-    """Transitions whose |tau - tau_base| > a_max on some joint (action clipped)."""
+    """Transitions whose abs(tau - tau_base) > a_max on some joint (action clipped)."""
     ddqd_source: str = ''
     dropped_rows: int = 0
     """Rows of /ddpg/transitions with a non-finite value, or in malformed messages."""
@@ -148,17 +153,131 @@ def _codec(type_name):
 
 
 @dataclass
-class Streams:
-    """Decoded messages of one bag, each in recording order."""
+class Arm:
+    """The arm a bag is read for: joint names (the order of the rows) and nominal model."""
 
-    states: list = field(default_factory=list)
-    """(log_ns, stamp_ns, q (2,), dq (2,), effort (2,) or None)."""
-    references: list = field(default_factory=list)
-    """(log_ns, publish_ns, stamp_ns, qd (2,), dqd (2,))."""
-    commands: list = field(default_factory=list)
-    """(log_ns, publish_ns, tau (2,))."""
+    joint_names: tuple
+    nominal: object
+    """The closed-form :class:`.dynamics.NominalModel` (paper arm) or a RobotModel."""
+    robot: str = None
+    """The scenario's robot name (None: the paper arm)."""
+
+    @property
+    def n(self):
+        """Return the number of joints."""
+        return len(self.joint_names)
+
+    @classmethod
+    def of(cls, scenario):
+        """
+        Return the arm of a scenario: the paper arm (no ``robot:``) or its URDF arm.
+
+        The nominal model is the law's (eq. 2): rho^ = (1 + model_error) rho for the paper
+        arm (closed form), the URDF model with its links scaled by 1 + model_error otherwise
+        (:func:`.robot_plant.plant_and_model`).
+        """
+        if getattr(scenario, 'robot', None) is None:
+            return cls(tuple(JOINT_NAMES), NominalModel.from_params(scenario.params,
+                                                                    scenario.model_error))
+        from ..arm.robot_plant import plant_and_model
+        return cls(tuple(scenario.robot.joint_names), plant_and_model(scenario)[1],
+                   scenario.robot.name)
+
+    def mass_and_bias(self, q, dq):
+        """
+        Return M~(q) (m, n, n) and bias~(q, dq) (m, n) of many states (NaN rows stay NaN).
+
+        The paper arm: the closed form of eq. 28-29 on arrays (bias C~ dq: gravity is in D);
+        a URDF arm: pinocchio's CRBA and non-linear effects, one state at a time.
+        """
+        m, n = q.shape
+        if getattr(self.nominal, 'terms', None) is not None:
+            with np.errstate(invalid='ignore'):
+                terms = self.nominal.terms(q[:, 1], dq[:, 0], dq[:, 1], ARRAY_OPS)
+            m11, m12, m22, cd1, cd2 = (np.broadcast_to(t, (m,)) for t in terms)
+            return (np.stack([np.stack([m11, m12], -1), np.stack([m12, m22], -1)], -2),
+                    np.stack([cd1, cd2], -1))
+        mass = np.full((m, n, n), np.nan)
+        bias = np.full((m, n), np.nan)
+        for i in np.flatnonzero(np.isfinite(q).all(1) & np.isfinite(dq).all(1)):
+            mass[i] = self.nominal.mass_matrix(q[i])
+            bias[i] = self.nominal.bias(q[i], dq[i])
+        return mass, bias
+
+
+def _design(arm, design):
+    """Return the compensator design of the arm (:func:`.bag_training.arm_design`)."""
+    from ..learning.bag_training import arm_design
+    return arm_design(arm.robot, arm.n, design)
+
+
+class _Columns:
+    """Columns of one stream, appended message by message or in blocks, then stacked."""
+
+    def __init__(self, **widths):
+        self.widths = widths
+        self.parts = {name: [] for name in widths}
+
+    def add(self, **values):
+        """Append one message or a block (all columns together)."""
+        for name, value in values.items():
+            self.parts[name].append(value)
+
+    def arrays(self):
+        """Return {name: array (m,) or (m, width)}, int64 for width 0, else float64."""
+        out = {}
+        for name, width in self.widths.items():
+            parts = self.parts[name]
+            if width == 0:
+                out[name] = (np.concatenate([np.atleast_1d(np.asarray(p, dtype=np.int64))
+                                             for p in parts]) if parts
+                             else np.zeros(0, dtype=np.int64))
+            else:
+                out[name] = (np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, width)
+                                             for p in parts]) if parts
+                             else np.zeros((0, width)))
+        return out
+
+
+@dataclass
+class Streams:
+    """
+    Decoded messages of one bag as columns, each in recording order (n joints, arm order).
+
+    ``states``: log, stamp (ns), q, dq, effort (m, n; NaN rows: no effort);
+    ``references``: log, pub, stamp, q (q_d), dq (dq_d); ``commands``: log, pub, tau;
+    ``transitions``: arrays of rows (m, 12 n).
+    """
+
+    n: int = 2
+    states: dict = None
+    references: dict = None
+    commands: dict = None
     transitions: list = field(default_factory=list)
-    """Arrays of rows (n, 24)."""
+
+    @classmethod
+    def from_messages(cls, n, states=(), references=(), commands=()):
+        """
+        Return streams from per-message tuples (tests, small bags).
+
+        ``states``: (log, stamp, q, dq, effort or None); ``references``: (log, pub, stamp,
+        q_d, dq_d); ``commands``: (log, pub, tau).
+        """
+        cols = _stream_columns(n)
+        for log, stamp, q, dq, eff in states:
+            cols['states'].add(log=log, stamp=stamp, q=q, dq=dq,
+                               effort=np.full(n, np.nan) if eff is None else eff)
+        for log, pub, stamp, q, dq in references:
+            cols['references'].add(log=log, pub=pub, stamp=stamp, q=q, dq=dq)
+        for log, pub, tau in commands:
+            cols['commands'].add(log=log, pub=pub, tau=tau)
+        return cls(n, **{k: c.arrays() for k, c in cols.items()})
+
+
+def _stream_columns(n):
+    return {'states': _Columns(log=0, stamp=0, q=n, dq=n, effort=n),
+            'references': _Columns(log=0, pub=0, stamp=0, q=n, dq=n),
+            'commands': _Columns(log=0, pub=0, tau=n)}
 
 
 def _floats(values):
@@ -166,35 +285,52 @@ def _floats(values):
     return values.tolist() if hasattr(values, 'tolist') else [float(v) for v in values]
 
 
-def _joint_arrays(msg, need_effort=False):
-    """Return (position, velocity, effort or None) in joint1, joint2 order, or None if bad."""
-    names = list(msg.name)
-    pos, vel, eff = _floats(msg.position), _floats(msg.velocity), _floats(msg.effort)
-    if len(pos) != 2 or len(vel) != 2:
+def _name_order(names, joint_names):
+    """Return the index of each arm joint in ``names`` (empty: the arm's order), or None."""
+    n = len(joint_names)
+    if not names:
+        return list(range(n))
+    if len(names) != n or set(names) != set(joint_names):
         return None
-    if not names or names == list(JOINT_NAMES):
-        order = (0, 1)
-    elif names == list(JOINT_NAMES[::-1]):
-        order = (1, 0)
-    else:
+    return [names.index(j) for j in joint_names]
+
+
+def _joint_arrays(msg, order, n):
+    """Return (position, velocity, effort or None) in the arm's order, or None if bad."""
+    pos, vel, eff = _floats(msg.position), _floats(msg.velocity), _floats(msg.effort)
+    if len(pos) != n or len(vel) != n:
         return None
     p = [pos[i] for i in order]
     v = [vel[i] for i in order]
     if not all(map(math.isfinite, p + v)):
         return None
-    e = [eff[i] for i in order] if len(eff) == 2 else None
+    e = [eff[i] for i in order] if len(eff) == n else None
     if e is not None and not all(map(math.isfinite, e)):
         e = None
-    return np.array(p), np.array(v), None if e is None else np.array(e)
+    return p, v, e
 
 
-def read_streams(path):
+def _names_refusal(path, names, arm, robot_label):
+    return BagDatasetError(
+        f'{short_text(str(path))}: {STATE_TOPIC} names '
+        f'[{", ".join(str(x)[:40] for x in names[:12])}{", ..." if len(names) > 12 else ""}] '
+        f'are not the joints of the arm of the scenario, {robot_label} '
+        f'[{", ".join(arm.joint_names)}]; give the scenario of the run (its robot: key)')
+
+
+def read_streams(path, arm=None):
     """
-    Read and decode the run topics of one bag; return (Streams, BagReport).
+    Read and decode the run topics of one bag for ``arm``; return (Streams, BagReport).
 
-    Raises :class:`BagDatasetError` when the bag holds neither /ddpg/transitions nor both
-    /joint_states and /reference, or when one of these topics has another type.
+    ``arm``: :class:`Arm` (default: the paper arm).  Raises :class:`BagDatasetError` when
+    the bag holds neither /ddpg/transitions nor both /joint_states and /reference, when one
+    of these topics has another type, or when the joint names of its first state are not the
+    arm's joints (one line naming both lists).  A later message with other names is counted
+    (``bad_messages``).
     """
+    if arm is None:
+        arm = Arm(tuple(JOINT_NAMES), None)
+    n = arm.n
     reader = BagReader(path)
     report = BagReport(os.path.abspath(path))
     found = {t.name: t.msgtype for t in reader.topics()}
@@ -214,10 +350,13 @@ def read_streams(path):
             f'{path}: no usable topics; need {TRANSITIONS_TOPIC} or both {STATE_TOPIC} and '
             f'{REFERENCE_TOPIC} (optionally {COMMAND_TOPIC}); the bag has: '
             + (', '.join(f'{n} [{t}]' for n, t in sorted(found.items())) or 'no topics'))
-    streams = Streams()
+    streams = Streams(n)
+    cols = _stream_columns(n)
     decode_js = _codec(JOINT_STATE)[0]
     decode_fa = _codec(FLOAT_ARRAY)[0]
     counts = dict.fromkeys(wanted, 0)
+    orders = {}
+    checked = False
     for topic, _, data, log_time, publish_time in reader.messages(topics=wanted):
         counts[topic] += 1
         try:
@@ -237,295 +376,366 @@ def read_streams(path):
             continue
         if topic == COMMAND_TOPIC:
             tau = np.asarray(msg.data, dtype=np.float64)
-            if tau.shape != (2,) or not np.all(np.isfinite(tau)):
+            if tau.shape != (n,) or not np.all(np.isfinite(tau)):
                 report.bad_messages += 1
                 continue
-            streams.commands.append((log_time, publish_time or log_time, tau))
+            cols['commands'].add(log=log_time, pub=publish_time or log_time, tau=tau)
             continue
-        arrays = _joint_arrays(msg)
+        names = tuple(str(x) for x in msg.name)
+        if names not in orders:
+            orders[names] = _name_order(list(names), arm.joint_names)
+        order = orders[names]
+        if topic == STATE_TOPIC and not checked:
+            if order is None:
+                raise _names_refusal(path, names, arm, arm.robot or 'paper_arm')
+            checked = True
+        arrays = None if order is None else _joint_arrays(msg, order, n)
         if arrays is None:
             report.bad_messages += 1
             continue
         stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         if topic == STATE_TOPIC:
-            streams.states.append((log_time, stamp, arrays[0], arrays[1], arrays[2]))
+            eff = arrays[2] if arrays[2] is not None else [math.nan] * n
+            cols['states'].add(log=log_time, stamp=stamp, q=arrays[0], dq=arrays[1],
+                               effort=eff)
         else:
-            streams.references.append((log_time, publish_time or log_time, stamp, arrays[0],
-                                       arrays[1]))
+            cols['references'].add(log=log_time, pub=publish_time or log_time, stamp=stamp,
+                                   q=arrays[0], dq=arrays[1])
+    for key, col in cols.items():
+        setattr(streams, key, col.arrays())
     report.messages = counts
     report.read = reader.report.summary()
     report.read_ok = reader.report.ok
-    if report.source == 'streams' and not streams.states:
+    if report.source == 'streams' and not streams.states['log'].size:
         raise BagDatasetError(f'{path}: no readable {STATE_TOPIC} message '
                               f'({reader.report.summary()})')
     return streams, report
 
 
 @dataclass
-class Episode:
+class Episodes:
     """
-    Per-tick arrays of one episode (index i = tick ``ticks[i]``), NaN where missing.
+    Per-tick arrays of every episode of a bag, laid end to end (index i), NaN where missing.
 
-    Consecutive ticks are consecutive indices; a gap of any length in the bag's ticks is held
-    as one missing (NaN) index, since a transition, a difference or an estimate only ever
-    joins ticks t and t + 1.  So the arrays never span more than twice the states of the
-    bag, whatever its stamps (0 and 20,000 s, or 2^31 s), and the rows are those of the dense
-    array.  ``ticks``: None when the episode has no gap (then ``ticks[i] = k0 + i``).
+    Consecutive ticks of an episode are consecutive indices; a gap of any length in its
+    ticks is held as one missing (NaN) index, and one NaN index separates two episodes,
+    since a transition, a difference or an estimate only ever joins ticks t and t + 1.  So
+    the arrays never span more than three times the states of the bag, whatever its stamps
+    (0 and 20,000 s, or 2^31 s, or a new episode every tick), and the rows are those of the
+    dense arrays of each episode.  ``ticks[i]``: the tick of index i (a hole's: the tick
+    after the one before it); ``start[i]``: index i is the first of an episode;
+    ``episode[i]``: its episode (-1 for a hole between episodes); ``k0``: the first tick of
+    each episode.
     """
 
-    k0: int
     q: np.ndarray
     dq: np.ndarray
     effort: np.ndarray
     qd: np.ndarray
     dqd: np.ndarray
     tau_cmd: np.ndarray
-    ticks: np.ndarray = None
+    ticks: np.ndarray
+    start: np.ndarray
+    episode: np.ndarray
+    k0: np.ndarray
 
     @property
-    def n(self):
-        """Return the number of ticks spanned."""
+    def size(self):
+        """Return the number of indices (ticks and holes)."""
         return self.q.shape[0]
 
+    @property
+    def count(self):
+        """Return the number of episodes."""
+        return self.k0.size
+
     def times(self, dt):
-        """Return the time (s) of every index (a gap's index: the tick after its start)."""
-        ticks = self.k0 + np.arange(self.n) if self.ticks is None else self.ticks
-        return ticks * dt
+        """Return the time (s) of every index."""
+        return self.ticks * dt
 
 
-def _episode_ids(log_times, starts):
-    """Return, per message, the index of the last episode start at or before its log time."""
-    return np.searchsorted(starts, np.asarray(log_times, dtype=np.int64), side='right') - 1
+def _ticks(stamps, dt_ns):
+    """Return tick k = round(stamp / dt) of stamps (ns, int64)."""
+    return (stamps + dt_ns // 2) // dt_ns
 
 
-class _TickIndex:
-    """Index of each tick of an episode in its arrays, one NaN index standing for each gap."""
+def _layout(ep, ks):
+    """
+    Return (index of each (episode, tick) pair, Episodes index fields) of states in log order.
 
-    def __init__(self, ticks):
-        self.unique = np.unique(ticks)
-        gap = np.diff(self.unique) > 1
-        self.position = np.arange(self.unique.size) + np.concatenate([[0], np.cumsum(gap)])
-        self.n = int(self.position[-1]) + 1
-        self.ticks = None
-        if gap.any():
-            self.ticks = self.unique[0] + np.arange(self.n)  # filled below where held
-            self.ticks[self.position] = self.unique
-            holes = self.position[:-1][gap] + 1
-            self.ticks[holes] = self.unique[:-1][gap] + 1
+    Pairs are sorted by episode then tick; one hole index after each gap and between
+    episodes.  Returns (pos_of_state, first_of_pair, n_index, ticks, start, episode, k0,
+    pair_keys) where ``first_of_pair`` marks the first state (log order) of each pair.
+    """
+    order = np.lexsort((ks, ep))  # stable: equal pairs keep their log order
+    e_s, k_s = ep[order], ks[order]
+    new_pair = np.ones(order.size, dtype=bool)
+    new_pair[1:] = (e_s[1:] != e_s[:-1]) | (k_s[1:] != k_s[:-1])
+    pair_of_sorted = np.cumsum(new_pair) - 1
+    e_u, k_u = e_s[new_pair], k_s[new_pair]
+    new_ep = np.ones(e_u.size, dtype=bool)
+    new_ep[1:] = e_u[1:] != e_u[:-1]
+    step = np.ones(e_u.size, dtype=np.int64)
+    step[0] = 0
+    gap = np.zeros(e_u.size, dtype=bool)
+    gap[1:] = ~new_ep[1:] & (k_u[1:] - k_u[:-1] > 1)
+    step[1:] += (gap[1:] | new_ep[1:]).astype(np.int64)
+    position = np.cumsum(step)
+    size = int(position[-1]) + 1 if position.size else 0
+    ticks = np.zeros(size, dtype=np.int64)
+    ticks[position] = k_u
+    holes = np.ones(size, dtype=bool)
+    holes[position] = False
+    hole_idx = np.flatnonzero(holes)
+    ticks[hole_idx] = ticks[hole_idx - 1] + 1
+    start = np.zeros(size, dtype=bool)
+    start[position[new_ep]] = True
+    episode = np.full(size, -1, dtype=np.int64)
+    episode[position] = e_u
+    inner = hole_idx[~start[np.minimum(hole_idx + 1, size - 1)]]  # gap holes: inside
+    episode[inner] = episode[inner - 1]
+    pos_of_state = np.empty(order.size, dtype=np.int64)
+    pos_of_state[order] = position[pair_of_sorted]
+    first = np.zeros(order.size, dtype=bool)
+    first[order[new_pair]] = True
+    return pos_of_state, first, size, ticks, start, episode, k_u[new_ep], (e_u, k_u, position)
 
-    def __call__(self, k):
-        """Return the index of tick k, or -1 if the episode has no state at it."""
-        i = int(np.searchsorted(self.unique, k))
-        return int(self.position[i]) if i < self.unique.size and self.unique[i] == k else -1
+
+def _lookup(pairs, ep, ks):
+    """Return the index of each (episode, tick) query among ``pairs``, -1 where absent."""
+    e_u, k_u, position = pairs
+    out = np.full(ep.size, -1, dtype=np.int64)
+    if not e_u.size or not ep.size:
+        return out
+    # Pairs are sorted by (episode, tick): rank the ticks, then one integer key per pair.
+    uniq = np.unique(np.concatenate([k_u, ks]))
+    width = np.int64(uniq.size)
+    key_u = e_u * width + np.searchsorted(uniq, k_u)
+    key_q = ep * width + np.searchsorted(uniq, ks)
+    at = np.minimum(np.searchsorted(key_u, key_q), key_u.size - 1)
+    hit = (key_u[at] == key_q) & (ep >= 0)
+    out[hit] = position[at[hit]]
+    return out
 
 
 def episodes_from_streams(streams, dt, report):
-    """Split and pair the streams into :class:`Episode` objects (counts go to ``report``)."""
+    """Split and pair the streams into one :class:`Episodes` (counts go to ``report``)."""
+    n = streams.n
     dt_ns = max(1, int(round(dt * 1e9)))
-    states = sorted(streams.states, key=lambda m: m[0])
-    ks = np.array([(m[1] + dt_ns // 2) // dt_ns for m in states], dtype=np.int64)
-    logs = np.array([m[0] for m in states], dtype=np.int64)
+    st = streams.states
+    order = np.argsort(st['log'], kind='stable')
+    logs = st['log'][order]
+    ks = _ticks(st['stamp'][order], dt_ns)
     # A state at tick 0 after a later tick starts an episode; repeated tick-0 states (arm_sim
     # republishing state 0 until the controller answers) are duplicates of one start.
-    start_idx = [0] + [i for i in range(1, len(states)) if ks[i] == 0 and ks[i - 1] != 0]
-    starts = logs[start_idx]
-    ep_of_state = np.searchsorted(np.array(start_idx), np.arange(len(states)), side='right') - 1
-    episodes, index = [], []
-    for e, first in enumerate(start_idx):
-        last = start_idx[e + 1] if e + 1 < len(start_idx) else len(states)
-        index.append(_TickIndex(ks[first:last]))
-        n = index[-1].n
-        nan2 = lambda: np.full((n, 2), np.nan)  # noqa: E731
-        episodes.append(Episode(int(index[-1].unique[0]), nan2(), nan2(), nan2(), nan2(),
-                                nan2(), nan2(), index[-1].ticks))
-    for i, (_, _, q, dq, eff) in enumerate(states):
-        ep = episodes[ep_of_state[i]]
-        j = index[ep_of_state[i]](ks[i])
-        if np.isfinite(ep.q[j, 0]):
-            report.duplicate_states += 1
-            continue
-        ep.q[j], ep.dq[j] = q, dq
-        if eff is not None:
-            ep.effort[j] = eff
+    is_start = np.zeros(ks.size, dtype=bool)
+    if ks.size:
+        is_start[0] = True
+        is_start[1:] = (ks[1:] == 0) & (ks[:-1] != 0)
+    ep = np.cumsum(is_start) - 1
+    starts = logs[is_start]
+    pos, first, size, ticks, start, episode, k0, pairs = _layout(ep, ks)
+    nan = lambda: np.full((size, n), np.nan)  # noqa: E731
+    out = Episodes(nan(), nan(), nan(), nan(), nan(), nan(), ticks, start, episode, k0)
+    report.duplicate_states += int(np.count_nonzero(~first))
+    keep = order[first]
+    out.q[pos[first]] = st['q'][keep]
+    out.dq[pos[first]] = st['dq'][keep]
+    out.effort[pos[first]] = st['effort'][keep]
     # References: the episode is the last start logged before them; the stamp gives the tick.
-    refs = sorted(streams.references, key=lambda m: m[1])
-    ref_k = np.array([(m[2] + dt_ns // 2) // dt_ns for m in refs], dtype=np.int64)
-    ref_ep = _episode_ids([m[0] for m in refs], starts)
-    ref_j = np.full(len(refs), -1, dtype=np.int64)
-    for r, (_, _, _, qd, dqd) in enumerate(refs):
-        e = ref_ep[r]
-        if e < 0:
-            report.unpaired_references += 1
-            continue
-        ep = episodes[e]
-        j = index[e](ref_k[r])
-        if j < 0 or not np.isfinite(ep.q[j, 0]):
-            report.unpaired_references += 1
-            continue
-        if np.isfinite(ep.qd[j, 0]):
-            report.duplicate_references += 1
-            continue
-        ep.qd[j], ep.dqd[j] = qd, dqd
-        ref_j[r] = j
+    refs = streams.references
+    r_order = np.argsort(refs['pub'], kind='stable')
+    r_ep = np.searchsorted(starts, refs['log'][r_order], side='right') - 1
+    r_j = _lookup(pairs, r_ep, _ticks(refs['stamp'][r_order], dt_ns))
+    paired = r_j >= 0
+    # Of the references of one index the first (by publish time) is kept.
+    _, first_ref = np.unique(np.where(paired, r_j, -1), return_index=True)
+    first_mask = np.zeros(r_j.size, dtype=bool)
+    first_mask[first_ref] = True
+    kept = paired & first_mask
+    report.unpaired_references += int(np.count_nonzero(~paired))
+    report.duplicate_references += int(np.count_nonzero(paired & ~first_mask))
+    out.qd[r_j[kept]] = refs['q'][r_order[kept]]
+    out.dqd[r_j[kept]] = refs['dq'][r_order[kept]]
+    ref_j = np.where(kept, r_j, -1)
     # Commands: each answers the first reference published after it (controller's clock).
-    if streams.commands and refs:
-        ref_pub = np.array([m[1] for m in refs], dtype=np.int64)
-        cmds = sorted(streams.commands, key=lambda m: m[1])
-        idx = np.searchsorted(ref_pub, np.array([m[1] for m in cmds], dtype=np.int64),
-                              side='left')
-        taken = {}
-        for c, r in enumerate(idx):
-            if r >= len(refs) or ref_j[r] < 0:
-                report.unpaired_commands += 1
-                continue
-            if r in taken:
-                report.repeated_commands += 1
-            taken[r] = cmds[c][2]
-        for r, tau in taken.items():
-            episodes[ref_ep[r]].tau_cmd[ref_j[r]] = tau
-    elif streams.commands:
-        report.unpaired_commands += len(streams.commands)
-    for ep in episodes:
-        have_state = np.isfinite(ep.q[:, 0])
-        report.unpaired_states += int(np.sum(have_state & ~np.isfinite(ep.qd[:, 0])))
-    report.episodes = len(episodes)
-    return episodes
+    cmds = streams.commands
+    if cmds['log'].size and ref_j.size:
+        ref_pub = refs['pub'][r_order]
+        c_order = np.argsort(cmds['pub'], kind='stable')
+        idx = np.searchsorted(ref_pub, cmds['pub'][c_order], side='left')
+        ok = idx < ref_j.size
+        ok[ok] = ref_j[idx[ok]] >= 0
+        report.unpaired_commands += int(np.count_nonzero(~ok))
+        # Of the commands in one window the last is kept (a lockstep republish comes first).
+        taken = idx[ok]
+        last = np.unique(taken[::-1], return_index=True)[1]
+        last = taken.size - 1 - last
+        report.repeated_commands += int(taken.size - last.size)
+        out.tau_cmd[ref_j[taken[last]]] = cmds['tau'][c_order[ok][last]]
+    elif cmds['log'].size:
+        report.unpaired_commands += int(cmds['log'].size)
+    have_state = np.isfinite(out.q[:, 0])
+    report.unpaired_states += int(np.sum(have_state & ~np.isfinite(out.qd[:, 0])))
+    report.episodes += int(k0.size)
+    return out
 
 
-def reference_acceleration(episode, scenario, dt, mode='auto'):
+def reference_acceleration(episodes, scenario, dt, mode='auto'):
     """
-    Return (ddq_d (n, 2), source) of an episode: from the scenario or by differencing.
+    Return (ddq_d (size, n), source) of the episodes: from the scenario or by differencing.
 
     ``mode``: 'scenario' (always the scenario's reference), 'diff' (central differences of
-    the /reference velocity, one-sided at the ends, NaN next to a gap) or 'auto' (the scenario
-    when its q_d, dq_d match the bag's within :data:`REFERENCE_TOLERANCE`, else 'diff').
+    the /reference velocity, one-sided at the ends, NaN next to a gap) or 'auto' (per
+    episode: the scenario when its q_d, dq_d match the bag's within
+    :data:`REFERENCE_TOLERANCE`, else 'diff'); ``source``: 'scenario', 'diff' or 'mixed'.
     """
-    qd_s, dqd_s, ddqd_s = scenario.reference.sample_array(episode.times(dt))
     if mode not in ('auto', 'scenario', 'diff'):
         raise ValueError(f"ddqd mode must be 'auto', 'scenario' or 'diff', got {mode!r}")
-    if mode == 'auto':
-        ok = np.isfinite(episode.qd[:, 0])
-        err = max(float(np.max(np.abs(episode.qd[ok] - qd_s[ok]), initial=0.0)),
-                  float(np.max(np.abs(episode.dqd[ok] - dqd_s[ok]), initial=0.0)))
-        mode = 'scenario' if err <= REFERENCE_TOLERANCE else 'diff'
+    v = episodes.dqd
+    dd = np.full_like(v, np.nan)
+    if mode != 'scenario':
+        # Central differences, falling back to one-sided next to a missing reference (a
+        # hole between episodes is missing too, so no difference crosses it).
+        fwd = np.full_like(v, np.nan)
+        bwd = np.full_like(v, np.nan)
+        fwd[:-1] = (v[1:] - v[:-1]) / dt
+        bwd[1:] = fwd[:-1]
+        dd[1:-1] = (v[2:] - v[:-2]) / (2.0 * dt)
+        dd = np.where(np.isfinite(dd), dd, np.where(np.isfinite(bwd), bwd, fwd))
+        if mode == 'diff':
+            return dd, 'diff'
+    qd_s, dqd_s, ddqd_s = scenario.reference.sample_array(episodes.times(dt))
     if mode == 'scenario':
         return ddqd_s, 'scenario'
-    v = episode.dqd
-    dd = np.full_like(v, np.nan)
-    if v.shape[0] >= 3:
-        dd[1:-1] = (v[2:] - v[:-2]) / (2.0 * dt)
-    if v.shape[0] >= 2:
-        dd[0] = (v[1] - v[0]) / dt
-        dd[-1] = (v[-1] - v[-2]) / dt
-    # Fall back to one-sided differences next to a missing reference.
-    fwd = np.full_like(v, np.nan)
-    bwd = np.full_like(v, np.nan)
-    fwd[:-1] = (v[1:] - v[:-1]) / dt
-    bwd[1:] = (v[1:] - v[:-1]) / dt
-    dd = np.where(np.isfinite(dd), dd, np.where(np.isfinite(bwd), bwd, fwd))
-    return dd, 'diff'
+    ok = np.isfinite(episodes.qd[:, 0]) & (episodes.episode >= 0)
+    err = np.zeros(episodes.count)
+    with np.errstate(invalid='ignore'):
+        row = np.maximum(np.max(np.abs(episodes.qd - qd_s), axis=1),
+                         np.max(np.abs(episodes.dqd - dqd_s), axis=1))
+    np.maximum.at(err, episodes.episode[ok], row[ok])
+    use = err <= REFERENCE_TOLERANCE
+    per_row = np.zeros(episodes.size, dtype=bool)
+    inside = episodes.episode >= 0
+    per_row[inside] = use[episodes.episode[inside]]
+    source = 'scenario' if use.all() else 'diff' if not use.any() else 'mixed'
+    return np.where(per_row[:, None], ddqd_s, dd), source
 
 
-def episode_rows(episode, scenario, design=CompensatorDesign(), gains=None, ddqd='auto',
-                 report=None):
+def episode_rows(episodes, scenario, design=None, gains=None, ddqd='auto', report=None,
+                 arm=None):
     """
-    Return the transition rows (m, 24) of one episode (layout of :mod:`.live`).
+    Return the transition rows (m, 12 n) of the episodes (layout of :mod:`.live`).
 
-    ``scenario`` gives dt, the nominal model and (per ``ddqd``) the reference acceleration;
-    ``gains`` the ddpg_nnftsmc gains of tau_base (default :data:`LAW_GAINS`).
+    ``scenario`` gives dt, the arm (unless ``arm`` is given) and (per ``ddqd``) the reference
+    acceleration; ``gains`` the ddpg_nnftsmc gains of tau_base (default :data:`LAW_GAINS`,
+    a number or a list of n each); ``design`` the compensator design (a_max, kv per joint;
+    default :func:`.bag_training.arm_design`).  Kernels of the live path for n joints:
+    :func:`.controllers.nnftsmc_arrays` (eq. 11-12 with M~, bias~ of eq. 2) and the
+    time-delay estimate D = tau_prev - M~(q_prev) (dq - dq_prev) / dt - bias~(q_prev,
+    dq_prev) of :func:`.compensator.tde_estimate_joints`, both on arrays.
     """
+    arm = Arm.of(scenario) if arm is None else arm
+    n = arm.n
     dt = scenario.dt
-    nominal = NominalModel.from_params(scenario.params, scenario.model_error)
-    gains = dict(LAW_GAINS if gains is None else gains)
-    a_max = np.asarray(design.a_max, dtype=np.float64)
-    ddqd_arr, source = reference_acceleration(episode, scenario, dt, ddqd)
-    n = episode.n
-    q, dq, qd, dqd = episode.q, episode.dq, episode.qd, episode.dqd
-    # Torque applied after tick i: the command, else the effort of the next state.
-    tau = episode.tau_cmd.copy()
-    nxt_eff = np.full((n, 2), np.nan)
-    nxt_eff[:-1] = episode.effort[1:]
+    design = _design(arm, design)
+    gains = validate_gains('ddpg_nnftsmc', dict(LAW_GAINS if gains is None else gains), n=n,
+                           defaults=default_gains('ddpg_nnftsmc', arm.robot))
+    a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64), (n,))
+    kv = np.broadcast_to(np.asarray(design.kv, dtype=np.float64), (n,))
+    ddqd_arr, source = reference_acceleration(episodes, scenario, dt, ddqd)
+    size = episodes.size
+    q, dq, qd, dqd = episodes.q, episodes.dq, episodes.qd, episodes.dqd
+    start = episodes.start
+    # Torque applied after index i: the command, else the effort of the next state.
+    tau = episodes.tau_cmd.copy()
+    nxt_eff = np.full((size, n), np.nan)
+    nxt_eff[:-1] = episodes.effort[1:]
     have_cmd = np.isfinite(tau[:, 0])
     both = have_cmd & np.isfinite(nxt_eff[:, 0])
     use_eff = ~have_cmd & np.isfinite(nxt_eff[:, 0])
     tau[use_eff] = nxt_eff[use_eff]
     e1, e2 = q - qd, dq - dqd
+    mass, bias = arm.mass_and_bias(q, dq)
     with np.errstate(invalid='ignore'):
-        t1, t2, s1, s2 = nnftsmc_batch(gains, nominal, q[:, 1], dq[:, 0], dq[:, 1],
-                                       e1[:, 0], e1[:, 1], e2[:, 0], e2[:, 1],
-                                       ddqd_arr[:, 0], ddqd_arr[:, 1])
-        tau_base = np.stack([t1, t2], axis=1)
-        s = np.stack([s1, s2], axis=1)
+        tau_base, s = nnftsmc_arrays(gains, mass, bias, e1, e2, ddqd_arr)
         raw_u = (tau - tau_base) / a_max
         u = np.clip(raw_u, -1.0, 1.0)
-        d_hat = np.zeros((n, 2))
-        if n > 1:
+        d_hat = np.zeros((size, n))
+        if size > 1:
             # The estimate uses the torque applied (the next state's effort: clamped at the
             # torque limit), as the controller does; the command where no effort is known.
             tau_app = np.where(np.isfinite(nxt_eff), nxt_eff, tau)
-            d1, d2 = tde_estimate(nominal, q[:-1, 1], dq[:-1, 0], dq[:-1, 1], dq[1:, 0],
-                                  dq[1:, 1], tau_app[:-1, 0], tau_app[:-1, 1], dt, ARRAY_OPS)
-            d_hat[1:] = np.stack([d1, d2], axis=1)
-    u_prev = np.zeros((n, 2))
+            acc = (dq[1:] - dq[:-1]) / dt
+            d_hat[1:] = (tau_app[:-1] - np.einsum('...ij,...j->...i', mass[:-1], acc)
+                         - bias[:-1])
+        d_hat[start] = 0.0  # as after a compensator reset
+    u_prev = np.zeros((size, n))
     u_prev[1:] = u[:-1]
+    u_prev[start] = 0.0
     sig_ok = (np.isfinite(q[:, 0]) & np.isfinite(qd[:, 0]) & np.isfinite(ddqd_arr).all(1)
               & np.isfinite(tau_base).all(1))
     tau_ok = np.isfinite(tau[:, 0]) & sig_ok
-    gamma_ok = sig_ok.copy()
-    if episode.k0 != 0:
-        gamma_ok[0] = False  # d_hat and u_prev of the bag's first tick are unknown
-    gamma_ok[1:] &= sig_ok[:-1] & tau_ok[:-1]
-    ok = np.zeros(n, dtype=bool)
-    ok[:-1] = gamma_ok[:-1] & gamma_ok[1:] & tau_ok[:-1]
-    raw = features(e1, e2, s, d_hat, u_prev, np.ones(5)).reshape(n, 10)
-    u_star = hindsight_u_star(d_hat[1:], e1[:-1], e2[:-1], design)
+    prev_ok = np.zeros(size, dtype=bool)
+    prev_ok[1:] = sig_ok[:-1] & tau_ok[:-1]
+    # d_hat and u_prev of an episode's first tick are known only if it is tick 0.
+    first_known = np.zeros(size, dtype=bool)
+    first_known[start] = episodes.k0 == 0
+    gamma_ok = sig_ok & np.where(start, first_known, prev_ok)
+    ok = np.zeros(size, dtype=bool)
+    ok[:-1] = gamma_ok[:-1] & gamma_ok[1:] & tau_ok[:-1] & ~start[1:]
+    raw = features(e1, e2, s, d_hat, u_prev, np.ones(5)).reshape(size, 5 * n)
     idx = np.flatnonzero(ok)
-    rows = np.concatenate([raw[idx], u[idx], raw[idx + 1], u_star[idx]], axis=1)
+    u_star = hindsight_u_star(d_hat[idx + 1], e1[idx], e2[idx], design, kv, a_max)
+    rows = np.concatenate([raw[idx], u[idx], raw[idx + 1], u_star], axis=1)
     finite = np.all(np.isfinite(rows), axis=1)
     rows = rows[finite]
     if report is not None:
-        report.ticks += int(np.sum(np.isfinite(q[:, 0])))
+        ticks = int(np.sum(np.isfinite(q[:, 0])))
+        report.ticks += ticks
         report.transitions += rows.shape[0]
-        report.dropped_transitions += int(np.sum(np.isfinite(q[:, 0]))) - rows.shape[0]
+        report.dropped_transitions += ticks - rows.shape[0]
         report.saturated_actions += int(np.sum(np.any(np.abs(raw_u[idx][finite]) > 1.0 + 1e-9,
                                                       axis=1)))
         report.torque_from_effort += int(np.sum(use_eff & sig_ok))
-        report.torque_mismatch += int(np.sum(
-            both & np.any(np.abs(episode.tau_cmd - nxt_eff) > TORQUE_TOLERANCE, axis=1)))
+        with np.errstate(invalid='ignore'):
+            report.torque_mismatch += int(np.sum(
+                both & np.any(np.abs(episodes.tau_cmd - nxt_eff) > TORQUE_TOLERANCE, axis=1)))
         report.ddqd_source = source if not report.ddqd_source or report.ddqd_source == source \
             else 'mixed'
-    return rows.reshape(-1, ROW)
+    return rows.reshape(-1, row_width(n))
 
 
-def bag_rows(path, scenario=None, design=CompensatorDesign(), gains=None, ddqd='auto'):
+def bag_rows(path, scenario=None, design=None, gains=None, ddqd='auto'):
     """
-    Return (rows (n, 24), BagReport) of one bag.
+    Return (rows (m, 12 n), BagReport) of one bag, n the joints of the scenario's arm.
 
     A bag with /ddpg/transitions gives its rows as they are; otherwise they are rebuilt from
     /joint_states, /reference and /effort_controller/commands (module docstring).
-    ``scenario``: the :class:`.scenario.Scenario` the run used (default paper_default).
+    ``scenario``: the :class:`.scenario.Scenario` the run used (default paper_default): its
+    ``robot:`` is the arm, whose joints the bag's states must name.
     """
     if scenario is None:
         from ..arm.scenario import load_scenario
         scenario = load_scenario()
-    streams, report = read_streams(path)
+    arm = Arm.of(scenario)
+    streams, report = read_streams(path, arm)
     if report.source == 'transitions':
         rows = (np.concatenate(streams.transitions) if streams.transitions
                 else np.zeros((0, ROW)))
         report.transitions = rows.shape[0]
         return rows, report
-    chunks = [episode_rows(ep, scenario, design, gains, ddqd, report)
-              for ep in episodes_from_streams(streams, scenario.dt, report)]
-    rows = np.concatenate(chunks) if chunks else np.zeros((0, ROW))
-    return rows, report
+    episodes = episodes_from_streams(streams, scenario.dt, report)
+    return episode_rows(episodes, scenario, design, gains, ddqd, report, arm), report
 
 
-def load_bags(paths, scenarios=None, design=CompensatorDesign(), gains=None, ddqd='auto'):
+def load_bags(paths, scenarios=None, design=None, gains=None, ddqd='auto'):
     """
-    Return (rows (n, 24), reports) of several bags.
+    Return (rows (m, 12 n), reports) of several bags.
 
     ``scenarios``: None (paper_default for all), one Scenario for all, or a list (one per
-    bag).  Errors of a bag (missing, wrong topics) raise with the bag's path.
+    bag); all of one arm (n joints).  Errors of a bag (missing, wrong topics, another arm's
+    joints) raise with the bag's path.
     """
     paths = list(paths)
     if scenarios is None or not isinstance(scenarios, (list, tuple)):
@@ -535,13 +745,16 @@ def load_bags(paths, scenarios=None, design=CompensatorDesign(), gains=None, ddq
     rows, reports = [], []
     for path, scenario in zip(paths, scenarios):
         r, rep = bag_rows(path, scenario, design, gains, ddqd)
+        if rows and r.shape[1] != rows[0].shape[1]:
+            raise BagDatasetError(f'{path}: rows of {r.shape[1] // 12} joints, the bags before '
+                                  f'it have {rows[0].shape[1] // 12} (one arm per training)')
         rows.append(r)
         reports.append(rep)
     return (np.concatenate(rows) if rows else np.zeros((0, ROW))), reports
 
 
 def write_episode_bag(path, episode, compression='zstd', commands=True, references=True,
-                      start_ns=None, custom_data=None):
+                      start_ns=None, custom_data=None, joint_names=None):
     """
     Write a headless :class:`.simulate.Episode` as a bag of the ROS run it stands for.
 
@@ -550,7 +763,8 @@ def write_episode_bag(path, episode, compression='zstd', commands=True, referenc
     and publish times are those of a real-time run started at ``start_ns`` (ns since the
     epoch; default: now): tick k at ``start_ns`` + k dt, its messages 1 us apart, so the bag
     has a real start, the run's duration and rate.  ``custom_data``: the bag information's
-    ``custom_data`` (str -> str).  Serialised with mcap_ros2's CDR encoder (no rclpy).
+    ``custom_data`` (str -> str); ``joint_names``: the arm's joints (default the paper arm's,
+    their number must be the episode's).  Serialised with mcap_ros2's CDR encoder (no rclpy).
     Returns the message counts per topic.
     """
     enc_js = _codec(JOINT_STATE)[1]
@@ -559,6 +773,11 @@ def write_episode_bag(path, episode, compression='zstd', commands=True, referenc
     step_ns = max(1, min(1000, dt_ns // 4))  # between the messages of one tick
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     qos = [default_qos()]
+    names = list(JOINT_NAMES if joint_names is None else joint_names)
+    if len(names) != episode.q.shape[1]:
+        raise ValueError(f'{len(names)} joint names for an episode of {episode.q.shape[1]} '
+                         'joints')
+    zero = [0.0] * len(names)
     with BagWriter(path, compression=compression, fsync=False,
                    custom_data=custom_data) as bag:
         bag.add_topic(STATE_TOPIC, JOINT_STATE, qos)
@@ -571,9 +790,9 @@ def write_episode_bag(path, episode, compression='zstd', commands=True, referenc
             clock = start_ns + k * dt_ns
             stamp = {'sec': (k * dt_ns) // 1_000_000_000, 'nanosec': (k * dt_ns) % 1_000_000_000}
             header = {'stamp': stamp, 'frame_id': ''}
-            eff = episode.tau[k - 1].tolist() if k > 0 else [0.0, 0.0]
+            eff = episode.tau[k - 1].tolist() if k > 0 else zero
             bag.write(STATE_TOPIC, bytes(enc_js({
-                'header': header, 'name': list(JOINT_NAMES), 'position': episode.q[k].tolist(),
+                'header': header, 'name': names, 'position': episode.q[k].tolist(),
                 'velocity': episode.dq[k].tolist(), 'effort': eff})), clock)
             clock += step_ns
             if commands:
@@ -583,7 +802,7 @@ def write_episode_bag(path, episode, compression='zstd', commands=True, referenc
                 clock += step_ns
             if references:
                 bag.write(REFERENCE_TOPIC, bytes(enc_js({
-                    'header': header, 'name': list(JOINT_NAMES),
+                    'header': header, 'name': names,
                     'position': episode.qd[k].tolist(), 'velocity': episode.dqd[k].tolist(),
                     'effort': []})), clock)
         return bag.counts()

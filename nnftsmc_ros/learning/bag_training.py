@@ -1,9 +1,9 @@
 """
 Offline training of the DDPG compensator from a fixed set of transitions (e.g. from bags).
 
-The rows (layout of :mod:`.live`, rebuilt by :mod:`.bag_dataset` or recorded live) fill both
-joints' replay buffers once (:func:`.live.add_rows_to_buffers`: reward of
-:func:`.live.rows_reward`, u* as the aux column); then, with no environment, the phases of
+The rows (layout of :mod:`.live`, 12 n values for n joints, rebuilt by :mod:`.bags.dataset`
+or recorded live) fill the n joints' replay buffers once (:func:`.live.add_rows_to_buffers`:
+reward of :func:`.live.rows_reward`, u* as the aux column); then, with no environment, the phases of
 :class:`.schedule.PhaseSchedule` (by update count):
 
 1. warm start: ``warm_updates`` supervised steps regressing the actor on u*
@@ -19,7 +19,7 @@ better of the two on the held-out rows (no simulator is used for selection: the 
 is trained from the bags only).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import time
 
 import numpy as np
@@ -27,10 +27,40 @@ import torch
 
 from .agent import DDPGAgent, DDPGConfig
 from .compensator import ActorWeights, CompensatorDesign, normalise_features, OBS_DIM
-from .live import add_rows_to_buffers, RewardWeights, ROW, split_rows
+from .live import add_rows_to_buffers, RewardWeights, row_width, split_rows
 from .replay import ReplayBuffer
 from .schedule import PhaseSchedule
 from .training import make_weights
+
+
+def arm_design(robot=None, n=2, design=None):
+    """
+    Return the compensator design for an arm of ``n`` joints named ``robot`` (None: paper).
+
+    ``design`` with n bounds (``a_max``, ``kv``) is returned as it is.  Otherwise (None, or
+    the paper arm's two-joint design on another arm) the bounds come from the arm's
+    time-delay-estimate gains (:func:`.controllers.default_gains` of ``tde_nnftsmc``: the
+    same needed compensation a* = D - kv (e2 - e2_ref), a_max and kv per joint, N m and
+    N m s/rad: 400 / 200 on the paper arm, 50 and 10-20 on URDF arms) and the rest from
+    ``design`` (or the default).  Any other length is refused with one line.
+    """
+    base = CompensatorDesign() if design is None else design
+    if len(base.a_max) == n and len(base.kv) == n:
+        return base
+    paper = robot in (None, 'paper_arm')
+    if design is not None and (paper or (tuple(base.a_max), tuple(base.kv))
+                               != (CompensatorDesign.a_max, CompensatorDesign.kv)):
+        raise ValueError(f'compensator design: a_max {list(base.a_max)} and kv '
+                         f'{list(base.kv)} need one value per joint ({n})')
+    from ..control.controllers import default_gains
+    tde = default_gains('tde_nnftsmc', None if paper else robot)
+
+    def per_joint(value):
+        values = list(value) if isinstance(value, (list, tuple)) else [value] * n
+        if len(values) != n:
+            raise ValueError(f'tde_nnftsmc gains: {len(values)} values for {n} joints')
+        return tuple(float(v) for v in values)
+    return replace(base, a_max=per_joint(tde['a_max']), kv=per_joint(tde['kv']))
 
 
 @dataclass(frozen=True)
@@ -69,7 +99,7 @@ def holdout_mse(agents, rows, scale, clip=None, squash=None):
     """Return the mean over joints of the actor's MSE to u* on raw rows (nan if none)."""
     if rows.shape[0] == 0:
         return float('nan')
-    obs, _, _, u_star = split_rows(rows)
+    obs, _, _, u_star = split_rows(rows, len(agents))
     out = []
     with torch.no_grad():
         for j, agent in enumerate(agents):
@@ -81,26 +111,36 @@ def holdout_mse(agents, rows, scale, clip=None, squash=None):
 
 def train_offline(rows, config=OfflineConfig(), progress=None):
     """
-    Train both joints' agents on fixed transition rows (n, 24); return an OfflineResult.
+    Train one agent per joint on fixed transition rows (m, 12 n); return an OfflineResult.
 
-    Seeded (single-threaded torch): the same rows and config give the same weights.
-    ``progress(dict)`` is called every ``log_every`` updates and at the phase ends.
+    n comes from the rows' width (2-D rows; flat data: 2 joints); ``config.design`` must
+    have n bounds (:func:`arm_design`).  Seeded (single-threaded torch): the same rows and
+    config give the same weights.  ``progress(dict)`` is called every ``log_every`` updates
+    and at the phase ends.
     """
-    rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
+    rows = np.asarray(rows, dtype=np.float64)
+    n_joints = rows.shape[1] // row_width(1) if rows.ndim == 2 else 2
+    if n_joints < 1 or (rows.ndim == 2 and rows.shape[1] != row_width(n_joints)):
+        raise ValueError(f'transition rows of {rows.shape[-1]} values: expected 12 per joint')
+    rows = rows.reshape(-1, row_width(n_joints))
     if rows.shape[0] < 2:
         raise ValueError(f'need transitions to train on, got {rows.shape[0]}')
+    design = config.design
+    if len(design.a_max) != n_joints:
+        raise ValueError(f'compensator design has {len(design.a_max)} a_max values, the rows '
+                         f'{n_joints} joints (bag_training.arm_design)')
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed + 1)
     order = rng.permutation(rows.shape[0])
     n_hold = int(round(config.holdout * rows.shape[0]))
     hold, train_rows = rows[order[:n_hold]], rows[order[n_hold:]]
-    design = config.design
     scale = np.asarray(design.feature_scale, dtype=np.float64)
     clip, squash = design.feature_clip, design.feature_squash
-    agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j) for j in range(2)]
+    agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
+              for j in range(n_joints)]
     buffers = [ReplayBuffer(train_rows.shape[0], OBS_DIM, 1, aux_dim=1,
-                            seed=config.seed + 20 + j) for j in range(2)]
+                            seed=config.seed + 20 + j) for j in range(n_joints)]
     add_rows_to_buffers(buffers, train_rows, scale, config.reward, clip, squash)
     log = [{'phase': 'start', 'holdout_mse': holdout_mse(agents, hold, scale, clip, squash)}]
     start = time.perf_counter()

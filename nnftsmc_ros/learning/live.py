@@ -45,6 +45,13 @@ TRANSITION_FIELDS = tuple(
     [f'g{j}_{n}' for j in (1, 2) for n in FEATURE_NAMES] + ['u1', 'u2']
     + [f'next_g{j}_{n}' for j in (1, 2) for n in FEATURE_NAMES] + ['u_star1', 'u_star2'])
 ROW = len(TRANSITION_FIELDS)
+
+
+def row_width(n_joints):
+    """Return the values in one transition row of an arm of n joints: 12 n (24 for two)."""
+    return (2 * _F + 2) * int(n_joints)
+
+
 #: Label of ``layout.dim[1]`` naming the row format (and its version).
 TRANSITION_LABEL = 'ddpg_transition_v1'
 #: Largest |value| of each raw feature a stored row may hold (rad, rad/s, rad, N m, 1).
@@ -79,19 +86,27 @@ def reward(u, u_star, e1_next, e2_next, u_prev, weights=RewardWeights()):
              + w.e2 * (e2_next / 1.0) ** 2 + w.du * (u - u_prev) ** 2)
 
 
-def split_rows(rows):
-    """Return (obs (n, 2, 5), u (n, 2), next_obs (n, 2, 5), u_star (n, 2)) of raw rows."""
-    rows = np.asarray(rows, dtype=np.float64).reshape(-1, ROW)
-    n = rows.shape[0]
-    obs = rows[:, :2 * _F].reshape(n, 2, _F)
-    u = rows[:, 2 * _F:2 * _F + 2]
-    nxt = rows[:, 2 * _F + 2:4 * _F + 2].reshape(n, 2, _F)
-    u_star = rows[:, 4 * _F + 2:]
+def split_rows(rows, n_joints=None):
+    """
+    Return (obs (m, J, 5), u (m, J), next_obs (m, J, 5), u_star (m, J)) of raw rows.
+
+    J = ``n_joints``; None: from the width of 2-D rows (12 J values), 2 for flat data.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    if n_joints is None:
+        n_joints = rows.shape[1] // row_width(1) if rows.ndim == 2 else 2
+    j = int(n_joints)
+    rows = rows.reshape(-1, row_width(j))
+    m = rows.shape[0]
+    obs = rows[:, :j * _F].reshape(m, j, _F)
+    u = rows[:, j * _F:j * _F + j]
+    nxt = rows[:, j * _F + j:2 * j * _F + j].reshape(m, j, _F)
+    u_star = rows[:, 2 * j * _F + j:]
     return obs, u, nxt, u_star
 
 
 def rows_reward(rows, weights=RewardWeights()):
-    """Return the reward (n, 2) of raw transition rows (e1, e2, u_prev read from Gamma)."""
+    """Return the reward (m, J) of raw transition rows (e1, e2, u_prev read from Gamma)."""
     obs, u, nxt, u_star = split_rows(rows)
     return reward(u, u_star, nxt[:, :, 0], nxt[:, :, 1], obs[:, :, 4], weights)
 
@@ -112,19 +127,20 @@ def hindsight_u_star(d_next, e1, e2, design=CompensatorDesign(), kv=None, a_max=
 
 def add_rows_to_buffers(buffers, rows, scale, weights=RewardWeights(), clip=None, squash=None):
     """
-    Store raw transition rows (n, 24) in both joints' replay buffers, with their reward.
+    Store raw transition rows (m, 12 J) in the J joints' replay buffers, with their reward.
 
-    ``buffers`` are two :class:`.replay.ReplayBuffer` (obs_dim 5, act_dim 1, aux_dim 1),
+    ``buffers`` are J :class:`.replay.ReplayBuffer` (obs_dim 5, act_dim 1, aux_dim 1),
     ``scale`` the feature scales, ``clip`` the feature clip or None and ``squash`` its
     transform (Gamma = :func:`.compensator.normalise_features` of the raw features); the
     reward is
     :func:`rows_reward` and the aux column u*.  Used by the trainer node and by training
     from bags.
     """
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, row_width(len(buffers)))
     obs, u, nxt, u_star = split_rows(rows)
     r = rows_reward(rows, weights)
     scale = np.asarray(scale, dtype=np.float64)
-    for j in range(2):
+    for j in range(len(buffers)):
         buffers[j].add(normalise_features(obs[:, j], scale, clip, squash), u[:, j:j + 1],
                        r[:, j], normalise_features(nxt[:, j], scale, clip, squash),
                        aux=u_star[:, j:j + 1])

@@ -9,7 +9,9 @@ The bag holds what the ROS graph would have recorded in lockstep: /joint_states 
 torque of the previous step), /effort_controller/commands and /reference, per tick
 (:func:`nnftsmc_ros.bags.dataset.write_episode_bag`; no rclpy, no DDS), with the times of a
 real-time run started now (header stamps: sim time k dt, as arm_sim stamps them).
-``ddpg_nnftsmc`` runs with the shipped checkpoint, as bringup and benchmark do, or with
+The scenario's arm (its ``robot:``; the paper arm by default) names the joints.
+``ddpg_nnftsmc`` runs with the arm's shipped checkpoint, as bringup and benchmark do (a URDF
+arm without one: a = 0, said on stderr), or with
 ``--checkpoint PATH``; ``--checkpoint untrained`` runs untrained actors (``--seed``), with a
 warning, and marks the bag so (``custom_data`` ``nnftsmc_ros.compensator: untrained ...``),
 which ``train_from_bags`` warns about.
@@ -48,22 +50,34 @@ def main(argv=None):
               'nnftsmc_ros.scenario': scenario.name}
     if args.law == 'ddpg_nnftsmc':
         if args.checkpoint == UNTRAINED_MARK:
-            weights = ActorWeights.random(seed=args.seed)
+            from nnftsmc_ros.learning.bag_training import arm_design
+            design = arm_design(scenario.robot.name if scenario.robot else None, scenario.n)
+            weights = ActorWeights.random(design, seed=args.seed)
             custom['nnftsmc_ros.compensator'] = f'{UNTRAINED_MARK} actors (seed {args.seed})'
             sys.stderr.write(f'headless_bag: warning: ddpg_nnftsmc runs UNTRAINED actors (seed '
                              f'{args.seed}), not the shipped checkpoint; a bag of it is poor '
                              'training data (marked as such in its custom_data)\n')
         else:
-            path = args.checkpoint or default_checkpoint_path()
-            if not path:
+            robot = scenario.robot.name if scenario.robot is not None else None
+            path = args.checkpoint or (default_checkpoint_path(robot) if robot
+                                       else default_checkpoint_path())
+            if not path and robot is None:
                 raise ValueError('no shipped checkpoint found; pass --checkpoint PATH '
                                  '(or --checkpoint untrained)')
-            weights = load_checkpoint(path)[0]
-            custom['nnftsmc_ros.compensator'] = describe_checkpoint(path)
-        law.set_compensator(Compensator(weights))
+            if path:
+                weights = load_checkpoint(path)[0]
+                custom['nnftsmc_ros.compensator'] = describe_checkpoint(path)
+            else:
+                weights = None
+                custom['nnftsmc_ros.compensator'] = 'none (a = 0)'
+                sys.stderr.write(f'headless_bag: note: no shipped checkpoint for {robot}; '
+                                 'ddpg_nnftsmc runs with a = 0 (pass --checkpoint PATH)\n')
+        if weights is not None:
+            law.set_compensator(Compensator(weights))
     steps = None if args.seconds is None else int(round(args.seconds / scenario.dt))
     episode = run_episode(scenario, law, steps=steps)
-    counts = write_episode_bag(args.output, episode, custom_data=custom)
+    names = scenario.robot.joint_names if scenario.robot is not None else None
+    counts = write_episode_bag(args.output, episode, custom_data=custom, joint_names=names)
     m = episode.metrics()
     print(json.dumps({'output': args.output, 'law': args.law, 'scenario': scenario.name,
                       'compensator': custom.get('nnftsmc_ros.compensator'),

@@ -7,8 +7,10 @@ Example (see ``doc/train_from_bags.md``)::
 
 Each bag gives transitions: its /ddpg/transitions rows if it has them, else rows rebuilt from
 /joint_states, /reference and /effort_controller/commands (:mod:`nnftsmc_ros.bags.dataset`;
-any law's run).  ``--scenario`` is the scenario the runs used (nominal model, dt, reference
-acceleration): once for all bags or once per bag, in order.  Training is the warm start on u*
+any law's run).  ``--scenario`` is the scenario the runs used (the arm: its ``robot:`` key,
+the paper arm when absent; nominal model, dt, reference acceleration): once for all bags or
+once per bag, in order, all of one arm.  One actor per joint of that arm; the bags' states
+must name its joints.  Training is the warm start on u*
 then DDPG from the fixed replay (:mod:`nnftsmc_ros.learning.bag_training`).  The checkpoint's
 JSON metadata holds the command, the bags with their reports and the training log.
 ``--eval-scenario`` (repeatable) prints the trained and the untrained compensator's metrics.
@@ -89,6 +91,16 @@ def untrained_bags(paths):
     return found
 
 
+def _arm(scenarios):
+    """Return (robot name or None, n joints) of the scenarios; one arm for all, else exit."""
+    arms = {(s.robot.name if s.robot is not None else None, s.n) for s in scenarios}
+    if len(arms) != 1:
+        raise SystemExit('train_from_bags: the scenarios name different arms ('
+                         + ', '.join(sorted(f'{r or "paper_arm"} ({n} joints)' for r, n in arms))
+                         + '); train one arm at a time')
+    return arms.pop()
+
+
 def _metrics(weights, scenario, steps):
     from nnftsmc_ros.learning.training import evaluate
     m = evaluate(weights, scenario, steps=steps)
@@ -122,13 +134,15 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     from nnftsmc_ros.bags import BagError
     from nnftsmc_ros.bags.dataset import load_bags
-    from nnftsmc_ros.learning.bag_training import OfflineConfig, train_offline
+    from nnftsmc_ros.learning.bag_training import arm_design, OfflineConfig, train_offline
     from nnftsmc_ros.learning.compensator import ActorWeights, save_checkpoint
     from nnftsmc_ros.arm.scenario import load_scenario, ScenarioError
     try:
         scenarios = _scenarios(args)
+        robot, n_joints = _arm(scenarios)
+        design = arm_design(robot, n_joints)
         t0 = time.perf_counter()
-        rows, reports = load_bags(args.bags, scenarios, ddqd=args.ddqd)
+        rows, reports = load_bags(args.bags, scenarios, design, ddqd=args.ddqd)
         read_s = time.perf_counter() - t0
     except (BagError, ScenarioError, OSError) as exc:
         print(f'train_from_bags: {exc}', file=sys.stderr)
@@ -150,7 +164,7 @@ def main(argv=None):
     config = dataclasses.replace(
         base, seed=args.seed, warm_updates=args.warm_updates, ddpg_updates=args.ddpg_updates,
         critic_warmup=args.critic_warmup, batch_size=args.batch_size, holdout=args.holdout,
-        threads=args.threads,
+        threads=args.threads, design=design,
         ddpg=base.ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr))
 
     def progress(entry):
@@ -163,7 +177,8 @@ def main(argv=None):
         print(f'train_from_bags: {note}', file=sys.stderr, flush=True)
     meta = {
         'command': 'train_from_bags ' + ' '.join(sys.argv[1:] if argv is None else argv),
-        'source': 'bags', 'bags': [r.to_dict() for r in reports],
+        'source': 'bags', 'robot': robot or 'paper_arm', 'n_joints': n_joints,
+        'bags': [r.to_dict() for r in reports],
         'config': {k: (v._asdict() if hasattr(v, '_asdict') else
                        dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v)
                    for k, v in dataclasses.asdict(config).items()},
@@ -178,7 +193,7 @@ def main(argv=None):
         scenario = load_scenario(path)
         evals[scenario.name] = {
             'trained': _metrics(weights, scenario, args.eval_steps),
-            'untrained': _metrics(ActorWeights.random(seed=args.seed), scenario,
+            'untrained': _metrics(ActorWeights.random(design, seed=args.seed), scenario,
                                   args.eval_steps)}
     if evals:
         meta['evaluation'] = evals
