@@ -115,3 +115,15 @@ def test_a_design_of_another_length_is_refused():
         train_offline(np.zeros((10, 25)))
     with pytest.raises(ValueError, match='a_max'):
         train_offline(np.zeros((10, 84)))
+
+
+@pytest.mark.parametrize('block', [1, 2, 7, 64])
+def test_rows_do_not_depend_on_the_block_size(monkeypatch, block):
+    """The rebuild in blocks of indices (two of context each side) gives the same rows."""
+    scenario = load_scenario(os.path.join(DATA, 'bag_varied.yaml'))
+    bag = os.path.join(DATA, 'paper_rows_bag')
+    whole, report = bag_dataset.bag_rows(bag, scenario)
+    monkeypatch.setattr(bag_dataset, 'BLOCK', block)
+    rows, small = bag_dataset.bag_rows(bag, scenario)
+    np.testing.assert_array_equal(rows, whole)
+    assert small.to_dict() == report.to_dict()

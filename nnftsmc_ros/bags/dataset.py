@@ -53,12 +53,13 @@ import time
 
 import numpy as np
 
-from . import BagError, BagReader, BagWriter, default_qos, resolve_schema
+from . import BagError, BagReader, BagWriter, cdr, default_qos, resolve_schema
 from ..arm.dynamics import ARRAY_OPS, NominalModel
 from ..control.controllers import default_gains, nnftsmc_arrays, validate_gains
 from ..files import short_text
 from ..learning.compensator import features
-from ..learning.live import hindsight_u_star, ROW, row_width, unpack_transitions
+from ..learning.live import (hindsight_u_star, ROW, row_bounds, row_width,
+                             unpack_transitions)
 from ..names import (COMMANDS_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, REFERENCE_TOPIC,
                      TRANSITIONS_TOPIC)
 
@@ -114,6 +115,9 @@ class BagReport:
     """Ticks t of the episodes without a complete transition t -> t+1 (the last tick too)."""
     saturated_actions: int = 0
     """Transitions whose abs(tau - tau_base) > a_max on some joint (action clipped)."""
+    out_of_bounds: int = 0
+    """Rebuilt transitions dropped for a value past :data:`.live.FEATURE_BOUNDS` (as the
+    trainer drops live rows: e.g. a 1e300 rad state would make the losses overflow)."""
     ddqd_source: str = ''
     dropped_rows: int = 0
     """Rows of /ddpg/transitions with a non-finite value, or in malformed messages."""
@@ -124,7 +128,7 @@ class BagReport:
                 'unpaired_states', 'unpaired_references', 'unpaired_commands',
                 'repeated_commands', 'torque_from_effort', 'torque_mismatch',
                 'duplicate_states', 'duplicate_references', 'bad_messages', 'decode_errors',
-                'saturated_actions', 'ddqd_source', 'dropped_rows')
+                'saturated_actions', 'out_of_bounds', 'ddqd_source', 'dropped_rows')
         parts = [f'{k}={getattr(self, k)}' for k in keys if getattr(self, k) not in ('', 0)]
         text = f'{self.path}: ' + ', '.join(parts)
         if self.ddqd_source in ('diff', 'mixed'):
@@ -206,8 +210,8 @@ class Arm:
 
 
 def _design(arm, design):
-    """Return the compensator design of the arm (:func:`.bag_training.arm_design`)."""
-    from ..learning.bag_training import arm_design
+    """Return the compensator design of the arm (:func:`.design.arm_design`)."""
+    from ..learning.design import arm_design
     return arm_design(arm.robot, arm.n, design)
 
 
@@ -280,11 +284,6 @@ def _stream_columns(n):
             'commands': _Columns(log=0, pub=0, tau=n)}
 
 
-def _floats(values):
-    """Return a list of Python floats (from a list or an array)."""
-    return values.tolist() if hasattr(values, 'tolist') else [float(v) for v in values]
-
-
 def _name_order(names, joint_names):
     """Return the index of each arm joint in ``names`` (empty: the arm's order), or None."""
     n = len(joint_names)
@@ -295,27 +294,104 @@ def _name_order(names, joint_names):
     return [names.index(j) for j in joint_names]
 
 
-def _joint_arrays(msg, order, n):
-    """Return (position, velocity, effort or None) in the arm's order, or None if bad."""
-    pos, vel, eff = _floats(msg.position), _floats(msg.velocity), _floats(msg.effort)
-    if len(pos) != n or len(vel) != n:
-        return None
-    p = [pos[i] for i in order]
-    v = [vel[i] for i in order]
-    if not all(map(math.isfinite, p + v)):
-        return None
-    e = [eff[i] for i in order] if len(eff) == n else None
-    if e is not None and not all(map(math.isfinite, e)):
-        e = None
-    return p, v, e
-
-
 def _names_refusal(path, names, arm, robot_label):
     return BagDatasetError(
         f'{short_text(str(path))}: {STATE_TOPIC} names '
         f'[{", ".join(str(x)[:40] for x in names[:12])}{", ..." if len(names) > 12 else ""}] '
         f'are not the joints of the arm of the scenario, {robot_label} '
         f'[{", ".join(arm.joint_names)}]; give the scenario of the run (its robot: key)')
+
+
+def _by_row(parts):
+    """Return the parts (rows, *columns) of one block joined and put back in block order."""
+    rows = np.concatenate([p[0] for p in parts])
+    order = np.argsort(rows, kind='stable')
+    return [rows[order]] + [np.concatenate([p[i] for p in parts])[order]
+                            for i in range(1, len(parts[0]))]
+
+
+class _StreamDecoder:
+    """Decodes the blocks of one bag into :class:`Streams` columns for an arm (counts)."""
+
+    def __init__(self, path, arm, report):
+        self.path, self.arm, self.report = path, arm, report
+        self.n = arm.n
+        self.cols = _stream_columns(self.n)
+        self.transitions = []
+        self.orders = {}
+        self.checked = False
+
+    def _order(self, names):
+        if names not in self.orders:
+            self.orders[names] = _name_order(list(names), self.arm.joint_names)
+        return self.orders[names]
+
+    def joint_states(self, topic, block):
+        """Decode a /joint_states or /reference block."""
+        n, report = self.n, self.report
+        groups, bad = cdr.joint_states(block.raw, block.start, block.end)
+        report.decode_errors += len(bad)
+        if topic == STATE_TOPIC and not self.checked and groups:
+            names = min(groups, key=lambda g: g[0][0])[1]
+            if self._order(names) is None:
+                raise _names_refusal(self.path, names, self.arm, self.arm.robot or 'paper_arm')
+            self.checked = True
+        parts = []
+        for rows, names, stamp, pos, vel, eff in groups:
+            order = self._order(names)
+            if order is None or pos.shape[1] != n or vel.shape[1] != n:
+                report.bad_messages += rows.size
+                continue
+            p, v = pos[:, order], vel[:, order]
+            good = np.isfinite(p).all(1) & np.isfinite(v).all(1)
+            report.bad_messages += int(np.count_nonzero(~good))
+            if eff.shape[1] == n:
+                e = eff[:, order]
+                e[~np.isfinite(e).all(1)] = np.nan
+            else:
+                e = np.full((rows.size, n), np.nan)
+            parts.append((rows[good], stamp[good], p[good], v[good], e[good]))
+        if not parts:
+            return
+        rows, stamp, p, v, e = _by_row(parts)
+        log = block.log_time[rows].astype(np.int64)
+        pub = block.publish_time[rows].astype(np.int64)
+        pub = np.where(pub != 0, pub, log)
+        if topic == STATE_TOPIC:
+            self.cols['states'].add(log=log, stamp=stamp, q=p, dq=v, effort=e)
+        else:
+            self.cols['references'].add(log=log, pub=pub, stamp=stamp, q=p, dq=v)
+
+    def float_arrays(self, topic, block):
+        """Decode a command or /ddpg/transitions block."""
+        report = self.report
+        groups, bad = cdr.float_arrays(block.raw, block.start, block.end)
+        report.decode_errors += len(bad)
+        if topic == TRANSITIONS_TOPIC:
+            for rows, dims, data in sorted(groups, key=lambda g: g[0][0]):
+                for values in data:
+                    try:
+                        batch = unpack_transitions(values, list(dims))
+                    except (ValueError, TypeError, IndexError):
+                        report.bad_messages += 1
+                        continue
+                    report.dropped_rows += int(dims[0][1]) - batch.shape[0]
+                    self.transitions.append(batch)
+            return
+        parts = []
+        for rows, _, data in groups:
+            if data.shape[1] != self.n:
+                report.bad_messages += rows.size
+                continue
+            good = np.isfinite(data).all(1)
+            report.bad_messages += int(np.count_nonzero(~good))
+            parts.append((rows[good], data[good]))
+        if not parts:
+            return
+        rows, tau = _by_row(parts)
+        log = block.log_time[rows].astype(np.int64)
+        pub = block.publish_time[rows].astype(np.int64)
+        self.cols['commands'].add(log=log, pub=np.where(pub != 0, pub, log), tau=tau)
 
 
 def read_streams(path, arm=None):
@@ -326,88 +402,56 @@ def read_streams(path, arm=None):
     the bag holds neither /ddpg/transitions nor both /joint_states and /reference, when one
     of these topics has another type, or when the joint names of its first state are not the
     arm's joints (one line naming both lists).  A later message with other names is counted
-    (``bad_messages``).
+    (``bad_messages``).  One pass over the files (:meth:`.BagReader.message_blocks`),
+    messages decoded in blocks (:mod:`.cdr`) into columns.
     """
     if arm is None:
         arm = Arm(tuple(JOINT_NAMES), None)
-    n = arm.n
     reader = BagReader(path)
     report = BagReport(os.path.abspath(path))
-    found = {t.name: t.msgtype for t in reader.topics()}
-    for name, want in TOPIC_TYPES.items():
-        if name in found and found[name] and found[name] != want:
-            raise BagDatasetError(f'{path}: topic {name} has type {found[name]}, expected '
-                                  f'{want}')
+    declared = {t.name: t.msgtype for t in reader.topics()} if reader.metadata else {}
+
+    def check(name, msgtype):
+        want = TOPIC_TYPES.get(name)
+        if want and msgtype and msgtype != want:
+            raise BagDatasetError(f'{short_text(str(path))}: topic {short_text(name)} has type '
+                                  f'{short_text(msgtype)}, expected {want}')
+
+    for name, msgtype in declared.items():
+        check(name, msgtype)
+    wanted = [TRANSITIONS_TOPIC] if TRANSITIONS_TOPIC in declared else list(TOPIC_TYPES)
+    decoder = _StreamDecoder(path, arm, report)
+    counts = {}
+    for topic, msgtype, block in reader.message_blocks(topics=wanted):
+        check(topic, msgtype)
+        counts[topic] = counts.get(topic, 0) + len(block)
+        if TOPIC_TYPES[topic] == JOINT_STATE:
+            decoder.joint_states(topic, block)
+        else:
+            decoder.float_arrays(topic, block)
+    found = dict(reader.seen_topics, **declared)
     if TRANSITIONS_TOPIC in found:
-        wanted = [TRANSITIONS_TOPIC]
         report.source = 'transitions'
     elif STATE_TOPIC in found and REFERENCE_TOPIC in found:
-        wanted = [STATE_TOPIC, REFERENCE_TOPIC] + ([COMMAND_TOPIC] if COMMAND_TOPIC in found
-                                                   else [])
         report.source = 'streams'
     else:
         raise BagDatasetError(
-            f'{path}: no usable topics; need {TRANSITIONS_TOPIC} or both {STATE_TOPIC} and '
-            f'{REFERENCE_TOPIC} (optionally {COMMAND_TOPIC}); the bag has: '
-            + (', '.join(f'{n} [{t}]' for n, t in sorted(found.items())) or 'no topics'))
-    streams = Streams(n)
-    cols = _stream_columns(n)
-    decode_js = _codec(JOINT_STATE)[0]
-    decode_fa = _codec(FLOAT_ARRAY)[0]
-    counts = dict.fromkeys(wanted, 0)
-    orders = {}
-    checked = False
-    for topic, _, data, log_time, publish_time in reader.messages(topics=wanted):
-        counts[topic] += 1
-        try:
-            msg = (decode_js if TOPIC_TYPES[topic] == JOINT_STATE else decode_fa)(data)
-        except Exception:  # noqa: B902 - any decoding failure of one message: count, go on
-            report.decode_errors += 1
-            continue
-        if topic == TRANSITIONS_TOPIC:
-            dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
-            try:
-                rows = unpack_transitions(msg.data, dims)
-            except (ValueError, TypeError, IndexError):
-                report.bad_messages += 1
-                continue
-            report.dropped_rows += int(dims[0][1]) - rows.shape[0]
-            streams.transitions.append(rows)
-            continue
-        if topic == COMMAND_TOPIC:
-            tau = np.asarray(msg.data, dtype=np.float64)
-            if tau.shape != (n,) or not np.all(np.isfinite(tau)):
-                report.bad_messages += 1
-                continue
-            cols['commands'].add(log=log_time, pub=publish_time or log_time, tau=tau)
-            continue
-        names = tuple(str(x) for x in msg.name)
-        if names not in orders:
-            orders[names] = _name_order(list(names), arm.joint_names)
-        order = orders[names]
-        if topic == STATE_TOPIC and not checked:
-            if order is None:
-                raise _names_refusal(path, names, arm, arm.robot or 'paper_arm')
-            checked = True
-        arrays = None if order is None else _joint_arrays(msg, order, n)
-        if arrays is None:
-            report.bad_messages += 1
-            continue
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        if topic == STATE_TOPIC:
-            eff = arrays[2] if arrays[2] is not None else [math.nan] * n
-            cols['states'].add(log=log_time, stamp=stamp, q=arrays[0], dq=arrays[1],
-                               effort=eff)
-        else:
-            cols['references'].add(log=log_time, pub=publish_time or log_time, stamp=stamp,
-                                   q=arrays[0], dq=arrays[1])
-    for key, col in cols.items():
+            f'{short_text(str(path))}: no usable topics; need {TRANSITIONS_TOPIC} or both '
+            f'{STATE_TOPIC} and {REFERENCE_TOPIC} (optionally {COMMAND_TOPIC}); the bag has: '
+            + (short_text(', '.join(f'{n} [{t}]' for n, t in sorted(found.items())), 2000)
+               or 'no topics'))
+    streams = Streams(arm.n, transitions=decoder.transitions)
+    for key, col in decoder.cols.items():
         setattr(streams, key, col.arrays())
-    report.messages = counts
+    report.messages = ({TRANSITIONS_TOPIC: counts.get(TRANSITIONS_TOPIC, 0)}
+                       if report.source == 'transitions'
+                       else {t: counts.get(t, 0) for t in (STATE_TOPIC, REFERENCE_TOPIC,
+                                                           COMMAND_TOPIC)
+                             if t in found})
     report.read = reader.report.summary()
     report.read_ok = reader.report.ok
     if report.source == 'streams' and not streams.states['log'].size:
-        raise BagDatasetError(f'{path}: no readable {STATE_TOPIC} message '
+        raise BagDatasetError(f'{short_text(str(path))}: no readable {STATE_TOPIC} message '
                               f'({reader.report.summary()})')
     return streams, report
 
@@ -452,6 +496,12 @@ class Episodes:
     def times(self, dt):
         """Return the time (s) of every index."""
         return self.ticks * dt
+
+    def window(self, lo, hi):
+        """Return indices [lo, hi) as Episodes (views; ``k0``: of the whole)."""
+        return Episodes(self.q[lo:hi], self.dq[lo:hi], self.effort[lo:hi], self.qd[lo:hi],
+                        self.dqd[lo:hi], self.tau_cmd[lo:hi], self.ticks[lo:hi],
+                        self.start[lo:hi], self.episode[lo:hi], self.k0)
 
 
 def _ticks(stamps, dt_ns):
@@ -581,45 +631,46 @@ def episodes_from_streams(streams, dt, report):
     return out
 
 
-def reference_acceleration(episodes, scenario, dt, mode='auto'):
+#: Indices of :class:`Episodes` turned into rows at once (bounds the memory of the rebuild:
+#: about 1 kB per index for seven joints).
+BLOCK = 1 << 16
+
+
+def _diff_acceleration(v, dt):
+    """Return central differences of velocities v (m, n) over dt, one-sided next to NaN."""
+    dd = np.full_like(v, np.nan)
+    fwd = np.full_like(v, np.nan)
+    bwd = np.full_like(v, np.nan)
+    fwd[:-1] = (v[1:] - v[:-1]) / dt
+    bwd[1:] = fwd[:-1]
+    dd[1:-1] = (v[2:] - v[:-2]) / (2.0 * dt)
+    return np.where(np.isfinite(dd), dd, np.where(np.isfinite(bwd), bwd, fwd))
+
+
+def reference_choice(episodes, scenario, mode='auto'):
     """
-    Return (ddq_d (size, n), source) of the episodes: from the scenario or by differencing.
+    Return (per-episode bool: ddq_d from the scenario, source) of the episodes.
 
     ``mode``: 'scenario' (always the scenario's reference), 'diff' (central differences of
-    the /reference velocity, one-sided at the ends, NaN next to a gap) or 'auto' (per
+    the /reference velocity, one-sided at the ends and next to a gap) or 'auto' (per
     episode: the scenario when its q_d, dq_d match the bag's within
     :data:`REFERENCE_TOLERANCE`, else 'diff'); ``source``: 'scenario', 'diff' or 'mixed'.
     """
     if mode not in ('auto', 'scenario', 'diff'):
         raise ValueError(f"ddqd mode must be 'auto', 'scenario' or 'diff', got {mode!r}")
-    v = episodes.dqd
-    dd = np.full_like(v, np.nan)
-    if mode != 'scenario':
-        # Central differences, falling back to one-sided next to a missing reference (a
-        # hole between episodes is missing too, so no difference crosses it).
-        fwd = np.full_like(v, np.nan)
-        bwd = np.full_like(v, np.nan)
-        fwd[:-1] = (v[1:] - v[:-1]) / dt
-        bwd[1:] = fwd[:-1]
-        dd[1:-1] = (v[2:] - v[:-2]) / (2.0 * dt)
-        dd = np.where(np.isfinite(dd), dd, np.where(np.isfinite(bwd), bwd, fwd))
-        if mode == 'diff':
-            return dd, 'diff'
-    qd_s, dqd_s, ddqd_s = scenario.reference.sample_array(episodes.times(dt))
-    if mode == 'scenario':
-        return ddqd_s, 'scenario'
-    ok = np.isfinite(episodes.qd[:, 0]) & (episodes.episode >= 0)
+    if mode != 'auto':
+        return np.full(episodes.count, mode == 'scenario'), mode
     err = np.zeros(episodes.count)
-    with np.errstate(invalid='ignore'):
-        row = np.maximum(np.max(np.abs(episodes.qd - qd_s), axis=1),
-                         np.max(np.abs(episodes.dqd - dqd_s), axis=1))
-    np.maximum.at(err, episodes.episode[ok], row[ok])
+    for lo in range(0, episodes.size, BLOCK):
+        w = episodes.window(lo, min(episodes.size, lo + BLOCK))
+        qd_s, dqd_s, _ = scenario.reference.sample_array(w.times(scenario.dt))
+        ok = np.isfinite(w.qd[:, 0]) & (w.episode >= 0)
+        with np.errstate(invalid='ignore'):
+            row = np.maximum(np.max(np.abs(w.qd - qd_s), axis=1),
+                             np.max(np.abs(w.dqd - dqd_s), axis=1))
+        np.maximum.at(err, w.episode[ok], row[ok])
     use = err <= REFERENCE_TOLERANCE
-    per_row = np.zeros(episodes.size, dtype=bool)
-    inside = episodes.episode >= 0
-    per_row[inside] = use[episodes.episode[inside]]
-    source = 'scenario' if use.all() else 'diff' if not use.any() else 'mixed'
-    return np.where(per_row[:, None], ddqd_s, dd), source
+    return use, 'scenario' if use.all() else 'diff' if not use.any() else 'mixed'
 
 
 def episode_rows(episodes, scenario, design=None, gains=None, ddqd='auto', report=None,
@@ -627,39 +678,81 @@ def episode_rows(episodes, scenario, design=None, gains=None, ddqd='auto', repor
     """
     Return the transition rows (m, 12 n) of the episodes (layout of :mod:`.live`).
 
-    ``scenario`` gives dt, the arm (unless ``arm`` is given) and (per ``ddqd``) the reference
-    acceleration; ``gains`` the ddpg_nnftsmc gains of tau_base (default :data:`LAW_GAINS`,
-    a number or a list of n each); ``design`` the compensator design (a_max, kv per joint;
-    default :func:`.bag_training.arm_design`).  Kernels of the live path for n joints:
-    :func:`.controllers.nnftsmc_arrays` (eq. 11-12 with M~, bias~ of eq. 2) and the
-    time-delay estimate D = tau_prev - M~(q_prev) (dq - dq_prev) / dt - bias~(q_prev,
-    dq_prev) of :func:`.compensator.tde_estimate_joints`, both on arrays.
+    ``scenario`` gives dt, the arm (unless ``arm`` is given) and (per ``ddqd``, see
+    :func:`reference_choice`) the reference acceleration; ``gains`` the ddpg_nnftsmc gains
+    of tau_base (default :data:`LAW_GAINS`, a number or a list of n each); ``design`` the
+    compensator design (a_max, kv per joint; default :func:`.design.arm_design`).  Kernels of
+    the live path for n joints: :func:`.controllers.nnftsmc_arrays` (eq. 11-12 with M~, bias~
+    of eq. 2) and the time-delay estimate D = tau_prev - M~(q_prev) (dq - dq_prev) / dt -
+    bias~(q_prev, dq_prev) of :func:`.compensator.tde_estimate_joints`, both on arrays.
+    Computed :data:`BLOCK` indices at a time (each with two indices of context either side:
+    a row joins t and t + 1, whose signals need t - 1 and t + 2), so the memory is the rows'.
     """
     arm = Arm.of(scenario) if arm is None else arm
     n = arm.n
-    dt = scenario.dt
     design = _design(arm, design)
-    gains = validate_gains('ddpg_nnftsmc', dict(LAW_GAINS if gains is None else gains), n=n,
-                           defaults=default_gains('ddpg_nnftsmc', arm.robot))
-    a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64), (n,))
-    kv = np.broadcast_to(np.asarray(design.kv, dtype=np.float64), (n,))
-    ddqd_arr, source = reference_acceleration(episodes, scenario, dt, ddqd)
-    size = episodes.size
-    q, dq, qd, dqd = episodes.q, episodes.dq, episodes.qd, episodes.dqd
-    start = episodes.start
+    law = _LawContext(
+        arm, scenario.dt,
+        validate_gains('ddpg_nnftsmc', dict(LAW_GAINS if gains is None else gains), n=n,
+                       defaults=default_gains('ddpg_nnftsmc', arm.robot)),
+        design, np.broadcast_to(np.asarray(design.a_max, dtype=np.float64), (n,)),
+        np.broadcast_to(np.asarray(design.kv, dtype=np.float64), (n,)), scenario)
+    use, source = reference_choice(episodes, scenario, ddqd)
+    counts = BagReport('')
+    parts = []
+    for a in range(0, episodes.size, BLOCK):
+        b = min(episodes.size, a + BLOCK)
+        lo, hi = max(0, a - 2), min(episodes.size, b + 2)
+        parts.append(_window_rows(episodes.window(lo, hi), a - lo, b - lo, use, law, counts))
+    rows = np.concatenate(parts) if parts else np.zeros((0, row_width(n)))
+    if report is not None:
+        for key in ('ticks', 'transitions', 'dropped_transitions', 'saturated_actions',
+                    'torque_from_effort', 'torque_mismatch', 'out_of_bounds'):
+            setattr(report, key, getattr(report, key) + getattr(counts, key))
+        report.ddqd_source = source if not report.ddqd_source or report.ddqd_source == source \
+            else 'mixed'
+    return rows.reshape(-1, row_width(n))
+
+
+@dataclass
+class _LawContext:
+    """What every window of :func:`episode_rows` needs: arm, dt, gains, design, bounds."""
+
+    arm: Arm
+    dt: float
+    gains: dict
+    design: object
+    a_max: np.ndarray
+    kv: np.ndarray
+    scenario: object
+
+
+def _window_rows(w, a, b, use, law, counts):
+    """Return the rows of the transitions t -> t+1 with t in [a, b) of window ``w``."""
+    arm, dt, n = law.arm, law.dt, law.arm.n
+    size = w.size
+    q, dq, qd, dqd = w.q, w.dq, w.qd, w.dqd
+    start = w.start
+    per_row = np.zeros(size, dtype=bool)
+    inside = w.episode >= 0
+    per_row[inside] = use[w.episode[inside]]
+    ddqd_arr = _diff_acceleration(dqd, dt) if not per_row.all() else np.full((size, n), np.nan)
+    if per_row.any():
+        scen = law.scenario.reference.sample_array(w.times(dt))[2]
+        ddqd_arr = np.where(per_row[:, None], scen, ddqd_arr)
     # Torque applied after index i: the command, else the effort of the next state.
-    tau = episodes.tau_cmd.copy()
+    tau = w.tau_cmd.copy()
     nxt_eff = np.full((size, n), np.nan)
-    nxt_eff[:-1] = episodes.effort[1:]
+    nxt_eff[:-1] = w.effort[1:]
     have_cmd = np.isfinite(tau[:, 0])
     both = have_cmd & np.isfinite(nxt_eff[:, 0])
     use_eff = ~have_cmd & np.isfinite(nxt_eff[:, 0])
     tau[use_eff] = nxt_eff[use_eff]
     e1, e2 = q - qd, dq - dqd
     mass, bias = arm.mass_and_bias(q, dq)
-    with np.errstate(invalid='ignore'):
-        tau_base, s = nnftsmc_arrays(gains, mass, bias, e1, e2, ddqd_arr)
-        raw_u = (tau - tau_base) / a_max
+    with np.errstate(all='ignore'):  # non-finite rows are dropped below
+        tau_base, s = nnftsmc_arrays(law.gains, mass, bias, e1, e2, ddqd_arr)
+        raw_u = (tau - tau_base) / law.a_max
         u = np.clip(raw_u, -1.0, 1.0)
         d_hat = np.zeros((size, n))
         if size > 1:
@@ -670,6 +763,7 @@ def episode_rows(episodes, scenario, design=None, gains=None, ddqd='auto', repor
             d_hat[1:] = (tau_app[:-1] - np.einsum('...ij,...j->...i', mass[:-1], acc)
                          - bias[:-1])
         d_hat[start] = 0.0  # as after a compensator reset
+    del mass, bias
     u_prev = np.zeros((size, n))
     u_prev[1:] = u[:-1]
     u_prev[start] = 0.0
@@ -679,31 +773,33 @@ def episode_rows(episodes, scenario, design=None, gains=None, ddqd='auto', repor
     prev_ok = np.zeros(size, dtype=bool)
     prev_ok[1:] = sig_ok[:-1] & tau_ok[:-1]
     # d_hat and u_prev of an episode's first tick are known only if it is tick 0.
-    first_known = np.zeros(size, dtype=bool)
-    first_known[start] = episodes.k0 == 0
-    gamma_ok = sig_ok & np.where(start, first_known, prev_ok)
+    gamma_ok = sig_ok & np.where(start, w.ticks == 0, prev_ok)
     ok = np.zeros(size, dtype=bool)
-    ok[:-1] = gamma_ok[:-1] & gamma_ok[1:] & tau_ok[:-1] & ~start[1:]
-    raw = features(e1, e2, s, d_hat, u_prev, np.ones(5)).reshape(size, 5 * n)
+    ok[a:b] = gamma_ok[a:b] & tau_ok[a:b]
+    ok[a:b] &= np.concatenate([gamma_ok[a + 1:b + 1], np.zeros(b + 1 - min(b + 1, size),
+                                                                 dtype=bool)])
     idx = np.flatnonzero(ok)
-    u_star = hindsight_u_star(d_hat[idx + 1], e1[idx], e2[idx], design, kv, a_max)
+    raw = features(e1, e2, s, d_hat, u_prev, np.ones(5)).reshape(size, 5 * n)
+    with np.errstate(all='ignore'):
+        u_star = hindsight_u_star(d_hat[idx + 1], e1[idx], e2[idx], law.design, law.kv,
+                                  law.a_max)
     rows = np.concatenate([raw[idx], u[idx], raw[idx + 1], u_star], axis=1)
-    finite = np.all(np.isfinite(rows), axis=1)
-    rows = rows[finite]
-    if report is not None:
-        ticks = int(np.sum(np.isfinite(q[:, 0])))
-        report.ticks += ticks
-        report.transitions += rows.shape[0]
-        report.dropped_transitions += ticks - rows.shape[0]
-        report.saturated_actions += int(np.sum(np.any(np.abs(raw_u[idx][finite]) > 1.0 + 1e-9,
-                                                      axis=1)))
-        report.torque_from_effort += int(np.sum(use_eff & sig_ok))
-        with np.errstate(invalid='ignore'):
-            report.torque_mismatch += int(np.sum(
-                both & np.any(np.abs(episodes.tau_cmd - nxt_eff) > TORQUE_TOLERANCE, axis=1)))
-        report.ddqd_source = source if not report.ddqd_source or report.ddqd_source == source \
-            else 'mixed'
-    return rows.reshape(-1, row_width(n))
+    with np.errstate(invalid='ignore'):
+        finite = np.all(np.isfinite(rows), axis=1)
+        bounded = np.all(np.abs(rows) <= row_bounds(n) + 1e-9, axis=1)
+    counts.out_of_bounds += int(np.count_nonzero(finite & ~bounded))
+    finite &= bounded
+    ticks = int(np.sum(np.isfinite(q[a:b, 0])))
+    counts.ticks += ticks
+    counts.transitions += int(np.count_nonzero(finite))
+    counts.dropped_transitions += ticks - int(np.count_nonzero(finite))
+    counts.saturated_actions += int(np.sum(np.any(np.abs(raw_u[idx][finite]) > 1.0 + 1e-9,
+                                                  axis=1)))
+    counts.torque_from_effort += int(np.sum((use_eff & sig_ok)[a:b]))
+    with np.errstate(invalid='ignore'):
+        counts.torque_mismatch += int(np.sum((both & np.any(
+            np.abs(w.tau_cmd - nxt_eff) > TORQUE_TOLERANCE, axis=1))[a:b]))
+    return rows[finite]
 
 
 def bag_rows(path, scenario=None, design=None, gains=None, ddqd='auto'):

@@ -122,8 +122,13 @@ class FileScanner:
     def _error(self, text: str):
         self.report.add_error(f'{os.path.basename(self.path)}: {text}')
 
-    def records(self, decode_chunks: bool = True) -> Iterator:
-        """Yield the top-level records; chunks are broken up unless decode_chunks is False."""
+    def records(self, decode_chunks: bool = True, blocks: bool = False) -> Iterator:
+        """
+        Yield the top-level records; chunks are broken up unless decode_chunks is False.
+
+        ``blocks``: a chunk's messages come as one :class:`ChunkMessages` (arrays of
+        offsets and times, no object per message) instead of one Message each.
+        """
         try:
             handle = open_regular(self.path, self.root)
         except OSError as err:
@@ -143,7 +148,7 @@ class FileScanner:
                     return
                 self.budget = max(MIN_DECOMPRESSED_BYTES, MAX_COMPRESSION_RATIO * size)
                 self._read_summary(data, size)
-                yield from self._walk(data, size, decode_chunks)
+                yield from self._walk(data, size, decode_chunks, blocks)
             finally:
                 del data
 
@@ -174,7 +179,7 @@ class FileScanner:
                     return
             pos += 9 + length
 
-    def _walk(self, data, size: int, decode_chunks: bool) -> Iterator:
+    def _walk(self, data, size: int, decode_chunks: bool, blocks: bool = False) -> Iterator:
         pos = 8
         while pos < size:
             if pos + 9 > size:
@@ -229,7 +234,10 @@ class FileScanner:
                 for item in others:
                     self._remember(item)
                     yield item
-                yield from messages
+                if blocks:
+                    yield messages
+                else:
+                    yield from messages
                 continue
             if opcode == Opcode.FOOTER:
                 self.complete = data[pos:pos + 8] == MCAP_MAGIC
@@ -252,7 +260,7 @@ class FileScanner:
                              f'least {MIN_DECOMPRESSED_BYTES} bytes): a compression bomb?')
         self.budget -= declared
         raw = decompress_chunk(chunk)
-        return chunk_records(raw)
+        return chunk_index(raw)
 
     def _truncated(self, pos: int, size: int):
         self.report.truncated_files.append(self.path)
@@ -347,54 +355,100 @@ def decompress_chunk(chunk: Chunk) -> bytes:
     return raw
 
 
-def chunk_records(raw: bytes):
+class ChunkMessages:
     """
-    Return (schema and channel records, messages sorted by log time) of decompressed chunk data.
+    The messages of one decompressed chunk as arrays, sorted by log time (stable).
+
+    ``raw`` the chunk's bytes; per message: ``channel`` id, ``start`` and ``end`` of its
+    data in ``raw``, ``log_time``, ``publish_time``, ``sequence``.  Iterating yields
+    Message records (built one at a time).
+    """
+
+    def __init__(self, raw, channel, start, end, log_time, publish_time, sequence):
+        """Hold the arrays (numpy, one entry per message)."""
+        self.raw = raw
+        self.channel = channel
+        self.start = start
+        self.end = end
+        self.log_time = log_time
+        self.publish_time = publish_time
+        self.sequence = sequence
+
+    def __len__(self):
+        """Return the number of messages."""
+        return self.start.size
+
+    def __iter__(self):
+        """Yield each message as a Message record, in log-time order."""
+        raw = self.raw
+        for channel, sequence, log_time, publish_time, start, end in zip(
+                self.channel.tolist(), self.sequence.tolist(), self.log_time.tolist(),
+                self.publish_time.tolist(), self.start.tolist(), self.end.tolist()):
+            yield Message(channel_id=channel, sequence=sequence, log_time=log_time,
+                          publish_time=publish_time, data=raw[start:end])
+
+    def select(self, mask):
+        """Return the messages where ``mask`` is true (same raw bytes)."""
+        return ChunkMessages(self.raw, self.channel[mask], self.start[mask], self.end[mask],
+                             self.log_time[mask], self.publish_time[mask],
+                             self.sequence[mask])
+
+
+def chunk_index(raw: bytes):
+    """
+    Return (schema and channel records, :class:`ChunkMessages`) of decompressed chunk data.
 
     The whole chunk is checked before anything is returned (a record that overruns it makes
-    the chunk corrupt); messages are built lazily from their offsets, so a chunk of many tiny
-    messages costs 24 bytes per message until it is read.
+    the chunk corrupt); messages are kept as offsets (about 40 bytes per message) until
+    they are read.
     """
     size = len(raw)
     others = []
-    offsets, ends, times = array('Q'), array('Q'), array('Q')
+    offsets = array('Q')
     pos = 0
-    ordered = True
-    last = 0
+    unpack = struct.unpack_from
     while pos < size:
         if pos + 9 > size:
             raise ChunkError(f'record header cut at byte {pos} of the chunk')
         opcode = raw[pos]
-        (length,) = struct.unpack_from('<Q', raw, pos + 1)
+        (length,) = unpack('<Q', raw, pos + 1)
         if length > size - pos - 9:
             raise ChunkError(f'record of {length} bytes at byte {pos} overruns the chunk '
                              f'({size} bytes)')
-        end = pos + 9 + length
         if opcode == Opcode.MESSAGE:
             if length < _MESSAGE_FIXED:
                 raise ChunkError(f'message record of {length} bytes at byte {pos}')
-            (log_time,) = struct.unpack_from('<Q', raw, pos + 15)
-            ordered = ordered and log_time >= last
-            last = log_time
             offsets.append(pos)
-            ends.append(end)
-            times.append(log_time)
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-            stream = ReadDataStream(io.BytesIO(raw[pos + 9:end]))
+            stream = ReadDataStream(io.BytesIO(raw[pos + 9:pos + 9 + length]))
             others.append(Schema.read(stream) if opcode == Opcode.SCHEMA
                           else Channel.read(stream))
-        pos = end
-    order = (range(len(offsets)) if ordered
-             else np.argsort(np.frombuffer(times, dtype=np.uint64), kind='stable').tolist())
+        pos += 9 + length
+    at = np.frombuffer(offsets, dtype=np.uint64).astype(np.int64)
+    buf = np.frombuffer(raw, dtype=np.uint8)
 
-    def messages():
-        for i in order:
-            at = offsets[i]
-            channel, sequence, log_time, publish_time = struct.unpack_from('<HIQQ', raw, at + 9)
-            yield Message(channel_id=channel, sequence=sequence, log_time=log_time,
-                          publish_time=publish_time, data=raw[at + 9 + _MESSAGE_FIXED:ends[i]])
+    def field(offset, width, dtype):
+        cols = buf[at[:, None] + np.arange(offset, offset + width)] if at.size else \
+            np.zeros((0, width), dtype=np.uint8)
+        return np.ascontiguousarray(cols).view(dtype).ravel().astype(np.int64) \
+            if dtype != '<u8' else np.ascontiguousarray(cols).view(dtype).ravel()
 
-    return others, messages()
+    length = field(1, 8, '<u8').astype(np.int64)
+    channel = field(9, 2, '<u2')
+    sequence = field(11, 4, '<u4')
+    log_time = field(15, 8, '<u8')
+    publish_time = field(23, 8, '<u8')
+    order = np.argsort(log_time, kind='stable')
+    start = at + 9 + _MESSAGE_FIXED
+    end = at + 9 + length
+    return others, ChunkMessages(raw, channel[order], start[order], end[order],
+                                 log_time[order], publish_time[order], sequence[order])
+
+
+def chunk_records(raw: bytes):
+    """Return (schema and channel records, iterator of Message records) of a chunk."""
+    others, messages = chunk_index(raw)
+    return others, iter(messages)
 
 
 def _chunk_header_ok(data, pos: int, size: int) -> bool:
@@ -545,6 +599,55 @@ class BagReader:
                 report.messages += 1
                 yield BagMessage(channel.topic, schema.name if schema else '',
                                  record.data, record.log_time, record.publish_time)
+            for channel_id, count in unknown.items():
+                report.add_error(
+                    f'{os.path.basename(path)}: {count} message(s) on channel {channel_id} '
+                    'whose channel record was lost')
+            if scanner.complete:
+                report.complete_files.append(path)
+
+    def message_blocks(self, topics: Optional[Iterable[str]] = None) -> Iterator:
+        """
+        Yield the messages as blocks: (topic, type, :class:`ChunkMessages`), fills the report.
+
+        One block per chunk and topic (a message outside chunks: a block of one), in file
+        order; the same messages as :meth:`messages`, without an object per message.
+        :attr:`seen_topics` is then {topic: type} of every channel the files hold.
+        """
+        wanted = set(topics) if topics else None
+        self.report = self._new_report()
+        self.seen_topics = {}
+        report = self.report
+        for path in self.files:
+            report.files.append(path)
+            scanner = FileScanner(path, report, self.root)
+            unknown = {}
+            for record in scanner.records(blocks=True):
+                if isinstance(record, Message):
+                    record = ChunkMessages(
+                        record.data, np.array([record.channel_id]), np.array([0]),
+                        np.array([len(record.data)]), np.array([record.log_time], np.uint64),
+                        np.array([record.publish_time], np.uint64),
+                        np.array([record.sequence]))
+                elif not isinstance(record, ChunkMessages):
+                    continue
+                for channel_id in np.unique(record.channel).tolist():
+                    mask = record.channel == channel_id
+                    channel = scanner.channels.get(channel_id)
+                    if channel is None:
+                        count = int(np.count_nonzero(mask))
+                        unknown[channel_id] = unknown.get(channel_id, 0) + count
+                        report.skipped_messages += count
+                        continue
+                    if wanted is not None and channel.topic not in wanted:
+                        continue
+                    schema = scanner.schemas.get(channel.schema_id)
+                    block = record.select(mask) if not mask.all() else record
+                    report.messages += len(block)
+                    yield channel.topic, schema.name if schema else '', block
+            for channel in scanner.channels.values():
+                schema = scanner.schemas.get(channel.schema_id)
+                self.seen_topics.setdefault(channel.topic, schema.name if schema else '')
             for channel_id, count in unknown.items():
                 report.add_error(
                     f'{os.path.basename(path)}: {count} message(s) on channel {channel_id} '

@@ -56,8 +56,16 @@ def row_width(n_joints):
 TRANSITION_LABEL = 'ddpg_transition_v1'
 #: Largest |value| of each raw feature a stored row may hold (rad, rad/s, rad, N m, 1).
 FEATURE_BOUNDS = (10.0, 100.0, 1e4, 1e5, 1.0)
+
+
+def row_bounds(n_joints):
+    """Return the largest abs value per column of a row of n joints (features, u, next, u*)."""
+    n = int(n_joints)
+    return np.array(FEATURE_BOUNDS * n + (1.0,) * n + FEATURE_BOUNDS * n + (1.0,) * n)
+
+
 #: Largest |value| per column of a row (features of both joints, u, next features, u*).
-ROW_BOUNDS = np.array(FEATURE_BOUNDS * 2 + (1.0, 1.0) + FEATURE_BOUNDS * 2 + (1.0, 1.0))
+ROW_BOUNDS = row_bounds(2)
 #: Most rows one transition message may carry (the controller sends ~100 per message).
 MAX_ROWS_PER_MESSAGE = 100000
 
