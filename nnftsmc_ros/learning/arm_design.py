@@ -106,3 +106,23 @@ def arm_design(n, robot=None, weights=None, metadata=None, base=CompensatorDesig
     return CompensatorDesign(tuple(weights.feature_scale[0]), tuple(weights.a_max), kv,
                              base.lambda_small, base.lambda_large, base.e_corner,
                              weights.design_clip(), weights.feature_squash)
+
+
+def design_for(robot, n, design=None):
+    """
+    Return the design for rows and fresh actors of an arm of ``n`` joints named ``robot``.
+
+    ``design`` with n bounds (``a_max``, ``kv``) is returned as it is; None (or the paper
+    arm's default design on a URDF arm) gives :func:`arm_design` of the arm (a_max, kv of its
+    ``tde_nnftsmc`` gains on a URDF arm, N m and N m s/rad); any other length is refused with
+    one line.  Training from bags and headless bags of untrained actors take it.
+    """
+    n = int(n)
+    if design is not None and len(design.a_max) == n and len(design.kv) == n:
+        return design
+    paper = robot in (None, '', 'paper_arm')
+    if design is not None and (paper or (tuple(design.a_max), tuple(design.kv))
+                               != (CompensatorDesign.a_max, CompensatorDesign.kv)):
+        raise ValueError(f'compensator design: a_max {list(design.a_max)} and kv '
+                         f'{list(design.kv)} need one value per joint ({n})')
+    return arm_design(n, None if paper else robot, base=design or CompensatorDesign())

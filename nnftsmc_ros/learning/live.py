@@ -63,6 +63,8 @@ def transition_fields(n=N_JOINTS):
 
 TRANSITION_FIELDS = transition_fields()
 ROW = len(TRANSITION_FIELDS)
+
+
 #: Label of ``layout.dim[1]`` naming the row format (and its version).
 TRANSITION_LABEL = 'ddpg_transition_v1'
 #: Largest |value| of each raw feature a stored row may hold (rad, rad/s, rad, N m, 1).

@@ -41,18 +41,16 @@ import shutil
 import sys
 import time
 
-import numpy as np
-
 from .benchmark import figure_joint_names, shipped_checkpoint
 from ..arm.scenario import default_scenario_path, load_scenario, scenario_from_dict, ScenarioError
-from ..control.controllers import default_gains, LAW_NAMES
+from ..control.controllers import LAW_NAMES
 from ..control.simulate import build_law, run_episode
 from ..harness.launch import isolate_this_process, ros_args, start_node
 from ..harness.monitor import wait_for_latched
 from ..harness.procs import ProcessGroup
 from ..harness.ros_runner import run_ros_episode
-from ..learning.compensator import (ActorWeights, CompensatorDesign, load_checkpoint,
-                                    load_compensator, save_checkpoint)
+from ..learning.compensator import (ActorWeights, load_checkpoint, load_compensator,
+                                    save_checkpoint)
 from ..names import GUARDS, TRAINER_NODE, WEIGHTS_TOPIC
 from ..reporting.report import (effort_table_md, is_paper_scenario, law_label,
                                 learning_table_md, paper_tables_md, write_figures,
@@ -73,20 +71,9 @@ def robot_scenario_path(robot):
 
 
 def arm_design(scenario):
-    """
-    Return the compensator design of the scenario's arm (the untrained actors' bounds).
-
-    The paper's arm: :class:`CompensatorDesign` (a_max 400 / 200 N m).  A URDF arm: a_max and
-    kv of its TDE-NNFTSMC default gains (``controllers.default_gains``), one per joint.
-    """
-    if scenario.robot is None:
-        return CompensatorDesign()
-    gains = default_gains('tde_nnftsmc', scenario.robot.name)
-
-    def per_joint(value):
-        return tuple(float(v) for v in np.broadcast_to(np.asarray(value, float), (scenario.n,)))
-
-    return CompensatorDesign(a_max=per_joint(gains['a_max']), kv=per_joint(gains['kv']))
+    """Return the compensator design of the scenario's arm (the untrained actors' bounds)."""
+    from ..learning.arm_design import design_for
+    return design_for(scenario.robot.name if scenario.robot else None, scenario.n)
 
 
 def prepare_scenario(path, duration, out_dir):
