@@ -3,8 +3,9 @@ Bags of a given size for the issue 24 bound (1 GB, 30 s on any file under 10 MB)
 
 ``tiny_message_file``: the crafted file of ``doc/bags.md`` (a Header, the JointState schema,
 channels /joint_states and /reference, then 1 MiB chunks of tiny message pairs, zstd,
-until the file has the size asked).  ``stamps``: 'same' (every message stamped 0 and logged at one time: the chunk
-compresses to about 200 bytes and is repeated, so a reader gets as many messages as its
+until the file has the size asked).  ``stamps``: 'same' (every message stamped 0 and logged
+at one time: the chunk compresses to about 200 bytes and is repeated, so a reader gets as
+many messages as its
 decompression budget lets it), 'repeat' (ticks 0, 1, ... in each chunk, the same chunk
 repeated: an episode per chunk) or 'distinct' (the ticks go on from chunk to chunk: as many
 distinct states as the file holds).  Written with the ``mcap`` library's records and

@@ -11,12 +11,12 @@ versions differ from what the start actors would have done on the same states.
 
 import os
 
+from nnftsmc_ros.harness.procs import stop_popens
 from nnftsmc_ros.learning.arm_design import arm_design
 from nnftsmc_ros.learning.compensator import ActorWeights, NumpyActors, save_checkpoint
 from nnftsmc_ros.learning.live import row_width, split_rows, unpack_all_transitions
 from nnftsmc_ros.learning.weights_auth import generate_key, load_key, verify
 from nnftsmc_ros.ros.messages import msg_to_flat
-from nnftsmc_ros.harness.procs import stop_popens
 import numpy as np
 import pytest
 from test_parameter_guard import start
