@@ -1,6 +1,8 @@
 """Helpers of the arm_sim / controller tests: private contexts, a probe node, scenarios."""
 
 import os
+import subprocess
+import sys
 import time
 
 # Keep every DDS participant of this test run to itself (see ../shared/notes/ros_on_pypi.md).
@@ -120,3 +122,20 @@ class Probe(Node):
         msg.position = [float(v) for v in position]
         msg.velocity = [float(v) for v in velocity]
         self.state_pub.publish(msg)
+
+
+def run_bringup(cwd, *args, timeout=180):
+    """Run ``bringup ARGS`` from the source tree in ``cwd``; return (exit code, its output)."""
+    repo = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
+    env = dict(os.environ, PYTHONUNBUFFERED='1',
+               PYTHONPATH=repo + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    proc = subprocess.Popen([sys.executable, '-m', 'nnftsmc_ros.tools.bringup', *args],
+                            env=env, cwd=str(cwd), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, out

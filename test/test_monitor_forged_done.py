@@ -8,22 +8,16 @@ monitor reported episode 1 0.5 s after the forged message and reset the graph in
 of arm_sim's first run (arm_sim then completed one run of the two).
 """
 
-import os
-import subprocess
-import sys
-
 import pytest
 from rclpy.node import Node
 
 pytestmark = pytest.mark.processes
 
-REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
-
 
 def test_a_forged_done_ends_no_episode_of_the_monitor(ros, tmp_path):
     from nnftsmc_ros.names import DONE_TOPIC
     from nnftsmc_ros.ros.qos import latched_qos
-    from ros_graph_test_utils import write_scenario
+    from ros_graph_test_utils import run_bringup, write_scenario
     from std_msgs.msg import Bool
     path = write_scenario(tmp_path / 'short.yaml', duration=2.0)  # 2,000 ticks
     forger = ros.add(Node('forger', context=ros.context))
@@ -31,20 +25,9 @@ def test_a_forged_done_ends_no_episode_of_the_monitor(ros, tmp_path):
     forged = Bool()
     forged.data = True
     done_pub.publish(forged)  # latched: every late subscriber gets it
-    env = dict(os.environ, PYTHONUNBUFFERED='1',
-               PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''))
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'nnftsmc_ros.tools.bringup', '--law', 'nnftsmc', '--scenario',
-         path, '--loop', '--episodes', '2', '--param', 'controller:publish_state:=false'],
-        env=env, cwd=str(tmp_path),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        out, _ = proc.communicate(timeout=180)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, out
+    code, out = run_bringup(tmp_path, '--law', 'nnftsmc', '--scenario', path, '--loop',
+                            '--episodes', '2', '--param', 'controller:publish_state:=false')
+    assert code == 0, out
     lines = [x for x in out.splitlines() if x.startswith('[bringup] episode ')
              and ' done: ' in x]
     assert len(lines) == 2, out
