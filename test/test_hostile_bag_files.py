@@ -4,7 +4,8 @@ Files a user may be handed (issue 24 cases 2, 4, 5, 6, 7, 11), tried from the ou
 Each test crafts a file (FIFO, symlink, compression bomb, sparse stamps, hostile YAML, a
 2 GiB record length, an invalid type name) and runs the installed tool or node on it as a
 subprocess: it must finish in bounded time and memory, say what it refused in one line and
-print no traceback.
+print no traceback.  ``train_from_bags`` runs once on the bags of cases 4, 5 and 6 together
+(the ``offline_training`` fixture: one torch start instead of four).
 """
 
 import os
@@ -61,17 +62,63 @@ def node(name, *params):
 
 
 TRAIN = ('--warm-updates', '20', '--ddpg-updates', '0')
+#: The sparse-stamp cases: stamps 0 and this many seconds (20,000 s, or 2^31 s).
+SPARSE_SECONDS = (20_000, 2**31 - 1)
+
+
+def sparse_bag(folder, sec):
+    """Write a bag of 300 states at 0 s and 300 at ``sec`` s; return its folder."""
+    stamps = [(0, k * 1_000_000) for k in range(300)] + [(sec, k * 1_000_000)
+                                                         for k in range(300)]
+    return os.path.dirname(state_bag(folder, stamps))
+
+
+@pytest.fixture(scope='module')
+def offline_training(tmp_path_factory):
+    """
+    Run train_from_bags once on every hostile bag of this module; return the bags and run.
+
+    The bags: an episode with a FIFO ``run_1.mcap`` (case 4), the two sparse-stamp bags
+    (case 5) and a bag whose metadata.yaml holds the 5 KB qos string (case 6).  One process
+    reads them all (one torch start instead of four): it has to stay within the bounds of
+    one file for all of them, and print each bag's own report line.
+    """
+    tmp = tmp_path_factory.mktemp('offline')
+    fifo = episode_bag(tmp / 'fifo_run')
+    os.mkfifo(os.path.join(fifo, 'run_1.mcap'))
+    bags = {'fifo': fifo}
+    for sec in SPARSE_SECONDS:
+        bags[sec] = sparse_bag(tmp / f'sparse_{sec}', sec)
+    qos = os.path.dirname(state_bag(tmp / 'qos_string',
+                                    [(0, k * 1_000_000) for k in range(600)]))
+    with open(os.path.join(qos, 'metadata.yaml'), 'w') as handle:
+        handle.write(_metadata_cases(qos)['qos string'])
+    bags['qos string'] = qos
+    output = tmp / 'c.npz'
+    result = run_measured(tool('train_from_bags', *bags.values(), '--output', output, *TRAIN),
+                          timeout=180.0)
+    return {'bags': bags, 'result': result, 'output': output}
+
+
+def bag_report(training, key):
+    """Check the shared training run; return the report line of bag ``key``."""
+    result, bag = training['result'], training['bags'][key]
+    text = assert_clean(result, 'train_from_bags')
+    assert result['rc'] == 0 and training['output'].exists(), result['err'][-1500:]
+    lines = [line for line in text.splitlines() if line.startswith(f'{bag}: ')]
+    assert len(lines) == 1, (key, text[-3000:])
+    return lines[0]
 
 
 # --------------------------------------------------------------------------------- case 4
-def test_a_fifo_in_the_bag_is_refused_by_every_tool(tmp_path):
+def test_a_fifo_in_the_bag_is_refused_by_every_tool(tmp_path, offline_training):
     """A FIFO named *.mcap: info, repair, train_from_bags and the player refuse it at once."""
-    bag = episode_bag(tmp_path / 'run')
-    os.mkfifo(os.path.join(bag, 'run_1.mcap'))
+    bag = offline_training['bags']['fifo']
+    line = bag_report(offline_training, 'fifo')
+    assert 'run_1.mcap' in line and 'FIFO' in line, line
     runs = {
         'info': tool('bag', 'info', bag),
         'repair': tool('bag', 'repair', bag, tmp_path / 'fixed'),
-        'train_from_bags': tool('train_from_bags', bag, '--output', tmp_path / 'c.npz', *TRAIN),
         'player': node('player', f'bag:={bag}', 'rate:=20.0'),
     }
     for what, argv in runs.items():
@@ -136,17 +183,12 @@ def test_the_player_does_not_sleep_for_a_bad_starting_time(tmp_path, start):
 
 
 # --------------------------------------------------------------------------------- case 5
-@pytest.mark.parametrize('sec', [20_000, 2**31 - 1])
-def test_sparse_stamps_do_not_allocate_their_span(tmp_path, sec):
+@pytest.mark.parametrize('sec', SPARSE_SECONDS)
+def test_sparse_stamps_do_not_allocate_their_span(tmp_path, offline_training, sec):
     """Stamps 0 and 20,000 s (or 2^31 s): train_from_bags and the trainer stay small."""
-    stamps = [(0, k * 1_000_000) for k in range(300)] + [(sec, k * 1_000_000)
-                                                         for k in range(300)]
-    bag = os.path.dirname(state_bag(tmp_path / 'run', stamps))
+    bag = offline_training['bags'][sec]
     assert sum(os.path.getsize(os.path.join(bag, f)) for f in os.listdir(bag)) < 100_000
-    result = run_measured(tool('train_from_bags', bag, '--output', tmp_path / 'c.npz', *TRAIN),
-                          timeout=120.0)
-    assert_clean(result, 'train_from_bags')
-    assert result['rc'] == 0 and (tmp_path / 'c.npz').exists(), result['err'][-1500:]
+    assert 'transitions=597' in bag_report(offline_training, sec)
     if sec != 20_000:
         return
     # The trainer node's ``bags`` parameter reads them the same way (then runs until SIGINT).
@@ -187,7 +229,7 @@ def _metadata_cases(bag):
     return {'qos string': as_string, 'qos flow': as_flow, 'deep': deep, 'alias': alias}
 
 
-def test_hostile_metadata_yaml_falls_back_to_the_files(tmp_path):
+def test_hostile_metadata_yaml_falls_back_to_the_files(tmp_path, offline_training):
     """A 5 KB offered_qos_profiles of '[', deep nesting or aliases: read from the .mcap."""
     stamps = [(0, k * 1_000_000) for k in range(600)]
     bag = os.path.dirname(state_bag(tmp_path / 'run', stamps))
@@ -197,12 +239,9 @@ def test_hostile_metadata_yaml_falls_back_to_the_files(tmp_path):
         result = run_measured(tool('bag', 'info', bag), timeout=60.0)
         out = assert_clean(result, f'info, {name}')
         assert 'messages: 1200' in out, (name, out[-1500:])
-        if name != 'qos string':  # the one the topic list parses again (train, player)
-            continue
-        result = run_measured(tool('train_from_bags', bag, '--output', tmp_path / 'c.npz',
-                                   *TRAIN), timeout=120.0)
-        assert_clean(result, f'train_from_bags, {name}')
-        assert result['rc'] == 0, (name, result['err'][-1500:])
+    # The qos string is the one the topic list parses again (train, player): the shared
+    # train_from_bags run read that bag whole.
+    assert 'transitions=599' in bag_report(offline_training, 'qos string')
 
 
 # --------------------------------------------------------------------------------- case 7
