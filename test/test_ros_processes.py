@@ -30,8 +30,25 @@ def _config(name):
     return installed if os.path.isfile(installed) else os.path.join(ROOT, 'config', name)
 
 
-@pytest.mark.parametrize('law', ['nnftsmc', 'rbf_smc', 'tsmc', 'ntsmc', 'ddpg_nnftsmc',
-                                 'tde_nnftsmc'])
+def assert_equals_headless(ros_ep, ref, torque_limit):
+    """
+    Check a lockstep run against the headless one: every series within 1e-9, every tick.
+
+    The controller's torque is what the plant applied, up to the torque limit (per joint).
+    """
+    assert len(ros_ep.t) == len(ref.t) == 500
+    for name in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
+        diff = np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name)))
+        assert diff <= 1e-9, (name, diff)
+    limit = np.asarray(torque_limit)
+    assert np.array_equal(np.clip(ros_ep.extra['controller_tau'], -limit, limit), ref.tau)
+    assert ros_ep.extra['sim_counters']['commands'] == 500
+    assert ros_ep.extra['ticks_per_second'] > 0.0
+
+
+# ddpg_nnftsmc and tde_nnftsmc run the same check in their own tests below (with the
+# shipped checkpoint; with arm_sim's torque limit below the controller's).
+@pytest.mark.parametrize('law', ['nnftsmc', 'rbf_smc', 'tsmc', 'ntsmc'])
 def test_lockstep_equals_headless(tmp_path, law):
     """Lockstep over DDS reproduces the headless time series (max abs difference <= 1e-9)."""
     path = write_scenario(tmp_path / 'short.yaml', 0.5,
@@ -39,15 +56,7 @@ def test_lockstep_equals_headless(tmp_path, law):
     ros_ep = run_ros_episode(path, law, timeout=60.0, workdir=str(tmp_path / 'run'))
     scenario = load_scenario(path)
     ref = run_episode(scenario, build_law(scenario, law))
-    assert len(ros_ep.t) == len(ref.t) == 500
-    for name in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
-        diff = np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name)))
-        assert diff <= 1e-9, (name, diff)
-    # The controller's torque is what the plant applied, up to the torque limit (per joint).
-    limit = np.asarray(scenario.torque_limit)
-    assert np.array_equal(np.clip(ros_ep.extra['controller_tau'], -limit, limit), ref.tau)
-    assert ros_ep.extra['sim_counters']['commands'] == 500
-    assert ros_ep.extra['ticks_per_second'] > 0.0
+    assert_equals_headless(ros_ep, ref, scenario.torque_limit)
 
 
 def test_runner_gains_reach_the_controller(tmp_path):
@@ -149,8 +158,7 @@ def test_lockstep_equals_headless_with_compensator(tmp_path):
     ref = run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc',
                                           compensator=load_compensator(ckpt)))
     none = run_episode(scenario, build_law(scenario, 'ddpg_nnftsmc'))
-    for name in ('q', 'dq', 'tau', 's'):
-        assert np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name))) <= 1e-9, name
+    assert_equals_headless(ros_ep, ref, scenario.torque_limit)
     assert np.max(np.abs(ros_ep.tau - none.tau)) > 1e-3  # the compensator did act
 
 
@@ -173,8 +181,7 @@ def test_tde_uses_arm_sims_applied_torque_over_ros(tmp_path):
     low = dataclasses.replace(scenario, torque_limit=(45.0, 45.0))
     ref = run_episode(low, build_law(scenario, 'tde_nnftsmc'))  # law told [400, 200]
     assert np.sum(np.abs(ros_ep.extra['controller_tau']) > 45.0) > 100  # clamped often
-    for name in ('q', 'dq', 'tau', 's'):
-        assert np.max(np.abs(getattr(ros_ep, name) - getattr(ref, name))) <= 1e-9, name
+    assert_equals_headless(ros_ep, ref, low.torque_limit)
     # Without the applied torque (the law's own output, clamped to 400 / 200) it differs.
     law = build_law(scenario, 'tde_nnftsmc')
     law.set_applied = None  # run_episode then hands nothing in
