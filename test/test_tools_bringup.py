@@ -178,12 +178,18 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     assert shipped and f'-p control_law:=ddpg_nnftsmc -p checkpoint:={shipped}' \
         in lines['controller']
     # learn_online (flag or --param): a trainer, starting from the controller's actors.
+    # The two give the same nodes with the same parameters (so the end-to-end test below
+    # runs one of them): only their order and checkpoint_out's time stamp differ.
+    plans = []
     for extra in (['--learn-online'], ['--param', 'controller:learn_online:=true']):
         assert bringup.main(['--dry-run'] + extra) == 0
         lines = dict(line.split(': ', 1) for line in capsys.readouterr().out.splitlines())
         assert list(lines) == ['arm_sim', 'controller', 'trainer'], extra
         assert 'learn_online:=true' in lines['controller']
         assert f'checkpoint_in:={shipped}' in lines['trainer']
+        plans.append({name: sorted(re.sub(r'learn_online_[\d_-]+\.npz', 'learn_online.npz',
+                                          line).split()) for name, line in lines.items()})
+    assert plans[0] == plans[1], plans
     assert bringup.main(['--dry-run', '--learn-online', '--no-trainer']) == 0
     assert 'trainer: ' not in capsys.readouterr().out
     assert bringup.main(['--dry-run', '--checkpoint', 'none']) == 0
@@ -394,28 +400,14 @@ def test_installed_executables_run_without_sourcing(tmp_path):
 
 
 @pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
-def test_bringup_learn_online_end_to_end_and_ctrl_c(tmp_path):
-    """--param controller:learn_online:=true: a trainer, episodes, Ctrl-C; no traceback."""
-    path = short_scenario(tmp_path, 0.5)
-    # SIGINT timeout 20 s: under a full test run's load the trainer took > 5 s to stop.
-    proc = run_bringup(['--scenario', str(path), '--param', 'controller:learn_online:=true',
-                        '--loop', '--sigint-timeout', '20'], tmp_path)
-    out = sigint_bringup_after(proc, '[bringup] episode 2 done', 90, 30)
-    assert proc.returncode == 130, out
-    assert '[bringup] started trainer' in out
-    assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
-    summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)
-    assert 'trainer: exit code 0' in summary and 'SIGTERM' not in summary, summary
-    assert not any(pid_alive(p) for p in child_pids(out))
-
-
-@pytest.mark.skipif(not NODES_PRESENT, reason='arm_sim / controller not there yet')
 def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
     """
-    --learn-online says what it loads (path, short hash), learns and saves (issue 25 item 5).
+    --learn-online end to end: a trainer, episodes, Ctrl-C; it says what it loads, learns, saves.
 
-    The trainer's progress is logged, and the learned actors are saved under runs/ by
-    default, so that Ctrl-C keeps them.
+    Issue 25 item 5: it says what it loads (path, short hash); the trainer's progress is
+    logged, and the learned actors are saved under runs/ by default, so that Ctrl-C keeps
+    them.  Ctrl-C stops every node without a traceback or escalation (``--param
+    controller:learn_online:=true`` plans the same graph: the dry-run test above).
     """
     import hashlib
     from nnftsmc_ros.learning.compensator import load_checkpoint
@@ -439,6 +431,11 @@ def test_bringup_learn_online_says_what_it_loads_learns_and_saves(tmp_path):
         stop_bringup(proc)
     out = ''.join(lines) + out
     assert proc.returncode == 130, out  # Ctrl-C: 130, as every verb (issue 25 item 3)
+    assert '[bringup] started trainer' in out
+    assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
+    summary = next(x for x in out.splitlines() if 'all nodes stopped' in x)
+    assert 'trainer: exit code 0' in summary and 'SIGTERM' not in summary, summary
+    assert not any(pid_alive(p) for p in child_pids(out))
     with open(shipped, 'rb') as handle:
         digest = hashlib.sha256(handle.read()).hexdigest()[:12]
     assert f'[bringup] controller checkpoint: {shipped} (sha256 {digest})' in out, out
