@@ -584,8 +584,8 @@ def run_fleet(n, episodes, output, seed=0, duration=2.0, hosts=False, warm_updat
             trainer = start(group, TRAINER_NODE, TRAINER_NODE, ros_args(params=[
                 ('checkpoint_in', start_checkpoint), ('checkpoint_out', trainer_out),
                 ('seed', int(seed)), ('warm_updates', int(warm_updates)),
-                ('weights_key_file', key_file),
-                ('scenario_file', scenarios[0] if robot is not None else '')]),
+                ('weights_key_file', key_file)]
+                + ([('scenario_file', scenarios[0])] if robot is not None else [])),
                 trainer_prefix, env)
             monitor = group.start('monitor', list(trainer_prefix) + [
                 sys.executable, '-m', 'nnftsmc_ros.tools.fleet', 'monitor', '--actors',
