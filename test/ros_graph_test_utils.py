@@ -134,6 +134,10 @@ def run_bringup(cwd, *args, timeout=180):
                             stderr=subprocess.STDOUT, text=True)
     try:
         out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        raise AssertionError(f'bringup {" ".join(args)} did not end in {timeout} s:\n{out}')
     finally:
         if proc.poll() is None:
             proc.kill()

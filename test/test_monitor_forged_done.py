@@ -36,6 +36,7 @@ def test_a_forged_done_ends_no_episode_of_the_monitor(ros, tmp_path):
             in x]
     assert len(runs) == 2, out
     assert 'did not answer' not in out, out
-    # The forged message reached the monitor in episode 1 and waited for its end tick.
-    assert 'done message(s) came before the end tick (at tick none yet' in lines[0], out
+    # The forged message reached the monitor in episode 1 and waited for its end tick (under
+    # load the latched message may come after the first states: the tick it came at varies).
+    assert 'done message(s) came before the end tick (at tick ' in lines[0], out
     assert '2 episodes done (--episodes): stopping' in out

@@ -162,10 +162,12 @@ def test_bringup_dry_run_plans_commands(capsys, tmp_path):
     assert lines['controller'].endswith('-p control_law:=tsmc -p scenario_file:='
                                         f'{scenario} -p publisher_depth:=1000 -p qos_depth:=3')
     # --record: arm_sim's start gate waits for the recorder (the bag starts at tick 0), and
-    # for the episode report's subscription to ~/state.
+    # for the episode report's subscriptions to /joint_states (it follows the ticks to the
+    # end tick) and to ~/done (once it follows ~/state).
     assert ('start_requires_subscribers:=[/joint_states@recorder, /clock@recorder, '
             '/effort_controller/commands@recorder, /reference@recorder, '
-            '/controller/state@recorder, /arm_sim/done@bringup_monitor]') in lines['arm_sim']
+            '/controller/state@recorder, /joint_states@bringup_monitor, '
+            '/arm_sim/done@bringup_monitor]') in lines['arm_sim']
     assert 'start_gate_timeout:=15.0' in lines['arm_sim']
     assert f'output:={tmp_path / "bag"}' in lines['recorder']
     assert bringup.main(['--dry-run', '--no-report']) == 0  # no report: no gate

@@ -14,6 +14,9 @@ episode starts, e.g. the controller's ``episodes`` counter).
 
 from typing import Hashable
 
+#: s without any state from the simulator after which a waiting ``done`` ends the run
+#: (:meth:`EndOfRun.silence`; above arm_sim's 1 s ``command_timeout``).
+QUIET_S = 2.0
 #: What :meth:`EndOfRun.done` decided.
 END, EARLY, CANCELLED, ENDED = 'end', 'early', 'cancelled', 'ended'
 
@@ -25,6 +28,7 @@ class EndOfRun:
         """Take the final state's tick index (the scenario's steps = duration / dt)."""
         self.end_tick = int(end_tick)
         self.early = 0  # done messages that came before the end tick
+        self.silent = 0  # runs ended by a waiting done once the simulator was quiet
         self._reached = None  # the episode in which a tick >= end_tick was taken
         self._ended = None  # the episode whose run has ended
         self._pending = False
@@ -55,6 +59,22 @@ class EndOfRun:
         self._pending = True
         self.early += 1
         return EARLY
+
+    def silence(self, episode: Hashable) -> bool:
+        """
+        End the run on a waiting ``done`` once the simulator has gone quiet; return whether.
+
+        For a follower that may miss states (the bringup monitor, not the controller, which
+        answers every one): the caller calls it after :data:`QUIET_S` without any state from
+        the simulator.  A running simulator publishes a state at least every
+        ``command_timeout`` (1 s: lockstep republishes an unanswered one), so a forged
+        ``done`` ends nothing while it runs.
+        """
+        if not self._pending:
+            return False
+        self._pending = False
+        self.silent += 1
+        return self._end(episode)
 
     def _end(self, episode: Hashable) -> bool:
         if self._ended == episode:

@@ -26,7 +26,7 @@ import threading
 import time
 from typing import Callable, Dict, Optional
 
-from nnftsmc_ros.control.end_of_run import EARLY, END, EndOfRun
+from nnftsmc_ros.control.end_of_run import EARLY, END, EndOfRun, QUIET_S
 from nnftsmc_ros.control.metrics import rms
 from nnftsmc_ros.control.state_check import (EPISODE, MAX_JUMP_S, max_tick, Rejected, REPEAT,
                                              Timeline)
@@ -197,6 +197,7 @@ class GraphMonitor:
         self._trigger = Trigger
         self._done_at = None
         self._last_row = 0.0
+        self._last_joint_state = time.monotonic()
         self.node.create_timer(0.05, self._on_timer)
         self.executor = self._spinner.start().executor
 
@@ -207,6 +208,7 @@ class GraphMonitor:
 
     def _on_joint_state(self, msg):
         """Follow arm_sim's stamps: the tick timeline, new episodes, the end tick."""
+        self._last_joint_state = time.monotonic()
         k = self._tick_of(msg.header.stamp)
         try:
             decision = self._timeline.classify(k, True)
@@ -241,6 +243,13 @@ class GraphMonitor:
                 self._done_sub = self.node.create_subscription(*self._done_args)
             return
         if self._done_at is None:
+            # A monitor that missed the end tick (a slow subscriber under load): a waiting
+            # done ends the episode it has taken states of once arm_sim has been quiet for
+            # QUIET_S (an episode already ended, or none begun, is not ended again).
+            if self._timeline.last_k is not None and \
+                    time.monotonic() - self._last_joint_state > QUIET_S and \
+                    self.end_of_run.silence(self._episode):
+                self._ended()
             return
         with self._lock:
             complete = self.errors.steps is not None and len(self.errors.rows) >= \

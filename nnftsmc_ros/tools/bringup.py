@@ -51,8 +51,8 @@ from nnftsmc_ros.harness.launch import (find_config_dir, format_value, gate_entr
 from nnftsmc_ros.harness.procs import describe_returncode, ProcessGroup
 from nnftsmc_ros.learning.compensator import default_checkpoint_path
 from nnftsmc_ros.log_text import describe_checkpoint
-from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, FOXGLOVE_NODE, MODES,
-                               RECORDER_NODE, TRAINER_NODE)
+from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_TOPIC, FOXGLOVE_NODE,
+                               JOINT_STATES_TOPIC, MODES, RECORDER_NODE, TRAINER_NODE)
 
 #: The nodes bringup can start, in start order.
 NODES = (ARM_SIM_NODE, CONTROLLER_NODE, TRAINER_NODE, RECORDER_NODE, FOXGLOVE_NODE)
@@ -186,6 +186,10 @@ def plan(args) -> List[Tuple[str, List[str]]]:
     elif args.checkpoint_out and not trainer:
         raise BringupError('--checkpoint-out needs a trainer (--learn-online or --trainer)')
     gate = gate_entries(record_gate(controller)) if args.record else []
+    if not args.no_report:
+        # The monitor takes done only at the end tick of arm_sim's /joint_states (issue 24):
+        # tick 0 waits until it is matched to them, so it cannot miss the run.
+        gate += gate_entries([JOINT_STATES_TOPIC], MONITOR_NODE)
     if not args.no_report and truthy(controller.get('publish_state', True)):
         # The episode report sees every tick: tick 0 waits until the monitor is matched to
         # the controller's ~/state (it then subscribes to ~/done: harness.monitor).
@@ -404,7 +408,8 @@ def run(args) -> int:
             # First: tick 0 waits for its subscription (start gate).
             scenario = load_scenario(args.scenario)
             gate = _node_value(planned, ARM_SIM_NODE, 'start_requires_subscribers') or ''
-            state = MONITOR_NODE in gate  # arm_sim's start waits for it
+            # arm_sim's start waits for the monitor's ~/done (it follows ~/state then)
+            state = f'{DONE_TOPIC}@{MONITOR_NODE}' in gate
             reporter = EpisodeReporter(args.loop, args.episodes, stop, scenario.steps,
                                        scenario.dt, state)
         for node, command in commands:
