@@ -39,3 +39,17 @@ def test_the_end_tick_of_an_older_episode_does_not_count():
     assert end.done(True, 'b') == EARLY
     assert not end.tick(9, 'b')
     assert end.tick(12, 'b')  # beyond the end (a margin tick) also ends it
+
+
+def test_silence_ends_only_a_waiting_done_once():
+    """A follower that missed the end tick: a waiting done ends the run when told it is quiet."""
+    end = EndOfRun(10)
+    assert not end.silence(1)  # nothing waits: silence alone ends nothing
+    end.tick(3, 1)
+    assert end.done(True, 1) == EARLY
+    assert end.silence(1) and end.silent == 1  # arm_sim went quiet: the run ends
+    assert not end.silence(1)  # once
+    assert end.done(True, 1) == EARLY  # a later true of that episode waits again ...
+    assert not end.silence(1)  # ... but the episode has ended already
+    assert end.done(False, 2) == CANCELLED
+    assert not end.silence(2)  # the reset dropped what waited
