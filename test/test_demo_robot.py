@@ -16,9 +16,10 @@ def test_robot_options_pick_the_arms_default_scenario_and_design():
     assert demo.robot_scenario_path('paper_arm') == default_scenario_path()
     assert demo.robot_scenario_path('panda').endswith('config/scenarios/panda_default.yaml')
     assert demo.robot_scenario_path('no_such_arm') is None
-    design = demo.arm_design(load_scenario(demo.robot_scenario_path('panda')))
+    from nnftsmc_ros.learning.arm_design import scenario_design
+    design = scenario_design(load_scenario(demo.robot_scenario_path('panda')))
     assert design.a_max == (50.0,) * 7 and design.kv == (10.0,) * 7
-    assert demo.arm_design(load_scenario(None)).a_max == (400.0, 200.0)
+    assert scenario_design(load_scenario(None)).a_max == (400.0, 200.0)
 
 
 @pytest.mark.parametrize('args,words', [

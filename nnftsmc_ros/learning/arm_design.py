@@ -126,3 +126,9 @@ def design_for(robot, n, design=None):
         raise ValueError(f'compensator design: a_max {list(design.a_max)} and kv '
                          f'{list(design.kv)} need one value per joint ({n})')
     return arm_design(n, None if paper else robot, base=design or CompensatorDesign())
+
+
+def scenario_design(scenario):
+    """Return :func:`design_for` the arm of a loaded scenario (fresh actors' bounds, N m)."""
+    arm = arm_of(scenario)
+    return design_for(arm.robot, arm.n)

@@ -49,6 +49,7 @@ from ..harness.launch import isolate_this_process, ros_args, start_node
 from ..harness.monitor import wait_for_latched
 from ..harness.procs import ProcessGroup
 from ..harness.ros_runner import run_ros_episode
+from ..learning.arm_design import scenario_design
 from ..learning.compensator import (ActorWeights, load_checkpoint, load_compensator,
                                     save_checkpoint)
 from ..names import GUARDS, TRAINER_NODE, WEIGHTS_TOPIC
@@ -68,12 +69,6 @@ def robot_scenario_path(robot):
     if robot == 'paper_arm':
         return default_scenario_path()
     return find_shipped_file('config/scenarios', f'{robot}_default.yaml')
-
-
-def arm_design(scenario):
-    """Return the compensator design of the scenario's arm (the untrained actors' bounds)."""
-    from ..learning.arm_design import design_for
-    return design_for(scenario.robot.name if scenario.robot else None, scenario.n)
 
 
 def prepare_scenario(path, duration, out_dir):
@@ -589,7 +584,7 @@ def main(argv=None):
         with log:
             curve, learned = [], None
             untrained = os.path.join(run_dir, 'untrained_compensator.npz')
-            save_checkpoint(untrained, ActorWeights.random(arm_design(scenario), seed=ns.seed,
+            save_checkpoint(untrained, ActorWeights.random(scenario_design(scenario), seed=ns.seed,
                                                            n_joints=scenario.n),
                             {'what': 'untrained actors (random init)', 'seed': ns.seed})
             start = untrained if ns.from_scratch or not shipped else os.path.abspath(shipped)

@@ -38,8 +38,7 @@ def main(argv=None):
     p.add_argument('--output', required=True, help='bag directory to create')
     args = p.parse_args(argv)
     from nnftsmc_ros.bags.dataset import LAW_GAINS, write_episode_bag
-    from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator,
-                                                  default_checkpoint_path, load_checkpoint)
+    from nnftsmc_ros.learning.compensator import ActorWeights, Compensator, load_checkpoint
     from nnftsmc_ros.arm.scenario import load_scenario
     from nnftsmc_ros.control.simulate import build_law, run_episode
     from nnftsmc_ros.log_text import describe_checkpoint, UNTRAINED_MARK
@@ -50,17 +49,16 @@ def main(argv=None):
               'nnftsmc_ros.scenario': scenario.name}
     if args.law == 'ddpg_nnftsmc':
         if args.checkpoint == UNTRAINED_MARK:
-            from nnftsmc_ros.learning.arm_design import design_for
-            design = design_for(scenario.robot.name if scenario.robot else None, scenario.n)
-            weights = ActorWeights.random(design, seed=args.seed)
+            from nnftsmc_ros.learning.arm_design import scenario_design
+            weights = ActorWeights.random(scenario_design(scenario), seed=args.seed)
             custom['nnftsmc_ros.compensator'] = f'{UNTRAINED_MARK} actors (seed {args.seed})'
             sys.stderr.write(f'headless_bag: warning: ddpg_nnftsmc runs UNTRAINED actors (seed '
                              f'{args.seed}), not the shipped checkpoint; a bag of it is poor '
                              'training data (marked as such in its custom_data)\n')
         else:
+            from nnftsmc_ros.tools.benchmark import shipped_checkpoint
             robot = scenario.robot.name if scenario.robot is not None else None
-            path = args.checkpoint or (default_checkpoint_path(robot) if robot
-                                       else default_checkpoint_path())
+            path = args.checkpoint or shipped_checkpoint(scenario)
             if not path and robot is None:
                 raise ValueError('no shipped checkpoint found; pass --checkpoint PATH '
                                  '(or --checkpoint untrained)')
