@@ -14,11 +14,14 @@ The core imports no rclpy; the numpy copy used on the control tick is in
 """
 
 import copy
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
+
+from .compensator import FEATURE_NAMES, prior_logit, PriorConstants
 
 ACTOR_HIDDEN = (32, 64)
 """Hidden layer sizes of the actor (section 3.2)."""
@@ -26,23 +29,88 @@ CRITIC_HIDDEN = (32, 32)
 """Hidden layer sizes of the critic (section 3.2)."""
 
 
-class Actor(nn.Module):
-    """Deterministic policy mu(Gamma | theta_mu): Gamma -> a in [-1, 1]^act_dim (eq. 25, 27)."""
+#: Elementary functions of :func:`.compensator.prior_logit` on torch tensors.
+TORCH_OPS = SimpleNamespace(tanh=torch.tanh)
+_E1, _E2, _D_HAT = (FEATURE_NAMES.index(name) for name in ('e1', 'e2', 'd_hat'))
 
-    def __init__(self, obs_dim, act_dim=1, hidden=ACTOR_HIDDEN):
+
+class ExpertPrior(NamedTuple):
+    """
+    One joint's expert prior on the torch side: z_prior = a* / a_max from normalised Gamma.
+
+    The constants of :func:`.compensator.prior_logit` (kv N m s/rad, lambda_small and
+    lambda_large 1/s, e_corner rad, a_max N m) and the feature scales of e1 (rad), e2 (rad/s)
+    and d_hat (N m) that turn Gamma back into the raw features (the prior needs them
+    unclipped).  The numpy actors compute the same from the raw features
+    (``NumpyActors.prior_logit``).
+    """
+
+    kv: float
+    lambda_small: float
+    lambda_large: float
+    e_corner: float
+    a_max: float
+    scale_e1: float
+    scale_e2: float
+    scale_d_hat: float
+
+    @classmethod
+    def of_weights(cls, weights, j):
+        """Return joint j's prior of :class:`.compensator.ActorWeights` (None: none or off)."""
+        if weights.prior is None:
+            return None
+        return cls.of_row(weights.prior[j], weights.feature_scale[j], weights.a_max[j])
+
+    @classmethod
+    def of_row(cls, row, scale, a_max):
+        """Return the prior of a ``j{j}/prior`` row, the joint's feature scales and a_max (N m).
+
+        None if the row's ``on`` is 0.
+        """
+        kv, ls, ll, ec, on = (float(v) for v in row)
+        if on != 1.0:
+            return None
+        return cls(kv, ls, ll, ec, float(a_max), float(scale[_E1]), float(scale[_E2]),
+                   float(scale[_D_HAT]))
+
+    def logit(self, obs):
+        """Return z_prior (shape (..., 1)) of normalised observations (..., obs_dim)."""
+        e1 = obs[..., _E1:_E1 + 1] * self.scale_e1
+        e2 = obs[..., _E2:_E2 + 1] * self.scale_e2
+        d = obs[..., _D_HAT:_D_HAT + 1] * self.scale_d_hat
+        return prior_logit(e1, e2, d, self.kv, PriorConstants(*self[1:4]), self.a_max,
+                           TORCH_OPS)
+
+
+class Actor(nn.Module):
+    """
+    Deterministic policy mu(Gamma | theta_mu): Gamma -> a in [-1, 1]^act_dim (eq. 25, 27).
+
+    With an :class:`ExpertPrior` (residual policy learning, Silver et al. 2018, Johannink et
+    al. 2019) the output is tanh(z_prior(Gamma) + MLP(Gamma)): at MLP = 0 the actor is the
+    time-delay expert (the law tde_nnftsmc's compensation, normalised).
+    """
+
+    def __init__(self, obs_dim, act_dim=1, hidden=ACTOR_HIDDEN, prior=None):
         super().__init__()
         self.net = nn.Sequential(
             nn.Linear(obs_dim, hidden[0]), nn.ReLU(),
             nn.Linear(hidden[0], hidden[1]), nn.ReLU(),
             nn.Linear(hidden[1], act_dim), nn.Tanh())
+        self.prior = prior
 
     def forward(self, obs):
-        """Return the normalised action tanh(W3 relu(W2 relu(W1 Gamma + b1) + b2) + b3)."""
-        return self.net(obs)
+        """Return the normalised action tanh(W3 relu(W2 relu(W1 Gamma + b1) + b2) + b3 [+ z_prior])."""
+        if self.prior is None:
+            return self.net(obs)
+        return torch.tanh(self.logits(obs))
 
     def logits(self, obs):
-        """Return the pre-activation z of the output, mu = tanh(z)."""
-        return self.net[:-1](obs)
+        """Return the pre-activation z of the output, mu = tanh(z) (with the prior's part)."""
+        z = self.net[:-1](obs)
+        if self.prior is not None:
+            z = z + self.prior.logit(obs)
+        return z
 
 
 def init_final_layer(module, bound):
@@ -215,7 +283,7 @@ class DDPGAgent:
     training-only.  The other joint's action a_k does not enter (see ``doc/ddpg.md``).
     """
 
-    def __init__(self, obs_dim, act_dim=1, config=DDPGConfig(), seed=None):
+    def __init__(self, obs_dim, act_dim=1, config=DDPGConfig(), seed=None, prior=None):
         if seed is not None:
             torch.manual_seed(seed)
         self.obs_dim = int(obs_dim)
@@ -223,7 +291,7 @@ class DDPGAgent:
         self.config = config
         self.critic_obs_dim = self.obs_dim * (2 if config.central_critic else 1)
         """Width of the critic's observation: obs_dim, or 2 obs_dim when centralised."""
-        self.actor = Actor(self.obs_dim, self.act_dim, tuple(config.actor_hidden))
+        self.actor = Actor(self.obs_dim, self.act_dim, tuple(config.actor_hidden), prior)
         self.critic = Critic(self.critic_obs_dim, self.act_dim, tuple(config.critic_hidden))
         if config.final_init != 0.0:
             # Drawn after both networks: with the option off, seeded runs are unchanged.
@@ -249,6 +317,24 @@ class DDPGAgent:
         self.critic_opt = torch.optim.Adam(critic_params, lr=config.critic_lr)
         self.bc_opt = torch.optim.Adam(self.actor.parameters(), lr=config.bc_lr)
         self.updates = 0
+
+    @property
+    def prior(self):
+        """Return the actor's :class:`ExpertPrior` (None: a plain actor)."""
+        return self.actor.prior
+
+    def set_prior(self, prior):
+        """Give the actor and its target the :class:`ExpertPrior` ``prior`` (None: none)."""
+        self.actor.prior = prior
+        self.actor_target.prior = prior
+
+    def zero_residual(self):
+        """Set the actor's last layer (and its target's) to 0: with a prior, the expert."""
+        last = [m for m in self.actor.net if isinstance(m, nn.Linear)][-1]
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.zero_()
+        soft_update(self.actor_target, self.actor, 1.0)
 
     def own(self, obs):
         """Return the actor's part Gamma_j of an observation (all of it, critic not central)."""
@@ -417,6 +503,8 @@ class DDPGAgent:
         if self.critic2 is not None:
             extra = {'critic2': self.critic2.state_dict(),
                      'critic2_target': self.critic2_target.state_dict()}
+        if self.prior is not None:
+            extra['prior'] = self.prior._asdict()
         return extra | {
             'obs_dim': self.obs_dim, 'act_dim': self.act_dim,
             'config': self.config._asdict(), 'updates': self.updates,
@@ -429,7 +517,9 @@ class DDPGAgent:
     @classmethod
     def from_state_dict(cls, state):
         """Rebuild an agent saved by :meth:`state_dict`."""
-        agent = cls(state['obs_dim'], state['act_dim'], DDPGConfig(**state['config']))
+        prior = state.get('prior')
+        agent = cls(state['obs_dim'], state['act_dim'], DDPGConfig(**state['config']),
+                    prior=None if prior is None else ExpertPrior(**prior))
         agent.actor.load_state_dict(state['actor'])
         agent.critic.load_state_dict(state['critic'])
         agent.actor_target.load_state_dict(state['actor_target'])

@@ -42,6 +42,12 @@ feature clip (the default, the shipped checkpoint) are written in format 1, with
 ``feature_clip`` blocks; weights with one in format 2, weights with the saturating rescale
 (``feature_squash='tanh'``) in format 3 with ``feature_tanh`` blocks in the same place
 (:func:`normalise_features`).
+
+Weights with the expert prior (:data:`PRIOR_FIELDS`, residual policy learning: the actor is
+a_j = a_max_j tanh(a*_j / a_max_j + mu_j(Gamma_j)), a* the needed compensation) are written in
+format 4: the blocks of format 1, then one ``j{j}/prior:5`` block per joint (kv N m s/rad,
+lambda_small 1/s, lambda_large 1/s, e_corner rad, on 1/0) after all the joints' blocks.  A
+prior reads the raw e1, e2, d_hat, so format 4 has no feature clip.
 """
 
 from dataclasses import dataclass
@@ -55,7 +61,7 @@ import zlib
 
 import numpy as np
 
-from ..arm.dynamics import SCALAR_OPS
+from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
 from ..files import open_regular
 from ..package_files import find_shipped_file
 
@@ -76,6 +82,11 @@ FORMAT_VERSION_TANH = 3
 #: saturating rescale c tanh(x / c); with the format and the block label each is shipped in.
 SQUASH_FORMATS = {None: (FORMAT_VERSION_CLIP, 'feature_clip'),
                   'tanh': (FORMAT_VERSION_TANH, 'feature_tanh')}
+#: Version of the layout with ``j{j}/prior`` blocks (actors with the expert prior).
+FORMAT_VERSION_PRIOR = 4
+#: Entries of a joint's expert prior (``j{j}/prior``): the needed compensation's constants
+#: (:func:`needed_compensation`) and whether the prior is on (1) or off (0).
+PRIOR_FIELDS = ('kv', 'lambda_small', 'lambda_large', 'e_corner', 'on')
 HEADER_LABELS = ('magic', 'format_version', 'weights_version', 'n_joints', 'obs_dim',
                  'hidden1', 'hidden2', 'act_dim')
 N_JOINTS = 2
@@ -113,6 +124,11 @@ class CompensatorDesign:
         as None) the hard clip, 'tanh' the saturating rescale Gamma = c tanh((raw / scale) /
         c), which is the identity near 0 and keeps a (shrinking) slope up to the bound.
         'tanh' needs a ``feature_clip``.
+    prior : bool
+        The actors carry the expert prior (residual policy, :func:`prior_logit`): a_j = a_max_j
+        tanh(a*_j / a_max_j + mu_j(Gamma_j)) with a* of this design's kv, lambdas, e_corner.
+        Needs no ``feature_clip`` (the prior reads the raw e1, e2, d_hat).  False (the
+        default, the paper arm's checkpoint): a_j = a_max_j tanh(mu_j(Gamma_j)).
 
     """
 
@@ -124,14 +140,18 @@ class CompensatorDesign:
     e_corner: float = 0.01
     feature_clip: tuple = None
     feature_squash: str = None
+    prior: bool = False
 
     def __post_init__(self):
-        """Refuse a bad feature clip or squash (checked once, here)."""
+        """Refuse a bad feature clip or squash, or a prior with a clip (checked once, here)."""
         if self.feature_clip is not None:
             object.__setattr__(self, 'feature_clip',
                                tuple(float(c) for c in check_feature_clip(self.feature_clip)))
         object.__setattr__(self, 'feature_squash', check_feature_squash(self.feature_squash,
                                                                         self.feature_clip))
+        object.__setattr__(self, 'prior', bool(self.prior))
+        if self.prior and self.feature_clip is not None:
+            raise ValueError(PRIOR_CLIP_ERROR)
 
     def to_dict(self):
         """Return the design as a JSON-friendly dict."""
@@ -140,17 +160,22 @@ class CompensatorDesign:
                 'lambda_large': self.lambda_large, 'e_corner': self.e_corner,
                 'feature_clip': None if self.feature_clip is None else
                 [_json_float(c) for c in self.feature_clip],
-                'feature_squash': self.feature_squash}
+                'feature_squash': self.feature_squash} | ({'prior': True} if self.prior else {})
 
     @classmethod
     def from_dict(cls, data):
-        """Rebuild a design from :meth:`to_dict` output (older dicts: no clip, no squash)."""
+        """Rebuild a design from :meth:`to_dict` output (older dicts: no clip, squash, prior)."""
         clip = data.get('feature_clip')
         return cls(tuple(data['feature_scale']), tuple(data['a_max']), tuple(data['kv']),
                    float(data['lambda_small']), float(data['lambda_large']),
                    float(data['e_corner']),
                    None if clip is None else tuple(float(c) for c in clip),
-                   data.get('feature_squash'))
+                   data.get('feature_squash'), bool(data.get('prior', False)))
+
+
+#: Why a prior and a feature clip do not go together (one line, ValueError / WeightError).
+PRIOR_CLIP_ERROR = ('the expert prior reads the raw e1, e2, d_hat: it takes no feature clip '
+                    '(drop --feature-clip or the prior)')
 
 
 def _json_float(value):
@@ -283,6 +308,42 @@ def needed_compensation(d, e1, e2, kv, design, ops=SCALAR_OPS):
     return d - kv * (e2 - reaching_velocity(e1, design, ops))
 
 
+def prior_rows(design, n):
+    """
+    Return the expert prior of a design for n joints, shape (n, 5) (:data:`PRIOR_FIELDS`).
+
+    Row j: kv_j (N m s/rad; one for all joints or one per joint), lambda_small, lambda_large
+    (1/s), e_corner (rad), on = 1.
+    """
+    kv = np.broadcast_to(np.asarray(design.kv, dtype=np.float64).ravel(), (n,))
+    rows = np.empty((n, len(PRIOR_FIELDS)))
+    rows[:, 0] = kv
+    rows[:, 1:] = (design.lambda_small, design.lambda_large, design.e_corner, 1.0)
+    return rows
+
+
+class PriorConstants:
+    """The reaching reference's constants of prior rows, as :func:`reaching_velocity` reads."""
+
+    def __init__(self, lambda_small, lambda_large, e_corner):
+        self.lambda_small, self.lambda_large, self.e_corner = (
+            lambda_small, lambda_large, e_corner)
+
+
+def prior_logit(e1, e2, d_hat, kv, constants, a_max, ops=SCALAR_OPS):
+    """
+    Return the expert prior's pre-activation z_prior = a* / a_max (dimensionless).
+
+    a* = D - kv (e2 - e2_ref(e1)) is :func:`needed_compensation` with d = d_hat (N m, eq. 2-3),
+    e1 (rad), e2 (rad/s), kv (N m s/rad) and ``constants`` (lambda_small, lambda_large,
+    e_corner: a :class:`PriorConstants` or a design); a_max in N m.  The actor with the prior
+    is a = a_max tanh(z_prior + mu(Gamma)): at mu = 0 it is the law tde_nnftsmc's compensation
+    a_max tanh(a* / a_max).  Floats, numpy arrays (``ARRAY_OPS``) or torch tensors (ops with
+    torch's tanh).
+    """
+    return needed_compensation(d_hat, e1, e2, kv, constants, ops) / a_max
+
+
 def features(e1, e2, s, d_hat, a_prev, scale, clip=None, squash=None):
     """
     Return Gamma_j, the normalised per-joint state, stacked on a new last axis.
@@ -323,11 +384,16 @@ class ActorWeights:
     feature_squash : str or None
         None: the hard clip (format 2); 'tanh': the saturating rescale inside the same bounds
         (format 3; :func:`normalise_features`).  'tanh' needs a ``feature_clip``.
+    prior : array_like or None
+        Shape (n, 5): each joint's expert prior (:data:`PRIOR_FIELDS`: kv, lambda_small,
+        lambda_large, e_corner, on), the actor then a_j = a_max_j tanh(z_prior_j + mu_j) with
+        z_prior = a* / a_max (:func:`prior_logit`) on the joints whose ``on`` is 1 (format 4).
+        None: no prior (formats 1-3).  A prior takes no ``feature_clip``.
 
     """
 
     def __init__(self, layers, feature_scale, a_max, version=0, feature_clip=None,
-                 feature_squash=None):
+                 feature_squash=None, prior=None):
         self.layers = [[(np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64))
                         for w, b in joint] for joint in layers]
         n = self.n_joints
@@ -338,6 +404,8 @@ class ActorWeights:
             self.a_max = np.asarray(a_max, dtype=np.float64).reshape(n)
             self.feature_clip = (None if feature_clip is None else
                                  np.asarray(feature_clip, dtype=np.float64).reshape(n, -1))
+            self.prior = (None if prior is None else
+                          np.asarray(prior, dtype=np.float64).reshape(n, len(PRIOR_FIELDS)))
         except ValueError as exc:
             raise WeightError(f'{n} actors: feature scales, bounds or clips do not fit: '
                               f'{exc}') from exc
@@ -404,15 +472,35 @@ class ActorWeights:
                                   f'{(n, self.obs_dim)}')
             if np.any(np.isnan(self.feature_clip)) or np.any(self.feature_clip <= 0):
                 raise WeightError('feature_clip must be > 0 (inf: no clip), not NaN')
+        if self.prior is not None:
+            self._validate_prior()
         if self.version < 0:
             raise WeightError(f'version must be >= 0, got {self.version}')
 
+    def _validate_prior(self):
+        """Raise :class:`WeightError` unless the prior is usable (finite, in range, no clip)."""
+        p = self.prior
+        if self.feature_clip is not None:
+            raise WeightError(PRIOR_CLIP_ERROR)
+        if not np.all(np.isfinite(p)):
+            raise WeightError('prior: non-finite values')
+        if np.any(p[:, :3] < 0.0) or np.any(p[:, 3] <= 0.0):
+            raise WeightError('prior: kv, lambda_small, lambda_large must be >= 0 and '
+                              'e_corner > 0')
+        if not np.all((p[:, 4] == 0.0) | (p[:, 4] == 1.0)):
+            raise WeightError(f'prior: on must be 0 or 1, got {p[:, 4].tolist()}')
+
+    @property
+    def has_prior(self):
+        """Return whether the actors carry the expert prior (format 4)."""
+        return self.prior is not None
+
     @classmethod
     def from_agents(cls, agents, feature_scale, a_max, version=0, feature_clip=None,
-                    feature_squash=None):
+                    feature_squash=None, prior=None):
         """Copy the actors of :class:`~nnftsmc_ros.learning.agent.DDPGAgent` s (one per joint)."""
         return cls([agent.actor_arrays() for agent in agents], feature_scale, a_max, version,
-                   feature_clip, feature_squash)
+                   feature_clip, feature_squash, prior)
 
     @classmethod
     def for_design(cls, layers, design, version=0):
@@ -420,19 +508,20 @@ class ActorWeights:
         Return weights of ``layers`` (one actor per joint) with a design's scales and bounds.
 
         The design's feature scale, clip and squash hold for every joint; its ``a_max`` has one
-        bound per joint (or one for all).
+        bound per joint (or one for all); a design with ``prior`` gives every joint its expert
+        prior (:func:`prior_rows`).
         """
         n = len(layers)
         clip = None if design.feature_clip is None else [design.feature_clip] * n
         a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64).ravel(), (n,))
         return cls(layers, [design.feature_scale] * n, a_max, version, clip,
-                   design.feature_squash)
+                   design.feature_squash, prior_rows(design, n) if design.prior else None)
 
     def with_layers(self, layers, version=None):
-        """Return weights of ``layers`` with these weights' scales, bounds, clip and squash."""
+        """Return weights of ``layers`` with these weights' scales, bounds, clip, squash, prior."""
         return ActorWeights(layers, self.feature_scale, self.a_max,
                             self.version if version is None else version, self.feature_clip,
-                            self.feature_squash)
+                            self.feature_squash, self.prior)
 
     def design_clip(self):
         """
@@ -478,6 +567,8 @@ class ActorWeights:
         h1, h2 = self.hidden
         clip = self.feature_clip is not None
         fmt, block = SQUASH_FORMATS[self.feature_squash] if clip else (FORMAT_VERSION, None)
+        if self.prior is not None:
+            fmt = FORMAT_VERSION_PRIOR
         blocks = [('header', np.array([FORMAT_MAGIC, fmt, self.version, self.n_joints,
                                        self.obs_dim, h1, h2, self.act_dim], dtype=np.float64))]
         for j, joint in enumerate(self.layers):
@@ -488,6 +579,8 @@ class ActorWeights:
             for k, (w, b) in enumerate(joint):
                 blocks.append((f'j{j}/l{k + 1}/weight', w))
                 blocks.append((f'j{j}/l{k + 1}/bias', b))
+        if self.prior is not None:
+            blocks += [(f'j{j}/prior', self.prior[j]) for j in range(self.n_joints)]
         data, dims, offset = [], [], 0
         for name, arr in blocks:
             dims.append((_label(name, arr.shape), int(arr.size), offset))
@@ -496,11 +589,13 @@ class ActorWeights:
         return np.concatenate(data), dims
 
     @staticmethod
-    def expected_layout(obs_dim, h1, h2, act_dim, clip=False, squash=None, n_joints=N_JOINTS):
+    def expected_layout(obs_dim, h1, h2, act_dim, clip=False, squash=None, n_joints=N_JOINTS,
+                        prior=False):
         """
         Return the (label, size, stride) list of a vector with these sizes.
 
         ``clip`` False: format 1; True: format 2 (``squash`` None) or 3 (``squash`` 'tanh');
+        ``prior`` True (no clip): format 4, format 1's blocks then ``j{j}/prior`` per joint;
         blocks for ``n_joints`` actors (j0 ... j{n-1}).
         """
         block = SQUASH_FORMATS[squash][1]
@@ -513,6 +608,8 @@ class ActorWeights:
                        (f'j{j}/l1/weight', (h1, obs_dim)), (f'j{j}/l1/bias', (h1,)),
                        (f'j{j}/l2/weight', (h2, h1)), (f'j{j}/l2/bias', (h2,)),
                        (f'j{j}/l3/weight', (act_dim, h2)), (f'j{j}/l3/bias', (act_dim,))]
+        if prior:
+            shapes += [(f'j{j}/prior', (len(PRIOR_FIELDS),)) for j in range(n_joints)]
         dims, offset = [], 0
         for name, shape in shapes:
             size = int(np.prod(shape))
@@ -546,11 +643,13 @@ class ActorWeights:
             raise WeightError('non-finite header')
         if head[0] != FORMAT_MAGIC:
             raise WeightError(f'bad magic {head[0]!r} (expected {FORMAT_MAGIC})')
-        if head[1] not in (FORMAT_VERSION, FORMAT_VERSION_CLIP, FORMAT_VERSION_TANH):
+        if head[1] not in (FORMAT_VERSION, FORMAT_VERSION_CLIP, FORMAT_VERSION_TANH,
+                           FORMAT_VERSION_PRIOR):
             raise WeightError(f'unsupported format version {head[1]!r} (this reader: '
                               f'{FORMAT_VERSION}, {FORMAT_VERSION_CLIP}, '
-                              f'{FORMAT_VERSION_TANH})')
-        clip = head[1] != FORMAT_VERSION
+                              f'{FORMAT_VERSION_TANH}, {FORMAT_VERSION_PRIOR})')
+        prior = head[1] == FORMAT_VERSION_PRIOR
+        clip = head[1] not in (FORMAT_VERSION, FORMAT_VERSION_PRIOR)
         squash = 'tanh' if head[1] == FORMAT_VERSION_TANH else None
         block = SQUASH_FORMATS[squash][1]
         version = head[2]
@@ -570,7 +669,7 @@ class ActorWeights:
                               f'({", ".join(FEATURE_NAMES)})')
         if n_act != 1:
             raise WeightError(f'expected 1 action per joint, header says {n_act}')
-        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip, squash, n_joints)
+        layout = cls.expected_layout(n_obs, h1, h2, n_act, clip, squash, n_joints, prior)
         total = layout[-1][1] + layout[-1][2]
         if data.size != total:
             raise WeightError(f'weights vector has {data.size} values, its header implies '
@@ -600,7 +699,8 @@ class ActorWeights:
         scale = [blocks[f'j{j}/feature_scale'] for j in range(n_joints)]
         a_max = [blocks[f'j{j}/a_max'][0] for j in range(n_joints)]
         fclip = [blocks[f'j{j}/{block}'] for j in range(n_joints)] if clip else None
-        weights = cls(layers, scale, a_max, int(version), fclip, squash)
+        rows = [blocks[f'j{j}/prior'] for j in range(n_joints)] if prior else None
+        weights = cls(layers, scale, a_max, int(version), fclip, squash, rows)
         weights.validate(obs_dim)
         return weights
 
@@ -630,6 +730,13 @@ class NumpyActors:
         self.clip = None if weights.feature_clip is None else weights.feature_clip.ravel().copy()
         self.squash = weights.feature_squash
         self.a_max = weights.a_max.copy()
+        self._prior = None
+        if weights.prior is not None:
+            p = weights.prior
+            # (kv, constants, a_max, on mask or None (all on)) of prior_logit, per joint.
+            self._prior = (p[:, 0].copy(), PriorConstants(p[:, 1].copy(), p[:, 2].copy(),
+                                                          p[:, 3].copy()),
+                           self.a_max, None if np.all(p[:, 4] == 1.0) else p[:, 4].copy())
         self.W, self.b = [], []
         for k in range(3):
             ws = [joint[k][0] for joint in weights.layers]
@@ -659,9 +766,22 @@ class NumpyActors:
                              np.empty((self.n, self.W[1].shape[0] // self.n, 1)),
                              hidden1)
 
+    def prior_logit(self, raw):
+        """Return z_prior (shape (n,) or (m, n)) of raw features (:func:`prior_logit`), or 0."""
+        if self._prior is None:
+            return 0.0
+        kv, constants, a_max, on = self._prior
+        z = prior_logit(raw[..., 0::OBS_DIM], raw[..., 1::OBS_DIM], raw[..., 3::OBS_DIM], kv,
+                        constants, a_max, ARRAY_OPS)
+        return z if on is None else z * on
+
     def forward(self, raw):
-        """Return tanh(mu(Gamma)) of both joints (normalised action) from raw features."""
-        x = np.asarray(raw, dtype=np.float64)
+        """
+        Return tanh(z_prior + mu(Gamma)) of the joints (normalised action) from raw features.
+
+        z_prior = 0 without a prior (:meth:`prior_logit`).
+        """
+        x = raw = np.asarray(raw, dtype=np.float64)
         if self.clip is not None:
             x = normalise_features(x, self.scale, self.clip, self.squash)
         W, b = self.W, self.b
@@ -680,10 +800,15 @@ class NumpyActors:
             np.maximum(h2, 0.0, out=h2)
             np.dot(W[2], h2, out=out)
             out += b[2]
+            if self._prior is not None:
+                out += self.prior_logit(raw)
             return np.tanh(out)
         h = np.maximum(x @ self.WT[0] + b[0], 0.0)
         h = np.maximum(h @ self.WT[1] + b[1], 0.0)
-        return np.tanh(h @ self.WT[2] + b[2])
+        out = h @ self.WT[2] + b[2]
+        if self._prior is not None:
+            out += self.prior_logit(raw)
+        return np.tanh(out)
 
 
 class Compensator:

@@ -39,9 +39,9 @@ import time
 import numpy as np
 import torch
 
-from .agent import DDPGAgent, DDPGConfig
+from .agent import DDPGAgent, DDPGConfig, ExpertPrior
 from .compensator import (ActorWeights, Compensator, CompensatorDesign, features,
-                          needed_compensation, OBS_DIM, tde_estimate)
+                          needed_compensation, OBS_DIM, prior_rows, tde_estimate)
 from .live import reward as transition_reward, RewardWeights
 from .replay import ReplayBuffer
 from .schedule import PhaseSchedule, updates_in_ticks
@@ -152,12 +152,17 @@ class RobotDesignRule:
 #: Training recipe per URDF arm ('urdf': any other arm), chosen by the time-delay expert
 #: (tde_nnftsmc with these kv, a_max, lambda_small) on the arm's default scenario, 10 s
 #: headless, the rule that tracked every joint best without chattering
-#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.
+#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.  The
+#: actors carry that expert as their prior (``CompensatorDesign.prior``: residual policy
+#: learning, the MLP starting at 0) and the best actor is chosen by the per-joint validation
+#: cost (:func:`validation_cost`, ``per_joint``).
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'panda': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0), 'lambda_small': 200.0},
 }
+#: What every URDF recipe sets besides its rule (:func:`robot_config`).
+ROBOT_RECIPE_COMMON = {'prior': True, 'validation': 'per_joint'}
 
 
 @dataclass(frozen=True)
@@ -200,6 +205,10 @@ class TrainConfig:
     robot_ranges: RobotRanges = RobotRanges()
     robot_design: RobotDesignRule = RobotDesignRule()
     """How the URDF arm's a_max, kv and feature scales follow from its model."""
+    validation: str = 'absolute'
+    """Validation cost (:func:`validation_cost`): 'absolute' (the paper arm's: RMS errors in
+    fixed units, mean over joints) or 'per_joint' (each joint's RMS errors over those of the
+    starting actor, validated at tick 0 too; the URDF recipes)."""
 
 
 class _Arms:
@@ -497,10 +506,19 @@ class VecRobotArms(_Arms):
         return (self.plant.q.copy(), self.plant.dq.copy())
 
     def weights(self, agents, version=0):
-        """Return the deployable :class:`ActorWeights` (per-joint scales and bounds)."""
+        """Return the deployable :class:`ActorWeights` (per-joint scales, bounds, prior)."""
         clip = None if self.clip is None else [self.clip] * self.joints
+        prior = prior_rows(self.design, self.joints) if self.design.prior else None
         return ActorWeights([a.actor_arrays() for a in agents], self.scale, self.a_max,
-                            version, clip, self.squash)
+                            version, clip, self.squash, prior)
+
+    def priors(self):
+        """Return each joint's :class:`~.agent.ExpertPrior` (None per joint: no prior)."""
+        if not self.design.prior:
+            return [None] * self.joints
+        rows = prior_rows(self.design, self.joints)
+        return [ExpertPrior.of_row(rows[j], self.scale[j], self.a_max[j])
+                for j in range(self.joints)]
 
 
 def make_env(config, n, seed, model=None):
@@ -546,14 +564,37 @@ def evaluate(weights, scenario=None, gains=None, steps=None):
     return run_episode(scenario, law, steps=steps).metrics()
 
 
-def validation_cost(agents, config, model=None):
+def validation_cost(agents, config, model=None, reference=None):
     """
     Return the validation cost of the deterministic actors (lower is better).
 
     A fixed, seeded set of ``validation_arms`` randomised arms (training distribution, not
     the benchmark scenarios) runs ``validation_s`` seconds without noise; the cost is the
-    mean over arms and joints of RMS e1 / 0.01 rad + RMS e2 / 0.1 rad/s.
+    mean over arms and joints of RMS e1 / 0.01 rad + RMS e2 / 0.1 rad/s.  ``reference``
+    (per joint (RMS e1 rad, RMS e2 rad/s) of :func:`validation_rms`, the starting actor's):
+    the per-joint cost instead, mean over joints of (RMS e1_j / ref e1_j + RMS e2_j / ref
+    e2_j) / 2, RMS over all arms: each joint weighed by its own scale, 1 for the reference
+    (a sum of raw rad would favour the heavy joints and ignore the light wrists).
     """
+    rms_e1, rms_e2, cost = _validation_run(agents, config, model)
+    return cost if reference is None else per_joint_cost((rms_e1, rms_e2), reference)
+
+
+def per_joint_cost(rms, reference):
+    """Return mean_j (e1_j / ref e1_j + e2_j / ref e2_j) / 2 of per-joint RMS errors."""
+    with np.errstate(all='ignore'):
+        ratio = 0.5 * (rms[0] / reference[0] + rms[1] / reference[1])
+    return float(np.mean(np.nan_to_num(ratio, nan=1e6, posinf=1e6)))
+
+
+def validation_rms(agents, config, model=None):
+    """Return per joint (RMS e1 rad, RMS e2 rad/s) over the validation arms (arrays (n,))."""
+    rms_e1, rms_e2, _ = _validation_run(agents, config, model)
+    return rms_e1, rms_e2
+
+
+def _validation_run(agents, config, model):
+    """Return (RMS e1 per joint, RMS e2 per joint, the absolute cost) of a validation run."""
     env = make_env(config, config.validation_arms, config.seed + 1000, model)
     obs = env.reset()
     n = int(round(config.validation_s / config.dt))
@@ -564,7 +605,9 @@ def validation_cost(agents, config, model=None):
         se1 += env.e1 ** 2
         se2 += env.e2 ** 2
     cost = np.sqrt(se1 / n) / 0.01 + np.sqrt(se2 / n) / 0.1
-    return float(np.mean(np.nan_to_num(cost, nan=1e6)))
+    with np.errstate(all='ignore'):
+        per_joint = (np.sqrt(se1.mean(axis=0) / n), np.sqrt(se2.mean(axis=0) / n))
+    return (*per_joint, float(np.mean(np.nan_to_num(cost, nan=1e6))))
 
 
 def _act(agents, obs):
@@ -606,6 +649,11 @@ def train(config=TrainConfig(), progress=None):
     joints = env.joints
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
               for j in range(joints)]
+    if config.robot is not None and config.design.prior:
+        # Residual policy: the actor is the expert prior plus an MLP that starts at 0.
+        for agent, prior in zip(agents, env.priors()):
+            agent.set_prior(prior)
+            agent.zero_residual()
     buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(joints)]
     episode_ticks = int(round(config.episode_s / config.dt))
@@ -615,8 +663,17 @@ def train(config=TrainConfig(), progress=None):
     log, updates = [], 0
     t_env = t_upd = 0.0
     stats = {'loss': [], 'reward': []}
-    best = None
+    best = reference = None
     start = time.perf_counter()
+    if config.robot is not None and config.validation == 'per_joint' and config.validate_every:
+        # The starting actor (with a prior: the expert itself) is a candidate, the reference.
+        reference = validation_rms(agents, config, model)
+        best = (per_joint_cost(reference, reference), 0, env.weights(agents, version=0))
+        entry = {'tick': 0, 'phase': 'start', 'validation_cost': best[0],
+                 'wall_s': time.perf_counter() - start}
+        log.append(entry)
+        if progress is not None:
+            progress(entry)
     for tick in range(total):
         warm = tick < config.warm_steps
         c0 = time.perf_counter()
@@ -661,7 +718,7 @@ def train(config=TrainConfig(), progress=None):
                      'wall_s': time.perf_counter() - start}
             stats = {'loss': [], 'reward': []}
             if boundary and config.validate_every:
-                entry['validation_cost'] = validation_cost(agents, config, model)
+                entry['validation_cost'] = validation_cost(agents, config, model, reference)
                 if best is None or entry['validation_cost'] < best[0]:
                     best = (entry['validation_cost'], tick + 1,
                             env.weights(agents, version=updates))
@@ -685,8 +742,11 @@ def robot_config(base, robot, name=None):
     ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
     """
     recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
+    recipe = ROBOT_RECIPE_COMMON | recipe
     return replace(base, robot=robot, robot_design=recipe['rule'],
-                   design=replace(base.design, lambda_small=recipe['lambda_small']))
+                   validation=recipe['validation'],
+                   design=replace(base.design, lambda_small=recipe['lambda_small'],
+                                  prior=recipe['prior']))
 
 
 def quick_config(**changes):

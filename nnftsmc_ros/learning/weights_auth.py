@@ -76,7 +76,8 @@ import time
 
 import numpy as np
 
-from .compensator import ActorWeights, FORMAT_MAGIC, NumpyActors, OBS_DIM, WeightError
+from .compensator import (ActorWeights, FORMAT_MAGIC, FORMAT_VERSION_PRIOR, NumpyActors, OBS_DIM,
+                          WeightError)
 from ..files import read_regular
 
 #: Scheme of the auth dim's label (changing the MAC's content changes the version).
@@ -352,7 +353,8 @@ class WeightGate:
         self.layout = ActorWeights.expected_layout(reference.obs_dim, *reference.hidden,
                                                    reference.act_dim,
                                                    reference.feature_clip is not None,
-                                                   reference.feature_squash, self.n_joints)
+                                                   reference.feature_squash, self.n_joints,
+                                                   reference.has_prior)
         self.size = self.layout[-1][1] + self.layout[-1][2]
         self.a_max = np.asarray(reference.a_max, dtype=np.float64)
         self.key = key
@@ -387,6 +389,11 @@ class WeightGate:
             dims = [(str(a), int(b), int(c)) for a, b, c in dims]
         except (TypeError, ValueError) as exc:
             return self._refuse('malformed', f'malformed weight message: {exc}')
+        kind = _prior_kind(data)
+        if kind is not None and kind != _prior_kind_of(self.reference):
+            return self._refuse('shape', f'a {kind} actor for this controller\'s '
+                                f'{_prior_kind_of(self.reference)} one (an actor with the '
+                                'expert prior is never swapped for one without, nor back)')
         if data.size != self.size:
             joints = _header_joints(data)
             if joints is not None and joints != self.n_joints:
@@ -441,6 +448,10 @@ class WeightGate:
             return self._refuse('shape', f'input transform {_transform(weights)} != this '
                                 f"controller's {_transform(ref)} (the actor was trained on "
                                 'other inputs)')
+        if ref.prior is not None and not np.array_equal(weights.prior, ref.prior):
+            return self._refuse('shape', 'expert prior (kv, lambda_small, lambda_large, '
+                                f'e_corner, on) {weights.prior.tolist()} != this controller\'s '
+                                f'{ref.prior.tolist()}')
         if np.any(weights.a_max > self.a_max * (1.0 + 1e-12)):
             return self._refuse('a_max', f'a_max {weights.a_max.tolist()} N m exceeds this '
                                 f'controller limit {self.a_max.tolist()}')
@@ -490,6 +501,18 @@ class WeightGate:
             text += (f', and track u* worse (RMS {np.round(err, 3).tolist()} vs '
                      f'{np.round(err_run, 3).tolist()})')
         return self._refuse('actions', text)
+
+
+def _prior_kind(data):
+    """Return 'prior' or 'plain' by a weight vector's header format (None: no header)."""
+    if data.size < 8 or data[0] != FORMAT_MAGIC:
+        return None
+    return 'prior' if data[1] == FORMAT_VERSION_PRIOR else 'plain'
+
+
+def _prior_kind_of(weights):
+    """Return 'prior' or 'plain' of :class:`ActorWeights`."""
+    return 'prior' if weights.has_prior else 'plain'
 
 
 def _header_joints(data):
