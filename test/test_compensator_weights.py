@@ -76,7 +76,7 @@ def _corrupt(fn):
     (lambda d, m: (d[:-1], m), 'header implies'),
     (lambda d, m: (np.concatenate([d, [0.0]]), m), 'header implies'),
     (lambda d, m: d.__setitem__(0, 1.0), 'magic'),
-    (lambda d, m: d.__setitem__(1, 4.0), 'format version'),
+    (lambda d, m: d.__setitem__(1, 5.0), 'format version'),
     (lambda d, m: d.__setitem__(1, 2.0), 'header implies'),  # format 2 needs the clip blocks
     (lambda d, m: d.__setitem__(1, 3.0), 'header implies'),  # format 3: the tanh blocks
     (lambda d, m: d.__setitem__(2, -1.0), 'version'),

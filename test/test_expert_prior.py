@@ -146,3 +146,47 @@ def test_the_gate_never_swaps_a_prior_actor_for_a_plain_one_or_back():
     gate = WeightGate(prior, allow_unsigned=True)
     verdict = gate.check(*other.to_flat())
     assert verdict.weights is None and 'prior' in verdict.reason
+
+
+def test_the_live_trainer_keeps_the_prior_weights_to_agents_to_weights(tmp_path):
+    """A prior checkpoint through OnlineTrainer: its published weights have the same prior."""
+    from nnftsmc_ros.learning.compensator import save_checkpoint
+    from nnftsmc_ros.learning.online import OnlineConfig, OnlineTrainer
+    design, scale = _design('ur5', 6)
+    weights = _weights(design, scale, 6, residual=1.0, seed=5)
+    path = tmp_path / 'ddpg_compensator_ur5.npz'
+    save_checkpoint(str(path), weights, {'robot': 'ur5'})
+    config = OnlineConfig(scenario_file=str(SCENARIOS / 'ur5_default.yaml'))
+    trainer = OnlineTrainer(config, checkpoint_in=str(path))
+    assert all(agent.prior is not None for agent in trainer.agents)
+    back = trainer.weights()
+    assert np.array_equal(back.prior, weights.prior)
+    for a, b in zip(back.layers, weights.layers):
+        for (wa, ba), (wb, bb) in zip(a, b):
+            assert np.allclose(wa, wb, atol=1e-6) and np.allclose(ba, bb, atol=1e-6)
+    assert trainer.training_weights().prior is not None
+    # The agents' actions are the numpy actors' on the same (normalised) state.
+    raw = np.full((1, 6 * OBS_DIM), 0.002)
+    u = NumpyActors(back).forward(raw)[0]
+    gamma = raw.reshape(6, OBS_DIM) / back.feature_scale
+    u_agents = [trainer.agents[j].act(gamma[j:j + 1])[0, 0] for j in range(6)]
+    assert np.allclose(u_agents, u, atol=2e-5)
+
+
+def test_the_folded_tick_prior_is_prior_logit():
+    """NumpyActors' one-product prior equals prior_logit's formula; an off joint gives 0."""
+    from nnftsmc_ros.arm.dynamics import ARRAY_OPS
+    from nnftsmc_ros.learning.compensator import prior_logit, PriorConstants
+    design, scale = _design('panda', 7)
+    w = _weights(design, scale, 7)
+    rows = w.prior.copy()
+    rows[6, 4] = 0.0  # joint 7's prior off
+    w = ActorWeights(w.layers, w.feature_scale, w.a_max, prior=rows)
+    raw = np.random.default_rng(2).normal(0.0, 0.02, (50, 7, OBS_DIM)) * [1, 5, 1, 500, 1]
+    z = NumpyActors(w).prior_logit(raw.reshape(50, -1))
+    want = prior_logit(raw[..., 0], raw[..., 1], raw[..., 3], rows[:, 0],
+                       PriorConstants(rows[:, 1], rows[:, 2], rows[:, 3]), w.a_max, ARRAY_OPS)
+    assert np.allclose(z[:, :6], want[:, :6], rtol=1e-12, atol=1e-12)
+    assert np.all(z[:, 6] == 0.0) and np.max(np.abs(want[:, :6])) > 0.1
+    one = NumpyActors(w).prior_logit(raw[0].ravel())
+    assert np.allclose(one, z[0], rtol=1e-13, atol=1e-15)

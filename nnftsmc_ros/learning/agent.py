@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .compensator import FEATURE_NAMES, prior_logit, PriorConstants
+from .compensator import FEATURE_NAMES, prior_logit, prior_rows, PriorConstants
 
 ACTOR_HIDDEN = (32, 64)
 """Hidden layer sizes of the actor (section 3.2)."""
@@ -80,6 +80,21 @@ class ExpertPrior(NamedTuple):
         d = obs[..., _D_HAT:_D_HAT + 1] * self.scale_d_hat
         return prior_logit(e1, e2, d, self.kv, PriorConstants(*self[1:4]), self.a_max,
                            TORCH_OPS)
+
+
+def expert_priors(design, feature_scale, n):
+    """
+    Return the n joints' :class:`ExpertPrior` of a design (None per joint if it has no prior).
+
+    ``feature_scale``: one row of :data:`.compensator.FEATURE_NAMES` divisors for every joint
+    or one per joint (n, 5); the design's kv and a_max: one value or one per joint.
+    """
+    if not design.prior:
+        return [None] * n
+    rows = prior_rows(design, n)
+    scale = np.broadcast_to(np.asarray(feature_scale, dtype=np.float64), (n, len(FEATURE_NAMES)))
+    a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64).ravel(), (n,))
+    return [ExpertPrior.of_row(rows[j], scale[j], a_max[j]) for j in range(n)]
 
 
 class Actor(nn.Module):

@@ -103,9 +103,13 @@ def arm_design(n, robot=None, weights=None, metadata=None, base=CompensatorDesig
         if paper and n == N_JOINTS and kv == tuple(base.kv):
             return base
         return replace(base, a_max=_joints(a_max, n, 'a_max'), kv=kv)
+    reach = (base.lambda_small, base.lambda_large, base.e_corner)
+    if weights.prior is not None:  # actors with the expert prior keep its kv and reference
+        kv = tuple(weights.prior[:, 0].tolist())
+        reach = tuple(float(v) for v in weights.prior[0, 1:4])
     return CompensatorDesign(tuple(weights.feature_scale[0]), tuple(weights.a_max), kv,
-                             base.lambda_small, base.lambda_large, base.e_corner,
-                             weights.design_clip(), weights.feature_squash)
+                             *reach, weights.design_clip(), weights.feature_squash,
+                             weights.prior is not None)
 
 
 def design_for(robot, n, design=None):

@@ -25,7 +25,7 @@ import time
 import numpy as np
 import torch
 
-from .agent import DDPGAgent, DDPGConfig
+from .agent import DDPGAgent, DDPGConfig, expert_priors
 from .compensator import ActorWeights, CompensatorDesign, normalise_features, OBS_DIM
 from .live import add_rows_to_buffers, RewardWeights, row_width, split_rows
 from .replay import ReplayBuffer
@@ -109,6 +109,10 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     clip, squash = design.feature_clip, design.feature_squash
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
               for j in range(n_joints)]
+    for agent, prior in zip(agents, expert_priors(design, scale, n_joints)):
+        agent.set_prior(prior)  # a design with the expert prior: residual actors ...
+        if prior is not None:
+            agent.zero_residual()  # ... that start as the expert
     buffers = [ReplayBuffer(train_rows.shape[0], OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(n_joints)]
     add_rows_to_buffers(buffers, train_rows, scale, config.reward, clip, squash)

@@ -61,7 +61,7 @@ import zlib
 
 import numpy as np
 
-from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
+from ..arm.dynamics import SCALAR_OPS
 from ..files import open_regular
 from ..package_files import find_shipped_file
 
@@ -705,6 +705,31 @@ class ActorWeights:
         return weights
 
 
+def _folded_prior(prior, a_max, obs_dim=OBS_DIM):
+    """
+    Return (M (2n, n obs_dim), g (n,), n): z_prior = (M x)[:n] + g tanh((M x)[n:]).
+
+    :func:`prior_logit` of raw features x (n joints of :data:`FEATURE_NAMES`) written out,
+    a* / a_max = (d - kv e2 - kv lambda_l e1 - kv (lambda_s - lambda_l) e_c tanh(e1 / e_c))
+    / a_max: the linear part and the tanh's argument as one matrix; a joint whose prior is
+    off has zero rows and g = 0.
+    """
+    n = prior.shape[0]
+    e1, e2, d = (FEATURE_NAMES.index(k) for k in ('e1', 'e2', 'd_hat'))
+    fold = np.zeros((2 * n, n * obs_dim))
+    gain = np.zeros(n)
+    for j, (kv, ls, ll, ec, on) in enumerate(prior.tolist()):
+        if on != 1.0:
+            continue
+        base = j * obs_dim
+        fold[j, base + d] = 1.0 / a_max[j]
+        fold[j, base + e2] = -kv / a_max[j]
+        fold[j, base + e1] = -kv * ll / a_max[j]
+        fold[n + j, base + e1] = 1.0 / ec
+        gain[j] = -kv * (ls - ll) * ec / a_max[j]
+    return fold, gain, n
+
+
 #: From this many joints on, :class:`NumpyActors` evaluates the hidden layer as stacked
 #: per-joint blocks instead of one block-diagonal matrix (measured, see there).
 STACKED_HIDDEN_JOINTS = 3
@@ -732,11 +757,7 @@ class NumpyActors:
         self.a_max = weights.a_max.copy()
         self._prior = None
         if weights.prior is not None:
-            p = weights.prior
-            # (kv, constants, a_max, on mask or None (all on)) of prior_logit, per joint.
-            self._prior = (p[:, 0].copy(), PriorConstants(p[:, 1].copy(), p[:, 2].copy(),
-                                                          p[:, 3].copy()),
-                           self.a_max, None if np.all(p[:, 4] == 1.0) else p[:, 4].copy())
+            self._prior = _folded_prior(weights.prior, self.a_max, weights.obs_dim)
         self.W, self.b = [], []
         for k in range(3):
             ws = [joint[k][0] for joint in weights.layers]
@@ -767,13 +788,19 @@ class NumpyActors:
                              hidden1)
 
     def prior_logit(self, raw):
-        """Return z_prior (shape (n,) or (m, n)) of raw features (:func:`prior_logit`), or 0."""
+        """
+        Return z_prior (shape (n,) or (m, n)) of raw features, or 0 without a prior.
+
+        :func:`prior_logit` folded into one product (:func:`_folded_prior`): the same to
+        rounding (test_expert_prior), about half the numpy calls of the tick.
+        """
         if self._prior is None:
             return 0.0
-        kv, constants, a_max, on = self._prior
-        z = prior_logit(raw[..., 0::OBS_DIM], raw[..., 1::OBS_DIM], raw[..., 3::OBS_DIM], kv,
-                        constants, a_max, ARRAY_OPS)
-        return z if on is None else z * on
+        fold, gain, n = self._prior
+        y = raw.dot(fold.T) if raw.ndim > 1 else fold.dot(raw)
+        z = y[..., :n]
+        z += gain * np.tanh(y[..., n:])
+        return z
 
     def forward(self, raw):
         """

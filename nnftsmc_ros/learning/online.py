@@ -51,7 +51,7 @@ import time
 
 import numpy as np
 
-from .agent import DDPGAgent, DDPGConfig
+from .agent import DDPGAgent, DDPGConfig, expert_priors
 from .arm_design import arm_design, scenario_arm
 from .closed_loop_guard import (ClosedLoopConfig, ClosedLoopGuard, Decision, Evaluation,
                                 guard_scenarios, record_rows)
@@ -338,6 +338,11 @@ class OnlineTrainer:
         if weights is not None:
             for agent, layers in zip(self.agents, weights.layers):
                 agent.load_actor_arrays(layers)
+        for agent, prior in zip(self.agents, expert_priors(self.design,
+                                                           self.design.feature_scale, n)):
+            agent.set_prior(prior)  # actors with the expert prior keep it (residual policy)
+            if prior is not None and weights is None:
+                agent.zero_residual()  # fresh residual actors start as the expert
         self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
                                                               previous_epoch + 1)
         self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)

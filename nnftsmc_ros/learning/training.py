@@ -39,7 +39,7 @@ import time
 import numpy as np
 import torch
 
-from .agent import DDPGAgent, DDPGConfig, ExpertPrior
+from .agent import DDPGAgent, DDPGConfig, expert_priors
 from .compensator import (ActorWeights, Compensator, CompensatorDesign, features,
                           needed_compensation, OBS_DIM, prior_rows, tde_estimate)
 from .live import reward as transition_reward, RewardWeights
@@ -514,11 +514,7 @@ class VecRobotArms(_Arms):
 
     def priors(self):
         """Return each joint's :class:`~.agent.ExpertPrior` (None per joint: no prior)."""
-        if not self.design.prior:
-            return [None] * self.joints
-        rows = prior_rows(self.design, self.joints)
-        return [ExpertPrior.of_row(rows[j], self.scale[j], self.a_max[j])
-                for j in range(self.joints)]
+        return expert_priors(self.design, self.scale, self.joints)
 
 
 def make_env(config, n, seed, model=None):
