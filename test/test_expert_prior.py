@@ -15,7 +15,7 @@ from nnftsmc_ros.learning.agent import DDPGAgent, ExpertPrior
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
                                               FORMAT_VERSION_PRIOR, NumpyActors, OBS_DIM,
                                               WeightError)
-from nnftsmc_ros.learning.training import LAW_GAINS, make_env, robot_config, TrainConfig
+from nnftsmc_ros.learning.training import LAW_GAINS, make_env, robot_config, train, TrainConfig
 from nnftsmc_ros.learning.weights_auth import WeightGate
 import numpy as np
 import pytest
@@ -190,3 +190,29 @@ def test_the_folded_tick_prior_is_prior_logit():
     assert np.all(z[:, 6] == 0.0) and np.max(np.abs(want[:, :6])) > 0.1
     one = NumpyActors(w).prior_logit(raw[0].ravel())
     assert np.allclose(one, z[0], rtol=1e-13, atol=1e-15)
+
+
+def test_urdf_training_starts_as_the_expert_and_validates_it_at_tick_0():
+    """The recipe's residual actors act as env.expert() at first; tick 0 is a candidate."""
+    from dataclasses import replace
+    from nnftsmc_ros.learning import training
+    config = robot_config(training.quick_config(
+        n_envs=4, warm_steps=40, ddpg_steps=10, critic_warmup=2, batch_size=32,
+        buffer_size=2000, validate_every=10, validation_arms=2, validation_s=0.02), 'ur5')
+    config = replace(config, robot_ranges=replace(config.robot_ranges, payload_groups=2))
+    assert config.design.prior and config.validation == 'per_joint'
+    env = make_env(config, 4, seed=0)
+    obs = env.reset()
+    agents = [DDPGAgent(OBS_DIM, 1, seed=j) for j in range(env.joints)]
+    for agent, prior in zip(agents, env.priors()):
+        agent.set_prior(prior)
+        agent.zero_residual()
+    for _ in range(5):
+        u = training._act(agents, obs)
+        assert np.allclose(u, env.expert(), atol=2e-5)
+        obs, _, _ = env.step(u)
+    assert np.max(np.abs(env.expert())) > 1e-3  # the expert acts on these states
+    result = train(config)
+    assert result.log[0]['tick'] == 0 and result.log[0]['validation_cost'] == 1.0
+    assert result.weights.prior is not None
+    assert 'selected_tick' in result.log[-1]

@@ -731,14 +731,18 @@ def train(config=TrainConfig(), progress=None):
                        updates, config, {'env_s': t_env, 'update_s': t_upd})
 
 
-def robot_config(base, robot, name=None):
+def robot_config(base, robot, name=None, prior=True):
     """
     Return ``base`` set to train for the URDF arm ``robot`` with its :data:`ROBOT_RECIPES`.
 
     ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
+    ``prior`` False: plain actors and the absolute validation cost (the recipe before the
+    expert prior).  A prior with a feature clip in ``base`` is a ValueError (one line).
     """
     recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
     recipe = ROBOT_RECIPE_COMMON | recipe
+    if not prior:
+        recipe = recipe | {'prior': False, 'validation': 'absolute'}
     return replace(base, robot=robot, robot_design=recipe['rule'],
                    validation=recipe['validation'],
                    design=replace(base.design, lambda_small=recipe['lambda_small'],

@@ -244,6 +244,10 @@ def build_parser():
     p.add_argument('--robot', default=None, metavar='NAME_OR_URDF',
                    help='train for this URDF arm (ur5, panda or a URDF path), one agent per '
                    "joint (default: the scenario's robot, else the paper's two-link arm)")
+    p.add_argument('--no-prior', action='store_true',
+                   help='a URDF arm: plain actors imitating the expert (the recipe before the '
+                   'expert prior, validated by the absolute cost) instead of the expert prior '
+                   'plus a residual MLP (doc/n_joints_training.md)')
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
@@ -384,7 +388,9 @@ def main(argv=None):
         if args.rl_steps > 0 or args.rl_start:
             parser.error('the closed-loop RL stage (--rl-steps, --rl-start) is two-joint: not '
                          'for --robot (doc/n_joints_training.md)')
-        config = robot_config(config, robot.source, robot.name)
+        config = robot_config(config, robot.source, robot.name, prior=not args.no_prior)
+    elif args.no_prior:
+        parser.error('--no-prior is for a URDF arm (--robot); the paper arm has no prior')
 
     def progress(entry):
         if not args.quiet:
