@@ -20,7 +20,9 @@ line per criterion naming the worst joint; exit status 1 if any criterion fails:
 
 The five other laws do not depend on the checkpoint: ``--baseline OUT.json`` (an earlier
 ``--json`` of the same robot and ``--steps``) takes their metrics from there and runs only
-DDPG-NNFTSMC.
+DDPG-NNFTSMC.  ``--render A.json B.json ...`` runs nothing: it merges earlier ``--json``
+reports of one robot (e.g. ``--only`` groups run in parallel) and prints the Markdown table
+of ``doc/n_joints_training.md`` ("Results") with the PASS counts per criterion.
 """
 
 import argparse
@@ -120,6 +122,72 @@ def table(results, n):
     return '\n'.join(lines)
 
 
+def _cell(ok, j, value, ratio=False):
+    text = f'j{j + 1}: ' + (f'{value:.3f} x' if ratio else f'{value:.3g}')
+    return f'PASS {text}' if ok else f'**FAIL** {text}'
+
+
+def markdown(report):
+    """Return the Markdown table (one row per scenario) and the PASS counts of a report."""
+    robot = report['robot']
+    n = None
+    rows, counts, totals = [], {}, {}
+    for name, entry in report['scenarios'].items():
+        r = entry['results']
+        d, tde = np.asarray(r[LEARNED]['rms_position']), np.asarray(r['tde_nnftsmc']['rms_position'])
+        n = d.size
+        checks = {c[0]: c[1] for c in entry['checks']}
+        for crit, ok in checks.items():
+            counts[crit] = counts.get(crit, 0) + bool(ok)
+            totals[crit] = totals.get(crit, 0) + 1
+        worst = np.min([np.asarray(r[b]['rms_position']) for b in BEATEN], axis=0)
+        nn = np.asarray(r['nnftsmc']['rms_position'])
+        tv = np.asarray(r[LEARNED]['torque_tv_per_s'])
+        tv_nn = np.asarray(r['nnftsmc']['torque_tv_per_s'])
+        j1 = int(np.argmax(d / worst))
+        cells = [_cell(checks['below_laws'], j1, d[j1])]
+        if 'tenth_nnftsmc' in checks:
+            j = int(np.argmax(d / nn))
+            cells.append(_cell(checks['tenth_nnftsmc'], j, d[j] / nn[j], True))
+        else:
+            cells.append('-')
+        j = int(np.argmax(d / tde))
+        cells.append(_cell(checks['near_tde'], j, d[j] / tde[j], True))
+        j = int(np.argmax(tv / tv_nn))
+        cells.append(_cell(checks['tv_tenth'], j, tv[j] / tv_nn[j], True))
+        cells.append('PASS' if checks['finite'] else '**FAIL**')
+        rows.append(f'| {name} | ' + ' '.join(f'{v:.2g}' for v in d) + ' | '
+                    + ' '.join(f'{v:.2g}' for v in tde) + f' | {tv.max():.4g} | '
+                    + ' | '.join(cells) + ' |')
+    head = (f'| {robot} scenario | DDPG E_s1..E_s{n} rad | TDE-NNFTSMC E_s1..E_s{n} rad | '
+            'DDPG max TV | below the four | 1/10 NNFTSMC | <= 1.05 TDE | TV <= 1/10 NNFTSMC '
+            '| finite |')
+    lines = [head, '|' + '---|' * 9] + rows
+    passed, total = sum(counts.values()), sum(totals.values())
+    lines.append('')
+    lines.append(f'{robot}: **{passed} of {total} checks PASS** over {len(rows)} scenarios ('
+                 + ', '.join(f'{k} {counts[k]}/{totals[k]}' for k in totals) + ').')
+    return '\n'.join(lines)
+
+
+def render(paths):
+    """Return the Markdown of earlier ``--json`` reports of one robot, merged."""
+    merged = None
+    for path in paths:
+        with open(path, encoding='utf-8') as f:
+            report = json.load(f)
+        if merged is None:
+            merged = dict(report, scenarios={})
+        elif report.get('robot') != merged['robot'] or report.get('steps') != merged['steps']:
+            raise ValueError(f'{path}: robot {report.get("robot")} / steps {report.get("steps")}'
+                             f', not {merged["robot"]} / {merged["steps"]}')
+        merged['scenarios'].update(report['scenarios'])
+    default = f'{merged["robot"]}_default'
+    order = sorted(merged['scenarios'], key=lambda k: (k != default, k))
+    merged['scenarios'] = {k: merged['scenarios'][k] for k in order}
+    return markdown(merged)
+
+
 def main(argv=None):
     """Run the laws on the arm's scenarios and print the goal checks (exit 1: a FAIL)."""
     p = argparse.ArgumentParser(prog='arm_goals', description=__doc__.split('\n\n')[0])
@@ -136,7 +204,12 @@ def main(argv=None):
                    help='take the five other laws from this earlier --json')
     p.add_argument('--others-only', action='store_true',
                    help='run only the five other laws, no checks (a --json for --baseline)')
+    p.add_argument('--render', nargs='+', default=None, metavar='JSON',
+                   help='run nothing: merge these --json reports and print the Markdown table')
     args = p.parse_args(argv)
+    if args.render:
+        print(render(args.render))
+        return 0
     checkpoint = args.checkpoint or default_checkpoint_path(args.robot)
     if checkpoint == 'none':
         checkpoint = None
