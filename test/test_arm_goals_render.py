@@ -12,8 +12,9 @@ def _results(ddpg_es, ddpg_tv):
     """Return {law: metrics} of 2 joints: the other laws fixed, DDPG-NNFTSMC as given."""
     out = {}
     for name in LAW_NAMES:
-        es, tv = ([0.01, 0.001], [100.0, 10.0]) if name != 'tde_nnftsmc' else ([0.002, 1e-4],
-                                                                                [5.0, 1.0])
+        es, tv = [0.01, 0.001], [100.0, 10.0]
+        if name == 'tde_nnftsmc':
+            es, tv = [0.002, 1e-4], [5.0, 1.0]
         if name == 'ddpg_nnftsmc':
             es, tv = ddpg_es, ddpg_tv
         out[name] = {'rms_position': es, 'rms_velocity': [0.1, 0.1], 'torque_tv_per_s': tv,

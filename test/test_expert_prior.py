@@ -72,7 +72,7 @@ def test_a_zero_residual_prior_actor_is_the_tde_nnftsmc_law(robot, name):
 
 @pytest.mark.parametrize('robot, name', ARMS)
 def test_numpy_and_torch_prior_actors_agree(robot, name):
-    """NumpyActors (raw features) and the torch Actor (normalised Gamma): the same action."""
+    """The numpy actors (raw features) and the torch Actor (normalised Gamma) act the same."""
     n = 2 if robot is None else {'ur5': 6, 'panda': 7}[robot]
     design, scale = _design(robot, n)
     weights = _weights(design, scale, n, residual=1.0, seed=3)
@@ -174,7 +174,7 @@ def test_the_live_trainer_keeps_the_prior_weights_to_agents_to_weights(tmp_path)
 
 
 def test_the_folded_tick_prior_is_prior_logit():
-    """NumpyActors' one-product prior equals prior_logit's formula; an off joint gives 0."""
+    """The numpy actors' one-product prior is prior_logit's formula; an off joint gives 0."""
     from nnftsmc_ros.arm.dynamics import ARRAY_OPS
     from nnftsmc_ros.learning.compensator import prior_logit, PriorConstants
     design, scale = _design('panda', 7)

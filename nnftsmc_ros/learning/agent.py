@@ -63,7 +63,8 @@ class ExpertPrior(NamedTuple):
 
     @classmethod
     def of_row(cls, row, scale, a_max):
-        """Return the prior of a ``j{j}/prior`` row, the joint's feature scales and a_max (N m).
+        """
+        Return the prior of a ``j{j}/prior`` row, the joint's feature scales and a_max (N m).
 
         None if the row's ``on`` is 0.
         """
@@ -115,7 +116,7 @@ class Actor(nn.Module):
         self.prior = prior
 
     def forward(self, obs):
-        """Return the normalised action tanh(W3 relu(W2 relu(W1 Gamma + b1) + b2) + b3 [+ z_prior])."""
+        """Return tanh(W3 relu(W2 relu(W1 Gamma + b1) + b2) + b3 [+ z_prior]), normalised."""
         if self.prior is None:
             return self.net(obs)
         return torch.tanh(self.logits(obs))

@@ -391,7 +391,7 @@ class WeightGate:
             return self._refuse('malformed', f'malformed weight message: {exc}')
         kind = _prior_kind(data)
         if kind is not None and kind != _prior_kind_of(self.reference):
-            return self._refuse('shape', f'a {kind} actor for this controller\'s '
+            return self._refuse('shape', f"a {kind} actor for this controller's "
                                 f'{_prior_kind_of(self.reference)} one (an actor with the '
                                 'expert prior is never swapped for one without, nor back)')
         if data.size != self.size:
@@ -450,7 +450,7 @@ class WeightGate:
                                 'other inputs)')
         if ref.prior is not None and not np.array_equal(weights.prior, ref.prior):
             return self._refuse('shape', 'expert prior (kv, lambda_small, lambda_large, '
-                                f'e_corner, on) {weights.prior.tolist()} != this controller\'s '
+                                f"e_corner, on) {weights.prior.tolist()} != this controller's "
                                 f'{ref.prior.tolist()}')
         if np.any(weights.a_max > self.a_max * (1.0 + 1e-12)):
             return self._refuse('a_max', f'a_max {weights.a_max.tolist()} N m exceeds this '

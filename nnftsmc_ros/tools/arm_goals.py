@@ -134,7 +134,8 @@ def markdown(report):
     rows, counts, totals = [], {}, {}
     for name, entry in report['scenarios'].items():
         r = entry['results']
-        d, tde = np.asarray(r[LEARNED]['rms_position']), np.asarray(r['tde_nnftsmc']['rms_position'])
+        d = np.asarray(r[LEARNED]['rms_position'])
+        tde = np.asarray(r['tde_nnftsmc']['rms_position'])
         n = d.size
         checks = {c[0]: c[1] for c in entry['checks']}
         for crit, ok in checks.items():
