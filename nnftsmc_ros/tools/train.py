@@ -7,9 +7,12 @@ Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``):
 
 A URDF arm (issue 22, ``doc/n_joints_training.md``): ``--robot ur5|panda|URDF`` (or the robot of
 ``--scenario``) trains one agent per joint on that arm with its recipe
-(``training.ROBOT_RECIPES``), e.g. the shipped ``checkpoints/ddpg_compensator_panda.npz``::
+(``training.ROBOT_RECIPES``): the expert prior plus a residual MLP per joint (the expert
+validated at tick 0 too); ``--no-prior`` the plain actors that produced the shipped
+``checkpoints/ddpg_compensator_panda.npz`` (then the only recipe)::
 
-    train --robot panda --seed 0 --output checkpoints/ddpg_compensator_panda.npz
+    train --robot panda --seed 0 --output runs/ddpg_compensator_panda.npz
+    train --robot panda --seed 0 --no-prior --output checkpoints/ddpg_compensator_panda.npz
 
 Without ``--output`` it writes ``runs/ddpg_compensator.npz`` (a URDF arm:
 ``runs/ddpg_compensator_<robot>.npz``): no run overwrites a shipped checkpoint unless asked to.
