@@ -32,7 +32,7 @@ def _design(robot, n):
     if robot is None:
         design = CompensatorDesign(prior=True)
         return design, np.tile(design.feature_scale, (n, 1))
-    env = make_env(robot_config(TrainConfig(), robot), 2, seed=0)
+    env = make_env(robot_config(TrainConfig(), robot, prior=True), 2, seed=0)
     return env.design, env.scale
 
 
@@ -198,7 +198,8 @@ def test_urdf_training_starts_as_the_expert_and_validates_it_at_tick_0():
     from nnftsmc_ros.learning import training
     config = robot_config(training.quick_config(
         n_envs=4, warm_steps=40, ddpg_steps=10, critic_warmup=2, batch_size=32,
-        buffer_size=2000, validate_every=10, validation_arms=2, validation_s=0.02), 'ur5')
+        buffer_size=2000, validate_every=10, validation_arms=2, validation_s=0.02), 'ur5',
+        prior=True)
     config = replace(config, robot_ranges=replace(config.robot_ranges, payload_groups=2))
     assert config.design.prior and config.validation == 'per_joint'
     env = make_env(config, 4, seed=0)

@@ -175,7 +175,7 @@ class CompensatorDesign:
 
 #: Why a prior and a feature clip do not go together (one line, ValueError / WeightError).
 PRIOR_CLIP_ERROR = ('the expert prior reads the raw e1, e2, d_hat: it takes no feature clip '
-                    '(drop --feature-clip, or train --no-prior)')
+                    '(drop --feature-clip, or train without --prior)')
 
 
 def _json_float(value):

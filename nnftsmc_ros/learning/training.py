@@ -153,16 +153,19 @@ class RobotDesignRule:
 #: (tde_nnftsmc with these kv, a_max, lambda_small) on the arm's default scenario, 10 s
 #: headless, the rule that tracked every joint best without chattering
 #: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.  The
-#: actors carry that expert as their prior (``CompensatorDesign.prior``: residual policy
-#: learning, the MLP starting at 0) and the best actor is chosen by the per-joint validation
-#: cost (:func:`validation_cost`, ``per_joint``).
+#: actors imitate that expert (plain actors, the shipped checkpoints' recipe); with
+#: ``prior=True`` (``train --prior``) they carry it as their prior (``CompensatorDesign.prior``:
+#: residual policy learning, the MLP starting at 0) and the best actor is chosen by the
+#: per-joint validation cost (:func:`validation_cost`, ``per_joint``).
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'panda': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0), 'lambda_small': 200.0},
 }
 #: What every URDF recipe sets besides its rule (:func:`robot_config`).
-ROBOT_RECIPE_COMMON = {'prior': True, 'validation': 'per_joint'}
+ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute'}
+#: What ``robot_config(..., prior=True)`` (``train --prior``) sets instead.
+ROBOT_RECIPE_PRIOR = {'prior': True, 'validation': 'per_joint'}
 
 
 @dataclass(frozen=True)
@@ -731,18 +734,19 @@ def train(config=TrainConfig(), progress=None):
                        updates, config, {'env_s': t_env, 'update_s': t_upd})
 
 
-def robot_config(base, robot, name=None, prior=True):
+def robot_config(base, robot, name=None, prior=False):
     """
     Return ``base`` set to train for the URDF arm ``robot`` with its :data:`ROBOT_RECIPES`.
 
     ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
-    ``prior`` False: plain actors and the absolute validation cost (the recipe before the
-    expert prior).  A prior with a feature clip in ``base`` is a ValueError (one line).
+    ``prior`` False (the default, the shipped checkpoints' recipe): plain actors and the
+    absolute validation cost; True: the expert prior plus a residual MLP, validated by the
+    per-joint cost (it did not beat the plain recipe: doc/n_joints_training.md).  A prior with a feature clip in ``base`` is a ValueError (one line).
     """
     recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
     recipe = ROBOT_RECIPE_COMMON | recipe
-    if not prior:
-        recipe = recipe | {'prior': False, 'validation': 'absolute'}
+    if prior:
+        recipe = recipe | ROBOT_RECIPE_PRIOR
     return replace(base, robot=robot, robot_design=recipe['rule'],
                    validation=recipe['validation'],
                    design=replace(base.design, lambda_small=recipe['lambda_small'],

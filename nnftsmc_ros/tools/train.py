@@ -7,12 +7,13 @@ Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``):
 
 A URDF arm (issue 22, ``doc/n_joints_training.md``): ``--robot ur5|panda|URDF`` (or the robot of
 ``--scenario``) trains one agent per joint on that arm with its recipe
-(``training.ROBOT_RECIPES``): the expert prior plus a residual MLP per joint (the expert
-validated at tick 0 too); ``--no-prior`` the plain actors that produced the shipped
-``checkpoints/ddpg_compensator_panda.npz`` (then the only recipe)::
+(``training.ROBOT_RECIPES``): plain actors imitating the time-delay expert, the recipe of
+the shipped ``checkpoints/ddpg_compensator_panda.npz``; ``--prior`` the expert prior plus a
+residual MLP per joint (the expert validated at tick 0 too; it did not beat the plain recipe,
+doc/n_joints_training.md)::
 
-    train --robot panda --seed 0 --output runs/ddpg_compensator_panda.npz
-    train --robot panda --seed 0 --no-prior --output checkpoints/ddpg_compensator_panda.npz
+    train --robot panda --seed 0 --output checkpoints/ddpg_compensator_panda.npz
+    train --robot panda --seed 0 --prior --output runs/ddpg_compensator_panda.npz
 
 Without ``--output`` it writes ``runs/ddpg_compensator.npz`` (a URDF arm:
 ``runs/ddpg_compensator_<robot>.npz``): no run overwrites a shipped checkpoint unless asked to.
@@ -247,10 +248,10 @@ def build_parser():
     p.add_argument('--robot', default=None, metavar='NAME_OR_URDF',
                    help='train for this URDF arm (ur5, panda or a URDF path), one agent per '
                    "joint (default: the scenario's robot, else the paper's two-link arm)")
-    p.add_argument('--no-prior', action='store_true',
-                   help='a URDF arm: plain actors imitating the expert (the recipe before the '
-                   'expert prior, validated by the absolute cost) instead of the expert prior '
-                   'plus a residual MLP (doc/n_joints_training.md)')
+    p.add_argument('--prior', action='store_true',
+                   help='a URDF arm: the expert prior plus a residual MLP per joint, validated '
+                   'by the per-joint cost, instead of plain actors imitating the expert (the '
+                   'shipped recipe; doc/n_joints_training.md)')
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
@@ -391,9 +392,9 @@ def main(argv=None):
         if args.rl_steps > 0 or args.rl_start:
             parser.error('the closed-loop RL stage (--rl-steps, --rl-start) is two-joint: not '
                          'for --robot (doc/n_joints_training.md)')
-        config = robot_config(config, robot.source, robot.name, prior=not args.no_prior)
-    elif args.no_prior:
-        parser.error('--no-prior is for a URDF arm (--robot); the paper arm has no prior')
+        config = robot_config(config, robot.source, robot.name, prior=args.prior)
+    elif args.prior:
+        parser.error('--prior is for a URDF arm (--robot); the paper arm has no prior')
 
     def progress(entry):
         if not args.quiet:
