@@ -177,6 +177,9 @@ class RobotPlant:
         self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
         self._coefficients = tuple(zip(self.viscous.tolist(), self.friction.tolist(),
                                        self.disturbance.tolist()))
+        self._aba = self._pin.aba
+        self._buffer = np.empty(3 * self.n)
+        self._views = tuple(self._buffer[i * self.n:(i + 1) * self.n] for i in range(3))
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
@@ -279,13 +282,16 @@ class RobotPlant:
         The drive tau - b dq - f sgn(dq) - d sin(dq) in float arithmetic, one expression per
         joint in :func:`_drive`'s order (the same floats for a finite state: a term that
         :func:`_drive` leaves out has zero coefficients here and subtracts an exact 0.0),
-        then one ABA call.
+        written with q and dq into one preallocated array (one list-to-array conversion per
+        stage instead of three), then one ABA call on its three views.
         """
-        drive = [t - bj * wj - fj * ((wj > 0.0) - (wj < 0.0)) - dj * _sin(wj)
-                 for t, (bj, fj, dj), wj in zip(tau, self._coefficients, w)]
-        arrays = np.array((q, w, drive))
-        q = arrays[0] if self._to_pin is None else self._to_pin(arrays[0])
-        return self._pin.aba(self._m, self._d, q, arrays[1], arrays[2]).tolist()
+        buffer = self._buffer  # q, dq, drive in one preallocated array: one conversion
+        buffer[:] = q + w + [t - bj * wj - fj * ((wj > 0.0) - (wj < 0.0)) - dj * _sin(wj)
+                             for t, (bj, fj, dj), wj in zip(tau, self._coefficients, w)]
+        q, w, drive = self._views
+        if self._to_pin is not None:
+            q = self._to_pin(q)
+        return self._aba(self._m, self._d, q, w, drive).tolist()
 
     def step_joints(self, tau):
         """
