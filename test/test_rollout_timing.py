@@ -1,12 +1,11 @@
-"""The training-rollout timing's MuJoCo rows: skipped with a note without mujoco, or the same arm."""
+"""rollout_timing's MuJoCo rows: a one-line note without mujoco; with it, the same arm."""
 
 import importlib.util
 
-import numpy as np
-import pytest
-
 from nnftsmc_ros.arm.rollout_timing import mujoco_rows
 from nnftsmc_ros.arm.urdf_model import UrdfModel
+import numpy as np
+import pytest
 
 pytestmark = pytest.mark.unit
 
@@ -21,8 +20,8 @@ def test_without_mujoco_no_rows_and_a_one_line_note():
 
 @pytest.mark.skipif(not HAVE_MUJOCO, reason='mujoco is not installed (an optional package)')
 def test_mujoco_panda_is_pinocchios_panda():
-    from nnftsmc_ros.arm.rollout_timing import mujoco_model
     import mujoco
+    from nnftsmc_ros.arm.rollout_timing import mujoco_model
     model = UrdfModel.load('panda')
     m = mujoco_model(model, dt=0.001)
     assert (m.nq, m.nu, m.opt.timestep) == (7, 7, 0.001)

@@ -5,6 +5,7 @@ Benchmark the ROS graph: lockstep ticks/s and real-time 1 kHz timeliness, per va
         [--duration 10] [--realtime-duration 10] [--only lockstep|realtime] [--json FILE]
         [--variants 'FIFO|composed:']  # only the variants whose name contains one of these
         [--report DIR]                 # latency report: histograms (PNG), latency.md
+        [--checkpoint default|none|PATH] [--cpu]
 
 Lockstep: arm_sim and controller as two processes (``ros_runner``), or as nodes of one
 ``composed`` process (variants named ``composed ...``), the scenario run to its end;
@@ -15,6 +16,14 @@ k to receiving the command computed from it, and whether it came before step k (
 :mod:`nnftsmc_ros.reporting.latency`).  Medians over ``--repeat`` runs are reported, with the
 cyclictest-style numbers (p50 / p99 / p99.9 / max, on-time share, longest run of late
 periods) and, with ``--report``, a log-scale histogram per mode.
+
+ddpg_nnftsmc runs with the checkpoint shipped for the scenario's arm (``--checkpoint``, as
+``benchmark``; ``none``: a = 0).  ``--cpu`` also gives each lockstep variant's CPU time per
+tick: the CPU seconds (user + system) of the graph's processes (arm_sim and controller, or
+the one ``composed``), from the run of ``--duration`` s minus a run of 1 s of the same
+variant (start-up and shutdown cancel), divided by the difference in ticks.  On a loaded
+machine the wall rate measures the machine's other jobs; the CPU per tick measures the code
+(its inverse, ticks/s of CPU, is what an idle core would give at most).
 """
 
 import argparse
@@ -125,11 +134,23 @@ def paired_latency(ep):
     return latency, on_time
 
 
-def _run(path, law, variant):
-    sim, ctl = variant[0], variant[1]
+def _children_cpu():
+    """Return the CPU seconds (user + system) of this process's finished children."""
+    import resource
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run(path, law, variant, checkpoint=None):
+    """Run one episode of ``variant``; return (Episode, CPU s of its processes)."""
+    sim, ctl = variant[0], dict(variant[1])
+    if checkpoint and law == 'ddpg_nnftsmc':
+        ctl.setdefault('checkpoint', checkpoint)
     composed = variant[2] if len(variant) > 2 else False
-    return run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
-                           timeout=600.0, composed=composed)
+    cpu = _children_cpu()
+    ep = run_ros_episode(path, law, extra_sim_params=sim, extra_controller_params=ctl,
+                         timeout=600.0, composed=composed)
+    return ep, _children_cpu() - cpu
 
 
 def _load():
@@ -140,13 +161,16 @@ def _load():
         return float('nan')
 
 
-def bench_lockstep(path, law, repeat, variants=None, log=print, latencies=None):
+def bench_lockstep(path, law, repeat, variants=None, log=print, latencies=None,
+                   checkpoint=None, short_path=None):
     """
     Return {variant: {'ticks_per_second': median, 'runs': [...], latency medians}}.
 
     Runs interleaved (round robin, so that a change of machine load hits all alike); the
     load average (1 min) at the start of each run is kept with it.  ``latencies``: a dict
-    that receives {variant: [round-trip latency arrays (s)]} for the report.
+    that receives {variant: [round-trip latency arrays (s)]} for the report.  With
+    ``short_path`` (the scenario cut short) each run is paired with a short one and
+    ``cpu_us_per_tick`` (median) is (CPU s long - CPU s short) / (ticks long - ticks short).
     """
     variants = variants or LOCKSTEP_VARIANTS
     runs = {name: [] for name in variants}
@@ -154,11 +178,17 @@ def bench_lockstep(path, law, repeat, variants=None, log=print, latencies=None):
     for _ in range(repeat):
         for name, variant in variants.items():
             load = _load()
-            ep = _run(path, law, variant)
+            ep, cpu = _run(path, law, variant, checkpoint)
             latency = paired_latency(ep)[0]
             runs[name].append(ep.extra['ticks_per_second'])
-            stats[name].append(dict(latency_stats(latency), load_average=load,
-                                    ticks_per_second=ep.extra['ticks_per_second']))
+            run = dict(latency_stats(latency), load_average=load,
+                       ticks_per_second=ep.extra['ticks_per_second'], cpu_s=cpu)
+            if short_path is not None:
+                short, short_cpu = _run(short_path, law, variant, checkpoint)
+                ticks = len(ep.t) - len(short.t)
+                run['cpu_us_per_tick'] = (cpu - short_cpu) / ticks * 1e6 if ticks > 0 else \
+                    float('nan')
+            stats[name].append(run)
             if latencies is not None:
                 latencies.setdefault(name, []).append(latency)
     out = {}
@@ -167,10 +197,16 @@ def bench_lockstep(path, law, repeat, variants=None, log=print, latencies=None):
         out[name] = dict(med, ticks_per_second=float(np.median(runs[name])), runs=runs[name],
                          run_stats=stats[name])
         loads = ', '.join(f'{r["load_average"]:.1f}' for r in stats[name])
+        cpu = ''
+        if short_path is not None:
+            per_tick = [r['cpu_us_per_tick'] for r in stats[name]]
+            out[name]['cpu_us_per_tick'] = us = float(np.median(per_tick))
+            cpu = (f'; CPU {us:.0f} us per tick ({1e6 / us:.0f} ticks/s of CPU; runs '
+                   + ', '.join(f'{v:.0f}' for v in per_tick) + ' us)')
         log(f'  lockstep {name:48s} {out[name]["ticks_per_second"]:6.0f} ticks/s  (runs: '
             f'{", ".join(f"{r:.0f}" for r in runs[name])}; load {loads}); round trip p50 '
             f'{med.get("latency_ms_p50", float("nan")):.3f} ms, p99 '
-            f'{med.get("latency_ms_p99", float("nan")):.3f} ms')
+            f'{med.get("latency_ms_p99", float("nan")):.3f} ms' + cpu)
     return out
 
 
@@ -185,14 +221,15 @@ def realtime_stats(ep):
     return stats
 
 
-def bench_realtime(path, law, repeat, variants=None, log=print, latencies=None):
+def bench_realtime(path, law, repeat, variants=None, log=print, latencies=None,
+                   checkpoint=None):
     """Return {variant: median stats over the runs, plus the runs}; runs interleaved."""
     variants = variants or REALTIME_VARIANTS
     runs = {name: [] for name in variants}
     for _ in range(repeat):
         for name, variant in variants.items():
             load = _load()
-            ep = _run(path, law, variant)
+            ep = _run(path, law, variant, checkpoint)[0]
             stats = realtime_stats(ep)
             stats['load_average'] = load
             stats['sim_counters'] = ep.extra['sim_counters']
@@ -328,26 +365,45 @@ def main(args=None):
                         'normal and SCHED_FIFO 50, for --realtime-duration s')
     parser.add_argument('--report', default=None, metavar='DIR',
                         help='write the latency report (histograms, latency.md) here')
+    parser.add_argument('--checkpoint', default='default',
+                        help="ddpg_nnftsmc's checkpoint ('default': the one shipped for the "
+                        "scenario's arm, a = 0 if there is none; 'none': a = 0)")
+    parser.add_argument('--cpu', action='store_true',
+                        help='also the CPU time per lockstep tick (each run paired with a '
+                        '1 s run of the same variant)')
     ns = parser.parse_args(args)
-    if ns.scenario:
-        load_scenario(ns.scenario)  # a bad file fails now, not in the first run
+    scenario = load_scenario(ns.scenario or default_scenario_path())  # a bad file fails now
+    checkpoint = ns.checkpoint
+    if checkpoint == 'default':
+        from nnftsmc_ros.tools.benchmark import shipped_checkpoint
+        checkpoint = shipped_checkpoint(scenario)
+    elif checkpoint == 'none':
+        checkpoint = None
+    elif not os.path.isfile(checkpoint):
+        parser.error(f'checkpoint {checkpoint} does not exist')
+    if ns.law == 'ddpg_nnftsmc':
+        print(f'ddpg_nnftsmc compensator: {checkpoint or "none (a = 0)"}')
     results = {'law': ns.law, 'repeat': ns.repeat, 'cpus': os.cpu_count(),
+               'checkpoint': checkpoint if ns.law == 'ddpg_nnftsmc' else None,
                'load_average_before': os.getloadavg()}
     latencies = {'lockstep': {}, 'realtime': {}, 'floor': {}}
     with tempfile.TemporaryDirectory(prefix='nnftsmc_ros_bench_') as folder:
         if ns.only in (None, 'lockstep') and _select(LOCKSTEP_VARIANTS, ns.variants):
             path = scenario_with_duration(ns.duration, folder, ns.scenario)
+            short = scenario_with_duration(1.0, folder, ns.scenario) if ns.cpu else None
             print(f'lockstep, {ns.law}, {ns.duration:g} s at dt 1 ms, median of {ns.repeat}:')
             results['lockstep'] = bench_lockstep(path, ns.law, ns.repeat,
                                                  _select(LOCKSTEP_VARIANTS, ns.variants),
-                                                 latencies=latencies['lockstep'])
+                                                 latencies=latencies['lockstep'],
+                                                 checkpoint=checkpoint, short_path=short)
         if ns.only in (None, 'realtime') and _select(REALTIME_VARIANTS, ns.variants):
             path = scenario_with_duration(ns.realtime_duration, folder, ns.scenario)
             print(f'realtime 1 kHz, {ns.law}, {ns.realtime_duration:g} s, median of '
                   f'{ns.repeat}:')
             results['realtime'] = bench_realtime(path, ns.law, ns.repeat,
                                                  _select(REALTIME_VARIANTS, ns.variants),
-                                                 latencies=latencies['realtime'])
+                                                 latencies=latencies['realtime'],
+                                                 checkpoint=checkpoint)
     if ns.floor:
         print(f'floor: bare 1 kHz sleep loop, {ns.realtime_duration:g} s, median of '
               f'{ns.repeat}:')
