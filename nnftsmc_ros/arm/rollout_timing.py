@@ -5,12 +5,14 @@ What a simulated arm-step costs for training rollouts (issue 22 section 4), prin
 (one RK4 step of one arm at dt = 1 ms, zero torque on a moving arm), the options installed
 here: one :class:`.robot_plant.RobotPlant` stepped in a Python loop, a
 :class:`.robot_plant.BatchRobotPlant` of K arms of one true model (``pin.abaInParallel``, one
-thread, RK4 arithmetic vectorised) and of K different payloads (an ABA call per arm), the floor
-of four bare ``pin.aba`` calls, the pinocchio calls of one headless control tick (the plant's
-four ABA, the law's CRBA and non-linear effects: the floor of the tick, doc/speed.md), and
-today's numpy ``BatchPlant`` of the paper's arm for comparison.  Each figure is the best of
-``--repeats`` runs, in wall time and in the process's CPU time (on a loaded machine wall time
-includes the waits for a core: the load average is printed beside them).
+thread, RK4 arithmetic vectorised), of 8 payloads dealt over 64 arms (training's draw:
+``learning.training``'s ``payload_groups``) and of K different payloads (an ABA call per
+arm), the floor of four bare ``pin.aba`` calls, the pinocchio calls of one headless control
+tick (the plant's four ABA, the law's CRBA and non-linear effects: the floor of the tick,
+doc/speed.md), and today's numpy ``BatchPlant`` of the paper's arm for comparison.  Each
+figure is the best of ``--repeats`` runs, in wall time and in the process's CPU time (on a
+loaded machine wall time includes the waits for a core: the load average is printed beside
+them).
 
 MuJoCo (optional, not a dependency: ``pip install mujoco`` in a venv of its own; skipped
 with a one-line note when it does not import) is timed on the same arm built from the same
@@ -62,6 +64,9 @@ def measure(robot='panda', steps=200, repeats=3, batch_sizes=(1, 16, 64, 256)):
             plant.step_joints(zero)
     rows.append(('RobotPlant.step_joints, one arm', _best(single, repeats) / steps))
     cases = [(f'BatchRobotPlant, K = {k}, one model', [params] * k) for k in batch_sizes]
+    cases.append(('BatchRobotPlant, K = 64, 8 payloads (training: 8 groups of 8)',
+                  [RobotPlantParameters(payload_mass=0.05 * (i % 8), disturbance_amplitude=1.0)
+                   for i in range(64)]))
     cases.append(('BatchRobotPlant, K = 64, 64 payloads (loop)',
                   [RobotPlantParameters(payload_mass=0.05 * i, disturbance_amplitude=1.0)
                    for i in range(64)]))
