@@ -40,7 +40,7 @@ trainer:
     guard_window: 2.0          # s of each rollout, from the scenario's start
     guard_scenario_tolerance: 0.2   # no scenario and joint cost more than this much worse
     guard_metric_tolerance: 0.1     # on the guard_scenarios files: none of E_s, E_v, TV either
-    guard_async: true          # rollouts in a worker thread: ingestion goes on meanwhile
+    guard_async: true          # rollouts in a worker process: ingestion goes on meanwhile
     bags: ['']                 # bags preloading the replay; [''] or []: none
     bags_scenario: ''          # scenario of the bagged runs (empty: paper_default)
     trainer_id: trainer

@@ -4,6 +4,7 @@ The closed-loop publication guard (no rclpy): costs, accept / reject, non-finite
 Rollouts are short (0.3-0.5 s windows on 2-3 drawn scenarios) to keep the module bounded.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 import os
 import threading
 
@@ -313,6 +314,7 @@ def test_async_check_never_blocks_ingestion_or_training(shipped, monkeypatch):
     version), not the ones trained meanwhile.
     """
     trainer = _trainer(guard_async=True)
+    trainer.worker.factory = lambda: ThreadPoolExecutor(1)  # choose is patched in this process
     gate = threading.Event()
     real = trainer.closed_loop.choose
     judged = []

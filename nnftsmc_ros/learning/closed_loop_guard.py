@@ -52,10 +52,18 @@ actors of the others (when the candidates of all the changed joints together, th
 fail), and takes the lowest-cost variant that passes.  A variant
 stops at the first scenario where it exceeds the per-scenario cap (it has failed already), so
 a clearly worse candidate costs about one rollout; the published pair's scores are cached.
+
+:class:`GuardWorker` runs the guard's rollouts (:func:`choose_job`, :func:`own_rows_job`) in
+one worker *process* (spawn start method, started at the first job), so that the trainer's
+executor thread keeps taking transitions and publishing diagnostics meanwhile (a worker
+thread would hold the GIL for the rollouts); a worker that dies is counted and replaced.
 """
 
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 import math
+import multiprocessing
 import time
 
 import numpy as np
@@ -541,3 +549,99 @@ class ClosedLoopGuard:
             return Decision(name, ev, pub, tried, wall, first, joints)
         return Decision('', best_fail if best_fail is not None else pub, pub, tried, wall,
                         first)
+
+
+def choose_job(guard, candidate, published, changed):
+    """
+    Return (Decision, guard) of :meth:`ClosedLoopGuard.choose` (run in the worker process).
+
+    The guard comes back with its caches (the published pair's evaluation, the start pair),
+    which the caller keeps: the worker holds no state between two jobs, so a replaced worker
+    judges exactly as the one that died would have.
+    """
+    return guard.choose(candidate, published, changed), guard
+
+
+def own_rows_job(weights, config, design):
+    """Return :func:`record_rows` of ``weights`` on the guard scenarios of ``config``."""
+    return record_rows(weights, guard_scenarios(config), design)
+
+
+def _spawn_pool():
+    """Return a pool of one worker process started with spawn (no fork of rclpy's threads)."""
+    return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'))
+
+
+class WorkerDied(RuntimeError):
+    """The guard's worker process died before it returned a job's result."""
+
+
+class GuardWorker:
+    """
+    One worker process for the guard's rollouts, started at the first job, replaced if it dies.
+
+    ``factory`` returns the executor (default: a ProcessPoolExecutor of one spawned process;
+    a test may give a thread pool).  :meth:`result` raises :class:`WorkerDied` (and counts
+    :attr:`deaths`) when the process died under a job; the next :meth:`submit` starts a new
+    one.  :meth:`close` stops it without waiting for a job in flight.
+    """
+
+    def __init__(self, factory=None):
+        """Start nothing yet."""
+        self.factory = factory or _spawn_pool
+        self._pool = None
+        self.deaths = 0
+        self.jobs = 0
+
+    def submit(self, fn, *args):
+        """Return the Future of ``fn(*args)`` in the worker (started or replaced if needed)."""
+        for attempt in (0, 1):
+            if self._pool is None:
+                self._pool = self.factory()
+            try:
+                future = self._pool.submit(fn, *args)
+            except BrokenProcessPool:  # it died between two jobs
+                self._lost()
+                if attempt:
+                    raise WorkerDied('the guard worker died at its start') from None
+                continue
+            self.jobs += 1
+            return future
+
+    def result(self, future):
+        """Return the job's result; WorkerDied (counted) if the process died under it."""
+        try:
+            return future.result()
+        except BrokenProcessPool:
+            self._lost()
+            raise WorkerDied('the guard worker process died during the job') from None
+
+    def _lost(self):
+        self.deaths += 1
+        self._drop(wait=False)
+
+    def pids(self):
+        """Return the process ids of the worker (empty before the first job, or threads)."""
+        return sorted(getattr(self._pool, '_processes', None) or {})
+
+    def _drop(self, wait):
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        # A job in flight is not waited for: stop the process (Python 3.14 has
+        # terminate_workers for this; 3.11 keeps them in _processes).
+        processes = list((getattr(pool, '_processes', None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+        for process in processes:
+            process.join(5.0)
+            if process.is_alive():
+                process.kill()
+        if wait:
+            pool.shutdown(wait=True)
+
+    def close(self):
+        """Stop the worker (a job in flight is abandoned)."""
+        self._drop(wait=True)

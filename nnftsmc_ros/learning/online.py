@@ -18,9 +18,13 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   published actor only if its parameters and held-out scores are finite and, with ``bc``, its
   MSE to u* on the held-out transitions is not worse than the published actor's; with
   ``closed_loop`` (:mod:`.closed_loop_guard`) only if headless closed-loop rollouts on guard
-  scenarios score it not worse than the published pair (optionally in a worker thread, so
-  ingestion and training never wait for the rollouts); a rejected DDPG actor is reset to the
-  published one;
+  scenarios score it not worse than the published pair; a rejected DDPG actor is reset to the
+  published one; with ``guard_async`` the guard's rollouts (a closed-loop check, the own rows
+  of ``guard_own_rows``) run in one worker process (:class:`.closed_loop_guard.GuardWorker`),
+  so the caller's thread keeps ingesting and reporting: a closed-loop check lets training go
+  on (a check due while one runs is skipped, ``guard_skipped``), the own rows (recorded from
+  the start) hold training before its first check until they are in; a worker that dies is
+  counted (``guard_worker_deaths``; a check lost with it ``guard_dropped``) and replaced;
 - versions: published version = initial version + updates at acceptance; the initial version
   is the newest of ``checkpoint_in`` and ``checkpoint_out`` (:func:`starting_point`), so a
   restarted trainer never writes an older version over ``checkpoint_out``; each run has an
@@ -53,8 +57,9 @@ import numpy as np
 
 from .agent import DDPGAgent, DDPGConfig
 from .arm_design import arm_design, scenario_arm
-from .closed_loop_guard import (ClosedLoopConfig, ClosedLoopGuard, Decision, Evaluation,
-                                guard_scenarios, record_rows)
+from .closed_loop_guard import (choose_job, ClosedLoopConfig, ClosedLoopGuard, Decision,
+                                Evaluation, guard_scenarios, GuardWorker, own_rows_job,
+                                record_rows, WorkerDied)
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
 from .compensator import normalise_features
@@ -73,6 +78,8 @@ STATUS_ACTORS = 32
 #: Largest rise (RMS per joint, normalised action) of a candidate's distance to the u* of the
 #: trainer's own held-out rows over the start actor's (``guard_own_rows``).
 OWN_ROWS_SLACK = 0.05
+#: Own-rows jobs lost with a dying worker before the trainer records them itself (inline).
+OWN_ROWS_ATTEMPTS = 3
 #: Kinds of refused transition batches (``refused_<kind>`` counters).
 REFUSALS = ('no_key', 'unsigned', 'bad_mac', 'expired', 'replayed', 'unlabelled', 'joints')
 
@@ -110,6 +117,7 @@ class OnlineConfig:
     guard_scenario_tolerance: float = _CLOSED_LOOP.scenario_tolerance
     guard_metric_tolerance: float = _CLOSED_LOOP.metric_tolerance
     guard_async: bool = False
+    """The guard's rollouts in a worker process (closed_loop checks, the own rows)."""
     guard_own_rows: bool = False
     resume_newest: bool = True
     max_actors: int = 256
@@ -367,22 +375,24 @@ class OnlineTrainer:
         self.guard_log = []
         self.closed_loop = None
         self._pending = None  # an asynchronous closed-loop check in flight
-        self._pool = None
+        self.worker = GuardWorker()  # its process starts at the first job
+        self.guard_async = bool(config.guard_async)
         self.guard_times = []  # s per closed-loop check (the last 50)
         if self.guard == 'closed_loop':
             self.closed_loop = ClosedLoopGuard(config.closed_loop_config())
-            self.guard_async = bool(config.guard_async)
         self.own_rows = None  # per joint (Gamma, u*) of the trainer's own rollouts
         self.own_rows_start = None  # the start actors' RMS distance to their u*
         # recorded at the first check (the published actors are still the start ones then),
         # so that a trainer starts publishing at once
         self._own_rows_due = bool(config.guard_own_rows) and self.guard in ('bc', 'q', 'both')
+        self._own_job = None  # guard_async: the own rows being recorded in the worker
+        self._own_attempts = 0
         self.updates = 0
         self.last_loss = float('nan')
         self.counters = {'accepted': 0, 'rejected': 0, 'dropped_rows': 0, 'nonfinite_rows': 0,
                          'out_of_bounds_rows': 0, 'training_errors': 0, 'nonfinite_losses': 0,
                          'restored': 0, 'save_errors': 0, 'published': 0,
-                         'guard_skipped': 0, 'actors_evicted': 0,
+                         'guard_skipped': 0, 'guard_dropped': 0, 'actors_evicted': 0,
                          **{f'refused_{kind}': 0 for kind in REFUSALS}}
         self.last_error = ''
         self.bag_reports = []
@@ -396,12 +406,61 @@ class OnlineTrainer:
         self.unlabelled_batches = 0
         self._good = None
         self._snapshot()
+        if self._own_rows_due and self.guard_async:
+            self._own_rows_due = False
+            self._submit_own_rows()
 
     def _record_own_rows(self):
         """Record the own held-out rows: rollouts of the start actors on the guard draws."""
         self._own_rows_due = False
-        rows = record_rows(self.weights(), guard_scenarios(self.config.closed_loop_config()),
-                           self.design)
+        self._set_own_rows(record_rows(
+            self.weights(), guard_scenarios(self.config.closed_loop_config()), self.design))
+
+    def _submit_own_rows(self):
+        """
+        Record the own rows in the worker process (``guard_async``), from the start.
+
+        The start actors are known now; training pauses before its first guard check until
+        the rows are in (:meth:`train_steps`), so that check judges as the synchronous one.
+        After :data:`OWN_ROWS_ATTEMPTS` jobs lost with a dying worker they are recorded here.
+        """
+        self._own_attempts += 1
+        if self._own_attempts > OWN_ROWS_ATTEMPTS:
+            self._log('error', f'guard_own_rows: the worker died {self.worker.deaths} times: '
+                      'recording the own rows in the trainer itself')
+            self._record_own_rows()
+            return
+        try:
+            self._own_job = self.worker.submit(own_rows_job, self.weights(),
+                                               self.config.closed_loop_config(), self.design)
+        except WorkerDied as exc:
+            self._log('warning', f'guard_own_rows: {exc}')
+            self._submit_own_rows()
+
+    def _poll_own_rows(self, wait=False):
+        """Take the own rows when the worker has them; return True if none is awaited."""
+        job = self._own_job
+        if job is None:
+            return True
+        if not wait and not job.done():
+            return False
+        self._own_job = None
+        try:
+            rows = self.worker.result(job)
+        except WorkerDied as exc:
+            self._log('warning', f'guard_own_rows: {exc}: started again')
+            self._submit_own_rows()
+            return self._own_job is None
+        except Exception as exc:  # noqa: B902 - the guard goes on without its own rows
+            self.counters['training_errors'] += 1
+            self.last_error = f'guard_own_rows failed: {type(exc).__name__}: {exc}'
+            self._log('error', self.last_error)
+            return True
+        self._set_own_rows(rows)
+        return True
+
+    def _set_own_rows(self, rows):
+        """Keep the valid own rows (normalised per joint) and the start actors' distance."""
         rows = rows[check_rows(rows)[0]]
         if not rows.shape[0]:
             self._log('warning', 'guard_own_rows: no valid row from the rollouts')
@@ -723,30 +782,43 @@ class OnlineTrainer:
 
     @property
     def guard_pending(self):
-        """Return True while an asynchronous closed-loop check runs."""
-        return self._pending is not None
+        """Return True while the worker runs a closed-loop check or records the own rows."""
+        return self._pending is not None or self._own_job is not None
+
+    @property
+    def guard_job(self):
+        """Return what the worker runs now: 'closed_loop', 'own_rows' or ''."""
+        return 'closed_loop' if self._pending is not None else (
+            'own_rows' if self._own_job is not None else '')
 
     def _guard_submit(self):
         """
-        Start a closed-loop check of the current actors in the worker thread.
+        Start a closed-loop check of the current actors in the worker process.
 
-        Training and ingestion go on meanwhile.  When the verdict arrives
-        (:meth:`_guard_poll`), accepted actors are the ones judged (kept at submission) and
-        take the version they had then; a rejected DDPG actor is reset to the published one
-        (the steps trained since are dropped for that joint).
+        Training and ingestion go on meanwhile (the rollouts do not hold this process's GIL).
+        When the verdict arrives (:meth:`_guard_poll`), accepted actors are the ones judged
+        (kept at submission) and take the version they had then; a rejected DDPG actor is
+        reset to the published one (the steps trained since are dropped for that joint).
         """
         ctx = self._guard_begin()
         if ctx is None:
             return
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix='closed_loop_guard')
         # Training goes on meanwhile: keep the candidate that is being judged.
         ctx['snapshot'] = [copy.deepcopy(agent.actor.state_dict()) for agent in self.agents]
         ctx['version'] = self.train_version
-        future = self._pool.submit(self.closed_loop.choose, ctx['candidate'],
-                                   ctx['published'], ctx['changed'])
+        try:
+            future = self.worker.submit(choose_job, self.closed_loop, ctx['candidate'],
+                                        ctx['published'], ctx['changed'])
+        except WorkerDied as exc:
+            self._drop_check(exc)
+            return
         self._pending = (ctx, future)
+
+    def _drop_check(self, exc):
+        """Count a closed-loop check lost with its worker: nothing published, nothing reset."""
+        self.counters['guard_dropped'] += 1
+        self._log('warning', f'closed-loop guard: {exc}: the check is dropped (the next '
+                  'one runs in a new worker)')
 
     def _guard_poll(self, wait=False):
         """Apply a finished asynchronous check; return True if none is in flight any more."""
@@ -757,7 +829,10 @@ class OnlineTrainer:
             return False
         self._pending = None
         try:
-            decision = future.result()
+            decision, self.closed_loop = self.worker.result(future)
+        except WorkerDied as exc:
+            self._drop_check(exc)
+            return True
         except Exception as exc:  # noqa: B902 - a failed check publishes nothing
             self.counters['training_errors'] += 1
             self.last_error = f'closed-loop guard failed: {type(exc).__name__}: {exc}'
@@ -769,13 +844,20 @@ class OnlineTrainer:
         self._snapshot()
         return True
 
-    def close(self):
-        """Finish an asynchronous check in flight and stop the worker thread."""
-        if self._pending is not None:
+    def close(self, wait=True):
+        """
+        Stop the worker process; ``wait``: first finish and apply the jobs in flight.
+
+        Without ``wait`` (a node that stops) a job in flight is abandoned and said.
+        """
+        if wait:
             self._guard_poll(wait=True)
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+            self._poll_own_rows(wait=True)
+        elif self.guard_job:
+            self._log('info', f'the guard worker stops with its {self.guard_job} job '
+                      'unfinished')
+            self._pending = self._own_job = None
+        self.worker.close()
 
     # ------------------------------------------------------------------ training
     def _snapshot(self):
@@ -802,10 +884,13 @@ class OnlineTrainer:
         the agents return to the last good snapshot and the step is not counted.
         """
         self._guard_poll()  # apply a finished asynchronous closed-loop check
+        self._poll_own_rows()
         if len(self.buffers[0]) < self.min_buffer:
             return 0
         for ran in range(n):
             k = self.updates
+            if self._own_job is not None and self._check_due(k):
+                return ran  # the check after this step needs the own rows: not in yet
             warm = self.schedule.is_warm(k)
             if self.schedule.starts_ddpg(k):
                 self._start_ddpg()
@@ -826,7 +911,7 @@ class OnlineTrainer:
                 return ran
             self.last_loss = loss
             self.updates += 1
-            if self.updates % self.publish_every == 0 or self.schedule.ends_warm(k):
+            if self._check_due(k):
                 if self.closed_loop is not None and self.guard_async:
                     if self._pending is None:
                         self._guard_submit()
@@ -838,6 +923,10 @@ class OnlineTrainer:
                     self.publish()
                 self._snapshot()
         return n
+
+    def _check_due(self, k):
+        """Return True if the guard is asked after update ``k`` (0-based) has run."""
+        return (k + 1) % self.publish_every == 0 or self.schedule.ends_warm(k)
 
     def step(self, n):
         """
@@ -881,7 +970,9 @@ class OnlineTrainer:
             'last_error': self.last_error, 'guard': self.guard,
             'guard_accepted': self.guard_accepted, 'guard_rejected': self.guard_rejected,
             'guard_nonfinite': self.guard_nonfinite, 'guard_last': last,
-            'guard_pending': self.guard_pending, 'guard_check_s': self.guard_timing(),
+            'guard_pending': self.guard_pending, 'guard_job': self.guard_job,
+            'guard_worker': {'jobs': self.worker.jobs, 'deaths': self.worker.deaths},
+            'guard_check_s': self.guard_timing(),
             'actors': self.actor_counts(), 'actors_tracked': len(self.actors),
             'actors_evicted': c['actors_evicted'],
             'refused': {kind: c[f'refused_{kind}'] for kind in REFUSALS},
@@ -915,6 +1006,8 @@ class OnlineTrainer:
             return 2, self.last_error or 'training steps failed'
         if c['save_errors']:
             return 1, self.last_error
+        if self.worker.deaths:
+            return 1, f'the guard worker process died {self.worker.deaths} times'
         lost = self.lost_batches()
         if lost:
             return 1, f'{lost} transition batches lost (sequence gaps)'
@@ -929,7 +1022,8 @@ class OnlineTrainer:
                   'epoch': self.epoch, 'updates': self.updates, 'phase': self.phase,
                   'transitions': len(self.buffers[0]), 'held_out': len(self.holdout[0]),
                   'loss': self.last_loss, 'guard_accepted': sum(self.guard_accepted),
-                  'guard_rejected': sum(self.guard_rejected)}
+                  'guard_rejected': sum(self.guard_rejected), 'guard_job': self.guard_job,
+                  'guard_worker_deaths': self.worker.deaths}
         values.update(self.counters)
         values.update({'actors': len(self.actors), 'lost_batches': self.lost_batches(),
                        'unlabelled_batches': self.unlabelled_batches})

@@ -124,8 +124,9 @@ PARAMETERS = {
     'guard_own_rows': (True, 'bc, q, both: also refuse a candidate more than 0.05 RMS further '
                        "than the start actor from the u* of the trainer's own rollouts (the "
                        'start actor on the guard_draws scenarios: rows no source feeds)'),
-    'guard_async': (True, 'closed_loop: roll out in a worker thread (ingestion goes on, '
-                    'training waits for the verdict)'),
+    'guard_async': (True, "the guard's rollouts (closed_loop checks, guard_own_rows) in a "
+                    'worker process: transitions, diagnostics and a stop are answered '
+                    'meanwhile'),
     'diagnostics_period': (1.0, 's between two /diagnostics messages'),
     'threads': (1, 'torch threads'),
     'executor': ('single', f'executor: one of {EXECUTORS}'),
@@ -377,9 +378,9 @@ class Trainer(Node):
                 raise
 
     def on_exit(self):
-        """Finish a closed-loop check in flight; save the last actors (``checkpoint_out``)."""
+        """Stop the guard's worker (a job in flight is abandoned); save the last actors."""
         try:
-            self.core.close()
+            self.core.close(wait=False)
         except Exception as exc:  # noqa: B902 - the actors are saved whatever happened here
             self.get_logger().error(f'closed-loop guard: {exc}')
         try:
