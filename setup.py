@@ -47,7 +47,8 @@ _site = _os.path.normpath(_os.path.join(_os.path.dirname(_os.path.realpath(__fil
 if _os.path.isdir(_site) and _site not in [_os.path.normpath(p) for p in _sys.path]:
     _sys.path.append(_site)
 from nnftsmc_ros.ros.stop import run_entry_point  # noqa: E402
-_sys.exit(run_entry_point('{module}', '{function}', _held, _hold))
+if __name__ == '__main__':  # not when a spawned worker process imports it (__mp_main__)
+    _sys.exit(run_entry_point('{module}', '{function}', _held, _hold))
 """
 
 #: The longest shebang line every Linux kernel reads whole (BINPRM_BUF_SIZE before 5.1).

@@ -102,14 +102,15 @@ def test_own_rows_in_the_worker_give_the_synchronous_verdicts(shipped):
     logs = []
     for guard_async in (False, True):
         trainer = _trainer(guard='bc', guard_own_rows=True, guard_async=guard_async)
-        assert trainer.guard_job == ('own_rows' if guard_async else '')
         trainer.add_rows(rows)
+        assert trainer.guard_job == '' and not trainer.worker.pids()  # not before training
         done = 0
         end = time.monotonic() + WAIT_S
         while done < 60:
             ran = trainer.train_steps(60 - done)
             assert ran == 60 - done or trainer.guard_pending
             done += ran
+            assert trainer.guard_job in ('own_rows' if guard_async else '', '')
             if guard_async and done < 20:
                 assert trainer.updates == 19  # paused before the check after update 20
             assert time.monotonic() < end
@@ -126,12 +127,14 @@ def test_own_rows_in_the_worker_give_the_synchronous_verdicts(shipped):
 def test_a_dying_worker_is_counted_and_replaced(shipped):
     """A worker killed under the own-rows job: counted, started again, the rows arrive."""
     trainer = _trainer(guard='bc', guard_own_rows=True, guard_async=True)
+    trainer.add_rows(_rows(shipped, 400, 0))
+    assert trainer.train_steps(1) == 1 and trainer.guard_job == 'own_rows'
     pids = trainer.worker.pids()
     assert len(pids) == 1
     os.kill(pids[0], signal.SIGKILL)
     _wait(lambda: trainer._poll_own_rows() and trainer.own_rows is not None)
     assert trainer.worker.deaths == 1 and trainer.worker.jobs == 2
-    assert trainer.worker.pids() != pids
+    assert trainer.worker.pids() == []  # closed once its only job is done (bc guard)
     assert trainer.health()[0] == 1 and 'died 1 times' in trainer.health()[1]
     assert trainer.diagnostic_values()['guard_worker_deaths'] == 1
     trainer.close(wait=False)

@@ -1,6 +1,7 @@
 """Training the DDPG compensator from bags of recorded runs only (no DDS)."""
 
 import os
+import time
 
 from nnftsmc_ros.arm.scenario import load_scenario, scenario_from_dict
 from nnftsmc_ros.bags import BagReader, BagWriter, default_qos
@@ -237,7 +238,12 @@ def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
         # All rows in the replay (a held-out share, if the trainer keeps one, aside).
         assert len(trainer.core.buffers[0]) == 2 * 1999  # bag rows all go to the replay
         assert [r.transitions for r in trainer.core.bag_reports] == [1999, 1999]
-        assert trainer.core.train_steps(1500) == 1500
+        ran, end = 0, time.monotonic() + 300.0  # the guard's own rows come from its worker
+        while ran < 1500 and time.monotonic() < end:  # process: training waits for them
+            step = trainer.core.train_steps(1500 - ran)
+            ran += step
+            time.sleep(0.0 if step else 0.05)
+        assert ran == trainer.core.updates == 1500
         trained = evaluate(trainer.core.weights(), scenario, steps=2000)['rms_position']
     finally:
         ros.close()

@@ -125,7 +125,7 @@ def test_panda_trainer_answers_while_its_guard_rolls_out_and_stops(ros, tmp_path
     feeder = Feeder(ros, rows)
     try:
         assert ros.spin_until(lambda: feeder.status, timeout=120.0), open(log).read()
-        assert feeder.last()['guard_job'] == 'own_rows'
+        assert feeder.last()['guard_job'] == ''  # started with training
         for _ in range(5):
             feeder.send()
             ros.spin_for(0.05)
@@ -152,6 +152,7 @@ def test_panda_trainer_answers_while_its_guard_rolls_out_and_stops(ros, tmp_path
     text = open(log, encoding='utf-8', errors='replace').read()
     assert proc.returncode == 0, text[-3000:]
     assert 'Traceback' not in text and 'stops with its own_rows job unfinished' in text, text
+    assert 'worker process died' not in text, text
     end = time.monotonic() + 30.0
     while any(_alive(p) for p in workers) and time.monotonic() < end:
         time.sleep(0.2)

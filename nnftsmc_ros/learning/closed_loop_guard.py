@@ -64,6 +64,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 import math
 import multiprocessing
+import signal
 import time
 
 import numpy as np
@@ -567,9 +568,16 @@ def own_rows_job(weights, config, design):
     return record_rows(weights, guard_scenarios(config), design)
 
 
+def _worker_start():
+    """Run first in the worker: a stop signal is its parent's (which ends it), SIGTERM kills."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _spawn_pool():
     """Return a pool of one worker process started with spawn (no fork of rclpy's threads)."""
-    return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'))
+    return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),
+                               initializer=_worker_start)
 
 
 class WorkerDied(RuntimeError):

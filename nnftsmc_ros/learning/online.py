@@ -23,7 +23,7 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   of ``guard_own_rows``) run in one worker process (:class:`.closed_loop_guard.GuardWorker`),
   so the caller's thread keeps ingesting and reporting: a closed-loop check lets training go
   on (a check due while one runs is skipped, ``guard_skipped``), the own rows (recorded from
-  the start) hold training before its first check until they are in; a worker that dies is
+  the start of training) hold it before its first check until they are in; a worker that dies is
   counted (``guard_worker_deaths``; a check lost with it ``guard_dropped``) and replaced;
 - versions: published version = initial version + updates at acceptance; the initial version
   is the newest of ``checkpoint_in`` and ``checkpoint_out`` (:func:`starting_point`), so a
@@ -406,9 +406,6 @@ class OnlineTrainer:
         self.unlabelled_batches = 0
         self._good = None
         self._snapshot()
-        if self._own_rows_due and self.guard_async:
-            self._own_rows_due = False
-            self._submit_own_rows()
 
     def _record_own_rows(self):
         """Record the own held-out rows: rollouts of the start actors on the guard draws."""
@@ -418,10 +415,11 @@ class OnlineTrainer:
 
     def _submit_own_rows(self):
         """
-        Record the own rows in the worker process (``guard_async``), from the start.
+        Record the own rows in the worker process (``guard_async``) when training starts.
 
-        The start actors are known now; training pauses before its first guard check until
-        the rows are in (:meth:`train_steps`), so that check judges as the synchronous one.
+        The published actors are still the start ones then; training pauses before its first
+        guard check until the rows are in (:meth:`train_steps`), so that check judges as the
+        synchronous one.
         After :data:`OWN_ROWS_ATTEMPTS` jobs lost with a dying worker they are recorded here.
         """
         self._own_attempts += 1
@@ -457,6 +455,8 @@ class OnlineTrainer:
             self._log('error', self.last_error)
             return True
         self._set_own_rows(rows)
+        if self.closed_loop is None:
+            self.worker.close()  # its only job is done: free the process
         return True
 
     def _set_own_rows(self, rows):
@@ -887,6 +887,9 @@ class OnlineTrainer:
         self._poll_own_rows()
         if len(self.buffers[0]) < self.min_buffer:
             return 0
+        if self._own_rows_due and self.guard_async:
+            self._own_rows_due = False
+            self._submit_own_rows()
         for ran in range(n):
             k = self.updates
             if self._own_job is not None and self._check_due(k):
