@@ -10,7 +10,7 @@ import os
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.bags import dataset as bag_dataset
 from nnftsmc_ros.control.simulate import build_law, build_plant, run_episode
-from nnftsmc_ros.learning.arm_design import design_for
+from nnftsmc_ros.learning.arm_design import arm_of, design_for
 from nnftsmc_ros.learning.bag_training import OfflineConfig, train_offline
 from nnftsmc_ros.learning.compensator import Compensator
 import numpy as np
@@ -81,7 +81,7 @@ def test_urdf_arm_rows_rebuild_the_law_of_the_run(tmp_path, path):
     np.testing.assert_allclose(gamma[:, :, 0], (episode.q - episode.qd)[:-1], atol=1e-12)
     np.testing.assert_allclose(gamma[:, :, 1], (episode.dq - episode.dqd)[:-1], atol=1e-12)
     np.testing.assert_allclose(gamma[:, :, 2], episode.s[:-1], atol=1e-9)
-    arm = bag_dataset.Arm.of(scenario)
+    arm = arm_of(scenario, nominal=True)
     k = 100
     acc = (episode.dq[k] - episode.dq[k - 1]) / scenario.dt
     d = (episode.tau[k - 1] - arm.nominal.mass_matrix(episode.q[k - 1]) @ acc

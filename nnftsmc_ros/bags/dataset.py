@@ -53,9 +53,10 @@ import time
 import numpy as np
 
 from . import BagError, BagReader, BagWriter, cdr, default_qos, resolve_schema
-from ..arm.dynamics import ARRAY_OPS, NominalModel
+from ..arm.dynamics import ARRAY_OPS
 from ..control.controllers import default_gains, nnftsmc_arrays, validate_gains
 from ..files import short_text
+from ..learning.arm_design import Arm, arm_of, scenario_arm
 from ..learning.compensator import features
 from ..learning.live import (hindsight_u_star, ROW, row_bounds, row_width,
                              unpack_transitions)
@@ -155,57 +156,28 @@ def _codec(type_name):
     return _CODECS[type_name]
 
 
-@dataclass
-class Arm:
-    """The arm a bag is read for: joint names (the order of the rows) and nominal model."""
+def mass_and_bias(arm, q, dq):
+    """
+    Return M~(q) (m, n, n) and bias~(q, dq) (m, n) of many states (NaN rows stay NaN).
 
-    joint_names: tuple
-    nominal: object
-    """The closed-form :class:`.dynamics.NominalModel` (paper arm) or a RobotModel."""
-    robot: str = None
-    """The scenario's robot name (None: the paper arm)."""
-
-    @property
-    def n(self):
-        """Return the number of joints."""
-        return len(self.joint_names)
-
-    @classmethod
-    def of(cls, scenario):
-        """
-        Return the arm of a scenario: the paper arm (no ``robot:``) or its URDF arm.
-
-        The nominal model is the law's (eq. 2): rho^ = (1 + model_error) rho for the paper
-        arm (closed form), the URDF model with its links scaled by 1 + model_error otherwise
-        (:func:`.robot_plant.plant_and_model`).
-        """
-        if getattr(scenario, 'robot', None) is None:
-            return cls(tuple(JOINT_NAMES), NominalModel.from_params(scenario.params,
-                                                                    scenario.model_error))
-        from ..arm.robot_plant import plant_and_model
-        return cls(tuple(scenario.robot.joint_names), plant_and_model(scenario)[1],
-                   scenario.robot.name)
-
-    def mass_and_bias(self, q, dq):
-        """
-        Return M~(q) (m, n, n) and bias~(q, dq) (m, n) of many states (NaN rows stay NaN).
-
-        The paper arm: the closed form of eq. 28-29 on arrays (bias C~ dq: gravity is in D);
-        a URDF arm: pinocchio's CRBA and non-linear effects, one state at a time.
-        """
-        m, n = q.shape
-        if getattr(self.nominal, 'terms', None) is not None:
-            with np.errstate(invalid='ignore'):
-                terms = self.nominal.terms(q[:, 1], dq[:, 0], dq[:, 1], ARRAY_OPS)
-            m11, m12, m22, cd1, cd2 = (np.broadcast_to(t, (m,)) for t in terms)
-            return (np.stack([np.stack([m11, m12], -1), np.stack([m12, m22], -1)], -2),
-                    np.stack([cd1, cd2], -1))
-        mass = np.full((m, n, n), np.nan)
-        bias = np.full((m, n), np.nan)
-        for i in np.flatnonzero(np.isfinite(q).all(1) & np.isfinite(dq).all(1)):
-            mass[i] = self.nominal.mass_matrix(q[i])
-            bias[i] = self.nominal.bias(q[i], dq[i])
-        return mass, bias
+    ``arm``: an :class:`.arm_design.Arm` with its nominal model (``arm_of(scenario,
+    nominal=True)``).  The paper arm: the closed form of eq. 28-29 on arrays (bias C~ dq:
+    gravity is in D); a URDF arm: pinocchio's CRBA and non-linear effects, one state at a time.
+    """
+    m, n = q.shape
+    nominal = arm.nominal
+    if getattr(nominal, 'terms', None) is not None:
+        with np.errstate(invalid='ignore'):
+            terms = nominal.terms(q[:, 1], dq[:, 0], dq[:, 1], ARRAY_OPS)
+        m11, m12, m22, cd1, cd2 = (np.broadcast_to(t, (m,)) for t in terms)
+        return (np.stack([np.stack([m11, m12], -1), np.stack([m12, m22], -1)], -2),
+                np.stack([cd1, cd2], -1))
+    mass = np.full((m, n, n), np.nan)
+    bias = np.full((m, n), np.nan)
+    for i in np.flatnonzero(np.isfinite(q).all(1) & np.isfinite(dq).all(1)):
+        mass[i] = nominal.mass_matrix(q[i])
+        bias[i] = nominal.bias(q[i], dq[i])
+    return mass, bias
 
 
 def _design(arm, design):
@@ -405,7 +377,7 @@ def read_streams(path, arm=None):
     messages decoded in blocks (:mod:`.cdr`) into columns.
     """
     if arm is None:
-        arm = Arm(tuple(JOINT_NAMES), None)
+        arm = scenario_arm('')
     reader = BagReader(path)
     report = BagReport(os.path.abspath(path))
     declared = {t.name: t.msgtype for t in reader.topics()} if reader.metadata else {}
@@ -687,7 +659,7 @@ def episode_rows(episodes, scenario, design=None, gains=None, ddqd='auto', repor
     Computed :data:`BLOCK` indices at a time (each with two indices of context either side:
     a row joins t and t + 1, whose signals need t - 1 and t + 2), so the memory is the rows'.
     """
-    arm = Arm.of(scenario) if arm is None else arm
+    arm = arm_of(scenario, nominal=True) if arm is None else arm
     n = arm.n
     design = _design(arm, design)
     law = _LawContext(
@@ -748,7 +720,7 @@ def _window_rows(w, a, b, use, law, counts):
     use_eff = ~have_cmd & np.isfinite(nxt_eff[:, 0])
     tau[use_eff] = nxt_eff[use_eff]
     e1, e2 = q - qd, dq - dqd
-    mass, bias = arm.mass_and_bias(q, dq)
+    mass, bias = mass_and_bias(arm, q, dq)
     with np.errstate(all='ignore'):  # non-finite rows are dropped below
         tau_base, s = nnftsmc_arrays(law.gains, mass, bias, e1, e2, ddqd_arr)
         raw_u = (tau - tau_base) / law.a_max
@@ -813,7 +785,7 @@ def bag_rows(path, scenario=None, design=None, gains=None, ddqd='auto'):
     if scenario is None:
         from ..arm.scenario import load_scenario
         scenario = load_scenario()
-    arm = Arm.of(scenario)
+    arm = arm_of(scenario, nominal=True)
     streams, report = read_streams(path, arm)
     if report.source == 'transitions':
         rows = (np.concatenate(streams.transitions) if streams.transitions

@@ -6,8 +6,11 @@ two things about the arm: its joint count n (one actor, one replay buffer, one b
 transition row per joint) and the design of the needed compensation a* (``kv``, ``a_max``
 per joint: the hindsight u* of every transition row, ``doc/ddpg.md``).
 
-- :func:`scenario_arm` reads the arm of a scenario file: the paper's two-link arm when the
-  file has no ``robot:`` (or no file is given), else the URDF arm it names.
+- :class:`Arm` is the one description of that arm for learning (robot, joints in URDF
+  order, source file; with :func:`arm_of` ``nominal=True`` also the law's nominal model,
+  which bag training needs); :func:`scenario_arm` reads the arm of a scenario file: the
+  paper's two-link arm when the file has no ``robot:`` (or no file is given), else the URDF
+  arm it names.
 - :func:`arm_design` is the design for n joints: the feature scales, a_max, input clip and
   squash of the actors when there are any (a checkpoint's), ``kv`` from the checkpoint's
   training metadata when it holds one per joint, else the arm's default: the paper arm's
@@ -16,7 +19,7 @@ per joint: the hindsight u* of every transition row, ``doc/ddpg.md``).
   the law the warm start copies.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,7 +33,10 @@ class Arm:
     robot: str = None
     n: int = N_JOINTS
     joint_names: tuple = ('joint1', 'joint2')
+    """In the model's (URDF) order: the order of every per-joint array and row block."""
     scenario: str = ''
+    nominal: object = field(default=None, compare=False, repr=False)
+    """The law's nominal model of eq. 2 (:func:`arm_of` with ``nominal=True``; else None)."""
 
     @property
     def label(self):
@@ -51,13 +57,27 @@ def scenario_arm(path=''):
     return arm_of(load_scenario(path), str(path))
 
 
-def arm_of(scenario, path=''):
-    """Return the :class:`Arm` of a loaded scenario."""
+def arm_of(scenario, path='', nominal=False):
+    """
+    Return the :class:`Arm` of a loaded scenario; ``nominal``: with the law's nominal model.
+
+    The nominal model (eq. 2) is rho^ = (1 + model_error) rho of the paper arm's closed form
+    (:class:`..arm.dynamics.NominalModel`), or the URDF model with its links scaled by
+    1 + model_error (:func:`..arm.robot_plant.plant_and_model`).
+    """
     spec = getattr(scenario, 'robot', None)
     if spec is None:
         from ..names import JOINT_NAMES
-        return Arm(None, N_JOINTS, tuple(JOINT_NAMES), path)
-    return Arm(spec.name, int(spec.n), tuple(spec.joint_names), path)
+        model = None
+        if nominal:
+            from ..arm.dynamics import NominalModel
+            model = NominalModel.from_params(scenario.params, scenario.model_error)
+        return Arm(None, N_JOINTS, tuple(JOINT_NAMES), path, model)
+    model = None
+    if nominal:
+        from ..arm.robot_plant import plant_and_model
+        model = plant_and_model(scenario)[1]
+    return Arm(spec.name, int(spec.n), tuple(spec.joint_names), path, model)
 
 
 def _joints(value, n, name):
