@@ -12,19 +12,16 @@ import os
 import signal
 import time
 
-from nnftsmc_ros.arm.scenario import load_scenario
-from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.arm_design import arm_design
 from nnftsmc_ros.learning.closed_loop_guard import (choose_job, ClosedLoopConfig,
                                                     ClosedLoopGuard, guard_scenarios,
                                                     GuardWorker, own_rows_job, record_rows,
                                                     WorkerDied)
-from nnftsmc_ros.learning.compensator import (Compensator, default_checkpoint_path,
-                                              load_checkpoint)
-from nnftsmc_ros.learning.live import TransitionRecorder
+from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_checkpoint
 from nnftsmc_ros.learning.online import OnlineConfig, OnlineTrainer
 import numpy as np
 import pytest
+from test_closed_loop_guard import _rows  # the paper arm's rows of the shipped actors
 import torch
 
 pytestmark = pytest.mark.unit
@@ -45,15 +42,6 @@ def worker():
     w = GuardWorker()
     yield w
     w.close()
-
-
-def _rows(weights, steps, seed):
-    sc = load_scenario()
-    comp = Compensator(weights)
-    comp.set_exploration(0.02, seed)
-    rec = TransitionRecorder(comp)
-    run_episode(sc, build_law(sc, 'ddpg_nnftsmc', compensator=rec), steps=steps)
-    return rec.drain()
 
 
 def _trainer(**changes):

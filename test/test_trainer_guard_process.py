@@ -160,7 +160,11 @@ def test_panda_trainer_answers_while_its_guard_rolls_out_and_stops(ros, tmp_path
 
 
 def measure(guard_async, tmp_path):
-    """Return (largest /diagnostics gap s, s to the first verdict) of a Panda trainer."""
+    """
+    Return /diagnostics gaps (s) of a Panda trainer and the s to its first guard verdict.
+
+    (largest gap, largest gap that began with the worker busy, median gap, s to the verdict)
+    """
     from ros_graph_test_utils import Ros
     ros = Ros()
     proc, log, rows = start_trainer(tmp_path, guard_async)
@@ -176,9 +180,11 @@ def measure(guard_async, tmp_path):
     finally:
         stop_popens([proc], grace=5.0)
         ros.close()
-    times = [t for t, _ in feeder.diagnostics if t >= begin]
-    gap = max(b - a for a, b in zip(times, times[1:]))
-    return gap, verdict
+    diags = [(t, v) for t, v in feeder.diagnostics if t >= begin]
+    gaps = [(b[0] - a[0], a[1].get('guard_job', '')) for a, b in zip(diags, diags[1:])]
+    in_flight = [g for g, job in gaps if job]
+    return (max(g for g, _ in gaps), max(in_flight, default=float('nan')),
+            sorted(g for g, _ in gaps)[len(gaps) // 2], verdict)
 
 
 if __name__ == '__main__':
@@ -186,8 +192,9 @@ if __name__ == '__main__':
     import pathlib
     for mode in (False, True):
         with tempfile.TemporaryDirectory() as tmp:
-            gap, verdict = measure(mode, pathlib.Path(tmp))
+            gap, in_flight, median, verdict = measure(mode, pathlib.Path(tmp))
         load = os.getloadavg()
-        print(f'guard_async {mode}: largest /diagnostics gap {gap:.2f} s (period 0.2 s), '
-              f'first verdict {verdict:.1f} s after the first batch, load average '
+        print(f'guard_async {mode}: /diagnostics gaps (period 0.2 s): largest {gap:.2f} s, '
+              f'largest with the worker busy {in_flight:.2f} s, median {median:.2f} s; '
+              f'first verdict {verdict:.1f} s after the first batch; load average '
               f'{load[0]:.1f} {load[1]:.1f} {load[2]:.1f}', flush=True)
