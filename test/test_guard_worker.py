@@ -19,6 +19,7 @@ from nnftsmc_ros.learning.closed_loop_guard import (choose_job, ClosedLoopConfig
                                                     WorkerDied)
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, load_checkpoint
 from nnftsmc_ros.learning.online import OnlineConfig, OnlineTrainer
+from nnftsmc_ros.learning.training import LAW_GAINS
 import numpy as np
 import pytest
 from test_closed_loop_guard import _rows  # the paper arm's rows of the shipped actors
@@ -63,7 +64,8 @@ def test_worker_rollouts_equal_the_inline_ones(shipped, worker):
     """Own rows and a closed-loop verdict from the worker process equal the inline ones."""
     cfg = ClosedLoopConfig(draws=2, seed=3, window_s=0.3)
     design = arm_design(2, None, shipped)
-    rows = worker.result(worker.submit(own_rows_job, shipped, cfg, design))
+    rows = worker.result(worker.submit(own_rows_job, shipped, guard_scenarios(cfg), design,
+                                       LAW_GAINS))
     assert rows.shape[0] > 0 and worker.pids() and os.getpid() not in worker.pids()
     assert np.array_equal(rows, record_rows(shipped, guard_scenarios(cfg), design))
     candidate = shipped.with_layers([[(w * 1.05, b) for w, b in joint]
@@ -77,6 +79,8 @@ def test_worker_rollouts_equal_the_inline_ones(shipped, worker):
     assert np.array_equal(there.published.costs, here.published.costs)
     assert np.array_equal(guard.start.costs, inline.start.costs)  # the caches come back
     assert guard._published[0] == inline._published[0]
+    # The worker stays light (a function of this module would import it, and torch, there).
+    assert not worker.result(worker.submit(eval, "'torch' in __import__('sys').modules"))
 
 
 def test_own_rows_in_the_worker_give_the_synchronous_verdicts(shipped):
@@ -90,8 +94,8 @@ def test_own_rows_in_the_worker_give_the_synchronous_verdicts(shipped):
     logs = []
     for guard_async in (False, True):
         trainer = _trainer(guard='bc', guard_own_rows=True, guard_async=guard_async)
+        assert trainer.guard_job == ('own_rows' if guard_async else '')  # from the start
         trainer.add_rows(rows)
-        assert trainer.guard_job == '' and not trainer.worker.pids()  # not before training
         done = 0
         end = time.monotonic() + WAIT_S
         while done < 60:
@@ -115,8 +119,7 @@ def test_own_rows_in_the_worker_give_the_synchronous_verdicts(shipped):
 def test_a_dying_worker_is_counted_and_replaced(shipped):
     """A worker killed under the own-rows job: counted, started again, the rows arrive."""
     trainer = _trainer(guard='bc', guard_own_rows=True, guard_async=True)
-    trainer.add_rows(_rows(shipped, 400, 0))
-    assert trainer.train_steps(1) == 1 and trainer.guard_job == 'own_rows'
+    assert trainer.guard_job == 'own_rows'
     pids = trainer.worker.pids()
     assert len(pids) == 1
     os.kill(pids[0], signal.SIGKILL)

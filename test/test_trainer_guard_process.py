@@ -125,7 +125,7 @@ def test_panda_trainer_answers_while_its_guard_rolls_out_and_stops(ros, tmp_path
     feeder = Feeder(ros, rows)
     try:
         assert ros.spin_until(lambda: feeder.status, timeout=120.0), open(log).read()
-        assert feeder.last()['guard_job'] == ''  # started with training
+        assert feeder.last()['guard_job'] == 'own_rows'  # from the start
         for _ in range(5):
             feeder.send()
             ros.spin_for(0.05)

@@ -122,7 +122,8 @@ def _episode(weights, steps, sigma=0.0, seed=0):
 def test_online_learning_through_the_trainer_beats_untrained(ros):
     """Episodes -> transitions -> trainer -> weights: the error falls against the untrained."""
     trainer = make_trainer(ros, min_buffer=500, warm_updates=1000, updates_per_timer=25,
-                           timer_period=0.01, publish_every=100, seed=0)
+                           timer_period=0.01, publish_every=100, seed=0,
+                           guard_own_rows=False)  # 250 updates in 30 s: not the guard's latency
     peer = ros.add(Peer(ros.context))
     assert ros.spin_until(lambda: peer.weights)
     untrained = peer.weights[-1]
@@ -153,7 +154,8 @@ def test_live_loop_swaps_weights_and_survives_the_trainer(ros, tmp_path):
     link = LiveLink(host, comp, send_every=250, exploration_sigma=0.05, seed=0,
                     key_file=key_file)
     trainer = make_trainer(ros, min_buffer=500, warm_updates=2000, updates_per_timer=25,
-                           timer_period=0.01, publish_every=100, weights_key_file=key_file)
+                           timer_period=0.01, publish_every=100, weights_key_file=key_file,
+                           guard_own_rows=False)  # the link's swaps, not the guard's latency
     assert ros.spin_until(link.ready)
     law = build_law(sc, 'ddpg_nnftsmc', compensator=link.law_compensator)
     plant = build_plant(sc)

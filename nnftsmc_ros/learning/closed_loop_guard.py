@@ -57,6 +57,8 @@ a clearly worse candidate costs about one rollout; the published pair's scores a
 one worker *process* (spawn start method, started at the first job), so that the trainer's
 executor thread keeps taking transitions and publishing diagnostics meanwhile (a worker
 thread would hold the GIL for the rollouts); a worker that dies is counted and replaced.
+This module imports no torch (training's defaults are imported where they are used), so
+the worker starts without it.
 """
 
 from concurrent.futures import ProcessPoolExecutor
@@ -70,7 +72,6 @@ import time
 import numpy as np
 
 from .compensator import Compensator, WeightError
-from .training import LAW_GAINS, Randomisation
 from ..arm.scenario import load_scenario, scenario_from_dict, ScenarioError
 from ..control.simulate import build_law, run_episode
 
@@ -141,15 +142,18 @@ class ClosedLoopConfig:
             raise ValueError(f'guard cost scales must be finite, pos and vel > 0: {c}')
 
 
-def draw_scenario_dicts(n, seed, ranges=Randomisation(), window_s=2.0, dt=0.001):
+def draw_scenario_dicts(n, seed, ranges=None, window_s=2.0, dt=0.001):
     """
     Return ``n`` scenario dictionaries drawn from the training distribution, seeded.
 
     The ranges are those of :class:`~.training.Randomisation` (per joint 1-3 sines, total
     amplitude, frequencies, phases, offset; payload, friction, disturbance, model error; an
     initial error U(+-initial_error) on half the draws, at rest), without its share of the
-    default reference.
+    default reference.  ``ranges`` None: training's default ranges.
     """
+    if ranges is None:
+        from .training import Randomisation
+        ranges = Randomisation()
     rng = np.random.default_rng(int(seed))
     out = []
     for i in range(int(n)):
@@ -292,9 +296,11 @@ def record_rows(weights, scenarios, design, gains=None, every=10):
     simulated plants, which no transition source can feed.
     """
     from .live import row_width, TransitionRecorder
+    if gains is None:
+        from .training import LAW_GAINS as gains
     out = []
     for sc in scenarios:
-        law = build_law(sc, 'ddpg_nnftsmc', dict(LAW_GAINS if gains is None else gains))
+        law = build_law(sc, 'ddpg_nnftsmc', dict(gains))
         rec = TransitionRecorder(Compensator(weights, law.nominal, sc.dt), design)
         law.set_compensator(rec)
         with np.errstate(all='ignore'):
@@ -417,7 +423,9 @@ class ClosedLoopGuard:
     def __init__(self, config=ClosedLoopConfig(), gains=None):
         config.validate()
         self.config = config
-        self.gains = dict(LAW_GAINS if gains is None else gains)
+        if gains is None:
+            from .training import LAW_GAINS as gains
+        self.gains = dict(gains)
         try:
             self.scenarios = guard_scenarios(config)
         except ScenarioError as exc:
@@ -563,9 +571,9 @@ def choose_job(guard, candidate, published, changed):
     return guard.choose(candidate, published, changed), guard
 
 
-def own_rows_job(weights, config, design):
-    """Return :func:`record_rows` of ``weights`` on the guard scenarios of ``config``."""
-    return record_rows(weights, guard_scenarios(config), design)
+def own_rows_job(weights, scenarios, design, gains):
+    """Return :func:`record_rows` (run in the worker process: numpy only, no torch)."""
+    return record_rows(weights, scenarios, design, gains)
 
 
 def _worker_start():

@@ -23,7 +23,7 @@ Online training of the DDPG compensator from live transitions, without ROS (no r
   of ``guard_own_rows``) run in one worker process (:class:`.closed_loop_guard.GuardWorker`),
   so the caller's thread keeps ingesting and reporting: a closed-loop check lets training go
   on (a check due while one runs is skipped, ``guard_skipped``), the own rows (recorded from
-  the start of training) hold it before its first check until they are in; a worker that dies is
+  the start) hold training before its first check until they are in; a worker that dies is
   counted (``guard_worker_deaths``; a check lost with it ``guard_dropped``) and replaced;
 - versions: published version = initial version + updates at acceptance; the initial version
   is the newest of ``checkpoint_in`` and ``checkpoint_out`` (:func:`starting_point`), so a
@@ -67,7 +67,7 @@ from .live import (add_rows_to_buffers, check_rows, JointCountError, row_width, 
                    transition_source, unpack_all_transitions)
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
-from .training import make_weights
+from .training import LAW_GAINS, make_weights
 from .weights_auth import AuthError, check_age, MAX_AGE_S, split_transition_auth, \
     verify_transitions
 from ..names import GUARDS
@@ -406,6 +406,9 @@ class OnlineTrainer:
         self.unlabelled_batches = 0
         self._good = None
         self._snapshot()
+        if self._own_rows_due and self.guard_async:  # ready by the first check, if it can be
+            self._own_rows_due = False
+            self._submit_own_rows()
 
     def _record_own_rows(self):
         """Record the own held-out rows: rollouts of the start actors on the guard draws."""
@@ -415,11 +418,12 @@ class OnlineTrainer:
 
     def _submit_own_rows(self):
         """
-        Record the own rows in the worker process (``guard_async``) when training starts.
+        Record the own rows in the worker process (``guard_async``), from the start.
 
-        The published actors are still the start ones then; training pauses before its first
-        guard check until the rows are in (:meth:`train_steps`), so that check judges as the
-        synchronous one.
+        The start actors are known at once: the worker's start (about 10 s wall at load
+        average 13) and the rollouts then overlap the filling of the replay; training pauses
+        before its first guard check until the rows are in (:meth:`train_steps`), so that
+        check judges as the synchronous one.
         After :data:`OWN_ROWS_ATTEMPTS` jobs lost with a dying worker they are recorded here.
         """
         self._own_attempts += 1
@@ -429,8 +433,9 @@ class OnlineTrainer:
             self._record_own_rows()
             return
         try:
-            self._own_job = self.worker.submit(own_rows_job, self.weights(),
-                                               self.config.closed_loop_config(), self.design)
+            self._own_job = self.worker.submit(
+                own_rows_job, self.weights(), guard_scenarios(self.config.closed_loop_config()),
+                self.design, LAW_GAINS)
         except WorkerDied as exc:
             self._log('warning', f'guard_own_rows: {exc}')
             self._submit_own_rows()
@@ -887,9 +892,6 @@ class OnlineTrainer:
         self._poll_own_rows()
         if len(self.buffers[0]) < self.min_buffer:
             return 0
-        if self._own_rows_due and self.guard_async:
-            self._own_rows_due = False
-            self._submit_own_rows()
         for ran in range(n):
             k = self.updates
             if self._own_job is not None and self._check_due(k):
