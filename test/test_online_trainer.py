@@ -48,7 +48,7 @@ def test_holdout_split_and_status():
     trainer.add_rows(rows[:40])
     trainer.add_rows(rows[40:])
     assert len(trainer.holdout[0]) == 10 and len(trainer.buffers[0]) == 85
-    held = trainer.holdout[0].obs[:10, 0] * trainer.scale[0]
+    held = trainer.holdout[0].obs[:10, 0] * trainer.scale[0, 0]  # joint 1, e1 (rad)
     assert np.allclose(held, np.arange(0, 95, 10) * 0.01)
     status = trainer.status_dict()
     assert status['held_out'] == 10 and status['guard'] == 'bc'

@@ -127,7 +127,9 @@ def arm_design(n, robot=None, weights=None, metadata=None, base=CompensatorDesig
     if weights.prior is not None:  # actors with the expert prior keep its kv and reference
         kv = tuple(weights.prior[:, 0].tolist())
         reach = tuple(float(v) for v in weights.prior[0, 1:4])
-    return CompensatorDesign(tuple(weights.feature_scale[0]), tuple(weights.a_max), kv,
+    scale = weights.feature_scale  # one row per joint unless all joints share one
+    scale = scale[0] if np.all(scale == scale[0]) else scale
+    return CompensatorDesign(scale, tuple(weights.a_max), kv,
                              *reach, weights.design_clip(), weights.feature_squash,
                              weights.prior is not None)
 

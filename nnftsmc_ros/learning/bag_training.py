@@ -26,7 +26,8 @@ import numpy as np
 import torch
 
 from .agent import DDPGAgent, DDPGConfig, expert_priors
-from .compensator import ActorWeights, CompensatorDesign, normalise_features, OBS_DIM
+from .compensator import (ActorWeights, CompensatorDesign, joint_scales, normalise_features,
+                          OBS_DIM)
 from .live import add_rows_to_buffers, RewardWeights, row_width, split_rows
 from .replay import ReplayBuffer
 from .schedule import PhaseSchedule
@@ -70,10 +71,11 @@ def holdout_mse(agents, rows, scale, clip=None, squash=None):
     if rows.shape[0] == 0:
         return float('nan')
     obs, _, _, u_star = split_rows(rows, len(agents))
+    scale = joint_scales(scale, len(agents))
     out = []
     with torch.no_grad():
         for j, agent in enumerate(agents):
-            x = normalise_features(obs[:, j], scale, clip, squash)
+            x = normalise_features(obs[:, j], scale[j], clip, squash)
             x = torch.as_tensor(x.astype(np.float32))
             out.append(float(np.mean((agent.actor(x).numpy()[:, 0] - u_star[:, j]) ** 2)))
     return float(np.mean(out))
@@ -105,7 +107,7 @@ def train_offline(rows, config=OfflineConfig(), progress=None):
     order = rng.permutation(rows.shape[0])
     n_hold = int(round(config.holdout * rows.shape[0]))
     hold, train_rows = rows[order[:n_hold]], rows[order[n_hold:]]
-    scale = np.asarray(design.feature_scale, dtype=np.float64)
+    scale = joint_scales(design.feature_scale, n_joints)
     clip, squash = design.feature_clip, design.feature_squash
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
               for j in range(n_joints)]

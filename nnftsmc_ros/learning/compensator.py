@@ -104,7 +104,9 @@ class CompensatorDesign:
     Attributes
     ----------
     feature_scale : tuple
-        Divisors of the raw features (:data:`FEATURE_NAMES`): rad, rad/s, rad, N m, 1.
+        Divisors of the raw features (:data:`FEATURE_NAMES`): rad, rad/s, rad, N m, 1; one
+        row for every joint, or one row per joint (a URDF arm's checkpoint: d_hat's scale is
+        a_max_j / 8), :func:`joint_scales`.
     a_max : tuple
         Bound of the compensation torque per joint, N m (a = a_max tanh(.)).
     kv : tuple
@@ -144,6 +146,7 @@ class CompensatorDesign:
 
     def __post_init__(self):
         """Refuse a bad feature clip or squash, or a prior with a clip (checked once, here)."""
+        object.__setattr__(self, 'feature_scale', _scale_tuple(self.feature_scale))
         if self.feature_clip is not None:
             object.__setattr__(self, 'feature_clip',
                                tuple(float(c) for c in check_feature_clip(self.feature_clip)))
@@ -155,7 +158,8 @@ class CompensatorDesign:
 
     def to_dict(self):
         """Return the design as a JSON-friendly dict."""
-        return {'feature_scale': list(self.feature_scale), 'a_max': list(self.a_max),
+        return {'feature_scale': np.asarray(self.feature_scale).tolist(),
+                'a_max': list(self.a_max),
                 'kv': list(self.kv), 'lambda_small': self.lambda_small,
                 'lambda_large': self.lambda_large, 'e_corner': self.e_corner,
                 'feature_clip': None if self.feature_clip is None else
@@ -171,6 +175,27 @@ class CompensatorDesign:
                    float(data['e_corner']),
                    None if clip is None else tuple(float(c) for c in clip),
                    data.get('feature_squash'), bool(data.get('prior', False)))
+
+
+def _scale_tuple(scale):
+    """Return a feature scale as a tuple of floats, or a tuple of per-joint tuples."""
+    if len(scale) and np.ndim(scale[0]) > 0:
+        return tuple(tuple(float(v) for v in row) for row in scale)
+    return tuple(float(v) for v in scale)
+
+
+def joint_scales(feature_scale, n):
+    """
+    Return the feature scales of n joints as an (n, obs_dim) float64 array.
+
+    ``feature_scale``: one row for every joint (obs_dim,) or one row per joint (n, obs_dim)
+    (:attr:`CompensatorDesign.feature_scale`, :attr:`ActorWeights.feature_scale`); any other
+    shape is a ValueError.
+    """
+    scale = np.asarray(feature_scale, dtype=np.float64)
+    if scale.ndim not in (1, 2) or (scale.ndim == 2 and scale.shape[0] != int(n)):
+        raise ValueError(f'feature scale of shape {scale.shape} is not one row or {n} rows')
+    return np.array(np.broadcast_to(scale, (int(n), scale.shape[-1])))
 
 
 #: Why a prior and a feature clip do not go together (one line, ValueError / WeightError).
@@ -507,14 +532,14 @@ class ActorWeights:
         """
         Return weights of ``layers`` (one actor per joint) with a design's scales and bounds.
 
-        The design's feature scale, clip and squash hold for every joint; its ``a_max`` has one
-        bound per joint (or one for all); a design with ``prior`` gives every joint its expert
-        prior (:func:`prior_rows`).
+        The design's clip and squash hold for every joint; its feature scale and ``a_max``
+        have one row / bound per joint (or one for all); a design with ``prior`` gives every
+        joint its expert prior (:func:`prior_rows`).
         """
         n = len(layers)
         clip = None if design.feature_clip is None else [design.feature_clip] * n
         a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64).ravel(), (n,))
-        return cls(layers, [design.feature_scale] * n, a_max, version, clip,
+        return cls(layers, joint_scales(design.feature_scale, n), a_max, version, clip,
                    design.feature_squash, prior_rows(design, n) if design.prior else None)
 
     def with_layers(self, layers, version=None):

@@ -41,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compensator import (CompensatorDesign, FEATURE_NAMES, N_JOINTS, needed_compensation,
-                          normalise_features)
+from .compensator import (CompensatorDesign, FEATURE_NAMES, joint_scales, N_JOINTS,
+                          needed_compensation, normalise_features)
 
 _F = len(FEATURE_NAMES)
 
@@ -181,10 +181,10 @@ def add_rows_to_buffers(buffers, rows, scale, weights=RewardWeights(), clip=None
     n = len(buffers)
     obs, u, nxt, u_star = split_rows(rows, n)
     r = rows_reward(rows, weights, n)
-    scale = np.asarray(scale, dtype=np.float64)
+    scale = joint_scales(scale, n)
     for j in range(n):
-        buffers[j].add(normalise_features(obs[:, j], scale, clip, squash), u[:, j:j + 1],
-                       r[:, j], normalise_features(nxt[:, j], scale, clip, squash),
+        buffers[j].add(normalise_features(obs[:, j], scale[j], clip, squash), u[:, j:j + 1],
+                       r[:, j], normalise_features(nxt[:, j], scale[j], clip, squash),
                        aux=u_star[:, j:j + 1])
 
 

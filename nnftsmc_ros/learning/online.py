@@ -62,7 +62,7 @@ from .closed_loop_guard import (choose_job, ClosedLoopConfig, ClosedLoopGuard, D
                                 record_rows, WorkerDied)
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
-from .compensator import normalise_features
+from .compensator import joint_scales, normalise_features
 from .live import (add_rows_to_buffers, check_rows, JointCountError, row_width, split_rows,
                    transition_source, unpack_all_transitions)
 from .replay import ReplayBuffer
@@ -353,7 +353,7 @@ class OnlineTrainer:
                 agent.zero_residual()  # fresh residual actors start as the expert
         self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
                                                               previous_epoch + 1)
-        self.scale = np.asarray(self.design.feature_scale, dtype=np.float64)
+        self.scale = joint_scales(self.design.feature_scale, n)  # (n, 5): per joint
         clip = self.design.feature_clip
         self.clip = None if clip is None else np.asarray(clip, dtype=np.float64)
         self.squash = self.design.feature_squash
@@ -477,7 +477,7 @@ class OnlineTrainer:
             return
         n = self.n_joints
         obs, _, _, u_star = split_rows(rows, n)
-        self.own_rows = [(normalise_features(obs[:, j], self.scale, self.clip, self.squash),
+        self.own_rows = [(normalise_features(obs[:, j], self.scale[j], self.clip, self.squash),
                           u_star[:, j:j + 1]) for j in range(n)]
         self.own_rows_start = [self.own_rms(j, self.published[j]) for j in range(n)]
 

@@ -741,7 +741,8 @@ def robot_config(base, robot, name=None, prior=False):
     ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
     ``prior`` False (the default, the shipped checkpoints' recipe): plain actors and the
     absolute validation cost; True: the expert prior plus a residual MLP, validated by the
-    per-joint cost (it did not beat the plain recipe: doc/n_joints_training.md).  A prior with a feature clip in ``base`` is a ValueError (one line).
+    per-joint cost (it did not beat the plain recipe: doc/n_joints_training.md).  A prior
+    with a feature clip in ``base`` is a ValueError (one line).
     """
     recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
     recipe = ROBOT_RECIPE_COMMON | recipe
