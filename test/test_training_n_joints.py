@@ -166,10 +166,11 @@ def _train_cli(*args, cwd=REPO):
      '--robot ur5, but the scenario is for panda'),
     (['--robot', 'panda', '--scenario', 'config/scenarios/paper_default.yaml'],
      '--robot panda, but the scenario is for the paper arm'),
-    (['--robot', 'panda', '--rl-steps', '10'], 'the closed-loop RL stage'),
+    (['--robot', 'panda', '--rl-steps', '10', '--rl-central-critic'],
+     'the centralised critic (--rl-central-critic) is two-joint'),
 ])
 def test_train_cli_refuses_a_mismatched_robot_in_one_line(args, message, tmp_path):
-    """A --robot that is not the scenario's, or the two-joint RL stage on an arm: one line."""
+    """A --robot that is not the scenario's, or the two-joint central critic on an arm: 1 line."""
     result = _train_cli(*args, '--output', str(tmp_path / 'x.npz'))
     assert result.returncode != 0
     assert message in result.stderr and not (tmp_path / 'x.npz').exists()

@@ -7,8 +7,12 @@ loop instead: its reward is measured tracking performance after the tick, with n
 target term (u - u*)^2.  It starts from a given actor (the warm-start actor: residual RL in the
 sense of Johannink et al., "Residual reinforcement learning for robot control", ICRA 2019, who
 used TD3) and may keep a behaviour-cloning term toward that *starting* actor whose weight
-decays to zero.  The arms are the vectorised, randomised arms of :class:`.training.VecArms`
-(batch RK4 plant, the DDPG-NNFTSMC law, eq. 11-12 plus a = a_max tanh(mu(Gamma))).
+decays to zero.  The arms are the vectorised, randomised arms of :func:`.training.make_env`
+under the DDPG-NNFTSMC law (eq. 11-12 plus a = a_max tanh(mu(Gamma))): the paper's two-link
+arm (:class:`.training.VecArms`, batch RK4 plant) or a URDF arm of n joints
+(``base.robot``: :class:`.training.VecRobotArms`, one agent per joint, its ranges
+:class:`.training.RobotRanges`; ``doc/rl_n_joints.md``).  One code path for both: the paper
+arm's stage gives the same weights bit for bit as before the n-joint port.
 
 Closed-loop reward of joint j per tick (dimensionless, <= 0; :func:`closed_loop_reward`)::
 
@@ -19,14 +23,16 @@ e1' (rad), e2' (rad/s) the errors after the tick, u the normalised action (a / a
 h(x) = sqrt(1 + x^2) - 1 (pseudo-Huber, quadratic near 0, linear far: large initial errors do
 not swamp the critic) or h(x) = x^2 (``form='square'``), c the reward scale.
 
-Joint-coupling term (``RLReward.cross``, default 0: the reward above, bit for bit): the two
-joints are coupled through M(q) (eq. 1), so joint j's actor also moves the other joint k; with
-cross weight x_j the reward of joint j also pays for joint k's errors after the tick::
+Joint-coupling term (``RLReward.cross``, default 0: the reward above, bit for bit): the
+joints are coupled through M(q) (eq. 1), so joint j's actor also moves the other joints; with
+cross weight x_j the reward of joint j also pays for the other joints' errors after the tick,
+their mean (so the term's size does not grow with the number of joints n)::
 
-    r_j -= c x_j ( w_e1 h(e1'_k/s_e1) + w_e2 h(e2'_k/s_e2) ),   k = the other joint
+    r_j -= c x_j / (n - 1) sum_{k != j} ( w_e1 h(e1'_k/s_e1) + w_e2 h(e2'_k/s_e2) )
 
 with the same h, weights, scales and c as the own-joint terms (x_j dimensionless, >= 0; one
-value for both joints or a pair (joint 1, joint 2), e.g. (x, 0): only joint 1 pays for joint 2).
+value for every joint or one per joint, e.g. (x, 0) on the paper arm: only joint 1 pays for
+joint 2).  With two joints the mean is the other joint's term exactly (:func:`other_joints`).
 
 Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
 
@@ -39,14 +45,17 @@ Named options (:class:`RLConfig`), each tested in ``test/test_rl.py``:
 - reward scale c; observation scaling is the design's fixed feature scales (they ship with
   the weights, so the stage keeps them), optionally clipped per feature (the design's
   ``feature_clip``, :func:`.compensator.normalise_features`; it ships with the weights too);
-- a curriculum over initial errors and payloads (:func:`curriculum_ranges`);
-- a centralised critic (``agent.central_critic``, MADDPG, Lowe et al. 2017; off by default):
-  joint j's replay stores o_j = [Gamma_j, Gamma_k] (own features first, k the other joint)
-  and its critic(s) Q_j(o_j, a_j) see both joints (:func:`critic_observation`), where the
-  critic of eq. 23-26 sees Gamma_j only; the actor stays mu_j(Gamma_j), 5 inputs;
+- a curriculum over initial errors and payloads, in the arm's own terms
+  (:func:`curriculum_ranges`: payload_scale on the paper arm, a share of the rated payload on
+  a URDF arm);
+- a centralised critic (``agent.central_critic``, MADDPG, Lowe et al. 2017; off by default;
+  two joints only, refused in one line on a URDF arm: :func:`check_central`): joint j's
+  replay stores o_j = [Gamma_j, Gamma_k] (own features first, k the other joint) and its
+  critic(s) Q_j(o_j, a_j) see both joints (:func:`critic_observation`), where the critic of
+  eq. 23-26 sees Gamma_j only; the actor stays mu_j(Gamma_j), 5 inputs;
 - a behaviour-cloning term toward the starting actor, weight decaying linearly from
-  ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage; ``bc_end`` one floor for both
-  joints or one per joint (e.g. a higher floor that holds joint 2 near its start).
+  ``bc_start`` to ``bc_end`` over ``bc_decay`` of the stage; ``bc_end`` one floor for every
+  joint or one per joint (e.g. a higher floor that holds joint 2 near its start).
 
 The actor kept is the best of the validations (seeded arms of the final curriculum ranges,
 never the benchmark scenarios) by :func:`validation_metrics`; the log holds the held-out
@@ -63,7 +72,7 @@ import torch
 from .agent import DDPGAgent, DDPGConfig
 from .compensator import OBS_DIM
 from .replay import ReplayBuffer
-from .training import _act, make_weights, TrainConfig, VecArms
+from .training import _act, make_env, TrainConfig, VecArms
 
 
 @dataclass(frozen=True)
@@ -94,24 +103,42 @@ class RLReward:
     """
 
 
-def check_cross(cross):
+def check_cross(cross, joints=2):
     """
-    Return the per-joint coupling weights [x_1, x_2] of ``RLReward.cross`` (a number or a pair).
+    Return the per-joint coupling weights [x_1, ..., x_n] of ``RLReward.cross``.
 
-    Raises ValueError, saying why, for a weight that is not a finite number >= 0 or a count
-    other than 1 or 2.
+    ``cross`` is one number (every joint) or one per joint (``joints`` of them).  Raises
+    ValueError, saying why, for a weight that is not a finite number >= 0 or another count.
     """
-    return _per_joint(cross, 'cross', 'weight')
+    return _per_joint(cross, 'cross', 'weight', joints)
 
 
-def _per_joint(value, name, what):
-    """Return [j1, j2] of one number or a pair, each finite and >= 0 (else ValueError)."""
+def _per_joint(value, name, what, joints=2):
+    """Return one value per joint of one number or ``joints`` numbers, each finite, >= 0."""
     values = np.atleast_1d(np.asarray(value, dtype=np.float64))
-    if values.ndim != 1 or values.size not in (1, 2):
-        raise ValueError(f'{name} needs 1 {what} or 2 (joint 1, joint 2), got {values.size}')
+    joints = int(joints)
+    if values.ndim != 1 or values.size not in (1, joints):
+        each = '(joint 1, joint 2)' if joints == 2 else '(one per joint)'
+        raise ValueError(f'{name} needs 1 {what} or {joints} {each}, got {values.size}')
     if not np.all(np.isfinite(values)) or np.any(values < 0.0):
         raise ValueError(f'{name} {what}s must be finite and >= 0, got {values.tolist()}')
-    return [float(v) for v in np.broadcast_to(values, (2,))]
+    return [float(v) for v in np.broadcast_to(values, (joints,))]
+
+
+def other_joints(own):
+    """
+    Return the mean over the other joints k != j of ``own`` (last axis: the n >= 2 joints).
+
+    out[..., j] = sum_{k != j} own[..., k] / (n - 1), the sum in joint order; with two joints
+    it is the other joint's value exactly (own[..., ::-1], bit for bit).
+    """
+    own = np.asarray(own)
+    n = np.shape(own)[-1] if np.ndim(own) else 0
+    if n < 2:
+        raise ValueError(f'the cross term needs errors with a last axis of >= 2 joints, got '
+                         f'shape {np.shape(own)}')
+    others = np.array([[k for k in range(n) if k != j] for j in range(n)])
+    return own[..., others].sum(axis=-1) / (n - 1)
 
 
 def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
@@ -120,8 +147,8 @@ def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
 
     Inputs: errors after the tick e1' (rad), e2' (rad/s), the applied and the previous
     normalised actions.  No hindsight target enters.  With a coupling weight
-    (``w.cross`` > 0) the last axis must be the two joints: joint j also pays c x_j times
-    the other joint's error terms.
+    (``w.cross`` > 0) the last axis must be the joints (n >= 2): joint j also pays c x_j
+    times the mean of the other joints' error terms (:func:`other_joints`).
     """
     x1 = np.asarray(e1_next) / w.e1_scale
     x2 = np.asarray(e2_next) / w.e2_scale
@@ -133,14 +160,12 @@ def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
         raise ValueError(f'unknown reward form {w.form!r} (huber, square)')
     du = (np.asarray(u) - np.asarray(u_prev)) / w.du_scale
     over = np.maximum(np.abs(u) - w.u_bound, 0.0)
-    cross = check_cross(w.cross)
-    if cross == [0.0, 0.0]:
-        return -w.scale * (w.e1 * h1 + w.e2 * h2 + w.du * du ** 2 + w.effort * over ** 2)
     own = w.e1 * h1 + w.e2 * h2
-    if np.ndim(own) < 1 or np.shape(own)[-1] != 2:
-        raise ValueError(f'the cross term needs errors with a last axis of 2 joints, got '
-                         f'shape {np.shape(own)}')
-    other = np.asarray(cross) * own[..., ::-1]
+    joints = np.shape(own)[-1] if np.ndim(own) else 1
+    cross = check_cross(w.cross, max(joints, 2))
+    if not any(cross):
+        return -w.scale * (w.e1 * h1 + w.e2 * h2 + w.du * du ** 2 + w.effort * over ** 2)
+    other = np.asarray(cross) * other_joints(own)
     return -w.scale * (own + w.du * du ** 2 + w.effort * over ** 2 + other)
 
 
@@ -208,9 +233,13 @@ class RLConfig:
                                    q_normalise=True)
     reward: RLReward = RLReward()
     initial_error: tuple = (0.4, 1.2)
-    """Curriculum: half-width of the initial position error, rad, from the first to the last."""
+    """Curriculum: half-width of the initial position error, rad, from the first to the last
+    (both kinds of arms: Randomisation / RobotRanges ``initial_error``)."""
     payload: tuple = ((0.8, 1.2), (0.5, 1.5))
-    """Curriculum: payload_scale range at the start and at the end."""
+    """Curriculum: payload_scale range at the start and at the end (the paper arm)."""
+    robot_payload: tuple = ((0.0, 0.5), (0.0, 1.0))
+    """Curriculum of a URDF arm: payload range, share of its rated payload (RobotRanges
+    ``payload``), at the start and at the end."""
     curriculum: float = 0.5
     """Share of the stage over which the curriculum ranges move from start to end."""
     episode_s: float = 3.0
@@ -230,15 +259,22 @@ class RLConfig:
     """Arms, law gains, design and randomisation (its ranges seed the curriculum)."""
 
 
-def check_bc_end(bc_end):
+def check_bc_end(bc_end, joints=2):
     """
-    Return None for one BC floor (a number), or the pair of per-joint floors [j1, j2].
+    Return None for one BC floor (a number), or the per-joint floors [j1, ..., jn].
 
     Raises ValueError, saying why, for a floor that is not a finite number >= 0 or a count
-    other than 1 or 2.
+    other than 1 or ``joints``.
     """
-    floors = _per_joint(bc_end, 'bc_end', 'floor')
+    floors = _per_joint(bc_end, 'bc_end', 'floor', joints)
     return None if np.ndim(bc_end) == 0 else floors
+
+
+def check_central(central, joints):
+    """Refuse (ValueError, one line) the centralised critic on an arm of other than 2 joints."""
+    if central and joints != 2:
+        raise ValueError(f'the centralised critic (--rl-central-critic) is two-joint '
+                         f"(DDPGAgent's critic sees 2 joints), the arm has {joints}")
 
 
 def critic_observation(obs, j, central):
@@ -246,7 +282,8 @@ def critic_observation(obs, j, central):
     Return joint j's stored observation: Gamma_j (N, 5), or [Gamma_j, Gamma_k] (N, 10).
 
     ``obs`` (N, 2, 5) the features of both joints; ``central`` (the agent's
-    ``central_critic``) gives the centralised critic's input, own joint first, k = 1 - j.
+    ``central_critic``, two joints only: :func:`check_central`) gives the centralised
+    critic's input, own joint first, k = 1 - j.
     """
     if not central:
         return obs[:, j]
@@ -255,9 +292,9 @@ def critic_observation(obs, j, central):
 
 def run_decision(env, u, k, reward=RLReward()):
     """
-    Apply the normalised actions u (N, 2) for k ticks (action repeat); return (obs, r).
+    Apply the normalised actions u (N, n) for k ticks (action repeat); return (obs, r).
 
-    r (N, 2) is the sum of the per-tick closed-loop rewards (:func:`closed_loop_reward`);
+    r (N, n) is the sum of the per-tick closed-loop rewards (:func:`closed_loop_reward`);
     the action-rate term sees the change only on the first tick of the decision.
     """
     r = np.zeros(np.shape(u))
@@ -271,15 +308,34 @@ def run_decision(env, u, k, reward=RLReward()):
 
 
 def curriculum_ranges(config, progress):
-    """Return the Randomisation at stage progress in [0, 1] (linear, then held)."""
+    """
+    Return the arms' ranges at stage progress in [0, 1] (linear, then held).
+
+    The paper arm: its Randomisation with ``initial_error`` (rad) and ``payload``
+    (payload_scale); a URDF arm (``base.robot``): its RobotRanges with ``initial_error`` (rad)
+    and ``robot_payload`` (share of the rated payload).
+    """
     f = min(1.0, max(0.0, progress / config.curriculum)) if config.curriculum > 0 else 1.0
-    (p0, p1), (q0, q1) = config.payload
+    if config.base.robot is None:
+        ranges, payload = config.base.randomisation, config.payload
+    else:
+        ranges, payload = config.base.robot_ranges, config.robot_payload
+    (p0, p1), (q0, q1) = payload
     e0, e1 = config.initial_error
-    return replace(config.base.randomisation, initial_error=e0 + f * (e1 - e0),
+    return replace(ranges, initial_error=e0 + f * (e1 - e0),
                    payload=(p0 + f * (q0 - p0), p1 + f * (q1 - p1)))
 
 
-def validation_metrics(agents, config):
+def stage_env(config, n, seed, progress, model=None):
+    """Return the vectorised arms of the stage (:func:`.training.make_env`) at ``progress``."""
+    b = config.base
+    ranges = curriculum_ranges(config, progress)
+    b = (replace(b, randomisation=ranges) if b.robot is None
+         else replace(b, robot_ranges=ranges))
+    return make_env(b, n, seed, model)
+
+
+def validation_metrics(agents, config, model=None):
     """
     Return held-out metrics of the deterministic actors, acting every tick (as deployed).
 
@@ -287,17 +343,17 @@ def validation_metrics(agents, config):
     or ``seed + 5000``, never the benchmark scenarios) run ``validation_s`` s: mean RMS
     position error E_s (rad) and velocity error E_v (rad/s) per joint, mean torque total
     variation per s (N m/s) and the selection cost mean(E_s)/0.01 + select_ev mean(E_v)/0.1.
+    ``model``: the URDF arm's loaded model (None: loaded from ``base.robot``).
     """
     b = config.base
-    env = VecArms(config.validation_arms, b.dt, b.design, b.law_gains,
-                  curriculum_ranges(config, 1.0), b.reward,
-                  seed=(config.seed + 5000 if config.validation_seed is None
-                        else config.validation_seed), torque_limit=b.torque_limit)
+    env = stage_env(config, config.validation_arms,
+                    config.seed + 5000 if config.validation_seed is None
+                    else config.validation_seed, 1.0, model)
     obs = env.reset()
     n = int(round(config.validation_s / b.dt))
-    se1 = np.zeros((env.n, 2))
-    se2 = np.zeros((env.n, 2))
-    tv = np.zeros((env.n, 2))
+    se1 = np.zeros((env.n, env.joints))
+    se2 = np.zeros((env.n, env.joints))
+    tv = np.zeros((env.n, env.joints))
     tau_prev = None
     for _ in range(n):
         u = _act(agents, obs)
@@ -329,9 +385,12 @@ class RLResult:
 
 
 def _load_start(agents, start):
-    """Set both agents' actors from ActorWeights ``start`` (None: keep the random init)."""
+    """Set the agents' actors from ActorWeights ``start`` (None: keep the random init)."""
     if start is None:
         return
+    if len(start.layers) != len(agents):
+        raise ValueError(f'the start actor has {len(start.layers)} actors, the arm '
+                         f'{len(agents)} joints')
     for j, agent in enumerate(agents):
         agent.load_actor_arrays(start.layers[j])
 
@@ -353,16 +412,22 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                          f'(feature_squash {start.feature_squash}), the design of the stage '
                          f'{b.design.feature_clip} ({b.design.feature_squash}): give the same '
                          'clip and squash')
-    per_joint_bc = check_bc_end(config.bc_end)
-    check_cross(config.reward.cross)
-    bc_ends = [config.bc_end] * 2 if per_joint_bc is None else per_joint_bc
+    model = None
+    if b.robot is not None:
+        from ..arm.urdf_model import UrdfModel
+        model = UrdfModel.load(b.robot)
+    joints = VecArms.joints if model is None else model.n
+    per_joint_bc = check_bc_end(config.bc_end, joints)
+    check_cross(config.reward.cross, joints)
+    check_central(config.agent.central_critic, joints)
+    bc_ends = [config.bc_end] * joints if per_joint_bc is None else per_joint_bc
     torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed + 1)
     k = max(1, int(config.decision_period))
-    env = VecArms(b.n_envs, b.dt, b.design, b.law_gains, curriculum_ranges(config, 0.0),
-                  b.reward, seed=config.seed + 2, torque_limit=b.torque_limit)
-    agents = [DDPGAgent(OBS_DIM, 1, config.agent, seed=config.seed + 10 + j) for j in range(2)]
+    env = stage_env(config, b.n_envs, config.seed + 2, 0.0, model)
+    agents = [DDPGAgent(OBS_DIM, 1, config.agent, seed=config.seed + 10 + j)
+              for j in range(joints)]
     _load_start(agents, start)
     for agent in agents:
         agent.sync_targets()
@@ -372,8 +437,8 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
             p.requires_grad_(False)
     central = bool(config.agent.central_critic)
     buffers = [ReplayBuffer(config.buffer_size, agents[j].critic_obs_dim, 1, aux_dim=1,
-                            seed=config.seed + 20 + j) for j in range(2)]
-    nsteps = [NStep(config.n_step, config.gamma) for _ in range(2)]
+                            seed=config.seed + 20 + j) for j in range(joints)]
+    nsteps = [NStep(config.n_step, config.gamma) for _ in range(joints)]
     episode_ticks = int(round(config.episode_s / b.dt))
     n_decisions = config.steps // k
     actor_updates_total = max(1, (n_decisions // max(1, config.updates_every)
@@ -383,7 +448,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     stats = {'reward': [], 'loss': []}
 
     def validate(tick):
-        m = validation_metrics(agents, config)
+        m = validation_metrics(agents, config, model)
         entry = {'tick': tick_offset + tick, 'phase': 'rl', 'updates': updates,
                  'wall_s': wall_offset + time.perf_counter() - start_t,
                  'reward': float(np.mean(stats['reward'])) if stats['reward'] else None,
@@ -393,7 +458,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
         log.append(entry)
         if progress is not None:
             progress(entry)
-        for j in range(2):
+        for j in range(joints):
             cj = m['E_s'][j] / 0.01 + config.select_ev * m['E_v'][j] / 0.1
             if best_joint[j] is None or cj < best_joint[j][0]:
                 best_joint[j] = (cj, tick, agents[j].actor_arrays())
@@ -404,11 +469,11 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
         return config.bc_start + f * (bc_ends[j] - config.bc_start)
 
     def logged_bc():
-        return bc_weight() if per_joint_bc is None else [bc_weight(0), bc_weight(1)]
+        return bc_weight() if per_joint_bc is None else [bc_weight(j) for j in range(joints)]
 
     v0 = 0 if start is None else int(start.version)
-    best_joint = [None, None]
-    best = (validate(0), 0, make_weights(agents, b.design, version=v0))
+    best_joint = [None] * joints
+    best = (validate(0), 0, env.weights(agents, version=v0))
     obs = env.reset()
     tick = 0
     next_validation = config.validate_every
@@ -419,7 +484,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
         obs, r = run_decision(env, u, k, config.reward)
         tick += k
         stats['reward'].append(float(r.mean()))
-        for j in range(2):
+        for j in range(joints):
             sample = nsteps[j].push(critic_observation(obs0, j, central), u[:, j:j + 1],
                                     r[:, j])
             if sample is not None:
@@ -433,7 +498,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
                 ns.clear()
         if len(buffers[0]) >= config.batch_size and d % config.updates_every == 0:
             warm = updates < config.critic_warmup
-            for j in range(2):
+            for j in range(joints):
                 agent = agents[j]
                 batch = buffers[j].sample(config.batch_size)
                 agent.config = agent.config._replace(bc_weight=bc_weight(j))
@@ -450,23 +515,23 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
             next_validation += config.validate_every
             cost = validate(tick)
             if cost < best[0]:
-                best = (cost, tick, make_weights(agents, b.design, version=v0 + updates))
+                best = (cost, tick, env.weights(agents, version=v0 + updates))
     cost = validate(tick)
     if cost < best[0]:
-        best = (cost, tick, make_weights(agents, b.design, version=v0 + updates))
+        best = (cost, tick, env.weights(agents, version=v0 + updates))
     selected = {'selected_tick': tick_offset + best[1], 'validation_cost': best[0]}
-    if config.per_joint_select and best_joint[0][1] != best_joint[1][1]:
+    if config.per_joint_select and len({bj[1] for bj in best_joint}) > 1:
         # Each joint's best actor, validated together (the joints are coupled); kept if better.
         final = [agent.actor_arrays() for agent in agents]
-        for j in range(2):
+        for j in range(joints):
             agents[j].load_actor_arrays(best_joint[j][2])
-        m = validation_metrics(agents, config)
+        m = validation_metrics(agents, config, model)
         if m['cost'] < best[0]:
-            best = (m['cost'], None, make_weights(agents, b.design, version=v0 + updates))
+            best = (m['cost'], None, env.weights(agents, version=v0 + updates))
             selected = {'selected_tick': [tick_offset + bj[1] for bj in best_joint],
                         'validation_cost': m['cost'], 'per_joint': True,
                         'combined_validation': m}
-        for j in range(2):
+        for j in range(joints):
             agents[j].load_actor_arrays(final[j])
     log.append(selected)
     return RLResult(agents, best[2], log, time.perf_counter() - start_t, tick, updates,

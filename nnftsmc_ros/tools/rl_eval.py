@@ -17,11 +17,20 @@ Goals (learned = ddpg_nnftsmc with the checkpoint, expert = tde_nnftsmc):
 - on every scenario and joint, learned E_s below every other law's;
 - on every scenario with a joint >= 0.95 rad off the reference at t = 0 and a torque limit:
   that joint settles (|e| < 0.01 rad from then on) within 0.5 s.
+
+Pure RL on a URDF arm (issue 22 section 4, ``doc/rl_n_joints.md``): ``--robot R --pure CK ...``
+runs DDPG-NNFTSMC 10 s headless on ``R``'s default scenario (as ``arm_goals`` does) with each
+checkpoint (one per seed), with the arm's shipped checkpoint and with a = 0 (the ddpg law's
+gains, no compensator: what the compensator has to beat), prints the mean E_s over joints of
+each and checks the goal "the median over the seeds within 2x the shipped checkpoint's"::
+
+    python -m nnftsmc_ros.tools.rl_eval --robot panda --pure runs/purerl_panda_seed*.npz
 """
 
 import argparse
 import glob
 import os
+import statistics
 import sys
 
 from nnftsmc_ros.arm.scenario import load_scenario
@@ -60,14 +69,56 @@ def run_law(scenario, name, weights=None):
     return {'rms_position': m['rms_position'], 'rms_velocity': m['rms_velocity'],
             'torque_tv_per_s': m['torque_tv_per_s'],
             'max_abs_tau': np.abs(ep.tau).max(axis=0).tolist(),
-            'settle_s': [settling_time(ep.t, e[:, j]) for j in range(2)],
+            'settle_s': [settling_time(ep.t, e[:, j]) for j in range(e.shape[1])],
             'diverged_at': m['diverged_at']}
 
 
 def initial_error(scenario):
     """Return |q(0) - q_d(0)| per joint, rad."""
     qd, _, _ = scenario.reference.sample(0.0)
-    return [abs(scenario.position[j] - qd[j]) for j in range(2)]
+    return [abs(scenario.position[j] - qd[j]) for j in range(len(qd))]
+
+
+#: Largest median mean-E_s of the pure-RL seeds over the shipped checkpoint's (issue 22, 4).
+PURE_MARGIN = 2.0
+
+
+def pure_rl_goal(robot, checkpoints, steps=None):
+    """
+    Return the pure-RL goal of ``robot``'s default scenario: a dict of mean E_s (rad) per run.
+
+    ``checkpoints``: the pure-RL runs (one per seed).  Keys: ``runs`` {path: mean E_s over
+    joints}, ``per_joint`` {path: E_s per joint}, ``median``, ``shipped`` (the arm's shipped
+    checkpoint), ``a_zero`` (the ddpg law without a compensator), ``ratio`` (median /
+    shipped) and ``met`` (ratio <= :data:`PURE_MARGIN`).  ``steps``: shorter episodes (tests).
+    """
+    from nnftsmc_ros.tools.arm_goals import run_law as arm_law, scenario_paths
+    scenario = load_scenario(scenario_paths(robot)[0])
+    shipped = default_checkpoint_path(robot)
+    if shipped is None:
+        raise ValueError(f'no shipped checkpoint for {robot!r} to compare with')
+    per_joint = {path: arm_law(scenario, LEARNED, path, steps)['rms_position']
+                 for path in dict.fromkeys([shipped, None] + list(checkpoints))}
+    mean = {path: float(np.mean(es)) for path, es in per_joint.items()}
+    runs = {path: mean[path] for path in checkpoints}
+    median = float(statistics.median(runs.values()))
+    ratio = median / mean[shipped]
+    return {'scenario': scenario.name, 'runs': runs,
+            'per_joint': {str(k): v for k, v in per_joint.items()}, 'median': median,
+            'shipped': mean[shipped], 'shipped_path': shipped, 'a_zero': mean[None],
+            'ratio': ratio, 'met': bool(ratio <= PURE_MARGIN)}
+
+
+def print_pure_rl(goal):
+    """Print :func:`pure_rl_goal`'s result: one line per run, then the goal line."""
+    print(f'{goal["scenario"]}: mean E_s over joints, rad (DDPG-NNFTSMC, 10 s headless)')
+    print(f'  {"a = 0 (no compensator)":<48} {goal["a_zero"]:.5f}')
+    print(f'  {"shipped " + os.path.basename(goal["shipped_path"]):<48} {goal["shipped"]:.5f}')
+    for path, es in goal['runs'].items():
+        print(f'  {path:<48} {es:.5f}')
+    print(f'[{"met" if goal["met"] else "MISSED"}] pure RL median {goal["median"]:.5f} rad = '
+          f'{goal["ratio"]:.2f} x the shipped checkpoint (goal <= {PURE_MARGIN:g} x; a = 0: '
+          f'{goal["a_zero"] / goal["shipped"]:.2f} x)')
 
 
 def goal_checks(rows, scenarios):
@@ -127,7 +178,19 @@ def main(argv=None):
                    help='unseen scenario YAML files (default: test/data/unseen/*.yaml)')
     p.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
     p.add_argument('--json', default=None, help='also write the numbers to this file')
+    p.add_argument('--robot', default=None, help='with --pure: the URDF arm (ur5, panda)')
+    p.add_argument('--pure', nargs='+', default=None, metavar='CHECKPOINT',
+                   help="pure-RL checkpoints (one per seed): mean E_s on the robot's default "
+                   'scenario vs its shipped checkpoint and a = 0, median within 2x')
     args = p.parse_args(argv)
+    if (args.pure is None) != (args.robot is None):
+        p.error('--pure and --robot go together')
+    if args.pure is not None:
+        goal = pure_rl_goal(args.robot, args.pure)
+        print_pure_rl(goal)
+        if args.json:
+            write_json(args.json, goal, indent=1)
+        return 0 if goal['met'] else 1
     files = args.scenarios or sorted(glob.glob(os.path.join('test', 'data', 'unseen',
                                                             '*.yaml')))
     if not files:

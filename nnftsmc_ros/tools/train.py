@@ -78,8 +78,9 @@ def _rl_arguments(p):
     g.add_argument('--rl-bc-start', type=float, default=r.bc_start,
                    help='weight of (mu - mu_start)^2 at the first actor update')
     g.add_argument('--rl-bc-end', type=float, nargs='+', default=[r.bc_end], metavar='W',
-                   help='floor of the BC weight after the decay: one for both joints, or '
-                   'two (joint 1, joint 2: e.g. 0.2 1.0 holds joint 2 nearer its start)')
+                   help='floor of the BC weight after the decay: one for every joint, or '
+                   'one per joint (e.g. 0.2 1.0 on the paper arm holds joint 2 nearer its '
+                   'start)')
     g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
                    help='share of the actor updates over which the BC weight decays')
     g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
@@ -110,9 +111,10 @@ def _rl_arguments(p):
                    help='weight of the action-rate term')
     g.add_argument('--rl-reward-cross', type=_cross_weight, nargs='+', default=[0.0],
                    metavar='X',
-                   help="joint-coupling weight: joint j's reward also pays X times the other "
-                   "joint's error terms (RLReward.cross); one weight (both joints) or two "
-                   '(joint 1, joint 2: e.g. 0.5 0, joint 1 pays for joint 2); 0: off')
+                   help="joint-coupling weight: joint j's reward also pays X times the mean "
+                   "of the other joints' error terms (RLReward.cross); one weight (every "
+                   'joint) or one per joint (e.g. 0.5 0 on the paper arm: joint 1 pays for '
+                   'joint 2); 0: off')
     g.add_argument('--rl-initial-error', type=float, nargs=2, default=list(r.initial_error),
                    metavar=('START', 'END'), help='curriculum of the initial error, rad')
     g.add_argument('--rl-curriculum', type=float, default=r.curriculum,
@@ -321,13 +323,6 @@ def main(argv=None):
     if len(args.rl_critic_hidden) != 2:
         parser.error(f'argument --rl-critic-hidden: 2 layer sizes (H1 H2), got '
                      f'{len(args.rl_critic_hidden)}')
-    from nnftsmc_ros.learning.rl import check_bc_end, check_cross
-    for name, values, check in (('--rl-reward-cross', args.rl_reward_cross, check_cross),
-                                ('--rl-bc-end', args.rl_bc_end, check_bc_end)):
-        try:  # refused now, not after the warm start
-            check(_per_joint(values))
-        except ValueError as exc:
-            parser.error(f'argument {name}: {exc}')
     if args.validate_every < 0:
         parser.error(f'argument --validate-every: must be >= 0 ticks, got {args.validate_every}')
     # Bad paths fail now, not after the training.
@@ -337,6 +332,15 @@ def main(argv=None):
     if robot is not None and scenario is None:
         args.scenario = robot_default_scenario(robot)
         scenario = load_scenario(args.scenario) if args.scenario else None
+    from nnftsmc_ros.learning.rl import check_bc_end, check_central, check_cross
+    joints = 2 if robot is None else len(robot.joint_names)
+    for name, values, check in (('--rl-reward-cross', args.rl_reward_cross, check_cross),
+                                ('--rl-bc-end', args.rl_bc_end, check_bc_end),
+                                ('--rl-central-critic', args.rl_central_critic, check_central)):
+        try:  # refused now, not after the warm start
+            check(values if name == '--rl-central-critic' else _per_joint(values), joints)
+        except ValueError as exc:
+            parser.error(f'argument {name}: {exc}')
     if robot is not None and args.output == parser.get_default('output'):
         args.output = os.path.join('runs', f'ddpg_compensator_{robot.name}.npz')
     for path in (args.output, args.torch_output):
@@ -381,9 +385,6 @@ def main(argv=None):
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
                                          critic_lr=args.critic_lr, gamma=args.gamma))
     if robot is not None:
-        if args.rl_steps > 0 or args.rl_start:
-            parser.error('the closed-loop RL stage (--rl-steps, --rl-start) is two-joint: not '
-                         'for --robot (doc/n_joints_training.md)')
         config = robot_config(config, robot.source, robot.name)
 
     def progress(entry):
