@@ -6,8 +6,8 @@ from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.learning.compensator import Compensator, load_checkpoint
 from nnftsmc_ros.learning.rl import (check_bc_end, check_cross, closed_loop_reward,
-                                     curriculum_ranges, other_joints, quick_rl_config,
-                                     RLReward, train_rl)
+                                     curriculum_ranges, effort_bound, other_joints,
+                                     quick_rl_config, RLReward, stage_env, train_rl)
 from nnftsmc_ros.learning.training import robot_config, TrainConfig
 from nnftsmc_ros.package_files import find_shipped_file
 from nnftsmc_ros.tools.train import main as train_main
@@ -50,14 +50,28 @@ def test_coupling_term_on_three_joints_by_hand():
         check_bc_end((0.1, 0.2), 7)
 
 
-def test_urdf_curriculum_is_in_the_arm_terms():
-    """A URDF arm's curriculum moves RobotRanges' initial error and payload share."""
+def test_urdf_curriculum_and_effort_bound_are_in_the_arm_terms():
+    """
+    A URDF arm's curriculum moves RobotRanges' initial error and payload share.
+
+    RLReward.clamp_bound: Panda's wrists apply 12 of a_max 50 N m, so their |u| bound is
+    0.9 x 12 / 50; the other joints (87 of 87 N m) keep 0.9; off: the one bound.
+    """
     cfg = quick_rl_config(base=robot_config(TrainConfig(), 'panda'), initial_error=(0.1, 0.3),
                           robot_payload=((0.0, 0.4), (0.0, 1.0)), curriculum=0.5)
     mid = curriculum_ranges(cfg, 0.25)
     assert type(mid).__name__ == 'RobotRanges'
     assert mid.initial_error == pytest.approx(0.2) and mid.payload == pytest.approx((0.0, 0.7))
     assert curriculum_ranges(cfg, 1.0).payload == pytest.approx((0.0, 1.0))
+    env = stage_env(replace(cfg, base=replace(cfg.base, n_envs=2)), 2, 0, 0.0)
+    env.reset()
+    bound = effort_bound(env, RLReward(clamp_bound=True))
+    assert bound == pytest.approx([0.9] * 4 + [0.9 * 12.0 / 50.0] * 3)
+    assert effort_bound(env, RLReward()) is None
+    u = np.full((1, 7), 0.5)
+    zero = np.zeros((1, 7))
+    r = closed_loop_reward(zero, zero, u, u, RLReward(clamp_bound=True), bound)
+    assert r[0] == pytest.approx([0.0] * 4 + [-0.1 * 10.0 * (0.5 - 0.216) ** 2] * 3)
 
 
 def test_pure_rl_on_panda_runs_and_round_trips_into_seven_actors(tmp_path, capsys):

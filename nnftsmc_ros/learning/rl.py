@@ -91,6 +91,12 @@ class RLReward:
     effort: float = 10.0
     u_bound: float = 0.9
     """|u| beyond this is penalised (bounded effort, normalised action)."""
+    clamp_bound: bool = False
+    """
+    Scale ``u_bound`` per joint by the share of a_max the plant applies: u_bound_j = u_bound
+    min(1, limit_j / a_max_j) (:func:`effort_bound`; Panda's wrists: 12 of 50 N m), so the
+    action beyond the plant's torque clamp is penalised; False: u_bound on every joint.
+    """
     form: str = 'huber'
     """'huber' (pseudo-Huber h) or 'square'."""
     scale: float = 0.1
@@ -141,14 +147,15 @@ def other_joints(own):
     return own[..., others].sum(axis=-1) / (n - 1)
 
 
-def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
+def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward(), u_bound=None):
     """
     Return the closed-loop reward per joint (module docstring), same shape as ``u``.
 
     Inputs: errors after the tick e1' (rad), e2' (rad/s), the applied and the previous
     normalised actions.  No hindsight target enters.  With a coupling weight
     (``w.cross`` > 0) the last axis must be the joints (n >= 2): joint j also pays c x_j
-    times the mean of the other joints' error terms (:func:`other_joints`).
+    times the mean of the other joints' error terms (:func:`other_joints`).  ``u_bound``
+    (per joint, :func:`effort_bound`) replaces ``w.u_bound`` when given.
     """
     x1 = np.asarray(e1_next) / w.e1_scale
     x2 = np.asarray(e2_next) / w.e2_scale
@@ -159,7 +166,7 @@ def closed_loop_reward(e1_next, e2_next, u, u_prev, w=RLReward()):
     else:
         raise ValueError(f'unknown reward form {w.form!r} (huber, square)')
     du = (np.asarray(u) - np.asarray(u_prev)) / w.du_scale
-    over = np.maximum(np.abs(u) - w.u_bound, 0.0)
+    over = np.maximum(np.abs(u) - (w.u_bound if u_bound is None else u_bound), 0.0)
     own = w.e1 * h1 + w.e2 * h2
     joints = np.shape(own)[-1] if np.ndim(own) else 1
     cross = check_cross(w.cross, max(joints, 2))
@@ -300,11 +307,26 @@ def run_decision(env, u, k, reward=RLReward()):
     r = np.zeros(np.shape(u))
     u_prev = env.u_prev
     obs = None
+    bound = effort_bound(env, reward)
     for _ in range(int(k)):
         obs, _, _ = env.step(u)
-        r += closed_loop_reward(env.e1, env.e2, u, u_prev, reward)
+        r += closed_loop_reward(env.e1, env.e2, u, u_prev, reward, bound)
         u_prev = u
     return obs, r
+
+
+def effort_bound(env, reward):
+    """
+    Return the per-joint bound of |u| of ``reward.clamp_bound`` (None: ``reward.u_bound``).
+
+    u_bound_j = u_bound min(1, limit_j / a_max_j), limit the plant's torque clamp (N m) and
+    a_max the design's bound of the compensation (N m); None without a clamp.
+    """
+    limit = getattr(env.plant, 'torque_limit', None)
+    if not reward.clamp_bound or limit is None:
+        return None
+    share = np.minimum(1.0, np.asarray(limit, dtype=float) / np.asarray(env.a_max))
+    return reward.u_bound * share
 
 
 def curriculum_ranges(config, progress):

@@ -109,6 +109,10 @@ def _rl_arguments(p):
                    help='weight of the velocity-error term')
     g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
                    help='weight of the action-rate term')
+    g.add_argument('--rl-clamp-bound', action='store_true',
+                   help="penalise |u| beyond u_bound times the share of a_max the plant's "
+                   'torque clamp applies, per joint (RLReward.clamp_bound; default: beyond '
+                   '0.9 on every joint)')
     g.add_argument('--rl-reward-cross', type=_cross_weight, nargs='+', default=[0.0],
                    metavar='X',
                    help="joint-coupling weight: joint j's reward also pays X times the mean "
@@ -180,7 +184,8 @@ def rl_config_from_args(args, base):
                                central_critic=args.rl_central_critic,
                                critic_hidden=tuple(args.rl_critic_hidden)),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
-                                   du=args.rl_reward_du, cross=_per_joint(args.rl_reward_cross)))
+                                   du=args.rl_reward_du, cross=_per_joint(args.rl_reward_cross),
+                                   clamp_bound=args.rl_clamp_bound))
 
 
 def build_parser():
