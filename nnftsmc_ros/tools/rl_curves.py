@@ -2,10 +2,10 @@
 ``rl_curves``: learning curves of the closed-loop RL stage over several seeds, as a PNG.
 
 Reads the ``rl.log`` of checkpoints written by ``train --rl-steps N`` (one per seed) and plots
-the held-out RMS position error E_s (validation arms of :func:`.rl.validation_metrics`, mean of
-both joints; never the benchmark scenarios) against environment steps (ticks x arms) and
-against wall time, both counted from the start of the RL stage (its first validation, the
-start actor, is at 0): the mean over seeds with the min-max spread over every seed that has
+the held-out RMS position error E_s (validation arms of :func:`.rl.validation_metrics`, mean
+over the joints, two or a URDF arm's n; never the benchmark scenarios) against environment
+steps (ticks x arms) and against wall time, both counted from the start of the RL stage (its
+first validation, the start actor, is at 0): the mean over seeds with the min-max spread over every seed that has
 reached that x (to the end of the longest run), the way RL papers report them::
 
     python -m nnftsmc_ros.tools.rl_curves --output doc/rl_curves.png runs/rl_seed*.npz
@@ -31,7 +31,7 @@ def curve(metadata, joint=None):
     Return (env_steps, wall_s, E_s, E_v) arrays of one run's RL log.
 
     Steps (ticks x arms) and wall time from the stage's first validation (the start actor):
-    both start at 0.  E_s, E_v of ``joint`` (0 or 1), or the mean of both joints (None).
+    both start at 0.  E_s, E_v of ``joint`` (0-based), or the mean over the joints (None).
     """
     rl = metadata.get('rl') or {}
     n_envs = (metadata.get('config') or {}).get('n_envs', 64)
@@ -85,7 +85,8 @@ def caption(meta, runs, which, relative):
     arms, secs = config.get('validation_arms'), config.get('validation_s')
     error = config.get('initial_error')
     if arms and secs and error:
-        text += (f' Held-out arms: {arms} randomised arms, {secs:g} s each, starting '
+        arm = f' of {meta["robot"]}' if meta.get('robot') else ''
+        text += (f' Held-out arms: {arms} randomised arms{arm}, {secs:g} s each, starting '
                  f'{error[0]:g}-{error[1]:g} rad off the reference, so the reaching dominates '
                  "the RMS (E_s ~10x the default scenario's, which starts near it).")
     return text
