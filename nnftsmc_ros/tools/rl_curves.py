@@ -5,8 +5,9 @@ Reads the ``rl.log`` of checkpoints written by ``train --rl-steps N`` (one per s
 the held-out RMS position error E_s (validation arms of :func:`.rl.validation_metrics`, mean
 over the joints, two or a URDF arm's n; never the benchmark scenarios) against environment
 steps (ticks x arms) and against wall time, both counted from the start of the RL stage (its
-first validation, the start actor, is at 0): the mean over seeds with the min-max spread over every seed that has
-reached that x (to the end of the longest run), the way RL papers report them::
+first validation, the start actor, is at 0): the mean over seeds with the min-max spread over
+every seed that has reached that x (to the end of the longest run), the way RL papers report
+them::
 
     python -m nnftsmc_ros.tools.rl_curves --output doc/rl_curves.png runs/rl_seed*.npz
 
