@@ -10,6 +10,7 @@ from nnftsmc_ros.learning.rl import (check_bc_end, check_cross, closed_loop_rewa
                                      quick_rl_config, RLReward, stage_env, train_rl)
 from nnftsmc_ros.learning.training import robot_config, TrainConfig
 from nnftsmc_ros.package_files import find_shipped_file
+from nnftsmc_ros.tools import rl_curves
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
 import pytest
@@ -78,9 +79,10 @@ def test_pure_rl_on_panda_runs_and_round_trips_into_seven_actors(tmp_path, capsy
     """
     Pure RL on 7 joints: train --robot panda --warm-steps 0 --ddpg-steps 0 --rl-steps N.
 
-    Rewards and validations are finite, the stage starts from untrained actors, the kept
-    actors load into a Compensator of 7 actors that the law runs; the centralised critic is
-    refused in one line (two-joint).
+    Rewards and validations are finite, the stage starts from untrained actors, the stage's
+    wall times go beside the checkpoint (``.timing.json``), the kept actors load into a
+    Compensator of 7 actors that the law runs; the centralised critic is refused in one line
+    (two-joint).
     """
     out = tmp_path / 'pure.npz'
     assert train_main(PURE_PANDA + ['--output', str(out)]) == 0
@@ -94,6 +96,13 @@ def test_pure_rl_on_panda_runs_and_round_trips_into_seven_actors(tmp_path, capsy
     assert all(len(e['validation']['E_s']) == 7 and np.all(np.isfinite(e['validation']['E_s']))
                for e in rows)
     assert len(weights.layers) == 7
+    # No clock in the checkpoint (the same command, the same file); rl_curves reads it back.
+    assert 'wall_s' not in meta['rl'] and all('wall_s' not in e for e in meta['rl']['log'])
+    walls = [e['wall_s'] for e in rl_curves.load_run(str(out))['rl']['log'] if 'validation' in e]
+    assert len(walls) == len(rows) and walls == sorted(walls)
+    with pytest.raises(SystemExit):
+        rl_curves.main(['--joint', '8', str(out), '--output', str(tmp_path / 'c.png')])
+    assert 'has 7 joints, not 8' in capsys.readouterr().err
     scenario = load_scenario(find_shipped_file('config', 'scenarios', 'panda_default.yaml'))
     law = build_law(scenario, 'ddpg_nnftsmc')
     comp = Compensator(weights, law.nominal, scenario.dt)

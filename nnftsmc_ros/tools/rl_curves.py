@@ -19,6 +19,7 @@ best and last held-out E_s and the wall time.
 """
 
 import argparse
+import json
 import os
 import sys
 import textwrap
@@ -45,6 +46,25 @@ def curve(metadata, joint=None):
     if rows:
         ticks, wall = ticks - ticks[0], wall - wall[0]
     return ticks * n_envs, wall, es, ev
+
+
+def load_run(path):
+    """
+    Return the metadata of one checkpoint, its RL log's wall times restored.
+
+    A URDF arm's checkpoint keeps no clock (``train``): the RL log's wall times are in
+    ``<checkpoint>.timing.json`` beside it (``rl_log_wall_s``), put back here if present.
+    """
+    _, meta = load_checkpoint(path)
+    timing = os.path.splitext(path)[0] + '.timing.json'
+    log = (meta.get('rl') or {}).get('log', [])
+    if log and 'wall_s' not in log[0] and os.path.isfile(timing):
+        with open(timing, encoding='utf-8') as f:
+            walls = json.load(f).get('rl_log_wall_s') or []
+        for entry, wall in zip(log, walls):
+            if wall is not None:
+                entry['wall_s'] = wall
+    return meta
 
 
 def on_grid(grid, runs, x, y):
@@ -101,17 +121,23 @@ def main(argv=None):
     p.add_argument('checkpoints', nargs='+', help='checkpoints of train --rl-steps (one a seed)')
     p.add_argument('--output', default=os.path.join('runs', 'rl_curves.png'))
     p.add_argument('--title', default='closed-loop RL stage')
-    p.add_argument('--joint', type=int, choices=(1, 2), default=None,
-                   help='plot one joint (default: the mean of both)')
+    p.add_argument('--joint', type=int, default=None,
+                   help='plot one joint, 1-based (default: the mean over the joints)')
     p.add_argument('--relative', action='store_true',
                    help='plot E_s / E_s of the starting actor (runs whose validation arms differ)')
     p.add_argument('--caption', default='',
                    help='a sentence added to the caption (e.g. why the curves go where they go)')
     args = p.parse_args(argv)
+    if args.joint is not None and args.joint < 1:
+        p.error(f'argument --joint: a joint number >= 1, got {args.joint}')
     runs = []
     meta0 = None
     for path in args.checkpoints:
-        _, meta = load_checkpoint(path)
+        meta = load_run(path)
+        rows = [e for e in (meta.get('rl') or {}).get('log', []) if 'validation' in e]
+        if rows and args.joint is not None and args.joint > len(rows[0]['validation']['E_s']):
+            p.error(f'argument --joint: {path} has {len(rows[0]["validation"]["E_s"])} '
+                    f'joints, not {args.joint}')
         steps, wall, es, ev = curve(meta, None if args.joint is None else args.joint - 1)
         if steps.size:
             if args.relative:

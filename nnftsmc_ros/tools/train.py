@@ -455,6 +455,9 @@ def main(argv=None):
         meta['law_gains'] = config.law_gains
         timing = {key: meta.pop(key) for key in CLOCK_KEYS if key in meta}
         timing['log_wall_s'] = [entry.pop('wall_s', None) for entry in meta['log']]
+        if 'rl' in meta:  # the RL stage's clock too (rl_curves reads it back)
+            timing['rl_wall_s'] = meta['rl'].pop('wall_s')
+            timing['rl_log_wall_s'] = [e.pop('wall_s', None) for e in meta['rl']['log']]
     save_checkpoint(args.output, weights, meta)
     if robot is not None:
         with open(os.path.splitext(args.output)[0] + '.timing.json', 'w',
