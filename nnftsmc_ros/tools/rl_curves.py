@@ -108,8 +108,10 @@ def caption(meta, runs, which, relative):
     if arms and secs and error:
         arm = f' of {meta["robot"]}' if meta.get('robot') else ''
         text += (f' Held-out arms: {arms} randomised arms{arm}, {secs:g} s each, starting '
-                 f'{error[0]:g}-{error[1]:g} rad off the reference, so the reaching dominates '
-                 "the RMS (E_s ~10x the default scenario's, which starts near it).")
+                 f'{error[0]:g}-{error[1]:g} rad off the reference')
+        # The paper arm's measured ratio (doc/ddpg.md); not measured for a URDF arm.
+        text += ('.' if arm else ', so the reaching dominates the RMS (E_s ~10x the default '
+                 "scenario's, which starts near it).")
     return text
 
 
