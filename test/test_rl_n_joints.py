@@ -4,13 +4,15 @@ from dataclasses import replace
 
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control.simulate import build_law, run_episode
-from nnftsmc_ros.learning.compensator import Compensator, load_checkpoint
+from nnftsmc_ros.learning.compensator import (Compensator, default_checkpoint_path,
+                                              load_checkpoint)
 from nnftsmc_ros.learning.rl import (check_bc_end, check_cross, closed_loop_reward,
                                      curriculum_ranges, effort_bound, other_joints,
                                      quick_rl_config, RLReward, stage_env, train_rl)
 from nnftsmc_ros.learning.training import robot_config, TrainConfig
 from nnftsmc_ros.package_files import find_shipped_file
 from nnftsmc_ros.tools import rl_curves
+from nnftsmc_ros.tools.rl_eval import main as rl_eval_main, pure_rl_goal
 from nnftsmc_ros.tools.train import main as train_main
 import numpy as np
 import pytest
@@ -118,3 +120,21 @@ def test_pure_rl_on_panda_runs_and_round_trips_into_seven_actors(tmp_path, capsy
     cfg = quick_rl_config(base=robot_config(TrainConfig(), 'panda'))
     with pytest.raises(ValueError, match='two-joint'):
         train_rl(replace(cfg, agent=cfg.agent._replace(central_critic=True)))
+
+
+def test_rl_eval_pure_goal_against_the_shipped_checkpoint(capsys):
+    """
+    rl_eval's pure-RL goal: the median of the runs' mean E_s over the shipped checkpoint's.
+
+    The shipped checkpoint given as the one run is 1.0x of itself (met); a = 0 is the law
+    without a compensator (another number); --pure without --robot is one error line.
+    """
+    shipped = default_checkpoint_path('panda')
+    goal = pure_rl_goal('panda', [shipped], steps=100)
+    assert goal['ratio'] == 1.0 and goal['met'] and goal['median'] == goal['shipped']
+    assert np.isfinite(goal['a_zero']) and goal['a_zero'] != goal['shipped']
+    assert len(goal['per_joint']['None']) == 7
+    with pytest.raises(SystemExit) as exit_:
+        rl_eval_main(['--pure', shipped])
+    assert exit_.value.code == 2
+    assert '--pure and --robot go together' in capsys.readouterr().err
