@@ -2,11 +2,12 @@
 ``rl_curves``: learning curves of the closed-loop RL stage over several seeds, as a PNG.
 
 Reads the ``rl.log`` of checkpoints written by ``train --rl-steps N`` (one per seed) and plots
-the held-out RMS position error E_s (validation arms of :func:`.rl.validation_metrics`, mean of
-both joints; never the benchmark scenarios) against environment steps (ticks x arms) and
-against wall time, both counted from the start of the RL stage (its first validation, the
-start actor, is at 0): the mean over seeds with the min-max spread over every seed that has
-reached that x (to the end of the longest run), the way RL papers report them::
+the held-out RMS position error E_s (validation arms of :func:`.rl.validation_metrics`, mean
+over the joints, two or a URDF arm's n; never the benchmark scenarios) against environment
+steps (ticks x arms) and against wall time, both counted from the start of the RL stage (its
+first validation, the start actor, is at 0): the mean over seeds with the min-max spread over
+every seed that has reached that x (to the end of the longest run), the way RL papers report
+them::
 
     python -m nnftsmc_ros.tools.rl_curves --output doc/rl_curves.png runs/rl_seed*.npz
 
@@ -18,6 +19,7 @@ best and last held-out E_s and the wall time.
 """
 
 import argparse
+import json
 import os
 import sys
 import textwrap
@@ -31,7 +33,7 @@ def curve(metadata, joint=None):
     Return (env_steps, wall_s, E_s, E_v) arrays of one run's RL log.
 
     Steps (ticks x arms) and wall time from the stage's first validation (the start actor):
-    both start at 0.  E_s, E_v of ``joint`` (0 or 1), or the mean of both joints (None).
+    both start at 0.  E_s, E_v of ``joint`` (0-based), or the mean over the joints (None).
     """
     rl = metadata.get('rl') or {}
     n_envs = (metadata.get('config') or {}).get('n_envs', 64)
@@ -44,6 +46,25 @@ def curve(metadata, joint=None):
     if rows:
         ticks, wall = ticks - ticks[0], wall - wall[0]
     return ticks * n_envs, wall, es, ev
+
+
+def load_run(path):
+    """
+    Return the metadata of one checkpoint, its RL log's wall times restored.
+
+    A URDF arm's checkpoint keeps no clock (``train``): the RL log's wall times are in
+    ``<checkpoint>.timing.json`` beside it (``rl_log_wall_s``), put back here if present.
+    """
+    _, meta = load_checkpoint(path)
+    timing = os.path.splitext(path)[0] + '.timing.json'
+    log = (meta.get('rl') or {}).get('log', [])
+    if log and 'wall_s' not in log[0] and os.path.isfile(timing):
+        with open(timing, encoding='utf-8') as f:
+            walls = json.load(f).get('rl_log_wall_s') or []
+        for entry, wall in zip(log, walls):
+            if wall is not None:
+                entry['wall_s'] = wall
+    return meta
 
 
 def on_grid(grid, runs, x, y):
@@ -85,9 +106,12 @@ def caption(meta, runs, which, relative):
     arms, secs = config.get('validation_arms'), config.get('validation_s')
     error = config.get('initial_error')
     if arms and secs and error:
-        text += (f' Held-out arms: {arms} randomised arms, {secs:g} s each, starting '
-                 f'{error[0]:g}-{error[1]:g} rad off the reference, so the reaching dominates '
-                 "the RMS (E_s ~10x the default scenario's, which starts near it).")
+        arm = f' of {meta["robot"]}' if meta.get('robot') else ''
+        text += (f' Held-out arms: {arms} randomised arms{arm}, {secs:g} s each, starting '
+                 f'{error[0]:g}-{error[1]:g} rad off the reference')
+        # The paper arm's measured ratio (doc/ddpg.md); not measured for a URDF arm.
+        text += ('.' if arm else ', so the reaching dominates the RMS (E_s ~10x the default '
+                 "scenario's, which starts near it).")
     return text
 
 
@@ -99,17 +123,23 @@ def main(argv=None):
     p.add_argument('checkpoints', nargs='+', help='checkpoints of train --rl-steps (one a seed)')
     p.add_argument('--output', default=os.path.join('runs', 'rl_curves.png'))
     p.add_argument('--title', default='closed-loop RL stage')
-    p.add_argument('--joint', type=int, choices=(1, 2), default=None,
-                   help='plot one joint (default: the mean of both)')
+    p.add_argument('--joint', type=int, default=None,
+                   help='plot one joint, 1-based (default: the mean over the joints)')
     p.add_argument('--relative', action='store_true',
                    help='plot E_s / E_s of the starting actor (runs whose validation arms differ)')
     p.add_argument('--caption', default='',
                    help='a sentence added to the caption (e.g. why the curves go where they go)')
     args = p.parse_args(argv)
+    if args.joint is not None and args.joint < 1:
+        p.error(f'argument --joint: a joint number >= 1, got {args.joint}')
     runs = []
     meta0 = None
     for path in args.checkpoints:
-        _, meta = load_checkpoint(path)
+        meta = load_run(path)
+        rows = [e for e in (meta.get('rl') or {}).get('log', []) if 'validation' in e]
+        if rows and args.joint is not None and args.joint > len(rows[0]['validation']['E_s']):
+            p.error(f'argument --joint: {path} has {len(rows[0]["validation"]["E_s"])} '
+                    f'joints, not {args.joint}')
         steps, wall, es, ev = curve(meta, None if args.joint is None else args.joint - 1)
         if steps.size:
             if args.relative:

@@ -82,8 +82,9 @@ def _rl_arguments(p):
     g.add_argument('--rl-bc-start', type=float, default=r.bc_start,
                    help='weight of (mu - mu_start)^2 at the first actor update')
     g.add_argument('--rl-bc-end', type=float, nargs='+', default=[r.bc_end], metavar='W',
-                   help='floor of the BC weight after the decay: one for both joints, or '
-                   'two (joint 1, joint 2: e.g. 0.2 1.0 holds joint 2 nearer its start)')
+                   help='floor of the BC weight after the decay: one for every joint, or '
+                   'one per joint (e.g. 0.2 1.0 on the paper arm holds joint 2 nearer its '
+                   'start)')
     g.add_argument('--rl-bc-decay', type=float, default=r.bc_decay,
                    help='share of the actor updates over which the BC weight decays')
     g.add_argument('--rl-single-critic', action='store_true', help='no TD3 twin critics')
@@ -112,11 +113,16 @@ def _rl_arguments(p):
                    help='weight of the velocity-error term')
     g.add_argument('--rl-reward-du', type=float, default=r.reward.du,
                    help='weight of the action-rate term')
+    g.add_argument('--rl-clamp-bound', action='store_true',
+                   help="penalise |u| beyond u_bound times the share of a_max the plant's "
+                   'torque clamp applies, per joint (RLReward.clamp_bound; default: beyond '
+                   '0.9 on every joint)')
     g.add_argument('--rl-reward-cross', type=_cross_weight, nargs='+', default=[0.0],
                    metavar='X',
-                   help="joint-coupling weight: joint j's reward also pays X times the other "
-                   "joint's error terms (RLReward.cross); one weight (both joints) or two "
-                   '(joint 1, joint 2: e.g. 0.5 0, joint 1 pays for joint 2); 0: off')
+                   help="joint-coupling weight: joint j's reward also pays X times the mean "
+                   "of the other joints' error terms (RLReward.cross); one weight (every "
+                   'joint) or one per joint (e.g. 0.5 0 on the paper arm: joint 1 pays for '
+                   'joint 2); 0: off')
     g.add_argument('--rl-initial-error', type=float, nargs=2, default=list(r.initial_error),
                    metavar=('START', 'END'), help='curriculum of the initial error, rad')
     g.add_argument('--rl-curriculum', type=float, default=r.curriculum,
@@ -182,7 +188,8 @@ def rl_config_from_args(args, base):
                                central_critic=args.rl_central_critic,
                                critic_hidden=tuple(args.rl_critic_hidden)),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
-                                   du=args.rl_reward_du, cross=_per_joint(args.rl_reward_cross)))
+                                   du=args.rl_reward_du, cross=_per_joint(args.rl_reward_cross),
+                                   clamp_bound=args.rl_clamp_bound))
 
 
 def build_parser():
@@ -329,13 +336,6 @@ def main(argv=None):
     if len(args.rl_critic_hidden) != 2:
         parser.error(f'argument --rl-critic-hidden: 2 layer sizes (H1 H2), got '
                      f'{len(args.rl_critic_hidden)}')
-    from nnftsmc_ros.learning.rl import check_bc_end, check_cross
-    for name, values, check in (('--rl-reward-cross', args.rl_reward_cross, check_cross),
-                                ('--rl-bc-end', args.rl_bc_end, check_bc_end)):
-        try:  # refused now, not after the warm start
-            check(_per_joint(values))
-        except ValueError as exc:
-            parser.error(f'argument {name}: {exc}')
     if args.validate_every < 0:
         parser.error(f'argument --validate-every: must be >= 0 ticks, got {args.validate_every}')
     # Bad paths fail now, not after the training.
@@ -345,6 +345,15 @@ def main(argv=None):
     if robot is not None and scenario is None:
         args.scenario = robot_default_scenario(robot)
         scenario = load_scenario(args.scenario) if args.scenario else None
+    from nnftsmc_ros.learning.rl import check_bc_end, check_central, check_cross
+    joints = 2 if robot is None else len(robot.joint_names)
+    for name, values, check in (('--rl-reward-cross', args.rl_reward_cross, check_cross),
+                                ('--rl-bc-end', args.rl_bc_end, check_bc_end),
+                                ('--rl-central-critic', args.rl_central_critic, check_central)):
+        try:  # refused now, not after the warm start
+            check(values if name == '--rl-central-critic' else _per_joint(values), joints)
+        except ValueError as exc:
+            parser.error(f'argument {name}: {exc}')
     if robot is not None and args.output == parser.get_default('output'):
         args.output = os.path.join('runs', f'ddpg_compensator_{robot.name}.npz')
     for path in (args.output, args.torch_output):
@@ -389,9 +398,9 @@ def main(argv=None):
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
                                          critic_lr=args.critic_lr, gamma=args.gamma))
     if robot is not None:
-        if args.rl_steps > 0 or args.rl_start:
-            parser.error('the closed-loop RL stage (--rl-steps, --rl-start) is two-joint: not '
-                         'for --robot (doc/n_joints_training.md)')
+        if args.prior and (args.rl_steps > 0 or args.rl_start):
+            parser.error('--prior with the RL stage (--rl-steps, --rl-start): the stage does not '
+                         'carry the expert prior (doc/rl_n_joints.md)')
         config = robot_config(config, robot.source, robot.name, prior=args.prior)
     elif args.prior:
         parser.error('--prior is for a URDF arm (--robot); the paper arm has no prior')
@@ -459,6 +468,9 @@ def main(argv=None):
         meta['law_gains'] = config.law_gains
         timing = {key: meta.pop(key) for key in CLOCK_KEYS if key in meta}
         timing['log_wall_s'] = [entry.pop('wall_s', None) for entry in meta['log']]
+        if 'rl' in meta:  # the RL stage's clock too (rl_curves reads it back)
+            timing['rl_wall_s'] = meta['rl'].pop('wall_s')
+            timing['rl_log_wall_s'] = [e.pop('wall_s', None) for e in meta['rl']['log']]
     save_checkpoint(args.output, weights, meta)
     if robot is not None:
         with open(os.path.splitext(args.output)[0] + '.timing.json', 'w',
