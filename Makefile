@@ -28,10 +28,17 @@ $(BUILT): $(STAMP) $(SOURCES)
 
 build: $(BUILT)
 
+# pytest-xdist runs the tests on PYTEST_WORKERS processes (one per core of the 2-core CI
+# machine; 0: one process, as before), a test module per worker at a time (--dist loadfile:
+# a module's fixtures are made once). Each worker talks DDS on a domain id of its own
+# (test/conftest.py). The controller writes the one JUnit file that colcon test-result reads.
+PYTEST_WORKERS ?= 2
+PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile
+
 test: $(BUILT)
 	rm -rf build/nnftsmc_ros/pytest_cache log/latest_test
 	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
-	    --pytest-args -p no:cacheprovider
+	    --pytest-args -p no:cacheprovider $(PYTEST_PARALLEL)
 	$(BIN)/colcon test-result --verbose
 
 # The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
@@ -39,7 +46,7 @@ test: $(BUILT)
 # linters (make test runs them) are left out: the rest is 780 tests (2026-12-24; 457 and 91 s of CPU on 2026-12-16).
 UNIT_TESTS = $(shell grep -l '^pytestmark = pytest.mark.unit' test/test_*.py)
 test-unit: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider \
+	$(BIN)/python -m pytest -q -p no:cacheprovider $(PYTEST_PARALLEL) \
 	    -m 'unit and not ros and not processes and not linter' $(UNIT_TESTS)
 
 # An interactive shell with every executable on PATH (nnftsmc, bringup, arm_sim, ...):

@@ -6,6 +6,10 @@ Tiers (markers registered in setup.cfg): ``unit`` (plain pytest, no rclpy, no pr
 ``network`` (network namespaces).  Each test module sets one with ``pytestmark``; a test may
 add a heavier one (``@pytest.mark.processes`` in a unit module).  A test without a tier
 fails the collection; a run of the unit tier alone fails if rclpy was imported.
+
+Parallel runs (pytest-xdist, ``-n 2``: ``make test``): each worker talks DDS on a domain id of
+its own (the run's id + 1 + the worker's number), so that two workers' graphs never meet; the
+rclpy check of the unit tier is made on every worker and reported to the controller.
 """
 
 import os
@@ -24,6 +28,21 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 # One OpenMP thread per torch process unless the caller says otherwise: on the shared 2-core
 # machine a default-sized pool made one DDPG unit test 11x slower (206 s against 18 s wall).
 os.environ.setdefault('OMP_NUM_THREADS', '1')
+
+
+def worker_domain_id(run_domain_id, worker):
+    """
+    Return the ROS domain id of pytest-xdist worker ``worker`` ('gw0', 'gw1', ...).
+
+    The run's id (the controller's, which the workers inherit) + 1 + the worker's number,
+    wrapped into the valid ids 0-232: two workers of one run never share a domain.
+    """
+    return str((int(run_domain_id) + 1 + int(worker[2:])) % 233)
+
+
+if os.environ.get('PYTEST_XDIST_WORKER'):
+    os.environ['ROS_DOMAIN_ID'] = worker_domain_id(os.environ['ROS_DOMAIN_ID'],
+                                                   os.environ['PYTEST_XDIST_WORKER'])
 
 
 @pytest.fixture
@@ -66,9 +85,26 @@ def pytest_collection_finish(session):
                                                          for item in session.items)
 
 
+def _unit_tier_imported_rclpy(session):
+    """Return True when only unit-tier tests ran here and rclpy was imported."""
+    return getattr(session, 'unit_tier_only', False) and 'rclpy' in sys.modules
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """Collect an xdist worker's rclpy check of the unit tier (on the controller)."""
+    if getattr(node, 'workeroutput', {}).get('unit_tier_imported_rclpy'):
+        node.config.unit_tier_imported_rclpy = True
+
+
 def pytest_sessionfinish(session, exitstatus):
     """Fail a run of only unit-tier tests that imported rclpy (collection or tests)."""
-    if getattr(session, 'unit_tier_only', False) and 'rclpy' in sys.modules:
+    workeroutput = getattr(session.config, 'workeroutput', None)
+    if workeroutput is not None:  # an xdist worker: the controller decides
+        workeroutput['unit_tier_imported_rclpy'] = _unit_tier_imported_rclpy(session)
+        return
+    if _unit_tier_imported_rclpy(session) or getattr(session.config,
+                                                     'unit_tier_imported_rclpy', False):
         sys.stderr.write('\nunit tier: rclpy was imported (a unit test or its imports use '
                          'ROS: mark it ros or processes)\n')
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
