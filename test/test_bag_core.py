@@ -6,6 +6,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from types import SimpleNamespace
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -220,10 +221,14 @@ def test_our_reader_round_trip(tmp_path):
     assert {t.name: t.msgtype for t in bare.topics()}['/joint_states'] == JS
 
 
-def test_split_by_size_and_duration(tmp_path):
+def test_split_by_size_and_duration(tmp_path, monkeypatch):
     """Splitting makes several complete files, listed in metadata.yaml, read as one bag."""
     path = tmp_path / 'split'
+    # The writer's clock stands still: no flush_period flush. Each flush closes a chunk, so
+    # under load more chunks (their headers and indexes) made a file of 20,022 bytes (load 11).
+    monkeypatch.setattr('nnftsmc_ros.bags.writer.time', SimpleNamespace(monotonic=lambda: 0.0))
     info = write_sample(path, n=400, max_file_size=16000, chunk_size=2000)
+    monkeypatch.undo()
     names = info['relative_file_paths']
     assert len(names) >= 3 and names[0] == 'split_0.mcap' and names[1] == 'split_1.mcap'
     assert sum(f['message_count'] for f in info['files']) == 1200
