@@ -29,16 +29,22 @@ $(BUILT): $(STAMP) $(SOURCES)
 build: $(BUILT)
 
 # pytest-xdist runs the tests on PYTEST_WORKERS processes (one per core of the 2-core CI
-# machine; 0: one process, as before), a test module per worker at a time (--dist loadfile:
-# a module's fixtures are made once). Each worker talks DDS on a domain id of its own
-# (test/conftest.py). The controller writes the one JUnit file that colcon test-result reads.
+# machine; 0: one process), a test module per worker at a time (--dist loadfile: a module's
+# fixtures are made once); each worker talks DDS on a domain id of its own (test/conftest.py).
+# The network tier (fleets of processes in network namespaces, bounded by wall-clock
+# timeouts) runs after, alone on the machine, its JUnit file in build/network_tests;
+# colcon test-result reads both (doc/test_suite.md).
 PYTEST_WORKERS ?= 2
 PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile
+NETWORK_TESTS = $(shell grep -l '^pytestmark = pytest.mark.network' test/test_*.py)
 
 test: $(BUILT)
-	rm -rf build/nnftsmc_ros/pytest_cache log/latest_test
+	rm -rf build/nnftsmc_ros/pytest_cache build/network_tests log/latest_test
 	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
-	    --pytest-args -p no:cacheprovider $(PYTEST_PARALLEL)
+	    --pytest-args -p no:cacheprovider $(PYTEST_PARALLEL) -m 'not network'
+	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
+	    --test-result-base build/network_tests \
+	    --pytest-args -p no:cacheprovider -m network $(NETWORK_TESTS)
 	$(BIN)/colcon test-result --verbose
 
 # The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
