@@ -30,12 +30,13 @@ build: $(BUILT)
 
 # pytest-xdist runs the tests on PYTEST_WORKERS processes (one per core of the 2-core CI
 # machine; 0: one process), a test module per worker at a time (--dist loadfile: a module's
-# fixtures are made once); each worker talks DDS on a domain id of its own (test/conftest.py).
+# fixtures are made once), the longest modules first (test/conftest.py: LONG_MODULES; xdist's
+# reordering by test count is off); each worker talks DDS on a domain id of its own.
 # The network tier (fleets of processes in network namespaces, bounded by wall-clock
 # timeouts) runs after, alone on the machine, its JUnit file in build/network_tests;
 # colcon test-result reads both (doc/test_suite.md).
 PYTEST_WORKERS ?= 2
-PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile
+PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
 NETWORK_TESTS = $(shell grep -l '^pytestmark = pytest.mark.network' test/test_*.py)
 
 test: $(BUILT)

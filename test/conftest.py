@@ -69,14 +69,28 @@ def tiers_of(item):
     return {mark.name for mark in item.iter_markers() if mark.name in TIERS}
 
 
+#: The longest modules on two workers (doc/test_suite.md, 2026-12-24), longest first: they
+#: run first, so that no worker starts one of them while the other has little left to do.
+LONG_MODULES = ('test_train_from_bags', 'test_readme_commands', 'test_trainer_node',
+                'test_hostile_bag_files', 'test_rl', 'test_ros_trajectory', 'test_rl_bc_floor',
+                'test_online_trainer', 'test_tools_bringup', 'test_agent_training')
+
+
+def long_modules_first(items):
+    """Return ``items`` with the :data:`LONG_MODULES` first (in its order), the rest after."""
+    rank = {name: k for k, name in enumerate(LONG_MODULES)}
+    return sorted(items, key=lambda item: rank.get(item.path.stem, len(rank)))
+
+
 def pytest_collection_modifyitems(session, config, items):
-    """Refuse tests without a tier marker (every collected test, selected or not)."""
+    """Refuse tests without a tier marker; put the long modules first (xdist's schedule)."""
     missing = [item.nodeid for item in items if not tiers_of(item)]
     if missing:
         raise pytest.UsageError(
             'tests without a tier marker (pytestmark = pytest.mark.unit / ros / processes / '
             'network, see setup.cfg): ' + ', '.join(missing[:10])
             + (f' and {len(missing) - 10} more' if len(missing) > 10 else ''))
+    items[:] = long_modules_first(items)
 
 
 def pytest_collection_finish(session):
