@@ -74,8 +74,7 @@ def dummy(mode):
 
 def test_procs_prefix_output_and_escalate(tmp_path):
     out = io.StringIO()
-    # 2 s for SIGINT: at load 10 the polite child took more than 0.5 s to exit (SIGTERMed).
-    group = ProcessGroup(output=out, log_dir=str(tmp_path / 'logs'), sigint_timeout=2.0,
+    group = ProcessGroup(output=out, log_dir=str(tmp_path / 'logs'), sigint_timeout=0.5,
                          sigterm_timeout=0.5)
     try:
         children = {m: group.start(m, dummy(m), env={'DUMMY_VAR': '1'})
@@ -97,7 +96,7 @@ def test_procs_prefix_output_and_escalate(tmp_path):
     assert codes['stubborn'] == -signal.SIGTERM
     assert codes['deaf'] == -signal.SIGKILL
     assert codes['parent'] == 0
-    assert 2.4 < elapsed < 6.5  # waited through both timeouts, not longer than needed
+    assert 0.9 < elapsed < 5.0  # waited through both timeouts, not longer than needed
     assert wait_until(lambda: not pid_alive(grandchild), 3)
     assert not any(pid_alive(c.pid) for c in children.values())
     text = out.getvalue()
