@@ -71,9 +71,11 @@ def tiers_of(item):
 
 #: The longest modules on two workers (doc/test_suite.md, 2026-12-24), longest first: they
 #: run first, so that no worker starts one of them while the other has little left to do.
-LONG_MODULES = ('test_train_from_bags', 'test_readme_commands', 'test_trainer_node',
-                'test_hostile_bag_files', 'test_rl', 'test_ros_trajectory', 'test_rl_bc_floor',
-                'test_online_trainer', 'test_tools_bringup', 'test_agent_training')
+LONG_MODULES = ('test_train_from_bags', 'test_readme_commands', 'test_rl',
+                'test_training_n_joints', 'test_gain_bounds', 'test_trainer_node',
+                'test_hostile_bag_files', 'test_n_joint_laws', 'test_agent_training',
+                'test_ros_trajectory', 'test_rl_bc_floor', 'test_tools_bringup',
+                'test_online_trainer')
 
 
 def long_modules_first(items):
