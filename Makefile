@@ -28,10 +28,24 @@ $(BUILT): $(STAMP) $(SOURCES)
 
 build: $(BUILT)
 
+# pytest-xdist runs the tests on PYTEST_WORKERS processes (one per core of the 2-core CI
+# machine; 0: one process), a test module per worker at a time (--dist loadfile: a module's
+# fixtures are made once), the longest modules first (test/conftest.py: LONG_MODULES; xdist's
+# reordering by test count is off); each worker talks DDS on a domain id of its own.
+# The network tier (fleets of processes in network namespaces, bounded by wall-clock
+# timeouts) runs after, alone on the machine, its JUnit file in build/network_tests;
+# colcon test-result reads both (doc/test_suite.md).
+PYTEST_WORKERS ?= 2
+PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
+NETWORK_TESTS = $(shell grep -l '^pytestmark = pytest.mark.network' test/test_*.py)
+
 test: $(BUILT)
-	rm -rf build/nnftsmc_ros/pytest_cache log/latest_test
+	rm -rf build/nnftsmc_ros/pytest_cache build/network_tests log/latest_test
 	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
-	    --pytest-args -p no:cacheprovider
+	    --pytest-args -p no:cacheprovider $(PYTEST_PARALLEL) -m 'not network'
+	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
+	    --test-result-base build/network_tests \
+	    --pytest-args -p no:cacheprovider -m network $(NETWORK_TESTS)
 	$(BIN)/colcon test-result --verbose
 
 # The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
@@ -39,7 +53,7 @@ test: $(BUILT)
 # linters (make test runs them) are left out: the rest is 780 tests (2026-12-24; 457 and 91 s of CPU on 2026-12-16).
 UNIT_TESTS = $(shell grep -l '^pytestmark = pytest.mark.unit' test/test_*.py)
 test-unit: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider \
+	$(BIN)/python -m pytest -q -p no:cacheprovider $(PYTEST_PARALLEL) \
 	    -m 'unit and not ros and not processes and not linter' $(UNIT_TESTS)
 
 # An interactive shell with every executable on PATH (nnftsmc, bringup, arm_sim, ...):
