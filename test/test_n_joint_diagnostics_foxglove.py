@@ -135,7 +135,9 @@ def test_diagnostics_over_ros_name_pandas_joints(tmp_path):
     from nnftsmc_ros.bags import BagReader
     from nnftsmc_ros.harness.ros_runner import run_ros_episode
     from rclpy.serialization import deserialize_message
-    path = short_scenario(tmp_path, 'panda_default', 0.5)
+    # 2 s of lockstep (not 0.5): the recorder takes /diagnostics from its first publisher on,
+    # and under load (two test workers) it had matched arm_sim's only after a 0.5 s run.
+    path = short_scenario(tmp_path, 'panda_default', 2.0)
     bag = tmp_path / 'bag'
     run_ros_episode(path, 'nnftsmc', bag_output=str(bag), bag_topics=['/diagnostics'],
                     extra_sim_params={'diagnostics_period': 0.1},
@@ -145,8 +147,9 @@ def test_diagnostics_over_ros_name_pandas_joints(tmp_path):
     for msg in BagReader(str(bag)).messages(['/diagnostics']):
         for status in deserialize_message(msg.data, DiagnosticArray).status:
             keys.setdefault(status.name, set()).update(kv.key for kv in status.values)
-    sim = next(v for name, v in keys.items() if name.startswith('arm_sim'))
-    ctl = next(v for name, v in keys.items() if 'control loop' in name)
+    sim = next((v for name, v in keys.items() if name.startswith('arm_sim')), None)
+    ctl = next((v for name, v in keys.items() if 'control loop' in name), None)
+    assert sim is not None and ctl is not None, f'statuses recorded: {sorted(keys)}'
     for joint in PANDA:
         assert {f'{joint} position (rad)', f'{joint} torque limit (N m)'} <= sim
         assert {f'{joint} e1 (rad)', f'{joint} tau (N m)'} <= ctl
