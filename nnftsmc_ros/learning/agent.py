@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .compensator import FEATURE_NAMES, prior_logit, prior_rows, PriorConstants
+from .compensator import FEATURE_NAMES, joint_scales, prior_logit, prior_rows, PriorConstants
 
 ACTOR_HIDDEN = (32, 64)
 """Hidden layer sizes of the actor (section 3.2)."""
@@ -93,7 +93,7 @@ def expert_priors(design, feature_scale, n):
     if not design.prior:
         return [None] * n
     rows = prior_rows(design, n)
-    scale = np.broadcast_to(np.asarray(feature_scale, dtype=np.float64), (n, len(FEATURE_NAMES)))
+    scale = joint_scales(feature_scale, n)
     a_max = np.broadcast_to(np.asarray(design.a_max, dtype=np.float64).ravel(), (n,))
     return [ExpertPrior.of_row(rows[j], scale[j], a_max[j]) for j in range(n)]
 

@@ -346,14 +346,13 @@ class OnlineTrainer:
         if weights is not None:
             for agent, layers in zip(self.agents, weights.layers):
                 agent.load_actor_arrays(layers)
-        for agent, prior in zip(self.agents, expert_priors(self.design,
-                                                           self.design.feature_scale, n)):
+        self.scale = joint_scales(self.design.feature_scale, n)  # (n, 5): per joint
+        for agent, prior in zip(self.agents, expert_priors(self.design, self.scale, n)):
             agent.set_prior(prior)  # actors with the expert prior keep it (residual policy)
             if prior is not None and weights is None:
                 agent.zero_residual()  # fresh residual actors start as the expert
         self.epoch = int(epoch) if epoch is not None else max(time.time_ns(),
                                                               previous_epoch + 1)
-        self.scale = joint_scales(self.design.feature_scale, n)  # (n, 5): per joint
         clip = self.design.feature_clip
         self.clip = None if clip is None else np.asarray(clip, dtype=np.float64)
         self.squash = self.design.feature_squash

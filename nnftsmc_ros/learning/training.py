@@ -41,7 +41,7 @@ import torch
 
 from .agent import DDPGAgent, DDPGConfig, expert_priors
 from .compensator import (ActorWeights, Compensator, CompensatorDesign, features,
-                          needed_compensation, OBS_DIM, prior_rows, tde_estimate)
+                          joint_scales, needed_compensation, OBS_DIM, prior_rows, tde_estimate)
 from .live import reward as transition_reward, RewardWeights
 from .replay import ReplayBuffer
 from .schedule import PhaseSchedule, updates_in_ticks
@@ -359,7 +359,7 @@ def robot_design(model, rule=RobotDesignRule(), base=CompensatorDesign()):
     a_max = np.maximum(model.effort_limit, rule.a_min)
     kv = np.maximum(rule.kv_min, rule.kv_inertia * effective_inertia(model))
     design = replace(base, a_max=tuple(a_max.tolist()), kv=tuple(kv.tolist()))
-    scale = np.tile(np.asarray(base.feature_scale, dtype=float), (n, 1))
+    scale = joint_scales(base.feature_scale, n)
     scale[:, 3] = a_max / rule.d_hat_share
     return design, scale
 
