@@ -131,25 +131,47 @@ def test_paper_layout_unchanged_and_layout_files():
 @pytest.mark.processes
 def test_diagnostics_over_ros_name_pandas_joints(tmp_path):
     """arm_sim and the controller on Panda publish /diagnostics with per-joint values."""
+    import subprocess
     from diagnostic_msgs.msg import DiagnosticArray
-    from nnftsmc_ros.bags import BagReader
-    from nnftsmc_ros.harness.ros_runner import run_ros_episode
-    from rclpy.serialization import deserialize_message
-    # 2 s of lockstep (not 0.5): the recorder takes /diagnostics from its first publisher on,
-    # and under load (two test workers) it had matched arm_sim's only after a 0.5 s run.
-    path = short_scenario(tmp_path, 'panda_default', 2.0)
-    bag = tmp_path / 'bag'
-    run_ros_episode(path, 'nnftsmc', bag_output=str(bag), bag_topics=['/diagnostics'],
-                    extra_sim_params={'diagnostics_period': 0.1},
-                    extra_controller_params={'diagnostics_period': 0.1},
-                    workdir=str(tmp_path / 'run'), timeout=120.0)
+    from nnftsmc_ros.harness.launch import node_command, ros_environment
+    from nnftsmc_ros.harness.procs import stop_popens
+    from rclpy.node import Node
+    from ros_graph_test_utils import Ros
+    # The test listens until both statuses came (a long run, stopped at the end), rather
+    # than recording a short run: in a CI run on two workers the recorder's subscription had
+    # not matched the controller's publisher by the end of a 2 s run (discovery under load).
+    path = short_scenario(tmp_path, 'panda_default', 120.0)
     keys = {}
-    for msg in BagReader(str(bag)).messages(['/diagnostics']):
-        for status in deserialize_message(msg.data, DiagnosticArray).status:
+
+    def on_diagnostics(msg):
+        for status in msg.status:
             keys.setdefault(status.name, set()).update(kv.key for kv in status.values)
-    sim = next((v for name, v in keys.items() if name.startswith('arm_sim')), None)
-    ctl = next((v for name, v in keys.items() if 'control loop' in name), None)
-    assert sim is not None and ctl is not None, f'statuses recorded: {sorted(keys)}'
+
+    def found():
+        sim = next((v for name, v in keys.items() if name.startswith('arm_sim')), None)
+        ctl = next((v for name, v in keys.items() if 'control loop' in name), None)
+        return (sim, ctl) if sim and ctl else None
+
+    log = open(tmp_path / 'nodes.log', 'wb')
+    procs, harness = [], Ros()
+    try:
+        node = harness.add(Node('diagnostics_listener', context=harness.context))
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
+        for name, law in (('controller', ['-p', 'control_law:=nnftsmc']), ('arm_sim', [])):
+            argv, env = node_command(name)
+            procs.append(subprocess.Popen(
+                argv + ['--ros-args', '-p', f'scenario_file:={path}',
+                        '-p', 'diagnostics_period:=0.1'] + law,
+                env=ros_environment(env), stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True))
+        got = harness.spin_until(found, 90.0)
+    finally:
+        stop_popens(procs)
+        log.close()
+        harness.close()
+    assert got, (f'statuses received: {sorted(keys)}\n'
+                 + (tmp_path / 'nodes.log').read_text(errors='replace'))
+    sim, ctl = got
     for joint in PANDA:
         assert {f'{joint} position (rad)', f'{joint} torque limit (N m)'} <= sim
         assert {f'{joint} e1 (rad)', f'{joint} tau (N m)'} <= ctl

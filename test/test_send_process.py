@@ -10,6 +10,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+import time
 
 from builtin_interfaces.msg import Duration
 from nnftsmc_ros.arm.joint_trajectory import JointLimits, TrajectoryFollower
@@ -82,6 +83,9 @@ def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_
     sim_rec, ctl_rec = str(tmp_path / 'sim.npz'), str(tmp_path / 'ctl.npz')
     log = open(tmp_path / 'nodes.log', 'wb')
     procs, harness = [], Ros()
+
+    def read_log():
+        return (tmp_path / 'nodes.log').read_text(errors='replace')
     try:
         probe = harness.add(Probe(harness.context))
         pub = probe.create_publisher(JointTrajectory, '/controller/joint_trajectory', 10)
@@ -95,9 +99,18 @@ def test_a_trajectory_on_the_topic_in_lockstep_equals_the_headless_follower(tmp_
             msg.points.append(JointTrajectoryPoint(
                 positions=list(p), velocities=list(v), accelerations=list(a),
                 time_from_start=Duration(sec=0, nanosec=int(round(t * 1e9)))))
-        pub.publish(msg)
+        # Published until the controller logs its acceptance: a message sent once, as soon as
+        # our writer matched the controller's reader, was lost in a CI run (two test workers)
+        # while the reader had not matched our writer yet.  Each copy is the same trajectory,
+        # so a copy taken while the first is pending replaces it with itself.
+        deadline = time.monotonic() + 60.0
+        while 'trajectory accepted' not in read_log() and time.monotonic() < deadline:
+            pub.publish(msg)
+            harness.spin_until(lambda: 'trajectory accepted' in read_log(), 0.2)
         assert harness.spin_until(lambda: True in probe.done and os.path.exists(ctl_rec),
-                                  120.0), (tmp_path / 'nodes.log').read_text()
+                                  120.0), read_log()
+        accepted = [line for line in read_log().splitlines() if 'trajectory accepted' in line]
+        assert accepted and all('from t = 8.000 s' in line for line in accepted), read_log()
         with np.load(sim_rec) as sim, np.load(ctl_rec) as ctl:
             rows, crow = sim['rows'], ctl['rows']
     finally:
