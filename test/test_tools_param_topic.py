@@ -153,7 +153,7 @@ def test_topic_list_info_type(graph, capsys):
         (0, 'std_msgs/msg/Float64MultiArray\n')
     for _ in range(5):  # each verb is a new participant: it may not see every one in 2 s
         code, out, _ = run(capsys, 'topic', 'list', '-t', '--spin-time', '2')
-        if f'{RATE_TOPIC} [' in out:
+        if f'{RATE_TOPIC} [' in out and '/joint_states [' in out:
             break
     assert code == 0 and '/joint_states [sensor_msgs/msg/JointState]\n' in out
     assert f'{RATE_TOPIC} [std_msgs/msg/Float64MultiArray]\n' in out
