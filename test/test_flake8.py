@@ -12,6 +12,7 @@ pytestmark = pytest.mark.unit
 @pytest.mark.linter
 def test_flake8():
     """Check the code against the ament flake8 configuration."""
-    rc, errors = main_with_errors(argv=[])
+    # colcon's build, install and log folders hold copies of the package: not checked twice.
+    rc, errors = main_with_errors(argv=['--exclude', 'build', 'install', 'log'])
     assert rc == 0, 'Found %d code style errors / warnings:\n' % len(errors) + \
         '\n'.join(errors)

@@ -12,5 +12,6 @@ pytestmark = pytest.mark.unit
 @pytest.mark.pep257
 def test_pep257():
     """Check the docstrings against the ament pep257 configuration."""
-    rc = main(argv=['.', 'test'])
+    # '.' holds test/; colcon's build, install and log folders hold copies: not checked twice.
+    rc = main(argv=['.', '--exclude', 'build', 'install', 'log'])
     assert rc == 0, 'Found code style errors / warnings'
