@@ -31,8 +31,12 @@ def test_monitor_takes_done_only_at_the_end_tick_of_the_timeline(ros):
         peer = ros.add(Node('peer', context=ros.context))
         done_pub = peer.create_publisher(Bool, DONE_TOPIC, latched_qos())
         state_pub = peer.create_publisher(JointState, JOINT_STATES_TOPIC, stream_qos(10))
+        # Both ends matched: our writers see the monitor's readers, and the monitor's node
+        # sees our state writer (a state sent before that may be lost under load).
         assert ros.spin_until(lambda: done_pub.get_subscription_count() >= 1
-                              and state_pub.get_subscription_count() >= 1, timeout=30.0)
+                              and state_pub.get_subscription_count() >= 1
+                              and monitor.node.count_publishers(JOINT_STATES_TOPIC) >= 1,
+                              timeout=30.0)
         forged = Bool()
         forged.data = True
         done_pub.publish(forged)
