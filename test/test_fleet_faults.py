@@ -96,7 +96,9 @@ def cut_trainer_host(fleet, k, children, seconds=5.0):
     # cores shared with SCHED_FIFO actors) would read the clock after the command returned
     line.update(heal=time.monotonic(), heal_wall=time.time())
     fleet.lan.heal('trainer')
-    wait_children(children, 60.0, f'arm{k} across the cut', [fleet.trainer])
+    # a bound on a hang, not on speed: at load 7-9 (make test beside two training jobs)
+    # the 20 s lockstep run had not ended 60 s after the heal
+    wait_children(children, 180.0, f'arm{k} across the cut', [fleet.trainer])
     return line
 
 
