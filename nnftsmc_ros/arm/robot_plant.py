@@ -27,7 +27,6 @@ scenario.
 
 from dataclasses import dataclass
 import math
-from math import sin as _sin
 
 import numpy as np
 
@@ -51,28 +50,6 @@ def rk4_arrays(acceleration, q, w, tau, dt):
     s = dt / 6.0
     return (q + s * (w + 2.0 * k2 + 2.0 * k3 + k4),
             w + s * (a + 2.0 * b + 2.0 * c + d))
-
-
-def _rk4_lists(acceleration, q, w, tau, dt):
-    """
-    Return (q, dq) after dt (s) from lists of n floats: :func:`rk4_arrays`, the same floats.
-
-    ``acceleration(q, dq, tau)`` takes and returns lists.  Each line is :func:`rk4_arrays`'
-    array expression written per joint, in the same order of operations.
-    """
-    h = 0.5 * dt
-    a = acceleration(q, w, tau)
-    k2 = [wj + h * aj for wj, aj in zip(w, a)]
-    b = acceleration([qj + h * wj for qj, wj in zip(q, w)], k2, tau)
-    k3 = [wj + h * bj for wj, bj in zip(w, b)]
-    c = acceleration([qj + h * kj for qj, kj in zip(q, k2)], k3, tau)
-    k4 = [wj + dt * cj for wj, cj in zip(w, c)]
-    d = acceleration([qj + dt * kj for qj, kj in zip(q, k3)], k4, tau)
-    s = dt / 6.0
-    return ([qj + s * (wj + 2.0 * k2j + 2.0 * k3j + k4j)
-             for qj, wj, k2j, k3j, k4j in zip(q, w, k2, k3, k4)],
-            [wj + s * (aj + 2.0 * bj + 2.0 * cj + dj)
-             for wj, aj, bj, cj, dj in zip(w, a, b, c, d)])
 
 
 @dataclass(frozen=True)
@@ -175,11 +152,15 @@ class RobotPlant:
         self._pin = self.true_model.pin
         self._m, self._d = self.true_model.model, self.true_model.data
         self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
-        self._coefficients = tuple(zip(self.viscous.tolist(), self.friction.tolist(),
-                                       self.disturbance.tolist()))
+        from ..control import kernels  # numba: URDF arms only (the paper arm never loads it)
+        self._kernels = kernels
+        self._coefficients = np.ascontiguousarray(
+            np.column_stack([self.viscous, self.friction, self.disturbance]), dtype=np.float64)
         self._aba = self._pin.aba
-        self._buffer = np.empty(3 * self.n)
-        self._views = tuple(self._buffer[i * self.n:(i + 1) * self.n] for i in range(3))
+        self._stage = np.empty((3, self.n))  # an RK4 stage's q, dq, drive: ABA's inputs
+        self._views = tuple(self._stage)
+        self._work = np.empty((6, self.n))  # the stages' accelerations and velocities
+        self._tau = np.empty(self.n)
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
@@ -202,7 +183,7 @@ class RobotPlant:
 
     @q.setter
     def q(self, value):
-        self._q = np.asarray(value, dtype=float).tolist()
+        self._q = np.array(value, dtype=np.float64).reshape(self.n)
 
     @property
     def dq(self):
@@ -211,7 +192,7 @@ class RobotPlant:
 
     @dq.setter
     def dq(self, value):
-        self._w = np.asarray(value, dtype=float).tolist()
+        self._w = np.array(value, dtype=np.float64).reshape(self.n)
 
     @property
     def torque_limit(self):
@@ -228,7 +209,7 @@ class RobotPlant:
     @property
     def x(self):
         """Return the state as one tuple (q_1 .. q_n, dq_1 .. dq_n), as ``dynamics.Plant.x``."""
-        return tuple(self._q + self._w)
+        return tuple(self._q.tolist() + self._w.tolist())
 
     @x.setter
     def x(self, value):
@@ -242,12 +223,12 @@ class RobotPlant:
     @property
     def position(self):
         """Joint positions, rad (tuple of n floats)."""
-        return tuple(self._q)
+        return tuple(self._q.tolist())
 
     @property
     def velocity(self):
         """Joint velocities, rad/s (tuple of n floats)."""
-        return tuple(self._w)
+        return tuple(self._w.tolist())
 
     def acceleration(self, q, dq, tau):
         """Return ddq of eq. 1: ABA for tau - b dq - f sgn(dq) - d sin(dq), rad/s^2."""
@@ -275,32 +256,14 @@ class RobotPlant:
             raise RobotModelError(f'torque must be finite, got {values}')
         return values
 
-    def _accelerations(self, q, w, tau):
-        """
-        Return ddq (a list, rad/s^2) of eq. 1 for lists q, w, tau: :meth:`acceleration`.
-
-        The drive tau - b dq - f sgn(dq) - d sin(dq) in float arithmetic, one expression per
-        joint in :func:`_drive`'s order (the same floats for a finite state: a term that
-        :func:`_drive` leaves out has zero coefficients here and subtracts an exact 0.0),
-        written with q and dq into one preallocated array (one list-to-array conversion per
-        stage instead of three), then one ABA call on its three views.
-        """
-        buffer = self._buffer  # q, dq, drive in one preallocated array: one conversion
-        buffer[:] = q + w + [t - bj * wj - fj * ((wj > 0.0) - (wj < 0.0)) - dj * _sin(wj)
-                             for t, (bj, fj, dj), wj in zip(tau, self._coefficients, w)]
-        q, w, drive = self._views
-        if self._to_pin is not None:
-            q = self._to_pin(q)
-        return self._aba(self._m, self._d, q, w, drive).tolist()
-
     def step_joints(self, tau):
         """
         Hold tau (n torques, N m) over one dt and integrate (RK4); return the applied torque.
 
         A wrong length or a non-finite value raises RobotModelError, the state untouched.
-        The RK4 stages of :func:`rk4_arrays` in float arithmetic on lists (the same floats,
-        in the same order: one Python expression per joint instead of ~60 numpy calls on
-        arrays of n; doc/speed.md), ABA for each stage.
+        The RK4 stages of :func:`rk4_arrays` and the drive tau - b dq - f sgn(dq) - d sin(dq)
+        in the compiled kernels of :mod:`nnftsmc_ros.control.kernels` (the same operations in
+        the same order: the same floats), ``pin.aba`` for each stage (doc/speed.md).
         """
         tau = self._torques(tau)
         limit = self._limit
@@ -312,7 +275,19 @@ class RobotPlant:
                 self.clamped += 1
                 self.clamped_joints += hit
             tau = applied
-        self._q, self._w = _rk4_lists(self._accelerations, self._q, self._w, tau, self.dt)
+        held = self._tau
+        held[:] = tau
+        kernels, aba, m, d = self._kernels, self._aba, self._m, self._d
+        stage, work, coefficients, dt = self._stage, self._work, self._coefficients, self.dt
+        q, w = self._q, self._w
+        qs, ws, drive = self._views
+        to_pin = self._to_pin
+        kernels.rk4_begin(stage, q, w, held, coefficients)
+        for k in (1, 2, 3):
+            acc = aba(m, d, qs if to_pin is None else to_pin(qs), ws, drive)
+            kernels.rk4_stage(k, acc, stage, work, q, w, held, coefficients, dt)
+        acc = aba(m, d, qs if to_pin is None else to_pin(qs), ws, drive)
+        kernels.rk4_finish(acc, work, q, w, dt)
         return np.array(tau)
 
     def energy(self):

@@ -472,6 +472,12 @@ class ControlLaw:
         self.n = model_joints(nominal)
         self._couple = coupling(nominal)
         self._closed_form = getattr(nominal, 'terms', None) is not None
+        self._signals = np.zeros(len(SIGNAL_BLOCKS) * self.n)
+        self._kernels = None
+        if not self._closed_form and type(self).joint_law is nnftsmc_joint:
+            from . import kernels  # numba: URDF arms only (the paper arm never loads it)
+            self._kernels, self._terms = kernels, nominal.mass_and_bias
+            self._v = np.empty(self.n)
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
         self.set_gains(gains)
@@ -498,6 +504,8 @@ class ControlLaw:
         self._gains = validate_gains(self.name, gains, bounds, self.n, self.defaults)
         self._joint = joint_gains(self._gains, self.n)
         self._kd = tuple(g.get('kd', 0.0) for g in self._joint)
+        if self._kernels is not None:
+            self._gain_array = self._kernels.nnftsmc_gain_array(self._joint)
         self._derive()
 
     def _derive(self):
@@ -520,8 +528,27 @@ class ControlLaw:
             v.append(v_j)
         return e1, e2, tuple(s), v
 
+    def compiled_base(self, q, dq, qd, dqd, ddqd):
+        """
+        Return the signal vector (:func:`signal_names`) with e1, e2, s and tau_base filled in.
+
+        The NNFTSMC family on a URDF arm (``kernels.nnftsmc_surfaces``: eq. 4-5, 11-12 per
+        joint, compiled; ``kernels.base_torque``: tau_base = bias~ + M~ v - kd s, N m, with
+        numpy's M~ v: the floats of :meth:`surfaces` and :func:`coupling`); sets :attr:`s`.  The
+        tau_prev block is left as it was.
+        """
+        x, v, kernels, gains = self._signals, self._v, self._kernels, self._gain_array
+        x[:5 * self.n] = (*q, *dq, *qd, *dqd, *ddqd)
+        kernels.nnftsmc_surfaces(x, gains, v)
+        mass, bias = self._terms(q, dq)
+        kernels.base_torque(x, bias, mass.dot(v), gains)
+        self.s = tuple(x[7 * self.n:8 * self.n].tolist())
+        return x
+
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return the torque per joint (a tuple, N m): bias~ + M~ v - kd s."""
+        if self._kernels is not None:
+            return tuple(self.compiled_base(q, dq, qd, dqd, ddqd)[9 * self.n:].tolist())
         _, _, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
         self.s = s
         u = self._couple(q, dq, v)
@@ -684,7 +711,6 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     def __init__(self, nominal, dt, gains=None, compensator=None):
         """Build the law with an optional compensator."""
         self.compensator = compensator
-        self._signals = np.zeros(len(SIGNAL_BLOCKS) * model_joints(nominal))
         super().__init__(nominal, dt, gains)
         self.set_compensator(compensator)
 
@@ -713,14 +739,22 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return NNFTSMC torque plus the compensation per joint, N m."""
-        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
-        self.s = s
-        u = self._couple(q, dq, v)
-        tau = list(map(sub, u, map(mul, self._kd, s)))
         comp = self.compensator
+        if self._kernels is not None:  # a URDF arm: the compiled kernels
+            n = self.n
+            x = self.compiled_base(q, dq, qd, dqd, ddqd)
+            tau = x[9 * n:].tolist()
+            if comp is not None:
+                x[8 * n:9 * n] = self.tau_prev
+        else:
+            e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+            self.s = s
+            u = self._couple(q, dq, v)
+            tau = list(map(sub, u, map(mul, self._kd, s)))
+            if comp is not None:
+                x = self._signals
+                x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
         if comp is not None:
-            x = self._signals
-            x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
             start = time.perf_counter()
             a = comp(x)
             self.compensator_us = (time.perf_counter() - start) * 1e6

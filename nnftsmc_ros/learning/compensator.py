@@ -781,6 +781,7 @@ class NumpyActors:
         self.squash = weights.feature_squash
         self.a_max = weights.a_max.copy()
         self._prior = None
+        self._kernel_arrays = None
         if weights.prior is not None:
             self._prior = _folded_prior(weights.prior, self.a_max, weights.obs_dim)
         self.W, self.b = [], []
@@ -811,6 +812,41 @@ class NumpyActors:
             self._stacked = (np.stack([joint[1][0] for joint in weights.layers]),
                              np.empty((self.n, self.W[1].shape[0] // self.n, 1)),
                              hidden1)
+
+    def kernel_arrays(self):
+        """
+        Return the actors as the arguments of ``control.kernels.actors_forward`` (per joint).
+
+        (mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain), built once from the
+        matrices of this object, w1 and w2 transposed (the first layer with the scales folded
+        in when there is no
+        feature clip, as :meth:`forward` uses it), or None if an actor has more than one
+        output.
+        """
+        if self._kernel_arrays is None:
+            self._kernel_arrays = self._build_kernel_arrays()
+        return self._kernel_arrays or None
+
+    def _build_kernel_arrays(self):
+        n, f = self.n, self.weights.obs_dim
+        h1, h2 = self.W[0].shape[0] // n, self.W[1].shape[0] // n
+        if self.W[2].shape[0] != n:
+            return ()
+        w1 = np.stack([self.W[0][j * h1:(j + 1) * h1, j * f:(j + 1) * f].T for j in range(n)])
+        w2 = np.stack([self.W[1][j * h2:(j + 1) * h2, j * h1:(j + 1) * h1].T for j in range(n)])
+        w3 = np.stack([self.W[2][j, j * h2:(j + 1) * h2] for j in range(n)])
+        mode = 0 if self.clip is None else (1 if self.squash is None else 2)
+        clip = np.zeros((n, f)) if self.clip is None else self.clip.reshape(n, f)
+        fold, gain = np.zeros((n, 2, f)), np.zeros(n)
+        if self._prior is not None:
+            matrix, gain, _ = self._prior
+            for j in range(n):
+                fold[j, 0] = matrix[j, j * f:(j + 1) * f]
+                fold[j, 1] = matrix[n + j, j * f:(j + 1) * f]
+        arrays = (self.scale.reshape(n, f), clip, w1, self.b[0].reshape(n, h1), w2,
+                  self.b[1].reshape(n, h2), w3, self.b[2], fold, np.asarray(gain, float))
+        arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
+        return (mode, *arrays[:8], self._prior is not None, *arrays[8:])
 
     def prior_logit(self, raw):
         """
@@ -901,6 +937,14 @@ class Compensator:
         self.nominal = nominal
         self._closed_form = getattr(nominal, 'terms', None) is not None
         self.dt = float(dt)
+        self._kernels = None
+        if not self._closed_form:  # a URDF arm: the compiled tick (numba; not the paper arm)
+            from ..control import kernels
+            self._kernels = kernels
+            n = self._actors.n
+            self._no_terms = (np.zeros((n, n)), np.zeros(n), np.zeros(n))
+            for a in self._no_terms[:2]:
+                a.flags.writeable = False  # the array types of mass_and_bias's (read-only)
 
     def reset(self):
         """Forget the previous tick (the first tick after a reset uses d_hat = 0)."""
@@ -954,6 +998,10 @@ class Compensator:
         dq, q_d, dq_d, ddq_d, e1, e2, s, tau_prev, tau_base), n the actors' joints.
         """
         actors = self._actors
+        if self._kernels is not None and self.exploration_sigma <= 0.0:
+            arrays = actors.kernel_arrays()
+            if arrays is not None and isinstance(signals, np.ndarray):
+                return self._compiled(signals, actors, arrays)
         n = actors.n
         x = signals.tolist()
         prev = self._prev  # q, dq of the previous tick
@@ -978,6 +1026,27 @@ class Compensator:
         self.last_raw = raw
         self.last_u = u
         self._a_prev = tuple(u.tolist())
+        return u * actors.a_max
+
+    def _compiled(self, signals, actors, arrays):
+        """Return a (N m) from ``control.kernels.compensate``: :meth:`__call__` compiled."""
+        n = actors.n
+        prev = self._prev
+        if prev is None:
+            mass, bias, dq_prev = self._no_terms
+        else:
+            mass, bias = self.nominal.mass_and_bias(prev[:n], prev[n:])
+            dq_prev = np.array(prev[n:])
+        a_prev = self._a_prev
+        if type(a_prev) is not np.ndarray:
+            a_prev = self._a_prev = np.array(a_prev, dtype=np.float64)
+        raw, d_hat, u = np.empty((n, OBS_DIM)), np.empty(n), np.empty(n)
+        self._kernels.compensate(signals, prev is not None, dq_prev, mass, bias, self.dt, a_prev,
+                                 *arrays, raw, d_hat, u)
+        self._prev = signals[:2 * n].tolist()
+        self.d_hat = tuple(d_hat.tolist())
+        self.last_raw = raw.reshape(-1)
+        self.last_u = u
         return u * actors.a_max
 
     def set_exploration(self, sigma, seed=None):

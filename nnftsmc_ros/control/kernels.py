@@ -1,0 +1,315 @@
+"""
+Compiled kernels of the single-arm tick on URDF arms (issue 22, section 4: speed), n joints.
+
+One numba ``@njit(cache=True)`` function per idea, over arrays of n joints (any n):
+
+- :func:`nnftsmc_sv`: s and v of one joint, NNFTSMC (eq. 11, corrected eq. 12);
+- :func:`nnftsmc_surfaces`, :func:`base_torque`: e1, e2, s, v of every joint (eq. 4-5,
+  11-12) and the law's torque tau = bias~ + M~ v - kd s (eq. 2, 12), written into the signal
+  vector of ``controllers.signal_names`` (M~ v itself is numpy's product);
+- :func:`tde_estimate_into`: the time-delay estimate D = tau_prev - M~ (dq - dq_prev)/dt -
+  bias~ (eq. 2);
+- :func:`actors_forward`: the features Gamma_j (``compensator.FEATURE_NAMES``), n actors
+  relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, the expert prior, tanh (section 3.2);
+- :func:`compensate`: the compensator's tick (the two above);
+- :func:`rk4_begin`, :func:`rk4_stage`, :func:`rk4_finish`: the plant's RK4 glue and the drive
+  tau - b dq - f sgn(dq) - d sin(dq) (eq. 1, 31, 32) between pinocchio's ``aba`` calls (the
+  rigid-body dynamics stay pinocchio's).
+
+The laws (``control.controllers``), the compensator (``learning.compensator``) and the plant
+(``arm.robot_plant``) call them on URDF arms only: the headless loop, arm_sim, the
+controller and composed all take the same path, so lockstep over ROS equals headless
+exactly.  The paper's two-link arm keeps its closed-form Python fast paths and never imports
+this module (nor numba).  Training's batched arrays are not touched either.
+
+Floats: every elementwise operation is the IEEE operation of the numpy / Python code it
+replaces, in the same order (RK4, the drive, eq. 11-12, the law's torque: bit for bit; the
+law's M~ v stays numpy's product).  The compensator's sums (the time-delay estimate's M~ a,
+the actors' layers) are plain loops, not OpenBLAS's order: its output differs from the numpy
+path by a few units in the last place (test_kernels; doc/speed.md, "Third pass").
+
+Compilation: ``cache=True`` writes the machine code next to this file (``__pycache__``) or,
+where that is read-only, in numba's user cache; with no cache location at all the functions
+compile in memory (each process pays the compile once).  Without numba the same functions
+run as plain Python (slow, the same maths; :data:`COMPILED` False).  ``NNFTSMC_NO_NUMBA=1``
+forces that (tests).
+"""
+
+import math
+import os
+
+import numpy as np
+
+try:
+    if os.environ.get('NNFTSMC_NO_NUMBA'):
+        raise ImportError('NNFTSMC_NO_NUMBA is set')
+    import numba
+except ImportError:  # no numba: the same functions, interpreted
+    numba = None
+
+#: Whether the kernels are compiled (numba importable and not disabled).
+COMPILED = numba is not None
+
+
+def _jit(function):
+    """Return ``function`` compiled by numba (on-disk cache if possible), or itself."""
+    if numba is None:
+        return function
+    try:
+        return numba.njit(cache=True, nogil=True)(function)
+    except RuntimeError:  # no cache location (read-only install): compile in memory
+        return numba.njit(nogil=True)(function)
+
+
+@_jit
+def nnftsmc_sv(e1, e2, ddqd, alpha, beta, gamma, eta, k_sw, phi_s, phi_e2):
+    """
+    Return (s, v) of NNFTSMC for one joint, floats (eq. 11, corrected eq. 12).
+
+    s = e1 + (1/alpha) sig(e1)^gamma + (1/beta) sig(e2)^eta; v = ddq_d - (beta/eta)
+    sig(e2)^(2-eta) (1 + (gamma/alpha) |e1|^(gamma-1)) - k_sw sat(s / phi_s) (rad, rad/s^2),
+    with a linear boundary layer of half-width phi_e2 on sig(e2)^(2-eta) and sgn(s) for
+    phi_s = 0; the operations of ``controllers.nnftsmc_joint`` in its order (the same floats).
+    An overflow of |x|^a gives +-inf (the caller's finiteness check takes over).
+    """
+    s = (e1 + math.copysign(abs(e1) ** gamma, e1) / alpha
+         + math.copysign(abs(e2) ** eta, e2) / beta)
+    r = 2.0 - eta
+    sb = math.copysign(abs(e2) ** r, e2)
+    if phi_e2 > 0.0:
+        y = (abs(e2) / phi_e2) ** (1.0 - r)
+        sb = sb * (y if y < 1.0 else 1.0)
+    v = ddqd - (beta / eta) * sb * (1.0 + (gamma / alpha) * abs(e1) ** (gamma - 1.0))
+    if k_sw > 0.0:
+        if phi_s > 0.0:
+            z = s / phi_s
+            z = z if z < 1.0 else 1.0
+            w = z if z > -1.0 else -1.0
+        else:
+            w = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+        v = v - k_sw * w
+    return s, v
+
+
+#: Columns of the gain array of :func:`nnftsmc_signals`, one row per joint.
+NNFTSMC_GAIN_COLUMNS = ('alpha', 'beta', 'gamma', 'eta', 'k_sw', 'switching_boundary',
+                        'e2_boundary', 'kd')
+
+
+def nnftsmc_gain_array(joint_gains):
+    """Return the (n, 8) gain array of :data:`NNFTSMC_GAIN_COLUMNS` from n gain dicts."""
+    return np.array([[g['alpha'], g['beta'], g['gamma'], g['eta'], g['Lambda'] + g['epsilon'],
+                      g['switching_boundary'], g['e2_boundary'], g['kd']]
+                     for g in joint_gains], dtype=np.float64)
+
+
+@_jit
+def nnftsmc_surfaces(x, gains, v):
+    """
+    Fill e1, e2 and s of the signal vector ``x`` (10 blocks of n) and v (n,) from its q .. ddqd.
+
+    ``x`` has the layout of ``controllers.signal_names(n)``: q, dq, q_d, dq_d, ddq_d are read
+    (rad, rad/s, rad/s^2), e1 = q - q_d, e2 = dq - dq_d (eq. 4-5) and s (eq. 11) written, v
+    (rad/s^2, eq. 12) goes to ``v``; ``gains`` (n, 8) as :func:`nnftsmc_gain_array`.
+    """
+    n = gains.shape[0]
+    for j in range(n):
+        a = x[j] - x[2 * n + j]
+        b = x[n + j] - x[3 * n + j]
+        g = gains[j]
+        s_j, v_j = nnftsmc_sv(a, b, x[4 * n + j], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
+        x[5 * n + j] = a
+        x[6 * n + j] = b
+        x[7 * n + j] = s_j
+        v[j] = v_j
+
+
+@_jit
+def base_torque(x, bias, mv, gains):
+    """
+    Write tau_base = (bias~ + M~ v) - kd s (N m, eq. 2 and 12) into the last block of ``x``.
+
+    ``mv`` is M~(q) v computed by numpy (``mass.dot(v)``: OpenBLAS's sums, so that the torque
+    is the numpy path's bit for bit), s is read from ``x`` (:func:`nnftsmc_surfaces`).
+    """
+    n = gains.shape[0]
+    for i in range(n):
+        x[9 * n + i] = (bias[i] + mv[i]) - gains[i, 7] * x[7 * n + i]
+
+
+@_jit
+def tde_estimate_into(out, dq, dq_prev, tau_prev, mass, bias, dt):
+    """
+    Write D = tau_prev - M~(q_prev) (dq - dq_prev) / dt - bias~(q_prev, dq_prev) into out, N m.
+
+    The time-delay estimate of eq. 2 over the last tick (``compensator.tde_estimate_joints``):
+    dq, dq_prev in rad/s, tau_prev the torque held over the tick (N m), M~ and bias~ of the
+    previous tick's state, dt in s.
+    """
+    n = out.shape[0]
+    acc = np.empty(n)
+    for j in range(n):
+        acc[j] = (dq[j] - dq_prev[j]) / dt
+    for i in range(n):
+        m = 0.0
+        for j in range(n):
+            m += mass[i, j] * acc[j]
+        out[i] = (tau_prev[i] - m) - bias[i]
+
+
+@_jit
+def actors_forward(raw, mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain, u):
+    """
+    Write the n actors' normalised actions tanh(z_prior + mu_j(Gamma_j)) into u (n,).
+
+    ``raw`` (n, 5): each joint's raw features (``compensator.FEATURE_NAMES``: e1 rad, e2
+    rad/s, s, d_hat N m, a_prev); ``mode`` 0: the feature scales are folded into w1 (no
+    clip), 1: Gamma = clip(raw / scale, -clip, clip), 2: Gamma = clip tanh((raw / scale) /
+    clip) (an infinite bound leaves a feature as it is; ``compensator.normalise_features``).
+    mu_j = relu(relu(Gamma W1^T + b1) W2^T + b2) W3^T + b3 with the weights per joint
+    transposed, w1t (n, 5, h1), w2t (n, h1, h2), and b1 (n, h1), b2 (n, h2), w3 (n, h2), b3
+    (n,): each layer's outputs are summed over its inputs in order, all outputs at once (a
+    zero input, relu's, adds nothing and is skipped).  ``prior`` True: the expert prior
+    z_prior = fold_j0 . raw_j + gain_j tanh(fold_j1 . raw_j), ``fold`` (n, 2, 5), ``gain``
+    (n,) (``compensator._folded_prior``: zeros for a joint whose prior is off).
+    """
+    n, f, h1n = w1t.shape[0], w1t.shape[1], w1t.shape[2]
+    h2n = w2t.shape[2]
+    x = np.empty(f)
+    h1 = np.empty(h1n)
+    h2 = np.empty(h2n)
+    for j in range(n):
+        for k in range(f):
+            if mode == 0:
+                x[k] = raw[j, k]
+            else:
+                y = raw[j, k] / scale[j, k]
+                c = clip[j, k]
+                if mode == 1:
+                    y = y if y < c else c
+                    y = y if y > -c else -c
+                elif math.isfinite(c):
+                    y = c * math.tanh(y / c)
+                x[k] = y
+        h1[:] = 0.0
+        for k in range(f):
+            xk = x[k]
+            wk = w1t[j, k]
+            for i in range(h1n):
+                h1[i] += wk[i] * xk
+        for i in range(h1n):
+            y = h1[i] + b1[j, i]
+            h1[i] = y if y > 0.0 else 0.0
+        h2[:] = 0.0
+        for k in range(h1n):
+            hk = h1[k]
+            if hk != 0.0:
+                wk = w2t[j, k]
+                for i in range(h2n):
+                    h2[i] += wk[i] * hk
+        out = 0.0
+        for i in range(h2n):
+            y = h2[i] + b2[j, i]
+            if y > 0.0:
+                out += w3[j, i] * y
+        out += b3[j]
+        if prior:
+            y0 = 0.0
+            y1 = 0.0
+            for k in range(f):
+                y0 += fold[j, 0, k] * raw[j, k]
+                y1 += fold[j, 1, k] * raw[j, k]
+            out += y0 + gain[j] * math.tanh(y1)
+        u[j] = math.tanh(out)
+
+
+@_jit
+def compensate(x, has_prev, dq_prev, mass, bias, dt, a_prev, mode, scale, clip, w1t, b1, w2t,
+               b2, w3, b3, prior, fold, gain, raw, d_hat, u):
+    """
+    The compensator's tick from the signal vector x (10 blocks of n): D, Gamma, the actors.
+
+    d_hat (n,) = :func:`tde_estimate_into` (zero without a previous tick, ``has_prev``
+    False), raw (n, 5) = (e1, e2, s, d_hat, a_prev) per joint, u (n,) =
+    :func:`actors_forward`; then a_prev (n,) = u.  Multiply u by a_max for N m.
+    """
+    n = d_hat.shape[0]
+    if has_prev:
+        tde_estimate_into(d_hat, x[n:2 * n], dq_prev, x[8 * n:9 * n], mass, bias, dt)
+    else:
+        d_hat[:] = 0.0
+    for j in range(n):
+        raw[j, 0] = x[5 * n + j]
+        raw[j, 1] = x[6 * n + j]
+        raw[j, 2] = x[7 * n + j]
+        raw[j, 3] = d_hat[j]
+        raw[j, 4] = a_prev[j]
+    actors_forward(raw, mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain, u)
+    a_prev[:] = u
+
+
+@_jit
+def _drive_into(out, tau, w, coefficients):
+    """Write tau - b w - f sgn(w) - d sin(w) (eq. 1, 31, 32) into out; coefficients (n, 3)."""
+    for j in range(out.shape[0]):
+        wj = w[j]
+        sg = 1.0 if wj > 0.0 else (-1.0 if wj < 0.0 else 0.0)
+        out[j] = ((tau[j] - coefficients[j, 0] * wj) - coefficients[j, 1] * sg
+                  - coefficients[j, 2] * math.sin(wj))
+
+
+@_jit
+def rk4_begin(stage, q, w, tau, coefficients):
+    """
+    Write the first RK4 stage's input (q, w, drive) into ``stage`` (3, n): the state itself.
+
+    ``tau`` (n,) is the applied torque (N m, held over the step), ``coefficients`` (n, 3) the
+    plant's (b, f, d) per joint.
+    """
+    n = q.shape[0]
+    for j in range(n):
+        stage[0, j] = q[j]
+        stage[1, j] = w[j]
+    _drive_into(stage[2], tau, w, coefficients)
+
+
+@_jit
+def rk4_stage(k, acc, stage, work, q, w, tau, coefficients, dt):
+    """
+    Keep stage k's acceleration (k = 1, 2, 3: ABA's output a, b, c) and write stage k + 1's input.
+
+    RK4 of ``robot_plant.rk4_arrays``, the same operations: k2 = w + (dt/2) a at
+    q + (dt/2) w, k3 = w + (dt/2) b at q + (dt/2) k2, k4 = w + dt c at q + dt k3; ``work``
+    (6, n) keeps a, b, c and k2, k3, k4 for :func:`rk4_finish`.
+    """
+    n = q.shape[0]
+    h = 0.5 * dt
+    for j in range(n):
+        work[k - 1, j] = acc[j]
+        if k == 1:
+            kk = w[j] + h * acc[j]
+            qs = q[j] + h * w[j]
+        elif k == 2:
+            kk = w[j] + h * acc[j]
+            qs = q[j] + h * work[3, j]
+        else:
+            kk = w[j] + dt * acc[j]
+            qs = q[j] + dt * work[4, j]
+        work[2 + k, j] = kk
+        stage[0, j] = qs
+        stage[1, j] = kk
+    _drive_into(stage[2], tau, stage[1], coefficients)
+
+
+@_jit
+def rk4_finish(acc, work, q, w, dt):
+    """
+    Advance q, w in place by dt with the fourth stage's acceleration d (``acc``), RK4.
+
+    q += dt/6 (w + 2 k2 + 2 k3 + k4), w += dt/6 (a + 2 b + 2 c + d), summed left to right.
+    """
+    s = dt / 6.0
+    for j in range(q.shape[0]):
+        wj = w[j]
+        q[j] = q[j] + s * (wj + 2.0 * work[3, j] + 2.0 * work[4, j] + work[5, j])
+        w[j] = wj + s * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + acc[j])
