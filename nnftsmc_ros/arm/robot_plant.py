@@ -33,6 +33,10 @@ import numpy as np
 from .robot_model import per_joint, RobotModelError
 
 
+#: The torque types :meth:`RobotPlant.step_joints` copies straight into its held torque.
+_SEQUENCES = (tuple, list, np.ndarray)
+
+
 def rk4_arrays(acceleration, q, w, tau, dt):
     """
     Advance (q, dq) by dt (s) with RK4, torque held: :func:`.dynamics.rk4_step` on arrays.
@@ -203,8 +207,6 @@ class RobotPlant:
     def torque_limit(self, value):
         self._limit = None if value is None else np.array(value, dtype=float)
         self._lower = None if value is None else -self._limit
-        self._limit_list = None if value is None else self._limit.tolist()
-        self._lower_list = None if value is None else self._lower.tolist()
 
     @property
     def x(self):
@@ -265,19 +267,24 @@ class RobotPlant:
         in the compiled kernels of :mod:`nnftsmc_ros.control.kernels` (the same operations in
         the same order: the same floats), ``pin.aba`` for each stage (doc/speed.md).
         """
-        tau = self._torques(tau)
-        limit = self._limit
-        if limit is not None:
-            bounds = zip(tau, self._lower_list, self._limit_list)
-            applied = [min(max(t, lo), hi) for t, lo, hi in bounds]
-            if applied != tau:
-                hit = [a != t for a, t in zip(applied, tau)]
-                self.clamped += 1
-                self.clamped_joints += hit
-            tau = applied
         held = self._tau
-        held[:] = tau
-        kernels, aba, m, d = self._kernels, self._aba, self._m, self._d
+        try:  # a sequence of n numbers: straight into the held torque
+            if type(tau) not in _SEQUENCES or len(tau) != self.n:
+                raise TypeError
+            held[:] = tau
+        except (TypeError, ValueError):
+            held[:] = self._torques(tau)
+        kernels = self._kernels
+        if self._limit is None:
+            if not np.isfinite(held).all():
+                self._torques(held)  # raises, naming the values
+        else:
+            hits = kernels.clamp_torque(held, self._lower, self._limit, self.clamped_joints)
+            if hits < 0:
+                self._torques(held)  # raises, naming the values
+            if hits:
+                self.clamped += 1
+        aba, m, d = self._aba, self._m, self._d
         stage, work, coefficients, dt = self._stage, self._work, self._coefficients, self.dt
         q, w = self._q, self._w
         qs, ws, drive = self._views
@@ -288,7 +295,7 @@ class RobotPlant:
             kernels.rk4_stage(k, acc, stage, work, q, w, held, coefficients, dt)
         acc = aba(m, d, qs if to_pin is None else to_pin(qs), ws, drive)
         kernels.rk4_finish(acc, work, q, w, dt)
-        return np.array(tau)
+        return held.copy()
 
     def energy(self):
         """Return the true arm's kinetic plus potential energy, J."""

@@ -53,7 +53,8 @@ class MultiSineReference:
     sampled by its own :class:`JointReference`, so the paper's two joints give the same floats
     as before the generalisation.  Two joints take a spelled-out path: measured here (loaded
     machine) 7.4 us per call against 12.3 us for the generic ``zip``, on every tick of the
-    paper arm's loop.
+    paper arm's loop.  Other arms (URDF, n != 2) sample all joints in one compiled call
+    (``control.kernels.multisine_into``, the same floats: doc/speed.md, "Third pass").
     """
 
     def __init__(self, joints, n=None):
@@ -65,6 +66,7 @@ class MultiSineReference:
             raise ValueError(f'the arm has {n} joints, the reference has {len(joints)}')
         self.joints = joints
         self._pair = joints if len(joints) == 2 else None
+        self._compiled = None
 
     @property
     def n(self):
@@ -83,7 +85,22 @@ class MultiSineReference:
             a1, b1, c1 = self._pair[0].sample(t)
             a2, b2, c2 = self._pair[1].sample(t)
             return (a1, a2), (b1, b2), (c1, c2)
-        return tuple(zip(*[j.sample(t) for j in self.joints]))
+        compiled = self._compiled or self._compile()
+        kernels, out, arrays = compiled
+        kernels.multisine_into(out, float(t), *arrays)
+        qd, dqd, ddqd = out.tolist()
+        return tuple(qd), tuple(dqd), tuple(ddqd)
+
+    def _compile(self):
+        """Return the arrays of ``control.kernels.multisine_into`` (n != 2: a URDF arm)."""
+        from ..control import kernels  # numba: not for the paper arm's two joints
+        sines = [s for j in self.joints for s in j.sines]
+        first = np.cumsum([0] + [len(j.sines) for j in self.joints]).astype(np.int64)
+        arrays = (np.array([j.offset for j in self.joints], dtype=np.float64), first,
+                  *(np.array([getattr(s, key) for s in sines], dtype=np.float64)
+                    for key in ('amplitude', 'frequency', 'phase')))
+        self._compiled = (kernels, np.empty((3, len(self.joints))), arrays)
+        return self._compiled
 
     def sample_array(self, t):
         """Return qd, dqd, ddqd as arrays of shape (len(t), n)."""

@@ -333,13 +333,23 @@ class UrdfModel(RobotModel):
         tick k and the time-delay estimate at tick k + 1 (which needs the terms of tick k's
         state) then share one CRBA and one non-linear-effects call per tick (doc/speed.md).
         """
-        key = (*q, *dq)
+        return self.state_terms(np.array((*q, *dq), dtype=np.float64))
+
+    def state_terms(self, state):
+        """
+        Return :meth:`mass_and_bias` of one state array (2 n,): q (rad) then dq (rad/s).
+
+        The compiled tick's form (``control.kernels``): the state's bytes are the key, the
+        array's halves go to pinocchio without a conversion.
+        """
+        state = np.asarray(state, dtype=np.float64)
+        key = state.tobytes()
         terms = self._terms.get(key)
         if terms is None:
-            pin = self.pin
-            qp = self.pin_q(q)
+            pin, n = self.pin, self.n
+            qp = self.pin_q(state[:n]) if self.continuous else state[:n]
             mass = pin.crba(self.model, self.data, qp).copy()
-            bias = pin.nonLinearEffects(self.model, self.data, qp, self._q(dq)).copy()
+            bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:]).copy()
             mass.flags.writeable = bias.flags.writeable = False
             terms = self._terms[key] = (mass, bias)
             if len(self._terms) > TERMS_KEPT:

@@ -360,6 +360,18 @@ def coupling(nominal):
     return general
 
 
+def state_terms(nominal):
+    """
+    Return f(state) = (M~, bias~) of a state array (2 n,), q then dq: the model's own
+    ``state_terms`` (a URDF model: remembered, no conversion) or its ``mass_and_bias``.
+    """
+    terms = getattr(nominal, 'state_terms', None)
+    if terms is not None:
+        return terms
+    n = model_joints(nominal)
+    return lambda state: nominal.mass_and_bias(state[:n], state[n:])
+
+
 def model_torque(nominal, q, dq, v):
     """Return bias~(q, dq) + M~(q) v per joint, N m (:func:`coupling`)."""
     return coupling(nominal)(q, dq, v)
@@ -449,7 +461,7 @@ class ControlLaw:
 
     name = ''
     joint_law = None
-    _torque_limit = _neg_limit = None
+    _torque_limit = _neg_limit = _limit_arrays = None
 
     @property
     def torque_limit(self):
@@ -465,18 +477,22 @@ class ControlLaw:
     def torque_limit(self, value):
         self._torque_limit = parse_joint_limit(value, self.n)
         self._neg_limit = None if value is None else tuple(-v for v in self._torque_limit)
+        self._limit_arrays = (np.zeros(self.n), np.zeros(self.n)) if value is None else (
+            np.array(self._neg_limit, dtype=np.float64),
+            np.array(self._torque_limit, dtype=np.float64))
 
     def __init__(self, nominal, dt, gains=None):
         """Validate the gains and reset the law's state."""
         self.nominal = nominal
         self.n = model_joints(nominal)
+        self._limit_arrays = (np.zeros(self.n), np.zeros(self.n))  # no limit (make_law sets it)
         self._couple = coupling(nominal)
         self._closed_form = getattr(nominal, 'terms', None) is not None
         self._signals = np.zeros(len(SIGNAL_BLOCKS) * self.n)
         self._kernels = None
         if not self._closed_form and type(self).joint_law is nnftsmc_joint:
             from . import kernels  # numba: URDF arms only (the paper arm never loads it)
-            self._kernels, self._terms = kernels, nominal.mass_and_bias
+            self._kernels, self._terms = kernels, state_terms(nominal)
             self._v = np.empty(self.n)
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
@@ -537,10 +553,10 @@ class ControlLaw:
         numpy's M~ v: the floats of :meth:`surfaces` and :func:`coupling`); sets :attr:`s`.  The
         tau_prev block is left as it was.
         """
-        x, v, kernels, gains = self._signals, self._v, self._kernels, self._gain_array
-        x[:5 * self.n] = (*q, *dq, *qd, *dqd, *ddqd)
+        x, v, kernels, gains, n = self._signals, self._v, self._kernels, self._gain_array, self.n
+        x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
         kernels.nnftsmc_surfaces(x, gains, v)
-        mass, bias = self._terms(q, dq)
+        mass, bias = self._terms(x[:2 * n])
         kernels.base_torque(x, bias, mass.dot(v), gains)
         self.s = tuple(x[7 * self.n:8 * self.n].tolist())
         return x
@@ -746,6 +762,11 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             tau = x[9 * n:].tolist()
             if comp is not None:
                 x[8 * n:9 * n] = self.tau_prev
+                start = time.perf_counter()
+                a = comp(x)
+                self.compensator_us = (time.perf_counter() - start) * 1e6
+                if type(a) is np.ndarray and a.shape == (n,) and a.dtype == np.float64:
+                    return self._compiled_output(x, a)
         else:
             e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
             self.s = s
@@ -755,9 +776,10 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
                 x = self._signals
                 x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
         if comp is not None:
-            start = time.perf_counter()
-            a = comp(x)
-            self.compensator_us = (time.perf_counter() - start) * 1e6
+            if self._kernels is None:
+                start = time.perf_counter()
+                a = comp(x)
+                self.compensator_us = (time.perf_counter() - start) * 1e6
             a = a.tolist() if isinstance(a, np.ndarray) else [float(a_j) for a_j in a]
             if len(a) != self.n or not all(map(math.isfinite, a)):
                 a = [0.0] * self.n  # a broken compensator never reaches the arm
@@ -766,6 +788,18 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         tau = tuple(tau)
         self._keep_output(tau)
         return tau
+
+    def _compiled_output(self, x, a):
+        """Return tau = tau_base + a (``kernels.compensated_torque``) and keep tau_prev."""
+        n = self.n
+        tau, prev = np.empty(n), np.empty(n)
+        limit = self._torque_limit is not None
+        if self._kernels.compensated_torque(x, a, limit, *self._limit_arrays, tau, prev):
+            self.compensation = tuple(a.tolist())
+        else:
+            self.compensation = (0.0,) * n  # a broken compensator never reaches the arm
+        self.tau_prev = tuple(prev.tolist())
+        return tuple(tau.tolist())
 
     def forget_estimate(self):
         """

@@ -3,6 +3,8 @@ Compiled kernels of the single-arm tick on URDF arms (issue 22, section 4: speed
 
 One numba ``@njit(cache=True)`` function per idea, over arrays of n joints (any n):
 
+- :func:`multisine_into`: the multi-sine reference of every joint (eq. 4-6's q_d, dq_d,
+  ddq_d);
 - :func:`nnftsmc_sv`: s and v of one joint, NNFTSMC (eq. 11, corrected eq. 12);
 - :func:`nnftsmc_surfaces`, :func:`base_torque`: e1, e2, s, v of every joint (eq. 4-5,
   11-12) and the law's torque tau = bias~ + M~ v - kd s (eq. 2, 12), written into the signal
@@ -11,7 +13,9 @@ One numba ``@njit(cache=True)`` function per idea, over arrays of n joints (any 
   bias~ (eq. 2);
 - :func:`actors_forward`: the features Gamma_j (``compensator.FEATURE_NAMES``), n actors
   relu(relu(x W1^T + b1) W2^T + b2) W3^T + b3, the expert prior, tanh (section 3.2);
-- :func:`compensate`: the compensator's tick (the two above);
+- :func:`compensate`: the compensator's tick (the two above); :func:`compensated_torque`:
+  the law's torque plus the compensation, and the clamped torque the estimate uses next;
+- :func:`clamp_torque`: the plant's clamp to the effort limits;
 - :func:`rk4_begin`, :func:`rk4_stage`, :func:`rk4_finish`: the plant's RK4 glue and the drive
   tau - b dq - f sgn(dq) - d sin(dq) (eq. 1, 31, 32) between pinocchio's ``aba`` calls (the
   rigid-body dynamics stay pinocchio's).
@@ -59,6 +63,31 @@ def _jit(function):
         return numba.njit(cache=True, nogil=True)(function)
     except RuntimeError:  # no cache location (read-only install): compile in memory
         return numba.njit(nogil=True)(function)
+
+
+@_jit
+def multisine_into(out, t, offset, first, amplitude, frequency, phase):
+    """
+    Write q_d, dq_d, ddq_d (rad, rad/s, rad/s^2) of n multi-sine joints at t (s) into out (3, n).
+
+    Joint j: q_d = offset_j + sum_k A_k sin(w_k t + phi_k) over its sines k = first[j] ..
+    first[j + 1] - 1 (``arm.trajectory.JointReference.sample``, the same operations in its
+    order).
+    """
+    for j in range(offset.shape[0]):
+        q = offset[j]
+        dq = 0.0
+        ddq = 0.0
+        for k in range(first[j], first[j + 1]):
+            arg = frequency[k] * t + phase[k]
+            sn = math.sin(arg)
+            cs = math.cos(arg)
+            q = q + amplitude[k] * sn
+            dq = dq + amplitude[k] * frequency[k] * cs
+            ddq = ddq - amplitude[k] * frequency[k] * frequency[k] * sn
+        out[0, j] = q
+        out[1, j] = dq
+        out[2, j] = ddq
 
 
 @_jit
@@ -246,6 +275,54 @@ def compensate(x, has_prev, dq_prev, mass, bias, dt, a_prev, mode, scale, clip, 
         raw[j, 4] = a_prev[j]
     actors_forward(raw, mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain, u)
     a_prev[:] = u
+
+
+@_jit
+def compensated_torque(x, a, has_limit, lower, upper, tau, tau_prev):
+    """
+    Write DDPG-NNFTSMC's torque tau = tau_base + a and tau_prev (N m); return whether a is finite.
+
+    tau_base is the last block of the signal vector ``x``; a non-finite a (a broken
+    compensator) is replaced by zeros.  tau_prev = tau clamped into [lower, upper] if
+    ``has_limit`` (``controllers.AppliedTorque``: the torque the plant is known to apply).
+    """
+    n = tau.shape[0]
+    finite = True
+    for j in range(n):
+        if not math.isfinite(a[j]):
+            finite = False
+    for j in range(n):
+        t = x[9 * n + j] + (a[j] if finite else 0.0)
+        tau[j] = t
+        if has_limit:
+            t = t if t >= lower[j] else lower[j]
+            t = t if t <= upper[j] else upper[j]
+        tau_prev[j] = t
+    return finite
+
+
+@_jit
+def clamp_torque(tau, lower, upper, counts):
+    """
+    Clamp tau (n,) into [lower, upper] in place (N m); return how many joints were clamped.
+
+    ``counts`` (n,) int: +1 for each clamped joint.  A non-finite tau returns -1, nothing
+    changed (the plant refuses it).
+    """
+    n = tau.shape[0]
+    for j in range(n):
+        if not math.isfinite(tau[j]):
+            return -1
+    hits = 0
+    for j in range(n):
+        t = tau[j]
+        y = t if t >= lower[j] else lower[j]
+        y = y if y <= upper[j] else upper[j]
+        if y != t:
+            tau[j] = y
+            counts[j] += 1
+            hits += 1
+    return hits
 
 
 @_jit

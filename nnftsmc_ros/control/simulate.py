@@ -140,6 +140,7 @@ def run_episode(scenario, law, progress=None, steps=None):
     diverged = None
     set_applied = getattr(law, 'set_applied', None)
     step = plant.step_joints
+    ndarray = np.ndarray
     start = time.perf_counter()
     k = 0
     for k in range(n):
@@ -154,6 +155,8 @@ def run_episode(scenario, law, progress=None, steps=None):
         except ValueError:
             diverged = t
             break
+        if type(tau) is ndarray:  # a URDF arm's applied torque: floats are cheaper below
+            tau = tau.tolist()
         if set_applied is not None:
             set_applied(*tau)
         rows[k] = (t, *q, *dq, *tau, *qd, *dqd)

@@ -940,7 +940,8 @@ class Compensator:
         self._kernels = None
         if not self._closed_form:  # a URDF arm: the compiled tick (numba; not the paper arm)
             from ..control import kernels
-            self._kernels = kernels
+            from ..control.controllers import state_terms
+            self._kernels, self._state_terms = kernels, state_terms(nominal)
             n = self._actors.n
             self._no_terms = (np.zeros((n, n)), np.zeros(n), np.zeros(n))
             for a in self._no_terms[:2]:
@@ -1035,15 +1036,17 @@ class Compensator:
         if prev is None:
             mass, bias, dq_prev = self._no_terms
         else:
-            mass, bias = self.nominal.mass_and_bias(prev[:n], prev[n:])
-            dq_prev = np.array(prev[n:])
+            if type(prev) is not np.ndarray:
+                prev = np.array(prev, dtype=np.float64)
+            mass, bias = self._state_terms(prev)
+            dq_prev = prev[n:]
         a_prev = self._a_prev
         if type(a_prev) is not np.ndarray:
             a_prev = self._a_prev = np.array(a_prev, dtype=np.float64)
         raw, d_hat, u = np.empty((n, OBS_DIM)), np.empty(n), np.empty(n)
         self._kernels.compensate(signals, prev is not None, dq_prev, mass, bias, self.dt, a_prev,
                                  *arrays, raw, d_hat, u)
-        self._prev = signals[:2 * n].tolist()
+        self._prev = signals[:2 * n].copy()
         self.d_hat = tuple(d_hat.tolist())
         self.last_raw = raw.reshape(-1)
         self.last_u = u
