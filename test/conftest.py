@@ -30,6 +30,13 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 
 
+def pytest_configure(config):
+    """Compile (or load from the cache) the URDF tick's numba kernels before workers start."""
+    if not hasattr(config, 'workerinput'):  # the controller, or a run without xdist
+        from nnftsmc_ros.control import kernels
+        kernels.warm_up()  # processes started together then find the cache written
+
+
 def worker_domain_id(run_domain_id, worker):
     """
     Return the ROS domain id of pytest-xdist worker ``worker`` ('gw0', 'gw1', ...).

@@ -362,8 +362,10 @@ def coupling(nominal):
 
 def state_terms(nominal):
     """
-    Return f(state) = (M~, bias~) of a state array (2 n,), q then dq: the model's own
-    ``state_terms`` (a URDF model: remembered, no conversion) or its ``mass_and_bias``.
+    Return f(state) = (M~, bias~) of a state array (2 n,), q then dq.
+
+    The model's own ``state_terms`` (a URDF model: remembered, no conversion) or its
+    ``mass_and_bias``.
     """
     terms = getattr(nominal, 'state_terms', None)
     if terms is not None:
@@ -492,6 +494,7 @@ class ControlLaw:
         self._kernels = None
         if not self._closed_form and type(self).joint_law is nnftsmc_joint:
             from . import kernels  # numba: URDF arms only (the paper arm never loads it)
+            kernels.ensure_warm()
             self._kernels, self._terms = kernels, state_terms(nominal)
             self._v = np.empty(self.n)
         self.dt = float(dt)

@@ -220,22 +220,22 @@ def actors_forward(raw, mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold
                 elif math.isfinite(c):
                     y = c * math.tanh(y / c)
                 x[k] = y
-        h1[:] = 0.0
+        for i in range(h1n):
+            h1[i] = 0.0
         for k in range(f):
             xk = x[k]
-            wk = w1t[j, k]
             for i in range(h1n):
-                h1[i] += wk[i] * xk
+                h1[i] += w1t[j, k, i] * xk
         for i in range(h1n):
             y = h1[i] + b1[j, i]
             h1[i] = y if y > 0.0 else 0.0
-        h2[:] = 0.0
+        for i in range(h2n):
+            h2[i] = 0.0
         for k in range(h1n):
             hk = h1[k]
             if hk != 0.0:
-                wk = w2t[j, k]
                 for i in range(h2n):
-                    h2[i] += wk[i] * hk
+                    h2[i] += w2t[j, k, i] * hk
         out = 0.0
         for i in range(h2n):
             y = h2[i] + b2[j, i]
@@ -256,7 +256,7 @@ def actors_forward(raw, mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold
 def compensate(x, has_prev, dq_prev, mass, bias, dt, a_prev, mode, scale, clip, w1t, b1, w2t,
                b2, w3, b3, prior, fold, gain, raw, d_hat, u):
     """
-    The compensator's tick from the signal vector x (10 blocks of n): D, Gamma, the actors.
+    Run the compensator's tick on the signal vector x (10 blocks of n): D, Gamma, the actors.
 
     d_hat (n,) = :func:`tde_estimate_into` (zero without a previous tick, ``has_prev``
     False), raw (n, 5) = (e1, e2, s, d_hat, a_prev) per joint, u (n,) =
@@ -266,7 +266,8 @@ def compensate(x, has_prev, dq_prev, mass, bias, dt, a_prev, mode, scale, clip, 
     if has_prev:
         tde_estimate_into(d_hat, x[n:2 * n], dq_prev, x[8 * n:9 * n], mass, bias, dt)
     else:
-        d_hat[:] = 0.0
+        for j in range(n):
+            d_hat[j] = 0.0
     for j in range(n):
         raw[j, 0] = x[5 * n + j]
         raw[j, 1] = x[6 * n + j]
@@ -274,7 +275,8 @@ def compensate(x, has_prev, dq_prev, mass, bias, dt, a_prev, mode, scale, clip, 
         raw[j, 3] = d_hat[j]
         raw[j, 4] = a_prev[j]
     actors_forward(raw, mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain, u)
-    a_prev[:] = u
+    for j in range(n):
+        a_prev[j] = u[j]
 
 
 @_jit
@@ -390,3 +392,54 @@ def rk4_finish(acc, work, q, w, dt):
         wj = w[j]
         q[j] = q[j] + s * (wj + 2.0 * work[3, j] + 2.0 * work[4, j] + work[5, j])
         w[j] = wj + s * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + acc[j])
+
+
+_WARM = []
+
+
+def ensure_warm():
+    """
+    Call :func:`warm_up` once per process (the first law, plant or compensator built).
+
+    A node then pays the compile or the cache load while it starts, not on its first tick
+    (arm_sim republishes a state that is not answered within 0.1 s).
+    """
+    if not _WARM:
+        warm_up()
+        _WARM.append(True)
+
+
+def warm_up():
+    """
+    Compile every kernel for the argument types the tick uses (or load them from the cache).
+
+    The first call of a kernel compiles it (about 6 s of CPU for all of them, doc/speed.md)
+    or loads the cached machine code (~0.4 s); a test session calls this once before its
+    workers start, so that processes started together (a launch of several nodes) find the
+    cache written.  The arrays are dummies of two joints: the compiled code does not depend
+    on n, only on the types (test_kernels checks that a Panda run compiles nothing more).
+    """
+    n = 2
+    x, v, a = np.zeros(10 * n), np.zeros(n), np.zeros(n)
+    gains = nnftsmc_gain_array([{'alpha': 10.0, 'beta': 10.0, 'gamma': 2.2, 'eta': 1.9,
+                                 'Lambda': 0.0, 'epsilon': 0.0, 'switching_boundary': 0.0,
+                                 'e2_boundary': 0.05, 'kd': 10.0}] * n)
+    mass, bias = np.eye(n), np.zeros(n)
+    mass.flags.writeable = bias.flags.writeable = False  # as UrdfModel.state_terms returns
+    out = np.zeros((3, n))
+    multisine_into(out, 0.0, np.zeros(n), np.arange(n + 1, dtype=np.int64), np.ones(n),
+                   np.ones(n), np.zeros(n))
+    nnftsmc_surfaces(x, gains, v)
+    base_torque(x, bias, v.copy(), gains)
+    h1, h2 = 3, 4
+    compensate(x, True, np.zeros(n), mass, bias, 0.001, np.zeros(n), 0, np.ones((n, 5)),
+               np.zeros((n, 5)), np.zeros((n, 5, h1)), np.zeros((n, h1)), np.zeros((n, h1, h2)),
+               np.zeros((n, h2)), np.zeros((n, h2)), np.zeros(n), False, np.zeros((n, 2, 5)),
+               np.zeros(n), np.zeros((n, 5)), np.zeros(n), np.zeros(n))
+    compensated_torque(x, a, True, -np.ones(n), np.ones(n), np.zeros(n), np.zeros(n))
+    clamp_torque(np.zeros(n), -np.ones(n), np.ones(n), np.zeros(n, dtype=np.int64))
+    stage, work, q, w = np.zeros((3, n)), np.zeros((6, n)), np.zeros(n), np.zeros(n)
+    coefficients, tau = np.zeros((n, 3)), np.zeros(n)
+    rk4_begin(stage, q, w, tau, coefficients)
+    rk4_stage(1, a, stage, work, q, w, tau, coefficients, 0.001)
+    rk4_finish(a, work, q, w, 0.001)

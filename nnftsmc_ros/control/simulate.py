@@ -50,6 +50,7 @@ class Episode:
     wall_s: float = 0.0
     diverged_at: float = None
     extra: dict = field(default_factory=dict)
+    cpu_s: float = 0.0  # CPU time of the loop's thread, s (headless runs)
 
     @property
     def n_joints(self):
@@ -67,6 +68,7 @@ class Episode:
         out['compute_us_p50'] = float(np.percentile(us, 50))
         out['compute_us_p99'] = float(np.percentile(us, 99))
         out['ticks_per_second'] = float(len(self.t) / self.wall_s) if self.wall_s else None
+        out['ticks_per_cpu_second'] = float(len(self.t) / self.cpu_s) if self.cpu_s else None
         out['diverged_at'] = self.diverged_at
         return out
 
@@ -121,11 +123,12 @@ def run_episode(scenario, law, progress=None, steps=None):
     """
     Run ``law`` on ``scenario`` headless and return the :class:`Episode`.
 
-    ``progress(k, n)`` is called every 1000 ticks if given.  A law that produces a
-    non-finite torque ends the run there (``diverged_at`` = that time, rows truncated).  A law
-    with ``set_applied`` (a time-delay estimate) is handed the torque the plant applied (the
-    clamped one) after each tick, as the controller node hands it the state's effort.  The
-    plant (either kind: ``position``, ``velocity``, ``step_joints``) holds n joints.
+    ``progress(k, n)`` is called every 1000 ticks if given.  ``wall_s`` and ``cpu_s`` (the
+    loop thread's CPU time, the figure to read on a shared machine) time the loop.  A law that
+    produces a non-finite torque ends the run there (``diverged_at`` = that time, rows
+    truncated).  A law with ``set_applied`` (a time-delay estimate) is handed the torque the
+    plant applied (the clamped one) after each tick, as the controller node hands it the
+    state's effort.  The plant (either kind: ``position``, ``velocity``, ``step_joints``) holds n joints.
     """
     plant = build_plant(scenario)
     law.reset()
@@ -141,6 +144,7 @@ def run_episode(scenario, law, progress=None, steps=None):
     set_applied = getattr(law, 'set_applied', None)
     step = plant.step_joints
     ndarray = np.ndarray
+    cpu = time.thread_time()
     start = time.perf_counter()
     k = 0
     for k in range(n):
@@ -166,6 +170,7 @@ def run_episode(scenario, law, progress=None, steps=None):
     else:
         k = n
     wall = time.perf_counter() - start
+    cpu = time.thread_time() - cpu
     rows, s, compute_ns = rows[:k], s[:k], compute_ns[:k]
     blocks = [rows[:, 1 + b * joints:1 + (b + 1) * joints] for b in range(len(CSV_BLOCKS))]
-    return Episode(dt, rows[:, 0], *blocks, s, compute_ns, wall, diverged)
+    return Episode(dt, rows[:, 0], *blocks, s, compute_ns, wall, diverged, cpu_s=cpu)

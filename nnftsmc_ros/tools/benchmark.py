@@ -6,10 +6,11 @@ Benchmark: every control law on a scenario, headless (in-process) or over ROS.
 
 Prints Tables 4-5 with our numbers (beside the paper's on the paper's default scenario
 only), chattering, peak torque, reaching times (t_enter: first entry into |s| < 0.01, t_stay:
-from when |s| stays below) and timing, per joint, and writes DIR/results.json,
-DIR/<controller>.csv (t, q1..qn, dq1..dqn, tau1..taun, qd1..qdn, dqd1..dqdn; for the paper's
-arm t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,dqd1,dqd2) and Figures 4-8 as PNG (one panel per joint,
-titled with the model's joint names on a URDF arm; the paper arm's figures as before).
+from when |s| stays below) and timing, per joint (headless: also ticks/s of CPU, the loop
+thread's), and writes DIR/results.json, DIR/<controller>.csv (t, q1..qn, dq1..dqn,
+tau1..taun, qd1..qdn, dqd1..dqdn; for the paper's arm t,q1,q2,dq1,dq2,tau1,tau2,qd1,qd2,
+dqd1,dqd2) and Figures 4-8 as PNG (one panel per joint, titled with the model's joint names
+on a URDF arm; the paper arm's figures as before).
 The scenario's ``robot:`` picks the arm (absent: the paper's; ur5, panda or a URDF).
 A law's CSV left in DIR by an earlier run of a law not run now is removed (results.json
 names the laws of the run), so DIR holds one run.
@@ -75,12 +76,14 @@ def run_benchmark(scenario_path, controllers, output, ros=False, checkpoint=None
                               None if quiet else _progress(name))
             m = episode.metrics()
             timings.append((m['ticks_per_second'] or 0.0, m['compute_us_p50'],
-                            m['compute_us_p99']))
+                            m['compute_us_p99'], m.get('ticks_per_cpu_second') or 0.0))
         if not quiet:
             sys.stderr.write(f'\r  {name:>13s} done in {episode.wall_s:.2f} s\n')
         episode.write_csv(os.path.join(output, f'{name}.csv'))
-        m['ticks_per_second'], m['compute_us_p50'], m['compute_us_p99'] = (
-            float(v) for v in np.median(np.array(timings), axis=0))
+        (m['ticks_per_second'], m['compute_us_p50'], m['compute_us_p99'],
+         m['ticks_per_cpu_second']) = (float(v) for v in np.median(np.array(timings), axis=0))
+        if ros or not m['ticks_per_cpu_second']:
+            m['ticks_per_cpu_second'] = None  # over ROS the loop runs in other processes
         m['repeats'] = len(timings)
         results[name] = m
         episodes[name] = episode
@@ -174,6 +177,11 @@ def main(args=None):
         print("not the paper's default scenario: the paper's Tables 4-5 numbers do not apply "
               'and are not shown')
     print(results_table(results, paper=paper))
+    cpu = [(name, m['ticks_per_cpu_second']) for name, m in results.items()
+           if m.get('ticks_per_cpu_second')]
+    if cpu:  # the figure to read on a shared machine (the wall rate measures the other jobs)
+        print('ticks/s of CPU (headless loop thread, median of the repeats): '
+              + ', '.join(f'{name} {value:.0f}' for name, value in cpu))
     diverged = [n for n, m in results.items() if m.get('diverged_at') is not None]
     if diverged:
         print(f'diverged: {", ".join(diverged)}')
