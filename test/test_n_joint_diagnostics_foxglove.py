@@ -150,7 +150,10 @@ def test_diagnostics_over_ros_name_pandas_joints(tmp_path):
     def found():
         sim = next((v for name, v in keys.items() if name.startswith('arm_sim')), None)
         ctl = next((v for name, v in keys.items() if 'control loop' in name), None)
-        return (sim, ctl) if sim and ctl else None
+        # The controller's per-joint values come with its first computed tick: wait for them
+        # (a status sent before arm_sim's first state has none).
+        ticked = ctl is not None and f'{PANDA[-1]} e1 (rad)' in ctl
+        return (sim, ctl) if sim and ticked else None
 
     log = open(tmp_path / 'nodes.log', 'wb')
     procs, harness = [], Ros()

@@ -762,7 +762,6 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         if self._kernels is not None:  # a URDF arm: the compiled kernels
             n = self.n
             x = self.compiled_base(q, dq, qd, dqd, ddqd)
-            tau = x[9 * n:].tolist()
             if comp is not None:
                 x[8 * n:9 * n] = self.tau_prev
                 start = time.perf_counter()
@@ -770,6 +769,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
                 self.compensator_us = (time.perf_counter() - start) * 1e6
                 if type(a) is np.ndarray and a.shape == (n,) and a.dtype == np.float64:
                     return self._compiled_output(x, a)
+            tau = x[9 * n:].tolist()
         else:
             e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
             self.s = s
