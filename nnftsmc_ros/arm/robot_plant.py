@@ -157,7 +157,7 @@ class RobotPlant:
         self._m, self._d = self.true_model.model, self.true_model.data
         self._to_pin = self.true_model.pin_q if self.true_model.continuous else None
         from ..control import kernels  # numba: URDF arms only (the paper arm never loads it)
-        kernels.ensure_warm()
+        kernels.ensure_warm('plant')
         self._kernels = kernels
         self._coefficients = np.ascontiguousarray(
             np.column_stack([self.viscous, self.friction, self.disturbance]), dtype=np.float64)

@@ -94,7 +94,7 @@ class MultiSineReference:
     def _compile(self):
         """Return the arrays of ``control.kernels.multisine_into`` (n != 2: a URDF arm)."""
         from ..control import kernels  # numba: not for the paper arm's two joints
-        kernels.ensure_warm()
+        kernels.ensure_warm('reference')
         sines = [s for j in self.joints for s in j.sines]
         first = np.cumsum([0] + [len(j.sines) for j in self.joints]).astype(np.int64)
         arrays = (np.array([j.offset for j in self.joints], dtype=np.float64), first,

@@ -494,7 +494,7 @@ class ControlLaw:
         self._kernels = None
         if not self._closed_form and type(self).joint_law is nnftsmc_joint:
             from . import kernels  # numba: URDF arms only (the paper arm never loads it)
-            kernels.ensure_warm()
+            kernels.ensure_warm('law', 'reference')  # the controller's first tick samples it
             self._kernels, self._terms = kernels, state_terms(nominal)
             self._v = np.empty(self.n)
         self.dt = float(dt)

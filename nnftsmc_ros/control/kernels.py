@@ -394,52 +394,59 @@ def rk4_finish(acc, work, q, w, dt):
         w[j] = wj + s * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + acc[j])
 
 
-_WARM = []
+_WARM = set()
 
 
-def ensure_warm():
+def ensure_warm(*parts):
     """
-    Call :func:`warm_up` once per process (the first law, plant or compensator built).
+    Call :func:`warm_up` once per process for each of ``parts`` not warmed yet.
 
-    A node then pays the compile or the cache load while it starts, not on its first tick
-    (arm_sim republishes a state that is not answered within 0.1 s).
+    Parts: 'reference', 'law', 'compensator', 'plant'.  A node then pays the compile or the
+    cache load of the kernels it uses while it starts, not on its first tick (arm_sim
+    republishes a state that is not answered within 0.1 s).
     """
-    if not _WARM:
-        warm_up()
-        _WARM.append(True)
+    todo = tuple(part for part in parts if part not in _WARM)
+    if todo:
+        warm_up(todo)
+        _WARM.update(todo)
 
 
-def warm_up():
+def warm_up(parts=('reference', 'law', 'compensator', 'plant')):
     """
-    Compile every kernel for the argument types the tick uses (or load them from the cache).
+    Compile the kernels of ``parts`` for the argument types the tick uses (or load them).
 
-    The first call of a kernel compiles it (about 6 s of CPU for all of them, doc/speed.md)
-    or loads the cached machine code (~0.4 s); a test session calls this once before its
-    workers start, so that processes started together (a launch of several nodes) find the
-    cache written.  The arrays are dummies of two joints: the compiled code does not depend
-    on n, only on the types (test_kernels checks that a Panda run compiles nothing more).
+    The first call of a kernel compiles it (about 7 s of CPU for all of them, doc/speed.md)
+    or loads the cached machine code (~0.4 s for all); a test session warms every part once
+    before its workers start, so that processes started together (a launch of several nodes)
+    find the cache written.  The arrays are dummies of two joints: the compiled code does not
+    depend on n, only on the types (test_kernels checks that a Panda run compiles nothing
+    more).
     """
     n = 2
     x, v, a = np.zeros(10 * n), np.zeros(n), np.zeros(n)
-    gains = nnftsmc_gain_array([{'alpha': 10.0, 'beta': 10.0, 'gamma': 2.2, 'eta': 1.9,
-                                 'Lambda': 0.0, 'epsilon': 0.0, 'switching_boundary': 0.0,
-                                 'e2_boundary': 0.05, 'kd': 10.0}] * n)
     mass, bias = np.eye(n), np.zeros(n)
     mass.flags.writeable = bias.flags.writeable = False  # as UrdfModel.state_terms returns
-    out = np.zeros((3, n))
-    multisine_into(out, 0.0, np.zeros(n), np.arange(n + 1, dtype=np.int64), np.ones(n),
-                   np.ones(n), np.zeros(n))
-    nnftsmc_surfaces(x, gains, v)
-    base_torque(x, bias, v.copy(), gains)
-    h1, h2 = 3, 4
-    compensate(x, True, np.zeros(n), mass, bias, 0.001, np.zeros(n), 0, np.ones((n, 5)),
-               np.zeros((n, 5)), np.zeros((n, 5, h1)), np.zeros((n, h1)), np.zeros((n, h1, h2)),
-               np.zeros((n, h2)), np.zeros((n, h2)), np.zeros(n), False, np.zeros((n, 2, 5)),
-               np.zeros(n), np.zeros((n, 5)), np.zeros(n), np.zeros(n))
-    compensated_torque(x, a, True, -np.ones(n), np.ones(n), np.zeros(n), np.zeros(n))
-    clamp_torque(np.zeros(n), -np.ones(n), np.ones(n), np.zeros(n, dtype=np.int64))
-    stage, work, q, w = np.zeros((3, n)), np.zeros((6, n)), np.zeros(n), np.zeros(n)
-    coefficients, tau = np.zeros((n, 3)), np.zeros(n)
-    rk4_begin(stage, q, w, tau, coefficients)
-    rk4_stage(1, a, stage, work, q, w, tau, coefficients, 0.001)
-    rk4_finish(a, work, q, w, 0.001)
+    if 'reference' in parts:
+        multisine_into(np.zeros((3, n)), 0.0, np.zeros(n), np.arange(n + 1, dtype=np.int64),
+                       np.ones(n), np.ones(n), np.zeros(n))
+    if 'law' in parts:
+        gains = nnftsmc_gain_array([{'alpha': 10.0, 'beta': 10.0, 'gamma': 2.2, 'eta': 1.9,
+                                     'Lambda': 0.0, 'epsilon': 0.0, 'switching_boundary': 0.0,
+                                     'e2_boundary': 0.05, 'kd': 10.0}] * n)
+        nnftsmc_surfaces(x, gains, v)
+        base_torque(x, bias, v.copy(), gains)
+        compensated_torque(x, a, True, -np.ones(n), np.ones(n), np.zeros(n), np.zeros(n))
+    if 'compensator' in parts:
+        h1, h2 = 3, 4
+        compensate(x, True, np.zeros(n), mass, bias, 0.001, np.zeros(n), 0, np.ones((n, 5)),
+                   np.zeros((n, 5)), np.zeros((n, 5, h1)), np.zeros((n, h1)),
+                   np.zeros((n, h1, h2)), np.zeros((n, h2)), np.zeros((n, h2)), np.zeros(n),
+                   False, np.zeros((n, 2, 5)), np.zeros(n), np.zeros((n, 5)), np.zeros(n),
+                   np.zeros(n))
+    if 'plant' in parts:
+        stage, work, q, w = np.zeros((3, n)), np.zeros((6, n)), np.zeros(n), np.zeros(n)
+        coefficients, tau = np.zeros((n, 3)), np.zeros(n)
+        clamp_torque(np.zeros(n), -np.ones(n), np.ones(n), np.zeros(n, dtype=np.int64))
+        rk4_begin(stage, q, w, tau, coefficients)
+        rk4_stage(1, a, stage, work, q, w, tau, coefficients, 0.001)
+        rk4_finish(a, work, q, w, 0.001)

@@ -941,7 +941,7 @@ class Compensator:
         if not self._closed_form:  # a URDF arm: the compiled tick (numba; not the paper arm)
             from ..control import kernels
             from ..control.controllers import state_terms
-            kernels.ensure_warm()
+            kernels.ensure_warm('compensator')
             self._kernels, self._state_terms = kernels, state_terms(nominal)
             n = self._actors.n
             self._no_terms = (np.zeros((n, n)), np.zeros(n), np.zeros(n))
