@@ -9,7 +9,7 @@ from nnftsmc_ros.arm.robot_plant import rk4_arrays
 from nnftsmc_ros.arm.trajectory import JointReference, MultiSineReference, Sine
 from nnftsmc_ros.control import kernels
 from nnftsmc_ros.control.controllers import (DDPGNNFTSMC, NNFTSMC, nnftsmc_joint,
-                                             validate_gains)
+                                             TDENNFTSMC, validate_gains)
 from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
                                               prior_rows)
 import numpy as np
@@ -54,10 +54,10 @@ def test_joint_kernel_is_nnftsmc_joint_bit_for_bit(gains):
 
 
 @pytest.mark.parametrize('n', [2, 6, 7])
-@pytest.mark.parametrize('law', ['nnftsmc', 'ddpg_nnftsmc'])
+@pytest.mark.parametrize('law', ['nnftsmc', 'ddpg_nnftsmc', 'tde_nnftsmc'])
 def test_compiled_law_gives_the_python_laws_floats(n, law):
     nominal = _Nominal(n, n)
-    cls = NNFTSMC if law == 'nnftsmc' else DDPGNNFTSMC
+    cls = {'nnftsmc': NNFTSMC, 'ddpg_nnftsmc': DDPGNNFTSMC, 'tde_nnftsmc': TDENNFTSMC}[law]
     compiled = cls(nominal, 0.001)
     python = cls(nominal, 0.001)
     python._kernels = None  # the interpreted per-joint path (surfaces, coupling)

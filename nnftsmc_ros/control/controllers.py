@@ -881,9 +881,15 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return the TDE-NNFTSMC torque per joint, N m."""
-        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
-        self.s = s
-        u = self._couple(q, dq, v)
+        if self._kernels is not None:  # a URDF arm: e1, e2, s, tau_base compiled
+            n = self.n
+            x = self.compiled_base(q, dq, qd, dqd, ddqd)
+            e1, e2, base = x[5 * n:6 * n].tolist(), x[6 * n:7 * n].tolist(), x[9 * n:].tolist()
+            s = self.s
+        else:
+            e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+            self.s = s
+            base = list(map(sub, self._couple(q, dq, v), map(mul, self._kd, s)))
         prev = self._prev
         if prev is None:
             d = (0.0,) * self.n
@@ -897,16 +903,15 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
         self.d_hat = d
         tanh = math.tanh
         a, tau = [], []
-        for (ls, ll, ec, am, kv), d_j, e1_j, e2_j, u_j, kd, s_j in zip(self._tde, d, e1, e2, u,
-                                                                       self._kd, s):
+        for (ls, ll, ec, am, kv), d_j, e1_j, e2_j, b_j in zip(self._tde, d, e1, e2, base):
             # a_j = a_max tanh((D_tde - kv (e2 - e2_ref(e1))) / a_max), N m
             a_j = am * tanh((d_j - kv * (e2_j + (ll * e1_j + (ls - ll) * ec * tanh(e1_j / ec))))
                             / am)
             a.append(a_j)
-            tau.append(u_j - kd * s_j + a_j)
+            tau.append(b_j + a_j)  # (bias~ + M~ v - kd s) + a
         if not all(map(math.isfinite, a)):
             a = [0.0] * self.n  # a non-finite estimate (bad input) never reaches the arm
-            tau = list(map(sub, u, map(mul, self._kd, s)))
+            tau = base
         self.compensation = tuple(a)
         tau = tuple(tau)
         self._keep_output(tau)
