@@ -193,21 +193,32 @@ print(json.dumps([kernels.COMPILED, kernels.nnftsmc_sv(0.01, -0.2, 0.3, 10.0, 10
 """
 
 
+_NO_CACHE_DIR = """
+from numba.core import caching
+def refuse(self):
+    raise OSError('read-only')
+caching._CacheLocator.ensure_cache_path = refuse  # no cache location anywhere
+"""
+
+
 @pytest.mark.processes
 def test_cold_cache_two_processes_at_once_and_without_numba(tmp_path):
-    """Two processes compiling into one empty cache at once, and one without numba."""
+    """Two processes compile into one empty cache at once; one has no cache, one no numba."""
     cache = str(tmp_path / 'numba_cache')
     procs = [_run(_SMALL, {'NUMBA_CACHE_DIR': cache}) for _ in range(2)]
+    if kernels.COMPILED:  # read-only install: compiled in memory
+        procs.append(_run(_NO_CACHE_DIR + _SMALL, {'NUMBA_CACHE_DIR': str(tmp_path / 'none')}))
     procs.append(_run(_SMALL, {'NNFTSMC_NO_NUMBA': '1'}))
     results = []
     for proc in procs:
         out, err = proc.communicate(timeout=240)
         assert proc.returncode == 0, err
         results.append(json.loads(out))
-    assert [r[0] for r in results] == [kernels.COMPILED] * 2 + [False]
+    assert [r[0] for r in results] == [kernels.COMPILED] * (len(procs) - 1) + [False]
     assert all(r[1:] == results[0][1:] for r in results)  # the same floats, compiled or not
     if kernels.COMPILED:
         assert os.listdir(cache)  # the cache was written
+        assert not os.path.exists(tmp_path / 'none')  # nothing written without a location
 
 
 @pytest.mark.processes
