@@ -128,7 +128,8 @@ def run_episode(scenario, law, progress=None, steps=None):
     produces a non-finite torque ends the run there (``diverged_at`` = that time, rows
     truncated).  A law with ``set_applied`` (a time-delay estimate) is handed the torque the
     plant applied (the clamped one) after each tick, as the controller node hands it the
-    state's effort.  The plant (either kind: ``position``, ``velocity``, ``step_joints``) holds n joints.
+    state's effort.  The plant (either kind: ``position``, ``velocity``, ``step_joints``)
+    holds n joints.
     """
     plant = build_plant(scenario)
     law.reset()
