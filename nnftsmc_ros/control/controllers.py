@@ -360,6 +360,20 @@ def coupling(nominal):
     return general
 
 
+def state_terms(nominal):
+    """
+    Return f(state) = (M~, bias~) of a state array (2 n,), q then dq.
+
+    The model's own ``state_terms`` (a URDF model: remembered, no conversion) or its
+    ``mass_and_bias``.
+    """
+    terms = getattr(nominal, 'state_terms', None)
+    if terms is not None:
+        return terms
+    n = model_joints(nominal)
+    return lambda state: nominal.mass_and_bias(state[:n], state[n:])
+
+
 def model_torque(nominal, q, dq, v):
     """Return bias~(q, dq) + M~(q) v per joint, N m (:func:`coupling`)."""
     return coupling(nominal)(q, dq, v)
@@ -449,7 +463,7 @@ class ControlLaw:
 
     name = ''
     joint_law = None
-    _torque_limit = _neg_limit = None
+    _torque_limit = _neg_limit = _limit_arrays = None
 
     @property
     def torque_limit(self):
@@ -465,13 +479,24 @@ class ControlLaw:
     def torque_limit(self, value):
         self._torque_limit = parse_joint_limit(value, self.n)
         self._neg_limit = None if value is None else tuple(-v for v in self._torque_limit)
+        self._limit_arrays = (np.zeros(self.n), np.zeros(self.n)) if value is None else (
+            np.array(self._neg_limit, dtype=np.float64),
+            np.array(self._torque_limit, dtype=np.float64))
 
     def __init__(self, nominal, dt, gains=None):
         """Validate the gains and reset the law's state."""
         self.nominal = nominal
         self.n = model_joints(nominal)
+        self._limit_arrays = (np.zeros(self.n), np.zeros(self.n))  # no limit (make_law sets it)
         self._couple = coupling(nominal)
         self._closed_form = getattr(nominal, 'terms', None) is not None
+        self._signals = np.zeros(len(SIGNAL_BLOCKS) * self.n)
+        self._kernels = None
+        if not self._closed_form and type(self).joint_law is nnftsmc_joint:
+            from . import kernels  # numba: URDF arms only (the paper arm never loads it)
+            kernels.ensure_warm('law', 'reference')  # the controller's first tick samples it
+            self._kernels, self._terms = kernels, state_terms(nominal)
+            self._v = np.empty(self.n)
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
         self.set_gains(gains)
@@ -498,6 +523,8 @@ class ControlLaw:
         self._gains = validate_gains(self.name, gains, bounds, self.n, self.defaults)
         self._joint = joint_gains(self._gains, self.n)
         self._kd = tuple(g.get('kd', 0.0) for g in self._joint)
+        if self._kernels is not None:
+            self._gain_array = self._kernels.nnftsmc_gain_array(self._joint)
         self._derive()
 
     def _derive(self):
@@ -520,8 +547,27 @@ class ControlLaw:
             v.append(v_j)
         return e1, e2, tuple(s), v
 
+    def compiled_base(self, q, dq, qd, dqd, ddqd):
+        """
+        Return the signal vector (:func:`signal_names`) with e1, e2, s and tau_base filled in.
+
+        The NNFTSMC family on a URDF arm (``kernels.nnftsmc_surfaces``: eq. 4-5, 11-12 per
+        joint, compiled; ``kernels.base_torque``: tau_base = bias~ + M~ v - kd s, N m, with
+        numpy's M~ v: the floats of :meth:`surfaces` and :func:`coupling`); sets :attr:`s`.  The
+        tau_prev block is left as it was.
+        """
+        x, v, kernels, gains, n = self._signals, self._v, self._kernels, self._gain_array, self.n
+        x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
+        kernels.nnftsmc_surfaces(x, gains, v)
+        mass, bias = self._terms(x[:2 * n])
+        kernels.base_torque(x, bias, mass.dot(v), gains)
+        self.s = tuple(x[7 * self.n:8 * self.n].tolist())
+        return x
+
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return the torque per joint (a tuple, N m): bias~ + M~ v - kd s."""
+        if self._kernels is not None:
+            return tuple(self.compiled_base(q, dq, qd, dqd, ddqd)[9 * self.n:].tolist())
         _, _, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
         self.s = s
         u = self._couple(q, dq, v)
@@ -684,7 +730,6 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     def __init__(self, nominal, dt, gains=None, compensator=None):
         """Build the law with an optional compensator."""
         self.compensator = compensator
-        self._signals = np.zeros(len(SIGNAL_BLOCKS) * model_joints(nominal))
         super().__init__(nominal, dt, gains)
         self.set_compensator(compensator)
 
@@ -713,17 +758,31 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return NNFTSMC torque plus the compensation per joint, N m."""
-        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
-        self.s = s
-        u = self._couple(q, dq, v)
-        tau = list(map(sub, u, map(mul, self._kd, s)))
         comp = self.compensator
+        if self._kernels is not None:  # a URDF arm: the compiled kernels
+            n = self.n
+            x = self.compiled_base(q, dq, qd, dqd, ddqd)
+            if comp is not None:
+                x[8 * n:9 * n] = self.tau_prev
+                start = time.perf_counter()
+                a = comp(x)
+                self.compensator_us = (time.perf_counter() - start) * 1e6
+                if type(a) is np.ndarray and a.shape == (n,) and a.dtype == np.float64:
+                    return self._compiled_output(x, a)
+            tau = x[9 * n:].tolist()
+        else:
+            e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+            self.s = s
+            u = self._couple(q, dq, v)
+            tau = list(map(sub, u, map(mul, self._kd, s)))
+            if comp is not None:
+                x = self._signals
+                x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
         if comp is not None:
-            x = self._signals
-            x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
-            start = time.perf_counter()
-            a = comp(x)
-            self.compensator_us = (time.perf_counter() - start) * 1e6
+            if self._kernels is None:
+                start = time.perf_counter()
+                a = comp(x)
+                self.compensator_us = (time.perf_counter() - start) * 1e6
             a = a.tolist() if isinstance(a, np.ndarray) else [float(a_j) for a_j in a]
             if len(a) != self.n or not all(map(math.isfinite, a)):
                 a = [0.0] * self.n  # a broken compensator never reaches the arm
@@ -732,6 +791,18 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         tau = tuple(tau)
         self._keep_output(tau)
         return tau
+
+    def _compiled_output(self, x, a):
+        """Return tau = tau_base + a (``kernels.compensated_torque``) and keep tau_prev."""
+        n = self.n
+        tau, prev = np.empty(n), np.empty(n)
+        limit = self._torque_limit is not None
+        if self._kernels.compensated_torque(x, a, limit, *self._limit_arrays, tau, prev):
+            self.compensation = tuple(a.tolist())
+        else:
+            self.compensation = (0.0,) * n  # a broken compensator never reaches the arm
+        self.tau_prev = tuple(prev.tolist())
+        return tuple(tau.tolist())
 
     def forget_estimate(self):
         """
@@ -810,9 +881,15 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return the TDE-NNFTSMC torque per joint, N m."""
-        e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
-        self.s = s
-        u = self._couple(q, dq, v)
+        if self._kernels is not None:  # a URDF arm: e1, e2, s, tau_base compiled
+            n = self.n
+            x = self.compiled_base(q, dq, qd, dqd, ddqd)
+            e1, e2, base = x[5 * n:6 * n].tolist(), x[6 * n:7 * n].tolist(), x[9 * n:].tolist()
+            s = self.s
+        else:
+            e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
+            self.s = s
+            base = list(map(sub, self._couple(q, dq, v), map(mul, self._kd, s)))
         prev = self._prev
         if prev is None:
             d = (0.0,) * self.n
@@ -826,16 +903,15 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
         self.d_hat = d
         tanh = math.tanh
         a, tau = [], []
-        for (ls, ll, ec, am, kv), d_j, e1_j, e2_j, u_j, kd, s_j in zip(self._tde, d, e1, e2, u,
-                                                                       self._kd, s):
+        for (ls, ll, ec, am, kv), d_j, e1_j, e2_j, b_j in zip(self._tde, d, e1, e2, base):
             # a_j = a_max tanh((D_tde - kv (e2 - e2_ref(e1))) / a_max), N m
             a_j = am * tanh((d_j - kv * (e2_j + (ll * e1_j + (ls - ll) * ec * tanh(e1_j / ec))))
                             / am)
             a.append(a_j)
-            tau.append(u_j - kd * s_j + a_j)
+            tau.append(b_j + a_j)  # (bias~ + M~ v - kd s) + a
         if not all(map(math.isfinite, a)):
             a = [0.0] * self.n  # a non-finite estimate (bad input) never reaches the arm
-            tau = list(map(sub, u, map(mul, self._kd, s)))
+            tau = base
         self.compensation = tuple(a)
         tau = tuple(tau)
         self._keep_output(tau)
