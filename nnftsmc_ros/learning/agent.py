@@ -43,6 +43,13 @@ class ExpertPrior(NamedTuple):
     and d_hat (N m) that turn Gamma back into the raw features (the prior needs them
     unclipped).  The numpy actors compute the same from the raw features
     (``NumpyActors.prior_logit``).
+
+    ``residual_scale`` c (training only, dimensionless, > 0): the actor's residual is c times
+    its MLP, z = z_prior + c MLP(Gamma) (:class:`Actor`), so that the MLP's fit floor in its
+    own units is c times smaller in the joint's normalised action.  Exported weights carry c
+    folded into the last layer (:meth:`DDPGAgent.module_arrays`), so the weight format, the
+    numpy actors and every consumer see a plain residual (c = 1, the value rebuilt from
+    weights by :meth:`of_row`).
     """
 
     kv: float
@@ -53,6 +60,7 @@ class ExpertPrior(NamedTuple):
     scale_e1: float
     scale_e2: float
     scale_d_hat: float
+    residual_scale: float = 1.0
 
     @classmethod
     def of_weights(cls, weights, j):
@@ -125,8 +133,15 @@ class Actor(nn.Module):
         """Return the pre-activation z of the output, mu = tanh(z) (with the prior's part)."""
         z = self.net[:-1](obs)
         if self.prior is not None:
+            if self.prior.residual_scale != 1.0:
+                z = self.prior.residual_scale * z
             z = z + self.prior.logit(obs)
         return z
+
+    @property
+    def residual_scale(self):
+        """Return the residual's output scale c (1.0: none, or a plain actor)."""
+        return 1.0 if self.prior is None else float(self.prior.residual_scale)
 
 
 def init_final_layer(module, bound):
@@ -554,22 +569,39 @@ class DDPGAgent:
 
     @staticmethod
     def module_arrays(actor):
-        """Return an :class:`Actor`'s layers as (weight, bias) float64 arrays."""
+        """
+        Return an :class:`Actor`'s layers as (weight, bias) float64 arrays.
+
+        A residual scale c != 1 (:class:`ExpertPrior`) is folded into the last layer
+        (c W3, c b3), so the arrays compute z = z_prior + MLP with c = 1.
+        """
         layers = [m for m in actor.net if isinstance(m, nn.Linear)]
-        return [(m.weight.detach().double().numpy().copy(),
-                 m.bias.detach().double().numpy().copy()) for m in layers]
+        out = [(m.weight.detach().double().numpy().copy(),
+                m.bias.detach().double().numpy().copy()) for m in layers]
+        c = actor.residual_scale
+        if c != 1.0:
+            out[-1] = (c * out[-1][0], c * out[-1][1])
+        return out
 
     def load_actor_arrays(self, layers):
-        """Set the actor (and its target) from (weight (out, in), bias (out,)) arrays."""
+        """
+        Set the actor (and its target) from (weight (out, in), bias (out,)) arrays.
+
+        The inverse of :meth:`module_arrays`: with a residual scale c != 1 the last layer is
+        set to (W3 / c, b3 / c) (c = 1: the arrays as given, bit for bit in float32).
+        """
         linear = [m for m in self.actor.net if isinstance(m, nn.Linear)]
         if len(linear) != len(layers):
             raise ValueError(f'expected {len(linear)} layers, got {len(layers)}')
+        c = self.actor.residual_scale
         with torch.no_grad():
-            for m, (w, b) in zip(linear, layers):
+            for k, (m, (w, b)) in enumerate(zip(linear, layers)):
                 if (tuple(w.shape) != tuple(m.weight.shape)
                         or tuple(b.shape) != tuple(m.bias.shape)):
                     raise ValueError(f'layer shape {w.shape}, {b.shape} != '
                                      f'{tuple(m.weight.shape)}, {tuple(m.bias.shape)}')
+                if c != 1.0 and k == len(linear) - 1:
+                    w, b = np.asarray(w) / c, np.asarray(b) / c
                 m.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
                 m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
         soft_update(self.actor_target, self.actor, 1.0)
