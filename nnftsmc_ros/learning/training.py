@@ -35,6 +35,7 @@ compensation, e1', e2' the errors after the tick.
 
 from dataclasses import dataclass, field, replace
 import time
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -163,9 +164,13 @@ ROBOT_RECIPES = {
     'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0), 'lambda_small': 200.0},
 }
 #: What every URDF recipe sets besides its rule (:func:`robot_config`).
-ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute'}
-#: What ``robot_config(..., prior=True)`` (``train --prior``) sets instead.
-ROBOT_RECIPE_PRIOR = {'prior': True, 'validation': 'per_joint'}
+ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute', 'validation_tv_weight': 0.0,
+                       'selection_margin': 0.0, 'residual_scale': 'none'}
+#: What ``robot_config(..., prior=True)`` (``train --prior``) sets instead: the residual
+#: scaled per joint by the expert's median action, selected by the per-arm cost with the
+#: torque TV (doc/n_joints_training.md, "Residual scale and per-arm selection").
+ROBOT_RECIPE_PRIOR = {'prior': True, 'validation': 'per_arm', 'validation_tv_weight': 0.25,
+                      'selection_margin': 0.0, 'residual_scale': 'expert_median'}
 
 
 @dataclass(frozen=True)
@@ -210,8 +215,17 @@ class TrainConfig:
     """How the URDF arm's a_max, kv and feature scales follow from its model."""
     validation: str = 'absolute'
     """Validation cost (:func:`validation_cost`): 'absolute' (the paper arm's: RMS errors in
-    fixed units, mean over joints) or 'per_joint' (each joint's RMS errors over those of the
-    starting actor, validated at tick 0 too; the URDF recipes)."""
+    fixed units, mean over joints), 'per_joint' (each joint's RMS errors over those of the
+    starting actor, validated at tick 0 too) or 'per_arm' (:func:`per_arm_cost`: per arm and
+    joint, RMS errors and torque TV over the starting actor's on the same arm)."""
+    validation_tv_weight: float = 0.0
+    """Share of the torque-TV ratio in the 'per_arm' cost (the tracking ratios: the rest)."""
+    selection_margin: float = 0.0
+    """A validated actor replaces the best one so far only if its cost is lower by more than
+    this (0: any lower cost; the starting actor, validated first, wins ties)."""
+    residual_scale: str = 'none'
+    """Output scale c_j of a prior actor's residual (:func:`residual_scales`): 'none' (c = 1)
+    or 'expert_median' (the median |u_j| of the expert's own rollouts)."""
 
 
 class _Arms:
@@ -563,6 +577,34 @@ def evaluate(weights, scenario=None, gains=None, steps=None):
     return run_episode(scenario, law, steps=steps).metrics()
 
 
+def residual_scales(config, model=None, arms=32, seconds=1.0, seed_offset=3000):
+    """
+    Return the residual's output scale c_j per joint (array (n,), dimensionless).
+
+    ``config.residual_scale`` 'none': ones.  'expert_median': the time-delay expert alone
+    drives ``arms`` arms of the training distribution (seed ``config.seed + seed_offset``, not
+    the training or validation arms) for ``seconds``; c_j is the median over arms and ticks of
+    |u_j| = |tanh(a*_j / a_max_j)|, the expert's typical normalised action on joint j.  The
+    median, not the RMS or a high percentile: those are set by the arms that start 0.4 rad off
+    the reference, where the expert saturates on the heavy joints (Panda joint 2: RMS of
+    a* / a_max 6.9), whereas the residual's fit floor matters near the reference (Panda
+    joint 7: median 0.0084, i.e. an MLP floor of 1e-3 becomes 1e-5).
+    """
+    env = make_env(config, arms, config.seed + seed_offset, model)
+    if config.residual_scale == 'none':
+        return np.ones(env.joints)
+    if config.residual_scale != 'expert_median':
+        raise ValueError(f"residual_scale must be 'none' or 'expert_median', got "
+                         f'{config.residual_scale!r}')
+    env.reset()
+    ticks = int(round(seconds / config.dt))
+    u = np.empty((ticks, env.n, env.joints))
+    for k in range(ticks):
+        u[k] = env.expert()
+        env.step(u[k])
+    return np.median(np.abs(u), axis=(0, 1))
+
+
 def validation_cost(agents, config, model=None, reference=None):
     """
     Return the validation cost of the deterministic actors (lower is better).
@@ -570,13 +612,19 @@ def validation_cost(agents, config, model=None, reference=None):
     A fixed, seeded set of ``validation_arms`` randomised arms (training distribution, not
     the benchmark scenarios) runs ``validation_s`` seconds without noise; the cost is the
     mean over arms and joints of RMS e1 / 0.01 rad + RMS e2 / 0.1 rad/s.  ``reference``
-    (per joint (RMS e1 rad, RMS e2 rad/s) of :func:`validation_rms`, the starting actor's):
-    the per-joint cost instead, mean over joints of (RMS e1_j / ref e1_j + RMS e2_j / ref
-    e2_j) / 2, RMS over all arms: each joint weighed by its own scale, 1 for the reference
-    (a sum of raw rad would favour the heavy joints and ignore the light wrists).
+    (the starting actor's :class:`ValidationRun`): with ``config.validation`` 'per_joint' the
+    per-joint cost instead (:func:`per_joint_cost`, RMS over all arms), with 'per_arm'
+    :func:`per_arm_cost` (ratios per arm and joint, the torque TV included).
     """
-    rms_e1, rms_e2, cost = _validation_run(agents, config, model)
-    return cost if reference is None else per_joint_cost((rms_e1, rms_e2), reference)
+    run = validation_run(agents, config, model)
+    return run.cost if reference is None else relative_cost(run, reference, config)
+
+
+def relative_cost(run, reference, config):
+    """Return the 'per_joint' or 'per_arm' cost (``config.validation``) of a run over another."""
+    if config.validation == 'per_arm':
+        return per_arm_cost(run, reference, config.validation_tv_weight)
+    return per_joint_cost((run.rms_e1, run.rms_e2), (reference.rms_e1, reference.rms_e2))
 
 
 def per_joint_cost(rms, reference):
@@ -586,27 +634,78 @@ def per_joint_cost(rms, reference):
     return float(np.mean(np.nan_to_num(ratio, nan=1e6, posinf=1e6)))
 
 
-def validation_rms(agents, config, model=None):
-    """Return per joint (RMS e1 rad, RMS e2 rad/s) over the validation arms (arrays (n,))."""
-    rms_e1, rms_e2, _ = _validation_run(agents, config, model)
-    return rms_e1, rms_e2
+def per_arm_ratios(run, reference, tv_weight):
+    """
+    Return the per arm and joint cost ratios (array (arms, n)) of a run over a reference.
+
+    (1 - w) (RMS e1 / ref + RMS e2 / ref) / 2 + w TV / ref TV, each on the same arm and joint
+    (the validation arms are seeded: arm i is the same arm in both runs), w = ``tv_weight``;
+    1 everywhere for the reference itself.  Non-finite ratios count as 1e6.
+    """
+    w = float(tv_weight)
+    with np.errstate(all='ignore'):
+        track = 0.5 * (run.arm_e1 / reference.arm_e1 + run.arm_e2 / reference.arm_e2)
+        ratio = (1.0 - w) * track + w * (run.arm_tv / reference.arm_tv) if w else track
+    return np.nan_to_num(ratio, nan=1e6, posinf=1e6)
 
 
-def _validation_run(agents, config, model):
-    """Return (RMS e1 per joint, RMS e2 per joint, the absolute cost) of a validation run."""
+def per_arm_cost(run, reference, tv_weight):
+    """
+    Return the 'per_arm' validation cost: mean over joints and arms of :func:`per_arm_ratios`.
+
+    1.0 is the reference (the starting actor, with a prior the expert).  A ratio per arm sees
+    what an RMS over all arms hides: a residual that chatters near the reference (E_s of
+    1e-4 rad where the expert has 1e-5, Panda joint 7) is a ratio of ~10 on those arms,
+    however small next to the arms that start 0.4 rad off.  Ratios are not capped: an arm
+    made worse costs more than one made better by the same factor gains.
+    """
+    return float(np.mean(per_arm_ratios(run, reference, tv_weight)))
+
+
+def per_arm_detail(run, reference):
+    """Return the log's per-joint means over arms of the tracking and the TV ratios."""
+    return {key: [round(float(v), 6) for v in per_arm_ratios(run, reference, w).mean(axis=0)]
+            for key, w in (('validation_tracking', 0.0), ('validation_tv', 1.0))}
+
+
+class ValidationRun(NamedTuple):
+    """What a validation run measured (:func:`validation_run`)."""
+
+    rms_e1: np.ndarray
+    """RMS e1 per joint over all arms and ticks, rad (n,)."""
+    rms_e2: np.ndarray
+    """RMS e2 per joint over all arms and ticks, rad/s (n,)."""
+    cost: float
+    """The absolute cost (mean over arms and joints of RMS e1 / 0.01 + RMS e2 / 0.1)."""
+    arm_e1: np.ndarray
+    """RMS e1 per arm and joint, rad (arms, n)."""
+    arm_e2: np.ndarray
+    """RMS e2 per arm and joint, rad/s (arms, n)."""
+    arm_tv: np.ndarray
+    """Applied torque's total variation per second per arm and joint, N m/s (arms, n)."""
+
+
+def validation_run(agents, config, model=None):
+    """Run the actors on the validation arms; return a :class:`ValidationRun`."""
     env = make_env(config, config.validation_arms, config.seed + 1000, model)
     obs = env.reset()
     n = int(round(config.validation_s / config.dt))
     se1 = np.zeros((env.n, env.joints))
     se2 = np.zeros((env.n, env.joints))
+    tv = np.zeros((env.n, env.joints))
+    last = None
     for _ in range(n):
         obs, _, _ = env.step(_act(agents, obs))
         se1 += env.e1 ** 2
         se2 += env.e2 ** 2
+        if last is not None:
+            tv += np.abs(env.tau_prev - last)
+        last = np.array(env.tau_prev, copy=True)
     cost = np.sqrt(se1 / n) / 0.01 + np.sqrt(se2 / n) / 0.1
     with np.errstate(all='ignore'):
         per_joint = (np.sqrt(se1.mean(axis=0) / n), np.sqrt(se2.mean(axis=0) / n))
-    return (*per_joint, float(np.mean(np.nan_to_num(cost, nan=1e6))))
+    return ValidationRun(*per_joint, float(np.mean(np.nan_to_num(cost, nan=1e6))),
+                         np.sqrt(se1 / n), np.sqrt(se2 / n), tv / (n * config.dt))
 
 
 def _act(agents, obs):
@@ -648,10 +747,12 @@ def train(config=TrainConfig(), progress=None):
     joints = env.joints
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
               for j in range(joints)]
+    scales = None
     if config.robot is not None and config.design.prior:
-        # Residual policy: the actor is the expert prior plus an MLP that starts at 0.
-        for agent, prior in zip(agents, env.priors()):
-            agent.set_prior(prior)
+        # Residual policy: the actor is the expert prior plus c_j times an MLP that starts at 0.
+        scales = residual_scales(config, model)
+        for agent, prior, c in zip(agents, env.priors(), scales):
+            agent.set_prior(prior._replace(residual_scale=float(c)))
             agent.zero_residual()
     buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(joints)]
@@ -664,12 +765,15 @@ def train(config=TrainConfig(), progress=None):
     stats = {'loss': [], 'reward': []}
     best = reference = None
     start = time.perf_counter()
-    if config.robot is not None and config.validation == 'per_joint' and config.validate_every:
+    relative = config.validation in ('per_joint', 'per_arm')
+    if config.robot is not None and relative and config.validate_every:
         # The starting actor (with a prior: the expert itself) is a candidate, the reference.
-        reference = validation_rms(agents, config, model)
-        best = (per_joint_cost(reference, reference), 0, env.weights(agents, version=0))
+        reference = validation_run(agents, config, model)
+        best = (relative_cost(reference, reference, config), 0, env.weights(agents, version=0))
         entry = {'tick': 0, 'phase': 'start', 'validation_cost': best[0],
                  'wall_s': time.perf_counter() - start}
+        if scales is not None and config.residual_scale != 'none':
+            entry['residual_scale'] = [float(c) for c in scales]
         log.append(entry)
         if progress is not None:
             progress(entry)
@@ -717,8 +821,15 @@ def train(config=TrainConfig(), progress=None):
                      'wall_s': time.perf_counter() - start}
             stats = {'loss': [], 'reward': []}
             if boundary and config.validate_every:
-                entry['validation_cost'] = validation_cost(agents, config, model, reference)
-                if best is None or entry['validation_cost'] < best[0]:
+                if reference is None:
+                    entry['validation_cost'] = validation_cost(agents, config, model)
+                else:
+                    run = validation_run(agents, config, model)
+                    entry['validation_cost'] = relative_cost(run, reference, config)
+                    if config.validation == 'per_arm':
+                        entry.update(per_arm_detail(run, reference))
+                if best is None or (entry['validation_cost']
+                                    < best[0] - config.selection_margin):
                     best = (entry['validation_cost'], tick + 1,
                             env.weights(agents, version=updates))
             log.append(entry)
@@ -750,6 +861,9 @@ def robot_config(base, robot, name=None, prior=False):
         recipe = recipe | ROBOT_RECIPE_PRIOR
     return replace(base, robot=robot, robot_design=recipe['rule'],
                    validation=recipe['validation'],
+                   validation_tv_weight=recipe['validation_tv_weight'],
+                   selection_margin=recipe['selection_margin'],
+                   residual_scale=recipe['residual_scale'],
                    design=replace(base.design, lambda_small=recipe['lambda_small'],
                                   prior=recipe['prior']))
 

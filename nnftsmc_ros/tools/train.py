@@ -259,6 +259,17 @@ def build_parser():
                    help='a URDF arm: the expert prior plus a residual MLP per joint, validated '
                    'by the per-joint cost, instead of plain actors imitating the expert (the '
                    'shipped recipe; doc/n_joints_training.md)')
+    p.add_argument('--residual-scale', choices=('none', 'expert_median'), default=None,
+                   help="with --prior: the residual's output scale c_j per joint (default: "
+                   "the recipe's, training.ROBOT_RECIPE_PRIOR)")
+    p.add_argument('--validation', choices=('absolute', 'per_joint', 'per_arm'), default=None,
+                   help="a URDF arm: the validation cost (default: the recipe's)")
+    p.add_argument('--validation-tv-weight', type=float, default=None,
+                   help="share of the torque-TV ratio in the per_arm cost (default: the "
+                   "recipe's)")
+    p.add_argument('--selection-margin', type=float, default=None,
+                   help='a validated actor replaces the best so far only if its cost is lower '
+                   "by more than this (default: the recipe's)")
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
@@ -270,6 +281,9 @@ def build_parser():
     p.add_argument('--quiet', action='store_true')
     return p
 
+
+#: Options that override a URDF arm's recipe (training.ROBOT_RECIPE_*), as TrainConfig fields.
+RECIPE_OPTIONS = ('residual_scale', 'validation', 'validation_tv_weight', 'selection_margin')
 
 #: Metadata keys that depend on the clock (a URDF arm's checkpoint keeps them apart).
 CLOCK_KEYS = ('wall_s', 'updates_per_s', 'agent_updates_per_s', 'timings', 'created')
@@ -402,8 +416,15 @@ def main(argv=None):
             parser.error('--prior with the RL stage (--rl-steps, --rl-start): the stage does not '
                          'carry the expert prior (doc/rl_n_joints.md)')
         config = robot_config(config, robot.source, robot.name, prior=args.prior)
+        if args.residual_scale is not None and not args.prior:
+            parser.error('--residual-scale is for the residual of --prior')
+        overrides = {k: getattr(args, k) for k in RECIPE_OPTIONS if getattr(args, k) is not None}
+        config = dataclasses.replace(config, **overrides)
     elif args.prior:
         parser.error('--prior is for a URDF arm (--robot); the paper arm has no prior')
+    elif any(getattr(args, k) is not None for k in RECIPE_OPTIONS):
+        parser.error('--residual-scale, --validation, --validation-tv-weight and '
+                     '--selection-margin are for a URDF arm (--robot)')
 
     def progress(entry):
         if not args.quiet:
