@@ -201,7 +201,7 @@ def test_urdf_training_starts_as_the_expert_and_validates_it_at_tick_0():
         buffer_size=2000, validate_every=10, validation_arms=2, validation_s=0.02), 'ur5',
         prior=True)
     config = replace(config, robot_ranges=replace(config.robot_ranges, payload_groups=2))
-    assert config.design.prior and config.validation == 'per_joint'
+    assert config.design.prior and config.validation == 'per_arm'
     env = make_env(config, 4, seed=0)
     obs = env.reset()
     agents = [DDPGAgent(OBS_DIM, 1, seed=j) for j in range(env.joints)]

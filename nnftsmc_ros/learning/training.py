@@ -640,12 +640,17 @@ def per_arm_ratios(run, reference, tv_weight):
 
     (1 - w) (RMS e1 / ref + RMS e2 / ref) / 2 + w TV / ref TV, each on the same arm and joint
     (the validation arms are seeded: arm i is the same arm in both runs), w = ``tv_weight``;
-    1 everywhere for the reference itself.  Non-finite ratios count as 1e6.
+    1 everywhere for the reference itself.  0 over a reference of 0 is 1 (a joint that
+    stays exactly on its reference in both runs); non-finite ratios count as 1e6.
     """
     w = float(tv_weight)
-    with np.errstate(all='ignore'):
-        track = 0.5 * (run.arm_e1 / reference.arm_e1 + run.arm_e2 / reference.arm_e2)
-        ratio = (1.0 - w) * track + w * (run.arm_tv / reference.arm_tv) if w else track
+
+    def over(x, ref):
+        with np.errstate(all='ignore'):
+            return np.where(ref > 0.0, x / ref, np.where(x == 0.0, 1.0, np.inf))
+
+    track = 0.5 * (over(run.arm_e1, reference.arm_e1) + over(run.arm_e2, reference.arm_e2))
+    ratio = (1.0 - w) * track + w * over(run.arm_tv, reference.arm_tv) if w else track
     return np.nan_to_num(ratio, nan=1e6, posinf=1e6)
 
 
