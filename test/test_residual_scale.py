@@ -186,3 +186,24 @@ def test_the_expert_at_tick_0_is_kept_unless_beaten_by_the_margin():
 def train_quiet(config):
     """Run :func:`training.train` without progress output."""
     return training.train(config)
+
+
+def test_joint_picks_keep_each_joints_best_actor_and_rebuild_it():
+    """Joint 0 improves at tick 10, joint 1 never by the margin: the mix acts so."""
+    agents = [_agent(0.05, seed=1), _agent(0.02, seed=2)]
+    picks = training.JointPicks(agents, margin=0.01)
+    start = [a.actor_arrays() for a in agents]
+    for agent in agents:  # training moves both joints' actors
+        last = [m for m in agent.actor.net if isinstance(m, nn.Linear)][-1]
+        with torch.no_grad():
+            last.bias.add_(1.0)
+    picks.offer([0.9, 0.995], 10, agents)
+    picks.offer([0.95, 1.2], 20, agents)
+    assert picks.ticks == [10, 0]
+    mixed = picks.agents(agents)
+    obs = _obs(32)
+    assert np.allclose(mixed[0].act(obs), agents[0].act(obs), atol=1e-6)
+    back = mixed[1].actor_arrays()
+    assert all(np.allclose(w0, w1, rtol=1e-6) for (w0, _), (w1, _) in zip(start[1], back))
+    assert not np.allclose(mixed[1].act(obs), agents[1].act(obs), atol=1e-3)
+    assert mixed[0] is not agents[0]  # copies: the trained agents are unchanged

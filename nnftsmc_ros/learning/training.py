@@ -33,6 +33,7 @@ with u = a / a_max the normalised action, u* = tanh(a* / a_max) the normalised n
 compensation, e1', e2' the errors after the tick.
 """
 
+import copy
 from dataclasses import dataclass, field, replace
 import time
 from typing import NamedTuple
@@ -165,12 +166,14 @@ ROBOT_RECIPES = {
 }
 #: What every URDF recipe sets besides its rule (:func:`robot_config`).
 ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute', 'validation_tv_weight': 0.0,
-                       'selection_margin': 0.0, 'residual_scale': 'none'}
+                       'selection_margin': 0.0, 'residual_scale': 'none',
+                       'joint_selection': False}
 #: What ``robot_config(..., prior=True)`` (``train --prior``) sets instead: the residual
 #: scaled per joint by the expert's median action, selected by the per-arm cost with the
 #: torque TV (doc/n_joints_training.md, "Residual scale and per-arm selection").
 ROBOT_RECIPE_PRIOR = {'prior': True, 'validation': 'per_arm', 'validation_tv_weight': 0.25,
-                      'selection_margin': 0.0, 'residual_scale': 'expert_median'}
+                      'selection_margin': 0.0, 'residual_scale': 'expert_median',
+                      'joint_selection': True}
 
 
 @dataclass(frozen=True)
@@ -223,6 +226,9 @@ class TrainConfig:
     selection_margin: float = 0.0
     """A validated actor replaces the best one so far only if its cost is lower by more than
     this (0: any lower cost; the starting actor, validated first, wins ties)."""
+    joint_selection: bool = False
+    """With the 'per_arm' cost: also validate the mix of each joint's best validated actor
+    (:class:`JointPicks`) and select it if it beats the best whole set."""
     residual_scale: str = 'none'
     """Output scale c_j of a prior actor's residual (:func:`residual_scales`): 'none' (c = 1)
     or 'expert_median' (the median |u_j| of the expert's own rollouts)."""
@@ -768,7 +774,7 @@ def train(config=TrainConfig(), progress=None):
     log, updates = [], 0
     t_env = t_upd = 0.0
     stats = {'loss': [], 'reward': []}
-    best = reference = None
+    best = reference = picks = None
     start = time.perf_counter()
     relative = config.validation in ('per_joint', 'per_arm')
     if config.robot is not None and relative and config.validate_every:
@@ -779,6 +785,8 @@ def train(config=TrainConfig(), progress=None):
                  'wall_s': time.perf_counter() - start}
         if scales is not None and config.residual_scale != 'none':
             entry['residual_scale'] = [float(c) for c in scales]
+        if config.joint_selection and config.validation == 'per_arm':
+            picks = JointPicks(agents, config.selection_margin)
         log.append(entry)
         if progress is not None:
             progress(entry)
@@ -833,6 +841,10 @@ def train(config=TrainConfig(), progress=None):
                     entry['validation_cost'] = relative_cost(run, reference, config)
                     if config.validation == 'per_arm':
                         entry.update(per_arm_detail(run, reference))
+                        if picks is not None:
+                            picks.offer(per_arm_ratios(run, reference,
+                                                       config.validation_tv_weight).mean(0),
+                                        tick + 1, agents)
                 if best is None or (entry['validation_cost']
                                     < best[0] - config.selection_margin):
                     best = (entry['validation_cost'], tick + 1,
@@ -840,6 +852,18 @@ def train(config=TrainConfig(), progress=None):
             log.append(entry)
             if progress is not None:
                 progress(entry)
+    if picks is not None and len(set(picks.ticks)) > 1:
+        # Per joint the validated residual with the lowest ratio, validated together.
+        mixed = picks.agents(agents)
+        run = validation_run(mixed, config, model)
+        entry = {'joint_ticks': picks.ticks,
+                 'validation_cost': relative_cost(run, reference, config)}
+        entry.update(per_arm_detail(run, reference))
+        if entry['validation_cost'] < best[0] - config.selection_margin:
+            best = (entry['validation_cost'], 'joints', env.weights(mixed, version=updates))
+        log.append(entry)
+        if progress is not None:
+            progress(entry)
     wall = time.perf_counter() - start
     if best is not None:
         weights = best[2]
@@ -848,6 +872,41 @@ def train(config=TrainConfig(), progress=None):
         weights = env.weights(agents, version=updates)
     return TrainResult(agents, weights, log, wall, total, total * config.n_envs * joints,
                        updates, config, {'env_s': t_env, 'update_s': t_upd})
+
+
+class JointPicks:
+    """
+    Per joint, the validated actor with the lowest per-arm ratio (``joint_selection``).
+
+    Starts at the starting actors (tick 0, ratio 1: with a prior, the expert); a later
+    actor of joint j replaces joint j's pick only if its ratio (:func:`per_arm_ratios`, mean
+    over arms) is lower by more than ``margin``.  The joints' agents are independent, the
+    arm is not: :func:`train` validates the mix before it can be selected.
+    """
+
+    def __init__(self, agents, margin):
+        self.margin = float(margin)
+        self.picks = [(1.0, 0, agent.actor_arrays()) for agent in agents]
+
+    @property
+    def ticks(self):
+        """Return the tick of each joint's pick (list of int)."""
+        return [tick for _, tick, _ in self.picks]
+
+    def offer(self, ratios, tick, agents):
+        """Offer the agents validated at ``tick`` with per-joint ratios (n,)."""
+        for j, r in enumerate(ratios):
+            if r < self.picks[j][0] - self.margin:
+                self.picks[j] = (float(r), int(tick), agents[j].actor_arrays())
+
+    def agents(self, agents):
+        """Return copies of ``agents`` acting with the picked actors."""
+        out = []
+        for agent, (_, _, layers) in zip(agents, self.picks):
+            agent = copy.deepcopy(agent)
+            agent.load_actor_arrays(layers)
+            out.append(agent)
+        return out
 
 
 def robot_config(base, robot, name=None, prior=False):
@@ -869,6 +928,7 @@ def robot_config(base, robot, name=None, prior=False):
                    validation_tv_weight=recipe['validation_tv_weight'],
                    selection_margin=recipe['selection_margin'],
                    residual_scale=recipe['residual_scale'],
+                   joint_selection=recipe['joint_selection'],
                    design=replace(base.design, lambda_small=recipe['lambda_small'],
                                   prior=recipe['prior']))
 

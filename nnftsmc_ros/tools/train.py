@@ -270,6 +270,9 @@ def build_parser():
     p.add_argument('--selection-margin', type=float, default=None,
                    help='a validated actor replaces the best so far only if its cost is lower '
                    "by more than this (default: the recipe's)")
+    p.add_argument('--joint-selection', action=argparse.BooleanOptionalAction, default=None,
+                   help="with the per_arm cost: also validate the mix of each joint's best "
+                   "validated actor (default: the recipe's)")
     p.add_argument('--torch-output', default=None, help='also save the full agents (.pt)')
     p.add_argument('--no-eval', action='store_true',
                    help='skip the default-scenario evaluation at the end')
@@ -283,7 +286,8 @@ def build_parser():
 
 
 #: Options that override a URDF arm's recipe (training.ROBOT_RECIPE_*), as TrainConfig fields.
-RECIPE_OPTIONS = ('residual_scale', 'validation', 'validation_tv_weight', 'selection_margin')
+RECIPE_OPTIONS = ('residual_scale', 'validation', 'validation_tv_weight', 'selection_margin',
+                  'joint_selection')
 
 #: Metadata keys that depend on the clock (a URDF arm's checkpoint keeps them apart).
 CLOCK_KEYS = ('wall_s', 'updates_per_s', 'agent_updates_per_s', 'timings', 'created')
@@ -423,8 +427,8 @@ def main(argv=None):
     elif args.prior:
         parser.error('--prior is for a URDF arm (--robot); the paper arm has no prior')
     elif any(getattr(args, k) is not None for k in RECIPE_OPTIONS):
-        parser.error('--residual-scale, --validation, --validation-tv-weight and '
-                     '--selection-margin are for a URDF arm (--robot)')
+        parser.error('--residual-scale, --validation, --validation-tv-weight, '
+                     '--selection-margin and --joint-selection are for a URDF arm (--robot)')
 
     def progress(entry):
         if not args.quiet:
