@@ -7,13 +7,15 @@ Example (the command that produced the shipped checkpoint, see ``doc/ddpg.md``):
 
 A URDF arm (issue 22, ``doc/n_joints_training.md``): ``--robot ur5|panda|URDF`` (or the robot of
 ``--scenario``) trains one agent per joint on that arm with its recipe
-(``training.ROBOT_RECIPES``): plain actors imitating the time-delay expert, the recipe of
-the shipped ``checkpoints/ddpg_compensator_panda.npz``; ``--prior`` the expert prior plus a
-residual MLP per joint (the expert validated at tick 0 too; it did not beat the plain recipe,
-doc/n_joints_training.md)::
+(``training.ROBOT_RECIPES``): the expert prior plus c_j times a residual MLP per joint,
+selected by the per-arm validation cost with the expert itself (tick 0) a candidate that wins
+ties (``training.ROBOT_RECIPE_PRIOR``; the recipe of the shipped
+``checkpoints/ddpg_compensator_panda.npz``); ``--no-prior`` plain actors imitating the
+time-delay expert (last session's recipe, ``ROBOT_RECIPE_COMMON``; the default with the RL
+stage, which does not carry the prior; doc/n_joints_training.md)::
 
     train --robot panda --seed 0 --output checkpoints/ddpg_compensator_panda.npz
-    train --robot panda --seed 0 --prior --output runs/ddpg_compensator_panda.npz
+    train --robot panda --seed 0 --no-prior --output runs/ddpg_compensator_panda.npz
 
 Without ``--output`` it writes ``runs/ddpg_compensator.npz`` (a URDF arm:
 ``runs/ddpg_compensator_<robot>.npz``): no run overwrites a shipped checkpoint unless asked to.
@@ -255,10 +257,11 @@ def build_parser():
     p.add_argument('--robot', default=None, metavar='NAME_OR_URDF',
                    help='train for this URDF arm (ur5, panda or a URDF path), one agent per '
                    "joint (default: the scenario's robot, else the paper's two-link arm)")
-    p.add_argument('--prior', action='store_true',
-                   help='a URDF arm: the expert prior plus a residual MLP per joint, validated '
-                   'by the per-joint cost, instead of plain actors imitating the expert (the '
-                   'shipped recipe; doc/n_joints_training.md)')
+    p.add_argument('--prior', action=argparse.BooleanOptionalAction, default=None,
+                   help='a URDF arm: the expert prior plus a residual MLP per joint, selected '
+                   'by the per-arm validation cost (the default, the shipped recipe; with the '
+                   'RL stage the default is --no-prior); --no-prior: plain actors imitating '
+                   'the expert (doc/n_joints_training.md)')
     p.add_argument('--residual-scale', choices=('none', 'expert_median'), default=None,
                    help="with --prior: the residual's output scale c_j per joint (default: "
                    "the recipe's, training.ROBOT_RECIPE_PRIOR)")
@@ -416,9 +419,12 @@ def main(argv=None):
         ddpg=TrainConfig().ddpg._replace(bc_weight=args.bc_weight, actor_lr=args.actor_lr,
                                          critic_lr=args.critic_lr, gamma=args.gamma))
     if robot is not None:
-        if args.prior and (args.rl_steps > 0 or args.rl_start):
+        rl_stage = args.rl_steps > 0 or bool(args.rl_start)
+        if args.prior and rl_stage:
             parser.error('--prior with the RL stage (--rl-steps, --rl-start): the stage does not '
                          'carry the expert prior (doc/rl_n_joints.md)')
+        if args.prior is None:
+            args.prior = not rl_stage  # the expert prior unless the RL stage follows
         config = robot_config(config, robot.source, robot.name, prior=args.prior)
         if args.residual_scale is not None and not args.prior:
             parser.error('--residual-scale is for the residual of --prior')
