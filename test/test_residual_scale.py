@@ -42,7 +42,7 @@ def _obs(n=256):
 
 
 def test_the_scale_is_folded_into_the_exported_last_layer_and_divided_out_on_load():
-    """c W3, c b3 in the arrays; a c = 1 agent and a c agent built from them act the same."""
+    """The arrays hold c W3, c b3; a c = 1 agent and a c agent built from them act the same."""
     c = 0.0084
     agent = _agent(c)
     last = [m for m in agent.actor.net if isinstance(m, nn.Linear)][-1]

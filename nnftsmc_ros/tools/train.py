@@ -268,7 +268,7 @@ def build_parser():
     p.add_argument('--validation', choices=('absolute', 'per_joint', 'per_arm'), default=None,
                    help="a URDF arm: the validation cost (default: the recipe's)")
     p.add_argument('--validation-tv-weight', type=float, default=None,
-                   help="share of the torque-TV ratio in the per_arm cost (default: the "
+                   help='share of the torque-TV ratio in the per_arm cost (default: the '
                    "recipe's)")
     p.add_argument('--selection-margin', type=float, default=None,
                    help='a validated actor replaces the best so far only if its cost is lower '
