@@ -154,11 +154,11 @@ class RobotDesignRule:
 #: Training recipe per URDF arm ('urdf': any other arm), chosen by the time-delay expert
 #: (tde_nnftsmc with these kv, a_max, lambda_small) on the arm's default scenario, 10 s
 #: headless, the rule that tracked every joint best without chattering
-#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.  The
-#: actors imitate that expert (plain actors, the shipped checkpoints' recipe); with
-#: ``prior=True`` (``train --prior``) they carry it as their prior (``CompensatorDesign.prior``:
-#: residual policy learning, the MLP starting at 0) and the best actor is chosen by the
-#: per-joint validation cost (:func:`validation_cost`, ``per_joint``).
+#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.  With
+#: ``prior=True`` (``train --robot``'s default, the shipped checkpoints' recipe) the actors
+#: carry that expert as their prior (``CompensatorDesign.prior``: residual policy learning,
+#: the MLP starting at 0) and the best actor is chosen by the per-arm validation cost
+#: (:func:`per_arm_cost`); with ``prior=False`` (``train --no-prior``) plain actors imitate it.
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'panda': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
@@ -914,10 +914,11 @@ def robot_config(base, robot, name=None, prior=False):
     Return ``base`` set to train for the URDF arm ``robot`` with its :data:`ROBOT_RECIPES`.
 
     ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
-    ``prior`` False (the default, the shipped checkpoints' recipe): plain actors and the
-    absolute validation cost; True: the expert prior plus a residual MLP, validated by the
-    per-joint cost (it did not beat the plain recipe: doc/n_joints_training.md).  A prior
-    with a feature clip in ``base`` is a ValueError (one line).
+    ``prior`` False: plain actors and the absolute validation cost (``train --no-prior``,
+    last session's recipe); True (``train --robot``'s default, the shipped checkpoints'
+    recipe): :data:`ROBOT_RECIPE_PRIOR`, the expert prior plus c_j times a residual MLP,
+    selected by the per-arm cost (doc/n_joints_training.md).  A prior with a feature clip in
+    ``base`` is a ValueError (one line).
     """
     recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
     recipe = ROBOT_RECIPE_COMMON | recipe
