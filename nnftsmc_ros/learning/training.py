@@ -33,8 +33,10 @@ with u = a / a_max the normalised action, u* = tanh(a* / a_max) the normalised n
 compensation, e1', e2' the errors after the tick.
 """
 
+import copy
 from dataclasses import dataclass, field, replace
 import time
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -152,20 +154,26 @@ class RobotDesignRule:
 #: Training recipe per URDF arm ('urdf': any other arm), chosen by the time-delay expert
 #: (tde_nnftsmc with these kv, a_max, lambda_small) on the arm's default scenario, 10 s
 #: headless, the rule that tracked every joint best without chattering
-#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.  The
-#: actors imitate that expert (plain actors, the shipped checkpoints' recipe); with
-#: ``prior=True`` (``train --prior``) they carry it as their prior (``CompensatorDesign.prior``:
-#: residual policy learning, the MLP starting at 0) and the best actor is chosen by the
-#: per-joint validation cost (:func:`validation_cost`, ``per_joint``).
+#: (doc/n_joints_training.md).  The law's gains are the arm's ddpg_nnftsmc defaults.  With
+#: ``prior=True`` (``train --robot``'s default, the shipped checkpoints' recipe) the actors
+#: carry that expert as their prior (``CompensatorDesign.prior``: residual policy learning,
+#: the MLP starting at 0) and the best actor is chosen by the per-arm validation cost
+#: (:func:`per_arm_cost`); with ``prior=False`` (``train --no-prior``) plain actors imitate it.
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'panda': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0), 'lambda_small': 200.0},
 }
 #: What every URDF recipe sets besides its rule (:func:`robot_config`).
-ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute'}
-#: What ``robot_config(..., prior=True)`` (``train --prior``) sets instead.
-ROBOT_RECIPE_PRIOR = {'prior': True, 'validation': 'per_joint'}
+ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute', 'validation_tv_weight': 0.0,
+                       'selection_margin': 0.0, 'residual_scale': 'none',
+                       'joint_selection': False}
+#: What ``robot_config(..., prior=True)`` (``train --prior``) sets instead: the residual
+#: scaled per joint by the expert's median action, selected by the per-arm cost with the
+#: torque TV (doc/n_joints_training.md, "Residual scale and per-arm selection").
+ROBOT_RECIPE_PRIOR = {'prior': True, 'validation': 'per_arm', 'validation_tv_weight': 0.25,
+                      'selection_margin': 0.0, 'residual_scale': 'expert_median',
+                      'joint_selection': True}
 
 
 @dataclass(frozen=True)
@@ -210,8 +218,20 @@ class TrainConfig:
     """How the URDF arm's a_max, kv and feature scales follow from its model."""
     validation: str = 'absolute'
     """Validation cost (:func:`validation_cost`): 'absolute' (the paper arm's: RMS errors in
-    fixed units, mean over joints) or 'per_joint' (each joint's RMS errors over those of the
-    starting actor, validated at tick 0 too; the URDF recipes)."""
+    fixed units, mean over joints), 'per_joint' (each joint's RMS errors over those of the
+    starting actor, validated at tick 0 too) or 'per_arm' (:func:`per_arm_cost`: per arm and
+    joint, RMS errors and torque TV over the starting actor's on the same arm)."""
+    validation_tv_weight: float = 0.0
+    """Share of the torque-TV ratio in the 'per_arm' cost (the tracking ratios: the rest)."""
+    selection_margin: float = 0.0
+    """A validated actor replaces the best one so far only if its cost is lower by more than
+    this (0: any lower cost; the starting actor, validated first, wins ties)."""
+    joint_selection: bool = False
+    """With the 'per_arm' cost: also validate the mix of each joint's best validated actor
+    (:class:`JointPicks`) and select it if it beats the best whole set."""
+    residual_scale: str = 'none'
+    """Output scale c_j of a prior actor's residual (:func:`residual_scales`): 'none' (c = 1)
+    or 'expert_median' (the median |u_j| of the expert's own rollouts)."""
 
 
 class _Arms:
@@ -563,6 +583,34 @@ def evaluate(weights, scenario=None, gains=None, steps=None):
     return run_episode(scenario, law, steps=steps).metrics()
 
 
+def residual_scales(config, model=None, arms=32, seconds=1.0, seed_offset=3000):
+    """
+    Return the residual's output scale c_j per joint (array (n,), dimensionless).
+
+    ``config.residual_scale`` 'none': ones.  'expert_median': the time-delay expert alone
+    drives ``arms`` arms of the training distribution (seed ``config.seed + seed_offset``, not
+    the training or validation arms) for ``seconds``; c_j is the median over arms and ticks of
+    |u_j| = |tanh(a*_j / a_max_j)|, the expert's typical normalised action on joint j.  The
+    median, not the RMS or a high percentile: those are set by the arms that start 0.4 rad off
+    the reference, where the expert saturates on the heavy joints (Panda joint 2: RMS of
+    a* / a_max 6.9), whereas the residual's fit floor matters near the reference (Panda
+    joint 7: median 0.0084, i.e. an MLP floor of 1e-3 becomes 1e-5).
+    """
+    env = make_env(config, arms, config.seed + seed_offset, model)
+    if config.residual_scale == 'none':
+        return np.ones(env.joints)
+    if config.residual_scale != 'expert_median':
+        raise ValueError(f"residual_scale must be 'none' or 'expert_median', got "
+                         f'{config.residual_scale!r}')
+    env.reset()
+    ticks = int(round(seconds / config.dt))
+    u = np.empty((ticks, env.n, env.joints))
+    for k in range(ticks):
+        u[k] = env.expert()
+        env.step(u[k])
+    return np.median(np.abs(u), axis=(0, 1))
+
+
 def validation_cost(agents, config, model=None, reference=None):
     """
     Return the validation cost of the deterministic actors (lower is better).
@@ -570,13 +618,19 @@ def validation_cost(agents, config, model=None, reference=None):
     A fixed, seeded set of ``validation_arms`` randomised arms (training distribution, not
     the benchmark scenarios) runs ``validation_s`` seconds without noise; the cost is the
     mean over arms and joints of RMS e1 / 0.01 rad + RMS e2 / 0.1 rad/s.  ``reference``
-    (per joint (RMS e1 rad, RMS e2 rad/s) of :func:`validation_rms`, the starting actor's):
-    the per-joint cost instead, mean over joints of (RMS e1_j / ref e1_j + RMS e2_j / ref
-    e2_j) / 2, RMS over all arms: each joint weighed by its own scale, 1 for the reference
-    (a sum of raw rad would favour the heavy joints and ignore the light wrists).
+    (the starting actor's :class:`ValidationRun`): with ``config.validation`` 'per_joint' the
+    per-joint cost instead (:func:`per_joint_cost`, RMS over all arms), with 'per_arm'
+    :func:`per_arm_cost` (ratios per arm and joint, the torque TV included).
     """
-    rms_e1, rms_e2, cost = _validation_run(agents, config, model)
-    return cost if reference is None else per_joint_cost((rms_e1, rms_e2), reference)
+    run = validation_run(agents, config, model)
+    return run.cost if reference is None else relative_cost(run, reference, config)
+
+
+def relative_cost(run, reference, config):
+    """Return the 'per_joint' or 'per_arm' cost (``config.validation``) of a run over another."""
+    if config.validation == 'per_arm':
+        return per_arm_cost(run, reference, config.validation_tv_weight)
+    return per_joint_cost((run.rms_e1, run.rms_e2), (reference.rms_e1, reference.rms_e2))
 
 
 def per_joint_cost(rms, reference):
@@ -586,27 +640,83 @@ def per_joint_cost(rms, reference):
     return float(np.mean(np.nan_to_num(ratio, nan=1e6, posinf=1e6)))
 
 
-def validation_rms(agents, config, model=None):
-    """Return per joint (RMS e1 rad, RMS e2 rad/s) over the validation arms (arrays (n,))."""
-    rms_e1, rms_e2, _ = _validation_run(agents, config, model)
-    return rms_e1, rms_e2
+def per_arm_ratios(run, reference, tv_weight):
+    """
+    Return the per arm and joint cost ratios (array (arms, n)) of a run over a reference.
+
+    (1 - w) (RMS e1 / ref + RMS e2 / ref) / 2 + w TV / ref TV, each on the same arm and joint
+    (the validation arms are seeded: arm i is the same arm in both runs), w = ``tv_weight``;
+    1 everywhere for the reference itself.  0 over a reference of 0 is 1 (a joint that
+    stays exactly on its reference in both runs); non-finite ratios count as 1e6.
+    """
+    w = float(tv_weight)
+
+    def over(x, ref):
+        with np.errstate(all='ignore'):
+            return np.where(ref > 0.0, x / ref, np.where(x == 0.0, 1.0, np.inf))
+
+    track = 0.5 * (over(run.arm_e1, reference.arm_e1) + over(run.arm_e2, reference.arm_e2))
+    ratio = (1.0 - w) * track + w * over(run.arm_tv, reference.arm_tv) if w else track
+    return np.nan_to_num(ratio, nan=1e6, posinf=1e6)
 
 
-def _validation_run(agents, config, model):
-    """Return (RMS e1 per joint, RMS e2 per joint, the absolute cost) of a validation run."""
+def per_arm_cost(run, reference, tv_weight):
+    """
+    Return the 'per_arm' validation cost: mean over joints and arms of :func:`per_arm_ratios`.
+
+    1.0 is the reference (the starting actor, with a prior the expert).  A ratio per arm sees
+    what an RMS over all arms hides: a residual that chatters near the reference (E_s of
+    1e-4 rad where the expert has 1e-5, Panda joint 7) is a ratio of ~10 on those arms,
+    however small next to the arms that start 0.4 rad off.  Ratios are not capped: an arm
+    made worse costs more than one made better by the same factor gains.
+    """
+    return float(np.mean(per_arm_ratios(run, reference, tv_weight)))
+
+
+def per_arm_detail(run, reference):
+    """Return the log's per-joint means over arms of the tracking and the TV ratios."""
+    return {key: [round(float(v), 6) for v in per_arm_ratios(run, reference, w).mean(axis=0)]
+            for key, w in (('validation_tracking', 0.0), ('validation_tv', 1.0))}
+
+
+class ValidationRun(NamedTuple):
+    """What a validation run measured (:func:`validation_run`)."""
+
+    rms_e1: np.ndarray
+    """RMS e1 per joint over all arms and ticks, rad (n,)."""
+    rms_e2: np.ndarray
+    """RMS e2 per joint over all arms and ticks, rad/s (n,)."""
+    cost: float
+    """The absolute cost (mean over arms and joints of RMS e1 / 0.01 + RMS e2 / 0.1)."""
+    arm_e1: np.ndarray
+    """RMS e1 per arm and joint, rad (arms, n)."""
+    arm_e2: np.ndarray
+    """RMS e2 per arm and joint, rad/s (arms, n)."""
+    arm_tv: np.ndarray
+    """Applied torque's total variation per second per arm and joint, N m/s (arms, n)."""
+
+
+def validation_run(agents, config, model=None):
+    """Run the actors on the validation arms; return a :class:`ValidationRun`."""
     env = make_env(config, config.validation_arms, config.seed + 1000, model)
     obs = env.reset()
     n = int(round(config.validation_s / config.dt))
     se1 = np.zeros((env.n, env.joints))
     se2 = np.zeros((env.n, env.joints))
+    tv = np.zeros((env.n, env.joints))
+    last = None
     for _ in range(n):
         obs, _, _ = env.step(_act(agents, obs))
         se1 += env.e1 ** 2
         se2 += env.e2 ** 2
+        if last is not None:
+            tv += np.abs(env.tau_prev - last)
+        last = np.array(env.tau_prev, copy=True)
     cost = np.sqrt(se1 / n) / 0.01 + np.sqrt(se2 / n) / 0.1
     with np.errstate(all='ignore'):
         per_joint = (np.sqrt(se1.mean(axis=0) / n), np.sqrt(se2.mean(axis=0) / n))
-    return (*per_joint, float(np.mean(np.nan_to_num(cost, nan=1e6))))
+    return ValidationRun(*per_joint, float(np.mean(np.nan_to_num(cost, nan=1e6))),
+                         np.sqrt(se1 / n), np.sqrt(se2 / n), tv / (n * config.dt))
 
 
 def _act(agents, obs):
@@ -648,10 +758,12 @@ def train(config=TrainConfig(), progress=None):
     joints = env.joints
     agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=config.seed + 10 + j)
               for j in range(joints)]
+    scales = None
     if config.robot is not None and config.design.prior:
-        # Residual policy: the actor is the expert prior plus an MLP that starts at 0.
-        for agent, prior in zip(agents, env.priors()):
-            agent.set_prior(prior)
+        # Residual policy: the actor is the expert prior plus c_j times an MLP that starts at 0.
+        scales = residual_scales(config, model)
+        for agent, prior, c in zip(agents, env.priors(), scales):
+            agent.set_prior(prior._replace(residual_scale=float(c)))
             agent.zero_residual()
     buffers = [ReplayBuffer(config.buffer_size, OBS_DIM, 1, aux_dim=1,
                             seed=config.seed + 20 + j) for j in range(joints)]
@@ -662,14 +774,19 @@ def train(config=TrainConfig(), progress=None):
     log, updates = [], 0
     t_env = t_upd = 0.0
     stats = {'loss': [], 'reward': []}
-    best = reference = None
+    best = reference = picks = None
     start = time.perf_counter()
-    if config.robot is not None and config.validation == 'per_joint' and config.validate_every:
+    relative = config.validation in ('per_joint', 'per_arm')
+    if config.robot is not None and relative and config.validate_every:
         # The starting actor (with a prior: the expert itself) is a candidate, the reference.
-        reference = validation_rms(agents, config, model)
-        best = (per_joint_cost(reference, reference), 0, env.weights(agents, version=0))
+        reference = validation_run(agents, config, model)
+        best = (relative_cost(reference, reference, config), 0, env.weights(agents, version=0))
         entry = {'tick': 0, 'phase': 'start', 'validation_cost': best[0],
                  'wall_s': time.perf_counter() - start}
+        if scales is not None and config.residual_scale != 'none':
+            entry['residual_scale'] = [float(c) for c in scales]
+        if config.joint_selection and config.validation == 'per_arm':
+            picks = JointPicks(agents, config.selection_margin)
         log.append(entry)
         if progress is not None:
             progress(entry)
@@ -717,13 +834,36 @@ def train(config=TrainConfig(), progress=None):
                      'wall_s': time.perf_counter() - start}
             stats = {'loss': [], 'reward': []}
             if boundary and config.validate_every:
-                entry['validation_cost'] = validation_cost(agents, config, model, reference)
-                if best is None or entry['validation_cost'] < best[0]:
+                if reference is None:
+                    entry['validation_cost'] = validation_cost(agents, config, model)
+                else:
+                    run = validation_run(agents, config, model)
+                    entry['validation_cost'] = relative_cost(run, reference, config)
+                    if config.validation == 'per_arm':
+                        entry.update(per_arm_detail(run, reference))
+                        if picks is not None:
+                            picks.offer(per_arm_ratios(run, reference,
+                                                       config.validation_tv_weight).mean(0),
+                                        tick + 1, agents)
+                if best is None or (entry['validation_cost']
+                                    < best[0] - config.selection_margin):
                     best = (entry['validation_cost'], tick + 1,
                             env.weights(agents, version=updates))
             log.append(entry)
             if progress is not None:
                 progress(entry)
+    if picks is not None and len(set(picks.ticks)) > 1:
+        # Per joint the validated residual with the lowest ratio, validated together.
+        mixed = picks.agents(agents)
+        run = validation_run(mixed, config, model)
+        entry = {'joint_ticks': picks.ticks,
+                 'validation_cost': relative_cost(run, reference, config)}
+        entry.update(per_arm_detail(run, reference))
+        if entry['validation_cost'] < best[0] - config.selection_margin:
+            best = (entry['validation_cost'], 'joints', env.weights(mixed, version=updates))
+        log.append(entry)
+        if progress is not None:
+            progress(entry)
     wall = time.perf_counter() - start
     if best is not None:
         weights = best[2]
@@ -734,15 +874,51 @@ def train(config=TrainConfig(), progress=None):
                        updates, config, {'env_s': t_env, 'update_s': t_upd})
 
 
+class JointPicks:
+    """
+    Per joint, the validated actor with the lowest per-arm ratio (``joint_selection``).
+
+    Starts at the starting actors (tick 0, ratio 1: with a prior, the expert); a later
+    actor of joint j replaces joint j's pick only if its ratio (:func:`per_arm_ratios`, mean
+    over arms) is lower by more than ``margin``.  The joints' agents are independent, the
+    arm is not: :func:`train` validates the mix before it can be selected.
+    """
+
+    def __init__(self, agents, margin):
+        self.margin = float(margin)
+        self.picks = [(1.0, 0, agent.actor_arrays()) for agent in agents]
+
+    @property
+    def ticks(self):
+        """Return the tick of each joint's pick (list of int)."""
+        return [tick for _, tick, _ in self.picks]
+
+    def offer(self, ratios, tick, agents):
+        """Offer the agents validated at ``tick`` with per-joint ratios (n,)."""
+        for j, r in enumerate(ratios):
+            if r < self.picks[j][0] - self.margin:
+                self.picks[j] = (float(r), int(tick), agents[j].actor_arrays())
+
+    def agents(self, agents):
+        """Return copies of ``agents`` acting with the picked actors."""
+        out = []
+        for agent, (_, _, layers) in zip(agents, self.picks):
+            agent = copy.deepcopy(agent)
+            agent.load_actor_arrays(layers)
+            out.append(agent)
+        return out
+
+
 def robot_config(base, robot, name=None, prior=False):
     """
     Return ``base`` set to train for the URDF arm ``robot`` with its :data:`ROBOT_RECIPES`.
 
     ``name``: the recipe's key (default ``robot``; a URDF path without an entry gets 'urdf').
-    ``prior`` False (the default, the shipped checkpoints' recipe): plain actors and the
-    absolute validation cost; True: the expert prior plus a residual MLP, validated by the
-    per-joint cost (it did not beat the plain recipe: doc/n_joints_training.md).  A prior
-    with a feature clip in ``base`` is a ValueError (one line).
+    ``prior`` False: plain actors and the absolute validation cost (``train --no-prior``,
+    last session's recipe); True (``train --robot``'s default, the shipped checkpoints'
+    recipe): :data:`ROBOT_RECIPE_PRIOR`, the expert prior plus c_j times a residual MLP,
+    selected by the per-arm cost (doc/n_joints_training.md).  A prior with a feature clip in
+    ``base`` is a ValueError (one line).
     """
     recipe = ROBOT_RECIPES.get(robot if name is None else name, ROBOT_RECIPES['urdf'])
     recipe = ROBOT_RECIPE_COMMON | recipe
@@ -750,6 +926,10 @@ def robot_config(base, robot, name=None, prior=False):
         recipe = recipe | ROBOT_RECIPE_PRIOR
     return replace(base, robot=robot, robot_design=recipe['rule'],
                    validation=recipe['validation'],
+                   validation_tv_weight=recipe['validation_tv_weight'],
+                   selection_margin=recipe['selection_margin'],
+                   residual_scale=recipe['residual_scale'],
+                   joint_selection=recipe['joint_selection'],
                    design=replace(base.design, lambda_small=recipe['lambda_small'],
                                   prior=recipe['prior']))
 
