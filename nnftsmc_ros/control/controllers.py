@@ -758,18 +758,12 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return NNFTSMC torque plus the compensation per joint, N m."""
-        comp = self.compensator
+        comp, n = self.compensator, self.n
         if self._kernels is not None:  # a URDF arm: the compiled kernels
-            n = self.n
             x = self.compiled_base(q, dq, qd, dqd, ddqd)
+            tau = x[9 * n:].tolist()
             if comp is not None:
                 x[8 * n:9 * n] = self.tau_prev
-                start = time.perf_counter()
-                a = comp(x)
-                self.compensator_us = (time.perf_counter() - start) * 1e6
-                if type(a) is np.ndarray and a.shape == (n,) and a.dtype == np.float64:
-                    return self._compiled_output(x, a)
-            tau = x[9 * n:].tolist()
         else:
             e1, e2, s, v = self.surfaces(q, dq, qd, dqd, ddqd)
             self.s = s
@@ -779,10 +773,12 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
                 x = self._signals
                 x[:] = (*q, *dq, *qd, *dqd, *ddqd, *e1, *e2, *s, *self.tau_prev, *tau)
         if comp is not None:
-            if self._kernels is None:
-                start = time.perf_counter()
-                a = comp(x)
-                self.compensator_us = (time.perf_counter() - start) * 1e6
+            start = time.perf_counter()
+            a = comp(x)
+            self.compensator_us = (time.perf_counter() - start) * 1e6
+            if (self._kernels is not None and type(a) is np.ndarray and a.shape == (n,)
+                    and a.dtype == np.float64):
+                return self._compiled_output(x, a)
             a = a.tolist() if isinstance(a, np.ndarray) else [float(a_j) for a_j in a]
             if len(a) != self.n or not all(map(math.isfinite, a)):
                 a = [0.0] * self.n  # a broken compensator never reaches the arm
