@@ -70,8 +70,9 @@ def load_yaml(text):
     """
     if len(text) > MAX_YAML_TEXT and isinstance(text, str):
         raise YAMLLimitError(f'YAML text of {len(text)} characters (more than {MAX_YAML_TEXT})')
-    loader = _BoundedLoader(text)
+    loader = None
     try:
+        loader = _BoundedLoader(text)  # its reader refuses control characters here already
         return loader.get_single_data()
     except YAMLLimitError:
         raise
@@ -79,4 +80,5 @@ def load_yaml(text):
         reason = str(err).replace('\n', ' ')
         raise YAMLLimitError(f'{type(err).__name__}: {reason[:200]}') from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
