@@ -76,13 +76,15 @@ def tiers_of(item):
     return {mark.name for mark in item.iter_markers() if mark.name in TIERS}
 
 
-#: The longest modules on two workers (doc/test_suite.md, 2026-12-24), longest first: they
-#: run first, so that no worker starts one of them while the other has little left to do.
-LONG_MODULES = ('test_train_from_bags', 'test_readme_commands', 'test_rl',
-                'test_training_n_joints', 'test_gain_bounds', 'test_trainer_node',
-                'test_hostile_bag_files', 'test_n_joint_laws', 'test_agent_training',
-                'test_ros_trajectory', 'test_rl_bc_floor', 'test_tools_bringup',
-                'test_online_trainer')
+#: The longest modules on two workers (the full run of 2026-12-24 10:05, test time 50-300 s
+#: each; doc/test_suite.md), longest first: they run first, so that no worker starts one of
+#: them while the other has little left to do.
+LONG_MODULES = ('test_readme_commands', 'test_train_from_bags', 'test_hostile_peer',
+                'test_flake8', 'test_tools_param_topic', 'test_fleet_restart',
+                'test_tools_ctrl_c', 'test_parameter_guard', 'test_trainer_node',
+                'test_hostile_bag_files', 'test_rl_bc_floor', 'test_send_process',
+                'test_agent_training', 'test_tools_bringup', 'test_rl', 'test_demo_robot',
+                'test_demo_online', 'test_online_trainer')
 
 
 def long_modules_first(items):

@@ -125,7 +125,7 @@ def test_online_learning_through_the_trainer_beats_untrained(ros):
                            timer_period=0.01, publish_every=100, seed=0,
                            guard_own_rows=False)  # 250 updates in 30 s: not the guard's latency
     peer = ros.add(Peer(ros.context))
-    assert ros.spin_until(lambda: peer.weights)
+    assert ros.spin_until(lambda: peer.weights, timeout=60.0)
     untrained = peer.weights[-1]
     _, before = _episode(untrained, 2000)
     for round_ in range(4):
@@ -133,7 +133,9 @@ def test_online_learning_through_the_trainer_beats_untrained(ros):
         for k in range(0, len(rows), 500):
             peer.send(rows[k:k + 500])
         target = trainer.core.updates + 250
-        assert ros.spin_until(lambda: trainer.core.updates >= target, timeout=30.0)
+        # A bound on a hang, not a speed: 250 updates took more than 30 s at load 7.5.
+        assert ros.spin_until(lambda: trainer.core.updates >= target, timeout=300.0), (
+            trainer.core.updates, target)
         ros.spin_until(lambda: peer.weights[-1].version >= trainer.core.version - 100)
     assert peer.weights[-1].version > untrained.version
     _, after = _episode(peer.weights[-1], 2000)
