@@ -81,7 +81,10 @@ def test_lockstep_equals_headless_on_panda_with_a_checkpoint(tmp_path):
     for field in ('t', 'q', 'dq', 'tau', 'qd', 'dqd', 's'):
         assert np.array_equal(getattr(ros_ep, field), getattr(ref, field)), field
     assert not np.array_equal(ref.tau, none.tau)  # the compensator acted (a != 0)
-    assert ros_ep.extra['sim_counters']['commands'] == 500
+    # Every tick answered once: a state republished while the controller was still
+    # discovering (0.1 s, a loaded machine) is answered twice, the copy dropped.
+    sim = ros_ep.extra['sim_counters']
+    assert sim['commands'] - sim['duplicates_dropped'] == 500, sim
 
 
 def test_run_gains_are_checked_for_the_arm(tmp_path):

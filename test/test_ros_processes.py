@@ -42,7 +42,10 @@ def assert_equals_headless(ros_ep, ref, torque_limit):
         assert diff <= 1e-9, (name, diff)
     limit = np.asarray(torque_limit)
     assert np.array_equal(np.clip(ros_ep.extra['controller_tau'], -limit, limit), ref.tau)
-    assert ros_ep.extra['sim_counters']['commands'] == 500
+    # Every tick answered once: a state republished while the controller was still
+    # discovering (0.1 s, a loaded machine) is answered twice, the copy dropped.
+    sim = ros_ep.extra['sim_counters']
+    assert sim['commands'] - sim['duplicates_dropped'] == 500, sim
     assert ros_ep.extra['ticks_per_second'] > 0.0
 
 

@@ -32,5 +32,8 @@ def test_lockstep_equals_headless_on_urdf_arm(tmp_path, name, joints):
         assert np.array_equal(getattr(ros_ep, field), getattr(ref, field)), field
     limit = np.asarray(scenario.torque_limit)
     assert np.array_equal(np.clip(ros_ep.extra['controller_tau'], -limit, limit), ref.tau)
-    assert ros_ep.extra['sim_counters']['commands'] == 1000
+    # Every tick answered once: a state republished while the controller was still
+    # discovering (0.1 s, a loaded machine) is answered twice, the copy dropped.
+    sim = ros_ep.extra['sim_counters']
+    assert sim['commands'] - sim['duplicates_dropped'] == 1000, sim
     assert ros_ep.extra['sim_counters']['rejected_length'] == 0
