@@ -18,6 +18,7 @@ runs as ``make -n <target>`` and ``source setup.sh`` as written, both in the rep
 a non-zero exit fails the test.
 """
 
+import functools
 import os
 from pathlib import Path
 import re
@@ -195,11 +196,22 @@ def test_readme_block(section, commands, shell_dir):
     assert 'Traceback' not in err, (section, commands, err[-3000:])
 
 
+@functools.lru_cache(maxsize=None)
+def help_output(run, cwd):
+    """
+    Return ``run_in_shell(run, cwd)`` of a help form, run once per distinct form.
+
+    A verb's help does not depend on the README line: its four ``nnftsmc train`` lines (each
+    ``--help`` imports torch, about 4 s of CPU) read one run.
+    """
+    return run_in_shell(run, cwd, timeout=120)
+
+
 @pytest.mark.parametrize('command', HELP_COMMANDS, ids=[c[:60] for c in HELP_COMMANDS])
 def test_readme_help_command(command, shell_dir):
     """One ``bash test-help`` command: it exists, and its --help lists the options it uses."""
     run, options = help_form(command)
-    code, out, err = run_in_shell(run, shell_dir, timeout=120)
+    code, out, err = help_output(run, shell_dir)
     assert code == 0, (command, run, out[-3000:], err[-3000:])
     for option in options:
         assert re.search(rf'(^|[\s,\[]){re.escape(option)}\b', out), (command, option, out)
