@@ -33,13 +33,15 @@ headless run bit for bit.
 
 import json
 import math
+import operator
 import os
 import time
 
 import numpy as np
 
 from .dynamics import Plant, rk4_step
-from .limits import FaultLatch, parse_torque_limit, state_fault, torque_fault
+from .limits import (FaultLatch, MAX_TORQUE, parse_torque_limit, state_fault,
+                     torque_fault)
 from .robot_plant import plant_and_model
 from .sim_params import ParameterError
 
@@ -350,6 +352,13 @@ class ArmSimCore:
         """Set the torque limit (N m, a number or one per joint); None: the scenario's."""
         limit = self.check_parameter('torque_limit', limit)
         self.plant.torque_limit = limit if limit is not None else self.scenario.torque_limit
+        # The limit as Python floats, once: the per-command checks and the clamp of a URDF
+        # arm then cost no numpy call per tick (None: no limit).
+        upper = self.plant.torque_limit
+        self._upper = None if upper is None else tuple(float(v) for v in upper)
+        self._lower = None if upper is None else tuple(-v for v in self._upper)
+        # Every limit within MAX_TORQUE: a clamped, finite command cannot be a torque fault.
+        self._limit_bounds = upper is not None and all(v <= MAX_TORQUE for v in self._upper)
         if hasattr(self, '_safe_request'):
             self.set_safe_torque(self._safe_request)
 
@@ -359,10 +368,17 @@ class ArmSimCore:
         self.watchdog.safe_torque = self._clamp(self._safe_request)
 
     def _clamp(self, tau):
-        """Return tau (n values, N m) clamped to the torque limit, as a tuple of floats."""
+        """
+        Return tau (n values, N m) clamped to the torque limit, as a tuple of floats.
+
+        A URDF arm: per joint min(max(tau, -limit), limit), the values of
+        ``RobotPlant.clamp_joints`` (np.minimum / np.maximum: exact), without numpy.
+        """
         if self._paper:
             return self.plant.clamp(tau[0], tau[1])
-        return tuple(self.plant.clamp_joints(tau)[0].tolist())
+        if self._upper is None:
+            return tuple(map(float, tau))
+        return tuple(map(min, map(max, map(float, tau), self._lower), self._upper))
 
     def apply_parameter(self, name, value):
         """Apply a validated run-time parameter change (:mod:`.sim_params`); others: ignored."""
@@ -459,7 +475,7 @@ class ArmSimCore:
                        f'{", ".join(self.joint_names)})', now)
             return None
         try:
-            finite = all(math.isfinite(v) for v in data)
+            finite = all(map(math.isfinite, data))
         except TypeError:
             finite = False
         if not finite:
@@ -467,9 +483,9 @@ class ArmSimCore:
             self._warn('nonfinite', f'rejected a non-finite command ({", ".join(map(str, data))})',
                        now)
             return None
-        tau = tuple(float(v) for v in data)
-        limit = self.plant.torque_limit
-        if limit is not None and any(abs(t) > lim for t, lim in zip(tau, limit)):
+        tau = tuple(map(float, data))
+        limit = self._upper
+        if limit is not None and any(map(operator.gt, map(abs, tau), limit)):
             self.counters['clamped'] += 1
             if not self._clamp_said:
                 # Expected once per episode: a stiff law's start-up transient reaches the
@@ -565,7 +581,9 @@ class ArmSimCore:
             self.counters['fault_ticks'] += 1
         else:
             applied = self._clamp(tau)
-            reason = torque_fault(applied)
+            # A torque limit within MAX_TORQUE holds every command (validated finite, or the
+            # safe torque) to it: the check can only fail without one.
+            reason = None if self._limit_bounds else torque_fault(applied)
             if reason is None:
                 try:
                     if self._paper:

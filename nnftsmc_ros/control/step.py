@@ -359,6 +359,7 @@ class ControllerStep:
         """
         counters = self.counters
         counters['states'] += 1
+        names = tuple(names)  # once: both checks below compare it with joint_names
         try:
             q, dq = check_joint_state(names, position, velocity, self.joint_names,
                                       self.extra_ok)

@@ -20,6 +20,7 @@ record) is :class:`nnftsmc_ros.arm.sim_loop.ArmSimCore`; the parameters and thei
 :mod:`nnftsmc_ros.arm.sim_params`; this node declares, translates and publishes.
 """
 
+from array import array
 import threading
 import time
 
@@ -34,6 +35,7 @@ from nnftsmc_ros.names import (ARM_SIM_DIAGNOSTIC_NAME, CLOCK_NAME, COMMANDS_NAM
                                JOINT_STATES_NAME)
 from nnftsmc_ros.ros.diagnostics import (arm_sim_joint_values, create_diagnostics_publisher,
                                          make_array, make_status)
+from nnftsmc_ros.ros.intra_process import has_readers
 from nnftsmc_ros.ros.messages import dt_to_ns, tick_to_stamp
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
 from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
@@ -237,15 +239,17 @@ class ArmSim(Node):
         """Publish /joint_states and /clock for the current tick k."""
         q, dq, tau = self.core.state()
         msg = self._state_msg if self.reuse_messages else self._new_state_msg()
-        tick_to_stamp(self.core.k, self.dt_ns, msg.header.stamp)
-        position, velocity, effort = msg.position, msg.velocity, msg.effort
-        for j in range(self.core.n):  # in the order of msg.name (the model's joints)
-            position[j], velocity[j], effort[j] = q[j], dq[j], tau[j]
+        stamp = msg.header.stamp
+        tick_to_stamp(self.core.k, self.dt_ns, stamp)
+        # In place, in the order of msg.name (the model's joints): n values each.
+        msg.position[:], msg.velocity[:], msg.effort[:] = (array('d', q), array('d', dq),
+                                                           array('d', tau))
         published = time.monotonic()
         self.state_pub.publish(msg)  # first: the controller's deadline runs from here
-        self._clock_msg.clock.sec = msg.header.stamp.sec
-        self._clock_msg.clock.nanosec = msg.header.stamp.nanosec
-        self.clock_pub.publish(self._clock_msg)
+        if has_readers(self.clock_pub):  # composed lockstep: often nobody uses /clock
+            clock = self._clock_msg.clock
+            clock.sec, clock.nanosec = stamp.sec, stamp.nanosec
+            self.clock_pub.publish(self._clock_msg)
         self.core.published(published)
 
     def _on_command(self, msg):

@@ -20,6 +20,7 @@ state (``done_early`` counts them), and ``false`` (arm_sim's reset) cancels it
 (:mod:`nnftsmc_ros.control.end_of_run`, doc/threat_model.md).
 """
 
+from array import array
 import time
 
 from nnftsmc_ros.arm.joint_trajectory import JointLimits, TrajectoryFollower, TrajectoryRefused
@@ -38,6 +39,7 @@ from nnftsmc_ros.names import (COMMANDS_NAME, CONTROLLER_STATE_POINTS,
                                STATE_TOPIC_PRIVATE)
 from nnftsmc_ros.ros.diagnostics import (controller_joint_values,
                                          create_diagnostics_publisher, make_array, make_status)
+from nnftsmc_ros.ros.intra_process import has_readers
 from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
 from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
@@ -219,9 +221,8 @@ class Controller(Node):
             self.link.after_tick()
         if not self.reuse_messages:
             self._make_messages()
-        data = self._command_msg.data
-        for j, tau in enumerate(ans.tau):  # n torques, in the order of core.joint_names
-            data[j] = tau
+        # n torques, in the order of core.joint_names, in place
+        self._command_msg.data[:] = array('d', ans.tau)
         self.command_pub.publish(self._command_msg)
         if ans.kind == REPEATED:
             return None
@@ -229,14 +230,15 @@ class Controller(Node):
         if ans.kind == SAFE and not faulted:
             self.get_logger().error(f'fault latched, zero torque until ~/reset: {ans.reason}')
             self.publish_diagnostics()
-        if self.publish_reference:
+        # /reference and ~/state are built only when some reader would get them
+        # (intra_process.has_readers: always True between separate processes).
+        if self.publish_reference and has_readers(self.reference_pub):
             ref = self._reference_msg
             ref.header.stamp = stamp
-            (qd, dqd), position, velocity = self.core.reference, ref.position, ref.velocity
-            for j in range(self.core.n):
-                position[j], velocity[j] = qd[j], dqd[j]
+            qd, dqd = self.core.reference
+            ref.position[:], ref.velocity[:] = array('d', qd), array('d', dqd)
             self.reference_pub.publish(ref)
-        if ans.kind == COMMAND and self.publish_state:
+        if ans.kind == COMMAND and self.publish_state and has_readers(self.state_pub):
             self.core.fill_state(self._diag_msg.data)
             self.state_pub.publish(self._diag_msg)
         return None
@@ -335,7 +337,8 @@ class Controller(Node):
         self._aborted = follower.aborted
         every = self.controller_state_every
         self._progress_ticks += 1
-        if every <= 0 or self._progress_ticks % every:
+        if every <= 0 or self._progress_ticks % every or not has_readers(
+                self.controller_state_pub):
             return
         msg = self._progress_msg
         msg.header.stamp = stamp
@@ -374,7 +377,7 @@ class Controller(Node):
     # ------------------------------------------------------------------ end of run, reset
     def _note_tick(self, k):
         """Note an answered tick; at the scenario's end time run a ``done`` that came early."""
-        if self.end_of_run.tick(k, self.counters['episodes']):
+        if self.end_of_run.tick(k, self.core.counters['episodes']):
             self._end_run()
 
     def _on_done(self, msg):

@@ -120,12 +120,36 @@ class _PublisherState:
 
 
 class _Item:
-    """One queued delivery: a subscription, its message (or bytes) and the message info."""
+    """One queued delivery: a subscription, its message (or bytes), source stamp and sequence."""
 
-    __slots__ = ('sub', 'data', 'info', 'alive')
+    __slots__ = ('sub', 'data', 'stamp', 'seq', 'alive')
 
-    def __init__(self, sub, data, info):
-        self.sub, self.data, self.info, self.alive = sub, data, info, True
+    def __init__(self, sub, data, stamp, seq):
+        self.sub, self.data, self.stamp, self.seq, self.alive = sub, data, stamp, seq, True
+
+    def info(self):
+        """Return the message info of the delivery (rclpy's dict), received now."""
+        return {'source_timestamp': self.stamp, 'received_timestamp': time.time_ns(),
+                'publication_sequence_number': self.seq, 'reception_sequence_number': None}
+
+
+#: The router of this process while installed (:func:`has_readers`).
+_ACTIVE = None
+
+
+def has_readers(pub):
+    """
+    Return whether a message published on ``pub`` now would reach any reader.
+
+    Without an installed router (separate processes) always True: the node publishes as
+    before and DDS decides.  With one (:class:`IntraProcess`), True when a local
+    subscription is routed, the topic is latched, or a reader in another process is matched
+    (the count the router itself sends by, checked every :data:`REMOTE_CHECK_PERIOD` s).  A
+    node skips building a message nobody would get (``/reference``, ``~/state``, ``/clock``
+    in a composed lockstep run without a recorder or an ``echo``).
+    """
+    router = _ACTIVE
+    return True if router is None else router.has_readers(pub)
 
 
 class IntraProcess:
@@ -139,6 +163,8 @@ class IntraProcess:
         self._pending = {}  # subscription -> deque of its live items (KEEP_LAST depth)
         self._routes = {}  # publisher -> [subscriptions]
         self._peers = {}  # subscription -> number of local publishers
+        self._sub_info = {}  # subscription -> (KEEP_LAST depth, callback takes the info)
+        self._raw_routes = set()  # publishers with a raw local subscription
         self._seen_pairs = set()
         self._pubs = {}  # publisher -> _PublisherState
         self._version = 0
@@ -157,8 +183,9 @@ class IntraProcess:
         """Patch the rclpy classes (process-wide); the calling thread is the spin thread."""
         if self._originals is not None:
             return self
+        global _ACTIVE
         self._spin_thread = threading.get_ident()
-        router = self
+        router = _ACTIVE = self
         orig = {
             'publish': Publisher.publish,
             'get_subscription_count': Publisher.get_subscription_count,
@@ -200,7 +227,10 @@ class IntraProcess:
         """Restore the rclpy classes."""
         if self._originals is None:
             return
+        global _ACTIVE
         orig, self._originals = self._originals, None
+        if _ACTIVE is self:
+            _ACTIVE = None
         Publisher.publish = orig['publish']
         Publisher.get_subscription_count = orig['get_subscription_count']
         Subscription.get_publisher_count = orig['get_publisher_count']
@@ -240,7 +270,7 @@ class IntraProcess:
         by_topic = collections.defaultdict(list)
         for sub in subs:
             by_topic[sub.topic_name].append(sub)
-        routes, peers, replay = {}, collections.Counter(), []
+        routes, peers, replay, raw = {}, collections.Counter(), [], set()
         for pub in pubs:
             matched = []
             for sub in by_topic.get(pub.topic_name, ()):
@@ -258,8 +288,14 @@ class IntraProcess:
                         replay.append((pub, sub))
             if matched:
                 routes[pub] = matched
+                if any(sub.raw for sub in matched):
+                    raw.add(pub)
         live = set(subs)
-        self._routes, self._peers = routes, dict(peers)
+        self._routes, self._peers, self._raw_routes = routes, dict(peers), raw
+        # Per subscription, once: its KEEP_LAST depth (0: keep all) and whether its callback
+        # takes the message info (rclpy's QoS and enum properties cost a few us per call).
+        self._sub_info = {sub: (_keep_last(sub.qos_profile), sub._callback_type
+                                == Subscription.CallbackType.WithMessageInfo) for sub in subs}
         self._pending = {s: q for s, q in self._pending.items() if s in live}
         self._built = version
         for pub, sub in replay:  # latched samples for a subscription that came later
@@ -277,18 +313,34 @@ class IntraProcess:
             state = self._pubs[pub] = _PublisherState(keep)
         return state
 
+    def _remote(self, pub, state, dds_count):
+        """Return whether a reader in another process is matched (checked once a period)."""
+        now = _monotonic()
+        if now - state.checked > REMOTE_CHECK_PERIOD:
+            state.remote = dds_count(pub) > 0  # DDS matches: other processes only
+            state.checked = now
+        return state.remote
+
+    def has_readers(self, pub):
+        """Return whether a publish on ``pub`` would reach a reader (see :func:`has_readers`)."""
+        if self._built != self._version:
+            self._rebuild()
+        if pub in self._routes:
+            return True
+        state = self._pubs.get(pub) or self._state_of(pub)
+        if state.latched is not None:
+            return True
+        return self._remote(pub, state, self._originals['get_subscription_count'])
+
     def _publish(self, pub, msg, publish, dds_count):
         state = self._pubs.get(pub) or self._state_of(pub)
         if self._built != self._version:
             self._rebuild()
         subs = self._routes.get(pub, ())
-        now = _monotonic()
-        if now - state.checked > REMOTE_CHECK_PERIOD:
-            state.remote = dds_count(pub) > 0  # DDS matches: other processes only
-            state.checked = now
+        remote = self._remote(pub, state, dds_count)
         latched = state.latched
         if not subs and latched is None:  # the common case of a diagnostic topic
-            if state.remote or not isinstance(msg, pub.msg_type):
+            if remote or not isinstance(msg, pub.msg_type):
                 publish(pub, msg)  # to another process (or rclpy's TypeError)
             state.sequence += 1
             return
@@ -298,10 +350,10 @@ class IntraProcess:
             return
         other_thread = _get_ident() != self._spin_thread
         data = msg if is_bytes else None
-        if data is None and (latched is not None or state.remote or other_thread
-                             or any(sub.raw for sub in subs)):
+        if data is None and (latched is not None or remote or other_thread
+                             or pub in self._raw_routes):
             data = serialize_message(msg)  # once, for DDS and every copy
-        if latched is not None or state.remote:
+        if latched is not None or remote:
             publish(pub, data)  # no reader elsewhere: nothing to send (as rclcpp does)
         state.sequence += 1
         stamp = time.time_ns()
@@ -312,9 +364,10 @@ class IntraProcess:
         # Zero copy from the spin thread: the message object itself (see the module
         # docstring); bytes (a copy) for raw subscriptions, latched topics and other threads.
         copy = latched is not None or other_thread
+        seq = state.sequence
         with self._lock:
             for sub in subs:
-                self._enqueue(sub, data if (copy or sub.raw) else msg, stamp, state.sequence)
+                self._enqueue(sub, data if (copy or sub.raw) else msg, stamp, seq)
         if other_thread:
             self.cross_thread = True
             self.arrived.set()
@@ -322,13 +375,11 @@ class IntraProcess:
                 self._wake()
 
     def _enqueue(self, sub, data, stamp, seq):
-        info = {'source_timestamp': stamp, 'received_timestamp': None,
-                'publication_sequence_number': seq, 'reception_sequence_number': None}
-        item = _Item(sub, data, info)
+        item = _Item(sub, data, stamp, seq)
         pending = self._pending.get(sub)
         if pending is None:
             pending = self._pending[sub] = collections.deque()
-        depth = _keep_last(sub.qos_profile)
+        depth = self._sub_info[sub][0]
         if depth and len(pending) >= depth:
             pending.popleft().alive = False  # KEEP_LAST: the oldest sample is replaced
             self.counters['dropped_depth'] += 1
@@ -348,9 +399,9 @@ class IntraProcess:
     def drain(self, limit=256):
         """Run up to ``limit`` queued deliveries (from the spin thread); return how many."""
         done = 0
-        queue = self._queue
+        queue, lock, counters = self._queue, self._lock, self.counters
         while queue and done < limit:
-            with self._lock:
+            with lock:
                 item = queue.popleft()
                 if not item.alive:
                     continue
@@ -367,10 +418,9 @@ class IntraProcess:
             if not sub.raw and isinstance(data, bytes):
                 data = deserialize_message(data, sub.msg_type)
             done += 1
-            self.counters['delivered'] += 1
-            if sub._callback_type == Subscription.CallbackType.WithMessageInfo:
-                item.info['received_timestamp'] = time.time_ns()
-                sub.callback(data, item.info)
+            counters['delivered'] += 1
+            if self._sub_info[sub][1]:
+                sub.callback(data, item.info())
             else:
                 sub.callback(data)
         return done
