@@ -130,8 +130,10 @@ def test_composed_parameters_topics_and_sigint(tmp_path, mode):
                                 '-p', 'arm_sim:realtime_loop:=timer',
                                 '-p', 'controller:control_law:=tsmc'], log)
         procs.append(proc)
-        # The loop runs (lockstep: as fast as it goes) and a process outside sees it.
-        assert harness.spin_until(lambda: len(probe.states) >= 50 and probe.commands, 40.0), \
+        # The loop runs (lockstep: as fast as it goes) and a process outside sees it, also
+        # the topics no node of the process reads (built only for such a reader).
+        assert harness.spin_until(lambda: len(probe.states) >= 50 and probe.commands
+                                  and probe.references and probe.diag, 40.0), \
             log_path.read_text()
         assert proc.poll() is None
         proc.send_signal(signal.SIGINT)

@@ -12,7 +12,9 @@ at 1,000 rad/s has a tip speed of 1 km/s): the simulation has diverged.  arm_sim
 fault then (:class:`FaultLatch`) instead of publishing such a state, or NaN.
 """
 
+from itertools import repeat
 import math
+import operator
 
 #: N m per joint (joint1, joint2): the default torque limit of the paper arm's scenarios.
 DEFAULT_TORQUE_LIMIT = (400.0, 200.0)
@@ -91,7 +93,8 @@ def state_fault(x):
     n = len(x) // 2
     q, dq = x[:n], x[n:]
     # NaN fails every comparison: a non-finite value never passes.
-    if all(abs(v) <= MAX_POSITION for v in q) and all(abs(v) <= MAX_VELOCITY for v in dq):
+    if (all(map(operator.le, map(abs, q), repeat(MAX_POSITION)))
+            and all(map(operator.le, map(abs, dq), repeat(MAX_VELOCITY)))):
         return None
     if not all(math.isfinite(v) for v in x):
         return f'non-finite state {tuple(x)}'
@@ -102,7 +105,7 @@ def state_fault(x):
 
 def torque_fault(tau):
     """Return why an applied torque (n values, N m) is a fault (non-finite, too large), or None."""
-    if all(abs(v) <= MAX_TORQUE for v in tau):
+    if all(map(operator.le, map(abs, tau), repeat(MAX_TORQUE))):
         return None
     if not all(math.isfinite(v) for v in tau):
         return f'non-finite torque {tuple(tau)}'

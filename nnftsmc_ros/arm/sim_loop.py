@@ -222,11 +222,13 @@ class SimRecord:
         self.times = np.full((n + 1, 2), np.nan)
         self.arrivals = np.full(2 * n + 16, np.nan)
         self.n_arrivals = 0
+        self._published = -1  # the last tick noted (ticks only grow within a record)
 
     def published(self, k, now):
         """Note the first publication of state k."""
-        if k < len(self.times) and self.times[k, 0] != self.times[k, 0]:
+        if self._published < k < len(self.times):
             self.times[k, 0] = now
+            self._published = k
 
     def arrival(self, now):
         """Note the arrival of a valid command."""
@@ -239,9 +241,7 @@ class SimRecord:
         if k < len(self.times):
             self.times[k, 1] = now
         if k < len(self.rows):
-            self.rows[k, 0] = k * self.dt
-            self.rows[k, 1:1 + len(x)] = x
-            self.rows[k, 1 + len(x):] = applied
+            self.rows[k] = (k * self.dt, *x, *applied)  # 1 + 2 n + n values
 
     def realtime_row(self, k, on_time, latency, watchdog):
         """Note the real-time columns of tick k."""
@@ -421,6 +421,7 @@ class ArmSimCore:
         self.record = SimRecord(self.steps, self.dt, self.n)
         self.wall_start = None
         self.wall_s = 0.0
+        self._x_of = (None, None)  # (tick, the plant's state then), see _x
         self._fresh = False  # real time: a command came since the last state went out
         self._first_command_latency = None
 
@@ -433,9 +434,19 @@ class ArmSimCore:
             self.schedule.begin(now)
         return PUBLISH
 
+    def _x(self):
+        """
+        Return the plant's state of tick k (2 n floats), as ``plant.x``.
+
+        The state :meth:`_advance` read after its step, while the tick is still k (the plant
+        changes only through this core: a reset or a fault reads it again).
+        """
+        tick, x = self._x_of
+        return x if tick == self.k and x is not None else self.plant.x
+
     def state(self):
         """Return (position, velocity, effort) of tick k: rad, rad/s, N m (always finite)."""
-        x, n = self.plant.x, self.n
+        x, n = self._x(), self.n
         return x[:n], x[n:], self.applied
 
     def published(self, now):
@@ -575,7 +586,7 @@ class ArmSimCore:
     def _advance(self, tau, now):
         """Hold tau over [t_k, t_k+1), integrate (or hold on a fault), record row k."""
         k = self.k
-        x = self.plant.x
+        x = after = self._x()
         if self.fault.active:
             applied = self.safe_torque
             self.counters['fault_ticks'] += 1
@@ -591,13 +602,16 @@ class ArmSimCore:
                                                 self.plant.dt)
                     else:
                         self.plant.step_joints(applied)
-                    reason = state_fault(self.plant.x)
+                    after = self.plant.x
+                    reason = state_fault(after)
                 except (ValueError, OverflowError, ZeroDivisionError) as exc:
                     reason = f'integration failed: {exc}'
             if reason is not None:
                 applied = self._trip(reason, x)
+                after = None  # held where it was: read again
         self.applied = applied
         self.record.step(k, now, x, applied)
+        self._x_of = (k + 1, after)
         self.k = k + 1
         if self.k >= self.steps:
             self.done = True

@@ -375,7 +375,8 @@ class ControllerStep:
             if decision == EPISODE:
                 self.start_episode()
                 self._reset_reference(q)
-            check_age(stamp_ns, now_ns, self.max_state_age)
+            if self.max_state_age > 0.0:
+                check_age(stamp_ns, now_ns, self.max_state_age)
         except Rejected as rejected:
             counters[rejected.counter] += 1
             return Answer(REJECTED, k, reason=rejected)

@@ -254,8 +254,10 @@ class ArmSim(Node):
 
     def _on_command(self, msg):
         with self._lock:
-            self._guarded('command', lambda: self._act(
-                self.core.command(msg.data, time.monotonic())))
+            self._guarded('command', self._command, msg.data)
+
+    def _command(self, data):
+        self._act(self.core.command(data, time.monotonic()))
 
     def _finish(self):
         """End the run: publish the final state, latch ~/done, write the record."""
