@@ -119,18 +119,15 @@ class _PublisherState:
         self.remote, self.checked, self.sequence = False, -math.inf, 0
 
 
-class _Item:
-    """One queued delivery: a subscription, its message (or bytes), source stamp and sequence."""
+#: One queued delivery is a list [subscription, message (or bytes), source stamp ns,
+#: publication sequence number, alive] (a list: a tenth of the cost of an object per message).
+_SUB, _DATA, _STAMP, _SEQ, _ALIVE = range(5)
 
-    __slots__ = ('sub', 'data', 'stamp', 'seq', 'alive')
 
-    def __init__(self, sub, data, stamp, seq):
-        self.sub, self.data, self.stamp, self.seq, self.alive = sub, data, stamp, seq, True
-
-    def info(self):
-        """Return the message info of the delivery (rclpy's dict), received now."""
-        return {'source_timestamp': self.stamp, 'received_timestamp': time.time_ns(),
-                'publication_sequence_number': self.seq, 'reception_sequence_number': None}
+def _info(item):
+    """Return the message info of a delivery (rclpy's dict), received now."""
+    return {'source_timestamp': item[_STAMP], 'received_timestamp': time.time_ns(),
+            'publication_sequence_number': item[_SEQ], 'reception_sequence_number': None}
 
 
 #: The router of this process while installed (:func:`has_readers`).
@@ -375,13 +372,13 @@ class IntraProcess:
                 self._wake()
 
     def _enqueue(self, sub, data, stamp, seq):
-        item = _Item(sub, data, stamp, seq)
+        item = [sub, data, stamp, seq, True]
         pending = self._pending.get(sub)
         if pending is None:
             pending = self._pending[sub] = collections.deque()
         depth = self._sub_info[sub][0]
         if depth and len(pending) >= depth:
-            pending.popleft().alive = False  # KEEP_LAST: the oldest sample is replaced
+            pending.popleft()[_ALIVE] = False  # KEEP_LAST: the oldest sample is replaced
             self.counters['dropped_depth'] += 1
         pending.append(item)
         self._queue.append(item)
@@ -403,24 +400,24 @@ class IntraProcess:
         while queue and done < limit:
             with lock:
                 item = queue.popleft()
-                if not item.alive:
+                if not item[_ALIVE]:
                     continue
-                item.alive = False
-                pending = self._pending.get(item.sub)
+                item[_ALIVE] = False
+                sub = item[_SUB]
+                pending = self._pending.get(sub)
                 if pending:
                     pending.popleft()
             if self._built != self._version:
                 self._rebuild()
-            sub = item.sub
             if sub not in self._peers:
                 continue  # destroyed meanwhile
-            data = item.data
+            data = item[_DATA]
             if not sub.raw and isinstance(data, bytes):
                 data = deserialize_message(data, sub.msg_type)
             done += 1
             counters['delivered'] += 1
             if self._sub_info[sub][1]:
-                sub.callback(data, item.info())
+                sub.callback(data, _info(item))
             else:
                 sub.callback(data)
         return done
