@@ -378,7 +378,7 @@ class ArmSimCore:
             return self.plant.clamp(tau[0], tau[1])
         if self._upper is None:
             return tuple(map(float, tau))
-        return tuple(map(min, map(max, map(float, tau), self._lower), self._upper))
+        return tuple(map(min, map(max, tau, self._lower), self._upper))
 
     def apply_parameter(self, name, value):
         """Apply a validated run-time parameter change (:mod:`.sim_params`); others: ignored."""

@@ -29,7 +29,9 @@ to 0; the law then starts with a fresh estimate (``handed_over`` on /diagnostics
 (:func:`model_joint_names`), n torques per command.
 """
 
+from itertools import repeat
 import math
+import operator
 import time
 
 import numpy as np
@@ -100,10 +102,9 @@ def applied_torque(names, effort, joint_names=JOINT_NAMES):
             tau = tuple(float(effort[i]) for i in joint_order(names, joint_names, True))
     except (TypeError, ValueError, Rejected):
         return None
-    for x in tau:
-        if not abs(x) <= MAX_TORQUE:  # NaN fails too
-            return None
-    return tau
+    if all(map(operator.le, map(abs, tau), repeat(MAX_TORQUE))):  # NaN fails too
+        return tau
+    return None
 
 
 def model_joint_names(scenario):
