@@ -24,7 +24,7 @@ PANDA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @pytest.fixture(scope='module')
 def core():
-    """Return a started Panda lockstep core (state 0 published)."""
+    """Return a Panda lockstep core, started, with state 0 published."""
     core = ArmSimCore(replace(load_scenario(PANDA), duration=0.05), 'lockstep')
     assert core.start(0.0) == PUBLISH
     core.published(0.0)
