@@ -33,6 +33,9 @@ composed graph what rclcpp's intra-process manager gives a C++ container:
   EventsExecutor has no guard conditions, and its ``wake()`` does not end ``spin_once``).
 - ``Publisher.get_subscription_count`` and ``Subscription.get_publisher_count`` count the
   local peers too (DDS alone would see none in this process).
+- :func:`has_readers` tells a node whether a message would reach any reader (a local route,
+  a latched topic, a reader in another process), so that it builds only those (the
+  controller's ``/reference`` and ``~/state``, arm_sim's ``/clock``: doc/n_joints_ros.md).
 
 Installed process-wide (the rclpy classes are patched) by the container program only, and
 removed again by :meth:`IntraProcess.uninstall`.
