@@ -33,13 +33,15 @@ headless run bit for bit.
 
 import json
 import math
+import operator
 import os
 import time
 
 import numpy as np
 
 from .dynamics import Plant, rk4_step
-from .limits import FaultLatch, parse_torque_limit, state_fault, torque_fault
+from .limits import (FaultLatch, MAX_TORQUE, parse_torque_limit, state_fault,
+                     torque_fault)
 from .robot_plant import plant_and_model
 from .sim_params import ParameterError
 
@@ -220,11 +222,13 @@ class SimRecord:
         self.times = np.full((n + 1, 2), np.nan)
         self.arrivals = np.full(2 * n + 16, np.nan)
         self.n_arrivals = 0
+        self._published = -1  # the last tick noted (ticks only grow within a record)
 
     def published(self, k, now):
         """Note the first publication of state k."""
-        if k < len(self.times) and self.times[k, 0] != self.times[k, 0]:
+        if self._published < k < len(self.times):
             self.times[k, 0] = now
+            self._published = k
 
     def arrival(self, now):
         """Note the arrival of a valid command."""
@@ -237,9 +241,7 @@ class SimRecord:
         if k < len(self.times):
             self.times[k, 1] = now
         if k < len(self.rows):
-            self.rows[k, 0] = k * self.dt
-            self.rows[k, 1:1 + len(x)] = x
-            self.rows[k, 1 + len(x):] = applied
+            self.rows[k] = (k * self.dt, *x, *applied)  # 1 + 2 n + n values
 
     def realtime_row(self, k, on_time, latency, watchdog):
         """Note the real-time columns of tick k."""
@@ -350,6 +352,13 @@ class ArmSimCore:
         """Set the torque limit (N m, a number or one per joint); None: the scenario's."""
         limit = self.check_parameter('torque_limit', limit)
         self.plant.torque_limit = limit if limit is not None else self.scenario.torque_limit
+        # The limit as Python floats, once: the per-command checks and the clamp of a URDF
+        # arm then cost no numpy call per tick (None: no limit).
+        upper = self.plant.torque_limit
+        self._upper = None if upper is None else tuple(float(v) for v in upper)
+        self._lower = None if upper is None else tuple(-v for v in self._upper)
+        # Every limit within MAX_TORQUE: a clamped, finite command cannot be a torque fault.
+        self._limit_bounds = upper is not None and all(v <= MAX_TORQUE for v in self._upper)
         if hasattr(self, '_safe_request'):
             self.set_safe_torque(self._safe_request)
 
@@ -359,10 +368,17 @@ class ArmSimCore:
         self.watchdog.safe_torque = self._clamp(self._safe_request)
 
     def _clamp(self, tau):
-        """Return tau (n values, N m) clamped to the torque limit, as a tuple of floats."""
+        """
+        Return tau (n values, N m) clamped to the torque limit, as a tuple of floats.
+
+        A URDF arm: per joint min(max(tau, -limit), limit), the values of
+        ``RobotPlant.clamp_joints`` (np.minimum / np.maximum: exact), without numpy.
+        """
         if self._paper:
             return self.plant.clamp(tau[0], tau[1])
-        return tuple(self.plant.clamp_joints(tau)[0].tolist())
+        if self._upper is None:
+            return tuple(map(float, tau))
+        return tuple(map(min, map(max, tau, self._lower), self._upper))
 
     def apply_parameter(self, name, value):
         """Apply a validated run-time parameter change (:mod:`.sim_params`); others: ignored."""
@@ -405,6 +421,7 @@ class ArmSimCore:
         self.record = SimRecord(self.steps, self.dt, self.n)
         self.wall_start = None
         self.wall_s = 0.0
+        self._x_of = (None, None)  # (tick, the plant's state then), see _x
         self._fresh = False  # real time: a command came since the last state went out
         self._first_command_latency = None
 
@@ -417,9 +434,19 @@ class ArmSimCore:
             self.schedule.begin(now)
         return PUBLISH
 
+    def _x(self):
+        """
+        Return the plant's state of tick k (2 n floats), as ``plant.x``.
+
+        The state :meth:`_advance` read after its step, while the tick is still k (the plant
+        changes only through this core: a reset or a fault reads it again).
+        """
+        tick, x = self._x_of
+        return x if tick == self.k and x is not None else self.plant.x
+
     def state(self):
         """Return (position, velocity, effort) of tick k: rad, rad/s, N m (always finite)."""
-        x, n = self.plant.x, self.n
+        x, n = self._x(), self.n
         return x[:n], x[n:], self.applied
 
     def published(self, now):
@@ -459,7 +486,7 @@ class ArmSimCore:
                        f'{", ".join(self.joint_names)})', now)
             return None
         try:
-            finite = all(math.isfinite(v) for v in data)
+            finite = all(map(math.isfinite, data))
         except TypeError:
             finite = False
         if not finite:
@@ -467,9 +494,9 @@ class ArmSimCore:
             self._warn('nonfinite', f'rejected a non-finite command ({", ".join(map(str, data))})',
                        now)
             return None
-        tau = tuple(float(v) for v in data)
-        limit = self.plant.torque_limit
-        if limit is not None and any(abs(t) > lim for t, lim in zip(tau, limit)):
+        tau = tuple(map(float, data))
+        limit = self._upper
+        if limit is not None and any(map(operator.gt, map(abs, tau), limit)):
             self.counters['clamped'] += 1
             if not self._clamp_said:
                 # Expected once per episode: a stiff law's start-up transient reaches the
@@ -559,13 +586,15 @@ class ArmSimCore:
     def _advance(self, tau, now):
         """Hold tau over [t_k, t_k+1), integrate (or hold on a fault), record row k."""
         k = self.k
-        x = self.plant.x
+        x = after = self._x()
         if self.fault.active:
             applied = self.safe_torque
             self.counters['fault_ticks'] += 1
         else:
             applied = self._clamp(tau)
-            reason = torque_fault(applied)
+            # A torque limit within MAX_TORQUE holds every command (validated finite, or the
+            # safe torque) to it: the check can only fail without one.
+            reason = None if self._limit_bounds else torque_fault(applied)
             if reason is None:
                 try:
                     if self._paper:
@@ -573,13 +602,16 @@ class ArmSimCore:
                                                 self.plant.dt)
                     else:
                         self.plant.step_joints(applied)
-                    reason = state_fault(self.plant.x)
+                    after = self.plant.x
+                    reason = state_fault(after)
                 except (ValueError, OverflowError, ZeroDivisionError) as exc:
                     reason = f'integration failed: {exc}'
             if reason is not None:
                 applied = self._trip(reason, x)
+                after = None  # held where it was: read again
         self.applied = applied
         self.record.step(k, now, x, applied)
+        self._x_of = (k + 1, after)
         self.k = k + 1
         if self.k >= self.steps:
             self.done = True

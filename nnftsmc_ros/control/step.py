@@ -29,7 +29,9 @@ to 0; the law then starts with a fresh estimate (``handed_over`` on /diagnostics
 (:func:`model_joint_names`), n torques per command.
 """
 
+from itertools import repeat
 import math
+import operator
 import time
 
 import numpy as np
@@ -100,10 +102,9 @@ def applied_torque(names, effort, joint_names=JOINT_NAMES):
             tau = tuple(float(effort[i]) for i in joint_order(names, joint_names, True))
     except (TypeError, ValueError, Rejected):
         return None
-    for x in tau:
-        if not abs(x) <= MAX_TORQUE:  # NaN fails too
-            return None
-    return tau
+    if all(map(operator.le, map(abs, tau), repeat(MAX_TORQUE))):  # NaN fails too
+        return tau
+    return None
 
 
 def model_joint_names(scenario):
@@ -359,6 +360,7 @@ class ControllerStep:
         """
         counters = self.counters
         counters['states'] += 1
+        names = tuple(names)  # once: both checks below compare it with joint_names
         try:
             q, dq = check_joint_state(names, position, velocity, self.joint_names,
                                       self.extra_ok)
@@ -374,7 +376,8 @@ class ControllerStep:
             if decision == EPISODE:
                 self.start_episode()
                 self._reset_reference(q)
-            check_age(stamp_ns, now_ns, self.max_state_age)
+            if self.max_state_age > 0.0:
+                check_age(stamp_ns, now_ns, self.max_state_age)
         except Rejected as rejected:
             counters[rejected.counter] += 1
             return Answer(REJECTED, k, reason=rejected)
