@@ -36,6 +36,19 @@ def test_delay_of_each_pattern():
     assert p50 == 2.0 and dmax == 8.0 and loop.counts['measured'] == 23
 
 
+def test_every_joint_of_a_seven_joint_arm_is_compared():
+    """A command that differs from the applied torque on joint 5 of 7 alone was not applied."""
+    loop = LoopDelay(history=8)
+    older = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
+    newer = (1.0, 2.0, 3.0, 4.0, -5.0, 6.0, 7.0)  # joints 1-2 (and all but 5) as the older
+    loop.sent(0, older)
+    loop.sent(1, newer)
+    assert loop.observe(2, older) == 1  # the answer to state 0, one period late
+    assert loop.observe(3, newer) == 1
+    assert loop.observe(4, (1.0, 2.0, 3.0, 4.0, 9.0, 6.0, 7.0)) == 8  # no command: unknown
+    assert loop.counts['unknown'] == 1
+
+
 def feed(loop, delays, start=0):
     """Observe ticks whose applied torque is the answer ``delay`` periods back."""
     states = []

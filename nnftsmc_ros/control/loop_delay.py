@@ -38,7 +38,7 @@ STATS_WINDOW = 1000
 
 
 def _applied_from(tau, applied):
-    """Return whether ``applied`` (N m) is command ``tau``, clamped or not, on both joints."""
+    """Return whether ``applied`` (N m) is command ``tau``, clamped or not, on every joint."""
     for c, a in zip(tau, applied):
         if c != a and not (a != 0.0 and (c > 0.0) == (a > 0.0) and abs(c) > abs(a)):
             return False
@@ -86,8 +86,8 @@ class LoopDelay:
         self.degraded = False
 
     def sent(self, k, tau):
-        """Record the command (tau1, tau2), N m, that answered state k."""
-        self._sent.append((k, (float(tau[0]), float(tau[1]))))
+        """Record the command (one torque per joint, N m) that answered state k."""
+        self._sent.append((k, tuple(map(float, tau))))
 
     def observe(self, k, applied):
         """
@@ -97,7 +97,7 @@ class LoopDelay:
         """
         if not self._sent:
             return None
-        applied = (float(applied[0]), float(applied[1]))
+        applied = tuple(map(float, applied))
         delay = None
         for j, tau in reversed(self._sent):
             if j < k and _applied_from(tau, applied):
