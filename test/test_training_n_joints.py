@@ -87,7 +87,8 @@ def test_urdf_arm_design_is_per_joint():
     assert np.allclose(design.a_max, np.maximum(model.effort_limit, 50.0))
     assert np.allclose(scale[:, 3], np.asarray(design.a_max) / 8.0)
     assert design.lambda_small == 400.0
-    assert min(design.kv) >= config.robot_design.kv_min
+    rule = config.robot_design  # kv_j = c_j max(kv_min, kv_inertia m_j)
+    assert np.all(np.asarray(design.kv) >= rule.kv_min * np.asarray(rule.kv_scale) - 1e-12)
 
 
 def test_urdf_arm_references_stay_in_range_and_under_the_speed_cap():

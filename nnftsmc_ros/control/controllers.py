@@ -947,7 +947,10 @@ ROBOT_GAINS = {
     'ur5': {'tsmc': {'beta': 3.0, 'kd': [160.0, 160.0, 160.0, 20.0, 40.0, 20.0]},
             'ntsmc': {'beta': 3.0, 'kd': [160.0, 160.0, 160.0, 80.0, 160.0, 80.0]},
             'rbf_smc': {'kv': [160.0, 160.0, 160.0, 20.0, 40.0, 20.0]},
-            'tde_nnftsmc': {'kd': 20.0, 'kv': 20.0, 'a_max': 50.0}},
+            'tde_nnftsmc': {'kd': 20.0, 'kv': 20.0, 'a_max': 50.0},
+            # kd s's slope grows with |e2| (eq. 11, eta > 1): 160 on the 0.016 kg m^2 wrist
+            # chatters after an initial error (doc/n_joints_training.md).
+            'ddpg_nnftsmc': {'kd': [160.0, 160.0, 160.0, 160.0, 160.0, 20.0]}},
 }
 
 

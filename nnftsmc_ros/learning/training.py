@@ -134,12 +134,19 @@ class RobotDesignRule:
     """
     How a URDF arm's compensator design is derived from its model (:func:`robot_design`).
 
-    kv_j = max(kv_min, kv_inertia m_j), m_j = 1 / (M~^-1(q0))_jj the effective inertia of joint
-    j at the neutral pose q0 (kg m^2: what joint j's torque moves when the other joints are
-    free; the diagonal of M~ overrates it where two axes line up, Panda's joints 1 and 3, and
-    the needed compensation then chatters); a_max_j = max(URDF effort limit, a_min); the d_hat
-    feature scale a_max_j / ``d_hat_share`` (the paper arm's 50 N m is 1/8 of its joint-1
-    a_max).
+    kv_j = c_j max(kv_min, kv_inertia m_j), m_j = 1 / (M~^-1(q0))_jj the effective inertia of
+    joint j at the neutral pose q0 (kg m^2: what joint j's torque moves when the other joints
+    are free; the diagonal of M~ overrates it where two axes line up, Panda's joints 1 and 3,
+    and the needed compensation then chatters), c_j = ``kv_scale`` (1 for every joint when
+    None); a_max_j = max(URDF effort limit, a_min); the d_hat feature scale a_max_j /
+    ``d_hat_share`` (the paper arm's 50 N m is 1/8 of its joint-1 a_max).
+
+    kv_j dt / m_j is the loop gain of the reaching term over one tick; with the time-delay
+    estimate's own lag it must stay well below 4 - 2 M~/M (a scalar joint, ZOH; the classical
+    TDC condition |1 - M~/M| < 1 is its other half), and m_j is smallest away from q0 where
+    the axes realign (Panda joint 5: 0.032 at q0, 0.012 in its reach; UR5 joint 1: 4.1 and
+    0.32), hence ``kv_min`` 0 and c_j < 1 on those joints (doc/n_joints_training.md, "The
+    expert's chatter").
     """
 
     kv_inertia: float = 400.0
@@ -149,6 +156,8 @@ class RobotDesignRule:
     a_min: float = 50.0
     """N m."""
     d_hat_share: float = 8.0
+    kv_scale: tuple = None
+    """Per-joint factor c_j on kv (dimensionless, one per joint), or None (all 1)."""
 
 
 #: Training recipe per URDF arm ('urdf': any other arm), chosen by the time-delay expert
@@ -161,8 +170,11 @@ class RobotDesignRule:
 #: (:func:`per_arm_cost`); with ``prior=False`` (``train --no-prior``) plain actors imitate it.
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
-    'panda': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
-    'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0), 'lambda_small': 200.0},
+    'panda': {'rule': RobotDesignRule(kv_min=4.0, kv_scale=(1.0, 1.0, 1.0, 1.0, 0.25, 1.0, 1.0)),
+              'lambda_small': 400.0},
+    'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0,
+                                    kv_scale=(0.5, 1.0, 1.0, 1.0, 1.0, 0.5)),
+            'lambda_small': 200.0},
 }
 #: What every URDF recipe sets besides its rule (:func:`robot_config`).
 ROBOT_RECIPE_COMMON = {'prior': False, 'validation': 'absolute', 'validation_tv_weight': 0.0,
@@ -378,6 +390,11 @@ def robot_design(model, rule=RobotDesignRule(), base=CompensatorDesign()):
     n = model.n
     a_max = np.maximum(model.effort_limit, rule.a_min)
     kv = np.maximum(rule.kv_min, rule.kv_inertia * effective_inertia(model))
+    if rule.kv_scale is not None:
+        if len(rule.kv_scale) != n:
+            raise ValueError(f'kv_scale: expected one factor per joint ({n}), '
+                             f'got {len(rule.kv_scale)}')
+        kv = kv * np.asarray(rule.kv_scale, dtype=np.float64)
     design = replace(base, a_max=tuple(a_max.tolist()), kv=tuple(kv.tolist()))
     scale = joint_scales(base.feature_scale, n)
     scale[:, 3] = a_max / rule.d_hat_share
