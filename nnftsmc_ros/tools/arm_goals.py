@@ -13,6 +13,11 @@ scenario, on every joint j (E_s = RMS position error, rad; TV = torque total var
 4. ``tv_tenth``: TV(DDPG)_j <= TV(NNFTSMC)_j / 10;
 5. ``finite``: every DDPG-NNFTSMC metric finite, no divergence.
 
+Beside criterion 4, not a check: the arm's total TV ratio sum_j TV(DDPG)_j / sum_j
+TV(NNFTSMC)_j (:func:`total_tv_ratio`; the per-joint form asks a wrist on which NNFTSMC
+hardly chatters for 2-4 N m/s, doc/n_joints_training.md "The wrist TV"), printed as an
+``info`` line per scenario and counted (<= 1/10) on the last line.
+
 Prints one table per scenario (E_s per joint and the largest TV of each law) and a PASS / FAIL
 line per criterion naming the worst joint; exit status 1 if any criterion fails::
 
@@ -111,6 +116,12 @@ def check(results, default):
     return out
 
 
+def total_tv_ratio(results):
+    """Return sum_j TV(DDPG-NNFTSMC)_j / sum_j TV(NNFTSMC)_j of one scenario (N m/s / N m/s)."""
+    return (float(np.sum(results[LEARNED]['torque_tv_per_s']))
+            / float(np.sum(results['nnftsmc']['torque_tv_per_s'])))
+
+
 def table(results, n):
     """Return the text table of one scenario: E_s per joint and max TV per law."""
     head = '%13s ' % 'law' + ' '.join('%8s' % f'E_s{j + 1}' for j in range(n))
@@ -131,9 +142,10 @@ def markdown(report):
     """Return the Markdown table (one row per scenario) and the PASS counts of a report."""
     robot = report['robot']
     n = None
-    rows, counts, totals = [], {}, {}
+    rows, counts, totals, total_tv = [], {}, {}, 0
     for name, entry in report['scenarios'].items():
         r = entry['results']
+        total_tv += total_tv_ratio(r) <= TENTH
         d = np.asarray(r[LEARNED]['rms_position'])
         tde = np.asarray(r['tde_nnftsmc']['rms_position'])
         n = d.size
@@ -167,7 +179,8 @@ def markdown(report):
     passed, total = sum(counts.values()), sum(totals.values())
     lines.append('')
     lines.append(f'{robot}: **{passed} of {total} checks PASS** over {len(rows)} scenarios ('
-                 + ', '.join(f'{k} {counts[k]}/{totals[k]}' for k in totals) + ').')
+                 + ', '.join(f'{k} {counts[k]}/{totals[k]}' for k in totals) + '); '
+                 f'not a check: total TV <= 1/10 of NNFTSMC\'s in {total_tv}/{len(rows)}.')
     return '\n'.join(lines)
 
 
@@ -229,7 +242,7 @@ def main(argv=None):
         paths = [x for x in paths if any(o in os.path.basename(x) for o in args.only)]
     report = {'robot': args.robot, 'steps': args.steps, 'checkpoint': checkpoint,
               'scenarios': {}}
-    failed = 0
+    failed = total_tv_ok = 0
     for k, path in enumerate(paths):
         scenario = load_scenario(path)
         old = base.get('scenarios', {}).get(scenario.name, {}).get('results', {})
@@ -247,6 +260,10 @@ def main(argv=None):
         for crit, ok, detail in checks:
             print(f'  {"PASS" if ok else "FAIL"} {crit}: {detail}')
             failed += not ok
+        if checks:
+            ratio = total_tv_ratio(results)
+            total_tv_ok += ratio <= TENTH
+            print(f'  info tv_total (not a check): sum of TV = {ratio:.3f} x NNFTSMC\'s')
         report['scenarios'][scenario.name] = {'path': os.path.relpath(path),
                                               'results': results,
                                               'checks': [list(c) for c in checks]}
@@ -257,6 +274,9 @@ def main(argv=None):
     total = sum(len(s['checks']) for s in report['scenarios'].values())
     print(f'\n{args.robot}: {total - failed} of {total} checks PASS, {failed} FAIL '
           f'({len(paths)} scenarios, checkpoint {checkpoint or "none"})')
+    if total:
+        print(f'{args.robot}: total TV <= 1/10 of NNFTSMC\'s in {total_tv_ok} of {len(paths)} '
+              'scenarios (not a check)')
     return 1 if failed else 0
 
 
