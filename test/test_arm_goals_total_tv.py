@@ -22,7 +22,7 @@ def test_total_tv_ratio_sums_the_joints_and_is_not_one_of_the_checks(tmp_path):
     """A quiet wrist with NNFTSMC at 1 N m/s fails the per-joint check, not the total."""
     quiet = _results([5.0, 0.5])  # joint 2: 0.5 x NNFTSMC's; total 5.5 / 101
     assert total_tv_ratio(quiet) == pytest.approx(5.5 / 101.0, rel=1e-15)
-    checks = dict((c[0], c[1]) for c in check(quiet, False))
+    checks = {c[0]: c[1] for c in check(quiet, False)}
     assert checks['tv_tenth'] is False and 'tv_total' not in checks
     loud = _results([20.0, 0.05])  # total 20.05 / 101 > 1/10
     assert total_tv_ratio(loud) > 0.1
@@ -35,4 +35,4 @@ def test_total_tv_ratio_sums_the_joints_and_is_not_one_of_the_checks(tmp_path):
         path.write_text(json.dumps(report))
         paths.append(str(path))
     last = render(paths).splitlines()[-1]
-    assert 'total TV <= 1/10 of NNFTSMC\'s in 1/2' in last
+    assert 'total TV <= 1/10 of NNFTSMC in 1/2' in last

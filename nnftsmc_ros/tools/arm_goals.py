@@ -180,7 +180,7 @@ def markdown(report):
     lines.append('')
     lines.append(f'{robot}: **{passed} of {total} checks PASS** over {len(rows)} scenarios ('
                  + ', '.join(f'{k} {counts[k]}/{totals[k]}' for k in totals) + '); '
-                 f'not a check: total TV <= 1/10 of NNFTSMC\'s in {total_tv}/{len(rows)}.')
+                 f'not a check: total TV <= 1/10 of NNFTSMC in {total_tv}/{len(rows)}.')
     return '\n'.join(lines)
 
 
@@ -263,7 +263,7 @@ def main(argv=None):
         if checks:
             ratio = total_tv_ratio(results)
             total_tv_ok += ratio <= TENTH
-            print(f'  info tv_total (not a check): sum of TV = {ratio:.3f} x NNFTSMC\'s')
+            print(f'  info tv_total (not a check): sum of TV = {ratio:.3f} x NNFTSMC')
         report['scenarios'][scenario.name] = {'path': os.path.relpath(path),
                                               'results': results,
                                               'checks': [list(c) for c in checks]}
@@ -275,7 +275,7 @@ def main(argv=None):
     print(f'\n{args.robot}: {total - failed} of {total} checks PASS, {failed} FAIL '
           f'({len(paths)} scenarios, checkpoint {checkpoint or "none"})')
     if total:
-        print(f'{args.robot}: total TV <= 1/10 of NNFTSMC\'s in {total_tv_ok} of {len(paths)} '
+        print(f'{args.robot}: total TV <= 1/10 of NNFTSMC in {total_tv_ok} of {len(paths)} '
               'scenarios (not a check)')
     return 1 if failed else 0
 
