@@ -22,18 +22,23 @@ def _results(ddpg_es, ddpg_tv):
     return out
 
 
-def test_render_merges_reports_and_counts_each_criterion(tmp_path):
-    """Two --only parts of one robot: one table, the default first, the counts per criterion."""
+def write_parts(tmp_path, named):
+    """Write one --json report of robot 'x' per (scenario name, results); return the paths."""
     parts = []
-    for k, (name, es, tv) in enumerate([('unseen_x_a', [0.02, 1e-4], [1.0, 0.5]),
-                                        ('x_default', [0.0005, 1e-4], [5.0, 0.5])]):
-        results = _results(es, tv)
+    for k, (name, results) in enumerate(named):
         report = {'robot': 'x', 'steps': None, 'scenarios': {name: {
             'results': results, 'checks': [list(c) for c in
                                            check(results, name == 'x_default')]}}}
         path = tmp_path / f'part{k}.json'
         path.write_text(json.dumps(report))
         parts.append(str(path))
+    return parts
+
+
+def test_render_merges_reports_and_counts_each_criterion(tmp_path):
+    """Two --only parts of one robot: one table, the default first, the counts per criterion."""
+    parts = write_parts(tmp_path, [('unseen_x_a', _results([0.02, 1e-4], [1.0, 0.5])),
+                                   ('x_default', _results([0.0005, 1e-4], [5.0, 0.5]))])
     text = render(parts)
     lines = text.splitlines()
     assert lines[2].startswith('| x_default |') and lines[3].startswith('| unseen_x_a |')

@@ -1,9 +1,8 @@
 """arm_goals' second TV figure: the arm's total TV over NNFTSMC's, beside the per-joint check."""
 
-import json
-
 from nnftsmc_ros.tools.arm_goals import check, LAW_NAMES, render, total_tv_ratio
 import pytest
+from test_arm_goals_render import write_parts
 
 pytestmark = pytest.mark.unit
 
@@ -26,13 +25,6 @@ def test_total_tv_ratio_sums_the_joints_and_is_not_one_of_the_checks(tmp_path):
     assert checks['tv_tenth'] is False and 'tv_total' not in checks
     loud = _results([20.0, 0.05])  # total 20.05 / 101 > 1/10
     assert total_tv_ratio(loud) > 0.1
-    paths = []
-    for k, (name, results) in enumerate([('x_default', quiet), ('unseen_x_b', loud)]):
-        report = {'robot': 'x', 'steps': None, 'scenarios': {name: {
-            'results': results, 'checks': [list(c) for c in
-                                           check(results, name == 'x_default')]}}}
-        path = tmp_path / f'p{k}.json'
-        path.write_text(json.dumps(report))
-        paths.append(str(path))
+    paths = write_parts(tmp_path, [('x_default', quiet), ('unseen_x_b', loud)])
     last = render(paths).splitlines()[-1]
     assert 'total TV <= 1/10 of NNFTSMC in 1/2' in last
