@@ -244,5 +244,6 @@ print(json.dumps([before, {n: len(getattr(kernels, n).signatures) for n in names
     assert proc.returncode == 0, proc.stderr
     before, after = json.loads(proc.stdout)
     if kernels.COMPILED:
-        assert before['compensate'] == before['rk4_stage'] == 1
+        assert (before['ddpg_nnftsmc_tick'] == before['compensator_tick']
+                == before['plant_stage'] == 1)
     assert after == before  # nothing compiled beyond warm_up's types

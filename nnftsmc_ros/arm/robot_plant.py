@@ -162,10 +162,12 @@ class RobotPlant:
         self._coefficients = np.ascontiguousarray(
             np.column_stack([self.viscous, self.friction, self.disturbance]), dtype=np.float64)
         self._aba = self._pin.aba
-        self._stage = np.empty((3, self.n))  # an RK4 stage's q, dq, drive: ABA's inputs
-        self._views = tuple(self._stage)
-        self._work = np.empty((6, self.n))  # the stages' accelerations and velocities
-        self._tau = np.empty(self.n)
+        # The packed state of the compiled step (kernels.PLANT_ROWS): q, dq, the held torque,
+        # the limits, an RK4 stage's q, dq, drive (ABA's inputs, views below), the stages' work.
+        self._p = np.zeros((len(kernels.PLANT_ROWS), self.n))
+        self._q, self._w, self._tau = self._p[0], self._p[1], self._p[2]
+        self._views = tuple(self._p[5:8])
+        self.torque_limit = self._limit  # into the packed rows
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
@@ -188,7 +190,7 @@ class RobotPlant:
 
     @q.setter
     def q(self, value):
-        self._q = np.array(value, dtype=np.float64).reshape(self.n)
+        self._q[:] = np.array(value, dtype=np.float64).reshape(self.n)
 
     @property
     def dq(self):
@@ -197,7 +199,7 @@ class RobotPlant:
 
     @dq.setter
     def dq(self, value):
-        self._w = np.array(value, dtype=np.float64).reshape(self.n)
+        self._w[:] = np.array(value, dtype=np.float64).reshape(self.n)
 
     @property
     def torque_limit(self):
@@ -208,6 +210,9 @@ class RobotPlant:
     def torque_limit(self, value):
         self._limit = None if value is None else np.array(value, dtype=float)
         self._lower = None if value is None else -self._limit
+        p = getattr(self, '_p', None)
+        if p is not None and value is not None:
+            p[3], p[4] = self._lower, self._limit
 
     @property
     def x(self):
@@ -275,27 +280,24 @@ class RobotPlant:
             held[:] = tau
         except (TypeError, ValueError):
             held[:] = self._torques(tau)
-        kernels = self._kernels
-        if self._limit is None:
-            if not np.isfinite(held).all():
-                self._torques(held)  # raises, naming the values
-        else:
-            hits = kernels.clamp_torque(held, self._lower, self._limit, self.clamped_joints)
-            if hits < 0:
-                self._torques(held)  # raises, naming the values
-            if hits:
-                self.clamped += 1
-        aba, m, d = self._aba, self._m, self._d
-        stage, work, coefficients, dt = self._stage, self._work, self._coefficients, self.dt
-        q, w = self._q, self._w
+        kernels, p = self._kernels, self._p
+        hits = kernels.plant_begin(p, self._limit is not None, self.clamped_joints,
+                                   self._coefficients)
+        if hits < 0:
+            self._torques(held)  # raises, naming the values
+        if hits:
+            self.clamped += 1
+        aba, m, d, coefficients, dt = self._aba, self._m, self._d, self._coefficients, self.dt
         qs, ws, drive = self._views
-        to_pin = self._to_pin
-        kernels.rk4_begin(stage, q, w, held, coefficients)
-        for k in (1, 2, 3):
-            acc = aba(m, d, qs if to_pin is None else to_pin(qs), ws, drive)
-            kernels.rk4_stage(k, acc, stage, work, q, w, held, coefficients, dt)
-        acc = aba(m, d, qs if to_pin is None else to_pin(qs), ws, drive)
-        kernels.rk4_finish(acc, work, q, w, dt)
+        if self._to_pin is None:
+            for k in (1, 2, 3):
+                kernels.plant_stage(k, aba(m, d, qs, ws, drive), p, coefficients, dt)
+            kernels.plant_finish(aba(m, d, qs, ws, drive), p, dt)
+        else:  # continuous joints: pinocchio's (cos, sin) configuration
+            to_pin = self._to_pin
+            for k in (1, 2, 3):
+                kernels.plant_stage(k, aba(m, d, to_pin(qs), ws, drive), p, coefficients, dt)
+            kernels.plant_finish(aba(m, d, to_pin(qs), ws, drive), p, dt)
         return held.copy()
 
     def energy(self):

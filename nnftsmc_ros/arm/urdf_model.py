@@ -348,8 +348,10 @@ class UrdfModel(RobotModel):
         if terms is None:
             pin, n = self.pin, self.n
             qp = self.pin_q(state[:n]) if self.continuous else state[:n]
-            mass = pin.crba(self.model, self.data, qp).copy()
-            bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:]).copy()
+            mass = pin.crba(self.model, self.data, qp)
+            bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:])
+            if not (mass.flags.owndata and bias.flags.owndata):  # pinocchio's own storage
+                mass, bias = mass.copy(), bias.copy()
             mass.flags.writeable = bias.flags.writeable = False
             terms = self._terms[key] = (mass, bias)
             if len(self._terms) > TERMS_KEPT:

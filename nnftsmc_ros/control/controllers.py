@@ -479,15 +479,14 @@ class ControlLaw:
     def torque_limit(self, value):
         self._torque_limit = parse_joint_limit(value, self.n)
         self._neg_limit = None if value is None else tuple(-v for v in self._torque_limit)
-        self._limit_arrays = (np.zeros(self.n), np.zeros(self.n)) if value is None else (
-            np.array(self._neg_limit, dtype=np.float64),
-            np.array(self._torque_limit, dtype=np.float64))
+        self._limit_arrays = np.zeros((2, self.n)) if value is None else np.array(
+            [self._neg_limit, self._torque_limit], dtype=np.float64)
 
     def __init__(self, nominal, dt, gains=None):
         """Validate the gains and reset the law's state."""
         self.nominal = nominal
         self.n = model_joints(nominal)
-        self._limit_arrays = (np.zeros(self.n), np.zeros(self.n))  # no limit (make_law sets it)
+        self._limit_arrays = np.zeros((2, self.n))  # lower, upper; no limit (make_law sets it)
         self._couple = coupling(nominal)
         self._closed_form = getattr(nominal, 'terms', None) is not None
         self._signals = np.zeros(len(SIGNAL_BLOCKS) * self.n)
@@ -547,20 +546,34 @@ class ControlLaw:
             v.append(v_j)
         return e1, e2, tuple(s), v
 
+    def compiled_surfaces(self, q, dq, qd, dqd, ddqd):
+        """
+        Return (signal vector, (M~, bias~), M~ v): e1, e2, s filled in, eq. 12's v multiplied.
+
+        The NNFTSMC family on a URDF arm: ``kernels.nnftsmc_surfaces`` (eq. 4-5, 11-12 per
+        joint, compiled), the nominal terms of the state (``state_terms``) and numpy's M~ v
+        (OpenBLAS's sums: the floats of :func:`coupling`).
+        """
+        x, v, n = self._signals, self._v, self.n
+        x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
+        self._kernels.nnftsmc_surfaces(x, self._gain_array, v)
+        terms = self._terms(x[:2 * n])
+        return x, terms, terms[0].dot(v)
+
     def compiled_base(self, q, dq, qd, dqd, ddqd):
         """
         Return the signal vector (:func:`signal_names`) with e1, e2, s and tau_base filled in.
 
-        The NNFTSMC family on a URDF arm (``kernels.nnftsmc_surfaces``: eq. 4-5, 11-12 per
-        joint, compiled; ``kernels.base_torque``: tau_base = bias~ + M~ v - kd s, N m, with
-        numpy's M~ v: the floats of :meth:`surfaces` and :func:`coupling`); sets :attr:`s`.  The
+        :meth:`compiled_surfaces`, then ``kernels.base_torque``: tau_base = bias~ + M~ v - kd
+        s, N m (the floats of :meth:`surfaces` and :func:`coupling`); sets :attr:`s`.  The
         tau_prev block is left as it was.
         """
-        x, v, kernels, gains, n = self._signals, self._v, self._kernels, self._gain_array, self.n
-        x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
-        kernels.nnftsmc_surfaces(x, gains, v)
-        mass, bias = self._terms(x[:2 * n])
-        kernels.base_torque(x, bias, mass.dot(v), gains)
+        x, terms, mv = self.compiled_surfaces(q, dq, qd, dqd, ddqd)
+        return self._base_from(x, terms[1], mv)
+
+    def _base_from(self, x, bias, mv):
+        """Write tau_base into x (``kernels.base_torque``), set :attr:`s`; return x."""
+        self._kernels.base_torque(x, bias, mv, self._gain_array)
         self.s = tuple(x[7 * self.n:8 * self.n].tolist())
         return x
 
@@ -726,6 +739,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     """
 
     name = 'ddpg_nnftsmc'
+    _tick_arguments = None
 
     def __init__(self, nominal, dt, gains=None, compensator=None):
         """Build the law with an optional compensator."""
@@ -755,13 +769,22 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         if compensator is not None and hasattr(compensator, 'bind'):
             compensator.bind(self.nominal, self.dt)
         self.compensator = compensator
+        # A compiled compensator's packed arrays: the law and it in one kernel call per tick.
+        self._tick_arguments = None
+        if self._kernels is not None:
+            self._tick_arguments = getattr(compensator, 'tick_arguments', None)
+            self._out = np.empty((3, self.n))  # tau, tau_prev, a (N m)
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return NNFTSMC torque plus the compensation per joint, N m."""
         comp, n = self.compensator, self.n
         if self._kernels is not None:  # a URDF arm: the compiled kernels
-            x = self.compiled_base(q, dq, qd, dqd, ddqd)
-            tau = x[9 * n:].tolist()
+            x, terms, mv = self.compiled_surfaces(q, dq, qd, dqd, ddqd)
+            if self._tick_arguments is not None:  # a compiled compensator: one kernel call
+                arguments = self._tick_arguments(terms)
+                if arguments is not None:
+                    return self._compiled_tick(x, terms[1], mv, arguments)
+            tau = self._base_from(x, terms[1], mv)[9 * n:].tolist()
             if comp is not None:
                 x[8 * n:9 * n] = self.tau_prev
         else:
@@ -787,6 +810,29 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         tau = tuple(tau)
         self._keep_output(tau)
         return tau
+
+    def _compiled_tick(self, x, bias, mv, arguments):
+        """
+        Return the torque of one compiled tick (N m) from :meth:`compiled_surfaces`' output.
+
+        ``kernels.ddpg_nnftsmc_tick``: tau_base, the compensator's estimate, features and
+        actors, tau = tau_base + a and the clamped tau_prev in one call, with the
+        compensator's packed arrays (``Compensator.tick_arguments``, handed this tick's
+        terms); the floats of the per-kernel path (test_kernels).  compensator_us times it.
+        """
+        n = self.n
+        out = self._out
+        x[8 * n:9 * n] = self.tau_prev
+        start = time.perf_counter()
+        finite = self._kernels.ddpg_nnftsmc_tick(
+            x, self._gain_array, bias, mv, *arguments, self._torque_limit is not None,
+            self._limit_arrays, out)
+        self.compensator_us = (time.perf_counter() - start) * 1e6
+        tau, prev, a = out.tolist()
+        self.s = tuple(x[7 * n:8 * n].tolist())
+        self.compensation = tuple(a) if finite else (0.0,) * n
+        self.tau_prev = tuple(prev)
+        return tuple(tau)
 
     def _compiled_output(self, x, a):
         """Return tau = tau_base + a (``kernels.compensated_torque``) and keep tau_prev."""

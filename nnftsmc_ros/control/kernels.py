@@ -303,6 +303,91 @@ def compensated_torque(x, a, has_limit, lower, upper, tau, tau_prev):
     return finite
 
 
+#: Blocks of a compensator's packed state (:func:`compensator_tick`), after two scalars
+#: (has_prev 0/1, dt s): q, dq of the previous tick (rad, rad/s), a_prev, d_hat (N m), u
+#: (normalised action), raw features (n, 5).
+COMPENSATOR_STATE_BLOCKS = (('prev', 2), ('a_prev', 1), ('d_hat', 1), ('u', 1), ('raw', 5))
+#: Blocks of a compensator's packed actors (:func:`compensator_tick`), in order, with their
+#: shapes per joint (f features, h1, h2 hidden units).
+ACTOR_BLOCKS = ('scale', 'clip', 'w1t', 'b1', 'w2t', 'b2', 'w3', 'b3', 'fold', 'gain', 'a_max')
+
+
+def actor_block_sizes(f, h1, h2):
+    """Return the per-joint size of each block of :data:`ACTOR_BLOCKS` (floats)."""
+    return (f, f, f * h1, h1, h1 * h2, h2, h2, 1, 2 * f, 1, 1)
+
+
+def compensator_state_size(n):
+    """Return the length of a compensator's packed state of n joints (:func:`compensator_tick`)."""
+    return 2 + n * sum(width for _, width in COMPENSATOR_STATE_BLOCKS)
+
+
+@_jit
+def compensator_tick(x, mass_prev, bias_prev, state, net, dims, a):
+    """
+    Run :func:`compensate` on packed arrays; write a = a_max u (N m) into ``a`` (n,).
+
+    ``state`` (:data:`COMPENSATOR_STATE_BLOCKS`, :func:`compensator_state_size`) is the
+    compensator's tick memory, updated in place (this tick's q, dq become the previous ones,
+    has_prev 1); ``net`` the actors' arrays of :data:`ACTOR_BLOCKS` flattened one after the
+    other, ``dims`` (mode, prior 0/1, f, h1, h2) (ints); M~, bias~ are the previous tick's
+    (zeros without one).  One call instead of one argument per array (the call's cost is
+    mostly its arguments' checks: doc/speed.md, "Fourth pass").
+    """
+    n = a.shape[0]
+    mode, prior, f, h1, h2 = dims[0], dims[1] != 0, dims[2], dims[3], dims[4]
+    o = 0
+    scale = net[o:o + n * f].reshape((n, f))
+    o += n * f
+    clip = net[o:o + n * f].reshape((n, f))
+    o += n * f
+    w1t = net[o:o + n * f * h1].reshape((n, f, h1))
+    o += n * f * h1
+    b1 = net[o:o + n * h1].reshape((n, h1))
+    o += n * h1
+    w2t = net[o:o + n * h1 * h2].reshape((n, h1, h2))
+    o += n * h1 * h2
+    b2 = net[o:o + n * h2].reshape((n, h2))
+    o += n * h2
+    w3 = net[o:o + n * h2].reshape((n, h2))
+    o += n * h2
+    b3 = net[o:o + n]
+    o += n
+    fold = net[o:o + 2 * n * f].reshape((n, 2, f))
+    o += 2 * n * f
+    gain = net[o:o + n]
+    o += n
+    a_max = net[o:o + n]
+    prev = state[2:2 + 2 * n]
+    a_prev = state[2 + 2 * n:2 + 3 * n]
+    d_hat = state[2 + 3 * n:2 + 4 * n]
+    u = state[2 + 4 * n:2 + 5 * n]
+    raw = state[2 + 5 * n:2 + 10 * n].reshape((n, 5))
+    compensate(x, state[0] != 0.0, prev[n:], mass_prev, bias_prev, state[1], a_prev, mode,
+               scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain, raw, d_hat, u)
+    for j in range(n):
+        a[j] = u[j] * a_max[j]
+    for j in range(2 * n):
+        prev[j] = x[j]
+    state[0] = 1.0
+
+
+@_jit
+def ddpg_nnftsmc_tick(x, gains, bias, mv, mass_prev, bias_prev, state, net, dims, has_limit,
+                      limits, out):
+    """
+    DDPG-NNFTSMC's tick after the surfaces: tau_base, the compensator, tau; return a finite.
+
+    :func:`base_torque` (eq. 2, 12), :func:`compensator_tick` (eq. 2's estimate, Gamma_j, the
+    actors: a into out[2], N m) and :func:`compensated_torque` (tau into out[0], the clamped
+    tau_prev into out[1]; ``limits`` (2, n) lower, upper) in one call.  ``x`` holds q .. s
+    (:func:`nnftsmc_surfaces`) and the torque applied over the last tick (block 8).
+    """
+    base_torque(x, bias, mv, gains)
+    compensator_tick(x, mass_prev, bias_prev, state, net, dims, out[2])
+    return compensated_torque(x, out[2], has_limit, limits[0], limits[1], out[0], out[1])
+
+
 @_jit
 def clamp_torque(tau, lower, upper, counts):
     """
@@ -394,6 +479,47 @@ def rk4_finish(acc, work, q, w, dt):
         w[j] = wj + s * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + acc[j])
 
 
+#: Rows of a plant's packed state (:func:`plant_begin`, :func:`plant_stage`,
+#: :func:`plant_finish`), each of n joints: q (rad), dq (rad/s), the held torque (N m), the
+#: clamp's lower and upper limits (N m), an RK4 stage's q, dq and drive (ABA's inputs), the
+#: stages' accelerations a, b, c and velocities k2, k3, k4 (:func:`rk4_stage`'s work).
+PLANT_ROWS = ('q', 'dq', 'tau', 'lower', 'upper', 'stage_q', 'stage_dq', 'stage_drive',
+              'a', 'b', 'c', 'k2', 'k3', 'k4')
+
+
+@_jit
+def plant_begin(p, has_limit, counts, coefficients):
+    """
+    Clamp the held torque (:func:`clamp_torque`) and write the first RK4 stage's input.
+
+    ``p`` (:data:`PLANT_ROWS`, n) is the plant's packed state, ``coefficients`` (n, 3) its
+    (b, f, d) per joint.  Return the number of joints clamped, or -1 for a non-finite torque
+    (nothing changed then, the plant refuses it).
+    """
+    if has_limit:
+        hits = clamp_torque(p[2], p[3], p[4], counts)
+    else:
+        hits = 0
+        for j in range(p.shape[1]):
+            if not math.isfinite(p[2, j]):
+                hits = -1
+    if hits >= 0:
+        rk4_begin(p[5:8], p[0], p[1], p[2], coefficients)
+    return hits
+
+
+@_jit
+def plant_stage(k, acc, p, coefficients, dt):
+    """:func:`rk4_stage` k (1, 2, 3) on the packed state ``p`` of :func:`plant_begin`."""
+    rk4_stage(k, acc, p[5:8], p[8:14], p[0], p[1], p[2], coefficients, dt)
+
+
+@_jit
+def plant_finish(acc, p, dt):
+    """:func:`rk4_finish` on the packed state ``p`` of :func:`plant_begin`: q, dq advanced."""
+    rk4_finish(acc, p[8:14], p[0], p[1], dt)
+
+
 _WARM = set()
 
 
@@ -426,6 +552,12 @@ def warm_up(parts=('reference', 'law', 'compensator', 'plant')):
     x, v, a = np.zeros(10 * n), np.zeros(n), np.zeros(n)
     mass, bias = np.eye(n), np.zeros(n)
     mass.flags.writeable = bias.flags.writeable = False  # as UrdfModel.state_terms returns
+    h1, h2 = 3, 4  # a compensator's packed arrays (compensator_tick)
+    state = np.zeros(compensator_state_size(n))
+    state[1] = 0.001  # dt, s
+    net = np.zeros(n * sum(actor_block_sizes(5, h1, h2)))
+    net[:5 * n] = 1.0  # the feature scales
+    dims = np.array([0, 0, 5, h1, h2], dtype=np.int64)
     if 'reference' in parts:
         multisine_into(np.zeros((3, n)), 0.0, np.zeros(n), np.arange(n + 1, dtype=np.int64),
                        np.ones(n), np.ones(n), np.zeros(n))
@@ -436,17 +568,13 @@ def warm_up(parts=('reference', 'law', 'compensator', 'plant')):
         nnftsmc_surfaces(x, gains, v)
         base_torque(x, bias, v.copy(), gains)
         compensated_torque(x, a, True, -np.ones(n), np.ones(n), np.zeros(n), np.zeros(n))
+        ddpg_nnftsmc_tick(x, gains, bias, v.copy(), mass, bias, state, net, dims, True,
+                          np.zeros((2, n)), np.zeros((3, n)))
     if 'compensator' in parts:
-        h1, h2 = 3, 4
-        compensate(x, True, np.zeros(n), mass, bias, 0.001, np.zeros(n), 0, np.ones((n, 5)),
-                   np.zeros((n, 5)), np.zeros((n, 5, h1)), np.zeros((n, h1)),
-                   np.zeros((n, h1, h2)), np.zeros((n, h2)), np.zeros((n, h2)), np.zeros(n),
-                   False, np.zeros((n, 2, 5)), np.zeros(n), np.zeros((n, 5)), np.zeros(n),
-                   np.zeros(n))
+        compensator_tick(x, mass, bias, state, net, dims, np.zeros(n))
     if 'plant' in parts:
-        stage, work, q, w = np.zeros((3, n)), np.zeros((6, n)), np.zeros(n), np.zeros(n)
-        coefficients, tau = np.zeros((n, 3)), np.zeros(n)
-        clamp_torque(np.zeros(n), -np.ones(n), np.ones(n), np.zeros(n, dtype=np.int64))
-        rk4_begin(stage, q, w, tau, coefficients)
-        rk4_stage(1, a, stage, work, q, w, tau, coefficients, 0.001)
-        rk4_finish(a, work, q, w, 0.001)
+        coefficients = np.zeros((n, 3))
+        p = np.zeros((len(PLANT_ROWS), n))
+        plant_begin(p, True, np.zeros(n, dtype=np.int64), coefficients)
+        plant_stage(1, a, p, coefficients, 0.001)
+        plant_finish(a, p, 0.001)

@@ -815,13 +815,14 @@ class NumpyActors:
 
     def kernel_arrays(self):
         """
-        Return the actors as the arguments of ``control.kernels.actors_forward`` (per joint).
+        Return the actors packed for ``control.kernels.compensator_tick``: (net, dims).
 
-        (mode, scale, clip, w1t, b1, w2t, b2, w3, b3, prior, fold, gain), built once from the
-        matrices of this object, w1 and w2 transposed (the first layer with the scales folded
-        in when there is no
-        feature clip, as :meth:`forward` uses it), or None if an actor has more than one
-        output.
+        net: the blocks of ``kernels.ACTOR_BLOCKS`` flattened one after the other (per joint
+        the feature scales and clip, w1 and w2 transposed, the biases, w3, the expert
+        prior's fold and gain, a_max), the first layer with the scales folded in when there
+        is no feature clip (as :meth:`forward` uses it); dims: (mode, prior, f, h1, h2), mode
+        0: no clip, 1: hard clip, 2: tanh squash.  Built once; None if an actor has more
+        than one output.
         """
         if self._kernel_arrays is None:
             self._kernel_arrays = self._build_kernel_arrays()
@@ -843,10 +844,11 @@ class NumpyActors:
             for j in range(n):
                 fold[j, 0] = matrix[j, j * f:(j + 1) * f]
                 fold[j, 1] = matrix[n + j, j * f:(j + 1) * f]
-        arrays = (self.scale.reshape(n, f), clip, w1, self.b[0].reshape(n, h1), w2,
-                  self.b[1].reshape(n, h2), w3, self.b[2], fold, np.asarray(gain, float))
-        arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
-        return (mode, *arrays[:8], self._prior is not None, *arrays[8:])
+        blocks = (self.scale, clip, w1, self.b[0], w2, self.b[1], w3, self.b[2], fold, gain,
+                  self.a_max)
+        net = np.concatenate([np.asarray(b, dtype=np.float64).ravel() for b in blocks])
+        dims = np.array([mode, self._prior is not None, f, h1, h2], dtype=np.int64)
+        return net, dims
 
     def prior_logit(self, raw):
         """
@@ -944,18 +946,61 @@ class Compensator:
             kernels.ensure_warm('compensator')
             self._kernels, self._state_terms = kernels, state_terms(nominal)
             n = self._actors.n
-            self._no_terms = (np.zeros((n, n)), np.zeros(n), np.zeros(n))
-            for a in self._no_terms[:2]:
+            self._no_terms = (np.zeros((n, n)), np.zeros(n))
+            for a in self._no_terms:
                 a.flags.writeable = False  # the array types of mass_and_bias's (read-only)
+            # The compiled tick's memory (kernels.COMPENSATOR_STATE_BLOCKS), and views of it.
+            state = self._state = np.zeros(kernels.compensator_state_size(n))
+            state[1] = self.dt
+            self._prev_view = state[2:2 + 2 * n]
+            self._a_view = state[2 + 2 * n:2 + 3 * n]
+            self._d_view = state[2 + 3 * n:2 + 4 * n]
+            self._u_view = state[2 + 4 * n:2 + 5 * n]
+            self._raw_view = state[2 + 5 * n:]
 
     def reset(self):
         """Forget the previous tick (the first tick after a reset uses d_hat = 0)."""
         n = self._actors.n
         self._prev = None
+        self._prev_terms = None  # M~, bias~ of the previous tick's q, dq, if handed in
         self._a_prev = (0.0,) * n
         self.d_hat = (0.0,) * n
         self.last_raw = None
         self.last_u = None
+
+    # The last tick's d_hat, raw features and normalised action: the compiled tick leaves
+    # them in its state array (converted when read), the numpy path sets them.
+    _in_state = False
+
+    @property
+    def d_hat(self):
+        """Return the last time-delay estimate D (N m, a tuple of n)."""
+        return tuple(self._d_view.tolist()) if self._in_state else self._d_hat
+
+    @d_hat.setter
+    def d_hat(self, value):
+        self._in_state = False
+        self._d_hat = value
+
+    @property
+    def last_raw(self):
+        """Return the last raw features (5 n,: e1, e2, s, d_hat, a_prev per joint) or None."""
+        return self._raw_view.copy() if self._in_state else self._last_raw
+
+    @last_raw.setter
+    def last_raw(self, value):
+        self._in_state = False
+        self._last_raw = value
+
+    @property
+    def last_u(self):
+        """Return the last normalised action u (n,) in [-1, 1], or None."""
+        return self._u_view.copy() if self._in_state else self._last_u
+
+    @last_u.setter
+    def last_u(self, value):
+        self._in_state = False
+        self._last_u = value
 
     @property
     def weights(self):
@@ -1000,10 +1045,12 @@ class Compensator:
         dq, q_d, dq_d, ddq_d, e1, e2, s, tau_prev, tau_base), n the actors' joints.
         """
         actors = self._actors
-        if self._kernels is not None and self.exploration_sigma <= 0.0:
-            arrays = actors.kernel_arrays()
-            if arrays is not None and isinstance(signals, np.ndarray):
-                return self._compiled(signals, actors, arrays)
+        if self._kernels is not None and isinstance(signals, np.ndarray):
+            arguments = self.tick_arguments()
+            if arguments is not None:
+                a = np.empty(actors.n)
+                self._kernels.compensator_tick(signals, *arguments, a)
+                return a
         n = actors.n
         x = signals.tolist()
         prev = self._prev  # q, dq of the previous tick
@@ -1030,28 +1077,41 @@ class Compensator:
         self._a_prev = tuple(u.tolist())
         return u * actors.a_max
 
-    def _compiled(self, signals, actors, arrays):
-        """Return a (N m) from ``control.kernels.compensate``: :meth:`__call__` compiled."""
-        n = actors.n
-        prev = self._prev
+    def tick_arguments(self, terms=None):
+        """
+        Return (M~, bias~ of the previous tick, state, net, dims) of the compiled tick, or None.
+
+        The arguments of ``control.kernels.compensator_tick`` (and of the law's
+        ``kernels.ddpg_nnftsmc_tick``) after the signals: None on the paper arm, with
+        exploration noise or actors with more than one output (:meth:`__call__`'s numpy path
+        then).  The caller runs the kernel right away: the tick's memory (the previous q, dq,
+        a_prev) is the state array from here on, and d_hat, last_raw, last_u are read from it.
+        ``terms``: (M~, bias~) of this tick's q, dq if the caller has them (the law), kept for
+        the next tick's estimate instead of looking them up again.
+        """
+        if self._kernels is None or self.exploration_sigma > 0.0:
+            return None
+        packed = self._actors.kernel_arrays()
+        if packed is None:
+            return None
+        state, prev = self._state, self._prev
         if prev is None:
-            mass, bias, dq_prev = self._no_terms
+            state[0] = 0.0
+            mass, bias = self._no_terms
         else:
-            if type(prev) is not np.ndarray:
-                prev = np.array(prev, dtype=np.float64)
-            mass, bias = self._state_terms(prev)
-            dq_prev = prev[n:]
-        a_prev = self._a_prev
-        if type(a_prev) is not np.ndarray:
-            a_prev = self._a_prev = np.array(a_prev, dtype=np.float64)
-        raw, d_hat, u = np.empty((n, OBS_DIM)), np.empty(n), np.empty(n)
-        self._kernels.compensate(signals, prev is not None, dq_prev, mass, bias, self.dt, a_prev,
-                                 *arrays, raw, d_hat, u)
-        self._prev = signals[:2 * n].copy()
-        self.d_hat = tuple(d_hat.tolist())
-        self.last_raw = raw.reshape(-1)
-        self.last_u = u
-        return u * actors.a_max
+            if prev is not self._prev_view:  # left by the numpy path: a list
+                self._prev_view[:] = prev
+                self._prev = self._prev_view
+                self._prev_terms = None
+            state[0] = 1.0
+            mass, bias = self._prev_terms or self._state_terms(self._prev_view)
+        self._prev_terms = terms
+        if self._a_prev is not self._a_view:
+            self._a_view[:] = self._a_prev
+            self._a_prev = self._a_view
+        self._prev = self._prev_view  # the kernel writes this tick's q, dq there
+        self._in_state = True
+        return mass, bias, state, *packed
 
     def set_exploration(self, sigma, seed=None):
         """Add Gaussian noise of std ``sigma`` to the normalised action (eq. 27); 0: none."""
