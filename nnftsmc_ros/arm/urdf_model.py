@@ -346,17 +346,26 @@ class UrdfModel(RobotModel):
         key = state.tobytes()
         terms = self._terms.get(key)
         if terms is None:
-            pin, n = self.pin, self.n
-            qp = self.pin_q(state[:n]) if self.continuous else state[:n]
-            mass = pin.crba(self.model, self.data, qp)
-            bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:])
-            if not (mass.flags.owndata and bias.flags.owndata):  # pinocchio's own storage
-                mass, bias = mass.copy(), bias.copy()
-            mass.flags.writeable = bias.flags.writeable = False
-            terms = self._terms[key] = (mass, bias)
+            terms = self._terms[key] = self.fresh_terms(state)
             if len(self._terms) > TERMS_KEPT:
                 del self._terms[next(iter(self._terms))]
         return terms
+
+    def fresh_terms(self, state):
+        """
+        Return (M from CRBA, bias from the non-linear effects) of a state array, not remembered.
+
+        The values of :meth:`state_terms` (read-only arrays) for a caller that keeps them
+        itself (DDPG-NNFTSMC's compiled tick hands them to its compensator for the next tick).
+        """
+        pin, n = self.pin, self.n
+        qp = self.pin_q(state[:n]) if self.continuous else state[:n]
+        mass = pin.crba(self.model, self.data, qp)
+        bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:])
+        if not (mass.flags.owndata and bias.flags.owndata):  # pinocchio's own storage
+            mass, bias = mass.copy(), bias.copy()
+        mass.flags.writeable = bias.flags.writeable = False
+        return mass, bias
 
     def gravity(self, q):
         """Return G(q), N m."""

@@ -546,18 +546,19 @@ class ControlLaw:
             v.append(v_j)
         return e1, e2, tuple(s), v
 
-    def compiled_surfaces(self, q, dq, qd, dqd, ddqd):
+    def compiled_surfaces(self, q, dq, qd, dqd, ddqd, terms=None):
         """
         Return (signal vector, (M~, bias~), M~ v): e1, e2, s filled in, eq. 12's v multiplied.
 
         The NNFTSMC family on a URDF arm: ``kernels.nnftsmc_surfaces`` (eq. 4-5, 11-12 per
-        joint, compiled), the nominal terms of the state (``state_terms``) and numpy's M~ v
-        (OpenBLAS's sums: the floats of :func:`coupling`).
+        joint, compiled), the nominal terms of the state (``terms(state)``, default
+        ``state_terms``: remembered) and numpy's M~ v (OpenBLAS's sums: the floats of
+        :func:`coupling`).
         """
         x, v, n = self._signals, self._v, self.n
         x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
         self._kernels.nnftsmc_surfaces(x, self._gain_array, v)
-        terms = self._terms(x[:2 * n])
+        terms = (terms or self._terms)(x[:2 * n])
         return x, terms, terms[0].dot(v)
 
     def compiled_base(self, q, dq, qd, dqd, ddqd):
@@ -770,16 +771,18 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             compensator.bind(self.nominal, self.dt)
         self.compensator = compensator
         # A compiled compensator's packed arrays: the law and it in one kernel call per tick.
-        self._tick_arguments = None
+        self._tick_arguments = self._fresh_terms = None
         if self._kernels is not None:
             self._tick_arguments = getattr(compensator, 'tick_arguments', None)
-            self._out = np.empty((3, self.n))  # tau, tau_prev, a (N m)
+            if self._tick_arguments is not None:  # it keeps this tick's terms for the next
+                self._fresh_terms = getattr(self.nominal, 'fresh_terms', None)
+            self._out = np.empty((4, self.n))  # tau, tau_prev, a (N m), s
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
         """Return NNFTSMC torque plus the compensation per joint, N m."""
         comp, n = self.compensator, self.n
         if self._kernels is not None:  # a URDF arm: the compiled kernels
-            x, terms, mv = self.compiled_surfaces(q, dq, qd, dqd, ddqd)
+            x, terms, mv = self.compiled_surfaces(q, dq, qd, dqd, ddqd, self._fresh_terms)
             if self._tick_arguments is not None:  # a compiled compensator: one kernel call
                 arguments = self._tick_arguments(terms)
                 if arguments is not None:
@@ -828,8 +831,8 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             x, self._gain_array, bias, mv, *arguments, self._torque_limit is not None,
             self._limit_arrays, out)
         self.compensator_us = (time.perf_counter() - start) * 1e6
-        tau, prev, a = out.tolist()
-        self.s = tuple(x[7 * n:8 * n].tolist())
+        tau, prev, a, s = out.tolist()
+        self.s = tuple(s)
         self.compensation = tuple(a) if finite else (0.0,) * n
         self.tau_prev = tuple(prev)
         return tuple(tau)

@@ -380,11 +380,15 @@ def ddpg_nnftsmc_tick(x, gains, bias, mv, mass_prev, bias_prev, state, net, dims
 
     :func:`base_torque` (eq. 2, 12), :func:`compensator_tick` (eq. 2's estimate, Gamma_j, the
     actors: a into out[2], N m) and :func:`compensated_torque` (tau into out[0], the clamped
-    tau_prev into out[1]; ``limits`` (2, n) lower, upper) in one call.  ``x`` holds q .. s
-    (:func:`nnftsmc_surfaces`) and the torque applied over the last tick (block 8).
+    tau_prev into out[1]; ``limits`` (2, n) lower, upper) in one call; s is copied into
+    out[3] (the law's outputs in one array).  ``x`` holds q .. s (:func:`nnftsmc_surfaces`)
+    and the torque applied over the last tick (block 8).
     """
     base_torque(x, bias, mv, gains)
     compensator_tick(x, mass_prev, bias_prev, state, net, dims, out[2])
+    n = out.shape[1]
+    for j in range(n):
+        out[3, j] = x[7 * n + j]
     return compensated_torque(x, out[2], has_limit, limits[0], limits[1], out[0], out[1])
 
 
@@ -569,7 +573,7 @@ def warm_up(parts=('reference', 'law', 'compensator', 'plant')):
         base_torque(x, bias, v.copy(), gains)
         compensated_torque(x, a, True, -np.ones(n), np.ones(n), np.zeros(n), np.zeros(n))
         ddpg_nnftsmc_tick(x, gains, bias, v.copy(), mass, bias, state, net, dims, True,
-                          np.zeros((2, n)), np.zeros((3, n)))
+                          np.zeros((2, n)), np.zeros((4, n)))
     if 'compensator' in parts:
         compensator_tick(x, mass, bias, state, net, dims, np.zeros(n))
     if 'plant' in parts:

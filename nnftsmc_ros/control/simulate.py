@@ -136,8 +136,7 @@ def run_episode(scenario, law, progress=None, steps=None):
     n = scenario.steps if steps is None else int(steps)
     joints = law.n
     dt = scenario.dt
-    rows = np.empty((n, 1 + 5 * joints))
-    s = np.empty((n, joints))
+    rows = np.empty((n, 1 + 6 * joints))  # t, the CSV blocks, then s: one row per tick
     compute_ns = np.empty(n, dtype=np.int64)
     sample = scenario.reference.sample
     clock = time.perf_counter_ns
@@ -163,15 +162,14 @@ def run_episode(scenario, law, progress=None, steps=None):
         if type(tau) is ndarray:  # a URDF arm's applied torque: floats are cheaper below
             tau = tau.tolist()
         if set_applied is not None:
-            set_applied(*tau)
-        rows[k] = (t, *q, *dq, *tau, *qd, *dqd)
-        s[k] = law.s
+            set_applied(tau)
+        rows[k] = (t, *q, *dq, *tau, *qd, *dqd, *law.s)
         if progress is not None and k % 1000 == 0:
             progress(k, n)
     else:
         k = n
     wall = time.perf_counter() - start
     cpu = time.thread_time() - cpu
-    rows, s, compute_ns = rows[:k], s[:k], compute_ns[:k]
-    blocks = [rows[:, 1 + b * joints:1 + (b + 1) * joints] for b in range(len(CSV_BLOCKS))]
-    return Episode(dt, rows[:, 0], *blocks, s, compute_ns, wall, diverged, cpu_s=cpu)
+    rows, compute_ns = rows[:k], compute_ns[:k]
+    blocks = [rows[:, 1 + b * joints:1 + (b + 1) * joints] for b in range(len(CSV_BLOCKS) + 1)]
+    return Episode(dt, rows[:, 0], *blocks, compute_ns, wall, diverged, cpu_s=cpu)
