@@ -20,6 +20,16 @@ One numba ``@njit(cache=True)`` function per idea, over arrays of n joints (any 
   tau - b dq - f sgn(dq) - d sin(dq) (eq. 1, 31, 32) between pinocchio's ``aba`` calls (the
   rigid-body dynamics stay pinocchio's).
 
+The tick's entry points call those on packed arrays, so that a tick crosses from Python into
+compiled code as few times as the pinocchio calls between them allow (a call's cost is mostly
+the checks of its arguments: doc/speed.md, "Fourth pass"):
+
+- :func:`compensator_tick`: the compensator (its tick memory and its actors each one array);
+- :func:`ddpg_nnftsmc_tick`: DDPG-NNFTSMC after the surfaces: tau_base, the compensator and
+  the compensated, clamped torque in one call;
+- :func:`plant_begin`, :func:`plant_stage`, :func:`plant_finish`: the plant's step around its
+  four ``aba`` calls on one array of rows (:data:`PLANT_ROWS`).
+
 The laws (``control.controllers``), the compensator (``learning.compensator``) and the plant
 (``arm.robot_plant``) call them on URDF arms only: the headless loop, arm_sim, the
 controller and composed all take the same path, so lockstep over ROS equals headless
