@@ -129,15 +129,14 @@ def test_compiled_compensator_keeps_the_expert_prior():
 def test_rk4_kernels_are_rk4_arrays_bit_for_bit(n):
     rng = np.random.default_rng(n)
     stiffness = rng.normal(size=(n, n))
-    coefficients = np.column_stack([rng.uniform(0, 1, n), rng.uniform(0, 2, n),
-                                    rng.uniform(0, 3, n)])
-    coefficients[0] = 0.0  # a joint without losses
+    coefficients = np.array([rng.uniform(0, 1, n), rng.uniform(0, 2, n), rng.uniform(0, 3, n)])
+    coefficients[:, 0] = 0.0  # a joint without losses
 
     def acceleration(q, w, drive):
         return drive - stiffness.dot(np.sin(q)) - 0.3 * w
 
     def drive_of(tau, w):
-        b, f, d = coefficients.T
+        b, f, d = coefficients
         return tau - b * w - f * np.sign(w) - d * np.sin(w)
 
     stage, work = np.empty((3, n)), np.empty((6, n))

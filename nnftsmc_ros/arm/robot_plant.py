@@ -159,12 +159,12 @@ class RobotPlant:
         from ..control import kernels  # numba: URDF arms only (the paper arm never loads it)
         kernels.ensure_warm('plant')
         self._kernels = kernels
-        self._coefficients = np.ascontiguousarray(
-            np.column_stack([self.viscous, self.friction, self.disturbance]), dtype=np.float64)
         self._aba = self._pin.aba
         # The packed state of the compiled step (kernels.PLANT_ROWS): q, dq, the held torque,
-        # the limits, an RK4 stage's q, dq, drive (ABA's inputs, views below), the stages' work.
+        # the limits, an RK4 stage's q, dq, drive (ABA's inputs, views below), the stages'
+        # work, the loss coefficients b, f, d.
         self._p = np.zeros((len(kernels.PLANT_ROWS), self.n))
+        self._p[14:17] = self.viscous, self.friction, self.disturbance
         self._q, self._w, self._tau = self._p[0], self._p[1], self._p[2]
         self._views = tuple(self._p[5:8])
         self.torque_limit = self._limit  # into the packed rows
@@ -281,22 +281,21 @@ class RobotPlant:
         except (TypeError, ValueError):
             held[:] = self._torques(tau)
         kernels, p = self._kernels, self._p
-        hits = kernels.plant_begin(p, self._limit is not None, self.clamped_joints,
-                                   self._coefficients)
+        hits = kernels.plant_begin(p, self._limit is not None, self.clamped_joints)
         if hits < 0:
             self._torques(held)  # raises, naming the values
         if hits:
             self.clamped += 1
-        aba, m, d, coefficients, dt = self._aba, self._m, self._d, self._coefficients, self.dt
+        aba, m, d, dt = self._aba, self._m, self._d, self.dt
         qs, ws, drive = self._views
         if self._to_pin is None:
             for k in (1, 2, 3):
-                kernels.plant_stage(k, aba(m, d, qs, ws, drive), p, coefficients, dt)
+                kernels.plant_stage(k, aba(m, d, qs, ws, drive), p, dt)
             kernels.plant_finish(aba(m, d, qs, ws, drive), p, dt)
         else:  # continuous joints: pinocchio's (cos, sin) configuration
             to_pin = self._to_pin
             for k in (1, 2, 3):
-                kernels.plant_stage(k, aba(m, d, to_pin(qs), ws, drive), p, coefficients, dt)
+                kernels.plant_stage(k, aba(m, d, to_pin(qs), ws, drive), p, dt)
             kernels.plant_finish(aba(m, d, to_pin(qs), ws, drive), p, dt)
         return held.copy()
 

@@ -428,12 +428,12 @@ def clamp_torque(tau, lower, upper, counts):
 
 @_jit
 def _drive_into(out, tau, w, coefficients):
-    """Write tau - b w - f sgn(w) - d sin(w) (eq. 1, 31, 32) into out; coefficients (n, 3)."""
+    """Write tau - b w - f sgn(w) - d sin(w) (eq. 1, 31, 32) into out; coefficients (3, n)."""
     for j in range(out.shape[0]):
         wj = w[j]
         sg = 1.0 if wj > 0.0 else (-1.0 if wj < 0.0 else 0.0)
-        out[j] = ((tau[j] - coefficients[j, 0] * wj) - coefficients[j, 1] * sg
-                  - coefficients[j, 2] * math.sin(wj))
+        out[j] = ((tau[j] - coefficients[0, j] * wj) - coefficients[1, j] * sg
+                  - coefficients[2, j] * math.sin(wj))
 
 
 @_jit
@@ -441,8 +441,8 @@ def rk4_begin(stage, q, w, tau, coefficients):
     """
     Write the first RK4 stage's input (q, w, drive) into ``stage`` (3, n): the state itself.
 
-    ``tau`` (n,) is the applied torque (N m, held over the step), ``coefficients`` (n, 3) the
-    plant's (b, f, d) per joint.
+    ``tau`` (n,) is the applied torque (N m, held over the step), ``coefficients`` (3, n) the
+    plant's b, f, d (rows) per joint.
     """
     n = q.shape[0]
     for j in range(n):
@@ -496,18 +496,18 @@ def rk4_finish(acc, work, q, w, dt):
 #: Rows of a plant's packed state (:func:`plant_begin`, :func:`plant_stage`,
 #: :func:`plant_finish`), each of n joints: q (rad), dq (rad/s), the held torque (N m), the
 #: clamp's lower and upper limits (N m), an RK4 stage's q, dq and drive (ABA's inputs), the
-#: stages' accelerations a, b, c and velocities k2, k3, k4 (:func:`rk4_stage`'s work).
+#: stages' accelerations a, b, c and velocities k2, k3, k4 (:func:`rk4_stage`'s work), the
+#: plant's b (N m s/rad), f, d (N m) of eq. 1, 31, 32 (:func:`rk4_begin`'s coefficients).
 PLANT_ROWS = ('q', 'dq', 'tau', 'lower', 'upper', 'stage_q', 'stage_dq', 'stage_drive',
-              'a', 'b', 'c', 'k2', 'k3', 'k4')
+              'a', 'b', 'c', 'k2', 'k3', 'k4', 'viscous', 'friction', 'disturbance')
 
 
 @_jit
-def plant_begin(p, has_limit, counts, coefficients):
+def plant_begin(p, has_limit, counts):
     """
     Clamp the held torque (:func:`clamp_torque`) and write the first RK4 stage's input.
 
-    ``p`` (:data:`PLANT_ROWS`, n) is the plant's packed state, ``coefficients`` (n, 3) its
-    (b, f, d) per joint.  Return the number of joints clamped, or -1 for a non-finite torque
+    ``p`` (:data:`PLANT_ROWS`, n) is the plant's packed state.  Return the number of joints clamped, or -1 for a non-finite torque
     (nothing changed then, the plant refuses it).
     """
     if has_limit:
@@ -518,14 +518,14 @@ def plant_begin(p, has_limit, counts, coefficients):
             if not math.isfinite(p[2, j]):
                 hits = -1
     if hits >= 0:
-        rk4_begin(p[5:8], p[0], p[1], p[2], coefficients)
+        rk4_begin(p[5:8], p[0], p[1], p[2], p[14:17])
     return hits
 
 
 @_jit
-def plant_stage(k, acc, p, coefficients, dt):
+def plant_stage(k, acc, p, dt):
     """:func:`rk4_stage` k (1, 2, 3) on the packed state ``p`` of :func:`plant_begin`."""
-    rk4_stage(k, acc, p[5:8], p[8:14], p[0], p[1], p[2], coefficients, dt)
+    rk4_stage(k, acc, p[5:8], p[8:14], p[0], p[1], p[2], p[14:17], dt)
 
 
 @_jit
@@ -587,8 +587,7 @@ def warm_up(parts=('reference', 'law', 'compensator', 'plant')):
     if 'compensator' in parts:
         compensator_tick(x, mass, bias, state, net, dims, np.zeros(n))
     if 'plant' in parts:
-        coefficients = np.zeros((n, 3))
         p = np.zeros((len(PLANT_ROWS), n))
-        plant_begin(p, True, np.zeros(n, dtype=np.int64), coefficients)
-        plant_stage(1, a, p, coefficients, 0.001)
+        plant_begin(p, True, np.zeros(n, dtype=np.int64))
+        plant_stage(1, a, p, 0.001)
         plant_finish(a, p, 0.001)
