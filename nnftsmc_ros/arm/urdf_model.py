@@ -202,6 +202,7 @@ class UrdfModel(RobotModel):
         self._body_frames = tuple(model.getFrameId(n) for n in self.link_names)
         self.last_joint = model.njoints - 1
         self._terms = {}
+        self._fresh_arrays = None  # whether crba / nonLinearEffects return arrays of their own
 
     @classmethod
     def load(cls, robot, require_meshes=False):
@@ -362,9 +363,12 @@ class UrdfModel(RobotModel):
         qp = self.pin_q(state[:n]) if self.continuous else state[:n]
         mass = pin.crba(self.model, self.data, qp)
         bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:])
-        if not (mass.flags.owndata and bias.flags.owndata):  # pinocchio's own storage
+        if self._fresh_arrays is None:  # does pinocchio hand out new arrays? (once)
+            self._fresh_arrays = bool(mass.flags.owndata and bias.flags.owndata)
+        if not self._fresh_arrays:  # views of pinocchio's storage: copies
             mass, bias = mass.copy(), bias.copy()
-        mass.flags.writeable = bias.flags.writeable = False
+        mass.setflags(write=False)  # cheaper than flags.writeable (doc/speed.md)
+        bias.setflags(write=False)
         return mass, bias
 
     def gravity(self, q):

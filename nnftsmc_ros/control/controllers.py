@@ -51,6 +51,7 @@ Table 3 readings (the extracted table lists more symbols than values; see the RE
 
 import math
 from operator import mul, sub
+import struct
 import time
 
 import numpy as np
@@ -496,6 +497,9 @@ class ControlLaw:
             kernels.ensure_warm('law', 'reference')  # the controller's first tick samples it
             self._kernels, self._terms = kernels, state_terms(nominal)
             self._v = np.empty(self.n)
+            # q .. ddq_d into the signal vector's buffer: the floats' bytes, no array made
+            # (half the cost of the slice assignment: doc/speed.md, "Fourth pass").
+            self._pack_state = struct.Struct(f'{5 * self.n}d').pack_into
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
         self.set_gains(gains)
@@ -556,7 +560,10 @@ class ControlLaw:
         :func:`coupling`).
         """
         x, v, n = self._signals, self._v, self.n
-        x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
+        try:
+            self._pack_state(x, 0, *q, *dq, *qd, *dqd, *ddqd)
+        except struct.error:  # not 5 n numbers: numpy's error, as before
+            x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
         self._kernels.nnftsmc_surfaces(x, self._gain_array, v)
         terms = (terms or self._terms)(x[:2 * n])
         return x, terms, terms[0].dot(v)

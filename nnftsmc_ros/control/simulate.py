@@ -12,6 +12,7 @@ joint order.
 """
 
 from dataclasses import dataclass, field
+import struct
 import time
 
 import numpy as np
@@ -137,6 +138,8 @@ def run_episode(scenario, law, progress=None, steps=None):
     joints = law.n
     dt = scenario.dt
     rows = np.empty((n, 1 + 6 * joints))  # t, the CSV blocks, then s: one row per tick
+    # A row's floats written into its bytes (half the cost of rows[k] = tuple).
+    put, row_bytes = struct.Struct(f'{rows.shape[1]}d').pack_into, rows.strides[0]
     compute_ns = np.empty(n, dtype=np.int64)
     sample = scenario.reference.sample
     clock = time.perf_counter_ns
@@ -163,7 +166,7 @@ def run_episode(scenario, law, progress=None, steps=None):
             tau = tau.tolist()
         if set_applied is not None:
             set_applied(tau)
-        rows[k] = (t, *q, *dq, *tau, *qd, *dqd, *law.s)
+        put(rows, k * row_bytes, t, *q, *dq, *tau, *qd, *dqd, *law.s)
         if progress is not None and k % 1000 == 0:
             progress(k, n)
     else:
