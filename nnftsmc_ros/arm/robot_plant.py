@@ -27,14 +27,11 @@ scenario.
 
 from dataclasses import dataclass
 import math
+import struct
 
 import numpy as np
 
 from .robot_model import per_joint, RobotModelError
-
-
-#: The torque types :meth:`RobotPlant.step_joints` copies straight into its held torque.
-_SEQUENCES = (tuple, list, np.ndarray)
 
 
 def rk4_arrays(acceleration, q, w, tau, dt):
@@ -167,6 +164,7 @@ class RobotPlant:
         self._p[14:17] = self.viscous, self.friction, self.disturbance
         self._q, self._w, self._tau = self._p[0], self._p[1], self._p[2]
         self._views = tuple(self._p[5:8])
+        self._pack_tau = struct.Struct(f'{self.n}d').pack_into
         self.torque_limit = self._limit  # into the packed rows
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
@@ -275,10 +273,13 @@ class RobotPlant:
         """
         held = self._tau
         try:  # a sequence of n numbers: straight into the held torque
-            if type(tau) not in _SEQUENCES or len(tau) != self.n:
+            if type(tau) is tuple or type(tau) is list:
+                self._pack_tau(held, 0, *tau)  # the floats' bytes (cheaper than held[:] =)
+            elif type(tau) is np.ndarray and len(tau) == self.n:
+                held[:] = tau
+            else:
                 raise TypeError
-            held[:] = tau
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, struct.error):
             held[:] = self._torques(tau)
         kernels, p = self._kernels, self._p
         hits = kernels.plant_begin(p, self._limit is not None, self.clamped_joints)

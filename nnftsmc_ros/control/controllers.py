@@ -500,6 +500,7 @@ class ControlLaw:
             # q .. ddq_d into the signal vector's buffer: the floats' bytes, no array made
             # (half the cost of the slice assignment: doc/speed.md, "Fourth pass").
             self._pack_state = struct.Struct(f'{5 * self.n}d').pack_into
+            self._pack_joints = struct.Struct(f'{self.n}d').pack_into
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
         self.set_gains(gains)
@@ -832,7 +833,10 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         """
         n = self.n
         out = self._out
-        x[8 * n:9 * n] = self.tau_prev
+        try:
+            self._pack_joints(x, 64 * n, *self.tau_prev)  # block 8, 8 bytes per float
+        except struct.error:
+            x[8 * n:9 * n] = self.tau_prev
         start = time.perf_counter()
         finite = self._kernels.ddpg_nnftsmc_tick(
             x, self._gain_array, bias, mv, *arguments, self._torque_limit is not None,
