@@ -1,58 +1,22 @@
 """DDPG-NNFTSMC's one-call compiled tick against the per-kernel path (control/kernels.py)."""
 
+from kernel_test_utils import DESIGNS, Nominal, random_weights
 from nnftsmc_ros.control import kernels
 from nnftsmc_ros.control.controllers import DDPGNNFTSMC
-from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
-                                              prior_rows)
+from nnftsmc_ros.learning.compensator import Compensator
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.unit
 
 
-class _Nominal:
-    """A nominal model of n joints that is not the paper arm's closed form (no ``terms``)."""
-
-    def __init__(self, n, seed):
-        rng = np.random.default_rng(seed)
-        a = rng.normal(size=(n, n))
-        self.n, self.name = n, 'test_arm'
-        self._mass = a @ a.T + n * np.eye(n)
-        self._coupling = rng.normal(size=(n, n))
-
-    def mass_and_bias(self, q, dq):
-        mass = self._mass * (1.0 + 0.1 * np.cos(np.asarray(q, dtype=float)).sum())
-        bias = self._coupling.dot(np.asarray(dq, dtype=float)) + np.sin(np.asarray(q, float))
-        mass.flags.writeable = bias.flags.writeable = False
-        return mass, bias
-
-
-ONE = {'a_max': (50.0,), 'kv': (40.0,)}
-DESIGNS = {
-    'plain': CompensatorDesign(**ONE),
-    'clip': CompensatorDesign(feature_clip=(3.0, 3.0, 3.0, np.inf, 1.0), **ONE),
-    'tanh': CompensatorDesign(feature_clip=(3.0, 3.0, 3.0, np.inf, 1.0), feature_squash='tanh',
-                              **ONE),
-}
-
-
-def _weights(n, design, seed, prior):
-    layers = ActorWeights.random(design, seed=seed, n_joints=n).layers
-    scale = np.outer(np.linspace(0.5, 2.0, n), design.feature_scale)
-    clip = None if design.feature_clip is None else np.tile(design.feature_clip, (n, 1))
-    out = ActorWeights(layers, scale, np.linspace(5.0, 50.0, n), 1, clip,
-                       design.feature_squash, prior_rows(design, n) if prior else None)
-    out.validate()
-    return out
-
-
 def _pair(n, design, prior, limit):
     """Return (the law with the fused tick, the same law on the per-kernel path)."""
-    nominal = _Nominal(n, 30 + n)
+    nominal = Nominal(n, 30 + n)
     laws = []
     for _ in range(2):
         law = DDPGNNFTSMC(nominal, 0.001, compensator=Compensator(
-            _weights(n, DESIGNS[design], n, prior), nominal, 0.001))
+            random_weights(n, DESIGNS[design], n, prior), nominal, 0.001))
         law.torque_limit = limit
         laws.append(law)
     laws[1]._tick_arguments = None  # base_torque, compensator(x), compensated_torque

@@ -5,36 +5,19 @@ import os
 import subprocess
 import sys
 
+from kernel_test_utils import DESIGNS, Nominal, random_weights
 from nnftsmc_ros.arm.robot_plant import rk4_arrays
 from nnftsmc_ros.arm.trajectory import JointReference, MultiSineReference, Sine
 from nnftsmc_ros.control import kernels
 from nnftsmc_ros.control.controllers import (DDPGNNFTSMC, NNFTSMC, nnftsmc_joint,
                                              TDENNFTSMC, validate_gains)
-from nnftsmc_ros.learning.compensator import (ActorWeights, Compensator, CompensatorDesign,
-                                              prior_rows)
+from nnftsmc_ros.learning.compensator import Compensator
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.unit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-class _Nominal:
-    """A nominal model of n joints that is not the paper arm's closed form (no ``terms``)."""
-
-    def __init__(self, n, seed):
-        rng = np.random.default_rng(seed)
-        a = rng.normal(size=(n, n))
-        self.n, self.name = n, 'test_arm'
-        self._mass = a @ a.T + n * np.eye(n)
-        self._coupling = rng.normal(size=(n, n))
-
-    def mass_and_bias(self, q, dq):
-        mass = self._mass * (1.0 + 0.1 * np.cos(np.asarray(q, dtype=float)).sum())
-        bias = self._coupling.dot(np.asarray(dq, dtype=float)) + np.sin(np.asarray(q, float))
-        mass.flags.writeable = bias.flags.writeable = False
-        return mass, bias
 
 
 def _states(rng, n, count):
@@ -56,7 +39,7 @@ def test_joint_kernel_is_nnftsmc_joint_bit_for_bit(gains):
 @pytest.mark.parametrize('n', [2, 6, 7])
 @pytest.mark.parametrize('law', ['nnftsmc', 'ddpg_nnftsmc', 'tde_nnftsmc'])
 def test_compiled_law_gives_the_python_laws_floats(n, law):
-    nominal = _Nominal(n, n)
+    nominal = Nominal(n, n)
     cls = {'nnftsmc': NNFTSMC, 'ddpg_nnftsmc': DDPGNNFTSMC, 'tde_nnftsmc': TDENNFTSMC}[law]
     compiled = cls(nominal, 0.001)
     python = cls(nominal, 0.001)
@@ -68,31 +51,11 @@ def test_compiled_law_gives_the_python_laws_floats(n, law):
         assert compiled.s == python.s
 
 
-def _weights(n, design, seed, prior=False):
-    """Return n random actors of the paper's sizes with per-joint scales (and clip, prior)."""
-    layers = ActorWeights.random(design, seed=seed, n_joints=n).layers
-    scale = np.outer(np.linspace(0.5, 2.0, n), design.feature_scale)
-    clip = None if design.feature_clip is None else np.tile(design.feature_clip, (n, 1))
-    out = ActorWeights(layers, scale, np.linspace(5.0, 50.0, n), 1, clip,
-                       design.feature_squash, prior_rows(design, n) if prior else None)
-    out.validate()
-    return out
-
-
-ONE = {'a_max': (50.0,), 'kv': (40.0,)}  # one value for every joint
-DESIGNS = {
-    'plain': CompensatorDesign(**ONE),
-    'clip': CompensatorDesign(feature_clip=(3.0, 3.0, 3.0, np.inf, 1.0), **ONE),
-    'tanh': CompensatorDesign(feature_clip=(3.0, 3.0, 3.0, np.inf, 1.0), feature_squash='tanh',
-                              **ONE),
-}
-
-
 @pytest.mark.parametrize('n', [2, 6, 7])
 @pytest.mark.parametrize('design', sorted(DESIGNS))
 def test_compiled_compensator_agrees_with_numpy_actors(n, design):
-    weights = _weights(n, DESIGNS[design], seed=n)
-    nominal = _Nominal(n, 10 + n)
+    weights = random_weights(n, DESIGNS[design], seed=n)
+    nominal = Nominal(n, 10 + n)
     compiled = Compensator(weights, nominal, 0.001)
     numpy_path = Compensator(weights, nominal, 0.001)
     numpy_path._kernels = None
@@ -112,11 +75,11 @@ def test_compiled_compensator_agrees_with_numpy_actors(n, design):
 def test_compiled_compensator_keeps_the_expert_prior():
     design = DESIGNS['plain']
     n = 7
-    nominal = _Nominal(n, 5)
-    with_prior = _weights(n, design, seed=1, prior=True)
+    nominal = Nominal(n, 5)
+    with_prior = random_weights(n, design, seed=1, prior=True)
     compiled, numpy_path = (Compensator(with_prior, nominal, 0.001) for _ in range(2))
     numpy_path._kernels = None
-    plain = Compensator(_weights(n, design, seed=1), nominal, 0.001)
+    plain = Compensator(random_weights(n, design, seed=1), nominal, 0.001)
     rng = np.random.default_rng(8)
     for state in _states(rng, n, 50):
         x = np.concatenate([state.ravel(), rng.normal(size=5 * n)])

@@ -507,8 +507,8 @@ def plant_begin(p, has_limit, counts):
     """
     Clamp the held torque (:func:`clamp_torque`) and write the first RK4 stage's input.
 
-    ``p`` (:data:`PLANT_ROWS`, n) is the plant's packed state.  Return the number of joints clamped, or -1 for a non-finite torque
-    (nothing changed then, the plant refuses it).
+    ``p`` (:data:`PLANT_ROWS`, n) is the plant's packed state.  Return the number of joints
+    clamped, or -1 for a non-finite torque (nothing changed then, the plant refuses it).
     """
     if has_limit:
         hits = clamp_torque(p[2], p[3], p[4], counts)
