@@ -202,6 +202,7 @@ class UrdfModel(RobotModel):
         self._body_frames = tuple(model.getFrameId(n) for n in self.link_names)
         self.last_joint = model.njoints - 1
         self._terms = {}
+        self._fresh_arrays = None  # whether crba / nonLinearEffects return arrays of their own
 
     @classmethod
     def load(cls, robot, require_meshes=False):
@@ -346,15 +347,29 @@ class UrdfModel(RobotModel):
         key = state.tobytes()
         terms = self._terms.get(key)
         if terms is None:
-            pin, n = self.pin, self.n
-            qp = self.pin_q(state[:n]) if self.continuous else state[:n]
-            mass = pin.crba(self.model, self.data, qp).copy()
-            bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:]).copy()
-            mass.flags.writeable = bias.flags.writeable = False
-            terms = self._terms[key] = (mass, bias)
+            terms = self._terms[key] = self.fresh_terms(state)
             if len(self._terms) > TERMS_KEPT:
                 del self._terms[next(iter(self._terms))]
         return terms
+
+    def fresh_terms(self, state):
+        """
+        Return (M from CRBA, bias from the non-linear effects) of a state array, not remembered.
+
+        The values of :meth:`state_terms` (read-only arrays) for a caller that keeps them
+        itself (DDPG-NNFTSMC's compiled tick hands them to its compensator for the next tick).
+        """
+        pin, n = self.pin, self.n
+        qp = self.pin_q(state[:n]) if self.continuous else state[:n]
+        mass = pin.crba(self.model, self.data, qp)
+        bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:])
+        if self._fresh_arrays is None:  # does pinocchio hand out new arrays? (once)
+            self._fresh_arrays = bool(mass.flags.owndata and bias.flags.owndata)
+        if not self._fresh_arrays:  # views of pinocchio's storage: copies
+            mass, bias = mass.copy(), bias.copy()
+        mass.setflags(write=False)  # cheaper than flags.writeable (doc/speed.md)
+        bias.setflags(write=False)
+        return mass, bias
 
     def gravity(self, q):
         """Return G(q), N m."""
