@@ -17,9 +17,13 @@ an earlier ``true`` waits for that tick (:class:`nnftsmc_ros.control.end_of_run.
 doc/threat_model.md).  It subscribes to
 ``/arm_sim/done`` only once its ``/controller/state`` subscription has matched the
 controller's publisher, so that arm_sim's start gate ``/arm_sim/done@<monitor>`` holds tick 0
-until the monitor can see every row.  :class:`NodeThread` is the node, context, executor and
-spin thread alone, for every tool that watches a graph from its own process (GraphMonitor,
-fault_campaign's Monitor, :func:`wait_for_latched`).
+until the monitor can see every row.  Its readers hold a whole episode (:func:`queue_depth`)
+and its callbacks take every waiting message (:mod:`nnftsmc_ros.ros.drain`), so a monitor
+slower than the graph reports late, not from fewer ticks (a composed lockstep graph ran at
+1,300 ticks/s, and a reader of depth 1,000 reported from 6,722 of 10,000).
+:class:`NodeThread` is the node, context, executor and spin thread alone, for every tool that
+watches a graph from its own process (GraphMonitor, fault_campaign's Monitor,
+:func:`wait_for_latched`).
 """
 
 import threading
@@ -33,6 +37,15 @@ from nnftsmc_ros.control.state_check import (EPISODE, MAX_JUMP_S, max_tick, Reje
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, CONTROLLER_STATE_TOPIC,
                                DONE_TOPIC, JOINT_STATES_TOPIC)
 import numpy as np
+
+
+#: Most messages a monitor's reader holds (an episode of 200 s at 1 kHz; 1,000 before).
+MAX_QUEUE = 200_000
+
+
+def queue_depth(steps: Optional[int]) -> int:
+    """Return the monitor's reader depth: an episode's ticks and its final state, capped."""
+    return min(MAX_QUEUE, max(1000, int(steps or 0) + 10))
 
 
 class EpisodeErrors:
@@ -165,27 +178,31 @@ class GraphMonitor:
         subscribe to ``~/done`` only once ``/controller/state`` is matched (False: at once,
         for a controller that does not publish its state).
         """
+        from nnftsmc_ros.ros.drain import drain
         from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
         from nnftsmc_ros.ros.qos import latched_qos, stream_qos
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, Float64MultiArray
         from std_srvs.srv import Trigger
 
-        self._on_done = on_done
+        self._on_done, self._drain = on_done, drain
         self.errors = EpisodeErrors(steps)
         self._lock = threading.Lock()
         self._spinner = NodeThread(name, thread_name='bringup-monitor')
         self.context, self.node = self._spinner.context, self._spinner.node
+        # Readers that hold a whole episode: a monitor slower than the graph (a composed
+        # lockstep graph at 1,300 ticks/s) reports late, not from fewer ticks.
+        depth = queue_depth(steps)
         self._state_sub = self.node.create_subscription(
-            Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, stream_qos(1000))
+            Float64MultiArray, CONTROLLER_STATE_TOPIC, self._on_state, stream_qos(depth))
         self.end_of_run = EndOfRun(steps)
         self.early_at = []  # per early done: the last tick taken then (None: none yet)
         self.rejected_states = 0
         self._tick_of = lambda stamp, dt_ns=dt_to_ns(dt): stamp_to_tick(stamp, dt_ns)
         self._timeline = Timeline(max_tick(steps), int(round(MAX_JUMP_S / dt)))
         self._episode = 0  # +1 at each new episode of arm_sim's stamps
-        self.node.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state,
-                                      stream_qos(1000))
+        self._joint_state_sub = self.node.create_subscription(
+            JointState, JOINT_STATES_TOPIC, self._on_joint_states, stream_qos(depth))
         # Ready (READY_TOPIC@<name> in arm_sim's start gate) only once the controller's
         # ~/state publisher is matched: the latched ~/done is subscribed to then.
         self._done_sub = None
@@ -202,9 +219,19 @@ class GraphMonitor:
         self.executor = self._spinner.start().executor
 
     def _on_state(self, msg):
+        """Take this row and every other one waiting (ros/drain.py: one per executor cycle)."""
         with self._lock:
-            self.errors.add(msg.data)
+            self._add_row(msg)
+            self._drain(self._state_sub, self._add_row)
             self._last_row = time.monotonic()
+
+    def _add_row(self, msg):
+        self.errors.add(msg.data)
+
+    def _on_joint_states(self, msg):
+        """Follow this and every other waiting state (see _on_joint_state)."""
+        self._on_joint_state(msg)
+        self._drain(self._joint_state_sub, self._on_joint_state)
 
     def _on_joint_state(self, msg):
         """Follow arm_sim's stamps: the tick timeline, new episodes, the end tick."""
