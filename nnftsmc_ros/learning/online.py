@@ -55,7 +55,6 @@ import time
 
 import numpy as np
 
-from .agent import DDPGAgent, DDPGConfig, expert_priors
 from .arm_design import arm_design, scenario_arm
 from .closed_loop_guard import (choose_job, ClosedLoopConfig, ClosedLoopGuard, Decision,
                                 Evaluation, guard_scenarios, GuardWorker, own_rows_job,
@@ -63,11 +62,11 @@ from .closed_loop_guard import (choose_job, ClosedLoopConfig, ClosedLoopGuard, D
 from .compensator import (ActorWeights, CompensatorDesign, load_checkpoint, OBS_DIM,
                           save_checkpoint, WeightError)
 from .compensator import joint_scales, normalise_features
+from .ddpg_config import DDPGConfig
 from .live import (add_rows_to_buffers, check_rows, JointCountError, row_width, split_rows,
                    transition_source, unpack_all_transitions)
 from .replay import ReplayBuffer
 from .schedule import DDPG, PhaseSchedule, WARM
-from .training import LAW_GAINS, make_weights
 from .weights_auth import AuthError, check_age, MAX_AGE_S, split_transition_auth, \
     verify_transitions
 from ..names import GUARDS
@@ -334,6 +333,7 @@ class OnlineTrainer:
         self.arm = scenario_arm(config.scenario_file)  # ScenarioError (one line) on a bad file
         n = self.n_joints = self.arm.n
         seed = int(config.seed)
+        from .agent import DDPGAgent, expert_priors  # torch: only once the config is checked
         self.agents = [DDPGAgent(OBS_DIM, 1, config.ddpg, seed=seed + j) for j in range(n)]
         weights, self.base_version, previous_epoch, notes, meta = starting_point(
             checkpoint_in, checkpoint_out, config.resume_newest, with_metadata=True)
@@ -437,6 +437,7 @@ class OnlineTrainer:
             self._record_own_rows()
             return
         try:
+            from .training import LAW_GAINS
             self._own_job = self.worker.submit(
                 own_rows_job, self.weights(), guard_scenarios(self.config.closed_loop_config()),
                 self.design, LAW_GAINS)
@@ -505,11 +506,13 @@ class OnlineTrainer:
 
     def weights(self):
         """Return the published (accepted) actors as :class:`ActorWeights`."""
+        from .agent import DDPGAgent
         layers = [DDPGAgent.module_arrays(actor) for actor in self.published]
         return ActorWeights.for_design(layers, self.design, self.published_version)
 
     def training_weights(self):
         """Return the actors being trained (not necessarily accepted) as ActorWeights."""
+        from .training import make_weights
         return make_weights(self.agents, self.design, self.train_version)
 
     def metadata(self):

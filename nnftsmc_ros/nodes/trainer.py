@@ -41,9 +41,9 @@ import json
 import time
 
 from nnftsmc_ros.bags.errors import BagError
-from nnftsmc_ros.learning.agent import DDPGConfig
 from nnftsmc_ros.learning.arm_design import scenario_arm
 from nnftsmc_ros.learning.compensator import default_checkpoint_path, WeightError
+from nnftsmc_ros.learning.ddpg_config import DDPGConfig
 from nnftsmc_ros.learning.online import ONLINE_DDPG, OnlineConfig, OnlineTrainer
 from nnftsmc_ros.learning.weights_auth import default_key_path, ensure_key, load_key, \
     MAX_AGE_S
@@ -57,6 +57,7 @@ from nnftsmc_ros.ros.qos import latched_qos
 from nnftsmc_ros.ros.runtime import run_main
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter_service import ParameterService
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
@@ -160,7 +161,10 @@ class Trainer(Node):
 
     def __init__(self, **kwargs):
         """Declare the parameters, build the OnlineTrainer and wire the topics."""
-        super().__init__(TRAINER_NODE, **kwargs)
+        # The parameter services come last, once the learner (torch) is built: a peer that
+        # finds them is answered at once, not after the import (test_parameter_guard).
+        services = kwargs.pop('start_parameter_services', True)
+        super().__init__(TRAINER_NODE, start_parameter_services=False, **kwargs)
         for name, (default, text) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=text))
         self.declare_parameter('bags', [], ParameterDescriptor(
@@ -175,8 +179,6 @@ class Trainer(Node):
         for name in FILE_PARAMETERS:  # ValueError (one line) before any file is opened
             check_file_parameter(name, gp(name))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        import torch
-        torch.set_num_threads(int(gp('threads')))
         ddpg = DDPGConfig(gamma=gp('gamma'), tau=gp('tau'), actor_lr=gp('actor_lr'),
                           critic_lr=gp('critic_lr'), bc_weight=gp('bc_weight'),
                           grad_clip=gp('grad_clip'), policy_delay=int(gp('policy_delay')),
@@ -222,6 +224,10 @@ class Trainer(Node):
                                       'weights_key_file, or transitions_allow_unsigned)')
         arm = scenario_arm(config.scenario_file)  # ScenarioError (a ValueError): one line
         checkpoint_in = self._checkpoint_in(str(gp('checkpoint_in')), arm)
+        # torch (about 4 s of CPU) only now that every parameter is checked: a refused
+        # parameter exits without it (the learner's agents import it, learning/online.py).
+        import torch
+        torch.set_num_threads(int(gp('threads')))
         self.core = OnlineTrainer(config, checkpoint_in, gp('checkpoint_out'),
                                   on_publish=self._publish, log=self._log, key=self.key,
                                   require_signed=not unsigned)
@@ -259,6 +265,8 @@ class Trainer(Node):
         if self.key is not None and heartbeat > 0.0:
             self.heartbeat_timer = self.create_timer(heartbeat, self._on_heartbeat)
         self.core.publish()
+        if services:
+            self._parameter_service = ParameterService(self)
 
     def _log(self, level, text):
         getattr(self.get_logger(), level)(text)
