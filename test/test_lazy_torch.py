@@ -68,3 +68,16 @@ def test_a_trainer_refusing_a_parameter_never_imports_torch():
     lines = out.strip().splitlines()
     assert lines[0].startswith('refused: guard must be one of'), out
     assert lines[-1] == 'False', out
+
+
+def test_fleet_help_imports_no_torch():
+    out = run_python(
+        'import contextlib, io, sys\n'
+        'from nnftsmc_ros.tools import fleet\n'
+        'with contextlib.redirect_stdout(io.StringIO()) as text:\n'
+        '    try:\n'
+        '        fleet.main(["--help"])\n'
+        '    except SystemExit as exc:\n'
+        '        code = exc.code\n'
+        'print(code, "--actors" in text.getvalue(), "torch" in sys.modules)\n')
+    assert out.split() == ['0', 'True', 'False']

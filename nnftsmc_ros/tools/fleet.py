@@ -48,7 +48,6 @@ from nnftsmc_ros.harness.launch import (node_command, ros_args, ros_environment,
 from nnftsmc_ros.harness.procs import ProcessGroup
 from nnftsmc_ros.learning.compensator import (ActorWeights, default_checkpoint_path,
                                               load_checkpoint, save_checkpoint)
-from nnftsmc_ros.learning.training import Randomisation
 from nnftsmc_ros.names import (ARM_SIM_NODE, CONTROLLER_NODE, DONE_NAME, TRAINER_NODE,
                                TRAINER_STATUS_TOPIC, WEIGHTS_TOPIC)
 import numpy as np
@@ -65,16 +64,19 @@ def namespace(k):
     return f'/arm{int(k)}'
 
 
-def sample_scenario(rng, name, duration, ranges=Randomisation()):
+def sample_scenario(rng, name, duration, ranges=None):
     """
     Return a scenario dict drawn from the training distribution (``Randomisation``).
 
     Payload, friction, disturbance, model error, a multi-sine per joint (1-3 sines, total
     amplitude, frequencies, offset) and, for half the draws, an initial position error;
     ``p_default`` of the draws get q_d = sin t from rest on the default plant (as the
-    training arms, :class:`nnftsmc_ros.learning.training.VecArms`).
+    training arms, :class:`nnftsmc_ros.learning.training.VecArms`); ``ranges`` None: the
+    default ``Randomisation()`` (imported here: learning.training imports torch, which
+    ``fleet --help`` does not need).
     """
-    r = ranges
+    from nnftsmc_ros.learning.training import Randomisation
+    r = Randomisation() if ranges is None else ranges
     if rng.random() < r.p_default:
         reference = [{'offset': 0.0, 'sines': [{'amplitude': 1.0, 'frequency': 1.0,
                                                 'phase': 0.0}]} for _ in range(2)]
@@ -420,7 +422,7 @@ def fixed_eval_set(design, arms=16, ticks=2000, every=10, seed=EVAL_SEED):
     recent transitions of whichever actors sent them).
     """
     from nnftsmc_ros.learning.live import RewardWeights
-    from nnftsmc_ros.learning.training import LAW_GAINS, VecArms
+    from nnftsmc_ros.learning.training import LAW_GAINS, Randomisation, VecArms
     env = VecArms(arms, DT, design, dict(LAW_GAINS), Randomisation(), RewardWeights(),
                   seed=seed)
     obs = env.reset()
