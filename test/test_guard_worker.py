@@ -158,7 +158,11 @@ def test_worker_death_between_jobs_and_close():
     assert w.result(w.submit(abs, -4)) == 4
     w.submit(time.sleep, 60.0)
     pids = w.pids()
+    manager = w._pool._executor_manager_thread
     w.close()  # does not wait for the job in flight
     assert w.pids() == [] and pids
+    # Nor leaves the executor's manager thread behind (at the interpreter's exit it raced
+    # concurrent.futures' exit hook over its wake-up pipe: a traceback after a clean stop).
+    assert not manager.is_alive()
     with pytest.raises(OSError):
         os.kill(pids[0], 0)  # the process is gone

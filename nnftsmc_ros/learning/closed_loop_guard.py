@@ -582,6 +582,11 @@ def _worker_start():
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+#: Seconds :meth:`GuardWorker.close` waits for the executor's manager thread (a bound on a
+#: hang; it ends as soon as its worker processes are gone).
+MANAGER_JOIN_S = 10.0
+
+
 def _spawn_pool():
     """Return a pool of one worker process started with spawn (no fork of rclpy's threads)."""
     return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),
@@ -647,6 +652,12 @@ class GuardWorker:
         # A job in flight is not waited for: stop the process (Python 3.14 has
         # terminate_workers for this; 3.11 keeps them in _processes).
         processes = list((getattr(pool, '_processes', None) or {}).values())
+        # shutdown(wait=False) forgets the executor's manager thread, so a later
+        # shutdown(wait=True) no longer joins it: keep it here.  Left running at the
+        # interpreter's exit, it closes its wake-up pipe while concurrent.futures' exit hook
+        # writes to it (CPython 3.11: "OSError: [Errno 9] Bad file descriptor" printed by
+        # threading._shutdown after a trainer's clean stop).
+        manager = getattr(pool, '_executor_manager_thread', None)
         pool.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             if process.is_alive():
@@ -657,6 +668,8 @@ class GuardWorker:
                 process.kill()
         if wait:
             pool.shutdown(wait=True)
+            if manager is not None:
+                manager.join(MANAGER_JOIN_S)  # its workers are gone: it ends at once
 
     def close(self):
         """Stop the worker (a job in flight is abandoned)."""
