@@ -84,6 +84,16 @@ def _fmt(values):
     return ', '.join(f'{v:.6g}' for v in values)
 
 
+def within(values, bound):
+    """
+    Return whether every |v| of ``values`` is at most ``bound`` (a NaN never is).
+
+    The fast check of :func:`state_fault`, :func:`torque_fault` and the controller's
+    ``applied_torque`` (``map`` over the values: no Python loop per value).
+    """
+    return all(map(operator.le, map(abs, values), repeat(bound)))
+
+
 def state_fault(x):
     """
     Return why the state (q_1 .. q_n, dq_1 .. dq_n) is a fault (non-finite, out of bounds).
@@ -93,8 +103,7 @@ def state_fault(x):
     n = len(x) // 2
     q, dq = x[:n], x[n:]
     # NaN fails every comparison: a non-finite value never passes.
-    if (all(map(operator.le, map(abs, q), repeat(MAX_POSITION)))
-            and all(map(operator.le, map(abs, dq), repeat(MAX_VELOCITY)))):
+    if within(q, MAX_POSITION) and within(dq, MAX_VELOCITY):
         return None
     if not all(math.isfinite(v) for v in x):
         return f'non-finite state {tuple(x)}'
@@ -105,7 +114,7 @@ def state_fault(x):
 
 def torque_fault(tau):
     """Return why an applied torque (n values, N m) is a fault (non-finite, too large), or None."""
-    if all(map(operator.le, map(abs, tau), repeat(MAX_TORQUE))):
+    if within(tau, MAX_TORQUE):
         return None
     if not all(math.isfinite(v) for v in tau):
         return f'non-finite torque {tuple(tau)}'

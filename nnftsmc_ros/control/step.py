@@ -29,9 +29,7 @@ to 0; the law then starts with a fresh estimate (``handed_over`` on /diagnostics
 (:func:`model_joint_names`), n torques per command.
 """
 
-from itertools import repeat
 import math
-import operator
 import time
 
 import numpy as np
@@ -44,7 +42,7 @@ from .simulate import build_law
 from .state_check import (check_age, check_joint_state, EPISODE, joint_order, MAX_JUMP_S,
                           max_tick, Rejected, REPEAT, RESYNC, Timeline)
 from ..arm.joint_trajectory import Hold, TrajectoryRefused
-from ..arm.limits import MAX_TORQUE
+from ..arm.limits import MAX_TORQUE, within
 from ..names import JOINT_NAMES
 
 
@@ -102,7 +100,7 @@ def applied_torque(names, effort, joint_names=JOINT_NAMES):
             tau = tuple(float(effort[i]) for i in joint_order(names, joint_names, True))
     except (TypeError, ValueError, Rejected):
         return None
-    if all(map(operator.le, map(abs, tau), repeat(MAX_TORQUE))):  # NaN fails too
+    if within(tau, MAX_TORQUE):  # NaN fails too
         return tau
     return None
 
