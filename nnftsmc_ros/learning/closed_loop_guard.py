@@ -652,7 +652,7 @@ class GuardWorker:
         # A job in flight is not waited for: stop the process (Python 3.14 has
         # terminate_workers for this; 3.11 keeps them in _processes).
         processes = list((getattr(pool, '_processes', None) or {}).values())
-        # shutdown(wait=False) forgets the executor's manager thread, so a later
+        # A process pool's shutdown(wait=False) forgets its manager thread, so the later
         # shutdown(wait=True) no longer joins it: keep it here.  Left running at the
         # interpreter's exit, it closes its wake-up pipe while concurrent.futures' exit hook
         # writes to it (CPython 3.11: "OSError: [Errno 9] Bad file descriptor" printed by
@@ -667,7 +667,7 @@ class GuardWorker:
             if process.is_alive():
                 process.kill()
         if wait:
-            pool.shutdown(wait=True)
+            pool.shutdown(wait=True)  # a thread pool's (tests) threads are joined here
             if manager is not None:
                 manager.join(MANAGER_JOIN_S)  # its workers are gone: it ends at once
 
