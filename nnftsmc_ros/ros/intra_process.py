@@ -165,6 +165,7 @@ class IntraProcess:
         self._peers = {}  # subscription -> number of local publishers
         self._sub_info = {}  # subscription -> (KEEP_LAST depth, callback takes the info)
         self._raw_routes = set()  # publishers with a raw local subscription
+        self._direct = {}  # publisher -> its subscriptions, for the direct path of _publish
         self._seen_pairs = set()
         self._pubs = {}  # publisher -> _PublisherState
         self._version = 0
@@ -292,6 +293,10 @@ class IntraProcess:
                     raw.add(pub)
         live = set(subs)
         self._routes, self._peers, self._raw_routes = routes, dict(peers), raw
+        # The common case, once per rebuild: a stream topic (not latched) whose local
+        # subscriptions all take the message object (none raw): see _publish.
+        self._direct = {pub: tuple(subs) for pub, subs in routes.items()
+                        if pub not in raw and not _latched(pub.qos_profile)}
         # Per subscription, once: its KEEP_LAST depth (0: keep all) and whether its callback
         # takes the message info (rclpy's QoS and enum properties cost a few us per call).
         self._sub_info = {sub: (_keep_last(sub.qos_profile), sub._callback_type
@@ -336,6 +341,21 @@ class IntraProcess:
         state = self._pubs.get(pub) or self._state_of(pub)
         if self._built != self._version:
             self._rebuild()
+        subs = self._direct.get(pub)
+        if (subs is not None and type(msg) is pub.msg_type
+                and _get_ident() == self._spin_thread):
+            # The direct path (a lockstep tick's state and command): what the general path
+            # below does for a message object from the spin thread on a stream topic whose
+            # local subscriptions all take it: DDS only for a reader in another process,
+            # then the object itself queued for each subscription.
+            if self._remote(pub, state, dds_count):
+                publish(pub, serialize_message(msg))
+            state.sequence += 1
+            item_of = (msg, time.time_ns(), state.sequence, True)
+            with self._lock:
+                for sub in subs:
+                    self._enqueue_item([sub, *item_of])
+            return
         subs = self._routes.get(pub, ())
         remote = self._remote(pub, state, dds_count)
         latched = state.latched
@@ -375,7 +395,10 @@ class IntraProcess:
                 self._wake()
 
     def _enqueue(self, sub, data, stamp, seq):
-        item = [sub, data, stamp, seq, True]
+        self._enqueue_item([sub, data, stamp, seq, True])
+
+    def _enqueue_item(self, item):
+        sub = item[_SUB]
         pending = self._pending.get(sub)
         if pending is None:
             pending = self._pending[sub] = collections.deque()
