@@ -476,6 +476,16 @@ class ArmSimCore:
 
     def validate(self, data, now=0.0):
         """Return the command's data as n torques (N m, a tuple), or None (rejected, counted)."""
+        checked = self._checked(data, now)
+        return None if checked is None else checked[0]
+
+    def _checked(self, data, now):
+        """
+        Return (tau, applied) of a valid command (:meth:`validate`), else None.
+
+        ``applied``: tau clamped to the torque limit (:meth:`_clamp`), computed once here for
+        a URDF arm (a command beyond the limit is the one the clamp changes), else None.
+        """
         try:
             n = len(data)
         except TypeError:
@@ -495,8 +505,13 @@ class ArmSimCore:
                        now)
             return None
         tau = tuple(map(float, data))
-        limit = self._upper
-        if limit is not None and any(map(operator.gt, map(abs, tau), limit)):
+        limit, applied = self._upper, None
+        if limit is not None and not self._paper:
+            applied = self._clamp(tau)
+            beyond = applied != tau  # finite values: the clamp changed one
+        else:
+            beyond = limit is not None and any(map(operator.gt, map(abs, tau), limit))
+        if beyond:
             self.counters['clamped'] += 1
             if not self._clamp_said:
                 # Expected once per episode: a stiff law's start-up transient reaches the
@@ -508,16 +523,17 @@ class ArmSimCore:
                                     "scenario's plant.torque_limit or torque_limit); each "
                                     "clamp is counted ('clamped'), said once per episode",
                                     None))
-        return tau
+        return tau, applied
 
     def command(self, data, now):
         """Take a command's data at ``now``; return :data:`PUBLISH`, :data:`FINISHED` or None."""
         if self.done or not self.running:
             self.counters['ignored_not_running'] += 1
             return None
-        tau = self.validate(data, now)
-        if tau is None:
+        checked = self._checked(data, now)
+        if checked is None:
             return None
+        tau, applied = checked
         self.counters['commands'] += 1
         self.record.arrival(now)
         if self.mode == 'realtime':
@@ -531,7 +547,7 @@ class ArmSimCore:
             self.counters['duplicates_dropped'] += 1
         if verdict != 'take':
             return None
-        self._advance(tau, now)
+        self._advance(tau, now, applied)
         return FINISHED if self.done else PUBLISH
 
     def poll(self, now):
@@ -583,15 +599,20 @@ class ArmSimCore:
         self._advance(tau, now)
 
     # ------------------------------------------------------------------ integration
-    def _advance(self, tau, now):
-        """Hold tau over [t_k, t_k+1), integrate (or hold on a fault), record row k."""
+    def _advance(self, tau, now, applied=None):
+        """
+        Hold tau over [t_k, t_k+1), integrate (or hold on a fault), record row k.
+
+        ``applied``: tau already clamped (:meth:`_checked`), else None (clamped here).
+        """
         k = self.k
         x = after = self._x()
         if self.fault.active:
             applied = self.safe_torque
             self.counters['fault_ticks'] += 1
         else:
-            applied = self._clamp(tau)
+            if applied is None:
+                applied = self._clamp(tau)
             # A torque limit within MAX_TORQUE holds every command (validated finite, or the
             # safe torque) to it: the check can only fail without one.
             reason = None if self._limit_bounds else torque_fault(applied)

@@ -429,19 +429,23 @@ class ControllerStep:
         compute_ns = time.perf_counter_ns() - c0
         self._compute[self._computed % COMPUTE_WINDOW] = compute_ns
         self._computed += 1
-        if not all(map(math.isfinite, tau)):
-            self._latch('nonfinite_torque', f'{self.law_name} gave a non-finite torque '
-                        f'({", ".join(map(str, tau))}) at t = {t} s')
-            return self._safe(k, qd, dqd, compute_ns, True)
         limit = self.fault_torque
-        if max(map(abs, tau)) > limit:  # tau finite here
-            self._latch('torque_out_of_bounds', f'{self.law_name} gave |tau| > fault_torque '
-                        f'{limit:g} N m ({", ".join(f"{v:.6g}" for v in tau)}) at t = {t} s')
-            return self._safe(k, qd, dqd, compute_ns, True)
+        # One pass when the bound is finite (a NaN or an infinity fails it), else the two.
+        if not (limit < math.inf and within(tau, limit)):
+            if not all(map(math.isfinite, tau)):
+                self._latch('nonfinite_torque', f'{self.law_name} gave a non-finite torque '
+                            f'({", ".join(map(str, tau))}) at t = {t} s')
+                return self._safe(k, qd, dqd, compute_ns, True)
+            if max(map(abs, tau)) > limit:  # tau finite here
+                self._latch('torque_out_of_bounds', f'{self.law_name} gave |tau| > '
+                            f'fault_torque {limit:g} N m '
+                            f'({", ".join(f"{v:.6g}" for v in tau)}) at t = {t} s')
+                return self._safe(k, qd, dqd, compute_ns, True)
         self.last_command = tau
         self.loop.sent(k, tau)
         self._last = (k, t, q, dq, qd, dqd, compute_ns)
-        self._put(k, (*qd, *dqd, *law.s, *tau, compute_ns, np.nan))
+        if k < self.record.capacity:  # _put, inline
+            self.record.put(k, (*qd, *dqd, *law.s, *tau, compute_ns, np.nan))
         return Answer(COMMAND, k, tau, computed=True)
 
     def _put(self, k, row):

@@ -40,7 +40,7 @@ from nnftsmc_ros.names import (COMMANDS_NAME, CONTROLLER_STATE_POINTS,
 from nnftsmc_ros.ros.diagnostics import (controller_joint_values,
                                          create_diagnostics_publisher, make_array, make_status)
 from nnftsmc_ros.ros.intra_process import has_readers
-from nnftsmc_ros.ros.messages import dt_to_ns, stamp_to_tick
+from nnftsmc_ros.ros.messages import dt_to_ns, ns_to_tick
 from nnftsmc_ros.ros.qos import latched_qos, stream_qos
 from nnftsmc_ros.ros.runtime import (apply_cpu_affinity, run_main, set_realtime_priority,
                                      wait_for_acks)
@@ -205,16 +205,18 @@ class Controller(Node):
             self.counters['waiting_weights'] += 1
             self._warn('waiting_weights', 'no authenticated weights yet: state not answered')
             return
+        core = self.core
         stamp = msg.header.stamp
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
-        now_ns = self.get_clock().now().nanoseconds if self.core.max_state_age > 0.0 else 0
-        faulted = self.core.fault is not None
-        k = stamp_to_tick(stamp, self.dt_ns) if self.core.stamps is None else 0
-        ans = self.core.step(msg.name, msg.position, msg.velocity, k, stamp_ns, now_ns,
-                             msg.effort)
+        now_ns = self.get_clock().now().nanoseconds if core.max_state_age > 0.0 else 0
+        faulted = core.fault is not None
+        k = ns_to_tick(stamp_ns, self.dt_ns) if core.stamps is None else 0
+        ans = core.step(msg.name, msg.position, msg.velocity, k, stamp_ns, now_ns, msg.effort)
         if ans.kind == REJECTED:
             return self._warn(ans.reason.counter, ans.reason.text)
-        self._note_tick(ans.k)
+        # An answered tick; at the scenario's end time it runs a ``done`` that came early.
+        if self.end_of_run.tick(ans.k, core.counters['episodes']):
+            self._end_run()
         if ans.kind != REPEATED:
             self._publish_progress(stamp, ans)
         if ans.computed and self.link is not None:
@@ -226,7 +228,7 @@ class Controller(Node):
         self.command_pub.publish(self._command_msg)
         if ans.kind == REPEATED:
             return None
-        self.core.record.mark_sent(ans.k, time.monotonic())
+        core.record.mark_sent(ans.k, time.monotonic())
         if ans.kind == SAFE and not faulted:
             self.get_logger().error(f'fault latched, zero torque until ~/reset: {ans.reason}')
             self.publish_diagnostics()
@@ -235,11 +237,11 @@ class Controller(Node):
         if self.publish_reference and has_readers(self.reference_pub):
             ref = self._reference_msg
             ref.header.stamp = stamp
-            qd, dqd = self.core.reference
+            qd, dqd = core.reference
             ref.position[:], ref.velocity[:] = array('d', qd), array('d', dqd)
             self.reference_pub.publish(ref)
         if ans.kind == COMMAND and self.publish_state and has_readers(self.state_pub):
-            self.core.fill_state(self._diag_msg.data)
+            core.fill_state(self._diag_msg.data)
             self.state_pub.publish(self._diag_msg)
         return None
 
@@ -375,11 +377,6 @@ class Controller(Node):
         self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 
     # ------------------------------------------------------------------ end of run, reset
-    def _note_tick(self, k):
-        """Note an answered tick; at the scenario's end time run a ``done`` that came early."""
-        if self.end_of_run.tick(k, self.core.counters['episodes']):
-            self._end_run()
-
     def _on_done(self, msg):
         """Follow ``done_topic``: end the run, but only at the scenario's end time."""
         said = self.end_of_run.done(bool(msg.data), self.counters['episodes'])

@@ -29,7 +29,11 @@ def tick_to_stamp(k, dt_ns, stamp):
 
 def stamp_to_tick(stamp, dt_ns):
     """Return the tick index k nearest to a builtin_interfaces/Time."""
-    t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+    return ns_to_tick(stamp.sec * 1_000_000_000 + stamp.nanosec, dt_ns)
+
+
+def ns_to_tick(t_ns, dt_ns):
+    """Return the tick index k nearest to ``t_ns`` ns (a stamp already read as nanoseconds)."""
     return (t_ns + dt_ns // 2) // dt_ns
 
 
