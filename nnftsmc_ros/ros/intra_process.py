@@ -115,11 +115,14 @@ def _latched(qos):
 class _PublisherState:
     """What the router keeps per publisher."""
 
-    __slots__ = ('latched', 'remote', 'checked', 'sequence')
+    __slots__ = ('latched', 'remote', 'checked', 'sequence', 'readers', 'readers_at',
+                 'readers_version')
 
     def __init__(self, latched):
         self.latched = latched  # deque of (bytes, source ns) for transient local, else None
         self.remote, self.checked, self.sequence = False, -math.inf, 0
+        # The last has_readers verdict, when (monotonic s) and at which routing version.
+        self.readers, self.readers_at, self.readers_version = True, -math.inf, -1
 
 
 #: One queued delivery is a list [subscription, message (or bytes), source stamp ns,
@@ -149,7 +152,13 @@ def has_readers(pub):
     in a composed lockstep run without a recorder or an ``echo``).
     """
     router = _ACTIVE
-    return True if router is None else router.has_readers(pub)
+    if router is None:
+        return True
+    state = router._pubs.get(pub)
+    if (state is not None and state.readers_version == router._version
+            and _monotonic() - state.readers_at <= REMOTE_CHECK_PERIOD):
+        return state.readers  # the verdict of the last REMOTE_CHECK_PERIOD s, same routes
+    return router.has_readers(pub)
 
 
 class IntraProcess:
@@ -330,12 +339,15 @@ class IntraProcess:
         """Return whether a publish on ``pub`` would reach a reader (see :func:`has_readers`)."""
         if self._built != self._version:
             self._rebuild()
-        if pub in self._routes:
-            return True
         state = self._pubs.get(pub) or self._state_of(pub)
-        if state.latched is not None:
-            return True
-        return self._remote(pub, state, self._originals['get_subscription_count'])
+        if pub in self._routes or state.latched is not None:
+            readers, at = True, _monotonic()  # holds until the routes change
+        else:
+            readers = self._remote(pub, state, self._originals['get_subscription_count'])
+            at = state.checked  # the DDS count's time: trusted as long as before
+        # Kept for the module function's next calls (this routing version only).
+        state.readers, state.readers_at, state.readers_version = readers, at, self._built
+        return readers
 
     def _publish(self, pub, msg, publish, dds_count):
         state = self._pubs.get(pub) or self._state_of(pub)
