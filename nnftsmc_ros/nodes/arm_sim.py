@@ -96,6 +96,7 @@ class ArmSim(Node):
         self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._state_msg = self._new_state_msg()  # reused every tick (no allocation)
+        self._state_stamp = self._state_msg.header.stamp  # its stamp, filled in place
         self._clock_msg, self._bool_msg = ClockMsg(), Bool()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._publish_flags()
@@ -238,8 +239,11 @@ class ArmSim(Node):
     def _publish_state(self):
         """Publish /joint_states and /clock for the current tick k."""
         q, dq, tau = self.core.state()
-        msg = self._state_msg if self.reuse_messages else self._new_state_msg()
-        stamp = msg.header.stamp
+        if self.reuse_messages:
+            msg, stamp = self._state_msg, self._state_stamp
+        else:
+            msg = self._new_state_msg()
+            stamp = msg.header.stamp
         tick_to_stamp(self.core.k, self.dt_ns, stamp)
         # In place, in the order of msg.name (the model's joints): n values each.
         msg.position[:], msg.velocity[:], msg.effort[:] = (array('d', q), array('d', dq),
