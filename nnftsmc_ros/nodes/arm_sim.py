@@ -96,6 +96,7 @@ class ArmSim(Node):
         self.reset_srv = self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._state_msg = self._new_state_msg()  # reused every tick (no allocation)
+        self._state_stamp = self._state_msg.header.stamp  # its stamp, filled in place
         self._clock_msg, self._bool_msg = ClockMsg(), Bool()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._publish_flags()
@@ -238,8 +239,11 @@ class ArmSim(Node):
     def _publish_state(self):
         """Publish /joint_states and /clock for the current tick k."""
         q, dq, tau = self.core.state()
-        msg = self._state_msg if self.reuse_messages else self._new_state_msg()
-        stamp = msg.header.stamp
+        if self.reuse_messages:
+            msg, stamp = self._state_msg, self._state_stamp
+        else:
+            msg = self._new_state_msg()
+            stamp = msg.header.stamp
         tick_to_stamp(self.core.k, self.dt_ns, stamp)
         # In place, in the order of msg.name (the model's joints): n values each.
         msg.position[:], msg.velocity[:], msg.effort[:] = (array('d', q), array('d', dq),
@@ -253,11 +257,21 @@ class ArmSim(Node):
         self.core.published(published)
 
     def _on_command(self, msg):
+        """Take a command (the lockstep tick's path: :meth:`_guarded` and :meth:`_act` inline)."""
         with self._lock:
-            self._guarded('command', self._command, msg.data)
-
-    def _command(self, data):
-        self._act(self.core.command(data, time.monotonic()))
+            try:
+                action = self.core.command(msg.data, time.monotonic())
+                if action == PUBLISH:
+                    self._publish_state()
+                elif action == FINISHED:
+                    self._finish()
+                if self.core.events or self.gate.log:
+                    self._drain()
+            except Exception as exc:  # noqa: B902 - no input may stop the node
+                if not self.context.ok():
+                    raise
+                self.core.callback_error('command', exc, time.monotonic())
+                self._drain()
 
     def _finish(self):
         """End the run: publish the final state, latch ~/done, write the record."""

@@ -115,11 +115,14 @@ def _latched(qos):
 class _PublisherState:
     """What the router keeps per publisher."""
 
-    __slots__ = ('latched', 'remote', 'checked', 'sequence')
+    __slots__ = ('latched', 'remote', 'checked', 'sequence', 'readers', 'readers_at',
+                 'readers_version')
 
     def __init__(self, latched):
         self.latched = latched  # deque of (bytes, source ns) for transient local, else None
         self.remote, self.checked, self.sequence = False, -math.inf, 0
+        # The last has_readers verdict, when (monotonic s) and at which routing version.
+        self.readers, self.readers_at, self.readers_version = True, -math.inf, -1
 
 
 #: One queued delivery is a list [subscription, message (or bytes), source stamp ns,
@@ -149,7 +152,13 @@ def has_readers(pub):
     in a composed lockstep run without a recorder or an ``echo``).
     """
     router = _ACTIVE
-    return True if router is None else router.has_readers(pub)
+    if router is None:
+        return True
+    state = router._pubs.get(pub)
+    if (state is not None and state.readers_version == router._version
+            and _monotonic() - state.readers_at <= REMOTE_CHECK_PERIOD):
+        return state.readers  # the verdict of the last REMOTE_CHECK_PERIOD s, same routes
+    return router.has_readers(pub)
 
 
 class IntraProcess:
@@ -165,6 +174,7 @@ class IntraProcess:
         self._peers = {}  # subscription -> number of local publishers
         self._sub_info = {}  # subscription -> (KEEP_LAST depth, callback takes the info)
         self._raw_routes = set()  # publishers with a raw local subscription
+        self._direct = {}  # publisher -> its subscriptions, for the direct path of _publish
         self._seen_pairs = set()
         self._pubs = {}  # publisher -> _PublisherState
         self._version = 0
@@ -292,6 +302,10 @@ class IntraProcess:
                     raw.add(pub)
         live = set(subs)
         self._routes, self._peers, self._raw_routes = routes, dict(peers), raw
+        # The common case, once per rebuild: a stream topic (not latched) whose local
+        # subscriptions all take the message object (none raw): see _publish.
+        self._direct = {pub: tuple(subs) for pub, subs in routes.items()
+                        if pub not in raw and not _latched(pub.qos_profile)}
         # Per subscription, once: its KEEP_LAST depth (0: keep all) and whether its callback
         # takes the message info (rclpy's QoS and enum properties cost a few us per call).
         self._sub_info = {sub: (_keep_last(sub.qos_profile), sub._callback_type
@@ -325,17 +339,35 @@ class IntraProcess:
         """Return whether a publish on ``pub`` would reach a reader (see :func:`has_readers`)."""
         if self._built != self._version:
             self._rebuild()
-        if pub in self._routes:
-            return True
         state = self._pubs.get(pub) or self._state_of(pub)
-        if state.latched is not None:
-            return True
-        return self._remote(pub, state, self._originals['get_subscription_count'])
+        if pub in self._routes or state.latched is not None:
+            readers, at = True, _monotonic()  # holds until the routes change
+        else:
+            readers = self._remote(pub, state, self._originals['get_subscription_count'])
+            at = state.checked  # the DDS count's time: trusted as long as before
+        # Kept for the module function's next calls (this routing version only).
+        state.readers, state.readers_at, state.readers_version = readers, at, self._built
+        return readers
 
     def _publish(self, pub, msg, publish, dds_count):
         state = self._pubs.get(pub) or self._state_of(pub)
         if self._built != self._version:
             self._rebuild()
+        subs = self._direct.get(pub)
+        if (subs is not None and type(msg) is pub.msg_type
+                and _get_ident() == self._spin_thread):
+            # The direct path (a lockstep tick's state and command): what the general path
+            # below does for a message object from the spin thread on a stream topic whose
+            # local subscriptions all take it: DDS only for a reader in another process,
+            # then the object itself queued for each subscription.
+            if self._remote(pub, state, dds_count):
+                publish(pub, serialize_message(msg))
+            state.sequence += 1
+            item_of = (msg, time.time_ns(), state.sequence, True)
+            with self._lock:
+                for sub in subs:
+                    self._enqueue_item([sub, *item_of])
+            return
         subs = self._routes.get(pub, ())
         remote = self._remote(pub, state, dds_count)
         latched = state.latched
@@ -375,7 +407,10 @@ class IntraProcess:
                 self._wake()
 
     def _enqueue(self, sub, data, stamp, seq):
-        item = [sub, data, stamp, seq, True]
+        self._enqueue_item([sub, data, stamp, seq, True])
+
+    def _enqueue_item(self, item):
+        sub = item[_SUB]
         pending = self._pending.get(sub)
         if pending is None:
             pending = self._pending[sub] = collections.deque()
