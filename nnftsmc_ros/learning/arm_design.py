@@ -126,7 +126,9 @@ def arm_design(n, robot=None, weights=None, metadata=None, base=CompensatorDesig
     reach = (base.lambda_small, base.lambda_large, base.e_corner)
     if weights.prior is not None:  # actors with the expert prior keep its kv and reference
         kv = tuple(weights.prior[:, 0].tolist())
-        reach = tuple(float(v) for v in weights.prior[0, 1:4])
+        small = weights.prior[:, 1]  # one slope, or one per joint (CompensatorDesign)
+        small = float(small[0]) if np.all(small == small[0]) else tuple(small.tolist())
+        reach = (small,) + tuple(float(v) for v in weights.prior[0, 2:4])
     scale = weights.feature_scale  # one row per joint unless all joints share one
     scale = scale[0] if np.all(scale == scale[0]) else scale
     return CompensatorDesign(scale, tuple(weights.a_max), kv,

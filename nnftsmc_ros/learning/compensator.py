@@ -113,6 +113,10 @@ class CompensatorDesign:
         Velocity-error gain of the needed compensation per joint, N m s/rad.
     lambda_small, lambda_large : float
         Slopes of the reaching velocity reference near zero error and far from it, 1/s.
+        ``lambda_small`` may instead be a tuple of one slope per joint (a URDF arm whose
+        saturated wrist limit-cycles under the stiff reference of the others,
+        doc/n_joints_training.md "Per-joint reaching slope"); arrays of errors (..., n)
+        then take joint j's slope in column j (:func:`reaching_velocity`).
     e_corner : float
         Position error where the reference slope turns from ``lambda_small`` to
         ``lambda_large``, rad.
@@ -153,6 +157,9 @@ class CompensatorDesign:
         object.__setattr__(self, 'feature_squash', check_feature_squash(self.feature_squash,
                                                                         self.feature_clip))
         object.__setattr__(self, 'prior', bool(self.prior))
+        if not np.isscalar(self.lambda_small):
+            object.__setattr__(self, 'lambda_small',
+                               tuple(float(v) for v in np.ravel(self.lambda_small)))
         if self.prior and self.feature_clip is not None:
             raise ValueError(PRIOR_CLIP_ERROR)
 
@@ -160,7 +167,8 @@ class CompensatorDesign:
         """Return the design as a JSON-friendly dict."""
         return {'feature_scale': np.asarray(self.feature_scale).tolist(),
                 'a_max': list(self.a_max),
-                'kv': list(self.kv), 'lambda_small': self.lambda_small,
+                'kv': list(self.kv), 'lambda_small': (list(self.lambda_small) if isinstance(
+                    self.lambda_small, tuple) else self.lambda_small),
                 'lambda_large': self.lambda_large, 'e_corner': self.e_corner,
                 'feature_clip': None if self.feature_clip is None else
                 [_json_float(c) for c in self.feature_clip],
@@ -171,10 +179,15 @@ class CompensatorDesign:
         """Rebuild a design from :meth:`to_dict` output (older dicts: no clip, squash, prior)."""
         clip = data.get('feature_clip')
         return cls(tuple(data['feature_scale']), tuple(data['a_max']), tuple(data['kv']),
-                   float(data['lambda_small']), float(data['lambda_large']),
+                   _slope(data['lambda_small']), float(data['lambda_large']),
                    float(data['e_corner']),
                    None if clip is None else tuple(float(c) for c in clip),
                    data.get('feature_squash'), bool(data.get('prior', False)))
+
+
+def _slope(value):
+    """Return a stored lambda_small: one float, or a tuple of one per joint (1/s)."""
+    return float(value) if np.isscalar(value) else tuple(float(v) for v in value)
 
 
 def _scale_tuple(scale):
@@ -314,11 +327,15 @@ def reaching_velocity(e1, design, ops=SCALAR_OPS):
 
     e2_ref = -(lambda_large e1 + (lambda_small - lambda_large) e_c tanh(e1 / e_c)): slope
     lambda_small near e1 = 0 (stiff tracking), lambda_large for |e1| >> e_c (a large initial
-    error decays gently instead of in a velocity burst).
+    error decays gently instead of in a velocity burst).  A per-joint lambda_small (a tuple)
+    is taken as an array over the last axis of ``e1`` (..., n).
     """
     ec = design.e_corner
+    small = design.lambda_small
+    if isinstance(small, tuple):
+        small = np.asarray(small)
     return -(design.lambda_large * e1
-             + (design.lambda_small - design.lambda_large) * ec * ops.tanh(e1 / ec))
+             + (small - design.lambda_large) * ec * ops.tanh(e1 / ec))
 
 
 def needed_compensation(d, e1, e2, kv, design, ops=SCALAR_OPS):
@@ -337,13 +354,13 @@ def prior_rows(design, n):
     """
     Return the expert prior of a design for n joints, shape (n, 5) (:data:`PRIOR_FIELDS`).
 
-    Row j: kv_j (N m s/rad; one for all joints or one per joint), lambda_small, lambda_large
-    (1/s), e_corner (rad), on = 1.
+    Row j: kv_j (N m s/rad; one for all joints or one per joint), lambda_small (1/s; one for
+    all joints or one per joint), lambda_large (1/s), e_corner (rad), on = 1.
     """
-    kv = np.broadcast_to(np.asarray(design.kv, dtype=np.float64).ravel(), (n,))
     rows = np.empty((n, len(PRIOR_FIELDS)))
-    rows[:, 0] = kv
-    rows[:, 1:] = (design.lambda_small, design.lambda_large, design.e_corner, 1.0)
+    for k, value in enumerate((design.kv, design.lambda_small)):
+        rows[:, k] = np.broadcast_to(np.asarray(value, dtype=np.float64).ravel(), (n,))
+    rows[:, 2:] = (design.lambda_large, design.e_corner, 1.0)
     return rows
 
 

@@ -158,6 +158,11 @@ class RobotDesignRule:
     d_hat_share: float = 8.0
     kv_scale: tuple = None
     """Per-joint factor c_j on kv (dimensionless, one per joint), or None (all 1)."""
+    a_max_cap: tuple = None
+    """Per-joint upper bound on a_max_j, N m (one per joint, inf: none), or None (no cap):
+    the joints whose start-up reaching effort throws a weak wrist past its clamp through the
+    coupling of aligned or parallel axes (doc/n_joints_training.md, "The start-up
+    transient")."""
 
 
 #: Training recipe per URDF arm ('urdf': any other arm), chosen by the time-delay expert
@@ -168,12 +173,18 @@ class RobotDesignRule:
 #: carry that expert as their prior (``CompensatorDesign.prior``: residual policy learning,
 #: the MLP starting at 0) and the best actor is chosen by the per-arm validation cost
 #: (:func:`per_arm_cost`); with ``prior=False`` (``train --no-prior``) plain actors imitate it.
+#: Since the fourth session of 2026-12-24 ("The start-up transient"): Panda's coaxial joints 1
+#: and 3 have a_max capped at 40 N m and its wrist joint 6 lambda_small 100 1/s; UR5's elbow
+#: kv 3 x 20 N m s/rad with a_max capped at 60 N m.
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
-    'panda': {'rule': RobotDesignRule(kv_min=4.0, kv_scale=(1.0, 1.0, 1.0, 1.0, 0.25, 1.0, 1.0)),
-              'lambda_small': 400.0},
+    'panda': {'rule': RobotDesignRule(kv_min=4.0, kv_scale=(1.0, 1.0, 1.0, 1.0, 0.25, 1.0, 1.0),
+                                      a_max_cap=(40.0, np.inf, 40.0, np.inf, np.inf, np.inf,
+                                                 np.inf)),
+              'lambda_small': (400.0, 400.0, 400.0, 400.0, 400.0, 100.0, 400.0)},
     'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0,
-                                    kv_scale=(0.5, 1.0, 1.0, 1.0, 1.0, 0.5)),
+                                    kv_scale=(0.5, 1.0, 3.0, 1.0, 1.0, 0.5),
+                                    a_max_cap=(np.inf, np.inf, 60.0, np.inf, np.inf, np.inf)),
             'lambda_small': 200.0},
 }
 #: What every URDF recipe sets besides its rule (:func:`robot_config`).
@@ -380,6 +391,13 @@ def effective_inertia(model, q=None):
     return 1.0 / np.diag(np.linalg.inv(model.mass_matrix(q)))
 
 
+def _per_joint(values, n, name, what):
+    """Return a rule's per-joint values as an array (n,), or a one-line ValueError."""
+    if len(values) != n:
+        raise ValueError(f'{name}: expected one {what} per joint ({n}), got {len(values)}')
+    return np.asarray(values, dtype=np.float64)
+
+
 def robot_design(model, rule=RobotDesignRule(), base=CompensatorDesign()):
     """
     Return (design, feature scale (n, 5)) of a URDF arm's compensator (:class:`RobotDesignRule`).
@@ -389,12 +407,11 @@ def robot_design(model, rule=RobotDesignRule(), base=CompensatorDesign()):
     """
     n = model.n
     a_max = np.maximum(model.effort_limit, rule.a_min)
+    if rule.a_max_cap is not None:
+        a_max = np.minimum(a_max, _per_joint(rule.a_max_cap, n, 'a_max_cap', 'bound'))
     kv = np.maximum(rule.kv_min, rule.kv_inertia * effective_inertia(model))
     if rule.kv_scale is not None:
-        if len(rule.kv_scale) != n:
-            raise ValueError(f'kv_scale: expected one factor per joint ({n}), '
-                             f'got {len(rule.kv_scale)}')
-        kv = kv * np.asarray(rule.kv_scale, dtype=np.float64)
+        kv = kv * _per_joint(rule.kv_scale, n, 'kv_scale', 'factor')
     design = replace(base, a_max=tuple(a_max.tolist()), kv=tuple(kv.tolist()))
     scale = joint_scales(base.feature_scale, n)
     scale[:, 3] = a_max / rule.d_hat_share
