@@ -84,10 +84,12 @@ def test_urdf_arm_design_is_per_joint():
     config = robot_config(TrainConfig(), 'panda')
     design, scale = robot_design(model, config.robot_design, config.design)
     assert len(design.a_max) == len(design.kv) == 7 and scale.shape == (7, 5)
-    assert np.allclose(design.a_max, np.maximum(model.effort_limit, 50.0))
+    rule = config.robot_design  # a_max_j = min(cap_j, max(effort_j, a_min))
+    assert np.allclose(design.a_max, np.minimum(rule.a_max_cap,
+                                                np.maximum(model.effort_limit, 50.0)))
     assert np.allclose(scale[:, 3], np.asarray(design.a_max) / 8.0)
-    assert design.lambda_small == 400.0
-    rule = config.robot_design  # kv_j = c_j max(kv_min, kv_inertia m_j)
+    assert design.lambda_small == (400.0,) * 5 + (100.0, 400.0)
+    # kv_j = c_j max(kv_min, kv_inertia m_j)
     assert np.all(np.asarray(design.kv) >= rule.kv_min * np.asarray(rule.kv_scale) - 1e-12)
 
 
