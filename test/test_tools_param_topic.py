@@ -108,7 +108,7 @@ def test_param_set_checks_types_and_reports_refusals(graph, capsys):
 
 def test_param_dump_and_load_round_trip(graph, capsys, tmp_path):
     from rclpy.parameter import parameter_dict_from_yaml_file
-    path = tmp_path / 'controller.yaml'
+    path = tmp_path / 'runs' / 'controller.yaml'  # a folder not made yet: dump makes it
     code, out, _ = run(capsys, 'param', 'dump', '/controller', '--timeout', '60')
     assert code == 0
     data = yaml.safe_load(out)

@@ -25,6 +25,7 @@ or not found, 2 bad command line, 130 Ctrl-C.
 
 import argparse
 import array
+import os
 import sys
 import time
 from typing import Dict, List, Optional
@@ -372,7 +373,8 @@ def param_dump(args, session) -> int:
     values = {name: value for name, (value, type_number) in zip(names, client.get(names))
               if type_number != 0}
     text = dump_document(client.node, values)
-    if args.output:
+    if args.output:  # its folder made if needed, as every tool's --output
+        os.makedirs(os.path.dirname(args.output) or '.', exist_ok=True)
         with open(args.output, 'w', encoding='utf-8') as handle:
             handle.write(text)
         print(f'wrote {len(values)} parameters of {client.node} to {args.output}')
