@@ -444,8 +444,7 @@ class ControllerStep:
         self.last_command = tau
         self.loop.sent(k, tau)
         self._last = (k, t, q, dq, qd, dqd, compute_ns)
-        if k < self.record.capacity:  # _put, inline
-            self.record.put(k, (*qd, *dqd, *law.s, *tau, compute_ns, np.nan))
+        self._put(k, (*qd, *dqd, *law.s, *tau, compute_ns, np.nan))
         return Answer(COMMAND, k, tau, computed=True)
 
     def _put(self, k, row):

@@ -257,21 +257,11 @@ class ArmSim(Node):
         self.core.published(published)
 
     def _on_command(self, msg):
-        """Take a command (the lockstep tick's path: :meth:`_guarded` and :meth:`_act` inline)."""
         with self._lock:
-            try:
-                action = self.core.command(msg.data, time.monotonic())
-                if action == PUBLISH:
-                    self._publish_state()
-                elif action == FINISHED:
-                    self._finish()
-                if self.core.events or self.gate.log:
-                    self._drain()
-            except Exception as exc:  # noqa: B902 - no input may stop the node
-                if not self.context.ok():
-                    raise
-                self.core.callback_error('command', exc, time.monotonic())
-                self._drain()
+            self._guarded('command', self._command, msg.data)
+
+    def _command(self, data):
+        self._act(self.core.command(data, time.monotonic()))
 
     def _finish(self):
         """End the run: publish the final state, latch ~/done, write the record."""
