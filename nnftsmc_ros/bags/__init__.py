@@ -16,18 +16,49 @@ Modules: ``schema`` (type names, ros2msg texts, type hashes, QoS), ``metadata``
 ``dataset`` (bags as learning data).
 """
 
-from .errors import BagError, BagWriteError, SchemaError
-from .metadata import METADATA_FILE, TopicInfo, write_metadata
-from .reader import BagMessage, BagReader, ReadReport
-from .repair import reindex, repair
-from .schema import (default_qos, find_interface_file, normalize_type_name, qos_to_yaml,
-                     resolve_schema, type_hash)
-from .writer import BagWriter
+import importlib
+import sys
+import types
 
-__all__ = [
-    'BagError', 'BagWriteError', 'SchemaError', 'BagWriter', 'BagReader', 'BagMessage',
-    'TopicInfo',
-    'ReadReport', 'resolve_schema', 'type_hash', 'find_interface_file', 'default_qos',
-    'qos_to_yaml', 'reindex', 'repair', 'write_metadata', 'normalize_type_name',
-    'METADATA_FILE',
-]
+#: Where each public name lives: a name is imported from its module when first asked for
+#: (PEP 562), so a node that needs only ``schema`` (every node, through ``ros.messages``)
+#: does not load the reader, writer and repair (mcap) it never uses.
+_MODULE_OF = {
+    'BagError': 'errors', 'BagWriteError': 'errors', 'SchemaError': 'errors',
+    'METADATA_FILE': 'metadata', 'TopicInfo': 'metadata', 'write_metadata': 'metadata',
+    'BagMessage': 'reader', 'BagReader': 'reader', 'ReadReport': 'reader',
+    'reindex': 'repair', 'repair': 'repair',
+    'default_qos': 'schema', 'find_interface_file': 'schema', 'normalize_type_name': 'schema',
+    'qos_to_yaml': 'schema', 'resolve_schema': 'schema', 'type_hash': 'schema',
+    'BagWriter': 'writer',
+}
+
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name):
+    """Return the public ``name`` from its module (imported on first use), as a PEP 562 hook."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'.{module}', __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    """List the module's names and the lazy public ones."""
+    return sorted(set(globals()) | set(_MODULE_OF))
+
+
+class _Package(types.ModuleType):
+    """This package: ``bags.repair`` stays the function when its module ``repair`` loads."""
+
+    def __setattr__(self, name, value):
+        """Bind a submodule named as one of its public names (the import system) to that name."""
+        if isinstance(value, types.ModuleType) and _MODULE_OF.get(name) == name:
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
