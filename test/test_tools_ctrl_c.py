@@ -12,6 +12,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from nnftsmc_ros.harness.launch import node_command, ros_environment
@@ -48,17 +49,32 @@ def nnftsmc():
     return [sys.executable, '-m', 'nnftsmc_ros.tools.cli'], ros_environment(env)
 
 
-@pytest.fixture
-def publisher():
-    """Start a separate process publishing JointState on TOPIC every millisecond."""
+@pytest.fixture(scope='module')
+def publisher_process():
+    """
+    Start a separate process publishing JointState on TOPIC every millisecond.
+
+    One for the module: every test only needs the topic live (its verbs are processes of
+    their own), so the nine tests share it instead of starting nine.
+    """
     proc = subprocess.Popen([sys.executable, '-c', PUBLISHER], env=ros_environment(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
     try:
         assert proc.stdout.readline().strip() == b'publishing'
+        # Its later output (a warning) is read away, so a full pipe never stalls it.
+        threading.Thread(target=proc.stdout.read, daemon=True).start()
         yield proc
     finally:
         stop_popens([proc], grace=3.0)
+
+
+@pytest.fixture
+def publisher(publisher_process):
+    """Return the module's publisher, still publishing when the test starts."""
+    assert publisher_process.poll() is None, ('the publisher exited',
+                                              publisher_process.returncode)
+    return publisher_process
 
 
 def interrupt(argv, env, delay, wait_output=False, timeout=15.0):
