@@ -76,15 +76,17 @@ def tiers_of(item):
     return {mark.name for mark in item.iter_markers() if mark.name in TIERS}
 
 
-#: The longest modules on two workers (the full run of 2026-12-24 10:05, test time 50-300 s
-#: each; doc/test_suite.md), longest first: they run first, so that no worker starts one of
-#: them while the other has little left to do.
-LONG_MODULES = ('test_readme_commands', 'test_train_from_bags', 'test_hostile_peer',
-                'test_flake8', 'test_tools_param_topic', 'test_fleet_restart',
-                'test_tools_ctrl_c', 'test_parameter_guard', 'test_trainer_node',
-                'test_hostile_bag_files', 'test_rl_bc_floor', 'test_send_process',
-                'test_agent_training', 'test_tools_bringup', 'test_rl', 'test_demo_robot',
-                'test_demo_online', 'test_online_trainer')
+#: The longest modules on two workers (test time 30-210 s each in the full run of main
+#: 780f9a0, 2026-12-24; doc/test_suite.md, "Session 14"), longest first: they run first, so
+#: that no worker starts one of them while the other has little left to do.
+LONG_MODULES = ('test_readme_commands', 'test_hostile_peer', 'test_agent_training',
+                'test_flake8', 'test_tools_ctrl_c', 'test_train_from_bags',
+                'test_hostile_bag_files', 'test_tools_param_topic', 'test_tools_bringup',
+                'test_rl', 'test_parameter_guard', 'test_demo_online', 'test_fleet_restart',
+                'test_train_numerics', 'test_demo_robot', 'test_online_trainer',
+                'test_trainer_node', 'test_rl_bc_floor', 'test_trainer_process',
+                'test_ros_processes', 'test_demo', 'test_recorder_process',
+                'test_send_process', 'test_training_n_joints')
 
 
 def long_modules_first(items):
