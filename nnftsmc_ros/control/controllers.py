@@ -56,6 +56,7 @@ import time
 
 import numpy as np
 
+from .saturation import check_saturation, limit_torque
 from ..arm.dynamics import ARRAY_OPS, SCALAR_OPS
 from ..arm.limits import parse_torque_limit
 from ..learning.compensator import tde_estimate, tde_estimate_joints
@@ -711,6 +712,44 @@ class AppliedTorque:
        with no limit known, the output itself.
     """
 
+    _saturation = 'clamp'
+
+    @property
+    def saturation(self):
+        """
+        Return the output stage at the effort limits, one of ``saturation.SATURATION_MODES``.
+
+        'clamp' (the paper's arm, and the default: the plant clips each joint), 'scale' (the
+        nominal acceleration's direction kept) or 'allocate' (the achievable nominal
+        acceleration nearest the law's); see :mod:`.saturation`.  Only on URDF arms, and only
+        with a known :attr:`torque_limit`; tau_prev is then the torque sent.
+        """
+        return self._saturation
+
+    @saturation.setter
+    def saturation(self, value):
+        value = check_saturation(value, f'{self.name}.saturation')
+        if value != 'clamp' and self._kernels is None:
+            raise ValueError(f'{self.name}.saturation = {value!r} needs a URDF arm (the paper '
+                             "arm's closed form keeps 'clamp')")
+        self._saturation = value
+
+    def _limited(self, tau, prev, terms):
+        """
+        Return the torque to send (a tuple, N m) and set tau_prev to it (:mod:`.saturation`).
+
+        ``tau`` the law's output, ``prev`` its clamp (equal to tau when no joint is beyond its
+        limit: then tau is sent as it is), ``terms`` this tick's (M~, bias~).
+        """
+        if self._saturation == 'clamp' or prev == tau:
+            self.tau_prev = tuple(prev)
+            return tuple(tau)
+        lower, upper = self._limit_arrays
+        sent = tuple(limit_torque(self._saturation, tau, terms[0], terms[1], lower,
+                                  upper).tolist())
+        self.tau_prev = sent
+        return sent
+
     def _keep_output(self, tau):
         """Record this tick's output (per joint), clamped to the known limit, as tau_prev."""
         limit = self._torque_limit
@@ -794,7 +833,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             if self._tick_arguments is not None:  # a compiled compensator: one kernel call
                 arguments = self._tick_arguments(terms)
                 if arguments is not None:
-                    return self._compiled_tick(x, terms[1], mv, arguments)
+                    return self._compiled_tick(x, terms, mv, arguments)
             tau = self._base_from(x, terms[1], mv)[9 * n:].tolist()
             if comp is not None:
                 x[8 * n:9 * n] = self.tau_prev
@@ -812,7 +851,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             self.compensator_us = (time.perf_counter() - start) * 1e6
             if (self._kernels is not None and type(a) is np.ndarray and a.shape == (n,)
                     and a.dtype == np.float64):
-                return self._compiled_output(x, a)
+                return self._compiled_output(x, a, terms)
             a = a.tolist() if isinstance(a, np.ndarray) else [float(a_j) for a_j in a]
             if len(a) != self.n or not all(map(math.isfinite, a)):
                 a = [0.0] * self.n  # a broken compensator never reaches the arm
@@ -820,9 +859,11 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             tau = [t_j + a_j for t_j, a_j in zip(tau, a)]
         tau = tuple(tau)
         self._keep_output(tau)
+        if self._saturation != 'clamp':  # a URDF arm (the setter checks)
+            return self._limited(tau, self.tau_prev, terms)
         return tau
 
-    def _compiled_tick(self, x, bias, mv, arguments):
+    def _compiled_tick(self, x, terms, mv, arguments):
         """
         Return the torque of one compiled tick (N m) from :meth:`compiled_surfaces`' output.
 
@@ -830,6 +871,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
         actors, tau = tau_base + a and the clamped tau_prev in one call, with the
         compensator's packed arrays (``Compensator.tick_arguments``, handed this tick's
         terms); the floats of the per-kernel path (test_kernels).  compensator_us times it.
+        The output stage (:attr:`saturation`) then acts on ticks beyond a limit.
         """
         n = self.n
         out = self._out
@@ -839,16 +881,15 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             x[8 * n:9 * n] = self.tau_prev
         start = time.perf_counter()
         finite = self._kernels.ddpg_nnftsmc_tick(
-            x, self._gain_array, bias, mv, *arguments, self._torque_limit is not None,
+            x, self._gain_array, terms[1], mv, *arguments, self._torque_limit is not None,
             self._limit_arrays, out)
         self.compensator_us = (time.perf_counter() - start) * 1e6
         tau, prev, a, s = out.tolist()
         self.s = tuple(s)
         self.compensation = tuple(a) if finite else (0.0,) * n
-        self.tau_prev = tuple(prev)
-        return tuple(tau)
+        return self._limited(tau, prev, terms)
 
-    def _compiled_output(self, x, a):
+    def _compiled_output(self, x, a, terms):
         """Return tau = tau_base + a (``kernels.compensated_torque``) and keep tau_prev."""
         n = self.n
         tau, prev = np.empty(n), np.empty(n)
@@ -857,8 +898,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             self.compensation = tuple(a.tolist())
         else:
             self.compensation = (0.0,) * n  # a broken compensator never reaches the arm
-        self.tau_prev = tuple(prev.tolist())
-        return tuple(tau.tolist())
+        return self._limited(tau.tolist(), prev.tolist(), terms)
 
     def forget_estimate(self):
         """
@@ -971,6 +1011,8 @@ class TDENNFTSMC(AppliedTorque, NNFTSMC):
         self.compensation = tuple(a)
         tau = tuple(tau)
         self._keep_output(tau)
+        if self._saturation != 'clamp':  # a URDF arm: this tick's terms (remembered)
+            return self._limited(tau, self.tau_prev, self._terms(x[:2 * self.n]))
         return tau
 
     def forget_estimate(self):
@@ -1014,13 +1056,29 @@ ROBOT_GAINS = {
 }
 
 
-def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None):
+#: The output stage at the effort limits per arm and law (:mod:`.saturation`), {robot: {law:
+#: mode}}; every other arm and law: 'clamp' (the plant clips each joint; the paper's arm
+#: always).  Only the laws with :class:`AppliedTorque` (ddpg_nnftsmc, tde_nnftsmc) have the
+#: option (doc/n_joints_training.md, "A start-up within every joint's limit").
+SATURATION_DEFAULTS = {}
+
+
+def default_saturation(law, robot=None):
+    """Return the default output stage of ``law`` on the arm ``robot`` (None: the paper's)."""
+    return SATURATION_DEFAULTS.get(robot or 'paper_arm', {}).get(law, 'clamp')
+
+
+def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None,
+             saturation=None):
     """
     Return the control law ``name`` (one of :data:`LAW_NAMES`) for the arm of ``nominal``.
 
     ``torque_limit`` (N m, a number or one per joint; None: unknown) is the plant's limit the
     law assumes (:class:`AppliedTorque`: the time-delay estimate of tde_nnftsmc and
     ddpg_nnftsmc uses the clamped torque when no measured one is handed in).
+    ``saturation`` (None: :func:`default_saturation`) is the output stage at that limit:
+    'clamp', 'scale' or 'allocate' (:attr:`AppliedTorque.saturation`; the four laws without
+    a time-delay estimate take 'clamp' only).
     """
     if name not in LAWS:
         raise ValueError(f'unknown control law {name!r}; expected one of {", ".join(LAW_NAMES)}')
@@ -1029,6 +1087,13 @@ def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None)
     else:
         law = LAWS[name](nominal, dt, gains)
     law.torque_limit = torque_limit
+    if saturation is None:
+        saturation = default_saturation(name, model_name(nominal))
+    if isinstance(law, AppliedTorque):
+        law.saturation = saturation
+    elif check_saturation(saturation, f'{name}.saturation') != 'clamp':
+        raise ValueError(f'{name}.saturation = {saturation!r}: only ddpg_nnftsmc and '
+                         "tde_nnftsmc have an output stage other than 'clamp'")
     return law
 
 
