@@ -128,11 +128,18 @@ def _expert(arm, rule=None, slopes=None):
 def test_panda_rated_payload_the_wrist_no_longer_loses_the_start(tmp_path):
     """Rated payload, 0.3 s: joint 5's E_s is a fraction of the old design's (its start)."""
     from dataclasses import replace
+    from nnftsmc_ros.control.controllers import default_saturation
+    from nnftsmc_ros.control.simulate import build_law, run_episode
     scn = _rated_corner('panda', tmp_path)
     rule = ROBOT_RECIPES['panda']['rule']
-    new = tracking(scn, 'tde_nnftsmc', _expert('panda'), steps=300)
+    # The recipe's expert with Panda's output stage (control.saturation), as deployed.
+    law = build_law(scn, 'tde_nnftsmc', _expert('panda'))
+    law.saturation = default_saturation('ddpg_nnftsmc', 'panda')
+    m = run_episode(scn, law, steps=300).metrics()
+    new = {'E_s': m['rms_position'], 'diverged_at': m['diverged_at']}
     old = tracking(scn, 'tde_nnftsmc', _expert('panda', replace(rule, a_max_cap=None), 400.0),
                    steps=300)
     assert new['diverged_at'] is None and old['diverged_at'] is None
-    # rad (measured: new 0.0085, old 0.083 on joint 5; over 10 s 1.5e-3 and 1.5e-2)
+    # rad (measured: new 0.010 (cap 70, 'allocate'; before: cap 40, 'clamp', 0.0085), old
+    # 0.083 on joint 5; over 10 s 1.8e-3 and 1.5e-2)
     assert new['E_s'][4] < 0.25 * old['E_s'][4], (new['E_s'], old['E_s'])

@@ -1060,7 +1060,7 @@ ROBOT_GAINS = {
 #: mode}}; every other arm and law: 'clamp' (the plant clips each joint; the paper's arm
 #: always).  Only the laws with :class:`AppliedTorque` (ddpg_nnftsmc, tde_nnftsmc) have the
 #: option (doc/n_joints_training.md, "A start-up within every joint's limit").
-SATURATION_DEFAULTS = {}
+SATURATION_DEFAULTS = {'panda': {'ddpg_nnftsmc': 'allocate'}}
 
 
 def default_saturation(law, robot=None):

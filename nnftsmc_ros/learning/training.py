@@ -174,12 +174,14 @@ class RobotDesignRule:
 #: the MLP starting at 0) and the best actor is chosen by the per-arm validation cost
 #: (:func:`per_arm_cost`); with ``prior=False`` (``train --no-prior``) plain actors imitate it.
 #: Since the fourth session of 2026-12-24 ("The start-up transient"): Panda's coaxial joints 1
-#: and 3 have a_max capped at 40 N m and its wrist joint 6 lambda_small 100 1/s; UR5's elbow
-#: kv 3 x 20 N m s/rad with a_max capped at 60 N m.
+#: and 3 have a_max capped and its wrist joint 6 lambda_small 100 1/s; UR5's elbow kv 3 x 20
+#: N m s/rad with a_max capped at 60 N m.  Panda's cap is 70 N m (40 before the sixth
+#: session) since its ddpg_nnftsmc sends the 'allocate' output stage's torque
+#: (``controllers.SATURATION_DEFAULTS``; "A start-up within every joint's limit").
 ROBOT_RECIPES = {
     'urdf': {'rule': RobotDesignRule(), 'lambda_small': 400.0},
     'panda': {'rule': RobotDesignRule(kv_min=4.0, kv_scale=(1.0, 1.0, 1.0, 1.0, 0.25, 1.0, 1.0),
-                                      a_max_cap=(40.0, np.inf, 40.0, np.inf, np.inf, np.inf,
+                                      a_max_cap=(70.0, np.inf, 70.0, np.inf, np.inf, np.inf,
                                                  np.inf)),
               'lambda_small': (400.0, 400.0, 400.0, 400.0, 400.0, 100.0, 400.0)},
     'ur5': {'rule': RobotDesignRule(kv_inertia=100.0, kv_min=20.0,
