@@ -9,6 +9,7 @@ controller:
     learn_online: false        # ddpg_nnftsmc: live learning with the trainer (needs checkpoint)
     transitions_every: 100     # learn_online: ticks per transition batch
     exploration_sigma: 0.05    # learn_online: exploration noise std (normalised action)
+    saturation: ''             # ddpg_nnftsmc / tde_nnftsmc at the effort limits: clamp | scale | allocate; empty: the arm's default
     max_state_age: 0.0         # s; reject older states by the node clock (0: off)
     fault_torque: 10000.0      # N m; |tau| above it (or non-finite) latches a fault: zero torque until ~/reset
     max_loop_delay: 2.0        # periods; median command delay (state effort) at which a = 0 (0: never)

@@ -1062,6 +1062,9 @@ ROBOT_GAINS = {
 #: option (doc/n_joints_training.md, "A start-up within every joint's limit").
 SATURATION_DEFAULTS = {'panda': {'ddpg_nnftsmc': 'allocate'}}
 
+#: The laws with an output stage other than 'clamp' (:class:`AppliedTorque`).
+STAGE_LAWS = ('ddpg_nnftsmc', 'tde_nnftsmc')
+
 
 def default_saturation(law, robot=None):
     """Return the default output stage of ``law`` on the arm ``robot`` (None: the paper's)."""

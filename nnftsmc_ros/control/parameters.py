@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import math
 
 from .controllers import DEFAULT_GAINS, LAW_NAMES, validate_gains
+from .saturation import SATURATION_MODES
 from ..names import CONTROLLER_MODES, DONE_NAME, EXECUTORS
 from ..param_values import check_regular_file, short_repr
 
@@ -49,6 +50,10 @@ PARAMETERS = {
                                high=1_000_000),
     'exploration_sigma': Param(0.05, 'learn_online: exploration noise std (normalised '
                                'action, eq. 27)', low=0.0, high=1.0),
+    'saturation': Param('', 'ddpg_nnftsmc / tde_nnftsmc: the torque sent when a joint would '
+                        'pass its effort limit (URDF arms): clamp (per joint) | scale | '
+                        "allocate (control/saturation.py); empty: the arm's default",
+                        choices=('',) + SATURATION_MODES),
     'max_state_age': Param(0.0, 'reject states older than this by the node clock, s; 0: no '
                            'age check', True, low=0.0, high=3600.0),
     'fault_torque': Param(1e4, 'N m; a computed |tau| above this (or a non-finite one) '

@@ -89,7 +89,7 @@ def read_csv(path):
     return np.loadtxt(path, delimiter=',', skiprows=1, ndmin=2)
 
 
-def build_law(scenario, name, gains=None, compensator=None):
+def build_law(scenario, name, gains=None, compensator=None, saturation=None):
     """
     Return the law ``name`` with the scenario's nominal model (eq. 2).
 
@@ -99,7 +99,8 @@ def build_law(scenario, name, gains=None, compensator=None):
     :func:`~nnftsmc_ros.arm.robot_plant.plant_and_model` (no payload, links scaled by
     1 + model_error), told the plant's clamp (the URDF's effort limits unless the scenario
     sets ``plant.torque_limit``).  The time-delay estimate of tde_nnftsmc / ddpg_nnftsmc uses
-    the clamped torque (``controllers.AppliedTorque``).
+    the clamped torque (``controllers.AppliedTorque``).  ``saturation``: the output stage at
+    that limit (``controllers.make_law``; None: the arm's default).
     """
     if getattr(scenario, 'robot', None) is None:
         nominal = NominalModel.from_params(scenario.params, scenario.model_error)
@@ -108,7 +109,7 @@ def build_law(scenario, name, gains=None, compensator=None):
         plant, nominal = plant_and_model(scenario)
         limit = plant.torque_limit
         limit = None if limit is None else [float(v) for v in limit]
-    return make_law(name, nominal, scenario.dt, gains, compensator, limit)
+    return make_law(name, nominal, scenario.dt, gains, compensator, limit, saturation)
 
 
 def build_plant(scenario):

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from .controllers import validate_gains
+from .controllers import STAGE_LAWS, validate_gains
 from .loop_delay import LoopDelay
 from .parameters import PARAMETERS, plan_changes
 from .record import EpisodeRecord
@@ -167,14 +167,19 @@ class ControllerStep:
     max_loop_delay : float
         Periods; the median loop delay at which a time-delay law hands over to NNFTSMC (0:
         never; the delay is measured and reported in any case).
+    saturation : str
+        The output stage of ddpg_nnftsmc / tde_nnftsmc at the effort limits ('clamp', 'scale',
+        'allocate'; '': the arm's default, ``controllers.default_saturation``); the other
+        laws (the NNFTSMC fallback among them) clamp.
 
     """
 
     def __init__(self, scenario, law_name, gains, compensator=None, version_of=None,
                  fault_torque=1e4, max_state_age=0.0,
-                 max_loop_delay=PARAMETERS['max_loop_delay'].default):
+                 max_loop_delay=PARAMETERS['max_loop_delay'].default, saturation=''):
         """Build the law and the empty record."""
         self.scenario = scenario
+        self.saturation = saturation or None
         self.dt = scenario.dt
         self._sample = scenario.reference.sample
         self.gains = gains
@@ -266,7 +271,9 @@ class ControllerStep:
     def build(self, name, gains):
         """Return a fresh law ``name`` with ``gains`` (the compensator for ddpg_nnftsmc)."""
         comp = self.compensator if name == 'ddpg_nnftsmc' else None
-        return build_law(self.scenario, name, arm_gains(self.scenario, name, gains), comp)
+        stage = self.saturation if name in STAGE_LAWS else None
+        return build_law(self.scenario, name, arm_gains(self.scenario, name, gains), comp,
+                         stage)
 
     def _fallback(self):
         """Return the NNFTSMC law (its current gains) that stands in for a too-slow loop."""

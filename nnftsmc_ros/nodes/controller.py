@@ -95,7 +95,8 @@ class Controller(Node):
             version_of = lambda: self.link.version  # noqa: E731
         self.core = ControllerStep(scenario, settings['control_law'], self._gains, compensator,
                                    version_of, settings['fault_torque'],
-                                   settings['max_state_age'], settings['max_loop_delay'])
+                                   settings['max_state_age'], settings['max_loop_delay'],
+                                   settings['saturation'])
         for name in ('publish_reference', 'publish_state', 'warn_period', 'record_file',
                      'exit_on_done'):
             setattr(self, name, settings[name])
