@@ -264,6 +264,13 @@ class RLConfig:
     threads: int = 1
     base: TrainConfig = field(default_factory=TrainConfig)
     """Arms, law gains, design and randomisation (its ranges seed the curriculum)."""
+    a_max_per_limit: float = None
+    """
+    URDF arm: bound the compensation of joint j by K times its effort limit, a_max_j =
+    min(a_max_j, K limit_j) (K dimensionless, > 0; :func:`limit_bounds`), so the actor's whole
+    range and its exploration noise (normalised, eq. 27) are in the joint's own torque terms;
+    None: the recipe's a_max (today's stage, bit for bit; not in the checkpoint's metadata).
+    """
 
 
 def check_bc_end(bc_end, joints=2):
@@ -327,6 +334,49 @@ def effort_bound(env, reward):
         return None
     share = np.minimum(1.0, np.asarray(limit, dtype=float) / np.asarray(env.a_max))
     return reward.u_bound * share
+
+
+def check_a_max_per_limit(k, urdf=True):
+    """
+    Return K of ``RLConfig.a_max_per_limit`` as a float (None stays None).
+
+    Raises ValueError, in one line, for a K that is not a finite number > 0, or for any K on
+    the paper arm (``urdf`` False: its a_max is the paper's, not derived from effort limits).
+    """
+    if k is None:
+        return None
+    if not urdf:
+        raise ValueError('the per-limit bound (--rl-a-max-per-limit) is for a URDF arm '
+                         "(--robot: its effort limits); the paper arm's a_max is the paper's")
+    try:
+        k = float(k)
+    except (TypeError, ValueError):
+        raise ValueError(f'a_max_per_limit must be a number > 0, got {k!r}') from None
+    if not (np.isfinite(k) and k > 0.0):
+        raise ValueError(f'a_max_per_limit must be a finite number > 0, got {k!r}')
+    return k
+
+
+def limit_bounds(config, model):
+    """
+    Return ``config`` with a_max_j <= K limit_j (``a_max_per_limit`` K; None: ``config``).
+
+    The cap enters the arm's design rule (``RobotDesignRule.a_max_cap``, the smaller of the
+    recipe's cap and K limit_j, N m), so the design's a_max_j = min(max(limit_j, a_min),
+    cap_j) and, as the rule ties them, the d_hat feature scale a_max_j / d_hat_share
+    (:func:`.training.robot_design`).  On Panda with K = 1: the wrists' (joints 5-7) a_max
+    50 -> 12 N m, the other joints unchanged.  ``model``: the URDF arm (None: the paper arm,
+    refused by :func:`check_a_max_per_limit`).
+    """
+    k = check_a_max_per_limit(config.a_max_per_limit, model is not None)
+    if k is None:
+        return config
+    rule = config.base.robot_design
+    cap = k * np.asarray(model.effort_limit, dtype=np.float64)
+    if rule.a_max_cap is not None:
+        cap = np.minimum(cap, np.asarray(rule.a_max_cap, dtype=np.float64))
+    rule = replace(rule, a_max_cap=tuple(cap.tolist()))
+    return replace(config, base=replace(config.base, robot_design=rule))
 
 
 def curriculum_ranges(config, progress):
@@ -438,6 +488,8 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
     if b.robot is not None:
         from ..arm.urdf_model import UrdfModel
         model = UrdfModel.load(b.robot)
+    given, config = config, limit_bounds(config, model)
+    b = config.base
     joints = VecArms.joints if model is None else model.n
     per_joint_bc = check_bc_end(config.bc_end, joints)
     check_cross(config.reward.cross, joints)
@@ -557,7 +609,7 @@ def train_rl(config=RLConfig(), start=None, progress=None, wall_offset=0.0, tick
             agents[j].load_actor_arrays(final[j])
     log.append(selected)
     return RLResult(agents, best[2], log, time.perf_counter() - start_t, tick, updates,
-                    config)
+                    given)
 
 
 def quick_rl_config(**changes):

@@ -63,6 +63,20 @@ def config_to_dict(config):
     return out
 
 
+def rl_config_to_dict(config):
+    """
+    Return the checkpoint metadata of an :class:`~nnftsmc_ros.learning.rl.RLConfig`.
+
+    As :func:`config_to_dict`, the arms' ``base`` left out (None: the first stage's
+    ``config`` holds it), and ``a_max_per_limit`` only when set (off, the metadata is the
+    same as before the option).
+    """
+    out = config_to_dict(config) | {'base': None}
+    if config.a_max_per_limit is None:
+        del out['a_max_per_limit']
+    return out
+
+
 def _rl_arguments(p):
     """Add the options of the closed-loop RL stage (:mod:`nnftsmc_ros.learning.rl`)."""
     from nnftsmc_ros.learning.rl import RLConfig
@@ -119,6 +133,11 @@ def _rl_arguments(p):
                    help="penalise |u| beyond u_bound times the share of a_max the plant's "
                    'torque clamp applies, per joint (RLReward.clamp_bound; default: beyond '
                    '0.9 on every joint)')
+    g.add_argument('--rl-a-max-per-limit', type=float, default=None, metavar='K',
+                   help='URDF arm: bound the compensation of each joint by K times its '
+                   'effort limit, a_max_j = min(a_max_j, K limit_j) (RLConfig.'
+                   "a_max_per_limit; Panda's wrists 50 -> 12 N m at K = 1); default: the "
+                   "recipe's a_max")
     g.add_argument('--rl-reward-cross', type=_cross_weight, nargs='+', default=[0.0],
                    metavar='X',
                    help="joint-coupling weight: joint j's reward also pays X times the mean "
@@ -191,7 +210,8 @@ def rl_config_from_args(args, base):
                                critic_hidden=tuple(args.rl_critic_hidden)),
         reward=dataclasses.replace(r.reward, scale=args.rl_reward_scale, e2=args.rl_reward_e2,
                                    du=args.rl_reward_du, cross=_per_joint(args.rl_reward_cross),
-                                   clamp_bound=args.rl_clamp_bound))
+                                   clamp_bound=args.rl_clamp_bound),
+        a_max_per_limit=args.rl_a_max_per_limit)
 
 
 def build_parser():
@@ -366,7 +386,8 @@ def main(argv=None):
     if robot is not None and scenario is None:
         args.scenario = robot_default_scenario(robot)
         scenario = load_scenario(args.scenario) if args.scenario else None
-    from nnftsmc_ros.learning.rl import check_bc_end, check_central, check_cross
+    from nnftsmc_ros.learning.rl import (check_a_max_per_limit, check_bc_end, check_central,
+                                         check_cross)
     joints = 2 if robot is None else len(robot.joint_names)
     for name, values, check in (('--rl-reward-cross', args.rl_reward_cross, check_cross),
                                 ('--rl-bc-end', args.rl_bc_end, check_bc_end),
@@ -375,6 +396,10 @@ def main(argv=None):
             check(values if name == '--rl-central-critic' else _per_joint(values), joints)
         except ValueError as exc:
             parser.error(f'argument {name}: {exc}')
+    try:
+        check_a_max_per_limit(args.rl_a_max_per_limit, robot is not None)
+    except ValueError as exc:
+        parser.error(f'argument --rl-a-max-per-limit: {exc}')
     if robot is not None and args.output == parser.get_default('output'):
         args.output = os.path.join('runs', f'ddpg_compensator_{robot.name}.npz')
     for path in (args.output, args.torch_output):
@@ -479,7 +504,7 @@ def main(argv=None):
     weights = result.weights
     if rl is not None:
         weights = rl.weights
-        meta['rl'] = {'config': config_to_dict(rl.config) | {'base': None},
+        meta['rl'] = {'config': rl_config_to_dict(rl.config),
                       'start': args.rl_start or ('untrained' if start is None else 'this run'),
                       'log': rl.log, 'wall_s': rl.wall_s,
                       'env_ticks': rl.env_ticks, 'updates': rl.updates}
