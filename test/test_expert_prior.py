@@ -47,7 +47,10 @@ def _weights(design, scale, n, residual=0.0, seed=0):
 
 @pytest.mark.parametrize('robot, name', ARMS)
 def test_a_zero_residual_prior_actor_is_the_tde_nnftsmc_law(robot, name):
-    """DDPG-NNFTSMC with MLP = 0 and the prior: TDE-NNFTSMC's E_s, E_v and TV to rounding."""
+    """DDPG-NNFTSMC with MLP = 0 and the prior: TDE-NNFTSMC's E_s, E_v and TV to rounding.
+
+    Both laws send through the same output stage (:mod:`nnftsmc_ros.control.saturation`).
+    """
     scenario = load_scenario(str(SCENARIOS / f'{name}.yaml'))
     ddpg = build_law(scenario, 'ddpg_nnftsmc', dict(LAW_GAINS))
     n = ddpg.n
@@ -56,7 +59,9 @@ def test_a_zero_residual_prior_actor_is_the_tde_nnftsmc_law(robot, name):
     gains = dict(ddpg.gains, kv=list(design.kv), a_max=list(design.a_max),
                  lambda_small=design.lambda_small, lambda_large=design.lambda_large,
                  e_corner=design.e_corner)
-    tde = build_law(scenario, 'tde_nnftsmc', gains)
+    # The same output stage at the effort limits as well (Panda's ddpg_nnftsmc: 'allocate').
+    tde = build_law(scenario, 'tde_nnftsmc', gains, saturation=ddpg.saturation)
+    assert tde.saturation == ddpg.saturation
     a = run_episode(scenario, ddpg, steps=400).metrics()
     b = run_episode(scenario, tde, steps=400).metrics()
     for key in ('rms_position', 'rms_velocity', 'torque_tv_per_s'):
