@@ -47,7 +47,8 @@ def _weights(design, scale, n, residual=0.0, seed=0):
 
 @pytest.mark.parametrize('robot, name', ARMS)
 def test_a_zero_residual_prior_actor_is_the_tde_nnftsmc_law(robot, name):
-    """DDPG-NNFTSMC with MLP = 0 and the prior: TDE-NNFTSMC's E_s, E_v and TV to rounding.
+    """
+    DDPG-NNFTSMC with MLP = 0 and the prior: TDE-NNFTSMC's E_s, E_v and TV to rounding.
 
     Both laws send through the same output stage (:mod:`nnftsmc_ros.control.saturation`).
     """

@@ -12,9 +12,10 @@ import pytest
 
 pytestmark = pytest.mark.unit
 
-#: Panda's effort limits (N m) and its recipe's a_max (joints 1, 3 capped at 40 N m).
+#: Panda's effort limits (N m) and its recipe's a_max (joints 1, 3 capped at 70 N m since its
+#: ddpg_nnftsmc sends the 'allocate' output stage's torque; 40 N m before).
 PANDA_LIMIT = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
-PANDA_A_MAX = np.array([40.0, 87.0, 40.0, 87.0, 50.0, 50.0, 50.0])
+PANDA_A_MAX = np.array([70.0, 87.0, 70.0, 87.0, 50.0, 50.0, 50.0])
 
 
 def _panda(**changes):
@@ -34,7 +35,7 @@ def test_bound_and_noise_per_joint_in_the_joints_terms():
     The d_hat feature scale follows a_max (a_max / 8), and a normalised action u moves the
     applied torque by u a_max_j: the exploration noise sigma (normalised) is sigma a_max_j N m
     per joint (1.2 N m on the wrists at sigma 0.1, where it was 5 N m).  K = 0.5: every joint
-    at most half its limit (joint 2, 4: 43.5 N m, the wrists 6 N m).  Off: the recipe's a_max.
+    at most half its limit (joints 1-4: 43.5 N m, the wrists 6 N m).  Off: the recipe's a_max.
     """
     off = _panda()
     model = _model(off)
@@ -47,7 +48,7 @@ def test_bound_and_noise_per_joint_in_the_joints_terms():
     assert env1.scale[:, 3] == pytest.approx(env1.a_max / 8.0)
     assert env1.scale[:, [0, 1, 2, 4]] == pytest.approx(env0.scale[:, [0, 1, 2, 4]])
     half = stage_env(limit_bounds(_panda(a_max_per_limit=0.5), model), 2, 0, 0.0, model)
-    assert half.a_max == pytest.approx([40.0, 43.5, 40.0, 43.5, 6.0, 6.0, 6.0])
+    assert half.a_max == pytest.approx([43.5, 43.5, 43.5, 43.5, 6.0, 6.0, 6.0])
     # The torque a normalised action applies, per joint: u a_max_j (below every clamp here).
     taus = []
     for u in (0.0, 0.1):
