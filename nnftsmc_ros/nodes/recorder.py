@@ -24,6 +24,7 @@ the last flush (at most 0.5 s old) are readable (see ``nnftsmc_ros.bags.reindex`
 """
 
 import sys
+import threading
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -81,6 +82,9 @@ class Recorder(Node):
         self._received = {}
         self._write_errors = 0
         self._closed = False
+        # The timers' flush and discovery against close() from another thread (a caller
+        # that spins the node in the background): never two of them in the writer at once.
+        self._io_lock = threading.Lock()
         self._write = self._writer.write
         self._now = self.get_clock().now
         self.get_logger().info(
@@ -111,14 +115,15 @@ class Recorder(Node):
 
     def discover(self) -> None:
         """Poll the graph and subscribe to every selected topic not yet recorded."""
-        if self._closed:
-            return
-        for name, types in self.get_topic_names_and_types():
-            if name in self._topic_subs or not self._selected(name):
-                continue
-            if name in self._failed and self._failed[name][0] == tuple(types):
-                continue
-            self.add_topic(name, types)
+        with self._io_lock:
+            if self._closed:
+                return
+            for name, types in self.get_topic_names_and_types():
+                if name in self._topic_subs or not self._selected(name):
+                    continue
+                if name in self._failed and self._failed[name][0] == tuple(types):
+                    continue
+                self.add_topic(name, types)
 
     def add_topic(self, name: str, types) -> bool:
         """
@@ -216,8 +221,9 @@ class Recorder(Node):
         return on_message
 
     def _flush(self):
-        if not self._closed:
-            self._writer.maybe_flush()
+        with self._io_lock:
+            if not self._closed:
+                self._writer.maybe_flush()
 
     def stats(self) -> dict:
         """
@@ -297,8 +303,19 @@ class Recorder(Node):
 
     def close(self) -> dict:
         """Stop recording and finalise the bag (summary, metadata.yaml); idempotent."""
-        if self._closed:
-            return self._writer.information()
+        with self._io_lock:
+            if self._closed:
+                return self._writer.information()
+            information = self._close_writer()
+        try:
+            self.report()
+            self.get_logger().info(f'bag finalised: {self.output}')
+        except Exception:  # noqa: B902 - logging may be gone after shutdown
+            pass
+        return information
+
+    def _close_writer(self) -> dict:
+        """Write what is still queued, drop the subscriptions, close the writer (locked)."""
         # Messages already delivered but not yet handed to a callback (a SIGINT right after
         # the publishers stopped) are written before the subscriptions go.
         drained = {name: self._drain(name, sub) for name, sub in self._topic_subs.items()}
@@ -314,13 +331,7 @@ class Recorder(Node):
                 self.destroy_subscription(sub)
             except Exception:  # noqa: B902 - best effort while shutting down
                 pass
-        information = self._writer.close()
-        try:
-            self.report()
-            self.get_logger().info(f'bag finalised: {self.output}')
-        except Exception:  # noqa: B902 - logging may be gone after shutdown
-            pass
-        return information
+        return self._writer.close()
 
     def _drain(self, topic: str, sub) -> int:
         """Write every message still queued on ``sub``; return how many."""
