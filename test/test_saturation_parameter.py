@@ -25,6 +25,8 @@ def test_the_parameter_takes_the_stages_or_empty_and_refuses_the_rest_in_one_lin
         with pytest.raises(ValueError, match='saturation') as info:
             check_value('saturation', bad)
         assert '\n' not in str(info.value)
+    with pytest.raises(ValueError, match="one of '', clamp, scale, allocate$"):
+        check_value('saturation', 'none')  # the empty choice is named, not left blank
 
 
 @pytest.mark.parametrize('value, expected', [('', 'allocate'), ('clamp', 'clamp'),

@@ -1062,8 +1062,8 @@ ROBOT_GAINS = {
 #: option (doc/n_joints_training.md, "A start-up within every joint's limit").
 SATURATION_DEFAULTS = {'panda': {'ddpg_nnftsmc': 'allocate'}}
 
-#: The laws with an output stage other than 'clamp' (:class:`AppliedTorque`).
-STAGE_LAWS = ('ddpg_nnftsmc', 'tde_nnftsmc')
+#: The laws with an output stage other than 'clamp': those with :class:`AppliedTorque`.
+STAGE_LAWS = tuple(name for name, cls in LAWS.items() if issubclass(cls, AppliedTorque))
 
 
 def default_saturation(law, robot=None):
@@ -1095,8 +1095,8 @@ def make_law(name, nominal, dt, gains=None, compensator=None, torque_limit=None,
     if isinstance(law, AppliedTorque):
         law.saturation = saturation
     elif check_saturation(saturation, f'{name}.saturation') != 'clamp':
-        raise ValueError(f'{name}.saturation = {saturation!r}: only ddpg_nnftsmc and '
-                         "tde_nnftsmc have an output stage other than 'clamp'")
+        raise ValueError(f'{name}.saturation = {saturation!r}: only {" and ".join(STAGE_LAWS)} '
+                         "have an output stage other than 'clamp'")
     return law
 
 

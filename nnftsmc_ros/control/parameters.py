@@ -174,7 +174,7 @@ def check_value(name, value):
             raise ValueError(f'{name} must be {_type_name(default)}, got {short_repr(value)}')
         if spec.choices and value not in spec.choices:
             raise ValueError(f'{name} {short_repr(value)} is not one of '
-                             f'{", ".join(spec.choices)}')
+                             f'{", ".join(c or repr(c) for c in spec.choices)}')
         if spec.file:
             check_regular_file(name, value)
         return value
