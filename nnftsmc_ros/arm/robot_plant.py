@@ -168,6 +168,12 @@ class RobotPlant:
         self.torque_limit = self._limit  # into the packed rows
         self.clamped = 0
         self.clamped_joints = np.zeros(self.n, dtype=np.int64)
+        # The kernels' machine code, bound once (the same types every step: ABA's ddq is a
+        # float64 vector like these rows; kernels.entry_point).
+        row = self._p[0]
+        self._begin = kernels.entry_point(kernels.plant_begin, self._p, True, self.clamped_joints)
+        self._stage = kernels.entry_point(kernels.plant_stage, 1, row, self._p, float(dt))
+        self._finish = kernels.entry_point(kernels.plant_finish, row, self._p, float(dt))
         self.q = np.clip(np.zeros(self.n), model.position_lower, model.position_upper)
         self.dq = np.zeros(self.n)
 
@@ -281,23 +287,24 @@ class RobotPlant:
                 raise TypeError
         except (TypeError, ValueError, struct.error):
             held[:] = self._torques(tau)
-        kernels, p = self._kernels, self._p
-        hits = kernels.plant_begin(p, self._limit is not None, self.clamped_joints)
+        p = self._p
+        hits = self._begin(p, self._limit is not None, self.clamped_joints)
         if hits < 0:
             self._torques(held)  # raises, naming the values
         if hits:
             self.clamped += 1
-        aba, m, d, dt = self._aba, self._m, self._d, self.dt
+        aba, m, d, dt, stage = self._aba, self._m, self._d, self.dt, self._stage
         qs, ws, drive = self._views
         if self._to_pin is None:
-            for k in (1, 2, 3):
-                kernels.plant_stage(k, aba(m, d, qs, ws, drive), p, dt)
-            kernels.plant_finish(aba(m, d, qs, ws, drive), p, dt)
+            stage(1, aba(m, d, qs, ws, drive), p, dt)
+            stage(2, aba(m, d, qs, ws, drive), p, dt)
+            stage(3, aba(m, d, qs, ws, drive), p, dt)
+            self._finish(aba(m, d, qs, ws, drive), p, dt)
         else:  # continuous joints: pinocchio's (cos, sin) configuration
             to_pin = self._to_pin
             for k in (1, 2, 3):
-                kernels.plant_stage(k, aba(m, d, to_pin(qs), ws, drive), p, dt)
-            kernels.plant_finish(aba(m, d, to_pin(qs), ws, drive), p, dt)
+                stage(k, aba(m, d, to_pin(qs), ws, drive), p, dt)
+            self._finish(aba(m, d, to_pin(qs), ws, drive), p, dt)
         return held.copy()
 
     def energy(self):

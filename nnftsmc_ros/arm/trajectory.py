@@ -86,8 +86,8 @@ class MultiSineReference:
             a2, b2, c2 = self._pair[1].sample(t)
             return (a1, a2), (b1, b2), (c1, c2)
         compiled = self._compiled or self._compile()
-        kernels, out, arrays = compiled
-        kernels.multisine_into(out, float(t), *arrays)
+        multisine_into, out, arrays = compiled
+        multisine_into(out, float(t), *arrays)
         qd, dqd, ddqd = out.tolist()
         return tuple(qd), tuple(dqd), tuple(ddqd)
 
@@ -100,7 +100,10 @@ class MultiSineReference:
         arrays = (np.array([j.offset for j in self.joints], dtype=np.float64), first,
                   *(np.array([getattr(s, key) for s in sines], dtype=np.float64)
                     for key in ('amplitude', 'frequency', 'phase')))
-        self._compiled = (kernels, np.empty((3, len(self.joints))), arrays)
+        out = np.empty((3, len(self.joints)))
+        # The machine code itself (the same types on every call: kernels.entry_point).
+        self._compiled = (kernels.entry_point(kernels.multisine_into, out, 0.0, *arrays), out,
+                          arrays)
         return self._compiled
 
     def sample_array(self, t):

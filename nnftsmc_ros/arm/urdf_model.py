@@ -359,10 +359,20 @@ class UrdfModel(RobotModel):
         The values of :meth:`state_terms` (read-only arrays) for a caller that keeps them
         itself (DDPG-NNFTSMC's compiled tick hands them to its compensator for the next tick).
         """
-        pin, n = self.pin, self.n
-        qp = self.pin_q(state[:n]) if self.continuous else state[:n]
-        mass = pin.crba(self.model, self.data, qp)
-        bias = pin.nonLinearEffects(self.model, self.data, qp, state[n:])
+        n = self.n
+        return self.terms_of(state[:n], state[n:])
+
+    def terms_of(self, q, dq):
+        """
+        Return :meth:`fresh_terms` of q (rad) and dq (rad/s), two float64 arrays (n,).
+
+        For a caller with views of its state's halves kept from tick to tick (DDPG-NNFTSMC's
+        compiled tick: no slicing per tick, doc/speed.md "Sixth pass").
+        """
+        pin, model, data = self.pin, self.model, self.data
+        qp = self.pin_q(q) if self.continuous else q
+        mass = pin.crba(model, data, qp)
+        bias = pin.nonLinearEffects(model, data, qp, dq)
         if self._fresh_arrays is None:  # does pinocchio hand out new arrays? (once)
             self._fresh_arrays = bool(mass.flags.owndata and bias.flags.owndata)
         if not self._fresh_arrays:  # views of pinocchio's storage: copies

@@ -505,6 +505,10 @@ class ControlLaw:
         self.dt = float(dt)
         self.defaults = default_gains(self.name, model_name(nominal))
         self.set_gains(gains)
+        if self._kernels is not None:  # the machine code itself (kernels.entry_point)
+            self._surfaces = self._kernels.entry_point(
+                self._kernels.nnftsmc_surfaces, self._signals, self._gain_array, self._v)
+            self._state_views = (self._signals[:self.n], self._signals[self.n:2 * self.n])
         self.reset()
 
     @property
@@ -557,17 +561,17 @@ class ControlLaw:
         Return (signal vector, (M~, bias~), M~ v): e1, e2, s filled in, eq. 12's v multiplied.
 
         The NNFTSMC family on a URDF arm: ``kernels.nnftsmc_surfaces`` (eq. 4-5, 11-12 per
-        joint, compiled), the nominal terms of the state (``terms(state)``, default
-        ``state_terms``: remembered) and numpy's M~ v (OpenBLAS's sums: the floats of
-        :func:`coupling`).
+        joint, compiled), the nominal terms of the state (``terms(q, dq)`` of two views of
+        the signal vector, e.g. ``UrdfModel.terms_of``; default ``state_terms`` of the state:
+        remembered) and numpy's M~ v (OpenBLAS's sums: the floats of :func:`coupling`).
         """
         x, v, n = self._signals, self._v, self.n
         try:
             self._pack_state(x, 0, *q, *dq, *qd, *dqd, *ddqd)
         except struct.error:  # not 5 n numbers: numpy's error, as before
             x[:5 * n] = (*q, *dq, *qd, *dqd, *ddqd)
-        self._kernels.nnftsmc_surfaces(x, self._gain_array, v)
-        terms = (terms or self._terms)(x[:2 * n])
+        self._surfaces(x, self._gain_array, v)
+        terms = self._terms(x[:2 * n]) if terms is None else terms(*self._state_views)
         return x, terms, terms[0].dot(v)
 
     def compiled_base(self, q, dq, qd, dqd, ddqd):
@@ -787,7 +791,7 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
     """
 
     name = 'ddpg_nnftsmc'
-    _tick_arguments = None
+    _tick_arguments = _tick_kernel = None
 
     def __init__(self, nominal, dt, gains=None, compensator=None):
         """Build the law with an optional compensator."""
@@ -818,11 +822,11 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             compensator.bind(self.nominal, self.dt)
         self.compensator = compensator
         # A compiled compensator's packed arrays: the law and it in one kernel call per tick.
-        self._tick_arguments = self._fresh_terms = None
+        self._tick_arguments = self._fresh_terms = self._tick_kernel = None
         if self._kernels is not None:
             self._tick_arguments = getattr(compensator, 'tick_arguments', None)
             if self._tick_arguments is not None:  # it keeps this tick's terms for the next
-                self._fresh_terms = getattr(self.nominal, 'fresh_terms', None)
+                self._fresh_terms = getattr(self.nominal, 'terms_of', None)
             self._out = np.empty((4, self.n))  # tau, tau_prev, a (N m), s
 
     def compute(self, t, q, dq, qd, dqd, ddqd):
@@ -879,10 +883,14 @@ class DDPGNNFTSMC(AppliedTorque, NNFTSMC):
             self._pack_joints(x, 64 * n, *self.tau_prev)  # block 8, 8 bytes per float
         except struct.error:
             x[8 * n:9 * n] = self.tau_prev
+        arguments = (x, self._gain_array, terms[1], mv, *arguments,
+                     self._torque_limit is not None, self._limit_arrays, out)
+        tick = self._tick_kernel
+        if tick is None:  # the machine code, bound once per compensator (kernels.entry_point)
+            kernels = self._kernels
+            tick = self._tick_kernel = kernels.entry_point(kernels.ddpg_nnftsmc_tick, *arguments)
         start = time.perf_counter()
-        finite = self._kernels.ddpg_nnftsmc_tick(
-            x, self._gain_array, terms[1], mv, *arguments, self._torque_limit is not None,
-            self._limit_arrays, out)
+        finite = tick(*arguments)
         self.compensator_us = (time.perf_counter() - start) * 1e6
         tau, prev, a, s = out.tolist()
         self.s = tuple(s)

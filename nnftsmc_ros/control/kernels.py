@@ -75,6 +75,23 @@ def _jit(function):
         return numba.njit(nogil=True)(function)
 
 
+def entry_point(function, *arguments):
+    """
+    Return the machine code of the kernel ``function`` for the types of ``arguments``.
+
+    A call through numba's dispatcher first types every argument to pick the machine code
+    (0.3-0.7 us a call of the tick, about 3 us of a Panda tick: doc/speed.md, "Sixth pass");
+    the tick's callers pass arguments of the same types on every call (their own buffers,
+    pinocchio's float64 vectors; test_kernels: a Panda run compiles no signature beyond
+    :func:`warm_up`'s), so they bind the machine code once and call it directly.  It does not
+    check its arguments' types: only for calls whose types never change (an array of another
+    dtype or layout would be read wrongly).  Without numba: ``function`` itself.
+    """
+    if numba is None:
+        return function
+    return function.compile(tuple(numba.typeof(a) for a in arguments))
+
+
 @_jit
 def multisine_into(out, t, offset, first, amplitude, frequency, phase):
     """
