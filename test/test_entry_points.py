@@ -2,13 +2,12 @@
 
 import os
 
-import numpy as np
-import pytest
-
 from nnftsmc_ros.arm.scenario import load_scenario
 from nnftsmc_ros.control import controllers, kernels
 from nnftsmc_ros.control.simulate import build_law, run_episode
 from nnftsmc_ros.control.step import load_checkpoint_compensator
+import numpy as np
+import pytest
 
 pytestmark = pytest.mark.unit
 
