@@ -466,6 +466,7 @@ class ControlLaw:
     name = ''
     joint_law = None
     _torque_limit = _neg_limit = _limit_arrays = None
+    _base_kernel = None  # kernels.base_torque's machine code, bound at the first tick
 
     @property
     def torque_limit(self):
@@ -587,7 +588,11 @@ class ControlLaw:
 
     def _base_from(self, x, bias, mv):
         """Write tau_base into x (``kernels.base_torque``), set :attr:`s`; return x."""
-        self._kernels.base_torque(x, bias, mv, self._gain_array)
+        base = self._base_kernel
+        if base is None:  # the nominal terms' types are pinocchio's (kernels.entry_point)
+            base = self._base_kernel = self._kernels.entry_point(
+                self._kernels.base_torque, x, bias, mv, self._gain_array)
+        base(x, bias, mv, self._gain_array)
         self.s = tuple(x[7 * self.n:8 * self.n].tolist())
         return x
 
