@@ -83,6 +83,7 @@ class LoopDelay:
         """Forget the commands and the recent delays (a new episode); not degraded."""
         self._sent = deque(maxlen=self.history)
         self._recent = deque(maxlen=self.window)
+        self._late = 0  # delays > 0 in _recent: none, the median is 0 without a sort
         self.degraded = False
 
     def sent(self, k, tau):
@@ -98,11 +99,28 @@ class LoopDelay:
         if not self._sent:
             return None
         applied = tuple(map(float, applied))
-        delay = None
         for j, tau in reversed(self._sent):
             if j < k and _applied_from(tau, applied):
-                delay = k - 1 - j
-                break
+                return self._count(k - 1 - j)
+        return self._count(None)
+
+    def observe_finite(self, k, applied):
+        """
+        :meth:`observe` for ``applied`` a tuple of finite floats (``step.applied_torque``'s).
+
+        The same delay and counts, without the conversion; a command equal to ``applied``
+        (lockstep: the last one) is found by one tuple compare (equal finite floats: the
+        command, not clamped, for ``_applied_from`` too).
+        """
+        if not self._sent:
+            return None
+        for j, tau in reversed(self._sent):
+            if j < k and (tau == applied or _applied_from(tau, applied)):
+                return self._count(k - 1 - j)
+        return self._count(None)
+
+    def _count(self, delay):
+        """Count a delay (None: no command matched, ``history``); update ``degraded``."""
         if delay is None:
             delay = self.history
             self.counts['unknown'] += 1
@@ -110,9 +128,13 @@ class LoopDelay:
         self._stats[n % STATS_WINDOW] = delay
         self.counts['measured'] = n + 1
         recent = self._recent
+        if len(recent) == recent.maxlen and recent[0]:
+            self._late -= 1  # leaves the window below
         recent.append(delay)
+        if delay:
+            self._late += 1
         if self.limit > 0.0 and len(recent) == self.window:
-            median = _median(recent)
+            median = _median(recent) if self._late else 0.0
             if not self.degraded and median >= self.limit:
                 self.degraded = True
                 self.counts['degradations'] += 1

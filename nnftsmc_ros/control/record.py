@@ -14,6 +14,7 @@ actually answered, never a stamp.
 
 import json
 import os
+import struct
 
 import numpy as np
 
@@ -39,6 +40,8 @@ class EpisodeRecord:
         self.columns = columns(joints)
         n = min(self.capacity, INITIAL_ROWS) if initial is None else int(initial)
         self._rows = np.full((max(1, n), len(self.columns)), np.nan)
+        # A row's floats packed into its bytes (C order, float64): a third of rows[k] = row.
+        self._pack = struct.Struct(f'{len(self.columns)}d').pack_into
         self.n = 0
 
     def put(self, k, row):
@@ -50,7 +53,12 @@ class EpisodeRecord:
                              len(self.columns)), np.nan)
             grown[:len(self._rows)] = self._rows
             self._rows = grown
-        self._rows[k] = row
+        rows = self._rows
+        try:
+            self._pack(rows, k * rows.strides[0], *row)
+        except struct.error as exc:
+            raise ValueError(f'tick {k}: a row of {len(self.columns)} floats expected, got '
+                             f'{len(row)} values ({exc})') from None
         if k + 1 > self.n:
             self.n = k + 1
 

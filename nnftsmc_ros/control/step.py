@@ -410,8 +410,8 @@ class ControllerStep:
         law = self.law
         if effort is not None and len(effort):
             applied = applied_torque(names, effort, self.joint_names)
-            if applied is not None:
-                self.loop.observe(k, applied)
+            if applied is not None:  # finite floats: no second conversion
+                self.loop.observe_finite(k, applied)
             if hasattr(law, 'set_applied'):
                 if applied is None:
                     counters['effort_ignored'] += 1
