@@ -40,7 +40,7 @@ def test_within_equals_the_map_form():
 
 
 def reference_delays(events, limit, recover, window, history):
-    """The loop delay and degraded flag as before session 15: median sorted every tick."""
+    """Return the loop delays and degraded flags as before session 15 (a sorted median)."""
     sent, recent, degraded, out = deque(maxlen=history), deque(maxlen=window), False, []
     for kind, k, tau in events:
         if kind == 'sent':
@@ -106,7 +106,7 @@ def test_observe_finite_and_the_median_shortcut_match_the_sorted_median(seed):
 
 
 def test_record_rows_equal_numpy_assignment():
-    """put packs the same float64 bits as rows[k] = row (NaN, -0.0, ints); a bad row is refused."""
+    """A row put is packed as rows[k] = row stores it (NaN, -0.0, ints); a bad one refused."""
     record = EpisodeRecord(50, initial=2, joints=3)
     expected = np.full((50, len(record.columns)), np.nan)
     rng = np.random.default_rng(5)
