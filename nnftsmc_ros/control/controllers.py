@@ -50,6 +50,7 @@ Table 3 readings (the extracted table lists more symbols than values; see the RE
 """
 
 import math
+import numbers
 from operator import mul, sub
 import struct
 import time
@@ -775,7 +776,9 @@ class AppliedTorque:
         tau_n)`` or ``set_applied(sequence)``.  Non-finite values are ignored (the clamped
         output stays); returns whether the values were taken.
         """
-        tau = tuple(map(float, tau[0] if len(tau) == 1 else tau))
+        if len(tau) == 1 and not isinstance(tau[0], numbers.Real):  # one sequence
+            tau = tau[0]
+        tau = tuple(map(float, tau))
         if len(tau) != self.n or not all(map(math.isfinite, tau)):
             return False
         self.tau_prev = tau

@@ -416,7 +416,7 @@ class ControllerStep:
                 if applied is None:
                     counters['effort_ignored'] += 1
                 else:
-                    law.set_applied(*applied)
+                    law.set_applied(applied)
         if hasattr(law, 'forget_estimate'):  # a time-delay loop: too slow -> NNFTSMC
             if self.loop.degraded:
                 self._fallen_back = True
