@@ -57,9 +57,25 @@ def wait_for(predicate, timeout, period=0.02):
     return value
 
 
-def start_node_process(module, params, log_path):
-    """Start ``python -m module --ros-args -p k:=v ...`` with stdout/stderr into log_path."""
-    args = [sys.executable, '-m', module, '--ros-args']
+#: The node executables of ``colcon build`` (setup.py ``SCRIPT``), as a user starts them.
+EXE_DIR = REPO / 'install' / 'nnftsmc_ros' / 'lib' / 'nnftsmc_ros'
+
+
+def start_node_process(module, params, log_path, installed=False):
+    """
+    Start ``python -m module --ros-args -p k:=v ...`` with stdout/stderr into log_path.
+
+    ``installed``: start the built executable of ``module``'s last name instead
+    (``install/.../lib/nnftsmc_ros/<node>``), which holds SIGINT / SIGTERM from the
+    interpreter's first instruction on (``python -m`` is exposed to them until the package's
+    ``nodes/__init__`` runs).
+    """
+    if installed:
+        exe = EXE_DIR / module.rpartition('.')[2]
+        assert exe.is_file(), f'{exe} not built (colcon build)'
+        args = [str(exe), '--ros-args']
+    else:
+        args = [sys.executable, '-m', module, '--ros-args']
     for key, value in params.items():
         args += ['-p', f'{key}:={value}']
     log = open(log_path, 'wb')

@@ -152,11 +152,18 @@ def test_double_sigint_still_finalises(ros, tmp_path):
 
 
 def test_early_sigint_exits_0_without_traceback(tmp_path):
-    """SIGINT while the recorder is still importing: exit 0, no traceback, no bag."""
+    """
+    SIGINT while the recorder is still importing: exit 0, no traceback, no bag.
+
+    Started as a user starts it (the built ``recorder``, which holds the stop signals from
+    the interpreter's first instruction on), not ``python -m``: there a signal that comes
+    during Python's own start (``site``), before ``nodes/__init__`` defers it, is Python's,
+    and 0.3 s is within that start on a loaded machine.
+    """
     import time
     out = tmp_path / 'early'
     proc, log = start_node_process('nnftsmc_ros.nodes.recorder', {'output': str(out)},
-                                   tmp_path / 'rec.log')
+                                   tmp_path / 'rec.log', installed=True)
     try:
         time.sleep(0.3)
         code = stop_process(proc, signal.SIGINT, timeout=20.0)
