@@ -3,7 +3,7 @@ Shared set-up of the fleet fault tests: a trainer host and actor hosts on a netn
 
 ::
 
-    with LanFleet(tmp_path, ['a0', 'a1'], run_id=os.getpid() + 11) as fleet:
+    with LanFleet(tmp_path, ['a0', 'a1'], run_id=lan_run_id(2)) as fleet:
         fleet.start_actor(0, scenario)                  # lockstep on host a0
         fleet.start_actor(1, scenario, mode='realtime')  # on host a1
         fleet.lan.partition('trainer')
@@ -38,6 +38,18 @@ RUN_DONE = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: run done')
 #: The controller's exit line: batches sent, last sequence number, rows sent.
 SENT = re.compile(r'transitions sent: (\d+) batches \(seq 0\.\.(-?\d+)\), (\d+) rows, '
                   r'(all|NOT all) acknowledged')
+
+
+def lan_run_id(k):
+    """
+    Return LAN number ``k`` (0-7) of this test process: a ``netns.TestLan`` run_id.
+
+    ``pid % 7500 * 8 + k`` (TestLan keeps run_id % 60000): two processes whose ids differ by
+    less than 7,500 (the xdist workers of one run) never make a LAN of the same names and
+    subnet, which ``pid + k`` did not promise (pid 100's LAN 7 was pid 107's LAN 0).
+    """
+    assert 0 <= k < 8, k
+    return os.getpid() % 7500 * 8 + k
 
 
 class LanFleet:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+from fleet_lan_utils import lan_run_id
 from nnftsmc_ros.harness import discovery_server as ds
 from nnftsmc_ros.harness import netns
 from nnftsmc_ros.tools.fleet import run_fleet
@@ -79,7 +80,7 @@ def test_multicast_blocked_no_discovery_without_the_server_and_with_it(tmp_path)
     """Control: with multicast dropped, the two hosts meet only through the server."""
     from nnftsmc_ros.harness.procs import ProcessGroup
     start = time.monotonic()
-    lan = netns.TestLan(['trainer', 'a0'], run_id=os.getpid() + 17).up()
+    lan = netns.TestLan(['trainer', 'a0'], run_id=lan_run_id(3)).up()
     try:
         for host in lan.hosts:
             lan.block_multicast(host)
@@ -105,7 +106,7 @@ def test_multicast_blocked_no_discovery_without_the_server_and_with_it(tmp_path)
 def test_fleet_over_a_discovery_server_with_multicast_blocked(tmp_path):
     """Transitions reach the trainer host, signed weights reach the actor: 0 lost."""
     start = time.monotonic()
-    lan_id = os.getpid() + 23
+    lan_id = lan_run_id(4)
     report = run_fleet(1, 1, str(tmp_path / 'run'), seed=1, duration=1.0, hosts=True,
                        timeout=45.0, say=lambda text: None, lan_id=lan_id,
                        discovery_server=True, block_multicast=True, startup_timeout=45.0)

@@ -9,7 +9,7 @@ Hosts: ``trainer`` (trainer + monitor) and one per actor (``arm_sim`` + ``contro
 import os
 import time
 
-from fleet_lan_utils import LanFleet
+from fleet_lan_utils import lan_run_id, LanFleet
 from nnftsmc_ros.harness import netns
 from nnftsmc_ros.tools.fleet import wait_children, write_scenarios
 import numpy as np
@@ -126,7 +126,7 @@ def test_trainer_host_cut_off_for_5_s_every_actor_keeps_controlling(tmp_path):
     real = write_scenarios(str(tmp_path / 'realtime'), 2, seed=3, duration=real_s)[1]
     lines = {}
     modes = ((0, 'lockstep'), (1, 'realtime')) if RT_CUT else ((0, 'lockstep'),)
-    with LanFleet(tmp_path, ['a0', 'a1'][:len(modes)], run_id=os.getpid() + 23,
+    with LanFleet(tmp_path, ['a0', 'a1'][:len(modes)], run_id=lan_run_id(5),
                   trainer_params=(('warm_updates', WARM_UPDATES),
                                   ('publish_every', 25))) as fleet:
         lines[0] = cut_trainer_host(fleet, 0, fleet.start_actor(0, lock, episode=0))
@@ -228,7 +228,7 @@ def test_ten_percent_loss_on_every_link_lockstep_completes(tmp_path):
     scenarios = write_scenarios(str(tmp_path / 'scenarios'), 2, seed=5, duration=lock_s)
     real = write_scenarios(str(tmp_path / 'realtime'), 1, seed=6, duration=real_s)[0]
     report = {}
-    with LanFleet(tmp_path, ['a0', 'a1'], run_id=os.getpid() + 29,
+    with LanFleet(tmp_path, ['a0', 'a1'], run_id=lan_run_id(6),
                   loss=(10, True)) as fleet:
         rules = os.popen(' '.join(fleet.lan.prefix('a1') + ['nft', 'list', 'ruleset'])).read()
         assert 'numgen random mod 100 < 10 drop' in rules and 'iifname' in rules

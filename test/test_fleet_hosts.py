@@ -3,6 +3,7 @@
 import os
 import time
 
+from fleet_lan_utils import lan_run_id
 from nnftsmc_ros.harness import netns
 from nnftsmc_ros.tools.fleet import run_fleet
 import pytest
@@ -16,8 +17,9 @@ REASON = netns.available()
 def test_trainer_host_and_actor_host(tmp_path):
     """Transitions reach the trainer host with 0 lost; the actor runs its signed weights."""
     start = time.monotonic()
+    lan_id = lan_run_id(1)
     report = run_fleet(1, 1, str(tmp_path / 'run'), seed=1, duration=1.0, hosts=True,
-                       timeout=60.0, say=lambda text: None, lan_id=os.getpid() + 7)
+                       timeout=60.0, say=lambda text: None, lan_id=lan_id)
     assert time.monotonic() - start < 90.0
     actor = report['per_actor']['arm0']
     assert actor['rows'] == 999 and actor['lost'] == 0 and actor['sessions'] == 1
@@ -26,7 +28,7 @@ def test_trainer_host_and_actor_host(tmp_path):
     assert versions and min(versions) > 0  # the controller ran authenticated trainer weights
     assert os.path.isfile(tmp_path / 'run' / 'report.md')
     # everything made for the run is gone again
-    assert f'nb{(os.getpid() + 7) % 60000:x}' not in os.popen('ip -br link').read()
+    assert f'nb{lan_id % 60000:x}' not in os.popen('ip -br link').read()
 
 
 @pytest.mark.skipif(REASON is not None, reason=f'no network namespaces here: {REASON}')
@@ -36,7 +38,7 @@ def test_actor_host_cut_off_for_5_s_keeps_controlling(tmp_path):
     from nnftsmc_ros.tools.fleet import wait_children, write_scenarios
 
     scenario = write_scenarios(str(tmp_path / 'scenarios'), 1, seed=2, duration=8.0)[0]
-    with LanFleet(tmp_path, ['a0'], run_id=os.getpid() + 11) as fleet:
+    with LanFleet(tmp_path, ['a0'], run_id=lan_run_id(2)) as fleet:
         children = fleet.start_actor(0, scenario)
         assert fleet.wait(lambda s: fleet.rows(0, s) > 0, 60.0, 0)
         fleet.lan.partition('a0')

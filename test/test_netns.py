@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+from fleet_lan_utils import lan_run_id
 from nnftsmc_ros.harness import netns
 import pytest
 
@@ -60,7 +61,7 @@ def test_partition_stops_dds_and_heal_resumes(tmp_path):
     """A publisher on host a, a subscriber on host b: messages stop while b is cut off."""
     log = tmp_path / 'received.txt'
     procs = []
-    with netns.TestLan(['a', 'b']) as lan:
+    with netns.TestLan(['a', 'b'], run_id=lan_run_id(0)) as lan:
         env = lan.env(domain_id=150 + os.getpid() % 80)
         try:
             procs.append(subprocess.Popen(lan.prefix('b') + [
@@ -88,7 +89,7 @@ def test_partition_stops_dds_and_heal_resumes(tmp_path):
 def test_lan_is_removed_also_on_failure():
     """Every namespace, bridge and veth is gone after the context, even after an error."""
     with pytest.raises(RuntimeError):
-        with netns.TestLan(['a', 'b']) as lan:
+        with netns.TestLan(['a', 'b'], run_id=lan_run_id(0)) as lan:
             names = list(lan.namespaces.values())
             raise RuntimeError('boom')
     listed = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
@@ -101,7 +102,7 @@ def test_lan_is_removed_also_on_failure():
                     reason=f'no loss injection here: {REASON or netns.loss_available()}')
 def test_loss_rule_is_applied_and_removed():
     """set_loss installs an nftables drop rule in the host (all or LAN only); 0 removes it."""
-    with netns.TestLan(['a']) as lan:
+    with netns.TestLan(['a'], run_id=lan_run_id(0)) as lan:
         lan.set_loss('a', 10)
         rules = subprocess.run(lan.prefix('a') + ['nft', 'list', 'ruleset'],
                                capture_output=True, text=True).stdout
