@@ -153,14 +153,35 @@ def test_transition_topic_rows_are_used_as_they_are(tmp_path):
     assert [m.topic for m in BagReader(tmp_path / 'tr').messages()] == ['/ddpg/transitions']
 
 
-def test_compensator_trained_only_from_bags_beats_the_untrained_one(tmp_path):
+@pytest.fixture(scope='module')
+def default_bags(tmp_path_factory):
+    """Write the 2 s bags of tsmc and ddpg_nnftsmc on the default scenario, once per module."""
+    scenario = load_scenario()
+    folder = tmp_path_factory.mktemp('default_bags')
+    paths = {}
+    for law in ('tsmc', 'ddpg_nnftsmc'):
+        paths[law] = folder / f'{law}_{scenario.name}'
+        write_bag_rclpy(paths[law], run(scenario, law, 2.0))
+    return paths
+
+
+@pytest.fixture(scope='module')
+def untrained_rms():
+    """Return the untrained actor's (seed 0) E_s per joint: 2,000 ticks, default scenario."""
+    return evaluate(ActorWeights.random(seed=0), load_scenario(), steps=2000)['rms_position']
+
+
+def test_compensator_trained_only_from_bags_beats_the_untrained_one(tmp_path, default_bags,
+                                                                    untrained_rms):
     default = load_scenario()
     varied = scenario_from_dict(VARIED)
     bags, scenarios = [], []
     for law in ('tsmc', 'nnftsmc', 'ddpg_nnftsmc'):
         for scenario in (default, varied):
-            path = tmp_path / f'{law}_{scenario.name}'
-            write_bag_rclpy(path, run(scenario, law, 2.0))
+            path = default_bags.get(law) if scenario is default else None
+            if path is None:
+                path = tmp_path / f'{law}_{scenario.name}'
+                write_bag_rclpy(path, run(scenario, law, 2.0))
             bags.append(path)
             scenarios.append(scenario)
     rows, reports = bag_dataset.load_bags(bags, scenarios)
@@ -172,8 +193,7 @@ def test_compensator_trained_only_from_bags_beats_the_untrained_one(tmp_path):
     w1, w2 = (train_offline(rows[::5], tiny).weights.to_flat()[0] for _ in range(2))
     assert np.array_equal(w1, w2)  # seeded
     trained = evaluate(a.weights, default, steps=2000)
-    untrained = evaluate(ActorWeights.random(seed=0), default, steps=2000)
-    es_t, es_u = np.array(trained['rms_position']), np.array(untrained['rms_position'])
+    es_t, es_u = np.array(trained['rms_position']), np.array(untrained_rms)
     assert np.all(es_t < 0.02), es_t
     assert np.all(es_t < 0.5 * es_u[0]) and es_t.max() < 0.05 * es_u.max(), (es_t, es_u)
 
@@ -221,15 +241,12 @@ def test_keep_the_warm_started_actor_when_ddpg_made_the_held_out_error_worse():
     assert train_from_bags.choose_actor(result(1e-4, 6e-2, updates=200))[1] == 'final'
 
 
-def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
+def test_trainer_node_preloads_its_replay_from_bags(default_bags, untrained_rms):
     from nnftsmc_ros.nodes.trainer import Trainer
     from rclpy.parameter import Parameter
     from ros_graph_test_utils import Ros
     scenario = load_scenario()
-    paths = []
-    for law in ('tsmc', 'ddpg_nnftsmc'):
-        paths.append(str(tmp_path / law))
-        write_bag_rclpy(paths[-1], run(scenario, law, 2.0))
+    paths = [str(default_bags[law]) for law in ('tsmc', 'ddpg_nnftsmc')]
     ros = Ros()
     try:
         params = {'bags': paths, 'warm_updates': 1500, 'min_buffer': 256}
@@ -247,7 +264,7 @@ def test_trainer_node_preloads_its_replay_from_bags(tmp_path):
         trained = evaluate(trainer.core.weights(), scenario, steps=2000)['rms_position']
     finally:
         ros.close()
-    untrained = evaluate(ActorWeights.random(seed=0), scenario, steps=2000)['rms_position']
+    untrained = untrained_rms
     assert max(trained) < 0.02 and max(trained) < 0.05 * max(untrained), (trained, untrained)
 
 
