@@ -28,15 +28,17 @@ $(BUILT): $(STAMP) $(SOURCES)
 
 build: $(BUILT)
 
-# pytest-xdist runs the tests on PYTEST_WORKERS processes (one per core of the 2-core CI
-# machine; 0: one process), a test module per worker at a time (--dist loadfile: a module's
-# fixtures are made once), the longest modules first (test/conftest.py: LONG_MODULES; xdist's
-# reordering by test count is off); each worker talks DDS on a domain id of its own.
+# pytest-xdist runs the tests on PYTEST_WORKERS processes (0: one process), a test module
+# per worker at a time (--dist loadfile: a module's fixtures are made once), the longest
+# modules first (test/conftest.py: LONG_MODULES; xdist's reordering by test count is off);
+# each worker talks DDS on a domain id of its own.
 # The network tier (fleets of processes in network namespaces, bounded by wall-clock
-# timeouts) runs after, alone on the machine, its JUnit file in build/network_tests;
+# timeouts) runs after, alone on the machine, its JUnit file in build/network_tests, on
+# NETWORK_WORKERS processes (0: one; 2 failed a 120 s bound at load 7: doc/test_suite.md);
 # colcon test-result reads both (doc/test_suite.md).
 PYTEST_WORKERS ?= 2
 PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
+NETWORK_WORKERS ?= 0
 NETWORK_TESTS = $(shell grep -l '^pytestmark = pytest.mark.network' test/test_*.py)
 
 test: $(BUILT)
@@ -45,7 +47,8 @@ test: $(BUILT)
 	    --pytest-args -p no:cacheprovider $(PYTEST_PARALLEL) -m 'not network'
 	$(BIN)/colcon test --base-paths . --event-handlers console_direct+ \
 	    --test-result-base build/network_tests \
-	    --pytest-args -p no:cacheprovider -m network $(NETWORK_TESTS)
+	    --pytest-args -p no:cacheprovider -n $(NETWORK_WORKERS) --dist loadfile \
+	    --no-loadscope-reorder -m network $(NETWORK_TESTS)
 	$(BIN)/colcon test-result --verbose
 
 # The unit tier alone (plain pytest, no rclpy, no processes; test/conftest.py checks it):
