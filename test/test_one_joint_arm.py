@@ -26,7 +26,7 @@ model_error: 0.0
 
 @pytest.fixture()
 def scenario(tmp_path):
-    """The pendulum scenario, loaded from its files in tmp_path."""
+    """Load the pendulum scenario from its files in tmp_path."""
     from nnftsmc_ros.arm.scenario import load_scenario
     (tmp_path / 'arm.urdf').write_text(URDF)
     (tmp_path / 'one.yaml').write_text(SCENARIO)
