@@ -28,8 +28,9 @@ $(BUILT): $(STAMP) $(SOURCES)
 
 build: $(BUILT)
 
-# pytest-xdist runs the tests on PYTEST_WORKERS processes (0: one process; 3 on the 2-core
-# machine: its waits overlap, doc/test_suite.md, session 15), a test module
+# pytest-xdist runs the tests on PYTEST_WORKERS processes (0: one process; one per core of
+# the 2-core CI machine: three gave the same wall in a whole idle run, doc/test_suite.md,
+# session 15), a test module
 # per worker at a time (--dist loadfile: a module's fixtures are made once), the longest
 # modules first (test/conftest.py: LONG_MODULES; xdist's reordering by test count is off);
 # each worker talks DDS on a domain id of its own.
@@ -37,7 +38,7 @@ build: $(BUILT)
 # timeouts) runs after, alone on the machine, its JUnit file in build/network_tests, on
 # NETWORK_WORKERS processes (0: one; 2 failed a 120 s bound at load 7: doc/test_suite.md);
 # colcon test-result reads both (doc/test_suite.md).
-PYTEST_WORKERS ?= 3
+PYTEST_WORKERS ?= 2
 PYTEST_PARALLEL = -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
 NETWORK_WORKERS ?= 0
 NETWORK_TESTS = $(shell grep -l '^pytestmark = pytest.mark.network' test/test_*.py)
