@@ -7,7 +7,7 @@ Tiers (markers registered in setup.cfg): ``unit`` (plain pytest, no rclpy, no pr
 add a heavier one (``@pytest.mark.processes`` in a unit module).  A test without a tier
 fails the collection; a run of the unit tier alone fails if rclpy was imported.
 
-Parallel runs (pytest-xdist, ``-n 3``: ``make test``): each worker talks DDS on a domain id of
+Parallel runs (pytest-xdist, ``-n 2``: ``make test``): each worker talks DDS on a domain id of
 its own (the run's id + 1 + the worker's number), so that two workers' graphs never meet; the
 rclpy check of the unit tier is made on every worker and reported to the controller.
 """
