@@ -34,5 +34,11 @@ def test_seven_joints_and_the_printed_line(capsys):
     out = capsys.readouterr().out.strip()
     assert out.startswith('tde_nnftsmc: step thread CPU ') and 'median of 2' in out
     assert out.split('sha256 ')[1].count('/') == 0  # both runs sent the same torques
-    with pytest.raises(SystemExit):
-        main(['--ticks', '0'])
+    for bad, words in ((['--ticks', '0'], 'at least 1'),
+                       (['--scenario', '/nonexistent.yaml'], 'cannot read scenario file'),
+                       (['--checkpoint', PANDA], 'checkpoint')):
+        with pytest.raises(SystemExit) as info:
+            main(bad)
+        assert info.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert words in err[-1] and 'Traceback' not in '\n'.join(err), err

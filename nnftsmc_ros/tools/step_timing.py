@@ -21,7 +21,7 @@ import hashlib
 import statistics
 import time
 
-from nnftsmc_ros.arm.scenario import load_scenario
+from nnftsmc_ros.arm.scenario import load_scenario, ScenarioError
 from nnftsmc_ros.control.controllers import DEFAULT_GAINS, validate_gains
 from nnftsmc_ros.control.simulate import build_plant
 from nnftsmc_ros.control.step import ControllerStep, load_checkpoint_compensator
@@ -68,11 +68,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.ticks < 1 or args.repeat < 1:
         parser.error('--ticks and --repeat must be at least 1')
-    scenario = load_scenario(args.scenario)
-    compensator = None
-    if args.law == 'ddpg_nnftsmc':
-        path = args.checkpoint or shipped_checkpoint(scenario)  # None: a = 0
-        compensator = load_checkpoint_compensator(scenario, path) if path else None
+    try:  # a bad scenario, robot model or checkpoint (WeightError is a ValueError)
+        scenario = load_scenario(args.scenario)
+        compensator = None
+        if args.law == 'ddpg_nnftsmc':
+            path = args.checkpoint or shipped_checkpoint(scenario)  # None: a = 0
+            compensator = load_checkpoint_compensator(scenario, path) if path else None
+    except (ScenarioError, ValueError) as exc:
+        parser.error(str(exc))
     runs = [time_steps(scenario, args.law, args.ticks, compensator, args.stub_law)
             for _ in range(args.repeat)]
     cpu = [us for us, _ in runs]
